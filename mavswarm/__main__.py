@@ -1,0 +1,3 @@
+from mavswarm.cli import main
+
+raise SystemExit(main())
