@@ -1,0 +1,67 @@
+"""Errors of the MAVLink core. Each carries the protocol data it is about."""
+
+from __future__ import annotations
+
+from mavswarm.errors import MavswarmError
+
+
+class ProtocolError(MavswarmError):
+    """Base of every error raised by the MAVLink core."""
+
+
+class ProtocolTimeout(ProtocolError, TimeoutError):
+    """A transaction ran out of retries or time. ``what`` names it (``"mission upload"``)."""
+
+    def __init__(self, what: str, *, retries: int = 0) -> None:
+        self.what = what
+        self.retries = retries
+        super().__init__(f"{what}: timed out after {retries} retries")
+
+
+class CommandFailed(ProtocolError):
+    """A COMMAND_ACK other than MAV_RESULT_ACCEPTED. ``result`` is the MAV_RESULT value."""
+
+    def __init__(self, command: int, result: int, *, result_param2: int = 0) -> None:
+        from mavswarm.mavlink.dialect import mavlink as mav
+
+        self.command = command
+        self.result = result
+        self.result_param2 = result_param2
+        cmd = mav.enums["MAV_CMD"].get(command)
+        res = mav.enums["MAV_RESULT"].get(result)
+        super().__init__(
+            f"{cmd.name if cmd else command} failed: {res.name if res else result}"
+        )
+
+
+class MissionFailed(ProtocolError):
+    """A mission transfer ended with a MISSION_ACK other than MAV_MISSION_ACCEPTED."""
+
+    def __init__(self, mission_type: int, result: int, what: str = "mission transfer") -> None:
+        from mavswarm.mavlink.dialect import mavlink as mav
+
+        self.mission_type = mission_type
+        self.result = result
+        res = mav.enums["MAV_MISSION_RESULT"].get(result)
+        super().__init__(f"{what} (type {mission_type}) failed: {res.name if res else result}")
+
+
+class SigningError(ProtocolError):
+    """Bad signing configuration (key length, link id)."""
+
+
+class ParamError(ProtocolError):
+    """A parameter operation failed. ``name`` is the parameter id."""
+
+    def __init__(self, name: str, problem: str) -> None:
+        self.name = name
+        super().__init__(f"parameter {name!r}: {problem}")
+
+
+class LinkLost(ProtocolError):
+    """No HEARTBEAT from a system within the configured silence."""
+
+    def __init__(self, system_id: int, silence_s: float) -> None:
+        self.system_id = system_id
+        self.silence_s = silence_s
+        super().__init__(f"system {system_id}: link lost after {silence_s:.1f} s of silence")
