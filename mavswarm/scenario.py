@@ -123,9 +123,12 @@ class Scenario:
         return hit
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON document :func:`parse_scenario` reads back to an equal scenario."""
+        n = self.dims
+
         def obstacle(o: Obstacle) -> dict[str, Any]:
             if isinstance(o, Box):
-                return {"type": "box", "min": list(o.min_m), "max": list(o.max_m)}
+                return {"type": "box", "min": list(o.min_m[:n]), "max": list(o.max_m[:n])}
             return {
                 "type": "column",
                 "center": list(o.center_m),
@@ -138,11 +141,11 @@ class Scenario:
             "dims": self.dims,
             "home": {"lat_deg": self.home.lat_deg, "lon_deg": self.home.lon_deg,
                      "alt_m": self.home.alt_m},
-            "area": {"min": list(self.area_min_m), "max": list(self.area_max_m)},
+            "area": {"min": list(self.area_min_m[:n]), "max": list(self.area_max_m[:n])},
             "obstacles": [obstacle(o) for o in self.obstacles],
             "vehicles": [{"system_id": v.system_id, "spawn": list(v.spawn_m),
                           "autopilot": v.autopilot} for v in self.vehicles],
-            "pois": [{"position": list(p.position_m),
+            "pois": [{"position": list(p.position_m[:n]),
                       "priority": "high" if p.high_priority else "low"} for p in self.pois],
             "params": dict(self.params),
         }

@@ -1,0 +1,107 @@
+"""Scenario parsing: valid files load, every error names file and field, nothing half-built."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mavswarm.errors import InputError
+from mavswarm.scenario import Box, Column, load_scenario, parse_scenario, save_scenario
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+
+
+def base() -> dict[str, Any]:
+    return {
+        "name": "t",
+        "dims": 2,
+        "area": {"min": [0, 0], "max": [20, 20]},
+        "obstacles": [{"type": "box", "min": [8, 8], "max": [10, 10]},
+                      {"type": "column", "center": [3, 15], "radius_m": 1.0}],
+        "vehicles": [{"spawn": [0, 0]}, {"spawn": [0, 2], "autopilot": "px4"}],
+        "pois": [{"position": [15, 15], "priority": "high"}, {"position": [5, 15]}],
+        "params": {"collision_radius_m": 0.5, "cruise_alt_m": 7},
+    }
+
+
+def test_valid_2d_scenario() -> None:
+    s = parse_scenario(base())
+    assert s.dims == 2
+    assert [v.system_id for v in s.vehicles] == [1, 2]
+    assert [v.autopilot for v in s.vehicles] == ["ardupilot", "px4"]
+    assert s.priority_array().tolist() == [True, False]
+    assert s.poi_array()[:, 2].tolist() == [7.0, 7.0]  # cruise altitude
+    box = s.obstacles[0]
+    assert isinstance(box, Box)
+    assert box.max_m[2] == 50.0  # 2D obstacles span the ceiling
+    assert isinstance(s.obstacles[1], Column)
+    assert s.box_array().shape == (2, 2, 3)
+    inside = s.inside_obstacle(np.array([[9, 9, 3], [0, 0, 3], [3, 15.5, 1]]))
+    assert inside.tolist() == [True, False, True]
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    s = parse_scenario(base())
+    path = tmp_path / "s.json"
+    save_scenario(s, path)
+    again = load_scenario(path)
+    assert again.to_dict() == s.to_dict()
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda d: d.pop("dims"), "dims"),
+        (lambda d: d.update(dims=4), "dims"),
+        (lambda d: d["pois"][1].update(position=[1, 2, 3]), "pois[1].position"),
+        (lambda d: d["pois"][0].update(priority="urgent"), "pois[0].priority"),
+        (lambda d: d["pois"][0].update(position=[30, 1]), "pois[0].position"),
+        (lambda d: d["vehicles"][1].update(autopilot="inav"), "vehicles[1].autopilot"),
+        (lambda d: d["vehicles"][1].update(system_id=1), "vehicles[1].system_id"),
+        (lambda d: d["obstacles"][0].update(max=[7, 10]), "obstacles[0].max[0]"),
+        (lambda d: d["obstacles"][1].update(type="sphere"), "obstacles[1].type"),
+        (lambda d: d["area"].update(max=[0, 20]), "area.max[0]"),
+        (lambda d: d.update(params={"x": "fast"}), "params.x"),
+        (lambda d: d.update(vehicles=[]), "vehicles"),
+        (lambda d: d.update(colour="red"), "<root>"),
+    ],
+)
+def test_errors_name_the_field(mutate: Any, field: str) -> None:
+    doc = base()
+    mutate(doc)
+    with pytest.raises(InputError) as info:
+        parse_scenario(doc, source="x.json")
+    assert info.value.field == field
+    assert str(info.value).startswith(f"x.json: {field}: ")
+
+
+def test_bad_json_names_line(tmp_path: Path) -> None:
+    path = tmp_path / "bad.json"
+    path.write_text('{\n  "dims": 2,\n  oops\n}\n')
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    assert info.value.source == str(path)
+    assert "line 3" in info.value.field
+
+
+def test_3d_requires_column_height() -> None:
+    doc = base()
+    doc.update(dims=3, area={"min": [0, 0, 0], "max": [20, 20, 12]})
+    doc["vehicles"] = [{"spawn": [0, 0, 0]}]
+    doc["pois"] = [{"position": [5, 5, 6]}]
+    doc["obstacles"] = [{"type": "column", "center": [3, 3], "radius_m": 1}]
+    with pytest.raises(InputError) as info:
+        parse_scenario(doc)
+    assert info.value.field == "obstacles[0].height_m"
+
+
+def test_committed_scenarios_are_valid() -> None:
+    files = [p for p in sorted(MISSIONS.glob("*.json"))
+             if "dims" in json.loads(p.read_text())]
+    for path in files:
+        s = load_scenario(path)
+        assert s.vehicles, path
