@@ -1,0 +1,60 @@
+"""Local tangent-plane <-> geodetic conversion around a home point.
+
+The azimuthal equidistant projection that PX4 uses for its local frame (``map_projection`` in
+PX4's ``geo`` library), on a spherical earth of radius 6 371 000 m. Good to centimetres over the
+few kilometres a swarm covers. Vectorised: every function takes arrays of any shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+EARTH_RADIUS_M = 6_371_000.0
+FloatArray = npt.NDArray[np.float64]
+
+
+def ne_to_latlon(
+    north_m: npt.ArrayLike, east_m: npt.ArrayLike, home_lat_deg: float, home_lon_deg: float
+) -> tuple[FloatArray, FloatArray]:
+    """Project local north/east offsets (m) to latitude/longitude (degrees)."""
+    x = np.asarray(north_m, dtype=float) / EARTH_RADIUS_M
+    y = np.asarray(east_m, dtype=float) / EARTH_RADIUS_M
+    lat0 = np.radians(home_lat_deg)
+    lon0 = np.radians(home_lon_deg)
+    c = np.hypot(x, y)
+    sin_c, cos_c = np.sin(c), np.cos(c)
+    safe_c = np.where(c > 0, c, 1.0)
+    lat = np.where(
+        c > 0,
+        np.arcsin(cos_c * np.sin(lat0) + x * sin_c * np.cos(lat0) / safe_c),
+        lat0,
+    )
+    lon = np.where(
+        c > 0,
+        lon0 + np.arctan2(y * sin_c, c * np.cos(lat0) * cos_c - x * np.sin(lat0) * sin_c),
+        lon0,
+    )
+    return np.degrees(lat), np.degrees(lon)
+
+
+def latlon_to_ne(
+    lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, home_lat_deg: float, home_lon_deg: float
+) -> tuple[FloatArray, FloatArray]:
+    """Inverse of :func:`ne_to_latlon`: latitude/longitude (degrees) to north/east (m)."""
+    lat = np.radians(np.asarray(lat_deg, dtype=float))
+    lon = np.radians(np.asarray(lon_deg, dtype=float))
+    lat0 = np.radians(home_lat_deg)
+    lon0 = np.radians(home_lon_deg)
+    cos_d_lon = np.cos(lon - lon0)
+    arg = np.clip(np.sin(lat0) * np.sin(lat) + np.cos(lat0) * np.cos(lat) * cos_d_lon, -1.0, 1.0)
+    c = np.arccos(arg)
+    k = np.where(np.abs(c) > 1e-12, c / np.where(np.sin(c) == 0, 1.0, np.sin(c)), 1.0)
+    north = k * (np.cos(lat0) * np.sin(lat) - np.sin(lat0) * np.cos(lat) * cos_d_lon)
+    east = k * np.cos(lat) * np.sin(lon - lon0)
+    return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M
+
+
+def deg_to_e7(deg: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """Degrees to MAVLink's int32 degE7, rounded to nearest."""
+    return np.rint(np.asarray(deg, dtype=float) * 1e7).astype(np.int64)

@@ -1,0 +1,38 @@
+"""Geodetic projection: round trip and known distances."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from mavswarm.geo import EARTH_RADIUS_M, deg_to_e7, latlon_to_ne, ne_to_latlon
+
+HOME = (47.397742, 8.545594)
+
+
+@given(st.floats(-5000, 5000), st.floats(-5000, 5000),
+       st.floats(-80, 80), st.floats(-179, 179))
+def test_round_trip(north: float, east: float, lat0: float, lon0: float) -> None:
+    lat, lon = ne_to_latlon(north, east, lat0, lon0)
+    n2, e2 = latlon_to_ne(lat, lon, lat0, lon0)
+    assert abs(float(n2) - north) < 1e-3
+    assert abs(float(e2) - east) < 1e-3
+
+
+def test_one_degree_of_latitude() -> None:
+    lat, lon = ne_to_latlon(np.radians(1.0) * EARTH_RADIUS_M, 0.0, *HOME)
+    assert abs(float(lat) - (HOME[0] + 1.0)) < 1e-9
+    assert abs(float(lon) - HOME[1]) < 1e-9
+
+
+def test_vectorised_and_origin() -> None:
+    lat, lon = ne_to_latlon(np.zeros(3), np.array([0.0, 10.0, -10.0]), *HOME)
+    assert lat.shape == (3,)
+    assert float(lat[0]) == HOME[0]
+    assert float(lon[1]) > HOME[1] > float(lon[2])
+
+
+def test_e7_rounding() -> None:
+    assert deg_to_e7(47.3977421).tolist() == 473977421
+    assert deg_to_e7(-0.00000005).tolist() in (0, -1)
