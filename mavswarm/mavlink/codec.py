@@ -1,0 +1,204 @@
+"""Per-link MAVLink codec on top of pymavlink's generated ``MAVLink`` class (used only as a codec).
+
+Reference: the MAVLink developer guide, "Serialization" and "Message Signing"; pymavlink's
+generated ``dialects/v20/ardupilotmega.py``.
+
+- **Out**: always MAVLink 2. Sequence numbers are kept per sender ``(src_system, src_component)``
+  on this link, so one codec can speak for many systems (the SITL stub sends for every vehicle
+  through one port) and each sender's sequence stays contiguous, as a receiver expects.
+- **In**: a stream parser that accepts MAVLink 1 and 2 frames, split or concatenated anyhow.
+  Bad bytes never raise: bad CRC, bad length, garbage between frames and unknown message ids
+  are dropped and counted in :attr:`Codec.stats`.
+- **Signing**: with a :class:`~mavswarm.mavlink.signing.SigningConfig` every outgoing frame is
+  signed; incoming signed frames are verified (signature, then per-stream timestamp). When the
+  config requires signing, unsigned, badly signed and replayed frames are dropped and counted,
+  and never returned.
+
+The codec is sans-IO: ``encode`` returns bytes, ``decode`` takes bytes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.signing import SigningConfig, SigningState, Verdict
+
+_BAD_DATA = mav.MAVLINK_MSG_ID_BAD_DATA
+_UNKNOWN = mav.MAVLINK_MSG_ID_UNKNOWN
+
+
+@dataclass
+class CodecStats:
+    """Counters of one codec (mutable, updated in place)."""
+
+    frames_out: int = 0
+    bytes_out: int = 0
+    frames_in: int = 0  # frames returned by decode
+    bytes_in: int = 0
+    bad_frames: int = 0  # bad CRC / length / flags
+    bad_bytes: int = 0  # bytes discarded while resynchronising (garbage, bad frames)
+    unknown_msgid: int = 0  # well-formed frames of a message id outside the dialect
+    seq_gaps: int = 0  # frames missing according to the senders' sequence numbers
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    parser_resets: int = 0  # unexpected parser failures recovered by resetting the parser
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    @property
+    def rejected_signing(self) -> int:
+        """Frames dropped by the signing policy (unsigned, bad signature, replay)."""
+        return self.unsigned_rejected + self.bad_signature + self.replayed
+
+
+class Codec:
+    """Encode and decode MAVLink for one link.
+
+    ``system_id``/``component_id`` are the default source ids of encoded frames; ``encode`` may
+    override them per message (``src_system``/``src_component``).
+    """
+
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int,
+        *,
+        signing: SigningConfig | None = None,
+    ) -> None:
+        if not (0 <= system_id <= 255 and 0 <= component_id <= 255):
+            raise ValueError(f"source ids must be 0..255, got {system_id}/{component_id}")
+        self.system_id = system_id
+        self.component_id = component_id
+        self.stats = CodecStats()
+        self._signing = SigningState(signing) if signing is not None else None
+        self._out = mav.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        if signing is not None:
+            self._out.signing.secret_key = signing.secret_key
+            self._out.signing.link_id = signing.link_id
+            self._out.signing.sign_outgoing = True
+        self._in = self._new_parser()
+        self._seq_out: dict[tuple[int, int], int] = {}
+        self._seq_in: dict[tuple[int, int], int] = {}
+
+    @staticmethod
+    def _new_parser() -> mav.MAVLink:
+        parser = mav.MAVLink(None)
+        parser.robust_parsing = True  # bad data comes back as BAD_DATA messages, never raises
+        return parser
+
+    @property
+    def signing(self) -> SigningConfig | None:
+        return self._signing.config if self._signing is not None else None
+
+    @property
+    def signing_state(self) -> SigningState | None:
+        return self._signing
+
+    # -- out ---------------------------------------------------------------------------------
+
+    def encode(
+        self,
+        msg: mav.MAVLink_message,
+        *,
+        src_system: int | None = None,
+        src_component: int | None = None,
+    ) -> bytes:
+        """Serialise ``msg`` as one MAVLink 2 frame (signed when signing is configured).
+
+        The message object's header is updated (pymavlink packs in place), so ``msg.get_seq()``
+        and ``msg.get_srcSystem()`` afterwards tell what was sent.
+        """
+        sysid = self.system_id if src_system is None else src_system
+        compid = self.component_id if src_component is None else src_component
+        out = self._out
+        key = (sysid, compid)
+        seq = self._seq_out.get(key, 0)
+        self._seq_out[key] = (seq + 1) & 0xFF
+        out.seq = seq
+        out.srcSystem = sysid
+        out.srcComponent = compid
+        if self._signing is not None:
+            out.signing.timestamp = self._signing.next_timestamp()
+        buf: bytes = msg.pack(out)
+        stats = self.stats
+        stats.frames_out += 1
+        stats.bytes_out += len(buf)
+        return buf
+
+    # -- in ----------------------------------------------------------------------------------
+
+    def decode(self, data: bytes | bytearray | memoryview) -> list[mav.MAVLink_message]:
+        """Feed received bytes; return the complete, valid, accepted messages in arrival order.
+
+        Never raises on any input. Partial frames are kept until the rest arrives.
+        """
+        stats = self.stats
+        stats.bytes_in += len(data)
+        try:
+            msgs = self._in.parse_buffer(bytes(data))
+        except Exception:  # pymavlink bug on odd input: recover, never propagate
+            stats.parser_resets += 1
+            stats.bad_bytes += self._in.buf_len()
+            self._in = self._new_parser()
+            return []
+        if not msgs:
+            return []
+        out: list[mav.MAVLink_message] = []
+        signing = self._signing
+        seq_in = self._seq_in
+        for m in msgs:
+            hdr = m._header
+            msgid = hdr.msgId
+            if msgid < 0:
+                if msgid == _BAD_DATA:
+                    stats.bad_bytes += len(m.data)
+                    if m.reason != "Bad prefix":
+                        stats.bad_frames += 1
+                else:
+                    stats.unknown_msgid += 1
+                continue
+            if signing is not None and not self._accept_signed(m, signing):
+                continue
+            key = (hdr.srcSystem, hdr.srcComponent)
+            last = seq_in.get(key)
+            if last is not None:
+                gap = (hdr.seq - last - 1) & 0xFF
+                if gap and gap < 128:  # ignore duplicates and wildly old frames
+                    stats.seq_gaps += gap
+            seq_in[key] = hdr.seq
+            out.append(m)
+        stats.frames_in += len(out)
+        return out
+
+    def _accept_signed(self, m: mav.MAVLink_message, signing: SigningState) -> bool:
+        cfg = signing.config
+        stats = self.stats
+        hdr = m._header
+        if not hdr.incompat_flags & mav.MAVLINK_IFLAG_SIGNED:
+            if cfg.require and hdr.msgId not in cfg.accept_unsigned_msgids:
+                stats.unsigned_rejected += 1
+                return False
+            return True
+        verdict = signing.check(m._msgbuf, hdr.srcSystem, hdr.srcComponent)
+        if verdict is Verdict.ACCEPTED:
+            m._signed = True
+            m._link_id = m._msgbuf[-13]
+            return True
+        if verdict is Verdict.REPLAY:
+            stats.replayed += 1
+        else:
+            stats.bad_signature += 1
+        return False
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held by the parser: the start of a frame whose rest has not arrived."""
+        return int(self._in.buf_len())
+
+    def reset_parser(self) -> None:
+        """Forget any partial frame (e.g. after a serial port reopened)."""
+        self.stats.bad_bytes += self._in.buf_len()
+        self._in = self._new_parser()
