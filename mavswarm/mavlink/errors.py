@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mavswarm.errors import MavswarmError
+from mavswarm.errors import InputError, MavswarmError
 
 
 class ProtocolError(MavswarmError):
@@ -65,3 +65,20 @@ class LinkLost(ProtocolError):
         self.system_id = system_id
         self.silence_s = silence_s
         super().__init__(f"system {system_id}: link lost after {silence_s:.1f} s of silence")
+
+
+class ConnectionStringError(ProtocolError, InputError):
+    """A connection string (``udpin:0.0.0.0:14550``) that cannot be parsed. ``source`` is the
+    string, ``problem`` what is wrong with it."""
+
+    def __init__(self, url: str, problem: str) -> None:
+        self.url = url
+        InputError.__init__(self, problem, source=repr(url))
+
+
+class TransportError(ProtocolError, OSError):
+    """A transport could not be opened or failed (bind, connect, serial port)."""
+
+
+class TransportClosed(ProtocolError, ConnectionError):
+    """The transport was closed (by us or by the peer) while waiting for data."""
