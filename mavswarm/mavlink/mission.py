@@ -1,0 +1,1015 @@
+"""The MAVLink mission protocol, both roles, as sans-IO state machines.
+
+Reference: the MAVLink developer guide, "Mission Protocol"
+(https://mavlink.io/en/services/mission.html), and ArduPilot's ``MissionItemProtocol`` for the
+behaviour the guide leaves open (one upload at a time, ``MAV_MISSION_DENIED`` to a second
+partner, ``MAV_MISSION_OPERATION_CANCELLED`` when the vehicle gives up).
+
+* Upload (ground -> vehicle): ``MISSION_COUNT`` -> ``MISSION_REQUEST_INT(seq)`` ->
+  ``MISSION_ITEM_INT`` ... -> ``MISSION_ACK``. The vehicle drives the item requests (it retries a
+  request after ``item_timeout_s``, ``retries`` times, then cancels); the ground retries its
+  ``MISSION_COUNT`` (before the first request) or its last item (afterwards, to provoke a lost
+  ``MISSION_ACK``) after ``timeout_s`` of silence.
+* Download (vehicle -> ground): ``MISSION_REQUEST_LIST`` -> ``MISSION_COUNT`` ->
+  ``MISSION_REQUEST_INT(seq)`` -> ``MISSION_ITEM_INT`` ... -> ``MISSION_ACK`` (sent by the ground).
+  The ground drives the item requests.
+* Clear: ``MISSION_CLEAR_ALL`` -> ``MISSION_ACK``.
+
+Defaults: ``timeout_s = 1.5`` for the transaction steps, ``item_timeout_s = 0.25`` per item,
+``retries = 5`` (the guide's recommended values).
+
+Choices this module makes where the guide is silent (documented here, binding for users):
+
+* Items are accepted only in sequence: the vehicle stores the item it asked for and ignores any
+  other (out-of-order or duplicated) item; a missing item is re-requested on timeout. So the
+  stored list is always contiguous, ``seq == index``.
+* The vehicle keeps its previous list until an upload completes and the optional ``validator``
+  accepts the whole new list; only then is the list replaced (``MissionReplaced``). A failed,
+  cancelled or refused upload leaves the previous list untouched: never a partial mission.
+* A new ``MISSION_COUNT`` from the partner of an active upload restarts it (``count == 0``
+  clears). A ``MISSION_COUNT`` from any other partner during an upload gets
+  ``MAV_MISSION_DENIED``.
+* After an upload has finished, a repeated last item from the same partner is answered with the
+  same ``MISSION_ACK`` again (the ground resends it when the ACK was lost).
+* A ``MISSION_ACK`` with ``MAV_MISSION_ACCEPTED`` is taken as the end of an upload on the ground
+  only once the last item has been sent (a stale ACK cannot end a new upload early).
+* Legacy ``MISSION_REQUEST`` is answered with ``MISSION_ITEM_INT`` (as the guide asks);
+  legacy float ``MISSION_ITEM`` uploads are not accepted (the vehicle asks with
+  ``MISSION_REQUEST_INT`` and waits for ``MISSION_ITEM_INT``).
+* ``MissionCleared`` is emitted when a stored, non-empty list becomes empty (by
+  ``MISSION_CLEAR_ALL`` or an upload of zero items); clearing an empty list emits nothing.
+* Targeting: each machine has its own ``system_id``/``component_id`` and acts only on targeted
+  messages whose ``target_system`` is its own or 0 and whose ``target_component`` is its own or
+  0. The ground client's defaults (255, 190) are the usual GCS ids; pass the ids your codec uses.
+* ``MissionClient.start_*`` take ``now_s`` (the contract leaves time out of them; a sans-IO
+  machine needs it to set its first deadline). One transfer per target (system, component) at a
+  time; starting a second one raises ``MissionBusy``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.errors import MissionFailed, ProtocolError, ProtocolTimeout
+
+Message = Any  # a pymavlink MAVLink_message (the generated classes are untyped)
+
+MISSION: int = mav.MAV_MISSION_TYPE_MISSION
+FENCE: int = mav.MAV_MISSION_TYPE_FENCE
+RALLY: int = mav.MAV_MISSION_TYPE_RALLY
+ALL_TYPES: int = mav.MAV_MISSION_TYPE_ALL
+MISSION_TYPES: tuple[int, ...] = (MISSION, FENCE, RALLY)
+
+ACCEPTED: int = mav.MAV_MISSION_ACCEPTED
+
+Validator = Callable[[int, tuple["MissionItem", ...]], int]
+
+
+class MissionBusy(ProtocolError):
+    """A mission transfer was started while another one with the same target is running."""
+
+    def __init__(self, target: tuple[int, int]) -> None:
+        self.target = target
+        super().__init__(f"a mission transfer with {target} is already running")
+
+
+class InvalidMissionItem(ProtocolError, ValueError):
+    """A mission item (or a seq given to a helper) is out of the range MAVLink can carry."""
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Timeouts and retries of the mission protocol (the guide's defaults)."""
+
+    timeout_s: float = 1.5
+    item_timeout_s: float = 0.25
+    retries: int = 5
+
+
+_U8 = (0, 0xFF)
+_U16 = (0, 0xFFFF)
+_I32 = (-(2**31), 2**31 - 1)
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item, mirroring the fields of ``MISSION_ITEM_INT``.
+
+    ``x``/``y`` are latitude/longitude in degE7 for global frames, or local positions in the
+    frame's integer units; ``z`` is the altitude (or local z) as float. ``param1..4`` and ``z``
+    travel as float32; use values representable in float32 if you compare round trips.
+    """
+
+    seq: int = 0
+    frame: int = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    command: int = mav.MAV_CMD_NAV_WAYPOINT
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = MISSION
+
+    def check(self) -> None:
+        """Raise :class:`InvalidMissionItem` if a field cannot be carried by MISSION_ITEM_INT."""
+        limits = {
+            "seq": _U16,
+            "frame": _U8,
+            "command": _U16,
+            "current": _U8,
+            "autocontinue": _U8,
+            "x": _I32,
+            "y": _I32,
+            "mission_type": _U8,
+        }
+        for name, (lo, hi) in limits.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+                raise InvalidMissionItem(
+                    f"mission item {self.seq}: field {name}={value!r} is not an int in [{lo}, {hi}]"
+                )
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise InvalidMissionItem(
+                    f"mission item {self.seq}: field {name}={value!r} is not a number"
+                )
+
+    def to_message(
+        self,
+        target_system: int,
+        target_component: int,
+        *,
+        seq: int | None = None,
+        mission_type: int | None = None,
+    ) -> Message:
+        """The ``MISSION_ITEM_INT`` carrying this item (``seq``/``mission_type`` overridable)."""
+        return mav.MAVLink_mission_item_int_message(
+            target_system=target_system,
+            target_component=target_component,
+            seq=self.seq if seq is None else seq,
+            frame=self.frame,
+            command=self.command,
+            current=self.current,
+            autocontinue=self.autocontinue,
+            param1=float(self.param1),
+            param2=float(self.param2),
+            param3=float(self.param3),
+            param4=float(self.param4),
+            x=self.x,
+            y=self.y,
+            z=float(self.z),
+            mission_type=self.mission_type if mission_type is None else mission_type,
+        )
+
+    @classmethod
+    def from_message(cls, msg: Message) -> MissionItem:
+        """The item carried by a ``MISSION_ITEM_INT`` message."""
+        return cls(**{f.name: getattr(msg, f.name) for f in fields(cls)})
+
+
+# --------------------------------------------------------------------------------------------
+# Events
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class UploadComplete:
+    """Ground: the vehicle accepted the uploaded list."""
+
+    target_system: int
+    target_component: int
+    mission_type: int
+    count: int
+
+
+@dataclass(frozen=True)
+class DownloadComplete:
+    """Ground: the whole list was downloaded (``items[i].seq == i``)."""
+
+    target_system: int
+    target_component: int
+    mission_type: int
+    items: tuple[MissionItem, ...]
+
+
+@dataclass(frozen=True)
+class ClearComplete:
+    """Ground: the vehicle acknowledged MISSION_CLEAR_ALL."""
+
+    target_system: int
+    target_component: int
+    mission_type: int
+
+
+@dataclass(frozen=True)
+class MissionTransferFailed:
+    """Ground: a transfer ended without success. ``error`` is a ``MissionFailed`` (the vehicle's
+    MAV_MISSION_RESULT) or a ``ProtocolTimeout`` (retries spent)."""
+
+    target_system: int
+    target_component: int
+    mission_type: int
+    operation: str  # "upload" | "download" | "clear" | "set_current"
+    error: MissionFailed | ProtocolTimeout
+
+
+@dataclass(frozen=True)
+class SetCurrentComplete:
+    """Ground: the vehicle reported the requested current item in MISSION_CURRENT."""
+
+    target_system: int
+    target_component: int
+    seq: int
+
+
+@dataclass(frozen=True)
+class MissionCurrentReport:
+    """Ground: a MISSION_CURRENT was heard from a vehicle."""
+
+    system_id: int
+    component_id: int
+    seq: int
+    total: int
+    mission_state: int
+
+
+@dataclass(frozen=True)
+class MissionItemReachedReport:
+    """Ground: a MISSION_ITEM_REACHED was heard from a vehicle."""
+
+    system_id: int
+    component_id: int
+    seq: int
+
+
+@dataclass(frozen=True)
+class MissionReplaced:
+    """Vehicle: an upload completed and was accepted; ``items`` is the new stored list."""
+
+    mission_type: int
+    items: tuple[MissionItem, ...]
+    partner: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class MissionCleared:
+    """Vehicle: a non-empty stored list was cleared."""
+
+    mission_type: int
+    partner: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class UploadRefused:
+    """Vehicle: an upload ended without replacing the list (``result`` is the ACK sent)."""
+
+    mission_type: int
+    result: int
+    partner: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class CurrentChanged:
+    """Vehicle: the current mission item changed (MISSION_SET_CURRENT or ``set_current``)."""
+
+    seq: int
+
+
+MissionEvent = (
+    UploadComplete
+    | DownloadComplete
+    | ClearComplete
+    | MissionTransferFailed
+    | SetCurrentComplete
+    | MissionCurrentReport
+    | MissionItemReachedReport
+    | MissionReplaced
+    | MissionCleared
+    | UploadRefused
+    | CurrentChanged
+)
+
+
+def _src(msg: Message) -> tuple[int, int]:
+    return int(msg.get_srcSystem()), int(msg.get_srcComponent())
+
+
+def _for_me(msg: Message, system_id: int, component_id: int) -> bool:
+    ts = getattr(msg, "target_system", 0)
+    tc = getattr(msg, "target_component", 0)
+    return ts in (0, system_id) and tc in (0, component_id)
+
+
+# --------------------------------------------------------------------------------------------
+# Vehicle role
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Upload:
+    partner: tuple[int, int]
+    mission_type: int
+    count: int
+    items: list[MissionItem]
+    retries_left: int
+    deadline_s: float
+
+
+@dataclass
+class _Finished:
+    count: int
+    result: int
+
+
+@dataclass
+class _Snapshot:
+    items: tuple[MissionItem, ...]
+    expires_s: float
+
+
+class MissionServer:
+    """Vehicle role: stores one list per mission type and serves uploads, downloads and clears.
+
+    ``validator(mission_type, items) -> MAV_MISSION_RESULT`` is called once an upload (or clear)
+    is complete; anything other than ``MAV_MISSION_ACCEPTED`` refuses it and is sent in the ACK.
+    ``max_items`` (per type, or one number for all) refuses a too-long ``MISSION_COUNT`` at once
+    with ``MAV_MISSION_NO_SPACE``.
+    """
+
+    def __init__(
+        self,
+        *,
+        system_id: int = 1,
+        component_id: int = 1,
+        validator: Validator | None = None,
+        max_items: int | Mapping[int, int] | None = None,
+        config: MissionConfig | None = None,
+        initial: Mapping[int, Sequence[MissionItem]] | None = None,
+    ) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.validator = validator
+        self.max_items = max_items
+        self.config = config or MissionConfig()
+        self._lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in MISSION_TYPES}
+        for mtype, items in (initial or {}).items():
+            if mtype not in MISSION_TYPES:
+                raise InvalidMissionItem(f"unknown mission_type {mtype}")
+            stored = tuple(_renumber(items, mtype))
+            for it in stored:
+                it.check()
+            self._lists[mtype] = stored
+        self._current = 0
+        self._upload: _Upload | None = None
+        self._finished: dict[tuple[tuple[int, int], int], _Finished] = {}
+        self._snapshots: dict[tuple[tuple[int, int], int], _Snapshot] = {}
+        self._out: list[Message] = []
+
+    # -- queries and vehicle-side helpers ----------------------------------------------------
+
+    def items(self, mission_type: int = MISSION) -> tuple[MissionItem, ...]:
+        """The stored list of one mission type (empty for an unknown type)."""
+        return self._lists.get(mission_type, ())
+
+    @property
+    def current_seq(self) -> int:
+        return self._current
+
+    @property
+    def upload_active(self) -> bool:
+        return self._upload is not None
+
+    def current_message(
+        self, mission_state: int = mav.MISSION_STATE_UNKNOWN, mission_mode: int = 0
+    ) -> Message:
+        """A MISSION_CURRENT describing the current item (``total`` is 0xFFFF with no mission)."""
+        total = len(self._lists[MISSION])
+        return mav.MAVLink_mission_current_message(
+            seq=self._current,
+            total=total if total else 0xFFFF,
+            mission_state=mission_state,
+            mission_mode=mission_mode,
+        )
+
+    def set_current(self, seq: int, mission_state: int = mav.MISSION_STATE_UNKNOWN) -> None:
+        """Make ``seq`` the current item and queue a MISSION_CURRENT."""
+        if not 0 <= seq < max(1, len(self._lists[MISSION])):
+            raise InvalidMissionItem(f"current seq {seq} outside the stored mission")
+        self._current = seq
+        self._out.append(self.current_message(mission_state))
+
+    def item_reached(self, seq: int) -> None:
+        """Queue a MISSION_ITEM_REACHED for ``seq``."""
+        if not 0 <= seq <= 0xFFFF:
+            raise InvalidMissionItem(f"seq {seq} outside uint16")
+        self._out.append(mav.MAVLink_mission_item_reached_message(seq=seq))
+
+    # -- machine interface ---------------------------------------------------------------
+
+    def drain(self) -> list[Message]:
+        out, self._out = self._out, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        times = [s.expires_s for s in self._snapshots.values()]
+        if self._upload is not None:
+            times.append(self._upload.deadline_s)
+        return min(times) if times else None
+
+    def tick(self, now_s: float) -> list[MissionEvent]:
+        events: list[MissionEvent] = []
+        for key in [k for k, s in self._snapshots.items() if s.expires_s <= now_s]:
+            del self._snapshots[key]
+        up = self._upload
+        if up is not None and up.deadline_s <= now_s:
+            if up.retries_left > 0:
+                up.retries_left -= 1
+                up.deadline_s = now_s + self.config.item_timeout_s
+                self._request(up, len(up.items))
+            else:
+                self._end_upload(up, mav.MAV_MISSION_OPERATION_CANCELLED, events)
+        return events
+
+    def handle(self, msg: Message, now_s: float) -> list[MissionEvent]:
+        kind = msg.get_type()
+        method = self._DISPATCH.get(kind)
+        if method is None:
+            return []
+        if not _for_me(msg, self.system_id, self.component_id):
+            return []
+        events: list[MissionEvent] = []
+        method(self, msg, now_s, events)
+        return events
+
+    # -- handlers ----------------------------------------------------------------------
+
+    def _ack(self, partner: tuple[int, int], mission_type: int, result: int) -> None:
+        self._out.append(
+            mav.MAVLink_mission_ack_message(
+                target_system=partner[0],
+                target_component=partner[1],
+                type=result,
+                mission_type=mission_type,
+            )
+        )
+
+    def _request(self, up: _Upload, seq: int) -> None:
+        self._out.append(
+            mav.MAVLink_mission_request_int_message(
+                target_system=up.partner[0],
+                target_component=up.partner[1],
+                seq=seq,
+                mission_type=up.mission_type,
+            )
+        )
+
+    def _limit(self, mission_type: int) -> int | None:
+        if self.max_items is None:
+            return None
+        if isinstance(self.max_items, int):
+            return self.max_items
+        return self.max_items.get(mission_type)
+
+    def _on_count(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        mtype = msg.mission_type
+        count = msg.count
+        if mtype not in MISSION_TYPES:
+            self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        up = self._upload
+        if up is not None and up.partner != partner:
+            self._ack(partner, mtype, mav.MAV_MISSION_DENIED)
+            return
+        self._upload = None  # a new count from the same partner restarts its upload
+        self._finished.pop((partner, mtype), None)
+        limit = self._limit(mtype)
+        if limit is not None and count > limit:
+            self._finish_record(partner, mtype, count, mav.MAV_MISSION_NO_SPACE)
+            self._ack(partner, mtype, mav.MAV_MISSION_NO_SPACE)
+            events.append(UploadRefused(mtype, mav.MAV_MISSION_NO_SPACE, partner))
+            return
+        new = _Upload(partner, mtype, count, [], self.config.retries, 0.0)
+        if count == 0:
+            self._end_upload(new, ACCEPTED, events)
+            return
+        new.deadline_s = now_s + self.config.item_timeout_s
+        self._upload = new
+        self._request(new, 0)
+
+    def _end_upload(self, up: _Upload, result: int, events: list[MissionEvent]) -> None:
+        """Finish an upload: validate and store (result ACCEPTED) or drop, then ACK."""
+        self._upload = None
+        items = tuple(up.items)
+        if result == ACCEPTED and self.validator is not None:
+            result = int(self.validator(up.mission_type, items))
+        if result == ACCEPTED:
+            self._store(up.mission_type, items, up.partner, events)
+        else:
+            events.append(UploadRefused(up.mission_type, result, up.partner))
+        self._finish_record(up.partner, up.mission_type, up.count, result)
+        self._ack(up.partner, up.mission_type, result)
+
+    def _finish_record(
+        self, partner: tuple[int, int], mission_type: int, count: int, result: int
+    ) -> None:
+        self._finished[(partner, mission_type)] = _Finished(count, result)
+        if len(self._finished) > 64:  # bounded memory against many partners
+            self._finished.pop(next(iter(self._finished)))
+
+    def _store(
+        self,
+        mission_type: int,
+        items: tuple[MissionItem, ...],
+        partner: tuple[int, int],
+        events: list[MissionEvent],
+    ) -> None:
+        was = self._lists[mission_type]
+        self._lists[mission_type] = items
+        if mission_type == MISSION:
+            self._current = 0
+        if items:
+            events.append(MissionReplaced(mission_type, items, partner))
+        elif was:
+            events.append(MissionCleared(mission_type, partner))
+
+    def _on_item_int(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        up = self._upload
+        if up is not None and up.partner == partner and msg.mission_type == up.mission_type:
+            if msg.seq != len(up.items):
+                return  # out of order or duplicate: ignored, the request timer re-asks
+            up.items.append(MissionItem.from_message(msg))
+            if len(up.items) == up.count:
+                self._end_upload(up, ACCEPTED, events)
+            else:
+                up.retries_left = self.config.retries
+                up.deadline_s = now_s + self.config.item_timeout_s
+                self._request(up, len(up.items))
+            return
+        done = self._finished.get((partner, msg.mission_type))
+        if done is not None and msg.seq == done.count - 1:
+            self._ack(partner, msg.mission_type, done.result)  # the ground lost our ACK
+
+    def _on_ack(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        self._snapshots.pop((partner, msg.mission_type), None)
+        up = self._upload
+        if (
+            up is not None
+            and up.partner == partner
+            and msg.mission_type == up.mission_type
+            and msg.type != ACCEPTED
+        ):
+            # the ground cancelled its upload: keep the old list
+            self._upload = None
+            self._finish_record(partner, up.mission_type, up.count, msg.type)
+            events.append(UploadRefused(up.mission_type, msg.type, partner))
+
+    def _on_request_list(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        mtype = msg.mission_type
+        if mtype not in MISSION_TYPES:
+            self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        items = self._lists[mtype]
+        self._snapshots[(partner, mtype)] = _Snapshot(items, now_s + 4 * self.config.timeout_s)
+        if len(self._snapshots) > 64:
+            self._snapshots.pop(next(iter(self._snapshots)))
+        self._out.append(
+            mav.MAVLink_mission_count_message(
+                target_system=partner[0],
+                target_component=partner[1],
+                count=len(items),
+                mission_type=mtype,
+            )
+        )
+
+    def _on_request(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        mtype = msg.mission_type
+        if mtype not in MISSION_TYPES:
+            self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        snap = self._snapshots.get((partner, mtype))
+        if snap is not None:
+            snap.expires_s = now_s + 4 * self.config.timeout_s
+            items = snap.items
+        else:
+            items = self._lists[mtype]
+        if msg.seq >= len(items):
+            self._ack(partner, mtype, mav.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        self._out.append(items[msg.seq].to_message(partner[0], partner[1]))
+
+    def _on_clear_all(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        partner = _src(msg)
+        mtype = msg.mission_type
+        if mtype not in (*MISSION_TYPES, ALL_TYPES):
+            self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        up = self._upload
+        if up is not None and up.partner != partner:
+            self._ack(partner, mtype, mav.MAV_MISSION_DENIED)
+            return
+        types = MISSION_TYPES if mtype == ALL_TYPES else (mtype,)
+        if self.validator is not None:
+            for t in types:
+                result = int(self.validator(t, ()))
+                if result != ACCEPTED:
+                    self._ack(partner, mtype, result)
+                    return
+        if up is not None and up.mission_type in types:
+            self._upload = None
+        for t in types:
+            self._store(t, (), partner, events)
+        self._ack(partner, mtype, ACCEPTED)
+
+    def _on_set_current(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
+        if msg.seq < len(self._lists[MISSION]) and msg.seq != self._current:
+            self._current = msg.seq
+            events.append(CurrentChanged(msg.seq))
+        self._out.append(self.current_message())
+
+    _DISPATCH: ClassVar[
+        dict[str, Callable[[MissionServer, Message, float, list[MissionEvent]], None]]
+    ] = {
+        "MISSION_COUNT": _on_count,
+        "MISSION_ITEM_INT": _on_item_int,
+        "MISSION_ACK": _on_ack,
+        "MISSION_REQUEST_LIST": _on_request_list,
+        "MISSION_REQUEST_INT": _on_request,
+        "MISSION_REQUEST": _on_request,
+        "MISSION_CLEAR_ALL": _on_clear_all,
+        "MISSION_SET_CURRENT": _on_set_current,
+    }
+
+
+def _renumber(items: Sequence[MissionItem], mission_type: int) -> list[MissionItem]:
+    out = []
+    for i, it in enumerate(items):
+        if not isinstance(it, MissionItem):
+            raise InvalidMissionItem(f"mission item {i}: expected MissionItem, got {type(it)}")
+        if it.seq != i or it.mission_type != mission_type:
+            it = _replace(it, seq=i, mission_type=mission_type)
+        out.append(it)
+    return out
+
+
+def _replace(item: MissionItem, **changes: int) -> MissionItem:
+    values = {f.name: getattr(item, f.name) for f in fields(MissionItem)}
+    values.update(changes)
+    return MissionItem(**values)
+
+
+# --------------------------------------------------------------------------------------------
+# Ground role
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Transfer:
+    operation: str  # upload | download | clear | set_current
+    target: tuple[int, int]
+    mission_type: int
+    deadline_s: float
+    retries_left: int
+    items: list[MissionItem] = field(default_factory=list)
+    count: int = -1  # upload: len(items); download: -1 until MISSION_COUNT
+    requested: bool = False  # upload: a request arrived; download: past the count phase
+    last_sent: int = -1  # upload: last item sent
+    sent_last: bool = False  # upload: the final item has been sent at least once
+    seq: int = 0  # set_current
+
+
+class MissionClient:
+    """Ground role: uploads, downloads and clears mission lists on any number of vehicles.
+
+    Also reports MISSION_CURRENT and MISSION_ITEM_REACHED heard from any vehicle as events.
+    """
+
+    def __init__(
+        self,
+        *,
+        system_id: int = 255,
+        component_id: int = 190,
+        config: MissionConfig | None = None,
+    ) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.config = config or MissionConfig()
+        self._transfers: dict[tuple[int, int], _Transfer] = {}
+        self._set_current: dict[tuple[int, int], _Transfer] = {}
+        self._out: list[Message] = []
+
+    # -- starting transfers ------------------------------------------------------------
+
+    def busy(self, target_system: int, target_component: int = 1) -> bool:
+        return (target_system, target_component) in self._transfers
+
+    def _begin(
+        self, operation: str, target: tuple[int, int], mission_type: int, now_s: float
+    ) -> _Transfer:
+        if target in self._transfers:
+            raise MissionBusy(target)
+        if mission_type not in MISSION_TYPES and not (
+            operation == "clear" and mission_type == ALL_TYPES
+        ):
+            raise InvalidMissionItem(f"unknown mission_type {mission_type}")
+        tr = _Transfer(
+            operation, target, mission_type, now_s + self.config.timeout_s, self.config.retries
+        )
+        self._transfers[target] = tr
+        return tr
+
+    def start_upload(
+        self,
+        items: Sequence[MissionItem],
+        mission_type: int = MISSION,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        now_s: float,
+    ) -> None:
+        """Upload ``items`` (renumbered ``seq = index``, ``mission_type`` set)."""
+        numbered = _renumber(items, mission_type) if mission_type in MISSION_TYPES else []
+        for it in numbered:
+            it.check()
+        if len(numbered) > 0xFFFF:
+            raise InvalidMissionItem(f"{len(numbered)} items do not fit MISSION_COUNT")
+        tr = self._begin("upload", (target_system, target_component), mission_type, now_s)
+        tr.items = numbered
+        tr.count = len(numbered)
+        self._send_count(tr)
+
+    def start_download(
+        self,
+        mission_type: int = MISSION,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        now_s: float,
+    ) -> None:
+        tr = self._begin("download", (target_system, target_component), mission_type, now_s)
+        self._send_request_list(tr)
+
+    def start_clear(
+        self,
+        mission_type: int = MISSION,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        now_s: float,
+    ) -> None:
+        tr = self._begin("clear", (target_system, target_component), mission_type, now_s)
+        self._send_clear(tr)
+
+    def start_set_current(
+        self, seq: int, *, target_system: int, target_component: int = 1, now_s: float
+    ) -> None:
+        """Send MISSION_SET_CURRENT until a MISSION_CURRENT with ``seq`` is heard."""
+        target = (target_system, target_component)
+        if target in self._set_current:
+            raise MissionBusy(target)
+        if not 0 <= seq <= 0xFFFF:
+            raise InvalidMissionItem(f"seq {seq} outside uint16")
+        tr = _Transfer(
+            "set_current",
+            target,
+            MISSION,
+            now_s + self.config.timeout_s,
+            self.config.retries,
+            seq=seq,
+        )
+        self._set_current[target] = tr
+        self._send_set_current(tr)
+
+    def cancel(self, target_system: int, target_component: int = 1) -> None:
+        """Abandon the transfer with a target, telling the vehicle (no event is emitted)."""
+        tr = self._transfers.pop((target_system, target_component), None)
+        if tr is not None and tr.operation in ("upload", "download"):
+            self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
+
+    # -- sending -----------------------------------------------------------------------
+
+    def _send_count(self, tr: _Transfer) -> None:
+        self._out.append(
+            mav.MAVLink_mission_count_message(
+                target_system=tr.target[0],
+                target_component=tr.target[1],
+                count=tr.count,
+                mission_type=tr.mission_type,
+            )
+        )
+
+    def _send_request_list(self, tr: _Transfer) -> None:
+        self._out.append(
+            mav.MAVLink_mission_request_list_message(
+                target_system=tr.target[0],
+                target_component=tr.target[1],
+                mission_type=tr.mission_type,
+            )
+        )
+
+    def _send_request(self, tr: _Transfer) -> None:
+        self._out.append(
+            mav.MAVLink_mission_request_int_message(
+                target_system=tr.target[0],
+                target_component=tr.target[1],
+                seq=len(tr.items),
+                mission_type=tr.mission_type,
+            )
+        )
+
+    def _send_clear(self, tr: _Transfer) -> None:
+        self._out.append(
+            mav.MAVLink_mission_clear_all_message(
+                target_system=tr.target[0],
+                target_component=tr.target[1],
+                mission_type=tr.mission_type,
+            )
+        )
+
+    def _send_ack(self, tr: _Transfer, result: int) -> None:
+        self._out.append(
+            mav.MAVLink_mission_ack_message(
+                target_system=tr.target[0],
+                target_component=tr.target[1],
+                type=result,
+                mission_type=tr.mission_type,
+            )
+        )
+
+    def _send_item(self, tr: _Transfer, seq: int) -> None:
+        tr.last_sent = seq
+        if seq == tr.count - 1:
+            tr.sent_last = True
+        self._out.append(tr.items[seq].to_message(tr.target[0], tr.target[1]))
+
+    def _send_set_current(self, tr: _Transfer) -> None:
+        self._out.append(
+            mav.MAVLink_mission_set_current_message(
+                target_system=tr.target[0], target_component=tr.target[1], seq=tr.seq
+            )
+        )
+
+    # -- machine interface ---------------------------------------------------------------
+
+    def drain(self) -> list[Message]:
+        out, self._out = self._out, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        times = [t.deadline_s for t in self._transfers.values()]
+        times += [t.deadline_s for t in self._set_current.values()]
+        return min(times) if times else None
+
+    def tick(self, now_s: float) -> list[MissionEvent]:
+        events: list[MissionEvent] = []
+        for tr in list(self._transfers.values()):
+            if tr.deadline_s <= now_s:
+                self._retry(tr, now_s, events)
+        for tr in list(self._set_current.values()):
+            if tr.deadline_s <= now_s:
+                if tr.retries_left > 0:
+                    tr.retries_left -= 1
+                    tr.deadline_s = now_s + self.config.timeout_s
+                    self._send_set_current(tr)
+                else:
+                    del self._set_current[tr.target]
+                    events.append(
+                        self._failed(
+                            tr, ProtocolTimeout("mission set current", retries=self.config.retries)
+                        )
+                    )
+        return events
+
+    def _retry(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
+        if tr.retries_left <= 0:
+            del self._transfers[tr.target]
+            if tr.operation == "download" and tr.requested:
+                self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
+            error = ProtocolTimeout(f"mission {tr.operation}", retries=self.config.retries)
+            events.append(self._failed(tr, error))
+            return
+        tr.retries_left -= 1
+        if tr.operation == "upload":
+            tr.deadline_s = now_s + self.config.timeout_s
+            if tr.last_sent < 0:
+                self._send_count(tr)
+            else:  # provoke a re-request, or the ACK again if it was lost
+                self._send_item(tr, tr.count - 1 if tr.sent_last else tr.last_sent)
+        elif tr.operation == "download":
+            if tr.requested:
+                tr.deadline_s = now_s + self.config.item_timeout_s
+                self._send_request(tr)
+            else:
+                tr.deadline_s = now_s + self.config.timeout_s
+                self._send_request_list(tr)
+        else:
+            tr.deadline_s = now_s + self.config.timeout_s
+            self._send_clear(tr)
+
+    def _failed(self, tr: _Transfer, error: MissionFailed | ProtocolTimeout) -> MissionEvent:
+        return MissionTransferFailed(
+            tr.target[0], tr.target[1], tr.mission_type, tr.operation, error
+        )
+
+    def _transfer_for(self, msg: Message) -> _Transfer | None:
+        if not _for_me(msg, self.system_id, self.component_id):
+            return None
+        src = _src(msg)
+        tr = self._transfers.get(src)
+        if tr is None:
+            # a target given with component 0 accepts replies from any component
+            tr = self._transfers.get((src[0], 0))
+        if tr is None or msg.mission_type != tr.mission_type:
+            return None
+        return tr
+
+    def handle(self, msg: Message, now_s: float) -> list[MissionEvent]:
+        kind = msg.get_type()
+        events: list[MissionEvent] = []
+        if kind == "MISSION_CURRENT":
+            src = _src(msg)
+            events.append(
+                MissionCurrentReport(src[0], src[1], msg.seq, msg.total, msg.mission_state)
+            )
+            for target in (src, (src[0], 0)):
+                tr = self._set_current.get(target)
+                if tr is not None and msg.seq == tr.seq:
+                    del self._set_current[target]
+                    events.append(SetCurrentComplete(target[0], target[1], tr.seq))
+            return events
+        if kind == "MISSION_ITEM_REACHED":
+            src = _src(msg)
+            events.append(MissionItemReachedReport(src[0], src[1], msg.seq))
+            return events
+        if kind not in (
+            "MISSION_REQUEST_INT",
+            "MISSION_REQUEST",
+            "MISSION_ACK",
+            "MISSION_COUNT",
+            "MISSION_ITEM_INT",
+        ):
+            return events
+        tr = self._transfer_for(msg)
+        if tr is None:
+            return events
+        if kind == "MISSION_ACK":
+            self._on_ack(tr, msg, events)
+        elif tr.operation == "upload" and kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if msg.seq < tr.count:
+                tr.requested = True
+                tr.retries_left = self.config.retries
+                tr.deadline_s = now_s + self.config.timeout_s
+                self._send_item(tr, msg.seq)
+        elif tr.operation == "download" and kind == "MISSION_COUNT":
+            if not tr.requested:
+                tr.requested = True
+                tr.count = msg.count
+                self._download_next(tr, now_s, events)
+        elif (
+            tr.operation == "download"
+            and kind == "MISSION_ITEM_INT"
+            and tr.requested
+            and msg.seq == len(tr.items) < tr.count
+        ):
+            tr.items.append(MissionItem.from_message(msg))
+            self._download_next(tr, now_s, events)
+        return events
+
+    def _download_next(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
+        if len(tr.items) >= tr.count:
+            del self._transfers[tr.target]
+            self._send_ack(tr, ACCEPTED)
+            events.append(
+                DownloadComplete(tr.target[0], tr.target[1], tr.mission_type, tuple(tr.items))
+            )
+            return
+        tr.retries_left = self.config.retries
+        tr.deadline_s = now_s + self.config.item_timeout_s
+        self._send_request(tr)
+
+    def _on_ack(self, tr: _Transfer, msg: Message, events: list[MissionEvent]) -> None:
+        result = msg.type
+        if result == ACCEPTED:
+            if tr.operation == "upload" and (tr.count == 0 or tr.sent_last):
+                del self._transfers[tr.target]
+                events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type, tr.count))
+            elif tr.operation == "clear":
+                del self._transfers[tr.target]
+                events.append(ClearComplete(tr.target[0], tr.target[1], tr.mission_type))
+            return  # a stale ACCEPTED cannot end a transfer early
+        del self._transfers[tr.target]
+        events.append(
+            self._failed(tr, MissionFailed(tr.mission_type, result, f"mission {tr.operation}"))
+        )
