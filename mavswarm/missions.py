@@ -1,0 +1,170 @@
+"""The bridge's mission planner: PoI orders -> MAVLink missions, and QGC WPL 110 mission files.
+
+``build_mission`` turns one drone's PoI order into a list of :class:`MissionItem` ready for
+``MissionClient``/``upload_mission``: NAV_TAKEOFF, an optional DO_CHANGE_SPEED, one NAV_WAYPOINT
+per PoI (global frame, altitude relative to home) and a final NAV_RETURN_TO_LAUNCH or NAV_LAND.
+ArduPilot reserves mission item 0 for home (it overwrites whatever is uploaded there), PX4 does
+not: ``autopilot="ardupilot"`` puts a home placeholder at seq 0 as Mission Planner and MAVProxy
+do, so the first real item is seq 1 on both.
+
+File format: the ``QGC WPL 110`` text format written by QGroundControl, Mission Planner and
+MAVProxy (https://mavlink.io/en/file_formats/): a header line, then one tab-separated line per
+item ``seq current frame command p1 p2 p3 p4 x y z autocontinue``, with x/y in degrees for
+global frames. Errors name the file and the line; nothing is returned from a bad file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.errors import InputError
+from mavswarm.geo import deg_to_e7, ne_to_latlon
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.mission import MissionItem
+from mavswarm.scenario import Home
+
+WPL_HEADER = "QGC WPL 110"
+
+# Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT).
+GLOBAL_FRAMES = frozenset({
+    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+})
+# Frames whose x/y are local metres (1e4 * m in MISSION_ITEM_INT).
+LOCAL_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU,
+                          mav.MAV_FRAME_LOCAL_OFFSET_NED})
+
+
+def build_mission(
+    waypoints_m: npt.ArrayLike,
+    *,
+    home: Home,
+    takeoff_alt_m: float,
+    autopilot: Literal["ardupilot", "px4"] = "ardupilot",
+    speed_m_s: float | None = None,
+    hold_s: float = 0.0,
+    acceptance_radius_m: float = 0.0,
+    finish: Literal["rtl", "land", "none"] = "rtl",
+) -> list[MissionItem]:
+    """One drone's mission through ``waypoints_m`` ((K, 3) north, east, alt above home, in
+    visiting order). ``acceptance_radius_m = 0`` leaves the vehicle's default in force."""
+    pts = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    if not np.all(np.isfinite(pts)):
+        raise InputError("waypoints must be finite", field="waypoints_m")
+    if takeoff_alt_m <= 0:
+        raise InputError(f"must be > 0, got {takeoff_alt_m}", field="takeoff_alt_m")
+    lat, lon = ne_to_latlon(pts[:, 0], pts[:, 1], home.lat_deg, home.lon_deg)
+    lat_e7, lon_e7 = deg_to_e7(lat), deg_to_e7(lon)
+    home_lat_e7, home_lon_e7 = int(deg_to_e7(home.lat_deg)), int(deg_to_e7(home.lon_deg))
+    frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    items: list[MissionItem] = []
+    if autopilot == "ardupilot":
+        items.append(MissionItem(frame=mav.MAV_FRAME_GLOBAL_INT, command=mav.MAV_CMD_NAV_WAYPOINT,
+                                 x=home_lat_e7, y=home_lon_e7, z=home.alt_m))
+    items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_TAKEOFF,
+                             x=home_lat_e7, y=home_lon_e7, z=float(takeoff_alt_m),
+                             param4=math.nan if autopilot == "px4" else 0.0))
+    if speed_m_s is not None:
+        items.append(MissionItem(frame=mav.MAV_FRAME_MISSION, command=mav.MAV_CMD_DO_CHANGE_SPEED,
+                                 param1=1.0, param2=float(speed_m_s), param3=-1.0))
+    for k in range(len(pts)):
+        items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_WAYPOINT,
+                                 param1=float(hold_s), param2=float(acceptance_radius_m),
+                                 param4=math.nan if autopilot == "px4" else 0.0,
+                                 x=int(lat_e7[k]), y=int(lon_e7[k]), z=float(pts[k, 2])))
+    if finish == "rtl":
+        items.append(MissionItem(frame=mav.MAV_FRAME_MISSION,
+                                 command=mav.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+    elif finish == "land":
+        last = items[-1]
+        items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_LAND, x=last.x, y=last.y))
+    return [replace(item, seq=i) for i, item in enumerate(items)]
+
+
+def _x_to_int(frame: int, value: float) -> int:
+    if frame in GLOBAL_FRAMES:
+        return int(deg_to_e7(value))
+    if frame in LOCAL_FRAMES:
+        return round(value * 1e4)
+    return round(value)
+
+
+def _x_from_int(frame: int, value: int) -> float:
+    if frame in GLOBAL_FRAMES:
+        return value / 1e7
+    if frame in LOCAL_FRAMES:
+        return value / 1e4
+    return float(value)
+
+
+def _fmt(value: float) -> str:
+    return "nan" if math.isnan(value) else repr(float(value))
+
+
+def format_waypoints(items: Sequence[MissionItem]) -> str:
+    """The ``QGC WPL 110`` text of ``items`` (seq renumbered from 0 in list order)."""
+    lines = [WPL_HEADER]
+    for seq, it in enumerate(items):
+        fields = [str(seq), str(it.current), str(it.frame), str(it.command),
+                  _fmt(it.param1), _fmt(it.param2), _fmt(it.param3), _fmt(it.param4),
+                  f"{_x_from_int(it.frame, it.x):.8f}", f"{_x_from_int(it.frame, it.y):.8f}",
+                  _fmt(it.z), str(it.autocontinue)]
+        lines.append("\t".join(fields))
+    return "\n".join(lines) + "\n"
+
+
+def write_waypoints(path: str | Path, items: Sequence[MissionItem]) -> None:
+    Path(path).write_text(format_waypoints(items), encoding="utf-8")
+
+
+def parse_waypoints(text: str, *, source: str = "<memory>") -> list[MissionItem]:
+    """Parse ``QGC WPL 110`` text. Raises :class:`InputError` naming the line."""
+    lines = text.splitlines()
+    if not lines or not lines[0].strip().startswith("QGC WPL 110"):
+        raise InputError(f"first line must be {WPL_HEADER!r}", source=source, field="line 1")
+    items: list[MissionItem] = []
+    for lineno, raw in enumerate(lines[1:], start=2):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split()
+        where = f"line {lineno}"
+        if len(parts) != 12:
+            raise InputError(f"expected 12 fields, got {len(parts)}", source=source, field=where)
+        try:
+            seq, current, frame, command = (int(p) for p in parts[0:4])
+            p1, p2, p3, p4, x, y, z = (float(p) for p in parts[4:11])
+            autocontinue = int(parts[11])
+        except ValueError as exc:
+            raise InputError(f"not a number: {exc}", source=source, field=where) from exc
+        if seq != len(items):
+            raise InputError(f"sequence number {seq}, expected {len(items)}", source=source,
+                             field=where)
+        if not all(math.isfinite(v) for v in (x, y)):
+            raise InputError("x/y must be finite", source=source, field=where)
+        item = MissionItem(seq=seq, frame=frame, command=command, current=current,
+                           autocontinue=autocontinue, param1=p1, param2=p2, param3=p3,
+                           param4=p4, x=_x_to_int(frame, x), y=_x_to_int(frame, y), z=z)
+        try:
+            item.check()
+        except Exception as exc:
+            raise InputError(str(exc), source=source, field=where) from exc
+        items.append(item)
+    return items
+
+
+def read_waypoints(path: str | Path) -> list[MissionItem]:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror}", source=str(p)) from exc
+    return parse_waypoints(text, source=str(p))
