@@ -80,6 +80,8 @@ class Codec:
             self._out.signing.link_id = signing.link_id
             self._out.signing.sign_outgoing = True
         self._in = self._new_parser()
+        self._default_key = (system_id, component_id)
+        self._cur_key = self._default_key  # the sender whose sequence lives in self._out.seq
         self._seq_out: dict[tuple[int, int], int] = {}
         self._seq_in: dict[tuple[int, int], int] = {}
 
@@ -111,18 +113,23 @@ class Codec:
         The message object's header is updated (pymavlink packs in place), so ``msg.get_seq()``
         and ``msg.get_srcSystem()`` afterwards tell what was sent.
         """
-        sysid = self.system_id if src_system is None else src_system
-        compid = self.component_id if src_component is None else src_component
         out = self._out
-        key = (sysid, compid)
-        seq = self._seq_out.get(key, 0)
-        self._seq_out[key] = (seq + 1) & 0xFF
-        out.seq = seq
-        out.srcSystem = sysid
-        out.srcComponent = compid
+        if src_system is None and src_component is None:
+            key = self._default_key
+        else:
+            key = (
+                self.system_id if src_system is None else src_system,
+                self.component_id if src_component is None else src_component,
+            )
+        if key != self._cur_key:  # switch sender: park its sequence, load the other's
+            self._seq_out[self._cur_key] = out.seq
+            out.seq = self._seq_out.get(key, 0)
+            out.srcSystem, out.srcComponent = key
+            self._cur_key = key
         if self._signing is not None:
             out.signing.timestamp = self._signing.next_timestamp()
         buf: bytes = msg.pack(out)
+        out.seq = (out.seq + 1) & 0xFF
         stats = self.stats
         stats.frames_out += 1
         stats.bytes_out += len(buf)
@@ -171,6 +178,15 @@ class Codec:
             seq_in[key] = hdr.seq
             out.append(m)
         stats.frames_in += len(out)
+        return out
+
+    def decode_datagram(self, data: bytes | bytearray | memoryview) -> list[mav.MAVLink_message]:
+        """Like :meth:`decode` for a transport that keeps message boundaries (UDP): a frame never
+        spans datagrams, so a partial frame left at the end is discarded (and counted in
+        ``bad_bytes``) instead of swallowing the start of the next datagram."""
+        out = self.decode(data)
+        if self._in.buf_len():
+            self.reset_parser()
         return out
 
     def _accept_signed(self, m: mav.MAVLink_message, signing: SigningState) -> bool:

@@ -206,6 +206,10 @@ class Router:
     def is_alive(self, sysid: int, compid: int) -> bool:
         return (sysid, compid) in self._alive
 
+    def knows(self, sysid: int) -> bool:
+        """Whether any component of ``sysid`` has been heard (so routes to it exist)."""
+        return sysid in self._sys_links
+
     def link_of(self, sysid: int, compid: int) -> LinkId | None:
         """The link on which ``(sysid, compid)`` was last heard (any message)."""
         return self._routes.get((sysid, compid))

@@ -174,7 +174,13 @@ class TransportStats:
 
 
 class Transport(abc.ABC):
-    """Bytes in, bytes out, over one socket or port, to one or more peers."""
+    """Bytes in, bytes out, over one socket or port, to one or more peers.
+
+    ``datagram`` is True when each received chunk is one whole datagram (UDP): decode it with
+    :meth:`Codec.decode_datagram`; stream transports deliver arbitrary chunks.
+    """
+
+    datagram: bool = False
 
     def __init__(self, endpoint: Endpoint, *, loss: LossConfig | None, queue_size: int) -> None:
         self.endpoint = endpoint
@@ -300,6 +306,8 @@ class _Datagram(asyncio.DatagramProtocol):
 
 class UdpTransport(Transport):
     """``udpin`` (listen; peers learnt from who sends) or ``udpout`` (one fixed peer)."""
+
+    datagram = True
 
     def __init__(self, endpoint: Endpoint, *, loss: LossConfig | None, queue_size: int) -> None:
         super().__init__(endpoint, loss=loss, queue_size=queue_size)

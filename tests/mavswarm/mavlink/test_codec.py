@@ -119,3 +119,16 @@ def test_bad_source_ids_rejected() -> None:
 
     with pytest.raises(ValueError, match=r"0\.\.255"):
         Codec(256, 1)
+
+
+def test_decode_datagram_discards_a_trailing_partial_frame() -> None:
+    tx = Codec(1, 1)
+    good = tx.encode(heartbeat())
+    stream, dgram = Codec(255, 190), Codec(255, 190)
+    junk = b"\xfd\x01garbage"  # opens a frame that would swallow the next datagram
+    assert stream.decode(junk) == []
+    assert stream.decode(good) == []  # the stream parser lost it
+    assert dgram.decode_datagram(junk) == []
+    assert dgram.pending_bytes == 0
+    assert dgram.stats.bad_bytes >= len(junk) - 1
+    assert len(dgram.decode_datagram(good)) == 1

@@ -98,6 +98,8 @@ def test_routing_rules() -> None:
     hb = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)  # no target fields: broadcast
     assert r.route(hb) == ["a", "c", "b"]
     assert r.route(command(99)) == ["a", "c", "b"]  # unknown: flooded by default
+    assert r.knows(3)
+    assert not r.knows(99)
     strict = Router(RouterConfig(flood_unknown=False))
     strict.handle(heartbeat(1), 0.0, "a")
     assert strict.route(command(99)) == []
