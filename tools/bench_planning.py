@@ -225,6 +225,7 @@ def sensitivity(n_seeds: int, sim: SimConfig) -> list[dict[str, Any]]:
         ("obstacles 2 x 2", {}, WorldOptions(obstacle_size_m=2.0), "optimal"),
         ("PoI spacing 5", {}, WorldOptions(spacing_m=5.0), "optimal"),
         ("order: NN", {}, WorldOptions(), "nn"),
+        ("spawns off-lattice", {}, WorldOptions(spawn_jitter_m=0.45), "optimal"),
     ]
     out: list[dict[str, Any]] = []
     cache: dict[tuple[WorldOptions, str], list[Prepared]] = {}

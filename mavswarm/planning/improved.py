@@ -20,8 +20,9 @@ potential-field idea (each tick, move to lower cost; other drones in view repel)
 4. **Deadlock breaking.** A drone that waited ``wait_limit`` ticks without progress must take
    its best admissible non-staying move.
 
-Positions stay on the cell-centre lattice, so the wavefront distance is exact at every
-candidate.
+When the goal is within one step it is a candidate too (so a drone that starts off the
+lattice still lands exactly on its PoI); afterwards positions stay on the cell-centre lattice,
+where the wavefront distance is exact.
 """
 
 from __future__ import annotations
@@ -91,6 +92,8 @@ def step(
             waited[i] = 0
             continue
         cand = x[i] + moves
+        if np.abs(goal_m[i][:dims] - x[i]).max() <= cfg.max_step_m + 1e-9:
+            cand = np.vstack([cand, goal_m[i][None, :dims]])  # the final approach, off-lattice
         ok = np.all((cand >= lo) & (cand <= hi), axis=1)
         p0 = np.broadcast_to(x[i], cand.shape)
         if boxes_m.size:

@@ -13,7 +13,8 @@ Construction (everything on the 1-unit lattice, so grid planners and the lower b
   pairs and the 16 centres of the PoI squares; ``n_obstacles`` sites are drawn without
   replacement and each gets a square box of edge ``obstacle_size_m`` (1 unit: one grid cell);
 - drones spawn at random free cell centres, at least ``min_spawn_sep_m`` apart, more than the
-  mapping radius from every PoI and not inside or touching an obstacle;
+  mapping radius from every PoI and not inside or touching an obstacle (``spawn_jitter_m``
+  moves them off the lattice, for the sensitivity study);
 - 3D: PoI altitudes are drawn from the cell centres 5.5 ... 9.5, obstacle heights from the
   integers 1 ... 10, the ceiling is 12, and drones spawn at 0.5 (one cell above ground).
 """
@@ -38,6 +39,7 @@ class WorldOptions:
     n_high: int = 5
     n_drones: int = 2
     min_spawn_sep_m: float = 2.0
+    spawn_jitter_m: float = 0.0  # > 0: spawns move off the lattice by U(-j, j) per axis
     fov_m: float = 2.0
     gamma_m: float = 0.5
     ceiling_2d_m: float = 50.0
@@ -81,7 +83,10 @@ def _spawns(
         if all(np.linalg.norm(p - q) >= opt.min_spawn_sep_m for q in chosen):
             chosen.append(p)
             if len(chosen) == opt.n_drones:
-                return np.array(chosen)
+                out = np.array(chosen)
+                if opt.spawn_jitter_m > 0:
+                    out = out + rng.uniform(-opt.spawn_jitter_m, opt.spawn_jitter_m, out.shape)
+                return out
     raise ValueError("could not place the drones; relax the options")
 
 
