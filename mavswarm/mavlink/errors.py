@@ -82,3 +82,22 @@ class TransportError(ProtocolError, OSError):
 
 class TransportClosed(ProtocolError, ConnectionError):
     """The transport was closed (by us or by the peer) while waiting for data."""
+
+
+class UnknownMode(ProtocolError, ValueError):
+    """A flight-mode name the vehicle's autopilot does not have. ``known`` lists the names."""
+
+    def __init__(self, name: str, autopilot: int, known: list[str]) -> None:
+        self.name = name
+        self.autopilot = autopilot
+        self.known = known
+        super().__init__(f"unknown flight mode {name!r} for autopilot {autopilot}; "
+                         f"known: {', '.join(known)}")
+
+
+class VehicleNotFound(ProtocolError, LookupError):
+    """A vehicle (system id) that has not been heard from."""
+
+    def __init__(self, system_id: int) -> None:
+        self.system_id = system_id
+        super().__init__(f"no vehicle with system id {system_id} has been heard")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 import pytest
 
@@ -11,6 +12,7 @@ from mavswarm.mavlink.client import Node
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import (
     MissionClient,
+    MissionConfig,
     MissionItem,
     MissionServer,
     MissionTransferFailed,
@@ -123,3 +125,301 @@ async def test_node_survives_failing_callbacks_and_garbage() -> None:
     finally:
         await ground.close()
         await vehicle.close()
+
+
+# -- the ground facade against a tiny vehicle built from the core's vehicle roles ------------------
+
+from dataclasses import dataclass, field  # noqa: E402
+
+from mavswarm.mavlink.client import Connection, ConnectionConfig, Position, connect  # noqa: E402
+from mavswarm.mavlink.command import (  # noqa: E402
+    CommandConfig,
+    CommandDispatcher,
+    CommandReply,
+    CommandRequest,
+    CommandServer,
+)
+from mavswarm.mavlink.errors import (  # noqa: E402
+    CommandFailed,
+    MissionFailed,
+    ProtocolTimeout,
+    UnknownMode,
+    VehicleNotFound,
+)
+from mavswarm.mavlink.heartbeat import HeartbeatConfig, HeartbeatEmitter  # noqa: E402
+
+HOME_AMSL_M = 488.0
+
+
+@dataclass
+class _Telemetry:
+    """A machine that emits GLOBAL_POSITION_INT at 20 Hz and any requested one-shot message."""
+
+    vehicle: TinyVehicle
+    next_s: float = 0.0
+    extra: list[object] = field(default_factory=list)
+
+    def handle(self, msg: object, now_s: float) -> list[object]:
+        return []
+
+    def tick(self, now_s: float) -> list[object]:
+        if now_s >= self.next_s:
+            self.next_s = now_s + 0.05
+            v = self.vehicle
+            self.extra.append(mav.MAVLink_global_position_int_message(
+                int(now_s * 1000) & 0xFFFFFFFF, 473977420, 85455940,
+                int((HOME_AMSL_M + v.alt_m) * 1000), int(v.alt_m * 1000), 150, -20, 0, 9000))
+        return []
+
+    def drain(self) -> list[object]:
+        out, self.extra = self.extra, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        return self.next_s
+
+
+class TinyVehicle:
+    """Just enough of a vehicle: heartbeat, commands, missions, position; over udpout."""
+
+    def __init__(self, sysid: int, autopilot: int) -> None:
+        self.sysid = sysid
+        self.autopilot = autopilot
+        self.alt_m = 0.0
+        self.commands: list[CommandRequest] = []
+        self.setpoints: list[Any] = []
+        self.command_frames = 0  # COMMAND_LONG frames that reached this vehicle at all
+        self.intervals: dict[int, float] = {}
+        self.heartbeat = HeartbeatEmitter(
+            HeartbeatConfig(mav.MAV_TYPE_QUADROTOR, autopilot, interval_s=0.1),
+            base_mode=mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        )
+        d = CommandDispatcher()
+        d.register(mav.MAV_CMD_COMPONENT_ARM_DISARM, self._arm)
+        d.register(mav.MAV_CMD_DO_SET_MODE, self._set_mode)
+        d.register(mav.MAV_CMD_NAV_TAKEOFF, self._takeoff)
+        d.register(mav.MAV_CMD_NAV_LAND, self._ok)
+        d.register(mav.MAV_CMD_SET_MESSAGE_INTERVAL, self._interval)
+        d.register(mav.MAV_CMD_REQUEST_MESSAGE, self._request)
+        self.command_server = CommandServer(d, system_id=sysid, component_id=1)
+        self.mission_server = MissionServer(system_id=sysid, component_id=1)
+        self.telemetry = _Telemetry(self)
+        self.node: Node | None = None
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.heartbeat.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def _log(self, r: CommandRequest) -> None:
+        self.commands.append(r)
+
+    def _ok(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    def _arm(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        flag = mav.MAV_MODE_FLAG_SAFETY_ARMED
+        base = self.heartbeat.base_mode
+        self.heartbeat.set_state(base_mode=base | flag if r.param1 == 1 else base & ~flag)
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    def _set_mode(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        custom = dialect.custom_mode_from_params(self.autopilot, r.param2, r.param3)
+        self.heartbeat.set_state(custom_mode=custom)
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    def _takeoff(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        if not self.armed:
+            return CommandReply(mav.MAV_RESULT_DENIED)
+        self.alt_m = r.param7 - HOME_AMSL_M if self.autopilot == PX4 else r.param7
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    def _interval(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        self.intervals[int(r.param1)] = r.param2
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    def _request(self, r: CommandRequest) -> CommandReply:
+        self._log(r)
+        if int(r.param1) != mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return CommandReply(mav.MAV_RESULT_UNSUPPORTED)
+        self.telemetry.extra.append(mav.MAVLink_autopilot_version_message(
+            0, 1, 2, 3, 4, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, 0, b"\0" * 18))
+        return CommandReply(mav.MAV_RESULT_ACCEPTED)
+
+    async def start(self, port: int) -> TinyVehicle:
+        t = await open_transport(f"udpout:127.0.0.1:{port}")
+        self.node = Node(t, system_id=self.sysid, component_id=1, machines=[
+            self.heartbeat, self.command_server, self.mission_server, self.telemetry])
+        self.node.on_message(self._watch)
+        self.node.start()
+        return self
+
+    def _watch(self, msg: object, peer: object) -> None:
+        if isinstance(msg, mav.MAVLink_set_position_target_local_ned_message):
+            self.setpoints.append(msg)
+        if isinstance(msg, mav.MAVLink_command_long_message):
+            self.command_frames += 1
+
+    async def stop(self) -> None:
+        if self.node is not None:
+            await self.node.close()
+
+
+FAST = ConnectionConfig(
+    heartbeat_interval_s=0.2, lost_after_s=0.6,
+    command=CommandConfig(timeout_s=0.2, retries=3),
+    mission=MissionConfig(timeout_s=0.3, item_timeout_s=0.1, retries=3),
+)
+
+
+def _port(conn: Connection) -> int:
+    addr = conn.node.transport.local_address
+    assert addr is not None
+    return addr[1]
+
+
+async def _eventually(cond: object, timeout_s: float = 5.0) -> None:
+    assert callable(cond)
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while not cond():
+        assert loop.time() < end, "condition not reached"
+        await asyncio.sleep(0.01)
+
+
+async def test_facade_against_an_arducopter_like_vehicle() -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        v = await TinyVehicle(1, ARDU).start(_port(conn))
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            assert h.sysid == 1
+            assert h.autopilot == ARDU
+            with pytest.raises(CommandFailed) as failed:
+                # not armed: the vehicle denies (another altitude than the take-off below, as
+                # the server takes an identical command within 0.5 s for a link duplicate)
+                await h.takeoff(5.0)
+            assert failed.value.result == mav.MAV_RESULT_DENIED
+            assert failed.value.command == mav.MAV_CMD_NAV_TAKEOFF
+            await h.set_mode("guided")
+            await h.arm()
+            assert v.armed
+            await _eventually(lambda: h.armed and h.mode == "GUIDED")
+            with pytest.raises(UnknownMode) as bad:
+                await h.set_mode("warp")
+            assert "GUIDED" in bad.value.known
+            await h.takeoff(10.0)
+            assert v.alt_m == 10.0
+            await h.set_message_interval("ATTITUDE", interval_s=0.1)
+            assert v.intervals == {mav.MAVLINK_MSG_ID_ATTITUDE: 100000.0}
+            items = [MissionItem(seq=i, x=473977420 + i, y=85455940, z=10.0) for i in range(25)]
+            await h.upload_mission(items)
+            assert list(v.mission_server.items()) == items
+            assert list(await h.download_mission()) == items
+            await h.clear_mission()
+            assert v.mission_server.items() == ()
+            async for pos in h.positions():
+                assert isinstance(pos, Position)
+                assert pos.sysid == 1
+                assert pos.relative_alt_m == pytest.approx(10.0)
+                assert pos.alt_amsl_m == pytest.approx(HOME_AMSL_M + 10.0)
+                assert pos.vn_m_s == pytest.approx(1.5)
+                break
+            got_version = asyncio.ensure_future(anext(h.telemetry("AUTOPILOT_VERSION")))
+            await asyncio.sleep(0)
+            await h.request_message("AUTOPILOT_VERSION")
+            version = await asyncio.wait_for(got_version, 5)
+            assert version.get_srcSystem() == 1
+            h.send_velocity_ned(1.0, -2.0, 0.5, yaw_rate_rad_s=0.1)
+            await _eventually(lambda: bool(v.setpoints))
+            sp = v.setpoints[0]
+            assert (sp.vx, sp.vy, sp.vz) == (1.0, -2.0, 0.5)
+            assert sp.yaw_rate == pytest.approx(0.1)
+            assert sp.type_mask & 0b111 == 0b111  # positions ignored
+            await h.land()
+            await h.disarm()
+            assert not v.armed
+        finally:
+            await v.stop()
+
+
+async def test_px4_modes_and_takeoff_altitude_amsl() -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        v = await TinyVehicle(3, PX4).start(_port(conn))
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            await h.set_mode("HOLD")
+            await _eventually(lambda: h.mode == "AUTO.LOITER")
+            await _eventually(lambda: h.position is not None)
+            await h.arm()
+            await h.takeoff(7.5)
+            takeoff = [c for c in v.commands if c.command == mav.MAV_CMD_NAV_TAKEOFF][-1]
+            assert takeoff.param7 == pytest.approx(HOME_AMSL_M + 7.5)
+            assert v.alt_m == pytest.approx(7.5)
+        finally:
+            await v.stop()
+
+
+async def test_many_vehicles_on_one_port_commands_routed_to_the_right_one() -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        port = _port(conn)
+        vs = [await TinyVehicle(s, ARDU).start(port) for s in (1, 2, 3)]
+        try:
+            hs = await conn.wait_vehicles(3, timeout_s=5)
+            assert [h.sysid for h in hs] == [1, 2, 3]
+            await conn.vehicle(2).arm()
+            assert [v.armed for v in vs] == [False, True, False]
+            # routed by target: the other vehicles never even received the frame
+            assert [v.command_frames > 0 for v in vs] == [False, True, False]
+            assert [len(v.commands) for v in vs] == [0, 1, 0]
+            await _eventually(lambda: all(v.node is not None and v.node.router.knows(255)
+                                          for v in vs))
+            uploads = [h.upload_mission([MissionItem(seq=0, z=float(h.sysid))]) for h in hs]
+            await asyncio.gather(*uploads)
+            assert [v.mission_server.items()[0].z for v in vs] == [1.0, 2.0, 3.0]
+        finally:
+            for v in vs:
+                await v.stop()
+
+
+async def test_timeouts_lost_vehicles_and_unknown_vehicles_are_typed() -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        with pytest.raises(ProtocolTimeout, match="waiting for 1 vehicles"):
+            await conn.wait_vehicles(1, timeout_s=0.2)
+        with pytest.raises(VehicleNotFound):
+            conn.vehicle(99)
+        v = TinyVehicle(5, ARDU)
+        v.command_server.handler = lambda r: (_ for _ in ()).throw(AssertionError("not here"))
+        await v.start(_port(conn))
+        assert v.node is not None
+        v.node.machines.remove(v.command_server)  # a vehicle that ignores commands
+        v.node.machines.remove(v.mission_server)
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            with pytest.raises(ProtocolTimeout, match="MAV_CMD_COMPONENT_ARM_DISARM") as t:
+                await h.arm()
+            assert t.value.retries == 3
+            with pytest.raises(ProtocolTimeout):
+                await asyncio.wait_for(h.download_mission(), 30)
+        finally:
+            await v.stop()
+        await _eventually(lambda: not h.alive, timeout_s=5)
+        assert conn.vehicles() == []
+        assert conn.vehicle(5) is h
+
+
+async def test_mission_refused_by_vehicle_is_mission_failed() -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        v = TinyVehicle(1, ARDU)
+        v.mission_server.max_items = 3
+        await v.start(_port(conn))
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            with pytest.raises(MissionFailed) as failed:
+                await h.upload_mission([MissionItem(seq=i) for i in range(5)])
+            assert failed.value.result == mav.MAV_MISSION_NO_SPACE
+        finally:
+            await v.stop()
