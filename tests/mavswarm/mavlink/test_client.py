@@ -3,13 +3,29 @@
 from __future__ import annotations
 
 import asyncio
+from dataclasses import dataclass, field
 from typing import Any
 
 import pytest
 
 from mavswarm.mavlink import dialect
-from mavswarm.mavlink.client import Node
+from mavswarm.mavlink.client import Connection, ConnectionConfig, Node, Position, connect
+from mavswarm.mavlink.command import (
+    CommandConfig,
+    CommandDispatcher,
+    CommandReply,
+    CommandRequest,
+    CommandServer,
+)
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.errors import (
+    CommandFailed,
+    MissionFailed,
+    ProtocolTimeout,
+    UnknownMode,
+    VehicleNotFound,
+)
+from mavswarm.mavlink.heartbeat import HeartbeatConfig, HeartbeatEmitter
 from mavswarm.mavlink.mission import (
     MissionClient,
     MissionConfig,
@@ -129,25 +145,6 @@ async def test_node_survives_failing_callbacks_and_garbage() -> None:
 
 # -- the ground facade against a tiny vehicle built from the core's vehicle roles ------------------
 
-from dataclasses import dataclass, field  # noqa: E402
-
-from mavswarm.mavlink.client import Connection, ConnectionConfig, Position, connect  # noqa: E402
-from mavswarm.mavlink.command import (  # noqa: E402
-    CommandConfig,
-    CommandDispatcher,
-    CommandReply,
-    CommandRequest,
-    CommandServer,
-)
-from mavswarm.mavlink.errors import (  # noqa: E402
-    CommandFailed,
-    MissionFailed,
-    ProtocolTimeout,
-    UnknownMode,
-    VehicleNotFound,
-)
-from mavswarm.mavlink.heartbeat import HeartbeatConfig, HeartbeatEmitter  # noqa: E402
-
 HOME_AMSL_M = 488.0
 
 
@@ -250,8 +247,9 @@ class TinyVehicle:
             0, 1, 2, 3, 4, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, 0, b"\0" * 18))
         return CommandReply(mav.MAV_RESULT_ACCEPTED)
 
-    async def start(self, port: int) -> TinyVehicle:
-        t = await open_transport(f"udpout:127.0.0.1:{port}")
+    async def start(self, port: int, *, url: str | None = None) -> TinyVehicle:
+        """Send to a ground station listening on ``port`` (or open ``url`` instead)."""
+        t = await open_transport(url or f"udpout:127.0.0.1:{port}")
         self.node = Node(t, system_id=self.sysid, component_id=1, machines=[
             self.heartbeat, self.command_server, self.mission_server, self.telemetry])
         self.node.on_message(self._watch)
