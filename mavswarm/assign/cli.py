@@ -1,0 +1,201 @@
+"""Command lines ``mavswarm assign`` and ``mavswarm train`` (contract: ``docs/assign.md``).
+
+``mavswarm assign INSTANCES.json --policy NAME [--agents M] [--decode greedy|sample:K|beam:K]
+[--multi makespan|plug] [--augment] [--checkpoint PATH] --out ORDERS.json`` reads a JSON list of
+instances and writes one result object per instance (orders per drone, ``steps``,
+``high_done``, ``makespan``, ``priority_respecting``). The whole input is validated before
+anything is computed; on bad input the error names the instance and field, the exit status
+is 2 and no output file is written.
+
+``mavswarm train --policy NAME [...] --out DIR`` trains with REINFORCE and writes
+``DIR/NAME.pt``, ``DIR/NAME.json`` (config and training statistics) and
+``DIR/NAME-curve.png`` (validation greedy steps over time), with a progress line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from mavswarm.errors import InputError, MavswarmError
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=str(path.parent) or ".", prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def assign_main(argv: Sequence[str]) -> int:
+    from mavswarm.assign import multi, solvers
+    from mavswarm.assign.problem import load_instances
+
+    ap = argparse.ArgumentParser(prog="mavswarm assign",
+                                 description="predict PoI visiting orders for instances")
+    ap.add_argument("instances", help="JSON list of instances (docs/assign.md)")
+    ap.add_argument("--policy", required=True,
+                    help="pointer, transformer, seq2seq, seq2seq-attn, exact, nearest, "
+                         "local-search (ortools where installed)")
+    ap.add_argument("--agents", type=int, default=None,
+                    help="number of drones (default: every start of the instance)")
+    ap.add_argument("--decode", default="greedy", help="greedy | sample:K | beam:K")
+    ap.add_argument("--augment", action="store_true",
+                    help="neural policies: decode the 8 symmetric copies, keep the best")
+    ap.add_argument("--multi", default="makespan", choices=("makespan", "plug"),
+                    help="several drones: min-makespan split (default) or plug-and-play")
+    ap.add_argument("--checkpoint", default=None, help="neural policies: checkpoint file")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    ap.add_argument("--out", required=True, help="where to write the orders JSON")
+    args = ap.parse_args(list(argv))
+    try:
+        solvers.parse_decode(args.decode)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if args.agents is not None and args.agents < 1:
+        ap.error("--agents must be >= 1")
+    if args.policy not in solvers.NEURAL and args.checkpoint is not None:
+        ap.error("--checkpoint applies to the neural policies only")
+    try:
+        instances = load_instances(args.instances)
+        if args.agents is not None:
+            for i, inst in enumerate(instances):
+                if inst.n_agents < args.agents:
+                    raise InputError(f"--agents {args.agents} but only {inst.n_agents} start(s)",
+                                     source=args.instances, field=f"instances[{i}].starts")
+            instances = [inst.with_starts(inst.starts_xy[: args.agents]) for inst in instances]
+        if args.policy == "exact":
+            from mavswarm.assign.baselines import MAX_EXACT_CLASS
+
+            for i, inst in enumerate(instances):
+                nh = int(inst.high.sum())
+                if max(nh, inst.n_pois - nh) > MAX_EXACT_CLASS:
+                    raise InputError(f"exact supports at most {MAX_EXACT_CLASS} PoI per "
+                                     "priority class", source=args.instances,
+                                     field=f"instances[{i}].pois")
+        import torch
+
+        torch.set_num_threads(max(1, args.threads))
+        solver = solvers.get_solver(args.policy, decode=args.decode,
+                                    checkpoint=args.checkpoint, augment=args.augment)
+    except (MavswarmError, ValueError, FileNotFoundError) as exc:
+        print(f"mavswarm assign: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    results = [multi.assign(inst, solver, args.multi).to_dict() for inst in instances]
+    wall = time.perf_counter() - t0
+    out = Path(args.out)
+    _write_atomic(out, json.dumps(results, indent=1) + "\n")
+    print(f"mavswarm assign: {len(results)} instance(s) with {args.policy} in {wall:.3f} s "
+          f"-> {out}", file=sys.stderr)
+    return 0
+
+
+def plot_curve(curve: list[tuple[float, int, float]], path: Path, title: str,
+               reference: float | None = None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot([c[0] / 60 for c in curve], [c[2] for c in curve], marker=".")
+    if reference is not None:
+        ax.axhline(reference, color="k", ls="--", lw=0.8, label="exact optimum (approx.)")
+        ax.legend()
+    ax.set_xlabel("training time (min)")
+    ax.set_ylabel("validation mean steps (greedy)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def train_main(argv: Sequence[str]) -> int:
+    from mavswarm.assign.policies.networks import NETWORKS
+    from mavswarm.assign.train import BASELINES, REWARDS, TrainConfig, save_checkpoint, train
+
+    ap = argparse.ArgumentParser(prog="mavswarm train",
+                                 description="train a task-assignment policy with REINFORCE")
+    ap.add_argument("--policy", required=True, choices=sorted(NETWORKS))
+    ap.add_argument("--grid", type=int, default=5)
+    ap.add_argument("--pois", type=int, default=None, help="PoI per instance (default grid^2)")
+    ap.add_argument("--high", type=int, default=None, help="high PoI (default pois // 5)")
+    ap.add_argument("--minutes", type=float, default=10.0, help="wall-time budget")
+    ap.add_argument("--iterations", type=int, default=0, help="stop after N updates instead")
+    ap.add_argument("--batch", type=int, default=64, help="instances per update")
+    ap.add_argument("--augment", type=int, default=8, help="symmetric copies per instance")
+    ap.add_argument("--samples", type=int, default=1, help="sampled orders per copy")
+    ap.add_argument("--baseline", default="pomo", choices=BASELINES)
+    ap.add_argument("--reward", default="order", choices=REWARDS)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--hidden", type=int, default=64)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--eval-every", type=float, default=60.0, help="seconds between validations")
+    ap.add_argument("--val-size", type=int, default=256)
+    ap.add_argument("--init", default=None, help="continue from this checkpoint")
+    ap.add_argument("--out", default=".", help="output directory")
+    ap.add_argument("--quiet", action="store_true", help="no progress line")
+    args = ap.parse_args(list(argv))
+    pois = args.pois if args.pois is not None else args.grid**2
+    high = args.high if args.high is not None else pois // 5
+    try:
+        cfg = TrainConfig(policy=args.policy, grid=args.grid, n_pois=pois, n_high=high,
+                          batch=args.batch, augment=args.augment, samples=args.samples,
+                          baseline=args.baseline, reward=args.reward, lr=args.lr,
+                          minutes=args.minutes, iterations=args.iterations, seed=args.seed,
+                          hidden=args.hidden, val_size=args.val_size,
+                          eval_every_s=args.eval_every, threads=args.threads)
+        if not 0 < pois <= args.grid**2 or not 0 <= high <= pois:
+            raise ValueError(f"need 0 < pois <= grid^2 and 0 <= high <= pois ({pois}, {high})")
+    except ValueError as exc:
+        ap.error(str(exc))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    init = None
+    if args.init:
+        from mavswarm.assign.train import load_checkpoint
+
+        init = load_checkpoint(args.init)
+        if init.name != args.policy:
+            ap.error(f"--init holds a {init.name!r} network, not {args.policy!r}")
+    state = {"val": float("nan")}
+
+    def progress(p: object) -> None:
+        from mavswarm.assign.train import Progress
+
+        assert isinstance(p, Progress)
+        if p.val_steps is not None:
+            state["val"] = p.val_steps
+        if args.quiet:
+            return
+        total = f"{args.iterations} it" if args.iterations else f"{args.minutes:.1f} min"
+        frac = (p.iteration / args.iterations if args.iterations
+                else p.elapsed_s / (60 * args.minutes))
+        bar = "#" * int(30 * min(1.0, frac))
+        sys.stderr.write(f"\r[{bar:<30s}] it {p.iteration} {p.elapsed_s:6.0f} s / {total} "
+                         f"train {p.train_cost:6.2f} val {state['val']:6.2f}")
+        sys.stderr.flush()
+
+    result = train(cfg, init=init, on_progress=progress)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    pt = out / f"{args.policy}.pt"
+    meta = save_checkpoint(result, pt, extra={"init": args.init})
+    plot_curve(result.curve, out / f"{args.policy}-curve.png",
+               f"{args.policy}: REINFORCE ({args.baseline} baseline)")
+    print(json.dumps({k: meta[k] for k in ("policy", "parameters", "train_wall_s", "iterations",
+                                           "best_val_greedy_steps")}))
+    return 0

@@ -1,0 +1,116 @@
+"""A numpy re-implementation of greedy decoding for one instance at a time.
+
+Eager PyTorch spends most of a batch-1 decode in per-operator overhead (about 25 steps times
+a dozen small operators). For the transformer policy this module evaluates the same network
+with numpy on the exported weights: the encoder once, then a decoding loop whose per-step work
+is one gather, a few small matrix-vector products and an argmax (the tanh clipping and the
+softmax are monotonic and do not change a greedy choice). ``tests`` check that it returns
+exactly the orders of :func:`mavswarm.assign.policies.base.rollout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.assign.policies.base import normalise
+from mavswarm.assign.policies.networks import Transformer
+
+F32 = npt.NDArray[np.float32]
+
+
+def _ln(x: F32, w: F32, b: F32, eps: float) -> F32:
+    mu = x.mean(-1, keepdims=True)
+    var = ((x - mu) ** 2).mean(-1, keepdims=True)
+    return np.asarray((x - mu) / np.sqrt(var + eps) * w + b, dtype=np.float32)
+
+
+class FastTransformer:
+    """Greedy, priority-masked decoding of a :class:`Transformer` with numpy (batch 1)."""
+
+    def __init__(self, net: Transformer) -> None:
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in
+              net.state_dict().items()}
+        self.d, self.h = net.hidden, net.heads
+        self.sd = sd
+        self.layers = []
+        for i in range(len(net.encoder.layers)):
+            p = f"encoder.layers.{i}."
+            lay = net.encoder.layers[i]
+            self.layers.append({
+                "wqkv": sd[p + "self_attn.in_proj_weight"].T.copy(),
+                "bqkv": sd[p + "self_attn.in_proj_bias"],
+                "wo": sd[p + "self_attn.out_proj.weight"].T.copy(),
+                "bo": sd[p + "self_attn.out_proj.bias"],
+                "w1": sd[p + "linear1.weight"].T.copy(), "b1": sd[p + "linear1.bias"],
+                "w2": sd[p + "linear2.weight"].T.copy(), "b2": sd[p + "linear2.bias"],
+                "n1w": sd[p + "norm1.weight"], "n1b": sd[p + "norm1.bias"],
+                "n2w": sd[p + "norm2.weight"], "n2b": sd[p + "norm2.bias"],
+                "eps": float(lay.norm1.eps),
+            })
+        self.we, self.be = sd["embed.weight"].T.copy(), sd["embed.bias"]
+        self.ws, self.bs = sd["embed_start.weight"].T.copy(), sd["embed_start.bias"]
+        wc = sd["ctx.weight"]  # (d, 2d): [mean, prev]
+        self.wc_mean, self.wc_prev = wc[:, : self.d].T.copy(), wc[:, self.d:].T.copy()
+        self.wkvl = sd["kvl.weight"].T.copy()
+        self.wout = sd["out.weight"].T.copy()
+
+    def _encode(self, x: F32) -> F32:
+        d, nh = self.d, self.h
+        hd = d // nh
+        t = x.shape[0]
+        for lay in self.layers:
+            qkv = x @ lay["wqkv"] + lay["bqkv"]
+            q, k, v = (qkv[:, i * d:(i + 1) * d].reshape(t, nh, hd).transpose(1, 0, 2)
+                       for i in range(3))
+            a = q @ k.transpose(0, 2, 1) / math.sqrt(hd)
+            a = np.exp(a - a.max(-1, keepdims=True))
+            a /= a.sum(-1, keepdims=True)
+            o = (a @ v).transpose(1, 0, 2).reshape(t, d) @ lay["wo"] + lay["bo"]
+            x = _ln(x + o, lay["n1w"], lay["n1b"], lay["eps"])
+            f = np.maximum(x @ lay["w1"] + lay["b1"], 0.0) @ lay["w2"] + lay["b2"]
+            x = _ln(x + f, lay["n2w"], lay["n2b"], lay["eps"])
+        return x
+
+    def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
+               start: npt.NDArray[np.float64], priority_mask: bool = True
+               ) -> npt.NDArray[np.int64]:
+        """Greedy order of one instance: (N, 2) PoI, (N,) high, (2,) start."""
+        p, s = normalise(pois[None], start[None])
+        feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
+        tokens = np.vstack([s.astype(np.float32) @ self.ws + self.bs,
+                            feats @ self.we + self.be])
+        h = self._encode(tokens)
+        nodes = h[1:]
+        n, d = nodes.shape
+        nh, hd = self.h, d // self.h
+        kvl = nodes @ self.wkvl
+        k = kvl[:, :d].reshape(n, nh, hd).transpose(1, 0, 2)  # (H, N, hd)
+        v = kvl[:, d:2 * d].reshape(n, nh, hd).transpose(1, 0, 2)
+        lk = kvl[:, 2 * d:]
+        q_const = h.mean(0) @ self.wc_mean
+        q_nodes = nodes @ self.wc_prev  # (N, d)
+        q_prev = h[0] @ self.wc_prev
+        visited = np.zeros(n, dtype=bool)
+        n_high_left = int(high.sum())
+        order = np.empty(n, dtype=np.int64)
+        scale = 1.0 / math.sqrt(hd)
+        for t in range(n):
+            q = (q_const + q_prev).reshape(nh, 1, hd)
+            att = (q @ k.transpose(0, 2, 1))[:, 0] * scale  # (H, N)
+            if visited.any() and not visited.all():
+                att = np.where(visited, -np.inf, att)
+            att = np.exp(att - att.max(-1, keepdims=True))
+            att /= att.sum(-1, keepdims=True)
+            g = np.einsum("hn,hnd->hd", att, v).reshape(d) @ self.wout
+            u = lk @ g
+            blocked = visited | (~high if (priority_mask and n_high_left > 0) else False)
+            u = np.where(blocked, -np.inf, u)
+            j = int(np.argmax(u))
+            order[t] = j
+            visited[j] = True
+            n_high_left -= int(high[j])
+            q_prev = q_nodes[j]
+        return order

@@ -1,0 +1,220 @@
+"""The four policy networks of the paper's Table I, behind :class:`~.base.Policy`.
+
+Every network reads the drone start (x, y) and the PoI (x, y, priority) and scores the PoI at
+each decoding step; masking and the decoding strategy live in :mod:`.base`.
+
+* ``seq2seq`` (Sutskever et al. 2014): a 2-layer LSTM encoder reads the start and the PoI
+  embeddings; a 2-layer LSTM decoder, started from the encoder's final state with a learnable
+  input vector ``<LW>``, is fed the embedding of the PoI it chose last. Without attention the
+  decoder output is compared with each PoI's input embedding (a bilinear score), so the
+  network is not tied to one PoI count.
+* ``seq2seq-attn`` (Bahdanau et al. 2015): the same with additive attention over the encoder
+  states; the context vector is an extra decoder input and enters the score.
+* ``pointer`` (Vinyals et al. 2015, with Bello et al.'s glimpse): LSTM encoder and decoder; the
+  decoder state attends to the encoder states (glimpse) and then points at one of them.
+* ``transformer`` (Vaswani et al. 2017 / Kool et al. 2019): linear embeddings and 2 transformer
+  encoder blocks over the start token and the PoI; a pointer decoder whose query is built from
+  the mean embedding and the embedding of the last position (multi-head glimpse, then a
+  single-head pointer with tanh clipping).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import torch
+from torch import Tensor, nn
+
+from mavswarm.assign.policies.base import Batch, Policy, TensorDict
+
+
+def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
+    """x: (B, N, D), idx: (B,) -> (B, D)."""
+    return x[torch.arange(x.shape[0]), idx]
+
+
+class _LSTMStack(nn.Module):
+    """Stacked LSTM cells stepped one input at a time; state (B, L, H)."""
+
+    def __init__(self, d_in: int, hidden: int, layers: int) -> None:
+        super().__init__()
+        self.cells = nn.ModuleList(
+            [nn.LSTMCell(d_in if i == 0 else hidden, hidden) for i in range(layers)])
+
+    def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        hs, cs = [], []
+        inp = x
+        for i, cell in enumerate(self.cells):
+            hi, ci = cell(inp, (h[:, i], c[:, i]))
+            hs.append(hi)
+            cs.append(ci)
+            inp = hi
+        return inp, torch.stack(hs, 1), torch.stack(cs, 1)
+
+
+class _Seq2SeqBase(Policy):
+    attention: ClassVar[bool] = False
+
+    def __init__(self, hidden: int = 128, layers: int = 2, **extra: Any) -> None:
+        super().__init__(hidden=hidden, layers=layers, **extra)
+        self.hidden = hidden
+        self.embed = nn.Linear(3, hidden)
+        self.embed_start = nn.Linear(2, hidden)
+        self.encoder = nn.LSTM(hidden, hidden, num_layers=layers, batch_first=True)
+        d_in = hidden * (2 if self.attention else 1)
+        self.decoder = _LSTMStack(d_in, hidden, layers)
+        self.lw = nn.Parameter(torch.randn(hidden) * 0.1)  # the learnable start input <LW>
+        self.out = nn.Linear(d_in, hidden, bias=False)
+        if self.attention:
+            self.att_enc = nn.Linear(hidden, hidden, bias=False)
+            self.att_dec = nn.Linear(hidden, hidden)
+            self.att_v = nn.Linear(hidden, 1, bias=False)
+
+    def encode(self, batch: Batch) -> TensorDict:
+        emb = self.embed(batch.features())
+        seq = torch.cat([self.embed_start(batch.start)[:, None], emb], dim=1)
+        out, (h, c) = self.encoder(seq)
+        enc = {"emb": emb, "h0": h.transpose(0, 1).contiguous(),
+               "c0": c.transpose(0, 1).contiguous()}
+        if self.attention:
+            enc["states"] = out
+            enc["keys"] = self.att_enc(out)
+        return enc
+
+    def init_state(self, enc: TensorDict) -> TensorDict:
+        return {"h": enc["h0"], "c": enc["c0"]}
+
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
+             ) -> tuple[Tensor, TensorDict]:
+        emb = enc["emb"]
+        b = emb.shape[0]
+        x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
+                        self.lw.expand(b, -1))
+        if self.attention:
+            q = self.att_dec(state["h"][:, -1])
+            a = self.att_v(torch.tanh(enc["keys"] + q[:, None])).squeeze(-1)
+            ctx = (torch.softmax(a, dim=-1)[..., None] * enc["states"]).sum(1)
+            x = torch.cat([x, ctx], dim=-1)
+        top, h, c = self.decoder(x, state["h"], state["c"])
+        feat = torch.cat([top, ctx], dim=-1) if self.attention else top
+        q = self.out(feat)
+        logits = torch.einsum("bd,bnd->bn", q, emb) / math.sqrt(self.hidden)
+        return self.clip * torch.tanh(logits), {"h": h, "c": c}
+
+
+class Seq2Seq(_Seq2SeqBase):
+    name: ClassVar[str] = "seq2seq"
+
+
+class Seq2SeqAttn(_Seq2SeqBase):
+    name: ClassVar[str] = "seq2seq-attn"
+    attention: ClassVar[bool] = True
+
+
+class PointerNet(Policy):
+    name: ClassVar[str] = "pointer"
+
+    def __init__(self, hidden: int = 128, layers: int = 1, **extra: Any) -> None:
+        super().__init__(hidden=hidden, layers=layers, **extra)
+        self.embed = nn.Linear(3, hidden)
+        self.embed_start = nn.Linear(2, hidden)
+        self.encoder = nn.LSTM(hidden, hidden, num_layers=layers, batch_first=True)
+        self.decoder = _LSTMStack(hidden, hidden, layers)
+        self.lw = nn.Parameter(torch.randn(hidden) * 0.1)
+        self.g_ref = nn.Linear(hidden, hidden, bias=False)
+        self.g_q = nn.Linear(hidden, hidden)
+        self.g_v = nn.Linear(hidden, 1, bias=False)
+        self.p_ref = nn.Linear(hidden, hidden, bias=False)
+        self.p_q = nn.Linear(hidden, hidden)
+        self.p_v = nn.Linear(hidden, 1, bias=False)
+
+    def encode(self, batch: Batch) -> TensorDict:
+        emb = self.embed(batch.features())
+        seq = torch.cat([self.embed_start(batch.start)[:, None], emb], dim=1)
+        out, (h, c) = self.encoder(seq)
+        states = out[:, 1:]
+        return {"emb": emb, "states": states, "gk": self.g_ref(states),
+                "pk": self.p_ref(states), "h0": h.transpose(0, 1).contiguous(),
+                "c0": c.transpose(0, 1).contiguous()}
+
+    def init_state(self, enc: TensorDict) -> TensorDict:
+        return {"h": enc["h0"], "c": enc["c0"]}
+
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
+             ) -> tuple[Tensor, TensorDict]:
+        emb = enc["emb"]
+        b = emb.shape[0]
+        x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
+                        self.lw.expand(b, -1))
+        top, h, c = self.decoder(x, state["h"], state["c"])
+        # the glimpse may look at every PoI; the decoder masks the pointer logits
+        a = self.g_v(torch.tanh(enc["gk"] + self.g_q(top)[:, None])).squeeze(-1)
+        g = (torch.softmax(a, dim=-1)[..., None] * enc["states"]).sum(1)
+        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(g)[:, None])).squeeze(-1)
+        return self.clip * torch.tanh(u), {"h": h, "c": c}
+
+
+class Transformer(Policy):
+    name: ClassVar[str] = "transformer"
+
+    def __init__(self, hidden: int = 128, blocks: int = 2, heads: int = 8, ff: int = 256,
+                 **extra: Any) -> None:
+        super().__init__(hidden=hidden, blocks=blocks, heads=heads, ff=ff, **extra)
+        self.hidden, self.heads = hidden, heads
+        self.embed = nn.Linear(3, hidden)
+        self.embed_start = nn.Linear(2, hidden)
+        layer = nn.TransformerEncoderLayer(hidden, heads, ff, dropout=0.0, batch_first=True,
+                                           norm_first=False)
+        self.encoder = nn.TransformerEncoder(layer, blocks, enable_nested_tensor=False)
+        self.ctx = nn.Linear(2 * hidden, hidden, bias=False)
+        self.kvl = nn.Linear(hidden, 3 * hidden, bias=False)
+        self.out = nn.Linear(hidden, hidden, bias=False)
+
+    def encode(self, batch: Batch) -> TensorDict:
+        seq = torch.cat([self.embed_start(batch.start)[:, None], self.embed(batch.features())],
+                        dim=1)
+        h = self.encoder(seq)
+        nodes = h[:, 1:]
+        k, v, lk = self.kvl(nodes).chunk(3, dim=-1)
+        b, n, d = nodes.shape
+        hd = d // self.heads
+        return {"nodes": nodes, "start": h[:, 0], "mean": h.mean(1),
+                "k": k.reshape(b, n, self.heads, hd).transpose(1, 2),
+                "v": v.reshape(b, n, self.heads, hd).transpose(1, 2), "lk": lk}
+
+    def init_state(self, enc: TensorDict) -> TensorDict:
+        return {"mask": torch.zeros(enc["lk"].shape[:2], dtype=torch.bool)}
+
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
+             ) -> tuple[Tensor, TensorDict]:
+        nodes = enc["nodes"]
+        b, _n, d = nodes.shape
+        prev = torch.where((last >= 0)[:, None], _gather_rows(nodes, last.clamp(min=0)),
+                           enc["start"])
+        mask = state["mask"]
+        if bool((last >= 0).any()):
+            mask = mask.clone()
+            ok = last >= 0
+            mask[torch.arange(b)[ok], last[ok]] = True
+        q = self.ctx(torch.cat([enc["mean"], prev], dim=-1))
+        hd = d // self.heads
+        qh = q.reshape(b, self.heads, 1, hd)
+        att = (qh @ enc["k"].transpose(-1, -2)) / math.sqrt(hd)  # (B, H, 1, N)
+        full = mask.all(dim=1, keepdim=True)
+        att = att.masked_fill((mask & ~full)[:, None, None, :], float("-inf"))
+        g = (torch.softmax(att, dim=-1) @ enc["v"]).reshape(b, d)
+        g = self.out(g)
+        u = torch.einsum("bd,bnd->bn", g, enc["lk"]) / math.sqrt(d)
+        return self.clip * torch.tanh(u), {"mask": mask}
+
+
+NETWORKS: dict[str, type[Policy]] = {
+    c.name: c for c in (Seq2Seq, Seq2SeqAttn, Transformer, PointerNet)
+}
+
+
+def build(name: str, **config: Any) -> Policy:
+    if name not in NETWORKS:
+        raise KeyError(f"unknown policy network {name!r}; known: {sorted(NETWORKS)}")
+    return NETWORKS[name](**config)

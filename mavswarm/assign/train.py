@@ -1,0 +1,258 @@
+"""REINFORCE training of the task-assignment policies.
+
+References: Williams (1992) REINFORCE; Bello et al. (2017) exponential-moving-average
+baseline and gradient clipping; Kool et al. (2019) greedy-rollout baseline, replaced when a
+one-sided paired t-test on a fixed validation set says the trained policy is better
+(p < 0.05); Kwon et al. (2020) POMO's shared baseline, here the mean cost over all samples of
+all symmetric copies of the same instance. The cost is either the order objective (``steps``,
+see :mod:`mavswarm.assign.problem`) or minus the return of the paper's step environment when
+the drone flies the order (:func:`mavswarm.assign.env.follow_orders`).
+
+The loop is a plain function of a frozen :class:`TrainConfig`; it reports progress through a
+callback and never prints or plots itself.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavswarm.assign.env import GridSetting, World, follow_orders, random_arrays
+from mavswarm.assign.policies.base import Policy, augmented_batch, make_batch, rollout
+from mavswarm.assign.policies.networks import build
+from mavswarm.assign.problem import batch_steps
+
+BASELINES = ("pomo", "ema", "rollout")
+REWARDS = ("order", "paper")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    policy: str = "transformer"
+    grid: int = 5
+    n_pois: int = 25
+    n_high: int = 5
+    batch: int = 32  # instances per update
+    augment: int = 8  # symmetric copies of each instance (1..8)
+    samples: int = 4  # sampled orders per copy
+    baseline: str = "pomo"
+    reward: str = "order"
+    lr: float = 3e-4
+    lr_final_fraction: float = 0.1  # cosine decay of the learning rate over the time budget
+    clip_grad: float = 1.0
+    minutes: float = 10.0
+    iterations: int = 0  # 0: until the time budget is spent
+    seed: int = 0
+    hidden: int = 128
+    val_size: int = 256
+    val_seed: int = 987_654
+    eval_every_s: float = 60.0
+    ema_beta: float = 0.9
+    ttest_p: float = 0.05
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.baseline not in BASELINES:
+            raise ValueError(f"baseline must be one of {BASELINES}, got {self.baseline!r}")
+        if self.reward not in REWARDS:
+            raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
+        if not 1 <= self.augment <= 8:
+            raise ValueError(f"augment must be 1..8, got {self.augment}")
+        if self.samples < 1 or self.batch < 1:
+            raise ValueError("batch and samples must be >= 1")
+
+
+@dataclass
+class Progress:
+    iteration: int
+    elapsed_s: float
+    loss: float
+    train_cost: float
+    val_steps: float | None = None
+
+
+@dataclass
+class TrainResult:
+    policy: Policy
+    config: TrainConfig
+    wall_s: float
+    iterations: int
+    instances_seen: int
+    curve: list[tuple[float, int, float]] = field(default_factory=list)  # (s, it, val steps)
+    best_val_steps: float = math.inf
+    baseline_updates: int = 0
+
+
+def default_network(cfg: TrainConfig) -> Policy:
+    """The network trained by default: ``hidden`` units; the transformer with a feed-forward
+    width of ``2 * hidden`` and 4 heads (8 from 128 units)."""
+    if cfg.policy == "transformer":
+        return build("transformer", hidden=cfg.hidden, ff=2 * cfg.hidden,
+                     heads=8 if cfg.hidden >= 128 else 4)
+    return build(cfg.policy, hidden=cfg.hidden)
+
+
+def greedy_steps(policy: Policy, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
+                 grid: int | None, chunk: int = 512) -> np.ndarray:
+    """Greedy order steps of a policy on arrays of instances (priority mask on)."""
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(pois), chunk):
+            sl = slice(i, i + chunk)
+            dec = rollout(policy, make_batch(pois[sl], high[sl], starts[sl]), greedy=True)
+            out.append(batch_steps(pois[sl], starts[sl], dec.orders.numpy(), grid))
+    return np.concatenate(out)
+
+
+def _costs(cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
+           orders: np.ndarray) -> np.ndarray:
+    if cfg.reward == "order":
+        return batch_steps(pois, starts, orders, cfg.grid)
+    world = World(pois.astype(np.int64), high, cfg.grid)
+    ret, _ = follow_orders(world, starts.astype(np.int64), orders)
+    return -ret
+
+
+def train(cfg: TrainConfig, *, init: Policy | None = None,
+          on_progress: Callable[[Progress], None] | None = None) -> TrainResult:
+    """Train ``cfg.policy`` (or continue ``init``) until the time or iteration budget ends."""
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    setting = GridSetting(cfg.grid, cfg.n_pois, cfg.n_high)
+    policy = init if init is not None else default_network(cfg)
+    policy.train()
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    vp, vh, vs = random_arrays(cfg.val_size, setting, np.random.default_rng(cfg.val_seed))
+    baseline_policy: Policy | None = None
+    baseline_val: np.ndarray | None = None
+    if cfg.baseline == "rollout":
+        baseline_policy = copy.deepcopy(policy).eval()
+        baseline_val = greedy_steps(baseline_policy, vp, vh, vs, cfg.grid)
+    ema: float | None = None
+    budget_s = cfg.minutes * 60.0
+    t0 = time.monotonic()
+    last_eval = t0
+    result = TrainResult(policy, cfg, 0.0, 0, 0)
+    best_state = copy.deepcopy(policy.state_dict())
+    group = cfg.augment * cfg.samples
+    it = 0
+
+    def evaluate(elapsed: float) -> float:
+        policy.eval()
+        val = greedy_steps(policy, vp, vh, vs, cfg.grid)
+        policy.train()
+        mean = float(val.mean())
+        result.curve.append((elapsed, it, mean))
+        nonlocal best_state, baseline_val, baseline_policy
+        if mean < result.best_val_steps:
+            result.best_val_steps = mean
+            best_state = copy.deepcopy(policy.state_dict())
+        if baseline_policy is not None and baseline_val is not None:
+            from scipy.stats import ttest_rel
+
+            diff = val - baseline_val
+            if diff.mean() < 0:
+                p = float(ttest_rel(val, baseline_val, alternative="less").pvalue)
+                if p < cfg.ttest_p:
+                    baseline_policy = copy.deepcopy(policy).eval()
+                    baseline_val = val
+                    result.baseline_updates += 1
+        return mean
+
+    evaluate(0.0)
+    while True:
+        elapsed = time.monotonic() - t0
+        if cfg.iterations > 0 and it >= cfg.iterations:
+            break
+        if cfg.iterations <= 0 and elapsed >= budget_s:
+            break
+        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
+        lr = cfg.lr * (cfg.lr_final_fraction + (1 - cfg.lr_final_fraction) * 0.5 * (
+            1 + math.cos(math.pi * frac)))
+        for gparam in opt.param_groups:
+            gparam["lr"] = lr
+        pois, high, starts = random_arrays(cfg.batch, setting, rng)
+        batch = augmented_batch(pois, high, starts, cfg.augment)
+        dec = rollout(policy, batch, greedy=False, samples=cfg.samples)
+        rep = group
+        p_rep, h_rep, s_rep = (np.repeat(pois, rep, 0), np.repeat(high, rep, 0),
+                               np.repeat(starts, rep, 0))
+        cost = _costs(cfg, p_rep, h_rep, s_rep, dec.orders.numpy())
+        if cfg.baseline == "pomo":
+            base = np.repeat(cost.reshape(cfg.batch, group).mean(1), group)
+        elif cfg.baseline == "ema":
+            mean = float(cost.mean())
+            ema = mean if ema is None else cfg.ema_beta * ema + (1 - cfg.ema_beta) * mean
+            base = np.full_like(cost, ema)
+        else:
+            assert baseline_policy is not None
+            with torch.inference_mode():
+                bdec = rollout(baseline_policy, batch, greedy=True)
+            bcost = _costs(cfg, np.repeat(pois, cfg.augment, 0), np.repeat(high, cfg.augment, 0),
+                           np.repeat(starts, cfg.augment, 0), bdec.orders.numpy())
+            base = np.repeat(bcost, cfg.samples)
+        adv = torch.as_tensor(cost - base, dtype=torch.float32)
+        loss = (adv * dec.logp).mean()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.clip_grad)
+        opt.step()
+        it += 1
+        result.instances_seen += cfg.batch
+        now = time.monotonic()
+        val_mean = None
+        if now - last_eval >= cfg.eval_every_s:
+            last_eval = now
+            val_mean = evaluate(now - t0)
+        if on_progress is not None:
+            on_progress(Progress(it, now - t0, float(loss.detach()), float(cost.mean()), val_mean))
+    result.wall_s = time.monotonic() - t0
+    evaluate(result.wall_s)
+    policy.load_state_dict(best_state)
+    policy.eval()
+    result.iterations = it
+    return result
+
+
+def save_checkpoint(result: TrainResult, path_pt: str | Path, extra: dict[str, Any] | None = None
+                    ) -> dict[str, Any]:
+    """Write ``NAME.pt`` (config + weights) and a ``.json`` beside it with training stats."""
+    pt = Path(path_pt)
+    pol = result.policy
+    torch.save({"name": pol.name, "config": pol.config,
+                "state_dict": {k: v.detach().clone() for k, v in pol.state_dict().items()}}, pt)
+    meta: dict[str, Any] = {
+        "policy": pol.name,
+        "network_config": pol.config,
+        "parameters": pol.n_parameters(),
+        "train_config": asdict(result.config),
+        "train_wall_s": round(result.wall_s, 1),
+        "iterations": result.iterations,
+        "instances_seen": result.instances_seen,
+        "best_val_greedy_steps": result.best_val_steps,
+        "baseline_updates": result.baseline_updates,
+        "curve": [[round(s, 1), i, round(v, 4)] for s, i, v in result.curve],
+        "torch": torch.__version__,
+    }
+    if extra:
+        meta.update(extra)
+    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    return meta
+
+
+def load_checkpoint(path: str | Path) -> Policy:
+    data = torch.load(Path(path), map_location="cpu", weights_only=True)
+    pol = build(data["name"], **data["config"])
+    pol.load_state_dict(data["state_dict"])
+    pol.eval()
+    return pol

@@ -1,0 +1,92 @@
+"""Every network and decoding strategy yields permutations; masks hold; fast path agrees."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mavswarm.assign.env import PAPER_SETTING, GridSetting, random_arrays
+from mavswarm.assign.policies.base import (
+    SYMMETRIES,
+    augmented_batch,
+    beam_search,
+    make_batch,
+    rollout,
+)
+from mavswarm.assign.policies.fast import FastTransformer
+from mavswarm.assign.policies.networks import NETWORKS, Transformer, build
+from mavswarm.assign.problem import batch_steps, is_priority_respecting
+
+torch.set_num_threads(1)
+
+
+def arrays(count: int = 6, setting: GridSetting = PAPER_SETTING, seed: int = 0):
+    return random_arrays(count, setting, np.random.default_rng(seed))
+
+
+def is_perm(orders: np.ndarray, n: int) -> bool:
+    return bool((np.sort(orders, axis=-1) == np.arange(n)).all())
+
+
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_decodes_are_priority_respecting_permutations(name):
+    torch.manual_seed(0)
+    net = build(name, hidden=32).eval()
+    pois, high, starts = arrays()
+    batch = make_batch(pois, high, starts)
+    with torch.inference_mode():
+        g = rollout(net, batch, greedy=True).orders.numpy()
+        s = rollout(net, batch, greedy=False, samples=3).orders.numpy()
+        b = beam_search(net, batch, 4).numpy()
+    for orders, hi in ((g, high), (s, np.repeat(high, 3, 0)), (b.reshape(-1, 25),
+                                                               np.repeat(high, 4, 0))):
+        assert is_perm(orders, 25)
+        assert all(is_priority_respecting(h, o) for h, o in zip(hi, orders, strict=True))
+
+
+def test_without_priority_mask_orders_are_permutations_and_can_break_priority():
+    torch.manual_seed(1)
+    net = build("pointer", hidden=32).eval()
+    pois, high, starts = arrays(16)
+    with torch.inference_mode():
+        o = rollout(net, make_batch(pois, high, starts), greedy=False, samples=4,
+                    priority_mask=False).orders.numpy()
+    assert is_perm(o, 25)
+    assert not all(is_priority_respecting(h, x)
+                   for h, x in zip(np.repeat(high, 4, 0), o, strict=True))
+
+
+def test_log_probabilities_are_finite_and_gradients_flow():
+    net = build("transformer", hidden=32, ff=64, heads=4)
+    pois, high, starts = arrays(4)
+    dec = rollout(net, make_batch(pois, high, starts), greedy=False, samples=2)
+    assert torch.isfinite(dec.logp).all()
+    dec.logp.sum().backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
+
+
+def test_symmetries_preserve_distances():
+    pois, high, starts = arrays(3)
+    base = make_batch(pois, high, starts, 0)
+    aug = augmented_batch(pois, high, starts, 8)
+    assert aug.size == 24
+    assert len(SYMMETRIES) == 8
+    order = np.stack([np.random.default_rng(i).permutation(25) for i in range(3)])
+    ref = batch_steps(base.pois.numpy(), base.start.numpy(), order, 1)
+    for a in range(8):
+        got = batch_steps(aug.pois.numpy()[a::8], aug.start.numpy()[a::8], order, 1)
+        assert np.allclose(got, ref, atol=1e-6)
+    assert not torch.equal(aug.pois[0], aug.pois[1])
+
+
+def test_fast_numpy_transformer_matches_torch_greedy():
+    torch.manual_seed(3)
+    net = build("transformer", hidden=32, ff=64, heads=4).eval()
+    assert isinstance(net, Transformer)
+    fast = FastTransformer(net)
+    pois, high, starts = arrays(10, GridSetting(6, 30, 6), 4)
+    with torch.inference_mode():
+        ref = rollout(net, make_batch(pois, high, starts), greedy=True).orders.numpy()
+    got = np.stack([fast.greedy(pois[i], high[i], starts[i]) for i in range(10)])
+    assert (got == ref).all()
