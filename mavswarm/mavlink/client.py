@@ -29,7 +29,7 @@ import logging
 import math
 from collections.abc import AsyncIterator, Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 from mavswarm.mavlink import dialect
 from mavswarm.mavlink.codec import Codec, CodecStats
@@ -47,6 +47,17 @@ from mavswarm.mavlink.mission import (
     MissionItem,
     MissionTransferFailed,
     UploadComplete,
+)
+from mavswarm.mavlink.params import (
+    REAL32,
+    Param,
+    ParamClient,
+    ParamConfig,
+    ParamListComplete,
+    ParamReadComplete,
+    ParamSetComplete,
+    ParamTransferFailed,
+    Value,
 )
 from mavswarm.mavlink.router import (
     Router,
@@ -379,6 +390,7 @@ class ConnectionConfig:
     lost_after_s: float = 3.0
     command: CommandConfig = field(default_factory=CommandConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+    params: ParamConfig = field(default_factory=ParamConfig)
     signing: SigningConfig | None = None
     loss: LossConfig | None = None  # seeded loss in both directions (tests, benchmarks)
 
@@ -399,10 +411,14 @@ class Connection:
         ids = {"system_id": config.system_id, "component_id": config.component_id}
         self.commands = CommandClient(**ids, config=config.command)
         self.missions = MissionClient(**ids, config=config.mission)
-        for machine in (self.heartbeat, self.commands, self.missions):
+        self.params = ParamClient(
+            system_id=config.system_id, component_id=config.component_id, config=config.params
+        )
+        for machine in (self.heartbeat, self.commands, self.missions, self.params):
             node.add_machine(machine)
         self._command_waiters: dict[int, asyncio.Future[CommandFinished]] = {}
         self._mission_waiters: dict[tuple[int, int], asyncio.Future[object]] = {}
+        self._param_waiters: dict[tuple[tuple[int, int], str, str], asyncio.Future[object]] = {}
         self._changed = asyncio.Event()
         self._positions: dict[int, Position] = {}
         self._handles: dict[int, VehicleHandle] = {}
@@ -423,6 +439,21 @@ class Connection:
                 fut2.set_result(ev)
         elif isinstance(ev, SystemDiscovered | SystemLost):
             self._changed.set()
+        elif isinstance(ev, ParamListComplete | ParamReadComplete | ParamSetComplete
+                        | ParamTransferFailed):
+            target = (ev.target_system, ev.target_component)
+            if isinstance(ev, ParamListComplete):
+                keys = [(target, "list", "")]
+            elif isinstance(ev, ParamReadComplete):
+                keys = [(target, "read", ev.param.name), (target, "read", f"#{ev.index}")]
+            elif isinstance(ev, ParamSetComplete):
+                keys = [(target, "set", ev.param.name)]
+            else:
+                keys = [(target, ev.operation, ev.name)]
+            for key in keys:
+                fut3 = self._param_waiters.pop(key, None)
+                if fut3 is not None and not fut3.done():
+                    fut3.set_result(ev)
 
     def _on_message(self, msg: Message, peer: Peer) -> None:
         if msg._header.msgId == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
@@ -497,6 +528,22 @@ class Connection:
             raise ev.error
         return ev
 
+    async def _param(
+        self, key: tuple[tuple[int, int], str, str], start: Callable[[], None]
+    ) -> object:
+        start()  # raises ParamError at once if the same operation is running
+        fut: asyncio.Future[object] = asyncio.get_running_loop().create_future()
+        self._param_waiters[key] = fut
+        self.node.poke()
+        try:
+            ev = await fut
+        except asyncio.CancelledError:
+            self._param_waiters.pop(key, None)
+            raise
+        if isinstance(ev, ParamTransferFailed):
+            raise ev.error
+        return ev
+
     # -- vehicles ----------------------------------------------------------------------------
 
     def vehicles(self) -> list[VehicleHandle]:
@@ -549,7 +596,9 @@ class Connection:
 
     async def close(self) -> None:
         futures: list[asyncio.Future[Any]] = [
-            *self._command_waiters.values(), *self._mission_waiters.values()
+                *self._command_waiters.values(),
+            *self._mission_waiters.values(),
+            *self._param_waiters.values(),
         ]
         for fut in futures:
             if not fut.done():
@@ -711,6 +760,42 @@ class VehicleHandle:
             mission_type, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(),
         ))
+
+    # -- parameters --------------------------------------------------------------------------
+
+    @property
+    def _param_encoding(self) -> Literal["bytewise", "cast"]:
+        # ArduPilot carries integer parameters as floats; PX4 (and MAVLink's default) bytewise
+        return "cast" if self.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA else "bytewise"
+
+    async def get_param(self, name: str) -> Value:
+        """Read one parameter by name (PARAM_REQUEST_READ); ParamError / ProtocolTimeout."""
+        conn, target = self.conn, (self.sysid, self.compid)
+        ev = await conn._param((target, "read", name), lambda: conn.params.start_read(
+            name, target_system=self.sysid, target_component=self.compid,
+            now_s=conn.node.now(), encoding=self._param_encoding,
+        ))
+        assert isinstance(ev, ParamReadComplete)
+        return ev.param.value
+
+    async def set_param(self, name: str, value: Value, *, param_type: int = REAL32) -> None:
+        """Set a parameter (PARAM_SET), confirmed by the vehicle's PARAM_VALUE; ParamRejected
+        (a ParamError) if the vehicle kept another value."""
+        conn, target = self.conn, (self.sysid, self.compid)
+        await conn._param((target, "set", name), lambda: conn.params.start_set(
+            name, value, param_type, target_system=self.sysid, target_component=self.compid,
+            now_s=conn.node.now(), encoding=self._param_encoding,
+        ))
+
+    async def list_params(self) -> tuple[Param, ...]:
+        """Every parameter of the vehicle, by index (PARAM_REQUEST_LIST)."""
+        conn, target = self.conn, (self.sysid, self.compid)
+        ev = await conn._param((target, "list", ""), lambda: conn.params.start_list(
+            target_system=self.sysid, target_component=self.compid, now_s=conn.node.now(),
+            encoding=self._param_encoding,
+        ))
+        assert isinstance(ev, ParamListComplete)
+        return ev.params
 
     # -- telemetry ---------------------------------------------------------------------------
 

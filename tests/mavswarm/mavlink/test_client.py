@@ -34,6 +34,7 @@ from mavswarm.mavlink.mission import (
     MissionTransferFailed,
     UploadComplete,
 )
+from mavswarm.mavlink.params import Param, ParamConfig, ParamRejected, ParamServer
 from mavswarm.mavlink.transport import LossConfig, open_transport
 
 PX4 = mav.MAV_AUTOPILOT_PX4
@@ -201,6 +202,13 @@ class TinyVehicle:
         self.command_server = CommandServer(d, system_id=sysid, component_id=1)
         self.mission_server = MissionServer(system_id=sysid, component_id=1)
         self.telemetry = _Telemetry(self)
+        self.param_server = ParamServer(
+            [Param("WPNAV_SPEED", 500.0), Param("FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8),
+             Param("SYSID_THISMAV", sysid, mav.MAV_PARAM_TYPE_INT32)],
+            system_id=sysid, component_id=1,
+            encoding="bytewise" if autopilot == PX4 else "cast",
+            on_set=lambda name, value: name != "SYSID_THISMAV",
+        )
         self.node: Node | None = None
 
     @property
@@ -251,7 +259,8 @@ class TinyVehicle:
         """Send to a ground station listening on ``port`` (or open ``url`` instead)."""
         t = await open_transport(url or f"udpout:127.0.0.1:{port}")
         self.node = Node(t, system_id=self.sysid, component_id=1, machines=[
-            self.heartbeat, self.command_server, self.mission_server, self.telemetry])
+            self.heartbeat, self.command_server, self.mission_server, self.telemetry,
+            self.param_server])
         self.node.on_message(self._watch)
         self.node.start()
         return self
@@ -271,6 +280,7 @@ FAST = ConnectionConfig(
     heartbeat_interval_s=0.2, lost_after_s=0.6,
     command=CommandConfig(timeout_s=0.2, retries=3),
     mission=MissionConfig(timeout_s=0.3, item_timeout_s=0.1, retries=3),
+    params=ParamConfig(timeout_s=0.2, gap_timeout_s=0.1, retries=2),
 )
 
 
@@ -419,5 +429,28 @@ async def test_mission_refused_by_vehicle_is_mission_failed() -> None:
             with pytest.raises(MissionFailed) as failed:
                 await h.upload_mission([MissionItem(seq=i) for i in range(5)])
             assert failed.value.result == mav.MAV_MISSION_NO_SPACE
+        finally:
+            await v.stop()
+
+
+@pytest.mark.parametrize("autopilot", [ARDU, PX4])
+async def test_parameters_read_set_list(autopilot: int) -> None:
+    async with connect("udpin:127.0.0.1:0", config=FAST) as conn:
+        v = await TinyVehicle(4, autopilot).start(_port(conn))
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            assert await h.get_param("WPNAV_SPEED") == 500.0
+            assert await h.get_param("SYSID_THISMAV") == 4
+            await h.set_param("FENCE_ENABLE", 0, param_type=mav.MAV_PARAM_TYPE_INT8)
+            assert v.param_server.get("FENCE_ENABLE").value == 0
+            await h.set_param("WPNAV_SPEED", 750.0)
+            assert v.param_server.get("WPNAV_SPEED").value == 750.0
+            with pytest.raises(ParamRejected):
+                await h.set_param("SYSID_THISMAV", 9, param_type=mav.MAV_PARAM_TYPE_INT32)
+            params = await h.list_params()
+            assert [(p.name, p.value) for p in params] == [
+                ("WPNAV_SPEED", 750.0), ("FENCE_ENABLE", 0), ("SYSID_THISMAV", 4)]
+            with pytest.raises(ProtocolTimeout):
+                await h.get_param("NO_SUCH")
         finally:
             await v.stop()
