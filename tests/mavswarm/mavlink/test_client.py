@@ -35,6 +35,7 @@ from mavswarm.mavlink.mission import (
     UploadComplete,
 )
 from mavswarm.mavlink.params import Param, ParamConfig, ParamRejected, ParamServer
+from mavswarm.mavlink.signing import SigningConfig, key_from_passphrase
 from mavswarm.mavlink.transport import LossConfig, open_transport
 
 PX4 = mav.MAV_AUTOPILOT_PX4
@@ -255,10 +256,12 @@ class TinyVehicle:
             0, 1, 2, 3, 4, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, 0, b"\0" * 18))
         return CommandReply(mav.MAV_RESULT_ACCEPTED)
 
-    async def start(self, port: int, *, url: str | None = None) -> TinyVehicle:
+    async def start(
+        self, port: int, *, url: str | None = None, signing: SigningConfig | None = None
+    ) -> TinyVehicle:
         """Send to a ground station listening on ``port`` (or open ``url`` instead)."""
         t = await open_transport(url or f"udpout:127.0.0.1:{port}")
-        self.node = Node(t, system_id=self.sysid, component_id=1, machines=[
+        self.node = Node(t, system_id=self.sysid, component_id=1, signing=signing, machines=[
             self.heartbeat, self.command_server, self.mission_server, self.telemetry,
             self.param_server])
         self.node.on_message(self._watch)
@@ -454,3 +457,35 @@ async def test_parameters_read_set_list(autopilot: int) -> None:
                 await h.get_param("NO_SUCH")
         finally:
             await v.stop()
+
+
+async def test_signed_link_ignores_unsigned_and_wrongly_signed_vehicles() -> None:
+    key = key_from_passphrase("swarm secret")
+    cfg = ConnectionConfig(
+        heartbeat_interval_s=0.1, lost_after_s=0.6, command=FAST.command,
+        signing=SigningConfig(key, link_id=1),
+    )
+    async with connect("udpin:127.0.0.1:0", config=cfg) as conn:
+        port = _port(conn)
+        good = await TinyVehicle(1, ARDU).start(port, signing=SigningConfig(key, link_id=2))
+        unsigned = await TinyVehicle(2, ARDU).start(port)
+        wrong = await TinyVehicle(3, ARDU).start(
+            port, signing=SigningConfig(key_from_passphrase("guess"), link_id=3))
+        try:
+            (h,) = await conn.wait_vehicles(1, timeout_s=5)
+            await h.arm()  # the signed vehicle accepts our signed command
+            assert good.armed
+            await asyncio.sleep(0.3)
+            assert [v.sysid for v in conn.vehicles()] == [1]
+            stats = conn.node.decode_stats
+            assert stats.unsigned_rejected > 0
+            assert stats.bad_signature > 0
+            # and the vehicles that do not share the key never accepted our frames either
+            assert unsigned.node is not None
+            assert unsigned.node.decode_stats.frames_in > 0  # unsigned side accepts all
+            assert wrong.node is not None
+            assert wrong.node.decode_stats.bad_signature > 0
+            assert wrong.node.decode_stats.frames_in == 0
+        finally:
+            for v in (good, unsigned, wrong):
+                await v.stop()

@@ -81,3 +81,29 @@ def test_mutated_real_traffic_never_raises() -> None:
         pos += n
     assert 0 < got < 600
     assert rx.stats.bad_frames > 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    msgs=st.lists(st.tuples(messages, st.integers(0, 255), st.integers(0, 255),
+                            st.sampled_from(["a", "b", 3])), max_size=12),
+    times=st.lists(st.floats(0, 100), min_size=1, max_size=5),
+)
+def test_arbitrary_decoded_messages_never_break_router_or_heartbeat(
+    msgs: list[tuple[mav.MAVLink_message, int, int, object]], times: list[float]
+) -> None:
+    from mavswarm.mavlink.heartbeat import HeartbeatEmitter
+    from mavswarm.mavlink.router import Router
+
+    router, hb = Router(), HeartbeatEmitter()
+    now = 0.0
+    for msg, sysid, compid, link in msgs:
+        (decoded,) = Codec(255, 190).decode(Codec(sysid, compid).encode(msg))
+        router.handle(decoded, now, link)
+        hb.handle(decoded, now)
+        router.route(decoded, from_link=link)
+        now += 0.01
+    for t in sorted(times):
+        router.tick(now + t)
+        hb.tick(now + t)
+    assert all(s.link in ("a", "b", 3) for s in router.systems(include_lost=True))
