@@ -65,7 +65,9 @@ def rows_2d() -> list[Row]:
           for (a, b), p in zip(ADAPTIVE, paper, strict=True)]
     r += [Row("Wavefront, 1 drone", WavefrontSpec(), 113, 1),
           Row("Wavefront, 2 drones", WavefrontSpec(), None),
-          Row("improved (nav-PF + filter)", ImprovedConfig(), None)]
+          Row("improved (nav-PF + filter)", ImprovedConfig(), None),
+          Row("hybrid (Huber 1 + filter + fallback)",
+              ImprovedConfig(nominal=PFConfig(loss="huber", delta=1.0)), None)]
     return r
 
 
@@ -74,7 +76,10 @@ def rows_3d() -> list[Row]:
     paper = (309, 371, 469, 524)
     r += [Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b), dims=3), p)
           for (a, b), p in zip(ADAPTIVE, paper, strict=True)]
-    r += [Row("improved (nav-PF + filter)", ImprovedConfig(dims=3), None)]
+    r += [Row("improved (nav-PF + filter)", ImprovedConfig(dims=3), None),
+          Row("hybrid (adaptive 1,1 + filter + fallback)",
+              ImprovedConfig(dims=3, nominal=PFConfig(loss="huber", adaptive=(1.0, 1.0),
+                                                      dims=3)), None)]
     return r
 
 
@@ -208,7 +213,9 @@ def sensitivity(n_seeds: int, sim: SimConfig) -> list[dict[str, Any]]:
                  Row("Huber 0.5", PFConfig(loss="huber", delta=0.5), 221),
                  Row("Huber 1.0", PFConfig(loss="huber", delta=1.0), 94),
                  Row("adapt 1,1", PFConfig(loss="huber", adaptive=(1.0, 1.0)), 121),
-                 Row("adapt 4,1", PFConfig(loss="huber", adaptive=(4.0, 1.0)), 185)]
+                 Row("adapt 2,1", PFConfig(loss="huber", adaptive=(2.0, 1.0)), 138),
+                 Row("adapt 4,1", PFConfig(loss="huber", adaptive=(4.0, 1.0)), 185),
+                 Row("adapt 1,2", PFConfig(loss="huber", adaptive=(1.0, 2.0)), 173)]
     pf_variants: list[tuple[str, dict[str, Any], WorldOptions, str]] = [
         ("baseline", {}, WorldOptions(), "optimal"),
         ("lr 0.5", {"lr": 0.5}, WorldOptions(), "optimal"),

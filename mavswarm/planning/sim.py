@@ -132,7 +132,7 @@ def simulate(
             assert isinstance(planner, improved.ImprovedConfig)
             assert wf is not None
             imp_state = improved.step(imp_state, goal, active, boxes, area_lo, area_hi, wf,
-                                      planner)
+                                      planner, rng)
             new = imp_state.pos_m
         else:
             assert wf is not None

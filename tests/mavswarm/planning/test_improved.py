@@ -5,6 +5,7 @@ import pytest
 
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.order import optimal_orders, order_length_steps, split_and_order
+from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.scenarios import WorldOptions, paper_2d, paper_3d
 from mavswarm.planning.sim import SimConfig, simulate
 from mavswarm.scenario import parse_scenario
@@ -21,6 +22,22 @@ def test_keeps_separation_and_avoids_obstacles(make, seed):
     assert res.drone_collisions == 0
     assert res.min_separation_m >= cfg.safe_sep_m - 1e-9
     assert res.total_steps <= 1.3 * sum(order_length_steps(s, orders))
+
+
+@pytest.mark.parametrize(("make", "seed"), [(paper_2d, 0), (paper_3d, 0), (paper_3d, 4)])
+def test_hybrid_mode_is_safe_and_completes(make, seed):
+    opt = WorldOptions(spawn_jitter_m=0.45)  # off-lattice start: the nominal field leaves it
+    s = make(seed, opt)
+    orders = optimal_orders(s, split_and_order(s))
+    nominal = PFConfig(loss="huber", adaptive=(1.0, 1.0), dims=s.dims)
+    cfg = ImprovedConfig(dims=s.dims, nominal=nominal)
+    res = simulate(s, cfg, orders, seed=seed, cfg=SimConfig(max_ticks=600))
+    assert res.complete
+    assert res.obstacle_collisions == 0
+    assert res.min_separation_m >= cfg.safe_sep_m - 1e-9
+    # the paper's field alone crosses obstacles in these worlds
+    plain = simulate(s, nominal, orders, seed=seed, cfg=SimConfig(max_ticks=600))
+    assert plain.obstacle_collisions > 0
 
 
 def test_four_drones_in_a_crowded_world_keep_separation():
