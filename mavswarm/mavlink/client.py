@@ -123,7 +123,8 @@ class Node:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at: float | None = None
         self._rx_task: asyncio.Task[None] | None = None
-        self.callback_errors = 0
+        self.callback_errors = 0  # exceptions raised by on_event/on_message subscribers
+        self.machine_errors = 0  # exceptions raised by machines (bugs; logged)
 
     # -- wiring ------------------------------------------------------------------------------
 
@@ -234,7 +235,11 @@ class Node:
         now = self.now()
         self._emit(self.router.tick(now))
         for machine in self.machines:
-            self._emit(machine.tick(now))
+            try:
+                self._emit(machine.tick(now))
+            except Exception:  # keep the timer alive for the other machines
+                self.machine_errors += 1
+                log.exception("%s.tick failed", type(machine).__name__)
         if self.transport.closed:
             return
         self.flush()
@@ -269,7 +274,13 @@ class Node:
                     self.callback_errors += 1
                     log.exception("message callback failed on %s", msg.get_type())
             for machine in self.machines:
-                events = machine.handle(msg, now)
+                try:
+                    events = machine.handle(msg, now)
+                except Exception:  # a machine bug must not kill the receive loop
+                    self.machine_errors += 1
+                    log.exception("%s.handle failed on %s", type(machine).__name__,
+                                  msg.get_type())
+                    continue
                 if events:
                     self._emit(events)
         self.poke()

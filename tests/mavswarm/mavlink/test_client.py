@@ -140,6 +140,26 @@ async def test_node_survives_failing_callbacks_and_garbage() -> None:
         await asyncio.wait_for(seen.wait(), 10)
         assert vehicle.callback_errors == 1
         assert vehicle.decode_stats.bad_bytes > 0
+        # a machine that raises is logged and counted; the node keeps running
+        class Broken:
+            def handle(self, msg: object, now_s: float) -> list[object]:
+                raise ValueError("bug")
+
+            def tick(self, now_s: float) -> list[object]:
+                raise ValueError("bug")
+
+            def drain(self) -> list[object]:
+                return []
+
+            def next_deadline(self) -> float | None:
+                return 0.0
+
+        vehicle.add_machine(Broken())
+        seen.clear()
+        ground.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
+        await asyncio.wait_for(seen.wait(), 10)
+        await asyncio.sleep(0.05)
+        assert vehicle.machine_errors >= 2
     finally:
         await ground.close()
         await vehicle.close()
