@@ -1,0 +1,278 @@
+"""Autopilot personalities: how an ArduCopter-like and a PX4-like vehicle present themselves on
+MAVLink (HEARTBEAT fields, flight-mode numbers, parameter sets, result codes, texts).
+
+References:
+- ArduCopter: ``ArduCopter/mode.h`` (mode numbers), ``GCS_MAVLINK_Copter::base_mode()`` (the
+  base_mode bits: STABILIZE_ENABLED and MANUAL_INPUT_ENABLED always, GUIDED_ENABLED in the
+  position-controlled modes, SAFETY_ARMED when armed, CUSTOM_MODE_ENABLED; ArduCopter never sets
+  AUTO_ENABLED), the Copter 4.5 parameter reference (defaults below), and
+  ``GCS_MAVLINK::handle_command_*`` (refusals answer ``MAV_RESULT_FAILED``).
+- PX4: ``src/modules/commander/px4_custom_mode.h`` (``custom_mode = main_mode << 16 |
+  sub_mode << 24``), ``mavlink_messages.cpp::get_mavlink_navigation_mode`` (base_mode bits),
+  the v1.14 parameter reference, and ``Commander::handle_command`` (refusals answer
+  ``MAV_RESULT_TEMPORARILY_REJECTED``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from mavswarm.mavlink.dialect import mavlink as mav
+
+
+class Behaviour(Enum):
+    """What the controller does in a mode (shared by both personalities)."""
+
+    MANUAL = "manual"  # pilot modes; without RC the stub holds position when airborne
+    HOLD = "hold"  # loiter at a point
+    GUIDED = "guided"  # external setpoints (ArduCopter GUIDED, PX4 OFFBOARD)
+    MISSION = "mission"
+    RTL = "rtl"
+    LAND = "land"
+    TAKEOFF = "takeoff"  # PX4 AUTO.TAKEOFF
+    BRAKE = "brake"
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    name: str  # as the autopilot names it (MAVSDK/MAVProxy/QGC spelling)
+    custom_mode: int
+    behaviour: Behaviour
+    needs_position: bool
+    needs_rc: bool = False  # PX4 manual modes refuse without RC
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    value: float
+    type: int  # MAV_PARAM_TYPE
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 2, 3, 4
+PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD, PX4_MAIN_STABILIZED = 5, 6, 7
+PX4_SUB_READY, PX4_SUB_TAKEOFF, PX4_SUB_LOITER, PX4_SUB_MISSION = 1, 2, 3, 4
+PX4_SUB_RTL, PX4_SUB_LAND = 5, 6
+
+R32 = mav.MAV_PARAM_TYPE_REAL32
+I8 = mav.MAV_PARAM_TYPE_INT8
+I16 = mav.MAV_PARAM_TYPE_INT16
+I32 = mav.MAV_PARAM_TYPE_INT32
+
+
+def _version(major: int, minor: int, patch: int) -> int:
+    return (major << 24) | (minor << 16) | (patch << 8) | mav.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+@dataclass(frozen=True)
+class Personality:
+    name: str  # "ardupilot" | "px4"
+    autopilot: int  # MAV_AUTOPILOT
+    mav_type: int
+    modes: tuple[ModeSpec, ...]
+    initial_mode: str
+    guided_mode: str  # where SET_POSITION_TARGET_* are acted on
+    hold_mode: str
+    land_mode: str
+    rtl_mode: str
+    mission_mode: str
+    takeoff_mode: str | None  # PX4 only; ArduCopter takes off in GUIDED
+    offboard_fallback_mode: str | None  # PX4 COM_OF_LOSS_T failsafe target
+    refuse_result: int  # MAV_RESULT for a refused command
+    mission_home_item: bool  # ArduPilot keeps home as mission item 0
+    capabilities: int
+    flight_sw_version: int
+    params: tuple[ParamSpec, ...]
+
+    def mode(self, name: str) -> ModeSpec:
+        for m in self.modes:
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    def mode_by_number(self, custom_mode: int) -> ModeSpec | None:
+        for m in self.modes:
+            if m.custom_mode == custom_mode:
+                return m
+        return None
+
+    def base_mode(self, mode: ModeSpec, armed: bool) -> int:
+        bits = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if armed:
+            bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.name == "ardupilot":
+            bits |= mav.MAV_MODE_FLAG_STABILIZE_ENABLED | mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+            if mode.behaviour not in (Behaviour.MANUAL, Behaviour.LAND):
+                bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+            return bits
+        if mode.behaviour is Behaviour.MANUAL:
+            bits |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+            if mode.name == "POSCTL":
+                bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+        else:
+            bits |= (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_GUIDED_ENABLED
+                     | mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        return bits
+
+    def requested_mode(self, base_mode: float, custom: float, sub: float) -> int | None:
+        """custom_mode asked for by DO_SET_MODE (param1..3) or SET_MODE; None if unsupported."""
+        if not int(base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        if self.name == "ardupilot":
+            return int(custom)
+        if int(custom) >= 1 << 16:  # SET_MODE carries the packed value
+            return int(custom)
+        return _px4(int(custom), int(sub) if math.isfinite(sub) else 0)
+
+    def param_value(self, name: str) -> float:
+        for p in self.params:
+            if p.name == name:
+                return p.value
+        raise KeyError(name)
+
+
+_COPTER_MODES = (
+    ModeSpec("STABILIZE", 0, Behaviour.MANUAL, False),
+    ModeSpec("ALT_HOLD", 2, Behaviour.MANUAL, False),
+    ModeSpec("AUTO", 3, Behaviour.MISSION, True),
+    ModeSpec("GUIDED", 4, Behaviour.GUIDED, True),
+    ModeSpec("LOITER", 5, Behaviour.HOLD, True),
+    ModeSpec("RTL", 6, Behaviour.RTL, True),
+    ModeSpec("LAND", 9, Behaviour.LAND, False),
+    ModeSpec("POSHOLD", 16, Behaviour.HOLD, True),
+    ModeSpec("BRAKE", 17, Behaviour.BRAKE, True),
+)
+
+_COPTER_PARAMS = (
+    ParamSpec("WPNAV_SPEED", 1000.0, R32),  # cm/s, horizontal speed in AUTO and GUIDED
+    ParamSpec("WPNAV_SPEED_UP", 250.0, R32),  # cm/s
+    ParamSpec("WPNAV_SPEED_DN", 150.0, R32),  # cm/s
+    ParamSpec("WPNAV_ACCEL", 250.0, R32),  # cm/s/s
+    ParamSpec("WPNAV_ACCEL_Z", 100.0, R32),  # cm/s/s
+    ParamSpec("WPNAV_RADIUS", 200.0, R32),  # cm, waypoint acceptance radius
+    ParamSpec("PILOT_SPEED_UP", 250.0, I16),  # cm/s
+    ParamSpec("PILOT_SPEED_DN", 0.0, I16),  # cm/s, 0 = PILOT_SPEED_UP
+    ParamSpec("LAND_SPEED", 50.0, I16),  # cm/s, final descent
+    ParamSpec("LAND_SPEED_HIGH", 0.0, I16),  # cm/s, 0 = WPNAV_SPEED_DN
+    ParamSpec("LAND_ALT_LOW", 1000.0, I16),  # cm, where the final descent starts
+    ParamSpec("RTL_ALT", 1500.0, I32),  # cm
+    ParamSpec("RTL_ALT_FINAL", 0.0, I16),  # cm, 0 = land
+    ParamSpec("RTL_SPEED", 0.0, I16),  # cm/s, 0 = WPNAV_SPEED
+    ParamSpec("RTL_LOIT_TIME", 5000.0, I32),  # ms above home before descending
+    ParamSpec("GUID_TIMEOUT", 3.0, R32),  # s, guided velocity commands expire
+    ParamSpec("DISARM_DELAY", 10.0, I8),  # s, auto-disarm on the ground
+    ParamSpec("ARMING_CHECK", 1.0, I32),
+    ParamSpec("ATC_SLEW_YAW", 6000.0, R32),  # cdeg/s
+    ParamSpec("WP_YAW_BEHAVIOR", 2.0, I8),
+    ParamSpec("SYSID_THISMAV", 1.0, I16),
+    ParamSpec("SYSID_MYGCS", 255.0, I16),
+    ParamSpec("FS_GCS_ENABLE", 0.0, I8),
+    ParamSpec("BATT_CAPACITY", 5000.0, I32),  # mAh
+    ParamSpec("BATT_LOW_VOLT", 10.5, R32),
+    ParamSpec("FRAME_CLASS", 1.0, I8),
+    ParamSpec("FRAME_TYPE", 1.0, I8),
+)
+
+ARDUCOPTER = Personality(
+    name="ardupilot",
+    autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    mav_type=mav.MAV_TYPE_QUADROTOR,
+    modes=_COPTER_MODES,
+    initial_mode="STABILIZE",
+    guided_mode="GUIDED",
+    hold_mode="LOITER",
+    land_mode="LAND",
+    rtl_mode="RTL",
+    mission_mode="AUTO",
+    takeoff_mode=None,
+    offboard_fallback_mode=None,
+    refuse_result=mav.MAV_RESULT_FAILED,
+    mission_home_item=True,
+    capabilities=(
+        mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    ),
+    flight_sw_version=_version(4, 5, 7),
+    params=_COPTER_PARAMS,
+)
+
+_PX4_MODES = (
+    ModeSpec("MANUAL", _px4(PX4_MAIN_MANUAL), Behaviour.MANUAL, False, needs_rc=True),
+    ModeSpec("ALTCTL", _px4(PX4_MAIN_ALTCTL), Behaviour.MANUAL, False, needs_rc=True),
+    ModeSpec("POSCTL", _px4(PX4_MAIN_POSCTL), Behaviour.MANUAL, True, needs_rc=True),
+    ModeSpec("STABILIZED", _px4(PX4_MAIN_STABILIZED), Behaviour.MANUAL, False, needs_rc=True),
+    ModeSpec("AUTO.TAKEOFF", _px4(PX4_MAIN_AUTO, PX4_SUB_TAKEOFF), Behaviour.TAKEOFF, True),
+    ModeSpec("AUTO.LOITER", _px4(PX4_MAIN_AUTO, PX4_SUB_LOITER), Behaviour.HOLD, True),
+    ModeSpec("AUTO.MISSION", _px4(PX4_MAIN_AUTO, PX4_SUB_MISSION), Behaviour.MISSION, True),
+    ModeSpec("AUTO.RTL", _px4(PX4_MAIN_AUTO, PX4_SUB_RTL), Behaviour.RTL, True),
+    ModeSpec("AUTO.LAND", _px4(PX4_MAIN_AUTO, PX4_SUB_LAND), Behaviour.LAND, False),
+    ModeSpec("OFFBOARD", _px4(PX4_MAIN_OFFBOARD), Behaviour.GUIDED, True),
+)
+
+_PX4_PARAMS = (
+    ParamSpec("MPC_XY_VEL_MAX", 12.0, R32),  # m/s
+    ParamSpec("MPC_XY_CRUISE", 5.0, R32),  # m/s, mission speed
+    ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, R32),  # m/s
+    ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, R32),  # m/s
+    ParamSpec("MPC_ACC_HOR", 3.0, R32),  # m/s/s
+    ParamSpec("MPC_ACC_UP_MAX", 4.0, R32),  # m/s/s
+    ParamSpec("MPC_ACC_DOWN_MAX", 3.0, R32),  # m/s/s
+    ParamSpec("MPC_LAND_SPEED", 0.7, R32),  # m/s, final descent
+    ParamSpec("MPC_LAND_ALT1", 10.0, R32),  # m, below it the descent slows down
+    ParamSpec("MPC_TKO_SPEED", 1.5, R32),  # m/s
+    ParamSpec("MPC_YAWRAUTO_MAX", 45.0, R32),  # deg/s
+    ParamSpec("MIS_TAKEOFF_ALT", 2.5, R32),  # m
+    ParamSpec("NAV_ACC_RAD", 2.0, R32),  # m (rc.mc_defaults)
+    ParamSpec("NAV_MC_ALT_RAD", 0.8, R32),  # m
+    ParamSpec("COM_OF_LOSS_T", 1.0, R32),  # s
+    ParamSpec("COM_OBL_RC_ACT", 0.0, I32),
+    ParamSpec("COM_DISARM_LAND", 2.0, R32),  # s
+    ParamSpec("COM_DISARM_PRFLT", 10.0, R32),  # s
+    ParamSpec("RTL_RETURN_ALT", 60.0, R32),  # m
+    ParamSpec("RTL_DESCEND_ALT", 30.0, R32),  # m
+    ParamSpec("RTL_LAND_DELAY", 0.0, R32),  # s
+    ParamSpec("MAV_SYS_ID", 1.0, I32),
+    ParamSpec("SYS_AUTOSTART", 10015.0, I32),
+    ParamSpec("BAT1_CAPACITY", 5000.0, R32),  # mAh
+    ParamSpec("NAV_DLL_ACT", 0.0, I32),
+)
+
+PX4 = Personality(
+    name="px4",
+    autopilot=mav.MAV_AUTOPILOT_PX4,
+    mav_type=mav.MAV_TYPE_QUADROTOR,
+    modes=_PX4_MODES,
+    initial_mode="AUTO.LOITER",
+    guided_mode="OFFBOARD",
+    hold_mode="AUTO.LOITER",
+    land_mode="AUTO.LAND",
+    rtl_mode="AUTO.RTL",
+    mission_mode="AUTO.MISSION",
+    takeoff_mode="AUTO.TAKEOFF",
+    offboard_fallback_mode="AUTO.LOITER",
+    refuse_result=mav.MAV_RESULT_TEMPORARILY_REJECTED,
+    mission_home_item=False,
+    capabilities=(
+        mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    ),
+    flight_sw_version=_version(1, 14, 3),
+    params=_PX4_PARAMS,
+)
+
+PERSONALITIES: dict[str, Personality] = {"ardupilot": ARDUCOPTER, "px4": PX4}

@@ -1,0 +1,209 @@
+"""UDP endpoints of the SITL stub and the asyncio loop that paces the simulation.
+
+Default layout (PX4 multi-vehicle SITL): vehicle ``i`` (system id ``i + 1``) binds
+``127.0.0.1:(local_base + i)`` and sends to ``127.0.0.1:(api_base + i)`` (the API link,
+14540 + i) and to ``127.0.0.1:gcs_port`` (the shared ground-station link, 14550); it also
+answers every address that sends to its own port. With ``shared_port`` all vehicles use one
+bound port, distinct system ids, and each ignores messages targeted at other system ids.
+
+Outgoing frames are MAVLink 2, encoded by the protocol core's :class:`Codec` with the
+vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames of one
+simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
+UDP transport does. Each sender address gets its own decoding codec.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, cast
+
+from mavswarm.mavlink.codec import Codec
+from sim.clock import Pacer
+from sim.node import COMPONENT_ID
+from sim.swarm import Swarm
+
+Addr = tuple[str, int]
+
+
+@dataclass(frozen=True)
+class PortConfig:
+    bind_host: str = "127.0.0.1"
+    target_host: str = "127.0.0.1"
+    local_base: int = 14580  # vehicle i binds local_base + i (0: ephemeral ports)
+    api_base: int | None = 14540  # vehicle i sends to api_base + i (None: not at all)
+    gcs_port: int | None = 14550  # every vehicle sends here too (None: not at all)
+    shared_port: int | None = None  # all vehicles bind this one port instead
+    max_datagram: int = 1400
+
+
+class Endpoint(asyncio.DatagramProtocol):
+    """One bound UDP socket serving one vehicle (or all of them on a shared port)."""
+
+    def __init__(self, swarm: Swarm, indices: list[int], destinations: list[Addr],
+                 max_datagram: int) -> None:
+        self.sw = swarm
+        self.indices = indices
+        self.peers: list[Addr] = list(dict.fromkeys(destinations))
+        self.max_datagram = max_datagram
+        sysid = swarm.vehicles[indices[0]].system_id
+        self.codec = Codec(sysid, COMPONENT_ID)
+        self.decoders: dict[Addr, Codec] = {}
+        self.transport: asyncio.DatagramTransport | None = None
+        self.local: Addr | None = None
+        self.rx_datagrams = 0
+        self.tx_datagrams = 0
+        self.send_errors = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)
+        self.local = transport.get_extra_info("sockname")[:2]
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        peer: Addr = (addr[0], addr[1])
+        self.rx_datagrams += 1
+        if peer not in self.peers:
+            self.peers.append(peer)
+        codec = self.decoders.get(peer)
+        if codec is None:
+            codec = self.decoders[peer] = Codec(self.codec.system_id, COMPONENT_ID)
+        msgs = codec.decode_datagram(data)
+        if not msgs:
+            return
+        sw = self.sw
+        for msg in msgs:
+            for i in self.indices:
+                sw.handle(i, msg)
+        self.flush()
+
+    def error_received(self, exc: Exception) -> None:
+        self.send_errors += 1  # ICMP port unreachable for a destination nobody listens on
+
+    def flush(self) -> None:
+        """Encode and send everything the vehicles of this endpoint have queued."""
+        if self.transport is None:
+            return
+        sw = self.sw
+        chunks: list[bytes] = []
+        size = 0
+        encode = self.codec.encode
+        for i in self.indices:
+            msgs = sw.drain(i)
+            if not msgs:
+                continue
+            sysid = sw.vehicles[i].system_id
+            for m in msgs:
+                buf = encode(m, src_system=sysid, src_component=COMPONENT_ID)
+                if size + len(buf) > self.max_datagram and chunks:
+                    self._send(b"".join(chunks))
+                    chunks, size = [], 0
+                chunks.append(buf)
+                size += len(buf)
+        if chunks:
+            self._send(b"".join(chunks))
+
+    def _send(self, data: bytes) -> None:
+        assert self.transport is not None
+        for peer in self.peers:
+            self.transport.sendto(data, peer)
+            self.tx_datagrams += 1
+
+
+class SimServer:
+    """Binds the endpoints and runs the simulation loop until :meth:`stop`."""
+
+    def __init__(self, swarm: Swarm, ports: PortConfig) -> None:
+        self.sw = swarm
+        self.ports = ports
+        self.endpoints: list[Endpoint] = []
+        self._stop = asyncio.Event()
+        self.wall_start_s = 0.0
+        self.cpu_start_s = 0.0
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        pc = self.ports
+        groups: list[tuple[list[int], int, list[Addr]]] = []
+        if pc.shared_port is not None:
+            dests = []
+            if pc.gcs_port:
+                dests.append((pc.target_host, pc.gcs_port))
+            if pc.api_base:
+                dests.append((pc.target_host, pc.api_base))
+            groups.append((list(range(self.sw.n)), pc.shared_port, dests))
+        else:
+            for i in range(self.sw.n):
+                dests = []
+                if pc.api_base:
+                    dests.append((pc.target_host, pc.api_base + i))
+                if pc.gcs_port:
+                    dests.append((pc.target_host, pc.gcs_port))
+                groups.append(([i], pc.local_base + i if pc.local_base else 0, dests))
+        for indices, port, dests in groups:
+            ep = Endpoint(self.sw, indices, dests, pc.max_datagram)
+            await loop.create_datagram_endpoint(lambda ep=ep: ep,  # type: ignore[misc]
+                                                local_addr=(pc.bind_host, port))
+            self.endpoints.append(ep)
+
+    def describe(self) -> list[str]:
+        """One line per endpoint: who binds where and sends where."""
+        lines = []
+        for ep in self.endpoints:
+            ids = ", ".join(f"{self.sw.vehicles[i].system_id} ({self.sw.vehicles[i].p.name})"
+                            for i in ep.indices)
+            dests = ", ".join(f"{h}:{p}" for h, p in ep.peers) or "(replies only)"
+            local = f"{ep.local[0]}:{ep.local[1]}" if ep.local else "?"
+            lines.append(f"system {ids}: udp {local} -> {dests}")
+        return lines
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def stopped(self) -> bool:
+        return self._stop.is_set()
+
+    async def run(self, duration_s: float | None = None) -> None:
+        """Step the swarm in pace with the wall clock until stopped (or ``duration_s`` of
+        simulated time has passed)."""
+        sw = self.sw
+        clock = sw.clock
+        pacer = Pacer(clock)
+        self.wall_start_s = time.monotonic()
+        self.cpu_start_s = time.process_time()
+        end_steps = (clock.steps + round(duration_s / clock.dt_s)) if duration_s else None
+        unpaced = math.isinf(clock.speedup)
+        while not self._stop.is_set():
+            n = pacer.steps_due()
+            for _ in range(n):
+                sw.step()
+                if end_steps is not None and clock.steps >= end_steps:
+                    self._stop.set()
+                    break
+            if n:
+                for ep in self.endpoints:
+                    ep.flush()
+            if unpaced:
+                await asyncio.sleep(0)
+            else:
+                await asyncio.sleep(pacer.sleep_s())
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            if ep.transport is not None:
+                ep.transport.close()
+        self.endpoints.clear()
+
+    def stats(self) -> dict[str, float]:
+        wall = max(time.monotonic() - self.wall_start_s, 1e-9)
+        cpu = time.process_time() - self.cpu_start_s
+        return {
+            "sim_time_s": self.sw.clock.now_s,
+            "wall_s": wall,
+            "real_time_factor": self.sw.clock.now_s / wall,
+            "cpu_fraction": cpu / wall,
+            "tx_datagrams": float(sum(ep.tx_datagrams for ep in self.endpoints)),
+            "rx_datagrams": float(sum(ep.rx_datagrams for ep in self.endpoints)),
+        }

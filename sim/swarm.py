@@ -1,0 +1,312 @@
+"""The whole simulated swarm without IO: the clock, the vectorised physics and world, the
+vehicles' controllers and MAVLink nodes, GPS error, batteries and the log recorder.
+
+:meth:`Swarm.step` advances the simulation by one physics step (100 Hz by default); controllers,
+collision checks and GPS error run every ``control_every`` steps (20 Hz); telemetry is checked
+every step against each node's next deadline (one vectorised comparison), so message rates are
+exact multiples of the physics step. The server (:mod:`sim.server`) feeds decoded messages to
+:meth:`Swarm.handle` and sends what :meth:`Swarm.drain` returns.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.mission import MISSION, MissionItem
+from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
+from sim import gps, physics, world
+from sim.clock import SimClock
+from sim.log import LogRecorder
+from sim.node import VehicleNode
+from sim.personality import PERSONALITIES
+from sim.vehicle import Vehicle
+
+FloatArray = npt.NDArray[np.float64]
+Message = Any
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    system_id: int
+    autopilot: str  # "ardupilot" | "px4"
+    spawn_ned_m: tuple[float, float, float]  # NED metres from home (down normally 0)
+    yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class SwarmConfig:
+    vehicles: tuple[VehicleSpec, ...]
+    home: Home = DEFAULT_HOME
+    physics: physics.PhysicsConfig = field(default_factory=physics.PhysicsConfig)
+    world: world.WorldConfig = field(default_factory=world.WorldConfig)
+    gps: gps.GpsNoiseConfig = field(default_factory=gps.GpsNoiseConfig)
+    speedup: float = 1.0
+    seed: int = 0
+    control_every: int = 5  # controller / collision / GPS-error period in physics steps
+    log_every: int = 10  # log sample period in physics steps (10 Hz at 100 Hz physics)
+    params: dict[str, float] = field(default_factory=dict)  # overrides for all vehicles
+    battery_hover_a: float = 18.0
+    poi_radius_m: float = 1.0
+    telemetry: bool = True
+
+
+def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, float]]:
+    """Vehicles on a square grid east/north of home (PX4 multi-vehicle SITL style)."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    return [(float(i // cols) * spacing_m, float(i % cols) * spacing_m, 0.0) for i in range(n)]
+
+
+def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
+    """A swarm config from a scenario; ``params`` of the scenario that name an autopilot
+    parameter (upper case) override it, ``collision_radius_m``/``range_max_m`` set the world."""
+    specs = tuple(VehicleSpec(v.system_id, v.autopilot, (v.spawn_m[0], v.spawn_m[1],
+                                                           -v.spawn_m[2]))
+                  for v in scenario.vehicles)
+    wcfg = world.WorldConfig(
+        collision_radius_m=scenario.param("collision_radius_m", 0.5),
+        range_max_m=scenario.param("range_max_m", 20.0),
+    )
+    params = {k: float(v) for k, v in scenario.params.items() if k.isupper()}
+    params.update(kw.pop("params", {}))
+    return SwarmConfig(vehicles=specs, home=scenario.home, world=wcfg, params=params,
+                       poi_radius_m=scenario.param("poi_radius_m", 1.0), **kw)
+
+
+class Swarm:
+    def __init__(self, cfg: SwarmConfig, scenario: Scenario | None = None) -> None:
+        if not cfg.vehicles:
+            raise ValueError("a swarm needs at least one vehicle")
+        ids = [s.system_id for s in cfg.vehicles]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"duplicate system ids: {ids}")
+        self.cfg = cfg
+        self.scenario = scenario
+        n = len(cfg.vehicles)
+        self.n = n
+        self.clock = SimClock(dt_s=cfg.physics.dt_s, speedup=cfg.speedup)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.geo = gps.GeoFrame(cfg.home.lat_deg, cfg.home.lon_deg, cfg.home.alt_m)
+        self.gps_cfg = cfg.gps
+        self.world_cfg = cfg.world
+        self.obstacles = (world.Obstacles.from_scenario(scenario) if scenario is not None
+                          else world.Obstacles.empty())
+        spawn = np.array([s.spawn_ned_m for s in cfg.vehicles], dtype=float)
+        yaw = np.radians([s.yaw_deg for s in cfg.vehicles])
+        self.state = physics.initial_state(spawn, yaw)
+        self.limits = physics.Limits.uniform(n)
+        self.targets = physics.Targets.idle(self.state, self.limits)
+        self.gps_err_m = gps.initial_noise(n, cfg.gps, self.rng)
+        self.on_ground = self.state.on_ground(cfg.physics)
+        self.roll_rad = np.zeros(n)
+        self.pitch_rad = np.zeros(n)
+        self.battery_used_mah = np.zeros(n)
+        self.battery_capacity_mah = np.zeros(n)
+        self.distance_m = np.zeros(n)
+        self.collisions = world.CollisionTracker()
+        self.poi_reached: npt.NDArray[np.bool_] = np.zeros(
+            len(scenario.pois) if scenario is not None else 0, dtype=bool)
+        self.vehicles: list[Vehicle] = []
+        self.nodes: list[VehicleNode] = []
+        for i, spec in enumerate(cfg.vehicles):
+            if spec.autopilot not in PERSONALITIES:
+                raise ValueError(f"vehicle {spec.system_id}: unknown autopilot "
+                                 f"{spec.autopilot!r}; expected one of {sorted(PERSONALITIES)}")
+            pers = PERSONALITIES[spec.autopilot]
+            params = {p.name: p.value for p in pers.params}
+            params["SYSID_THISMAV" if spec.autopilot == "ardupilot" else "MAV_SYS_ID"] = float(
+                spec.system_id)
+            for k, val in cfg.params.items():
+                if k in params:
+                    params[k] = float(val)
+            v = Vehicle(self, i, spec.system_id, pers, params)
+            v.apply_limits()
+            self.battery_capacity_mah[i] = params.get("BATT_CAPACITY",
+                                                      params.get("BAT1_CAPACITY", 5000.0))
+            self.vehicles.append(v)
+            self.nodes.append(VehicleNode(self, v))
+        self.next_telemetry_s = np.array([nd.next_telemetry_s() for nd in self.nodes])
+        self.log = LogRecorder(self)
+        self._prev_pos = self.state.pos_ned_m.copy()
+
+    # -- stepping ---------------------------------------------------------------------------
+
+    def step(self) -> None:
+        cfg = self.cfg
+        tgt = self.targets
+        # controllers fly on their estimate: shift position targets into the truth frame
+        truth_tgt = physics.Targets(
+            pos_ned_m=tgt.pos_ned_m - self.gps_err_m, pos_mask=tgt.pos_mask,
+            vel_ned_m_s=tgt.vel_ned_m_s, yaw_rad=tgt.yaw_rad, yaw_rate_rad_s=tgt.yaw_rate_rad_s,
+            yaw_rate_mode=tgt.yaw_rate_mode, motors_on=tgt.motors_on,
+            speed_xy_m_s=tgt.speed_xy_m_s, speed_up_m_s=tgt.speed_up_m_s,
+            speed_dn_m_s=tgt.speed_dn_m_s)
+        self.state = physics.step(self.state, truth_tgt, self.limits, cfg.physics)
+        self.clock.advance()
+        self.on_ground = self.state.on_ground(cfg.physics)
+        steps = self.clock.steps
+        if steps % cfg.control_every == 0:
+            self._control()
+        if cfg.telemetry:
+            self._telemetry()
+        if steps % cfg.log_every == 0:
+            self.log.sample()
+
+    def _control(self) -> None:
+        cfg = self.cfg
+        dt = cfg.physics.dt_s * cfg.control_every
+        now = self.clock.now_s
+        pos = self.state.pos_ned_m
+        self.distance_m += np.linalg.norm(pos - self._prev_pos, axis=1)
+        self._prev_pos = pos.copy()
+        self.gps_err_m = gps.noise_step(self.gps_err_m, cfg.gps, dt, self.rng)
+        self.roll_rad, self.pitch_rad = physics.attitude_rad(self.state)
+        # batteries
+        airborne = ~self.on_ground
+        armed = self.targets.motors_on
+        amps = np.where(armed & airborne, cfg.battery_hover_a, np.where(armed, 3.0, 0.5))
+        self.battery_used_mah += amps * dt / 3.6
+        # world
+        neu = self._neu(pos)
+        for ev in self.collisions.update(now, neu, airborne, self.obstacles, self.world_cfg):
+            v = self.vehicles[ev.vehicle]
+            v.text(mav.MAV_SEVERITY_CRITICAL, f"Collision with {self._collision_label(ev.other)}")
+            self.log.collision(ev)
+        if len(self.poi_reached) and self.scenario is not None:
+            pois = self.scenario.poi_array()
+            d = np.linalg.norm(neu[:, None, :] - pois[None, :, :], axis=2)
+            self.poi_reached |= (d <= cfg.poi_radius_m).any(axis=0)
+        for v, node in zip(self.vehicles, self.nodes, strict=True):
+            v.update()
+            node.tick()
+            if v.statustexts:
+                node.flush_texts()
+
+    def _collision_label(self, other: str) -> str:
+        if other.startswith("vehicle "):
+            return f"vehicle {self.vehicles[int(other.split()[1])].system_id}"
+        return other
+
+    def _telemetry(self) -> None:
+        now = self.clock.now_s
+        due = np.nonzero(self.next_telemetry_s <= now + 1e-9)[0]
+        if len(due) == 0:
+            return
+        obstacle_id = mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
+        wanted = [(int(i), self.nodes[i].due()) for i in due]
+        rows = [i for i, ids in wanted if obstacle_id in ids]
+        scans: dict[int, npt.NDArray[np.uint16]] = {}
+        if rows:
+            cm = self.obstacle_distances_cm(np.array(rows))
+            scans = {i: cm[k] for k, i in enumerate(rows)}
+        for i, ids in wanted:
+            node = self.nodes[i]
+            node.telemetry(ids, scans.get(i))
+            self.next_telemetry_s[i] = node.next_telemetry_s()
+
+    def obstacle_distances_cm(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
+        est = self.state.pos_ned_m  # the sensor measures the truth
+        ranges = world.range_scan(self._neu(est), self.state.yaw_rad, self.obstacles,
+                                  self.world_cfg, rows)
+        return world.ranges_to_cm(ranges, self.world_cfg)
+
+    @staticmethod
+    def _neu(ned: FloatArray) -> FloatArray:
+        out = ned.copy()
+        out[:, 2] = -ned[:, 2]
+        return out
+
+    def run_steps(self, n: int) -> None:
+        for _ in range(n):
+            self.step()
+
+    # -- IO facing ---------------------------------------------------------------------------
+
+    def index_of(self, system_id: int) -> int | None:
+        for i, v in enumerate(self.vehicles):
+            if v.system_id == system_id:
+                return i
+        return None
+
+    def handle(self, index: int, msg: Message) -> None:
+        self.nodes[index].handle(msg)
+        # a command may have changed what is due (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL)
+        self.next_telemetry_s[index] = self.nodes[index].next_telemetry_s()
+
+    def drain(self, index: int) -> list[Message]:
+        return self.nodes[index].drain()
+
+    # -- services for the vehicles -----------------------------------------------------------
+
+    def mission_items(self, v: Vehicle) -> tuple[MissionItem, ...]:
+        return self.nodes[v.i].mission.items(MISSION)
+
+    def mission_len(self, v: Vehicle) -> int:
+        return len(self.nodes[v.i].mission.items(MISSION))
+
+    def mission_current(self, v: Vehicle) -> int:
+        return int(self.nodes[v.i].mission.current_seq)
+
+    def mission_set_current(self, v: Vehicle, seq: int, state: int) -> None:
+        node = self.nodes[v.i]
+        if 0 <= seq < max(1, len(node.mission.items(MISSION))):
+            node.mission.set_current(seq, state)
+            node.out.extend(node.mission.drain())
+            self.log.mission_current(v, seq)
+
+    def mission_item_reached(self, v: Vehicle, seq: int) -> None:
+        node = self.nodes[v.i]
+        node.mission.item_reached(seq)
+        node.out.extend(node.mission.drain())
+        self.log.mission_reached(v, seq)
+
+    def home_changed(self, v: Vehicle) -> None:
+        from sim import telemetry as tm
+
+        self.nodes[v.i].out.append(tm.home_position(v, self))
+
+    def battery_remaining(self, v: Vehicle) -> float:
+        cap = self.battery_capacity_mah[v.i]
+        return float(max(0.0, 1.0 - self.battery_used_mah[v.i] / max(cap, 1.0)))
+
+    def battery(self, v: Vehicle) -> tuple[float, float, float]:
+        """(volts, amps, remaining 0..1) of a 4S LiPo."""
+        rem = self.battery_remaining(v)
+        airborne = not bool(self.on_ground[v.i])
+        amps = self.cfg.battery_hover_a if (v.armed and airborne) else (3.0 if v.armed else 0.5)
+        volts = 4 * (3.5 + 0.7 * rem) - 0.01 * amps
+        return volts, amps, rem
+
+    # -- faults (for tests and scenarios) ---------------------------------------------------
+
+    def set_gps_fix(self, system_id: int, fix_type: int) -> None:
+        i = self.index_of(system_id)
+        if i is None:
+            raise KeyError(system_id)
+        self.vehicles[i].gps_fix_type = fix_type
+        self.vehicles[i].satellites = 14 if fix_type >= 3 else (4 if fix_type else 0)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "sim_time_s": round(self.clock.now_s, 3),
+            "vehicles": self.n,
+            "collisions": len(self.collisions.events),
+            "distance_flown_m": {v.system_id: round(float(self.distance_m[v.i]), 2)
+                                 for v in self.vehicles},
+            "poi_reached": int(self.poi_reached.sum()),
+            "poi_total": len(self.poi_reached),
+        }
+
+
+def specs_for(n: int, autopilot: str | Sequence[str] = "ardupilot", first_id: int = 1,
+              spacing_m: float = 3.0) -> tuple[VehicleSpec, ...]:
+    """N vehicles on a grid with system ids ``first_id..``."""
+    aps = [autopilot] * n if isinstance(autopilot, str) else list(autopilot)
+    return tuple(VehicleSpec(first_id + i, aps[i], sp)
+                 for i, sp in enumerate(grid_spawns(n, spacing_m)))

@@ -1,0 +1,110 @@
+"""Helpers for the SITL stub tests: free loopback ports and an in-process running stub."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
+from typing import Any
+
+import pytest
+
+from mavswarm.scenario import Scenario
+from sim.server import PortConfig, SimServer
+from sim.swarm import Swarm, SwarmConfig, specs_for
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n distinct free UDP ports on 127.0.0.1 (held open together while choosing)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+@dataclass
+class RunningSim:
+    swarm: Swarm
+    server: SimServer
+    gcs_port: int
+    api_base: int | None
+    task: asyncio.Task[None]
+
+    def vehicle(self, system_id: int) -> Any:
+        i = self.swarm.index_of(system_id)
+        assert i is not None
+        return self.swarm.vehicles[i]
+
+    def local_port(self, system_id: int) -> int:
+        for ep in self.server.endpoints:
+            if any(self.swarm.vehicles[i].system_id == system_id for i in ep.indices):
+                assert ep.local is not None
+                return ep.local[1]
+        raise KeyError(system_id)
+
+
+@contextlib.asynccontextmanager
+async def running_sim(n: int = 1, autopilot: str = "ardupilot", speedup: float = 5.0, *,
+                      shared: bool = False, api: bool = False, scenario: Scenario | None = None,
+                      cfg: SwarmConfig | None = None, **kw: Any) -> AsyncIterator[RunningSim]:
+    """A stub running on the current loop; vehicles send to a free GCS port (and API ports)."""
+    ports = free_udp_ports(2 + n)
+    gcs = ports[0]
+    if cfg is None:
+        cfg = SwarmConfig(vehicles=specs_for(n, autopilot), speedup=speedup, **kw)
+    swarm = Swarm(cfg, scenario)
+    pc = PortConfig(local_base=0, api_base=ports[2] if api else None, gcs_port=gcs,
+                    shared_port=ports[1] if shared else None)
+    if api:
+        # api_base + i must be free for every i: take a fresh contiguous block
+        pc = PortConfig(local_base=0, api_base=_contiguous_block(n), gcs_port=gcs,
+                        shared_port=ports[1] if shared else None)
+    server = SimServer(swarm, pc)
+    await server.start()
+    task = asyncio.create_task(server.run())
+    try:
+        yield RunningSim(swarm, server, gcs, pc.api_base, task)
+    finally:
+        server.stop()
+        with contextlib.suppress(asyncio.CancelledError):
+            await asyncio.wait_for(task, 5)
+        server.close()
+
+
+def _contiguous_block(n: int) -> int:
+    for _ in range(50):
+        base = free_udp_ports(1)[0]
+        if base + n > 65535:
+            continue
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                s.bind(("127.0.0.1", base + k))
+                socks.append(s)
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no contiguous block of free UDP ports")
+
+
+async def wait_until(pred: Callable[[], bool], timeout_s: float, what: str,
+                     poll_s: float = 0.02) -> None:
+    """Poll ``pred`` on the event loop until true, or fail the test after ``timeout_s`` wall."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while not pred():
+        if loop.time() > end:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        await asyncio.sleep(poll_s)
