@@ -2,15 +2,18 @@
 
 Usage::
 
-    python tools/bench_mavlink.py --json out/bench_mavlink.json [--messages 20000] [--repeats 5]
+    python tools/bench_mavlink.py --json out/bench_mavlink.json [--messages 250] [--repeats 400]
                                   [--retries 10] [--skip-missions]
 
 1. Encode and decode of the same message mix (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE,
    MISSION_ITEM_INT, COMMAND_LONG, SYS_STATUS, VFR_HUD, LOCAL_POSITION_NED, PARAM_VALUE,
    STATUSTEXT), one frame per call as over UDP, through the core's ``Codec`` and through a bare
    pymavlink ``MAVLink`` object (``msg.pack(mav)`` with its own sequence bookkeeping;
-   ``parse_buffer``). Best of ``--repeats`` runs, interleaved; the ratio is core time / raw
-   time per message from the same run.
+   ``parse_buffer``). Raw and core run back to back, in random order, in ``--repeats`` paired
+   rounds of ``--messages`` messages, so both see the same load on a shared machine; the ratio
+   is the median of the per-round core/raw ratios (quartiles shown), the rates come from the
+   median round times.
+   ``core_decode`` is ``Codec.decode_datagram``, what the UDP transports use.
 2. Mission upload over loopback UDP, ground ``MissionClient`` -> vehicle ``MissionServer``, each
    on its own :class:`~mavswarm.mavlink.client.Node`, for 100 and 700 items at 0 % and 20 %
    loss. The loss is seeded and injected in the ground transport in both directions (so each
@@ -24,8 +27,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import platform
+import random
+import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -97,28 +103,41 @@ def bench_codec(n: int, repeats: int) -> dict[str, Any]:
         codec = Codec(255, 190)
         got = 0
         for f in frames:
-            got += len(codec.decode(f))
+            got += len(codec.decode_datagram(f))
         assert got == n
 
-    best: dict[str, float] = {}
-    cases = {"raw_encode": raw_encode, "core_encode": core_encode,
-             "raw_decode": raw_decode, "core_decode": core_decode}
+    # Paired rounds: raw and core run back to back (in random order) on the same batch, so both
+    # see the same load on a shared machine; the ratio is the median of the per-round ratios
+    # and the rates come from the median round times.
+    cases = {"encode": (raw_encode, core_encode), "decode": (raw_decode, core_decode)}
+    rng = random.Random(0)
+    times: dict[str, tuple[list[float], list[float]]] = {op: ([], []) for op in cases}
     for r in range(repeats):
-        for name, fn in cases.items():
-            t0 = time.perf_counter()
-            fn()
-            dt = time.perf_counter() - t0
-            best[name] = min(best.get(name, dt), dt)
-        print(f"  codec repeat {r + 1}/{repeats}", file=sys.stderr)
-    result: dict[str, Any] = {"messages": n, "repeats": repeats}
-    for op in ("encode", "decode"):
-        raw, core = best[f"raw_{op}"], best[f"core_{op}"]
+        for op, (raw_fn, core_fn) in cases.items():
+            pair = [(0, raw_fn), (1, core_fn)]
+            rng.shuffle(pair)
+            gc.collect()
+            gc.disable()  # no collector pause inside a timed batch
+            try:
+                for which, fn in pair:
+                    t0 = time.perf_counter()
+                    fn()
+                    times[op][which].append(time.perf_counter() - t0)
+            finally:
+                gc.enable()
+        if (r + 1) % 50 == 0 or r + 1 == repeats:
+            print(f"  codec round {r + 1}/{repeats}", file=sys.stderr)
+    result: dict[str, Any] = {"messages_per_round": n, "rounds": repeats}
+    for op, (raw_t, core_t) in times.items():
+        ratios = [c / r for r, c in zip(raw_t, core_t, strict=True)]
+        raw, core = statistics.median(raw_t), statistics.median(core_t)
         result[op] = {
             "raw_msgs_per_s": n / raw,
             "core_msgs_per_s": n / core,
             "raw_us_per_msg": raw / n * 1e6,
             "core_us_per_msg": core / n * 1e6,
-            "ratio_core_over_raw": core / raw,
+            "ratio_core_over_raw": statistics.median(ratios),
+            "ratio_quartiles": statistics.quantiles(ratios, n=4),
         }
     return result
 
@@ -187,8 +206,8 @@ async def bench_missions(retries: int, seed: int) -> list[dict[str, Any]]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", type=Path, help="write the results here")
-    p.add_argument("--messages", type=int, default=20000)
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--messages", type=int, default=250, help="messages per round")
+    p.add_argument("--repeats", type=int, default=400, help="paired rounds")
     p.add_argument("--retries", type=int, default=10, help="mission retry budget")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--skip-missions", action="store_true")
@@ -197,14 +216,16 @@ def main(argv: list[str] | None = None) -> int:
     codec = bench_codec(args.messages, args.repeats)
     missions = [] if args.skip_missions else asyncio.run(bench_missions(args.retries, args.seed))
 
-    print(f"\ncodec, {args.messages} messages (mix of 10 types), best of {args.repeats}")
+    print(f"\ncodec, mix of 10 message types, {args.repeats} paired rounds of {args.messages}"
+          " messages (medians)")
     print(f"{'op':8s} {'raw msg/s':>12s} {'core msg/s':>12s} {'raw us':>8s} {'core us':>8s}"
-          f" {'core/raw':>9s}")
+          f" {'core/raw':>9s} {'quartiles':>13s}")
     for op in ("encode", "decode"):
         r = codec[op]
+        q1, _, q3 = r["ratio_quartiles"]
         print(f"{op:8s} {r['raw_msgs_per_s']:12.0f} {r['core_msgs_per_s']:12.0f}"
               f" {r['raw_us_per_msg']:8.2f} {r['core_us_per_msg']:8.2f}"
-              f" {r['ratio_core_over_raw']:8.3f}x")
+              f" {r['ratio_core_over_raw']:8.3f}x {q1:6.3f}-{q3:5.3f}")
     if missions:
         print("\nmission upload over loopback UDP (MissionClient -> MissionServer)")
         print(f"{'items':>6s} {'loss':>5s} {'retries':>7s} {'seconds':>8s} {'ok':>4s}  result")

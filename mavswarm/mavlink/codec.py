@@ -83,7 +83,7 @@ class Codec:
         self._default_key = (system_id, component_id)
         self._cur_key = self._default_key  # the sender whose sequence lives in self._out.seq
         self._seq_out: dict[tuple[int, int], int] = {}
-        self._seq_in: dict[tuple[int, int], int] = {}
+        self._seq_in: dict[int, int] = {}  # (sysid << 8 | compid) -> last seq
 
     @staticmethod
     def _new_parser() -> mav.MAVLink:
@@ -114,18 +114,13 @@ class Codec:
         and ``msg.get_srcSystem()`` afterwards tell what was sent.
         """
         out = self._out
-        if src_system is None and src_component is None:
-            key = self._default_key
-        else:
-            key = (
+        if src_system is not None or src_component is not None:
+            self._switch_sender(
                 self.system_id if src_system is None else src_system,
                 self.component_id if src_component is None else src_component,
             )
-        if key != self._cur_key:  # switch sender: park its sequence, load the other's
-            self._seq_out[self._cur_key] = out.seq
-            out.seq = self._seq_out.get(key, 0)
-            out.srcSystem, out.srcComponent = key
-            self._cur_key = key
+        elif self._cur_key is not self._default_key:
+            self._switch_sender(self.system_id, self.component_id)
         if self._signing is not None:
             out.signing.timestamp = self._signing.next_timestamp()
         buf: bytes = msg.pack(out)
@@ -134,6 +129,19 @@ class Codec:
         stats.frames_out += 1
         stats.bytes_out += len(buf)
         return buf
+
+    def _switch_sender(self, sysid: int, compid: int) -> None:
+        """Make ``(sysid, compid)`` the sender whose sequence lives in ``self._out.seq``."""
+        key = (sysid, compid)
+        if key == self._cur_key:
+            return
+        out = self._out
+        self._seq_out[self._cur_key] = out.seq
+        if key == self._default_key:
+            key = self._default_key  # the identical object: keeps the fast path's `is` test
+        out.seq = self._seq_out.get(key, 0)
+        out.srcSystem, out.srcComponent = key
+        self._cur_key = key
 
     # -- in ----------------------------------------------------------------------------------
 
@@ -144,48 +152,66 @@ class Codec:
         """
         stats = self.stats
         stats.bytes_in += len(data)
+        parser = self._in
         try:
-            msgs = self._in.parse_buffer(bytes(data))
+            # parse_buffer, minus its extra parse pass when the buffer is already empty (the
+            # usual case: one datagram, one frame)
+            m = parser.parse_char(data if isinstance(data, bytes) else bytes(data))
+            if m is None:
+                return []
+            msgs = [m]
+            while len(parser.buf) > parser.buf_index:
+                m = parser.parse_char(b"")
+                if m is None:
+                    break
+                msgs.append(m)
         except Exception:  # pymavlink bug on odd input: recover, never propagate
             stats.parser_resets += 1
-            stats.bad_bytes += self._in.buf_len()
+            stats.bad_bytes += parser.buf_len()
             self._in = self._new_parser()
             return []
-        if not msgs:
-            return []
-        out: list[mav.MAVLink_message] = []
         signing = self._signing
         seq_in = self._seq_in
-        for m in msgs:
+        out: list[mav.MAVLink_message] | None = None  # built only once something is dropped
+        for i, m in enumerate(msgs):
             hdr = m._header
-            msgid = hdr.msgId
-            if msgid < 0:
-                if msgid == _BAD_DATA:
-                    stats.bad_bytes += len(m.data)
-                    if m.reason != "Bad prefix":
-                        stats.bad_frames += 1
-                else:
-                    stats.unknown_msgid += 1
+            if hdr.msgId < 0 or (signing is not None and not self._accept_signed(m, signing)):
+                if hdr.msgId < 0:
+                    self._count_bad(m)
+                if out is None:
+                    out = msgs[:i]
                 continue
-            if signing is not None and not self._accept_signed(m, signing):
-                continue
-            key = (hdr.srcSystem, hdr.srcComponent)
+            key = hdr.srcSystem << 8 | hdr.srcComponent
+            seq = hdr.seq
             last = seq_in.get(key)
             if last is not None:
-                gap = (hdr.seq - last - 1) & 0xFF
+                gap = (seq - last - 1) & 0xFF
                 if gap and gap < 128:  # ignore duplicates and wildly old frames
                     stats.seq_gaps += gap
-            seq_in[key] = hdr.seq
-            out.append(m)
+            seq_in[key] = seq
+            if out is not None:
+                out.append(m)
+        if out is None:
+            out = msgs
         stats.frames_in += len(out)
         return out
+
+    def _count_bad(self, m: mav.MAVLink_message) -> None:
+        stats = self.stats
+        if m._header.msgId == _BAD_DATA:
+            stats.bad_bytes += len(m.data)
+            if m.reason != "Bad prefix":
+                stats.bad_frames += 1
+        else:
+            stats.unknown_msgid += 1
 
     def decode_datagram(self, data: bytes | bytearray | memoryview) -> list[mav.MAVLink_message]:
         """Like :meth:`decode` for a transport that keeps message boundaries (UDP): a frame never
         spans datagrams, so a partial frame left at the end is discarded (and counted in
         ``bad_bytes``) instead of swallowing the start of the next datagram."""
         out = self.decode(data)
-        if self._in.buf_len():
+        parser = self._in
+        if len(parser.buf) > parser.buf_index:
             self.reset_parser()
         return out
 
