@@ -2,7 +2,8 @@
 
 (a) :func:`plug_and_play` (the paper's "plug and play transfer"): every drone runs the same
 single-drone solver from its own start over all PoI, then the drones fly their orders at the
-same speed; whenever a drone reaches a PoI it picks the next PoI of its own order that no drone
+same speed; whenever a drone reaches a PoI (after every arrival at that instant is
+counted) it picks the next PoI of its own order that no drone
 has mapped yet (a drone does not turn around mid-leg when another drone maps its target first;
 that leg is flown anyway). Simulated event by event (ties: lower drone index first).
 
@@ -97,12 +98,18 @@ def plug_and_play(inst: Instance, solver: Solver) -> Assignment:
     for d in range(m):
         dispatch(d, 0.0)
     while heap:
-        t, d, tgt = heapq.heappop(heap)
-        pos[d] = inst.pois_xy[tgt].copy()
-        if not np.isfinite(mapped_at[tgt]):
-            mapped_at[tgt] = t
-            mapped_by[d].append(tgt)
-        dispatch(d, t)
+        # all arrivals at the same time map first, then those drones pick their next PoI
+        t = heap[0][0]
+        arrived: list[int] = []
+        while heap and heap[0][0] <= t + 1e-9:
+            _, d, tgt = heapq.heappop(heap)
+            pos[d] = inst.pois_xy[tgt].copy()
+            if not np.isfinite(mapped_at[tgt]):
+                mapped_at[tgt] = t
+                mapped_by[d].append(tgt)
+            arrived.append(d)
+        for d in arrived:
+            dispatch(d, t)
     ok = all(_respecting(inst, o) for o in mapped_by)
     high_done = float(mapped_at[inst.high].max()) if inst.high.any() else 0.0
     return Assignment(tuple(tuple(o) for o in mapped_by), float(sum(flown)), high_done,

@@ -25,8 +25,8 @@ import torch
 
 from mavswarm.assign import baselines
 from mavswarm.assign.policies.base import Policy, beam_search, make_batch, rollout
-from mavswarm.assign.policies.fast import FastTransformer
-from mavswarm.assign.policies.networks import NETWORKS, Transformer
+from mavswarm.assign.policies.fast import FastLSTM, FastTransformer, fast_decoder
+from mavswarm.assign.policies.networks import NETWORKS
 from mavswarm.assign.problem import Instance, batch_steps
 
 IntArray = npt.NDArray[np.int64]
@@ -91,15 +91,15 @@ class NeuralSolver(Solver):
     seed: int = 0
     chunk: int = 1000
 
-    fast_below: int = 8  # batches smaller than this use the numpy path (transformer, greedy)
+    fast_below: int = 8  # greedy batches smaller than this use the numpy path (policies/fast)
 
     def __post_init__(self) -> None:
         self.name = self.policy.name
         self.mode, self.k = parse_decode(self.decode)
         self.policy.eval()
-        self._fast: FastTransformer | None = None
-        if isinstance(self.policy, Transformer) and self.mode == "greedy" and not self.augment:
-            self._fast = FastTransformer(self.policy)
+        self._fast: FastTransformer | FastLSTM | None = None
+        if self.mode == "greedy" and not self.augment:
+            self._fast = fast_decoder(self.policy)
 
     def _candidates(self, pois: np.ndarray, high: np.ndarray, starts: np.ndarray
                     ) -> list[torch.Tensor]:

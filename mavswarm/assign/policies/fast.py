@@ -1,10 +1,10 @@
 """A numpy re-implementation of greedy decoding for one instance at a time.
 
 Eager PyTorch spends most of a batch-1 decode in per-operator overhead (about 25 steps times
-a dozen small operators). For the transformer policy this module evaluates the same network
-with numpy on the exported weights: the encoder once, then a decoding loop whose per-step work
-is one gather, a few small matrix-vector products and an argmax (the tanh clipping and the
-softmax are monotonic and do not change a greedy choice). ``tests`` check that it returns
+a dozen small operators). This module evaluates the same networks with numpy on the exported
+weights: the encoder once, then a decoding loop whose per-step work is a gather, a few small
+matrix-vector products and an argmax (the tanh clipping and the softmax are monotonic and do
+not change a greedy choice). ``tests`` check that it returns
 exactly the orders of :func:`mavswarm.assign.policies.base.rollout`.
 """
 
@@ -15,7 +15,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.assign.policies.base import normalise
+from mavswarm.assign.policies.base import Policy, normalise
 from mavswarm.assign.policies.networks import Transformer
 
 F32 = npt.NDArray[np.float32]
@@ -114,3 +114,140 @@ class FastTransformer:
             n_high_left -= int(high[j])
             q_prev = q_nodes[j]
         return order
+
+
+def _sigmoid(x: F32) -> F32:
+    return np.asarray(1.0 / (1.0 + np.exp(-x)), dtype=np.float32)
+
+
+class _Cell:
+    """One LSTM layer's weights (PyTorch gate order i, f, g, o)."""
+
+    def __init__(self, w_ih: F32, w_hh: F32, b: F32) -> None:
+        self.w_ih, self.w_hh, self.b = w_ih.T.copy(), w_hh.T.copy(), b
+
+    def __call__(self, x: F32, h: F32, c: F32) -> tuple[F32, F32]:
+        return self.pre(x @ self.w_ih + self.b, h, c)
+
+    def pre(self, zx: F32, h: F32, c: F32) -> tuple[F32, F32]:
+        """The cell given its input part ``x @ w_ih + b`` already computed."""
+        z = zx + h @ self.w_hh
+        k = len(h)
+        i, f, g, o = (z[j * k:(j + 1) * k] for j in range(4))
+        c = _sigmoid(f) * c + _sigmoid(i) * np.tanh(g)
+        return _sigmoid(o) * np.tanh(c), c
+
+
+class FastLSTM:
+    """Greedy, priority-masked decoding of ``seq2seq``, ``seq2seq-attn`` and ``pointer`` with
+    numpy (batch 1): the same computation as their ``encode``/``step`` in torch."""
+
+    def __init__(self, net: Policy) -> None:
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in
+              net.state_dict().items()}
+        self.kind = net.name
+        self.layers = int(net.config["layers"])
+        self.enc = [_Cell(sd[f"encoder.weight_ih_l{i}"], sd[f"encoder.weight_hh_l{i}"],
+                          sd[f"encoder.bias_ih_l{i}"] + sd[f"encoder.bias_hh_l{i}"])
+                    for i in range(self.layers)]
+        self.dec = [_Cell(sd[f"decoder.cells.{i}.weight_ih"], sd[f"decoder.cells.{i}.weight_hh"],
+                          sd[f"decoder.cells.{i}.bias_ih"] + sd[f"decoder.cells.{i}.bias_hh"])
+                    for i in range(self.layers)]
+        self.sd = sd
+        self.mlp = "embed.0.weight" in sd
+        if self.mlp:
+            self.we, self.be = sd["embed.0.weight"].T.copy(), sd["embed.0.bias"]
+            self.we2, self.be2 = sd["embed.2.weight"].T.copy(), sd["embed.2.bias"]
+        else:
+            self.we, self.be = sd["embed.weight"].T.copy(), sd["embed.bias"]
+        self.ws, self.bs = sd["embed_start.weight"].T.copy(), sd["embed_start.bias"]
+        self.lw = sd["lw"]
+
+    def _t(self, name: str) -> F32:
+        return self.sd[name].T.copy()
+
+    def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
+               start: npt.NDArray[np.float64], priority_mask: bool = True
+               ) -> npt.NDArray[np.int64]:
+        p, s = normalise(pois[None], start[None])
+        feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
+        emb = feats @ self.we + self.be
+        if self.mlp:
+            emb = np.maximum(emb, 0.0) @ self.we2 + self.be2
+        seq = np.vstack([s.astype(np.float32) @ self.ws + self.bs, emb])
+        n, hid = emb.shape
+        h = np.zeros((self.layers, hid), np.float32)
+        c = np.zeros((self.layers, hid), np.float32)
+        outs = np.empty_like(seq)
+        zx0 = seq @ self.enc[0].w_ih + self.enc[0].b
+        for t in range(len(seq)):
+            h[0], c[0] = self.enc[0].pre(zx0[t], h[0], c[0])
+            x = h[0]
+            for li in range(1, self.layers):
+                h[li], c[li] = self.enc[li](x, h[li], c[li])
+                x = h[li]
+            outs[t] = x
+        states = outs[1:]
+        sd = self.sd
+        if self.kind == "pointer":
+            gk = states @ self._t("g_ref.weight")
+            pk = states @ self._t("p_ref.weight")
+            gq_w, gq_b = self._t("g_q.weight"), sd["g_q.bias"]
+            gv = sd["g_v.weight"][0]
+            pq_w, pq_b = self._t("p_q.weight"), sd["p_q.bias"]
+            pv = sd["p_v.weight"][0]
+        else:
+            out_w = self._t("out.weight")
+            if self.kind == "seq2seq-attn":
+                keys = states @ self._t("att_enc.weight")
+                ad_w, ad_b = self._t("att_dec.weight"), sd["att_dec.bias"]
+                av = sd["att_v.weight"][0]
+        d0 = self.dec[0]
+        zx_emb = emb @ d0.w_ih[:hid] + d0.b  # decoder layer-0 input part of every PoI
+        zx_in = self.lw @ d0.w_ih[:hid] + d0.b
+        w_ctx = d0.w_ih[hid:]
+        visited = np.zeros(n, dtype=bool)
+        high_left = int(high.sum())
+        order = np.empty(n, dtype=np.int64)
+        for t in range(n):
+            some = visited.any() and not visited.all()
+            ctx = None
+            if self.kind == "seq2seq-attn":
+                a = np.tanh(keys + h[-1] @ ad_w + ad_b) @ av
+                if some:
+                    a = np.where(visited, -np.inf, a)
+                w = np.exp(a - a.max())
+                ctx = (w / w.sum()) @ states
+                zx = zx_in + ctx @ w_ctx
+            else:
+                zx = zx_in
+            h[0], c[0] = d0.pre(zx, h[0], c[0])
+            x = h[0]
+            for li in range(1, self.layers):
+                h[li], c[li] = self.dec[li](x, h[li], c[li])
+                x = h[li]
+            top = x
+            if self.kind == "pointer":
+                a = np.tanh(gk + top @ gq_w + gq_b) @ gv
+                if some:
+                    a = np.where(visited, -np.inf, a)
+                w = np.exp(a - a.max())
+                g = (w / w.sum()) @ states
+                u = np.tanh(pk + np.concatenate([g, top]) @ pq_w + pq_b) @ pv
+            else:
+                feat = np.concatenate([top, ctx]) if ctx is not None else top
+                u = emb @ (feat @ out_w)
+            blocked = visited | (~high if (priority_mask and high_left > 0) else False)
+            j = int(np.argmax(np.where(blocked, -np.inf, u)))
+            order[t] = j
+            visited[j] = True
+            high_left -= int(high[j])
+            zx_in = zx_emb[j]
+        return order
+
+
+def fast_decoder(net: Policy) -> FastTransformer | FastLSTM:
+    """The numpy batch-1 greedy decoder of any of the four networks."""
+    if isinstance(net, Transformer):
+        return FastTransformer(net)
+    return FastLSTM(net)

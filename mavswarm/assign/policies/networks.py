@@ -6,12 +6,13 @@ each decoding step; masking and the decoding strategy live in :mod:`.base`.
 * ``seq2seq`` (Sutskever et al. 2014): a 2-layer LSTM encoder reads the start and the PoI
   embeddings; a 2-layer LSTM decoder, started from the encoder's final state with a learnable
   input vector ``<LW>``, is fed the embedding of the PoI it chose last. Without attention the
-  decoder output is compared with each PoI's input embedding (a bilinear score), so the
-  network is not tied to one PoI count.
+  decoder output is compared with each PoI's input embedding (an inner product with a small
+  MLP embedding of the PoI), so the network is not tied to one PoI count.
 * ``seq2seq-attn`` (Bahdanau et al. 2015): the same with additive attention over the encoder
   states; the context vector is an extra decoder input and enters the score.
 * ``pointer`` (Vinyals et al. 2015, with Bello et al.'s glimpse): LSTM encoder and decoder; the
-  decoder state attends to the encoder states (glimpse) and then points at one of them.
+  decoder state attends to the encoder states of the unvisited PoI (glimpse), then points at
+  one of them with an additive score queried by the glimpse and the decoder output.
 * ``transformer`` (Vaswani et al. 2017 / Kool et al. 2019): linear embeddings and 2 transformer
   encoder blocks over the start token and the PoI; a pointer decoder whose query is built from
   the mean embedding and the embedding of the last position (multi-head glimpse, then a
@@ -27,6 +28,22 @@ import torch
 from torch import Tensor, nn
 
 from mavswarm.assign.policies.base import Batch, Policy, TensorDict
+
+
+def _visit(mask: Tensor, last: Tensor) -> Tensor:
+    """The visited mask after choosing ``last`` (-1: nothing chosen yet)."""
+    ok = last >= 0
+    if not bool(ok.any()):
+        return mask
+    mask = mask.clone()
+    mask[torch.arange(mask.shape[0])[ok], last[ok]] = True
+    return mask
+
+
+def _masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
+    """Softmax over the last axis ignoring masked entries (all entries when all are masked)."""
+    full = mask.all(dim=-1, keepdim=True)
+    return torch.softmax(scores.masked_fill(mask & ~full, float("-inf")), dim=-1)
 
 
 def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
@@ -59,7 +76,9 @@ class _Seq2SeqBase(Policy):
     def __init__(self, hidden: int = 128, layers: int = 2, **extra: Any) -> None:
         super().__init__(hidden=hidden, layers=layers, **extra)
         self.hidden = hidden
-        self.embed = nn.Linear(3, hidden)
+        # a small MLP: the PoI score is an inner product with this embedding, and a linear
+        # embedding would make every score linear in the PoI position
+        self.embed = nn.Sequential(nn.Linear(3, hidden), nn.ReLU(), nn.Linear(hidden, hidden))
         self.embed_start = nn.Linear(2, hidden)
         self.encoder = nn.LSTM(hidden, hidden, num_layers=layers, batch_first=True)
         d_in = hidden * (2 if self.attention else 1)
@@ -78,12 +97,13 @@ class _Seq2SeqBase(Policy):
         enc = {"emb": emb, "h0": h.transpose(0, 1).contiguous(),
                "c0": c.transpose(0, 1).contiguous()}
         if self.attention:
-            enc["states"] = out
-            enc["keys"] = self.att_enc(out)
+            enc["states"] = out[:, 1:]
+            enc["keys"] = self.att_enc(out[:, 1:])
         return enc
 
     def init_state(self, enc: TensorDict) -> TensorDict:
-        return {"h": enc["h0"], "c": enc["c0"]}
+        return {"h": enc["h0"], "c": enc["c0"],
+                "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
 
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor
              ) -> tuple[Tensor, TensorDict]:
@@ -91,16 +111,18 @@ class _Seq2SeqBase(Policy):
         b = emb.shape[0]
         x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
                         self.lw.expand(b, -1))
+        mask = _visit(state["mask"], last)
         if self.attention:
+            # additive attention over the encoder states of the PoI not yet visited
             q = self.att_dec(state["h"][:, -1])
             a = self.att_v(torch.tanh(enc["keys"] + q[:, None])).squeeze(-1)
-            ctx = (torch.softmax(a, dim=-1)[..., None] * enc["states"]).sum(1)
+            ctx = (_masked_softmax(a, mask)[..., None] * enc["states"]).sum(1)
             x = torch.cat([x, ctx], dim=-1)
         top, h, c = self.decoder(x, state["h"], state["c"])
         feat = torch.cat([top, ctx], dim=-1) if self.attention else top
         q = self.out(feat)
         logits = torch.einsum("bd,bnd->bn", q, emb) / math.sqrt(self.hidden)
-        return self.clip * torch.tanh(logits), {"h": h, "c": c}
+        return self.clip * torch.tanh(logits), {"h": h, "c": c, "mask": mask}
 
 
 class Seq2Seq(_Seq2SeqBase):
@@ -126,7 +148,7 @@ class PointerNet(Policy):
         self.g_q = nn.Linear(hidden, hidden)
         self.g_v = nn.Linear(hidden, 1, bias=False)
         self.p_ref = nn.Linear(hidden, hidden, bias=False)
-        self.p_q = nn.Linear(hidden, hidden)
+        self.p_q = nn.Linear(2 * hidden, hidden)  # query: [glimpse, decoder output]
         self.p_v = nn.Linear(hidden, 1, bias=False)
 
     def encode(self, batch: Batch) -> TensorDict:
@@ -139,7 +161,8 @@ class PointerNet(Policy):
                 "c0": c.transpose(0, 1).contiguous()}
 
     def init_state(self, enc: TensorDict) -> TensorDict:
-        return {"h": enc["h0"], "c": enc["c0"]}
+        return {"h": enc["h0"], "c": enc["c0"],
+                "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
 
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor
              ) -> tuple[Tensor, TensorDict]:
@@ -147,12 +170,14 @@ class PointerNet(Policy):
         b = emb.shape[0]
         x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
                         self.lw.expand(b, -1))
+        mask = _visit(state["mask"], last)
         top, h, c = self.decoder(x, state["h"], state["c"])
-        # the glimpse may look at every PoI; the decoder masks the pointer logits
+        # the glimpse looks at the PoI not yet visited; the decoder masks the pointer logits
         a = self.g_v(torch.tanh(enc["gk"] + self.g_q(top)[:, None])).squeeze(-1)
-        g = (torch.softmax(a, dim=-1)[..., None] * enc["states"]).sum(1)
-        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(g)[:, None])).squeeze(-1)
-        return self.clip * torch.tanh(u), {"h": h, "c": c}
+        g = (_masked_softmax(a, mask)[..., None] * enc["states"]).sum(1)
+        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(torch.cat([g, top], -1))[:, None]))
+        u = u.squeeze(-1)
+        return self.clip * torch.tanh(u), {"h": h, "c": c, "mask": mask}
 
 
 class Transformer(Policy):

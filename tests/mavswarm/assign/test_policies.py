@@ -14,7 +14,7 @@ from mavswarm.assign.policies.base import (
     make_batch,
     rollout,
 )
-from mavswarm.assign.policies.fast import FastTransformer
+from mavswarm.assign.policies.fast import FastTransformer, fast_decoder
 from mavswarm.assign.policies.networks import NETWORKS, Transformer, build
 from mavswarm.assign.problem import batch_steps, is_priority_respecting
 
@@ -80,13 +80,14 @@ def test_symmetries_preserve_distances():
     assert not torch.equal(aug.pois[0], aug.pois[1])
 
 
-def test_fast_numpy_transformer_matches_torch_greedy():
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_fast_numpy_decoders_match_torch_greedy(name):
     torch.manual_seed(3)
-    net = build("transformer", hidden=32, ff=64, heads=4).eval()
-    assert isinstance(net, Transformer)
-    fast = FastTransformer(net)
-    pois, high, starts = arrays(10, GridSetting(6, 30, 6), 4)
+    net = build(name, hidden=32).eval()
+    fast = fast_decoder(net)
+    assert isinstance(fast, FastTransformer) == isinstance(net, Transformer)
+    pois, high, starts = arrays(8, GridSetting(6, 30, 6), 4)
     with torch.inference_mode():
         ref = rollout(net, make_batch(pois, high, starts), greedy=True).orders.numpy()
-    got = np.stack([fast.greedy(pois[i], high[i], starts[i]) for i in range(10)])
+    got = np.stack([fast.greedy(pois[i], high[i], starts[i]) for i in range(8)])
     assert (got == ref).all()
