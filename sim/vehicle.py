@@ -540,6 +540,9 @@ class Vehicle:
             self.mission_hold_until_s = None
             if self.mission_seq < len(items):
                 self.sw.mission_set_current(self, self.mission_seq, self.mission_state)
+            elif not self.armed:
+                self._mission_end()  # landed by the last item
+                return
             if not self.armed or self.mode.behaviour is not Behaviour.MISSION:
                 return
 
