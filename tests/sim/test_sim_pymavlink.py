@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -35,10 +36,10 @@ def ack(m: mavutil.mavfile, command: int, timeout_s: float = 5.0) -> int:
     raise AssertionError(f"no COMMAND_ACK for {command}")
 
 
-def guided_flight(sim: RunningSim) -> dict[str, object]:
+def guided_flight(sim: RunningSim) -> dict[str, Any]:
     """Blocking pymavlink session (run in a thread): GUIDED, arm, take off, velocity control."""
     m = connect(sim)
-    out: dict[str, object] = {}
+    out: dict[str, Any] = {}
     hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
     out["heartbeat"] = (hb.type, hb.autopilot, hb.base_mode, hb.custom_mode)
     out["target"] = (m.target_system, m.target_component)
@@ -74,18 +75,18 @@ async def test_pymavlink_guided_velocity_and_guid_timeout() -> None:
     async with running_sim(1, "ardupilot", speedup=5.0) as sim:
         res = await asyncio.wait_for(asyncio.to_thread(guided_flight, sim), 40)
         mav = mavutil.mavlink
-        typ, autopilot, base_mode, custom_mode = res["heartbeat"]  # type: ignore[misc]
+        typ, autopilot, base_mode, custom_mode = res["heartbeat"]
         assert (typ, autopilot) == (mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
         assert base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert custom_mode == 0  # STABILIZE at boot
-        assert res["target"][0] == 1  # type: ignore[index]
+        assert res["target"][0] == 1
         assert res["mode_ack"] == res["arm_ack"] == res["takeoff_ack"] == mav.MAV_RESULT_ACCEPTED
         assert res["alt_after_takeoff"] == pytest.approx(5.0, abs=0.4)
         moved = res["moved_while_streaming"]
-        assert moved[0] > 3.0  # type: ignore[index]  # ~1.5 m/s for 4 s, minus the lag
+        assert moved[0] > 3.0  # ~1.5 m/s for 4 s, minus the lag
         # GUID_TIMEOUT (3 s): the last command keeps the vehicle moving, then it stops and holds
         v = sim.vehicle(1)
-        stopped = float(res["stream_stopped_s"])  # type: ignore[arg-type]
+        stopped = float(res["stream_stopped_s"])
         clock = sim.swarm.clock
         await wait_until(lambda: clock.now_s > stopped + 1.5, 10, "1.5 s after the stream")
         assert float(np.linalg.norm(v.vel[:2])) > 1.0  # still flying the last command
