@@ -690,6 +690,13 @@ class _Transfer:
     seq: int = 0  # set_current
 
 
+_EXPECTS: dict[str, tuple[str, ...]] = {
+    "upload": ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
+    "download": ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"),
+    "clear": ("MISSION_ACK",),
+}
+
+
 class MissionClient:
     """Ground role: uploads, downloads and clears mission lists on any number of vehicles.
 
@@ -927,13 +934,17 @@ class MissionClient:
         if not _for_me(msg, self.system_id, self.component_id):
             return None
         src = _src(msg)
-        tr = self._transfers.get(src)
-        if tr is None:
-            # a target given with component 0 accepts replies from any component
-            tr = self._transfers.get((src[0], 0))
-        if tr is None or msg.mission_type != tr.mission_type:
-            return None
-        return tr
+        kind = msg.get_type()
+        # a target given with component 0 accepts replies from any component
+        for key in (src, (src[0], 0)):
+            tr = self._transfers.get(key)
+            if (
+                tr is not None
+                and msg.mission_type == tr.mission_type
+                and kind in _EXPECTS[tr.operation]
+            ):
+                return tr
+        return None
 
     def handle(self, msg: Message, now_s: float) -> list[MissionEvent]:
         kind = msg.get_type()

@@ -72,9 +72,18 @@ class LinkStats:
 
 
 class LossyLink:
-    def __init__(self, a: Endpoint, b: Endpoint, cfg: LinkConfig | None = None) -> None:
+    def __init__(
+        self,
+        a: Endpoint,
+        b: Endpoint,
+        cfg: LinkConfig | None = None,
+        *,
+        more: Sequence[Endpoint] = (),
+    ) -> None:
         self.a = a
         self.b = b
+        # every endpoint hears every other one (a shared medium), each copy lost independently
+        self.endpoints: tuple[Endpoint, ...] = (a, b, *more)
         self.cfg = cfg or LinkConfig()
         self.rng = random.Random(self.cfg.seed)
         self.stats = LinkStats()
@@ -94,6 +103,11 @@ class LossyLink:
 
     def send(self, src: Endpoint, msg: Any, now_s: float) -> None:
         frame = bytes(msg.pack(src.packer))
+        for dst_i, dst in enumerate(self.endpoints):
+            if dst is not src:
+                self._send_copy(dst_i, frame, now_s)
+
+    def _send_copy(self, dst_i: int, frame: bytes, now_s: float) -> None:
         self.stats.sent += 1
         if self._drop():
             self.stats.dropped += 1
@@ -102,14 +116,13 @@ class LossyLink:
         if self.cfg.dup and self.rng.random() < self.cfg.dup:
             copies = 2
             self.stats.duplicated += 1
-        dst = 1 if src is self.a else 0
         for _ in range(copies):
             t = now_s + self.cfg.delay_s
             if self.cfg.reorder and self.rng.random() < self.cfg.reorder:
                 t += self.rng.uniform(0.0, self.cfg.reorder_delay_s)
                 self.stats.reordered += 1
             self._order += 1
-            heapq.heappush(self._heap, (t, self._order, dst, frame))
+            heapq.heappush(self._heap, (t, self._order, dst_i, frame))
 
     def next_delivery(self) -> float | None:
         return self._heap[0][0] if self._heap else None
@@ -121,7 +134,7 @@ class LossyLink:
         out: list[tuple[Endpoint, Any]] = []
         while self._heap and self._heap[0][0] <= now_s:
             _, _, dst_i, frame = heapq.heappop(self._heap)
-            dst = self.b if dst_i == 1 else self.a
+            dst = self.endpoints[dst_i]
             for msg in dst.parser.parse_buffer(frame) or []:
                 out.append((dst, msg))
         self.stats.delivered += len(out)
@@ -150,7 +163,7 @@ def pump(
     Raises :class:`PumpBoundExceeded` past ``max_steps`` iterations or ``max_time_s``."""
     t0 = clock[0]
     steps = 0
-    endpoints = (link.a, link.b)
+    endpoints = link.endpoints
     while True:
         steps += 1
         if steps > max_steps or clock[0] - t0 > max_time_s:

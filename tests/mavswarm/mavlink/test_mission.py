@@ -406,3 +406,24 @@ def test_bad_initial_and_bad_type() -> None:
     s = MissionServer(initial={FENCE: [MissionItem(seq=5)]})
     assert s.items(FENCE)[0].seq == 0
     assert s.items(FENCE)[0].mission_type == FENCE
+
+
+def test_client_routes_replies_to_the_transfer_that_expects_them() -> None:
+    """An upload to (1, 1) and a fence download to (1, 0) run at once: each reply from the
+    vehicle (1, 1) reaches the transfer that waits for its kind and mission type."""
+    c = MissionClient()
+    items = make_items(1)
+    fence = make_items(1, FENCE)
+    c.start_upload(items, target_system=1, target_component=1, now_s=0.0)
+    c.start_download(FENCE, target_system=1, target_component=0, now_s=0.0)
+    c.drain()
+    c.handle(wire(mav.MAVLink_mission_count_message(*GCS, 1, FENCE), *VEH), 0.1)
+    (req,) = c.drain()
+    assert (req.get_type(), req.mission_type) == ("MISSION_REQUEST_INT", FENCE)
+    c.handle(wire(mav.MAVLink_mission_request_int_message(*GCS, 0, MISSION), *VEH), 0.1)
+    (sent,) = c.drain()
+    assert (sent.get_type(), sent.mission_type) == ("MISSION_ITEM_INT", MISSION)
+    events = c.handle(wire(fence[0].to_message(*GCS), *VEH), 0.2)
+    assert events == [DownloadComplete(1, 0, FENCE, tuple(fence))]
+    ok = wire(mav.MAVLink_mission_ack_message(*GCS, mav.MAV_MISSION_ACCEPTED, MISSION), *VEH)
+    assert c.handle(ok, 0.3) == [UploadComplete(1, 1, MISSION, 1)]

@@ -22,6 +22,7 @@ from mavswarm.mavlink.mission import (
     MissionClient,
     MissionConfig,
     MissionItem,
+    MissionReplaced,
     MissionServer,
     MissionTransferFailed,
     UploadComplete,
@@ -199,3 +200,47 @@ def test_random_loss_patterns(pattern: list[bool], n: int, dup: float, seed: int
         assert [it.seq for it in down.items] == list(range(len(down.items)))
     else:
         assert isinstance(down.error, ProtocolTimeout | MissionFailed)
+
+
+@pytest.mark.parametrize("cfg", LOSSY)
+def test_two_ground_stations_upload_at_once(cfg: LinkConfig) -> None:
+    """The vehicle serves one upload at a time and denies the other partner; its list is always
+    the old one or exactly one of the two uploads, never a mix."""
+    from .lossy import Endpoint, LossyLink
+
+    a_items, b_items = tuple(make_items(50, salt=1)), tuple(make_items(50, salt=2))
+    old = tuple(make_items(3, salt=99))
+    server = MissionServer(initial={MISSION: old})
+    client_a = MissionClient(system_id=255, component_id=190)
+    client_b = MissionClient(system_id=250, component_id=191)
+    ga, gb = Endpoint(255, 190, [client_a]), Endpoint(250, 191, [client_b])
+    v = Endpoint(1, 1, [server])
+    link = LossyLink(ga, v, cfg, more=[gb])
+    clock = [0.0]
+
+    def one_of_the_lists() -> None:
+        assert server.items(MISSION) in (old, a_items, b_items)
+
+    client_a.start_upload(a_items, target_system=1, now_s=0.0)
+    client_b.start_upload(b_items, target_system=1, now_s=0.0)
+    pump(link, clock, check=one_of_the_lists)
+    outcomes = {}
+    for name, ep in (("a", ga), ("b", gb)):
+        (done,) = [e for e in ep.events if isinstance(e, UploadComplete | MissionTransferFailed)]
+        outcomes[name] = done
+    replaced = [e.items for e in v.events if isinstance(e, MissionReplaced)]
+    assert server.items(MISSION) == (replaced[-1] if replaced else old)
+    for name, items in (("a", a_items), ("b", b_items)):
+        if isinstance(outcomes[name], UploadComplete):
+            assert items in replaced
+    denied = [
+        o
+        for o in outcomes.values()
+        if isinstance(o, MissionTransferFailed)
+        and isinstance(o.error, MissionFailed)
+        and o.error.result == mav.MAV_MISSION_DENIED
+    ]
+    if cfg.loss == 0:
+        assert isinstance(outcomes["a"], UploadComplete)
+        assert denied == [outcomes["b"]]
+        assert server.items(MISSION) == a_items
