@@ -217,7 +217,7 @@ class MissionTransferFailed:
     target_system: int
     target_component: int
     mission_type: int
-    operation: str  # "upload" | "download" | "clear" | "set_current"
+    operation: str  # "upload" | "download" | "clear"
     error: MissionFailed | ProtocolTimeout
 
 
@@ -228,6 +228,16 @@ class SetCurrentComplete:
     target_system: int
     target_component: int
     seq: int
+
+
+@dataclass(frozen=True)
+class SetCurrentFailed:
+    """Ground: no MISSION_CURRENT with the requested seq came before the retries ran out."""
+
+    target_system: int
+    target_component: int
+    seq: int
+    error: ProtocolTimeout
 
 
 @dataclass(frozen=True)
@@ -289,6 +299,7 @@ MissionEvent = (
     | ClearComplete
     | MissionTransferFailed
     | SetCurrentComplete
+    | SetCurrentFailed
     | MissionCurrentReport
     | MissionItemReachedReport
     | MissionReplaced
@@ -892,11 +903,8 @@ class MissionClient:
                     self._send_set_current(tr)
                 else:
                     del self._set_current[tr.target]
-                    events.append(
-                        self._failed(
-                            tr, ProtocolTimeout("mission set current", retries=self.config.retries)
-                        )
-                    )
+                    error = ProtocolTimeout("mission set current", retries=self.config.retries)
+                    events.append(SetCurrentFailed(*tr.target, tr.seq, error))
         return events
 
     def _retry(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:

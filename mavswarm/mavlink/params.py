@@ -494,6 +494,14 @@ class ParamClient:
         self._add(op)
         self._out.append(op.message)
 
+    def cancel(
+        self, operation: str, name: str = "", *, target_system: int, target_component: int = 1
+    ) -> bool:
+        """Forget a running operation (``"list"``, ``"read"`` with the name or ``"#<index>"``,
+        ``"set"`` with the name); no event, nothing sent. True if it was running."""
+        key = ((target_system, target_component), operation, name)
+        return self._ops.pop(key, None) is not None
+
     def drain(self) -> list[Message]:
         out, self._out = self._out, []
         return out

@@ -26,6 +26,7 @@ from mavswarm.mavlink.mission import (
     MissionServer,
     MissionTransferFailed,
     SetCurrentComplete,
+    SetCurrentFailed,
     UploadComplete,
     UploadRefused,
 )
@@ -328,7 +329,8 @@ def test_current_and_item_reached() -> None:
     while (d := c.next_deadline()) is not None:
         failed += c.tick(d)
     assert len(failed) == 1
-    assert isinstance(failed[0], MissionTransferFailed)
+    assert isinstance(failed[0], SetCurrentFailed)
+    assert failed[0].seq == 1
     assert isinstance(failed[0].error, ProtocolTimeout)
 
 

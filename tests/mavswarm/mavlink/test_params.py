@@ -264,6 +264,10 @@ def test_client_set_read_and_failures() -> None:
     # a value from another system does not answer our read
     c.start_read("RATE", target_system=2, now_s=10.0)
     assert c.handle(ok, 10.1) == []
+    assert c.cancel("read", "RATE", target_system=2)
+    assert not c.cancel("read", "RATE", target_system=2)
+    assert not c.busy()
+    c.start_read("RATE", target_system=2, now_s=11.0)  # may start again once cancelled
 
 
 LOSSY = [
