@@ -136,7 +136,9 @@ def _sqrt_shape(err: FloatArray, gain: float, accel: FloatArray) -> FloatArray:
 
 def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> FloatArray:
     """Desired NED velocity (N, 3) from the targets, with the speed limits applied."""
-    err = tgt.pos_ned_m - state.pos_ned_m
+    # the error from where the lag will take the vehicle, so the shaped speed leaves room for
+    # the velocity response (without this the lag makes every stop overshoot)
+    err = tgt.pos_ned_m - (state.pos_ned_m + state.vel_ned_m_s * cfg.velocity_lag_s)
     # horizontal: shape the distance as a vector so that the vehicle flies straight lines
     mask_xy = tgt.pos_mask[:, 0] & tgt.pos_mask[:, 1]
     dist_xy = np.hypot(err[:, 0], err[:, 1])
