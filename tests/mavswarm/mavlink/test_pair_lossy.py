@@ -56,6 +56,14 @@ LOSSY = [
 ]
 
 
+def budget_spent(error: object, retries: int = 5) -> bool:
+    """A failure is legitimate only once a retry budget is spent: the ground's (ProtocolTimeout
+    after all its retries) or the vehicle's (it cancelled after all its item requests)."""
+    if isinstance(error, ProtocolTimeout):
+        return error.retries == retries
+    return isinstance(error, MissionFailed) and error.result == mav.MAV_MISSION_OPERATION_CANCELLED
+
+
 def _setup(cfg: LinkConfig, config: MissionConfig | None = None, old: int = 3):
     client = MissionClient(config=config)
     server = MissionServer(config=config, initial={MISSION: make_items(old, salt=99)})
@@ -98,7 +106,7 @@ def test_upload_download_round_trip(cfg: LinkConfig, n: int) -> None:
     if isinstance(up, MissionTransferFailed):
         # only allowed on a lossy link, with a typed error, and the old list is intact
         assert cfg.loss > 0
-        assert isinstance(up.error, ProtocolTimeout | MissionFailed)
+        assert budget_spent(up.error)
         assert server.items(MISSION) == old
         return
     assert up.count == n
@@ -107,7 +115,7 @@ def test_upload_download_round_trip(cfg: LinkConfig, n: int) -> None:
     down = _download(client, link, g, clock)
     if isinstance(down, MissionTransferFailed):
         assert cfg.loss > 0
-        assert isinstance(down.error, ProtocolTimeout | MissionFailed)
+        assert budget_spent(down.error)
         return
     assert down.items == tuple(items)
 
@@ -143,7 +151,7 @@ def test_700_items_at_30pct_loss_with_default_budget_fail_typed_and_keep_old() -
     old = server.items(MISSION)
     up = _upload(client, server, link, g, clock, make_items(700))
     assert isinstance(up, MissionTransferFailed)
-    assert isinstance(up.error, ProtocolTimeout | MissionFailed)
+    assert budget_spent(up.error)
     assert server.items(MISSION) == old
 
 
@@ -191,7 +199,7 @@ def test_random_loss_patterns(pattern: list[bool], n: int, dup: float, seed: int
     if isinstance(up, UploadComplete):
         assert stored == tuple(items)
     else:
-        assert isinstance(up.error, ProtocolTimeout | MissionFailed)
+        assert budget_spent(up.error)
         assert stored in (old, tuple(items))  # the vehicle may have finished and lost its ACK
     assert [it.seq for it in stored] == list(range(len(stored)))
     down = _download(client, link, g, clock)
@@ -199,7 +207,7 @@ def test_random_loss_patterns(pattern: list[bool], n: int, dup: float, seed: int
         assert down.items == stored
         assert [it.seq for it in down.items] == list(range(len(down.items)))
     else:
-        assert isinstance(down.error, ProtocolTimeout | MissionFailed)
+        assert budget_spent(down.error)
 
 
 @pytest.mark.parametrize("cfg", LOSSY)
