@@ -112,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", required=True, help="write all results here")
     ap.add_argument("--n", type=int, default=1000, help="5 x 5 instances")
     ap.add_argument("--n-large", type=int, default=200, help="10 x 10 instances")
-    ap.add_argument("--n-multi", type=int, default=100, help="instances per drone count")
+    ap.add_argument("--n-multi", type=int, default=50, help="instances per drone count")
     ap.add_argument("--batch1", type=int, default=200, help="instances timed at batch 1")
     ap.add_argument("--checkpoint-dir", default=None, help="use checkpoints from here")
     ap.add_argument("--policies", default=",".join(NEURAL))

@@ -5,7 +5,8 @@ order (PoI indices, priority-respecting) per single-drone instance. Names:
 
 * neural policies ``pointer``, ``transformer``, ``seq2seq``, ``seq2seq-attn`` (shipped
   checkpoints from ``mavswarm/assign/checkpoints`` unless a checkpoint path is given);
-  decoding ``greedy``, ``sample:K`` (best of the greedy order and K sampled ones, seeded) or
+  a shipped ``NAME-large`` checkpoint, where there is one, serves instances with 36 or more
+  PoI; decoding ``greedy``, ``sample:K`` (best of the greedy order and K sampled ones, seeded) or
   ``beam:K`` (best, by steps, of the K beams); ``augment=True`` decodes each of the 8
   symmetric copies of the instance and keeps the best order;
 * baselines ``exact`` (two-stage Held-Karp), ``nearest``, ``local-search``, and ``ortools``
@@ -92,6 +93,8 @@ class NeuralSolver(Solver):
     chunk: int = 1000
 
     fast_below: int = 8  # greedy batches smaller than this use the numpy path (policies/fast)
+    large: NeuralSolver | None = None  # used for instances with >= large_from PoI
+    large_from: int = 36
 
     def __post_init__(self) -> None:
         self.name = self.policy.name
@@ -149,11 +152,12 @@ class NeuralSolver(Solver):
         groups: dict[tuple[int, int | None, float], list[int]] = {}
         for idx, inst in enumerate(instances):
             groups.setdefault((inst.n_pois, inst.grid, inst.step), []).append(idx)
-        for (_, grid, step), idxs in groups.items():
+        for (n_pois, grid, step), idxs in groups.items():
             pois = np.stack([instances[i].pois_xy for i in idxs])
             high = np.stack([instances[i].high for i in idxs])
             starts = np.stack([instances[i].starts_xy[0] for i in idxs])
-            orders = self.solve_arrays(pois, high, starts, grid, step)
+            who = self.large if self.large is not None and n_pois >= self.large_from else self
+            orders = who.solve_arrays(pois, high, starts, grid, step)
             for j, i in enumerate(idxs):
                 out[i] = orders[j]
         return [o for o in out if o is not None]
@@ -169,7 +173,12 @@ def available() -> list[str]:
 def get_solver(name: str, *, decode: str = "greedy", checkpoint: str | Path | None = None,
                augment: bool = False) -> Solver:
     if name in NEURAL:
-        return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment)
+        large = None
+        if checkpoint is None and shipped_checkpoint(f"{name}-large").is_file():
+            large = NeuralSolver(load_policy(name, shipped_checkpoint(f"{name}-large")),
+                                 decode=decode, augment=augment)
+        return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment,
+                            large=large)
     if name == "ortools" and not baselines.ortools_available():
         raise ValueError("policy 'ortools' needs the optional ortools package "
                          "(pip install 'mavswarm[ortools]')")

@@ -94,10 +94,10 @@ class TrainResult:
 
 def default_network(cfg: TrainConfig) -> Policy:
     """The network trained by default: ``hidden`` units; the transformer with a feed-forward
-    width of ``2 * hidden`` and 4 heads (8 from 128 units)."""
+    width of ``2 * hidden``, 4 heads (8 from 128 units) and the offset term."""
     if cfg.policy == "transformer":
         return build("transformer", hidden=cfg.hidden, ff=2 * cfg.hidden,
-                     heads=8 if cfg.hidden >= 128 else 4)
+                     heads=8 if cfg.hidden >= 128 else 4, offsets=True)
     return build(cfg.policy, hidden=cfg.hidden)
 
 

@@ -56,6 +56,7 @@ class FastTransformer:
         self.wc_mean, self.wc_prev = wc[:, : self.d].T.copy(), wc[:, self.d:].T.copy()
         self.wkvl = sd["kvl.weight"].T.copy()
         self.wout = sd["out.weight"].T.copy()
+        self.woff = sd["offset.weight"].T.copy() if "offset.weight" in sd else None
 
     def _encode(self, x: F32) -> F32:
         d, nh = self.d, self.h
@@ -97,6 +98,8 @@ class FastTransformer:
         n_high_left = int(high.sum())
         order = np.empty(n, dtype=np.int64)
         scale = 1.0 / math.sqrt(hd)
+        xy = p[0].astype(np.float32)
+        cur = s[0].astype(np.float32)
         for t in range(n):
             q = (q_const + q_prev).reshape(nh, 1, hd)
             att = (q @ k.transpose(0, 2, 1))[:, 0] * scale  # (H, N)
@@ -105,7 +108,8 @@ class FastTransformer:
             att = np.exp(att - att.max(-1, keepdims=True))
             att /= att.sum(-1, keepdims=True)
             g = np.einsum("hn,hnd->hd", att, v).reshape(d) @ self.wout
-            u = lk @ g
+            keys = lk if self.woff is None else lk + np.abs(xy - cur) @ self.woff
+            u = keys @ g
             blocked = visited | (~high if (priority_mask and n_high_left > 0) else False)
             u = np.where(blocked, -np.inf, u)
             j = int(np.argmax(u))
@@ -113,6 +117,7 @@ class FastTransformer:
             visited[j] = True
             n_high_left -= int(high[j])
             q_prev = q_nodes[j]
+            cur = xy[j]
         return order
 
 
@@ -196,8 +201,10 @@ class FastLSTM:
             gv = sd["g_v.weight"][0]
             pq_w, pq_b = self._t("p_q.weight"), sd["p_q.bias"]
             pv = sd["p_v.weight"][0]
+            off_w = self._t("p_off.weight")
         else:
             out_w = self._t("out.weight")
+            off_w = self._t("offset.weight")
             if self.kind == "seq2seq-attn":
                 keys = states @ self._t("att_enc.weight")
                 ad_w, ad_b = self._t("att_dec.weight"), sd["att_dec.bias"]
@@ -209,8 +216,11 @@ class FastLSTM:
         visited = np.zeros(n, dtype=bool)
         high_left = int(high.sum())
         order = np.empty(n, dtype=np.int64)
+        xy = p[0].astype(np.float32)
+        cur = s[0].astype(np.float32)
         for t in range(n):
             some = visited.any() and not visited.all()
+            off = np.abs(xy - cur) @ off_w
             ctx = None
             if self.kind == "seq2seq-attn":
                 a = np.tanh(keys + h[-1] @ ad_w + ad_b) @ av
@@ -233,16 +243,17 @@ class FastLSTM:
                     a = np.where(visited, -np.inf, a)
                 w = np.exp(a - a.max())
                 g = (w / w.sum()) @ states
-                u = np.tanh(pk + np.concatenate([g, top]) @ pq_w + pq_b) @ pv
+                u = np.tanh(pk + np.concatenate([g, top]) @ pq_w + pq_b + off) @ pv
             else:
                 feat = np.concatenate([top, ctx]) if ctx is not None else top
-                u = emb @ (feat @ out_w)
+                u = (emb + off) @ (feat @ out_w)
             blocked = visited | (~high if (priority_mask and high_left > 0) else False)
             j = int(np.argmax(np.where(blocked, -np.inf, u)))
             order[t] = j
             visited[j] = True
             high_left -= int(high[j])
             zx_in = zx_emb[j]
+            cur = xy[j]
         return order
 
 

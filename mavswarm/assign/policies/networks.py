@@ -7,16 +7,20 @@ each decoding step; masking and the decoding strategy live in :mod:`.base`.
   embeddings; a 2-layer LSTM decoder, started from the encoder's final state with a learnable
   input vector ``<LW>``, is fed the embedding of the PoI it chose last. Without attention the
   decoder output is compared with each PoI's input embedding (an inner product with a small
-  MLP embedding of the PoI), so the network is not tied to one PoI count.
+  MLP embedding of the PoI plus a learned linear term in the offsets ``|dx|, |dy|`` from the
+  drone's current position to the PoI), so the network is not tied to one PoI count and can
+  prefer near PoI.
 * ``seq2seq-attn`` (Bahdanau et al. 2015): the same with additive attention over the encoder
   states; the context vector is an extra decoder input and enters the score.
 * ``pointer`` (Vinyals et al. 2015, with Bello et al.'s glimpse): LSTM encoder and decoder; the
   decoder state attends to the encoder states of the unvisited PoI (glimpse), then points at
-  one of them with an additive score queried by the glimpse and the decoder output.
+  one of them with an additive score of the encoder state, the glimpse, the decoder output and
+  the offsets ``|dx|, |dy|`` from the current position to the PoI.
 * ``transformer`` (Vaswani et al. 2017 / Kool et al. 2019): linear embeddings and 2 transformer
   encoder blocks over the start token and the PoI; a pointer decoder whose query is built from
   the mean embedding and the embedding of the last position (multi-head glimpse, then a
-  single-head pointer with tanh clipping).
+  single-head pointer with tanh clipping); optionally (``offsets``, on in the shipped
+  checkpoint) the pointer keys get the same learned offset term as the LSTM networks.
 """
 
 from __future__ import annotations
@@ -44,6 +48,15 @@ def _masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
     """Softmax over the last axis ignoring masked entries (all entries when all are masked)."""
     full = mask.all(dim=-1, keepdim=True)
     return torch.softmax(scores.masked_fill(mask & ~full, float("-inf")), dim=-1)
+
+
+def _offsets(enc: TensorDict, last: Tensor) -> Tensor:
+    """(B, N, 2): |dx|, |dy| from the drone's current position (the last chosen PoI, or the
+    start) to every PoI, in normalised coordinates."""
+    pois = enc["xy"]
+    cur = torch.where((last >= 0)[:, None], _gather_rows(pois, last.clamp(min=0)),
+                      enc["start_xy"])
+    return (pois - cur[:, None]).abs()
 
 
 def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
@@ -85,6 +98,7 @@ class _Seq2SeqBase(Policy):
         self.decoder = _LSTMStack(d_in, hidden, layers)
         self.lw = nn.Parameter(torch.randn(hidden) * 0.1)  # the learnable start input <LW>
         self.out = nn.Linear(d_in, hidden, bias=False)
+        self.offset = nn.Linear(2, hidden, bias=False)  # |dx|, |dy| to each PoI
         if self.attention:
             self.att_enc = nn.Linear(hidden, hidden, bias=False)
             self.att_dec = nn.Linear(hidden, hidden)
@@ -95,7 +109,7 @@ class _Seq2SeqBase(Policy):
         seq = torch.cat([self.embed_start(batch.start)[:, None], emb], dim=1)
         out, (h, c) = self.encoder(seq)
         enc = {"emb": emb, "h0": h.transpose(0, 1).contiguous(),
-               "c0": c.transpose(0, 1).contiguous()}
+               "c0": c.transpose(0, 1).contiguous(), "xy": batch.pois, "start_xy": batch.start}
         if self.attention:
             enc["states"] = out[:, 1:]
             enc["keys"] = self.att_enc(out[:, 1:])
@@ -121,7 +135,8 @@ class _Seq2SeqBase(Policy):
         top, h, c = self.decoder(x, state["h"], state["c"])
         feat = torch.cat([top, ctx], dim=-1) if self.attention else top
         q = self.out(feat)
-        logits = torch.einsum("bd,bnd->bn", q, emb) / math.sqrt(self.hidden)
+        cand = emb + self.offset(_offsets(enc, last))
+        logits = torch.einsum("bd,bnd->bn", q, cand) / math.sqrt(self.hidden)
         return self.clip * torch.tanh(logits), {"h": h, "c": c, "mask": mask}
 
 
@@ -150,6 +165,7 @@ class PointerNet(Policy):
         self.p_ref = nn.Linear(hidden, hidden, bias=False)
         self.p_q = nn.Linear(2 * hidden, hidden)  # query: [glimpse, decoder output]
         self.p_v = nn.Linear(hidden, 1, bias=False)
+        self.p_off = nn.Linear(2, hidden, bias=False)  # |dx|, |dy| to each PoI
 
     def encode(self, batch: Batch) -> TensorDict:
         emb = self.embed(batch.features())
@@ -158,7 +174,7 @@ class PointerNet(Policy):
         states = out[:, 1:]
         return {"emb": emb, "states": states, "gk": self.g_ref(states),
                 "pk": self.p_ref(states), "h0": h.transpose(0, 1).contiguous(),
-                "c0": c.transpose(0, 1).contiguous()}
+                "c0": c.transpose(0, 1).contiguous(), "xy": batch.pois, "start_xy": batch.start}
 
     def init_state(self, enc: TensorDict) -> TensorDict:
         return {"h": enc["h0"], "c": enc["c0"],
@@ -175,8 +191,8 @@ class PointerNet(Policy):
         # the glimpse looks at the PoI not yet visited; the decoder masks the pointer logits
         a = self.g_v(torch.tanh(enc["gk"] + self.g_q(top)[:, None])).squeeze(-1)
         g = (_masked_softmax(a, mask)[..., None] * enc["states"]).sum(1)
-        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(torch.cat([g, top], -1))[:, None]))
-        u = u.squeeze(-1)
+        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(torch.cat([g, top], -1))[:, None]
+                                + self.p_off(_offsets(enc, last)))).squeeze(-1)
         return self.clip * torch.tanh(u), {"h": h, "c": c, "mask": mask}
 
 
@@ -184,8 +200,10 @@ class Transformer(Policy):
     name: ClassVar[str] = "transformer"
 
     def __init__(self, hidden: int = 128, blocks: int = 2, heads: int = 8, ff: int = 256,
-                 **extra: Any) -> None:
-        super().__init__(hidden=hidden, blocks=blocks, heads=heads, ff=ff, **extra)
+                 offsets: bool = False, **extra: Any) -> None:
+        super().__init__(hidden=hidden, blocks=blocks, heads=heads, ff=ff, offsets=offsets,
+                         **extra)
+        self.offsets = offsets
         self.hidden, self.heads = hidden, heads
         self.embed = nn.Linear(3, hidden)
         self.embed_start = nn.Linear(2, hidden)
@@ -195,6 +213,8 @@ class Transformer(Policy):
         self.ctx = nn.Linear(2 * hidden, hidden, bias=False)
         self.kvl = nn.Linear(hidden, 3 * hidden, bias=False)
         self.out = nn.Linear(hidden, hidden, bias=False)
+        if offsets:
+            self.offset = nn.Linear(2, hidden, bias=False)  # |dx|, |dy| to each PoI
 
     def encode(self, batch: Batch) -> TensorDict:
         seq = torch.cat([self.embed_start(batch.start)[:, None], self.embed(batch.features())],
@@ -206,7 +226,8 @@ class Transformer(Policy):
         hd = d // self.heads
         return {"nodes": nodes, "start": h[:, 0], "mean": h.mean(1),
                 "k": k.reshape(b, n, self.heads, hd).transpose(1, 2),
-                "v": v.reshape(b, n, self.heads, hd).transpose(1, 2), "lk": lk}
+                "v": v.reshape(b, n, self.heads, hd).transpose(1, 2), "lk": lk,
+                "xy": batch.pois, "start_xy": batch.start}
 
     def init_state(self, enc: TensorDict) -> TensorDict:
         return {"mask": torch.zeros(enc["lk"].shape[:2], dtype=torch.bool)}
@@ -230,7 +251,8 @@ class Transformer(Policy):
         att = att.masked_fill((mask & ~full)[:, None, None, :], float("-inf"))
         g = (torch.softmax(att, dim=-1) @ enc["v"]).reshape(b, d)
         g = self.out(g)
-        u = torch.einsum("bd,bnd->bn", g, enc["lk"]) / math.sqrt(d)
+        keys = enc["lk"] + self.offset(_offsets(enc, last)) if self.offsets else enc["lk"]
+        u = torch.einsum("bd,bnd->bn", g, keys) / math.sqrt(d)
         return self.clip * torch.tanh(u), {"mask": mask}
 
 

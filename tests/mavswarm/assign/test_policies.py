@@ -80,10 +80,11 @@ def test_symmetries_preserve_distances():
     assert not torch.equal(aug.pois[0], aug.pois[1])
 
 
-@pytest.mark.parametrize("name", sorted(NETWORKS))
-def test_fast_numpy_decoders_match_torch_greedy(name):
+@pytest.mark.parametrize(("name", "extra"), [(n, {}) for n in sorted(NETWORKS)]
+                         + [("transformer", {"offsets": True})])
+def test_fast_numpy_decoders_match_torch_greedy(name, extra):
     torch.manual_seed(3)
-    net = build(name, hidden=32).eval()
+    net = build(name, hidden=32, **extra).eval()
     fast = fast_decoder(net)
     assert isinstance(fast, FastTransformer) == isinstance(net, Transformer)
     pois, high, starts = arrays(8, GridSetting(6, 30, 6), 4)
