@@ -20,16 +20,19 @@ extends the deadline to ``progress_timeout_s`` after the latest IN_PROGRESS; wit
 passes, which a :class:`CommandServer` answers without re-running the command.
 
 Vehicle role, :class:`CommandServer`: ``CommandServer(handler)`` with
-``handler(CommandRequest) -> CommandReply``. Duplicates are answered again with the recorded
-reply and never re-run the handler:
+``handler(CommandRequest) -> CommandReply``. Real autopilots (ArduPilot, PX4) simply execute
+every command they receive; the server does the same, except where re-running would do harm:
 
-* a COMMAND_LONG with ``confirmation > 0`` (a retry) and the same parameters as the recorded
-  command from the same source within ``retry_window_s`` of its last activity;
-* a COMMAND_LONG with ``confirmation == 0`` identical to the recorded one within
-  ``duplicate_window_s`` of its first receipt (a copy made by the link; a genuinely repeated
-  command arrives later and runs again);
-* a COMMAND_INT (no confirmation counter) identical to the previous one within
-  ``retry_window_s``.
+* while a command is IN_PROGRESS, a repeat of it is answered with the IN_PROGRESS ack and does
+  not start it a second time (a different command with the same id is TEMPORARILY_REJECTED);
+* a COMMAND_LONG with ``confirmation > 0`` (a retry whose ack was lost) and the same parameters
+  as a command that was ACCEPTED within ``retry_window_s`` of its last activity is answered with
+  the recorded ack instead of running again.
+
+Anything else runs the handler again: a repeat after a DENIED or FAILED answer gets a fresh
+answer, and a repeated COMMAND_INT or ``confirmation == 0`` command (which carries no retry
+marker) is executed like a new one, as the autopilots do. The record of a command is kept only
+for ``retry_window_s`` after its last activity.
 
 ``retry_window_s`` (15 s) must exceed the client's whole retry span (with the defaults, four
 sends ``progress_timeout_s`` = 3 s apart once IN_PROGRESS was seen); retries are measured from
@@ -278,14 +281,12 @@ class CommandServer:
         system_id: int = 1,
         component_id: int = 1,
         retry_window_s: float = 15.0,
-        duplicate_window_s: float = 0.5,
         progress_interval_s: float = 1.0,
     ) -> None:
         self.handler = handler
         self.system_id = system_id
         self.component_id = component_id
         self.retry_window_s = retry_window_s
-        self.duplicate_window_s = duplicate_window_s
         self.progress_interval_s = progress_interval_s
         self._records: dict[tuple[int, int, int], _Record] = {}
         self._out: list[Message] = []
@@ -375,17 +376,17 @@ class CommandServer:
     ) -> bool:
         if not _same(rec.signature, signature):
             return False
-        age_s = now_s - rec.last_activity_s
         if rec.in_progress:
             return True
-        if request.is_int:
-            return age_s <= self.retry_window_s
-        if request.confirmation > 0:
-            return age_s <= self.retry_window_s
-        return now_s - rec.first_rx_s <= self.duplicate_window_s
+        return (
+            not request.is_int
+            and request.confirmation > 0
+            and rec.reply.result == mav.MAV_RESULT_ACCEPTED
+            and now_s - rec.last_activity_s <= self.retry_window_s
+        )
 
     def _prune(self, now_s: float) -> None:
-        horizon = max(self.retry_window_s, self.duplicate_window_s)
+        horizon = self.retry_window_s
         if len(self._records) < 64:
             return
         for key in [

@@ -330,9 +330,8 @@ async def test_facade_against_an_arducopter_like_vehicle() -> None:
             assert h.sysid == 1
             assert h.autopilot == ARDU
             with pytest.raises(CommandFailed) as failed:
-                # not armed: the vehicle denies (another altitude than the take-off below, as
-                # the server takes an identical command within 0.5 s for a link duplicate)
-                await h.takeoff(5.0)
+                # not armed: the vehicle denies
+                await h.takeoff(10.0)
             assert failed.value.result == mav.MAV_RESULT_DENIED
             assert failed.value.command == mav.MAV_CMD_NAV_TAKEOFF
             await h.set_mode("guided")

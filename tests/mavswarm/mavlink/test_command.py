@@ -132,16 +132,15 @@ def test_failure_result_is_a_typed_error() -> None:
     assert (ev.request_id, ev.result) == (rid, mav.MAV_RESULT_DENIED)
 
 
-def test_server_answers_retries_and_link_duplicates_without_rerunning() -> None:
+def test_server_answers_accepted_retries_without_rerunning() -> None:
     h = Recorder()
     s = CommandServer(h)
     s.handle(long_msg(conf=0), 0.0)
-    s.handle(long_msg(conf=0), 0.01)  # a copy made by the link
     s.handle(long_msg(conf=1), 0.9)  # the client's retry (our ack was lost)
     s.handle(long_msg(conf=2), 1.9)
     assert len(h.calls) == 1
-    assert [a.result for a in s.drain()] == [mav.MAV_RESULT_ACCEPTED] * 4
-    s.handle(long_msg(conf=0), 3.0)  # a new command, the same one again: runs again
+    assert [a.result for a in s.drain()] == [mav.MAV_RESULT_ACCEPTED] * 3
+    s.handle(long_msg(conf=0), 2.0)  # no retry marker: a new command, runs again (as autopilots)
     assert len(h.calls) == 2
     s.handle(long_msg(p1=0.0, conf=1), 3.1)  # different params: a different command
     assert len(h.calls) == 3
@@ -149,18 +148,30 @@ def test_server_answers_retries_and_link_duplicates_without_rerunning() -> None:
     assert len(h.calls) == 4
 
 
-def test_server_dedupes_command_int_and_nan_params() -> None:
+def test_server_reruns_a_retry_of_a_refused_command() -> None:
+    answers = [mav.MAV_RESULT_DENIED, mav.MAV_RESULT_ACCEPTED]
+
+    def handler(req: CommandRequest) -> CommandReply:
+        return CommandReply(answers.pop(0))
+
+    s = CommandServer(handler)
+    s.handle(long_msg(conf=0), 0.0)  # e.g. arming refused: no GPS fix yet
+    s.handle(long_msg(conf=1), 0.2)  # retried once the fix is there: gets a fresh answer
+    assert [a.result for a in s.drain()] == [mav.MAV_RESULT_DENIED, mav.MAV_RESULT_ACCEPTED]
+    assert answers == []
+
+
+def test_server_executes_repeated_command_int_and_nan_params() -> None:
     h = Recorder()
     s = CommandServer(h)
     m = mav.MAVLink_command_int_message(
         1, 1, 6, mav.MAV_CMD_DO_REPOSITION, 0, 0, float("nan"), 0, 0, float("nan"), 1, 2, 3.0
     )
     s.handle(wire(m, *GCS), 0.0)
-    s.handle(wire(m, *GCS), 1.0)
     assert len(h.calls) == 1
     assert h.calls[0].is_int
     assert (h.calls[0].param5, h.calls[0].param6, h.calls[0].frame) == (1, 2, 6)
-    s.handle(wire(m, *GCS), 17.0)
+    s.handle(wire(m, *GCS), 1.0)  # COMMAND_INT has no retry marker: executed again
     assert len(h.calls) == 2
 
 
@@ -304,8 +315,9 @@ def finish_pending(server, link, clock) -> None:
     ],
 )
 def test_pair_over_lossy_link(cfg: LinkConfig) -> None:
-    """Each request ends in exactly one CommandFinished; a handler never runs twice for one
-    request; accepted means the handler ran."""
+    """Each request ends in exactly one CommandFinished; retries never re-run an accepted or
+    in-progress command (only a link-made copy of the unmarked first send may, as it would on
+    ArduPilot or PX4); accepted means the handler ran."""
     h = Recorder({CALIB: CommandReply(mav.MAV_RESULT_IN_PROGRESS, progress=0)})
     server = CommandServer(h)
     client = CommandClient(config=CommandConfig(resend_in_progress=True))
@@ -325,10 +337,11 @@ def test_pair_over_lossy_link(cfg: LinkConfig) -> None:
     finish_pending(server, link, clock)  # let stragglers arrive: they must not create events
     assert not any(isinstance(e, CommandFinished) for e in g.events)
     runs = Counter(int(r.param1) for r in h.calls)
-    assert max(runs.values()) == 1
+    at_most = 2 if cfg.dup > 0 else 1
+    assert max(runs.values()) <= at_most
     for i, ev in outcomes.items():
         if ev.accepted:
-            assert runs[i] == 1
+            assert 1 <= runs[i] <= at_most
         else:
             assert cfg.loss > 0
             assert isinstance(ev.error, ProtocolTimeout)
