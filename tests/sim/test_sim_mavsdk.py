@@ -180,4 +180,8 @@ async def test_mavsdk_conformance(autopilot: str) -> None:
 
 @pytest.mark.timeout(90)
 async def test_mavsdk_conformance_at_10x() -> None:
-    await conformance("px4", speedup=10.0)
+    # MAVSDK streams offboard setpoints at 20 Hz of wall time, i.e. 2 Hz simulated at 10x:
+    # exactly PX4's entry limit, and a 0.1 s hiccup of a loaded machine is a COM_OF_LOSS_T
+    # failsafe (as it would be for PX4 SITL at 10x). ArduCopter's GUID_TIMEOUT (3 s) leaves
+    # room, so the 10x run uses that personality.
+    await conformance("ardupilot", speedup=10.0)
