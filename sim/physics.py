@@ -16,7 +16,7 @@ shaper like ArduPilot's ``sqrt_controller``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -125,13 +125,13 @@ class Targets:
 
 
 def _sqrt_shape(err: FloatArray, gain: float, accel: FloatArray) -> FloatArray:
-    """Speed towards a target ``err`` away: linear near it, sqrt(2 a |e|) farther out."""
-    lin = gain * err
+    """Speed towards a target ``err`` away: linear near it, sqrt(2 a |e|) farther out
+    (ArduPilot's ``sqrt_controller``; the two laws meet with equal slope at ``a / k^2``)."""
     acc = np.maximum(accel, 1e-6)
-    # switch-over distance where the linear and sqrt laws meet with equal slope
     lin_dist = acc / (gain * gain)
-    far = np.sign(err) * np.sqrt(np.maximum(2.0 * acc * (np.abs(err) - lin_dist / 2.0), 0.0))
-    return np.where(np.abs(err) <= lin_dist, lin, far)
+    mag = np.abs(err)
+    far = np.sqrt(np.maximum(2.0 * acc * (mag - 0.5 * lin_dist), 0.0))
+    return np.asarray(np.copysign(np.where(mag <= lin_dist, gain * mag, far), err))
 
 
 def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> FloatArray:
@@ -143,9 +143,8 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     mask_xy = tgt.pos_mask[:, 0] & tgt.pos_mask[:, 1]
     dist_xy = np.hypot(err[:, 0], err[:, 1])
     speed_xy = _sqrt_shape(dist_xy, cfg.position_gain_1_s, lim.accel_xy_m_s2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(dist_xy[:, None] > 1e-9, err[:, :2] / dist_xy[:, None], 0.0)
-    pos_vel_xy = unit * speed_xy[:, None]
+    # unit vector times shaped speed (0 at the target: speed_xy is 0 there too)
+    pos_vel_xy = err[:, :2] * (speed_xy / np.maximum(dist_xy, 1e-9))[:, None]
     cmd = tgt.vel_ned_m_s.copy()
     cmd[:, :2] = np.where(mask_xy[:, None], pos_vel_xy + tgt.vel_ned_m_s[:, :2],
                           tgt.vel_ned_m_s[:, :2])
@@ -161,8 +160,8 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     norm = np.hypot(cmd[:, 0], cmd[:, 1])
     scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-9), 1.0)
     cmd[:, :2] *= scale[:, None]
-    cmd[:, 2] = np.clip(cmd[:, 2], -np.minimum(tgt.speed_up_m_s, lim.speed_up_m_s),
-                        np.minimum(tgt.speed_dn_m_s, lim.speed_dn_m_s))
+    cmd[:, 2] = np.maximum(np.minimum(cmd[:, 2], np.minimum(tgt.speed_dn_m_s, lim.speed_dn_m_s)),
+                           -np.minimum(tgt.speed_up_m_s, lim.speed_up_m_s))
     return cmd
 
 
@@ -179,7 +178,7 @@ def step(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> State:
     a_xy = np.hypot(acc[:, 0], acc[:, 1])
     s = np.where(a_xy > lim.accel_xy_m_s2, lim.accel_xy_m_s2 / np.maximum(a_xy, 1e-9), 1.0)
     acc[:, :2] *= s[:, None]
-    acc[:, 2] = np.clip(acc[:, 2], -lim.accel_z_m_s2, lim.accel_z_m_s2)
+    acc[:, 2] = np.maximum(np.minimum(acc[:, 2], lim.accel_z_m_s2), -lim.accel_z_m_s2)
     # motors off: gravity and drag only
     off = ~tgt.motors_on
     if off.any():
@@ -199,11 +198,11 @@ def step(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> State:
     # yaw: heading loop or rate, limited; frozen on the ground with motors off
     yaw_err = wrap_pi(tgt.yaw_rad - state.yaw_rad)
     rate = np.where(tgt.yaw_rate_mode, tgt.yaw_rate_rad_s, cfg.yaw_gain_1_s * yaw_err)
-    rate = np.clip(rate, -lim.yaw_rate_rad_s, lim.yaw_rate_rad_s)
+    rate = np.maximum(np.minimum(rate, lim.yaw_rate_rad_s), -lim.yaw_rate_rad_s)
     rate = np.where(off & ground, 0.0, rate)
     yaw = wrap_pi(state.yaw_rad + rate * dt)
-    return replace(state, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw,
-                   yaw_rate_rad_s=rate)
+    return State(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw,
+                 yaw_rate_rad_s=rate)
 
 
 def attitude_rad(state: State) -> tuple[FloatArray, FloatArray]:

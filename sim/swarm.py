@@ -133,6 +133,13 @@ class Swarm:
             self.nodes.append(VehicleNode(self, v))
         self.next_telemetry_s = np.array([nd.next_telemetry_s() for nd in self.nodes])
         self.log = LogRecorder(self)
+        # the targets as physics sees them: the same arrays, positions shifted by the GPS error
+        t = self.targets
+        self._truth_targets = physics.Targets(
+            pos_ned_m=t.pos_ned_m.copy(), pos_mask=t.pos_mask, vel_ned_m_s=t.vel_ned_m_s,
+            yaw_rad=t.yaw_rad, yaw_rate_rad_s=t.yaw_rate_rad_s, yaw_rate_mode=t.yaw_rate_mode,
+            motors_on=t.motors_on, speed_xy_m_s=t.speed_xy_m_s, speed_up_m_s=t.speed_up_m_s,
+            speed_dn_m_s=t.speed_dn_m_s)
         self._prev_pos = self.state.pos_ned_m.copy()
 
     # -- stepping ---------------------------------------------------------------------------
@@ -141,12 +148,8 @@ class Swarm:
         cfg = self.cfg
         tgt = self.targets
         # controllers fly on their estimate: shift position targets into the truth frame
-        truth_tgt = physics.Targets(
-            pos_ned_m=tgt.pos_ned_m - self.gps_err_m, pos_mask=tgt.pos_mask,
-            vel_ned_m_s=tgt.vel_ned_m_s, yaw_rad=tgt.yaw_rad, yaw_rate_rad_s=tgt.yaw_rate_rad_s,
-            yaw_rate_mode=tgt.yaw_rate_mode, motors_on=tgt.motors_on,
-            speed_xy_m_s=tgt.speed_xy_m_s, speed_up_m_s=tgt.speed_up_m_s,
-            speed_dn_m_s=tgt.speed_dn_m_s)
+        truth_tgt = self._truth_targets
+        np.subtract(tgt.pos_ned_m, self.gps_err_m, out=truth_tgt.pos_ned_m)
         self.state = physics.step(self.state, truth_tgt, self.limits, cfg.physics)
         self.clock.advance()
         self.on_ground = self.state.on_ground(cfg.physics)
