@@ -50,7 +50,8 @@ def latlon(sw: Swarm, north: float, east: float) -> tuple[int, int]:
 def test_arducopter_rtl_climbs_returns_loiters_lands_and_disarms() -> None:
     sw = guided_in_air("ardupilot", 5.0)
     v = sw.vehicles[0]
-    v.reposition(*(x / 1e7 for x in latlon(sw, 20.0, 0.0)), sw.geo.alt0_m + 5.0, 0, math.nan)
+    lat, lon = latlon(sw, 20.0, 0.0)
+    assert v.reposition(lat / 1e7, lon / 1e7, sw.geo.alt0_m + 5.0, 0, math.nan) == 0
     run_s(sw, 10.0)
     assert command(sw, 1, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == 0
     assert v.mode.name == "RTL"
@@ -103,7 +104,8 @@ def test_mission_speed_hold_time_and_reached_order() -> None:
         MissionItem(seq=4, x=x2, y=y2, z=5.0),
     ])
     assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 3) == 0
-    speeds, t_reached = [], {}
+    speeds: list[tuple[int, float]] = []
+    t_reached: dict[int, float] = {}
     for _ in range(800):
         run_s(sw, 0.05)
         speeds.append((v.mission_seq, float(np.hypot(*v.vel[:2]))))
