@@ -139,12 +139,19 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     # the error from where the lag will take the vehicle, so the shaped speed leaves room for
     # the velocity response (without this the lag makes every stop overshoot)
     err = tgt.pos_ned_m - (state.pos_ned_m + state.vel_ned_m_s * cfg.velocity_lag_s)
-    # horizontal: shape the distance as a vector so that the vehicle flies straight lines
+    # horizontal: shape the distance as a vector so that the vehicle flies straight lines;
+    # one shaping call for [horizontal distance, vertical error]
+    n = err.shape[0]
     mask_xy = tgt.pos_mask[:, 0] & tgt.pos_mask[:, 1]
-    dist_xy = np.hypot(err[:, 0], err[:, 1])
-    speed_xy = _sqrt_shape(dist_xy, cfg.position_gain_1_s, lim.accel_xy_m_s2)
-    # unit vector times shaped speed (0 at the target: speed_xy is 0 there too)
-    pos_vel_xy = err[:, :2] * (speed_xy / np.maximum(dist_xy, 1e-9))[:, None]
+    e2 = np.empty((n, 2))
+    e2[:, 0] = np.hypot(err[:, 0], err[:, 1])
+    e2[:, 1] = err[:, 2]
+    a2 = np.empty((n, 2))
+    a2[:, 0] = lim.accel_xy_m_s2
+    a2[:, 1] = lim.accel_z_m_s2
+    shaped = _sqrt_shape(e2, cfg.position_gain_1_s, a2)
+    # unit vector times shaped speed (0 at the target: the shaped speed is 0 there too)
+    pos_vel_xy = err[:, :2] * (shaped[:, 0] / np.maximum(e2[:, 0], 1e-9))[:, None]
     cmd = tgt.vel_ned_m_s.copy()
     cmd[:, :2] = np.where(mask_xy[:, None], pos_vel_xy + tgt.vel_ned_m_s[:, :2],
                           tgt.vel_ned_m_s[:, :2])
@@ -153,8 +160,7 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     if single.any():
         per_axis = _sqrt_shape(err[:, :2], cfg.position_gain_1_s, lim.accel_xy_m_s2[:, None])
         cmd[:, :2] = np.where(single, per_axis + tgt.vel_ned_m_s[:, :2], cmd[:, :2])
-    vz = _sqrt_shape(err[:, 2], cfg.position_gain_1_s, lim.accel_z_m_s2) + tgt.vel_ned_m_s[:, 2]
-    cmd[:, 2] = np.where(tgt.pos_mask[:, 2], vz, tgt.vel_ned_m_s[:, 2])
+    cmd[:, 2] += np.where(tgt.pos_mask[:, 2], shaped[:, 1], 0.0)
     # limits: horizontal norm, climb (negative down) and descent
     vmax = np.minimum(tgt.speed_xy_m_s, lim.speed_xy_m_s)
     norm = np.hypot(cmd[:, 0], cmd[:, 1])

@@ -176,7 +176,7 @@ class SimServer:
         end_steps = (clock.steps + round(duration_s / clock.dt_s)) if duration_s else None
         unpaced = math.isinf(clock.speedup)
         # unpaced: a few steps per turn of the event loop (IO latency stays ~1 ms of wall time)
-        batch = sw.cfg.control_every if unpaced else 0
+        batch = 2 * sw.cfg.control_every if unpaced else 0
         while not self._stop.is_set():
             n = batch or pacer.steps_due()
             for _ in range(n):

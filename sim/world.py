@@ -143,24 +143,35 @@ class CollisionTracker:
 
 
 def _circle_ranges(p: FloatArray, yaw: FloatArray, c: FloatArray, r: FloatArray,
-                   max_m: float) -> FloatArray:
-    """(P, 72) range from P origins to P circles along the sector centres (inf if missed).
+                   max_m: float, sectors: npt.NDArray[np.int64] | None = None
+                   ) -> tuple[npt.NDArray[np.int64], FloatArray]:
+    """Ranges from P origins to P circles along sector centres: ``(sector, range)`` arrays of
+    shape (P, W) for the W sectors examined per pair (``inf`` where the circle is missed).
 
     A sector sees a circle if the circle's angular extent overlaps the sector; the range is the
-    ray distance at the nearest angle inside the circle's extent.
+    ray distance at the nearest angle inside the circle's extent. ``sectors`` (W,) are offsets
+    from the sector nearest to the circle's bearing (all 72 sectors when None).
     """
     v = c - p
     d = np.hypot(v[:, 0], v[:, 1])
     bearing = np.arctan2(v[:, 1], v[:, 0])
     half = np.arcsin(np.clip(r / np.maximum(d, 1e-9), 0.0, 1.0))
-    angles = yaw[:, None] + np.radians(np.arange(SECTORS) * SECTOR_DEG)[None]
-    phi = (angles - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi
-    seen = np.abs(phi) <= half[:, None] + np.radians(SECTOR_DEG / 2)
+    step = np.radians(SECTOR_DEG)
+    if sectors is None:
+        k = np.broadcast_to(np.arange(SECTORS), (len(p), SECTORS))
+    else:
+        centre = np.round(((bearing - yaw) % (2 * np.pi)) / step).astype(np.int64)
+        k = (centre[:, None] + sectors[None]) % SECTORS
+    phi = (yaw[:, None] + k * step - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi
+    seen = np.abs(phi) <= half[:, None] + step / 2
     pc = np.clip(phi, -half[:, None], half[:, None])
     t = d[:, None] * np.cos(pc) - np.sqrt(np.maximum(r[:, None] ** 2
                                                     - (d[:, None] * np.sin(pc)) ** 2, 0.0))
     t = np.where(d[:, None] <= r[:, None], 0.0, np.maximum(t, 0.0))
-    return np.where(seen & (t <= max_m), t, np.inf)
+    return np.asarray(k), np.where(seen & (t <= max_m), t, np.inf)
+
+
+_NEAR_SECTORS = np.arange(-2, 3)  # enough for circles narrower than 15 degrees
 
 
 def _box_ranges(p: FloatArray, yaw: FloatArray, lo: FloatArray, hi: FloatArray,
@@ -239,8 +250,16 @@ def range_scan(pos_m: FloatArray, yaw_rad: FloatArray, obs: Obstacles, cfg: Worl
         d = np.hypot(p[:, None, 0] - centers[None, :, 0], p[:, None, 1] - centers[None, :, 1])
         vi, ci = np.nonzero(visible & (d - radii[None] <= rmax))
         if len(vi):
-            t = _circle_ranges(p[vi, :2], yaw[vi], centers[ci], radii[ci], rmax)
-            np.minimum.at(out, vi, t)
+            # circles seen under less than 15 degrees touch at most 5 sectors: examine only
+            # those; wide (close) circles get all 72
+            dist = d[vi, ci]
+            narrow = radii[ci] < dist * np.sin(np.radians(15.0 / 2))
+            for sel, sectors in ((narrow, _NEAR_SECTORS), (~narrow, None)):
+                if sel.any():
+                    rows = vi[sel]
+                    k, t = _circle_ranges(p[rows, :2], yaw[rows], centers[ci[sel]],
+                                          radii[ci[sel]], rmax, sectors)
+                    np.minimum.at(out, (np.broadcast_to(rows[:, None], k.shape), k), t)
     return out
 
 
