@@ -848,8 +848,10 @@ class Vehicle:
             delay = (self.param("COM_DISARM_LAND") if self.flight_started_s is not None
                      else self.param("COM_DISARM_PRFLT"))
         if delay > 0 and idle >= delay:
-            self.disarm(force=True, reason="Disarming: auto disarm" if self.is_ardupilot
+            px4_text = ("Disarmed by landing" if self.flight_started_s is not None
                         else "Disarmed by auto preflight disarming")
+            self.disarm(force=True, reason="Disarming: auto disarm" if self.is_ardupilot
+                        else px4_text)
 
     def _takeoff_mode_update(self) -> None:
         if self.landed and self.landed_state == LANDED_ON_GROUND and self.takeoff_alt_m:

@@ -239,3 +239,28 @@ async def test_shared_port_vehicles_ignore_other_system_ids() -> None:
         assert res["seen"] == {1, 2, 3}
         assert res["acks"] == [(2, 0)]
         assert [v.armed for v in sim.swarm.vehicles] == [False, True, False]
+
+
+def api_port_session(api_base: int) -> set[int]:
+    """Listen on vehicle 2's API port (api_base + 1): only system 2 sends there."""
+    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{api_base + 1}", source_system=255)
+    seen: set[int] = set()
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3)
+        if hb is not None:
+            seen.add(hb.get_srcSystem())
+    m.close()
+    return seen
+
+
+@pytest.mark.timeout(30)
+async def test_default_layout_sends_each_vehicle_to_its_own_api_port() -> None:
+    async with running_sim(3, "px4", speedup=5.0, api=True) as sim:
+        assert len(sim.server.endpoints) == 3
+        assert sim.api_base is not None
+        seen = await asyncio.wait_for(asyncio.to_thread(api_port_session, sim.api_base), 20)
+        assert seen == {2}
+        lines = sim.server.describe()
+        assert f"127.0.0.1:{sim.api_base + 1}" in lines[1]
+        assert f"127.0.0.1:{sim.gcs_port}" in lines[1]
