@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sim.log import read_log
 from tests.sim.sim_helpers import free_udp_ports
@@ -77,3 +78,20 @@ def test_bad_scenario_names_the_field(tmp_path: Path) -> None:
     assert "vehicles[0].spawn" in out.stderr
     assert "outside the area" in out.stderr
 
+
+
+def test_make_swarm_options() -> None:
+    from sim.cli import build_parser, make_swarm
+
+    args = build_parser().parse_args([
+        "--scenario", str(ROOT / "missions" / "sim-mixed-3d.json"), "--vehicles", "2",
+        "--autopilot", "px4", "--param", "MPC_XY_VEL_MAX=7", "--home", "40.0,-74.0,10"])
+    sw = make_swarm(args)
+    assert [v.p.name for v in sw.vehicles] == ["px4", "px4"]
+    assert [v.system_id for v in sw.vehicles] == [1, 2]
+    assert sw.limits.speed_xy_m_s == pytest.approx([7.0, 7.0])
+    assert (sw.geo.lat0_deg, sw.geo.lon0_deg, sw.geo.alt0_m) == (40.0, -74.0, 10.0)
+    args = build_parser().parse_args(["--vehicles", "4", "--first-sysid", "11"])
+    sw = make_swarm(args)
+    assert [v.system_id for v in sw.vehicles] == [11, 12, 13, 14]
+    assert all(v.p.name == "ardupilot" for v in sw.vehicles)

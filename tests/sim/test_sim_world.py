@@ -121,3 +121,26 @@ def test_swarm_streams_obstacle_distance_and_announces_collisions() -> None:
     assert any("Collision with box 0" in t for t in texts)
     assert sw.summary()["collisions"] == 1
     assert [e["value"] for e in sw.log.events if e["kind"] == "collision"] == ["box 0"]
+
+
+def test_poi_reached_counts_in_the_summary() -> None:
+    scenario = parse_scenario({
+        "dims": 2, "area": {"min": [-20, -20], "max": [20, 20]},
+        "vehicles": [{"spawn": [0, 0]}],
+        "pois": [{"position": [6.0, 0.0]}, {"position": [-10.0, 10.0]}],
+        "params": {"cruise_alt_m": 4.0, "poi_radius_m": 1.0},
+    })
+    sw = Swarm(config_from_scenario(scenario), scenario)
+    v = sw.vehicles[0]
+    assert v.try_mode(4) == 0
+    assert v.arm() == 0
+    assert v.takeoff(4.0) == 0
+    sw.run_steps(600)
+    assert sw.summary()["poi_reached"] == 0
+    lat, lon, _ = sw.geo.to_geodetic(np.array([[6.0, 0.0, 0.0]]))
+    assert v.reposition(float(lat[0]), float(lon[0]), sw.geo.alt0_m + 4.0, 0, math.nan) == 0
+    sw.run_steps(1500)
+    summary = sw.summary()
+    assert summary["poi_reached"] == 1
+    assert summary["poi_total"] == 2
+    assert summary["distance_flown_m"][1] == pytest.approx(4.0 + 6.0, abs=0.5)
