@@ -308,6 +308,11 @@ class Vehicle:
         if self.armed:
             return ACCEPTED  # both autopilots acknowledge arming an armed vehicle
         if not force:
+            if not self.on_ground:
+                # disarmed in the air (forced disarm, free fall): neither autopilot re-arms
+                self.text(mav.MAV_SEVERITY_CRITICAL, "Arm: vehicle in air" if self.is_ardupilot
+                          else "Arming denied: vehicle in air")
+                return refuse
             if self.mode.needs_position and not self.has_position:
                 self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Need 3D Fix" if self.is_ardupilot
                           else "Arming denied: no valid global position")
