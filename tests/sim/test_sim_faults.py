@@ -182,10 +182,12 @@ def test_rejected_commands_leave_the_state_unchanged(autopilot: str, refused: in
     # forced disarm in the air: the vehicle falls, and arming in the air is refused
     assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196) == 0
     run_s(sw, 0.2)
-    assert not v.armed and not v.on_ground
+    assert not v.armed
+    assert not v.on_ground
     assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == refused
     run_s(sw, 3.0)
-    assert v.on_ground and not v.armed
+    assert v.on_ground
+    assert not v.armed
 
 
 def test_arducopter_auto_refused_on_the_ground_without_a_takeoff_item() -> None:
