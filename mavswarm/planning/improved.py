@@ -14,7 +14,8 @@ potential-field idea (each tick, move to lower cost; other drones in view repel)
 3. **Safety filter (velocity-obstacle style).** The candidate moves are the lattice moves of
    one maximum step (8 in 2D, 26 in 3D) and staying. A candidate is admissible only if its
    segment does not enter an obstacle and its closest approach to every other drone's move this
-   tick stays >= ``safe_sep_m``. Drones decide in index order: earlier drones' moves are
+   tick stays >= ``safe_sep_m``; with ``clearance_m > 0`` the segment must also keep that
+   distance from every obstacle box. Drones decide in index order: earlier drones' moves are
    reserved, later drones are treated as staying, so staying is always admissible and the
    minimum separation holds by induction (given an admissible start).
 4. **Deadlock breaking.** A drone that waited ``wait_limit`` ticks without progress must take
@@ -58,6 +59,10 @@ class ImprovedConfig:
     barrier_range_m: float = 2.0
     tie_weight: float = 0.01
     wait_limit: int = 3
+    # keep segments this far from obstacle boxes (a drone's radius plus tracking margin); use
+    # with a ``corner_cutting=False`` wavefront so the navigation function agrees with the
+    # filter. 0 = the benchmark's point drones
+    clearance_m: float = 0.0
     # hybrid mode: follow this (paper) potential field while its step is admissible and makes
     # wavefront progress; fall back to the navigation function for the rest of the leg when
     # the step is refused or there was no progress for ``fallback_after`` ticks
@@ -137,6 +142,9 @@ def step(
     fallback = np.where(leg, False, state.fallback)
     lo = np.asarray(area_min_m)[:dims]
     hi = np.asarray(area_max_m)[:dims]
+    keep_out = boxes_m  # what the safety filter keeps segments out of
+    if cfg.clearance_m > 0 and boxes_m.size:
+        keep_out = boxes_m + np.array([-cfg.clearance_m, cfg.clearance_m])[None, :, None]
     pf_new: PFState | None = None
     corners = np.array(list(itertools.product((-1e-6, 1e-6), repeat=dims)))
     if cfg.nominal is not None and state.pf is not None:
@@ -158,7 +166,7 @@ def step(
 
         if pf_new is not None and not fallback[i]:
             nom = pf_new.pos_m[i][None, :]
-            ok_nom, _ = _admissible(i, nom, x, new, boxes_m, lo, hi, cfg)
+            ok_nom, _ = _admissible(i, nom, x, new, keep_out, lo, hi, cfg)
             if ok_nom[0]:
                 new[i] = nom[0]
                 p_new = float(phi_of(nom)[0])
@@ -180,7 +188,7 @@ def step(
         if np.abs(g[i] - x[i]).max() <= cfg.max_step_m + 1e-9:
             cand = np.vstack([cand, g[i][None, :]])  # the final approach, off-lattice
             reach = np.append(reach, True)
-        ok, barrier = _admissible(i, cand, x, new, boxes_m, lo, hi, cfg)
+        ok, barrier = _admissible(i, cand, x, new, keep_out, lo, hi, cfg)
         ok &= reach
         phi = phi_of(cand)
         # an unknown distance (no free cell around the point) ranks last but stays comparable

@@ -80,11 +80,11 @@ def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[lis
     return orders
 
 
-def lattice_planner(scenario: Scenario) -> WavefrontPlanner:
+def lattice_planner(scenario: Scenario, *, corner_cutting: bool = True) -> WavefrontPlanner:
     """Wavefront planner on the scenario's 1-unit lattice (the lower bound's metric)."""
     return WavefrontPlanner(grid_from_boxes(scenario.area_min_m, scenario.area_max_m,
                                             scenario.box_array(), resolution_m=1.0,
-                                            dims=scenario.dims))
+                                            dims=scenario.dims), corner_cutting=corner_cutting)
 
 
 def distance_matrix(planner: WavefrontPlanner, points_m: FloatArray) -> IntArray:

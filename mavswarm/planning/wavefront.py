@@ -5,6 +5,10 @@ transform): the goal cell gets value 2, obstacle cells 1, free cells 0; waves 3,
 from the goal through free cells; the path steps to the lowest-valued neighbour. 2D grids are
 8-connected, 3D grids 26-connected, so a diagonal move costs one step like an axis move.
 
+With ``corner_cutting=False`` a diagonal move is allowed only when every cell it sweeps past
+(the axis-neighbours it passes between) is free, so paths keep half a cell of clearance from
+obstacle corners, as a drone of non-zero size needs; the paper's planner cuts corners.
+
 Internally distances are kept as "steps from the goal" (goal 0, ``-1`` for obstacles and cells
 the wave never reaches); :func:`paper_values` converts to the paper's numbering. The BFS is a
 frontier expansion over a padded, flattened grid (each cell is touched once per neighbour), so
@@ -89,9 +93,31 @@ def _offsets(shape_padded: tuple[int, ...]) -> tuple[IntArray, list[tuple[int, .
     return np.array([int(np.dot(d, strides)) for d in deltas], dtype=np.int64), deltas
 
 
-def distance_transform(blocked: BoolArray, goal_cell: Sequence[int]) -> IntArray:
+def _move_allowed(free_padded: BoolArray, deltas: list[tuple[int, ...]]) -> BoolArray:
+    """(K, cells) flat mask: may a drone move from each padded cell along ``deltas[k]`` without
+    cutting a corner, i.e. are all cells of the unit box it sweeps (every partial offset) free?
+    Moves are symmetric, so the mask serves the BFS from the goal and the descent alike."""
+    shape = free_padded.shape
+    out = np.ones((len(deltas), free_padded.size), dtype=bool)
+    for k, d in enumerate(deltas):
+        axes = [a for a, v in enumerate(d) if v]
+        if len(axes) < 2:
+            continue
+        ok = np.ones(shape, dtype=bool)
+        for r in range(1, len(axes)):
+            for sub in itertools.combinations(axes, r):
+                part = [d[a] if a in sub else 0 for a in range(len(d))]
+                ok &= np.roll(free_padded, shift=[-v for v in part], axis=tuple(range(len(d))))
+        out[k] = ok.ravel()
+    return out
+
+
+def distance_transform(
+    blocked: BoolArray, goal_cell: Sequence[int], *, corner_cutting: bool = True
+) -> IntArray:
     """BFS steps from ``goal_cell`` to every cell (8-/26-connected); ``-1`` where unreachable
-    or blocked. A blocked goal gives an all ``-1`` result.
+    or blocked. A blocked goal gives an all ``-1`` result. ``corner_cutting=False`` forbids
+    diagonal moves past a blocked axis-neighbour (see the module docstring).
     """
     blk = np.asarray(blocked, dtype=bool)
     goal = tuple(int(g) for g in goal_cell)
@@ -105,7 +131,8 @@ def distance_transform(blocked: BoolArray, goal_cell: Sequence[int]) -> IntArray
     dist = np.full(unvisited.size, -1, dtype=np.int64)
     g = int(np.ravel_multi_index(tuple(v + 1 for v in goal), pshape))
     if unvisited[g]:
-        offs, _ = _offsets(pshape)
+        offs, deltas = _offsets(pshape)
+        allowed = None if corner_cutting else _move_allowed(free, deltas)
         stamp = np.zeros(unvisited.size, dtype=np.int64)
         unvisited[g] = False
         dist[g] = 0
@@ -113,7 +140,8 @@ def distance_transform(blocked: BoolArray, goal_cell: Sequence[int]) -> IntArray
         wave = 0
         while frontier.size:
             wave += 1
-            nb = (frontier[:, None] + offs[None, :]).ravel()
+            nb2 = frontier[:, None] + offs[None, :]
+            nb = nb2[allowed[:, frontier].T] if allowed is not None else nb2.ravel()
             nb = nb[unvisited[nb]]
             if not nb.size:
                 break
@@ -135,9 +163,10 @@ def paper_values(dist: IntArray, blocked: BoolArray) -> IntArray:
     return out
 
 
-def next_hop(dist: IntArray) -> IntArray:
+def next_hop(dist: IntArray, blocked: BoolArray | None = None) -> IntArray:
     """For every cell, the flat index of its lowest-valued reachable neighbour (itself at the
-    goal, ``-1`` where unreachable). Vectorised over the whole grid."""
+    goal, ``-1`` where unreachable). Vectorised over the whole grid. Given ``blocked``, diagonal
+    moves that cut an obstacle corner are not taken (``corner_cutting=False``)."""
     d = np.asarray(dist)
     pshape = tuple(n + 2 for n in d.shape)
     inner = tuple(slice(1, -1) for _ in pshape)
@@ -148,6 +177,12 @@ def next_hop(dist: IntArray) -> IntArray:
     vals = np.stack([pad[tuple(slice(1 + a, n + 1 + a) for a, n in zip(dl, d.shape,
                                                                        strict=True))]
                      for dl in deltas])
+    if blocked is not None:
+        free = np.zeros(pshape, dtype=bool)
+        free[inner] = ~np.asarray(blocked, dtype=bool)
+        allowed = _move_allowed(free, deltas).reshape(len(deltas), *pshape)[(slice(None),
+                                                                            *inner)]
+        vals = np.where(allowed, vals, big)
     best = np.argmin(vals, axis=0)
     delta_arr = np.array(deltas, dtype=np.int64)[best]  # (*shape, dims)
     idx = np.indices(d.shape).transpose(*range(1, d.ndim + 1), 0) + delta_arr
@@ -177,6 +212,7 @@ class WavefrontPlanner:
     """Caches one distance transform per goal cell; :meth:`update_map` re-plans."""
 
     grid: Grid
+    corner_cutting: bool = True  # False: diagonal moves keep clear of obstacle corners
     _cache: dict[tuple[int, ...], tuple[IntArray, IntArray]] = field(default_factory=dict)
 
     def update_map(self, grid: Grid) -> None:
@@ -188,8 +224,10 @@ class WavefrontPlanner:
         """(distance transform, next-hop table) for the goal cell containing ``goal_m``."""
         key = tuple(int(v) for v in self.grid.cell_of(goal_m)[0])
         if key not in self._cache:
-            dist = distance_transform(self.grid.blocked, key)
-            self._cache[key] = (dist, next_hop(dist))
+            dist = distance_transform(self.grid.blocked, key,
+                                      corner_cutting=self.corner_cutting)
+            hop = next_hop(dist, None if self.corner_cutting else self.grid.blocked)
+            self._cache[key] = (dist, hop)
         return self._cache[key]
 
     def distance_steps(self, start_m: npt.ArrayLike, goal_m: npt.ArrayLike) -> int:

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavswarm.planning.wavefront import (
+    Grid,
     WavefrontPlanner,
     distance_transform,
     grid_from_boxes,
@@ -116,3 +117,37 @@ def test_resolution_and_touching_boxes():
     # 26-connected: a 3D diagonal is one step
     p = WavefrontPlanner(grid_from_boxes((0, 0, 0), (4, 4, 4), np.zeros((0, 2, 3)), dims=3))
     assert p.plan((0.5, 0.5, 0.5), (3.5, 3.5, 3.5)).steps == 3
+
+
+def test_no_corner_cutting_keeps_clear_of_corners() -> None:
+    blocked = np.zeros((3, 3), dtype=bool)
+    blocked[1, 0] = True  # the diagonal (0,0)->(1,1) passes this cell's corner
+    cut = distance_transform(blocked, (1, 1))
+    safe = distance_transform(blocked, (1, 1), corner_cutting=False)
+    assert cut[0, 0] == 1
+    assert safe[0, 0] == 2  # around via (0, 1)
+    assert safe[2, 2] == 1  # a diagonal with free axis-neighbours stays allowed
+    hop = next_hop(safe, blocked)
+    assert np.unravel_index(int(hop[0, 0]), blocked.shape) == (0, 1)
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=30, deadline=None)
+def test_no_corner_cutting_paths_never_touch_obstacles(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    blocked = rng.random((7, 7)) < 0.3
+    blocked[0, 0] = blocked[6, 6] = False
+    planner = WavefrontPlanner(Grid(blocked, (0.0, 0.0), 1.0), corner_cutting=False)
+    plan = planner.plan((0.5, 0.5), (6.5, 6.5))
+    if not plan.reachable:
+        return
+    boxes = np.array([[[i, j], [i + 1, j + 1]] for i, j in zip(*np.nonzero(blocked),
+                                                                strict=True)], dtype=float)
+    w = plan.waypoints_m
+    for a, b in itertools.pairwise(w):
+        # axis moves pass obstacle faces 0.5 cell away, diagonals past free corners ~0.71:
+        # no point of any segment lies inside a box inflated by 0.49
+        lo, hi = boxes[:, 0] - 0.49, boxes[:, 1] + 0.49
+        for t in np.linspace(0.0, 1.0, 11):
+            p = a + t * (b - a)
+            assert not np.any(np.all((p > lo) & (p < hi), axis=1))
