@@ -238,7 +238,7 @@ class VehicleNode:
         return int(mav.MAV_MISSION_ACCEPTED)
 
     def _on_param_set(self, name: str, value: float) -> bool:
-        if name not in self.v.params:
+        if name not in self.v.params or not math.isfinite(value):
             return False
         if name in ("GUID_TIMEOUT", "COM_OF_LOSS_T", "DISARM_DELAY") and value < 0:
             return False
@@ -314,6 +314,8 @@ class VehicleNode:
         if c == mav.MAV_CMD_NAV_LOITER_UNLIM and not v.is_ardupilot:
             return v.try_mode(v.p.mode(v.p.hold_mode).custom_mode)
         if c == mav.MAV_CMD_DO_CHANGE_SPEED:
+            if not math.isfinite(p[1]) or p[1] > 100:
+                return mav.MAV_RESULT_DENIED
             if p[1] > 0:
                 v.mission_speed_m_s = float(p[1])
                 if v.goal.speed_xy_m_s is not None or v.mode.behaviour is Behaviour.GUIDED:
@@ -354,11 +356,12 @@ class VehicleNode:
             return v.reposition(lat, lon, alt, p[0], p[3])
         if c == mav.MAV_CMD_DO_SET_HOME:
             lat, lon, alt = self._latlon(req)
-            v._set_home(p[0], lat, lon, alt)
-            return ACCEPTED
+            return v.set_home(p[0], lat, lon, alt)
         if c == mav.MAV_CMD_CONDITION_YAW:
             if v.mode.behaviour is not Behaviour.GUIDED or not v.armed:
                 return v.p.refuse_result
+            if not math.isfinite(p[0]):
+                return mav.MAV_RESULT_DENIED
             target = math.radians(p[0])
             if p[3] >= 0.5:
                 target = v.yaw + (target if p[2] >= 0 else -target)

@@ -363,6 +363,8 @@ class Vehicle:
                           if not self.landed else "Takeoff: mode not GUIDED")
                 self.text(mav.MAV_SEVERITY_CRITICAL, reason)
                 return refuse
+            if not math.isfinite(alt_rel_m) or alt_rel_m > 10_000:
+                return mav.MAV_RESULT_DENIED
             alt = max(alt_rel_m, 0.5)
             self.takeoff_alt_m = alt
             pos = self.est_pos
@@ -378,6 +380,8 @@ class Vehicle:
         if not self.landed:
             self.text(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: already in air")
             return refuse
+        if math.isfinite(alt_rel_m) and alt_rel_m > 10_000:
+            return mav.MAV_RESULT_DENIED
         self.takeoff_alt_m = alt_rel_m if math.isfinite(alt_rel_m) and alt_rel_m > 0 \
             else self.param("MIS_TAKEOFF_ALT")
         assert self.p.takeoff_mode is not None
@@ -647,7 +651,7 @@ class Vehicle:
             self.goal.face_travel = False
             return True
         if cmd == mav.MAV_CMD_DO_SET_HOME:
-            self._set_home(it.param1, it.x / 1e7, it.y / 1e7, float(it.z))
+            self.set_home(it.param1, it.x / 1e7, it.y / 1e7, float(it.z))
             return True
         # other DO_/CONDITION_ commands: skipped (they have no effect on this vehicle)
         return True
@@ -661,17 +665,26 @@ class Vehicle:
         return 0.5 if self.is_ardupilot else max(self.param("NAV_MC_ALT_RAD"), 0.1)
 
     def _change_speed(self, speed_m_s: float) -> None:
-        if speed_m_s > 0:
+        if math.isfinite(speed_m_s) and speed_m_s > 0:
             self.mission_speed_m_s = speed_m_s
             if self.goal.speed_xy_m_s is not None:
                 self.goal.speed_xy_m_s = speed_m_s
 
-    def _set_home(self, use_current: float, lat: float, lon: float, alt: float) -> None:
+    def set_home(self, use_current: float, lat: float, lon: float, alt: float) -> int:
+        """MAV_CMD_DO_SET_HOME: here (param1 = 1) or at lat/lon/alt (AMSL)."""
         if use_current >= 0.5:
             self.home_ned = self.est_pos.copy()
+        elif all(math.isfinite(x) for x in (lat, lon, alt)) and abs(lat) <= 90 \
+                and abs(lon) <= 180:
+            home = self.sw.geo.to_ned(lat, lon, alt)[0]
+            if not np.isfinite(home).all() or float(np.hypot(*(home[:2] - self.est_pos[:2]))) \
+                    > 50_000.0:
+                return mav.MAV_RESULT_DENIED
+            self.home_ned = home
         else:
-            self.home_ned = self.sw.geo.to_ned(lat, lon, alt)[0]
+            return mav.MAV_RESULT_DENIED
         self.sw.home_changed(self)
+        return ACCEPTED
 
     def _auto_disarm_after_landing(self) -> None:
         if self.is_ardupilot:
@@ -731,13 +744,16 @@ class Vehicle:
         vel_axes = tuple(not mask & b for b in (TM_VX, TM_VY, TM_VZ))
         if not any(use_pos) and not any(vel_axes):
             return  # acceleration-only or empty setpoint: a keep-alive
+        used = [x for x, u in zip((*pos, *vel), (*use_pos, *vel_axes), strict=True) if u]
+        if not all(math.isfinite(float(x)) and abs(float(x)) < 1e6 for x in used):
+            return  # NaN/inf or absurd values in a used field: ignored
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         body = frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED)
         offset = frame != mav.MAV_FRAME_LOCAL_NED
-        p = pos.astype(float).copy()
+        p = np.where(use_pos, pos.astype(float), 0.0)  # ignored fields may hold anything
         v = np.where(vel_axes, vel.astype(float), 0.0)
         if body:
-            p[:2] = [c * pos[0] - s * pos[1], s * pos[0] + c * pos[1]]
+            p[:2] = [c * p[0] - s * p[1], s * p[0] + c * p[1]]
             v[:2] = [c * v[0] - s * v[1], s * v[0] + c * v[1]]
         cur = self.est_pos
         if offset:
@@ -776,9 +792,15 @@ class Vehicle:
         cur = self.est_pos
         n, e = float(cur[0]), float(cur[1])
         if math.isfinite(lat) and math.isfinite(lon):
+            if abs(lat) > 90 or abs(lon) > 180:
+                return mav.MAV_RESULT_DENIED
             ned = self.sw.geo.to_ned(lat, lon, self.sw.geo.alt0_m)[0]
             n, e = float(ned[0]), float(ned[1])
+            if math.hypot(n - float(cur[0]), e - float(cur[1])) > 50_000.0:
+                return mav.MAV_RESULT_DENIED
         down = float(cur[2]) if not math.isfinite(alt_amsl) else self.sw.geo.alt0_m - alt_amsl
+        if abs(down) > 10_000:
+            return mav.MAV_RESULT_DENIED
         if self.is_ardupilot:
             if self.mode.behaviour is not Behaviour.GUIDED:
                 result = self.try_mode(self.p.mode("GUIDED").custom_mode)
@@ -788,7 +810,7 @@ class Vehicle:
             self.set_mode(self.p.hold_mode)
         self.goal = Goal(pos=np.array([n, e, down]), face_travel=not math.isfinite(yaw_deg),
                          yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
-                         speed_xy_m_s=speed if speed > 0 else None)
+                         speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None)
         self.guided_velocity_active = False
         return ACCEPTED
 
