@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gps-noise-m", type=float, default=0.0,
                     help="GPS error standard deviation (horizontal, metres)")
+    ap.add_argument("--gps-fix-delay-s", type=float, default=None,
+                    help="no GPS fix (nor home) for this long after boot (default 0, or the "
+                         "scenario's gps_fix_delay_s)")
     ap.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (AMSL)")
     ap.add_argument("--log", default=None, help="write the flight log (.npz) here at exit")
     ap.add_argument("--duration", type=float, default=None,
@@ -111,6 +114,8 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
         if args.autopilot:
             vehicles = tuple(replace(v, autopilot=args.autopilot) for v in vehicles)
         cfg = replace(cfg, vehicles=vehicles)
+        if args.gps_fix_delay_s is not None:
+            cfg = replace(cfg, gps_fix_delay_s=args.gps_fix_delay_s)
         if args.home is not None:
             cfg = replace(cfg, home=args.home)
         return Swarm(cfg, scenario)
@@ -118,7 +123,8 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
     if not 1 <= n <= 254:
         raise MavswarmError(f"--vehicles must be 1..254, got {n}")
     cfg = SwarmConfig(vehicles=specs_for(n, args.autopilot or "ardupilot", args.first_sysid),
-                      gps=gps_cfg, speedup=args.speedup, seed=args.seed, params=params)
+                      gps=gps_cfg, speedup=args.speedup, seed=args.seed, params=params,
+                      gps_fix_delay_s=args.gps_fix_delay_s or 0.0)
     if args.home is not None:
         cfg = replace(cfg, home=args.home)
     return Swarm(cfg)

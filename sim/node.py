@@ -184,7 +184,9 @@ class VehicleNode:
                 continue
             build = builders.get(msgid)
             if build is not None:
-                self.out.append(build())
+                msg = build()
+                if msg is not None:
+                    self.out.append(msg)
         self.flush_texts()
 
     def flush_texts(self) -> None:
@@ -211,7 +213,8 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_ATTITUDE: lambda: tm.attitude(v, sw),
             mav.MAVLINK_MSG_ID_VFR_HUD: lambda: tm.vfr_hud(v, sw),
             mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: lambda: tm.extended_sys_state(v),
-            mav.MAVLINK_MSG_ID_HOME_POSITION: lambda: tm.home_position(v, sw),
+            mav.MAVLINK_MSG_ID_HOME_POSITION: lambda: (tm.home_position(v, sw) if v.home_set
+                                                       else None),
             mav.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.mission.current_message(
                 v.mission_state, 0),
             mav.MAVLINK_MSG_ID_SYSTEM_TIME: lambda: tm.system_time(sw),
@@ -370,6 +373,8 @@ class VehicleNode:
             v.goal.face_travel = False
             return ACCEPTED
         if c == mav.MAV_CMD_GET_HOME_POSITION:
+            if not v.home_set:
+                return FAILED
             self.out.append(tm.home_position(v, self.sw))
             return ACCEPTED
         if c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:

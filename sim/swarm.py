@@ -55,6 +55,7 @@ class SwarmConfig:
     battery_hover_a: float = 18.0
     poi_radius_m: float = 1.0
     telemetry: bool = True
+    gps_fix_delay_s: float = 0.0  # no fix (and no home) until then, as a GPS cold start
 
 
 def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, float]]:
@@ -76,7 +77,9 @@ def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
     params = {k: float(v) for k, v in scenario.params.items() if k.isupper()}
     params.update(kw.pop("params", {}))
     return SwarmConfig(vehicles=specs, home=scenario.home, world=wcfg, params=params,
-                       poi_radius_m=scenario.param("poi_radius_m", 1.0), **kw)
+                       poi_radius_m=scenario.param("poi_radius_m", 1.0),
+                       **({"gps_fix_delay_s": scenario.param("gps_fix_delay_s", 0.0)}
+                          | kw))
 
 
 class Swarm:
@@ -131,6 +134,12 @@ class Swarm:
                                                       params.get("BAT1_CAPACITY", 5000.0))
             self.vehicles.append(v)
             self.nodes.append(VehicleNode(self, v))
+        self._waiting_for_fix = cfg.gps_fix_delay_s > 0
+        if self._waiting_for_fix:
+            for v in self.vehicles:
+                v.gps_fix_type = mav.GPS_FIX_TYPE_NO_FIX
+                v.satellites = 0
+                v.home_set = False
         self.next_telemetry_s = np.array([nd.next_telemetry_s() for nd in self.nodes])
         self.log = LogRecorder(self)
         # the targets as physics sees them: the same arrays, positions shifted by the GPS error
@@ -166,6 +175,15 @@ class Swarm:
         dt = cfg.physics.dt_s * cfg.control_every
         now = self.clock.now_s
         pos = self.state.pos_ned_m
+        if self._waiting_for_fix and now >= cfg.gps_fix_delay_s:
+            self._waiting_for_fix = False
+            for v in self.vehicles:  # first fix: 3D, and home where the vehicle stands
+                v.gps_fix_type = mav.GPS_FIX_TYPE_3D_FIX
+                v.satellites = 14
+                v.home_ned = v.est_pos.copy()
+                v.home_ned[2] = float(self.state.pos_ned_m[v.i, 2])
+                v.home_set = True
+                v.text(mav.MAV_SEVERITY_INFO, "GPS 1: detected as u-blox, 3D fix; home set")
         self.distance_m += np.linalg.norm(pos - self._prev_pos, axis=1)
         self._prev_pos = pos.copy()
         self.gps_err_m = gps.noise_step(self.gps_err_m, cfg.gps, dt, self.rng)

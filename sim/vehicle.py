@@ -683,6 +683,7 @@ class Vehicle:
             self.home_ned = home
         else:
             return mav.MAV_RESULT_DENIED
+        self.home_set = True
         self.sw.home_changed(self)
         return ACCEPTED
 

@@ -273,3 +273,31 @@ async def test_default_layout_sends_each_vehicle_to_its_own_api_port() -> None:
         lines = sim.server.describe()
         assert f"127.0.0.1:{sim.api_base + 1}" in lines[1]
         assert f"127.0.0.1:{sim.gcs_port}" in lines[1]
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_gps_cold_start_no_fix_no_home_then_armable(autopilot: str) -> None:
+    sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot), gps_fix_delay_s=5.0))
+    v = sw.vehicles[0]
+    if autopilot == "ardupilot":
+        assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 4) == mav.MAV_RESULT_FAILED
+    run_s(sw, 2.0)
+    msgs = sw.drain(0)
+    assert not any(m.get_type() == "HOME_POSITION" for m in msgs)
+    gps = [m for m in msgs if m.get_type() == "GPS_RAW_INT"]
+    assert gps
+    assert all(m.fix_type == mav.GPS_FIX_TYPE_NO_FIX for m in gps)
+    status = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
+    assert not status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
+    if autopilot == "px4":  # boots in Hold, which needs a position
+        assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
+            mav.MAV_RESULT_TEMPORARILY_REJECTED
+    run_s(sw, 3.5)
+    msgs = sw.drain(0)
+    assert [m for m in msgs if m.get_type() == "GPS_RAW_INT"][-1].fix_type == 3
+    if autopilot == "ardupilot":
+        assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 4) == 0
+    assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    assert v.armed
+    run_s(sw, 2.5)
+    assert any(m.get_type() == "HOME_POSITION" for m in sw.drain(0))
