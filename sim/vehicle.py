@@ -606,7 +606,11 @@ class Vehicle:
                 yaw = (math.radians(it.param4) if cmd == mav.MAV_CMD_NAV_WAYPOINT
                        and math.isfinite(it.param4) and it.param4 != 0 and not self.is_ardupilot
                        else None)
-                self.goal = Goal(pos=target, yaw_rad=yaw, face_travel=yaw is None,
+                # ArduCopter WP_YAW_BEHAVIOR 0: never turn towards the next waypoint
+                face = yaw is None and not (self.is_ardupilot
+                                            and self.param("WP_YAW_BEHAVIOR") == 0)
+                self.goal = Goal(pos=target, yaw_rad=yaw if yaw is not None else self.yaw,
+                                 face_travel=face,
                                  speed_xy_m_s=self.cruise_speed_m_s())
             if self.mission_hold_until_s is None:
                 err = target - self.est_pos
