@@ -7,8 +7,9 @@ Vehicles are flying (GUIDED, airborne, going to a point 200 m away), so controll
 checks and the range sensor all work.
 
 * ``unpaced``: the loop runs as fast as it can; real-time factor = simulated s / wall s.
-* ``paced 1x`` (with ``--paced``): the loop keeps real time; CPU use = process s / wall s is the
-  share of one core the swarm needs (single-threaded: 1.0 = one core saturated).
+* ``paced 1x`` (for 50 vehicles and more; ``--no-paced`` skips it): the loop keeps real time;
+  CPU use = process s / wall s is the share of one core the swarm needs (single-threaded: 1.0
+  = one core saturated).
 
 Usage: ``python tools/bench_sim.py --json bench_sim.json [--counts 1,10,50,100,200]``.
 """
@@ -92,7 +93,8 @@ async def main_async(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     try:
         for n in args.counts:
-            dur = args.duration if n >= 50 else args.duration * 2
+            # small swarms run fast: give them more simulated time for a steady figure
+            dur = args.duration * (1 if n >= 50 else 2 if n > 1 else 6)
             row = await run_one(n, dur, math.inf, port)
             rows.append(row)
             print(f"N={n:4d} unpaced  RTF {row['real_time_factor']:8.2f}  "
@@ -124,8 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--counts", default="1,10,50,100,200")
     ap.add_argument("--duration", type=float, default=10.0,
-                    help="simulated seconds per run (doubled below 50 vehicles)")
-    ap.add_argument("--paced", action="store_true", help="also run 50+ vehicles paced at 1x")
+                    help="simulated seconds per run (x2 below 50 vehicles, x6 for one)")
+    ap.add_argument("--no-paced", dest="paced", action="store_false",
+                    help="skip the runs of 50+ vehicles paced at 1x")
     args = ap.parse_args(argv)
     args.counts = [int(c) for c in args.counts.split(",")]
     rows = asyncio.run(main_async(args))
