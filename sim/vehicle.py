@@ -280,7 +280,7 @@ class Vehicle:
             self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
                              yaw_rad=self.yaw, speed_up_m_s=self._takeoff_speed())
         if b is not Behaviour.TAKEOFF and not (b is Behaviour.GUIDED and self.is_ardupilot):
-            self.takeoff_alt_m = None if b is not Behaviour.MISSION else self.takeoff_alt_m
+            self.takeoff_alt_m = None  # a takeoff in progress ends with the mode
         if old.behaviour is Behaviour.MISSION and b is not Behaviour.MISSION \
                 and self.mission_state != mav.MISSION_STATE_COMPLETE:
             self.mission_state = (mav.MISSION_STATE_PAUSED if self.sw.mission_len(self) else
@@ -745,7 +745,6 @@ class Vehicle:
         if self.mode.behaviour is not Behaviour.GUIDED:
             return  # ArduCopter ignores them outside GUIDED; PX4 only counts them
         use_pos = tuple(not mask & b for b in (TM_X, TM_Y, TM_Z))
-        use_vel = mask & (TM_VX | TM_VY | TM_VZ) != TM_VX | TM_VY | TM_VZ
         vel_axes = tuple(not mask & b for b in (TM_VX, TM_VY, TM_VZ))
         if not any(use_pos) and not any(vel_axes):
             return  # acceleration-only or empty setpoint: a keep-alive
@@ -784,7 +783,6 @@ class Vehicle:
         self.guided_velocity_active = not all(use_pos) and any(vel_axes)
         if self.guided_velocity_active:
             self.last_velocity_setpoint_s = now
-        del use_vel
         if self.landed and (v[2] < -0.1 or (use_pos[2] and p[2] < cur[2] - 0.3)):
             self.landed_state = LANDED_TAKEOFF  # PX4 offboard can take off
             self.flight_started_s = now
