@@ -147,6 +147,8 @@ async def _run(args: argparse.Namespace) -> int:
               flush=True)
         for line in server.describe():
             print("  " + line, flush=True)
+    for warning in server.warnings:
+        print(f"mavswarm-sim: warning: {warning}", file=sys.stderr, flush=True)
     try:
         await server.run(args.duration)
     finally:

@@ -121,6 +121,7 @@ class SimServer:
         self._stop = asyncio.Event()
         self.wall_start_s = 0.0
         self.cpu_start_s = 0.0
+        self.warnings: list[str] = []
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
@@ -134,13 +135,24 @@ class SimServer:
                 dests.append((pc.target_host, pc.api_base))
             groups.append((list(range(self.sw.n)), pc.shared_port, dests))
         else:
+            local_ports = {pc.local_base + i for i in range(self.sw.n)} if pc.local_base else set()
+            skipped = []
             for i in range(self.sw.n):
                 dests = []
                 if pc.api_base:
-                    dests.append((pc.target_host, pc.api_base + i))
+                    api = pc.api_base + i
+                    if api == pc.gcs_port or api in local_ports:
+                        # e.g. vehicle 11 with the defaults: 14540 + 10 is the GCS port
+                        skipped.append(self.sw.vehicles[i].system_id)
+                    else:
+                        dests.append((pc.target_host, api))
                 if pc.gcs_port:
                     dests.append((pc.target_host, pc.gcs_port))
                 groups.append(([i], pc.local_base + i if pc.local_base else 0, dests))
+            if skipped:
+                self.warnings.append(
+                    f"no API link for system(s) {skipped}: api-port-base + i would hit the GCS "
+                    "port or a vehicle's own port (use --api-port-base or --shared-port)")
         for indices, port, dests in groups:
             ep = Endpoint(self.sw, indices, dests, pc.max_datagram)
             await loop.create_datagram_endpoint(lambda ep=ep: ep,  # type: ignore[misc]

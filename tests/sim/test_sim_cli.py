@@ -95,3 +95,24 @@ def test_make_swarm_options() -> None:
     sw = make_swarm(args)
     assert [v.system_id for v in sw.vehicles] == [11, 12, 13, 14]
     assert all(v.p.name == "ardupilot" for v in sw.vehicles)
+
+
+async def test_api_ports_that_would_collide_are_left_out() -> None:
+    from sim.server import PortConfig, SimServer
+    from sim.swarm import Swarm, SwarmConfig, specs_for
+
+    base = free_udp_ports(1)[0]
+    if base + 60 > 65535:
+        base = 20000
+    sw = Swarm(SwarmConfig(vehicles=specs_for(12)))
+    server = SimServer(sw, PortConfig(local_base=0, api_base=base, gcs_port=base + 10))
+    await server.start()
+    try:
+        dests = [ep.peers for ep in server.endpoints]
+        assert dests[0] == [("127.0.0.1", base), ("127.0.0.1", base + 10)]
+        assert dests[10] == [("127.0.0.1", base + 10)]  # 11th vehicle: API port = GCS port
+        assert dests[11] == [("127.0.0.1", base + 11), ("127.0.0.1", base + 10)]
+        assert len(server.warnings) == 1
+        assert "[11]" in server.warnings[0]
+    finally:
+        server.close()
