@@ -386,5 +386,8 @@ class VehicleNode:
         return UNSUPPORTED
 
     def _interval_command(self, req: mcmd.CommandRequest) -> int:
+        if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
+                and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            return FAILED  # no home before the first fix (both autopilots refuse)
         reply = self.intervals.handle_command(req)
         return int(reply.result) if reply is not None else UNSUPPORTED

@@ -289,6 +289,8 @@ def test_gps_cold_start_no_fix_no_home_then_armable(autopilot: str) -> None:
     assert all(m.fix_type == mav.GPS_FIX_TYPE_NO_FIX for m in gps)
     status = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
     assert not status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
+    assert command(sw, 1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION) == \
+        mav.MAV_RESULT_FAILED
     if autopilot == "px4":  # boots in Hold, which needs a position
         assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
             mav.MAV_RESULT_TEMPORARILY_REJECTED
