@@ -107,6 +107,13 @@ def stats(instances: Sequence[Instance], orders: Sequence[np.ndarray], ref: np.n
             "all_permutations": float(perm)}
 
 
+def polish(inst: Instance, order: np.ndarray) -> np.ndarray:
+    """Class-respecting 2-opt/or-opt descent from a given (priority-respecting) order."""
+    path = np.concatenate([[0], order + 1]).astype(np.int64)
+    out = baselines._improve(path, inst.dist_matrix(), int(inst.high.sum()))
+    return (out[1:] - 1).astype(np.int64)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True, help="write all results here")
@@ -125,9 +132,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     policies = [p for p in args.policies.split(",") if p]
     insts = random_instances(args.n, PAPER_SETTING, SEED_5X5)
     cache = CACHE if args.n == 1000 else CACHE.with_name(f"assign_exact_cache_{args.n}.json")
-    ref, exact_wall = exact_steps(insts, cache)
+    ref, cached_wall = exact_steps(insts, cache)
     if args.exact_only:
-        log(f"exact: mean {ref.mean():.3f} steps, {exact_wall * 1e3:.0f} ms/instance")
+        log(f"exact: mean {ref.mean():.3f} steps, {cached_wall * 1e3:.0f} ms/instance")
         return 0
     results: dict[str, object] = {"n_5x5": args.n, "exact_mean_steps": float(ref.mean()),
                                   "seeds": [SEED_5X5, SEED_10X10, SEED_MULTI]}
@@ -138,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     rows: list[dict[str, object]] = []
     nets = {name: load_policy(name, ckpt(name)) for name in policies}
-    decodes = [("greedy", False), ("greedy", True), ("sample:32", False), ("beam:8", False)]
+    decodes = [("greedy", False), ("greedy", True), ("sample:8", True), ("beam:8", False)]
     for name, net in nets.items():
         for dec, aug in decodes:
             label = dec + ("+aug8" if aug else "")
@@ -164,6 +171,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         t = (time.perf_counter() - t0) / count
         rows.append({"policy": name, "decode": "-", "params": 0, "ms_batch1": 1e3 * t,
                      "ms_batch1000": 1e3 * t, **stats(sub, orders, ref[:count])})
+    log("exact (timing 20 instances) ...")
+    t0 = time.perf_counter()
+    for inst in insts[:20]:
+        baselines.exact_order(inst)
+    exact_wall = (time.perf_counter() - t0) / 20
     rows.append({"policy": "exact", "decode": "-", "params": 0, "ms_batch1": 1e3 * exact_wall,
                  "ms_batch1000": 1e3 * exact_wall, "mean_steps": float(ref.mean()),
                  "gap_pct": 0.0, "optimal_pct": 100.0, "respecting_pct": 100.0,
@@ -193,12 +205,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, os_ in base_orders.items():
         lrows.append({"policy": name, "decode": "-", **stats(large, os_, best)})
     for name, net in nets.items():
-        for dec, aug in decodes[:3]:
+        for dec, aug in decodes[:2]:
             label = dec + ("+aug8" if aug else "")
             log(f"10x10 {name} {label} ...")
             orders, t_b = evaluate(NeuralSolver(net, decode=dec, augment=aug), large)
             lrows.append({"policy": name, "decode": label, "ms_batch": 1e3 * t_b,
                           **stats(large, orders, best)})
+            if aug:  # the policy's order polished by class-respecting 2-opt/or-opt (hybrid)
+                polished = [polish(i, o) for i, o in zip(large, orders, strict=True)]
+                lrows.append({"policy": name, "decode": label + " +2opt/or-opt",
+                              **stats(large, polished, best)})
     results["table_10x10"] = lrows
     print(f"\n10x10 grid, 50 PoI (10 high), 1 drone, {args.n_large} seeded instances; gap to "
           f"the best baseline per instance (mean {best.mean():.2f} steps).")

@@ -98,8 +98,8 @@ def test_shipped_checkpoints_load_and_decode_well(name):
         orders = rollout(net, make_batch(pois, high, starts), greedy=True).orders.numpy()
     steps = [order_cost(i, o).steps for i, o in zip(insts, orders, strict=True)]
     nearest = [order_cost(i, get_solver("nearest").solve(i)).steps for i in insts]
-    # trained: far better than a random order (about 59.5 steps) and close to nearest
-    assert np.mean(steps) < 1.15 * np.mean(nearest)
+    # trained: far better than a random order (about 59.5 steps) and than nearest neighbour
+    assert np.mean(steps) < np.mean(nearest)
 
 
 def test_train_cli_writes_checkpoint_json_and_curve(tmp_path, capsys):
