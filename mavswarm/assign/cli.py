@@ -95,7 +95,7 @@ def assign_main(argv: Sequence[str]) -> int:
     results = [multi.assign(inst, solver, args.multi).to_dict() for inst in instances]
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    _write_atomic(out, json.dumps(results, indent=1) + "\n")
+    _write_atomic(out, "[\n" + ",\n".join(json.dumps(r) for r in results) + "\n]\n")
     print(f"mavswarm assign: {len(results)} instance(s) with {args.policy} in {wall:.3f} s "
           f"-> {out}", file=sys.stderr)
     return 0
