@@ -230,7 +230,7 @@ def shared_port_session(port: int, local: int) -> dict[str, Any]:
     # arm vehicle 2 only (its COMMAND_ACK is the only one)
     m.mav.command_long_send(2, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     acks: list[tuple[int, int]] = []
-    end = time.monotonic() + 1.0  # (5 s simulated: before DISARM_DELAY)
+    end = time.monotonic() + 1.5
     while time.monotonic() < end:
         a = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
         if a is not None:
@@ -241,7 +241,9 @@ def shared_port_session(port: int, local: int) -> dict[str, Any]:
 
 @pytest.mark.timeout(30)
 async def test_shared_port_vehicles_ignore_other_system_ids() -> None:
-    async with running_sim(3, "ardupilot", speedup=5.0, shared=True) as sim:
+    # DISARM_DELAY 0: the armed vehicle stays armed however slowly the check comes
+    async with running_sim(3, "ardupilot", speedup=5.0, shared=True,
+                           params={"DISARM_DELAY": 0.0}) as sim:
         assert len(sim.server.endpoints) == 1
         res = await asyncio.wait_for(asyncio.to_thread(
             shared_port_session, sim.gcs_port, sim.local_port(1)), 20)

@@ -159,7 +159,11 @@ async def conformance(autopilot: str, speedup: float) -> None:
             t1 = sim.swarm.clock.now_s
             await wait_until(lambda: sim.swarm.clock.now_s - t1 >= 3.0, T, "stop")
             moved = vehicle.est_pos - start
-            assert moved[1] == pytest.approx(6.0, abs=1.5)  # lag and deceleration blur it
+            commanded_s = t1 - t0  # 3 s, more when a loaded machine answers late
+            assert commanded_s >= 3.0
+            # 2 m/s for that long; the lag at the start and the stop roughly cancel
+            assert moved[1] == pytest.approx(2.0 * commanded_s, abs=1.5)
+            assert moved[1] > 4.5
             assert abs(moved[0]) < 1.0
             await asyncio.wait_for(off.stop(), T)
 

@@ -85,16 +85,22 @@ async def test_pymavlink_guided_velocity_and_guid_timeout() -> None:
         moved = res["moved_while_streaming"]
         assert moved[0] > 3.0  # ~1.5 m/s for 4 s, minus the lag
         # GUID_TIMEOUT (3 s): the last command keeps the vehicle moving, then it stops and holds
+        # (judged from the 10 Hz log of the true trajectory, so that a slow poll on a loaded
+        # machine cannot blur the timing)
         v = sim.vehicle(1)
         stopped = float(res["stream_stopped_s"])
         clock = sim.swarm.clock
-        await wait_until(lambda: clock.now_s > stopped + 1.5, 10, "1.5 s after the stream")
-        assert float(np.linalg.norm(v.vel[:2])) > 1.0  # still flying the last command
-        await wait_until(lambda: clock.now_s > stopped + 6.0, 10, "GUID_TIMEOUT + 3 s")
-        p1 = v.est_pos.copy()
-        assert float(np.linalg.norm(v.vel)) < 0.2
-        await wait_until(lambda: clock.now_s > stopped + 9.0, 10, "3 s more")
-        assert float(np.linalg.norm(v.est_pos - p1)) < 0.2  # holding position
+        await wait_until(lambda: clock.now_s > stopped + 9.0, 20, "GUID_TIMEOUT + 6 s")
+        t = np.array(sim.swarm.log.t)
+        north = np.array([p[0, 0] for p in sim.swarm.log.truth])
+
+        def speed(t_from: float, t_to: float) -> float:
+            a, b = np.searchsorted(t, [stopped + t_from, stopped + t_to])
+            return float((north[b] - north[a]) / (t[b] - t[a]))
+
+        assert speed(0.5, 2.0) > 1.2  # still flying the last command (1.5 m/s)
+        assert speed(5.0, 9.0) == pytest.approx(0.0, abs=0.05)  # stopped and holding
+        assert float(np.linalg.norm(v.vel)) < 0.1
         assert v.mode.name == "GUIDED"
         assert v.armed
 
