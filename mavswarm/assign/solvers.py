@@ -101,7 +101,7 @@ class NeuralSolver(Solver):
         self.mode, self.k = parse_decode(self.decode)
         self.policy.eval()
         self._fast: FastTransformer | FastLSTM | None = None
-        if self.mode == "greedy" and not self.augment:
+        if self.mode == "greedy":
             self._fast = fast_decoder(self.policy)
 
     def _candidates(self, pois: np.ndarray, high: np.ndarray, starts: np.ndarray
@@ -131,8 +131,15 @@ class NeuralSolver(Solver):
         """(B, N) best orders for arrays of same-sized instances."""
         if self._fast is not None and len(pois) < self.fast_below:
             fast = self._fast
-            return np.stack([fast.greedy(pois[i], high[i], starts[i], self.priority_mask)
-                             for i in range(len(pois))]).astype(np.int64)
+            out = []
+            for i in range(len(pois)):
+                cands = [fast.greedy(pois[i], high[i], starts[i], self.priority_mask, sym)
+                         for sym in range(8 if self.augment else 1)]
+                cost = batch_steps(np.repeat(pois[i:i + 1], len(cands), 0),
+                                   np.repeat(starts[i:i + 1], len(cands), 0),
+                                   np.stack(cands), grid, step)
+                out.append(cands[int(np.argmin(cost))])
+            return np.stack(out).astype(np.int64)
         res = []
         with torch.inference_mode():
             for i in range(0, len(pois), self.chunk):

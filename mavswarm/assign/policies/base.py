@@ -74,9 +74,10 @@ def normalise(pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64]
     return (pois - lo) / ext, (start - lo[:, 0]) / ext[:, 0]
 
 
-def make_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], symmetry: int = 0) -> Batch:
-    """Build a normalised :class:`Batch`, optionally transformed by ``SYMMETRIES[symmetry]``."""
+def symmetric_inputs(pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
+                     symmetry: int = 0
+                     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Normalised (B, N, 2) PoI and (B, 2) starts transformed by ``SYMMETRIES[symmetry]``."""
     p, s = normalise(np.asarray(pois, float), np.asarray(start, float))
     swap, fx, fy = SYMMETRIES[symmetry]
     if swap:
@@ -87,9 +88,16 @@ def make_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
     if fy:
         p, s = p * np.array([1.0, -1.0]) + np.array([0.0, 1.0]), s * np.array([1.0, -1.0]) + \
             np.array([0.0, 1.0])
-    return Batch(torch.as_tensor(np.ascontiguousarray(p), dtype=torch.float32),
+    return np.ascontiguousarray(p), np.ascontiguousarray(s)
+
+
+def make_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
+               start: npt.NDArray[np.float64], symmetry: int = 0) -> Batch:
+    """Build a normalised :class:`Batch`, optionally transformed by ``SYMMETRIES[symmetry]``."""
+    p, s = symmetric_inputs(pois, start, symmetry)
+    return Batch(torch.as_tensor(p, dtype=torch.float32),
                  torch.as_tensor(np.asarray(high, bool)),
-                 torch.as_tensor(np.ascontiguousarray(s), dtype=torch.float32))
+                 torch.as_tensor(s, dtype=torch.float32))
 
 
 def augmented_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.assign.policies.base import Policy, normalise
+from mavswarm.assign.policies.base import Policy, symmetric_inputs
 from mavswarm.assign.policies.networks import Transformer
 
 F32 = npt.NDArray[np.float32]
@@ -76,10 +76,11 @@ class FastTransformer:
         return x
 
     def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], priority_mask: bool = True
+               start: npt.NDArray[np.float64], priority_mask: bool = True, symmetry: int = 0
                ) -> npt.NDArray[np.int64]:
-        """Greedy order of one instance: (N, 2) PoI, (N,) high, (2,) start."""
-        p, s = normalise(pois[None], start[None])
+        """Greedy order of one instance: (N, 2) PoI, (N,) high, (2,) start; the network sees
+        the instance transformed by ``SYMMETRIES[symmetry]``."""
+        p, s = symmetric_inputs(pois[None], start[None], symmetry)
         feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
         tokens = np.vstack([s.astype(np.float32) @ self.ws + self.bs,
                             feats @ self.we + self.be])
@@ -172,9 +173,9 @@ class FastLSTM:
         return self.sd[name].T.copy()
 
     def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], priority_mask: bool = True
+               start: npt.NDArray[np.float64], priority_mask: bool = True, symmetry: int = 0
                ) -> npt.NDArray[np.int64]:
-        p, s = normalise(pois[None], start[None])
+        p, s = symmetric_inputs(pois[None], start[None], symmetry)
         feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
         emb = feats @ self.we + self.be
         if self.mlp:

@@ -92,3 +92,16 @@ def test_fast_numpy_decoders_match_torch_greedy(name, extra):
         ref = rollout(net, make_batch(pois, high, starts), greedy=True).orders.numpy()
     got = np.stack([fast.greedy(pois[i], high[i], starts[i]) for i in range(8)])
     assert (got == ref).all()
+
+
+def test_solver_small_and_large_batches_agree_with_augmentation():
+    from mavswarm.assign.env import random_instances
+    from mavswarm.assign.solvers import NeuralSolver
+
+    torch.manual_seed(5)
+    net = build("transformer", hidden=32, offsets=True).eval()
+    insts = random_instances(10, GridSetting(5, 20, 4), 8)
+    solver = NeuralSolver(net, augment=True, fast_below=8)
+    batched = solver.solve_many(insts)  # 10 >= fast_below: torch, all 8 copies batched
+    single = [solver.solve(i) for i in insts]  # numpy path, copy by copy
+    assert all((a == b).all() for a, b in zip(batched, single, strict=True))
