@@ -90,12 +90,12 @@ async def test_pymavlink_guided_velocity_and_guid_timeout() -> None:
         v = sim.vehicle(1)
         stopped = float(res["stream_stopped_s"])
         clock = sim.swarm.clock
-        await wait_until(lambda: clock.now_s > stopped + 9.0, 20, "GUID_TIMEOUT + 6 s")
+        await wait_until(lambda: clock.now_s > stopped + 9.5, 20, "GUID_TIMEOUT + 6 s")
         t = np.array(sim.swarm.log.t)
         north = np.array([p[0, 0] for p in sim.swarm.log.truth])
 
         def speed(t_from: float, t_to: float) -> float:
-            a, b = np.searchsorted(t, [stopped + t_from, stopped + t_to])
+            a, b = np.minimum(np.searchsorted(t, [stopped + t_from, stopped + t_to]), len(t) - 1)
             return float((north[b] - north[a]) / (t[b] - t[a]))
 
         assert speed(0.5, 2.0) > 1.2  # still flying the last command (1.5 m/s)
