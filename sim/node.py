@@ -50,6 +50,16 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 
 
+# The vehicle side of the mission protocol gives up later than the guide's ground-side
+# defaults, as the autopilots do: PX4's MavlinkMissionManager re-requests every 250 ms until
+# its 5 s protocol timeout; ArduPilot's MissionItemProtocol re-requests after 1 s and allows
+# 8 s for an upload.
+_MISSION_TIMING = {
+    "px4": mmis.MissionConfig(timeout_s=5.0, item_timeout_s=0.25, retries=20),
+    "ardupilot": mmis.MissionConfig(timeout_s=8.0, item_timeout_s=1.0, retries=8),
+}
+
+
 def _typed(value: float, param_type: int) -> int | float:
     return float(value) if param_type == mav.MAV_PARAM_TYPE_REAL32 else round(value)
 
@@ -87,7 +97,8 @@ class VehicleNode:
         self.system_id = sysid
         self.out: list[Message] = []
         self.mission = mmis.MissionServer(system_id=sysid, component_id=COMPONENT_ID,
-                                          validator=self._validate_mission)
+                                          validator=self._validate_mission,
+                                          config=_MISSION_TIMING[vehicle.p.name])
         self.commands = mcmd.CommandServer(self._on_command, system_id=sysid,
                                            component_id=COMPONENT_ID)
         self.params = mpar.ParamServer(
