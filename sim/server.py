@@ -83,7 +83,7 @@ class Endpoint(asyncio.DatagramProtocol):
 
     def flush(self) -> None:
         """Encode and send everything the vehicles of this endpoint have queued."""
-        if self.transport is None:
+        if self.transport is None or self.transport.is_closing():
             return
         sw = self.sw
         chunks: list[bytes] = []
@@ -205,10 +205,10 @@ class SimServer:
                 await asyncio.sleep(pacer.sleep_s())
 
     def close(self) -> None:
+        """Close the sockets; the endpoints (and their counters, for :meth:`stats`) stay."""
         for ep in self.endpoints:
             if ep.transport is not None:
                 ep.transport.close()
-        self.endpoints.clear()
 
     def stats(self) -> dict[str, float]:
         wall = max(time.monotonic() - self.wall_start_s, 1e-9)

@@ -42,6 +42,7 @@ def test_duration_run_prints_endpoints_summary_and_writes_the_log(tmp_path: Path
     assert summary["sim_time_s"] == 2.0
     assert summary["collisions"] == 0
     assert summary["poi_total"] == 6
+    assert summary["tx_datagrams"] > 0  # counted until the end, not lost at close
     data = read_log(log)
     assert data.truth_ned_m.shape == (20, 3, 3)
     assert data.autopilot == ("ardupilot", "px4", "px4")
