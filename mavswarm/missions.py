@@ -27,21 +27,10 @@ import numpy.typing as npt
 from mavswarm.errors import InputError
 from mavswarm.geo import deg_to_e7, ne_to_latlon
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.mission import MissionItem
+from mavswarm.mavlink.mission import MissionItem, coordinate_from_int, coordinate_to_int
 from mavswarm.scenario import Home
 
 WPL_HEADER = "QGC WPL 110"
-
-# Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT).
-GLOBAL_FRAMES = frozenset({
-    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-})
-# Frames whose x/y are local metres (1e4 * m in MISSION_ITEM_INT).
-LOCAL_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU,
-                          mav.MAV_FRAME_LOCAL_OFFSET_NED})
-
 
 def build_mission(
     waypoints_m: npt.ArrayLike,
@@ -89,22 +78,6 @@ def build_mission(
     return [replace(item, seq=i) for i, item in enumerate(items)]
 
 
-def _x_to_int(frame: int, value: float) -> int:
-    if frame in GLOBAL_FRAMES:
-        return int(deg_to_e7(value))
-    if frame in LOCAL_FRAMES:
-        return round(value * 1e4)
-    return round(value)
-
-
-def _x_from_int(frame: int, value: int) -> float:
-    if frame in GLOBAL_FRAMES:
-        return value / 1e7
-    if frame in LOCAL_FRAMES:
-        return value / 1e4
-    return float(value)
-
-
 def _fmt(value: float) -> str:
     return "nan" if math.isnan(value) else repr(float(value))
 
@@ -115,7 +88,8 @@ def format_waypoints(items: Sequence[MissionItem]) -> str:
     for seq, it in enumerate(items):
         fields = [str(seq), str(it.current), str(it.frame), str(it.command),
                   _fmt(it.param1), _fmt(it.param2), _fmt(it.param3), _fmt(it.param4),
-                  f"{_x_from_int(it.frame, it.x):.8f}", f"{_x_from_int(it.frame, it.y):.8f}",
+                  f"{coordinate_from_int(it.frame, it.x):.8f}",
+                  f"{coordinate_from_int(it.frame, it.y):.8f}",
                   _fmt(it.z), str(it.autocontinue)]
         lines.append("\t".join(fields))
     return "\n".join(lines) + "\n"
@@ -152,7 +126,8 @@ def parse_waypoints(text: str, *, source: str = "<memory>") -> list[MissionItem]
             raise InputError("x/y must be finite", source=source, field=where)
         item = MissionItem(seq=seq, frame=frame, command=command, current=current,
                            autocontinue=autocontinue, param1=p1, param2=p2, param3=p3,
-                           param4=p4, x=_x_to_int(frame, x), y=_x_to_int(frame, y), z=z)
+                           param4=p4, x=coordinate_to_int(frame, x),
+                           y=coordinate_to_int(frame, y), z=z)
         try:
             item.check()
         except Exception as exc:

@@ -64,29 +64,6 @@ def _typed(value: float, param_type: int) -> int | float:
     return float(value) if param_type == mav.MAV_PARAM_TYPE_REAL32 else round(value)
 
 
-_GLOBAL_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                  mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_INT,
-                  mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
-_TO_INT_FRAME = {mav.MAV_FRAME_GLOBAL: mav.MAV_FRAME_GLOBAL_INT,
-                 mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                 mav.MAV_FRAME_GLOBAL_TERRAIN_ALT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
-
-
-def _mission_item_as_int(msg: Message) -> Message:
-    """A legacy float MISSION_ITEM as the MISSION_ITEM_INT the core's MissionServer takes
-    (latitude/longitude to degE7, local x/y to 1e-4 m, as the mission protocol defines)."""
-    frame = msg.frame
-    scale = 1e7 if frame in _GLOBAL_FRAMES else 1e4
-    out = mav.MAVLink_mission_item_int_message(
-        msg.target_system, msg.target_component, msg.seq, _TO_INT_FRAME.get(frame, frame),
-        msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2, msg.param3,
-        msg.param4, round(msg.x * scale), round(msg.y * scale), msg.z, msg.mission_type)
-    h = msg.get_header()
-    out._header = mav.MAVLink_header(out.id, h.incompat_flags, h.compat_flags, h.mlen, h.seq,
-                                     h.srcSystem, h.srcComponent)  # keep the sender's ids
-    return out
-
-
 class VehicleNode:
     """Protocol machines and telemetry of one vehicle."""
 
@@ -147,8 +124,6 @@ class VehicleNode:
                 self.out.append(mav.MAVLink_timesync_message(
                     int(now * 1e9), msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()))
             return
-        if kind == "MISSION_ITEM":
-            msg = _mission_item_as_int(msg)  # both autopilots still accept the float form
         if kind == "REQUEST_DATA_STREAM" and self.v.is_ardupilot:
             self._on_request_data_stream(msg)
             return

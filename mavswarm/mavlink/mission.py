@@ -33,9 +33,10 @@ Choices this module makes where the guide is silent (documented here, binding fo
   same ``MISSION_ACK`` again (the ground resends it when the ACK was lost).
 * A ``MISSION_ACK`` with ``MAV_MISSION_ACCEPTED`` is taken as the end of an upload on the ground
   only once the last item has been sent (a stale ACK cannot end a new upload early).
-* Legacy ``MISSION_REQUEST`` is answered with ``MISSION_ITEM_INT`` (as the guide asks);
-  legacy float ``MISSION_ITEM`` uploads are not accepted (the vehicle asks with
-  ``MISSION_REQUEST_INT`` and waits for ``MISSION_ITEM_INT``).
+* Legacy ``MISSION_REQUEST`` is answered with ``MISSION_ITEM_INT`` (as the guide asks); a
+  legacy float ``MISSION_ITEM`` sent in answer to a request is accepted like the ``_INT`` form
+  (older ground stations such as MAVProxy and mavwp still send it; ArduPilot and PX4 take it),
+  its x/y converted by :func:`coordinate_to_int` and its frame kept.
 * ``MissionCleared`` is emitted when a stored, non-empty list becomes empty (by
   ``MISSION_CLEAR_ALL`` or an upload of zero items); clearing an empty list emits nothing.
 * Targeting: each machine has its own ``system_id``/``component_id`` and acts only on targeted
@@ -48,6 +49,7 @@ Choices this module makes where the guide is silent (documented here, binding fo
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
@@ -171,8 +173,41 @@ class MissionItem:
 
     @classmethod
     def from_message(cls, msg: Message) -> MissionItem:
-        """The item carried by a ``MISSION_ITEM_INT`` message."""
-        return cls(**{f.name: getattr(msg, f.name) for f in fields(cls)})
+        """The item carried by a ``MISSION_ITEM_INT`` message, or by a legacy float
+        ``MISSION_ITEM`` (x/y scaled as :func:`coordinate_to_int` says; the frame is kept)."""
+        values = {f.name: getattr(msg, f.name) for f in fields(cls)}
+        if msg.get_type() == "MISSION_ITEM":
+            values["x"] = coordinate_to_int(msg.frame, msg.x)
+            values["y"] = coordinate_to_int(msg.frame, msg.y)
+        return cls(**values)
+
+
+# Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT) and local metres (1e-4 m).
+GLOBAL_FRAMES = frozenset({
+    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+})
+LOCAL_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU,
+                          mav.MAV_FRAME_LOCAL_OFFSET_NED})
+
+
+def coordinate_to_int(frame: int, value: float) -> int:
+    """A float x/y (degrees, metres or a plain parameter) as MISSION_ITEM_INT carries it:
+    degE7 in global frames, 1e-4 m in local frames, the integer value otherwise (saturated to
+    int32, NaN as 0, so that no peer input can raise)."""
+    scale = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+    v = value * scale
+    if math.isnan(v):
+        return 0
+    return max(-(2**31), min(2**31 - 1, round(v) if math.isfinite(v) else int(math.copysign(
+        2**31, v))))
+
+
+def coordinate_from_int(frame: int, value: int) -> float:
+    """Inverse of :func:`coordinate_to_int` (degrees, metres or the parameter value)."""
+    scale = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+    return value / scale
 
 
 # --------------------------------------------------------------------------------------------
@@ -655,6 +690,7 @@ class MissionServer:
     ] = {
         "MISSION_COUNT": _on_count,
         "MISSION_ITEM_INT": _on_item_int,
+        "MISSION_ITEM": _on_item_int,  # legacy float items: both autopilots still take them
         "MISSION_ACK": _on_ack,
         "MISSION_REQUEST_LIST": _on_request_list,
         "MISSION_REQUEST_INT": _on_request,
