@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.errors import InputError
+from mavswarm.files import read_text
 from mavswarm.geo import deg_to_e7, ne_to_latlon
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int, coordinate_to_int
@@ -137,9 +138,4 @@ def parse_waypoints(text: str, *, source: str = "<memory>") -> list[MissionItem]
 
 
 def read_waypoints(path: str | Path) -> list[MissionItem]:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", source=str(p)) from exc
-    return parse_waypoints(text, source=str(p))
+    return parse_waypoints(read_text(path), source=str(path))

@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.errors import InputError
+from mavswarm.files import read_json
 
 Autopilot = Literal["ardupilot", "px4"]
 AUTOPILOTS: tuple[Autopilot, ...] = ("ardupilot", "px4")
@@ -312,17 +313,7 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Raises :class:`InputError` naming file and field."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", source=str(p)) from exc
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg}", source=str(p),
-                         field=f"line {exc.lineno} column {exc.colno}") from exc
-    return parse_scenario(doc, source=str(p))
+    return parse_scenario(read_json(path), source=str(path))
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:

@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.errors import InputError
+from mavswarm.files import read_json
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -237,17 +238,7 @@ def parse_instances(doc: Any, *, source: str = "<memory>") -> list[Instance]:
 
 def load_instances(path: str | Path) -> list[Instance]:
     """Read and validate an instance file; :class:`InputError` names the instance and field."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", source=str(p)) from exc
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg}", source=str(p),
-                         field=f"line {exc.lineno} column {exc.colno}") from exc
-    return parse_instances(doc, source=str(p))
+    return parse_instances(read_json(path), source=str(path))
 
 
 def save_instances(instances: Sequence[Instance], path: str | Path) -> None:
