@@ -53,6 +53,7 @@ class Row:
     spec: PlannerSpec
     paper: int | None
     n_drones: int = 2
+    corner_cutting: bool = True  # False: the wavefront keeps clear of obstacle corners
 
 
 def rows_2d() -> list[Row]:
@@ -66,6 +67,8 @@ def rows_2d() -> list[Row]:
     r += [Row("Wavefront, 1 drone", WavefrontSpec(), 113, 1),
           Row("Wavefront, 2 drones", WavefrontSpec(), None),
           Row("improved (nav-PF + filter)", ImprovedConfig(), None),
+          Row("improved, 0.3 m clearance", ImprovedConfig(clearance_m=0.3), None,
+              corner_cutting=False),
           Row("hybrid (Huber 1 + filter + fallback)",
               ImprovedConfig(nominal=PFConfig(loss="huber", delta=1.0)), None)]
     return r
@@ -77,6 +80,8 @@ def rows_3d() -> list[Row]:
     r += [Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b), dims=3), p)
           for (a, b), p in zip(ADAPTIVE, paper, strict=True)]
     r += [Row("improved (nav-PF + filter)", ImprovedConfig(dims=3), None),
+          Row("improved, 0.3 m clearance", ImprovedConfig(dims=3, clearance_m=0.3), None,
+              corner_cutting=False),
           Row("hybrid (adaptive 1,1 + filter + fallback)",
               ImprovedConfig(dims=3, nominal=PFConfig(loss="huber", adaptive=(1.0, 1.0),
                                                       dims=3)), None)]
@@ -90,6 +95,7 @@ class Prepared:
     lb_free: dict[int, float]  # priority-free optimum over the split (sum over drones)
     lb_prio: dict[int, float]  # length of the given (priority-respecting optimal) order
     wf: order.WavefrontPlanner
+    wf_no_corners: order.WavefrontPlanner
 
 
 def prepare(s: Scenario, order_mode: str = "optimal") -> Prepared:
@@ -103,12 +109,13 @@ def prepare(s: Scenario, order_mode: str = "optimal") -> Prepared:
         orders[n] = o
         lb_free[n] = float(sum(order.lower_bound_steps(s, groups, wf)))
         lb_prio[n] = float(sum(order.order_length_steps(s, o, wf)))
-    return Prepared(s, orders, lb_free, lb_prio, wf)
+    return Prepared(s, orders, lb_free, lb_prio, wf,
+                    order.lattice_planner(s, corner_cutting=False))
 
 
 def run_row(row: Row, prep: Prepared, seed: int, sim: SimConfig) -> dict[str, Any]:
     res = simulate(prep.scenario, row.spec, prep.orders[row.n_drones], seed=seed, cfg=sim,
-                   wavefront=prep.wf)
+                   wavefront=prep.wf if row.corner_cutting else prep.wf_no_corners)
     return {"total": res.total_steps, "makespan": res.makespan, "complete": res.complete,
             "obst": res.obstacle_collisions, "drone": res.drone_collisions,
             "min_sep": res.min_separation_m, "path": float(sum(res.path_length_m)),
