@@ -64,6 +64,21 @@ def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
     return x[torch.arange(x.shape[0]), idx]
 
 
+def _lstm_init_state(enc: TensorDict) -> TensorDict:
+    """Decoder state of the LSTM policies: the encoder's final (h, c), nothing visited."""
+    return {"h": enc["h0"], "c": enc["c0"],
+            "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
+
+
+def _decoder_input(emb: Tensor, state: TensorDict, last: Tensor, start: Tensor
+                   ) -> tuple[Tensor, Tensor]:
+    """The LSTM decoder's input (the last PoI's embedding, or the learnable start vector before
+    the first step) and the visited mask including ``last``."""
+    x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
+                    start.expand(emb.shape[0], -1))
+    return x, _visit(state["mask"], last)
+
+
 class _LSTMStack(nn.Module):
     """Stacked LSTM cells stepped one input at a time; state (B, L, H)."""
 
@@ -116,16 +131,12 @@ class _Seq2SeqBase(Policy):
         return enc
 
     def init_state(self, enc: TensorDict) -> TensorDict:
-        return {"h": enc["h0"], "c": enc["c0"],
-                "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
+        return _lstm_init_state(enc)
 
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor
              ) -> tuple[Tensor, TensorDict]:
         emb = enc["emb"]
-        b = emb.shape[0]
-        x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
-                        self.lw.expand(b, -1))
-        mask = _visit(state["mask"], last)
+        x, mask = _decoder_input(emb, state, last, self.lw)
         if self.attention:
             # additive attention over the encoder states of the PoI not yet visited
             q = self.att_dec(state["h"][:, -1])
@@ -177,16 +188,12 @@ class PointerNet(Policy):
                 "c0": c.transpose(0, 1).contiguous(), "xy": batch.pois, "start_xy": batch.start}
 
     def init_state(self, enc: TensorDict) -> TensorDict:
-        return {"h": enc["h0"], "c": enc["c0"],
-                "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
+        return _lstm_init_state(enc)
 
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor
              ) -> tuple[Tensor, TensorDict]:
         emb = enc["emb"]
-        b = emb.shape[0]
-        x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
-                        self.lw.expand(b, -1))
-        mask = _visit(state["mask"], last)
+        x, mask = _decoder_input(emb, state, last, self.lw)
         top, h, c = self.decoder(x, state["h"], state["c"])
         # the glimpse looks at the PoI not yet visited; the decoder masks the pointer logits
         a = self.g_v(torch.tanh(enc["gk"] + self.g_q(top)[:, None])).squeeze(-1)
