@@ -38,8 +38,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout too
-
 from mavswarm.mavlink.client import Node
 from mavswarm.mavlink.codec import Codec
 from mavswarm.mavlink.dialect import mavlink as mav
