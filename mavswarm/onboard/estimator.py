@@ -1,0 +1,216 @@
+"""Onboard pose estimator: a linear Kalman filter with a Gauss-Markov GPS-bias state.
+
+References: Bar-Shalom, Li & Kirubarajan, *Estimation with Applications to Tracking and
+Navigation* (2001): the discretised continuous white-noise-acceleration model (sec. 6.2.2)
+and the chi-square innovation gate (sec. 5.4); Maybeck, *Stochastic Models, Estimation and
+Control* vol. 1 (1979), sec. 4.9: a first-order Gauss-Markov process as a shaping filter
+(the "coloured measurement noise as an augmented state" construction). The filter steps are
+filterpy's functional ``filterpy.kalman.predict`` / ``update`` on ``(x, P)``.
+
+Why a bias state: a GPS position error is correlated over seconds (the SITL stub draws it
+from a first-order Gauss-Markov process with tau = 5 s, ``sim/gps.py``; real receivers
+behave alike), so a filter that treats each fix as independent white noise just follows the
+error. The reported velocity, on the other hand, is not biased with the position (Doppler
+velocity on a real receiver, the true velocity in the stub), so integrating it is
+truth-relative: the filter separates "where I am" from "how wrong the fix is" by comparing the
+fixes with the integrated velocity over many correlation times.
+
+State layout (NED, metres and m/s), ``x`` of shape (9,)::
+
+    x[0:3]  position of the vehicle (the truth the filter estimates)
+    x[3:6]  velocity
+    x[6:9]  GPS position error (bias): a reported fix is z = position + bias + white noise
+
+Models:
+- process: constant velocity with white acceleration of spectral density
+  ``max_accel_m_s2**2 * accel_psd_scale`` (per second; Bar-Shalom's ``q``), independent per
+  axis; the bias decays as ``exp(-dt / gps_bias_tau_s)`` with its stationary standard
+  deviation held at the latest reported accuracy (``h_acc`` horizontally, ``v_acc``
+  vertically, floored at ``pos_sigma_floor_m``);
+- position update: ``H = [I 0 I]``, white noise ``pos_white_sigma_m`` (quantisation, multipath
+  jitter); the reported accuracy describes the *total* error and so sets the bias's variance;
+- velocity update: ``H = [0 I 0]``, noise ``max(acc_m_s, vel_sigma_floor_m_s)``;
+- gate: an update whose normalised innovation squared ``y^T S^-1 y`` exceeds ``gate_chi2`` is
+  dropped (the state is returned unchanged and ``False``); after ``max_rejections`` drops in a
+  row the next position fix is accepted with its covariance reset around it, so a filter that
+  became overconfident cannot lock itself out.
+
+Time is the vehicle's (``time_boot_ms / 1000``): ``predict`` to a time before the state's is a
+no-op (a late message is fused at the state's time), never a backwards step.
+
+Everything is pure: functions take an :class:`EstimatorState` and return a new one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+
+FloatArray = npt.NDArray[np.float64]
+
+_I3 = np.eye(3)
+_Z3 = np.zeros((3, 3))
+H_POS = np.hstack([_I3, _Z3, _I3])
+H_VEL = np.hstack([_Z3, _I3, _Z3])
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    max_accel_m_s2: float = 3.0  # process noise from the vehicle's max acceleration
+    pos_sigma_floor_m: float = 0.5  # floor on the reported h_acc/v_acc
+    vel_sigma_floor_m_s: float = 0.1  # floor on the reported velocity accuracy
+    gps_bias_tau_s: float = 5.0  # Gauss-Markov time constant of the GPS error (bias state)
+    gps_bias_sigma_m: float = 1.5  # stationary bias sigma until an accuracy is reported
+    gps_bias_vertical_factor: float = 1.5  # vertical / horizontal, until v_acc is reported
+    gate_chi2: float = 16.27  # chi-square gate, 3 degrees of freedom, p = 0.001
+    pos_white_sigma_m: float = 0.05  # white part of a fix (quantisation, jitter)
+    accel_psd_scale: float = 0.5  # q = scale * max_accel^2 (m^2/s^3)
+    max_rejections: int = 10  # gate drops in a row before a position fix forces a reset
+
+    def __post_init__(self) -> None:
+        for name in ("max_accel_m_s2", "pos_sigma_floor_m", "vel_sigma_floor_m_s",
+                     "gps_bias_tau_s", "gps_bias_sigma_m", "gps_bias_vertical_factor",
+                     "gate_chi2", "pos_white_sigma_m", "accel_psd_scale"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.max_rejections < 1:
+            raise ValueError(f"EstimatorConfig.max_rejections must be >= 1, "
+                             f"got {self.max_rejections}")
+
+
+@dataclass(frozen=True)
+class EstimatorState:
+    t_s: float  # vehicle time (time_boot_ms / 1000) of the last predict/update
+    x: FloatArray  # (9,) position, velocity, GPS bias (NED), see the module docstring
+    P: FloatArray  # (9, 9)
+    bias_sigma_m: FloatArray = field(
+        default_factory=lambda: np.array([1.5, 1.5, 2.25]))  # stationary bias sigma per axis
+    rejections: int = 0  # gate drops in a row
+
+
+def _bias_sigma(h_acc_m: float | None, v_acc_m: float | None,
+                cfg: EstimatorConfig) -> FloatArray:
+    h = cfg.gps_bias_sigma_m if h_acc_m is None or not math.isfinite(h_acc_m) else h_acc_m
+    if v_acc_m is None or not math.isfinite(v_acc_m):
+        v = h * cfg.gps_bias_vertical_factor
+    else:
+        v = v_acc_m
+    floor = cfg.pos_sigma_floor_m
+    return np.array([max(h, floor), max(h, floor), max(v, floor)])
+
+
+def _vec3(v: npt.ArrayLike, name: str) -> FloatArray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be 3 finite numbers (NED), got {v!r}")
+    return a
+
+
+def init(t_s: float, pos_ned_m: npt.ArrayLike, vel_ned_m_s: npt.ArrayLike,
+         cfg: EstimatorConfig, *, h_acc_m: float | None = None,
+         v_acc_m: float | None = None) -> EstimatorState:
+    """A filter started at a fix: position = fix, bias 0, with the bias's full variance on
+    both and the exact anticorrelation ``z = position + bias`` between them."""
+    z = _vec3(pos_ned_m, "pos_ned_m")
+    v = _vec3(vel_ned_m_s, "vel_ned_m_s")
+    sb = _bias_sigma(h_acc_m, v_acc_m, cfg)
+    var_b = np.diag(sb**2)
+    w2 = cfg.pos_white_sigma_m**2
+    P = np.zeros((9, 9))
+    P[0:3, 0:3] = var_b + w2 * _I3
+    P[6:9, 6:9] = var_b
+    P[0:3, 6:9] = -var_b
+    P[6:9, 0:3] = -var_b
+    P[3:6, 3:6] = (cfg.vel_sigma_floor_m_s**2) * _I3
+    return EstimatorState(float(t_s), np.concatenate([z, v, np.zeros(3)]), P, sb, 0)
+
+
+def transition(dt_s: float, cfg: EstimatorConfig,
+               bias_sigma_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(F, Q) for a step of ``dt_s`` seconds."""
+    a = math.exp(-dt_s / cfg.gps_bias_tau_s)
+    F = np.eye(9)
+    F[0:3, 3:6] = dt_s * _I3
+    F[6:9, 6:9] = a * _I3
+    q = cfg.accel_psd_scale * cfg.max_accel_m_s2**2
+    Q = np.zeros((9, 9))
+    Q[0:3, 0:3] = q * dt_s**3 / 3.0 * _I3
+    Q[0:3, 3:6] = Q[3:6, 0:3] = q * dt_s**2 / 2.0 * _I3
+    Q[3:6, 3:6] = q * dt_s * _I3
+    Q[6:9, 6:9] = np.diag(bias_sigma_m**2 * (1.0 - a * a))
+    return F, Q
+
+
+def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorState:
+    """The state propagated to vehicle time ``t_s`` (unchanged when ``t_s <= s.t_s``)."""
+    dt = float(t_s) - s.t_s
+    if not dt > 0.0:
+        return s
+    F, Q = transition(dt, cfg, s.bias_sigma_m)
+    x, P = kf_predict(s.x, s.P, F=F, Q=Q)
+    return replace(s, t_s=float(t_s), x=np.asarray(x), P=np.asarray(P))
+
+
+def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray,
+                  cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
+    y = z - H @ s.x
+    S = H @ s.P @ H.T + R
+    nis = float(y @ np.linalg.solve(S, y))
+    if not nis <= cfg.gate_chi2:
+        return replace(s, rejections=s.rejections + 1), False, nis
+    x, P = kf_update(s.x, s.P, z, R, H)
+    P = np.asarray(P)
+    return replace(s, x=np.asarray(x).reshape(-1), P=0.5 * (P + P.T), rejections=0), True, nis
+
+
+def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
+                    v_acc_m: float, cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+    """Fuse a reported fix (NED about the estimator's frame) with its reported accuracy;
+    ``False`` when the gate dropped it. Call :func:`predict` to the fix's time first."""
+    z = _vec3(pos_ned_m, "pos_ned_m")
+    sb = _bias_sigma(h_acc_m, v_acc_m, cfg)
+    s = replace(s, bias_sigma_m=sb)
+    R = (cfg.pos_white_sigma_m**2) * _I3
+    out, ok, _ = _gated_update(s, z, R, H_POS, cfg)
+    if not ok and out.rejections >= cfg.max_rejections:
+        # locked out: restart around this fix, keeping the velocity estimate
+        fresh = init(s.t_s, z, s.x[3:6], cfg, h_acc_m=h_acc_m, v_acc_m=v_acc_m)
+        return fresh, True
+    return out, ok
+
+
+def update_velocity(s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: float,
+                    cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+    """Fuse a reported NED velocity with its accuracy (floored); ``False`` when gated out."""
+    z = _vec3(vel_ned_m_s, "vel_ned_m_s")
+    sig = acc_m_s if math.isfinite(acc_m_s) else cfg.vel_sigma_floor_m_s
+    sig = max(sig, cfg.vel_sigma_floor_m_s)
+    out, ok, _ = _gated_update(s, z, (sig * sig) * _I3, H_VEL, cfg)
+    return out, ok
+
+
+def position_ned_m(s: EstimatorState) -> FloatArray:
+    """(3,) estimated position, NED metres."""
+    return np.asarray(s.x[0:3].copy())
+
+
+def velocity_ned_m_s(s: EstimatorState) -> FloatArray:
+    """(3,) estimated velocity, NED m/s."""
+    return np.asarray(s.x[3:6].copy())
+
+
+def bias_ned_m(s: EstimatorState) -> FloatArray:
+    """(3,) estimated GPS error (reported fix minus position)."""
+    return np.asarray(s.x[6:9].copy())
+
+
+def position_sigma_m(s: EstimatorState) -> float:
+    """Horizontal 1-sigma radius of the position estimate (sqrt of the trace of the N/E
+    block): what the planner and the safety filter inflate clearances with."""
+    return float(math.sqrt(max(s.P[0, 0] + s.P[1, 1], 0.0)))

@@ -1,0 +1,318 @@
+"""Onboard local planner: the paper's adaptive-delta potential field on a wavefront subgoal,
+behind the decentralised safety filter.
+
+Reference: Ganesan et al., sections "Wavefront Planner" (global) and "Potential Field Planner"
+with "Adaptively Choosing delta" (local): the global wavefront path to the current PoI gives a
+subgoal ``lookahead_m`` ahead of the drone along the path; the potential field
+(:func:`mavswarm.planning.potential.step`, reused as is) attracts to that subgoal and is
+repelled by the obstacles in its field of view: the scenario's boxes, the cells of range
+returns (OBSTACLE_DISTANCE) that the map does not already hold, and the neighbours from the
+bus (one cell-sized box each). Its step, read as metres per second, is the desired velocity;
+:func:`mavswarm.onboard.safety.safety_filter` then makes it safe (minimum separation from the
+neighbours, clearance from the obstacles, both inflated by the estimate's uncertainty and the
+bus latency).
+
+Frames: everything is NED metres about the loop's common frame (the scenario's home). 2D
+worlds plan north/east and hold the goal's down coordinate with a proportional climb rate;
+3D worlds plan in all three axes.
+
+The wavefront grid is inflated by ``obstacle_clearance_m`` and forbids corner cutting, so the
+path agrees with the safety filter. A path is replanned when the goal changes or the drone
+drifts more than ``replan_dist_m`` from it (pushed off by neighbours).
+
+Pure apart from the random draws from ``rng`` (the field's stall/oscillation noise) and the
+wavefront cache inside :class:`PlannerWorld` (one distance transform per goal cell).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, cast
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.onboard import safety
+from mavswarm.planning import potential
+from mavswarm.planning.costs import LossName
+from mavswarm.planning.potential import PFConfig, PFInputs
+from mavswarm.planning.wavefront import WavefrontPlanner, grid_from_boxes
+from mavswarm.scenario import Scenario
+
+FloatArray = npt.NDArray[np.float64]
+CostName = Literal["adaptive-huber", "huber", "l1", "mse", "logcosh"]
+COSTS: tuple[CostName, ...] = ("adaptive-huber", "huber", "l1", "mse", "logcosh")
+
+
+@dataclass(frozen=True)
+class LocalPlannerConfig:
+    speed_m_s: float = 2.0  # cruise speed (the field's step per second)
+    lookahead_m: float = 2.5  # subgoal distance along the wavefront path
+    cost: CostName = "adaptive-huber"
+    alpha: float = 1.0  # adaptive delta (the paper's best row, docs/planning.md)
+    beta: float = 1.0
+    huber_delta: float = 1.0  # fixed delta for cost="huber"
+    fov_radius_m: float = 1.5  # half the edge of the field-of-view square/cube
+    noise: float = 0.3  # field noise on stall/oscillation (m per step)
+    repulsion_weight: float = 1.0
+    repulsion_scale: float = 0.5  # repulsion factor on an oscillation
+    min_separation_m: float = 1.5  # drone-drone (safety filter)
+    obstacle_clearance_m: float = 0.6  # drone-obstacle (safety filter and wavefront inflation)
+    grid_resolution_m: float = 0.5
+    use_safety_filter: bool = True
+    gamma_per_s: float = 2.0
+    sigma_k: float = 1.0
+    bus_latency_s: float = 0.2
+    max_accel_m_s2: float = 3.0
+    dt_s: float = 0.05  # control tick
+    climb_gain_per_s: float = 1.0  # 2D worlds: vertical speed = gain * altitude error
+    climb_max_m_s: float = 1.5
+    replan_dist_m: float = 2.0
+    approach_gain_per_s: float = 1.5  # speed <= gain * distance to the goal (no overshoot)
+    obstacle_range_m: float = 6.0  # map/range obstacle points closer than this feed the filter
+
+    def __post_init__(self) -> None:
+        if self.cost not in COSTS:
+            raise ValueError(f"LocalPlannerConfig.cost must be one of {list(COSTS)}, "
+                             f"got {self.cost!r}")
+        for name in ("speed_m_s", "lookahead_m", "fov_radius_m", "grid_resolution_m",
+                     "min_separation_m", "dt_s", "gamma_per_s", "huber_delta"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LocalPlannerConfig.{name} must be > 0, "
+                                 f"got {getattr(self, name)!r}")
+        if self.gamma_per_s * self.dt_s > 1.0:
+            raise ValueError("LocalPlannerConfig: gamma_per_s * dt_s must be <= 1")
+        if not 0.0 < self.repulsion_scale < 1.0:
+            raise ValueError(f"LocalPlannerConfig.repulsion_scale must lie in (0, 1), "
+                             f"got {self.repulsion_scale}")
+
+    def safety_config(self) -> safety.SafetyConfig:
+        return safety.SafetyConfig(
+            min_separation_m=self.min_separation_m,
+            obstacle_clearance_m=self.obstacle_clearance_m, gamma_per_s=self.gamma_per_s,
+            sigma_k=self.sigma_k, latency_s=self.bus_latency_s,
+            max_accel_m_s2=self.max_accel_m_s2,
+            speed_max_m_s=max(self.speed_m_s, self.climb_max_m_s), dt_s=self.dt_s)
+
+    def pf_config(self, dims: int) -> PFConfig:
+        adaptive = (self.alpha, self.beta) if self.cost == "adaptive-huber" else None
+        loss: LossName = "huber" if self.cost in ("adaptive-huber", "huber") \
+            else cast(LossName, self.cost)
+        return PFConfig(loss=loss, delta=self.huber_delta, adaptive=adaptive, dims=dims,
+                        fov_m=2.0 * self.fov_radius_m, lr=1.0, max_step_m=self.speed_m_s,
+                        step_norm="l2", rep_weight=self.repulsion_weight,
+                        obstacle_point="surface", drones_as_obstacles=False,
+                        stall_threshold_m=0.05 * self.speed_m_s, noise_m=self.noise,
+                        osc_tol_m=0.05, rep_scale=self.repulsion_scale, dt_s=1.0)
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    sysid: int
+    pos_ned_m: FloatArray  # (3,) in the loop's common NED frame
+    vel_ned_m_s: FloatArray
+    sigma_m: float  # its reported position sigma
+    age_s: float  # since it was reported (receipt time)
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    pos_ned_m: FloatArray  # (3,) the estimator's position
+    vel_ned_m_s: FloatArray
+    pos_sigma_m: float
+    goal_ned_m: FloatArray  # (3,) the current PoI (or home to return to)
+    range_points_ned_m: FloatArray  # (K, 3) obstacle points from OBSTACLE_DISTANCE, world NED
+    neighbours: tuple[Neighbour, ...] = ()
+
+
+class PlannerWorld:
+    """The known world in the loop's NED frame: obstacle boxes, area, the wavefront grid.
+
+    ``PlannerWorld.from_scenario(s)`` for a scenario, ``PlannerWorld.empty()`` without one
+    (no map: the subgoal is the goal itself; range returns and neighbours still count).
+    """
+
+    def __init__(self, dims: int, boxes_ned_m: FloatArray, area_min_ned_m: FloatArray | None,
+                 area_max_ned_m: FloatArray | None, cfg: LocalPlannerConfig) -> None:
+        if dims not in (2, 3):
+            raise ValueError(f"dims must be 2 or 3, got {dims}")
+        self.dims = dims
+        self.boxes_ned_m = np.asarray(boxes_ned_m, dtype=float).reshape(-1, 2, 3)
+        self.boxes_m = np.ascontiguousarray(self.boxes_ned_m[:, :, :dims])
+        self.resolution_m = cfg.grid_resolution_m
+        self.wavefront: WavefrontPlanner | None = None
+        self.area_min_m = None if area_min_ned_m is None else np.asarray(area_min_ned_m)[:dims]
+        self.area_max_m = None if area_max_ned_m is None else np.asarray(area_max_ned_m)[:dims]
+        if self.area_min_m is not None and self.area_max_m is not None:
+            lo, hi = self.area_min_m.tolist(), self.area_max_m.tolist()
+            grid = grid_from_boxes(lo, hi, self.boxes_m,
+                                   resolution_m=cfg.grid_resolution_m, dims=dims,
+                                   inflate_m=cfg.obstacle_clearance_m)
+            self.wavefront = WavefrontPlanner(grid, corner_cutting=False)
+            # the map without inflation: which range-return cells it already explains
+            self._known = grid_from_boxes(lo, hi, self.boxes_m,
+                                          resolution_m=cfg.grid_resolution_m, dims=dims,
+                                          inflate_m=cfg.grid_resolution_m)
+
+    @classmethod
+    def empty(cls, cfg: LocalPlannerConfig | None = None, dims: int = 2) -> PlannerWorld:
+        return cls(dims, np.zeros((0, 2, 3)), None, None, cfg or LocalPlannerConfig())
+
+    @classmethod
+    def from_scenario(cls, s: Scenario, cfg: LocalPlannerConfig | None = None) -> PlannerWorld:
+        """The scenario's boxes (columns by their bounding box) and area, in NED about home."""
+        b = s.box_array()  # (K, 2, 3) north, east, alt
+        ned = np.stack([b[:, 0, :].copy(), b[:, 1, :].copy()], axis=1)
+        ned[:, 0, 2] = -b[:, 1, 2]
+        ned[:, 1, 2] = -b[:, 0, 2]
+        lo = np.array([s.area_min_m[0], s.area_min_m[1], -s.area_max_m[2]])
+        hi = np.array([s.area_max_m[0], s.area_max_m[1], -s.area_min_m[2]])
+        return cls(s.dims, ned, lo, hi, cfg or LocalPlannerConfig())
+
+    def path(self, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
+        """(L, dims) waypoints start -> goal along the wavefront (straight without a map or
+        when the wavefront finds no way, e.g. a start inside an inflated cell)."""
+        if self.wavefront is None:
+            return np.stack([start_m, goal_m])
+        plan = self.wavefront.plan(start_m, goal_m)
+        if not plan.reachable or len(plan.waypoints_m) < 2:
+            return np.stack([start_m, goal_m])
+        mid = plan.waypoints_m[1:-1]
+        return np.vstack([start_m[None, :], mid, goal_m[None, :]])
+
+    def nearest_points(self, pos_m: FloatArray, range_m: float) -> FloatArray:
+        """(M, dims) nearest surface point of every box within ``range_m``."""
+        if not len(self.boxes_m):
+            return np.zeros((0, self.dims))
+        q = np.clip(pos_m[None, :], self.boxes_m[:, 0], self.boxes_m[:, 1])
+        d = np.linalg.norm(q - pos_m[None, :], axis=1)
+        return np.asarray(q[d <= range_m])
+
+    def unknown_cells(self, points_m: FloatArray) -> FloatArray:
+        """(C, 2, dims) cell-sized boxes of range returns in cells the map does not explain."""
+        if not len(points_m):
+            return np.zeros((0, 2, self.dims))
+        r = self.resolution_m
+        cells = np.unique(np.floor(points_m / r).astype(np.int64), axis=0)
+        lo = cells * r
+        if self.area_min_m is not None and self.area_max_m is not None:
+            known = self._known
+            idx = known.cell_of(lo + 0.5 * r)
+            inside = np.all((lo >= self.area_min_m - r) & (lo <= self.area_max_m), axis=1)
+            lo = lo[~(inside & known.blocked[tuple(idx.T)])]
+        return np.stack([lo, lo + r], axis=1)
+
+
+@dataclass(frozen=True)
+class PlannerState:
+    goal_m: FloatArray | None = None  # (dims,) goal the path was planned to
+    path_m: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # (L, dims)
+    path_index: int = 0  # segment the drone is on (monotone along a path)
+    pf: potential.PFState | None = None  # the field's oscillation memory
+
+
+@dataclass(frozen=True)
+class PlanInfo:
+    subgoal_ned_m: FloatArray  # (dims,)
+    v_desired_m_s: FloatArray  # (3,) the field's command, before the filter
+    filtered: bool  # the safety filter changed the command
+    feasible: bool  # the filter met every constraint
+    delta: float  # Huber delta of this step
+    replanned: bool
+    n_constraints: int
+
+
+def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> tuple[int,
+                                                                                    FloatArray]:
+    """(new segment index, point ``lookahead_m`` past p's projection on the path)."""
+    a, b = path[:-1], path[1:]
+    seg = b - a
+    L = np.linalg.norm(seg, axis=1)
+    t = np.clip(np.sum((p[None, :] - a) * seg, axis=1) / np.maximum(L * L, 1e-12), 0.0, 1.0)
+    d = np.linalg.norm(a + t[:, None] * seg - p[None, :], axis=1)
+    window = slice(idx, min(idx + 4, len(seg)))
+    k = idx + int(np.argmin(d[window]))
+    remaining = lookahead_m + t[k] * L[k]
+    while k < len(seg) - 1 and remaining > L[k]:
+        remaining -= L[k]
+        k += 1
+    frac = min(remaining / L[k], 1.0) if L[k] > 1e-12 else 1.0
+    # keep the index at the drone's segment, not the subgoal's
+    k_drone = idx + int(np.argmin(d[window]))
+    return k_drone, np.asarray(a[k] + frac * seg[k])
+
+
+def plan_step(
+    st: PlannerState, inputs: PlannerInputs, world: PlannerWorld, cfg: LocalPlannerConfig,
+    rng: np.random.Generator,
+) -> tuple[PlannerState, FloatArray, PlanInfo]:
+    """One control tick: the next state, the velocity command (3,) NED m/s after the safety
+    filter (when ``cfg.use_safety_filter``), and what happened."""
+    dims = world.dims
+    p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
+    g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
+    p, g = p3[:dims], g3[:dims]
+    replanned = False
+    path, idx = st.path_m, st.path_index
+    if st.goal_m is None or not np.allclose(st.goal_m, g) or len(path) < 2:
+        path, idx, replanned = world.path(p, g), 0, True
+    else:
+        seg_a, seg_b = path[idx], path[min(idx + 1, len(path) - 1)]
+        e = seg_b - seg_a
+        t = float(np.clip(np.dot(p - seg_a, e) / max(float(np.dot(e, e)), 1e-12), 0.0, 1.0))
+        if np.linalg.norm(seg_a + t * e - p) > cfg.replan_dist_m:
+            path, idx, replanned = world.path(p, g), 0, True
+    idx, sub = _advance(path, idx, p, cfg.lookahead_m)
+
+    # the paper's field towards the subgoal: map boxes, unexplained range cells, neighbours
+    pf_cfg = cfg.pf_config(dims)
+    rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
+    near_rp = rp[np.linalg.norm(rp - p[None, :], axis=1) <= cfg.obstacle_range_m] if len(rp) \
+        else rp
+    extra = world.unknown_cells(near_rp)
+    h = 0.5 * cfg.grid_resolution_m
+    nbs = inputs.neighbours
+    nb_pos = np.array([n.pos_ned_m for n in nbs], dtype=float).reshape(-1, 3)
+    nb_boxes = np.stack([nb_pos[:, :dims] - h, nb_pos[:, :dims] + h], axis=1) \
+        if len(nbs) else np.zeros((0, 2, dims))
+    boxes = np.concatenate([world.boxes_m, extra, nb_boxes], axis=0)
+    pf_state = st.pf if st.pf is not None else potential.init_state(p[None, :], pf_cfg)
+    pf_state = potential.PFState(p[None, :], pf_state.prev_m, pf_state.prev2_m,
+                                 pf_state.goal_m, pf_state.rep_factor, pf_state.velocity_m_s,
+                                 pf_state.delta, pf_state.stalled, pf_state.oscillating)
+    pf_new = potential.step(pf_state, PFInputs(sub[None, :], np.ones(1, bool), boxes),
+                            pf_cfg, rng)
+    v = pf_new.velocity_m_s[0]
+    # slow down on the final approach (the field's step is bounded, not proportional)
+    cap = cfg.approach_gain_per_s * float(np.linalg.norm(g - p))
+    speed = float(np.linalg.norm(v))
+    if speed > cap:
+        v = v * (cap / speed)
+    v_des = np.zeros(3)
+    v_des[:dims] = v
+    if dims == 2:
+        v_des[2] = float(np.clip(cfg.climb_gain_per_s * (g3[2] - p3[2]),
+                                 -cfg.climb_max_m_s, cfg.climb_max_m_s))
+    out = v_des.copy()
+    filtered, feasible, m = False, True, 0
+    if cfg.use_safety_filter:
+        map_pts = world.nearest_points(p, cfg.obstacle_range_m)
+        pts = np.vstack([map_pts, near_rp]) if len(near_rp) else map_pts
+        sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m),
+                              np.zeros(len(near_rp))])
+        res = safety.safety_filter(
+            v_des[:dims], p, inputs.pos_sigma_m, nb_pos[:, :dims],
+            np.array([n.vel_ned_m_s for n in nbs], dtype=float).reshape(-1, 3)[:, :dims],
+            np.array([n.sigma_m for n in nbs], dtype=float),
+            np.array([n.age_s for n in nbs], dtype=float), pts, sig, cfg.safety_config())
+        out[:dims] = res.velocity_m_s
+        filtered, feasible, m = res.changed, res.feasible, res.n_constraints
+    new = PlannerState(g.copy(), path, idx, pf_new)
+    info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
+    return new, out, info
+
+
+def speed_limit_m_s(cfg: LocalPlannerConfig) -> float:
+    """The largest command :func:`plan_step` returns (for the loop's sanity checks)."""
+    return math.hypot(cfg.speed_m_s, cfg.climb_max_m_s)

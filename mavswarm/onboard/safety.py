@@ -1,0 +1,187 @@
+"""Decentralised safety filter on a velocity command: a reciprocal control-barrier projection.
+
+References: Wang, Ames & Egerstedt, "Safety Barrier Certificates for Collisions-Free
+Multirobot Systems", IEEE T-RO 33(3), 2017 (the reciprocal split of a pairwise barrier
+constraint, each robot taking half); Ames et al., "Control Barrier Functions: Theory and
+Applications", ECC 2019 (the QP ``min |v - v_des|^2 s.t. dh/dt >= -gamma h``). The proof
+sketch (why two drones that apply this independently keep their separation, with the margins
+for estimation error, bus latency and the control tick) is in ``docs/onboard-estimation.md``.
+
+For a single-integrator drone at estimated position ``p`` with velocity command ``v``:
+
+- neighbour j reported at ``q`` with velocity ``u``, ``age_s`` old: extrapolated over
+  ``tau = age + latency`` to ``q + u tau``; barrier ``h = |p - q'|^2 - D^2`` with the required
+  distance ``D = min_separation + k (sigma_self + sigma_j) + sigma_u tau + a_max tau^2 / 2 +
+  speed_max dt`` (estimation error, extrapolation error, one held tick); the joint
+  condition ``2 r.(v - v_j) >= -gamma h`` (``r = p - q'``) is split so that each drone
+  enforces ``r.v >= -gamma h / 4``, which needs nothing about ``v_j``; a drone already
+  inside ``D`` (``h < 0``) must move apart at rate ``gamma |h| / 4``;
+- obstacle point ``o`` (static, full responsibility): ``h = |p - o|^2 - C^2`` with
+  ``C = clearance + k sigma_o + speed_max dt``, enforcing ``2 (p - o).v >= -gamma h``;
+  ``sigma_o`` is the drone's position sigma for points from the map and 0 for range returns
+  (a range is measured from the true vehicle, so the point's offset from the estimate is
+  truth-relative).
+
+The QP in 2 or 3 unknowns is solved exactly by enumerating active sets (each subset of at most
+``dims`` constraints, their KKT point, the nearest feasible one), vectorised; constraints that
+cannot bind at any speed up to ``speed_max`` are dropped first, and at most ``max_active`` of
+the most binding ones are kept. When the constraints contradict each other (boxed in), the
+candidate with the least worst violation is taken. The result is scaled into ``speed_max``.
+
+Pure functions; no state.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    min_separation_m: float = 1.5  # drone-drone, centre to centre
+    obstacle_clearance_m: float = 0.6  # drone centre to obstacle surface
+    gamma_per_s: float = 2.0  # barrier decay rate (gamma * dt must stay <= 1)
+    sigma_k: float = 1.0  # clearances grow by k * position sigma
+    latency_s: float = 0.2  # bus latency (added to each neighbour's age)
+    max_accel_m_s2: float = 3.0  # bounds a neighbour's extrapolation error
+    nb_vel_sigma_m_s: float = 0.2  # a neighbour's reported velocity error
+    speed_max_m_s: float = 3.0
+    dt_s: float = 0.05  # control tick (the command is held this long)
+    max_active: int = 10  # most binding constraints kept for the exact solve
+
+
+@dataclass(frozen=True)
+class SafetyResult:
+    velocity_m_s: FloatArray  # the filtered command
+    changed: bool  # the filter modified the desired command
+    feasible: bool  # every constraint could be met
+    n_constraints: int  # constraints that could bind
+
+
+def constraints(
+    pos_m: FloatArray, pos_sigma_m: float, nb_pos_m: FloatArray, nb_vel_m_s: FloatArray,
+    nb_sigma_m: FloatArray, nb_age_s: FloatArray, obstacle_pts_m: FloatArray,
+    obstacle_sigma_m: FloatArray, cfg: SafetyConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """Half-spaces ``A v >= b`` ((M, dims), (M,)) from neighbours and obstacle points."""
+    dims = len(pos_m)
+    rows: list[FloatArray] = []
+    rhs: list[FloatArray] = []
+    margin_tick = cfg.speed_max_m_s * cfg.dt_s
+    if len(nb_pos_m):
+        tau = np.asarray(nb_age_s, dtype=float) + cfg.latency_s
+        q = np.asarray(nb_pos_m, dtype=float)[:, :dims] \
+            + np.asarray(nb_vel_m_s, dtype=float)[:, :dims] * tau[:, None]
+        r = pos_m[None, :] - q
+        d = (cfg.min_separation_m + cfg.sigma_k * (pos_sigma_m + np.asarray(nb_sigma_m))
+             + cfg.nb_vel_sigma_m_s * tau + 0.5 * cfg.max_accel_m_s2 * tau * tau + margin_tick)
+        h = np.sum(r * r, axis=1) - d * d
+        rows.append(r)
+        rhs.append(-0.25 * cfg.gamma_per_s * h)
+    if len(obstacle_pts_m):
+        r = pos_m[None, :] - np.asarray(obstacle_pts_m, dtype=float)[:, :dims]
+        c = cfg.obstacle_clearance_m + cfg.sigma_k * np.asarray(obstacle_sigma_m) + margin_tick
+        h = np.sum(r * r, axis=1) - c * c
+        rows.append(2.0 * r)
+        rhs.append(-cfg.gamma_per_s * h)
+    if not rows:
+        return np.zeros((0, dims)), np.zeros(0)
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+_SUBSETS: dict[tuple[int, int], list[npt.NDArray[np.intp]]] = {}
+
+
+def _subsets(m: int, dims: int) -> list[npt.NDArray[np.intp]]:
+    key = (m, dims)
+    if key not in _SUBSETS:
+        _SUBSETS[key] = [np.array(list(itertools.combinations(range(m), s)), dtype=np.intp)
+                         for s in range(1, min(dims, m) + 1)]
+    return _SUBSETS[key]
+
+
+def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
+            speed_max_m_s: float, max_active: int = 10) -> tuple[FloatArray, bool, int]:
+    """argmin |v - v_des| s.t. A v >= b (exact for dims <= 3), then scaled into the speed
+    limit; returns (v, feasible, constraints kept)."""
+    v_des = np.asarray(v_des, dtype=float)
+    dims = len(v_des)
+    if len(b):
+        norm = np.linalg.norm(A, axis=1)
+        keep = b > -norm * speed_max_m_s - 1e-12  # otherwise slack at every |v| <= speed_max
+        A, b, norm = A[keep], b[keep], norm[keep]
+    m = len(b)
+    if m == 0:
+        return _clip_speed(v_des, speed_max_m_s), True, 0
+    slack = A @ v_des - b
+    if np.all(slack >= 0):
+        return _clip_speed(v_des, speed_max_m_s), True, m
+    if m > max_active:  # the most binding (least normalised slack) ones
+        order = np.argsort(slack / np.maximum(norm, 1e-12))[:max_active]
+        A, b, m = A[order], b[order], max_active
+    cands = [v_des[None, :]]
+    for idx in _subsets(m, dims):
+        As = A[idx]  # (C, s, dims)
+        G = As @ As.transpose(0, 2, 1)  # (C, s, s)
+        rhs = b[idx] - As @ v_des  # (C, s)
+        det_ok = np.abs(np.linalg.det(G)) > 1e-12
+        if not det_ok.any():
+            continue
+        lam = np.linalg.solve(G[det_ok], rhs[det_ok][..., None])[..., 0]
+        cands.append(v_des[None, :] + np.einsum("csd,cs->cd", As[det_ok], lam))
+    c = np.vstack(cands)
+    viol = np.maximum(b[None, :] - c @ A.T, 0.0).max(axis=1)
+    dist = np.linalg.norm(c - v_des[None, :], axis=1)
+    feas = viol <= 1e-9
+    if feas.any():
+        best = int(np.argmin(np.where(feas, dist, np.inf)))
+        return _clip_speed(c[best], speed_max_m_s), True, m
+    best = int(np.argmin(viol + 1e-6 * dist))
+    return _clip_speed(c[best], speed_max_m_s), False, m
+
+
+def _clip_speed(v: FloatArray, speed_max_m_s: float) -> FloatArray:
+    s = float(np.linalg.norm(v))
+    return np.asarray(v * (speed_max_m_s / s) if s > speed_max_m_s else v.copy())
+
+
+def _rows(a: npt.ArrayLike, dims: int) -> FloatArray:
+    x = np.asarray(a, dtype=float)
+    if not x.size:
+        return np.zeros((0, dims))
+    return np.asarray(x.reshape(-1, x.shape[-1])[:, :dims])
+
+
+def safety_filter(
+    v_des_m_s: npt.ArrayLike, pos_m: npt.ArrayLike, pos_sigma_m: float,
+    nb_pos_m: npt.ArrayLike, nb_vel_m_s: npt.ArrayLike, nb_sigma_m: npt.ArrayLike,
+    nb_age_s: npt.ArrayLike, obstacle_pts_m: npt.ArrayLike,
+    obstacle_sigma_m: npt.ArrayLike | float, cfg: SafetyConfig,
+) -> SafetyResult:
+    """The filtered velocity (same dims as ``v_des``, 2 or 3) for one drone.
+
+    ``nb_*``: neighbours' reported positions and velocities (K, >=dims), sigmas (K,) and
+    ages (K,); ``obstacle_pts_m``: (M, >=dims) obstacle surface points (from the map) and
+    range returns, with ``obstacle_sigma_m`` (scalar or (M,)) the position uncertainty of
+    each point relative to the drone (see the module docstring).
+    """
+    v = np.asarray(v_des_m_s, dtype=float).reshape(-1)
+    dims = len(v)
+    p = np.asarray(pos_m, dtype=float).reshape(-1)[:dims]
+    nb = _rows(nb_pos_m, dims)
+    nb_v = _rows(nb_vel_m_s, dims) if len(nb) else np.zeros((0, dims))
+    nb_s = np.asarray(nb_sigma_m, dtype=float).reshape(-1)
+    nb_a = np.asarray(nb_age_s, dtype=float).reshape(-1)
+    if not (len(nb_v) == len(nb_s) == len(nb_a) == len(nb)):
+        raise ValueError("neighbour positions, velocities, sigmas and ages differ in length")
+    obs = _rows(obstacle_pts_m, dims)
+    obs_s = np.broadcast_to(np.asarray(obstacle_sigma_m, dtype=float), (len(obs),))
+    A, b = constraints(p, pos_sigma_m, nb, nb_v, nb_s, nb_a, obs, obs_s, cfg)
+    out, feasible, m = project(v, A, b, cfg.speed_max_m_s, cfg.max_active)
+    return SafetyResult(out, bool(np.linalg.norm(out - v) > 1e-9), feasible, m)
