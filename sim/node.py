@@ -120,9 +120,8 @@ class VehicleNode:
             self._on_set_mode(msg)
             return
         if kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                self.out.append(mav.MAVLink_timesync_message(
-                    int(now * 1e9), msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()))
+            if msg.tc1 == 0:  # a request; a reply (tc1 != 0) is for whoever asked
+                self.out.append(tm.timesync_reply(now, msg))
             return
         if kind == "REQUEST_DATA_STREAM" and self.v.is_ardupilot:
             self._on_request_data_stream(msg)
@@ -240,9 +239,8 @@ class VehicleNode:
             return
         custom = self.v.p.requested_mode(msg.base_mode, msg.custom_mode, math.nan)
         result = UNSUPPORTED if custom is None else self.v.try_mode(custom)
-        self.out.append(mav.MAVLink_command_ack_message(
-            mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, msg.get_srcSystem(),
-            msg.get_srcComponent()))
+        self.out.append(tm.command_ack(mav.MAVLINK_MSG_ID_SET_MODE, result, msg.get_srcSystem(),
+                                       msg.get_srcComponent()))
 
     def _on_request_data_stream(self, msg: Message) -> None:
         if msg.target_system != self.system_id:

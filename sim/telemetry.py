@@ -8,6 +8,11 @@ which MAVSDK uses for "in air"; AUTOPILOT_VERSION with the personality's capabil
 
 Default intervals (seconds) are those of the stub (set per message by SET_MESSAGE_INTERVAL
 through the core's interval table); ``0`` means "only on request".
+
+Every message the stub builds goes through :func:`build`, which saturates each value to the
+range of its field's wire type (MAVLink's ``uint8_t`` .. ``int64_t`` and float32, from the
+message class pymavlink generates): a vehicle 700 m/s fast reports ``vel = 65535`` cm/s in
+GPS_RAW_INT instead of failing to pack, as a C autopilot's saturating casts would.
 """
 
 from __future__ import annotations
@@ -55,35 +60,98 @@ _SENSORS = (
 _GPS_DEPENDENT = mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_PREARM_CHECK
 
 
-def _i16(x: float) -> int:
-    return int(max(-32768, min(32767, round(x))))
+_INT_RANGES: dict[str, tuple[int, int]] = {
+    "uint8_t": (0, 0xFF), "int8_t": (-0x80, 0x7F),
+    "uint16_t": (0, 0xFFFF), "int16_t": (-0x8000, 0x7FFF),
+    "uint32_t": (0, 0xFFFF_FFFF), "int32_t": (-0x8000_0000, 0x7FFF_FFFF),
+    "uint64_t": (0, 0xFFFF_FFFF_FFFF_FFFF), "int64_t": (-0x8000_0000_0000_0000,
+                                                     0x7FFF_FFFF_FFFF_FFFF),
+}
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def saturate(value: Any, wire_type: str, field: str = "?") -> Any:
+    """``value`` clamped to the range of the MAVLink ``wire_type`` (``"int16_t"``, ``"float"``,
+    ...); integers are truncated towards zero, as a C cast of an in-range value is. Float fields
+    keep NaN and infinities (they are valid IEEE values on the wire); an integer field has no
+    place for NaN and raises ``ValueError`` naming ``field``."""
+    if wire_type == "char":
+        return value
+    if wire_type == "double":
+        return float(value)
+    if wire_type == "float":
+        x = float(value)
+        return x if not math.isfinite(x) else max(-FLOAT32_MAX, min(FLOAT32_MAX, x))
+    lo, hi = _INT_RANGES[wire_type]
+    if isinstance(value, int | np.integer):
+        return max(lo, min(hi, int(value)))
+    x = float(value)
+    if math.isnan(x):
+        raise ValueError(f"field {field} ({wire_type}) cannot carry NaN")
+    if x <= lo:
+        return lo
+    if x >= hi:
+        return hi
+    return int(x)
+
+
+def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Message:
+    """An instance of the pymavlink message class ``cls`` from its fields in definition order
+    (``cls.fieldnames``), each saturated to its wire type (lists element by element).
+
+    ``optional`` holds extension fields that only newer dialects define (TIMESYNC's
+    ``target_system``): they are set when ``cls`` has them and left out otherwise."""
+    names: list[str] = list(cls.fieldnames)  # type: ignore[attr-defined]
+    types: list[str] = list(cls.fieldtypes)  # type: ignore[attr-defined]
+    values = list(args)
+    if optional:
+        for name, value in optional.items():
+            if name in names:
+                while len(values) < names.index(name):
+                    values.append(0)
+                if len(values) == names.index(name):
+                    values.append(value)
+    if len(values) > len(names):
+        raise TypeError(f"{cls.__name__} has {len(names)} fields, got {len(values)} values")
+    out = []
+    for name, wire, value in zip(names, types, values, strict=False):
+        if isinstance(value, list | tuple | np.ndarray) and wire != "char":
+            out.append([saturate(x, wire, name) for x in value])
+        else:
+            out.append(saturate(value, wire, name))
+    return cls(*out)
+
+
+def _round(x: float) -> float:
+    """Round half away from zero where the value is finite (saturation handles the rest)."""
+    return float(round(x)) if math.isfinite(x) else x
 
 
 def heartbeat(v: Vehicle) -> Message:
     status = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
-    return mav.MAVLink_heartbeat_message(
-        v.p.mav_type, v.p.autopilot, v.p.base_mode(v.mode, v.armed), v.mode.custom_mode,
-        status, 3)
+    return build(mav.MAVLink_heartbeat_message,
+                 v.p.mav_type, v.p.autopilot, v.p.base_mode(v.mode, v.armed), v.mode.custom_mode,
+                 status, 3)
 
 
 def sys_status(v: Vehicle, sw: Swarm) -> Message:
     health = _SENSORS if v.has_position else _SENSORS & ~_GPS_DEPENDENT
     volt, cur, rem = sw.battery(v)
-    return mav.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, health, 150, int(volt * 1000), int(cur * 100), int(rem * 100),
-        0, 0, 0, 0, 0, 0)
+    return build(mav.MAVLink_sys_status_message,
+                 _SENSORS, _SENSORS, health, 150, volt * 1000, cur * 100, rem * 100,
+                 0, 0, 0, 0, 0, 0)
 
 
 def battery_status(v: Vehicle, sw: Swarm) -> Message:
     volt, cur, rem = sw.battery(v)
     cells = 4
-    per_cell = int(volt * 1000 / cells)
+    per_cell = volt * 1000 / cells
     voltages = [per_cell] * cells + [0xFFFF] * (10 - cells)
     used_mah = float(sw.battery_used_mah[v.i])
-    return mav.MAVLink_battery_status_message(
-        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages,
-        int(cur * 100), int(used_mah), int(used_mah * 3.6 * volt / 100), int(rem * 100),
-        0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
+    return build(mav.MAVLink_battery_status_message,
+                 0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages,
+                 cur * 100, used_mah, used_mah * 3.6 * volt / 100, rem * 100,
+                 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
 
 
 def _geo(v: Vehicle, sw: Swarm) -> tuple[float, float, float]:
@@ -99,37 +167,37 @@ def gps_raw_int(v: Vehicle, sw: Swarm) -> Message:
     cog = (math.degrees(math.atan2(vel[1], vel[0])) % 360.0) if gs > 0.2 else 0.0
     sigma = max(sw.gps_cfg.sigma_m, 0.3)
     if fix < mav.GPS_FIX_TYPE_2D_FIX:
-        return mav.MAVLink_gps_raw_int_message(sw.clock.unix_usec, fix, 0, 0, 0, 0xFFFF, 0xFFFF,
-                                               0, 0, 0 if fix == 0 else 3)
-    return mav.MAVLink_gps_raw_int_message(
-        sw.clock.unix_usec, fix, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-        int(80 + 40 * sigma), int(120 + 60 * sigma), int(gs * 100), int(cog * 100),
-        v.satellites, int(alt * 1000 + 47000), int(sigma * 1000), int(1.5 * sigma * 1000),
-        200, 0, 0)
+        return build(mav.MAVLink_gps_raw_int_message,
+                     sw.clock.unix_usec, fix, 0, 0, 0, 0xFFFF, 0xFFFF, 0, 0, 0 if fix == 0 else 3)
+    return build(mav.MAVLink_gps_raw_int_message,
+                 sw.clock.unix_usec, fix, lat * 1e7, lon * 1e7, alt * 1000,
+                 80 + 40 * sigma, 120 + 60 * sigma, gs * 100, cog * 100,
+                 v.satellites, alt * 1000 + 47000, sigma * 1000, 1.5 * sigma * 1000,
+                 200, 0, 0)
 
 
 def global_position_int(v: Vehicle, sw: Swarm) -> Message:
     lat, lon, alt = _geo(v, sw)
     vel = v.vel
-    hdg = round(math.degrees(v.yaw) % 360.0 * 100) % 36000
-    return mav.MAVLink_global_position_int_message(
-        sw.clock.time_boot_ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-        int(v.alt_rel_m * 1000), _i16(vel[0] * 100), _i16(vel[1] * 100), _i16(vel[2] * 100), hdg)
+    hdg = _round(math.degrees(v.yaw) % 360.0 * 100) % 36000
+    return build(mav.MAVLink_global_position_int_message,
+                 sw.clock.time_boot_ms, lat * 1e7, lon * 1e7, alt * 1000,
+                 v.alt_rel_m * 1000, _round(vel[0] * 100), _round(vel[1] * 100),
+                 _round(vel[2] * 100), hdg)
 
 
 def local_position_ned(v: Vehicle, sw: Swarm) -> Message:
     p = v.est_pos
     vel = v.vel
-    return mav.MAVLink_local_position_ned_message(
-        sw.clock.time_boot_ms, float(p[0]), float(p[1]), float(p[2]), float(vel[0]),
-        float(vel[1]), float(vel[2]))
+    return build(mav.MAVLink_local_position_ned_message,
+                 sw.clock.time_boot_ms, p[0], p[1], p[2], vel[0], vel[1], vel[2])
 
 
 def attitude(v: Vehicle, sw: Swarm) -> Message:
     i = v.i
-    return mav.MAVLink_attitude_message(
-        sw.clock.time_boot_ms, float(sw.roll_rad[i]), float(sw.pitch_rad[i]), v.yaw, 0.0, 0.0,
-        float(sw.state.yaw_rate_rad_s[i]))
+    return build(mav.MAVLink_attitude_message,
+                 sw.clock.time_boot_ms, sw.roll_rad[i], sw.pitch_rad[i], v.yaw, 0.0, 0.0,
+                 sw.state.yaw_rate_rad_s[i])
 
 
 def vfr_hud(v: Vehicle, sw: Swarm) -> Message:
@@ -137,42 +205,59 @@ def vfr_hud(v: Vehicle, sw: Swarm) -> Message:
     gs = math.hypot(vel[0], vel[1])
     _, _, alt = _geo(v, sw)
     throttle = 0 if not v.armed else (15 if v.landed else 50)
-    return mav.MAVLink_vfr_hud_message(gs, gs, int(math.degrees(v.yaw) % 360.0), throttle, alt,
-                                       float(-vel[2]))
+    return build(mav.MAVLink_vfr_hud_message,
+                 gs, gs, math.degrees(v.yaw) % 360.0, throttle, alt, -vel[2])
 
 
 def extended_sys_state(v: Vehicle) -> Message:
-    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+    return build(mav.MAVLink_extended_sys_state_message,
+                 mav.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
 
 
 def home_position(v: Vehicle, sw: Swarm) -> Message:
     lat, lon, alt = sw.geo.to_geodetic(v.home_ned[None])
     h = v.home_ned
-    return mav.MAVLink_home_position_message(
-        int(lat[0] * 1e7), int(lon[0] * 1e7), int(alt[0] * 1000), float(h[0]), float(h[1]),
-        float(h[2]), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, sw.clock.time_usec)
+    return build(mav.MAVLink_home_position_message,
+                 lat[0] * 1e7, lon[0] * 1e7, alt[0] * 1000, h[0], h[1], h[2],
+                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, sw.clock.time_usec)
 
 
 def system_time(sw: Swarm) -> Message:
-    return mav.MAVLink_system_time_message(sw.clock.unix_usec, sw.clock.time_boot_ms)
+    return build(mav.MAVLink_system_time_message, sw.clock.unix_usec, sw.clock.time_boot_ms)
 
 
 def autopilot_version(v: Vehicle) -> Message:
     uid = 0x5157_0000_0000_0000 + v.system_id
-    return mav.MAVLink_autopilot_version_message(
-        v.p.capabilities, v.p.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-        0x1209 if v.is_ardupilot else 0x26AC, 0x5741 if v.is_ardupilot else 0x0011, uid,
-        [0] * 18)
+    return build(mav.MAVLink_autopilot_version_message,
+                 v.p.capabilities, v.p.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                 0x1209 if v.is_ardupilot else 0x26AC, 0x5741 if v.is_ardupilot else 0x0011, uid,
+                 [0] * 18)
 
 
 def obstacle_distance(v: Vehicle, sw: Swarm, distances_cm: np.ndarray) -> Message:
     cfg = sw.world_cfg
-    return mav.MAVLink_obstacle_distance_message(
-        sw.clock.time_usec, mav.MAV_DISTANCE_SENSOR_LASER, [int(x) for x in distances_cm],
-        int(world.SECTOR_DEG), round(cfg.range_min_m * 100),
-        round(cfg.range_max_m * 100), float(world.SECTOR_DEG), 0.0,
-        mav.MAV_FRAME_BODY_FRD)
+    return build(mav.MAVLink_obstacle_distance_message,
+                 sw.clock.time_usec, mav.MAV_DISTANCE_SENSOR_LASER, [int(x) for x in distances_cm],
+                 int(world.SECTOR_DEG), _round(cfg.range_min_m * 100),
+                 _round(cfg.range_max_m * 100), float(world.SECTOR_DEG), 0.0,
+                 mav.MAV_FRAME_BODY_FRD)
 
 
 def statustext(severity: int, text: str) -> Message:
-    return mav.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0)
+    return build(mav.MAVLink_statustext_message, severity, text.encode()[:50], 0, 0)
+
+
+def timesync_reply(now_s: float, request: Message) -> Message:
+    """The answer to a TIMESYNC request (``tc1 == 0``), as both autopilots give it: ``tc1`` the
+    vehicle's time in nanoseconds, ``ts1`` the request's; ArduPilot and PX4 builds with the
+    2023+ message also address it to the requester (extension fields, set when the dialect has
+    them)."""
+    return build(mav.MAVLink_timesync_message, now_s * 1e9, request.ts1,
+                 optional={"target_system": request.get_srcSystem(),
+                           "target_component": request.get_srcComponent()})
+
+
+def command_ack(command: int, result: int, target_system: int,
+                target_component: int) -> Message:
+    return build(mav.MAVLink_command_ack_message, command, result, 0, 0, target_system,
+                 target_component)
