@@ -7,6 +7,13 @@ Positions are in a local frame anchored at ``home``: ``north_m``, ``east_m`` and
 
 Every error names the file and the field (``pois[3].position: expected 2 or 3 numbers``); a
 scenario is validated completely before anything is built from it.
+
+Supported sizes (``docs/robustness.md``), refused at once beyond: a file of at most
+:data:`MAX_SCENARIO_BYTES`, at most :data:`MAX_POIS` PoI and :data:`MAX_OBSTACLES` obstacles,
+every coordinate and size within :data:`MAX_COORD_M` of home (the flat-earth local frame of
+``mavswarm.geo`` is meant for a site, not a continent). A PoI or a spawn point strictly inside
+an obstacle is an error: no drone can map such a PoI, and a drone spawned there collides at
+once.
 """
 
 from __future__ import annotations
@@ -21,12 +28,17 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.errors import InputError
+from mavswarm.errors import InputError, brief
 from mavswarm.files import read_json
 
 Autopilot = Literal["ardupilot", "px4"]
 AUTOPILOTS: tuple[Autopilot, ...] = ("ardupilot", "px4")
 FloatArray = npt.NDArray[np.float64]
+
+MAX_SCENARIO_BYTES = 8 * 1024 * 1024  #: file size limit (10,000 PoI take about 1 MB)
+MAX_POIS = 10_000
+MAX_OBSTACLES = 10_000
+MAX_COORD_M = 100_000.0  #: |coordinate| and sizes, metres from home
 
 
 @dataclass(frozen=True)
@@ -169,25 +181,38 @@ class _Reader:
             raise self.fail(path, f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
         return value
 
-    def num(self, value: Any, path: str, *, positive: bool = False) -> float:
+    def num(self, value: Any, path: str, *, positive: bool = False,
+            limit: float | None = None) -> float:
+        """A finite number; ``limit``: its magnitude must not exceed it (metres)."""
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(path, f"expected a number, got {value!r}")
-        x = float(value)
+            raise self.fail(path, f"expected a number, got {brief(value)}")
+        try:
+            x = float(value)
+        except OverflowError:
+            x = math.inf
         if not math.isfinite(x):
-            raise self.fail(path, f"expected a finite number, got {value!r}")
+            raise self.fail(path, f"expected a finite number, got {brief(value)}")
         if positive and x <= 0:
-            raise self.fail(path, f"must be > 0, got {value!r}")
+            raise self.fail(path, f"must be > 0, got {brief(value)}")
+        if limit is not None and abs(x) > limit:
+            raise self.fail(path, f"expected a number within +-{limit:g} m of home, "
+                            f"got {brief(value)}")
         return x
 
     def vec(self, value: Any, path: str, lengths: Sequence[int]) -> tuple[float, ...]:
+        """A position: 2 or 3 numbers, each within :data:`MAX_COORD_M`."""
         if not isinstance(value, list) or len(value) not in lengths:
             want = " or ".join(str(n) for n in lengths)
-            raise self.fail(path, f"expected a list of {want} numbers, got {value!r}")
-        return tuple(self.num(v, f"{path}[{i}]") for i, v in enumerate(value))
+            raise self.fail(path, f"expected a list of {want} numbers, got {brief(value)}")
+        return tuple(self.num(v, f"{path}[{i}]", limit=MAX_COORD_M)
+                     for i, v in enumerate(value))
 
-    def lst(self, value: Any, path: str) -> list[Any]:
+    def lst(self, value: Any, path: str, max_len: int | None = None) -> list[Any]:
         if not isinstance(value, list):
             raise self.fail(path, f"expected a list, got {type(value).__name__}")
+        if max_len is not None and len(value) > max_len:
+            raise self.fail(path, f"{len(value)} entries; at most {max_len} are supported "
+                            "(docs/robustness.md)")
         return value
 
 
@@ -206,8 +231,8 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     if not isinstance(name, str):
         raise r.fail("name", "expected a string")
     dims = top["dims"]
-    if dims not in (2, 3) or isinstance(dims, bool):
-        raise r.fail("dims", f"expected 2 or 3, got {dims!r}")
+    if isinstance(dims, bool) or dims not in (2, 3):
+        raise r.fail("dims", f"expected 2 or 3, got {brief(dims)}")
     n = 3 if dims == 3 else 2
     raw_params = top.get("params", {})
     if not isinstance(raw_params, Mapping):
@@ -223,15 +248,16 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
             raise r.fail("home.lat_deg", f"latitude out of range: {lat}")
         if not -180 <= lon <= 180:
             raise r.fail("home.lon_deg", f"longitude out of range: {lon}")
-        home = Home(lat, lon, r.num(h.get("alt_m", 0.0), "home.alt_m"))
+        home = Home(lat, lon, r.num(h.get("alt_m", 0.0), "home.alt_m", limit=MAX_COORD_M))
 
     a = r.obj(top["area"], "area", {"min", "max"})
     amin = r.vec(a.get("min"), "area.min", (n,))
     amax = r.vec(a.get("max"), "area.max", (n,))
     if dims == 2:
         ceiling = params.get("ceiling_m", 50.0)
-        if ceiling <= 0:
-            raise r.fail("params.ceiling_m", f"must be > 0, got {ceiling}")
+        if not 0 < ceiling <= MAX_COORD_M:
+            raise r.fail("params.ceiling_m", f"expected 0 < ceiling_m <= {MAX_COORD_M:g}, "
+                         f"got {ceiling:g}")
         amin, amax = (*amin, 0.0), (*amax, ceiling)
     for i, axis in enumerate(("north", "east", "alt")[:n]):
         if amax[i] <= amin[i]:
@@ -245,7 +271,7 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
                 raise r.fail(path, f"position {list(p)} lies outside the area")
 
     obstacles: list[Obstacle] = []
-    for i, o in enumerate(r.lst(top.get("obstacles", []), "obstacles")):
+    for i, o in enumerate(r.lst(top.get("obstacles", []), "obstacles", MAX_OBSTACLES)):
         path = f"obstacles[{i}]"
         kind = o.get("type") if isinstance(o, Mapping) else None
         if kind == "box":
@@ -261,12 +287,14 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         elif kind == "column":
             oc = r.obj(o, path, {"type", "center", "radius_m", "height_m"})
             c = r.vec(oc.get("center"), f"{path}.center", (2,))
-            rad = r.num(oc.get("radius_m"), f"{path}.radius_m", positive=True)
-            height = (r.num(oc.get("height_m"), f"{path}.height_m", positive=True)
+            rad = r.num(oc.get("radius_m"), f"{path}.radius_m", positive=True,
+                        limit=MAX_COORD_M)
+            height = (r.num(oc.get("height_m"), f"{path}.height_m", positive=True,
+                            limit=MAX_COORD_M)
                       if dims == 3 or "height_m" in oc else area_max[2])
             obstacles.append(Column((c[0], c[1]), rad, height))
         else:
-            raise r.fail(f"{path}.type", f"expected 'box' or 'column', got {kind!r}")
+            raise r.fail(f"{path}.type", f"expected 'box' or 'column', got {brief(kind)}")
 
     vehicles: list[Vehicle] = []
     seen_ids: set[int] = set()
@@ -278,7 +306,7 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         vo = r.obj(v, path, {"system_id", "spawn", "autopilot"})
         sysid = vo.get("system_id", i + 1)
         if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 254:
-            raise r.fail(f"{path}.system_id", f"expected an integer 1..254, got {sysid!r}")
+            raise r.fail(f"{path}.system_id", f"expected an integer 1..254, got {brief(sysid)}")
         if sysid in seen_ids:
             raise r.fail(f"{path}.system_id", f"duplicate system id {sysid}")
         seen_ids.add(sysid)
@@ -287,13 +315,14 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         inside(spawn, f"{path}.spawn")
         ap = vo.get("autopilot", "ardupilot")
         if ap not in AUTOPILOTS:
-            raise r.fail(f"{path}.autopilot", f"expected one of {list(AUTOPILOTS)}, got {ap!r}")
+            raise r.fail(f"{path}.autopilot",
+                         f"expected one of {list(AUTOPILOTS)}, got {brief(ap)}")
         vehicles.append(Vehicle(sysid, spawn, ap))
 
     cruise = params.get("cruise_alt_m", 5.0)
 
     pois: list[Poi] = []
-    for i, p in enumerate(r.lst(top["pois"], "pois")):
+    for i, p in enumerate(r.lst(top["pois"], "pois", MAX_POIS)):
         path = f"pois[{i}]"
         po = r.obj(p, path, {"position", "priority"})
         pos = r.vec(po.get("position"), f"{path}.position", (n,))
@@ -301,8 +330,12 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         inside(pos3, f"{path}.position")
         prio = po.get("priority", "low")
         if prio not in ("high", "low", 0, 1) or isinstance(prio, bool):
-            raise r.fail(f"{path}.priority", f"expected 'high' or 'low' (or 1/0), got {prio!r}")
+            raise r.fail(f"{path}.priority",
+                         f"expected 'high' or 'low' (or 1/0), got {brief(prio)}")
         pois.append(Poi(pos3, prio in ("high", 1)))
+
+    _check_not_inside(r, dims, obstacles, [v.spawn_m for v in vehicles], "vehicles", "spawn")
+    _check_not_inside(r, dims, obstacles, [p.position_m for p in pois], "pois", "position")
 
     return Scenario(
         name=name, dims=3 if dims == 3 else 2, home=home, area_min_m=area_min,
@@ -311,9 +344,34 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     )
 
 
+def _check_not_inside(r: _Reader, dims: int, obstacles: Sequence[Obstacle],
+                      points: Sequence[tuple[float, float, float]], what: str, key: str) -> None:
+    """No point strictly inside an obstacle (on its surface is allowed; in 2D only the
+    horizontal position counts, obstacles spanning the whole height)."""
+    if not points or not obstacles:
+        return
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    for k, o in enumerate(obstacles):
+        if isinstance(o, Box):
+            lo, hi = np.asarray(o.min_m), np.asarray(o.max_m)
+            inside = np.all((pts[:, :2] > lo[:2]) & (pts[:, :2] < hi[:2]), axis=1)
+            if dims == 3:
+                inside &= (pts[:, 2] > lo[2]) & (pts[:, 2] < hi[2])
+        else:
+            d = np.hypot(pts[:, 0] - o.center_m[0], pts[:, 1] - o.center_m[1])
+            inside = d < o.radius_m
+            if dims == 3:
+                inside &= pts[:, 2] < o.height_m
+        hit = np.nonzero(inside)[0]
+        if len(hit):
+            i = int(hit[0])
+            shown = [float(v) for v in pts[i, : 3 if dims == 3 else 2]]
+            raise r.fail(f"{what}[{i}].{key}", f"{shown} lies inside obstacles[{k}]")
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file. Raises :class:`InputError` naming file and field."""
-    return parse_scenario(read_json(path), source=str(path))
+    return parse_scenario(read_json(path, max_bytes=MAX_SCENARIO_BYTES), source=str(path))
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:

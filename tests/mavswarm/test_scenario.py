@@ -68,6 +68,18 @@ def test_round_trip(tmp_path: Path) -> None:
         (lambda d: d.update(params={"x": "fast"}), "params.x"),
         (lambda d: d.update(vehicles=[]), "vehicles"),
         (lambda d: d.update(colour="red"), "<root>"),
+        (lambda d: d["area"].update(max=[int("9" * 401), 20]), "area.max[0]"),
+        (lambda d: d["area"].update(min=[-1e300, 0]), "area.min[0]"),
+        (lambda d: d["pois"][0].update(position=[15, 1e6]), "pois[0].position[1]"),
+        (lambda d: d["obstacles"][1].update(radius_m=2e5), "obstacles[1].radius_m"),
+        (lambda d: d.update(params={"x": 10**400}), "params.x"),
+        (lambda d: d.update(params={"ceiling_m": 1e9}), "params.ceiling_m"),
+        (lambda d: d["pois"][0].update(position=[9, 9]), "pois[0].position"),
+        (lambda d: d["pois"][1].update(position=[3.5, 15]), "pois[1].position"),
+        (lambda d: d["vehicles"][1].update(spawn=[9.5, 8.5]), "vehicles[1].spawn"),
+        (lambda d: d.update(pois=[{"position": [1, 1]}] * 10_001), "pois"),
+        (lambda d: d.update(obstacles=[{"type": "box", "min": [1, 1], "max": [2, 2]}] * 10_001),
+         "obstacles"),
     ],
 )
 def test_errors_name_the_field(mutate: Any, field: str) -> None:
@@ -105,3 +117,46 @@ def test_committed_scenarios_are_valid() -> None:
     for path in files:
         s = load_scenario(path)
         assert s.vehicles, path
+
+
+def test_hostile_values_are_shown_briefly() -> None:
+    doc = base()
+    doc["area"]["max"] = [int("9" * 401), 20]
+    with pytest.raises(InputError) as info:
+        parse_scenario(doc, source="x.json")
+    assert str(info.value) == ("x.json: area.max[0]: expected a finite number, got an integer "
+                               "of 401 digits")
+
+
+def test_points_on_an_obstacle_surface_are_allowed() -> None:
+    doc = base()
+    doc["pois"][0]["position"] = [10, 9]  # on the box's face
+    doc["pois"][1]["position"] = [4, 15]  # on the column's rim
+    s = parse_scenario(doc)
+    assert s.poi_array()[:, :2].tolist() == [[10.0, 9.0], [4.0, 15.0]]
+
+
+def test_3d_points_above_an_obstacle_are_allowed() -> None:
+    doc = base()
+    doc.update(dims=3, area={"min": [0, 0, 0], "max": [20, 20, 12]})
+    doc["vehicles"] = [{"spawn": [0, 0, 0]}]
+    doc["obstacles"] = [{"type": "box", "min": [8, 8, 0], "max": [10, 10, 4]},
+                        {"type": "column", "center": [3, 15], "radius_m": 1, "height_m": 3}]
+    doc["pois"] = [{"position": [9, 9, 6]}, {"position": [3, 15, 5]}]
+    assert len(parse_scenario(doc).pois) == 2
+    doc["pois"] = [{"position": [9, 9, 6]}, {"position": [3, 15, 2]}]
+    with pytest.raises(InputError) as info:
+        parse_scenario(doc)
+    assert str(info.value) == ("<memory>: pois[1].position: [3.0, 15.0, 2.0] lies inside "
+                               "obstacles[1]")
+
+
+def test_oversized_file_is_refused(tmp_path: Path) -> None:
+    from mavswarm.scenario import MAX_SCENARIO_BYTES
+
+    path = tmp_path / "huge.json"
+    with path.open("wb") as fh:  # a sparse file: no 8 MB written to disk
+        fh.truncate(MAX_SCENARIO_BYTES + 1)
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    assert info.value.problem.startswith("file too large (8.0 MiB)")
