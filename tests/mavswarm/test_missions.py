@@ -114,3 +114,55 @@ def test_format_is_tab_separated() -> None:
     text = format_waypoints(build_mission(POINTS[:1], home=HOME, takeoff_alt_m=3.0))
     assert text.splitlines()[0] == "QGC WPL 110"
     assert all(len(row.split("\t")) == 12 for row in text.splitlines()[1:])
+
+
+def _row(frame: int = 3, p: str = "0\t0\t0\t0", x: str = "47.3", y: str = "8.5",
+         z: str = "10") -> str:
+    return f"QGC WPL 110\n0\t1\t{frame}\t16\t{p}\t{x}\t{y}\t{z}\t1\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        (_row(frame=0, x="500"), "latitude (x) must be within -90..90 degrees, got 500.0"),
+        (_row(y="-180.5"), "longitude (y) must be within -180..180 degrees, got -180.5"),
+        (_row(z="inf"), "z must be a float32 number or nan, got inf"),
+        (_row(z="1e39"), "z must be a float32 number or nan, got 1e+39"),
+        (_row(p="0\t-inf\t0\t0"), "param2 must be a float32 number or nan, got -inf"),
+        (_row(x="nan"), "x/y must be finite, got nan, 8.5"),
+        (_row(frame=1, x="300000"),
+         "local x/y must be within +-214748.3647 m (int32 of 1e-4 m), got 300000.0, 8.5"),
+        (_row(frame=2, x="1.5", y="0"),
+         "x (param5/6) must be an int32 integer in frame 2 (MISSION_ITEM_INT carries it as "
+         "one), got 1.5"),
+    ],
+)
+def test_values_are_checked_not_clamped(text: str, problem: str) -> None:
+    with pytest.raises(InputError) as info:
+        parse_waypoints(text, source="bad.waypoints")
+    assert (info.value.field, info.value.problem) == ("line 2", problem)
+
+
+def test_nan_params_mean_default() -> None:
+    # MAVLink: NaN in a float param is "use the default" (PX4: keep the heading)
+    (item,) = parse_waypoints(_row(p="nan\t0\t0\tnan", z="nan"))
+    assert math.isnan(item.param1)
+    assert math.isnan(item.param4)
+    assert math.isnan(item.z)
+    assert (item.x, item.y) == (473000000, 85000000)
+
+
+def test_limits_of_each_frame_are_accepted() -> None:
+    items = parse_waypoints(_row(frame=0, x="-90", y="180"))
+    assert (items[0].x, items[0].y) == (-900000000, 1800000000)
+    items = parse_waypoints(_row(frame=2, x="2147483647", y="-3"))
+    assert (items[0].x, items[0].y) == (2**31 - 1, -3)
+
+
+def test_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "bom.waypoints"
+    path.write_bytes(b"\xef\xbb\xbf" + _row().encode())
+    (item,) = read_waypoints(path)
+    assert item.x == 473000000
+    (again,) = parse_waypoints("\ufeff" + _row())
+    assert again == item
