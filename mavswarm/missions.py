@@ -89,9 +89,19 @@ def _fmt(value: float) -> str:
     return "nan" if math.isnan(value) else repr(float(value))
 
 
-def format_waypoints(items: Sequence[MissionItem]) -> str:
-    """The ``QGC WPL 110`` text of ``items`` (seq renumbered from 0 in list order)."""
+def format_waypoints(items: Sequence[MissionItem], *, home: Home | None = None) -> str:
+    """The ``QGC WPL 110`` text of ``items`` (seq renumbered from 0 in list order).
+
+    Row 0 is home to Mission Planner, MAVProxy and QGroundControl. ArduPilot lists (with
+    ``build_mission``'s home placeholder) are written as they are; for a list without one (PX4)
+    pass ``home`` and a home row ``0 1 0 16 0 0 0 0 lat lon alt 1`` (Mission Planner's) comes
+    first."""
     lines = [WPL_HEADER]
+    if home is not None:
+        items = [MissionItem(frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT,
+                             current=1, x=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lat_deg),
+                             y=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lon_deg),
+                             z=float(home.alt_m)), *items]
     for seq, it in enumerate(items):
         fields = [str(seq), str(it.current), str(it.frame), str(it.command),
                   _fmt(it.param1), _fmt(it.param2), _fmt(it.param3), _fmt(it.param4),
@@ -102,8 +112,9 @@ def format_waypoints(items: Sequence[MissionItem]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_waypoints(path: str | Path, items: Sequence[MissionItem]) -> None:
-    Path(path).write_text(format_waypoints(items), encoding="utf-8")
+def write_waypoints(path: str | Path, items: Sequence[MissionItem], *,
+                    home: Home | None = None) -> None:
+    Path(path).write_text(format_waypoints(items, home=home), encoding="utf-8")
 
 
 MAX_WAYPOINT_BYTES = 16 * 1024 * 1024  #: 65,536 items (the u16 seq limit) take about 8 MB
