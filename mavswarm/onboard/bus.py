@@ -166,7 +166,7 @@ def _check_geo(lat: float, lon: float, alt: float, what: str) -> None:
 
 
 def encode_pose(m: PoseMsg) -> bytes:
-    """46 bytes, little-endian: version, sysid, t, lat, lon, alt (float64), vel NED, sigma
+    """50 bytes, little-endian: version, sysid, t, lat, lon, alt (float64), vel NED, sigma
     (float32)."""
     vn, ve, vd = m.vel_ned_m_s
     return POSE_FORMAT.pack(VERSION, m.sysid, m.t_unix_s, m.lat_deg, m.lon_deg, m.alt_amsl_m,
@@ -302,6 +302,7 @@ class PeerTable:
     state_by_id: dict[int, StateMsg] = field(default_factory=dict)
     mapped_by_id: dict[int, list[MappedMsg]] = field(default_factory=dict)
     wills: set[int] = field(default_factory=set)
+    will_rx: dict[int, float] = field(default_factory=dict)  # receipt time of each will
     gone: set[int] = field(default_factory=set)
     decode_errors: int = 0
     blind: bool = False  # not connected: pose ages say nothing about the others
@@ -316,7 +317,11 @@ class PeerTable:
             return
         self.state_by_id[m.sysid] = m
         if m.status == "lost":
-            self.wills.add(m.sysid)
+            self._will(m.sysid)
+
+    def _will(self, sysid: int) -> None:
+        self.wills.add(sysid)
+        self.will_rx[sysid] = self.clock()
 
     def on_mapped(self, sysid: int, history: list[MappedMsg]) -> None:
         if sysid == self.me:
@@ -333,10 +338,20 @@ class PeerTable:
             self.wills.discard(sysid)
             self.gone.discard(sysid)
         elif alive is False:
-            self.wills.add(sysid)
+            self._will(sysid)
         else:
             self.gone.add(sysid)
             self.wills.discard(sysid)
+
+    def on_disconnect(self, grace_s: float) -> None:
+        """This vehicle lost its own connection: go blind, and forget the wills received in
+        the last ``grace_s``: a broker going down publishes every client's will before it drops
+        this one too, which says nothing about the others. The retained ``alive`` messages
+        after reconnecting, or pose age, tell again."""
+        self.blind = True
+        now = self.clock()
+        for s in [s for s in self.wills if now - self.will_rx.get(s, -math.inf) <= grace_s]:
+            self.wills.discard(s)
 
     def neighbours(self, max_age_s: float) -> list[PoseMsg]:
         now = self.clock()

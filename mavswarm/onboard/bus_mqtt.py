@@ -3,7 +3,7 @@
 Topics (``<swarm>`` the swarm name, ``<id>`` the vehicle's MAVLink system id, 1..255), all
 under ``mavswarm/<swarm>/<id>/``:
 
-* ``pose``: QoS 0, not retained, 46 bytes (:data:`~mavswarm.onboard.bus.POSE_FORMAT`);
+* ``pose``: QoS 0, not retained, 50 bytes (:data:`~mavswarm.onboard.bus.POSE_FORMAT`);
 * ``state``: QoS 1, retained, compact JSON (:func:`~mavswarm.onboard.bus.encode_state`);
 * ``mapped``: QoS 1, retained, the vehicle's whole mapped history as compact JSON;
 * ``alive``: QoS 1, retained, ``{"v":1,"sysid":..,"t":..,"alive":true}``; the last will says
@@ -185,6 +185,8 @@ class MqttBus:
             except aiomqtt.MqttError as e:
                 self.last_error = str(e)
             finally:
+                if self._client is not None:
+                    self.table.on_disconnect(grace_s=1.5 * self.keepalive_s)
                 self._client = None
                 self.connected.clear()
                 self.table.blind = True
