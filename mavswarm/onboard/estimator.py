@@ -43,6 +43,7 @@ Everything is pure: functions take an :class:`EstimatorState` and return a new o
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -133,7 +134,14 @@ def init(t_s: float, pos_ned_m: npt.ArrayLike, vel_ned_m_s: npt.ArrayLike,
 
 def transition(dt_s: float, cfg: EstimatorConfig,
                bias_sigma_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(F, Q) for a step of ``dt_s`` seconds."""
+    """(F, Q) for a step of ``dt_s`` seconds (cached: telemetry comes at a few fixed rates)."""
+    return _transition(round(float(dt_s), 6), cfg, tuple(float(v) for v in bias_sigma_m))
+
+
+@functools.lru_cache(maxsize=64)
+def _transition(dt_s: float, cfg: EstimatorConfig,
+                bias_sigma_m: tuple[float, ...]) -> tuple[FloatArray, FloatArray]:
+    sb = np.asarray(bias_sigma_m)
     a = math.exp(-dt_s / cfg.gps_bias_tau_s)
     F = np.eye(9)
     F[0:3, 3:6] = dt_s * _I3
@@ -143,7 +151,9 @@ def transition(dt_s: float, cfg: EstimatorConfig,
     Q[0:3, 0:3] = q * dt_s**3 / 3.0 * _I3
     Q[0:3, 3:6] = Q[3:6, 0:3] = q * dt_s**2 / 2.0 * _I3
     Q[3:6, 3:6] = q * dt_s * _I3
-    Q[6:9, 6:9] = np.diag(bias_sigma_m**2 * (1.0 - a * a))
+    Q[6:9, 6:9] = np.diag(sb**2 * (1.0 - a * a))
+    F.setflags(write=False)
+    Q.setflags(write=False)
     return F, Q
 
 
@@ -157,10 +167,21 @@ def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorSta
     return replace(s, t_s=float(t_s), x=np.asarray(x), P=np.asarray(P))
 
 
+def _innovation(s: EstimatorState, z: FloatArray, R: FloatArray,
+                H: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(y, S) for the two selection-type H matrices, by slicing instead of products."""
+    P, x = s.P, s.x
+    if H is H_VEL:
+        return z - x[3:6], P[3:6, 3:6] + R
+    if H is H_POS:
+        S = P[0:3, 0:3] + P[0:3, 6:9] + P[6:9, 0:3] + P[6:9, 6:9] + R
+        return z - x[0:3] - x[6:9], S
+    return z - H @ x, H @ P @ H.T + R
+
+
 def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray,
                   cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
-    y = z - H @ s.x
-    S = H @ s.P @ H.T + R
+    y, S = _innovation(s, z, R, H)
     nis = float(y @ np.linalg.solve(S, y))
     if not nis <= cfg.gate_chi2:
         return replace(s, rejections=s.rejections + 1), False, nis
