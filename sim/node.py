@@ -75,14 +75,17 @@ class VehicleNode:
         self.out: list[Message] = []
         self.mission = mmis.MissionServer(system_id=sysid, component_id=COMPONENT_ID,
                                           validator=self._validate_mission,
-                                          config=_MISSION_TIMING[vehicle.p.name])
+                                          config=_MISSION_TIMING[vehicle.p.name],
+                                          autopilot=vehicle.p.autopilot)
         self.commands = mcmd.CommandServer(self._on_command, system_id=sysid,
-                                           component_id=COMPONENT_ID)
+                                           component_id=COMPONENT_ID,
+                                           autopilot=vehicle.p.autopilot)
         self.params = mpar.ParamServer(
             [mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
              for p in vehicle.p.params],
             system_id=sysid, component_id=COMPONENT_ID, on_set=self._on_param_set,
-            encoding=("cast" if vehicle.is_ardupilot else "bytewise"))
+            encoding=("cast" if vehicle.is_ardupilot else "bytewise"),
+            autopilot=vehicle.p.autopilot)
         self.intervals = mint.MessageIntervals(
             {k: (round(v * 1e6) if v > 0 else mint.DISABLED)
              for k, v in tm.DEFAULT_INTERVALS_S.items()},

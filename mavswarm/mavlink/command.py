@@ -4,9 +4,13 @@ Reference: the MAVLink developer guide, "Command Protocol"
 (https://mavlink.io/en/services/command.html): ``COMMAND_LONG`` / ``COMMAND_INT`` answered by
 ``COMMAND_ACK``; the sender retries after a timeout, incrementing ``confirmation`` (COMMAND_LONG
 only; COMMAND_INT has no such field); ``MAV_RESULT_IN_PROGRESS`` acks report progress of a
-long-running command, and a final ack follows. Routing follows the guide's rules: a command is
-for this system/component when ``target_system`` is its id or 0 and ``target_component`` is its
-id or 0 (0 = any).
+long-running command, and a final ack follows. Addressing (:mod:`mavswarm.mavlink.targeting`):
+by default, and for ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``, the guide's routing rule (a
+command is for this system/component when ``target_system`` is its id or 0 and
+``target_component`` is its id or 0), so a broadcast command is executed, as ArduPilot executes
+it; for ``autopilot=MAV_AUTOPILOT_PX4`` PX4's ``evaluate_target_ok``: ``target_system`` must be
+the own id, except for MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and
+MAV_CMD_REQUEST_PROTOCOL_VERSION, which are also taken as a broadcast, for any component.
 
 Ground role, :class:`CommandClient`: ``send_long``/``send_int`` return a request id; one command
 per (target system, target component, command id) may be in flight at a time (the ack names
@@ -55,6 +59,7 @@ from typing import Any
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
+from mavswarm.mavlink.targeting import ROUTING, addressed_to, rule_for
 
 Message = Any  # a pymavlink MAVLink_message
 
@@ -282,10 +287,12 @@ class CommandServer:
         component_id: int = 1,
         retry_window_s: float = 15.0,
         progress_interval_s: float = 1.0,
+        autopilot: int | None = None,
     ) -> None:
         self.handler = handler
         self.system_id = system_id
         self.component_id = component_id
+        self.autopilot = autopilot
         self.retry_window_s = retry_window_s
         self.progress_interval_s = progress_interval_s
         self._records: dict[tuple[int, int, int], _Record] = {}
@@ -340,10 +347,8 @@ class CommandServer:
         kind = msg.get_type()
         if kind not in ("COMMAND_LONG", "COMMAND_INT"):
             return []
-        if msg.target_system not in (0, self.system_id) or msg.target_component not in (
-            0,
-            self.component_id,
-        ):
+        rule = rule_for(self.autopilot, "command", int(msg.command))
+        if not addressed_to(msg, self.system_id, self.component_id, rule):
             return []
         request = CommandRequest.from_message(msg)
         signature = _signature(msg)
@@ -623,10 +628,7 @@ class CommandClient:
         if msg.get_type() != "COMMAND_ACK":
             return []
         # old autopilots leave the ack's target at 0
-        if msg.target_system not in (0, self.system_id) or msg.target_component not in (
-            0,
-            self.component_id,
-        ):
+        if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
             return []
         p = self._find((int(msg.get_srcSystem()), int(msg.get_srcComponent())), msg.command)
         if p is None:

@@ -22,7 +22,9 @@ or with parameters that are not a valid id / interval, is answered ``MAV_RESULT_
 caller skipped steps) is rescheduled from now instead of bursting.
 
 Plug it into a :class:`~mavswarm.mavlink.command.CommandServer` with
-``CommandServer(intervals.handler(other_handler))`` or ``intervals.install(dispatcher)``.
+``CommandServer(intervals.handler(other_handler))`` or ``intervals.install(dispatcher)``. It
+sees only the commands the server accepted, so its addressing is the server's (the autopilot's
+command rule, :mod:`mavswarm.mavlink.targeting`).
 """
 
 from __future__ import annotations

@@ -39,9 +39,13 @@ Choices this module makes where the guide is silent (documented here, binding fo
   its x/y converted by :func:`coordinate_to_int` and its frame kept.
 * ``MissionCleared`` is emitted when a stored, non-empty list becomes empty (by
   ``MISSION_CLEAR_ALL`` or an upload of zero items); clearing an empty list emits nothing.
-* Targeting: each machine has its own ``system_id``/``component_id`` and acts only on targeted
-  messages whose ``target_system`` is its own or 0 and whose ``target_component`` is its own or
-  0. The ground client's defaults (255, 190) are the usual GCS ids; pass the ids your codec uses.
+* Targeting (:mod:`mavswarm.mavlink.targeting`): the vehicle acts only on mission messages
+  whose ``target_system`` is its own id (never the broadcast 0, so that a truncated all-zero
+  ``MISSION_COUNT``/``MISSION_CLEAR_ALL`` cannot wipe its mission) and whose
+  ``target_component`` is its own or 0, and for ``autopilot=MAV_AUTOPILOT_PX4`` also
+  ``MAV_COMP_ID_MISSIONPLANNER`` (190), as PX4's ``CHECK_SYSID_COMPID_MISSION``. The ground
+  client takes replies addressed to its ids or broadcast (the routing rule). Pass the ids your
+  codec uses.
 * ``MissionClient.start_*`` take ``now_s`` (the contract leaves time out of them; a sans-IO
   machine needs it to set its first deadline). One transfer per target (system, component) at a
   time; starting a second one raises ``MissionBusy``.
@@ -56,6 +60,7 @@ from typing import Any, ClassVar
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import MissionFailed, ProtocolError, ProtocolTimeout
+from mavswarm.mavlink.targeting import ROUTING, TargetRule, addressed_to, rule_for
 
 Message = Any  # a pymavlink MAVLink_message (the generated classes are untyped)
 
@@ -348,12 +353,6 @@ def _src(msg: Message) -> tuple[int, int]:
     return int(msg.get_srcSystem()), int(msg.get_srcComponent())
 
 
-def _for_me(msg: Message, system_id: int, component_id: int) -> bool:
-    ts = getattr(msg, "target_system", 0)
-    tc = getattr(msg, "target_component", 0)
-    return ts in (0, system_id) and tc in (0, component_id)
-
-
 # --------------------------------------------------------------------------------------------
 # Vehicle role
 # --------------------------------------------------------------------------------------------
@@ -399,9 +398,13 @@ class MissionServer:
         max_items: int | Mapping[int, int] | None = None,
         config: MissionConfig | None = None,
         initial: Mapping[int, Sequence[MissionItem]] | None = None,
+        autopilot: int | None = None,
+        target_rule: TargetRule | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
+        self.autopilot = autopilot
+        self.target_rule = target_rule or rule_for(autopilot, "mission")
         self.validator = validator
         self.max_items = max_items
         self.config = config or MissionConfig()
@@ -489,7 +492,7 @@ class MissionServer:
         method = self._DISPATCH.get(kind)
         if method is None:
             return []
-        if not _for_me(msg, self.system_id, self.component_id):
+        if not addressed_to(msg, self.system_id, self.component_id, self.target_rule):
             return []
         events: list[MissionEvent] = []
         method(self, msg, now_s, events)
@@ -975,7 +978,7 @@ class MissionClient:
         )
 
     def _transfer_for(self, msg: Message) -> _Transfer | None:
-        if not _for_me(msg, self.system_id, self.component_id):
+        if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
             return None
         src = _src(msg)
         kind = msg.get_type()

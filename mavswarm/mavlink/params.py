@@ -14,7 +14,11 @@ Vehicle role, :class:`ParamServer`: ``PARAM_REQUEST_LIST`` queues every paramete
 (``param_index == -1``) or by index; ``PARAM_SET`` checks the name, the type (must equal the
 stored type), the range of integer types and the ``on_set(name, value) -> bool`` veto hook, and
 answers ``PARAM_VALUE`` with the new value, or with the current value when it refuses (as PX4 and
-ArduPilot do). Unknown names or indices get no answer.
+ArduPilot do). Unknown names or indices get no answer. Addressing
+(:mod:`mavswarm.mavlink.targeting`): by default (and with ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``)
+the routing rule, so a broadcast (``target_system`` 0) request or set is served, as ArduPilot
+serves it; with ``autopilot=MAV_AUTOPILOT_PX4`` only ``target_system`` equal to the own id, as
+PX4's ``MavlinkParametersManager``.
 
 Ground role, :class:`ParamClient`: ``start_list`` collects the whole list; when the stream stops
 (``gap_timeout_s``) it re-requests the missing indices one by one with ``PARAM_REQUEST_READ``
@@ -38,6 +42,7 @@ from typing import Any, Literal
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ParamError, ProtocolTimeout
+from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for
 
 Message = Any  # a pymavlink MAVLink_message
 Encoding = Literal["bytewise", "cast"]
@@ -163,10 +168,6 @@ def _same_value(a: Value, b: Value) -> bool:
     return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
 
 
-def _for_me(msg: Message, system_id: int, component_id: int) -> bool:
-    return msg.target_system in (0, system_id) and msg.target_component in (0, component_id)
-
-
 def _value_message(p: Param, index: int, count: int, encoding: Encoding) -> Message:
     return mav.MAVLink_param_value_message(
         param_id=p.name.encode("ascii"),
@@ -215,6 +216,8 @@ class ParamServer:
         component_id: int = 1,
         encoding: Encoding = "bytewise",
         on_set: VetoHook | None = None,
+        autopilot: int | None = None,
+        target_rule: TargetRule | None = None,
     ) -> None:
         if encoding not in ("bytewise", "cast"):
             raise InvalidParam(
@@ -224,6 +227,8 @@ class ParamServer:
         self.component_id = component_id
         self.encoding: Encoding = encoding
         self.on_set = on_set
+        self.autopilot = autopilot
+        self.target_rule = target_rule or rule_for(autopilot, "param")
         self._params: list[Param] = []
         self._index: dict[str, int] = {}
         for p in params:
@@ -276,7 +281,7 @@ class ParamServer:
         kind = msg.get_type()
         if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             return []
-        if not _for_me(msg, self.system_id, self.component_id):
+        if not addressed_to(msg, self.system_id, self.component_id, self.target_rule):
             return []
         if kind == "PARAM_REQUEST_LIST":
             self._out.extend(self._value(i) for i in range(len(self._params)))

@@ -272,8 +272,10 @@ def test_untargeted_messages_are_ignored() -> None:
     s.handle(count(3, target=2), 0.0)
     s.handle(wire(mav.MAVLink_mission_clear_all_message(1, 7, MISSION), *GCS), 0.0)
     assert s.drain() == []
-    s.handle(count(1, target=0), 0.0)  # broadcast is for everyone
-    assert types_of(s.drain()) == ["MISSION_REQUEST_INT"]
+    s.handle(count(1, target=0), 0.0)  # a broadcast mission message is for nobody
+    assert s.drain() == []
+    s.handle(wire(mav.MAVLink_mission_count_message(1, 0, 1, MISSION), *GCS), 0.0)
+    assert types_of(s.drain()) == ["MISSION_REQUEST_INT"]  # component 0: any component
     c = MissionClient()
     c.start_upload(make_items(1), target_system=1, now_s=0.0)
     c.drain()
