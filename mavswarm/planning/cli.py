@@ -2,20 +2,39 @@
 
 The PoI are split and ordered as in the benchmark (:mod:`mavswarm.planning.order`); the command
 prints the step counts, collisions, minimum separation and the ratio to the lower bounds.
+
+Supported sizes (``docs/robustness.md``), checked before any work: the planners run on a 1 m
+lattice (one cell per tick, the paper's setting) of at most :data:`MAX_CELLS` cells, with at
+most :data:`MAX_POIS` PoI and :data:`MAX_CELL_POIS` cells x PoI (every PoI gets a wavefront
+field over the whole lattice, 8 bytes a cell); a bigger area is refused with the lattice
+resolution it would need. Every PoI and spawn must lie in a free lattice cell and every PoI
+must be reachable from its drone's spawn. The ``--plot`` destination is checked before the
+work too.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from mavswarm.errors import MavswarmError
+import numpy as np
+
+from mavswarm.errors import InputError, MavswarmError
 from mavswarm.planning import order
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.sim import PlannerSpec, SimConfig, WavefrontSpec, simulate
-from mavswarm.scenario import load_scenario
+from mavswarm.planning.wavefront import WavefrontPlanner
+from mavswarm.scenario import Scenario, load_scenario
+
+MAX_CELLS = 250_000  #: 500 x 500 m in 2D, 63 x 63 x 63 m in 3D
+MAX_POIS = 200
+MAX_CELL_POIS = 25_000_000  #: about 0.5 GB of wavefront fields
+MAX_TICKS = 100_000
 
 PLANNERS = ("l1", "mse", "logcosh", "huber0.5", "huber1", "adaptive-1-1", "adaptive-2-1",
             "adaptive-4-1", "adaptive-1-2", "wavefront", "improved")
@@ -41,22 +60,103 @@ def planner_spec(name: str, dims: int, fov_m: float = 2.0) -> PlannerSpec:
     raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
 
 
+def check_output_path(path: str, option: str) -> None:
+    """Refuse an output path that cannot be written, before any work is done."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise InputError("is a directory; give a file name", source=path, field=option)
+    if not parent.is_dir():
+        raise InputError(f"directory {str(parent)!r} does not exist", source=path, field=option)
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise InputError("not writable", source=path, field=option)
+
+
+def _lattice_cells(s: Scenario) -> tuple[int, tuple[float, ...]]:
+    ext = tuple(s.area_max_m[i] - s.area_min_m[i] for i in range(s.dims))
+    return math.prod(max(1, math.ceil(e - 1e-9)) for e in ext), ext
+
+
+def check_size(s: Scenario) -> None:
+    """Refuse, at once, a scenario bigger than the planners' supported sizes."""
+    cells, ext = _lattice_cells(s)
+    if cells > MAX_CELLS:
+        res = (cells / MAX_CELLS) ** (1 / s.dims)
+        need = math.ceil(res * 10) / 10
+        extent = " x ".join(f"{e:g}" for e in ext)
+        raise InputError(
+            f"the area ({extent} m) is {cells:,} cells on the planners' 1 m lattice; "
+            f"mavswarm plan supports at most {MAX_CELLS:,} cells (500 x 500 m in 2D, 63 x 63 x "
+            f"63 m in 3D). This area needs a lattice of {need:g} m per cell to fit: scale the "
+            f"scenario down by {need:g} (the planners move one cell per tick)",
+            source=s.source, field="area")
+    if not s.pois:
+        raise InputError("mavswarm plan needs at least one PoI", source=s.source, field="pois")
+    if len(s.pois) > MAX_POIS:
+        raise InputError(f"{len(s.pois)} PoI; mavswarm plan supports at most {MAX_POIS}",
+                         source=s.source, field="pois")
+    if cells * len(s.pois) > MAX_CELL_POIS:
+        raise InputError(
+            f"{len(s.pois)} PoI on {cells:,} cells need {cells * len(s.pois):.3g} cells of "
+            f"wavefront fields; mavswarm plan supports at most {MAX_CELL_POIS:.3g} (e.g. "
+            f"{MAX_CELL_POIS // cells} PoI on this area)", source=s.source, field="pois")
+
+
+def check_reachable(s: Scenario, wf: WavefrontPlanner, groups: list[list[int]]) -> None:
+    """Every spawn and PoI in a free lattice cell; every PoI reachable from its drone."""
+    blocked = wf.grid.blocked
+    pts = s.poi_array()[:, : s.dims]
+    spawns = s.spawn_array()[:, : s.dims]
+    for what, key, arr in (("vehicles", "spawn", spawns), ("pois", "position", pts)):
+        cells = wf.grid.cell_of(arr)
+        bad = np.nonzero(blocked[tuple(cells.T)])[0]
+        if len(bad):
+            i = int(bad[0])
+            raise InputError(f"{[float(v) for v in arr[i]]} lies in a 1 m planning cell "
+                             f"blocked by an obstacle (cell {cells[i].tolist()}); move it "
+                             "clear of the obstacle", source=s.source, field=f"{what}[{i}].{key}")
+    for d, group in enumerate(groups):
+        if not group:
+            continue
+        dist, _ = wf.field(spawns[d])
+        cells = wf.grid.cell_of(pts[group])
+        unreached = np.nonzero(dist[tuple(cells.T)] < 0)[0]
+        if len(unreached):
+            i = group[int(unreached[0])]
+            raise InputError(f"cannot be reached from vehicles[{d}].spawn: the obstacles wall "
+                             "it in", source=s.source, field=f"pois[{i}].position")
+
+
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.3f}" if b > 0 else "n/a"
+
+
 def plan_main(argv: Sequence[str]) -> int:
     ap = argparse.ArgumentParser(prog="mavswarm plan", description=__doc__.splitlines()[0])
     ap.add_argument("scenario", help="scenario JSON file (docs/scenario.md)")
     ap.add_argument("--planner", choices=PLANNERS, default="improved")
     ap.add_argument("--drones", type=int, default=None, help="use the first N vehicles")
     ap.add_argument("--seed", type=int, default=0, help="noise seed")
-    ap.add_argument("--max-ticks", type=int, default=1500)
+    ap.add_argument("--max-ticks", type=int, default=1500, help=f"1..{MAX_TICKS:,}")
     ap.add_argument("--plot", default=None, help="write the trajectories to this PNG")
     args = ap.parse_args(list(argv))
+    if not 1 <= args.max_ticks <= MAX_TICKS:
+        ap.error(f"--max-ticks must be 1..{MAX_TICKS:,}, got {args.max_ticks}")
     try:
+        if args.plot is not None:
+            check_output_path(args.plot, "--plot")
         s = load_scenario(args.scenario)
-        n = args.drones or len(s.vehicles)
+        n = args.drones if args.drones is not None else len(s.vehicles)
         if not 1 <= n <= len(s.vehicles):
-            raise ValueError(f"--drones must be 1..{len(s.vehicles)}")
+            raise ValueError(f"--drones must be 1..{len(s.vehicles)}, got {n}")
+        check_size(s)
         wf = order.lattice_planner(s)
         groups = order.split_and_order(s, n)
+        check_reachable(s, wf, groups)
+        cells, _ = _lattice_cells(s)
+        if cells * len(s.pois) > 1_000_000:
+            print(f"mavswarm plan: {len(s.pois)} PoI on {cells:,} cells: ordering and "
+                  "simulating (up to a minute)", file=sys.stderr, flush=True)
         orders = order.optimal_orders(s, groups, wf)
         spec = planner_spec(args.planner, s.dims, s.param("fov_m", 2.0))
         res = simulate(s, spec, orders, seed=args.seed, wavefront=wf,
@@ -72,8 +172,8 @@ def plan_main(argv: Sequence[str]) -> int:
           f"makespan: {res.makespan}")
     print(f"collisions: obstacle {res.obstacle_collisions}, drone-drone {res.drone_collisions}; "
           f"min separation {res.min_separation_m:.2f} m")
-    print(f"ratio to LB_order ({lb_order:.0f}): {res.total_steps / lb_order:.3f}; "
-          f"to LB_free ({lb_free:.0f}): {res.total_steps / lb_free:.3f}")
+    print(f"ratio to LB_order ({lb_order:.0f}): {_ratio(res.total_steps, lb_order)}; "
+          f"to LB_free ({lb_free:.0f}): {_ratio(res.total_steps, lb_free)}")
     if args.plot is not None and res.trajectory is not None:
         import matplotlib
 
@@ -94,7 +194,13 @@ def plan_main(argv: Sequence[str]) -> int:
         ax.set_aspect("equal")
         ax.set(title=f"{args.planner}: {res.total_steps} steps", xlabel="north (m)",
                ylabel="east (m)")
-        fig.savefig(args.plot, dpi=100)
-        plt.close(fig)
+        try:
+            fig.savefig(args.plot, dpi=100)
+        except OSError as exc:
+            print(f"mavswarm plan: {args.plot}: --plot: cannot write: {exc.strerror or exc}",
+                  file=sys.stderr)
+            return 2
+        finally:
+            plt.close(fig)
         print(f"wrote {args.plot}")
     return 0 if res.complete else 1
