@@ -15,16 +15,21 @@ Inputs are chosen so that survivors computing at slightly different moments stil
   progress along their own tasks does not enter, so a survivor mapping one of its own PoI while
   another computes does not change the split;
 * the pool is split with the shipped min-makespan assignment
-  (:func:`mavswarm.assign.multi.min_makespan`: greedy split, relocate/swap search, class-
-  respecting 2-opt/or-opt) ordered by the ``local-search`` baseline (insertion + 2-opt/or-opt
-  + seeded kicks, seed 0): deterministic, no network weights involved. Each survivor flies its
-  share after its own task, from its anchor, high PoI first;
+  (:func:`mavswarm.assign.multi.min_makespan`: greedy split, relocate/swap search with
+  cheapest-insertion estimates, class-respecting 2-opt/or-opt of every route; the ``nearest``
+  baseline's order is kept only where it is not worse): deterministic, no network weights, no
+  random numbers. Each survivor flies its share after its own task, from its anchor, high PoI
+  first;
 * only then are PoI that anyone has mapped (within ``gamma_m``, horizontally) removed from the
   shares, so a late ``mapped`` message changes no one's share of the unmapped PoI.
 
 The result for a survivor is its complete take-over list for the current set of lost vehicles:
 when a second vehicle is lost, the rule is evaluated again on both and the new list replaces the
 old one (PoI a vehicle adopted and republished in its state are deduplicated against the pool).
+
+Cost: a fraction of a second to about a second of pure Python for 25-50 PoI (measured in
+``docs/bus.md``): evaluate it when the set of lost vehicles changes, off the control loop's
+event loop (``asyncio.to_thread``), not every tick.
 
 Reference: the task-assignment objective of Ganesan et al. (NYU), as defined in
 ``docs/assign.md``; the determinism argument: ``docs/bus.md``.
@@ -43,7 +48,7 @@ from mavswarm.assign.solvers import ClassicalSolver
 from mavswarm.geo import latlon_to_ne
 from mavswarm.onboard.bus import Geo, MappedMsg, StateMsg
 
-SOLVER = "local-search"
+SOLVER = "nearest"
 ACTIVE = frozenset({"starting", "flying"})
 DUPLICATE_M = 0.01  # PoI closer than this (horizontally, same altitude) are the same PoI
 
