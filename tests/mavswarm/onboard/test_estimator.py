@@ -1,0 +1,143 @@
+"""The onboard estimator on synthetic Gauss-Markov GPS data (seeded): it beats the raw fix,
+its gate drops an outlier, and its covariance is consistent (NEES)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from mavswarm.onboard import estimator as est
+
+SIGMA_H = 1.5
+SIGMA_V = 2.25
+TAU_S = 5.0
+DT_S = 0.1
+
+
+@dataclass
+class Track:
+    t_s: np.ndarray
+    truth: np.ndarray  # (T, 3)
+    fix: np.ndarray  # (T, 3) truth + Gauss-Markov error
+    vel: np.ndarray  # (T, 3) truth velocity + white noise
+
+
+def synthetic(seed: int, duration_s: float, vel_noise_m_s: float = 0.1) -> Track:
+    """A vehicle changing velocity every 5 s (|a| <= 3 m/s^2), with the stub's GPS error
+    model (first-order Gauss-Markov, tau 5 s, 1.5 m horizontal / 2.25 m vertical)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration_s / DT_S)
+    a = np.exp(-DT_S / TAU_S)
+    sig = np.array([SIGMA_H, SIGMA_H, SIGMA_V])
+    b = rng.standard_normal(3) * sig
+    p, v, tgt = np.zeros(3), np.zeros(3), np.zeros(3)
+    out = np.zeros((4, n, 3))
+    for k in range(n):
+        if k % 50 == 0:
+            tgt = rng.uniform(-3.0, 3.0, 3) * np.array([1.0, 1.0, 0.3])
+        v = v + np.clip(tgt - v, -3.0 * DT_S, 3.0 * DT_S)
+        p = p + v * DT_S
+        b = a * b + rng.standard_normal(3) * sig * np.sqrt(1 - a * a)
+        out[0, k], out[1, k], out[2, k] = p, p + b, v + rng.standard_normal(3) * vel_noise_m_s
+    return Track(np.arange(n) * DT_S, out[0], out[1], out[2])
+
+
+def run(tr: Track, cfg: est.EstimatorConfig) -> tuple[np.ndarray, list[est.EstimatorState]]:
+    s = est.init(tr.t_s[0], tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+    states = [s]
+    for k in range(1, len(tr.t_s)):
+        s = est.predict(s, tr.t_s[k], cfg)
+        s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
+        s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
+        states.append(s)
+    return np.array([est.position_ned_m(x) for x in states]), states
+
+
+def h_rms(err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1))))
+
+
+def test_filter_beats_the_raw_fix_by_a_margin() -> None:
+    cfg = est.EstimatorConfig()
+    raw, filt = [], []
+    for seed in range(3):
+        tr = synthetic(seed, 120.0)
+        pos, _ = run(tr, cfg)
+        raw.append(tr.fix - tr.truth)
+        filt.append(pos - tr.truth)
+    ratio = h_rms(np.vstack(filt)) / h_rms(np.vstack(raw))
+    # measured 0.41 over 120 s (the bias is averaged over ~24 correlation times); a filter
+    # without the bias state stays near 0.7
+    assert ratio < 0.5, ratio
+
+
+def test_gate_drops_an_injected_outlier() -> None:
+    cfg = est.EstimatorConfig()
+    tr = synthetic(7, 30.0)
+    _, states = run(tr, cfg)
+    s = est.predict(states[-1], tr.t_s[-1] + DT_S, cfg)
+    before = est.position_ned_m(s)
+    jump = tr.fix[-1] + np.array([25.0, -10.0, 0.0])
+    s2, ok = est.update_position(s, jump, SIGMA_H, SIGMA_V, cfg)
+    assert not ok
+    assert np.allclose(est.position_ned_m(s2), before)
+    assert s2.rejections == 1
+    # an ordinary fix is still accepted afterwards
+    _, ok = est.update_position(s2, tr.fix[-1] + tr.vel[-1] * DT_S, SIGMA_H, SIGMA_V, cfg)
+    assert ok
+
+
+def test_a_filter_locked_out_by_its_gate_resets_on_the_fixes() -> None:
+    cfg = est.EstimatorConfig(max_rejections=3)
+    s = est.init(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], cfg)
+    moved = np.array([100.0, 0.0, 0.0])  # e.g. a wrong initial fix, then the true ones
+    oks = []
+    for k in range(1, 4):
+        s = est.predict(s, 0.1 * k, cfg)
+        s, ok = est.update_position(s, moved, SIGMA_H, SIGMA_V, cfg)
+        oks.append(ok)
+    assert oks == [False, False, True]
+    assert np.allclose(est.position_ned_m(s), moved)
+
+
+def test_covariance_is_consistent_nees() -> None:
+    """Average position NEES over independent runs inside the two-sided 99 % chi-square
+    interval (Bar-Shalom sec. 5.4), sampled after the start-up transient, 10 s apart (two
+    correlation times, so that the samples are about independent)."""
+    cfg = est.EstimatorConfig()
+    runs = 16
+    nees = []
+    for seed in range(100, 100 + runs):
+        tr = synthetic(seed, 20.5)
+        pos, states = run(tr, cfg)
+        for k in (100, 200):
+            e = pos[k] - tr.truth[k]
+            nees.append(float(e @ np.linalg.solve(states[k].P[0:3, 0:3], e)))
+    n = len(nees)
+    lo, hi = chi2.ppf([0.005, 0.995], 3 * n) / n
+    assert lo <= np.mean(nees) <= hi, (np.mean(nees), lo, hi)
+
+
+def test_time_never_steps_back_and_bad_input_is_refused() -> None:
+    cfg = est.EstimatorConfig()
+    s = est.init(10.0, [1.0, 2.0, -3.0], [0.5, 0.0, 0.0], cfg)
+    assert est.predict(s, 9.5, cfg) is s  # a late message is fused at the state's time
+    s1 = est.predict(s, 11.0, cfg)
+    assert s1.t_s == 11.0
+    assert est.position_ned_m(s1)[0] == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="pos_ned_m"):
+        est.update_position(s1, [np.nan, 0.0, 0.0], 1.0, 1.0, cfg)
+    with pytest.raises(ValueError, match="vel_ned_m_s"):
+        est.init(0.0, [0, 0, 0], [1.0, 2.0], cfg)
+    with pytest.raises(ValueError, match="gps_bias_tau_s"):
+        est.EstimatorConfig(gps_bias_tau_s=0.0)
+
+
+def test_reported_accuracy_sets_the_bias_and_is_floored() -> None:
+    cfg = est.EstimatorConfig(pos_sigma_floor_m=0.5)
+    s = est.init(0.0, [0, 0, 0], [0, 0, 0], cfg, h_acc_m=0.1, v_acc_m=3.0)
+    assert np.allclose(s.bias_sigma_m, [0.5, 0.5, 3.0])
+    assert est.position_sigma_m(s) == pytest.approx(np.sqrt(2 * (0.25 + 0.05**2)))
