@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "assign": ("mavswarm.assign.cli:assign_main", "predict PoI visiting orders for instances"),
     "train": ("mavswarm.assign.cli:train_main", "train a task-assignment policy with REINFORCE"),
     "plan": ("mavswarm.planning.cli:plan_main", "run the path planners on a scenario"),
+    "mission": ("mavswarm.mission_cli:mission_main", "mission files: upload, download, show, plan"),
     "fly": ("mavswarm.fly:fly_main", "fly a scenario's swarm over MAVLink"),
 }
 
