@@ -194,13 +194,23 @@ class PlannerWorld:
         if not len(points_m):
             return np.zeros((0, 2, self.dims))
         r = self.resolution_m
-        cells = np.unique(np.floor(points_m / r).astype(np.int64), axis=0)
-        lo = cells * r
+        cells = np.floor(points_m * (1.0 / r)).astype(np.int64)
         if self.area_min_m is not None and self.area_max_m is not None:
             known = self._known
-            idx = known.cell_of(lo + 0.5 * r)
-            inside = np.all((lo >= self.area_min_m - r) & (lo <= self.area_max_m), axis=1)
-            lo = lo[~(inside & known.blocked[tuple(idx.T)])]
+            idx = np.floor((cells * r + 0.5 * r - self.area_min_m) * (1.0 / r)).astype(np.int64)
+            shape = np.asarray(known.blocked.shape)
+            inside = np.all((idx >= 0) & (idx < shape), axis=1)
+            hit = np.zeros(len(cells), dtype=bool)
+            hit[inside] = known.blocked[tuple(idx[inside].T)]
+            cells = cells[~hit]
+            if not len(cells):
+                return np.zeros((0, 2, self.dims))
+        # de-duplicate on one integer key per cell (1-D unique is much cheaper than axis=0)
+        key = cells[:, 0] * 1_000_003 + cells[:, 1]
+        if self.dims == 3:
+            key = key * 1_000_033 + cells[:, 2]
+        _, first = np.unique(key, return_index=True)
+        lo = cells[first] * r
         return np.stack([lo, lo + r], axis=1)
 
 
@@ -225,22 +235,26 @@ class PlanInfo:
 
 def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> tuple[int,
                                                                                     FloatArray]:
-    """(new segment index, point ``lookahead_m`` past p's projection on the path)."""
-    a, b = path[:-1], path[1:]
-    seg = b - a
-    L = np.linalg.norm(seg, axis=1)
-    t = np.clip(np.sum((p[None, :] - a) * seg, axis=1) / np.maximum(L * L, 1e-12), 0.0, 1.0)
-    d = np.linalg.norm(a + t[:, None] * seg - p[None, :], axis=1)
-    window = slice(idx, min(idx + 4, len(seg)))
-    k = idx + int(np.argmin(d[window]))
-    remaining = lookahead_m + t[k] * L[k]
-    while k < len(seg) - 1 and remaining > L[k]:
-        remaining -= L[k]
+    """(segment the drone is on, the point ``lookahead_m`` past its projection on the path).
+    Only a few segments ahead of ``idx`` are searched, so progress is monotone along a path
+    that passes near itself."""
+    end = min(idx + 4, len(path) - 1)
+    a, seg = path[idx:end], path[idx + 1:end + 1] - path[idx:end]
+    L2 = np.einsum("ij,ij->i", seg, seg)
+    t = np.clip(np.einsum("ij,ij->i", p[None, :] - a, seg) / np.maximum(L2, 1e-12), 0.0, 1.0)
+    off = a + t[:, None] * seg - p[None, :]
+    j = int(np.argmin(np.einsum("ij,ij->i", off, off)))
+    k = idx + j
+    remaining = lookahead_m + float(t[j]) * math.sqrt(float(L2[j]))
+    n_seg = len(path) - 1
+    while True:
+        e = path[k + 1] - path[k]
+        length = math.sqrt(float(e @ e))
+        if remaining <= length or k == n_seg - 1:
+            frac = min(remaining / length, 1.0) if length > 1e-12 else 1.0
+            return idx + j, np.asarray(path[k] + frac * e)
+        remaining -= length
         k += 1
-    frac = min(remaining / L[k], 1.0) if L[k] > 1e-12 else 1.0
-    # keep the index at the drone's segment, not the subgoal's
-    k_drone = idx + int(np.argmin(d[window]))
-    return k_drone, np.asarray(a[k] + frac * seg[k])
 
 
 def plan_step(

@@ -1,0 +1,137 @@
+"""The onboard planner adapter in a small kinematic loop (the command is flown exactly for one
+control tick): drones converging head-on keep the minimum separation with the safety filter
+(and do not without it), an obstacle between start and goal is avoided, goals are reached."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mavswarm.onboard import planner as pl
+from mavswarm.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def fly(world: pl.PlannerWorld, cfg: pl.LocalPlannerConfig, starts: np.ndarray,
+        goals: np.ndarray, *, max_ticks: int, seed: int = 0,
+        sigma_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """(trajectories (T, N, 3), reached (N,)): every drone plans for itself and sees the
+    others as bus neighbours one tick old."""
+    rng = np.random.default_rng(seed)
+    n = len(starts)
+    pos = np.array(starts, dtype=float)
+    vel = np.zeros_like(pos)
+    states = [pl.PlannerState() for _ in range(n)]
+    traj = [pos.copy()]
+    reached = np.zeros(n, dtype=bool)
+    for _ in range(max_ticks):
+        new_vel = np.zeros_like(vel)
+        for i in range(n):
+            nbs = tuple(pl.Neighbour(j + 1, pos[j].copy(), vel[j].copy(), sigma_m, cfg.dt_s)
+                        for j in range(n) if j != i)
+            inp = pl.PlannerInputs(pos[i], vel[i], sigma_m, goals[i], np.zeros((0, 3)), nbs)
+            states[i], v, _ = pl.plan_step(states[i], inp, world, cfg, rng)
+            new_vel[i] = v
+        vel = new_vel
+        pos = pos + vel * cfg.dt_s
+        traj.append(pos.copy())
+        reached |= np.linalg.norm(pos - goals, axis=1) < 0.3
+        if reached.all():
+            break
+    return np.array(traj), reached
+
+
+def min_separation(traj: np.ndarray) -> float:
+    d = np.linalg.norm(traj[:, 0, :2] - traj[:, 1, :2], axis=1)
+    return float(d.min())
+
+
+def test_head_on_drones_keep_the_minimum_separation_with_the_filter() -> None:
+    cfg = pl.LocalPlannerConfig(min_separation_m=1.5)
+    world = pl.PlannerWorld.empty(cfg)
+    starts = np.array([[0.0, 0.0, -5.0], [16.0, 0.05, -5.0]])
+    goals = np.array([[16.0, 0.0, -5.0], [0.0, 0.0, -5.0]])
+    traj, reached = fly(world, cfg, starts, goals, max_ticks=900)
+    assert min_separation(traj) >= cfg.min_separation_m
+    assert reached.all()
+
+
+def test_without_the_filter_head_on_drones_come_too_close() -> None:
+    cfg = pl.LocalPlannerConfig(min_separation_m=1.5, use_safety_filter=False)
+    world = pl.PlannerWorld.empty(cfg)
+    starts = np.array([[0.0, 0.0, -5.0], [16.0, 0.05, -5.0]])
+    goals = np.array([[16.0, 0.0, -5.0], [0.0, 0.0, -5.0]])
+    traj, _ = fly(world, cfg, starts, goals, max_ticks=300)
+    assert min_separation(traj) < cfg.min_separation_m
+
+
+def _wall_world(cfg: pl.LocalPlannerConfig) -> pl.PlannerWorld:
+    doc = {"name": "wall", "dims": 2, "area": {"min": [0, 0], "max": [20, 12]},
+           "obstacles": [{"type": "box", "min": [8, 3], "max": [11, 9]}],
+           "vehicles": [{"system_id": 1, "spawn": [2, 6, 0], "autopilot": "ardupilot"}],
+           "pois": [{"position": [18, 6], "priority": "low"}],
+           "params": {"cruise_alt_m": 5.0}}
+    return pl.PlannerWorld.from_scenario(parse_scenario(doc), cfg)
+
+
+def test_an_obstacle_between_start_and_goal_is_avoided() -> None:
+    cfg = pl.LocalPlannerConfig()
+    world = _wall_world(cfg)
+    traj, reached = fly(world, cfg, np.array([[2.0, 6.0, -5.0]]),
+                        np.array([[18.0, 6.0, -5.0]]), max_ticks=600)
+    assert reached.all()
+    p = traj[:, 0, :2]
+    lo, hi = np.array([8.0, 3.0]), np.array([11.0, 9.0])
+    gap = np.linalg.norm(p - np.clip(p, lo, hi), axis=1)  # distance to the box
+    assert gap.min() >= cfg.obstacle_clearance_m - 0.05
+
+
+def test_the_straight_line_would_have_hit_the_obstacle() -> None:
+    cfg = pl.LocalPlannerConfig(use_safety_filter=False)
+    world = pl.PlannerWorld.empty(cfg)  # no map: straight at the goal
+    traj, _ = fly(world, cfg, np.array([[2.0, 6.0, -5.0]]), np.array([[18.0, 6.0, -5.0]]),
+                  max_ticks=600)
+    p = traj[:, 0, :2]
+    assert np.any(np.all((p > [8.0, 3.0]) & (p < [11.0, 9.0]), axis=1))
+
+
+def test_goals_in_the_paper_world_are_reached_without_touching_obstacles() -> None:
+    s = load_scenario(ROOT / "missions" / "paper-2d.json")
+    cfg = pl.LocalPlannerConfig()
+    world = pl.PlannerWorld.from_scenario(s, cfg)
+    starts = np.array([[20.5, 8.5, -5.0], [12.5, 12.5, -5.0]])
+    goals = np.array([[2.5, 2.5, -5.0], [18.5, 18.5, -5.0]])
+    traj, reached = fly(world, cfg, starts, goals, max_ticks=500)
+    assert reached.all()
+    flown = traj.reshape(-1, 3).copy()
+    flown[:, 2] = 5.0  # (north, east, alt) for the scenario's test
+    assert not s.inside_obstacle(flown, margin_m=0.3).any()
+
+
+def test_the_filter_reports_what_it_did_and_climbs_in_2d() -> None:
+    cfg = pl.LocalPlannerConfig()
+    world = pl.PlannerWorld.empty(cfg)
+    nb = pl.Neighbour(2, np.array([1.6, 0.0, -5.0]), np.zeros(3), 0.2, 0.05)
+    inp = pl.PlannerInputs(np.array([0.0, 0.0, -3.0]), np.zeros(3), 0.2,
+                           np.array([10.0, 0.0, -5.0]), np.zeros((0, 3)), (nb,))
+    _, v, info = pl.plan_step(pl.PlannerState(), inp, world, cfg, np.random.default_rng(0))
+    assert info.filtered
+    assert v[0] < info.v_desired_m_s[0]
+    assert v[2] < 0  # 2 m below the goal's altitude: climb (NED down < 0)
+    # the neighbour, one cell-sized box in the field of view, lowers the adaptive delta
+    assert 0 < info.delta < cfg.fov_radius_m
+    _, _, alone = pl.plan_step(pl.PlannerState(), pl.PlannerInputs(
+        inp.pos_ned_m, inp.vel_ned_m_s, 0.2, inp.goal_ned_m, np.zeros((0, 3)), ()),
+        world, cfg, np.random.default_rng(0))
+    assert alone.delta == pytest.approx(cfg.fov_radius_m)
+    assert not alone.filtered
+
+
+def test_bad_config_is_refused_with_the_field_named() -> None:
+    with pytest.raises(ValueError, match="cost"):
+        pl.LocalPlannerConfig(cost="huberish")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="gamma_per_s"):
+        pl.LocalPlannerConfig(gamma_per_s=100.0)
