@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import math
 import signal
 import sys
@@ -25,6 +26,7 @@ from dataclasses import replace
 from mavswarm.errors import MavswarmError
 from mavswarm.scenario import Home, load_scenario
 from sim import gps
+from sim.personality import param_problem
 from sim.server import PortConfig, SimServer
 from sim.swarm import Swarm, SwarmConfig, config_from_scenario, specs_for
 
@@ -99,7 +101,15 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
         name, sep, value = item.partition("=")
         if not sep:
             raise MavswarmError(f"--param expects NAME=VALUE, got {item!r}")
-        params[name.strip().upper()] = float(value)
+        try:
+            number = float(value)
+        except ValueError:
+            raise MavswarmError(f"--param {item}: {value.strip()!r} is not a number") from None
+        name = name.strip().upper()
+        problem = param_problem(name, number)
+        if problem is not None:
+            raise MavswarmError(f"--param {item}: {problem}")
+        params[name] = number
     gps_cfg = gps.GpsNoiseConfig(sigma_m=args.gps_noise_m)
     if args.scenario:
         scenario = load_scenario(args.scenario)
@@ -164,6 +174,9 @@ async def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # contained faults (sim.swarm.Swarm.fault) are reported as one line each on stderr
+    logging.basicConfig(level=logging.WARNING, format="mavswarm-sim: %(message)s",
+                        stream=sys.stderr)
     try:
         return asyncio.run(_run(args))
     except MavswarmError as exc:

@@ -126,6 +126,8 @@ class VehicleNode:
             if msg.tc1 == 0:  # a request; a reply (tc1 != 0) is for whoever asked
                 self.out.append(tm.timesync_reply(now, msg))
             return
+        if kind == "PARAM_SET" and self.v.is_ardupilot and not math.isfinite(msg.param_value):
+            return  # GCS_MAVLINK::handle_param_set ignores NaN and infinities: no answer
         if kind == "REQUEST_DATA_STREAM" and self.v.is_ardupilot:
             self._on_request_data_stream(msg)
             return
@@ -166,15 +168,18 @@ class VehicleNode:
         """Queue the messages ``msgids`` (from :meth:`due`) and pending STATUSTEXTs."""
         builders = self._builders()
         for msgid in msgids:
-            if msgid == mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE:
-                if obstacle_cm is not None:
-                    self.out.append(tm.obstacle_distance(self.v, self.sw, obstacle_cm))
-                continue
-            build = builders.get(msgid)
-            if build is not None:
-                msg = build()
-                if msg is not None:
-                    self.out.append(msg)
+            try:
+                if msgid == mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE:
+                    if obstacle_cm is not None:
+                        self.out.append(tm.obstacle_distance(self.v, self.sw, obstacle_cm))
+                    continue
+                build = builders.get(msgid)
+                if build is not None:
+                    msg = build()
+                    if msg is not None:
+                        self.out.append(msg)
+            except Exception as exc:  # this message is dropped, the stream goes on
+                self.sw.fault(self.v, f"building message {msgid}", exc)
         self.flush_texts()
 
     def flush_texts(self) -> None:
@@ -229,9 +234,17 @@ class VehicleNode:
         return int(mav.MAV_MISSION_ACCEPTED)
 
     def _on_param_set(self, name: str, value: float) -> bool:
-        if name not in self.v.params or not math.isfinite(value):
+        """The veto of the core's ParamServer: values outside the published range are refused.
+
+        The core then answers PARAM_VALUE with the unchanged value (the PARAM_SET answer both
+        autopilots give when they do not take a value); the ArduCopter personality also says
+        ``Param write denied (NAME)`` at WARNING, as ArduPilot does for a write it refuses."""
+        if name not in self.v.params:
             return False
-        if name in ("GUID_TIMEOUT", "COM_OF_LOSS_T", "DISARM_DELAY") and value < 0:
+        problem = self.v.p.param_spec(name).problem(float(value))
+        if problem is not None:
+            if self.v.is_ardupilot:
+                self.v.text(mav.MAV_SEVERITY_WARNING, f"Param write denied ({name})")
             return False
         self.v.params[name] = float(value)
         self.v.apply_limits()

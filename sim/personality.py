@@ -5,12 +5,20 @@ References:
 - ArduCopter: ``ArduCopter/mode.h`` (mode numbers), ``GCS_MAVLINK_Copter::base_mode()`` (the
   base_mode bits: STABILIZE_ENABLED and MANUAL_INPUT_ENABLED always, GUIDED_ENABLED in the
   position-controlled modes, SAFETY_ARMED when armed, CUSTOM_MODE_ENABLED; ArduCopter never sets
-  AUTO_ENABLED), the Copter 4.5 parameter reference (defaults below), and
-  ``GCS_MAVLINK::handle_command_*`` (refusals answer ``MAV_RESULT_FAILED``).
+  AUTO_ENABLED), the Copter 4.5 parameter reference (defaults, and the ``@Range``/``@Values``
+  metadata used as the accepted ranges below), and ``GCS_MAVLINK::handle_command_*`` (refusals
+  answer ``MAV_RESULT_FAILED``).
 - PX4: ``src/modules/commander/px4_custom_mode.h`` (``custom_mode = main_mode << 16 |
   sub_mode << 24``), ``mavlink_messages.cpp::get_mavlink_navigation_mode`` (base_mode bits),
-  the v1.14 parameter reference, and ``Commander::handle_command`` (refusals answer
-  ``MAV_RESULT_TEMPORARILY_REJECTED``).
+  the v1.14 parameter reference (defaults, and ``[min, max]`` as the accepted ranges), and
+  ``Commander::handle_command`` (refusals answer ``MAV_RESULT_TEMPORARILY_REJECTED``).
+
+Parameter ranges: neither firmware checks the published metadata on PARAM_SET (ArduPilot's
+``GCS_MAVLINK::handle_param_set`` drops NaN/inf and otherwise stores any value, integer types
+clamped to the C type; PX4's ``MavlinkParametersManager`` stores any value of the right type);
+the ground station is expected to. The stub checks them itself, so that a careless or hostile
+client cannot drive its physics outside what the autopilot is specified for, and refuses a value
+outside them in the autopilot's own way of refusing a write (see :mod:`sim.node`).
 """
 
 from __future__ import annotations
@@ -49,6 +57,22 @@ class ParamSpec:
     name: str
     value: float
     type: int  # MAV_PARAM_TYPE
+    min: float | None = None  # published range (None: none published; the type's range)
+    max: float | None = None
+
+    def problem(self, value: float) -> str | None:
+        """Why ``value`` is not accepted for this parameter (None when it is)."""
+        if not math.isfinite(value):
+            return f"{self.name} must be a finite number, got {value!r}"
+        lo = -math.inf if self.min is None else self.min
+        hi = math.inf if self.max is None else self.max
+        if not lo <= value <= hi:
+            return f"{self.name} must be within {_num(lo)}..{_num(hi)}, got {value!r}"
+        return None
+
+
+def _num(x: float) -> str:
+    return "" if math.isinf(x) else f"{x:g}"
 
 
 def _px4(main: int, sub: int = 0) -> int:
@@ -131,9 +155,12 @@ class Personality:
         return _px4(int(custom), int(sub) if math.isfinite(sub) else 0)
 
     def param_value(self, name: str) -> float:
+        return self.param_spec(name).value
+
+    def param_spec(self, name: str) -> ParamSpec:
         for p in self.params:
             if p.name == name:
-                return p.value
+                return p
         raise KeyError(name)
 
 
@@ -149,34 +176,35 @@ _COPTER_MODES = (
     ModeSpec("BRAKE", 17, Behaviour.BRAKE, True),
 )
 
+# Copter 4.5 defaults and @Range / @Values (ardupilot.org/copter/docs/parameters.html)
 _COPTER_PARAMS = (
-    ParamSpec("WPNAV_SPEED", 1000.0, R32),  # cm/s, horizontal speed in AUTO and GUIDED
-    ParamSpec("WPNAV_SPEED_UP", 250.0, R32),  # cm/s
-    ParamSpec("WPNAV_SPEED_DN", 150.0, R32),  # cm/s
-    ParamSpec("WPNAV_ACCEL", 250.0, R32),  # cm/s/s
-    ParamSpec("WPNAV_ACCEL_Z", 100.0, R32),  # cm/s/s
-    ParamSpec("WPNAV_RADIUS", 200.0, R32),  # cm, waypoint acceptance radius
-    ParamSpec("PILOT_SPEED_UP", 250.0, I16),  # cm/s
-    ParamSpec("PILOT_SPEED_DN", 0.0, I16),  # cm/s, 0 = PILOT_SPEED_UP
-    ParamSpec("LAND_SPEED", 50.0, I16),  # cm/s, final descent
-    ParamSpec("LAND_SPEED_HIGH", 0.0, I16),  # cm/s, 0 = WPNAV_SPEED_DN
-    ParamSpec("LAND_ALT_LOW", 1000.0, I16),  # cm, where the final descent starts
-    ParamSpec("RTL_ALT", 1500.0, I32),  # cm
-    ParamSpec("RTL_ALT_FINAL", 0.0, I16),  # cm, 0 = land
-    ParamSpec("RTL_SPEED", 0.0, I16),  # cm/s, 0 = WPNAV_SPEED
-    ParamSpec("RTL_LOIT_TIME", 5000.0, I32),  # ms above home before descending
-    ParamSpec("GUID_TIMEOUT", 3.0, R32),  # s, guided velocity commands expire
-    ParamSpec("DISARM_DELAY", 10.0, I8),  # s, auto-disarm on the ground
-    ParamSpec("ARMING_CHECK", 1.0, I32),
-    ParamSpec("ATC_SLEW_YAW", 6000.0, R32),  # cdeg/s
-    ParamSpec("WP_YAW_BEHAVIOR", 2.0, I8),
-    ParamSpec("SYSID_THISMAV", 1.0, I16),
-    ParamSpec("SYSID_MYGCS", 255.0, I16),
-    ParamSpec("FS_GCS_ENABLE", 0.0, I8),
-    ParamSpec("BATT_CAPACITY", 5000.0, I32),  # mAh
-    ParamSpec("BATT_LOW_VOLT", 10.5, R32),
-    ParamSpec("FRAME_CLASS", 1.0, I8),
-    ParamSpec("FRAME_TYPE", 1.0, I8),
+    ParamSpec("WPNAV_SPEED", 1000.0, R32, 20, 2000),  # cm/s, horizontal speed in AUTO/GUIDED
+    ParamSpec("WPNAV_SPEED_UP", 250.0, R32, 10, 1000),  # cm/s
+    ParamSpec("WPNAV_SPEED_DN", 150.0, R32, 10, 500),  # cm/s
+    ParamSpec("WPNAV_ACCEL", 250.0, R32, 50, 500),  # cm/s/s
+    ParamSpec("WPNAV_ACCEL_Z", 100.0, R32, 50, 500),  # cm/s/s
+    ParamSpec("WPNAV_RADIUS", 200.0, R32, 5, 1000),  # cm, waypoint acceptance radius
+    ParamSpec("PILOT_SPEED_UP", 250.0, I16, 50, 500),  # cm/s
+    ParamSpec("PILOT_SPEED_DN", 0.0, I16, 0, 500),  # cm/s, 0 = PILOT_SPEED_UP
+    ParamSpec("LAND_SPEED", 50.0, I16, 30, 200),  # cm/s, final descent
+    ParamSpec("LAND_SPEED_HIGH", 0.0, I16, 0, 500),  # cm/s, 0 = WPNAV_SPEED_DN
+    ParamSpec("LAND_ALT_LOW", 1000.0, I16, 100, 10000),  # cm, where the final descent starts
+    ParamSpec("RTL_ALT", 1500.0, I32, 30, 300000),  # cm
+    ParamSpec("RTL_ALT_FINAL", 0.0, I16, 0, 1000),  # cm, 0 = land
+    ParamSpec("RTL_SPEED", 0.0, I16, 0, 2000),  # cm/s, 0 = WPNAV_SPEED
+    ParamSpec("RTL_LOIT_TIME", 5000.0, I32, 0, 60000),  # ms above home before descending
+    ParamSpec("GUID_TIMEOUT", 3.0, R32, 0.1, 5),  # s, guided velocity commands expire
+    ParamSpec("DISARM_DELAY", 10.0, I8, 0, 127),  # s, auto-disarm on the ground
+    ParamSpec("ARMING_CHECK", 1.0, I32),  # bitmask
+    ParamSpec("ATC_SLEW_YAW", 6000.0, R32, 500, 18000),  # cdeg/s
+    ParamSpec("WP_YAW_BEHAVIOR", 2.0, I8, 0, 3),
+    ParamSpec("SYSID_THISMAV", 1.0, I16, 1, 255),
+    ParamSpec("SYSID_MYGCS", 255.0, I16, 1, 255),
+    ParamSpec("FS_GCS_ENABLE", 0.0, I8, 0, 7),
+    ParamSpec("BATT_CAPACITY", 5000.0, I32),  # mAh (no range published)
+    ParamSpec("BATT_LOW_VOLT", 10.5, R32),  # V (no range published)
+    ParamSpec("FRAME_CLASS", 1.0, I8, 0, 17),
+    ParamSpec("FRAME_TYPE", 1.0, I8, 0, 19),
 )
 
 ARDUCOPTER = Personality(
@@ -220,32 +248,33 @@ _PX4_MODES = (
     ModeSpec("OFFBOARD", _px4(PX4_MAIN_OFFBOARD), Behaviour.GUIDED, True),
 )
 
+# PX4 v1.14 defaults and [min, max] (docs.px4.io/v1.14/en/advanced_config/parameter_reference)
 _PX4_PARAMS = (
-    ParamSpec("MPC_XY_VEL_MAX", 12.0, R32),  # m/s
-    ParamSpec("MPC_XY_CRUISE", 5.0, R32),  # m/s, mission speed
-    ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, R32),  # m/s
-    ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, R32),  # m/s
-    ParamSpec("MPC_ACC_HOR", 3.0, R32),  # m/s/s
-    ParamSpec("MPC_ACC_UP_MAX", 4.0, R32),  # m/s/s
-    ParamSpec("MPC_ACC_DOWN_MAX", 3.0, R32),  # m/s/s
-    ParamSpec("MPC_LAND_SPEED", 0.7, R32),  # m/s, final descent
-    ParamSpec("MPC_LAND_ALT1", 10.0, R32),  # m, below it the descent slows down
-    ParamSpec("MPC_TKO_SPEED", 1.5, R32),  # m/s
-    ParamSpec("MPC_YAWRAUTO_MAX", 45.0, R32),  # deg/s
-    ParamSpec("MIS_TAKEOFF_ALT", 2.5, R32),  # m
-    ParamSpec("NAV_ACC_RAD", 2.0, R32),  # m (rc.mc_defaults)
-    ParamSpec("NAV_MC_ALT_RAD", 0.8, R32),  # m
-    ParamSpec("COM_OF_LOSS_T", 1.0, R32),  # s
-    ParamSpec("COM_OBL_RC_ACT", 0.0, I32),
-    ParamSpec("COM_DISARM_LAND", 2.0, R32),  # s
-    ParamSpec("COM_DISARM_PRFLT", 10.0, R32),  # s
-    ParamSpec("RTL_RETURN_ALT", 60.0, R32),  # m
-    ParamSpec("RTL_DESCEND_ALT", 30.0, R32),  # m
-    ParamSpec("RTL_LAND_DELAY", 0.0, R32),  # s
-    ParamSpec("MAV_SYS_ID", 1.0, I32),
-    ParamSpec("SYS_AUTOSTART", 10015.0, I32),
-    ParamSpec("BAT1_CAPACITY", 5000.0, R32),  # mAh
-    ParamSpec("NAV_DLL_ACT", 0.0, I32),
+    ParamSpec("MPC_XY_VEL_MAX", 12.0, R32, 0, 20),  # m/s
+    ParamSpec("MPC_XY_CRUISE", 5.0, R32, 3, 20),  # m/s, mission speed
+    ParamSpec("MPC_Z_VEL_MAX_UP", 3.0, R32, 0.5, 8),  # m/s
+    ParamSpec("MPC_Z_VEL_MAX_DN", 1.5, R32, 0.5, 4),  # m/s
+    ParamSpec("MPC_ACC_HOR", 3.0, R32, 2, 15),  # m/s/s
+    ParamSpec("MPC_ACC_UP_MAX", 4.0, R32, 2, 15),  # m/s/s
+    ParamSpec("MPC_ACC_DOWN_MAX", 3.0, R32, 2, 15),  # m/s/s
+    ParamSpec("MPC_LAND_SPEED", 0.7, R32, 0.6, None),  # m/s, final descent (min only)
+    ParamSpec("MPC_LAND_ALT1", 10.0, R32, 0, 122),  # m, below it the descent slows down
+    ParamSpec("MPC_TKO_SPEED", 1.5, R32, 1, 5),  # m/s
+    ParamSpec("MPC_YAWRAUTO_MAX", 45.0, R32, 0, 360),  # deg/s
+    ParamSpec("MIS_TAKEOFF_ALT", 2.5, R32, 0, 80),  # m
+    ParamSpec("NAV_ACC_RAD", 2.0, R32, 0.05, 200),  # m (rc.mc_defaults)
+    ParamSpec("NAV_MC_ALT_RAD", 0.8, R32, 0.05, 5),  # m
+    ParamSpec("COM_OF_LOSS_T", 1.0, R32, 0, 60),  # s
+    ParamSpec("COM_OBL_RC_ACT", 0.0, I32, 0, 7),
+    ParamSpec("COM_DISARM_LAND", 2.0, R32, -1, 20),  # s
+    ParamSpec("COM_DISARM_PRFLT", 10.0, R32, -1, 20),  # s
+    ParamSpec("RTL_RETURN_ALT", 60.0, R32, 0, 150),  # m
+    ParamSpec("RTL_DESCEND_ALT", 30.0, R32, 2, 100),  # m
+    ParamSpec("RTL_LAND_DELAY", 0.0, R32, -1, 300),  # s
+    ParamSpec("MAV_SYS_ID", 1.0, I32, 1, 250),
+    ParamSpec("SYS_AUTOSTART", 10015.0, I32, 0, 9999999),
+    ParamSpec("BAT1_CAPACITY", 5000.0, R32, -1, 100000),  # mAh
+    ParamSpec("NAV_DLL_ACT", 0.0, I32, 0, 6),
 )
 
 PX4 = Personality(
@@ -276,3 +305,19 @@ PX4 = Personality(
 )
 
 PERSONALITIES: dict[str, Personality] = {"ardupilot": ARDUCOPTER, "px4": PX4}
+
+_DISPLAY = {"ardupilot": "ArduCopter", "px4": "PX4"}
+
+
+def param_problem(name: str, value: float) -> str | None:
+    """Why ``value`` cannot be set for ``name`` on a personality that has that parameter (None
+    when every personality that has it accepts it, or none has it)."""
+    for pers in PERSONALITIES.values():
+        try:
+            spec = pers.param_spec(name)
+        except KeyError:
+            continue
+        problem = spec.problem(value)
+        if problem is not None:
+            return f"{problem} ({_DISPLAY[pers.name]} range)"
+    return None

@@ -9,12 +9,15 @@ bound port, distinct system ids, and each ignores messages targeted at other sys
 Outgoing frames are MAVLink 2, encoded by the protocol core's :class:`Codec` with the
 vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames of one
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
-UDP transport does. Each sender address gets its own decoding codec.
+UDP transport does. Each sender address gets its own decoding codec. A fault while handling or
+encoding one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it
+never stops the endpoint.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import time
 from dataclasses import dataclass
@@ -26,6 +29,7 @@ from sim.node import COMPONENT_ID
 from sim.swarm import Swarm
 
 Addr = tuple[str, int]
+log = logging.getLogger("sim")
 
 
 @dataclass(frozen=True)
@@ -69,13 +73,18 @@ class Endpoint(asyncio.DatagramProtocol):
         codec = self.decoders.get(peer)
         if codec is None:
             codec = self.decoders[peer] = Codec(self.codec.system_id, COMPONENT_ID)
-        msgs = codec.decode_datagram(data)
+        try:
+            msgs = codec.decode_datagram(data)
+        except Exception as exc:  # the codec should not raise; if it does, drop the datagram
+            log.warning("udp %s: undecodable datagram from %s:%d dropped (%s: %s)",
+                        self.local, peer[0], peer[1], type(exc).__name__, exc)
+            return
         if not msgs:
             return
         sw = self.sw
         for msg in msgs:
             for i in self.indices:
-                sw.handle(i, msg)
+                sw.handle(i, msg)  # contains its own faults (Swarm.handle)
         self.flush()
 
     def error_received(self, exc: Exception) -> None:
@@ -93,9 +102,13 @@ class Endpoint(asyncio.DatagramProtocol):
             msgs = sw.drain(i)
             if not msgs:
                 continue
-            sysid = sw.vehicles[i].system_id
+            v = sw.vehicles[i]
             for m in msgs:
-                buf = encode(m, src_system=sysid, src_component=COMPONENT_ID)
+                try:
+                    buf = encode(m, src_system=v.system_id, src_component=COMPONENT_ID)
+                except Exception as exc:  # drop this message only
+                    sw.fault(v, f"encoding {m.get_type()}", exc)
+                    continue
                 if size + len(buf) > self.max_datagram and chunks:
                     self._send(b"".join(chunks))
                     chunks, size = [], 0

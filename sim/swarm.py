@@ -6,10 +6,18 @@ collision checks and GPS error run every ``control_every`` steps (20 Hz); teleme
 every step against each node's next deadline (one vectorised comparison), so message rates are
 exact multiples of the physics step. The server (:mod:`sim.server`) feeds decoded messages to
 :meth:`Swarm.handle` and sends what :meth:`Swarm.drain` returns.
+
+Faults are contained per vehicle: an exception while handling a message or building one drops
+that message; an exception in a vehicle's controller marks that vehicle failed (it stops
+answering and its motors stop, as an autopilot that crashed would); the other vehicles and the
+process go on. Each fault is logged once per vehicle, place and exception type (logger ``sim``,
+one line naming the system id), counted in :attr:`Swarm.fault_counts` and reported in
+:meth:`Swarm.summary`.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,6 +26,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.errors import InputError
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
@@ -25,11 +34,12 @@ from sim import gps, physics, world
 from sim.clock import SimClock
 from sim.log import LogRecorder
 from sim.node import VehicleNode
-from sim.personality import PERSONALITIES
+from sim.personality import PERSONALITIES, param_problem
 from sim.vehicle import Vehicle
 
 FloatArray = npt.NDArray[np.float64]
 Message = Any
+log = logging.getLogger("sim")
 
 
 @dataclass(frozen=True)
@@ -66,15 +76,27 @@ def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, floa
 
 def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
     """A swarm config from a scenario; ``params`` of the scenario that name an autopilot
-    parameter (upper case) override it, ``collision_radius_m``/``range_max_m`` set the world."""
+    parameter (upper case) override it, ``collision_radius_m``/``range_max_m`` set the world.
+
+    Raises :class:`~mavswarm.errors.InputError` naming the scenario file and the field
+    (``params.WPNAV_SPEED``, ``params.range_max_m``) when a value is outside what the stub (or
+    the autopilot, for its parameters) accepts; nothing is half-applied."""
     specs = tuple(VehicleSpec(v.system_id, v.autopilot, (v.spawn_m[0], v.spawn_m[1],
                                                            -v.spawn_m[2]))
                   for v in scenario.vehicles)
-    wcfg = world.WorldConfig(
-        collision_radius_m=scenario.param("collision_radius_m", 0.5),
-        range_max_m=scenario.param("range_max_m", 20.0),
-    )
+    try:
+        wcfg = world.WorldConfig(
+            collision_radius_m=scenario.param("collision_radius_m", 0.5),
+            range_max_m=scenario.param("range_max_m", 20.0),
+        )
+    except ValueError as exc:
+        field_name = ("collision_radius_m" if "collision_radius_m" in str(exc) else "range_max_m")
+        raise InputError(str(exc), source=scenario.source, field=f"params.{field_name}") from None
     params = {k: float(v) for k, v in scenario.params.items() if k.isupper()}
+    for name, value in params.items():
+        problem = param_problem(name, value)
+        if problem is not None:
+            raise InputError(problem, source=scenario.source, field=f"params.{name}")
     params.update(kw.pop("params", {}))
     return SwarmConfig(vehicles=specs, home=scenario.home, world=wcfg, params=params,
                        poi_radius_m=scenario.param("poi_radius_m", 1.0),
@@ -89,6 +111,10 @@ class Swarm:
         ids = [s.system_id for s in cfg.vehicles]
         if len(set(ids)) != len(ids):
             raise ValueError(f"duplicate system ids: {ids}")
+        for name, value in cfg.params.items():
+            problem = param_problem(name, float(value))
+            if problem is not None:
+                raise ValueError(f"parameter {problem}")
         self.cfg = cfg
         self.scenario = scenario
         n = len(cfg.vehicles)
@@ -150,6 +176,31 @@ class Swarm:
             motors_on=t.motors_on, speed_xy_m_s=t.speed_xy_m_s, speed_up_m_s=t.speed_up_m_s,
             speed_dn_m_s=t.speed_dn_m_s)
         self._prev_pos = self.state.pos_ned_m.copy()
+        self.fault_counts: dict[tuple[int, str, str], int] = {}
+
+    # -- faults ------------------------------------------------------------------------------
+
+    def fault(self, v: Vehicle, where: str, exc: BaseException, *, fatal: bool = False) -> None:
+        """Record an exception raised for vehicle ``v`` (``where``: what it was doing); with
+        ``fatal`` the vehicle is marked failed: it stops answering, its motors stop."""
+        key = (v.system_id, where, type(exc).__name__)
+        n = self.fault_counts.get(key, 0) + 1
+        self.fault_counts[key] = n
+        if fatal and not v.failed:
+            v.failed = True
+            self.targets.motors_on[v.i] = False
+            self.next_telemetry_s[v.i] = math.inf
+            self.nodes[v.i].out.clear()
+            log.error("vehicle %d failed while %s: %s: %s; it stops (the others go on)",
+                      v.system_id, where, type(exc).__name__, exc)
+        elif n == 1:
+            log.warning("vehicle %d: %s failed (%s: %s); dropped, the vehicle goes on",
+                        v.system_id, where, type(exc).__name__, exc)
+        log.debug("vehicle %d: %s", v.system_id, where, exc_info=exc)
+
+    @property
+    def failed_vehicles(self) -> list[int]:
+        return [v.system_id for v in self.vehicles if v.failed]
 
     # -- stepping ---------------------------------------------------------------------------
 
@@ -204,10 +255,15 @@ class Swarm:
             d = np.linalg.norm(neu[:, None, :] - pois[None, :, :], axis=2)
             self.poi_reached |= (d <= cfg.poi_radius_m).any(axis=0)
         for v, node in zip(self.vehicles, self.nodes, strict=True):
-            v.update()
-            node.tick()
-            if v.statustexts:
-                node.flush_texts()
+            if v.failed:
+                continue
+            try:
+                v.update()
+                node.tick()
+                if v.statustexts:
+                    node.flush_texts()
+            except Exception as exc:  # one vehicle's bug must not stop the swarm
+                self.fault(v, "running its controller", exc, fatal=True)
 
     def _collision_label(self, other: str) -> str:
         if other.startswith("vehicle "):
@@ -228,6 +284,8 @@ class Swarm:
             scans = {i: cm[k] for k, i in enumerate(rows)}
         for i, ids in wanted:
             node = self.nodes[i]
+            if self.vehicles[i].failed:
+                continue
             node.telemetry(ids, scans.get(i))
             self.next_telemetry_s[i] = node.next_telemetry_s()
 
@@ -256,7 +314,13 @@ class Swarm:
         return None
 
     def handle(self, index: int, msg: Message) -> None:
-        self.nodes[index].handle(msg)
+        v = self.vehicles[index]
+        if v.failed:
+            return
+        try:
+            self.nodes[index].handle(msg)
+        except Exception as exc:  # drop the message, keep the vehicle
+            self.fault(v, f"handling {msg.get_type()}", exc)
         # a command may have changed what is due (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL)
         self.next_telemetry_s[index] = self.nodes[index].next_telemetry_s()
 
@@ -322,6 +386,8 @@ class Swarm:
                                  for v in self.vehicles},
             "poi_reached": int(self.poi_reached.sum()),
             "poi_total": len(self.poi_reached),
+            "faults": sum(self.fault_counts.values()),
+            "failed_vehicles": self.failed_vehicles,
         }
 
 

@@ -124,6 +124,7 @@ class Vehicle:
         self.events: list[tuple[float, str]] = []  # (time, text) for the log
         self.mode_changes: list[tuple[float, str]] = []
         self.on_mode_change: list[Any] = []
+        self.failed = False  # its controller raised: it no longer runs (see Swarm.fault)
 
     # -- convenience -----------------------------------------------------------------------
 

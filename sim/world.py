@@ -16,6 +16,7 @@ other vehicles within ``vehicle_window_m`` of that altitude, as a horizontally s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 SECTORS = 72
 SECTOR_DEG = 5.0
+# max_distance + 1 (cm) must stay below UINT16_MAX ("unknown"): 655 m is the longest range
+RANGE_MAX_LIMIT_M = 655.0
 _SUBRAYS = np.array([-1.6667, 0.0, 1.6667])  # degrees within a sector for the box ray cast
 
 
@@ -38,6 +41,17 @@ class WorldConfig:
     range_min_m: float = 0.2
     range_max_m: float = 20.0
     vehicle_window_m: float = 1.0  # vertical half-window within which vehicles are seen
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.range_min_m) and math.isfinite(self.range_max_m)
+                and 0 <= self.range_min_m < self.range_max_m <= RANGE_MAX_LIMIT_M):
+            raise ValueError(
+                f"range_max_m must be within {self.range_min_m:g}..{RANGE_MAX_LIMIT_M:g} m "
+                f"(OBSTACLE_DISTANCE carries uint16 centimetres, max_distance + 1 meaning "
+                f"'nothing in range'), got {self.range_max_m!r}")
+        if not (math.isfinite(self.collision_radius_m) and self.collision_radius_m >= 0):
+            raise ValueError(f"collision_radius_m must be a finite number >= 0, got "
+                             f"{self.collision_radius_m!r}")
 
 
 @dataclass(frozen=True)
