@@ -88,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="every vehicle also sends here (0: off)")
     ap.add_argument("--shared-port", type=_port, default=None,
                     help="all vehicles on this one bound port (distinct system ids)")
+    ap.add_argument("--max-peers", type=int, default=8,
+                    help="senders each vehicle port answers besides its destinations (default 8)")
+    ap.add_argument("--peer-timeout-s", type=float, default=10.0,
+                    help="a sender silent this long (wall clock) is no longer answered (10)")
     ap.add_argument("--first-sysid", type=int, default=1)
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="set an autopilot parameter on every vehicle (repeatable)")
@@ -144,7 +148,8 @@ async def _run(args: argparse.Namespace) -> int:
     swarm = make_swarm(args)
     ports = PortConfig(bind_host=args.bind, target_host=args.target_host,
                        local_base=args.local_port_base, api_base=args.api_port_base,
-                       gcs_port=args.gcs_port, shared_port=args.shared_port)
+                       gcs_port=args.gcs_port, shared_port=args.shared_port,
+                       max_peers=args.max_peers, peer_timeout_s=args.peer_timeout_s)
     server = SimServer(swarm, ports)
     await server.start()
     loop = asyncio.get_running_loop()
@@ -174,6 +179,9 @@ async def _run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.max_peers < 0 or not args.peer_timeout_s > 0:
+        print("mavswarm-sim: --max-peers must be >= 0 and --peer-timeout-s > 0", file=sys.stderr)
+        return 2
     # contained faults (sim.swarm.Swarm.fault) are reported as one line each on stderr
     logging.basicConfig(level=logging.WARNING, format="mavswarm-sim: %(message)s",
                         stream=sys.stderr)

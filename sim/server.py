@@ -9,9 +9,18 @@ bound port, distinct system ids, and each ignores messages targeted at other sys
 Outgoing frames are MAVLink 2, encoded by the protocol core's :class:`Codec` with the
 vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames of one
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
-UDP transport does. Each sender address gets its own decoding codec. A fault while handling or
-encoding one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it
-never stops the endpoint.
+UDP transport does. Each sender address gets its own decoding codec.
+
+Peers. Besides its configured destinations (never dropped), an endpoint answers the addresses
+that send it valid MAVLink. The autopilots keep one such address per UDP link: PX4's
+``MavlinkReceiver`` takes the first sender as its partner, ArduPilot's UDP server port answers
+the sender of the last packet; either way a one-shot sender costs nothing. The stub serves
+several clients on one port (MAVProxy and a script at once), so it keeps a small table instead:
+at most ``max_peers`` addresses (the one heard from longest ago is dropped for a new one), each
+dropped after ``peer_timeout_s`` of wall-clock silence (clients send HEARTBEAT at 1 Hz: MAVSDK,
+MAVProxy, QGroundControl and mavswarm all do). Datagrams without a valid frame (random bytes)
+add no peer. A fault while handling or encoding one message drops that message and is logged
+(:meth:`sim.swarm.Swarm.fault`); it never stops the endpoint.
 """
 
 from __future__ import annotations
@@ -41,25 +50,38 @@ class PortConfig:
     gcs_port: int | None = 14550  # every vehicle sends here too (None: not at all)
     shared_port: int | None = None  # all vehicles bind this one port instead
     max_datagram: int = 1400
+    max_peers: int = 8  # answered senders per endpoint (besides the configured destinations)
+    peer_timeout_s: float = 10.0  # a sender silent this long (wall clock) is no longer answered
 
 
 class Endpoint(asyncio.DatagramProtocol):
     """One bound UDP socket serving one vehicle (or all of them on a shared port)."""
 
     def __init__(self, swarm: Swarm, indices: list[int], destinations: list[Addr],
-                 max_datagram: int) -> None:
+                 max_datagram: int, max_peers: int = 8, peer_timeout_s: float = 10.0) -> None:
         self.sw = swarm
         self.indices = indices
-        self.peers: list[Addr] = list(dict.fromkeys(destinations))
+        self.destinations: list[Addr] = list(dict.fromkeys(destinations))
         self.max_datagram = max_datagram
+        self.max_peers = max_peers
+        self.peer_timeout_s = peer_timeout_s
         sysid = swarm.vehicles[indices[0]].system_id
         self.codec = Codec(sysid, COMPONENT_ID)
-        self.decoders: dict[Addr, Codec] = {}
+        self.heard_s: dict[Addr, float] = {}  # answered senders -> when last heard (monotonic)
+        self.decoders: dict[Addr, Codec] = {}  # one per answered sender
         self.transport: asyncio.DatagramTransport | None = None
         self.local: Addr | None = None
         self.rx_datagrams = 0
         self.tx_datagrams = 0
         self.send_errors = 0
+        self.peers_expired = 0
+        self.peers_evicted = 0
+        self._next_expiry_s = 0.0
+
+    @property
+    def peers(self) -> list[Addr]:
+        """Where this endpoint sends: its destinations, then the senders it answers."""
+        return self.destinations + [p for p in self.heard_s if p not in self.destinations]
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = cast(asyncio.DatagramTransport, transport)
@@ -68,11 +90,10 @@ class Endpoint(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: Any) -> None:
         peer: Addr = (addr[0], addr[1])
         self.rx_datagrams += 1
-        if peer not in self.peers:
-            self.peers.append(peer)
         codec = self.decoders.get(peer)
+        known = codec is not None
         if codec is None:
-            codec = self.decoders[peer] = Codec(self.codec.system_id, COMPONENT_ID)
+            codec = Codec(self.codec.system_id, COMPONENT_ID)
         try:
             msgs = codec.decode_datagram(data)
         except Exception as exc:  # the codec should not raise; if it does, drop the datagram
@@ -81,11 +102,36 @@ class Endpoint(asyncio.DatagramProtocol):
             return
         if not msgs:
             return
+        now = time.monotonic()
+        if not known:
+            self._admit(peer, codec, now)
+        self.heard_s[peer] = now
         sw = self.sw
         for msg in msgs:
             for i in self.indices:
                 sw.handle(i, msg)  # contains its own faults (Swarm.handle)
         self.flush()
+
+    def _admit(self, peer: Addr, codec: Codec, now: float) -> None:
+        self._expire(now)
+        while len(self.heard_s) >= self.max_peers > 0:
+            oldest = min(self.heard_s, key=self.heard_s.__getitem__)
+            self._forget(oldest)
+            self.peers_evicted += 1
+        if self.max_peers > 0:
+            self.decoders[peer] = codec
+            self.heard_s[peer] = now
+
+    def _forget(self, peer: Addr) -> None:
+        self.heard_s.pop(peer, None)
+        self.decoders.pop(peer, None)
+
+    def _expire(self, now: float) -> None:
+        self._next_expiry_s = now + min(1.0, self.peer_timeout_s / 4)
+        limit = now - self.peer_timeout_s
+        for peer in [p for p, t in self.heard_s.items() if t < limit]:
+            self._forget(peer)
+            self.peers_expired += 1
 
     def error_received(self, exc: Exception) -> None:
         self.send_errors += 1  # ICMP port unreachable for a destination nobody listens on
@@ -94,6 +140,9 @@ class Endpoint(asyncio.DatagramProtocol):
         """Encode and send everything the vehicles of this endpoint have queued."""
         if self.transport is None or self.transport.is_closing():
             return
+        now = time.monotonic()
+        if now >= self._next_expiry_s:
+            self._expire(now)
         sw = self.sw
         chunks: list[bytes] = []
         size = 0
@@ -167,7 +216,8 @@ class SimServer:
                     f"no API link for system(s) {skipped}: api-port-base + i would hit the GCS "
                     "port or a vehicle's own port (use --api-port-base or --shared-port)")
         for indices, port, dests in groups:
-            ep = Endpoint(self.sw, indices, dests, pc.max_datagram)
+            ep = Endpoint(self.sw, indices, dests, pc.max_datagram, pc.max_peers,
+                          pc.peer_timeout_s)
             await loop.create_datagram_endpoint(lambda ep=ep: ep,  # type: ignore[misc]
                                                 local_addr=(pc.bind_host, port))
             self.endpoints.append(ep)

@@ -5,9 +5,12 @@ port is bounded and forgets silent senders."""
 
 from __future__ import annotations
 
+import asyncio
+import functools
 import json
 import logging
 import math
+import socket
 import time
 from pathlib import Path
 from typing import Any
@@ -22,6 +25,7 @@ from mavswarm.scenario import load_scenario
 from sim import telemetry as tm
 from sim.cli import main as sim_main
 from sim.swarm import Swarm, SwarmConfig, config_from_scenario, specs_for
+from tests.sim.sim_helpers import running_sim, wait_until
 from tests.sim.stub_process import stub_process, wait_heartbeat
 from tests.sim.test_sim_faults import stamp
 
@@ -258,3 +262,91 @@ def test_stub_process_survives_huge_speed_params_and_a_far_target() -> None:
     assert "Traceback" not in stub.output
     assert stub.summary["faults"] == 0
     assert stub.summary["failed_vehicles"] == []
+
+
+# -- peers --------------------------------------------------------------------------------------
+
+
+def _heartbeat_frame(sysid: int) -> bytes:
+    link = mav.MAVLink(None, srcSystem=sysid, srcComponent=190)
+    return bytes(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, 8, 0, 0, 0, 3).pack(link))
+
+
+async def test_peer_table_forgets_silent_senders_and_stays_bounded() -> None:
+    async with running_sim(1, speedup=2.0, port_options={"max_peers": 4,
+                                                         "peer_timeout_s": 1.0}) as sim:
+        ep = sim.server.endpoints[0]
+        port = sim.local_port(1)
+        frame = _heartbeat_frame(250)
+        live = _udp()
+        quiet = _udp()
+        oneshots: list[socket.socket] = []  # kept open: no port is reused by the next one
+
+        async def keep_live() -> None:  # a client that sends HEARTBEAT at 5 Hz
+            while True:
+                live.sendto(frame, ("127.0.0.1", port))
+                await asyncio.sleep(0.2)
+
+        keeper = asyncio.create_task(keep_live())
+        try:
+            quiet.sendto(frame, ("127.0.0.1", port))  # one datagram, then silence
+            await wait_until(lambda: quiet.getsockname() in ep.heard_s, 10, "quiet answered")
+            await wait_until(lambda: _drain(quiet) > 0, 10, "telemetry to the quiet sender")
+            # expiry: the silent sender is dropped, the live one stays
+            await wait_until(lambda: quiet.getsockname() not in ep.heard_s, 10, "expiry")
+            assert ep.peers_expired >= 1
+            assert ep.peers_evicted == 0
+            _drain(quiet)
+            _drain(live)
+            await asyncio.sleep(1.0)
+            assert _drain(quiet) == 0  # expired: nothing is sent to it any more
+            assert live.getsockname() in ep.heard_s
+            assert _drain(live) > 0  # the live client keeps receiving
+            # bound: 200 one-shot senders never grow the table past max_peers
+            rx0 = ep.rx_datagrams
+            sizes = []
+            for k in range(200):
+                s = _udp()
+                s.sendto(frame, ("127.0.0.1", port))
+                oneshots.append(s)
+                if k % 10 == 0:
+                    await wait_until(functools.partial(_at_least, ep, rx0 + k + 1), 10, "rx")
+                    sizes.append(len(ep.heard_s))
+            junk = _udp()
+            junk.sendto(b"\x00" * 64, ("127.0.0.1", port))  # no valid frame: never a peer
+            oneshots.append(junk)
+            await wait_until(lambda: ep.rx_datagrams >= rx0 + 201, 10, "every datagram")
+            assert max(sizes) <= 4
+            assert len(ep.heard_s) <= 4
+            assert junk.getsockname() not in ep.heard_s
+            assert ep.peers_evicted + ep.peers_expired >= 200 - 4
+            assert ep.decoders.keys() == ep.heard_s.keys()
+            # the live client is back within one heartbeat and keeps receiving
+            await wait_until(lambda: live.getsockname() in ep.heard_s, 10, "live re-admitted")
+            _drain(live)
+            await wait_until(lambda: _drain(live) > 0, 10, "telemetry to the live client")
+        finally:
+            keeper.cancel()
+            for s in [live, quiet, *oneshots]:
+                s.close()
+
+
+def _at_least(ep: Any, n: int) -> bool:
+    return bool(ep.rx_datagrams >= n)
+
+
+def _udp() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(False)
+    return s
+
+
+def _drain(s: socket.socket) -> int:
+    n = 0
+    while True:
+        try:
+            s.recv(65536)
+        except BlockingIOError:
+            return n
+        n += 1
