@@ -144,7 +144,9 @@ class Bus(Protocol):
 
     def lost(self) -> set[int]:
         """Other vehicles that are lost: their last will arrived, or their last pose is older
-        than ``lost_after_s`` while their state is not ``done``."""
+        than ``lost_after_s`` while their state is not ``done`` (a vehicle whose state says
+        ``flying``/``returning`` and that sent no pose at all since this bus connected counts
+        from the connection)."""
         ...
 
     def left(self) -> set[int]:
@@ -364,11 +366,17 @@ class PeerTable:
         if self.blind:
             return out
         now = self.clock()
-        for s, (_, rx) in self.poses.items():
+        for s in self.poses.keys() | self.state_by_id.keys():
             st = self.state_by_id.get(s)
-            done = st is not None and st.status == "done"
-            age = now - max(rx, self.seen_since)
-            if age > self.lost_after_s and not done and s not in self.gone:
+            if s in self.gone or (st is not None and st.status == "done"):
+                continue
+            if s in self.poses:
+                rx = self.poses[s][1]
+            elif st is not None and st.status in ("flying", "returning"):
+                rx = -math.inf  # should be sending poses, and none came since we connected
+            else:
+                continue
+            if now - max(rx, self.seen_since) > self.lost_after_s:
                 out.add(s)
         return out
 
@@ -457,7 +465,7 @@ class LocalBus:
         self.hub = hub
         self.swarm = swarm
         self.sysid = sysid
-        self.table = PeerTable(sysid, lost_after_s, hub.clock)
+        self.table = PeerTable(sysid, lost_after_s, hub.clock, seen_since=hub.clock())
         self._own_mapped: list[MappedMsg] = []
         self._closed = False
 

@@ -111,6 +111,20 @@ async def test_neighbours_expire_by_age_and_silent_vehicles_become_lost() -> Non
         assert a.lost() == set()
 
 
+async def test_flying_vehicle_that_never_sends_a_pose_is_lost() -> None:
+    clock = FakeClock()
+    hub = LocalHub(clock)
+    async with open_bus("local", swarm="s", sysid=2, hub=hub) as b, \
+            open_bus("local", swarm="s", sysid=3, hub=hub) as c:
+        await b.publish_state(StateMsg(2, 0.0, "flying", ((47.0, 8.0, 400.0),)))
+        await c.publish_state(StateMsg(3, 0.0, "starting"))
+        async with open_bus("local", swarm="s", sysid=1, hub=hub, lost_after_s=3.0) as a:
+            clock.t += 2.0
+            assert a.lost() == set()
+            clock.t += 2.0  # 4 s since a joined: 2 says it flies but sends nothing
+            assert a.lost() == {2}  # 3 is still starting: no pose expected yet
+
+
 async def test_crash_publishes_the_last_will_clean_exit_says_goodbye() -> None:
     hub = LocalHub(FakeClock())
     async with open_bus("local", swarm="s", sysid=1, hub=hub) as a:

@@ -107,24 +107,33 @@ def spawn(url: str, sysid: int) -> subprocess.Popen[str]:
 
 
 async def test_killed_and_frozen_vehicles_are_lost_by_their_will(mqtt_broker: Broker) -> None:
-    """SIGKILL: the kernel closes the socket without DISCONNECT, the broker publishes the will.
-    SIGSTOP: the socket stays open and silent; the broker gives up after 1.5 x keepalive (1 s
-    here) and publishes the will. Pose age is switched off (60 s) so the will is what counts."""
+    """SIGKILL: the kernel closes the socket without DISCONNECT, the broker publishes the will
+    at once. SIGSTOP: the socket stays open and silent; the broker gives up after 1.5 x
+    keepalive (1 s here), but Mosquitto 2.0 checks keepalives only every 5-6 s (its
+    keepalive.c), hence the bound. Observer ``a`` has pose age switched off (60 s) so the will
+    is what counts; observer ``b`` notices the frozen one by pose age (1 s) first."""
     keepalive_s = 1.0
+    mosquitto_check_s = 6.0
     killed = spawn(mqtt_broker.url, 7)
     frozen = spawn(mqtt_broker.url, 8)
     try:
-        async with open_bus(mqtt_broker.url, swarm="t", sysid=1, lost_after_s=60.0) as a:
-            await wait_until(lambda: {7, 8} <= {p.sysid for p in a.neighbours(max_age_s=2)})
+        async with open_bus(mqtt_broker.url, swarm="t", sysid=1, lost_after_s=60.0) as a, \
+                open_bus(mqtt_broker.url, swarm="t", sysid=2, lost_after_s=1.0) as b:
+            await wait_until(lambda: all({7, 8} <= {p.sysid for p in x.neighbours(max_age_s=2)}
+                                         for x in (a, b)))
             assert a.lost() == set()
             killed.send_signal(signal.SIGKILL)
             frozen.send_signal(signal.SIGSTOP)
-            bound_s = 1.5 * keepalive_s + 3.0  # margin for a loaded machine
-            await wait_until(lambda: 7 in a.lost(), timeout_s=bound_s)
-            await wait_until(lambda: 8 in a.lost(), timeout_s=bound_s)
+            margin_s = 2.0  # a loaded machine
+            await wait_until(lambda: 7 in a.lost(), timeout_s=margin_s)
+            await wait_until(lambda: 8 in b.lost(), timeout_s=1.0 + margin_s)
+            assert isinstance(b, MqttBus)
+            assert 8 not in b.table.wills  # pose age, not the will yet
+            await wait_until(lambda: 8 in a.lost(),
+                             timeout_s=1.5 * keepalive_s + mosquitto_check_s + margin_s)
             assert a.states()[7].pois == ((47.0, 8.0, 400.0),)  # their last states stay
             assert a.states()[8].status == "flying"
-            async with open_bus(mqtt_broker.url, swarm="t", sysid=2) as late:
+            async with open_bus(mqtt_broker.url, swarm="t", sysid=3) as late:
                 await wait_until(lambda: {7, 8} <= late.lost())  # the will is retained
     finally:
         for p in (killed, frozen):
