@@ -1,0 +1,933 @@
+"""The per-vehicle onboard loop: pre-flight checks, take-off, hand-over, velocity control, safety.
+
+One :class:`VehicleLoop` per vehicle, as it would run on a companion computer wired to the
+autopilot. It talks to the vehicle only over MAVLink (a
+:class:`~mavswarm.mavlink.client.VehicleHandle`) and to the other drones only over the swarm bus
+(:mod:`mavswarm.onboard.bus`), so the same code flies the SITL stub, ArduPilot SITL, PX4 SITL or
+real vehicles. The lifecycle, as a state machine (:class:`LoopState`)::
+
+    CHECKING --refused--> REFUSED
+       | 3D fix, home, a mode it may take over from, a mission with NAV_WAYPOINT items
+    TAKING_OFF        ArduPilot: GUIDED, arm, MAV_CMD_NAV_TAKEOFF
+       |              PX4: arm, MAV_CMD_NAV_TAKEOFF (AUTO.TAKEOFF -> AUTO.LOITER)
+    ENGAGING          ArduPilot: already GUIDED. PX4: stream setpoints > 1 s, then OFFBOARD
+       |
+    FLYING            one control tick per GLOBAL_POSITION_INT (vehicle time): estimator,
+       |              PoI bookkeeping, bus, local planner + safety filter -> velocity setpoint
+    RETURNING         the mission's end: RTL is flown home under the same planner and filter
+       |              (the autopilot's own RTL climbs to one altitude for all drones and flies
+       |              straight: drones would meet), then MAV_CMD_NAV_LAND; LAND lands in place
+    DONE              landed and disarmed
+    HANDED_BACK       someone else changed the mode: the loop stops commanding at once
+    LINK_LOST         no message from the vehicle for ``link_lost_s``: it stops sending and
+                      the autopilot's own failsafe acts (ArduCopter ``GUID_TIMEOUT``: stop and
+                      hold; PX4 ``COM_OF_LOSS_T``: Hold)
+    FAILED            anything else (an autopilot refusal in flight, a timeout)
+
+Time: every decision is taken in the vehicle's own time (``time_boot_ms``), through
+:class:`~mavswarm.onboard.setpoints.VehicleClock`, so the loop is right at any simulator
+speed-up. Stale pose (no position for ``stale_pose_s``) commands zero velocity until a fresh
+one arrives.
+
+Frames: the loop works in a NED frame about a fixed geodetic origin (:class:`LocalFrame`: the
+scenario's home, or the vehicle's own home); the bus carries geodetic positions, and the
+velocity setpoints (MAV_FRAME_LOCAL_NED) are orientation-only, so no autopilot's LOCAL_NED
+origin is ever needed.
+
+References: ArduCopter GUIDED mode and MAV_CMD_NAV_TAKEOFF (ardupilot.org, "Copter commands in
+Guided mode"); PX4 offboard mode ("the vehicle must be receiving a stream of setpoints before
+switching to offboard", docs.px4.io, Offboard Mode); the MAVLink mission protocol (mission
+download, ArduPilot's home at seq 0); MAVLink GPS_RAW_INT / GLOBAL_POSITION_INT /
+OBSTACLE_DISTANCE field definitions.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import math
+import time
+import weakref
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.errors import MavswarmError
+from mavswarm.geo import latlon_to_ne, ne_to_latlon
+from mavswarm.mavlink.client import Connection, Node, VehicleHandle
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.errors import CommandFailed, ProtocolError
+from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
+from mavswarm.mavlink.transport import Peer
+from mavswarm.onboard import estimator as est
+from mavswarm.onboard import planner as pl
+from mavswarm.onboard.bus import Bus, MappedMsg, PoseMsg, StateMsg
+from mavswarm.onboard.setpoints import SetpointSender, VehicleClock, velocity_sender
+from mavswarm.onboard.takeover import split_swarm
+from mavswarm.scenario import Home
+
+FloatArray = npt.NDArray[np.float64]
+Message = Any
+
+
+# ----------------------------------------------------------------------------------------------
+# Errors, states, configuration
+# ----------------------------------------------------------------------------------------------
+
+
+class LoopError(MavswarmError):
+    """The onboard loop could not do its job; ``sysid`` names the vehicle."""
+
+    def __init__(self, sysid: int, problem: str) -> None:
+        self.sysid = sysid
+        self.problem = problem
+        super().__init__(f"vehicle {sysid}: {problem}")
+
+
+class PreflightRefused(LoopError):
+    """The loop refused to start. ``reason`` is one of ``no-fix``, ``no-home``, ``mode``,
+    ``no-mission``, ``no-telemetry``; ``detail`` says what it saw."""
+
+    def __init__(self, sysid: int, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(sysid, f"refusing to start ({reason}): {detail}")
+
+
+class LoopState(enum.Enum):
+    CHECKING = "checking"
+    REFUSED = "refused"
+    TAKING_OFF = "taking-off"
+    ENGAGING = "engaging"
+    FLYING = "flying"
+    RETURNING = "returning"
+    LANDING = "landing"
+    DONE = "done"
+    HANDED_BACK = "handed-back"
+    LINK_LOST = "link-lost"
+    FAILED = "failed"
+
+
+# the bus status of each loop state (docs/bus.md)
+_BUS_STATUS = {
+    LoopState.CHECKING: "starting", LoopState.TAKING_OFF: "starting",
+    LoopState.ENGAGING: "starting", LoopState.FLYING: "flying",
+    LoopState.RETURNING: "returning", LoopState.LANDING: "returning", LoopState.DONE: "done",
+    LoopState.REFUSED: "failed", LoopState.HANDED_BACK: "failed", LoopState.LINK_LOST: "failed",
+    LoopState.FAILED: "failed",
+}
+
+# modes the loop may take a vehicle over from (it never takes a vehicle out of a mission, a
+# return or a landing somebody else started)
+ARDUPILOT_TAKEOVER_MODES = frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "GUIDED", "POSHOLD",
+                                      "BRAKE"})
+PX4_TAKEOVER_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "POSCTL", "ALTCTL", "MANUAL",
+                                "OFFBOARD"})
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Settings of one vehicle's loop (times in vehicle seconds unless named ``_wall_s``)."""
+
+    gamma_m: float = 1.0  # a PoI is mapped when the estimated position is this close
+    setpoint_rate_hz: float = 20.0
+    offboard_warmup_s: float = 1.5  # PX4: setpoints streamed before asking for OFFBOARD
+    stale_pose_s: float = 1.0  # no position for this long: command zero velocity
+    link_lost_s: float = 3.0  # no message at all for this long: stop sending
+    neighbour_max_age_s: float = 2.0  # bus poses older than this are ignored
+    preflight_wait_s: float = 3.0  # time to collect fix/home telemetry before refusing
+    takeoff_timeout_s: float = 60.0
+    landing_timeout_s: float = 90.0
+    flight_timeout_s: float = 1800.0  # the whole task
+    takeoff_alt_m: float | None = None  # default: the mission's NAV_TAKEOFF altitude, else 5
+    use_filter: bool = True  # feed the filtered (else the raw) pose to the planner
+    planner: pl.LocalPlannerConfig = field(default_factory=pl.LocalPlannerConfig)
+    estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
+    record_track: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("gamma_m", "setpoint_rate_hz", "stale_pose_s", "link_lost_s",
+                     "neighbour_max_age_s", "preflight_wait_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class LoopEvent:
+    """A progress report (the CLI prints these)."""
+
+    sysid: int
+    t_s: float  # vehicle time
+    kind: str  # "state", "mapped", "skipped", "takeover", "warning"
+    text: str
+
+
+@dataclass
+class LoopResult:
+    """What one loop did. Times are vehicle times (``time_boot_ms`` / 1000)."""
+
+    sysid: int
+    autopilot: str
+    state: LoopState = LoopState.CHECKING
+    reason: str = ""
+    pois_assigned: int = 0
+    pois_taken_over: int = 0
+    mapped: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
+    skipped: int = 0  # mapped by another drone first
+    t_control_s: float = math.nan  # when the loop took control
+    t_last_mapped_s: float = math.nan
+    t_end_s: float = math.nan
+    distance_m: float = 0.0
+    min_neighbour_sep_m: float = math.inf  # between estimates (truth is the simulator's)
+    ticks: int = 0
+    tick_cpu_s: list[float] = field(default_factory=list)
+    filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
+    stale_ticks: int = 0
+    setpoints_sent: int = 0
+    track_t_s: list[float] = field(default_factory=list)
+    track_raw_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
+    track_est_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.state is LoopState.DONE
+
+    def summary(self) -> dict[str, Any]:
+        cpu = np.asarray(self.tick_cpu_s) if self.tick_cpu_s else np.zeros(1)
+        return {
+            "sysid": self.sysid, "autopilot": self.autopilot, "state": self.state.value,
+            "reason": self.reason, "pois_assigned": self.pois_assigned,
+            "pois_taken_over": self.pois_taken_over, "mapped": len(self.mapped),
+            "skipped": self.skipped, "t_control_s": self.t_control_s,
+            "t_last_mapped_s": self.t_last_mapped_s, "t_end_s": self.t_end_s,
+            "distance_m": self.distance_m, "min_neighbour_sep_m": self.min_neighbour_sep_m,
+            "ticks": self.ticks, "tick_cpu_mean_ms": float(cpu.mean() * 1e3),
+            "tick_cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
+            "filter_changed": self.filter_changed, "stale_ticks": self.stale_ticks,
+            "setpoints_sent": self.setpoints_sent,
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+# Frames and the vehicle's task
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """A NED frame about a geodetic origin (``mavswarm.geo``'s azimuthal equidistant
+    projection; down = origin altitude - AMSL altitude)."""
+
+    home: Home
+
+    def to_ned(self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
+               alt_amsl_m: npt.ArrayLike) -> FloatArray:
+        n, e = latlon_to_ne(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
+        d = self.home.alt_m - np.asarray(alt_amsl_m, dtype=float)
+        return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)
+
+    def to_geodetic(self, ned_m: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        p = np.asarray(ned_m, dtype=float)
+        lat, lon = ne_to_latlon(p[..., 0], p[..., 1], self.home.lat_deg, self.home.lon_deg)
+        return lat, lon, self.home.alt_m - p[..., 2]
+
+
+@dataclass(frozen=True)
+class Task:
+    """The vehicle's task as read from its mission: PoI (geodetic, AMSL) in visiting order, the
+    take-off altitude and how the mission ends (``rtl``, ``land``; ``none`` lands too)."""
+
+    pois: tuple[tuple[float, float, float], ...]
+    takeoff_alt_m: float | None
+    finish: str
+
+
+def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, autopilot: int,
+                      sysid: int = 0) -> Task:
+    """Read a downloaded mission: NAV_WAYPOINT items in order are the PoI; NAV_TAKEOFF gives
+    the take-off altitude; the last NAV_RETURN_TO_LAUNCH / NAV_LAND the end. ArduPilot's item 0
+    (home) is skipped. Raises :class:`PreflightRefused` (``no-mission``) on an item whose frame
+    it cannot place or a mission without waypoints."""
+    pois: list[tuple[float, float, float]] = []
+    takeoff: float | None = None
+    finish = "none"
+    rel = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+    amsl = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
+    for k, it in enumerate(items):
+        if k == 0 and autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            continue  # ArduPilot's home
+        if it.command == mav.MAV_CMD_NAV_TAKEOFF:
+            takeoff = float(it.z) if it.frame in rel else None
+        elif it.command == mav.MAV_CMD_NAV_WAYPOINT:
+            if it.frame not in rel | amsl:
+                raise PreflightRefused(sysid, "no-mission",
+                                       f"mission item {it.seq}: frame {it.frame} not supported"
+                                       " (global frames only)")
+            lat = coordinate_from_int(it.frame, it.x)
+            lon = coordinate_from_int(it.frame, it.y)
+            alt = float(it.z) + (home_alt_amsl_m if it.frame in rel else 0.0)
+            pois.append((lat, lon, alt))
+        elif it.command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            finish = "rtl"
+        elif it.command == mav.MAV_CMD_NAV_LAND:
+            finish = "land"
+    if not pois:
+        raise PreflightRefused(sysid, "no-mission",
+                               f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT")
+    return Task(tuple(pois), takeoff, finish)
+
+
+_HUBS: weakref.WeakKeyDictionary[Node, TelemetryHub] = weakref.WeakKeyDictionary()
+
+# ----------------------------------------------------------------------------------------------
+# Telemetry fan-out: one message callback per connection, one queue per vehicle
+# ----------------------------------------------------------------------------------------------
+
+
+class TelemetryHub:
+    """Route a connection's messages to per-vehicle queues by source system, in O(1) per
+    message (a subscription per vehicle would filter every message once per vehicle)."""
+
+    def __init__(self, node: Node) -> None:
+        self._queues: dict[int, asyncio.Queue[Message]] = {}
+        self.dropped = 0
+        node.on_message(self._on_message)
+
+    @classmethod
+    def of(cls, conn: Connection) -> TelemetryHub:
+        """The hub of ``conn`` (made on first use)."""
+        hub = _HUBS.get(conn.node)
+        if hub is None:
+            hub = _HUBS[conn.node] = cls(conn.node)
+        return hub
+
+    def _on_message(self, msg: Message, peer: Peer) -> None:
+        q = self._queues.get(msg._header.srcSystem)
+        if q is None:
+            return
+        if q.full():
+            q.get_nowait()
+            self.dropped += 1
+        q.put_nowait(msg)
+
+    def subscribe(self, sysid: int, maxsize: int = 500) -> asyncio.Queue[Message]:
+        q: asyncio.Queue[Message] = asyncio.Queue(maxsize)
+        self._queues[sysid] = q
+        return q
+
+    def unsubscribe(self, sysid: int) -> None:
+        self._queues.pop(sysid, None)
+
+
+# ----------------------------------------------------------------------------------------------
+# The loop
+# ----------------------------------------------------------------------------------------------
+
+_ARDU = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+_PX4 = mav.MAV_AUTOPILOT_PX4
+_MSG = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in (
+    "HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HOME_POSITION", "OBSTACLE_DISTANCE",
+    "ATTITUDE", "SYSTEM_TIME", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE")}
+
+
+class VehicleLoop:
+    """The onboard loop of one vehicle (see the module docstring). ``await loop.run()`` returns
+    a :class:`LoopResult` (or raises :class:`PreflightRefused` before touching the vehicle).
+
+    ``world`` holds the known obstacles (:class:`~mavswarm.onboard.planner.PlannerWorld`);
+    ``frame`` the common NED frame (default: the vehicle's home); ``on_event`` receives
+    progress reports; ``stop`` (an :class:`asyncio.Event`) asks the loop to end its flight
+    early by landing.
+    """
+
+    def __init__(self, vehicle: VehicleHandle, bus: Bus, *, cfg: LoopConfig | None = None,
+                 world: pl.PlannerWorld | None = None, frame: LocalFrame | None = None,
+                 on_event: Callable[[LoopEvent], None] | None = None,
+                 takeover: Callable[..., dict[int, tuple[tuple[float, float, float], ...]]]
+                 | None = None) -> None:
+        self.v = vehicle
+        self.sysid = vehicle.sysid
+        self.bus = bus
+        self.cfg = cfg or LoopConfig()
+        self.world = world if world is not None else pl.PlannerWorld.empty()
+        self.frame = frame
+        self._on_event = on_event
+        self._takeover = takeover
+        self.clock = VehicleClock()
+        node = vehicle.conn.node
+        self.sender = SetpointSender(
+            velocity_sender(node.send, target_system=self.sysid,
+                            target_component=vehicle.compid,
+                            boot_ms=lambda: int(self.clock.now() * 1000)
+                            if self.clock.started else 0),
+            self.clock, rate_hz=self.cfg.setpoint_rate_hz)
+        self.state = LoopState.CHECKING
+        ap = "px4" if vehicle.autopilot == _PX4 else "ardupilot"
+        self.result = LoopResult(self.sysid, ap)
+        self._rng = np.random.default_rng(self.cfg.seed + self.sysid)
+        # telemetry
+        self._fix_type = -1
+        self._h_acc_m = math.nan
+        self._v_acc_m = math.nan
+        self._vel_acc_m_s = math.nan
+        self._home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
+        self._home_event = asyncio.Event()
+        self._yaw_rad = 0.0
+        self._ranges: Message | None = None
+        self._last_pos_msg: Message | None = None
+        self._last_pos_boot_s = -math.inf
+        self._last_msg_wall_s = time.monotonic()
+        self._pos_event = asyncio.Event()
+        self._relative_alt_m = 0.0
+        self._landed_state = mav.MAV_LANDED_STATE_UNDEFINED
+        # estimation / planning
+        self._est: est.EstimatorState | None = None
+        self._plan_state: pl.PlannerState | None = None
+        self._pos = np.zeros(3)
+        self._vel = np.zeros(3)
+        self._sigma = math.inf
+        self._prev_pos: FloatArray | None = None
+        # task
+        self._task: list[FloatArray] = []  # remaining PoI, NED, own first then taken over
+        self._task_geo: list[tuple[float, float, float]] = []
+        self._extra: set[int] = set()  # ids of the entries taken over from others
+        self._anchor: tuple[float, float, float] | None = None
+        self._goal: FloatArray | None = None
+        self._mapped_seen = 0
+        self._lost_seen: frozenset[int] = frozenset()
+        self._finish = "rtl"
+        self._home_ned = np.zeros(3)
+        self._cruise_down_m = -5.0
+        # control
+        self._control_mode: str | None = None
+        self._expect_mode_change = False
+        self._handed_back = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._queue: asyncio.Queue[Message] | None = None
+        self._hub: TelemetryHub | None = None
+        self._crash: Exception | None = None
+        self._alt_ok_since: float | None = None
+
+    # -- reporting ---------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.clock.now() if self.clock.started else math.nan
+
+    def _emit(self, kind: str, text: str) -> None:
+        if self._on_event is not None:
+            self._on_event(LoopEvent(self.sysid, self._now(), kind, text))
+
+    async def _set_state(self, state: LoopState, reason: str = "") -> None:
+        self.state = state
+        self.result.state = state
+        if reason:
+            self.result.reason = reason
+        self._emit("state", state.value + (f": {reason}" if reason else ""))
+        await self._publish_state()
+
+    async def _publish_state(self) -> None:
+        with contextlib.suppress(Exception):  # the bus is best effort; flying goes on
+            await self.bus.publish_state(self._my_state())
+
+    # -- telemetry ---------------------------------------------------------------------------
+
+    def _absorb(self, msg: Message) -> None:
+        """Update the telemetry state from one message (no IO)."""
+        mid = msg._header.msgId
+        self._last_msg_wall_s = time.monotonic()
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self.clock.observe(boot_ms / 1000.0)
+        if mid == _MSG["GPS_RAW_INT"]:
+            self._fix_type = msg.fix_type
+            self._h_acc_m = msg.h_acc / 1000.0 if msg.h_acc else math.nan
+            self._v_acc_m = msg.v_acc / 1000.0 if msg.v_acc else math.nan
+            self._vel_acc_m_s = msg.vel_acc / 1000.0 if msg.vel_acc else math.nan
+        elif mid == _MSG["HOME_POSITION"]:
+            self._home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+            self._home_event.set()
+        elif mid == _MSG["ATTITUDE"]:
+            self._yaw_rad = float(msg.yaw)
+        elif mid == _MSG["OBSTACLE_DISTANCE"]:
+            self._ranges = msg
+        elif mid == _MSG["EXTENDED_SYS_STATE"]:
+            self._landed_state = msg.landed_state
+        elif mid == _MSG["GLOBAL_POSITION_INT"]:
+            self._relative_alt_m = msg.relative_alt / 1000.0
+            self._last_pos_msg = msg
+            self._last_pos_boot_s = msg.time_boot_ms / 1000.0
+            self._pos_event.set()
+        elif mid == _MSG["HEARTBEAT"]:
+            self._check_mode()
+
+    async def _reader(self) -> None:
+        assert self._queue is not None
+        try:
+            while True:
+                msg = await self._queue.get()
+                self._absorb(msg)
+                if (msg._header.msgId == _MSG["GLOBAL_POSITION_INT"]
+                        and self.state in (LoopState.FLYING, LoopState.RETURNING)):
+                    # only the newest position counts: skip ticks on a backlog
+                    if any(m._header.msgId == _MSG["GLOBAL_POSITION_INT"]
+                           for m in self._queue._queue):  # type: ignore[attr-defined]
+                        continue
+                    await self._tick(msg)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # a bug in a tick: stop commanding, end the loop as FAILED
+            self.sender.stopped = True
+            self._crash = exc
+            self._link_lost.set()
+
+    def _check_mode(self) -> None:
+        mode = self.v.mode
+        if (self._control_mode is not None and not self._expect_mode_change
+                and mode != self._control_mode and not self._handed_back.is_set()):
+            self._handed_back.set()
+            self.sender.stopped = True  # at once: not one more setpoint
+            self._emit("warning", f"mode changed to {mode} by someone else: handing back")
+
+    async def _supervisor(self) -> None:
+        """Link-loss and stale-pose watchdog, every 50 ms of vehicle time."""
+        cfg = self.cfg
+        while True:
+            await asyncio.sleep(self.clock.wall_delay(0.05))
+            silent_s = (time.monotonic() - self._last_msg_wall_s) * self.clock.rate
+            if silent_s > cfg.link_lost_s and self._control_mode is not None:
+                self.sender.stopped = True
+                self._link_lost.set()
+                return
+            if (self.state in (LoopState.FLYING, LoopState.RETURNING)
+                    and self.clock.now() - self._last_pos_boot_s > cfg.stale_pose_s):
+                self.result.stale_ticks += 1
+                self.sender.set_velocity((0.0, 0.0, 0.0))
+
+    _link_lost: asyncio.Event
+
+    async def _wait_vehicle_s(self, pred: Callable[[], bool], timeout_s: float, what: str
+                              ) -> None:
+        """Wait until ``pred()`` (checked on every message), at most ``timeout_s`` of vehicle
+        time; LoopError on timeout, on link loss or hand-back."""
+        start = self.clock.now() if self.clock.started else None
+        start_wall = time.monotonic()
+        while not pred():
+            if self._handed_back.is_set():
+                raise _HandedBack
+            if self._link_lost.is_set():
+                raise _LinkLost
+            if start is None and self.clock.started:
+                start = self.clock.now()
+            elapsed = (self.clock.now() - start) if start is not None else \
+                time.monotonic() - start_wall
+            if elapsed > timeout_s:
+                raise LoopError(self.sysid, f"timed out waiting for {what} ({timeout_s:g} s)")
+            self._pos_event.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._pos_event.wait(), self.clock.wall_delay(0.1))
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    async def run(self) -> LoopResult:
+        self._link_lost = asyncio.Event()
+        self._hub = TelemetryHub.of(self.v.conn)
+        self._queue = self._hub.subscribe(self.sysid)
+        self._tasks.append(asyncio.create_task(self._reader(), name=f"loop{self.sysid}-rx"))
+        try:
+            await self._set_state(LoopState.CHECKING)
+            await self._preflight()
+            await self._set_state(LoopState.TAKING_OFF)
+            await self._take_off()
+            await self._set_state(LoopState.ENGAGING)
+            await self._engage()
+            self._tasks.append(asyncio.create_task(self._supervisor(),
+                                                   name=f"loop{self.sysid}-watchdog"))
+            self.result.t_control_s = self.clock.now()
+            await self._set_state(LoopState.FLYING)
+            await self._fly()
+            await self._land()
+            await self._set_state(LoopState.DONE)
+        except PreflightRefused as exc:
+            await self._set_state(LoopState.REFUSED, f"{exc.reason}: {exc.detail}")
+            raise
+        except _HandedBack:
+            await self.sender.stop()
+            await self._set_state(LoopState.HANDED_BACK, f"mode {self.v.mode} set by someone "
+                                  "else; the loop stopped commanding")
+        except _LinkLost:
+            await self.sender.stop()
+            if self._crash is not None:
+                await self._set_state(LoopState.FAILED, "control tick failed: "
+                                      f"{type(self._crash).__name__}: {self._crash}")
+            else:
+                await self._set_state(LoopState.LINK_LOST, "no telemetry for "
+                                      f"{self.cfg.link_lost_s:g} s; setpoints stopped")
+        except (LoopError, ProtocolError) as exc:
+            await self.sender.stop()
+            await self._set_state(LoopState.FAILED, str(exc))
+        finally:
+            await self.sender.stop()
+            self.result.setpoints_sent = self.sender.sent
+            self.result.t_end_s = self._now()
+            for task in self._tasks:
+                task.cancel()
+            for task in self._tasks:
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+            self._tasks.clear()
+            self._hub.unsubscribe(self.sysid)
+        return self.result
+
+    async def _preflight(self) -> None:
+        cfg, sysid = self.cfg, self.sysid
+        # let the telemetry arrive: a GPS_RAW_INT and a position, at most preflight_wait_s
+        deadline_wall = time.monotonic() + max(10.0, cfg.preflight_wait_s)
+        while self._fix_type < 0 or self._last_pos_msg is None:
+            if time.monotonic() > deadline_wall:
+                raise PreflightRefused(sysid, "no-telemetry",
+                                       "no GPS_RAW_INT / GLOBAL_POSITION_INT heard")
+            await asyncio.sleep(0.02)
+        with contextlib.suppress(LoopError):
+            await self._wait_vehicle_s(lambda: self._fix_type >= mav.GPS_FIX_TYPE_3D_FIX,
+                                       cfg.preflight_wait_s, "a 3D fix")
+        if self._fix_type < mav.GPS_FIX_TYPE_3D_FIX:
+            name = mav.enums["GPS_FIX_TYPE"][self._fix_type].name \
+                if self._fix_type in mav.enums["GPS_FIX_TYPE"] else str(self._fix_type)
+            raise PreflightRefused(sysid, "no-fix", f"GPS fix type is {name}, need a 3D fix")
+        if self._home is None:
+            try:
+                await self.v.request_message("HOME_POSITION")
+            except CommandFailed as exc:
+                raise PreflightRefused(sysid, "no-home", f"home is not set ({exc})") from exc
+            except ProtocolError:
+                pass  # not supported: the 0.5 Hz stream may still bring it
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._home_event.wait(),
+                                       self.clock.wall_delay(cfg.preflight_wait_s))
+        if self._home is None:
+            raise PreflightRefused(sysid, "no-home", "no HOME_POSITION received")
+        mode = self.v.mode
+        allowed = PX4_TAKEOVER_MODES if self.v.autopilot == _PX4 else ARDUPILOT_TAKEOVER_MODES
+        if mode not in allowed:
+            raise PreflightRefused(sysid, "mode", f"vehicle is in {mode}; the loop takes over "
+                                   f"only from {', '.join(sorted(allowed))}")
+        with contextlib.suppress(ProtocolError):  # one control tick per position message
+            await self.v.set_message_interval("GLOBAL_POSITION_INT",
+                                              interval_s=cfg.planner.dt_s)
+        items = await self.v.download_mission()
+        task = task_from_mission(items, home_alt_amsl_m=self._home[2],
+                                 autopilot=self.v.autopilot, sysid=sysid)
+        if self.frame is None:
+            self.frame = LocalFrame(Home(*self._home))
+        self._finish = task.finish if task.finish != "none" else "land"
+        geo = np.array(task.pois)
+        ned = self.frame.to_ned(geo[:, 0], geo[:, 1], geo[:, 2])
+        self._task = [p for p in ned]
+        self._task_geo = [(float(g[0]), float(g[1]), float(g[2])) for g in geo]
+        self._anchor = self._task_geo[-1]
+        self.result.pois_assigned = len(self._task)
+        self._home_ned = self.frame.to_ned(*self._home)
+        alt = cfg.takeoff_alt_m or task.takeoff_alt_m or 5.0
+        self._takeoff_alt_m = float(alt)
+        self._cruise_down_m = float(self._home_ned[2] - alt)
+        self._emit("state", f"task: {len(self._task)} PoI, then {self._finish}; take-off to "
+                   f"{alt:g} m; autopilot {self.result.autopilot}, mode {mode}")
+
+    async def _take_off(self) -> None:
+        v, alt = self.v, self._takeoff_alt_m
+        airborne = v.armed and self._relative_alt_m > 1.0
+        if not airborne:
+            if v.autopilot == _ARDU:
+                if v.mode != "GUIDED":
+                    await v.set_mode("GUIDED")
+                await v.arm()
+                await v.takeoff(alt)
+            else:
+                await v.arm()
+                await v.takeoff(alt)
+        await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
+                                   f"take-off to {alt:g} m")
+
+    def _took_off(self) -> bool:
+        """In the air and within 0.5 m of the take-off altitude for 1 s of vehicle time (the
+        reported altitude carries the GPS error; PX4 also leaves AUTO.TAKEOFF)."""
+        if self.v.autopilot == _PX4 and self.v.mode == "AUTO.TAKEOFF":
+            return False
+        if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND \
+                or abs(self._relative_alt_m - self._takeoff_alt_m) > 0.5:
+            self._alt_ok_since = None
+            return False
+        now = self.clock.now()
+        if self._alt_ok_since is None:
+            self._alt_ok_since = now
+        return now - self._alt_ok_since >= 1.0
+
+    async def _engage(self) -> None:
+        v = self.v
+        if v.autopilot == _PX4:
+            # PX4 enters OFFBOARD only with a live setpoint stream: hold still for a while
+            self.sender.set_velocity((0.0, 0.0, 0.0))
+            t0 = self.clock.now()
+            await self._wait_vehicle_s(lambda: self.clock.now() - t0 >= self.cfg.offboard_warmup_s,
+                                       self.cfg.offboard_warmup_s + 5.0, "the setpoint warm-up")
+            await v.set_mode("OFFBOARD")
+            want = "OFFBOARD"
+        else:
+            if v.mode != "GUIDED":
+                await v.set_mode("GUIDED")
+            want = "GUIDED"
+            self.sender.set_velocity((0.0, 0.0, 0.0))
+        # the ack comes before the next HEARTBEAT: watch for changes only once it shows ours
+        await self._wait_vehicle_s(lambda: v.mode == want, 5.0, f"the HEARTBEAT to show {want}")
+        self._control_mode = want
+        self._check_mode()
+
+    async def _fly(self) -> None:
+        """Wait while the ticks fly the task; returns when every PoI is mapped and the return
+        leg (RTL) is done."""
+        await self._wait_vehicle_s(lambda: self.state is LoopState.LANDING,
+                                   self.cfg.flight_timeout_s, "the task to finish")
+
+    async def _land(self) -> None:
+        self._expect_mode_change = True
+        self.sender.set_velocity((0.0, 0.0, 0.0))
+        await self.v.land()
+        await self.sender.stop()
+        await self._wait_vehicle_s(lambda: not self.v.armed, self.cfg.landing_timeout_s,
+                                   "landing and disarm")
+
+    # -- the control tick --------------------------------------------------------------------
+
+    async def _tick(self, msg: Message) -> None:
+        if self.sender.stopped:
+            return
+        assert self.frame is not None
+        cfg = self.cfg
+        c0 = time.thread_time()
+        t = msg.time_boot_ms / 1000.0
+        raw = self.frame.to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
+        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0
+        h_acc = self._h_acc_m if math.isfinite(self._h_acc_m) else 2.0
+        v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
+        vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
+        ecfg = cfg.estimator
+        if self._est is None:
+            self._est = est.init(t, raw, vel, ecfg)
+        else:
+            s = est.predict(self._est, t, ecfg)
+            s, _ = est.update_position(s, raw, h_acc, v_acc, ecfg)
+            s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
+            self._est = s
+        if cfg.use_filter:
+            pos = est.position_ned_m(self._est)
+            v_now = est.velocity_ned_m_s(self._est)
+            sigma = est.position_sigma_m(self._est)
+        else:
+            pos, v_now, sigma = raw, vel, h_acc
+        self._pos, self._vel, self._sigma = pos, v_now, sigma
+        if self._prev_pos is not None:
+            self.result.distance_m += float(np.linalg.norm(pos - self._prev_pos))
+        self._prev_pos = pos
+        if cfg.record_track:
+            self.result.track_t_s.append(t)
+            self.result.track_raw_ned_m.append((float(raw[0]), float(raw[1]), float(raw[2])))
+            e = est.position_ned_m(self._est)
+            self.result.track_est_ned_m.append((float(e[0]), float(e[1]), float(e[2])))
+
+        # the shared state: PoI others mapped, lost drones, neighbours
+        changed = self._absorb_mapped()
+        changed |= self._absorb_lost()
+        newly = self._check_arrival(pos, t)
+        goal = self._current_goal()
+        neighbours = self._neighbours()
+        if neighbours:
+            sep = min(float(np.linalg.norm(n.pos_ned_m - pos)) for n in neighbours)
+            self.result.min_neighbour_sep_m = min(self.result.min_neighbour_sep_m, sep)
+        ranges = self._range_points(pos)
+        if goal is None:
+            velocity = np.zeros(3)
+        else:
+            inputs = pl.PlannerInputs(pos_ned_m=pos, vel_ned_m_s=v_now, pos_sigma_m=sigma,
+                                      goal_ned_m=goal, range_points_ned_m=ranges,
+                                      neighbours=tuple(neighbours))
+            if self._plan_state is None:
+                self._plan_state = pl.PlannerState()
+            self._plan_state, velocity, info = pl.plan_step(
+                self._plan_state, inputs, self.world, cfg.planner, self._rng)
+            if info.filtered:
+                self.result.filter_changed += 1
+        # stale pose: this position is old (queued), command zero rather than act on it
+        if self.clock.now() - t > cfg.stale_pose_s:
+            velocity = np.zeros(3)
+            self.result.stale_ticks += 1
+        self.sender.set_velocity(velocity)
+        self.result.ticks += 1
+        self.result.tick_cpu_s.append(time.thread_time() - c0)
+
+        # IO after the decision
+        lat, lon, alt = self.frame.to_geodetic(pos)
+        with contextlib.suppress(Exception):
+            await self.bus.publish_pose(PoseMsg(
+                sysid=self.sysid, t_unix_s=time.time(), lat_deg=float(lat),
+                lon_deg=float(lon), alt_amsl_m=float(alt),
+                vel_ned_m_s=(float(v_now[0]), float(v_now[1]), float(v_now[2])),
+                sigma_m=float(sigma)))
+        for p_geo in newly:
+            with contextlib.suppress(Exception):
+                await self.bus.publish_mapped(MappedMsg(
+                    sysid=self.sysid, t_unix_s=time.time(), lat_deg=p_geo[0],
+                    lon_deg=p_geo[1], alt_amsl_m=p_geo[2]))
+        if newly or changed:
+            await self._publish_state()
+
+    def _current_goal(self) -> FloatArray | None:
+        if self._task:
+            return self._task[0]
+        if self.state is LoopState.FLYING:
+            # every PoI done: the mission's end
+            self.result.t_last_mapped_s = self.result.t_last_mapped_s
+            if self._finish == "rtl":
+                self.state = self.result.state = LoopState.RETURNING
+                self._emit("state", "returning home under the planner")
+                asyncio.get_running_loop().create_task(self._publish_state())
+            else:
+                self.state = self.result.state = LoopState.LANDING
+                return None
+        if self.state is LoopState.RETURNING:
+            home = np.array([self._home_ned[0], self._home_ned[1], self._cruise_down_m])
+            if float(np.linalg.norm(self._pos[:2] - home[:2])) <= self.cfg.gamma_m:
+                self.state = self.result.state = LoopState.LANDING
+                return None
+            return home
+        return None
+
+    def _pop_entry(self, k: int) -> tuple[FloatArray, tuple[float, float, float]]:
+        self._extra.discard(id(self._task[k]))
+        return self._task.pop(k), self._task_geo.pop(k)
+
+    def _check_arrival(self, pos: FloatArray, t: float) -> list[tuple[float, float, float]]:
+        newly: list[tuple[float, float, float]] = []
+        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= self.cfg.gamma_m:
+            p, g = self._pop_entry(0)
+            self.result.mapped.append((t, (float(p[0]), float(p[1]), float(p[2]))))
+            self.result.t_last_mapped_s = t
+            newly.append(g)
+            self._plan_state = None  # a new leg
+            self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped; "
+                       f"{len(self._task)} left")
+        return newly
+
+    def _absorb_mapped(self) -> bool:
+        """Drop PoI that another drone mapped (within ``gamma_m`` horizontally)."""
+        mapped = self.bus.mapped()
+        if len(mapped) == self._mapped_seen or not self._task:
+            self._mapped_seen = len(mapped)
+            return False
+        self._mapped_seen = len(mapped)
+        others = [m for m in mapped if m.sysid != self.sysid]
+        if not others:
+            return False
+        assert self.frame is not None
+        pts = self.frame.to_ned(np.array([m.lat_deg for m in others]),
+                                np.array([m.lon_deg for m in others]),
+                                np.array([m.alt_amsl_m for m in others]))
+        task = np.array(self._task)
+        d = np.linalg.norm(task[:, None, :2] - pts[None, :, :2], axis=2).min(axis=1)
+        gone = [k for k in range(len(task)) if d[k] <= self.cfg.gamma_m]
+        if not gone:
+            return False
+        if gone[0] == 0:
+            self._plan_state = None
+        for k in reversed(gone):
+            p, _ = self._pop_entry(k)
+            self.result.skipped += 1
+            self._emit("skipped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped by another drone")
+        return True
+
+    def _my_state(self) -> StateMsg:
+        return StateMsg(sysid=self.sysid, t_unix_s=time.time(), status=_BUS_STATUS[self.state],
+                        pois=tuple(self._task_geo), anchor=self._anchor)
+
+    def _absorb_lost(self) -> bool:
+        """Take over the PoI of drones that dropped out, by the shared take-over rule
+        (:func:`mavswarm.onboard.takeover.reassign`: every survivor computes the same split;
+        a new evaluation replaces this vehicle's previous take-over list)."""
+        if self._takeover is None or self.state is not LoopState.FLYING:
+            return False
+        states = dict(self.bus.states())
+        states[self.sysid] = self._my_state()
+        dropped, survivors = split_swarm(states, self.bus.lost())
+        key = frozenset(s for s, m in dropped.items() if m.pois)
+        if key == self._lost_seen or self.sysid not in survivors:
+            return False
+        self._lost_seen = key
+        if not key:
+            return False
+        assert self.frame is not None
+        plan = self._takeover({s: dropped[s] for s in key}, survivors, self.bus.mapped(),
+                              gamma_m=self.cfg.gamma_m, home=self.frame.home)
+        add = [tuple(map(float, g)) for g in plan.get(self.sysid, ())]
+        # replace the previous take-over list (the rule gives the complete list)
+        for k in reversed(range(len(self._task))):
+            if id(self._task[k]) in self._extra:
+                self._pop_entry(k)
+        have = {tuple(round(c, 7) for c in g) for g in self._task_geo}
+        added = [g for g in add if tuple(round(c, 7) for c in g) not in have]
+        if added:
+            geo = np.array(added)
+            ned = self.frame.to_ned(geo[:, 0], geo[:, 1], geo[:, 2])
+            for p, g in zip(ned, added, strict=True):
+                self._task.append(p)
+                self._task_geo.append(g)  # type: ignore[arg-type]
+                self._extra.add(id(p))
+            if len(self._task) == len(added):
+                self._plan_state = None
+        self.result.pois_taken_over = max(self.result.pois_taken_over, len(added))
+        self._emit("takeover", f"vehicle(s) {sorted(key)} dropped out: {len(added)} of their "
+                   "PoI are mine")
+        return True
+
+    def _neighbours(self) -> list[pl.Neighbour]:
+        poses = [p for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
+                 if p.sysid != self.sysid]
+        if not poses:
+            return []
+        assert self.frame is not None
+        ned = self.frame.to_ned(np.array([p.lat_deg for p in poses]),
+                                np.array([p.lon_deg for p in poses]),
+                                np.array([p.alt_amsl_m for p in poses]))
+        now = time.time()
+        return [pl.Neighbour(sysid=p.sysid, pos_ned_m=ned[k],
+                             vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
+                             sigma_m=p.sigma_m, age_s=max(0.0, now - p.t_unix_s))
+                for k, p in enumerate(poses)]
+
+    def _range_points(self, pos: FloatArray) -> FloatArray:
+        """OBSTACLE_DISTANCE sectors with an obstacle in range, as world NED points (the
+        sensor is body FRD, sectors clockwise from the heading; ``max_distance + 1`` = none)."""
+        m = self._ranges
+        if m is None:
+            return np.zeros((0, 3))
+        d = np.asarray(m.distances, dtype=float)
+        inc = m.increment_f if m.increment_f > 0 else float(m.increment)
+        n = len(d)
+        ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
+        if not ok.any():
+            return np.zeros((0, 3))
+        ang = self._yaw_rad + np.radians(m.angle_offset + inc * np.arange(n))[ok]
+        r = d[ok] / 100.0
+        return np.column_stack([pos[0] + r * np.cos(ang), pos[1] + r * np.sin(ang),
+                                np.full(len(r), pos[2])])
+
+
+class _HandedBack(Exception):
+    pass
+
+
+class _LinkLost(Exception):
+    pass
