@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tests.sim.sim_helpers import RunningSim, running_sim, wait_until
+from tests.sim.stub_process import stub_process
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -189,3 +190,37 @@ async def test_mavsdk_conformance_at_10x() -> None:
     # failsafe (as it would be for PX4 SITL at 10x). ArduCopter's GUID_TIMEOUT (3 s) leaves
     # room, so the 10x run uses that personality.
     await conformance("ardupilot", speedup=10.0)
+
+
+async def test_mavsdk_session_leaves_no_traceback_in_the_stub_output() -> None:
+    """Issue 10, item 2: MAVSDK with timesync enabled sends TIMESYNC requests periodically; the
+    stub used to print a traceback for each (and drop the rest of the datagram). A real session against the stub
+    process: its stdout and stderr must hold no traceback and the summary no fault."""
+    with stub_process(vehicles=1, api=True, speedup=2.0) as stub:
+        assert stub.api_base is not None
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://127.0.0.1:{stub.api_base}")
+            system = await m.first_autopilot(timeout_s=T)
+            await system.enable_timesync()  # MAVSDK 4 sends TIMESYNC requests once enabled
+            tel, act = TelemetryAsync(system), ActionAsync(system)
+            pos = await first(tel.subscribe_position())
+            assert math.isfinite(pos.latitude_deg)
+            await act.arm()
+            await act.set_takeoff_altitude(3.0)
+            await act.takeoff()
+            loop = asyncio.get_running_loop()
+            end = loop.time() + 6.0  # MAVSDK's timesync runs every few seconds
+            highest = 0.0
+            async for p in tel.subscribe_position():
+                highest = max(highest, p.relative_altitude_m)
+                if loop.time() > end:
+                    break
+            assert highest > 0.5
+            assert stub.alive()
+        stub.stop()
+    assert stub.returncode == 0, stub.output
+    assert "Traceback" not in stub.output
+    assert "Error" not in stub.stderr
+    assert stub.summary["faults"] == 0
+    assert stub.summary["rx_datagrams"] > 0
