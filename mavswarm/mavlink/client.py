@@ -391,12 +391,26 @@ _VELOCITY_YAW_RATE = 0b0000_0101_1100_0111  # ignore position, acceleration, yaw
 _ARM_FORCE_MAGIC = 21196.0
 
 
+# The facade's own source ids. A vehicle tells its partners apart only by (system id,
+# component id): QGroundControl, Mission Planner and MAVProxy send as 255 (QGC and Mission
+# Planner with component 190), MAVSDK's ground station as 245/190, so mavswarm takes 246 with
+# MAV_COMP_ID_MISSIONPLANNER (190), the component ground stations use. Give every station its
+# own ids (``ConnectionConfig(system_id=...)``) when several run at once.
+DEFAULT_SYSTEM_ID = 246
+DEFAULT_COMPONENT_ID = 190
+
+
 @dataclass(frozen=True)
 class ConnectionConfig:
-    """Ids, rates and protocol settings of a ground connection."""
+    """Ids, rates and protocol settings of a ground connection.
 
-    system_id: int = 255
-    component_id: int = 190  # MAV_COMP_ID_MISSIONPLANNER, as ground stations use
+    ``verify_uploads``: after the vehicle accepted an upload, download it again and compare
+    (:func:`~mavswarm.mavlink.mission.mission_difference`), so that an upload mixed with another
+    station's (same ids) fails with ``MissionConflict`` instead of reporting success.
+    """
+
+    system_id: int = DEFAULT_SYSTEM_ID
+    component_id: int = DEFAULT_COMPONENT_ID  # MAV_COMP_ID_MISSIONPLANNER
     heartbeat_interval_s: float = 1.0
     lost_after_s: float = 3.0
     command: CommandConfig = field(default_factory=CommandConfig)
@@ -404,6 +418,7 @@ class ConnectionConfig:
     params: ParamConfig = field(default_factory=ParamConfig)
     signing: SigningConfig | None = None
     loss: LossConfig | None = None  # seeded loss in both directions (tests, benchmarks)
+    verify_uploads: bool = True
 
 
 class Connection:
@@ -746,14 +761,21 @@ class VehicleHandle:
     # -- missions ----------------------------------------------------------------------------
 
     async def upload_mission(
-        self, items: Sequence[MissionItem], *, mission_type: int = MISSION
+        self, items: Sequence[MissionItem], *, mission_type: int = MISSION,
+        verify: bool | None = None,
     ) -> None:
-        """Upload a list (renumbered ``seq = index``); returns once the vehicle accepted it;
-        MissionFailed (the vehicle's MAV_MISSION_RESULT) or ProtocolTimeout otherwise."""
+        """Upload a list (renumbered ``seq = index``); returns once the vehicle accepted it
+        and, with ``verify`` (default: ``ConnectionConfig.verify_uploads``), once a download
+        showed that it holds that list (item 0 is not compared on ArduPilot, which keeps its
+        home there). MissionFailed (the vehicle's MAV_MISSION_RESULT), MissionConflict (a
+        MissionFailed: the vehicle ran or holds another station's upload) or ProtocolTimeout
+        otherwise."""
         conn = self.conn
+        check = conn.config.verify_uploads if verify is None else verify
+        skip_home = self.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         await conn._mission((self.sysid, self.compid), lambda: conn.missions.start_upload(
             items, mission_type, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(),
+            now_s=conn.node.now(), verify=check, skip_home=skip_home,
         ))
 
     async def download_mission(self, *, mission_type: int = MISSION) -> tuple[MissionItem, ...]:

@@ -46,6 +46,21 @@ class MissionFailed(ProtocolError):
         super().__init__(f"{what} (type {mission_type}) failed: {res.name if res else result}")
 
 
+class MissionConflict(MissionFailed):
+    """An upload the vehicle ended, or holds, differently from what this station sent: another
+    station with the same system and component ids was uploading at the same time (the vehicle
+    cannot tell two such senders apart). ``problem`` says what did not match; ``result`` is
+    ``MAV_MISSION_ERROR``. Give each ground station its own ids (docs/protocol-core.md)."""
+
+    def __init__(self, mission_type: int, problem: str) -> None:
+        from mavswarm.mavlink.dialect import mavlink as mav
+
+        super().__init__(mission_type, int(mav.MAV_MISSION_ERROR), "mission upload")
+        self.problem = problem
+        self.args = (f"mission upload (type {mission_type}) failed: {problem}; is another "
+                     "ground station using the same system/component ids?",)
+
+
 class SigningError(ProtocolError):
     """Bad signing configuration (key length, link id)."""
 
@@ -59,11 +74,15 @@ class ParamError(ProtocolError):
 
 
 class LinkLost(ProtocolError):
-    """No HEARTBEAT from a system within the configured silence."""
+    """No HEARTBEAT from a system within the configured silence. ``last_heard_s`` is when its
+    last HEARTBEAT arrived (the connection's clock, ``loop.time()``), when known."""
 
-    def __init__(self, system_id: int, silence_s: float) -> None:
+    def __init__(
+        self, system_id: int, silence_s: float, *, last_heard_s: float | None = None
+    ) -> None:
         self.system_id = system_id
         self.silence_s = silence_s
+        self.last_heard_s = last_heard_s
         super().__init__(f"system {system_id}: link lost after {silence_s:.1f} s of silence")
 
 

@@ -31,6 +31,17 @@ Choices this module makes where the guide is silent (documented here, binding fo
   ``MAV_MISSION_DENIED``.
 * After an upload has finished, a repeated last item from the same partner is answered with the
   same ``MISSION_ACK`` again (the ground resends it when the ACK was lost).
+* No download while an upload runs: ``MISSION_REQUEST_LIST`` / ``MISSION_REQUEST(_INT)`` get
+  ``MAV_MISSION_DENIED`` (ArduPilot's ``MissionItemProtocol``; also the generic default) or are
+  ignored with ``autopilot=MAV_AUTOPILOT_PX4`` (``MavlinkMissionManager``: "already active").
+* Ground side, two stations with the same ids (the vehicle cannot tell them apart, both receive
+  its requests): a ``MISSION_REQUEST`` for a seq at or beyond our count fails the upload with
+  :class:`~mavswarm.mavlink.errors.MissionConflict` and cancels the vehicle's transfer (it keeps
+  its previous list); an ``ACCEPTED`` before our last item was asked for, followed by
+  ``timeout_s`` without a request, fails it the same way (without a cancel: the vehicle is
+  done). Equal-length uploads leave no such trace, so ``start_upload(verify=True)`` downloads
+  the list after the ``ACCEPTED`` and reports ``UploadComplete`` only if
+  :func:`mission_difference` finds none.
 * A ``MISSION_ACK`` with ``MAV_MISSION_ACCEPTED`` is taken as the end of an upload on the ground
   only once the last item has been sent (a stale ACK cannot end a new upload early).
 * Legacy ``MISSION_REQUEST`` is answered with ``MISSION_ITEM_INT`` (as the guide asks); a
@@ -59,7 +70,12 @@ from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.errors import MissionFailed, ProtocolError, ProtocolTimeout
+from mavswarm.mavlink.errors import (
+    MissionConflict,
+    MissionFailed,
+    ProtocolError,
+    ProtocolTimeout,
+)
 from mavswarm.mavlink.targeting import ROUTING, TargetRule, addressed_to, rule_for
 
 Message = Any  # a pymavlink MAVLink_message (the generated classes are untyped)
@@ -623,11 +639,22 @@ class MissionServer:
             self._finish_record(partner, up.mission_type, up.count, msg.type)
             events.append(UploadRefused(up.mission_type, msg.type, partner))
 
+    def _busy_uploading(self, partner: tuple[int, int], mtype: int) -> bool:
+        """A download request while an upload runs: ArduPilot's MissionItemProtocol answers
+        MAV_MISSION_DENIED, PX4's MavlinkMissionManager ignores it ("already active")."""
+        if self._upload is None:
+            return False
+        if self.autopilot != mav.MAV_AUTOPILOT_PX4:
+            self._ack(partner, mtype, mav.MAV_MISSION_DENIED)
+        return True
+
     def _on_request_list(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
         partner = _src(msg)
         mtype = msg.mission_type
         if mtype not in MISSION_TYPES:
             self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        if self._busy_uploading(partner, mtype):
             return
         items = self._lists[mtype]
         self._snapshots[(partner, mtype)] = _Snapshot(items, now_s + 4 * self.config.timeout_s)
@@ -647,6 +674,8 @@ class MissionServer:
         mtype = msg.mission_type
         if mtype not in MISSION_TYPES:
             self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
+            return
+        if self._busy_uploading(partner, mtype):
             return
         snap = self._snapshots.get((partner, mtype))
         if snap is not None:
@@ -703,6 +732,47 @@ class MissionServer:
     }
 
 
+# frames that autopilots may hand back in the other (float / _INT) variant of the same meaning
+_FRAME_FAMILY = {
+    mav.MAV_FRAME_GLOBAL: mav.MAV_FRAME_GLOBAL_INT,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+}
+
+
+def _close(a: float, b: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= max(0.01, 1e-6 * max(abs(a), abs(b)))
+
+
+def mission_difference(
+    sent: Sequence[MissionItem], held: Sequence[MissionItem], *, skip_home: bool = False
+) -> str | None:
+    """``None`` if a downloaded list ``held`` is the uploaded ``sent``, else the first
+    difference in words. Compared: the count, each item's command, frame (a float frame and its
+    ``_INT`` twin are the same), ``x``/``y`` exactly, and ``z``, ``param1..4`` to 0.01 (ArduPilot
+    keeps altitudes in cm; NaN equals NaN). ``current`` and ``autocontinue`` are not compared
+    (autopilots rewrite them). ``skip_home`` ignores item 0 (ArduPilot answers it with its home
+    position)."""
+    if len(sent) != len(held):
+        return f"the vehicle holds {len(held)} items, {len(sent)} were sent"
+    for i, (a, b) in enumerate(zip(sent, held, strict=True)):
+        if i == 0 and skip_home:
+            continue
+        if a.command != b.command:
+            return f"item {i}: command {b.command}, {a.command} was sent"
+        if _FRAME_FAMILY.get(a.frame, a.frame) != _FRAME_FAMILY.get(b.frame, b.frame):
+            return f"item {i}: frame {b.frame}, {a.frame} was sent"
+        for name in ("x", "y"):
+            if getattr(a, name) != getattr(b, name):
+                return f"item {i}: {name}={getattr(b, name)}, {getattr(a, name)} was sent"
+        for name in ("z", "param1", "param2", "param3", "param4"):
+            if not _close(float(getattr(a, name)), float(getattr(b, name))):
+                return f"item {i}: {name}={getattr(b, name)!r}, {getattr(a, name)!r} was sent"
+    return None
+
+
 def _renumber(items: Sequence[MissionItem], mission_type: int) -> list[MissionItem]:
     out = []
     for i, it in enumerate(items):
@@ -738,6 +808,11 @@ class _Transfer:
     last_sent: int = -1  # upload: last item sent
     sent_last: bool = False  # upload: the final item has been sent at least once
     seq: int = 0  # set_current
+    max_requested: int = -1  # upload: highest seq the vehicle asked for
+    suspect: str | None = None  # upload: a premature ACCEPTED waiting to be explained
+    verify: bool = False  # upload: download and compare after the vehicle's ACCEPTED
+    skip_home: bool = False  # verify: ignore item 0 (ArduPilot's home)
+    sent: list[MissionItem] | None = None  # verify: the uploaded items (download phase)
 
 
 _EXPECTS: dict[str, tuple[str, ...]] = {
@@ -795,8 +870,13 @@ class MissionClient:
         target_system: int,
         target_component: int = 1,
         now_s: float,
+        verify: bool = False,
+        skip_home: bool = False,
     ) -> None:
-        """Upload ``items`` (renumbered ``seq = index``, ``mission_type`` set)."""
+        """Upload ``items`` (renumbered ``seq = index``, ``mission_type`` set). With ``verify``
+        the list is downloaded again after the vehicle's ACCEPTED and compared
+        (:func:`mission_difference`; ``skip_home`` ignores item 0, which ArduPilot replaces by
+        its home position): ``UploadComplete`` only if the vehicle holds what was sent."""
         numbered = _renumber(items, mission_type) if mission_type in MISSION_TYPES else []
         for it in numbered:
             it.check()
@@ -805,7 +885,19 @@ class MissionClient:
         tr = self._begin("upload", (target_system, target_component), mission_type, now_s)
         tr.items = numbered
         tr.count = len(numbered)
+        tr.verify = verify
+        tr.skip_home = skip_home and mission_type == MISSION
         self._send_count(tr)
+
+    def _start_verify(self, tr: _Transfer, now_s: float) -> None:
+        """Turn an accepted upload into the download that checks it."""
+        tr.sent, tr.items = tr.items, []
+        tr.operation = "download"
+        tr.count = -1
+        tr.requested = False
+        tr.retries_left = self.config.retries
+        tr.deadline_s = now_s + self.config.timeout_s
+        self._send_request_list(tr)
 
     def start_download(
         self,
@@ -947,11 +1039,17 @@ class MissionClient:
         return events
 
     def _retry(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
+        if tr.operation == "upload" and tr.suspect is not None:
+            # the vehicle said ACCEPTED before it had our last item, and then nothing: it ended
+            # an upload that was not ours
+            self._conflict(tr, tr.suspect, events, cancel=False)
+            return
         if tr.retries_left <= 0:
             del self._transfers[tr.target]
             if tr.operation == "download" and tr.requested:
                 self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
-            error = ProtocolTimeout(f"mission {tr.operation}", retries=self.config.retries)
+            what = "mission upload (verify)" if tr.sent is not None else f"mission {tr.operation}"
+            error = ProtocolTimeout(what, retries=self.config.retries)
             events.append(self._failed(tr, error))
             return
         tr.retries_left -= 1
@@ -973,9 +1071,17 @@ class MissionClient:
             self._send_clear(tr)
 
     def _failed(self, tr: _Transfer, error: MissionFailed | ProtocolTimeout) -> MissionEvent:
-        return MissionTransferFailed(
-            tr.target[0], tr.target[1], tr.mission_type, tr.operation, error
-        )
+        operation = "upload" if tr.sent is not None else tr.operation
+        return MissionTransferFailed(tr.target[0], tr.target[1], tr.mission_type, operation, error)
+
+    def _conflict(self, tr: _Transfer, problem: str, events: list[MissionEvent], *,
+                  cancel: bool) -> None:
+        """End an upload whose vehicle side does not match ours; ``cancel`` tells the vehicle
+        to drop the upload it is running (so it keeps its previous list)."""
+        del self._transfers[tr.target]
+        if cancel:
+            self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
+        events.append(self._failed(tr, MissionConflict(tr.mission_type, problem)))
 
     def _transfer_for(self, msg: Message) -> _Transfer | None:
         if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
@@ -1023,13 +1129,9 @@ class MissionClient:
         if tr is None:
             return events
         if kind == "MISSION_ACK":
-            self._on_ack(tr, msg, events)
+            self._on_ack(tr, msg, now_s, events)
         elif tr.operation == "upload" and kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if msg.seq < tr.count:
-                tr.requested = True
-                tr.retries_left = self.config.retries
-                tr.deadline_s = now_s + self.config.timeout_s
-                self._send_item(tr, msg.seq)
+            self._on_request(tr, int(msg.seq), now_s, events)
         elif tr.operation == "download" and kind == "MISSION_COUNT":
             if not tr.requested:
                 tr.requested = True
@@ -1045,10 +1147,37 @@ class MissionClient:
             self._download_next(tr, now_s, events)
         return events
 
+    def _on_request(
+        self, tr: _Transfer, seq: int, now_s: float, events: list[MissionEvent]
+    ) -> None:
+        """An item request during our upload. A request beyond our count means the vehicle
+        runs an upload that is not ours (another station's, with our ids): fail, and cancel it
+        so that the vehicle keeps its previous list. (A request for an earlier item than the
+        latest is not a sign: links reorder, and a resent MISSION_COUNT restarts at 0.)"""
+        if seq >= tr.count:
+            self._conflict(tr, f"the vehicle asked for item {seq} of an upload of {tr.count}",
+                           events, cancel=True)
+            return
+        tr.max_requested = max(tr.max_requested, seq)
+        tr.suspect = None
+        tr.requested = True
+        tr.retries_left = self.config.retries
+        tr.deadline_s = now_s + self.config.timeout_s
+        self._send_item(tr, seq)
+
     def _download_next(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
         if len(tr.items) >= tr.count:
             del self._transfers[tr.target]
             self._send_ack(tr, ACCEPTED)
+            if tr.sent is not None:  # the verify phase of an upload
+                problem = mission_difference(tr.sent, tr.items, skip_home=tr.skip_home)
+                if problem is None:
+                    events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type,
+                                                 len(tr.sent)))
+                else:
+                    error = MissionConflict(tr.mission_type, f"verify: {problem}")
+                    events.append(self._failed(tr, error))
+                return
             events.append(
                 DownloadComplete(tr.target[0], tr.target[1], tr.mission_type, tuple(tr.items))
             )
@@ -1057,12 +1186,22 @@ class MissionClient:
         tr.deadline_s = now_s + self.config.item_timeout_s
         self._send_request(tr)
 
-    def _on_ack(self, tr: _Transfer, msg: Message, events: list[MissionEvent]) -> None:
+    def _on_ack(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> None:
         result = msg.type
         if result == ACCEPTED:
             if tr.operation == "upload" and (tr.count == 0 or tr.sent_last):
+                if tr.verify:
+                    self._start_verify(tr, now_s)
+                    return
                 del self._transfers[tr.target]
                 events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type, tr.count))
+            elif tr.operation == "upload" and tr.requested:
+                # ACCEPTED before our last item was even asked for: a stale ACK (the vehicle
+                # goes on asking) or the end of someone else's upload (silence follows)
+                tr.suspect = (f"the vehicle accepted the upload after asking for items up to "
+                              f"{tr.max_requested} of our {tr.count}")
             elif tr.operation == "clear":
                 del self._transfers[tr.target]
                 events.append(ClearComplete(tr.target[0], tr.target[1], tr.mission_type))

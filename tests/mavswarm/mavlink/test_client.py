@@ -405,7 +405,8 @@ async def test_many_vehicles_on_one_port_commands_routed_to_the_right_one() -> N
             # routed by target: the other vehicles never even received the frame
             assert [v.command_frames > 0 for v in vs] == [False, True, False]
             assert [len(v.commands) for v in vs] == [0, 1, 0]
-            await _eventually(lambda: all(v.node is not None and v.node.router.knows(255)
+            gcs_id = conn.config.system_id
+            await _eventually(lambda: all(v.node is not None and v.node.router.knows(gcs_id)
                                           for v in vs))
             uploads = [h.upload_mission([MissionItem(seq=0, z=float(h.sysid))]) for h in hs]
             await asyncio.gather(*uploads)

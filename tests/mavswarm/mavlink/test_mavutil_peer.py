@@ -177,7 +177,7 @@ async def test_core_ground_facade_against_a_mavutil_vehicle() -> None:
             assert (h.sysid, h.autopilot) == (7, mav.MAV_AUTOPILOT_PX4)
             await h.arm()
             await h.set_mode("AUTO.MISSION")
-            await h.upload_mission(_items())
+            await h.upload_mission(_items(), verify=False)  # this vehicle cannot download
     finally:
         stop.set()
         await asyncio.wait_for(thread, 10)

@@ -151,7 +151,7 @@ def test_broadcast_commands_follow_each_autopilot() -> None:
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 async def test_truncated_frames_over_udp_leave_the_stubs_mission(autopilot: str) -> None:
-    async with running_sim(1, autopilot, speedup=5.0) as sim:
+    async with running_sim(1, autopilot, speedup=1.0) as sim:
         port = sim.local_port(1)
         async with connect(f"udpout:127.0.0.1:{port}") as conn:
             (v,) = await conn.wait_vehicles(1, timeout_s=10.0)
