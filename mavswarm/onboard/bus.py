@@ -357,9 +357,21 @@ class PeerTable:
 
     def neighbours(self, max_age_s: float) -> list[PoseMsg]:
         now = self.clock()
-        lost = self.lost()
-        return [m for s, (m, rx) in sorted(self.poses.items())
-                if now - rx <= max_age_s and s not in lost and s not in self.gone]
+        oldest = now - max_age_s
+        lost_before = now - self.lost_after_s  # older poses are lost (see lost()) ...
+        if self.blind or self.seen_since >= lost_before:  # ... unless we cannot tell
+            lost_before = -math.inf
+        out = []
+        for s, (m, rx) in self.poses.items():
+            if rx < oldest or s in self.wills or s in self.gone:
+                continue
+            if rx < lost_before:
+                st = self.state_by_id.get(s)
+                if st is None or st.status != "done":
+                    continue
+            out.append(m)
+        out.sort(key=lambda m: m.sysid)
+        return out
 
     def lost(self) -> set[int]:
         out = set(self.wills)

@@ -16,8 +16,10 @@ vehicle fell silent (MQTT 3.1.1, 3.1.2.10). The connection is re-opened with exp
 backoff (0.1 s doubling to 2 s) when it breaks, e.g. on a broker restart; the latest state and the
 mapped history are then published again (a broker without persistence forgets retained
 messages). While disconnected, poses are dropped (best effort) and nobody is declared lost by
-pose age; state and mapped updates wait for the connection. Payloads that do not decode are
-counted in ``decode_errors`` and dropped: another vehicle's bad message never stops this one.
+pose age; state and mapped updates wait for the connection. Publishing never waits for the
+network: a sender task per connection sends the latest pose, state and mapped history.
+Payloads that do not decode are counted in ``decode_errors`` and dropped: another vehicle's bad
+message never stops this one.
 
 Reference: MQTT Version 3.1.1, OASIS Standard (2014); aiomqtt 2.x (``aiomqtt.Client``,
 ``aiomqtt.Will``, ``Client.messages``).
@@ -86,6 +88,18 @@ def topic_prefix(swarm: str) -> str:
     return f"mavswarm/{swarm}"
 
 
+class _DispatchQueue(asyncio.Queue[aiomqtt.Message]):
+    """aiomqtt's incoming queue (its ``queue_type``), replaced by one that decodes each message
+    on arrival instead of storing it: no task and no queue hop per message (a swarm of 32 at
+    10 Hz is 310 poses a second per vehicle). ``Client.messages`` then never yields; it still
+    ends with ``MqttError`` when the connection breaks."""
+
+    bus: MqttBus
+
+    def put_nowait(self, item: aiomqtt.Message) -> None:
+        self.bus.dispatch(str(item.topic), item.payload)
+
+
 class MqttBus:
     """One vehicle's MQTT bus (see :class:`mavswarm.onboard.bus.Bus`)."""
 
@@ -105,6 +119,7 @@ class MqttBus:
         self.last_error: str = ""
         self._client: aiomqtt.Client | None = None
         self._state: StateMsg | None = None
+        self._pose: PoseMsg | None = None
         self._own_mapped: list[MappedMsg] = []
         self._dirty_state = False
         self._dirty_mapped = False
@@ -127,15 +142,16 @@ class MqttBus:
             raise ValueError(f"bus of vehicle {self.sysid} cannot publish for {sysid}")
 
     async def publish_pose(self, m: PoseMsg) -> None:
+        """Hands the pose to the sender task and returns at once (the control loop never
+        waits for the network); a pose not yet sent when the next one comes is replaced."""
         self._check(m.sysid)
-        client = self._client
-        if client is None:
+        if self._client is None:
             self.poses_dropped += 1
             return
-        try:
-            await client.publish(self.topic("pose"), encode_pose(m), qos=0, retain=False)
-        except aiomqtt.MqttError:
-            self.poses_dropped += 1
+        if self._pose is not None:
+            self.poses_dropped += 1  # superseded before it went out
+        self._pose = m
+        self._wake.set()
 
     async def publish_state(self, m: StateMsg) -> None:
         self._check(m.sysid)
@@ -169,10 +185,11 @@ class MqttBus:
     def _client_for(self) -> aiomqtt.Client:
         will = aiomqtt.Will(self.topic("alive"), encode_alive(self.sysid, time.time(), False),
                             qos=1, retain=True)
+        queue = type("BusQueue", (_DispatchQueue,), {"bus": self})
         return aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
                               password=self.url.password, identifier=self.identifier,
                               keepalive=self.keepalive_s, will=will, clean_session=True,
-                              timeout=max(2.0, 2.0 * self.keepalive_s))
+                              timeout=max(2.0, 2.0 * self.keepalive_s), queue_type=queue)
 
     async def run(self) -> None:
         """Keep a connection open until cancelled, reconnecting with backoff."""
@@ -188,6 +205,7 @@ class MqttBus:
                 if self._client is not None:
                     self.table.on_disconnect(grace_s=1.5 * self.keepalive_s)
                 self._client = None
+                self._pose = None
                 self.connected.clear()
                 self.table.blind = True
             await asyncio.sleep(backoff)
@@ -207,7 +225,7 @@ class MqttBus:
         self.connected.set()
         sender = asyncio.create_task(self._send_loop(client))
         try:
-            async for msg in client.messages:
+            async for msg in client.messages:  # never yields with _DispatchQueue
                 self.dispatch(str(msg.topic), msg.payload)
         finally:
             sender.cancel()
@@ -215,6 +233,14 @@ class MqttBus:
                 await sender
 
     async def _flush(self, client: aiomqtt.Client) -> None:
+        if self._pose is not None:
+            pose, self._pose = self._pose, None
+            try:
+                await client.publish(self.topic("pose"), encode_pose(pose), qos=0,
+                                     retain=False)
+            except aiomqtt.MqttError:
+                self.poses_dropped += 1
+                raise
         if self._dirty_state and self._state is not None:
             self._dirty_state = False
             try:
