@@ -35,7 +35,7 @@ from mavswarm.mavlink import dialect
 from mavswarm.mavlink.codec import Codec, CodecStats
 from mavswarm.mavlink.command import CommandClient, CommandConfig, CommandFinished
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.errors import ProtocolTimeout, UnknownMode, VehicleNotFound
+from mavswarm.mavlink.errors import LinkLost, ProtocolTimeout, UnknownMode, VehicleNotFound
 from mavswarm.mavlink.heartbeat import HeartbeatConfig, HeartbeatEmitter
 from mavswarm.mavlink.mission import (
     MISSION,
@@ -353,31 +353,94 @@ class Position:
         )
 
 
-class _Subscription:
-    """A bounded queue fed by a message callback, exposed as an async iterator."""
+@dataclass(frozen=True)
+class _Lost:
+    """Queued after the last message of a subscription whose vehicle was lost."""
 
-    def __init__(self, node: Node, accept: Callable[[Message], bool], maxsize: int) -> None:
-        self.queue: asyncio.Queue[Message] = asyncio.Queue(maxsize)
+    error: LinkLost
+
+
+class _Subscription:
+    """A bounded queue fed by a message callback, exposed as an async iterator.
+
+    With ``watch`` (a vehicle's system id and, when known, component id) the router's
+    ``SystemLost`` for that vehicle ends the iteration with :class:`LinkLost`, after the
+    messages that arrived before it; if the vehicle is already lost, at once.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        accept: Callable[[Message], bool],
+        maxsize: int,
+        watch: tuple[int, int | None] | None = None,
+    ) -> None:
+        self.queue: asyncio.Queue[Message | _Lost] = asyncio.Queue(maxsize + 1)
+        self.maxsize = maxsize
         self.dropped = 0
         self._accept = accept
+        self._router = node.router
+        self._watch = watch
+        self._lost = False
 
         def on_msg(msg: Message, peer: Peer) -> None:
-            if self._accept(msg):
-                if self.queue.full():  # keep the newest: drop the oldest
-                    self.queue.get_nowait()
-                    self.dropped += 1
-                self.queue.put_nowait(msg)
+            if not self._lost and self._accept(msg):
+                self._put(msg)
 
-        self._unsubscribe = node.on_message(on_msg)
+        unsubs = [node.on_message(on_msg)]
+        if watch is not None:
+            unsubs.append(node.on_event(self._on_event))
+            info = self._vehicle_info()
+            if info is not None and not self._router.is_alive(info.sysid, info.compid):
+                silence = node.now() - info.last_heard_s
+                self._lose(LinkLost(info.sysid, silence, last_heard_s=info.last_heard_s))
+        self._unsubscribes = unsubs
+
+    def _vehicle_info(self) -> SystemInfo | None:
+        assert self._watch is not None
+        sysid, compid = self._watch
+        if compid is not None:
+            return self._router.system(sysid, compid)
+        found = [i for i in self._router.systems(include_lost=True)
+                 if i.sysid == sysid and i.is_vehicle]
+        alive = [i for i in found if self._router.is_alive(i.sysid, i.compid)]
+        candidates = alive or found
+        return candidates[0] if candidates else None
+
+    def _put(self, item: Message | _Lost) -> None:
+        if self.queue.qsize() >= self.maxsize and not isinstance(item, _Lost):
+            self.queue.get_nowait()  # keep the newest: drop the oldest
+            self.dropped += 1
+        self.queue.put_nowait(item)
+
+    def _lose(self, error: LinkLost) -> None:
+        self._lost = True
+        self._put(_Lost(error))
+
+    def _on_event(self, ev: object) -> None:
+        if not isinstance(ev, SystemLost) or self._lost or self._watch is None:
+            return
+        sysid, compid = self._watch
+        if ev.sysid != sysid or (compid is not None and ev.compid != compid):
+            return
+        info = self._router.system(ev.sysid, ev.compid)
+        if compid is None and (info is None or not info.is_vehicle):
+            return  # another component of that system (a camera, a companion)
+        self._lose(LinkLost(ev.sysid, ev.silence_s,
+                            last_heard_s=None if info is None else info.last_heard_s))
 
     def close(self) -> None:
-        self._unsubscribe()
+        for unsubscribe in self._unsubscribes:
+            unsubscribe()
 
 
 async def _iterate(sub: _Subscription) -> AsyncIterator[Message]:
     try:
         while True:
-            yield await sub.queue.get()
+            item = await sub.queue.get()
+            if isinstance(item, _Lost):
+                raise item.error
+            yield item
     finally:
         sub.close()
 
@@ -604,10 +667,17 @@ class Connection:
         return self.vehicles()
 
     def messages(
-        self, *types: str, sysid: int | None = None, maxsize: int = 1000
+        self, *types: str, sysid: int | None = None, maxsize: int = 1000,
+        raise_on_loss: bool = True, compid: int | None = None,
     ) -> AsyncIterator[Message]:
         """Every decoded message (of the given types, from the given system) as an async
-        iterator; when the consumer falls ``maxsize`` behind, the oldest are dropped."""
+        iterator; when the consumer falls ``maxsize`` behind, the oldest are dropped.
+
+        With ``sysid`` (and ``raise_on_loss``) the iteration ends with :class:`LinkLost` once
+        that vehicle's HEARTBEAT has been silent for ``lost_after_s`` (the router's liveness;
+        ``compid`` names the vehicle's component, default: any autopilot of that system), and
+        at once if it is lost already. To resume, wait until it is back
+        (:meth:`VehicleHandle.wait_alive`) and iterate again."""
         wanted = {dialect.message_id(t) for t in types}
 
         def accept(msg: Message) -> bool:
@@ -615,7 +685,8 @@ class Connection:
                 sysid is None or msg._header.srcSystem == sysid
             )
 
-        return _iterate(_Subscription(self.node, accept, maxsize))
+        watch = (sysid, compid) if sysid is not None and raise_on_loss else None
+        return _iterate(_Subscription(self.node, accept, maxsize, watch))
 
     def last_position(self, sysid: int) -> Position | None:
         return self._positions.get(sysid)
@@ -832,14 +903,38 @@ class VehicleHandle:
 
     # -- telemetry ---------------------------------------------------------------------------
 
-    def telemetry(self, *types: str, maxsize: int = 1000) -> AsyncIterator[Message]:
-        """Messages from this vehicle (all, or of the named types) as an async iterator."""
-        return self.conn.messages(*types, sysid=self.sysid, maxsize=maxsize)
+    def telemetry(
+        self, *types: str, maxsize: int = 1000, raise_on_loss: bool = True
+    ) -> AsyncIterator[Message]:
+        """Messages from this vehicle (all, or of the named types) as an async iterator. It
+        ends with :class:`~mavswarm.mavlink.errors.LinkLost` when the vehicle's HEARTBEAT stops
+        for ``ConnectionConfig.lost_after_s`` (at once if the vehicle is lost already); after
+        :meth:`wait_alive`, a new iteration goes on cleanly."""
+        return self.conn.messages(*types, sysid=self.sysid, maxsize=maxsize,
+                                  raise_on_loss=raise_on_loss, compid=self.compid)
 
-    async def positions(self, *, maxsize: int = 100) -> AsyncIterator[Position]:
-        """GLOBAL_POSITION_INT of this vehicle as :class:`Position` values."""
-        async for msg in self.telemetry("GLOBAL_POSITION_INT", maxsize=maxsize):
+    async def positions(
+        self, *, maxsize: int = 100, raise_on_loss: bool = True
+    ) -> AsyncIterator[Position]:
+        """GLOBAL_POSITION_INT of this vehicle as :class:`Position` values (ends with
+        LinkLost, as :meth:`telemetry`)."""
+        async for msg in self.telemetry("GLOBAL_POSITION_INT", maxsize=maxsize,
+                                        raise_on_loss=raise_on_loss):
             yield Position.from_message(msg)
+
+    async def wait_alive(self, *, timeout_s: float = 10.0) -> None:
+        """Return once the vehicle's HEARTBEAT is heard (at once if it is alive);
+        ProtocolTimeout after ``timeout_s``."""
+        conn = self.conn
+        loop = asyncio.get_running_loop()
+        end = loop.time() + timeout_s
+        while not self.alive:
+            left = end - loop.time()
+            if left <= 0:
+                raise ProtocolTimeout(f"waiting for vehicle {self.sysid} to come back")
+            conn._changed.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(conn._changed.wait(), left)
 
 
 @contextlib.asynccontextmanager
