@@ -132,30 +132,41 @@ async def _progress(conn: Connection, sysid: int, what: str, count: int) -> None
         last = seq
 
 
-async def upload_list(h: VehicleHandle, items: Sequence[MissionItem], mission_type: int) -> None:
-    """Upload one list with progress, then read it back and compare."""
+async def upload_list(h: VehicleHandle, items: Sequence[MissionItem], mission_type: int, *,
+                      attempts: int = 2) -> tuple[MissionItem, ...]:
+    """Upload one list with progress, then read it back, compare and return what was read
+    back. An upload the vehicle
+    cancels (MAV_MISSION_OPERATION_CANCELLED: its own item timeouts ran out, e.g. on a slow
+    link) is tried again, up to ``attempts`` times; a refusal is final."""
     what = TYPE_NAMES[mission_type]
-    say(f"vehicle {h.sysid}: uploading {what}, {len(items)} items")
-    task = asyncio.create_task(_progress(h.conn, h.sysid, what, len(items)))
-    try:
-        await h.upload_mission(items, mission_type=mission_type)
-    except MissionFailed as exc:
-        raise VehicleError(f"vehicle {h.sysid}: {what} upload refused: "
-                           f"{enum_name('MAV_MISSION_RESULT', exc.result)} (the vehicle keeps "
-                           f"its previous {what})") from exc
-    except ProtocolTimeout as exc:
-        raise VehicleError(f"vehicle {h.sysid}: {what} upload: no answer ({exc}); the vehicle "
-                           f"keeps its previous {what}") from exc
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+    for attempt in range(1, attempts + 1):
+        say(f"vehicle {h.sysid}: uploading {what}, {len(items)} items")
+        task = asyncio.create_task(_progress(h.conn, h.sysid, what, len(items)))
+        try:
+            await h.upload_mission(items, mission_type=mission_type)
+            break
+        except MissionFailed as exc:
+            if exc.result == mav.MAV_MISSION_OPERATION_CANCELLED and attempt < attempts:
+                say(f"vehicle {h.sysid}: the vehicle cancelled the {what} upload (its item "
+                    "timeouts ran out); trying again")
+                continue
+            raise VehicleError(f"vehicle {h.sysid}: {what} upload refused: "
+                               f"{enum_name('MAV_MISSION_RESULT', exc.result)} (the vehicle "
+                               f"keeps its previous {what})") from exc
+        except ProtocolTimeout as exc:
+            raise VehicleError(f"vehicle {h.sysid}: {what} upload: no answer ({exc}); the "
+                               f"vehicle keeps its previous {what}") from exc
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
     back = await _download(h, mission_type)
     skip = mission_type == MISSION and h.autopilot == ARDUPILOT
     diff = first_difference(items, back, skip_first=skip)
     if diff is not None:
         raise VehicleError(f"vehicle {h.sysid}: {what} read back differs: {diff}")
     say(f"vehicle {h.sysid}: {what} accepted and read back identical ({len(back)} items)")
+    return back
 
 
 async def _download(h: VehicleHandle, mission_type: int) -> tuple[MissionItem, ...]:

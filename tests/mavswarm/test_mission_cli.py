@@ -7,6 +7,9 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +30,7 @@ from mavswarm.qgcplan import (
 )
 from mavswarm.scenario import Home
 from sim.swarm import SwarmConfig, specs_for
-from tests.sim.sim_helpers import RunningSim, running_sim
+from tests.sim.sim_helpers import RunningSim, running_sim, wait_until
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -266,3 +269,46 @@ def test_plan_writes_one_mission_per_vehicle(tmp_path: Path,
         assert all(math.isnan(w.param4) == (firmware == PX4) for w in wps)  # PX4: keep yaw
         assert all(w.z == 5.0 for w in wps)
     assert (out_dir / "plan.png").stat().st_size > 0
+
+
+MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
+
+
+@pytest.mark.timeout(90)
+async def test_mavproxy_wp_save_returns_what_we_uploaded(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    async with running_sim(1, "ardupilot", speedup=1.0) as sim:
+        plan = sample_plan(home_of(sim), 3)
+        path = tmp_path / "m.waypoints"
+        write_mission_file(path, plan)
+        rc, out, err = await cli(capsys, "upload", str(path), "--connect",
+                                 f"udpin:127.0.0.1:{sim.gcs_port}")
+        assert rc == 0, out + err
+        saved = tmp_path / "saved.txt"
+        cmd = [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{sim.local_port(1)}",
+               "--daemon", "--non-interactive", "--default-modules=wp",
+               f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mav.tlog'}",
+               f"--cmd=set target_system 1; set target_component 1; wp save {saved}"]
+        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT)
+        try:
+            await wait_until(lambda: saved.exists() and len(saved.read_text().splitlines())
+                             == len(plan.items) + 2, 40, "MAVProxy's wp save")
+        finally:
+            proc.terminate()
+            try:
+                await asyncio.to_thread(proc.communicate, None, 10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+    theirs = read_mission_file(saved)  # MAVProxy writes 6 decimals (%f)
+    assert len(theirs.items) == len(plan.items)
+    for a, b in zip(theirs.items, plan.items, strict=True):
+        assert (a.command, a.frame, a.autocontinue) == (b.command, b.frame, b.autocontinue)
+        assert abs(a.x - b.x) <= 5
+        assert abs(a.y - b.y) <= 5
+        assert a.z == pytest.approx(b.z)
+        assert a.param2 == pytest.approx(b.param2)
+        assert math.isnan(a.param4) == math.isnan(b.param4)
+    assert theirs.home is not None
+    assert theirs.home.lat_deg == pytest.approx(home_of(sim).lat_deg, abs=1e-5)
