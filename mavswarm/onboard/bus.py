@@ -460,11 +460,15 @@ class LocalHub:
         for b in self._others(swarm, sysid):
             b.table.on_mapped(sysid, hist)
 
-    def clear(self, swarm: str) -> None:
-        """Forget everything retained for ``swarm`` (between flights on one hub)."""
+    def clear(self, swarm: str) -> int:
+        """Forget everything retained for ``swarm`` (between flights on one hub); returns how
+        many entries were deleted."""
+        n = 0
         for d in (self._states, self._mapped, self._alive):
             for k in [k for k in d if k[0] == swarm]:
                 del d[k]
+                n += 1
+        return n
 
 
 DEFAULT_HUB = LocalHub()
@@ -532,6 +536,22 @@ async def _open_local(hub: LocalHub, swarm: str, sysid: int, lost_after_s: float
     finally:
         bus._closed = True
         hub._leave(bus, clean)
+
+
+async def reset_swarm(url: str, swarm: str, *, hub: LocalHub | None = None) -> int:
+    """Forget everything retained for ``swarm`` (states, mapped histories, wills) before a new
+    flight reuses the name: a late joiner would otherwise believe the last flight's. ``local``:
+    on ``hub`` (or :data:`DEFAULT_HUB`); MQTT: deletes the retained messages on the broker.
+    Returns how many retained entries were deleted. Call it before any vehicle of the new
+    flight joins."""
+    _check_args(swarm, 1, 1.0, 1.0)
+    if url == "local":
+        return (hub or DEFAULT_HUB).clear(swarm)
+    if url.startswith("mqtt://"):
+        from mavswarm.onboard.bus_mqtt import clear_retained
+
+        return await clear_retained(url, swarm)
+    raise BusError(f"bus URL must be 'local' or 'mqtt://[user:pass@]HOST:PORT', got {url!r}")
 
 
 def _check_args(swarm: str, sysid: int, keepalive_s: float, lost_after_s: float) -> None:

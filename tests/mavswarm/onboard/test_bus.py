@@ -28,6 +28,7 @@ from mavswarm.onboard.bus import (
     encode_pose,
     encode_state,
     open_bus,
+    reset_swarm,
 )
 from mavswarm.onboard.bus_mqtt import MqttBus, MqttUrl, parse_mqtt_url
 
@@ -90,6 +91,28 @@ async def test_late_joiner_gets_retained_state_and_mapped_history() -> None:
             assert late.states()[1].high == (True,)
             assert [m.lat_deg for m in late.mapped()] == [47.1, 47.2]
             assert late.neighbours(max_age_s=10) == []  # poses are not retained
+
+
+async def test_reset_swarm_forgets_the_last_flight() -> None:
+    hub = LocalHub(FakeClock())
+
+    async def last_flight() -> None:
+        async with open_bus("local", swarm="s", sysid=1, hub=hub) as a:
+            await a.publish_state(StateMsg(1, 1.0, "flying", ((47.0, 8.0, 400.0),)))
+            await a.publish_mapped(MappedMsg(1, 2.0, 47.1, 8.0, 400.0))
+            raise RuntimeError("crash")
+
+    with pytest.raises(RuntimeError):
+        await last_flight()
+    async with open_bus("local", swarm="other", sysid=1, hub=hub) as o:
+        await o.publish_state(StateMsg(1, 1.0, "flying"))
+    assert await reset_swarm("local", "s", hub=hub) == 3  # state, mapped, will
+    async with open_bus("local", swarm="s", sysid=2, hub=hub) as b:
+        assert b.states() == {}
+        assert b.mapped() == []
+        assert b.lost() == set()
+    async with open_bus("local", swarm="other", sysid=2, hub=hub) as o2:
+        assert set(o2.states()) == {1}  # another swarm keeps its own
 
 
 async def test_neighbours_expire_by_age_and_silent_vehicles_become_lost() -> None:

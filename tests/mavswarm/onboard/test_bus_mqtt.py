@@ -13,8 +13,16 @@ from collections.abc import Callable
 import aiomqtt
 import pytest
 
-from mavswarm.onboard.bus import BusError, MappedMsg, PoseMsg, StateMsg, encode_pose, open_bus
-from mavswarm.onboard.bus_mqtt import MqttBus, clear_retained, open_mqtt, parse_mqtt_url
+from mavswarm.onboard.bus import (
+    BusError,
+    MappedMsg,
+    PoseMsg,
+    StateMsg,
+    encode_pose,
+    open_bus,
+    reset_swarm,
+)
+from mavswarm.onboard.bus_mqtt import MqttBus, open_mqtt, parse_mqtt_url
 from tests.mavswarm.onboard.mqtt_broker import Broker, free_tcp_port, mqtt_broker
 
 __all__ = ["mqtt_broker"]  # the fixture, used by name below
@@ -73,7 +81,7 @@ async def test_late_joiner_and_clean_exit(mqtt_broker: Broker) -> None:
             await wait_until(lambda: 2 in late.states() and len(late.mapped()) == 2)
             assert late.states()[2].status == "done"
             assert late.lost() == set()
-    assert await clear_retained(url, "t") == 2  # 2's state and mapped history
+    assert await reset_swarm(url, "t") == 2  # 2's state and mapped history
     async with open_bus(url, swarm="t", sysid=4) as fresh:
         await asyncio.sleep(0.3)
         assert fresh.states() == {}
