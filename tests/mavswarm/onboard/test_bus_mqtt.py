@@ -205,3 +205,12 @@ def test_mqtt_bus_rounds_keepalive_up_to_whole_seconds() -> None:
     bus = MqttBus(parse_mqtt_url("mqtt://127.0.0.1:1"), "t", 1, 0.3, 1.0, time.monotonic)
     assert bus.keepalive_s == 1
     assert bus.topic("state") == "mavswarm/t/1/state"
+
+
+def test_missing_mosquitto_fails_with_how_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    import tests.mavswarm.onboard.mqtt_broker as mb
+
+    monkeypatch.setattr(mb.shutil, "which", lambda name: None)
+    monkeypatch.setattr(mb, "SEARCH", ("/nonexistent/mosquitto",))
+    with pytest.raises(pytest.fail.Exception, match="install the Debian package 'mosquitto'"):
+        mb.mosquitto_binary()
