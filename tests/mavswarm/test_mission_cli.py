@@ -202,6 +202,14 @@ async def test_swarm_directory_refusal_and_bad_file_keep_the_mission(
         after = read_mission_file(tmp_path / "after.plan")
         assert first_difference(plans[1].items, after.items) is None  # the previous mission
 
+        # one file to several vehicles: each gets it in its autopilot's layout
+        rc, out, err = await cli(capsys, "upload", str(swarm_dir / "2.waypoints"), "--connect",
+                                 url, "--sysid", "1", "2")
+        assert rc == 0, out + err
+        ap, px4 = (n.mission.items() for n in sim.swarm.nodes)
+        assert first_difference(plans[2].vehicle_items(ARDUPILOT), ap, skip_first=True) is None
+        assert first_difference(plans[2].vehicle_items(PX4), px4) is None
+
 
 BAD_FILES = {
     "empty.plan": ("", "empty file"),
