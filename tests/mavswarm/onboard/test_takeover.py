@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
+import json
+import os
 import random
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -13,9 +19,12 @@ from mavswarm.assign.multi import assign
 from mavswarm.assign.problem import Instance
 from mavswarm.assign.solvers import ClassicalSolver
 from mavswarm.geo import latlon_to_ne, ne_to_latlon
-from mavswarm.onboard.bus import Geo, MappedMsg, StateMsg
+from mavswarm.onboard.bus import Geo, MappedMsg, PoseMsg, StateMsg, open_bus
 from mavswarm.onboard.takeover import SOLVER, pool, reassign, split_swarm
 from mavswarm.scenario import Home
+from tests.mavswarm.onboard.mqtt_broker import Broker, mqtt_broker
+
+__all__ = ["mqtt_broker"]  # the fixture, used by name below
 
 HOME = Home(47.3977, 8.5456, 488.0)
 GAMMA_M = 2.0
@@ -199,3 +208,85 @@ def test_split_swarm() -> None:
     dropped, survivors = split_swarm(states, lost={7})
     assert set(dropped) == {3, 4, 7, 8, 9}
     assert set(survivors) == {1, 2}
+
+
+
+CHILD = """
+import asyncio, json, sys, time
+from mavswarm.onboard.bus import open_bus, PoseMsg, StateMsg, MappedMsg
+url, sysid, role = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+task = tuple(tuple(p) for p in json.loads(sys.argv[4]))
+if role == "survivor":
+    from mavswarm.onboard.takeover import reassign, split_swarm
+    from mavswarm.scenario import Home
+    home = Home(47.3977, 8.5456, 488.0)
+async def main():
+    async with open_bus(url, swarm="tk", sysid=sysid, lost_after_s=30.0) as bus:
+        me = StateMsg(sysid, time.time(), "flying", task, anchor=task[-1])
+        await bus.publish_state(me)
+        if role == "victim":  # maps its first PoI, then waits to be killed
+            await bus.publish_mapped(MappedMsg(sysid, time.time(), *task[0]))
+        print("ready", flush=True)
+        while True:
+            await bus.publish_pose(PoseMsg(sysid, time.time(), *task[-1], (0.0, 0.0, 0.0), 0.5))
+            if role == "survivor" and bus.lost():
+                dropped, survivors = split_swarm({**bus.states(), sysid: me},
+                                                 bus.lost() | bus.left())
+                res = reassign(dropped, survivors, bus.mapped(), gamma_m=2.0, home=home)
+                print(json.dumps({str(k): v for k, v in res.items()}), flush=True)
+                return
+            await asyncio.sleep(0.05)
+asyncio.run(main())
+"""
+
+
+async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Broker) -> None:
+    """A victim and a survivor in child processes, two more survivors in this process, each
+    with its own connection to a real broker; the victim is killed; every survivor evaluates
+    the rule on what it received."""
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    victim_task = [geo(10.0 * k, 30.0) for k in range(7)]
+    tasks = {1: [geo(0, 0), geo(0, 10)], 2: [geo(60, 60)], 3: [geo(-20, 40), geo(-30, 50)]}
+
+    def start(sysid: int, role: str, task: list[Geo]) -> subprocess.Popen[str]:
+        p = subprocess.Popen([sys.executable, "-c", CHILD, mqtt_broker.url, str(sysid),
+                              role, json.dumps(task)], stdout=subprocess.PIPE, text=True,
+                             env=env)
+        assert p.stdout is not None
+        assert p.stdout.readline().strip() == "ready", f"child {sysid} did not start"
+        return p
+
+    async def here(sysid: int) -> dict[int, tuple[Geo, ...]]:
+        async with open_bus(mqtt_broker.url, swarm="tk", sysid=sysid, lost_after_s=30.0) as bus:
+            me = StateMsg(sysid, time.time(), "flying", tuple(tasks[sysid]),
+                          anchor=tasks[sysid][-1])
+            await bus.publish_state(me)
+            heard.set()
+            while not bus.lost():
+                await bus.publish_pose(PoseMsg(sysid, time.time(), *tasks[sysid][-1],
+                                               (0.0, 0.0, 0.0), 0.5))
+                await asyncio.sleep(0.05)
+            dropped, surv = split_swarm({**bus.states(), sysid: me}, bus.lost() | bus.left())
+            return reassign(dropped, surv, bus.mapped(), gamma_m=GAMMA_M, home=HOME)
+
+    heard = asyncio.Event()
+    victim = start(9, "victim", victim_task)
+    child = start(1, "survivor", tasks[1])
+    try:
+        mine = [asyncio.create_task(here(2)), asyncio.create_task(here(3))]
+        await heard.wait()
+        await asyncio.sleep(1.0)  # everyone has heard everyone
+        victim.kill()
+        res2, res3 = await asyncio.wait_for(asyncio.gather(*mine), timeout=30)
+        out, _ = await asyncio.to_thread(child.communicate, timeout=60)
+        assert child.returncode == 0, "the survivor child failed"
+    finally:
+        for p in (victim, child):
+            p.kill()
+            p.wait()
+    res1 = {int(k): tuple(tuple(p) for p in v)
+            for k, v in json.loads(out.strip().splitlines()[-1]).items()}
+    assert res1 == res2 == res3
+    assert set(res1) == {1, 2, 3}
+    flown = sorted(p for share in res1.values() for p in share)
+    assert flown == sorted(victim_task[1:])  # all but the one it mapped, each once
