@@ -35,6 +35,19 @@ Models:
   row the next position fix is accepted with its covariance reset around it, so a filter that
   became overconfident cannot lock itself out.
 
+Ranges (optional, :func:`update_ranges`): the returns of a horizontally scanning range
+sensor (OBSTACLE_DISTANCE) are measured from the *true* vehicle, so against a known obstacle
+map they are truth-relative position fixes, free of the GPS bias. Each sector's return is
+modelled as the minimum over ``sector_subrays`` rays across the sector of a 2D slab ray cast
+from the estimated position into the map's boxes (those spanning the vehicle's altitude); the
+innovation is linearised as an EKF row ``dr/dp = -n / (n . u)`` (face normal ``n``, ray ``u``),
+with noise ``range_sigma_m`` plus the heading error's effect at the hit's incidence. Returns
+that the map does not explain (other drones, unknown obstacles) fail a per-return 1-dof gate;
+at most ``max_range_rows`` returns, spread over the scan, are fused per scan (adjacent sectors'
+model errors are correlated). References: Thrun, Burgard & Fox, *Probabilistic Robotics*
+(2005), sec. 6.3 (beam model, here its Gaussian hit part) and sec. 7.4 (EKF localisation with
+a known map).
+
 Time is the vehicle's (``time_boot_ms / 1000``): ``predict`` to a time before the state's is a
 no-op (a late message is fused at the state's time), never a backwards step.
 
@@ -72,14 +85,22 @@ class EstimatorConfig:
     pos_white_sigma_m: float = 0.05  # white part of a fix (quantisation, jitter)
     accel_psd_scale: float = 0.5  # q = scale * max_accel^2 (m^2/s^3)
     max_rejections: int = 10  # gate drops in a row before a position fix forces a reset
+    range_sigma_m: float = 0.1  # range return vs the map's ray cast (rounding, sub-rays)
+    yaw_sigma_rad: float = 0.03  # heading error, turned into range error at grazing incidence
+    range_gate_chi2: float = 9.0  # per return, 1 degree of freedom (3 sigma)
+    max_range_rows: int = 12  # returns fused per scan (spread over the scan)
+    sector_subrays: int = 3  # sub-rays per sector in the ray cast (the sector's minimum)
 
     def __post_init__(self) -> None:
         for name in ("max_accel_m_s2", "pos_sigma_floor_m", "vel_sigma_floor_m_s",
                      "gps_bias_tau_s", "gps_bias_sigma_m", "gps_bias_vertical_factor",
-                     "gate_chi2", "pos_white_sigma_m", "accel_psd_scale"):
+                     "gate_chi2", "pos_white_sigma_m", "accel_psd_scale", "range_sigma_m",
+                     "yaw_sigma_rad", "range_gate_chi2"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
+        if self.max_range_rows < 1 or self.sector_subrays < 1:
+            raise ValueError("EstimatorConfig.max_range_rows and sector_subrays must be >= 1")
         if self.max_rejections < 1:
             raise ValueError(f"EstimatorConfig.max_rejections must be >= 1, "
                              f"got {self.max_rejections}")
@@ -214,6 +235,121 @@ def update_velocity(s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: floa
     sig = max(sig, cfg.vel_sigma_floor_m_s)
     out, ok, _ = _gated_update(s, z, (sig * sig) * _I3, H_VEL, cfg)
     return out, ok
+
+
+def ranges_from_obstacle_distance(
+    distances_cm: npt.ArrayLike, increment_deg: float, angle_offset_deg: float,
+    min_distance_cm: int, max_distance_cm: int, yaw_rad: float,
+) -> tuple[FloatArray, FloatArray]:
+    """An OBSTACLE_DISTANCE message in MAV_FRAME_BODY_FRD (common.xml: sector ``k`` points
+    ``angle_offset + k * increment`` degrees clockwise from the heading; ``max_distance + 1``
+    = nothing in range; ``UINT16_MAX`` = not measured) -> (ranges m with ``inf`` for no
+    return, NED bearings in radians). ``yaw_rad`` is the vehicle's heading (ATTITUDE.yaw)."""
+    d = np.asarray(distances_cm, dtype=float).reshape(-1)
+    valid = (d >= min_distance_cm) & (d <= max_distance_cm) & (d != 65535)
+    ranges = np.where(valid, d / 100.0, np.inf)
+    k = np.arange(len(d))
+    bearings = yaw_rad + np.radians(angle_offset_deg + k * increment_deg)
+    return ranges, np.asarray(bearings)
+
+
+def range_points_ned(pos_ned_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
+                     bearings_rad: npt.ArrayLike) -> FloatArray:
+    """(K, 3) world NED points of the finite returns, at the position's depth."""
+    p = np.asarray(pos_ned_m, dtype=float).reshape(3)
+    r = np.asarray(ranges_m, dtype=float)
+    b = np.asarray(bearings_rad, dtype=float)
+    ok = np.isfinite(r)
+    r, b = r[ok], b[ok]
+    return np.stack([p[0] + r * np.cos(b), p[1] + r * np.sin(b), np.full(len(r), p[2])],
+                    axis=1)
+
+
+def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
+                  hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(ranges (R,), outward face normals (R, 2)) of rays from ``p_ne`` along ``angles_rad``
+    into the 2D boxes ``lo``/``hi`` (B, 2) (slab method; ``inf`` and zero normal on a miss or
+    when the origin is inside a box)."""
+    u = np.stack([np.cos(angles_rad), np.sin(angles_rad)], axis=1)  # (R, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / u
+        t1 = (lo[None, :, :] - p_ne[None, None, :]) * inv[:, None, :]  # (R, B, 2)
+        t2 = (hi[None, :, :] - p_ne[None, None, :]) * inv[:, None, :]
+    t1 = np.nan_to_num(t1, nan=-np.inf)
+    t2 = np.nan_to_num(t2, nan=np.inf)
+    tmin = np.minimum(t1, t2)
+    tmax = np.maximum(t1, t2)
+    axis = np.argmax(tmin, axis=2)  # (R, B): the slab entered last gives the face
+    t_in = np.max(tmin, axis=2)
+    t_out = np.min(tmax, axis=2)
+    hit = (t_out >= t_in) & (t_in > 1e-9)
+    t = np.where(hit, t_in, np.inf)
+    best = np.argmin(t, axis=1)
+    rows = np.arange(len(angles_rad))
+    r = t[rows, best]
+    ax = axis[rows, best]
+    n = np.zeros((len(angles_rad), 2))
+    n[rows, ax] = -np.sign(u[rows, ax])
+    n[~np.isfinite(r)] = 0.0
+    return r, n
+
+
+def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.ArrayLike,
+                  boxes_ned_m: npt.ArrayLike, cfg: EstimatorConfig, *,
+                  sector_width_rad: float | None = None) -> tuple[EstimatorState, int]:
+    """Fuse a horizontal range scan against the known obstacle boxes ((B, 2, 3) NED min/max
+    corners); returns the new state and how many returns were fused (0: unchanged). See the
+    module docstring for the model."""
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    b = np.asarray(bearings_rad, dtype=float).reshape(-1)
+    boxes = np.asarray(boxes_ned_m, dtype=float).reshape(-1, 2, 3)
+    if len(r) != len(b):
+        raise ValueError(f"ranges_m ({len(r)}) and bearings_rad ({len(b)}) differ in length")
+    if not len(boxes) or not len(r):
+        return s, 0
+    p = s.x[0:3]
+    # boxes that the horizontal scan plane cuts (0.5 m away from their top and bottom)
+    cut = (boxes[:, 0, 2] < p[2] - 0.5) & (boxes[:, 1, 2] > p[2] + 0.5)
+    if not cut.any():
+        return s, 0
+    lo, hi = boxes[cut, 0, :2], boxes[cut, 1, :2]
+    width = sector_width_rad if sector_width_rad is not None else (
+        float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
+    m = cfg.sector_subrays
+    offs = (np.arange(m) - (m - 1) / 2.0) * (width / m)
+    ang = (b[:, None] + offs[None, :]).reshape(-1)
+    rr, nn = raycast_boxes(p[:2], ang, lo, hi)
+    rr = rr.reshape(len(b), m)
+    k_min = np.argmin(rr, axis=1)
+    rows = np.arange(len(b))
+    r_hat = rr[rows, k_min]
+    n = nn.reshape(len(b), m, 2)[rows, k_min]
+    a = ang.reshape(len(b), m)[rows, k_min]
+    u = np.stack([np.cos(a), np.sin(a)], axis=1)
+    cos_inc = -np.einsum("ij,ij->i", n, u)  # cos of the incidence angle (> 0 on a hit)
+    ok = np.isfinite(r) & np.isfinite(r_hat) & (cos_inc > 0.2)
+    if not ok.any():
+        return s, 0
+    idx = np.nonzero(ok)[0]
+    J = n[idx] / cos_inc[idx, None]  # (K, 2) dr/dp = -n / (n . u)
+    y = r[idx] - r_hat[idx]
+    tan_inc = np.sqrt(np.maximum(1.0 - cos_inc[idx] ** 2, 0.0)) / cos_inc[idx]
+    sig = cfg.range_sigma_m + cfg.yaw_sigma_rad * r[idx] * tan_inc
+    Ppp = s.P[0:2, 0:2]
+    S = np.einsum("ki,ij,kj->k", J, Ppp, J) + sig * sig
+    keep = y * y / S <= cfg.range_gate_chi2
+    idx, J, y, sig = idx[keep], J[keep], y[keep], sig[keep]
+    if not len(idx):
+        return s, 0
+    if len(idx) > cfg.max_range_rows:
+        pick = np.linspace(0, len(idx) - 1, cfg.max_range_rows).round().astype(int)
+        J, y, sig = J[pick], y[pick], sig[pick]
+    H = np.zeros((len(y), 9))
+    H[:, 0:2] = J
+    z = y + H @ s.x  # the linearised measurement: z - H x = y
+    x, P = kf_update(s.x, s.P, z, np.diag(sig * sig), H)
+    P = np.asarray(P)
+    return replace(s, x=np.asarray(x).reshape(-1), P=0.5 * (P + P.T)), len(y)
 
 
 def position_ned_m(s: EstimatorState) -> FloatArray:

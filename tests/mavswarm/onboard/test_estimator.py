@@ -141,3 +141,60 @@ def test_reported_accuracy_sets_the_bias_and_is_floored() -> None:
     s = est.init(0.0, [0, 0, 0], [0, 0, 0], cfg, h_acc_m=0.1, v_acc_m=3.0)
     assert np.allclose(s.bias_sigma_m, [0.5, 0.5, 3.0])
     assert est.position_sigma_m(s) == pytest.approx(np.sqrt(2 * (0.25 + 0.05**2)))
+
+
+PILLARS = np.array([[[x - 1.0, y - 1.0, -30.0], [x + 1.0, y + 1.0, 0.0]]
+                    for x in (-8.0, 8.0) for y in (-8.0, 8.0)])
+
+
+def scan(p: np.ndarray, yaw_rad: float = 0.3, max_m: float = 20.0) -> tuple[np.ndarray,
+                                                                           np.ndarray]:
+    """A 72-sector scan from the true position: each sector's minimum over three sub-rays,
+    rounded to cm; the ray cast is the estimator's own (what a perfect map predicts)."""
+    width = np.radians(5.0)
+    bearings = yaw_rad + np.arange(72) * width
+    ang = (bearings[:, None] + np.array([-1.0, 0.0, 1.0]) * width / 3).reshape(-1)
+    r, _ = est.raycast_boxes(p[:2], ang, PILLARS[:, 0, :2], PILLARS[:, 1, :2])
+    r = r.reshape(72, 3).min(axis=1)
+    return np.where(r <= max_m, np.round(r * 100) / 100, np.inf), bearings
+
+
+def test_range_scans_against_the_map_remove_the_gps_bias() -> None:
+    cfg = est.EstimatorConfig()
+    tr = synthetic(5, 30.0)
+    # fly a 4 m circle between the pillars instead, keeping the track's GPS and velocity noise
+    w = 0.25
+    t = tr.t_s[:, None]
+    circle = np.hstack([4.0 * np.cos(w * t), 4.0 * np.sin(w * t), np.full_like(t, -10.0)])
+    circle_v = np.hstack([-4.0 * w * np.sin(w * t), 4.0 * w * np.cos(w * t), 0.0 * t])
+    tr = Track(tr.t_s, circle, circle + (tr.fix - tr.truth),
+               circle_v + (tr.vel - np.gradient(tr.truth, DT_S, axis=0)))
+    s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+    err = []
+    used = 0
+    for k in range(1, len(tr.t_s)):
+        s = est.predict(s, tr.t_s[k], cfg)
+        s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
+        s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
+        if k % 2 == 0:
+            r, b = scan(tr.truth[k])
+            r[5] = 0.5  # a return the map does not explain (another drone): gated out
+            s, n = est.update_ranges(s, r, b, PILLARS, cfg)
+            used += n
+        err.append(est.position_ned_m(s)[:2] - tr.truth[k, :2])
+    e = np.array(err)[50:]  # after the first 5 s
+    raw = (tr.fix - tr.truth)[51:, :2]
+    assert used > 0
+    assert h_rms(np.column_stack([e, np.zeros(len(e))])) < 0.2 * h_rms(
+        np.column_stack([raw, np.zeros(len(raw))]))
+
+
+def test_obstacle_distance_conversion() -> None:
+    d = np.array([150, 2001, 65535, 10, 900])
+    r, b = est.ranges_from_obstacle_distance(d, 5.0, 0.0, 20, 2000, np.radians(90.0))
+    assert r[0] == pytest.approx(1.5)
+    assert np.isinf(r[1:4]).all()  # nothing in range, not measured, below the minimum
+    assert b[4] == pytest.approx(np.radians(110.0))
+    pts = est.range_points_ned([1.0, 2.0, -5.0], r, b)
+    assert pts.shape == (2, 3)
+    assert pts[0] == pytest.approx([1.0, 3.5, -5.0])
