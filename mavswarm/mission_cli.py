@@ -231,7 +231,8 @@ async def download_plan(h: VehicleHandle, *, with_fence_rally: bool) -> MissionP
             else:
                 rally = got
     home = None if h.autopilot == ARDUPILOT else await vehicle_home(h)
-    plan = MissionPlan.from_vehicle(items, h.autopilot, home=home, fence=fence, rally=rally)
+    plan = MissionPlan.from_vehicle(items, h.autopilot, home=home, fence=fence, rally=rally,
+                                    source=f"vehicle {h.sysid}")
     say(f"vehicle {h.sysid}: {len(items)} mission items, {len(fence)} geofence items, "
         f"{len(rally)} rally points")
     return plan

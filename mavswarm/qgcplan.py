@@ -112,7 +112,8 @@ class MissionPlan:
     @classmethod
     def from_vehicle(cls, items: Sequence[MissionItem], autopilot: int, *,
                      home: Home | None = None, fence: Sequence[MissionItem] = (),
-                     rally: Sequence[MissionItem] = ()) -> MissionPlan:
+                     rally: Sequence[MissionItem] = (), source: str = "<vehicle>"
+                     ) -> MissionPlan:
         """The plan of lists downloaded from a vehicle. ArduPilot's item 0 is its home; for
         other autopilots ``home`` (from HOME_POSITION) is kept if given."""
         body = list(items)
@@ -124,7 +125,8 @@ class MissionPlan:
             body = [_shift_jump(it, +1) for it in body]
         return cls(items=tuple(_renumber(body, MISSION)), home=home,
                    fence=tuple(_renumber(fence, FENCE)), rally=tuple(_renumber(rally, RALLY)),
-                   firmware_type=autopilot if autopilot in (ARDUPILOT, PX4) else ARDUPILOT)
+                   firmware_type=autopilot if autopilot in (ARDUPILOT, PX4) else ARDUPILOT,
+                   source=source)
 
 
 def home_item(home: Home | None) -> MissionItem:

@@ -307,3 +307,13 @@ def test_unreadable_and_unknown_files(tmp_path: Path) -> None:
             read_mission_file(tmp_path / name)
         assert problem in str(info.value)
         assert name in str(info.value)
+
+
+def test_a_downloaded_fence_that_is_no_polygon_is_refused_naming_the_vehicle() -> None:
+    vertex = MissionItem(frame=mav.MAV_FRAME_GLOBAL,
+                         command=mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, param1=4.0,
+                         x=473970000, y=85450000)
+    plan = MissionPlan.from_vehicle([], PX4, fence=[vertex] * 3, source="vehicle 3")
+    with pytest.raises(InputError) as info:
+        format_plan(plan)
+    assert str(info.value).startswith("vehicle 3: fence item 0: polygon vertex count 4")
