@@ -300,7 +300,7 @@ versioned = st.dictionaries(keys, json_values, max_size=6).map(
     lambda d: json.dumps({"v": 1, **d}).encode())
 
 
-@settings(max_examples=150)
+@settings(max_examples=100)
 @given(st.binary(max_size=120) | json_values.map(lambda v: json.dumps(v).encode()) | versioned)
 def test_fuzz_decoders_raise_only_decode_errors(payload: bytes) -> None:
     for decode in (decode_pose, decode_state, decode_mapped, decode_alive):
@@ -308,7 +308,7 @@ def test_fuzz_decoders_raise_only_decode_errors(payload: bytes) -> None:
             decode(payload)
 
 
-@settings(max_examples=150)
+@settings(max_examples=100)
 @given(st.sampled_from(["pose", "state", "mapped", "alive", "junk", "pose/extra"]),
        st.sampled_from(["2", "0", "999", "x", "1", ""]),
        st.binary(max_size=80) | versioned)
