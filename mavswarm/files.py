@@ -13,6 +13,7 @@ Python's 4300-digit conversion limit (``ValueError``). JSON is RFC 8259; ``NaN``
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -68,3 +69,17 @@ def parse_json(text: str, *, source: str = "<memory>") -> Any:
 def read_json(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES) -> Any:
     """The decoded JSON document; errors name the file and the line/column."""
     return parse_json(read_text(path, max_bytes=max_bytes), source=str(path))
+
+
+def check_output(path: str | Path, option: str) -> None:
+    """Refuse an output path that cannot be written (a directory, a missing or unwritable
+    directory), so that a command fails before its work rather than after it."""
+    p = Path(path)
+    parent = p.parent
+    if p.is_dir():
+        raise InputError("is a directory; give a file name", source=str(p), field=option)
+    if not parent.is_dir():
+        raise InputError(f"directory {str(parent)!r} does not exist", source=str(p),
+                         field=option)
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise InputError("not writable", source=str(p), field=option)

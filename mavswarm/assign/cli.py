@@ -5,7 +5,12 @@
 instances and writes one result object per instance (orders per drone, ``steps``,
 ``high_done``, ``makespan``, ``priority_respecting``). The whole input is validated before
 anything is computed; on bad input the error names the instance and field, the exit status
-is 2 and no output file is written.
+is 2 and no output file is written. The ``--out`` destination is checked before the work too.
+
+Supported sizes (``docs/robustness.md``), refused at once beyond: :data:`MAX_POIS` PoI and
+:data:`MAX_AGENTS` drones per instance (the exact DP: 21 PoI per priority class). A run over
+many instances reports its progress on stderr. Results are strict JSON (never ``NaN`` or
+``Infinity``).
 
 ``mavswarm train --policy NAME [...] --out DIR`` trains with REINFORCE and writes
 ``DIR/NAME.pt``, ``DIR/NAME.json`` (config and training statistics) and
@@ -24,7 +29,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mavswarm.errors import InputError, MavswarmError
+from mavswarm.files import check_output
 
+MAX_POIS = 1000  #: per instance; two drones' makespan split on 1,000 PoI takes about a minute
+MAX_AGENTS = 100
 
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=str(path.parent) or ".", prefix=f".{path.name}.")
@@ -67,7 +75,17 @@ def assign_main(argv: Sequence[str]) -> int:
     if args.policy not in solvers.NEURAL and args.checkpoint is not None:
         ap.error("--checkpoint applies to the neural policies only")
     try:
+        check_output(args.out, "--out")
         instances = load_instances(args.instances)
+        for i, inst in enumerate(instances):
+            if inst.n_pois > MAX_POIS:
+                raise InputError(f"{inst.n_pois} PoI; mavswarm assign supports at most "
+                                 f"{MAX_POIS} per instance", source=args.instances,
+                                 field=f"instances[{i}].pois")
+            if inst.n_agents > MAX_AGENTS and (args.agents or inst.n_agents) > MAX_AGENTS:
+                raise InputError(f"{inst.n_agents} starts; mavswarm assign supports at most "
+                                 f"{MAX_AGENTS} drones", source=args.instances,
+                                 field=f"instances[{i}].starts")
         if args.agents is not None:
             for i, inst in enumerate(instances):
                 if inst.n_agents < args.agents:
@@ -92,10 +110,33 @@ def assign_main(argv: Sequence[str]) -> int:
         print(f"mavswarm assign: {exc}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    results = [multi.assign(inst, solver, args.multi).to_dict() for inst in instances]
+    results = []
+    shown = t0
+    big = max(inst.n_pois for inst in instances)
+    if big > 200 and any(inst.n_agents > 1 for inst in instances):
+        print(f"mavswarm assign: instances of up to {big} PoI: splitting among the drones "
+              "(up to a minute per instance)", file=sys.stderr, flush=True)
+    for k, inst in enumerate(instances):
+        results.append(multi.assign(inst, solver, args.multi).to_dict())
+        now = time.perf_counter()
+        if now - shown > 2.0:
+            shown = now
+            print(f"mavswarm assign: {k + 1}/{len(instances)} instances, {now - t0:.0f} s",
+                  file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
     out = Path(args.out)
-    _write_atomic(out, "[\n" + ",\n".join(json.dumps(r) for r in results) + "\n]\n")
+    try:
+        text = "[\n" + ",\n".join(json.dumps(r, allow_nan=False) for r in results) + "\n]\n"
+    except ValueError:
+        print("mavswarm assign: a result is not finite (NaN or Infinity is not JSON); nothing "
+              "written", file=sys.stderr)
+        return 2
+    try:
+        _write_atomic(out, text)
+    except OSError as exc:
+        print(f"mavswarm assign: {out}: --out: cannot write: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     print(f"mavswarm assign: {len(results)} instance(s) with {args.policy} in {wall:.3f} s "
           f"-> {out}", file=sys.stderr)
     return 0

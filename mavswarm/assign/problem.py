@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.errors import InputError
+from mavswarm.errors import InputError, brief
 from mavswarm.files import read_json
 
 FloatArray = npt.NDArray[np.float64]
@@ -164,12 +164,20 @@ def _fail(source: str, field: str, problem: str) -> InputError:
     return InputError(problem, source=source, field=field)
 
 
+MAX_GRID = 100_000  #: cells and step sums stay exact in the float32 of the DP and the networks
+MAX_COORD = 1e9  #: |coordinate| of continuous instances
+MAX_SPAN_STEPS = 1e7  #: continuous: largest coordinate span / step
+
+
 def _number(v: Any, source: str, field: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _fail(source, field, f"expected a number, got {v!r}")
-    x = float(v)
+        raise _fail(source, field, f"expected a number, got {brief(v)}")
+    try:
+        x = float(v)
+    except OverflowError:
+        x = math.inf
     if not math.isfinite(x):
-        raise _fail(source, field, f"expected a finite number, got {v!r}")
+        raise _fail(source, field, f"expected a finite number, got {brief(v)}")
     return x
 
 
@@ -186,8 +194,10 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
         if req not in doc:
             raise _fail(source, f"{where}.{req}", "missing required field")
     grid = doc["grid"]
-    if grid is not None and (isinstance(grid, bool) or not isinstance(grid, int) or grid < 1):
-        raise _fail(source, f"{where}.grid", f"expected a positive integer or null, got {grid!r}")
+    if grid is not None and (isinstance(grid, bool) or not isinstance(grid, int)
+                             or not 1 <= grid <= MAX_GRID):
+        raise _fail(source, f"{where}.grid",
+                    f"expected an integer 1..{MAX_GRID} or null, got {brief(grid)}")
     step = 1.0
     if "step" in doc:
         step = _number(doc["step"], source, f"{where}.step")
@@ -198,7 +208,9 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
         x = _number(v, source, field)
         if grid is not None and (x != int(x) or not 0 <= x < grid):
             raise _fail(source, field, f"expected an integer cell coordinate 0..{grid - 1}, "
-                        f"got {v!r}")
+                        f"got {brief(v)}")
+        if grid is None and abs(x) > MAX_COORD:
+            raise _fail(source, field, f"expected |x| <= {MAX_COORD:g}, got {brief(v)}")
         return x
 
     starts_raw = doc["starts"]
@@ -223,8 +235,16 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
         if isinstance(p[2], bool) or p[2] not in (0, 1):
             raise _fail(source, f"{f}[2]", f"priority must be 1 (high) or 0 (low), got {p[2]!r}")
         high.append(p[2] == 1)
-    return Instance(np.array(starts, float).reshape(-1, 2), np.array(pois, float).reshape(-1, 2),
+    inst = Instance(np.array(starts, float).reshape(-1, 2), np.array(pois, float).reshape(-1, 2),
                     np.array(high, bool), grid, step)
+    if grid is None:
+        pts = np.vstack([inst.starts_xy, inst.pois_xy])
+        span = float(np.ptp(pts, axis=0).max())
+        if span / step > MAX_SPAN_STEPS:
+            raise _fail(source, f"{where}.step",
+                        f"the instance spans {span:g} / step {step:g} = {span / step:.3g} steps; "
+                        f"at most {MAX_SPAN_STEPS:g} are supported (use a larger step)")
+    return inst
 
 
 def parse_instances(doc: Any, *, source: str = "<memory>") -> list[Instance]:

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
 from mavswarm.errors import InputError, MavswarmError
+from mavswarm.files import check_output
 from mavswarm.planning import order
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.potential import PFConfig
@@ -58,18 +57,6 @@ def planner_spec(name: str, dims: int, fov_m: float = 2.0) -> PlannerSpec:
         a, b = name.split("-")[1:]
         return PFConfig(loss="huber", adaptive=(float(a), float(b)), dims=dims, fov_m=fov_m)
     raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
-
-
-def check_output_path(path: str, option: str) -> None:
-    """Refuse an output path that cannot be written, before any work is done."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
-        raise InputError("is a directory; give a file name", source=path, field=option)
-    if not parent.is_dir():
-        raise InputError(f"directory {str(parent)!r} does not exist", source=path, field=option)
-    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise InputError("not writable", source=path, field=option)
 
 
 def _lattice_cells(s: Scenario) -> tuple[int, tuple[float, ...]]:
@@ -144,7 +131,7 @@ def plan_main(argv: Sequence[str]) -> int:
         ap.error(f"--max-ticks must be 1..{MAX_TICKS:,}, got {args.max_ticks}")
     try:
         if args.plot is not None:
-            check_output_path(args.plot, "--plot")
+            check_output(args.plot, "--plot")
         s = load_scenario(args.scenario)
         n = args.drones if args.drones is not None else len(s.vehicles)
         if not 1 <= n <= len(s.vehicles):

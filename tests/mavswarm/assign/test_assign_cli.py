@@ -114,3 +114,49 @@ def test_train_cli_writes_checkpoint_json_and_curve(tmp_path, capsys):
     assert meta["train_config"]["n_pois"] == 9
     assert load_policy("pointer", out / "pointer.pt").n_parameters() == meta["parameters"]
     assert json.loads(capsys.readouterr().out)["policy"] == "pointer"
+
+
+def _hostile(tmp_path, text: str):
+    path = tmp_path / "hostile.json"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ('[{"grid": null, "starts": [[0, 0]], "pois": [[1e308, 1e308, 1], [5, 1, 0]]}]',
+     "instances[0].pois[0][0]: expected |x| <= 1e+09, got 1e+308"),
+    ('[{"grid": null, "step": 1e-320, "starts": [[0, 0]], "pois": [[1, 2, 1], [5, 1, 0]]}]',
+     "instances[0].step: the instance spans 5 / step 9.99989e-321 = inf steps; at most 1e+07 "
+     "are supported (use a larger step)"),
+    ('[{"grid": null, "starts": [[0, 0]], "pois": [[' + "9" * 401 + ', 2, 1]]}]',
+     "instances[0].pois[0][0]: expected a finite number, got an integer of 401 digits"),
+    ('[{"grid": 1000000000000000000, "starts": [[0, 0]], "pois": [[999999999999999999, 2, 1]]}]',
+     "instances[0].grid: expected an integer 1..100000 or null, got 1000000000000000000"),
+    (json.dumps([{"grid": 40, "starts": [[0, 0]],
+                  "pois": [[i % 40, i // 40, 0] for i in range(1001)]}]),
+     "instances[0].pois: 1001 PoI; mavswarm assign supports at most 1000 per instance"),
+    (json.dumps([{"grid": 20, "starts": [[i % 20, i // 20] for i in range(101)],
+                  "pois": [[1, 1, 0]]}]),
+     "instances[0].starts: 101 starts; mavswarm assign supports at most 100 drones"),
+    ("[" * 50_000 + "]" * 50_000, "nested too deeply"),
+])
+def test_hostile_instances_get_one_clear_line(text, message, tmp_path, capsys):
+    path = _hostile(tmp_path, text)
+    out = tmp_path / "out.json"
+    assert assign_main([str(path), "--policy", "nearest", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"mavswarm assign: {path}: ")
+    assert message in err
+    assert "\n" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["missing/out.json", "."])
+def test_out_destination_is_checked_before_the_work(where, tmp_path, capsys):
+    path, _ = write_instances(tmp_path, 25)
+    target = tmp_path / where
+    assert assign_main([str(path), "--policy", "nearest", "--out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert f"{target}: --out: " in err
+    assert ("does not exist" in err) if where != "." else ("is a directory" in err)
+    assert "instance(s) with" not in err  # nothing was computed
