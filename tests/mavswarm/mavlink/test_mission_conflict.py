@@ -239,10 +239,10 @@ def test_mission_difference_rules() -> None:
 
 @pytest.mark.parametrize(("autopilot", "n_a", "n_b"), [("ardupilot", 4, 6), ("px4", 5, 5)])
 async def test_two_stations_with_the_same_ids_over_udp(autopilot: str, n_a: int, n_b: int) -> None:
-    # the guide's timeouts (a loaded test machine delays the in-process stub by tenths of a
-    # second), with item re-requests slower than its 0.25 s
+    # timeouts a loaded test machine keeps (it delays the in-process stub by tenths of a
+    # second): item re-requests slower than the guide's 0.25 s
     cfg = ConnectionConfig(system_id=GCS[0], component_id=GCS[1],
-                           mission=MissionConfig(timeout_s=1.5, item_timeout_s=0.5, retries=4))
+                           mission=MissionConfig(timeout_s=1.0, item_timeout_s=0.5, retries=4))
     base = make_items(3, salt=900)
     async with running_sim(1, autopilot, speedup=1.0) as sim:
         url = f"udpout:127.0.0.1:{sim.local_port(1)}"

@@ -70,6 +70,18 @@ def test_truncated_broadcast_frame_leaves_the_mission(msgid: int, autopilot: int
     assert s.items() == ()
 
 
+@pytest.mark.parametrize("autopilot", [ARDU, PX4])
+def test_truncated_set_current_does_not_restart_the_mission(autopilot: int) -> None:
+    s = MissionServer(system_id=1, component_id=1, autopilot=autopilot,
+                      initial={MISSION: five_items()})
+    s.set_current(3)
+    s.drain()
+    (msg,) = Codec(1, 1).decode_datagram(truncated_frame(mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT))
+    assert s.handle(msg, 0.0) == []
+    assert s.current_seq == 3
+    assert s.drain() == []
+
+
 def test_mission_components_per_autopilot() -> None:
     for autopilot, planner_ok in ((PX4, True), (ARDU, False)):
         s = MissionServer(system_id=3, component_id=1, autopilot=autopilot)
