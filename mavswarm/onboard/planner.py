@@ -26,6 +26,7 @@ wavefront cache inside :class:`PlannerWorld` (one distance transform per goal ce
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal, cast
@@ -70,7 +71,6 @@ class LocalPlannerConfig:
     climb_max_m_s: float = 1.5
     replan_dist_m: float = 2.0
     approach_gain_per_s: float = 1.5  # speed <= gain * distance to the goal (no overshoot)
-    obstacle_range_m: float = 6.0  # map/range obstacle points closer than this feed the filter
 
     def __post_init__(self) -> None:
         if self.cost not in COSTS:
@@ -257,6 +257,12 @@ def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> t
         k += 1
 
 
+@functools.lru_cache(maxsize=32)
+def _configs(cfg: LocalPlannerConfig, dims: int) -> tuple[PFConfig, safety.SafetyConfig]:
+    """The field's and the filter's configs (built and validated once per planner config)."""
+    return cfg.pf_config(dims), cfg.safety_config()
+
+
 def plan_step(
     st: PlannerState, inputs: PlannerInputs, world: PlannerWorld, cfg: LocalPlannerConfig,
     rng: np.random.Generator,
@@ -264,67 +270,95 @@ def plan_step(
     """One control tick: the next state, the velocity command (3,) NED m/s after the safety
     filter (when ``cfg.use_safety_filter``), and what happened."""
     dims = world.dims
+    pf_cfg, sf_cfg = _configs(cfg, dims)
     p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
     g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
     p, g = p3[:dims], g3[:dims]
     replanned = False
     path, idx = st.path_m, st.path_index
-    if st.goal_m is None or not np.allclose(st.goal_m, g) or len(path) < 2:
+    if st.goal_m is None or len(path) < 2 or st.goal_m.tolist() != g.tolist():
         path, idx, replanned = world.path(p, g), 0, True
     else:
-        seg_a, seg_b = path[idx], path[min(idx + 1, len(path) - 1)]
-        e = seg_b - seg_a
-        t = float(np.clip(np.dot(p - seg_a, e) / max(float(np.dot(e, e)), 1e-12), 0.0, 1.0))
-        if np.linalg.norm(seg_a + t * e - p) > cfg.replan_dist_m:
+        seg_a = path[idx]
+        e = path[min(idx + 1, len(path) - 1)] - seg_a
+        d = p - seg_a
+        ee = float(e @ e)
+        t = min(max(float(d @ e) / ee, 0.0), 1.0) if ee > 1e-12 else 0.0
+        off = d - t * e
+        if float(off @ off) > cfg.replan_dist_m**2:
             path, idx, replanned = world.path(p, g), 0, True
     idx, sub = _advance(path, idx, p, cfg.lookahead_m)
 
     # the paper's field towards the subgoal: map boxes, unexplained range cells, neighbours
-    pf_cfg = cfg.pf_config(dims)
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
-    near_rp = rp[np.linalg.norm(rp - p[None, :], axis=1) <= cfg.obstacle_range_m] if len(rp) \
-        else rp
-    extra = world.unknown_cells(near_rp)
-    h = 0.5 * cfg.grid_resolution_m
+    # returns that can matter: inside the field of view (plus a cell) for the field, within
+    # the distance where a barrier row can bind at full speed for the filter
+    r_bind = _binding_radius_m(sf_cfg, 0.0)
+    if len(rp):
+        dr = rp - p[None, :]
+        d2 = np.einsum("ij,ij->i", dr, dr)
+        rp = rp[d2 <= r_bind**2]
+        d2 = d2[d2 <= r_bind**2]
+        in_view = math.sqrt(dims) * cfg.fov_radius_m + cfg.grid_resolution_m
+        extra = world.unknown_cells(rp[d2 <= in_view**2])
+    else:
+        extra = world.unknown_cells(rp)
     nbs = inputs.neighbours
-    nb_pos = np.array([n.pos_ned_m for n in nbs], dtype=float).reshape(-1, 3)
-    nb_boxes = np.stack([nb_pos[:, :dims] - h, nb_pos[:, :dims] + h], axis=1) \
-        if len(nbs) else np.zeros((0, 2, dims))
-    boxes = np.concatenate([world.boxes_m, extra, nb_boxes], axis=0)
-    pf_state = st.pf if st.pf is not None else potential.init_state(p[None, :], pf_cfg)
-    pf_state = potential.PFState(p[None, :], pf_state.prev_m, pf_state.prev2_m,
-                                 pf_state.goal_m, pf_state.rep_factor, pf_state.velocity_m_s,
-                                 pf_state.delta, pf_state.stalled, pf_state.oscillating)
-    pf_new = potential.step(pf_state, PFInputs(sub[None, :], np.ones(1, bool), boxes),
-                            pf_cfg, rng)
-    v = pf_new.velocity_m_s[0]
-    # slow down on the final approach (the field's step is bounded, not proportional)
-    cap = cfg.approach_gain_per_s * float(np.linalg.norm(g - p))
-    speed = float(np.linalg.norm(v))
-    if speed > cap:
-        v = v * (cap / speed)
+    if nbs:
+        nb = np.array([(*n.pos_ned_m[:dims], *n.vel_ned_m_s[:dims], n.sigma_m, n.age_s)
+                       for n in nbs], dtype=float)
+        nb_pos, nb_vel = nb[:, :dims], nb[:, dims:2 * dims]
+        h = 0.5 * cfg.grid_resolution_m
+        boxes = np.concatenate([world.boxes_m, extra, np.stack([nb_pos - h, nb_pos + h], 1)])
+    else:
+        nb = np.zeros((0, 2 * dims + 2))
+        nb_pos = nb_vel = np.zeros((0, dims))
+        boxes = np.concatenate([world.boxes_m, extra]) if len(extra) else world.boxes_m
+    prev = st.pf
+    pf_state = potential.init_state(p[None, :], pf_cfg) if prev is None else \
+        potential.PFState(p[None, :], prev.prev_m, prev.prev2_m, prev.goal_m, prev.rep_factor,
+                          prev.velocity_m_s, prev.delta, prev.stalled, prev.oscillating)
+    pf_new = potential.step(pf_state, PFInputs(sub[None, :], _ONE_ACTIVE, boxes), pf_cfg, rng)
     v_des = np.zeros(3)
-    v_des[:dims] = v
+    v_des[:dims] = pf_new.velocity_m_s[0]
+    # slow down on the final approach (the field's step is bounded, not proportional)
+    dg = g - p
+    cap = cfg.approach_gain_per_s * math.sqrt(float(dg @ dg))
+    speed = math.sqrt(float(v_des[:dims] @ v_des[:dims]))
+    if speed > cap:
+        v_des[:dims] *= cap / speed
     if dims == 2:
-        v_des[2] = float(np.clip(cfg.climb_gain_per_s * (g3[2] - p3[2]),
-                                 -cfg.climb_max_m_s, cfg.climb_max_m_s))
+        v_des[2] = min(max(cfg.climb_gain_per_s * (g3[2] - p3[2]), -cfg.climb_max_m_s),
+                       cfg.climb_max_m_s)
     out = v_des.copy()
     filtered, feasible, m = False, True, 0
     if cfg.use_safety_filter:
-        map_pts = world.nearest_points(p, cfg.obstacle_range_m)
-        pts = np.vstack([map_pts, near_rp]) if len(near_rp) else map_pts
-        sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m),
-                              np.zeros(len(near_rp))])
-        res = safety.safety_filter(
-            v_des[:dims], p, inputs.pos_sigma_m, nb_pos[:, :dims],
-            np.array([n.vel_ned_m_s for n in nbs], dtype=float).reshape(-1, 3)[:, :dims],
-            np.array([n.sigma_m for n in nbs], dtype=float),
-            np.array([n.age_s for n in nbs], dtype=float), pts, sig, cfg.safety_config())
-        out[:dims] = res.velocity_m_s
-        filtered, feasible, m = res.changed, res.feasible, res.n_constraints
+        map_pts = world.nearest_points(p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m))
+        if len(rp):
+            pts = np.concatenate([map_pts, rp])
+            sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m), np.zeros(len(rp))])
+        else:
+            pts, sig = map_pts, np.full(len(map_pts), inputs.pos_sigma_m)
+        A, b = safety.constraints(p, inputs.pos_sigma_m, nb_pos, nb_vel, nb[:, 2 * dims],
+                                  nb[:, 2 * dims + 1], pts, sig, sf_cfg)
+        v_safe, feasible, m = safety.project(v_des[:dims], A, b, sf_cfg.speed_max_m_s,
+                                             sf_cfg.max_active)
+        filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
+        out[:dims] = v_safe
     new = PlannerState(g.copy(), path, idx, pf_new)
     info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
     return new, out, info
+
+
+_ONE_ACTIVE = np.ones(1, dtype=bool)
+
+
+def _binding_radius_m(c: safety.SafetyConfig, sigma_m: float) -> float:
+    """Beyond this distance an obstacle row ``2 r.v >= -gamma (|r|^2 - C^2)`` is slack for
+    every ``|v| <= speed_max`` (solve ``2 |r| v = gamma (|r|^2 - C^2)`` for ``|r|``)."""
+    clear = c.obstacle_clearance_m + c.sigma_k * sigma_m + c.speed_max_m_s * c.dt_s
+    a = c.speed_max_m_s / c.gamma_per_s
+    return a + math.sqrt(a * a + clear * clear) + 1e-6
 
 
 def speed_limit_m_s(cfg: LocalPlannerConfig) -> float:
