@@ -185,7 +185,8 @@ def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorSta
         return s
     F, Q = transition(dt, cfg, s.bias_sigma_m)
     x, P = kf_predict(s.x, s.P, F=F, Q=Q)
-    return replace(s, t_s=float(t_s), x=np.asarray(x), P=np.asarray(P))
+    return EstimatorState(float(t_s), np.asarray(x), np.asarray(P), s.bias_sigma_m,
+                          s.rejections)
 
 
 def _innovation(s: EstimatorState, z: FloatArray, R: FloatArray,
@@ -200,15 +201,35 @@ def _innovation(s: EstimatorState, z: FloatArray, R: FloatArray,
     return z - H @ x, H @ P @ H.T + R
 
 
+def _solve3(S: FloatArray, y: FloatArray) -> FloatArray:
+    """S^-1 y for a symmetric 3x3 S by its adjugate (numpy's solve costs more than the math at
+    this size)."""
+    a, b, c = S[0]
+    _, e, f = S[1]
+    i = S[2, 2]
+    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
+    det = a * A + b * B + c * C
+    if det == 0.0:
+        raise ZeroDivisionError
+    E, F, I_ = a * i - c * c, b * c - a * f, a * e - b * b
+    y0, y1, y2 = y
+    return np.array([A * y0 + B * y1 + C * y2, B * y0 + E * y1 + F * y2,
+                     C * y0 + F * y1 + I_ * y2]) / det
+
+
 def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray,
                   cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
     y, S = _innovation(s, z, R, H)
-    nis = float(y @ np.linalg.solve(S, y))
+    try:
+        nis = float(y @ _solve3(S, y)) if len(y) == 3 else float(y @ np.linalg.solve(S, y))
+    except ZeroDivisionError:
+        nis = math.inf
     if not nis <= cfg.gate_chi2:
-        return replace(s, rejections=s.rejections + 1), False, nis
+        return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections + 1), False, nis
     x, P = kf_update(s.x, s.P, z, R, H)
     P = np.asarray(P)
-    return replace(s, x=np.asarray(x).reshape(-1), P=0.5 * (P + P.T), rejections=0), True, nis
+    return EstimatorState(s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m,
+                          0), True, nis
 
 
 def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
@@ -217,7 +238,7 @@ def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
     ``False`` when the gate dropped it. Call :func:`predict` to the fix's time first."""
     z = _vec3(pos_ned_m, "pos_ned_m")
     sb = _bias_sigma(h_acc_m, v_acc_m, cfg)
-    s = replace(s, bias_sigma_m=sb)
+    s = EstimatorState(s.t_s, s.x, s.P, sb, s.rejections)
     R = (cfg.pos_white_sigma_m**2) * _I3
     out, ok, _ = _gated_update(s, z, R, H_POS, cfg)
     if not ok and out.rejections >= cfg.max_rejections:
