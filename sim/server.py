@@ -11,16 +11,23 @@ vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
 UDP transport does. Each sender address gets its own decoding codec.
 
+Reading: an endpoint reads up to ``max_reads`` datagrams each time its socket becomes readable
+(asyncio's datagram transport reads one per turn of the event loop, and a stub that runs behind
+its pace turns the loop once per batch of physics steps: a burst of traffic then queued for
+seconds in the kernel in front of a client's command). Sending never blocks: a datagram the
+socket cannot take is dropped and counted (UDP semantics).
+
 Peers. Besides its configured destinations (never dropped), an endpoint answers the addresses
 that send it valid MAVLink. The autopilots keep one such address per UDP link: PX4's
 ``MavlinkReceiver`` takes the first sender as its partner, ArduPilot's UDP server port answers
 the sender of the last packet; either way a one-shot sender costs nothing. The stub serves
 several clients on one port (MAVProxy and a script at once), so it keeps a small table instead:
-at most ``max_peers`` addresses (the one heard from longest ago is dropped for a new one), each
-dropped after ``peer_timeout_s`` of wall-clock silence (clients send HEARTBEAT at 1 Hz: MAVSDK,
-MAVProxy, QGroundControl and mavswarm all do). Datagrams without a valid frame (random bytes)
-add no peer. A fault while handling or encoding one message drops that message and is logged
-(:meth:`sim.swarm.Swarm.fault`); it never stops the endpoint.
+at most ``max_peers`` addresses (for a new one, the oldest of those heard only once is dropped,
+else the one heard from longest ago), each dropped after ``peer_timeout_s`` of wall-clock
+silence (clients send HEARTBEAT at 1 Hz: MAVSDK, MAVProxy, QGroundControl and mavswarm all do).
+Datagrams without a valid frame (random bytes) add no peer. A fault while handling or encoding
+one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it never stops
+the endpoint.
 """
 
 from __future__ import annotations
@@ -28,9 +35,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import socket
 import time
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any
 
 from mavswarm.mavlink.codec import Codec
 from sim.clock import Pacer
@@ -54,38 +62,76 @@ class PortConfig:
     peer_timeout_s: float = 10.0  # a sender silent this long (wall clock) is no longer answered
 
 
-class Endpoint(asyncio.DatagramProtocol):
+class Endpoint:
     """One bound UDP socket serving one vehicle (or all of them on a shared port)."""
 
     def __init__(self, swarm: Swarm, indices: list[int], destinations: list[Addr],
-                 max_datagram: int, max_peers: int = 8, peer_timeout_s: float = 10.0) -> None:
+                 max_datagram: int, max_peers: int = 8, peer_timeout_s: float = 10.0,
+                 max_reads: int = 256) -> None:
         self.sw = swarm
         self.indices = indices
         self.destinations: list[Addr] = list(dict.fromkeys(destinations))
         self.max_datagram = max_datagram
         self.max_peers = max_peers
         self.peer_timeout_s = peer_timeout_s
+        self.max_reads = max_reads
         sysid = swarm.vehicles[indices[0]].system_id
         self.codec = Codec(sysid, COMPONENT_ID)
         self.heard_s: dict[Addr, float] = {}  # answered senders -> when last heard (monotonic)
+        self.heard_n: dict[Addr, int] = {}  # answered senders -> datagrams with a valid frame
         self.decoders: dict[Addr, Codec] = {}  # one per answered sender
-        self.transport: asyncio.DatagramTransport | None = None
+        self.sock: socket.socket | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self.local: Addr | None = None
         self.rx_datagrams = 0
         self.tx_datagrams = 0
         self.send_errors = 0
+        self.tx_dropped = 0
         self.peers_expired = 0
         self.peers_evicted = 0
         self._next_expiry_s = 0.0
+
+    def open(self, host: str, port: int) -> None:
+        """Bind ``host:port`` (0: an ephemeral port) and start reading on the running loop."""
+        family, _, _, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            sock.bind(addr)
+        except OSError:
+            sock.close()
+            raise
+        self.sock = sock
+        self.local = sock.getsockname()[:2]
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(sock.fileno(), self._readable)
+
+    def close(self) -> None:
+        if self.sock is None:
+            return
+        if self._loop is not None and not self._loop.is_closed():
+            self._loop.remove_reader(self.sock.fileno())
+        self.sock.close()
+        self.sock = None
+
+    def _readable(self) -> None:
+        sock = self.sock
+        for _ in range(self.max_reads):
+            if sock is None:
+                return
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. ICMP port unreachable reported on this socket
+                self.error_received(exc)
+                continue
+            self.datagram_received(data, addr)
 
     @property
     def peers(self) -> list[Addr]:
         """Where this endpoint sends: its destinations, then the senders it answers."""
         return self.destinations + [p for p in self.heard_s if p not in self.destinations]
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = cast(asyncio.DatagramTransport, transport)
-        self.local = transport.get_extra_info("sockname")[:2]
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
         peer: Addr = (addr[0], addr[1])
@@ -106,6 +152,7 @@ class Endpoint(asyncio.DatagramProtocol):
         if not known:
             self._admit(peer, codec, now)
         self.heard_s[peer] = now
+        self.heard_n[peer] = self.heard_n.get(peer, 0) + 1
         sw = self.sw
         for msg in msgs:
             for i in self.indices:
@@ -115,8 +162,11 @@ class Endpoint(asyncio.DatagramProtocol):
     def _admit(self, peer: Addr, codec: Codec, now: float) -> None:
         self._expire(now)
         while len(self.heard_s) >= self.max_peers > 0:
-            oldest = min(self.heard_s, key=self.heard_s.__getitem__)
-            self._forget(oldest)
+            # one-shot senders go first (oldest first), so that a flood of new addresses
+            # churns through their slots and leaves the established clients alone
+            victim = min(self.heard_s, key=lambda p: (self.heard_n.get(p, 0) > 1,
+                                                      self.heard_s[p]))
+            self._forget(victim)
             self.peers_evicted += 1
         if self.max_peers > 0:
             self.decoders[peer] = codec
@@ -124,6 +174,7 @@ class Endpoint(asyncio.DatagramProtocol):
 
     def _forget(self, peer: Addr) -> None:
         self.heard_s.pop(peer, None)
+        self.heard_n.pop(peer, None)
         self.decoders.pop(peer, None)
 
     def _expire(self, now: float) -> None:
@@ -138,7 +189,7 @@ class Endpoint(asyncio.DatagramProtocol):
 
     def flush(self) -> None:
         """Encode and send everything the vehicles of this endpoint have queued."""
-        if self.transport is None or self.transport.is_closing():
+        if self.sock is None:
             return
         now = time.monotonic()
         if now >= self._next_expiry_s:
@@ -167,9 +218,17 @@ class Endpoint(asyncio.DatagramProtocol):
             self._send(b"".join(chunks))
 
     def _send(self, data: bytes) -> None:
-        assert self.transport is not None
+        sock = self.sock
+        assert sock is not None
         for peer in self.peers:
-            self.transport.sendto(data, peer)
+            try:
+                sock.sendto(data, peer)
+            except (BlockingIOError, InterruptedError):
+                self.tx_dropped += 1  # the socket buffer is full: UDP drops it
+                continue
+            except OSError as exc:
+                self.error_received(exc)
+                continue
             self.tx_datagrams += 1
 
 
@@ -186,7 +245,6 @@ class SimServer:
         self.warnings: list[str] = []
 
     async def start(self) -> None:
-        loop = asyncio.get_running_loop()
         pc = self.ports
         groups: list[tuple[list[int], int, list[Addr]]] = []
         if pc.shared_port is not None:
@@ -218,8 +276,11 @@ class SimServer:
         for indices, port, dests in groups:
             ep = Endpoint(self.sw, indices, dests, pc.max_datagram, pc.max_peers,
                           pc.peer_timeout_s)
-            await loop.create_datagram_endpoint(lambda ep=ep: ep,  # type: ignore[misc]
-                                                local_addr=(pc.bind_host, port))
+            try:
+                ep.open(pc.bind_host, port)
+            except OSError:
+                self.close()
+                raise
             self.endpoints.append(ep)
 
     def describe(self) -> list[str]:
@@ -270,8 +331,7 @@ class SimServer:
     def close(self) -> None:
         """Close the sockets; the endpoints (and their counters, for :meth:`stats`) stay."""
         for ep in self.endpoints:
-            if ep.transport is not None:
-                ep.transport.close()
+            ep.close()
 
     def stats(self) -> dict[str, float]:
         wall = max(time.monotonic() - self.wall_start_s, 1e-9)
