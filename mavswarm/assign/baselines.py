@@ -252,27 +252,55 @@ def _two_opt(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArray, b
 
 
 def _or_opt(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArray, bool]:
-    """First improving move of a segment (1-3 PoI, possibly reversed) inside [lo, hi]."""
+    """First improving move of a segment (1-3 PoI, possibly reversed) inside [lo, hi].
+
+    "First" in the order segment length, then segment start ``i``, then forward before
+    reversed; for that segment the cheapest insertion point (lowest position on ties). Each
+    segment length is scored for every (start, insertion point) pair at once with numpy, so
+    a scan costs O(n^2) array work rather than O(n^2) Python steps (1,000-PoI routes)."""
+    m = len(p) - 1
     base = _path_cost(p, dm)
     for seg_len in (1, 2, 3):
-        qs_all = np.arange(lo - 1, hi - seg_len + 1)
-        for i in range(lo, hi - seg_len + 2):
-            qs = qs_all[qs_all != i - 1]
-            if len(qs) == 0:
-                continue
-            seg = p[i:i + seg_len]
-            rest = np.concatenate([p[:i], p[i + seg_len:]])
-            rest_cost = _path_cost(rest, dm)
-            a = rest[qs]
-            has_next = qs + 1 < len(rest)
-            b = rest[np.where(has_next, qs + 1, 0)]
-            inner = _path_cost(seg, dm)
-            for s in (seg, seg[::-1]):
-                add = dm[a, s[0]] + inner + np.where(has_next, dm[s[-1], b] - dm[a, b], 0.0)
-                k = int(np.argmin(add))
-                if rest_cost + add[k] < base - 1e-9:
-                    q = int(qs[k])
-                    return np.concatenate([rest[:q + 1], s, rest[q + 1:]]), True
+        i = np.arange(lo, hi - seg_len + 2)
+        q = np.arange(lo - 1, hi - seg_len + 1)
+        if len(i) == 0 or len(q) == 0:
+            continue
+        first, last = p[i], p[i + seg_len - 1]
+        inner = np.zeros(len(i))
+        for t in range(seg_len - 1):
+            inner += dm[p[i + t], p[i + t + 1]]
+        prev = p[i - 1]
+        has_after = i + seg_len <= m
+        after = p[np.where(has_after, i + seg_len, 0)]
+        rest_cost = base - inner - dm[prev, first] - np.where(
+            has_after, dm[last, after] - dm[prev, after], 0.0)
+        # the path without the segment: rest[k] = p[k] for k < i, else p[k + seg_len]
+        ii, qq = i[:, None], q[None, :]
+        a = p[np.where(qq < ii, qq, qq + seg_len)]
+        has_next = qq + 1 < m + 1 - seg_len
+        nq = np.where(has_next, qq + 1, 0)
+        b = p[np.where(nq < ii, nq, np.minimum(nq + seg_len, m))]
+        bridge = np.where(has_next, -dm[a, b], 0.0)
+        keep = qq != ii - 1
+        best_k = np.zeros((2, len(i)), dtype=np.int64)
+        better = np.zeros((2, len(i)), dtype=bool)
+        for o, (s0, s1) in enumerate(((first, last), (last, first))):
+            add = dm[a, s0[:, None]] + inner[:, None] + bridge + np.where(
+                has_next, dm[s1[:, None], b], 0.0)
+            add = np.where(keep, add, np.inf)
+            k = np.argmin(add, axis=1)
+            best_k[o] = k
+            better[o] = rest_cost + add[np.arange(len(i)), k] < base - 1e-9
+        hits = np.nonzero(better.any(axis=0))[0]
+        if len(hits):
+            r = int(hits[0])
+            o = 0 if better[0, r] else 1
+            start = int(i[r])
+            seg = p[start:start + seg_len]
+            s = seg if o == 0 else seg[::-1]
+            rest = np.concatenate([p[:start], p[start + seg_len:]])
+            qk = int(q[best_k[o, r]])
+            return np.concatenate([rest[:qk + 1], s, rest[qk + 1:]]), True
     return p, False
 
 

@@ -160,73 +160,120 @@ def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tupl
     return r, _path_cost(p, dm)
 
 
-def _insert_cost(route: list[int], d: int, j: int, inst: Instance, dm: np.ndarray
-                 ) -> tuple[float, int]:
-    """Cheapest insertion of PoI j into route (inside its priority block): (delta, position)."""
+def _insertion(route: list[int], d: int, nodes: npt.NDArray[np.int64], inst: Instance,
+               dm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cheapest insertion of each PoI of ``nodes`` into ``route`` inside its priority block:
+    (added steps, path position to insert after), both (len(nodes),). Vectorised."""
     m = inst.n_agents
     p = _route_path(route, d, m)
-    nh = int(sum(inst.high[x] for x in route))
-    lo, hi = (0, nh) if inst.high[j] else (nh, len(route))
-    best, pos = np.inf, lo
-    for q in range(lo, hi + 1):  # insert after path position q
-        a = p[q]
-        add = dm[a, m + j]
-        if q + 1 < len(p):
-            add += dm[m + j, p[q + 1]] - dm[a, p[q + 1]]
-        if add < best:
-            best, pos = add, q
-    return float(best), pos
+    nh = int(inst.high[np.asarray(route, dtype=np.int64)].sum()) if route else 0
+    q = np.arange(len(p))
+    a = p[q]
+    has_next = q + 1 < len(p)
+    b = p[np.where(has_next, q + 1, 0)]
+    x = m + nodes
+    add = dm[a[None, :], x[:, None]] + np.where(
+        has_next[None, :], dm[x[:, None], b[None, :]] - dm[a, b][None, :], 0.0)
+    hi = inst.high[nodes]
+    allowed = np.where(hi[:, None], q[None, :] <= nh, q[None, :] >= nh)
+    add = np.where(allowed, add, np.inf)
+    pos = np.argmin(add, axis=1)
+    return add[np.arange(len(nodes)), pos], pos
 
 
-def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds: int
-            ) -> list[list[int]]:
+def _removal(route: list[int], d: int, m: int, dm: np.ndarray) -> np.ndarray:
+    """Steps saved by removing each PoI of ``route`` (open path from the drone's start)."""
+    p = _route_path(route, d, m)
+    i = np.arange(1, len(p))
+    has_next = i + 1 < len(p)
+    b = p[np.where(has_next, i + 1, 0)]
+    return np.asarray(dm[p[i - 1], p[i]] + np.where(
+        has_next, dm[p[i], b] - dm[p[i - 1], b], 0.0), dtype=float)
+
+
+def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds: int,
+            exact_pairs: int = 4096, swap_candidates: int = 16) -> list[list[int]]:
+    """Relocate/swap moves out of the drone with the largest route while the makespan drops.
+
+    A relocation of PoI j to drone d is scored exactly (removal saving, cheapest insertion)
+    for every (j, d) at once; the first best in (j, d) order is taken. Swaps (j of the worst
+    drone with k of drone d) are scored exactly for every pair when there are at most
+    ``exact_pairs`` of them; above that, pairs are ranked by an estimate that inserts into the
+    routes before the removal and only the best ``swap_candidates`` per drone are scored
+    exactly. A moved PoI is appended and the route re-optimised (2-opt/or-opt). Scoring is
+    vectorised (numpy) over the PoI of the routes: a round costs O(n^2) array work, not
+    O(n^3) Python steps, so 1,000 PoI finish (the issue 10 case took over 300 s).
+    """
     m = inst.n_agents
     routes = [_opt_route(r, d, inst, dm)[0] for d, r in enumerate(routes)]
     cost = [_path_cost(_route_path(r, d, m), dm) for d, r in enumerate(routes)]
     for _ in range(max_rounds):
-        worst = int(np.argmax(cost))
+        w = int(np.argmax(cost))
         cur = max(cost)
-        best_move: tuple[float, int, int, list[int], list[int]] | None = None
-        for j in routes[worst]:
-            without = [x for x in routes[worst] if x != j]
-            wc = _path_cost(_route_path(without, worst, m), dm)
-            for d in range(m):
-                if d == worst:
-                    continue
-                add, _ = _insert_cost(routes[d], d, j, inst, dm)
-                others = max([c for k, c in enumerate(cost) if k not in (worst, d)],
-                             default=0.0)
-                est = max(others, wc, cost[d] + add)
-                if est < cur - 1e-9 and (best_move is None or est < best_move[0]):
-                    best_move = (est, j, d, without, routes[d])
-        if best_move is None:
-            # try swaps between the worst drone and each other drone
-            for j in routes[worst]:
-                for d in range(m):
-                    if d == worst:
-                        continue
-                    for k in routes[d]:
-                        a = [x for x in routes[worst] if x != j]
-                        b = [x for x in routes[d] if x != k]
-                        ca, _ = _insert_cost(a, worst, k, inst, dm)
-                        cb, _ = _insert_cost(b, d, j, inst, dm)
-                        est_a = _path_cost(_route_path(a, worst, m), dm) + ca
-                        est_b = _path_cost(_route_path(b, d, m), dm) + cb
-                        others = max([c for q, c in enumerate(cost) if q not in (worst, d)],
-                                     default=0.0)
-                        est = max(others, est_a, est_b)
-                        if est < cur - 1e-9 and (best_move is None or est < best_move[0]):
-                            best_move = (est, j, d, [*a, k], b)
-            if best_move is None:
-                break
-            _, j, d, new_w, new_d = best_move
-            routes[worst], cost[worst] = _opt_route(new_w, worst, inst, dm)
-            routes[d], cost[d] = _opt_route([*new_d, j], d, inst, dm)
-            continue
-        _, j, d, without, target = best_move
-        routes[worst], cost[worst] = _opt_route(without, worst, inst, dm)
-        routes[d], cost[d] = _opt_route([*target, j], d, inst, dm)
+        if not routes[w]:
+            break
+        rw = np.asarray(routes[w], dtype=np.int64)
+        sav_w = _removal(routes[w], w, m, dm)
+        est = np.full((len(rw), m), np.inf)
+        for d in range(m):
+            if d == w:
+                continue
+            others = max([c for k, c in enumerate(cost) if k not in (w, d)], default=0.0)
+            ins, _ = _insertion(routes[d], d, rw, inst, dm)
+            est[:, d] = np.maximum(np.maximum(others, cost[w] - sav_w), cost[d] + ins)
+        f = int(np.argmin(est))  # row-major: the first best in (j, d) order
+        jw, d_best = divmod(f, m)
+        move: tuple[int, list[int], list[int]] | None = None
+        if est[jw, d_best] < cur - 1e-9:
+            j = int(rw[jw])
+            move = (d_best, [x for x in routes[w] if x != j], [*routes[d_best], j])
+        else:
+            best = np.inf
+            for jw, d, kd in _swap_pairs(inst, dm, routes, cost, w, sav_w, exact_pairs,
+                                         swap_candidates):
+                j, k = routes[w][jw], routes[d][kd]
+                a = [x for x in routes[w] if x != j]
+                b = [x for x in routes[d] if x != k]
+                ca, _ = _insertion(a, w, np.array([k]), inst, dm)
+                cb, _ = _insertion(b, d, np.array([j]), inst, dm)
+                others = max([c for q, c in enumerate(cost) if q not in (w, d)], default=0.0)
+                e = max(others, _path_cost(_route_path(a, w, m), dm) + float(ca[0]),
+                        _path_cost(_route_path(b, d, m), dm) + float(cb[0]))
+                if e < cur - 1e-9 and e < best:
+                    best, move = e, (d, [*a, k], [*b, j])
+        if move is None:
+            break
+        d, new_w, new_d = move
+        routes[w], cost[w] = _opt_route(new_w, w, inst, dm)
+        routes[d], cost[d] = _opt_route(new_d, d, inst, dm)
     return routes
+
+
+def _swap_pairs(inst: Instance, dm: np.ndarray, routes: list[list[int]], cost: list[float],
+                w: int, sav_w: np.ndarray, exact_pairs: int, candidates: int
+                ) -> list[tuple[int, int, int]]:
+    """(position in the worst route, drone, position in its route) of the swaps to score
+    exactly, in (j, d, k) order."""
+    m = inst.n_agents
+    n_w = len(routes[w])
+    if n_w * sum(len(r) for d, r in enumerate(routes) if d != w) <= exact_pairs:
+        return [(jw, d, kd) for jw in range(n_w) for d in range(m) if d != w
+                for kd in range(len(routes[d]))]
+    rw = np.asarray(routes[w], dtype=np.int64)
+    picked: list[tuple[int, int, int]] = []
+    for d in range(m):
+        if d == w or not routes[d]:
+            continue
+        rd = np.asarray(routes[d], dtype=np.int64)
+        sav_d = _removal(routes[d], d, m, dm)
+        ins_k_w, _ = _insertion(routes[w], w, rd, inst, dm)
+        ins_j_d, _ = _insertion(routes[d], d, rw, inst, dm)
+        approx = np.maximum((cost[w] - sav_w)[:, None] + ins_k_w[None, :],
+                            (cost[d] - sav_d)[None, :] + ins_j_d[:, None])
+        for f in np.argsort(approx, axis=None, kind="stable")[:candidates]:
+            jw, kd = np.unravel_index(int(f), approx.shape)
+            picked.append((int(jw), d, int(kd)))
+    return sorted(picked)
 
 
 def min_makespan(inst: Instance, solver: Solver, max_rounds: int = 200) -> Assignment:

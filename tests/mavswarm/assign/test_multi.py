@@ -53,3 +53,20 @@ def test_evaluate_rejects_incomplete_orders():
     inst = random_instances(1, GridSetting(3, 4, 1, 2), 0)[0]
     with pytest.raises(ValueError, match="exactly once"):
         multi.evaluate(inst, [[0, 1], [2]])
+
+
+def test_min_makespan_on_hundreds_of_poi_splits_and_covers():
+    # issue 10: the two-drone split of 1,000 PoI gave no answer in 300 s (O(n^3) Python
+    # scoring); 300 PoI here keep the test quick, the scoring is the same code
+    rng = np.random.default_rng(5)
+    pois = rng.uniform(0, 100, (300, 2))
+    inst = Instance(np.array([[0.0, 0.0], [50.0, 50.0]]), pois, rng.random(300) < 0.2,
+                    grid=None)
+    greedy = multi.evaluate(inst, multi._greedy_split(
+        inst, np.sqrt(((np.vstack([inst.starts_xy, pois])[:, None]
+                        - np.vstack([inst.starts_xy, pois])[None]) ** 2).sum(-1))))
+    a = multi.min_makespan(inst, get_solver("nearest"))
+    assert covers(inst, a)
+    assert a.priority_respecting
+    assert a.makespan < greedy.makespan
+    assert all(len(o) > 50 for o in a.orders)  # both drones work
