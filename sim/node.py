@@ -389,5 +389,8 @@ class VehicleNode:
         if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
                 and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
             return FAILED  # no home before the first fix (both autopilots refuse)
+        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and not self.v.is_ardupilot \
+                and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
         reply = self.intervals.handle_command(req)
         return int(reply.result) if reply is not None else UNSUPPORTED
