@@ -135,3 +135,17 @@ def test_bad_config_is_refused_with_the_field_named() -> None:
         pl.LocalPlannerConfig(cost="huberish")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="gamma_per_s"):
         pl.LocalPlannerConfig(gamma_per_s=100.0)
+
+
+def test_a_3d_goal_is_reached_in_the_paper_3d_world() -> None:
+    s = load_scenario(ROOT / "missions" / "paper-3d.json")
+    cfg = pl.LocalPlannerConfig()
+    world = pl.PlannerWorld.from_scenario(s, cfg)
+    spawn, poi = s.spawn_array()[0], s.poi_array()[5]
+    start = np.array([[spawn[0], spawn[1], -1.0]])
+    goal = np.array([[poi[0], poi[1], -poi[2]]])  # NED: down = -alt
+    traj, reached = fly(world, cfg, start, goal, max_ticks=600)
+    assert reached.all()
+    neu = traj.reshape(-1, 3).copy()
+    neu[:, 2] = -neu[:, 2]
+    assert not s.inside_obstacle(neu, margin_m=0.3).any()
