@@ -283,6 +283,9 @@ def parse_plan(text: str, *, source: str = "<memory>") -> MissionPlan:
                          field=f"line {exc.lineno} column {exc.colno}") from exc
     except ValueError as exc:
         raise InputError(str(exc), source=source) from exc
+    except RecursionError as exc:
+        raise InputError("arrays/objects nested too deeply for the JSON parser",
+                         source=source) from exc
     j = _Json(source)
     root = j.obj(doc, "(top level)")
     file_type = root.get("fileType")
