@@ -175,10 +175,22 @@ class PlannerWorld:
         when the wavefront finds no way, e.g. a start inside an inflated cell)."""
         if self.wavefront is None:
             return np.stack([start_m, goal_m])
-        plan = self.wavefront.plan(start_m, goal_m)
-        if not plan.reachable or len(plan.waypoints_m) < 2:
-            return np.stack([start_m, goal_m])
-        mid = plan.waypoints_m[1:-1]
+        wf = self.wavefront
+        plan = wf.plan(start_m, goal_m)
+        via = np.zeros((0, self.dims))
+        if not plan.reachable:
+            # a start in an inflated cell (pushed there by a neighbour, or a spawn close to an
+            # obstacle): leave through the nearest cell the wave reached
+            dist, _ = wf.field(goal_m)
+            free = np.argwhere(dist >= 0)
+            if not len(free):
+                return np.stack([start_m, goal_m])  # the goal's own cell is blocked
+            centres = wf.grid.center_of(free)
+            via = centres[np.argmin(np.sum((centres - start_m[None, :]) ** 2, axis=1))][None]
+            plan = wf.plan(via[0], goal_m)
+        if len(plan.waypoints_m) < 2:
+            return np.vstack([start_m[None, :], via, goal_m[None, :]])
+        mid = plan.waypoints_m[1:-1] if not len(via) else plan.waypoints_m[:-1]
         return np.vstack([start_m[None, :], mid, goal_m[None, :]])
 
     def nearest_points(self, pos_m: FloatArray, range_m: float) -> FloatArray:

@@ -149,3 +149,15 @@ def test_a_3d_goal_is_reached_in_the_paper_3d_world() -> None:
     neu = traj.reshape(-1, 3).copy()
     neu[:, 2] = -neu[:, 2]
     assert not s.inside_obstacle(neu, margin_m=0.3).any()
+
+
+def test_a_start_inside_the_inflated_margin_leaves_through_the_nearest_free_cell() -> None:
+    cfg = pl.LocalPlannerConfig()
+    world = _wall_world(cfg)
+    start = np.array([7.7, 6.0])  # 0.3 m from the wall's face: inside the 0.6 m inflation
+    path = world.path(start, np.array([18.0, 6.0]))
+    assert len(path) > 2
+    assert np.linalg.norm(path[1] - start) < 1.0  # the first hop is out of the margin
+    seg = np.linspace(path[1:-1], path[2:], 5).reshape(-1, 2)  # the wavefront part
+    lo, hi = np.array([8.0, 3.0]), np.array([11.0, 9.0])
+    assert np.linalg.norm(seg - np.clip(seg, lo, hi), axis=1).min() >= 0.3
