@@ -1,5 +1,8 @@
 """Robustness: random (often nonsensical) commands, setpoints, mode requests, mission and
-parameter messages never raise and never make the physics non-finite."""
+parameter messages never raise and never make the physics non-finite; and the running stub
+process, fuzzed over UDP (random bytes, valid-CRC frames of random ids, truncated payloads,
+extreme values, MAVLink 1), lives, answers a normal client afterwards and prints no traceback
+(a bounded run; ``tools/fuzz_sim.py`` runs it for as long as wanted)."""
 
 from __future__ import annotations
 
@@ -11,7 +14,9 @@ import numpy as np
 import pytest
 
 from mavswarm.mavlink.dialect import mavlink as mav
+from sim import fuzz as fz
 from sim.swarm import Swarm, SwarmConfig, specs_for
+from tests.sim.stub_process import ROOT, stub_process
 from tests.sim.test_sim_faults import stamp
 
 COMMANDS = [mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_NAV_TAKEOFF,
@@ -81,3 +86,23 @@ def test_random_messages_never_break_the_vehicle(autopilot: str) -> None:
     assert sw.distance_m[1] == 0.0  # the other vehicle ignored everything
     assert np.isfinite(sw.limits.speed_xy_m_s).all()
     assert (sw.limits.speed_xy_m_s > 0).all()
+
+
+def test_fuzzed_stub_process_lives_answers_and_prints_no_traceback() -> None:
+    scenario = ROOT / "missions" / "sim-mixed-3d.json"  # an ArduCopter and two PX4
+    with stub_process("--scenario", str(scenario), vehicles=3, speedup=5) as stub:
+        assert fz.probe(stub.local_base, 1).ok  # up and answering before the fuzz
+        ports = [stub.local_base + i for i in range(3)]
+        stats = fz.fuzz(ports, duration_s=8.0, rate_per_s=1500, seed=11,
+                        system_ids=[1, 2, 3])
+        assert all(stats.datagrams[c] > 0 for c in fz.CATEGORIES)
+        assert stub.alive(), stub.proc.stderr.read() if stub.proc.stderr else ""
+        for sysid in (1, 2, 3):
+            result = fz.probe(stub.local_base + sysid - 1, sysid)
+            assert result.heartbeat, f"vehicle {sysid}: no HEARTBEAT after the fuzz"
+            assert result.command_ack is not None, f"vehicle {sysid}: no COMMAND_ACK"
+        stub.stop()
+    assert stub.returncode == 0, stub.output
+    assert "Traceback" not in stub.output
+    assert stub.summary["faults"] == 0, stub.stderr
+    assert stub.summary["rx_datagrams"] >= stats.total * 0.5  # most of it was read

@@ -350,3 +350,17 @@ def _drain(s: socket.socket) -> int:
         except BlockingIOError:
             return n
         n += 1
+
+
+@pytest.mark.parametrize(("autopilot", "result"), [("px4", mav.MAV_RESULT_FAILED),
+                                                    ("ardupilot", mav.MAV_RESULT_ACCEPTED)])
+def test_heartbeat_interval_is_fixed_on_px4_only(autopilot: str, result: int) -> None:
+    from tests.sim.test_sim_faults import command
+
+    sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot)))
+    assert command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HEARTBEAT,
+                   1e9) == result
+    sw.drain(0)
+    sw.run_steps(300)
+    beats = [m for m in sw.drain(0) if m.get_type() == "HEARTBEAT"]
+    assert (len(beats) >= 2) == (autopilot == "px4")
