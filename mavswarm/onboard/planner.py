@@ -249,24 +249,34 @@ def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> t
                                                                                     FloatArray]:
     """(segment the drone is on, the point ``lookahead_m`` past its projection on the path).
     Only a few segments ahead of ``idx`` are searched, so progress is monotone along a path
-    that passes near itself."""
-    end = min(idx + 4, len(path) - 1)
-    a, seg = path[idx:end], path[idx + 1:end + 1] - path[idx:end]
-    L2 = np.einsum("ij,ij->i", seg, seg)
-    t = np.clip(np.einsum("ij,ij->i", p[None, :] - a, seg) / np.maximum(L2, 1e-12), 0.0, 1.0)
-    off = a + t[:, None] * seg - p[None, :]
-    j = int(np.argmin(np.einsum("ij,ij->i", off, off)))
-    k = idx + j
-    remaining = lookahead_m + float(t[j]) * math.sqrt(float(L2[j]))
-    n_seg = len(path) - 1
+    that passes near itself. Plain floats: a handful of 2-3 vectors, where numpy's per-call
+    overhead would dominate."""
+    pts = path.tolist()
+    q = p.tolist()
+    n_seg = len(pts) - 1
+    best = (math.inf, idx, 0.0, 0.0)  # (squared distance, segment, t, segment length)
+    for k in range(idx, min(idx + 4, n_seg)):
+        a, c = pts[k], pts[k + 1]
+        e = [ci - ai for ai, ci in zip(a, c, strict=True)]
+        ee = sum(x * x for x in e)
+        t = 0.0
+        if ee > 1e-24:
+            t = min(max(sum((qi - ai) * ei for qi, ai, ei in zip(q, a, e, strict=True)) / ee,
+                        0.0), 1.0)
+        d2 = sum((ai + t * ei - qi) ** 2 for ai, ei, qi in zip(a, e, q, strict=True))
+        if d2 < best[0]:
+            best = (d2, k, t, math.sqrt(ee))
+    _, k, t, length = best
+    remaining = lookahead_m + t * length
+    j = k
     while True:
-        e = path[k + 1] - path[k]
-        length = math.sqrt(float(e @ e))
-        if remaining <= length or k == n_seg - 1:
+        a, c = pts[j], pts[j + 1]
+        length = math.dist(a, c)
+        if remaining <= length or j == n_seg - 1:
             frac = min(remaining / length, 1.0) if length > 1e-12 else 1.0
-            return idx + j, np.asarray(path[k] + frac * e)
+            return k, np.array([ai + frac * (ci - ai) for ai, ci in zip(a, c, strict=True)])
         remaining -= length
-        k += 1
+        j += 1
 
 
 @functools.lru_cache(maxsize=32)
