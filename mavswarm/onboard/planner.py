@@ -71,6 +71,9 @@ class LocalPlannerConfig:
     climb_max_m_s: float = 1.5
     replan_dist_m: float = 2.0
     approach_gain_per_s: float = 1.5  # speed <= gain * distance to the goal (no overshoot)
+    # with range returns this tick, the filter keeps clear of the boxes the scan plane cuts
+    # through those returns (truth-relative) rather than through the map inflated by sigma
+    ranges_cover_map: bool = True
 
     def __post_init__(self) -> None:
         if self.cost not in COSTS:
@@ -193,11 +196,19 @@ class PlannerWorld:
         mid = plan.waypoints_m[1:-1] if not len(via) else plan.waypoints_m[:-1]
         return np.vstack([start_m[None, :], mid, goal_m[None, :]])
 
-    def nearest_points(self, pos_m: FloatArray, range_m: float) -> FloatArray:
-        """(M, dims) nearest surface point of every box within ``range_m``."""
-        if not len(self.boxes_m):
+    def nearest_points(self, pos_m: FloatArray, range_m: float,
+                       except_cut_at_down_m: float | None = None) -> FloatArray:
+        """(M, dims) nearest surface point of every box within ``range_m``; with
+        ``except_cut_at_down_m``, not of the boxes that a horizontal scan at that depth cuts
+        (0.5 m inside their top and bottom): a live range sensor measures those itself."""
+        boxes = self.boxes_m
+        if except_cut_at_down_m is not None and len(boxes):
+            z = self.boxes_ned_m[:, :, 2]
+            cut = (z[:, 0] < except_cut_at_down_m - 0.5) & (z[:, 1] > except_cut_at_down_m + 0.5)
+            boxes = boxes[~cut]
+        if not len(boxes):
             return np.zeros((0, self.dims))
-        q = np.clip(pos_m[None, :], self.boxes_m[:, 0], self.boxes_m[:, 1])
+        q = np.clip(pos_m[None, :], boxes[:, 0], boxes[:, 1])
         d = np.linalg.norm(q - pos_m[None, :], axis=1)
         return np.asarray(q[d <= range_m])
 
@@ -355,7 +366,11 @@ def plan_step(
     out = v_des.copy()
     filtered, feasible, m = False, True, 0
     if cfg.use_safety_filter:
-        map_pts = world.nearest_points(p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m))
+        # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
+        # their map points, inflated by the position sigma, would only add a stricter copy
+        live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
+        map_pts = world.nearest_points(p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m),
+                                       float(p3[2]) if live else None)
         if len(rp):
             pts = np.concatenate([map_pts, rp])
             sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m), np.zeros(len(rp))])

@@ -161,3 +161,35 @@ def test_a_start_inside_the_inflated_margin_leaves_through_the_nearest_free_cell
     seg = np.linspace(path[1:-1], path[2:], 5).reshape(-1, 2)  # the wavefront part
     lo, hi = np.array([8.0, 3.0]), np.array([11.0, 9.0])
     assert np.linalg.norm(seg - np.clip(seg, lo, hi), axis=1).min() >= 0.3
+
+
+def test_with_a_live_range_scan_a_large_sigma_does_not_block_the_paper_world() -> None:
+    """With 1 m of position sigma the map's boxes inflated by it close the gaps between the
+    paper world's obstacles; a scan measures them from the true vehicle instead."""
+    from mavswarm.onboard import estimator as est
+
+    s = load_scenario(ROOT / "missions" / "paper-2d.json")
+    cfg = pl.LocalPlannerConfig()
+    world = pl.PlannerWorld.from_scenario(s, cfg)
+    b = world.boxes_ned_m
+    width = np.radians(5.0)
+    bearings = np.arange(72) * width
+    rays = (bearings[:, None] + np.array([-1.0, 0.0, 1.0]) * width / 3).reshape(-1)
+    rng = np.random.default_rng(0)
+    pos, goal = np.array([12.5, 12.5, -5.0]), np.array([2.5, 14.5, -5.0])
+    st = pl.PlannerState()
+    flown = [pos]
+    for _ in range(600):
+        r, _ = est.raycast_boxes(pos[:2], rays, b[:, 0, :2], b[:, 1, :2])
+        r = r.reshape(72, 3).min(axis=1)
+        pts = est.range_points_ned(pos, np.where(r <= 20.0, r, np.inf), bearings)
+        inp = pl.PlannerInputs(pos, np.zeros(3), 1.0, goal, pts, ())
+        st, v, _ = pl.plan_step(st, inp, world, cfg, rng)
+        pos = pos + v * cfg.dt_s
+        flown.append(pos)
+        if np.linalg.norm(pos - goal) < 0.3:
+            break
+    assert np.linalg.norm(pos - goal) < 0.3
+    neu = np.array(flown)
+    neu[:, 2] = 5.0
+    assert not s.inside_obstacle(neu, margin_m=0.3).any()
