@@ -194,8 +194,9 @@ async def test_mavsdk_conformance_at_10x() -> None:
 
 async def test_mavsdk_session_leaves_no_traceback_in_the_stub_output() -> None:
     """Issue 10, item 2: MAVSDK with timesync enabled sends TIMESYNC requests periodically; the
-    stub used to print a traceback for each (and drop the rest of the datagram). A real session against the stub
-    process: its stdout and stderr must hold no traceback and the summary no fault."""
+    stub used to print a traceback for each (and drop the rest of the datagram). A real session
+    against the stub process: its stdout and stderr must hold no traceback, the summary no
+    fault."""
     with stub_process(vehicles=1, api=True, speedup=2.0) as stub:
         assert stub.api_base is not None
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
