@@ -26,7 +26,6 @@ wavefront cache inside :class:`PlannerWorld` (one distance transform per goal ce
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 from typing import Literal, cast
@@ -256,9 +255,10 @@ class PlanInfo:
     n_constraints: int
 
 
-def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> tuple[int,
-                                                                                    FloatArray]:
-    """(segment the drone is on, the point ``lookahead_m`` past its projection on the path).
+def _advance(path: FloatArray, idx: int, p: FloatArray,
+             lookahead_m: float) -> tuple[int, FloatArray, float]:
+    """(segment the drone is on, the point ``lookahead_m`` past its projection on the path,
+    the squared distance from the path).
     Only a few segments ahead of ``idx`` are searched, so progress is monotone along a path
     that passes near itself. Plain floats: a handful of 2-3 vectors, where numpy's per-call
     overhead would dominate."""
@@ -277,7 +277,7 @@ def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> t
         d2 = sum((ai + t * ei - qi) ** 2 for ai, ei, qi in zip(a, e, q, strict=True))
         if d2 < best[0]:
             best = (d2, k, t, math.sqrt(ee))
-    _, k, t, length = best
+    off2, k, t, length = best
     remaining = lookahead_m + t * length
     j = k
     while True:
@@ -285,15 +285,24 @@ def _advance(path: FloatArray, idx: int, p: FloatArray, lookahead_m: float) -> t
         length = math.dist(a, c)
         if remaining <= length or j == n_seg - 1:
             frac = min(remaining / length, 1.0) if length > 1e-12 else 1.0
-            return k, np.array([ai + frac * (ci - ai) for ai, ci in zip(a, c, strict=True)])
+            return k, np.array([ai + frac * (ci - ai) for ai, ci in zip(a, c, strict=True)]), off2
         remaining -= length
         j += 1
 
 
-@functools.lru_cache(maxsize=32)
+_CONFIGS: dict[tuple[int, int], tuple[LocalPlannerConfig, PFConfig, safety.SafetyConfig]] = {}
+
+
 def _configs(cfg: LocalPlannerConfig, dims: int) -> tuple[PFConfig, safety.SafetyConfig]:
-    """The field's and the filter's configs (built and validated once per planner config)."""
-    return cfg.pf_config(dims), cfg.safety_config()
+    """The field's and the filter's configs, built and validated once per planner config
+    (keyed by identity: hashing a 30-field dataclass every tick costs more than the lookup)."""
+    hit = _CONFIGS.get((id(cfg), dims))
+    if hit is None or hit[0] is not cfg:
+        if len(_CONFIGS) > 64:
+            _CONFIGS.clear()
+        hit = (cfg, cfg.pf_config(dims), cfg.safety_config())
+        _CONFIGS[(id(cfg), dims)] = hit
+    return hit[1], hit[2]
 
 
 def plan_step(
@@ -311,16 +320,10 @@ def plan_step(
     path, idx = st.path_m, st.path_index
     if st.goal_m is None or len(path) < 2 or st.goal_m.tolist() != g.tolist():
         path, idx, replanned = world.path(p, g), 0, True
-    else:
-        seg_a = path[idx]
-        e = path[min(idx + 1, len(path) - 1)] - seg_a
-        d = p - seg_a
-        ee = float(e @ e)
-        t = min(max(float(d @ e) / ee, 0.0), 1.0) if ee > 1e-12 else 0.0
-        off = d - t * e
-        if float(off @ off) > cfg.replan_dist_m**2:
-            path, idx, replanned = world.path(p, g), 0, True
-    idx, sub = _advance(path, idx, p, cfg.lookahead_m)
+    idx, sub, off2 = _advance(path, idx, p, cfg.lookahead_m)
+    if not replanned and off2 > cfg.replan_dist_m**2:  # pushed off the path: plan again
+        path, replanned = world.path(p, g), True
+        idx, sub, _ = _advance(path, 0, p, cfg.lookahead_m)
 
     # the paper's field towards the subgoal: map boxes, unexplained range cells, neighbours
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
