@@ -18,6 +18,7 @@ GPS_RAW_INT instead of failing to pack, as a C autopilot's saturating casts woul
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -75,24 +76,64 @@ def saturate(value: Any, wire_type: str, field: str = "?") -> Any:
     ...); integers are truncated towards zero, as a C cast of an in-range value is. Float fields
     keep NaN and infinities (they are valid IEEE values on the wire); an integer field has no
     place for NaN and raises ``ValueError`` naming ``field``."""
-    if wire_type == "char":
-        return value
-    if wire_type == "double":
-        return float(value)
-    if wire_type == "float":
-        x = float(value)
-        return x if not math.isfinite(x) else max(-FLOAT32_MAX, min(FLOAT32_MAX, x))
+    return _SATURATORS[wire_type](value, field)
+
+
+def _int_saturator(wire_type: str) -> Callable[[Any, str], Any]:
     lo, hi = _INT_RANGES[wire_type]
-    if isinstance(value, int | np.integer):
-        return max(lo, min(hi, int(value)))
+
+    def sat(value: Any, field: str) -> Any:
+        if type(value) is int:
+            return value if lo <= value <= hi else (lo if value < lo else hi)
+        if isinstance(value, list | tuple | np.ndarray):
+            return [sat(x, field) for x in value]
+        if isinstance(value, np.integer):
+            return max(lo, min(hi, int(value)))
+        x = float(value)
+        if x != x:
+            raise ValueError(f"field {field} ({wire_type}) cannot carry NaN")
+        if x <= lo:
+            return lo
+        if x >= hi:
+            return hi
+        return int(x)
+
+    return sat
+
+
+def _float_saturator(value: Any, field: str) -> Any:
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_float_saturator(x, field) for x in value]
     x = float(value)
-    if math.isnan(x):
-        raise ValueError(f"field {field} ({wire_type}) cannot carry NaN")
-    if x <= lo:
-        return lo
-    if x >= hi:
-        return hi
-    return int(x)
+    if -FLOAT32_MAX <= x <= FLOAT32_MAX or x != x or math.isinf(x):
+        return x
+    return FLOAT32_MAX if x > 0 else -FLOAT32_MAX
+
+
+def _double_saturator(value: Any, field: str) -> Any:
+    if isinstance(value, list | tuple | np.ndarray):
+        return [float(x) for x in value]
+    return float(value)
+
+
+def _as_is(value: Any, field: str) -> Any:
+    return value
+
+
+_SATURATORS: dict[str, Callable[[Any, str], Any]] = {
+    **{t: _int_saturator(t) for t in _INT_RANGES},
+    "float": _float_saturator, "double": _double_saturator, "char": _as_is,
+}
+_PLANS: dict[type, tuple[tuple[str, Callable[[Any, str], Any]], ...]] = {}
+
+
+def _plan(cls: type) -> tuple[tuple[str, Callable[[Any, str], Any]], ...]:
+    plan = _PLANS.get(cls)
+    if plan is None:
+        plan = tuple((name, _SATURATORS[wire]) for name, wire in
+                     zip(cls.fieldnames, cls.fieldtypes, strict=True))  # type: ignore[attr-defined]
+        _PLANS[cls] = plan
+    return plan
 
 
 def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Message:
@@ -101,25 +142,19 @@ def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Mess
 
     ``optional`` holds extension fields that only newer dialects define (TIMESYNC's
     ``target_system``): they are set when ``cls`` has them and left out otherwise."""
-    names: list[str] = list(cls.fieldnames)  # type: ignore[attr-defined]
-    types: list[str] = list(cls.fieldtypes)  # type: ignore[attr-defined]
+    plan = _plan(cls)
     values = list(args)
     if optional:
+        names = [name for name, _ in plan]
         for name, value in optional.items():
             if name in names:
-                while len(values) < names.index(name):
-                    values.append(0)
-                if len(values) == names.index(name):
+                k = names.index(name)
+                values.extend([0] * (k - len(values)))
+                if len(values) == k:
                     values.append(value)
-    if len(values) > len(names):
-        raise TypeError(f"{cls.__name__} has {len(names)} fields, got {len(values)} values")
-    out = []
-    for name, wire, value in zip(names, types, values, strict=False):
-        if isinstance(value, list | tuple | np.ndarray) and wire != "char":
-            out.append([saturate(x, wire, name) for x in value])
-        else:
-            out.append(saturate(value, wire, name))
-    return cls(*out)
+    if len(values) > len(plan):
+        raise TypeError(f"{cls.__name__} has {len(plan)} fields, got {len(values)} values")
+    return cls(*[sat(value, name) for (name, sat), value in zip(plan, values, strict=False)])
 
 
 def _round(x: float) -> float:
