@@ -135,7 +135,8 @@ def plan_main(argv: Sequence[str]) -> int:
         s = load_scenario(args.scenario)
         n = args.drones if args.drones is not None else len(s.vehicles)
         if not 1 <= n <= len(s.vehicles):
-            raise ValueError(f"--drones must be 1..{len(s.vehicles)}, got {n}")
+            raise InputError(f"expected 1..{len(s.vehicles)} (the scenario's vehicles), got {n}",
+                             source=s.source, field="--drones")
         check_size(s)
         wf = order.lattice_planner(s)
         groups = order.split_and_order(s, n)

@@ -99,7 +99,7 @@ def test_plot_destination_is_checked_first(
 
 
 def test_drones_zero_and_ticks_are_bounded(capsys: pytest.CaptureFixture[str]) -> None:
-    assert "--drones must be 1..2, got 0" in _refused(
+    assert "paper-2d.json: --drones: expected 1..2 (the scenario's vehicles), got 0" in _refused(
         [str(MISSIONS / "paper-2d.json"), "--drones", "0"], capsys)
     with pytest.raises(SystemExit):
         plan_main([str(MISSIONS / "paper-2d.json"), "--max-ticks", str(10**9)])
