@@ -410,6 +410,11 @@ class VehicleLoop:
         self._tasks: list[asyncio.Task[None]] = []
         self._queue: asyncio.Queue[Message] | None = None
         self._hub: TelemetryHub | None = None
+        self._fused_scan: Message | None = None
+        self._raw = np.zeros(3)
+        self._raw_vel = np.zeros(3)
+        self._raw_sigma = math.inf
+        self._est_cpu_s = 0.0
         self._crash: Exception | None = None
         self._alt_ok_since: float | None = None
 
@@ -461,6 +466,9 @@ class VehicleLoop:
             self._relative_alt_m = msg.relative_alt / 1000.0
             self._last_pos_msg = msg
             self._last_pos_boot_s = msg.time_boot_ms / 1000.0
+            c0 = time.thread_time()
+            self._estimate(msg)
+            self._est_cpu_s = time.thread_time() - c0
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
@@ -654,17 +662,23 @@ class VehicleLoop:
                                    f"take-off to {alt:g} m")
 
     def _took_off(self) -> bool:
-        """In the air and within 0.5 m of the take-off altitude for 1 s of vehicle time (the
-        reported altitude carries the GPS error; PX4 also leaves AUTO.TAKEOFF)."""
-        if self.v.autopilot == _PX4 and self.v.mode == "AUTO.TAKEOFF":
-            return False
-        if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND \
-                or abs(self._relative_alt_m - self._takeoff_alt_m) > 0.5:
-            self._alt_ok_since = None
+        """Take-off done: PX4 has left AUTO.TAKEOFF by itself (it does at the altitude);
+        ArduCopter is in the air and has reported an altitude within 1 m of the target (the
+        reported altitude carries the GPS error: metres of noise at 1.5 m GPS sigma); then
+        1 s of vehicle time to settle."""
+        if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             return False
         now = self.clock.now()
         if self._alt_ok_since is None:
-            self._alt_ok_since = now
+            if self.v.autopilot == _PX4:
+                reached = self.v.mode != "AUTO.TAKEOFF" and \
+                    self._relative_alt_m > 0.5 * self._takeoff_alt_m
+            else:
+                reached = self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and \
+                    self._relative_alt_m >= self._takeoff_alt_m - 1.0
+            if reached:
+                self._alt_ok_since = now
+            return False
         return now - self._alt_ok_since >= 1.0
 
     async def _engage(self) -> None:
@@ -703,12 +717,13 @@ class VehicleLoop:
 
     # -- the control tick --------------------------------------------------------------------
 
-    async def _tick(self, msg: Message) -> None:
-        if self.sender.stopped:
+    def _estimate(self, msg: Message) -> None:
+        """Fuse one GLOBAL_POSITION_INT (and the newest range scan) into the estimator; runs
+        on every position message from the pre-flight checks on, so the filter has converged
+        when the loop takes control."""
+        if self.frame is None:
             return
-        assert self.frame is not None
         cfg = self.cfg
-        c0 = time.thread_time()
         t = msg.time_boot_ms / 1000.0
         raw = self.frame.to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
         vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0
@@ -716,19 +731,39 @@ class VehicleLoop:
         v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
         vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
         ecfg = cfg.estimator
-        if self._est is None:
+        if self._est is None or t < self._est.t_s - 1.0:
             self._est = est.init(t, raw, vel, ecfg)
         else:
             s = est.predict(self._est, t, ecfg)
             s, _ = est.update_position(s, raw, h_acc, v_acc, ecfg)
             s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
+            scan = self._ranges
+            if scan is not None and scan is not self._fused_scan and len(self.world.boxes_ned_m):
+                self._fused_scan = scan
+                inc = scan.increment_f if scan.increment_f > 0 else float(scan.increment)
+                ranges, bearings = est.ranges_from_obstacle_distance(
+                    scan.distances, inc, scan.angle_offset, scan.min_distance,
+                    scan.max_distance, self._yaw_rad)
+                s, _ = est.update_ranges(s, ranges, bearings, self.world.boxes_ned_m, ecfg,
+                                         sector_width_rad=math.radians(inc))
             self._est = s
+        self._raw, self._raw_vel = raw, vel
+        self._raw_sigma = h_acc
+
+    async def _tick(self, msg: Message) -> None:
+        if self.sender.stopped or self._est is None:
+            return
+        assert self.frame is not None
+        cfg = self.cfg
+        c0 = time.thread_time()
+        t = msg.time_boot_ms / 1000.0
+        raw = self._raw
         if cfg.use_filter:
             pos = est.position_ned_m(self._est)
             v_now = est.velocity_ned_m_s(self._est)
             sigma = est.position_sigma_m(self._est)
         else:
-            pos, v_now, sigma = raw, vel, h_acc
+            pos, v_now, sigma = raw, self._raw_vel, self._raw_sigma
         self._pos, self._vel, self._sigma = pos, v_now, sigma
         if self._prev_pos is not None:
             self.result.distance_m += float(np.linalg.norm(pos - self._prev_pos))
@@ -767,7 +802,7 @@ class VehicleLoop:
             self.result.stale_ticks += 1
         self.sender.set_velocity(velocity)
         self.result.ticks += 1
-        self.result.tick_cpu_s.append(time.thread_time() - c0)
+        self.result.tick_cpu_s.append(time.thread_time() - c0 + self._est_cpu_s)
 
         # IO after the decision
         lat, lon, alt = self.frame.to_geodetic(pos)
