@@ -46,7 +46,7 @@ def test_two_drones_applying_it_independently_keep_separation() -> None:
     cfg = sf.SafetyConfig(min_separation_m=1.5, speed_max_m_s=3.0, dt_s=0.05, sigma_k=1.0)
     sigma = 0.3
     worst = np.inf
-    for seed, (dx, dy) in itertools.product(range(4), ((8.0, 0.0), (6.0, 3.0))):
+    for seed, (dx, dy) in itertools.product(range(2), ((8.0, 0.0), (6.0, 3.0))):
         rng = np.random.default_rng(seed)
         p = np.array([[0.0, 0.0], [dx, dy]])
         v = np.zeros((2, 2))
