@@ -48,6 +48,14 @@ model errors are correlated). References: Thrun, Burgard & Fox, *Probabilistic R
 (2005), sec. 6.3 (beam model, here its Gaussian hit part) and sec. 7.4 (EKF localisation with
 a known map).
 
+On the ground (optional, :func:`update_landed`): a vehicle that reports it is landed where it
+took off stands at that ground's height, so its true down coordinate is known. With the true
+(Doppler) vertical velocity that knowledge carries into the flight: the vertical estimate
+starts exact instead of at the GPS's vertical error, and the filter only slowly gives weight
+back to the biased fixes. (Autopilots do the same: ArduPilot's EKF3 and PX4's EKF2 constrain
+height and velocity while their land detector says landed.) The caller passes the ground's
+down coordinate (the home's, for a vehicle on its home) and only while it is sure of it.
+
 Time is the vehicle's (``time_boot_ms / 1000``): ``predict`` to a time before the state's is a
 no-op (a late message is fused at the state's time), never a backwards step.
 
@@ -90,12 +98,13 @@ class EstimatorConfig:
     range_gate_chi2: float = 9.0  # per return, 1 degree of freedom (3 sigma)
     max_range_rows: int = 12  # returns fused per scan (spread over the scan)
     sector_subrays: int = 3  # sub-rays per sector in the ray cast (the sector's minimum)
+    landed_sigma_m: float = 0.05  # a landed vehicle's height above the ground it stands on
 
     def __post_init__(self) -> None:
         for name in ("max_accel_m_s2", "pos_sigma_floor_m", "vel_sigma_floor_m_s",
                      "gps_bias_tau_s", "gps_bias_sigma_m", "gps_bias_vertical_factor",
                      "gate_chi2", "pos_white_sigma_m", "accel_psd_scale", "range_sigma_m",
-                     "yaw_sigma_rad", "range_gate_chi2"):
+                     "yaw_sigma_rad", "range_gate_chi2", "landed_sigma_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
@@ -256,6 +265,30 @@ def update_velocity(s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: floa
     sig = max(sig, cfg.vel_sigma_floor_m_s)
     out, ok, _ = _gated_update(s, z, (sig * sig) * _I3, H_VEL, cfg)
     return out, ok
+
+
+_H_DOWN = np.zeros((1, 9))
+_H_DOWN[0, 2] = 1.0
+
+
+def update_landed(s: EstimatorState, ground_down_m: float,
+                  cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+    """Fuse "the vehicle stands on the ground at down = ``ground_down_m``" (a pseudo
+    measurement of the true position's down coordinate, noise ``landed_sigma_m``); ``False``
+    (state unchanged) when the gate rejects it, e.g. a vehicle that is not where the caller
+    thinks."""
+    if not math.isfinite(ground_down_m):
+        raise ValueError(f"ground_down_m must be a finite number, got {ground_down_m!r}")
+    z = np.array([float(ground_down_m)])
+    R = np.array([[cfg.landed_sigma_m**2]])
+    y = float(z[0] - s.x[2])
+    S = float(s.P[2, 2] + R[0, 0])
+    if y * y / S > cfg.gate_chi2:
+        return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections), False
+    x, P = kf_update(s.x, s.P, z, R, _H_DOWN)
+    P = np.asarray(P)
+    return EstimatorState(s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m,
+                          s.rejections), True
 
 
 def ranges_from_obstacle_distance(

@@ -198,3 +198,27 @@ def test_obstacle_distance_conversion() -> None:
     pts = est.range_points_ned([1.0, 2.0, -5.0], r, b)
     assert pts.shape == (2, 3)
     assert pts[0] == pytest.approx([1.0, 3.5, -5.0])
+
+
+def test_landed_at_home_fixes_the_height_and_it_carries_into_the_flight() -> None:
+    cfg = est.EstimatorConfig()
+    tr = synthetic(11, 40.0)
+    tr.truth[:, 2] -= tr.truth[0, 2]  # the ground is at down = 0
+    ground_k = 30  # the first 3 s: the true height is known (as on the ground at home)
+    errs = {}
+    for landed in (False, True):
+        s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+        e = []
+        for k in range(1, len(tr.t_s)):
+            s = est.predict(s, tr.t_s[k], cfg)
+            s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
+            s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
+            if landed and k < ground_k:
+                s, ok = est.update_landed(s, float(tr.truth[k, 2]), cfg)
+                assert ok
+            e.append(est.position_ned_m(s)[2] - tr.truth[k, 2])
+        errs[landed] = float(np.sqrt(np.mean(np.square(e[ground_k:]))))
+    assert errs[True] < 0.5 * errs[False]
+    # a vehicle that is not on the ground it is said to be on is refused
+    s, ok = est.update_landed(s, float(s.x[2]) + 50.0, cfg)
+    assert not ok
