@@ -19,7 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("mavswarm.assign.cli:train_main", "train a task-assignment policy with REINFORCE"),
     "plan": ("mavswarm.planning.cli:plan_main", "run the path planners on a scenario"),
     "mission": ("mavswarm.mission_cli:mission_main", "mission files: upload, download, show, plan"),
-    "fly": ("mavswarm.fly:fly_main", "fly a scenario's swarm over MAVLink"),
+    "fly": ("mavswarm.onboard.fly:fly_main", "fly a scenario's swarm with onboard loops"),
+    "demo": ("mavswarm.onboard.fly:demo_main", "fly the demo swarm on the SITL stub"),
 }
 
 

@@ -1,0 +1,552 @@
+"""``mavswarm fly`` and ``mavswarm demo``: fly a scenario's swarm with one onboard loop per
+vehicle.
+
+``mavswarm fly SCENARIO --connect URL [--connect URL ...]`` assigns the scenario's PoI to its
+vehicles (the shipped pointer network, minimum makespan, by default), uploads each vehicle's
+mission (NAV_TAKEOFF, NAV_WAYPOINT per PoI, RTL) and flies them with one
+:class:`~mavswarm.onboard.loop.VehicleLoop` per vehicle in this process, over the swarm bus
+(``--bus local`` or ``mqtt://HOST:PORT``). With ``--vehicle SYSID`` it runs only that
+vehicle's loop on the mission already on the vehicle, as a companion computer would: several
+such processes, one per vehicle, form a swarm over MQTT.
+
+``mavswarm demo`` starts the SITL stub as a separate process (``python -m sim``: it is run,
+never imported) on free loopback ports with ``missions/demo-4.json`` (4 drones, ArduCopter and
+PX4, 25 PoI, obstacles, 1.5 m GPS noise), flies it with ``mavswarm fly``'s code, then reads the
+stub's flight log (the ``.npz`` layout of ``docs/sim.md``, read with numpy alone) for the
+collisions and the true trajectories, and writes ``summary.json`` and ``flight.png``.
+``--auto`` runs the previous demo instead (``tools/demo.py``: precomputed AUTO missions), as
+the comparison.
+
+References: the onboard loop (``docs/onboard.md``); the task assignment (``docs/assign.md``);
+the mission layout (``mavswarm.missions.build_mission``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.errors import InputError, MavswarmError
+from mavswarm.mavlink.client import Connection, VehicleHandle, connect
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.errors import ProtocolError, ProtocolTimeout
+from mavswarm.mavlink.mission import MissionItem
+from mavswarm.missions import build_mission
+from mavswarm.onboard import planner as pl
+from mavswarm.onboard.bus import LocalHub, MappedMsg, open_bus, reset_swarm
+from mavswarm.onboard.loop import (
+    LocalFrame,
+    LoopConfig,
+    LoopEvent,
+    LoopResult,
+    LoopState,
+    VehicleLoop,
+)
+from mavswarm.onboard.takeover import reassign
+from mavswarm.scenario import Scenario, load_scenario
+
+FloatArray = npt.NDArray[np.float64]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# ----------------------------------------------------------------------------------------------
+# Assignment and missions
+# ----------------------------------------------------------------------------------------------
+
+
+def assign_orders(s: Scenario, policy: str) -> list[list[int]]:
+    """PoI orders per scenario vehicle (minimum makespan with ``policy``; high PoI first).
+    PoI on a regular square lattice become a grid instance in lattice units, as the policies
+    were trained on; others a continuous instance in metres."""
+    from mavswarm.assign.multi import assign
+    from mavswarm.assign.problem import Instance
+    from mavswarm.assign.solvers import get_solver
+
+    pois = s.poi_array()[:, :2]
+    starts = s.spawn_array()[:, :2]
+    xs, ys = np.unique(pois[:, 0]), np.unique(pois[:, 1])
+    n = len(xs)
+    spacing = float(np.diff(xs).mean()) if n > 1 else 1.0
+    lattice = (n == len(ys) and n * n == len(pois) and n > 1
+               and np.allclose(np.diff(xs), spacing) and np.allclose(np.diff(ys), spacing))
+    if lattice:
+        origin = np.array([xs[0], ys[0]])
+        inst = Instance((starts - origin) / spacing, (pois - origin) / spacing,
+                        s.priority_array(), grid=n)
+    else:
+        inst = Instance(starts, pois, s.priority_array(), grid=None, step=1.0)
+    a = assign(inst, get_solver(policy), method="makespan")
+    return [list(o) for o in a.orders]
+
+
+def mission_for(s: Scenario, order: Sequence[int], autopilot: int, *,
+                speed_m_s: float | None = None) -> list[MissionItem]:
+    """One vehicle's mission: take-off to the cruise altitude, its PoI in order, RTL."""
+    pts = s.poi_array()[list(order)]
+    alt = s.param("cruise_alt_m", 5.0)
+    if s.dims == 2:
+        pts = np.column_stack([pts[:, :2], np.full(len(pts), alt)])
+    ap = "px4" if autopilot == mav.MAV_AUTOPILOT_PX4 else "ardupilot"
+    return build_mission(pts, home=s.home, takeoff_alt_m=alt, autopilot=ap,  # type: ignore[arg-type]
+                         speed_m_s=speed_m_s, finish="rtl")
+
+
+# ----------------------------------------------------------------------------------------------
+# Flying
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class FlyReport:
+    """The outcome of a flight (vehicle times are ``time_boot_ms`` seconds)."""
+
+    scenario: str
+    results: list[LoopResult]
+    pois_total: int
+    pois_mapped: int  # scenario PoI within gamma of a mapped report (by anyone)
+    mapped: list[MappedMsg] = field(default_factory=list)
+    errors: dict[int, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.pois_mapped == self.pois_total and not self.errors
+
+    @property
+    def time_to_map_all_s(self) -> float:
+        starts = [r.t_control_s for r in self.results if math.isfinite(r.t_control_s)]
+        ends = [r.t_last_mapped_s for r in self.results if math.isfinite(r.t_last_mapped_s)]
+        if not starts or not ends or self.pois_mapped < self.pois_total:
+            return math.nan
+        return max(ends) - min(starts)
+
+    def summary(self) -> dict[str, Any]:
+        cpu = [c for r in self.results for c in r.tick_cpu_s]
+        return {
+            "scenario": self.scenario, "ok": self.ok, "pois_total": self.pois_total,
+            "pois_mapped": self.pois_mapped, "time_to_map_all_s": self.time_to_map_all_s,
+            "min_separation_est_m": min((r.min_neighbour_sep_m for r in self.results),
+                                        default=math.inf),
+            "distance_m": sum(r.distance_m for r in self.results),
+            "tick_cpu_mean_ms": float(np.mean(cpu) * 1e3) if cpu else math.nan,
+            "wall_s": self.wall_s, "errors": {str(k): v for k, v in self.errors.items()},
+            "vehicles": [r.summary() for r in self.results],
+        }
+
+
+def count_mapped(s: Scenario, mapped: Sequence[MappedMsg], gamma_m: float) -> int:
+    """Scenario PoI within ``gamma_m`` (horizontally) of some mapped report."""
+    if not mapped or not s.pois:
+        return 0
+    frame = LocalFrame(s.home)
+    m = frame.to_ned(np.array([x.lat_deg for x in mapped]), np.array([x.lon_deg for x in mapped]),
+                     np.array([x.alt_amsl_m for x in mapped]))
+    p = s.poi_array()[:, :2]
+    d = np.linalg.norm(p[:, None, :] - m[None, :, :2], axis=2).min(axis=1)
+    return int((d <= gamma_m + 1e-6).sum())
+
+
+async def upload_with_retries(h: VehicleHandle, items: Sequence[MissionItem],
+                              attempts: int = 3) -> None:
+    """Upload a mission, again after a failed transfer (a vehicle's own transfer timeouts run
+    on its clock: at a high simulator speed-up a busy ground side can miss them)."""
+    for k in range(attempts):
+        try:
+            await h.upload_mission(items)
+            return
+        except ProtocolError:
+            if k == attempts - 1:
+                raise
+            await asyncio.sleep(0.2)
+
+
+async def _find(conns: Sequence[Connection], sysids: Sequence[int], timeout_s: float
+                ) -> dict[int, VehicleHandle]:
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while True:
+        found = {h.sysid: h for c in conns for h in c.vehicles()}
+        if all(s in found for s in sysids):
+            return {s: found[s] for s in sysids}
+        if loop.time() > end:
+            missing = [s for s in sysids if s not in found]
+            raise ProtocolTimeout(f"waiting for vehicle(s) {missing} (heard "
+                                  f"{sorted(found)})")
+        await asyncio.sleep(0.05)
+
+
+async def fly_swarm(
+    s: Scenario, urls: Sequence[str], *, bus_url: str = "local", policy: str = "pointer",
+    vehicle: int | None = None, cfg: LoopConfig | None = None,
+    on_event: Callable[[LoopEvent], None] | None = None, swarm: str | None = None,
+    wait_s: float = 30.0, hub: LocalHub | None = None, speed_m_s: float | None = None,
+    settle_s: float = 0.0, timeout_s: float | None = None,
+) -> FlyReport:
+    """Fly scenario ``s`` over the vehicles reached through ``urls`` (see the module
+    docstring). ``vehicle``: fly only that one, on the mission already on it. ``settle_s``:
+    with ``vehicle``, wait this long (wall) after the loop for the others to finish mapping.
+    ``timeout_s``: wall-clock limit of the flights; loops still running then are cancelled
+    (their setpoints stop; the autopilots' own failsafes hold the vehicles) and reported as
+    failed."""
+    t_wall = time.monotonic()
+    cfg = cfg or LoopConfig(gamma_m=s.param("gamma_m", 1.0))
+    world = pl.PlannerWorld.from_scenario(s, cfg.planner)
+    frame = LocalFrame(s.home)
+    swarm = swarm or s.name
+    sysids = [vehicle] if vehicle is not None else [v.system_id for v in s.vehicles]
+    if vehicle is not None and vehicle not in {v.system_id for v in s.vehicles}:
+        raise InputError(f"vehicle {vehicle} is not in the scenario "
+                         f"({[v.system_id for v in s.vehicles]})", source=s.source,
+                         field="vehicles")
+    results: list[LoopResult] = []
+    errors: dict[int, str] = {}
+    mapped: list[MappedMsg] = []
+    async with contextlib.AsyncExitStack() as stack:
+        conns = [await stack.enter_async_context(connect(u)) for u in urls]
+        handles = await _find(conns, sysids, wait_s)
+        if vehicle is None:
+            orders = assign_orders(s, policy)
+            for v, order in zip(s.vehicles, orders, strict=True):
+                h = handles[v.system_id]
+                items = mission_for(s, order, h.autopilot, speed_m_s=speed_m_s)
+                await upload_with_retries(h, items)
+                if on_event is not None:
+                    on_event(LoopEvent(v.system_id, math.nan, "state",
+                                       f"mission uploaded: {len(order)} PoI"))
+
+        if vehicle is None:  # this process flies the whole swarm: forget the last flight's
+            await reset_swarm(bus_url, swarm, hub=hub)  # retained states (docs/bus.md)
+
+        loops: dict[int, VehicleLoop] = {}
+
+        async def one(h: VehicleHandle) -> LoopResult:
+            async with open_bus(bus_url, swarm=swarm, sysid=h.sysid, hub=hub) as bus:
+                loop = loops[h.sysid] = VehicleLoop(h, bus, cfg=cfg, world=world, frame=frame,
+                                                    on_event=on_event, takeover=reassign)
+                res = await loop.run()
+                if vehicle is not None and settle_s > 0:
+                    end = time.monotonic() + settle_s
+                    while (time.monotonic() < end
+                           and count_mapped(s, bus.mapped(), cfg.gamma_m) < len(s.pois)):
+                        await asyncio.sleep(0.2)
+                mapped.extend(bus.mapped())
+                return res
+
+        tasks = [asyncio.create_task(one(handles[sid])) for sid in sysids]
+        _, pending = await asyncio.wait(tasks, timeout=timeout_s)
+        for task in pending:
+            task.cancel()
+        outcomes: list[object] = []
+        for sid, task in zip(sysids, tasks, strict=True):
+            try:
+                outcomes.append(await task)
+            except asyncio.CancelledError:
+                res = loops[sid].result if sid in loops else LoopResult(sid, "?")
+                res.state = LoopState.FAILED
+                res.reason = f"timed out after {timeout_s:g} s (wall)"
+                outcomes.append(res)
+            except BaseException as exc:
+                outcomes.append(exc)
+        for sid, out in zip(sysids, outcomes, strict=True):
+            if isinstance(out, LoopResult):
+                results.append(out)
+                if out.state is not LoopState.DONE:
+                    errors[sid] = f"{out.state.value}: {out.reason}"
+            elif isinstance(out, MavswarmError):
+                errors[sid] = str(out)
+            elif isinstance(out, BaseException):
+                raise out
+    unique = {(m.sysid, m.lat_deg, m.lon_deg, m.alt_amsl_m): m for m in mapped}
+    allm = list(unique.values())
+    return FlyReport(s.name, results, len(s.pois), count_mapped(s, allm, cfg.gamma_m), allm,
+                     errors, time.monotonic() - t_wall)
+
+
+# ----------------------------------------------------------------------------------------------
+# CLI
+# ----------------------------------------------------------------------------------------------
+
+
+def _printer(t0: float) -> Callable[[LoopEvent], None]:
+    def show(ev: LoopEvent) -> None:
+        t = f"{ev.t_s:7.1f}s" if math.isfinite(ev.t_s) else "      - "
+        print(f"[vehicle {ev.sysid:3d} {t}] {ev.kind}: {ev.text}", flush=True)
+
+    return show
+
+
+def print_summary(rep: FlyReport) -> None:
+    print(f"{'sysid':>5} {'ap':>9} {'state':>12} {'PoI':>4} {'mapped':>6} {'skip':>4} "
+          f"{'taken':>5} {'dist m':>7} {'min sep m':>9} {'ticks':>6} {'ms/tick':>7} "
+          f"{'filt %':>6}")
+    for r in rep.results:
+        ft = 100.0 * r.filter_changed / max(r.ticks, 1)
+        cpu = np.mean(r.tick_cpu_s) * 1e3 if r.tick_cpu_s else math.nan
+        print(f"{r.sysid:5d} {r.autopilot:>9} {r.state.value:>12} {r.pois_assigned:4d} "
+              f"{len(r.mapped):6d} {r.skipped:4d} {r.pois_taken_over:5d} {r.distance_m:7.1f} "
+              f"{r.min_neighbour_sep_m:9.2f} {r.ticks:6d} {cpu:7.3f} {ft:6.1f}")
+    sm = rep.summary()
+    print(f"PoI mapped {rep.pois_mapped}/{rep.pois_total}; time to map all "
+          f"{sm['time_to_map_all_s']:.1f} s (vehicle time); min separation (estimates) "
+          f"{sm['min_separation_est_m']:.2f} m; distance {sm['distance_m']:.1f} m; "
+          f"wall {rep.wall_s:.1f} s")
+    for sid, err in rep.errors.items():
+        print(f"vehicle {sid}: {err}")
+
+
+def _fly_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mavswarm fly", description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", help="scenario file (docs/scenario.md)")
+    ap.add_argument("--connect", action="append", required=True, metavar="URL",
+                    help="MAVLink connection string (repeatable), e.g. udpin:0.0.0.0:14550")
+    ap.add_argument("--bus", default="local", help="swarm bus: local or mqtt://HOST:PORT")
+    ap.add_argument("--swarm", default=None, help="swarm name on the bus (default: scenario)")
+    ap.add_argument("--vehicle", type=int, default=None, metavar="SYSID",
+                    help="run only this vehicle's loop, on the mission already on it")
+    ap.add_argument("--policy", default="pointer", help="assignment policy (mavswarm assign)")
+    ap.add_argument("--gamma-m", type=float, default=None, help="PoI mapped within this")
+    ap.add_argument("--speed-m-s", type=float, default=None, help="cruise speed")
+    ap.add_argument("--raw-pose", action="store_true", help="feed the raw fix to the planner")
+    ap.add_argument("--no-safety-filter", action="store_true")
+    ap.add_argument("--cost", default=None, choices=pl.COSTS, help="potential-field cost")
+    ap.add_argument("--wait-s", type=float, default=30.0, help="wait for vehicles (wall)")
+    ap.add_argument("--settle-s", type=float, default=60.0,
+                    help="with --vehicle: wait for the others' PoI after the own loop (wall)")
+    ap.add_argument("--timeout-s", type=float, default=None, help="wall-clock flight limit")
+    ap.add_argument("--json", default=None, metavar="PATH", help="write the summary here")
+    return ap
+
+
+def loop_config(s: Scenario, args: argparse.Namespace) -> LoopConfig:
+    planner = pl.LocalPlannerConfig()
+    if args.speed_m_s is not None:
+        planner = replace(planner, speed_m_s=args.speed_m_s)
+    if args.no_safety_filter:
+        planner = replace(planner, use_safety_filter=False)
+    if args.cost is not None:
+        planner = replace(planner, cost=args.cost)
+    gamma = args.gamma_m if args.gamma_m is not None else s.param("gamma_m", 1.0)
+    return LoopConfig(gamma_m=gamma, planner=planner, use_filter=not args.raw_pose)
+
+
+def fly_main(argv: Sequence[str]) -> int:
+    args = _fly_parser().parse_args(list(argv))
+    try:
+        s = load_scenario(args.scenario)
+        cfg = loop_config(s, args)
+    except (InputError, ValueError) as exc:
+        print(f"mavswarm fly: {exc}", file=sys.stderr)
+        return 2
+    try:
+        rep = asyncio.run(fly_swarm(
+            s, args.connect, bus_url=args.bus, policy=args.policy, vehicle=args.vehicle,
+            cfg=cfg, on_event=_printer(time.monotonic()), swarm=args.swarm, wait_s=args.wait_s,
+            speed_m_s=args.speed_m_s, settle_s=args.settle_s if args.vehicle else 0.0,
+            timeout_s=args.timeout_s))
+    except (MavswarmError, OSError) as exc:
+        print(f"mavswarm fly: {exc}", file=sys.stderr)
+        return 1
+    print_summary(rep)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rep.summary(), indent=2, default=str) + "\n")
+    return 0 if rep.ok else 1
+
+
+# ----------------------------------------------------------------------------------------------
+# The demo
+# ----------------------------------------------------------------------------------------------
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@dataclass(frozen=True)
+class StubLog:
+    """The parts of the stub's ``.npz`` flight log the demo reads (``docs/sim.md``)."""
+
+    t_s: FloatArray
+    system_id: npt.NDArray[np.int64]
+    truth_ned_m: FloatArray
+    reported_ned_m: FloatArray
+    summary: dict[str, Any]
+    events: list[dict[str, Any]]
+
+    @classmethod
+    def read(cls, path: Path) -> StubLog:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(z["t_s"].astype(float), z["system_id"].astype(np.int64),
+                       z["truth_ned_m"].astype(float), z["reported_ned_m"].astype(float),
+                       json.loads(str(z["summary_json"])), json.loads(str(z["events_json"])))
+
+    def min_separation_m(self) -> float:
+        p = self.truth_ned_m
+        if p.shape[1] < 2:
+            return math.inf
+        d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+        iu = np.triu_indices(p.shape[1], 1)
+        return float(d[:, iu[0], iu[1]].min())
+
+
+def pose_errors(log: StubLog, results: Sequence[LoopResult]) -> dict[str, float]:
+    """RMS horizontal error of the raw fix and of the filtered pose against the stub's truth,
+    at the loop's tick times (truth interpolated in the log's 10 Hz samples)."""
+    raw_e: list[FloatArray] = []
+    est_e: list[FloatArray] = []
+    for r in results:
+        if not r.track_t_s:
+            continue
+        cols = np.nonzero(log.system_id == r.sysid)[0]
+        if not len(cols):
+            continue
+        c = int(cols[0])
+        t = np.asarray(r.track_t_s)
+        ok = (t >= log.t_s[0]) & (t <= log.t_s[-1])
+        truth = np.column_stack([np.interp(t[ok], log.t_s, log.truth_ned_m[:, c, k])
+                                 for k in range(2)])
+        raw_e.append(np.linalg.norm(np.asarray(r.track_raw_ned_m)[ok, :2] - truth, axis=1))
+        est_e.append(np.linalg.norm(np.asarray(r.track_est_ned_m)[ok, :2] - truth, axis=1))
+    if not raw_e:
+        return {"raw_rms_m": math.nan, "filtered_rms_m": math.nan, "ratio": math.nan}
+    raw = float(np.sqrt(np.mean(np.concatenate(raw_e) ** 2)))
+    fil = float(np.sqrt(np.mean(np.concatenate(est_e) ** 2)))
+    return {"raw_rms_m": raw, "filtered_rms_m": fil, "ratio": fil / raw if raw > 0 else math.nan}
+
+
+def plot_flight(s: Scenario, log: StubLog, png: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for b in s.box_array():
+        ax.add_patch(Rectangle((b[0, 1], b[0, 0]), b[1, 1] - b[0, 1], b[1, 0] - b[0, 0],
+                               color="tab:gray", alpha=0.6))
+    if s.pois:
+        pois, high = s.poi_array(), s.priority_array()
+        ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
+        ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red",
+                   label="high PoI")
+    for i, sid in enumerate(log.system_id):
+        tr = log.truth_ned_m[:, i, :]
+        ax.plot(tr[:, 1], tr[:, 0], lw=1.3, color=f"C{i}", label=f"vehicle {sid} (truth)")
+        rp = log.reported_ned_m[:, i, :]
+        ax.plot(rp[:, 1], rp[:, 0], lw=0.5, color=f"C{i}", alpha=0.35)
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def _demo_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mavswarm demo",
+                                 description="fly the demo swarm on the SITL stub")
+    ap.add_argument("--scenario", default=str(ROOT / "missions" / "demo-4.json"))
+    ap.add_argument("--out", default="out/demo")
+    ap.add_argument("--speedup", type=float, default=5.0, help="stub speed-up")
+    ap.add_argument("--gps-noise-m", type=float, default=1.5)
+    ap.add_argument("--policy", default="pointer")
+    ap.add_argument("--bus", default="local")
+    ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
+    ap.add_argument("--auto", action="store_true",
+                    help="the comparison: precomputed AUTO missions (tools/demo.py)")
+    return ap
+
+
+def demo_main(argv: Sequence[str]) -> int:
+    args = _demo_parser().parse_args(list(argv))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.auto:
+        tool = ROOT / "tools" / "demo.py"
+        if not tool.is_file():
+            print("mavswarm demo --auto: tools/demo.py not found (needs a source checkout)",
+                  file=sys.stderr)
+            return 2
+        return subprocess.call([sys.executable, str(tool), "--scenario", args.scenario,
+                                "--speedup", str(args.speedup), "--out", str(out)])
+    try:
+        s = load_scenario(args.scenario)
+    except InputError as exc:
+        print(f"mavswarm demo: {exc}", file=sys.stderr)
+        return 2
+    port = free_udp_port()
+    log_path = out / "flight.npz"
+    cmd = [sys.executable, "-m", "sim", "--scenario", str(s.source), "--speedup",
+           str(args.speedup), "--gcs-port", str(port), "--api-port-base", "0",
+           "--local-port-base", "0", "--log", str(log_path), "--seed", str(args.seed),
+           "--gps-noise-m", str(args.gps_noise_m)]
+    print(f"[demo] scenario {s.name}: {len(s.vehicles)} drones "
+          f"({', '.join(v.autopilot for v in s.vehicles)}), {len(s.pois)} PoI, "
+          f"{len(s.obstacles)} obstacles; GPS noise {args.gps_noise_m:g} m", flush=True)
+    print(f"[demo] starting the SITL stub: python {' '.join(cmd[1:])}", flush=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    stub = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+    t0 = time.monotonic()
+    rep: FlyReport | None = None
+    try:
+        cfg = LoopConfig(gamma_m=s.param("gamma_m", 1.0))
+        rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], bus_url=args.bus,
+                                    policy=args.policy, cfg=cfg, on_event=_printer(t0)))
+    except (MavswarmError, OSError) as exc:
+        print(f"mavswarm demo: {exc}", file=sys.stderr)
+    finally:
+        stub.send_signal(signal.SIGINT)
+        try:
+            tail = stub.communicate(timeout=30)[0]
+        except subprocess.TimeoutExpired:
+            stub.kill()
+            tail = stub.communicate()[0]
+    if rep is None:
+        print("[demo] stub output:\n" + tail[-2000:], file=sys.stderr)
+        return 1
+    print_summary(rep)
+    summary = rep.summary()
+    try:
+        log = StubLog.read(log_path)
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"mavswarm demo: cannot read the stub's log {log_path}: {exc}", file=sys.stderr)
+        return 1
+    errs = pose_errors(log, rep.results)
+    collisions = [e for e in log.events if e.get("kind") == "collision"]
+    summary["stub"] = {**log.summary, "collision_events": collisions,
+                       "min_separation_truth_m": log.min_separation_m()}
+    summary["pose_error"] = errs
+    summary["demo_wall_s"] = time.monotonic() - t0
+    plot_flight(s, log, out / "flight.png",
+                f"{s.name}: onboard loops on the SITL stub (truth; raw fix faint)")
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    print(f"[demo] stub: collisions {log.summary.get('collisions')}, min separation (truth) "
+          f"{log.min_separation_m():.2f} m, stub PoI reached {log.summary.get('poi_reached')}/"
+          f"{log.summary.get('poi_total')}")
+    print(f"[demo] pose error vs truth (RMS, horizontal): raw fix {errs['raw_rms_m']:.2f} m, "
+          f"filtered {errs['filtered_rms_m']:.2f} m (ratio {errs['ratio']:.2f})")
+    print(f"[demo] {time.monotonic() - t0:.1f} s wall; results in {out}/ "
+          "(summary.json, flight.png, flight.npz)")
+    ok = rep.ok and log.summary.get("collisions", 1) == 0
+    return 0 if ok else 1
