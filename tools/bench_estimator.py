@@ -8,11 +8,12 @@
    steering on the reported position (as a drone without a better estimate would), driven by
    telemetry time.
 3. Records LOCAL_POSITION_NED (position and velocity, time_boot_ms), GPS_RAW_INT (h_acc,
-   v_acc, vel_acc), ATTITUDE (yaw) and OBSTACLE_DISTANCE of every vehicle, then feeds them
-   through ``mavswarm.onboard.estimator`` offline in arrival order (the filter is causal, so
-   this is what the loop computes online): GPS + velocity only, and GPS + velocity + the
-   range scans against the known pillars; and through a white-noise constant-velocity Kalman
-   filter (no bias state) as the baseline.
+   v_acc, vel_acc), ATTITUDE (yaw), OBSTACLE_DISTANCE, EXTENDED_SYS_STATE (landed) and
+   HOME_POSITION of every vehicle, then feeds them through ``mavswarm.onboard.estimator``
+   offline in arrival order (the filter is causal, so this is what the loop computes online):
+   GPS + velocity only; + "landed at home" before take-off; + the range scans against the
+   known pillars; + both; and through a white-noise constant-velocity Kalman filter (no bias
+   state) as the baseline.
 4. Reads the truth from the stub's log (``sim.log.read_log``; its ``t_s`` is the same
    simulated clock as time_boot_ms, checked: the log's reported position must match the
    telemetry's) and prints RMS / median / p95 horizontal and 3D errors, raw vs filtered, and
@@ -73,9 +74,11 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
     px4 = h.autopilot == mav.MAV_AUTOPILOT_PX4
     sysid = h.sysid
     tel = h.telemetry("LOCAL_POSITION_NED", "GPS_RAW_INT", "ATTITUDE", "OBSTACLE_DISTANCE",
-                      maxsize=10000)
+                      "EXTENDED_SYS_STATE", "HOME_POSITION", maxsize=10000)
     last_t = 0.0
     yaw = float("nan")
+    landed = 0.0  # MAV_LANDED_STATE_ON_GROUND seen last
+    home_down = float("nan")  # HOME_POSITION.z, the ground the vehicle took off from
     cmd: list[float] | None = None  # the latest velocity command; None = not streaming
     lag = lags.setdefault(sysid, [0.0])  # how far this consumer fell behind (s, vehicle time)
 
@@ -86,7 +89,7 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
             await asyncio.sleep(0.05 / speedup)
 
     async def record_until(pred: Any) -> None:
-        nonlocal last_t, yaw
+        nonlocal last_t, yaw, landed, home_down
         async for m in tel:
             await asyncio.sleep(0)  # a queue with a backlog never yields: let the sender run
             kind = m.get_type()
@@ -95,6 +98,12 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
                 continue
             if kind == "ATTITUDE":
                 yaw = float(m.yaw)
+                continue
+            if kind == "EXTENDED_SYS_STATE":
+                landed = float(m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)
+                continue
+            if kind == "HOME_POSITION":
+                home_down = float(m.z)
                 continue
             if kind == "OBSTACLE_DISTANCE":
                 rng_m, bear = est.ranges_from_obstacle_distance(
@@ -107,7 +116,8 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
             if newest is not None:
                 lag[0] = max(lag[0], newest.time_boot_s - last_t)
             acc = gps.get(sysid, (float("nan"),) * 3)
-            rows.append([sysid, last_t, m.x, m.y, m.z, m.vx, m.vy, m.vz, *acc])
+            rows.append([sysid, last_t, m.x, m.y, m.z, m.vx, m.vy, m.vz, *acc, landed,
+                         home_down])
             if pred(m):
                 return
 
@@ -213,11 +223,14 @@ async def fly(args: argparse.Namespace, out: Path) -> tuple[FloatArray, FloatArr
 # -- 3: the filters --------------------------------------------------------------------------
 
 def run_filter(rows: FloatArray, cfg: est.EstimatorConfig, scans: FloatArray | None = None,
-               boxes_ned_m: FloatArray | None = None) -> tuple[FloatArray, FloatArray,
-                                                               float, int, int]:
+               boxes_ned_m: FloatArray | None = None, *,
+               landed: bool = False) -> tuple[FloatArray, FloatArray, float, int, int]:
     """(filtered position at each fix, sigmas, mean CPU seconds per fix cycle, gate drops,
     range returns fused) for one vehicle; ``scans`` rows are (sysid, t, 72 ranges,
-    72 bearings), fused in time order with the fixes when given."""
+    72 bearings), fused in time order with the fixes when given; with ``landed``, fixes taken
+    while the vehicle reported ON_GROUND before its first take-off also fuse "down = home's
+    down" (``est.update_landed``)."""
+    on_ground = took_off = False
     out = np.zeros((len(rows), 3))
     sig = np.zeros(len(rows))
     s: est.EstimatorState | None = None
@@ -245,6 +258,12 @@ def run_filter(rows: FloatArray, cfg: est.EstimatorConfig, scans: FloatArray | N
             s, ok1 = est.update_position(s, pos, h_acc, v_acc, cfg)
             s, ok2 = est.update_velocity(s, vel, vel_acc, cfg)
             drops += (not ok1) + (not ok2)
+        if r[11] > 0.5:
+            on_ground = True  # reported ON_GROUND (nothing is known before the first report)
+        elif on_ground:
+            took_off = True
+        if landed and on_ground and not took_off and np.isfinite(r[12]):
+            s, _ = est.update_landed(s, float(r[12]), cfg)
         out[k] = est.position_ned_m(s)
         sig[k] = est.position_sigma_m(s)
         cpu += time.process_time() - c0
@@ -289,7 +308,11 @@ def stats(err: FloatArray) -> dict[str, float]:
             "d3_median_m": float(np.median(d3)), "d3_p95_m": float(np.percentile(d3, 95))}
 
 
-VARIANTS = ("raw", "white_kf", "filtered", "filtered_ranges")
+VARIANTS = ("raw", "white_kf", "filtered", "filtered_landed", "filtered_ranges",
+            "filtered_all")
+FILTERS = VARIANTS[1:]
+LABELS = {"raw": "raw", "white_kf": "white KF", "filtered": "GPS+vel",
+          "filtered_landed": "+landed", "filtered_ranges": "+ranges", "filtered_all": "+both"}
 
 
 def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]],
@@ -306,6 +329,8 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
         r = rows[rows[:, 0] == sysid]
         r = r[np.argsort(r[:, 1], kind="stable")]
         r = r[np.isfinite(r[:, 8])]
+        if r.shape[1] < 13:  # telemetry recorded before the landed/home columns
+            r = np.hstack([r, np.zeros((len(r), 1)), np.full((len(r), 1), np.nan)])
         sc = scans[scans[:, 0] == sysid] if len(scans) else np.zeros((0, 146))
         col = log.column(sysid)
         truth = np.stack([np.interp(r[:, 1], log.t_s, log.truth_ned_m[:, col, a])
@@ -319,7 +344,9 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
             raise SystemExit(f"vehicle {sysid}: telemetry and log disagree by {align_m:.3f} m "
                              "(median): time alignment broken")
         filt, sig, cyc, drops, _ = run_filter(r, cfg)
+        filt_l, _, _, _, _ = run_filter(r, cfg, landed=True)
         filt_r, sig_r, cyc_r, drops_r, fused = run_filter(r, cfg, sc, boxes)
+        filt_a, _, _, _, _ = run_filter(r, cfg, sc, boxes, landed=True)
         white = run_white_kf(r, cfg)
         res["cycle_us"].append(cyc * 1e6)
         res["cycle_ranges_us"].append(cyc_r * 1e6)
@@ -336,10 +363,13 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
                                "airborne_s": float(t_air[1] - t_air[0])}
         for ph, mk in masks.items():
             e = {"raw": r[mk, 2:5] - truth[mk], "white_kf": white[mk] - truth[mk],
-                 "filtered": filt[mk] - truth[mk], "filtered_ranges": filt_r[mk] - truth[mk]}
+                 "filtered": filt[mk] - truth[mk], "filtered_landed": filt_l[mk] - truth[mk],
+                 "filtered_ranges": filt_r[mk] - truth[mk],
+                 "filtered_all": filt_a[mk] - truth[mk]}
             per[ph] = {k: stats(v) for k, v in e.items()}
-            for v in ("filtered", "filtered_ranges"):
-                per[ph][f"ratio_h_rms_{v}"] = per[ph][v]["h_rms_m"] / per[ph]["raw"]["h_rms_m"]
+            for v in FILTERS:
+                for m in ("h_rms_m", "d3_rms_m"):
+                    per[ph][f"ratio_{m}_{v}"] = per[ph][v][m] / per[ph]["raw"][m]
             per[ph]["mean_sigma_m"] = float(sig[mk].mean())
             per[ph]["mean_sigma_ranges_m"] = float(sig_r[mk].mean())
             for k, v in e.items():
@@ -350,7 +380,7 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
         res["pooled"][ph] = {k: stats(np.vstack(v)) for k, v in d.items()}
         p = res["pooled"][ph]
         for m in METRICS:
-            for v in ("white_kf", "filtered", "filtered_ranges"):
+            for v in FILTERS:
                 p[f"ratio_{m}_{v}"] = p[v][m] / p["raw"][m]
     return res
 
@@ -408,19 +438,21 @@ def bench_planner(n_ticks: int = 400) -> dict[str, float]:
 def print_table(res: dict[str, Any]) -> None:
     for ph in ("all", "airborne"):
         p = res["pooled"][ph]
-        print(f"\n{ph} samples (both vehicles pooled); ratio = filtered / raw")
-        print(f"{'metric':<13}{'raw':>8}{'white KF':>10}{'GPS+vel':>9}{'ratio':>7}"
-              f"{'+ranges':>9}{'ratio':>7}")
+        print(f"\n{ph} samples (both vehicles pooled): error (m), then ratio to raw")
+        print(f"{'metric':<17}" + "".join(f"{LABELS[v]:>10}" for v in VARIANTS))
         for m in METRICS:
-            print(f"{m:<13}{p['raw'][m]:>8.3f}{p['white_kf'][m]:>10.3f}"
-                  f"{p['filtered'][m]:>9.3f}{p[f'ratio_{m}_filtered']:>7.3f}"
-                  f"{p['filtered_ranges'][m]:>9.3f}{p[f'ratio_{m}_filtered_ranges']:>7.3f}")
+            print(f"{m:<17}" + "".join(f"{p[v][m]:>10.3f}" for v in VARIANTS))
+        for m in METRICS:
+            print(f"{'ratio ' + m[:-2]:<17}{'':>10}"
+                  + "".join(f"{p[f'ratio_{m}_{v}']:>10.3f}" for v in FILTERS))
     for sysid, per in res["per_vehicle"].items():
         a = per["airborne"]
         print(f"vehicle {sysid}: {per['samples']} fixes, {per['scans']} scans over "
               f"{per['duration_s']:.0f} s ({per['airborne_s']:.0f} s airborne); airborne h-RMS "
-              f"ratio {a['ratio_h_rms_filtered']:.3f} (GPS+vel), "
-              f"{a['ratio_h_rms_filtered_ranges']:.3f} (+ranges); gate drops "
+              f"ratio {a['ratio_h_rms_m_filtered']:.3f} (GPS+vel), "
+              f"{a['ratio_h_rms_m_filtered_ranges']:.3f} (+ranges); 3D-RMS ratio "
+              f"{a['ratio_d3_rms_m_filtered']:.3f} / {a['ratio_d3_rms_m_filtered_landed']:.3f}"
+              f" (+landed) / {a['ratio_d3_rms_m_filtered_all']:.3f} (+both); gate drops "
               f"{per['gate_drops']}, range returns fused {per['range_returns_fused']}; "
               f"farthest from the centre {per['max_truth_offset_m']:.1f} m (lanes end at 30 m), "
               f"telemetry consumer lag up to {per['max_consumer_lag_s']:.2f} s")
@@ -437,15 +469,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed-m-s", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None, help="keep the stub's log and telemetry here")
+    ap.add_argument("--replay", default=None, metavar="DIR",
+                    help="evaluate a flight recorded before with --out DIR (no new flight)")
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_estimator_"))
     out.mkdir(parents=True, exist_ok=True)
     cfg = est.EstimatorConfig()
     t0 = time.monotonic()
-    rows, scans, phases, log_path = asyncio.run(fly(args, out))
-    np.save(out / "bench_estimator_telemetry.npy", rows)
-    np.save(out / "bench_estimator_scans.npy", scans)
-    (out / "bench_estimator_phases.json").write_text(json.dumps(phases))
+    if args.replay:
+        rec = Path(args.replay)
+        rows = np.load(rec / "bench_estimator_telemetry.npy")
+        scans = np.load(rec / "bench_estimator_scans.npy")
+        phases = {int(k): v for k, v in
+                  json.loads((rec / "bench_estimator_phases.json").read_text()).items()}
+        log_path = rec / "bench_estimator_flight.npz"
+    else:
+        rows, scans, phases, log_path = asyncio.run(fly(args, out))
+        np.save(out / "bench_estimator_telemetry.npy", rows)
+        np.save(out / "bench_estimator_scans.npy", scans)
+        (out / "bench_estimator_phases.json").write_text(json.dumps(phases))
     res = evaluate(rows, scans, phases, log_path, cfg)
     res["config"] = {"gps_noise_m": args.gps_noise_m, "flight_s": args.flight_s,
                      "speed_m_s": args.speed_m_s, "seed": args.seed, "speedup": args.speedup,
