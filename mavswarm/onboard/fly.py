@@ -334,7 +334,7 @@ def _fly_parser() -> argparse.ArgumentParser:
 
 
 def loop_config(s: Scenario, args: argparse.Namespace) -> LoopConfig:
-    planner = pl.LocalPlannerConfig()
+    planner = LoopConfig().planner
     if args.speed_m_s is not None:
         planner = replace(planner, speed_m_s=args.speed_m_s)
     if args.no_safety_filter:
@@ -467,11 +467,12 @@ def _demo_parser() -> argparse.ArgumentParser:
                                  description="fly the demo swarm on the SITL stub")
     ap.add_argument("--scenario", default=str(ROOT / "missions" / "demo-4.json"))
     ap.add_argument("--out", default="out/demo")
-    ap.add_argument("--speedup", type=float, default=5.0, help="stub speed-up")
+    ap.add_argument("--speedup", type=float, default=2.0, help="stub speed-up")
     ap.add_argument("--gps-noise-m", type=float, default=1.5)
     ap.add_argument("--policy", default="pointer")
     ap.add_argument("--bus", default="local")
     ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
+    ap.add_argument("--timeout-s", type=float, default=150.0, help="wall-clock flight limit")
     ap.add_argument("--auto", action="store_true",
                     help="the comparison: precomputed AUTO missions (tools/demo.py)")
     return ap
@@ -512,7 +513,8 @@ def demo_main(argv: Sequence[str]) -> int:
     try:
         cfg = LoopConfig(gamma_m=s.param("gamma_m", 1.0))
         rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], bus_url=args.bus,
-                                    policy=args.policy, cfg=cfg, on_event=_printer(t0)))
+                                    policy=args.policy, cfg=cfg, on_event=_printer(t0),
+                                    timeout_s=args.timeout_s))
     except (MavswarmError, OSError) as exc:
         print(f"mavswarm demo: {exc}", file=sys.stderr)
     finally:

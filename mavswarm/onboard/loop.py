@@ -145,7 +145,10 @@ class LoopConfig:
     flight_timeout_s: float = 1800.0  # the whole task
     takeoff_alt_m: float | None = None  # default: the mission's NAV_TAKEOFF altitude, else 5
     use_filter: bool = True  # feed the filtered (else the raw) pose to the planner
-    planner: pl.LocalPlannerConfig = field(default_factory=pl.LocalPlannerConfig)
+    # one control tick per GLOBAL_POSITION_INT, asked for every planner.dt_s (10 Hz: the
+    # autopilots' usual position rate; the setpoint sender repeats at setpoint_rate_hz)
+    planner: pl.LocalPlannerConfig = field(
+        default_factory=lambda: pl.LocalPlannerConfig(dt_s=0.1))
     estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
     record_track: bool = True
     seed: int = 0
@@ -417,6 +420,7 @@ class VehicleLoop:
         self._est_cpu_s = 0.0
         self._crash: Exception | None = None
         self._alt_ok_since: float | None = None
+        self._takeoff_sent_s = math.nan
 
     # -- reporting ---------------------------------------------------------------------------
 
@@ -466,9 +470,9 @@ class VehicleLoop:
             self._relative_alt_m = msg.relative_alt / 1000.0
             self._last_pos_msg = msg
             self._last_pos_boot_s = msg.time_boot_ms / 1000.0
-            c0 = time.thread_time()
+            c0 = time.perf_counter()
             self._estimate(msg)
-            self._est_cpu_s = time.thread_time() - c0
+            self._est_cpu_s = time.perf_counter() - c0
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
@@ -479,13 +483,19 @@ class VehicleLoop:
             while True:
                 msg = await self._queue.get()
                 self._absorb(msg)
-                if (msg._header.msgId == _MSG["GLOBAL_POSITION_INT"]
-                        and self.state in (LoopState.FLYING, LoopState.RETURNING)):
+                if msg._header.msgId != _MSG["GLOBAL_POSITION_INT"]:
+                    continue
+                if self.state in (LoopState.FLYING, LoopState.RETURNING):
                     # only the newest position counts: skip ticks on a backlog
                     if any(m._header.msgId == _MSG["GLOBAL_POSITION_INT"]
                            for m in self._queue._queue):  # type: ignore[attr-defined]
                         continue
                     await self._tick(msg)
+                elif self._est is not None and self.frame is not None:
+                    # not in control (yet, or any more): still tell the swarm where we are
+                    await self._publish_pose(est.position_ned_m(self._est),
+                                             est.velocity_ned_m_s(self._est),
+                                             est.position_sigma_m(self._est))
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # a bug in a tick: stop commanding, end the loop as FAILED
@@ -495,11 +505,17 @@ class VehicleLoop:
 
     def _check_mode(self) -> None:
         mode = self.v.mode
-        if (self._control_mode is not None and not self._expect_mode_change
-                and mode != self._control_mode and not self._handed_back.is_set()):
+        if self._control_mode is None or self._expect_mode_change \
+                or self._handed_back.is_set():
+            return
+        if mode != self._control_mode:
             self._handed_back.set()
             self.sender.stopped = True  # at once: not one more setpoint
             self._emit("warning", f"mode changed to {mode} by someone else: handing back")
+        elif not self.v.armed:
+            self._handed_back.set()
+            self.sender.stopped = True
+            self._emit("warning", "the vehicle disarmed (landed or forced): handing back")
 
     async def _supervisor(self) -> None:
         """Link-loss and stale-pose watchdog, every 50 ms of vehicle time."""
@@ -565,8 +581,9 @@ class VehicleLoop:
             raise
         except _HandedBack:
             await self.sender.stop()
-            await self._set_state(LoopState.HANDED_BACK, f"mode {self.v.mode} set by someone "
-                                  "else; the loop stopped commanding")
+            why = f"mode {self.v.mode} set by someone else" if self.v.armed else \
+                "the vehicle disarmed"
+            await self._set_state(LoopState.HANDED_BACK, f"{why}; the loop stopped commanding")
         except _LinkLost:
             await self.sender.stop()
             if self._crash is not None:
@@ -649,6 +666,7 @@ class VehicleLoop:
     async def _take_off(self) -> None:
         v, alt = self.v, self._takeoff_alt_m
         airborne = v.armed and self._relative_alt_m > 1.0
+        self._takeoff_sent_s = self.clock.now()
         if not airborne:
             if v.autopilot == _ARDU:
                 if v.mode != "GUIDED":
@@ -658,24 +676,45 @@ class VehicleLoop:
             else:
                 await v.arm()
                 await v.takeoff(alt)
-        await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
-                                   f"take-off to {alt:g} m")
+        for attempt in range(3):
+            try:
+                await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
+                                           f"take-off to {alt:g} m")
+                return
+            except _Disarmed:
+                # the autopilot saw a touchdown and disarmed (a noisy altitude can do that
+                # right after lift-off): arm and take off again, twice at most
+                if attempt == 2:
+                    raise LoopError(self.sysid,
+                                    "the vehicle disarmed during take-off, 3 times") from None
+                self._emit("warning", "disarmed during take-off: trying again")
+                self._alt_ok_since = None
+                await asyncio.sleep(self.clock.wall_delay(1.0))
+                self._takeoff_sent_s = self.clock.now()
+                if v.autopilot == _ARDU and v.mode != "GUIDED":
+                    await v.set_mode("GUIDED")
+                await v.arm()
+                await v.takeoff(alt)
 
     def _took_off(self) -> bool:
         """Take-off done: PX4 has left AUTO.TAKEOFF by itself (it does at the altitude);
         ArduCopter is in the air and has reported an altitude within 1 m of the target (the
         reported altitude carries the GPS error: metres of noise at 1.5 m GPS sigma); then
         1 s of vehicle time to settle."""
+        now = self.clock.now()
+        if not self.v.armed and now - self._takeoff_sent_s > 1.0:
+            raise _Disarmed
         if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             return False
-        now = self.clock.now()
         if self._alt_ok_since is None:
             if self.v.autopilot == _PX4:
                 reached = self.v.mode != "AUTO.TAKEOFF" and \
                     self._relative_alt_m > 0.5 * self._takeoff_alt_m
             else:
-                reached = self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and \
+                # or climbing for as long as 1 m/s would need, GPS noise or not
+                reached = self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and (
                     self._relative_alt_m >= self._takeoff_alt_m - 1.0
+                    or now - self._takeoff_sent_s > self._takeoff_alt_m / 1.0 + 2.0)
             if reached:
                 self._alt_ok_since = now
             return False
@@ -755,7 +794,7 @@ class VehicleLoop:
             return
         assert self.frame is not None
         cfg = self.cfg
-        c0 = time.thread_time()
+        c0 = time.perf_counter()
         t = msg.time_boot_ms / 1000.0
         raw = self._raw
         if cfg.use_filter:
@@ -802,16 +841,10 @@ class VehicleLoop:
             self.result.stale_ticks += 1
         self.sender.set_velocity(velocity)
         self.result.ticks += 1
-        self.result.tick_cpu_s.append(time.thread_time() - c0 + self._est_cpu_s)
+        self.result.tick_cpu_s.append(time.perf_counter() - c0 + self._est_cpu_s)
 
         # IO after the decision
-        lat, lon, alt = self.frame.to_geodetic(pos)
-        with contextlib.suppress(Exception):
-            await self.bus.publish_pose(PoseMsg(
-                sysid=self.sysid, t_unix_s=time.time(), lat_deg=float(lat),
-                lon_deg=float(lon), alt_amsl_m=float(alt),
-                vel_ned_m_s=(float(v_now[0]), float(v_now[1]), float(v_now[2])),
-                sigma_m=float(sigma)))
+        await self._publish_pose(pos, v_now, sigma)
         for p_geo in newly:
             with contextlib.suppress(Exception):
                 await self.bus.publish_mapped(MappedMsg(
@@ -819,6 +852,16 @@ class VehicleLoop:
                     lon_deg=p_geo[1], alt_amsl_m=p_geo[2]))
         if newly or changed:
             await self._publish_state()
+
+    async def _publish_pose(self, pos: FloatArray, vel: FloatArray, sigma: float) -> None:
+        assert self.frame is not None
+        lat, lon, alt = self.frame.to_geodetic(pos)
+        with contextlib.suppress(Exception):  # best effort: the bus never stops the loop
+            await self.bus.publish_pose(PoseMsg(
+                sysid=self.sysid, t_unix_s=time.time(), lat_deg=float(lat),
+                lon_deg=float(lon), alt_amsl_m=float(alt),
+                vel_ned_m_s=(float(vel[0]), float(vel[1]), float(vel[2])),
+                sigma_m=float(sigma)))
 
     def _current_goal(self) -> FloatArray | None:
         if self._task:
@@ -965,4 +1008,8 @@ class _HandedBack(Exception):
 
 
 class _LinkLost(Exception):
+    pass
+
+
+class _Disarmed(Exception):
     pass
