@@ -70,8 +70,10 @@ def assign_main(argv: Sequence[str]) -> int:
         solvers.parse_decode(args.decode)
     except ValueError as exc:
         ap.error(str(exc))
-    if args.agents is not None and args.agents < 1:
-        ap.error("--agents must be >= 1")
+    if args.agents is not None and not 1 <= args.agents <= MAX_AGENTS:
+        ap.error(f"--agents must be 1..{MAX_AGENTS}")
+    if not 1 <= args.threads <= 256:
+        ap.error("--threads must be 1..256")
     if args.policy not in solvers.NEURAL and args.checkpoint is not None:
         ap.error("--checkpoint applies to the neural policies only")
     try:
@@ -163,6 +165,26 @@ def plot_curve(curve: list[tuple[float, int, float]], path: Path, title: str,
     plt.close(fig)
 
 
+#: ``mavswarm train`` ranges: (option, attribute, low, high); a training batch holds
+#: batch x augment x samples rollouts of grid^2 PoI, so these keep one update in memory.
+TRAIN_RANGES: tuple[tuple[str, str, float, float], ...] = (
+    ("--grid", "grid", 1, 31), ("--batch", "batch", 1, 4096), ("--samples", "samples", 1, 64),
+    ("--hidden", "hidden", 1, 1024), ("--val-size", "val_size", 1, 100_000),
+    ("--threads", "threads", 1, 256), ("--iterations", "iterations", 0, 10_000_000),
+    ("--minutes", "minutes", 0.01, 7 * 24 * 60), ("--eval-every", "eval_every", 0, 1e9),
+    ("--lr", "lr", 1e-9, 10.0),
+)
+
+
+def _check_train_sizes(args: argparse.Namespace) -> None:
+    import math
+
+    for option, attr, lo, hi in TRAIN_RANGES:
+        v = getattr(args, attr)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise ValueError(f"{option} must be within {lo:g}..{hi:g}, got {v:g}")
+
+
 def train_main(argv: Sequence[str]) -> int:
     from mavswarm.assign.policies.networks import NETWORKS
     from mavswarm.assign.train import BASELINES, REWARDS, TrainConfig, save_checkpoint, train
@@ -201,17 +223,29 @@ def train_main(argv: Sequence[str]) -> int:
                           eval_every_s=args.eval_every, threads=args.threads)
         if not 0 < pois <= args.grid**2 or not 0 <= high <= pois:
             raise ValueError(f"need 0 < pois <= grid^2 and 0 <= high <= pois ({pois}, {high})")
+        _check_train_sizes(args)
     except ValueError as exc:
         ap.error(str(exc))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        ap.error(f"--out {args.out}: is a file; give a directory")
     init = None
     if args.init:
-        from mavswarm.assign.train import load_checkpoint
+        from mavswarm.assign.solvers import read_checkpoint
 
-        init = load_checkpoint(args.init)
+        try:
+            init = read_checkpoint(args.init, "--init")
+        except InputError as exc:
+            print(f"mavswarm train: {exc}", file=sys.stderr)
+            return 2
         if init.name != args.policy:
             ap.error(f"--init holds a {init.name!r} network, not {args.policy!r}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"mavswarm train: {out}: --out: cannot create: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     state = {"val": float("nan")}
 
     def progress(p: object) -> None:

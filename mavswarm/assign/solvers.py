@@ -29,10 +29,12 @@ from mavswarm.assign.policies.base import Policy, beam_search, make_batch, rollo
 from mavswarm.assign.policies.fast import FastLSTM, FastTransformer, fast_decoder
 from mavswarm.assign.policies.networks import NETWORKS
 from mavswarm.assign.problem import Instance, batch_steps
+from mavswarm.errors import InputError
 
 IntArray = npt.NDArray[np.int64]
 NEURAL = ("pointer", "transformer", "seq2seq", "seq2seq-attn")
 CLASSICAL = ("exact", "nearest", "local-search", "ortools")
+MAX_DECODE_K = 1024  #: samples or beams per instance (K x 8 symmetries rollouts in memory)
 
 
 def parse_decode(spec: str) -> tuple[str, int]:
@@ -40,9 +42,10 @@ def parse_decode(spec: str) -> tuple[str, int]:
     if spec == "greedy":
         return "greedy", 1
     mode, _, k = spec.partition(":")
-    if mode in ("sample", "beam") and k.isdigit() and int(k) >= 1:
+    if mode in ("sample", "beam") and k.isdigit() and 1 <= int(k) <= MAX_DECODE_K:
         return mode, int(k)
-    raise ValueError(f"decode must be greedy, sample:K or beam:K (K >= 1), got {spec!r}")
+    raise ValueError(f"decode must be greedy, sample:K or beam:K (K = 1..{MAX_DECODE_K}), "
+                     f"got {spec[:40]!r}")
 
 
 def shipped_checkpoint(name: str) -> Path:
@@ -50,13 +53,30 @@ def shipped_checkpoint(name: str) -> Path:
     return Path(str(ref))
 
 
-def load_policy(name: str, checkpoint: str | Path | None = None) -> Policy:
+def read_checkpoint(path: str | Path, option: str = "--checkpoint") -> Policy:
+    """A trained policy from a checkpoint file; :class:`InputError` naming the file when it is
+    missing or not a mavswarm checkpoint (``torch.load`` raises a zoo of types for a bad
+    file: unpickling, zip, key and size errors)."""
+    import pickle
+
     from mavswarm.assign.train import load_checkpoint
 
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("no such checkpoint file", source=str(p), field=option)
+    try:
+        return load_checkpoint(p)
+    except (OSError, RuntimeError, ValueError, KeyError, TypeError, AttributeError, EOFError,
+            pickle.UnpicklingError) as exc:
+        raise InputError(f"not a mavswarm checkpoint (torch.load: {type(exc).__name__})",
+                         source=str(p), field=option) from exc
+
+
+def load_policy(name: str, checkpoint: str | Path | None = None) -> Policy:
     path = Path(checkpoint) if checkpoint is not None else shipped_checkpoint(name)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint for policy {name!r} at {path}")
-    pol = load_checkpoint(path)
+    pol = read_checkpoint(path)
     if pol.name != name:
         raise ValueError(f"checkpoint {path} holds a {pol.name!r} network, not {name!r}")
     return pol

@@ -185,6 +185,37 @@ CASES: list[Case] = [
          "traceback (FileNotFoundError) after the work", "--out", names="nodir/o.json"),
     Case("instances", "`--out` onto a directory", (*ASSIGN[:-1], "."), {"i.json": OK_INST},
          "traceback (OSError: Device or resource busy) after the work", "--out", names="."),
+    Case("instances", "`--checkpoint` that is not a checkpoint",
+         ("mavswarm", "assign", "i.json", "--policy", "pointer", "--checkpoint", "c.pt",
+          "--out", "o.json"), {"i.json": OK_INST, "c.pt": DEEP},
+         "traceback (UnpicklingError)", "--checkpoint: not a mavswarm checkpoint", names="c.pt",
+         out_must_not_exist="o.json"),
+    Case("instances", "`--decode beam:100000` (`pointer`)",
+         ("mavswarm", "assign", "i.json", "--policy", "pointer", "--decode", "beam:100000",
+          "--out", "o.json"),
+         {"i.json": OK_INST}, "exit 0 after 9 s on this 2-PoI instance (K unbounded)",
+         "K = 1..1024", names="mavswarm assign: error"),
+    # --- mavswarm train -------------------------------------------------------------------------
+    Case("train", "`--grid 100000`", ("mavswarm", "train", "--policy", "pointer", "--grid",
+                                        "100000", "--iterations", "1", "--out", "ckpt"),
+         {}, "traceback (MemoryError: 18.6 TiB for the validation set)",
+         "--grid must be within 1..31", names="mavswarm train: error"),
+    Case("train", "`--batch 100000000`", ("mavswarm", "train", "--policy", "pointer", "--batch",
+                                          "100000000", "--iterations", "1", "--out", "ckpt"),
+         {}, "traceback (MemoryError: 18.6 GiB)", "--batch must be within 1..4096",
+         names="mavswarm train: error"),
+    Case("train", "`--minutes -1`", ("mavswarm", "train", "--policy", "pointer", "--minutes",
+                                     "-1", "--out", "ckpt"),
+         {}, "exit 0 after 0 updates, wrote an untrained checkpoint",
+         "--minutes must be within", names="mavswarm train: error"),
+    Case("train", "`--init` that is not a checkpoint",
+         ("mavswarm", "train", "--policy", "pointer", "--init", "c.pt", "--iterations", "1",
+          "--out", "ckpt"), {"c.pt": DEEP}, "traceback (UnpicklingError)",
+         "--init: not a mavswarm checkpoint"),
+    Case("train", "`--out` is a file", ("mavswarm", "train", "--policy", "pointer",
+                                        "--iterations", "1", "--out", "f.txt"),
+         {"f.txt": "x"}, "traceback (FileExistsError)", "is a file",
+         names="mavswarm train: error: --out f.txt"),
     # --- waypoint files: mavswarm mission show (read_waypoints before) --------------------------
     Case("waypoints", "latitude 500 (global frame)", SHOW,
          {"m.waypoints": WPL + "1\t0\t0\t16\t0\t0\t0\t0\t500\t8.5\t10\t1\n"},
@@ -251,6 +282,8 @@ def run_case(case: Case) -> Outcome:
             os.chdir(here)
     o = Outcome(rc, out.getvalue(), err.getvalue())
     lines = [ln for ln in o.stderr.splitlines() if ln.strip()]
+    if lines and lines[0].startswith("usage:"):  # argparse: the usage, then one error line
+        lines = [ln for ln in lines if ": error: " in ln]
     if "Traceback" in o.stderr:
         o.problems.append("a traceback")
     if case.ok:
@@ -283,8 +316,9 @@ def render(outcomes: list[tuple[Case, Outcome]], doc: str) -> str:
     rows = ["| format | input | command | before (a6c0600) | now |", "|---|---|---|---|---|"]
     for case, o in outcomes:
         cmd = " ".join(case.argv)
-        now = (f"accepted (exit 0){'; ' + o.stderr.strip() if o.stderr.strip() else ''}"
-               if case.ok else f"exit {o.rc}: `{o.stderr.strip()}`")
+        last = o.stderr.strip().splitlines()[-1] if o.stderr.strip() else ""
+        now = (f"accepted (exit 0){'; ' + last if last else ''}"
+               if case.ok else f"exit {o.rc}: `{last}`")
         rows.append(f"| {case.fmt} | {_cell(case.what)} | `{cmd}` | {_cell(case.before)} | "
                     f"{_cell(now)} |")
     start, end = doc.index(BEGIN) + len(BEGIN), doc.index(END)

@@ -160,3 +160,33 @@ def test_out_destination_is_checked_before_the_work(where, tmp_path, capsys):
     assert f"{target}: --out: " in err
     assert ("does not exist" in err) if where != "." else ("is a directory" in err)
     assert "instance(s) with" not in err  # nothing was computed
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--grid", "100000"], "--grid must be within 1..31, got 100000"),
+    (["--batch", "100000000"], "--batch must be within 1..4096, got 1e+08"),
+    (["--minutes", "-1"], "--minutes must be within 0.01..10080, got -1"),
+    (["--lr", "nan"], "--lr must be within 1e-09..10, got nan"),
+    (["--val-size", "0"], "--val-size must be within 1..100000, got 0"),
+])
+def test_train_refuses_unbounded_options_at_once(args, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        train_main(["--policy", "pointer", "--iterations", "1", "--out", str(tmp_path / "c"),
+                    *args])
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_file_that_is_not_a_checkpoint_is_named(tmp_path, capsys):
+    bad = tmp_path / "bad.pt"
+    bad.write_text("[]")
+    assert train_main(["--policy", "pointer", "--init", str(bad), "--iterations", "1",
+                       "--out", str(tmp_path / "c")]) == 2
+    assert f"{bad}: --init: not a mavswarm checkpoint (torch.load: " in capsys.readouterr().err
+    path, _ = write_instances(tmp_path, 25)
+    out = tmp_path / "o.json"
+    assert assign_main([str(path), "--policy", "pointer", "--checkpoint", str(bad),
+                        "--out", str(out)]) == 2
+    assert f"{bad}: --checkpoint: not a mavswarm checkpoint" in capsys.readouterr().err
+    assert not out.exists()
