@@ -188,7 +188,8 @@ class LoopResult:
     distance_m: float = 0.0
     min_neighbour_sep_m: float = math.inf  # between estimates (truth is the simulator's)
     ticks: int = 0
-    tick_cpu_s: list[float] = field(default_factory=list)
+    tick_cpu_s: list[float] = field(default_factory=list)  # compute per tick (wall clock)
+    tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
     filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
     stale_ticks: int = 0
     setpoints_sent: int = 0
@@ -211,6 +212,8 @@ class LoopResult:
             "distance_m": self.distance_m, "min_neighbour_sep_m": self.min_neighbour_sep_m,
             "ticks": self.ticks, "tick_cpu_mean_ms": float(cpu.mean() * 1e3),
             "tick_cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
+            "tick_lag_mean_ms": float(np.mean(self.tick_lag_s) * 1e3) if self.tick_lag_s
+            else math.nan,
             "filter_changed": self.filter_changed, "stale_ticks": self.stale_ticks,
             "setpoints_sent": self.setpoints_sent,
         }
@@ -836,7 +839,9 @@ class VehicleLoop:
             if info.filtered:
                 self.result.filter_changed += 1
         # stale pose: this position is old (queued), command zero rather than act on it
-        if self.clock.now() - t > cfg.stale_pose_s:
+        lag = self.clock.now() - t
+        self.result.tick_lag_s.append(lag)
+        if lag > cfg.stale_pose_s:
             velocity = np.zeros(3)
             self.result.stale_ticks += 1
         self.sender.set_velocity(velocity)

@@ -75,11 +75,17 @@ class Stub:
     gcs_port: int
     local_base: int
     log_path: Path
+    api_base: int | None = None
     output: str = ""
 
     @property
     def gcs_url(self) -> str:
         return f"udpin:127.0.0.1:{self.gcs_port}"
+
+    def api_url(self, index: int) -> str:
+        """Vehicle ``index``'s own link (``--api-port-base``): one loop process each."""
+        assert self.api_base is not None, "start the stub with api=True"
+        return f"udpin:127.0.0.1:{self.api_base + index}"
 
     def pilot_url(self, index: int) -> str:
         return f"udpout:127.0.0.1:{self.local_base + index}"
@@ -98,18 +104,21 @@ class Stub:
 
 @contextlib.contextmanager
 def stub_process(tmp_path: Path, doc: dict[str, Any], *, speedup: float = 4.0,
-                 gps_noise_m: float = 0.0, extra: Sequence[str] = ()) -> Iterator[Stub]:
+                 gps_noise_m: float = 0.0, extra: Sequence[str] = (), api: bool = False
+                 ) -> Iterator[Stub]:
     path = tmp_path / "scenario.json"
     path.write_text(json.dumps(doc))
     n = len(doc["vehicles"])
     gcs = free_udp_port()
     base = contiguous_udp_block(n)
     log_path = tmp_path / "flight.npz"
+    api_base = contiguous_udp_block(n) if api else None
     cmd = [sys.executable, "-m", "sim", "--scenario", str(path), "--speedup", str(speedup),
-           "--gcs-port", str(gcs), "--api-port-base", "0", "--local-port-base", str(base),
+           "--gcs-port", str(gcs), "--api-port-base", str(api_base or 0),
+           "--local-port-base", str(base),
            "--log", str(log_path), "--seed", "1", "--gps-noise-m", str(gps_noise_m), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    stub = Stub(proc, path, gcs, base, log_path)
+    stub = Stub(proc, path, gcs, base, log_path, api_base)
     try:
         yield stub
     finally:
