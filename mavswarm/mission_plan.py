@@ -35,6 +35,7 @@ from mavswarm.assign.solvers import get_solver
 from mavswarm.geo import ne_to_latlon
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.missions import build_mission
+from mavswarm.planning.cli import check_lattice
 from mavswarm.planning.geometry import segments_hit_boxes
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.order import lattice_planner
@@ -118,6 +119,7 @@ def plan_swarm(s: Scenario, settings: PlanSettings | None = None, *,
     autopilot per system id (the mission layout differs: ArduPilot's home item, PX4's NaN yaw).
     Raises ValueError for an unknown policy."""
     cfg = settings or PlanSettings()
+    check_lattice(s)  # refuse an area or PoI count beyond the planners' sizes before any work
     inst, unit_m = poi_instance(s)
     results: dict[str, tuple[Assignment, float]] = {}
     for name in dict.fromkeys((cfg.policy, *cfg.baselines)):

@@ -65,7 +65,17 @@ def _lattice_cells(s: Scenario) -> tuple[int, tuple[float, ...]]:
 
 
 def check_size(s: Scenario) -> None:
-    """Refuse, at once, a scenario bigger than the planners' supported sizes."""
+    """Refuse, at once, a scenario bigger than the planners' supported sizes, or one
+    without PoI (``mavswarm plan`` reports ratios to lower bounds over the PoI)."""
+    if not s.pois:
+        raise InputError("mavswarm plan needs at least one PoI", source=s.source, field="pois")
+    check_lattice(s)
+
+
+def check_lattice(s: Scenario) -> None:
+    """Refuse, at once, a scenario bigger than the 1 m lattice the planners support
+    (:data:`MAX_CELLS`, :data:`MAX_POIS`, :data:`MAX_CELL_POIS`); for every command that
+    runs the planners (``mavswarm plan``, ``mavswarm mission plan``)."""
     cells, ext = _lattice_cells(s)
     if cells > MAX_CELLS:
         res = (cells / MAX_CELLS) ** (1 / s.dims)
@@ -73,19 +83,17 @@ def check_size(s: Scenario) -> None:
         extent = " x ".join(f"{e:g}" for e in ext)
         raise InputError(
             f"the area ({extent} m) is {cells:,} cells on the planners' 1 m lattice; "
-            f"mavswarm plan supports at most {MAX_CELLS:,} cells (500 x 500 m in 2D, 63 x 63 x "
+            f"the planners support at most {MAX_CELLS:,} cells (500 x 500 m in 2D, 63 x 63 x "
             f"63 m in 3D). This area needs a lattice of {need:g} m per cell to fit: scale the "
             f"scenario down by {need:g} (the planners move one cell per tick)",
             source=s.source, field="area")
-    if not s.pois:
-        raise InputError("mavswarm plan needs at least one PoI", source=s.source, field="pois")
     if len(s.pois) > MAX_POIS:
-        raise InputError(f"{len(s.pois)} PoI; mavswarm plan supports at most {MAX_POIS}",
+        raise InputError(f"{len(s.pois)} PoI; the planners support at most {MAX_POIS}",
                          source=s.source, field="pois")
     if cells * len(s.pois) > MAX_CELL_POIS:
         raise InputError(
             f"{len(s.pois)} PoI on {cells:,} cells need {cells * len(s.pois):.3g} cells of "
-            f"wavefront fields; mavswarm plan supports at most {MAX_CELL_POIS:.3g} (e.g. "
+            f"wavefront fields; the planners support at most {MAX_CELL_POIS:.3g} (e.g. "
             f"{MAX_CELL_POIS // cells} PoI on this area)", source=s.source, field="pois")
 
 
