@@ -1,0 +1,366 @@
+"""Benchmark of the onboard loops: closed-loop flights on the SITL stub, onboard compute per
+vehicle per tick, and the CPU of a MAVSDK-Python offboard baseline.
+
+    python tools/bench_swarm.py --json out/bench_swarm.json
+    python tools/bench_swarm.py --sizes 2,4 --variants adaptive+filter,huber --json b.json
+
+Sections (each can be left out with ``--skip``):
+
+* ``tick``: the onboard work of one control tick (estimator predict + position/velocity
+  updates + the local planner with the safety filter) against 0..31 neighbours and a range
+  scan, replayed offline and timed with ``time.process_time`` over many ticks: CPU per vehicle
+  per tick, independent of the machine's other load.
+* ``flight``: generated worlds (PoI on an 8 m lattice, 2x2 m boxes, half ArduCopter half PX4,
+  GPS noise ``--gps-noise-m``) flown closed-loop by ``mavswarm.onboard.fly.fly_swarm`` (one
+  process, local bus) against the stub (a separate process). Variants: the paper's fixed-delta
+  Huber field and the adaptive-delta field, each without and with the safety filter, and
+  adaptive + filter fed the raw fix instead of the filtered pose. Per run: PoI mapped, time to
+  map all (vehicle time) and its lower bound (the longest assigned route at cruise speed,
+  straight lines), collisions and minimum separation from the stub's log, raw and filtered
+  pose error against the log's truth, this process's CPU share, the tick lag (vehicle time
+  from a position message to its tick: the loops keep up in real time when it stays small).
+* ``mavsdk``: the same number of PX4 vehicles driven by MAVSDK-Python (one ``System`` and one
+  ``mavsdk_server`` per vehicle, as MAVSDK works) streaming offboard velocity at 20 Hz for
+  ``--mavsdk-seconds``; CPU of the Python process plus its mavsdk_server children, against
+  the onboard loops' process CPU for the same vehicle count.
+
+Progress goes to stdout, a table at the end, everything into ``--json``. No test reads these
+numbers; they depend on the machine (docs/onboard.md has a measured table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavswarm.onboard import estimator as est
+from mavswarm.onboard import planner as pl
+from mavswarm.onboard.bus import LocalHub
+from mavswarm.onboard.fly import (
+    StubLog,
+    assign_orders,
+    fly_swarm,
+    free_udp_port,
+    pose_errors,
+)
+from mavswarm.onboard.loop import LoopConfig
+from mavswarm.scenario import load_scenario, parse_scenario
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "huber": {"cost": "huber", "filter": False, "raw": False},
+    "adaptive": {"cost": "adaptive-huber", "filter": False, "raw": False},
+    "huber+filter": {"cost": "huber", "filter": True, "raw": False},
+    "adaptive+filter": {"cost": "adaptive-huber", "filter": True, "raw": False},
+    "adaptive+filter/raw-pose": {"cost": "adaptive-huber", "filter": True, "raw": True},
+}
+
+
+def say(text: str) -> None:
+    print(text, flush=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# worlds
+
+
+def world_doc(n: int, seed: int, cruise_alt_m: float = 10.0) -> dict[str, Any]:
+    """N drones on the south edge (4 m apart, rows of 8), 2N PoI (at least 6) on an 8 m
+    lattice north of them, N/2 + 3 boxes of 2 x 2 m between PoI."""
+    rng = np.random.default_rng([7, n, seed])
+    n_poi = max(6, 2 * n)
+    cols = max(3, math.ceil(math.sqrt(n_poi)))
+    rows_spawn = math.ceil(n / 8)
+    y0 = 4.0 * rows_spawn + 8.0
+    width = max(8.0 * cols, 4.0 * min(n, 8) + 8.0)
+    lattice = [(y0 + 8.0 * (k // cols), 4.0 + 8.0 * (k % cols)) for k in range(n_poi)]
+    mids = [(y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c) for r in range(math.ceil(n_poi / cols))
+            for c in range(cols - 1)]
+    picks = rng.choice(len(mids), size=min(len(mids), n // 2 + 3), replace=False)
+    boxes = [{"type": "box", "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
+              "max": [mids[i][0] + 1.0, mids[i][1] + 1.0]} for i in sorted(picks)]
+    north_max = max(p[0] for p in lattice) + 6.0
+    return {
+        "name": f"bench-{n}-s{seed}", "dims": 2,
+        "area": {"min": [0.0, 0.0], "max": [north_max, width + 4.0]},
+        "obstacles": boxes,
+        "vehicles": [{"system_id": i + 1, "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
+                      "autopilot": ("ardupilot", "px4")[i % 2]} for i in range(n)],
+        "pois": [{"position": [p[0], p[1]]} for p in lattice],
+        "params": {"cruise_alt_m": cruise_alt_m, "ceiling_m": 30.0, "collision_radius_m": 0.5,
+                   "gamma_m": 1.0, "range_max_m": 10.0, "LAND_SPEED": 150.0,
+                   "MPC_LAND_SPEED": 1.2},
+    }
+
+
+def lower_bound_s(doc: dict[str, Any], policy: str, speed_m_s: float) -> float:
+    """The longest assigned route (spawn -> PoI in order, straight lines) at cruise speed."""
+    s = parse_scenario(doc)
+    orders = assign_orders(s, policy)
+    spawns, pois = s.spawn_array()[:, :2], s.poi_array()[:, :2]
+    longest = 0.0
+    for d, order in enumerate(orders):
+        pts = np.vstack([spawns[d][None, :], pois[list(order)]]) if order else spawns[d][None]
+        longest = max(longest, float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()))
+    return longest / speed_m_s
+
+
+# ----------------------------------------------------------------------------------------------
+# tick cost
+
+
+def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
+    doc = world_doc(8, 0)
+    s = parse_scenario(doc)
+    cfg = LoopConfig()
+    world = pl.PlannerWorld.from_scenario(s, cfg.planner)
+    rng = np.random.default_rng(0)
+    ecfg = cfg.estimator
+    pos = np.array([2.0, 6.0, -10.0])
+    goal = np.array((*s.pois[-1].position_m[:2], -10.0))
+    e = est.init(0.0, pos, np.zeros(3), ecfg)
+    st = pl.PlannerState()
+    nb = tuple(pl.Neighbour(k + 100, pos + np.array([3.0 + k % 5, 3.0 * (k // 5), 0.0]),
+                            np.zeros(3), 0.5, 0.1) for k in range(neighbours))
+    ranges = np.full(72, np.inf)
+    ranges[10:14] = 4.0
+    bearings = np.radians(np.arange(72) * 5.0)
+    rp = est.range_points_ned(pos, ranges, bearings)
+    t0 = time.process_time()
+    v = np.zeros(3)
+    for k in range(iterations):
+        t = 0.1 * (k + 1)
+        e = est.predict(e, t, ecfg)
+        e, _ = est.update_position(e, pos + rng.normal(0, 1.0, 3), 1.5, 2.25, ecfg)
+        e, _ = est.update_velocity(e, v, 0.2, ecfg)
+        p = est.position_ned_m(e)
+        inp = pl.PlannerInputs(p, est.velocity_ned_m_s(e), est.position_sigma_m(e), goal, rp, nb)
+        st, v, _ = pl.plan_step(st, inp, world, cfg.planner, rng)
+        pos = pos + 0.1 * v
+    cpu = (time.process_time() - t0) / iterations
+    # the range update runs at the scan rate (5 Hz), every other tick
+    t1 = time.process_time()
+    for _ in range(max(1, iterations // 2)):
+        est.update_ranges(e, ranges, bearings, world.boxes_ned_m, ecfg,
+                          sector_width_rad=math.radians(5.0))
+    scan = (time.process_time() - t1) / max(1, iterations // 2)
+    return {"neighbours": float(neighbours), "tick_cpu_ms": cpu * 1e3,
+            "range_update_ms": scan * 1e3, "per_tick_total_ms": (cpu + scan / 2) * 1e3}
+
+
+# ----------------------------------------------------------------------------------------------
+# closed-loop flights
+
+
+def _cpu_of(pids: list[int]) -> float:
+    """User + system CPU seconds of processes (``/proc/PID/stat``)."""
+    tck = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tck
+    return total
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            with contextlib.suppress(OSError, IndexError):
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    out.append(int(d.name))
+    return out
+
+
+@contextlib.contextmanager
+def stub(doc: dict[str, Any], work: Path, speedup: float, noise: float, *, api: bool = False,
+         seed: int = 1) -> Any:
+    path = work / f"{doc['name']}.json"
+    path.write_text(json.dumps(doc))
+    port = free_udp_port()
+    log = work / f"{doc['name']}.npz"
+    api_base = 0
+    if api:
+        api_base = 30000 + (os.getpid() * 37) % 20000
+    cmd = [sys.executable, "-m", "sim", "--scenario", str(path), "--speedup", str(speedup),
+           "--gcs-port", str(port), "--api-port-base", str(api_base), "--local-port-base", "0",
+           "--log", str(log), "--seed", str(seed), "--gps-noise-m", str(noise)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield path, port, api_base, log, proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+
+
+def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    """One closed-loop flight of ``n`` drones with one planner variant."""
+    v = VARIANTS[variant]
+    doc = world_doc(n, args.seed)
+    base = LoopConfig()
+    planner = replace(base.planner, cost=v["cost"], use_safety_filter=v["filter"])
+    cfg = LoopConfig(gamma_m=1.0, planner=planner, use_filter=not v["raw"], record_track=True)
+    bound = lower_bound_s(doc, args.policy, planner.speed_m_s)
+    with stub(doc, work, args.speedup, args.gps_noise_m) as (path, port, _, log_path, proc):
+        s = load_scenario(path)
+        cpu0, w0 = time.process_time(), time.monotonic()
+        rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], policy=args.policy,
+                                    cfg=cfg, hub=LocalHub(), timeout_s=args.timeout_s))
+        cpu, wall = time.process_time() - cpu0, time.monotonic() - w0
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+    log = StubLog.read(log_path)
+    errs = pose_errors(log, rep.results)
+    lags = [x for r in rep.results for x in r.tick_lag_s]
+    ticks = [x for r in rep.results for x in r.tick_cpu_s]
+    return {
+        "drones": n, "variant": variant, "pois": rep.pois_total, "mapped": rep.pois_mapped,
+        "time_to_map_all_s": rep.time_to_map_all_s, "lower_bound_s": bound,
+        "collisions": int(log.summary.get("collisions", -1)),
+        "collision_events": [e for e in log.events if e.get("kind") == "collision"],
+        "min_separation_truth_m": log.min_separation_m(), **errs,
+        "process_cpu_share": cpu / wall if wall > 0 else math.nan, "wall_s": wall,
+        "tick_wall_mean_ms": float(np.mean(ticks) * 1e3) if ticks else math.nan,
+        "tick_lag_mean_ms": float(np.mean(lags) * 1e3) if lags else math.nan,
+        "tick_lag_p95_ms": float(np.percentile(lags, 95) * 1e3) if lags else math.nan,
+        "failed": {str(k): e for k, e in rep.errors.items()},
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# MAVSDK baseline
+
+
+async def _mavsdk_stream(n: int, port_base: int, seconds: float) -> dict[str, Any]:
+    from mavsdk import System
+    from mavsdk.offboard import VelocityNedYaw
+
+    systems = []
+    for i in range(n):
+        sysm = System(port=50051 + (os.getpid() % 500) * 40 + i)
+        await sysm.connect(system_address=f"udpin://127.0.0.1:{port_base + i}")
+        systems.append(sysm)
+    for sysm in systems:
+        async for state in sysm.core.connection_state():
+            if state.is_connected:
+                break
+    for sysm in systems:
+        await sysm.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        with contextlib.suppress(Exception):
+            await sysm.offboard.start()
+    me = os.getpid()
+    pids = [me, *_children(me)]
+    c0, w0 = _cpu_of(pids), time.monotonic()
+    end = w0 + seconds
+    while time.monotonic() < end:  # the app side re-sets the setpoint at 20 Hz too
+        for sysm in systems:
+            await sysm.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await asyncio.sleep(0.05)
+    cpu, wall = _cpu_of(pids) - c0, time.monotonic() - w0
+    return {"drones": n, "mavsdk_cpu_share": cpu / wall, "processes": len(pids)}
+
+
+def mavsdk_once(n: int, args: argparse.Namespace, work: Path) -> dict[str, Any]:
+    doc = world_doc(n, args.seed)
+    for v in doc["vehicles"]:
+        v["autopilot"] = "px4"
+    with stub(doc, work, 1.0, 0.0, api=True) as (_, _, api_base, _, _):
+        return asyncio.run(_mavsdk_stream(n, api_base, args.mavsdk_seconds))
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="2,4,8,16,32")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--speedup", type=float, default=1.0)
+    ap.add_argument("--gps-noise-m", type=float, default=1.5)
+    ap.add_argument("--policy", default="local-search")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--timeout-s", type=float, default=300.0, help="wall limit per flight")
+    ap.add_argument("--tick-iterations", type=int, default=300)
+    ap.add_argument("--mavsdk-sizes", default="2,4,8")
+    ap.add_argument("--mavsdk-seconds", type=float, default=10.0)
+    ap.add_argument("--skip", default="", help="comma list of tick,flight,mavsdk")
+    ap.add_argument("--json", default=None, metavar="PATH")
+    args = ap.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    sizes = [int(x) for x in args.sizes.split(",") if x]
+    variants = [v for v in args.variants.split(",") if v]
+    for v in variants:
+        if v not in VARIANTS:
+            ap.error(f"unknown variant {v!r}; known: {list(VARIANTS)}")
+    out: dict[str, Any] = {"args": vars(args), "tick": [], "flight": [], "mavsdk": []}
+    if "tick" not in skip:
+        for k in (0, 1, 3, 7, 15, 31):
+            rt = tick_cost(k, args.tick_iterations)
+            out["tick"].append(rt)
+            say(f"[tick] {k:2d} neighbours: {rt['tick_cpu_ms']:.3f} ms/tick CPU "
+                f"(+ range update {rt['range_update_ms']:.3f} ms at half the ticks)")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        if "flight" not in skip:
+            for n in sizes:
+                for v in variants:
+                    say(f"[flight] {n} drones, {v} ...")
+                    r: dict[str, Any]
+                    try:
+                        r = fly_once(n, v, args, work)
+                    except Exception as exc:  # keep the bench going; record why
+                        r = {"drones": n, "variant": v,
+                             "error": f"{type(exc).__name__}: {exc}"}
+                    out["flight"].append(r)
+                    brief = {k: r[k] for k in r if k != "collision_events"}
+                    say(f"[flight] {json.dumps(brief, default=str)}")
+        if "mavsdk" not in skip:
+            for n in [int(x) for x in args.mavsdk_sizes.split(",") if x]:
+                say(f"[mavsdk] {n} drones ...")
+                rm: dict[str, Any]
+                try:
+                    rm = mavsdk_once(n, args, work)
+                except Exception as exc:
+                    rm = {"drones": n, "error": f"{type(exc).__name__}: {exc}"}
+                out["mavsdk"].append(rm)
+                say(f"[mavsdk] {rm}")
+    say("")
+    say("drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
+        "filt err  cpu share  lag ms")
+    for r in out["flight"]:
+        if "error" in r:
+            say(f"{r['drones']:6d} {r['variant']:24s} error: {r['error']}")
+            continue
+        say(f"{r['drones']:6d} {r['variant']:24s} {r['mapped']:3d}/{r['pois']:<3d} "
+            f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
+            f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
+            f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f}")
+    for r in out["mavsdk"]:
+        say(f"mavsdk {r}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(out, indent=2, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
