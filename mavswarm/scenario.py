@@ -347,26 +347,36 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
 def _check_not_inside(r: _Reader, dims: int, obstacles: Sequence[Obstacle],
                       points: Sequence[tuple[float, float, float]], what: str, key: str) -> None:
     """No point strictly inside an obstacle (on its surface is allowed; in 2D only the
-    horizontal position counts, obstacles spanning the whole height)."""
+    horizontal position counts, obstacles spanning the whole height). The points are sorted
+    by north once; each obstacle checks only those within its north extent (searchsorted), so
+    10,000 PoI and 10,000 obstacles take a fraction of a second."""
     if not points or not obstacles:
         return
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    for k, o in enumerate(obstacles):
+    order = np.argsort(pts[:, 0], kind="stable")
+    north = pts[order, 0]
+    lo_n = np.array([o.min_m[0] if isinstance(o, Box) else o.center_m[0] - o.radius_m
+                     for o in obstacles])
+    hi_n = np.array([o.max_m[0] if isinstance(o, Box) else o.center_m[0] + o.radius_m
+                     for o in obstacles])
+    first = np.searchsorted(north, lo_n, side="right")
+    last = np.searchsorted(north, hi_n, side="left")
+    for k in np.nonzero(last > first)[0]:
+        o = obstacles[int(k)]
+        idx = order[first[k]:last[k]]
+        q = pts[idx]
         if isinstance(o, Box):
-            lo, hi = np.asarray(o.min_m), np.asarray(o.max_m)
-            inside = np.all((pts[:, :2] > lo[:2]) & (pts[:, :2] < hi[:2]), axis=1)
+            inside = (q[:, 1] > o.min_m[1]) & (q[:, 1] < o.max_m[1])
             if dims == 3:
-                inside &= (pts[:, 2] > lo[2]) & (pts[:, 2] < hi[2])
+                inside &= (q[:, 2] > o.min_m[2]) & (q[:, 2] < o.max_m[2])
         else:
-            d = np.hypot(pts[:, 0] - o.center_m[0], pts[:, 1] - o.center_m[1])
-            inside = d < o.radius_m
+            inside = np.hypot(q[:, 0] - o.center_m[0], q[:, 1] - o.center_m[1]) < o.radius_m
             if dims == 3:
-                inside &= pts[:, 2] < o.height_m
-        hit = np.nonzero(inside)[0]
-        if len(hit):
-            i = int(hit[0])
+                inside &= q[:, 2] < o.height_m
+        if inside.any():
+            i = int(idx[inside].min())
             shown = [float(v) for v in pts[i, : 3 if dims == 3 else 2]]
-            raise r.fail(f"{what}[{i}].{key}", f"{shown} lies inside obstacles[{k}]")
+            raise r.fail(f"{what}[{i}].{key}", f"{shown} lies inside obstacles[{int(k)}]")
 
 
 def load_scenario(path: str | Path) -> Scenario:

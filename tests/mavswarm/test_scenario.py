@@ -160,3 +160,22 @@ def test_oversized_file_is_refused(tmp_path: Path) -> None:
     with pytest.raises(InputError) as info:
         load_scenario(path)
     assert info.value.problem.startswith("file too large (8.0 MiB)")
+
+
+def test_the_largest_supported_scenario_loads() -> None:
+    from mavswarm.scenario import MAX_OBSTACLES, MAX_POIS
+
+    doc = base()
+    doc["area"] = {"min": [0, 0], "max": [1000, 1000]}
+    doc["obstacles"] = [{"type": "box", "min": [10 * (i % 100) + 1, 10 * (i // 100) + 1],
+                         "max": [10 * (i % 100) + 2, 10 * (i // 100) + 2]}
+                        for i in range(MAX_OBSTACLES)]
+    doc["pois"] = [{"position": [10 * (i % 100) + 5, 10 * (i // 100) + 5]}
+                   for i in range(MAX_POIS)]
+    s = parse_scenario(doc)
+    assert (len(s.pois), len(s.obstacles)) == (MAX_POIS, MAX_OBSTACLES)
+    doc["pois"][-1]["position"] = [991.5, 991.5]  # inside the last box
+    with pytest.raises(InputError) as info:
+        parse_scenario(doc)
+    assert info.value.field == f"pois[{MAX_POIS - 1}].position"
+    assert info.value.problem.endswith(f"lies inside obstacles[{MAX_OBSTACLES - 1}]")
