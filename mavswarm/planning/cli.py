@@ -137,6 +137,8 @@ def plan_main(argv: Sequence[str]) -> int:
     args = ap.parse_args(list(argv))
     if not 1 <= args.max_ticks <= MAX_TICKS:
         ap.error(f"--max-ticks must be 1..{MAX_TICKS:,}, got {args.max_ticks}")
+    if args.seed < 0:
+        ap.error(f"--seed must be >= 0, got {args.seed}")
     try:
         if args.plot is not None:
             check_output(args.plot, "--plot")

@@ -103,3 +103,6 @@ def test_drones_zero_and_ticks_are_bounded(capsys: pytest.CaptureFixture[str]) -
         [str(MISSIONS / "paper-2d.json"), "--drones", "0"], capsys)
     with pytest.raises(SystemExit):
         plan_main([str(MISSIONS / "paper-2d.json"), "--max-ticks", str(10**9)])
+    with pytest.raises(SystemExit):
+        plan_main([str(MISSIONS / "paper-2d.json"), "--seed", "-1"])
+    assert "--seed must be >= 0, got -1" in capsys.readouterr().err
