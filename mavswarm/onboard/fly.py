@@ -126,7 +126,9 @@ class FlyReport:
 
     @property
     def ok(self) -> bool:
-        return self.pois_mapped == self.pois_total and not self.errors
+        """Every PoI of the scenario was mapped (by anyone on the bus; a vehicle that dropped
+        out is listed in ``errors`` but its PoI may have been taken over)."""
+        return self.pois_mapped == self.pois_total
 
     @property
     def time_to_map_all_s(self) -> float:
@@ -347,9 +349,17 @@ def loop_config(s: Scenario, args: argparse.Namespace) -> LoopConfig:
 
 def fly_main(argv: Sequence[str]) -> int:
     args = _fly_parser().parse_args(list(argv))
+    if args.bus != "local" and not args.bus.startswith("mqtt://"):
+        print(f"mavswarm fly: --bus must be 'local' or 'mqtt://[user:pass@]HOST:PORT', got "
+              f"{args.bus!r}", file=sys.stderr)
+        return 2
     try:
         s = load_scenario(args.scenario)
         cfg = loop_config(s, args)
+        if args.vehicle is not None and args.vehicle not in {v.system_id for v in s.vehicles}:
+            raise InputError(f"--vehicle {args.vehicle} is not one of the scenario's vehicles "
+                             f"{[v.system_id for v in s.vehicles]}", source=s.source,
+                             field="vehicles")
     except (InputError, ValueError) as exc:
         print(f"mavswarm fly: {exc}", file=sys.stderr)
         return 2
