@@ -701,9 +701,10 @@ class VehicleLoop:
 
     def _took_off(self) -> bool:
         """Take-off done: PX4 has left AUTO.TAKEOFF by itself (it does at the altitude);
-        ArduCopter is in the air and has reported an altitude within 1 m of the target (the
-        reported altitude carries the GPS error: metres of noise at 1.5 m GPS sigma); then
-        1 s of vehicle time to settle."""
+        ArduCopter is in the air and has reported an altitude within 1 m of the target, or has
+        climbed for as long as 1 m/s would need (the reported altitude carries the GPS error:
+        metres of noise at 1.5 m GPS sigma); then 1 s of vehicle time to settle. Raises
+        ``_Disarmed`` when the vehicle disarmed after the take-off command."""
         now = self.clock.now()
         if not self.v.armed and now - self._takeoff_sent_s > 1.0:
             raise _Disarmed
