@@ -19,10 +19,11 @@ Sections (each can be left out with ``--skip``):
   straight lines), collisions and minimum separation from the stub's log, raw and filtered
   pose error against the log's truth, this process's CPU share, the tick lag (vehicle time
   from a position message to its tick: the loops keep up in real time when it stays small).
-* ``mavsdk``: the same number of PX4 vehicles driven by MAVSDK-Python (one ``System`` and one
-  ``mavsdk_server`` per vehicle, as MAVSDK works) streaming offboard velocity at 20 Hz for
-  ``--mavsdk-seconds``; CPU of the Python process plus its mavsdk_server children, against
-  the onboard loops' process CPU for the same vehicle count.
+* ``mavsdk``: the same number of PX4 vehicles driven by MAVSDK-Python 4.x (the native
+  binding: one ground-station instance, an offboard plugin per vehicle) streaming offboard
+  velocity at 20 Hz for ``--mavsdk-seconds``, at 1x; CPU share of that process (all its
+  threads), against the onboard loops' process CPU share for the same vehicle count (whose
+  flights run at ``--speedup``: divide by it for 1x).
 
 Progress goes to stdout, a table at the end, everything into ``--json``. No test reads these
 numbers; they depend on the machine (docs/onboard.md has a measured table).
@@ -165,27 +166,6 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
 # closed-loop flights
 
 
-def _cpu_of(pids: list[int]) -> float:
-    """User + system CPU seconds of processes (``/proc/PID/stat``)."""
-    tck = os.sysconf("SC_CLK_TCK")
-    total = 0.0
-    for pid in pids:
-        with contextlib.suppress(OSError, IndexError, ValueError):
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            total += (int(fields[11]) + int(fields[12])) / tck
-    return total
-
-
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            with contextlib.suppress(OSError, IndexError):
-                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
-                    out.append(int(d.name))
-    return out
-
-
 @contextlib.contextmanager
 def stub(doc: dict[str, Any], work: Path, speedup: float, noise: float, *, api: bool = False,
          seed: int = 1) -> Any:
@@ -250,41 +230,45 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
 # MAVSDK baseline
 
 
-async def _mavsdk_stream(n: int, port_base: int, seconds: float) -> dict[str, Any]:
-    from mavsdk import System
-    from mavsdk.offboard import VelocityNedYaw
+async def _mavsdk_stream(n: int, gcs_port: int, seconds: float) -> dict[str, Any]:
+    """MAVSDK-Python 4.x (the native binding): one ground-station instance, one connection,
+    an offboard plugin per vehicle streaming velocity (MAVSDK repeats it at 20 Hz); the app
+    re-sets each setpoint at 20 Hz as a planner would."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.plugins.offboard import VelocityNedYaw
 
-    systems = []
-    for i in range(n):
-        sysm = System(port=50051 + (os.getpid() % 500) * 40 + i)
-        await sysm.connect(system_address=f"udpin://127.0.0.1:{port_base + i}")
-        systems.append(sysm)
-    for sysm in systems:
-        async for state in sysm.core.connection_state():
-            if state.is_connected:
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(cfg) as m:
+        await m.add_any_connection(f"udpin://127.0.0.1:{gcs_port}")
+        end = time.monotonic() + 30.0
+        systems: list[Any] = []
+        while time.monotonic() < end:
+            systems = [x for x in await m.get_systems() if await x.has_autopilot()]
+            if len(systems) >= n:
                 break
-    for sysm in systems:
-        await sysm.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        with contextlib.suppress(Exception):
-            await sysm.offboard.start()
-    me = os.getpid()
-    pids = [me, *_children(me)]
-    c0, w0 = _cpu_of(pids), time.monotonic()
-    end = w0 + seconds
-    while time.monotonic() < end:  # the app side re-sets the setpoint at 20 Hz too
-        for sysm in systems:
-            await sysm.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-        await asyncio.sleep(0.05)
-    cpu, wall = _cpu_of(pids) - c0, time.monotonic() - w0
-    return {"drones": n, "mavsdk_cpu_share": cpu / wall, "processes": len(pids)}
+            await asyncio.sleep(0.1)
+        offs = [OffboardAsync(x) for x in systems[:n]]
+        for off in offs:
+            await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            with contextlib.suppress(Exception):  # the stream runs whether or not it engages
+                await asyncio.wait_for(off.start(), 10.0)
+        c0, w0 = time.process_time(), time.monotonic()
+        stop = w0 + seconds
+        while time.monotonic() < stop:
+            for off in offs:
+                await off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await asyncio.sleep(0.05)
+        cpu, wall = time.process_time() - c0, time.monotonic() - w0
+    return {"drones": n, "systems_found": len(systems), "mavsdk_cpu_share": cpu / wall}
 
 
 def mavsdk_once(n: int, args: argparse.Namespace, work: Path) -> dict[str, Any]:
     doc = world_doc(n, args.seed)
     for v in doc["vehicles"]:
         v["autopilot"] = "px4"
-    with stub(doc, work, 1.0, 0.0, api=True) as (_, _, api_base, _, _):
-        return asyncio.run(_mavsdk_stream(n, api_base, args.mavsdk_seconds))
+    with stub(doc, work, 1.0, 0.0) as (_, port, _, _, _):
+        return asyncio.run(_mavsdk_stream(n, port, args.mavsdk_seconds))
 
 
 # ----------------------------------------------------------------------------------------------
