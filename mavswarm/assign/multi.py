@@ -29,8 +29,8 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.assign.baselines import _improve, _path_cost
+from mavswarm.assign.classical import Solver
 from mavswarm.assign.problem import Instance, leg_steps, order_cost
-from mavswarm.assign.solvers import Solver
 
 IntArray = npt.NDArray[np.int64]
 

@@ -25,6 +25,7 @@ import numpy.typing as npt
 import torch
 
 from mavswarm.assign import baselines
+from mavswarm.assign.classical import ClassicalSolver, Solver
 from mavswarm.assign.policies.base import Policy, beam_search, make_batch, rollout
 from mavswarm.assign.policies.fast import FastLSTM, FastTransformer, fast_decoder
 from mavswarm.assign.policies.networks import NETWORKS
@@ -80,27 +81,6 @@ def load_policy(name: str, checkpoint: str | Path | None = None) -> Policy:
     if pol.name != name:
         raise ValueError(f"checkpoint {path} holds a {pol.name!r} network, not {name!r}")
     return pol
-
-
-class Solver:
-    name: str = "solver"
-
-    def solve_many(self, instances: Sequence[Instance]) -> list[IntArray]:
-        raise NotImplementedError
-
-    def solve(self, inst: Instance) -> IntArray:
-        return self.solve_many([inst])[0]
-
-
-@dataclass
-class ClassicalSolver(Solver):
-    name: str
-
-    def solve_many(self, instances: Sequence[Instance]) -> list[IntArray]:
-        fn = {"exact": baselines.exact_order, "nearest": baselines.nearest_order,
-              "local-search": baselines.local_search_order,
-              "ortools": baselines.ortools_order}[self.name]
-        return [fn(i) for i in instances]
 
 
 @dataclass

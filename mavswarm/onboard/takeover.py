@@ -42,9 +42,9 @@ from typing import Protocol
 
 import numpy as np
 
+from mavswarm.assign.classical import ClassicalSolver
 from mavswarm.assign.multi import assign
 from mavswarm.assign.problem import Instance
-from mavswarm.assign.solvers import ClassicalSolver
 from mavswarm.geo import latlon_to_ne
 from mavswarm.onboard.bus import Geo, MappedMsg, StateMsg
 

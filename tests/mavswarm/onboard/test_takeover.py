@@ -15,9 +15,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mavswarm.assign.classical import ClassicalSolver
 from mavswarm.assign.multi import assign
 from mavswarm.assign.problem import Instance
-from mavswarm.assign.solvers import ClassicalSolver
 from mavswarm.geo import latlon_to_ne, ne_to_latlon
 from mavswarm.onboard.bus import Geo, MappedMsg, PoseMsg, StateMsg, open_bus
 from mavswarm.onboard.takeover import SOLVER, pool, reassign, split_swarm
