@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -61,8 +62,8 @@ def offsets_to_latlon(sim: RunningSim, ne: list[tuple[float, float]]) -> list[tu
     return list(zip(lat.tolist(), lon.tolist(), strict=True))
 
 
-async def conformance(autopilot: str, speedup: float) -> None:
-    async with running_sim(2, autopilot, speedup) as sim:
+async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
+    async with running_sim(2, autopilot, speedup, **kw) as sim:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(cfg) as m:
             await m.add_any_connection(f"udpin://127.0.0.1:{sim.gcs_port}")
@@ -187,9 +188,11 @@ async def test_mavsdk_conformance(autopilot: str) -> None:
 async def test_mavsdk_conformance_at_10x() -> None:
     # MAVSDK streams offboard setpoints at 20 Hz of wall time, i.e. 2 Hz simulated at 10x:
     # exactly PX4's entry limit, and a 0.1 s hiccup of a loaded machine is a COM_OF_LOSS_T
-    # failsafe (as it would be for PX4 SITL at 10x). ArduCopter's GUID_TIMEOUT (3 s) leaves
-    # room, so the 10x run uses that personality.
-    await conformance("ardupilot", speedup=10.0)
+    # failsafe (as it would be for PX4 SITL at 10x). ArduCopter's GUID_TIMEOUT leaves room,
+    # so the 10x run uses that personality, with GUID_TIMEOUT at its maximum (5 s, 0.5 s of
+    # wall time here): at the default 3 s a loaded machine that delays MAVSDK's sender by
+    # 0.3 s stopped the vehicle mid-way (moved 1.1 m of the commanded 13 m).
+    await conformance("ardupilot", speedup=10.0, params={"GUID_TIMEOUT": 5.0})
 
 
 async def test_mavsdk_session_leaves_no_traceback_in_the_stub_output() -> None:
