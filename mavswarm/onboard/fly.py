@@ -226,6 +226,12 @@ async def fly_swarm(
             orders = assign_orders(s, policy)
             for v, order in zip(s.vehicles, orders, strict=True):
                 h = handles[v.system_id]
+                if not order:  # nothing to do: it stays on the ground, no loop
+                    sysids.remove(v.system_id)
+                    if on_event is not None:
+                        on_event(LoopEvent(v.system_id, math.nan, "state",
+                                           "no PoI assigned: stays on the ground"))
+                    continue
                 items = mission_for(s, order, h.autopilot, speed_m_s=speed_m_s)
                 await upload_with_retries(h, items)
                 if on_event is not None:

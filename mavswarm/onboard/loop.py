@@ -60,7 +60,7 @@ from mavswarm.errors import MavswarmError
 from mavswarm.geo import latlon_to_ne, ne_to_latlon
 from mavswarm.mavlink.client import Connection, Node, VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.errors import CommandFailed, ProtocolError
+from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
 from mavswarm.mavlink.transport import Peer
 from mavswarm.onboard import estimator as est
@@ -558,6 +558,18 @@ class VehicleLoop:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._pos_event.wait(), self.clock.wall_delay(0.1))
 
+    async def _retry(self, what: Callable[[], Any], attempts: int = 3) -> None:
+        """Run a command, again after a ProtocolTimeout (the ground side's retries are
+        wall-clock; a busy link or simulator can outlast them); refusals are not retried."""
+        for k in range(attempts):
+            try:
+                await what()
+                return
+            except ProtocolTimeout:
+                if k == attempts - 1:
+                    raise
+                self._emit("warning", "command timed out: trying again")
+
     # -- lifecycle ---------------------------------------------------------------------------
 
     async def run(self) -> LoopResult:
@@ -598,6 +610,13 @@ class VehicleLoop:
         except (LoopError, ProtocolError) as exc:
             await self.sender.stop()
             await self._set_state(LoopState.FAILED, str(exc))
+            if self.v.armed:
+                # our own failure, not the pilot's decision: do not leave it hovering unseen
+                # in the swarm's way; the autopilot lands it (best effort)
+                self._expect_mode_change = True
+                with contextlib.suppress(ProtocolError):
+                    await self.v.land()
+                    self._emit("warning", "loop failed: landing the vehicle")
         finally:
             await self.sender.stop()
             self.result.setpoints_sent = self.sender.sent
@@ -671,14 +690,10 @@ class VehicleLoop:
         airborne = v.armed and self._relative_alt_m > 1.0
         self._takeoff_sent_s = self.clock.now()
         if not airborne:
-            if v.autopilot == _ARDU:
-                if v.mode != "GUIDED":
-                    await v.set_mode("GUIDED")
-                await v.arm()
-                await v.takeoff(alt)
-            else:
-                await v.arm()
-                await v.takeoff(alt)
+            if v.autopilot == _ARDU and v.mode != "GUIDED":
+                await self._retry(lambda: v.set_mode("GUIDED"))
+            await self._retry(v.arm)
+            await self._retry(lambda: v.takeoff(alt))
         for attempt in range(3):
             try:
                 await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
@@ -732,11 +747,11 @@ class VehicleLoop:
             t0 = self.clock.now()
             await self._wait_vehicle_s(lambda: self.clock.now() - t0 >= self.cfg.offboard_warmup_s,
                                        self.cfg.offboard_warmup_s + 5.0, "the setpoint warm-up")
-            await v.set_mode("OFFBOARD")
+            await self._retry(lambda: v.set_mode("OFFBOARD"))
             want = "OFFBOARD"
         else:
             if v.mode != "GUIDED":
-                await v.set_mode("GUIDED")
+                await self._retry(lambda: v.set_mode("GUIDED"))
             want = "GUIDED"
             self.sender.set_velocity((0.0, 0.0, 0.0))
         # the ack comes before the next HEARTBEAT: watch for changes only once it shows ours
@@ -753,7 +768,7 @@ class VehicleLoop:
     async def _land(self) -> None:
         self._expect_mode_change = True
         self.sender.set_velocity((0.0, 0.0, 0.0))
-        await self.v.land()
+        await self._retry(self.v.land)
         await self.sender.stop()
         await self._wait_vehicle_s(lambda: not self.v.armed, self.cfg.landing_timeout_s,
                                    "landing and disarm")
