@@ -245,8 +245,10 @@ async def fly_swarm(
 
         async def one(h: VehicleHandle) -> LoopResult:
             async with open_bus(bus_url, swarm=swarm, sysid=h.sysid, hub=hub) as bus:
+                spawn = next(v.spawn_m for v in s.vehicles if v.system_id == h.sysid)
                 loop = loops[h.sysid] = VehicleLoop(h, bus, cfg=cfg, world=world, frame=frame,
-                                                    on_event=on_event, takeover=reassign)
+                                                    on_event=on_event, takeover=reassign,
+                                                    ground_down_m=-float(spawn[2]))
                 res = await loop.run()
                 if vehicle is not None and settle_s > 0:
                     end = time.monotonic() + settle_s

@@ -345,6 +345,9 @@ class VehicleLoop:
     """The onboard loop of one vehicle (see the module docstring). ``await loop.run()`` returns
     a :class:`LoopResult` (or raises :class:`PreflightRefused` before touching the vehicle).
 
+    ``ground_down_m``: where the ground under the vehicle's spawn is, in ``frame`` (known from
+    a scenario): while the vehicle reports itself on the ground, the estimator fuses it
+    (:func:`~mavswarm.onboard.estimator.update_landed`), which pins its height down.
     ``world`` holds the known obstacles (:class:`~mavswarm.onboard.planner.PlannerWorld`);
     ``frame`` the common NED frame (default: the vehicle's home); ``on_event`` receives
     progress reports; ``stop`` (an :class:`asyncio.Event`) asks the loop to end its flight
@@ -355,7 +358,7 @@ class VehicleLoop:
                  world: pl.PlannerWorld | None = None, frame: LocalFrame | None = None,
                  on_event: Callable[[LoopEvent], None] | None = None,
                  takeover: Callable[..., dict[int, tuple[tuple[float, float, float], ...]]]
-                 | None = None) -> None:
+                 | None = None, ground_down_m: float | None = None) -> None:
         self.v = vehicle
         self.sysid = vehicle.sysid
         self.bus = bus
@@ -364,6 +367,7 @@ class VehicleLoop:
         self.frame = frame
         self._on_event = on_event
         self._takeover = takeover
+        self._ground_down_m = ground_down_m
         self.clock = VehicleClock()
         node = vehicle.conn.node
         self.sender = SetpointSender(
@@ -795,6 +799,9 @@ class VehicleLoop:
             s = est.predict(self._est, t, ecfg)
             s, _ = est.update_position(s, raw, h_acc, v_acc, ecfg)
             s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
+            if self._ground_down_m is not None and not self.v.armed \
+                    and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+                s, _ = est.update_landed(s, self._ground_down_m, ecfg)
             scan = self._ranges
             if scan is not None and scan is not self._fused_scan and len(self.world.boxes_ned_m):
                 self._fused_scan = scan
