@@ -67,4 +67,4 @@ async def test_killed_loop_process_its_poi_are_mapped_by_the_survivor_over_mqtt(
     assert summary["pois_mapped"] == summary["pois_total"] == 4
     (v2,) = summary["vehicles"]
     assert v2["pois_taken_over"] >= 1
-    assert log.summary["collisions"] == 0, log.events
+    assert log.summary["collisions"] == 0, [e for e in log.events if e["kind"] == "collision"]

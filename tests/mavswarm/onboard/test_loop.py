@@ -23,5 +23,5 @@ async def test_two_drones_both_autopilots_map_every_poi_local_bus(tmp_path: Path
     assert rep.ok, text + "\n" + str(rep.errors) + stub.output[-2000:]
     assert rep.pois_mapped == rep.pois_total == 4
     assert {r.state for r in rep.results} == {LoopState.DONE}
-    assert log.summary["collisions"] == 0, log.events
+    assert log.summary["collisions"] == 0, [e for e in log.events if e["kind"] == "collision"]
     assert all(r.setpoints_sent > 0 for r in rep.results)
