@@ -75,22 +75,10 @@ def assign_orders(s: Scenario, policy: str) -> list[list[int]]:
     PoI on a regular square lattice become a grid instance in lattice units, as the policies
     were trained on; others a continuous instance in metres."""
     from mavswarm.assign.multi import assign
-    from mavswarm.assign.problem import Instance
     from mavswarm.assign.solvers import get_solver
+    from mavswarm.mission_plan import poi_instance
 
-    pois = s.poi_array()[:, :2]
-    starts = s.spawn_array()[:, :2]
-    xs, ys = np.unique(pois[:, 0]), np.unique(pois[:, 1])
-    n = len(xs)
-    spacing = float(np.diff(xs).mean()) if n > 1 else 1.0
-    lattice = (n == len(ys) and n * n == len(pois) and n > 1
-               and np.allclose(np.diff(xs), spacing) and np.allclose(np.diff(ys), spacing))
-    if lattice:
-        origin = np.array([xs[0], ys[0]])
-        inst = Instance((starts - origin) / spacing, (pois - origin) / spacing,
-                        s.priority_array(), grid=n)
-    else:
-        inst = Instance(starts, pois, s.priority_array(), grid=None, step=1.0)
+    inst, _ = poi_instance(s)
     a = assign(inst, get_solver(policy), method="makespan")
     return [list(o) for o in a.orders]
 

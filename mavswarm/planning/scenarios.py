@@ -2,7 +2,7 @@
 
 Reference: Ganesan et al., "Path Planning" (Tables II and III): 2 drones map 25 PoI laid out as
 a 5 x 5 grid with obstacles in between; in 3D the PoI fly at altitudes 5-10 and the obstacles
-are 1-10 high. The paper gives no scale; following ``/work/shared/paper/NOTES.md`` (and
+are 1-10 high. The paper gives no scale; following ``../shared/paper/NOTES.md`` (and
 ``docs/planning.md``) the PoI are ``spacing_m`` = 4 units apart and drones move at most one
 unit per step, which puts a single-drone wavefront tour near the paper's 113 steps.
 
