@@ -403,6 +403,29 @@ class PeerTable:
 # local transport
 
 
+class PeerViews:
+    """The read side of :class:`Bus`, shared by both transports: what the peer table and this
+    vehicle's own mapped list say."""
+
+    table: PeerTable
+    _own_mapped: list[MappedMsg]
+
+    def neighbours(self, *, max_age_s: float) -> list[PoseMsg]:
+        return self.table.neighbours(max_age_s)
+
+    def states(self) -> dict[int, StateMsg]:
+        return dict(sorted(self.table.state_by_id.items()))
+
+    def mapped(self) -> list[MappedMsg]:
+        return self.table.mapped(self._own_mapped)
+
+    def lost(self) -> set[int]:
+        return self.table.lost()
+
+    def left(self) -> set[int]:
+        return set(self.table.gone)
+
+
 class LocalHub:
     """The in-process broker of the ``local`` bus: delivers to every participant and keeps the
     retained states, mapped histories and liveness for late joiners. ``clock`` (monotonic
@@ -474,7 +497,7 @@ class LocalHub:
 DEFAULT_HUB = LocalHub()
 
 
-class LocalBus:
+class LocalBus(PeerViews):
     """A participant of a :class:`LocalHub` (see :class:`Bus`)."""
 
     def __init__(self, hub: LocalHub, swarm: str, sysid: int, lost_after_s: float) -> None:
@@ -508,20 +531,6 @@ class LocalBus:
         self._own_mapped.append(m)
         self.hub._mapped_history(self.swarm, self.sysid, self._own_mapped)
 
-    def neighbours(self, *, max_age_s: float) -> list[PoseMsg]:
-        return self.table.neighbours(max_age_s)
-
-    def states(self) -> dict[int, StateMsg]:
-        return dict(sorted(self.table.state_by_id.items()))
-
-    def mapped(self) -> list[MappedMsg]:
-        return self.table.mapped(self._own_mapped)
-
-    def lost(self) -> set[int]:
-        return self.table.lost()
-
-    def left(self) -> set[int]:
-        return set(self.table.gone)
 
 
 @asynccontextmanager

@@ -44,6 +44,7 @@ from mavswarm.onboard.bus import (
     DecodeError,
     MappedMsg,
     PeerTable,
+    PeerViews,
     PoseMsg,
     StateMsg,
     decode_alive,
@@ -100,7 +101,7 @@ class _DispatchQueue(asyncio.Queue[aiomqtt.Message]):
         self.bus.dispatch(str(item.topic), item.payload)
 
 
-class MqttBus:
+class MqttBus(PeerViews):
     """One vehicle's MQTT bus (see :class:`mavswarm.onboard.bus.Bus`)."""
 
     def __init__(self, url: MqttUrl, swarm: str, sysid: int, keepalive_s: float,
@@ -165,20 +166,6 @@ class MqttBus:
         self._dirty_mapped = True
         self._wake.set()
 
-    def neighbours(self, *, max_age_s: float) -> list[PoseMsg]:
-        return self.table.neighbours(max_age_s)
-
-    def states(self) -> dict[int, StateMsg]:
-        return dict(sorted(self.table.state_by_id.items()))
-
-    def mapped(self) -> list[MappedMsg]:
-        return self.table.mapped(self._own_mapped)
-
-    def lost(self) -> set[int]:
-        return self.table.lost()
-
-    def left(self) -> set[int]:
-        return set(self.table.gone)
 
     # -- connection -----------------------------------------------------------------------
 
