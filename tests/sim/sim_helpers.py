@@ -68,7 +68,7 @@ async def running_sim(n: int = 1, autopilot: str = "ardupilot", speedup: float =
                     shared_port=ports[1] if shared else None, **opts)
     if api:
         # api_base + i must be free for every i: take a fresh contiguous block
-        pc = PortConfig(local_base=0, api_base=_contiguous_block(n), gcs_port=gcs,
+        pc = PortConfig(local_base=0, api_base=contiguous_udp_block(n), gcs_port=gcs,
                         shared_port=ports[1] if shared else None, **opts)
     server = SimServer(swarm, pc)
     await server.start()
@@ -82,7 +82,8 @@ async def running_sim(n: int = 1, autopilot: str = "ardupilot", speedup: float =
         server.close()
 
 
-def _contiguous_block(n: int) -> int:
+def contiguous_udp_block(n: int) -> int:
+    """A base port with ``base .. base + n - 1`` free on 127.0.0.1."""
     for _ in range(50):
         base = free_udp_ports(1)[0]
         if base + n > 65535:

@@ -18,7 +18,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from tests.sim.sim_helpers import _contiguous_block, free_udp_ports
+from tests.sim.sim_helpers import contiguous_udp_block, free_udp_ports
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -83,9 +83,9 @@ def wait_heartbeat(m: Any, timeout_s: float = 15.0) -> Any:
 def stub_process(*args: str, vehicles: int = 1, api: bool = False,
                  speedup: float = 5.0) -> Iterator[StubProcess]:
     """Run ``python -m sim`` with ``args`` on free ports; stops it (SIGINT) on exit."""
-    local_base = _contiguous_block(vehicles)
+    local_base = contiguous_udp_block(vehicles)
     gcs = free_udp_ports(1)[0]
-    api_base = _contiguous_block(vehicles) if api else None
+    api_base = contiguous_udp_block(vehicles) if api else None
     cmd = [sys.executable, "-m", "sim", "--vehicles", str(vehicles), "--speedup", f"{speedup:g}",
            "--local-port-base", str(local_base), "--gcs-port", str(gcs),
            "--api-port-base", str(api_base or 0), *args]

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator, Sequence
@@ -20,33 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mavswarm.onboard.fly import StubLog
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def contiguous_udp_block(n: int) -> int:
-    """A base port with ``base .. base + n - 1`` free on 127.0.0.1."""
-    for _ in range(50):
-        base = free_udp_port()
-        if base + n > 65535:
-            continue
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                s.bind(("127.0.0.1", base + k))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no contiguous block of free UDP ports")
+from tests.sim.sim_helpers import contiguous_udp_block, free_udp_ports
 
 
 def small_world(autopilots: Sequence[str] = ("ardupilot", "px4"), *, pois: int = 4,
@@ -109,7 +82,7 @@ def stub_process(tmp_path: Path, doc: dict[str, Any], *, speedup: float = 4.0,
     path = tmp_path / "scenario.json"
     path.write_text(json.dumps(doc))
     n = len(doc["vehicles"])
-    gcs = free_udp_port()
+    (gcs,) = free_udp_ports(1)
     base = contiguous_udp_block(n)
     log_path = tmp_path / "flight.npz"
     api_base = contiguous_udp_block(n) if api else None

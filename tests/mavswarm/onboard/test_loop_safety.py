@@ -24,7 +24,8 @@ from mavswarm.onboard.loop import (
     VehicleLoop,
 )
 from mavswarm.scenario import Scenario, load_scenario
-from tests.mavswarm.onboard.stub_process import free_udp_port, small_world, stub_process
+from tests.mavswarm.onboard.stub_process import small_world, stub_process
+from tests.sim.sim_helpers import free_udp_ports
 
 
 async def _wait(pred: object, timeout_s: float, what: str) -> None:
@@ -103,7 +104,7 @@ class _Relay:
     async def start(cls, stub_side_port: int) -> _Relay:
         r = cls()
         loop = asyncio.get_running_loop()
-        r.loop_port = free_udp_port()
+        (r.loop_port,) = free_udp_ports(1)
 
         class FromStub(asyncio.DatagramProtocol):
             def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
