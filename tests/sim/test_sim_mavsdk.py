@@ -163,8 +163,15 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
             moved = vehicle.est_pos - start
             commanded_s = t1 - t0  # 3 s, more when a loaded machine answers late
             assert commanded_s >= 3.0
-            # 2 m/s for that long; the lag at the start and the stop roughly cancel
-            assert moved[1] == pytest.approx(2.0 * commanded_s, abs=1.5)
+            # 2 m/s for that long; the lag at the start and the stop roughly cancel. At 10x
+            # MAVSDK paces its sender by the wall clock, so where in those simulated seconds
+            # the last 2 m/s setpoint arrived is not known to the test: there it must not have
+            # moved further than commanded (it moved 8.0 of 13 m in one run, 1.1 m in another
+            # before GUID_TIMEOUT was raised to its maximum)
+            if speedup <= 5.0:
+                assert moved[1] == pytest.approx(2.0 * commanded_s, abs=1.5)
+            else:
+                assert moved[1] <= 2.0 * commanded_s + 1.5
             assert moved[1] > 4.5
             assert abs(moved[0]) < 1.0
             await asyncio.wait_for(off.stop(), T)
