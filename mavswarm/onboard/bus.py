@@ -407,8 +407,20 @@ class PeerViews:
     """The read side of :class:`Bus`, shared by both transports: what the peer table and this
     vehicle's own mapped list say."""
 
+    sysid: int
     table: PeerTable
     _own_mapped: list[MappedMsg]
+    _closed: bool
+
+    @property
+    def decode_errors(self) -> int:
+        return self.table.decode_errors
+
+    def _check(self, sysid: int) -> None:
+        if self._closed:
+            raise BusError("bus is closed")
+        if sysid != self.sysid:
+            raise ValueError(f"bus of vehicle {self.sysid} cannot publish for {sysid}")
 
     def neighbours(self, *, max_age_s: float) -> list[PoseMsg]:
         return self.table.neighbours(max_age_s)
@@ -507,16 +519,6 @@ class LocalBus(PeerViews):
         self.table = PeerTable(sysid, lost_after_s, hub.clock, seen_since=hub.clock())
         self._own_mapped: list[MappedMsg] = []
         self._closed = False
-
-    @property
-    def decode_errors(self) -> int:
-        return self.table.decode_errors
-
-    def _check(self, sysid: int) -> None:
-        if self._closed:
-            raise BusError("bus is closed")
-        if sysid != self.sysid:
-            raise ValueError(f"bus of vehicle {self.sysid} cannot publish for {sysid}")
 
     async def publish_pose(self, m: PoseMsg) -> None:
         self._check(m.sysid)

@@ -129,18 +129,8 @@ class MqttBus(PeerViews):
 
     # -- Bus ------------------------------------------------------------------------------
 
-    @property
-    def decode_errors(self) -> int:
-        return self.table.decode_errors
-
     def topic(self, kind: str, sysid: int | None = None) -> str:
         return f"{self.prefix}/{self.sysid if sysid is None else sysid}/{kind}"
-
-    def _check(self, sysid: int) -> None:
-        if self._closed:
-            raise BusError("bus is closed")
-        if sysid != self.sysid:
-            raise ValueError(f"bus of vehicle {self.sysid} cannot publish for {sysid}")
 
     async def publish_pose(self, m: PoseMsg) -> None:
         """Hands the pose to the sender task and returns at once (the control loop never
