@@ -404,8 +404,8 @@ class PeerTable:
 
 
 class PeerViews:
-    """The read side of :class:`Bus`, shared by both transports: what the peer table and this
-    vehicle's own mapped list say."""
+    """What both transports share: the read side of :class:`Bus` (the peer table and this
+    vehicle's own mapped list), the decode-error count and the check before publishing."""
 
     sysid: int
     table: PeerTable
