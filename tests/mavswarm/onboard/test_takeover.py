@@ -234,6 +234,9 @@ async def main():
                                                  bus.lost() | bus.left())
                 res = reassign(dropped, survivors, bus.mapped(), gamma_m=2.0, home=home)
                 print(json.dumps({str(k): v for k, v in res.items()}), flush=True)
+                # stay on the bus until told: leaving now would make this survivor look
+                # dropped to the others if they have not evaluated the rule yet
+                await asyncio.to_thread(sys.stdin.readline)
                 return
             await asyncio.sleep(0.05)
 asyncio.run(main())
@@ -250,13 +253,13 @@ async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Brok
 
     def start(sysid: int, role: str, task: list[Geo]) -> subprocess.Popen[str]:
         p = subprocess.Popen([sys.executable, "-c", CHILD, mqtt_broker.url, str(sysid),
-                              role, json.dumps(task)], stdout=subprocess.PIPE, text=True,
-                             env=env)
+                              role, json.dumps(task)], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True, env=env)
         assert p.stdout is not None
         assert p.stdout.readline().strip() == "ready", f"child {sysid} did not start"
         return p
 
-    async def here(sysid: int) -> dict[int, tuple[Geo, ...]]:
+    async def here(sysid: int, result: asyncio.Future[dict[int, tuple[Geo, ...]]]) -> None:
         async with open_bus(mqtt_broker.url, swarm="tk", sysid=sysid, lost_after_s=30.0) as bus:
             me = StateMsg(sysid, time.time(), "flying", tuple(tasks[sysid]),
                           anchor=tasks[sysid][-1])
@@ -267,19 +270,29 @@ async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Brok
                                                (0.0, 0.0, 0.0), 0.5))
                 await asyncio.sleep(0.05)
             dropped, surv = split_swarm({**bus.states(), sysid: me}, bus.lost() | bus.left())
-            return reassign(dropped, surv, bus.mapped(), gamma_m=GAMMA_M, home=HOME)
+            result.set_result(reassign(dropped, surv, bus.mapped(), gamma_m=GAMMA_M, home=HOME))
+            await release.wait()  # leaving before the others evaluated would drop this one too
 
     heard = asyncio.Event()
+    release = asyncio.Event()
     victim = start(9, "victim", victim_task)
     child = start(1, "survivor", tasks[1])
     try:
-        mine = [asyncio.create_task(here(2)), asyncio.create_task(here(3))]
+        loop = asyncio.get_running_loop()
+        results = [loop.create_future(), loop.create_future()]
+        mine = [asyncio.create_task(here(2, results[0])),
+                asyncio.create_task(here(3, results[1]))]
         await heard.wait()
         await asyncio.sleep(1.0)  # everyone has heard everyone
         victim.kill()
-        res2, res3 = await asyncio.wait_for(asyncio.gather(*mine), timeout=30)
-        out, _ = await asyncio.to_thread(child.communicate, timeout=60)
+        res2, res3 = await asyncio.wait_for(asyncio.gather(*results), timeout=30)
+        assert child.stdout is not None
+        line = await asyncio.wait_for(asyncio.to_thread(child.stdout.readline), timeout=30)
+        release.set()  # every survivor has evaluated the rule: all may leave the bus
+        await asyncio.wait_for(asyncio.gather(*mine), timeout=30)
+        rest, _ = await asyncio.to_thread(child.communicate, "done\n", timeout=60)
         assert child.returncode == 0, "the survivor child failed"
+        out = line + rest
     finally:
         for p in (victim, child):
             p.kill()
