@@ -36,7 +36,7 @@ import numpy.typing as npt
 from mavswarm.onboard import safety
 from mavswarm.planning import potential
 from mavswarm.planning.costs import LossName
-from mavswarm.planning.potential import PFConfig, PFInputs
+from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.wavefront import WavefrontPlanner, grid_from_boxes
 from mavswarm.scenario import Scenario
 
@@ -341,31 +341,32 @@ def plan_step(
         extra = world.unknown_cells(rp)
     nbs = inputs.neighbours
     if nbs:
-        nb = np.array([(*n.pos_ned_m[:dims], *n.vel_ned_m_s[:dims], n.sigma_m, n.age_s)
-                       for n in nbs], dtype=float)
-        nb_pos, nb_vel = nb[:, :dims], nb[:, dims:2 * dims]
+        nb_pos = np.array([n.pos_ned_m[:dims] for n in nbs], dtype=float)
+        nb_vel = np.array([n.vel_ned_m_s[:dims] for n in nbs], dtype=float)
+        nb_sigma = np.array([n.sigma_m for n in nbs], dtype=float)
+        nb_age = np.array([n.age_s for n in nbs], dtype=float)
         h = 0.5 * cfg.grid_resolution_m
         boxes = np.concatenate([world.boxes_m, extra, np.stack([nb_pos - h, nb_pos + h], 1)])
     else:
-        nb = np.zeros((0, 2 * dims + 2))
-        nb_pos = nb_vel = np.zeros((0, dims))
+        nb_pos = nb_vel = _EMPTY[dims]
+        nb_sigma = nb_age = _EMPTY[1][:, 0]
         boxes = np.concatenate([world.boxes_m, extra]) if len(extra) else world.boxes_m
     prev = st.pf
     pf_state = potential.init_state(p[None, :], pf_cfg) if prev is None else \
         potential.PFState(p[None, :], prev.prev_m, prev.prev2_m, prev.goal_m, prev.rep_factor,
                           prev.velocity_m_s, prev.delta, prev.stalled, prev.oscillating)
-    pf_new = potential.step(pf_state, PFInputs(sub[None, :], _ONE_ACTIVE, boxes), pf_cfg, rng)
-    v_des = np.zeros(3)
-    v_des[:dims] = pf_new.velocity_m_s[0]
+    pf_new = potential.step_one(pf_state, sub, boxes, pf_cfg, rng)
     # slow down on the final approach (the field's step is bounded, not proportional)
-    dg = g - p
-    cap = cfg.approach_gain_per_s * math.sqrt(float(dg @ dg))
-    speed = math.sqrt(float(v_des[:dims] @ v_des[:dims]))
+    vd = pf_new.velocity_m_s[0].tolist()
+    pl_, gl = p3.tolist(), g3.tolist()
+    cap = cfg.approach_gain_per_s * math.sqrt(sum((gl[i] - pl_[i]) ** 2 for i in range(dims)))
+    speed = math.sqrt(sum(v * v for v in vd))
     if speed > cap:
-        v_des[:dims] *= cap / speed
+        vd = [v * (cap / speed) for v in vd]
     if dims == 2:
-        v_des[2] = min(max(cfg.climb_gain_per_s * (g3[2] - p3[2]), -cfg.climb_max_m_s),
-                       cfg.climb_max_m_s)
+        vd.append(min(max(cfg.climb_gain_per_s * (gl[2] - pl_[2]), -cfg.climb_max_m_s),
+                      cfg.climb_max_m_s))
+    v_des = np.array(vd)
     out = v_des.copy()
     filtered, feasible, m = False, True, 0
     if cfg.use_safety_filter:
@@ -379,8 +380,8 @@ def plan_step(
             sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m), np.zeros(len(rp))])
         else:
             pts, sig = map_pts, np.full(len(map_pts), inputs.pos_sigma_m)
-        A, b = safety.constraints(p, inputs.pos_sigma_m, nb_pos, nb_vel, nb[:, 2 * dims],
-                                  nb[:, 2 * dims + 1], pts, sig, sf_cfg)
+        A, b = safety.constraints(p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts,
+                                  sig, sf_cfg)
         v_safe, feasible, m = safety.project(v_des[:dims], A, b, sf_cfg.speed_max_m_s,
                                              sf_cfg.max_active)
         filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
@@ -390,7 +391,9 @@ def plan_step(
     return new, out, info
 
 
-_ONE_ACTIVE = np.ones(1, dtype=bool)
+_EMPTY = {1: np.zeros((0, 1)), 2: np.zeros((0, 2)), 3: np.zeros((0, 3))}
+for _a in _EMPTY.values():
+    _a.setflags(write=False)
 
 
 def _binding_radius_m(c: safety.SafetyConfig, sigma_m: float) -> float:

@@ -24,6 +24,7 @@ returns a new :class:`PFState` whose ``velocity_m_s`` is the command for the onb
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -160,6 +161,98 @@ def repulsion_grad(
             for d in range(dims):
                 grad[:, d] += np.bincount(i, weights=gk[:, d], minlength=n)
     return grad
+
+
+def _grad1(e: float, name: LossName, delta: float) -> float:
+    """:func:`~mavswarm.planning.costs.loss_grad` of one coordinate, on a Python float."""
+    if name == "huber":
+        return -delta if e < -delta else (delta if e > delta else e)
+    if name == "mse":
+        return 2.0 * e
+    if name == "logcosh":
+        return math.tanh(e)
+    return float((e > 0) - (e < 0))
+
+
+def _clip1(s: list[float], cfg: PFConfig) -> list[float]:
+    m = cfg.max_step_m
+    if cfg.step_norm == "inf":
+        return [-m if v < -m else (m if v > m else v) for v in s]
+    f = min(1.0, m / max(math.sqrt(sum(v * v for v in s)), 1e-12))
+    return [v * f for v in s]
+
+
+def step_one(state: PFState, goal_m: npt.ArrayLike, boxes_m: FloatArray, cfg: PFConfig,
+             rng: np.random.Generator) -> PFState:
+    """:func:`step` for one active drone (``state`` of one row, ``goal_m`` (dims,) or (1, dims),
+    ``boxes_m`` (K, 2, >=dims)), equal to ``step(state, PFInputs(goal[None], [True], boxes))``
+    up to the summation order (~1e-15), with the same draws from ``rng``.
+
+    The onboard planner's path: per-coordinate arithmetic on Python floats and numpy only over
+    the boxes (a handful of calls), where :func:`step`'s (N, K) machinery costs ~20x more for
+    N = 1. Other drones are not obstacles here (``drones_as_obstacles`` needs N > 1)."""
+    dims = cfg.dims
+    x_arr = state.pos_m[0, :dims]
+    x = x_arr.tolist()
+    g = np.asarray(goal_m, dtype=float).reshape(-1)[:dims].tolist()
+    g_old = state.goal_m[0].tolist()
+    # np.isclose(g, g_old) (rtol 1e-5, atol 1e-8; NaN: never close)
+    new_goal = not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(g, g_old, strict=True))
+    if new_goal:
+        prev, prev2, rep = x, x, 1.0
+    else:
+        prev, prev2 = state.prev_m[0].tolist(), state.prev2_m[0].tolist()
+        rep = float(state.rep_factor[0])
+    moved = max(abs(a - b) for a, b in zip(x, prev, strict=True)) > cfg.osc_tol_m
+    back = max(abs(a - b) for a, b in zip(x, prev2, strict=True)) <= cfg.osc_tol_m
+    osc = moved and back
+    if osc:
+        rep = max(rep * cfg.rep_scale, cfg.rep_floor)
+
+    delta = cfg.delta
+    rg = [0.0] * dims
+    h = 0.5 * cfg.fov_m
+    if boxes_m.size:
+        lo, hi = boxes_m[:, 0, :dims], boxes_m[:, 1, :dims]
+        view = np.logical_and(lo - h <= x_arr, x_arr <= hi + h).all(axis=1)
+        if view.any():
+            lo, hi = lo[view], hi[view]
+            if cfg.loss == "huber" and cfg.adaptive is not None:
+                side = np.minimum(x_arr + h, hi) - np.maximum(x_arr - h, lo)
+                ov = float(np.maximum(side, 0.0).prod(axis=1).sum())
+                f = cfg.fov_m**dims
+                o = min(max(ov, 0.0), f)
+                alpha, beta = cfg.adaptive
+                delta = f / (f + alpha * o**beta) * (0.5 * cfg.fov_m)
+            if cfg.obstacle_point == "centre":
+                e = x_arr - 0.5 * (lo + hi)
+            else:
+                e = x_arr - np.minimum(np.maximum(x_arr, lo), hi)
+            if cfg.loss == "huber":
+                gk = np.clip(e, -delta, delta)
+            elif cfg.loss == "mse":
+                gk = 2.0 * e
+            elif cfg.loss == "logcosh":
+                gk = np.tanh(e)
+            else:
+                gk = np.sign(e)
+            rg = gk.sum(axis=0).tolist()
+        elif cfg.loss == "huber" and cfg.adaptive is not None:
+            delta = 0.5 * cfg.fov_m  # no obstacle area in view: F / (F + 0) * d / 2
+    elif cfg.loss == "huber" and cfg.adaptive is not None:
+        delta = 0.5 * cfg.fov_m
+    w = cfg.rep_weight * rep
+    s = _clip1([-cfg.lr * (_grad1(xi - gi, cfg.loss, delta) - w * ri)
+                for xi, gi, ri in zip(x, g, rg, strict=True)], cfg)
+    stalled = math.sqrt(sum(v * v for v in s)) < cfg.stall_threshold_m
+    if cfg.noise_m > 0 and (stalled or osc):
+        noise = rng.normal(0.0, cfg.noise_m, size=(1, dims))[0].tolist()
+        s = _clip1([a + b for a, b in zip(s, noise, strict=True)], cfg)
+    dt = cfg.dt_s
+    return PFState(np.array([[a + b for a, b in zip(x, s, strict=True)]]), np.array([x]),
+                   np.array([prev]), np.array([g]), np.array([rep]),
+                   np.array([[v / dt for v in s]]), np.array([delta]),
+                   np.array([stalled]), np.array([osc]))
 
 
 def step(state: PFState, inputs: PFInputs, cfg: PFConfig, rng: np.random.Generator) -> PFState:

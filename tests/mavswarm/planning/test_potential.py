@@ -129,3 +129,41 @@ def test_inactive_drones_do_not_move_and_bad_config_is_rejected():
                      ({"max_step_m": 0.0}, "max_step_m")):
         with pytest.raises(ValueError, match=msg):
             PFConfig(**bad)
+
+
+def _random_case(rng: np.random.Generator, dims: int) -> tuple[np.ndarray, ...]:
+    k = int(rng.integers(0, 25))
+    lo = rng.uniform(-4, 4, (k, 3))
+    boxes = np.stack([lo, lo + rng.uniform(0.2, 2.0, (k, 3))], axis=1)
+    return rng.uniform(-3, 3, (1, dims)), rng.uniform(-6, 6, (1, dims)), boxes
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+@pytest.mark.parametrize(("loss", "adaptive", "point", "norm"), [
+    ("huber", (1.0, 1.0), "surface", "l2"), ("huber", (2.0, 0.5), "centre", "inf"),
+    ("huber", None, "surface", "inf"), ("l1", None, "surface", "l2"),
+    ("mse", None, "centre", "l2"), ("logcosh", None, "surface", "inf")])
+def test_step_one_equals_step_on_random_inputs(dims, loss, adaptive, point, norm):
+    """The single-drone fast path and the vectorised reference agree over many ticks of a
+    drone that follows its own command (oscillation memory, goal changes, noise draws)."""
+    from mavswarm.planning.potential import step_one
+
+    rng = np.random.default_rng([dims, len(loss)])
+    cfg = PFConfig(loss=loss, adaptive=adaptive, dims=dims, obstacle_point=point,
+                   step_norm=norm, fov_m=3.0, max_step_m=0.4, drones_as_obstacles=False,
+                   stall_threshold_m=0.1, noise_m=0.2, dt_s=0.1)
+    for case in range(40):
+        pos, goal, boxes = _random_case(rng, dims)
+        ref = fast = init_state(pos, cfg)
+        r_ref, r_fast = np.random.default_rng(case), np.random.default_rng(case)
+        for tick in range(15):
+            if tick == 8:
+                goal = goal + 1.0  # a new goal resets the oscillation memory
+            ref = step(ref, PFInputs(goal, np.ones(1, bool), boxes), cfg, r_ref)
+            fast = step_one(fast, goal[0], boxes, cfg, r_fast)
+            for name in ("pos_m", "prev_m", "prev2_m", "goal_m", "rep_factor",
+                         "velocity_m_s", "delta"):
+                np.testing.assert_allclose(getattr(fast, name), getattr(ref, name),
+                                           rtol=0, atol=1e-9, err_msg=name)
+            assert fast.stalled.tolist() == ref.stalled.tolist()
+            assert fast.oscillating.tolist() == ref.oscillating.tolist()
