@@ -18,7 +18,7 @@ key                       shape / dtype           meaning
 ``landed_state``          (T, N) uint8            MAV_LANDED_STATE
 ``mission_seq``           (T, N) int16            current mission item
 ``events_json``           () str                  JSON list of events (below)
-``summary_json``          () str                  JSON of :meth:`Swarm.summary`
+``summary_json``          () str                  JSON of :meth:`sim.swarm.Swarm.summary`
 ``scenario_json``         () str                  the scenario (``{}`` when none)
 ========================  ======================  ===============================================
 
@@ -29,9 +29,10 @@ Events are dicts with ``t_s``, ``system_id``, ``kind`` (``mode``, ``collision``,
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -39,9 +40,35 @@ import numpy.typing as npt
 from mavswarm.errors import InputError
 
 if TYPE_CHECKING:
-    from sim.swarm import Swarm
+    from mavswarm.scenario import Scenario
+    from sim.clock import SimClock
+    from sim.physics import State
     from sim.vehicle import Vehicle
     from sim.world import CollisionEvent
+
+
+class LogSource(Protocol):
+    """What the recorder samples (:class:`sim.swarm.Swarm` is one)."""
+
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def clock(self) -> SimClock: ...
+
+    @property
+    def state(self) -> State: ...
+
+    @property
+    def gps_err_m(self) -> npt.NDArray[np.float64]: ...
+
+    @property
+    def vehicles(self) -> Sequence[Vehicle]: ...
+
+    @property
+    def scenario(self) -> Scenario | None: ...
+
+    def summary(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -82,7 +109,7 @@ class SimLog:
 class LogRecorder:
     """Collects samples and events while the swarm runs; :meth:`save` writes the file."""
 
-    def __init__(self, swarm: Swarm) -> None:
+    def __init__(self, swarm: LogSource) -> None:
         self.sw = swarm
         self.t: list[float] = []
         self.truth: list[npt.NDArray[np.float32]] = []

@@ -16,7 +16,7 @@ for REQUEST_DATA_STREAM.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -29,11 +29,17 @@ from sim import telemetry as tm
 from sim.personality import Behaviour
 from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
 
-if TYPE_CHECKING:
-    from sim.swarm import Swarm
-
 Message = Any
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
+
+
+class NodeContext(tm.Sources, Protocol):
+    """What a node needs from the swarm around it: the telemetry sources and fault
+    containment (:class:`sim.swarm.Swarm` is one)."""
+
+    def fault(self, v: Vehicle, where: str, exc: BaseException, *, fatal: bool = False) -> None:
+        """Record an exception raised for ``v`` (``where``: what it was doing)."""
+        ...
 
 # ArduPilot's stream groups (GCS_Common.cpp, ap_message lists), reduced to what the stub sends
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
@@ -67,8 +73,8 @@ def _typed(value: float, param_type: int) -> int | float:
 class VehicleNode:
     """Protocol machines and telemetry of one vehicle."""
 
-    def __init__(self, swarm: Swarm, vehicle: Vehicle) -> None:
-        self.sw = swarm
+    def __init__(self, context: NodeContext, vehicle: Vehicle, *, min_interval_s: float) -> None:
+        self.sw = context
         self.v = vehicle
         sysid = vehicle.system_id
         self.system_id = sysid
@@ -90,7 +96,7 @@ class VehicleNode:
             {k: (round(v * 1e6) if v > 0 else mint.DISABLED)
              for k, v in tm.DEFAULT_INTERVALS_S.items()},
             supported=set(self._builders()),
-            min_interval_us=round(swarm.cfg.physics.dt_s * 1e6))
+            min_interval_us=round(min_interval_s * 1e6))
         self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
         self.last_gcs_heartbeat_s: float | None = None
         self.last_statustext = 0

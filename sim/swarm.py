@@ -31,10 +31,12 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
 from sim import gps, physics, world
+from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
 from sim.node import VehicleNode
 from sim.personality import PERSONALITIES, param_problem
+from sim.services import VehicleServices
 from sim.vehicle import Vehicle
 
 FloatArray = npt.NDArray[np.float64]
@@ -154,12 +156,15 @@ class Swarm:
             for k, val in cfg.params.items():
                 if k in params:
                     params[k] = float(val)
-            v = Vehicle(self, i, spec.system_id, pers, params)
+            services = VehicleServices(clock=self.clock, geo=self.geo, body=_Body(self, i),
+                                       mission=_Mission(self, i), report=_Reporter(self, i))
+            v = Vehicle(services, spec.system_id, pers, params,
+                        home_ned=self.state.pos_ned_m[i].copy())
             v.apply_limits()
             self.battery_capacity_mah[i] = params.get("BATT_CAPACITY",
                                                       params.get("BAT1_CAPACITY", 5000.0))
             self.vehicles.append(v)
-            self.nodes.append(VehicleNode(self, v))
+            self.nodes.append(VehicleNode(self, v, min_interval_s=cfg.physics.dt_s))
         self._waiting_for_fix = cfg.gps_fix_delay_s > 0
         if self._waiting_for_fix:
             for v in self.vehicles:
@@ -327,34 +332,7 @@ class Swarm:
     def drain(self, index: int) -> list[Message]:
         return self.nodes[index].drain()
 
-    # -- services for the vehicles -----------------------------------------------------------
-
-    def mission_items(self, v: Vehicle) -> tuple[MissionItem, ...]:
-        return self.nodes[v.i].mission.items(MISSION)
-
-    def mission_len(self, v: Vehicle) -> int:
-        return len(self.nodes[v.i].mission.items(MISSION))
-
-    def mission_current(self, v: Vehicle) -> int:
-        return int(self.nodes[v.i].mission.current_seq)
-
-    def mission_set_current(self, v: Vehicle, seq: int, state: int) -> None:
-        node = self.nodes[v.i]
-        if 0 <= seq < max(1, len(node.mission.items(MISSION))):
-            node.mission.set_current(seq, state)
-            node.out.extend(node.mission.drain())
-            self.log.mission_current(v, seq)
-
-    def mission_item_reached(self, v: Vehicle, seq: int) -> None:
-        node = self.nodes[v.i]
-        node.mission.item_reached(seq)
-        node.out.extend(node.mission.drain())
-        self.log.mission_reached(v, seq)
-
-    def home_changed(self, v: Vehicle) -> None:
-        from sim import telemetry as tm
-
-        self.nodes[v.i].out.append(tm.home_position(v, self))
+    # -- batteries ---------------------------------------------------------------------------
 
     def battery_remaining(self, v: Vehicle) -> float:
         cap = self.battery_capacity_mah[v.i]
@@ -397,3 +375,79 @@ def specs_for(n: int, autopilot: str | Sequence[str] = "ardupilot", first_id: in
     aps = [autopilot] * n if isinstance(autopilot, str) else list(autopilot)
     return tuple(VehicleSpec(first_id + i, aps[i], sp)
                  for i, sp in enumerate(grid_spawns(n, spacing_m)))
+
+
+# -- the swarm's side of sim.services: one adapter of each kind per vehicle --------------------
+
+
+class _Body:
+    """Row ``index`` of the swarm's physics arrays (:class:`sim.services.Body`)."""
+
+    __slots__ = ("_sw", "index", "limits", "targets")
+
+    def __init__(self, swarm: Swarm, index: int) -> None:
+        self._sw = swarm
+        self.index = index
+        self.limits = swarm.limits
+        self.targets = swarm.targets
+
+    def est_pos(self) -> FloatArray:
+        sw = self._sw
+        return np.asarray(sw.state.pos_ned_m[self.index] + sw.gps_err_m[self.index])
+
+    def vel(self) -> FloatArray:
+        return np.asarray(self._sw.state.vel_ned_m_s[self.index])
+
+    def yaw(self) -> float:
+        return float(self._sw.state.yaw_rad[self.index])
+
+    def on_ground(self) -> bool:
+        return bool(self._sw.on_ground[self.index])
+
+    def battery_remaining(self) -> float:
+        return self._sw.battery_remaining(self._sw.vehicles[self.index])
+
+
+class _Mission:
+    """The mission of vehicle ``index`` in its node's MissionServer, logged as it progresses
+    (:class:`sim.services.MissionStore`)."""
+
+    __slots__ = ("_i", "_sw")
+
+    def __init__(self, swarm: Swarm, index: int) -> None:
+        self._sw = swarm
+        self._i = index
+
+    def items(self) -> tuple[MissionItem, ...]:
+        return self._sw.nodes[self._i].mission.items(MISSION)
+
+    def current_seq(self) -> int:
+        return int(self._sw.nodes[self._i].mission.current_seq)
+
+    def set_current(self, seq: int, state: int) -> None:
+        node = self._sw.nodes[self._i]
+        if 0 <= seq < max(1, len(node.mission.items(MISSION))):
+            node.mission.set_current(seq, state)
+            node.out.extend(node.mission.drain())
+            self._sw.log.mission_current(self._sw.vehicles[self._i], seq)
+
+    def item_reached(self, seq: int) -> None:
+        node = self._sw.nodes[self._i]
+        node.mission.item_reached(seq)
+        node.out.extend(node.mission.drain())
+        self._sw.log.mission_reached(self._sw.vehicles[self._i], seq)
+
+
+class _Reporter:
+    """Messages vehicle ``index`` asks for outside its telemetry schedule
+    (:class:`sim.services.Reporter`)."""
+
+    __slots__ = ("_i", "_sw")
+
+    def __init__(self, swarm: Swarm, index: int) -> None:
+        self._sw = swarm
+        self._i = index
+
+    def home_changed(self) -> None:
+        sw = self._sw
+        sw.nodes[self._i].out.append(tm.home_position(sw.vehicles[self._i], sw))

@@ -19,18 +19,53 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim import world
+from sim.clock import SimClock
+from sim.gps import GeoFrame, GpsNoiseConfig
+from sim.physics import State
 
 if TYPE_CHECKING:
-    from sim.swarm import Swarm
     from sim.vehicle import Vehicle
 
 Message = Any
+
+
+class Sources(Protocol):
+    """What the builders read besides the vehicle itself (:class:`sim.swarm.Swarm` is one)."""
+
+    @property
+    def clock(self) -> SimClock: ...
+
+    @property
+    def geo(self) -> GeoFrame: ...
+
+    @property
+    def gps_cfg(self) -> GpsNoiseConfig: ...
+
+    @property
+    def world_cfg(self) -> world.WorldConfig: ...
+
+    @property
+    def state(self) -> State: ...
+
+    @property
+    def roll_rad(self) -> npt.NDArray[np.float64]: ...
+
+    @property
+    def pitch_rad(self) -> npt.NDArray[np.float64]: ...
+
+    @property
+    def battery_used_mah(self) -> npt.NDArray[np.float64]: ...
+
+    def battery(self, v: Vehicle) -> tuple[float, float, float]:
+        """(volts, amps, remaining 0..1)."""
+        ...
 
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -169,7 +204,7 @@ def heartbeat(v: Vehicle) -> Message:
                  status, 3)
 
 
-def sys_status(v: Vehicle, sw: Swarm) -> Message:
+def sys_status(v: Vehicle, sw: Sources) -> Message:
     health = _SENSORS if v.has_position else _SENSORS & ~_GPS_DEPENDENT
     volt, cur, rem = sw.battery(v)
     return build(mav.MAVLink_sys_status_message,
@@ -177,7 +212,7 @@ def sys_status(v: Vehicle, sw: Swarm) -> Message:
                  0, 0, 0, 0, 0, 0)
 
 
-def battery_status(v: Vehicle, sw: Swarm) -> Message:
+def battery_status(v: Vehicle, sw: Sources) -> Message:
     volt, cur, rem = sw.battery(v)
     cells = 4
     per_cell = volt * 1000 / cells
@@ -189,12 +224,12 @@ def battery_status(v: Vehicle, sw: Swarm) -> Message:
                  0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
 
 
-def _geo(v: Vehicle, sw: Swarm) -> tuple[float, float, float]:
+def _geo(v: Vehicle, sw: Sources) -> tuple[float, float, float]:
     lat, lon, alt = sw.geo.to_geodetic(v.est_pos[None])
     return float(lat[0]), float(lon[0]), float(alt[0])
 
 
-def gps_raw_int(v: Vehicle, sw: Swarm) -> Message:
+def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
     lat, lon, alt = _geo(v, sw)
     fix = v.gps_fix_type
     vel = v.vel
@@ -211,7 +246,7 @@ def gps_raw_int(v: Vehicle, sw: Swarm) -> Message:
                  200, 0, 0)
 
 
-def global_position_int(v: Vehicle, sw: Swarm) -> Message:
+def global_position_int(v: Vehicle, sw: Sources) -> Message:
     lat, lon, alt = _geo(v, sw)
     vel = v.vel
     hdg = _round(math.degrees(v.yaw) % 360.0 * 100) % 36000
@@ -221,21 +256,21 @@ def global_position_int(v: Vehicle, sw: Swarm) -> Message:
                  _round(vel[2] * 100), hdg)
 
 
-def local_position_ned(v: Vehicle, sw: Swarm) -> Message:
+def local_position_ned(v: Vehicle, sw: Sources) -> Message:
     p = v.est_pos
     vel = v.vel
     return build(mav.MAVLink_local_position_ned_message,
                  sw.clock.time_boot_ms, p[0], p[1], p[2], vel[0], vel[1], vel[2])
 
 
-def attitude(v: Vehicle, sw: Swarm) -> Message:
+def attitude(v: Vehicle, sw: Sources) -> Message:
     i = v.i
     return build(mav.MAVLink_attitude_message,
                  sw.clock.time_boot_ms, sw.roll_rad[i], sw.pitch_rad[i], v.yaw, 0.0, 0.0,
                  sw.state.yaw_rate_rad_s[i])
 
 
-def vfr_hud(v: Vehicle, sw: Swarm) -> Message:
+def vfr_hud(v: Vehicle, sw: Sources) -> Message:
     vel = v.vel
     gs = math.hypot(vel[0], vel[1])
     _, _, alt = _geo(v, sw)
@@ -249,7 +284,7 @@ def extended_sys_state(v: Vehicle) -> Message:
                  mav.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
 
 
-def home_position(v: Vehicle, sw: Swarm) -> Message:
+def home_position(v: Vehicle, sw: Sources) -> Message:
     lat, lon, alt = sw.geo.to_geodetic(v.home_ned[None])
     h = v.home_ned
     return build(mav.MAVLink_home_position_message,
@@ -257,7 +292,7 @@ def home_position(v: Vehicle, sw: Swarm) -> Message:
                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, sw.clock.time_usec)
 
 
-def system_time(sw: Swarm) -> Message:
+def system_time(sw: Sources) -> Message:
     return build(mav.MAVLink_system_time_message, sw.clock.unix_usec, sw.clock.time_boot_ms)
 
 
@@ -269,7 +304,7 @@ def autopilot_version(v: Vehicle) -> Message:
                  [0] * 18)
 
 
-def obstacle_distance(v: Vehicle, sw: Swarm, distances_cm: np.ndarray) -> Message:
+def obstacle_distance(v: Vehicle, sw: Sources, distances_cm: np.ndarray) -> Message:
     cfg = sw.world_cfg
     return build(mav.MAVLink_obstacle_distance_message,
                  sw.clock.time_usec, mav.MAV_DISTANCE_SENSOR_LASER, [int(x) for x in distances_cm],

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,9 +37,7 @@ import numpy.typing as npt
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem
 from sim.personality import Behaviour, ModeSpec, Personality
-
-if TYPE_CHECKING:
-    from sim.swarm import Swarm
+from sim.services import VehicleServices
 
 FloatArray = npt.NDArray[np.float64]
 Message = Any
@@ -79,12 +77,17 @@ class Goal:
 
 
 class Vehicle:
-    """The controller of vehicle ``index`` (system id ``system_id``) of a :class:`Swarm`."""
+    """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
+    the simulation around it (:mod:`sim.services`)."""
 
-    def __init__(self, swarm: Swarm, index: int, system_id: int, personality: Personality,
-                 params: dict[str, float]) -> None:
-        self.sw = swarm
-        self.i = index
+    def __init__(self, services: VehicleServices, system_id: int, personality: Personality,
+                 params: dict[str, float], home_ned: FloatArray) -> None:
+        self.services = services
+        self.clock = services.clock
+        self.geo = services.geo
+        self.body = services.body
+        self.mission_store = services.mission
+        self.i = services.body.index
         self.system_id = system_id
         self.p = personality
         self.params = params  # name -> value (the ParamServer keeps it in sync)
@@ -93,7 +96,7 @@ class Vehicle:
         self.landed_state = LANDED_ON_GROUND
         self.gps_fix_type = mav.GPS_FIX_TYPE_3D_FIX
         self.satellites = 14
-        self.home_ned = swarm.state.pos_ned_m[index].copy()
+        self.home_ned = np.array(home_ned, dtype=float)  # where it stands at boot (truth)
         self.home_set = True
         self.goal = Goal()
         self.statustexts: deque[tuple[int, str]] = deque(maxlen=32)
@@ -124,26 +127,26 @@ class Vehicle:
         self.events: list[tuple[float, str]] = []  # (time, text) for the log
         self.mode_changes: list[tuple[float, str]] = []
         self.on_mode_change: list[Any] = []
-        self.failed = False  # its controller raised: it no longer runs (see Swarm.fault)
+        self.failed = False  # its controller raised: it no longer runs (Swarm.fault)
 
     # -- convenience -----------------------------------------------------------------------
 
     @property
     def now(self) -> float:
-        return self.sw.clock.now_s
+        return self.clock.now_s
 
     @property
     def est_pos(self) -> FloatArray:
         """The vehicle's own position estimate (truth + GPS error), NED metres."""
-        return np.asarray(self.sw.state.pos_ned_m[self.i] + self.sw.gps_err_m[self.i])
+        return self.body.est_pos()
 
     @property
     def vel(self) -> FloatArray:
-        return np.asarray(self.sw.state.vel_ned_m_s[self.i])
+        return self.body.vel()
 
     @property
     def yaw(self) -> float:
-        return float(self.sw.state.yaw_rad[self.i])
+        return self.body.yaw()
 
     @property
     def alt_rel_m(self) -> float:
@@ -151,7 +154,7 @@ class Vehicle:
 
     @property
     def on_ground(self) -> bool:
-        return bool(self.sw.on_ground[self.i])
+        return self.body.on_ground()
 
     @property
     def landed(self) -> bool:
@@ -175,8 +178,8 @@ class Vehicle:
     # -- limits from parameters --------------------------------------------------------------
 
     def apply_limits(self) -> None:
-        """Write the parameter-derived limits into the swarm's limit arrays."""
-        lim = self.sw.limits
+        """Write the parameter-derived limits into this vehicle's row of the limit arrays."""
+        lim = self.body.limits
         i = self.i
         if self.is_ardupilot:
             lim.speed_xy_m_s[i] = max(self.param("WPNAV_SPEED"), 20.0) / 100.0
@@ -284,7 +287,7 @@ class Vehicle:
             self.takeoff_alt_m = None  # a takeoff in progress ends with the mode
         if old.behaviour is Behaviour.MISSION and b is not Behaviour.MISSION \
                 and self.mission_state != mav.MISSION_STATE_COMPLETE:
-            self.mission_state = (mav.MISSION_STATE_PAUSED if self.sw.mission_len(self) else
+            self.mission_state = (mav.MISSION_STATE_PAUSED if self.mission_store.items() else
                                   mav.MISSION_STATE_NO_MISSION)
 
     def _stop_point(self) -> FloatArray:
@@ -293,7 +296,7 @@ class Vehicle:
         if self.landed:
             return pos
         v = self.vel
-        lim = self.sw.limits
+        lim = self.body.limits
         a = float(lim.accel_xy_m_s2[self.i])
         sp = float(np.hypot(v[0], v[1]))
         if sp > 0.1:
@@ -318,7 +321,7 @@ class Vehicle:
                 self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Need 3D Fix" if self.is_ardupilot
                           else "Arming denied: no valid global position")
                 return refuse
-            if self.sw.battery_remaining(self) < 0.1:
+            if self.body.battery_remaining() < 0.1:
                 self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Battery below minimum"
                           if self.is_ardupilot else "Arming denied: low battery")
                 return refuse
@@ -455,7 +458,7 @@ class Vehicle:
     # -- missions ----------------------------------------------------------------------------
 
     def _mission_items(self) -> tuple[MissionItem, ...]:
-        return self.sw.mission_items(self)
+        return self.mission_store.items()
 
     def _first_seq(self) -> int:
         return 1 if self.p.mission_home_item else 0
@@ -478,12 +481,12 @@ class Vehicle:
             self.mission_state = mav.MISSION_STATE_NO_MISSION
             self.mission_finished = True
             return
-        seq = self.sw.mission_current(self)
+        seq = self.mission_store.current_seq()
         if seq < first or seq >= len(items):
             seq = first
         self.mission_seq = seq
         self.mission_state = mav.MISSION_STATE_ACTIVE
-        self.sw.mission_set_current(self, seq, self.mission_state)
+        self.mission_store.set_current(seq, self.mission_state)
         self.mission_sub = ""
 
     def mission_replaced(self) -> None:
@@ -514,11 +517,11 @@ class Vehicle:
         if it.x == 0 and it.y == 0:
             n, e = float(pos[0]), float(pos[1])
         else:
-            ned = self.sw.geo.to_ned(it.x / 1e7, it.y / 1e7, self.sw.geo.alt0_m)[0]
+            ned = self.geo.to_ned(it.x / 1e7, it.y / 1e7, self.geo.alt0_m)[0]
             n, e = float(ned[0]), float(ned[1])
         z = float(it.z)
         if frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
-            down = self.sw.geo.alt0_m - z
+            down = self.geo.alt0_m - z
         else:  # relative (and terrain, flat world)
             alt = z if (z != 0.0 or default_alt_rel is None) else default_alt_rel
             down = self.home_ned[2] - alt
@@ -542,14 +545,14 @@ class Vehicle:
             # ArduCopter reports navigation items only; PX4's navigator reports every item
             reportable = it.command < mav.MAV_CMD_NAV_LAST or not self.is_ardupilot
             if reportable and self.mission_reached_seq != self.mission_seq:
-                self.sw.mission_item_reached(self, self.mission_seq)
+                self.mission_store.item_reached(self.mission_seq)
             self.events.append((self.now, f"mission item {self.mission_seq} done"))
             self.mission_seq += 1
             self.mission_sub = ""
             self.mission_item_started_s = None
             self.mission_hold_until_s = None
             if self.mission_seq < len(items):
-                self.sw.mission_set_current(self, self.mission_seq, self.mission_state)
+                self.mission_store.set_current(self.mission_seq, self.mission_state)
             elif not self.armed:
                 self._mission_end()  # landed by the last item
                 return
@@ -565,7 +568,7 @@ class Vehicle:
             self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)  # AUTO, holding
         elif not self.landed:
             self.set_mode(self.p.hold_mode)
-        self.sw.mission_set_current(self, max(len(self._mission_items()) - 1, 0),
+        self.mission_store.set_current(max(len(self._mission_items()) - 1, 0),
                                     self.mission_state)
 
     def _run_item(self, it: MissionItem) -> bool:
@@ -627,7 +630,7 @@ class Vehicle:
                     self.mission_hold_until_s = now + max(float(it.param1), 0.0)
                 if self.mission_hold_until_s > now:
                     # arrival is reported before the hold time, as both autopilots do
-                    self.sw.mission_item_reached(self, self.mission_seq)
+                    self.mission_store.item_reached(self.mission_seq)
                     self.mission_reached_seq = self.mission_seq
                     self.goal = Goal(pos=target, yaw_rad=self.yaw)
             return now >= self.mission_hold_until_s
@@ -681,7 +684,7 @@ class Vehicle:
             self.home_ned = self.est_pos.copy()
         elif all(math.isfinite(x) for x in (lat, lon, alt)) and abs(lat) <= 90 \
                 and abs(lon) <= 180:
-            home = self.sw.geo.to_ned(lat, lon, alt)[0]
+            home = self.geo.to_ned(lat, lon, alt)[0]
             if not np.isfinite(home).all() or float(np.hypot(*(home[:2] - self.est_pos[:2]))) \
                     > 50_000.0:
                 return mav.MAV_RESULT_DENIED
@@ -689,7 +692,7 @@ class Vehicle:
         else:
             return mav.MAV_RESULT_DENIED
         self.home_set = True
-        self.sw.home_changed(self)
+        self.services.report.home_changed()
         return ACCEPTED
 
     def _auto_disarm_after_landing(self) -> None:
@@ -734,8 +737,8 @@ class Vehicle:
             if frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
                 alt_amsl = float(msg.alt)
             else:
-                alt_amsl = self.sw.geo.alt0_m - float(self.home_ned[2]) + float(msg.alt)
-            pos = self.sw.geo.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt_amsl)[0]
+                alt_amsl = self.geo.alt0_m - float(self.home_ned[2]) + float(msg.alt)
+            pos = self.geo.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt_amsl)[0]
         self._setpoint(msg.type_mask, pos, np.array([msg.vx, msg.vy, msg.vz]), msg.yaw,
                        msg.yaw_rate, mav.MAV_FRAME_LOCAL_NED)
 
@@ -798,11 +801,11 @@ class Vehicle:
         if math.isfinite(lat) and math.isfinite(lon):
             if abs(lat) > 90 or abs(lon) > 180:
                 return mav.MAV_RESULT_DENIED
-            ned = self.sw.geo.to_ned(lat, lon, self.sw.geo.alt0_m)[0]
+            ned = self.geo.to_ned(lat, lon, self.geo.alt0_m)[0]
             n, e = float(ned[0]), float(ned[1])
             if math.hypot(n - float(cur[0]), e - float(cur[1])) > 50_000.0:
                 return mav.MAV_RESULT_DENIED
-        down = float(cur[2]) if not math.isfinite(alt_amsl) else self.sw.geo.alt0_m - alt_amsl
+        down = float(cur[2]) if not math.isfinite(alt_amsl) else self.geo.alt0_m - alt_amsl
         if abs(down) > 10_000:
             return mav.MAV_RESULT_DENIED
         if self.is_ardupilot:
@@ -920,8 +923,8 @@ class Vehicle:
                           reason="Failsafe activated: offboard signal lost, Hold")
 
     def _write_targets(self) -> None:
-        sw = self.sw
-        t = sw.targets
+        lim = self.body.limits
+        t = self.body.targets
         i = self.i
         t.motors_on[i] = self.armed
         g = self.goal
@@ -940,11 +943,11 @@ class Vehicle:
         else:
             t.pos_mask[i] = False
         t.vel_ned_m_s[i] = 0.0 if g.vel is None else g.vel
-        t.speed_xy_m_s[i] = g.speed_xy_m_s if g.speed_xy_m_s else sw.limits.speed_xy_m_s[i]
-        t.speed_up_m_s[i] = g.speed_up_m_s if g.speed_up_m_s else sw.limits.speed_up_m_s[i]
-        t.speed_dn_m_s[i] = sw.limits.speed_dn_m_s[i]
+        t.speed_xy_m_s[i] = g.speed_xy_m_s if g.speed_xy_m_s else lim.speed_xy_m_s[i]
+        t.speed_up_m_s[i] = g.speed_up_m_s if g.speed_up_m_s else lim.speed_up_m_s[i]
+        t.speed_dn_m_s[i] = lim.speed_dn_m_s[i]
         if g.vel is not None and not g.pos_mask[2] and g.vel[2] > 0:
-            t.speed_dn_m_s[i] = max(float(g.vel[2]), float(sw.limits.speed_dn_m_s[i]))
+            t.speed_dn_m_s[i] = max(float(g.vel[2]), float(lim.speed_dn_m_s[i]))
         if g.yaw_rate_rad_s is not None:
             t.yaw_rate_mode[i] = True
             t.yaw_rate_rad_s[i] = g.yaw_rate_rad_s
