@@ -26,8 +26,9 @@ Choices this module makes where the guide is silent (binding for users):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import (
@@ -60,6 +61,18 @@ from mavswarm.mavlink.mission.items import (
     _src,
     mission_difference,
 )
+from mavswarm.mavlink.mission.states import (
+    DONE,
+    FIRST_STATE,
+    TIMEOUT,
+    TRANSITIONS,
+    Operation,
+    Step,
+    TransferState,
+    check,
+    listens_to,
+    transition,
+)
 from mavswarm.mavlink.targeting import ROUTING, addressed_to
 
 
@@ -72,42 +85,43 @@ class MissionBusy(ProtocolError):
 
 
 
-# --------------------------------------------------------------------------------------------
-# Ground role
-# --------------------------------------------------------------------------------------------
-
-
 @dataclass
 class _Transfer:
-    operation: str  # upload | download | clear | set_current
+    operation: Operation  # what the caller started (an upload with verify stays an UPLOAD)
+    state: TransferState
     target: tuple[int, int]
     mission_type: int
     deadline_s: float
     retries_left: int
     items: list[MissionItem] = field(default_factory=list)
     count: int = -1  # upload: len(items); download: -1 until MISSION_COUNT
-    requested: bool = False  # upload: a request arrived; download: past the count phase
     last_sent: int = -1  # upload: last item sent
-    sent_last: bool = False  # upload: the final item has been sent at least once
-    seq: int = 0  # set_current
     max_requested: int = -1  # upload: highest seq the vehicle asked for
-    suspect: str | None = None  # upload: a premature ACCEPTED waiting to be explained
+    suspect: str = ""  # SUSPECT: the premature ACCEPTED, in words
     verify: bool = False  # upload: download and compare after the vehicle's ACCEPTED
     skip_home: bool = False  # verify: ignore item 0 (ArduPilot's home)
     sent: list[MissionItem] | None = None  # verify: the uploaded items (download phase)
 
 
-_EXPECTS: dict[str, tuple[str, ...]] = {
-    "upload": ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"),
-    "download": ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"),
-    "clear": ("MISSION_ACK",),
-}
+@dataclass
+class _SetCurrent:
+    target: tuple[int, int]
+    seq: int
+    deadline_s: float
+    retries_left: int
+
+
+_Step = Callable[["MissionClient", _Transfer, Message, float, list[MissionEvent]], TransferState]
 
 
 class MissionClient:
     """Ground role: uploads, downloads and clears mission lists on any number of vehicles.
 
     Also reports MISSION_CURRENT and MISSION_ITEM_REACHED heard from any vehicle as events.
+    Each transfer's state is a :class:`~mavswarm.mavlink.mission.states.TransferState`; which
+    input is handled how in which state is the table
+    :data:`~mavswarm.mavlink.mission.states.TRANSITIONS`, and :meth:`_run` checks every step
+    against it.
     """
 
     def __init__(
@@ -121,7 +135,7 @@ class MissionClient:
         self.component_id = component_id
         self.config = config or MissionConfig()
         self._transfers: dict[tuple[int, int], _Transfer] = {}
-        self._set_current: dict[tuple[int, int], _Transfer] = {}
+        self._set_current: dict[tuple[int, int], _SetCurrent] = {}
         self._out: list[Message] = []
 
     # -- starting transfers ------------------------------------------------------------
@@ -129,17 +143,27 @@ class MissionClient:
     def busy(self, target_system: int, target_component: int = 1) -> bool:
         return (target_system, target_component) in self._transfers
 
+    def state(self, target_system: int, target_component: int = 1) -> TransferState | None:
+        """The state of the transfer with a target (None when there is none)."""
+        tr = self._transfers.get((target_system, target_component))
+        return tr.state if tr is not None else None
+
     def _begin(
-        self, operation: str, target: tuple[int, int], mission_type: int, now_s: float
+        self, operation: Operation, target: tuple[int, int], mission_type: int, now_s: float
     ) -> _Transfer:
         if target in self._transfers:
             raise MissionBusy(target)
         if mission_type not in MISSION_TYPES and not (
-            operation == "clear" and mission_type == ALL_TYPES
+            operation is Operation.CLEAR and mission_type == ALL_TYPES
         ):
             raise InvalidMissionItem(f"unknown mission_type {mission_type}")
         tr = _Transfer(
-            operation, target, mission_type, now_s + self.config.timeout_s, self.config.retries
+            operation,
+            FIRST_STATE[operation],
+            target,
+            mission_type,
+            now_s + self.config.timeout_s,
+            self.config.retries,
         )
         self._transfers[target] = tr
         return tr
@@ -164,22 +188,21 @@ class MissionClient:
             it.check()
         if len(numbered) > 0xFFFF:
             raise InvalidMissionItem(f"{len(numbered)} items do not fit MISSION_COUNT")
-        tr = self._begin("upload", (target_system, target_component), mission_type, now_s)
+        tr = self._begin(Operation.UPLOAD, (target_system, target_component), mission_type, now_s)
         tr.items = numbered
         tr.count = len(numbered)
         tr.verify = verify
         tr.skip_home = skip_home and mission_type == MISSION
         self._send_count(tr)
 
-    def _start_verify(self, tr: _Transfer, now_s: float) -> None:
+    def _start_verify(self, tr: _Transfer, now_s: float) -> TransferState:
         """Turn an accepted upload into the download that checks it."""
         tr.sent, tr.items = tr.items, []
-        tr.operation = "download"
         tr.count = -1
-        tr.requested = False
         tr.retries_left = self.config.retries
         tr.deadline_s = now_s + self.config.timeout_s
         self._send_request_list(tr)
+        return TransferState.REQUESTING_LIST
 
     def start_download(
         self,
@@ -189,7 +212,8 @@ class MissionClient:
         target_component: int = 1,
         now_s: float,
     ) -> None:
-        tr = self._begin("download", (target_system, target_component), mission_type, now_s)
+        target = (target_system, target_component)
+        tr = self._begin(Operation.DOWNLOAD, target, mission_type, now_s)
         self._send_request_list(tr)
 
     def start_clear(
@@ -200,7 +224,7 @@ class MissionClient:
         target_component: int = 1,
         now_s: float,
     ) -> None:
-        tr = self._begin("clear", (target_system, target_component), mission_type, now_s)
+        tr = self._begin(Operation.CLEAR, (target_system, target_component), mission_type, now_s)
         self._send_clear(tr)
 
     def start_set_current(
@@ -212,21 +236,14 @@ class MissionClient:
             raise MissionBusy(target)
         if not 0 <= seq <= 0xFFFF:
             raise InvalidMissionItem(f"seq {seq} outside uint16")
-        tr = _Transfer(
-            "set_current",
-            target,
-            MISSION,
-            now_s + self.config.timeout_s,
-            self.config.retries,
-            seq=seq,
-        )
-        self._set_current[target] = tr
-        self._send_set_current(tr)
+        sc = _SetCurrent(target, seq, now_s + self.config.timeout_s, self.config.retries)
+        self._set_current[target] = sc
+        self._send_set_current(sc)
 
     def cancel(self, target_system: int, target_component: int = 1) -> None:
         """Abandon the transfer with a target, telling the vehicle (no event is emitted)."""
         tr = self._transfers.pop((target_system, target_component), None)
-        if tr is not None and tr.operation in ("upload", "download"):
+        if tr is not None and tr.operation is not Operation.CLEAR:
             self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
 
     # -- sending -----------------------------------------------------------------------
@@ -281,14 +298,12 @@ class MissionClient:
 
     def _send_item(self, tr: _Transfer, seq: int) -> None:
         tr.last_sent = seq
-        if seq == tr.count - 1:
-            tr.sent_last = True
         self._out.append(tr.items[seq].to_message(tr.target[0], tr.target[1]))
 
-    def _send_set_current(self, tr: _Transfer) -> None:
+    def _send_set_current(self, sc: _SetCurrent) -> None:
         self._out.append(
             mav.MAVLink_mission_set_current_message(
-                target_system=tr.target[0], target_component=tr.target[1], seq=tr.seq
+                target_system=sc.target[0], target_component=sc.target[1], seq=sc.seq
             )
         )
 
@@ -307,63 +322,18 @@ class MissionClient:
         events: list[MissionEvent] = []
         for tr in list(self._transfers.values()):
             if tr.deadline_s <= now_s:
-                self._retry(tr, now_s, events)
-        for tr in list(self._set_current.values()):
-            if tr.deadline_s <= now_s:
-                if tr.retries_left > 0:
-                    tr.retries_left -= 1
-                    tr.deadline_s = now_s + self.config.timeout_s
-                    self._send_set_current(tr)
+                self._run(tr, TIMEOUT, None, now_s, events)
+        for sc in list(self._set_current.values()):
+            if sc.deadline_s <= now_s:
+                if sc.retries_left > 0:
+                    sc.retries_left -= 1
+                    sc.deadline_s = now_s + self.config.timeout_s
+                    self._send_set_current(sc)
                 else:
-                    del self._set_current[tr.target]
+                    del self._set_current[sc.target]
                     error = ProtocolTimeout("mission set current", retries=self.config.retries)
-                    events.append(SetCurrentFailed(*tr.target, tr.seq, error))
+                    events.append(SetCurrentFailed(*sc.target, sc.seq, error))
         return events
-
-    def _retry(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
-        if tr.operation == "upload" and tr.suspect is not None:
-            # the vehicle said ACCEPTED before it had our last item, and then nothing: it ended
-            # an upload that was not ours
-            self._conflict(tr, tr.suspect, events, cancel=False)
-            return
-        if tr.retries_left <= 0:
-            del self._transfers[tr.target]
-            if tr.operation == "download" and tr.requested:
-                self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
-            what = "mission upload (verify)" if tr.sent is not None else f"mission {tr.operation}"
-            error = ProtocolTimeout(what, retries=self.config.retries)
-            events.append(self._failed(tr, error))
-            return
-        tr.retries_left -= 1
-        if tr.operation == "upload":
-            tr.deadline_s = now_s + self.config.timeout_s
-            if tr.last_sent < 0:
-                self._send_count(tr)
-            else:  # provoke a re-request, or the ACK again if it was lost
-                self._send_item(tr, tr.count - 1 if tr.sent_last else tr.last_sent)
-        elif tr.operation == "download":
-            if tr.requested:
-                tr.deadline_s = now_s + self.config.item_timeout_s
-                self._send_request(tr)
-            else:
-                tr.deadline_s = now_s + self.config.timeout_s
-                self._send_request_list(tr)
-        else:
-            tr.deadline_s = now_s + self.config.timeout_s
-            self._send_clear(tr)
-
-    def _failed(self, tr: _Transfer, error: MissionFailed | ProtocolTimeout) -> MissionEvent:
-        operation = "upload" if tr.sent is not None else tr.operation
-        return MissionTransferFailed(tr.target[0], tr.target[1], tr.mission_type, operation, error)
-
-    def _conflict(self, tr: _Transfer, problem: str, events: list[MissionEvent], *,
-                  cancel: bool) -> None:
-        """End an upload whose vehicle side does not match ours; ``cancel`` tells the vehicle
-        to drop the upload it is running (so it keeps its previous list)."""
-        del self._transfers[tr.target]
-        if cancel:
-            self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
-        events.append(self._failed(tr, MissionConflict(tr.mission_type, problem)))
 
     def _transfer_for(self, msg: Message) -> _Transfer | None:
         if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
@@ -376,7 +346,7 @@ class MissionClient:
             if (
                 tr is not None
                 and msg.mission_type == tr.mission_type
-                and kind in _EXPECTS[tr.operation]
+                and listens_to(tr.state, kind)
             ):
                 return tr
         return None
@@ -390,66 +360,135 @@ class MissionClient:
                 MissionCurrentReport(src[0], src[1], msg.seq, msg.total, msg.mission_state)
             )
             for target in (src, (src[0], 0)):
-                tr = self._set_current.get(target)
-                if tr is not None and msg.seq == tr.seq:
+                sc = self._set_current.get(target)
+                if sc is not None and msg.seq == sc.seq:
                     del self._set_current[target]
-                    events.append(SetCurrentComplete(target[0], target[1], tr.seq))
+                    events.append(SetCurrentComplete(target[0], target[1], sc.seq))
             return events
         if kind == "MISSION_ITEM_REACHED":
             src = _src(msg)
             events.append(MissionItemReachedReport(src[0], src[1], msg.seq))
             return events
-        if kind not in (
-            "MISSION_REQUEST_INT",
-            "MISSION_REQUEST",
-            "MISSION_ACK",
-            "MISSION_COUNT",
-            "MISSION_ITEM_INT",
-        ):
+        if kind not in _TRANSFER_MESSAGES:
             return events
         tr = self._transfer_for(msg)
-        if tr is None:
-            return events
-        if kind == "MISSION_ACK":
-            self._on_ack(tr, msg, now_s, events)
-        elif tr.operation == "upload" and kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            self._on_request(tr, int(msg.seq), now_s, events)
-        elif tr.operation == "download" and kind == "MISSION_COUNT":
-            if not tr.requested:
-                tr.requested = True
-                tr.count = msg.count
-                self._download_next(tr, now_s, events)
-        elif (
-            tr.operation == "download"
-            and kind == "MISSION_ITEM_INT"
-            and tr.requested
-            and msg.seq == len(tr.items) < tr.count
-        ):
-            tr.items.append(MissionItem.from_message(msg))
-            self._download_next(tr, now_s, events)
+        if tr is not None:
+            self._run(tr, kind, msg, now_s, events)
         return events
 
-    def _on_request(
-        self, tr: _Transfer, seq: int, now_s: float, events: list[MissionEvent]
+    def _run(
+        self,
+        tr: _Transfer,
+        trigger: str,
+        msg: Message | None,
+        now_s: float,
+        events: list[MissionEvent],
     ) -> None:
+        """One row of the table: run its step, check and enter the state it chose."""
+        before = tr.state
+        step = transition(before, trigger).step
+        new = check(before, trigger, self._STEPS[step](self, tr, msg, now_s, events))
+        tr.state = new
+        if new is DONE:
+            self._transfers.pop(tr.target, None)
+
+    # -- steps (one per states.Step; each returns the transfer's next state) -------------
+
+    def _ignore(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        return tr.state
+
+    def _resend(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        """A deadline passed: retry the last message of the exchange, or give up."""
+        state = tr.state
+        if tr.retries_left <= 0:
+            if state is TransferState.REQUESTING_ITEMS:
+                self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
+            what = "mission upload (verify)" if tr.sent is not None else f"mission {state.phase}"
+            error = ProtocolTimeout(what, retries=self.config.retries)
+            events.append(self._failed(tr, error))
+            return DONE
+        tr.retries_left -= 1
+        if state is TransferState.REQUESTING_ITEMS:
+            tr.deadline_s = now_s + self.config.item_timeout_s
+            self._send_request(tr)
+            return state
+        tr.deadline_s = now_s + self.config.timeout_s
+        if state is TransferState.SENDING_COUNT:
+            self._send_count(tr)
+        elif state is TransferState.SENDING_ITEMS:  # provoke a re-request
+            self._send_item(tr, tr.last_sent)
+        elif state is TransferState.SENT_LAST:  # provoke the ACK again if it was lost
+            self._send_item(tr, tr.count - 1)
+        elif state is TransferState.REQUESTING_LIST:
+            self._send_request_list(tr)
+        else:
+            self._send_clear(tr)
+        return state
+
+    def _conflict_on_timeout(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        # the vehicle said ACCEPTED before it had our last item, and then nothing: it ended
+        # an upload that was not ours
+        return self._conflict(tr, tr.suspect, events, cancel=False)
+
+    def _failed(self, tr: _Transfer, error: MissionFailed | ProtocolTimeout) -> MissionEvent:
+        return MissionTransferFailed(
+            tr.target[0], tr.target[1], tr.mission_type, tr.operation.value, error
+        )
+
+    def _conflict(self, tr: _Transfer, problem: str, events: list[MissionEvent], *,
+                  cancel: bool) -> TransferState:
+        """End an upload whose vehicle side does not match ours; ``cancel`` tells the vehicle
+        to drop the upload it is running (so it keeps its previous list)."""
+        if cancel:
+            self._send_ack(tr, mav.MAV_MISSION_OPERATION_CANCELLED)
+        events.append(self._failed(tr, MissionConflict(tr.mission_type, problem)))
+        return DONE
+
+    def _on_request(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
         """An item request during our upload. A request beyond our count means the vehicle
         runs an upload that is not ours (another station's, with our ids): fail, and cancel it
         so that the vehicle keeps its previous list. (A request for an earlier item than the
         latest is not a sign: links reorder, and a resent MISSION_COUNT restarts at 0.)"""
+        seq = int(msg.seq)
         if seq >= tr.count:
-            self._conflict(tr, f"the vehicle asked for item {seq} of an upload of {tr.count}",
-                           events, cancel=True)
-            return
+            return self._conflict(
+                tr, f"the vehicle asked for item {seq} of an upload of {tr.count}", events,
+                cancel=True,
+            )
         tr.max_requested = max(tr.max_requested, seq)
-        tr.suspect = None
-        tr.requested = True
         tr.retries_left = self.config.retries
         tr.deadline_s = now_s + self.config.timeout_s
         self._send_item(tr, seq)
+        if tr.state is TransferState.SENT_LAST or seq == tr.count - 1:
+            return TransferState.SENT_LAST
+        return TransferState.SENDING_ITEMS
 
-    def _download_next(self, tr: _Transfer, now_s: float, events: list[MissionEvent]) -> None:
+    def _on_count(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        tr.count = msg.count
+        return self._download_next(tr, now_s, events)
+
+    def _on_item(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        if not msg.seq == len(tr.items) < tr.count:
+            return tr.state  # out of order or a duplicate: the request timer re-asks
+        tr.items.append(MissionItem.from_message(msg))
+        return self._download_next(tr, now_s, events)
+
+    def _download_next(
+        self, tr: _Transfer, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
         if len(tr.items) >= tr.count:
-            del self._transfers[tr.target]
             self._send_ack(tr, ACCEPTED)
             if tr.sent is not None:  # the verify phase of an upload
                 problem = mission_difference(tr.sent, tr.items, skip_home=tr.skip_home)
@@ -459,36 +498,69 @@ class MissionClient:
                 else:
                     error = MissionConflict(tr.mission_type, f"verify: {problem}")
                     events.append(self._failed(tr, error))
-                return
+                return DONE
             events.append(
                 DownloadComplete(tr.target[0], tr.target[1], tr.mission_type, tuple(tr.items))
             )
-            return
+            return DONE
         tr.retries_left = self.config.retries
         tr.deadline_s = now_s + self.config.item_timeout_s
         self._send_request(tr)
+        return TransferState.REQUESTING_ITEMS
 
-    def _on_ack(
+    def _ack_failure(
+        self, tr: _Transfer, msg: Message, events: list[MissionEvent]
+    ) -> TransferState:
+        error = MissionFailed(tr.mission_type, msg.type, f"mission {tr.state.phase}")
+        events.append(self._failed(tr, error))
+        return DONE
+
+    def _on_upload_ack(
         self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
-    ) -> None:
-        result = msg.type
-        if result == ACCEPTED:
-            if tr.operation == "upload" and (tr.count == 0 or tr.sent_last):
-                if tr.verify:
-                    self._start_verify(tr, now_s)
-                    return
-                del self._transfers[tr.target]
-                events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type, tr.count))
-            elif tr.operation == "upload" and tr.requested:
-                # ACCEPTED before our last item was even asked for: a stale ACK (the vehicle
-                # goes on asking) or the end of someone else's upload (silence follows)
-                tr.suspect = (f"the vehicle accepted the upload after asking for items up to "
-                              f"{tr.max_requested} of our {tr.count}")
-            elif tr.operation == "clear":
-                del self._transfers[tr.target]
-                events.append(ClearComplete(tr.target[0], tr.target[1], tr.mission_type))
-            return  # a stale ACCEPTED cannot end a transfer early
-        del self._transfers[tr.target]
-        events.append(
-            self._failed(tr, MissionFailed(tr.mission_type, result, f"mission {tr.operation}"))
-        )
+    ) -> TransferState:
+        if msg.type != ACCEPTED:
+            return self._ack_failure(tr, msg, events)
+        if tr.state is TransferState.SENT_LAST or (
+            tr.state is TransferState.SENDING_COUNT and tr.count == 0
+        ):
+            if tr.verify:
+                return self._start_verify(tr, now_s)
+            events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type, tr.count))
+            return DONE
+        if tr.state is TransferState.SENDING_COUNT:
+            return tr.state  # a stale ACCEPTED cannot end a transfer early
+        # ACCEPTED before our last item was even asked for: a stale ACK (the vehicle goes on
+        # asking) or the end of someone else's upload (silence follows)
+        tr.suspect = (f"the vehicle accepted the upload after asking for items up to "
+                      f"{tr.max_requested} of our {tr.count}")
+        return TransferState.SUSPECT
+
+    def _on_download_ack(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        if msg.type == ACCEPTED:
+            return tr.state  # a stale ACCEPTED cannot end a transfer early
+        return self._ack_failure(tr, msg, events)
+
+    def _on_clear_ack(
+        self, tr: _Transfer, msg: Message, now_s: float, events: list[MissionEvent]
+    ) -> TransferState:
+        if msg.type != ACCEPTED:
+            return self._ack_failure(tr, msg, events)
+        events.append(ClearComplete(tr.target[0], tr.target[1], tr.mission_type))
+        return DONE
+
+    _STEPS: ClassVar[dict[Step, _Step]] = {
+        Step.IGNORE: _ignore,
+        Step.SEND_ITEM: _on_request,
+        Step.UPLOAD_ACK: _on_upload_ack,
+        Step.DOWNLOAD_COUNT: _on_count,
+        Step.DOWNLOAD_ITEM: _on_item,
+        Step.ACK_FAILS: _on_download_ack,
+        Step.CLEAR_ACK: _on_clear_ack,
+        Step.RESEND: _resend,
+        Step.CONFLICT: _conflict_on_timeout,
+    }
+
+
+_TRANSFER_MESSAGES = frozenset(kind for _, kind in TRANSITIONS if kind != TIMEOUT)
