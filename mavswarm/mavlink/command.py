@@ -59,7 +59,7 @@ from typing import Any
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
-from mavswarm.mavlink.targeting import ROUTING, addressed_to, rule_for
+from mavswarm.mavlink.targeting import ROUTING, addressed_to, rule_for, targeted
 
 Message = Any  # a pymavlink MAVLink_message
 
@@ -333,13 +333,13 @@ class CommandServer:
 
     def _ack(self, request: CommandRequest, reply: CommandReply) -> None:
         self._out.append(
-            mav.MAVLink_command_ack_message(
+            targeted(
+                mav.MAVLink_command_ack_message,
+                (request.source_system, request.source_component),
                 command=request.command,
                 result=reply.result,
                 progress=reply.progress,
                 result_param2=reply.result_param2,
-                target_system=request.source_system,
-                target_component=request.source_component,
             )
         )
 
@@ -492,9 +492,9 @@ class CommandClient:
         if len(params) > 7:
             raise InvalidCommand(f"COMMAND_LONG takes 7 params, got {len(params)}")
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        msg = mav.MAVLink_command_long_message(
-            target_system=target_system,
-            target_component=target_component,
+        msg = targeted(
+            mav.MAVLink_command_long_message,
+            (target_system, target_component),
             command=command,
             confirmation=0,
             param1=p[0],
@@ -531,9 +531,9 @@ class CommandClient:
             if not isinstance(value, int) or not -(2**31) <= value < 2**31:
                 raise InvalidCommand(f"COMMAND_INT {name}={value!r} is not an int32")
         p = [float(v) for v in params] + [0.0] * (4 - len(params))
-        msg = mav.MAVLink_command_int_message(
-            target_system=target_system,
-            target_component=target_component,
+        msg = targeted(
+            mav.MAVLink_command_int_message,
+            (target_system, target_component),
             frame=frame,
             command=command,
             current=current,

@@ -42,7 +42,7 @@ from typing import Any, Literal
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ParamError, ProtocolTimeout
-from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for
+from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for, targeted
 
 Message = Any  # a pymavlink MAVLink_message
 Encoding = Literal["bytewise", "cast"]
@@ -429,7 +429,7 @@ class ParamClient:
             self.config.retries,
             encoding=encoding or self.encoding,
         )
-        op.message = mav.MAVLink_param_request_list_message(target_system, target_component)
+        op.message = targeted(mav.MAVLink_param_request_list_message, op.target)
         self._add(op)
         self._out.append(op.message)
 
@@ -458,8 +458,8 @@ class ParamClient:
             index=index,
             encoding=encoding or self.encoding,
         )
-        op.message = mav.MAVLink_param_request_read_message(
-            target_system, target_component, raw, index
+        op.message = targeted(
+            mav.MAVLink_param_request_read_message, op.target, param_id=raw, param_index=index
         )
         self._add(op)
         self._out.append(op.message)
@@ -489,12 +489,12 @@ class ParamClient:
             param_type=param_type,
             encoding=enc,
         )
-        op.message = mav.MAVLink_param_set_message(
-            target_system,
-            target_component,
-            name.encode("ascii"),
-            encode_value(p.value, param_type, enc),
-            param_type,
+        op.message = targeted(
+            mav.MAVLink_param_set_message,
+            op.target,
+            param_id=name.encode("ascii"),
+            param_value=encode_value(p.value, param_type, enc),
+            param_type=param_type,
         )
         self._add(op)
         self._out.append(op.message)
@@ -555,7 +555,10 @@ class ParamClient:
             op.retries_left -= 1
         missing_idx = [i for i in range(op.count) if i not in op.received]
         for i in missing_idx[: self.config.max_reads_per_round]:
-            self._out.append(mav.MAVLink_param_request_read_message(*op.target, b"", i))
+            self._out.append(
+                targeted(mav.MAVLink_param_request_read_message, op.target, param_id=b"",
+                         param_index=i)
+            )
         op.deadline_s = now_s + max(self.config.gap_timeout_s, self.config.timeout_s / 2)
 
     def handle(self, msg: Message, now_s: float) -> list[ParamEvent]:

@@ -33,6 +33,7 @@ Messages without target fields (HEARTBEAT, telemetry) are for everyone.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -103,6 +104,13 @@ def addressed_to(
     )
 
 
+def targeted(factory: Callable[..., Any], target: tuple[int, int], **fields: Any) -> Any:
+    """The message ``factory`` (a pymavlink message class) builds with ``fields``, addressed to
+    ``target`` = ``(target_system, target_component)``: the one way the machines build a
+    targeted message."""
+    return factory(target_system=target[0], target_component=target[1], **fields)
+
+
 __all__ = [
     "BROADCAST_ANY_COMPONENT",
     "EXACT_SYSTEM",
@@ -113,4 +121,5 @@ __all__ = [
     "TargetRule",
     "addressed_to",
     "rule_for",
+    "targeted",
 ]

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import (
@@ -73,7 +73,7 @@ from mavswarm.mavlink.mission.states import (
     listens_to,
     transition,
 )
-from mavswarm.mavlink.targeting import ROUTING, addressed_to
+from mavswarm.mavlink.targeting import ROUTING, addressed_to, targeted
 
 
 class MissionBusy(ProtocolError):
@@ -248,64 +248,31 @@ class MissionClient:
 
     # -- sending -----------------------------------------------------------------------
 
+    def _send(self, tr: _Transfer, factory: Callable[..., Message], **fields: Any) -> None:
+        """Queue one message of the transfer's exchange (to its target, of its mission type)."""
+        self._out.append(targeted(factory, tr.target, mission_type=tr.mission_type, **fields))
+
     def _send_count(self, tr: _Transfer) -> None:
-        self._out.append(
-            mav.MAVLink_mission_count_message(
-                target_system=tr.target[0],
-                target_component=tr.target[1],
-                count=tr.count,
-                mission_type=tr.mission_type,
-            )
-        )
+        self._send(tr, mav.MAVLink_mission_count_message, count=tr.count)
 
     def _send_request_list(self, tr: _Transfer) -> None:
-        self._out.append(
-            mav.MAVLink_mission_request_list_message(
-                target_system=tr.target[0],
-                target_component=tr.target[1],
-                mission_type=tr.mission_type,
-            )
-        )
+        self._send(tr, mav.MAVLink_mission_request_list_message)
 
     def _send_request(self, tr: _Transfer) -> None:
-        self._out.append(
-            mav.MAVLink_mission_request_int_message(
-                target_system=tr.target[0],
-                target_component=tr.target[1],
-                seq=len(tr.items),
-                mission_type=tr.mission_type,
-            )
-        )
+        self._send(tr, mav.MAVLink_mission_request_int_message, seq=len(tr.items))
 
     def _send_clear(self, tr: _Transfer) -> None:
-        self._out.append(
-            mav.MAVLink_mission_clear_all_message(
-                target_system=tr.target[0],
-                target_component=tr.target[1],
-                mission_type=tr.mission_type,
-            )
-        )
+        self._send(tr, mav.MAVLink_mission_clear_all_message)
 
     def _send_ack(self, tr: _Transfer, result: int) -> None:
-        self._out.append(
-            mav.MAVLink_mission_ack_message(
-                target_system=tr.target[0],
-                target_component=tr.target[1],
-                type=result,
-                mission_type=tr.mission_type,
-            )
-        )
+        self._send(tr, mav.MAVLink_mission_ack_message, type=result)
 
     def _send_item(self, tr: _Transfer, seq: int) -> None:
         tr.last_sent = seq
-        self._out.append(tr.items[seq].to_message(tr.target[0], tr.target[1]))
+        self._out.append(tr.items[seq].to_message(*tr.target))
 
     def _send_set_current(self, sc: _SetCurrent) -> None:
-        self._out.append(
-            mav.MAVLink_mission_set_current_message(
-                target_system=sc.target[0], target_component=sc.target[1], seq=sc.seq
-            )
-        )
+        self._out.append(targeted(mav.MAVLink_mission_set_current_message, sc.target, seq=sc.seq))
 
     # -- machine interface ---------------------------------------------------------------
 

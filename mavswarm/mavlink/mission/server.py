@@ -62,7 +62,7 @@ from mavswarm.mavlink.mission.items import (
     _renumber,
     _src,
 )
-from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for
+from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for, targeted
 
 Validator = Callable[[int, tuple["MissionItem", ...]], int]
 
@@ -215,24 +215,12 @@ class MissionServer:
     # -- handlers ----------------------------------------------------------------------
 
     def _ack(self, partner: tuple[int, int], mission_type: int, result: int) -> None:
-        self._out.append(
-            mav.MAVLink_mission_ack_message(
-                target_system=partner[0],
-                target_component=partner[1],
-                type=result,
-                mission_type=mission_type,
-            )
-        )
+        self._out.append(targeted(mav.MAVLink_mission_ack_message, partner, type=result,
+                                  mission_type=mission_type))
 
     def _request(self, up: _Upload, seq: int) -> None:
-        self._out.append(
-            mav.MAVLink_mission_request_int_message(
-                target_system=up.partner[0],
-                target_component=up.partner[1],
-                seq=seq,
-                mission_type=up.mission_type,
-            )
-        )
+        self._out.append(targeted(mav.MAVLink_mission_request_int_message, up.partner, seq=seq,
+                                  mission_type=up.mission_type))
 
     def _limit(self, mission_type: int) -> int | None:
         if self.max_items is None:
@@ -358,14 +346,8 @@ class MissionServer:
         self._snapshots[(partner, mtype)] = _Snapshot(items, now_s + 4 * self.config.timeout_s)
         if len(self._snapshots) > 64:
             self._snapshots.pop(next(iter(self._snapshots)))
-        self._out.append(
-            mav.MAVLink_mission_count_message(
-                target_system=partner[0],
-                target_component=partner[1],
-                count=len(items),
-                mission_type=mtype,
-            )
-        )
+        self._out.append(targeted(mav.MAVLink_mission_count_message, partner, count=len(items),
+                                  mission_type=mtype))
 
     def _on_request(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
         partner = _src(msg)
@@ -384,7 +366,7 @@ class MissionServer:
         if msg.seq >= len(items):
             self._ack(partner, mtype, mav.MAV_MISSION_INVALID_SEQUENCE)
             return
-        self._out.append(items[msg.seq].to_message(partner[0], partner[1]))
+        self._out.append(items[msg.seq].to_message(*partner))
 
     def _on_clear_all(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
         partner = _src(msg)
