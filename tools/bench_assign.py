@@ -5,11 +5,11 @@ Reference: Ganesan et al. (NYU), Table I (parameters, CPU wall time, time steps 
 Seq2Seq-attention, Transformer and Pointer Net on a 5 x 5 grid).
 
 On ``--n`` fixed seeded instances of the paper's setting (5 x 5 grid, a PoI on every cell,
-5 of them high, one drone on a random cell) it reports per policy and baseline: parameters,
-CPU wall time per instance (one thread; batch 1 and batch 1000), mean steps, mean gap to the
-exact priority-respecting optimum (two-stage Held-Karp), the share of priority-respecting
-orders. Then 10 x 10 grids with 50 PoI (10 high; gap against the best baseline per instance)
-and two- and four-drone makespans on the 5 x 5 setting.
+5 of them high, one drone on a random cell) it reports per policy and classical solver:
+parameters, CPU wall time per instance (one thread; batch 1 and batch 1000), mean steps, mean
+gap to the exact priority-respecting optimum (two-stage Held-Karp), the share of
+priority-respecting orders. Then 10 x 10 grids with 50 PoI (10 high; gap against the best
+classical solver per instance) and two- and four-drone makespans on the 5 x 5 setting.
 
 The exact optima of the 5 x 5 set are cached in ``tools/assign_exact_cache.json`` (recomputed
 when missing or when the instance set changes). Run: ``python tools/bench_assign.py --json
@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mavswarm.assign import baselines, multi
+from mavswarm import routing
+from mavswarm.assign import classical, multi
 from mavswarm.assign.env import LARGE_SETTING, PAPER_SETTING, GridSetting, random_instances
 from mavswarm.assign.problem import Instance, order_cost
 from mavswarm.assign.solvers import NEURAL, NeuralSolver, Solver, get_solver, load_policy
@@ -66,7 +67,7 @@ def exact_steps(instances: Sequence[Instance], cache: Path) -> tuple[np.ndarray,
     out = []
     t0 = time.perf_counter()
     for k, inst in enumerate(instances):
-        out.append(order_cost(inst, baselines.exact_order(inst)).steps)
+        out.append(order_cost(inst, classical.exact_order(inst)).steps)
         if k % 20 == 0:
             el = time.perf_counter() - t0
             sys.stderr.write(f"\rexact DP {k + 1}/{len(instances)} {el:6.0f} s")
@@ -110,7 +111,7 @@ def stats(instances: Sequence[Instance], orders: Sequence[np.ndarray], ref: np.n
 def polish(inst: Instance, order: np.ndarray) -> np.ndarray:
     """Class-respecting 2-opt/or-opt descent from a given (priority-respecting) order."""
     path = np.concatenate([[0], order + 1]).astype(np.int64)
-    out = baselines._improve(path, inst.dist_matrix(), int(inst.high.sum()))
+    out = routing.improve(path, inst.dist_matrix(), int(inst.high.sum()))
     return (out[1:] - 1).astype(np.int64)
 
 
@@ -157,13 +158,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows.append({"policy": name, "decode": label, "params": net.n_parameters(),
                          "ms_batch1": 1e3 * t1, "ms_batch1000": 1e3 * t_batch,
                          **stats(insts, orders, ref)})
-    classical: list[tuple[str, Callable[[Instance], np.ndarray], int]] = [
-        ("nearest", baselines.nearest_order, args.n),
-        ("local-search", baselines.local_search_order, args.n),
+    heuristics: list[tuple[str, Callable[[Instance], np.ndarray], int]] = [
+        ("nearest", classical.nearest_order, args.n),
+        ("local-search", classical.local_search_order, args.n),
     ]
-    if baselines.ortools_available():
-        classical.append(("ortools", baselines.ortools_order, min(args.n, 200)))
-    for name, fn, count in classical:
+    if classical.ortools_available():
+        heuristics.append(("ortools", classical.ortools_order, min(args.n, 200)))
+    for name, fn, count in heuristics:
         log(f"{name} ...")
         sub = insts[:count]
         t0 = time.perf_counter()
@@ -174,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     log("exact (timing 20 instances) ...")
     t0 = time.perf_counter()
     for inst in insts[:20]:
-        baselines.exact_order(inst)
+        classical.exact_order(inst)
     exact_wall = (time.perf_counter() - t0) / 20
     rows.append({"policy": "exact", "decode": "-", "params": 0, "ms_batch1": 1e3 * exact_wall,
                  "ms_batch1000": 1e3 * exact_wall, "mean_steps": float(ref.mean()),
@@ -194,9 +195,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # 10 x 10 grids, 50 PoI
     large = random_instances(args.n_large, LARGE_SETTING, SEED_10X10)
-    base_orders: dict[str, list[np.ndarray]] = {}
-    for name, fn in (("nearest", baselines.nearest_order),
-                     ("local-search", baselines.local_search_order)):
+    base_orders: dict[str, list[np.ndarray]] = {}  # the classical solvers' orders
+    for name, fn in (("nearest", classical.nearest_order),
+                     ("local-search", classical.local_search_order)):
         log(f"10x10 {name} ...")
         base_orders[name] = [fn(i) for i in large]
     best = np.min([[order_cost(i, o).steps for i, o in zip(large, os_, strict=True)]
@@ -217,7 +218,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               **stats(large, polished, best)})
     results["table_10x10"] = lrows
     print(f"\n10x10 grid, 50 PoI (10 high), 1 drone, {args.n_large} seeded instances; gap to "
-          f"the best baseline per instance (mean {best.mean():.2f} steps).")
+          f"the best classical solver per instance (mean {best.mean():.2f} steps).")
     print(f"{'policy':13s} {'decode':15s} {'steps':>6s} {'gap %':>6s} {'prio %':>6s}")
     for r in lrows:
         print(f"{r['policy']!s:13s} {r['decode']!s:15s} {r['mean_steps']:6.2f} "

@@ -2,25 +2,43 @@
 
 :class:`Solver` is what :mod:`mavswarm.assign.multi` and the onboard take-over rule call:
 ``solve_many(instances)`` gives one priority-respecting order per single-drone instance.
-:class:`ClassicalSolver` wraps the baselines of :mod:`mavswarm.assign.baselines` (two-stage
-Held-Karp, nearest neighbour, local search, OR-Tools when installed). The neural solvers live in
-:mod:`mavswarm.assign.solvers`, which imports torch; this module does not, so a process that
-only needs a classical split (a companion computer taking over a lost drone's PoI) starts in
-well under a second instead of paying for the torch import.
+:class:`ClassicalSolver` runs one of the classical solvers below by name; they take a
+single-drone :class:`~mavswarm.assign.problem.Instance` (start 0), hand its step matrix and
+priority mask to the routing library (:mod:`mavswarm.routing`) and return an order of PoI
+indices, every one priority-respecting:
+
+* ``exact``, :func:`exact_order`: the optimum, two-stage Held-Karp (Held and Karp 1962;
+  :mod:`mavswarm.routing.exact`), at most :data:`MAX_EXACT_CLASS` PoI per priority class;
+* ``nearest``, :func:`nearest_order`: nearest neighbour under the priority rule;
+* ``local-search``, :func:`local_search_order`: cheapest insertion, 2-opt (Croes 1958) and
+  or-opt (Or 1976) inside each class, then seeded double-bridge kicks;
+* ``ortools``, :func:`ortools_order`: OR-Tools' routing solver when the optional ``ortools``
+  package is importable (it is not a dependency).
+
+The neural solvers live in :mod:`mavswarm.assign.solvers`, which imports torch; this module
+does not, so a process that only needs a classical split (a companion computer taking over a
+lost drone's PoI) starts in well under a second instead of paying for the torch import. (The
+REINFORCE baselines of training are something else: :mod:`mavswarm.assign.train`.)
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.assign import baselines
-from mavswarm.assign.problem import Instance
+from mavswarm import routing
+from mavswarm.assign.problem import Instance, order_cost
+from mavswarm.routing import MAX_EXACT_CLASS
 
 IntArray = npt.NDArray[np.int64]
+
+__all__ = ["MAX_EXACT_CLASS", "ClassicalSolver", "Solver", "brute_force_order",
+           "exact_order", "local_search_order", "nearest_order", "ortools_available",
+           "ortools_order"]
 
 
 class Solver:
@@ -38,7 +56,90 @@ class ClassicalSolver(Solver):
     name: str
 
     def solve_many(self, instances: Sequence[Instance]) -> list[IntArray]:
-        fn = {"exact": baselines.exact_order, "nearest": baselines.nearest_order,
-              "local-search": baselines.local_search_order,
-              "ortools": baselines.ortools_order}[self.name]
+        fn = {"exact": exact_order, "nearest": nearest_order,
+              "local-search": local_search_order, "ortools": ortools_order}[self.name]
         return [fn(i) for i in instances]
+
+
+def exact_order(inst: Instance, upper_bound: float | None = None) -> IntArray:
+    """The minimum-steps priority-respecting order (two-stage Held-Karp).
+
+    The low stage, the expensive one, first runs a pruned sparse DP bounded by
+    ``upper_bound`` (default: the steps of a quick local search, which is feasible, so the
+    optimum is never pruned); it falls back to the dense DP if the sparse one grows too big.
+    """
+    return routing.priority_held_karp(inst.dist_matrix(), inst.high, upper_bound=upper_bound)[0]
+
+
+def brute_force_order(inst: Instance) -> IntArray:
+    """Exhaustive search over priority-respecting orders (tests only: tiny instances)."""
+    hi = np.nonzero(inst.high)[0].tolist()
+    lo = np.nonzero(~inst.high)[0].tolist()
+    best: tuple[float, list[int]] = (np.inf, [])
+    for ph in itertools.permutations(hi):
+        for pl in itertools.permutations(lo):
+            o = [*ph, *pl]
+            c = order_cost(inst, o).steps
+            if c < best[0] - 1e-9:
+                best = (c, o)
+    return np.array(best[1], dtype=np.int64)
+
+
+def nearest_order(inst: Instance) -> IntArray:
+    """Nearest neighbour under the priority rule (ties: lowest PoI index)."""
+    return routing.nearest_neighbour(inst.dist_matrix(), inst.high)
+
+
+def local_search_order(inst: Instance, kicks: int = 20, seed: int = 0) -> IntArray:
+    """Insertion + 2-opt/or-opt inside priority classes, then ``kicks`` ILS kicks."""
+    return routing.local_search(inst.dist_matrix(), inst.high, kicks, seed)
+
+
+def ortools_available() -> bool:
+    try:
+        import ortools.constraint_solver.pywrapcp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def ortools_order(inst: Instance, time_limit_s: float = 1.0) -> IntArray:  # pragma: no cover
+    """OR-Tools routing with a dummy free return to the depot and priority as a
+    precedence-by-dimension (high PoI must be visited while the class counter is 0)."""
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    dm = inst.dist_matrix()
+    n = inst.n_pois + 1
+    scale = 1000.0
+    cost = np.zeros((n, n), dtype=np.int64)
+    cost[:, 1:] = np.round(dm[:, 1:] * scale).astype(np.int64)  # return to 0 is free
+    manager = pywrapcp.RoutingIndexManager(n, 1, 0)
+    model = pywrapcp.RoutingModel(manager)
+
+    def arc(i: int, j: int) -> int:
+        return int(cost[manager.IndexToNode(i), manager.IndexToNode(j)])
+
+    model.SetArcCostEvaluatorOfAllVehicles(model.RegisterTransitCallback(arc))
+    low = np.concatenate([[0], (~inst.high).astype(np.int64)])
+
+    def lows(i: int) -> int:
+        return int(low[manager.IndexToNode(i)])
+
+    model.AddDimension(model.RegisterUnaryTransitCallback(lows), 0, n, True, "lows")
+    dim = model.GetDimensionOrDie("lows")
+    for k in np.nonzero(inst.high)[0]:
+        dim.CumulVar(manager.NodeToIndex(int(k) + 1)).SetMax(0)
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.local_search_metaheuristic = (
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+    params.time_limit.FromMilliseconds(int(time_limit_s * 1000))
+    sol = model.SolveWithParameters(params)
+    if sol is None:
+        return local_search_order(inst)
+    order: list[int] = []
+    idx = sol.Value(model.NextVar(model.Start(0)))
+    while not model.IsEnd(idx):
+        order.append(manager.IndexToNode(idx) - 1)
+        idx = sol.Value(model.NextVar(idx))
+    return np.array(order, dtype=np.int64)

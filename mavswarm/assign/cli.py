@@ -95,7 +95,7 @@ def assign_main(argv: Sequence[str]) -> int:
                                      source=args.instances, field=f"instances[{i}].starts")
             instances = [inst.with_starts(inst.starts_xy[: args.agents]) for inst in instances]
         if args.policy == "exact":
-            from mavswarm.assign.baselines import MAX_EXACT_CLASS
+            from mavswarm.assign.classical import MAX_EXACT_CLASS
 
             for i, inst in enumerate(instances):
                 nh = int(inst.high.sum())

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.assign.baselines import _improve, _path_cost
 from mavswarm.assign.classical import Solver
 from mavswarm.assign.problem import Instance, leg_steps, order_cost
+from mavswarm.routing import improve, path_cost
 
 IntArray = npt.NDArray[np.int64]
 
@@ -155,9 +155,9 @@ def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tupl
     m = inst.n_agents
     hi = [j for j in route if inst.high[j]]
     lo = [j for j in route if not inst.high[j]]
-    p = _improve(_route_path(hi + lo, d, m), dm, len(hi))
+    p = improve(_route_path(hi + lo, d, m), dm, len(hi))
     r = [int(x) - m for x in p[1:]]
-    return r, _path_cost(p, dm)
+    return r, path_cost(p, dm)
 
 
 def _insertion(route: list[int], d: int, nodes: npt.NDArray[np.int64], inst: Instance,
@@ -206,7 +206,7 @@ def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds:
     """
     m = inst.n_agents
     routes = [_opt_route(r, d, inst, dm)[0] for d, r in enumerate(routes)]
-    cost = [_path_cost(_route_path(r, d, m), dm) for d, r in enumerate(routes)]
+    cost = [path_cost(_route_path(r, d, m), dm) for d, r in enumerate(routes)]
     for _ in range(max_rounds):
         w = int(np.argmax(cost))
         cur = max(cost)
@@ -237,8 +237,8 @@ def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds:
                 ca, _ = _insertion(a, w, np.array([k]), inst, dm)
                 cb, _ = _insertion(b, d, np.array([j]), inst, dm)
                 others = max([c for q, c in enumerate(cost) if q not in (w, d)], default=0.0)
-                e = max(others, _path_cost(_route_path(a, w, m), dm) + float(ca[0]),
-                        _path_cost(_route_path(b, d, m), dm) + float(cb[0]))
+                e = max(others, path_cost(_route_path(a, w, m), dm) + float(ca[0]),
+                        path_cost(_route_path(b, d, m), dm) + float(cb[0]))
                 if e < cur - 1e-9 and e < best:
                     best, move = e, (d, [*a, k], [*b, j])
         if move is None:

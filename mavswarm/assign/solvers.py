@@ -9,8 +9,8 @@ order (PoI indices, priority-respecting) per single-drone instance. Names:
   PoI; decoding ``greedy``, ``sample:K`` (best of the greedy order and K sampled ones, seeded) or
   ``beam:K`` (best, by steps, of the K beams); ``augment=True`` decodes each of the 8
   symmetric copies of the instance and keeps the best order;
-* baselines ``exact`` (two-stage Held-Karp), ``nearest``, ``local-search``, and ``ortools``
-  when the optional package is importable.
+* classical solvers (:mod:`mavswarm.assign.classical`) ``exact`` (two-stage Held-Karp),
+  ``nearest``, ``local-search``, and ``ortools`` when the optional package is importable.
 """
 
 from __future__ import annotations
@@ -24,8 +24,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from mavswarm.assign import baselines
-from mavswarm.assign.classical import ClassicalSolver, Solver
+from mavswarm.assign.classical import ClassicalSolver, Solver, ortools_available
 from mavswarm.assign.policies.base import Policy, beam_search, make_batch, rollout
 from mavswarm.assign.policies.fast import FastLSTM, FastTransformer, fast_decoder
 from mavswarm.assign.policies.networks import NETWORKS
@@ -172,7 +171,7 @@ class NeuralSolver(Solver):
 
 def available() -> list[str]:
     names = [*list(NEURAL), "exact", "nearest", "local-search"]
-    if baselines.ortools_available():
+    if ortools_available():
         names.append("ortools")
     return names
 
@@ -186,7 +185,7 @@ def get_solver(name: str, *, decode: str = "greedy", checkpoint: str | Path | No
                                  decode=decode, augment=augment)
         return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment,
                             large=large)
-    if name == "ortools" and not baselines.ortools_available():
+    if name == "ortools" and not ortools_available():
         raise ValueError("policy 'ortools' needs the optional ortools package "
                          "(pip install 'mavswarm[ortools]')")
     if name in CLASSICAL:

@@ -2,7 +2,7 @@
 seeded instances, pinned: moving the routing code must not change a single one of them.
 
 The expected values were produced by the code before the routing library existed
-(``mavswarm/assign/baselines.py`` and the Held-Karp / 2-opt of ``mavswarm/planning/order.py``);
+(``mavswarm/assign/classical.py`` and the Held-Karp / 2-opt of ``mavswarm/planning/order.py``);
 a change here is a change of behaviour, not a refactoring.
 """
 
@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from mavswarm.assign import baselines, multi
+from mavswarm.assign import classical, multi
 from mavswarm.assign.classical import ClassicalSolver
 from mavswarm.assign.env import GridSetting, random_instances
 from mavswarm.assign.problem import Instance, order_cost
@@ -61,8 +61,8 @@ SINGLE = {
 
 @pytest.mark.parametrize("name", sorted(SINGLE))
 def test_classical_solvers_give_the_pinned_orders(name):
-    fn = {"exact": baselines.exact_order, "nearest": baselines.nearest_order,
-          "local-search": baselines.local_search_order}[name]
+    fn = {"exact": classical.exact_order, "nearest": classical.nearest_order,
+          "local-search": classical.local_search_order}[name]
     want_orders, want_steps = SINGLE[name]
     for inst, want, steps in zip(single_instances(), want_orders, want_steps, strict=True):
         got = fn(inst)

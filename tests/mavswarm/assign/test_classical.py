@@ -1,13 +1,14 @@
-"""Exact DP against brute force; classical baselines respect priority."""
+"""Exact DP against brute force; the classical solvers respect priority."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mavswarm.assign import baselines
+from mavswarm.assign import classical
 from mavswarm.assign.env import GridSetting, random_instances
 from mavswarm.assign.problem import Instance, order_cost
+from mavswarm.routing import or_opt_move
 
 
 def continuous(seed: int, n: int, n_high: int) -> Instance:
@@ -20,8 +21,8 @@ def continuous(seed: int, n: int, n_high: int) -> Instance:
 @pytest.mark.parametrize("seed", range(12))
 def test_exact_matches_brute_force_on_grids(seed):
     inst = random_instances(1, GridSetting(4, 7, seed % 4), seed)[0]
-    exact = baselines.exact_order(inst)
-    bf = baselines.brute_force_order(inst)
+    exact = classical.exact_order(inst)
+    bf = classical.brute_force_order(inst)
     assert order_cost(inst, exact).steps == order_cost(inst, bf).steps
     assert order_cost(inst, exact).priority_respecting
     assert sorted(exact.tolist()) == list(range(7))
@@ -30,41 +31,41 @@ def test_exact_matches_brute_force_on_grids(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_exact_matches_brute_force_continuous(seed):
     inst = continuous(seed, 7, [0, 2, 3, 7, 1, 4][seed])
-    ex = order_cost(inst, baselines.exact_order(inst)).steps
-    bf = order_cost(inst, baselines.brute_force_order(inst)).steps
+    ex = order_cost(inst, classical.exact_order(inst)).steps
+    bf = order_cost(inst, classical.brute_force_order(inst)).steps
     assert ex == pytest.approx(bf, rel=1e-5)
 
 
 def test_pruned_and_dense_dp_agree():
     for inst in random_instances(3, GridSetting(5, 18, 3), 11):
-        tight = order_cost(inst, baselines.exact_order(inst)).steps
-        loose = order_cost(inst, baselines.nearest_order(inst)).steps
-        assert order_cost(inst, baselines.exact_order(inst, upper_bound=loose)).steps == tight
+        tight = order_cost(inst, classical.exact_order(inst)).steps
+        loose = order_cost(inst, classical.nearest_order(inst)).steps
+        assert order_cost(inst, classical.exact_order(inst, upper_bound=loose)).steps == tight
         # an infeasible bound leaves the sparse DP empty: the dense DP answers
-        assert order_cost(inst, baselines.exact_order(inst, upper_bound=-1.0)).steps == tight
+        assert order_cost(inst, classical.exact_order(inst, upper_bound=-1.0)).steps == tight
         assert tight <= loose
 
 
 def test_exact_rejects_too_large_classes():
     inst = random_instances(1, GridSetting(10, 50, 10), 0)[0]
     with pytest.raises(ValueError, match="at most"):
-        baselines.exact_order(inst)
+        classical.exact_order(inst)
 
 
-@pytest.mark.parametrize("solver", [baselines.nearest_order, baselines.local_search_order])
+@pytest.mark.parametrize("solver", [classical.nearest_order, classical.local_search_order])
 def test_heuristics_are_respecting_permutations_and_not_below_optimum(solver):
     for inst in random_instances(4, GridSetting(5, 12, 4), 5):
         o = solver(inst)
         assert sorted(o.tolist()) == list(range(12))
         c = order_cost(inst, o)
         assert c.priority_respecting
-        assert c.steps >= order_cost(inst, baselines.exact_order(inst)).steps
+        assert c.steps >= order_cost(inst, classical.exact_order(inst)).steps
 
 
 def test_local_search_improves_on_nearest_neighbour():
     insts = random_instances(6, GridSetting(6, 20, 4), 2)
-    nn = sum(order_cost(i, baselines.nearest_order(i)).steps for i in insts)
-    ls = sum(order_cost(i, baselines.local_search_order(i)).steps for i in insts)
+    nn = sum(order_cost(i, classical.nearest_order(i)).steps for i in insts)
+    ls = sum(order_cost(i, classical.local_search_order(i)).steps for i in insts)
     assert ls < nn
 
 
@@ -91,8 +92,6 @@ def _or_opt_reference(p, dm, lo, hi):
 
 
 def test_vectorised_or_opt_picks_the_reference_move():
-    from mavswarm.assign.baselines import _or_opt
-
     rng = np.random.default_rng(3)
     moved = 0
     for trial in range(300):
@@ -107,7 +106,7 @@ def test_vectorised_or_opt_picks_the_reference_move():
             if hi - lo < 1:
                 continue
             want, ok_want = _or_opt_reference(p, dm, lo, hi)
-            got, ok_got = _or_opt(p, dm, lo, hi)
+            got, ok_got = or_opt_move(p, dm, lo, hi)
             assert ok_got == ok_want
             assert got.tolist() == want.tolist()
             moved += ok_got
