@@ -1,0 +1,75 @@
+"""Physics glue: the parameter-derived limits and the per-step targets this vehicle writes
+into its row of the swarm's physics arrays (:class:`sim.services.Body`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.flight.base import (
+    LANDED_ON_GROUND,
+    VehicleBase,
+)
+
+
+class ActuationMixin(VehicleBase):
+    """Limits and targets rows."""
+
+    def apply_limits(self) -> None:
+        """Write the parameter-derived limits into this vehicle's row of the limit arrays."""
+        lim = self.body.limits
+        i = self.i
+        if self.is_ardupilot:
+            lim.speed_xy_m_s[i] = max(self.param("WPNAV_SPEED"), 20.0) / 100.0
+            lim.speed_up_m_s[i] = max(self.param("WPNAV_SPEED_UP"), 10.0) / 100.0
+            lim.speed_dn_m_s[i] = max(self.param("WPNAV_SPEED_DN"), 10.0) / 100.0
+            lim.accel_xy_m_s2[i] = max(self.param("WPNAV_ACCEL"), 50.0) / 100.0
+            lim.accel_z_m_s2[i] = max(self.param("WPNAV_ACCEL_Z"), 50.0) / 100.0
+            lim.yaw_rate_rad_s[i] = math.radians(max(self.param("ATC_SLEW_YAW"), 500.0) / 100.0)
+        else:
+            lim.speed_xy_m_s[i] = max(self.param("MPC_XY_VEL_MAX"), 0.5)
+            lim.speed_up_m_s[i] = max(self.param("MPC_Z_VEL_MAX_UP"), 0.5)
+            lim.speed_dn_m_s[i] = max(self.param("MPC_Z_VEL_MAX_DN"), 0.5)
+            lim.accel_xy_m_s2[i] = max(self.param("MPC_ACC_HOR"), 0.5)
+            lim.accel_z_m_s2[i] = max(self.param("MPC_ACC_UP_MAX"), 0.5)
+            lim.yaw_rate_rad_s[i] = math.radians(max(self.param("MPC_YAWRAUTO_MAX"), 5.0))
+
+    def _write_targets(self) -> None:
+        lim = self.body.limits
+        t = self.body.targets
+        i = self.i
+        t.motors_on[i] = self.armed
+        g = self.goal
+        est = self.est_pos
+        if not self.armed or (self.landed and self.landed_state == LANDED_ON_GROUND):
+            t.pos_mask[i] = False
+            t.vel_ned_m_s[i] = 0.0
+            if self.armed:
+                t.vel_ned_m_s[i, 2] = 0.3  # idle thrust keeps it pressed to the ground
+            t.yaw_rate_mode[i] = False
+            t.yaw_rad[i] = self.yaw
+            return
+        if g.pos is not None:
+            t.pos_ned_m[i] = g.pos
+            t.pos_mask[i] = g.pos_mask
+        else:
+            t.pos_mask[i] = False
+        t.vel_ned_m_s[i] = 0.0 if g.vel is None else g.vel
+        t.speed_xy_m_s[i] = g.speed_xy_m_s if g.speed_xy_m_s else lim.speed_xy_m_s[i]
+        t.speed_up_m_s[i] = g.speed_up_m_s if g.speed_up_m_s else lim.speed_up_m_s[i]
+        t.speed_dn_m_s[i] = lim.speed_dn_m_s[i]
+        if g.vel is not None and not g.pos_mask[2] and g.vel[2] > 0:
+            t.speed_dn_m_s[i] = max(float(g.vel[2]), float(lim.speed_dn_m_s[i]))
+        if g.yaw_rate_rad_s is not None:
+            t.yaw_rate_mode[i] = True
+            t.yaw_rate_rad_s[i] = g.yaw_rate_rad_s
+        else:
+            t.yaw_rate_mode[i] = False
+            yaw = g.yaw_rad if g.yaw_rad is not None else self.yaw
+            if g.face_travel and g.pos is not None:
+                d = g.pos[:2] - est[:2]
+                if float(np.hypot(d[0], d[1])) > 2.0:
+                    yaw = math.atan2(d[1], d[0])
+                    g.yaw_rad = yaw
+            t.yaw_rad[i] = yaw

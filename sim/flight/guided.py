@@ -1,0 +1,172 @@
+"""External control: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT setpoints, PX4's offboard
+stream check and loss failsafe, ArduCopter's GUID_TIMEOUT, and DO_REPOSITION."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from sim.flight.base import (
+    ACCEPTED,
+    LANDED_IN_AIR,
+    LANDED_TAKEOFF,
+    TM_VX,
+    TM_VY,
+    TM_VZ,
+    TM_X,
+    TM_Y,
+    TM_YAW,
+    TM_YAW_RATE,
+    TM_Z,
+    FloatArray,
+    Goal,
+    Message,
+    VehicleBase,
+)
+from sim.personality import Behaviour
+
+
+class GuidedMixin(VehicleBase):
+    """GUIDED / OFFBOARD setpoints and reposition."""
+
+    def offboard_streaming(self) -> bool:
+        """PX4's offboard availability: the setpoint stream is fresh and faster than 2 Hz.
+
+        The newest setpoint must be younger than 0.5 s (and than ``COM_OF_LOSS_T``), and when
+        two or more arrived in the last second, their mean interval must be below 0.5 s. A
+        single fresh setpoint passes, as it does on PX4 1.14 (MAVSDK sets one setpoint and
+        calls ``start()`` at once, streaming at 20 Hz from then on).
+        """
+        now = self.now
+        t = [s for s in self.setpoint_times if now - s <= 1.0]
+        if not t:
+            return False
+        loss = self.param("COM_OF_LOSS_T") if not self.is_ardupilot else 1.0
+        if now - t[-1] > min(loss, 0.5):
+            return False
+        return len(t) < 2 or (t[-1] - t[0]) / (len(t) - 1) < 0.5
+
+    def setpoint_local(self, msg: Message) -> None:
+        frame = msg.coordinate_frame
+        if frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED,
+                         mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+            return
+        self._setpoint(msg.type_mask, np.array([msg.x, msg.y, msg.z]),
+                       np.array([msg.vx, msg.vy, msg.vz]), msg.yaw, msg.yaw_rate, frame)
+
+    def setpoint_global(self, msg: Message) -> None:
+        frame = msg.coordinate_frame
+        if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT,
+                         mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                         mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            return
+        pos = np.zeros(3)
+        if not msg.type_mask & (TM_X | TM_Y | TM_Z):
+            if frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
+                alt_amsl = float(msg.alt)
+            else:
+                alt_amsl = self.geo.alt0_m - float(self.home_ned[2]) + float(msg.alt)
+            pos = self.geo.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt_amsl)[0]
+        self._setpoint(msg.type_mask, pos, np.array([msg.vx, msg.vy, msg.vz]), msg.yaw,
+                       msg.yaw_rate, mav.MAV_FRAME_LOCAL_NED)
+
+    def _setpoint(self, mask: int, pos: FloatArray, vel: FloatArray, yaw: float,
+                  yaw_rate: float, frame: int) -> None:
+        now = self.now
+        self.setpoint_times.append(now)
+        if self.mode.behaviour is not Behaviour.GUIDED:
+            return  # ArduCopter ignores them outside GUIDED; PX4 only counts them
+        use_pos = tuple(not mask & b for b in (TM_X, TM_Y, TM_Z))
+        vel_axes = tuple(not mask & b for b in (TM_VX, TM_VY, TM_VZ))
+        if not any(use_pos) and not any(vel_axes):
+            return  # acceleration-only or empty setpoint: a keep-alive
+        used = [x for x, u in zip((*pos, *vel), (*use_pos, *vel_axes), strict=True) if u]
+        if not all(math.isfinite(float(x)) and abs(float(x)) < 1e6 for x in used):
+            return  # NaN/inf or absurd values in a used field: ignored
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        body = frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED)
+        offset = frame != mav.MAV_FRAME_LOCAL_NED
+        p = np.where(use_pos, pos.astype(float), 0.0)  # ignored fields may hold anything
+        v = np.where(vel_axes, vel.astype(float), 0.0)
+        if body:
+            p[:2] = [c * p[0] - s * p[1], s * p[0] + c * p[1]]
+            v[:2] = [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+        cur = self.est_pos
+        if offset:
+            p = p + cur
+        if self.landed and self.armed and self.is_ardupilot:
+            return  # ArduCopter GUIDED does not move a landed vehicle (takeoff first)
+        if not self.armed:
+            return
+        target = np.where(use_pos, p, cur)
+        yaw_t: float | None = None
+        rate_t: float | None = None
+        face = False
+        if not mask & TM_YAW and math.isfinite(yaw):
+            yaw_t = float(yaw)
+        elif not mask & TM_YAW_RATE and math.isfinite(yaw_rate):
+            rate_t = float(yaw_rate)
+        else:
+            yaw_t = self.goal.yaw_rad if self.goal.yaw_rad is not None else self.yaw
+            face = self.is_ardupilot and any(use_pos)
+        self.goal = Goal(pos=target, pos_mask=(bool(use_pos[0]), bool(use_pos[1]),
+                                               bool(use_pos[2])),
+                         vel=v, yaw_rad=yaw_t, yaw_rate_rad_s=rate_t, face_travel=face)
+        self.guided_velocity_active = not all(use_pos) and any(vel_axes)
+        if self.guided_velocity_active:
+            self.last_velocity_setpoint_s = now
+        if self.landed and (v[2] < -0.1 or (use_pos[2] and p[2] < cur[2] - 0.3)):
+            self.landed_state = LANDED_TAKEOFF  # PX4 offboard can take off
+            self.flight_started_s = now
+
+    def reposition(self, lat: float, lon: float, alt_amsl: float, speed: float,
+                   yaw_deg: float) -> int:
+        """MAV_CMD_DO_REPOSITION (PX4: go there in AUTO.LOITER; ArduCopter: GUIDED target)."""
+        if not self.armed or self.landed:
+            return self.p.refuse_result
+        cur = self.est_pos
+        n, e = float(cur[0]), float(cur[1])
+        if math.isfinite(lat) and math.isfinite(lon):
+            if abs(lat) > 90 or abs(lon) > 180:
+                return mav.MAV_RESULT_DENIED
+            ned = self.geo.to_ned(lat, lon, self.geo.alt0_m)[0]
+            n, e = float(ned[0]), float(ned[1])
+            if math.hypot(n - float(cur[0]), e - float(cur[1])) > 50_000.0:
+                return mav.MAV_RESULT_DENIED
+        down = float(cur[2]) if not math.isfinite(alt_amsl) else self.geo.alt0_m - alt_amsl
+        if abs(down) > 10_000:
+            return mav.MAV_RESULT_DENIED
+        if self.is_ardupilot:
+            if self.mode.behaviour is not Behaviour.GUIDED:
+                result = self.try_mode(self.p.mode("GUIDED").custom_mode)
+                if result != ACCEPTED:
+                    return result
+        elif self.mode.name != self.p.hold_mode:
+            self.set_mode(self.p.hold_mode)
+        self.goal = Goal(pos=np.array([n, e, down]), face_travel=not math.isfinite(yaw_deg),
+                         yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
+                         speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None)
+        self.guided_velocity_active = False
+        return ACCEPTED
+
+    def _guided_update(self) -> None:
+        now = self.now
+        if self.is_ardupilot:
+            if self.landed_state == LANDED_TAKEOFF and self.takeoff_alt_m is not None \
+                    and self.alt_rel_m >= self.takeoff_alt_m - 0.1:
+                self.takeoff_alt_m = None
+                self.landed_state = LANDED_IN_AIR
+            if self.guided_velocity_active and self.last_velocity_setpoint_s is not None and \
+                    now - self.last_velocity_setpoint_s > self.param("GUID_TIMEOUT"):
+                # ArduCopter: velocity commands expire; the vehicle stops and holds
+                self.guided_velocity_active = False
+                self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+            return
+        # PX4 offboard loss
+        last = self.setpoint_times[-1] if self.setpoint_times else -math.inf
+        if now - last > self.param("COM_OF_LOSS_T"):
+            assert self.p.offboard_fallback_mode is not None
+            self.set_mode(self.p.offboard_fallback_mode,
+                          reason="Failsafe activated: offboard signal lost, Hold")

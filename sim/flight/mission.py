@@ -1,0 +1,254 @@
+"""AUTO mission execution: starting and restarting the mission, flying each item (takeoff,
+waypoints with acceptance and hold time, loiter, land, RTL, DO_/CONDITION_ items), reporting
+MISSION_CURRENT / MISSION_ITEM_REACHED through the mission store, and the end of the mission."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.mission import MissionItem
+from sim.flight.base import (
+    ACCEPTED,
+    LANDED_TAKEOFF,
+    FloatArray,
+    Goal,
+    VehicleBase,
+)
+from sim.personality import Behaviour
+
+
+class MissionMixin(VehicleBase):
+    """AUTO mission execution."""
+
+    def _mission_items(self) -> tuple[MissionItem, ...]:
+        return self.mission_store.items()
+
+    def _first_seq(self) -> int:
+        return 1 if self.p.mission_home_item else 0
+
+    def _mission_starts_with_takeoff(self) -> bool:
+        items = self._mission_items()
+        first = self._first_seq()
+        nav = [it for it in items[first:] if it.command < mav.MAV_CMD_NAV_LAST]
+        return bool(nav) and nav[0].command == mav.MAV_CMD_NAV_TAKEOFF
+
+    def _start_mission(self) -> None:
+        items = self._mission_items()
+        first = self._first_seq()
+        self.mission_finished = False
+        self.mission_paused = False
+        self.mission_item_started_s = None
+        self.mission_hold_until_s = None
+        self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+        if len(items) <= first:
+            self.mission_state = mav.MISSION_STATE_NO_MISSION
+            self.mission_finished = True
+            return
+        seq = self.mission_store.current_seq()
+        if seq < first or seq >= len(items):
+            seq = first
+        self.mission_seq = seq
+        self.mission_state = mav.MISSION_STATE_ACTIVE
+        self.mission_store.set_current(seq, self.mission_state)
+        self.mission_sub = ""
+
+    def mission_replaced(self) -> None:
+        """A new mission was uploaded: AUTO restarts it from the first item."""
+        self.mission_speed_m_s = None
+        self.mission_state = mav.MISSION_STATE_NOT_STARTED
+        if self.mode.behaviour is Behaviour.MISSION:
+            self._start_mission()
+
+    def mission_current_changed(self, seq: int) -> None:
+        """MISSION_SET_CURRENT from a ground station."""
+        self.mission_seq = seq
+        self.mission_sub = ""
+        self.mission_item_started_s = None
+        self.mission_hold_until_s = None
+        if self.mode.behaviour is Behaviour.MISSION:
+            self.mission_finished = False
+            self.mission_state = mav.MISSION_STATE_ACTIVE
+
+    def _item_pos(self, it: MissionItem, default_alt_rel: float | None = None) -> FloatArray:
+        """A mission item's position in the NED estimate frame (0/0 lat/lon: here)."""
+        pos = self.est_pos
+        frame = it.frame
+        if frame in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU):
+            n, e, z = it.x / 1e4, it.y / 1e4, float(it.z)
+            return (np.array([n, e, z]) if frame == mav.MAV_FRAME_LOCAL_NED
+                    else np.array([e, n, -z]))
+        if it.x == 0 and it.y == 0:
+            n, e = float(pos[0]), float(pos[1])
+        else:
+            ned = self.geo.to_ned(it.x / 1e7, it.y / 1e7, self.geo.alt0_m)[0]
+            n, e = float(ned[0]), float(ned[1])
+        z = float(it.z)
+        if frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
+            down = self.geo.alt0_m - z
+        else:  # relative (and terrain, flat world)
+            alt = z if (z != 0.0 or default_alt_rel is None) else default_alt_rel
+            down = self.home_ned[2] - alt
+        return np.array([n, e, down])
+
+    def _mission_update(self) -> None:
+        items = self._mission_items()
+        if self.mission_finished or not self.armed:
+            return
+        if self.mission_paused:
+            return
+        guard = 0
+        while guard < 16:  # DO_ items run instantly; at most a few per update
+            guard += 1
+            if self.mission_seq >= len(items):
+                self._mission_end()
+                return
+            it = items[self.mission_seq]
+            if not self._run_item(it):
+                return
+            # ArduCopter reports navigation items only; PX4's navigator reports every item
+            reportable = it.command < mav.MAV_CMD_NAV_LAST or not self.is_ardupilot
+            if reportable and self.mission_reached_seq != self.mission_seq:
+                self.mission_store.item_reached(self.mission_seq)
+            self.events.append((self.now, f"mission item {self.mission_seq} done"))
+            self.mission_seq += 1
+            self.mission_sub = ""
+            self.mission_item_started_s = None
+            self.mission_hold_until_s = None
+            if self.mission_seq < len(items):
+                self.mission_store.set_current(self.mission_seq, self.mission_state)
+            elif not self.armed:
+                self._mission_end()  # landed by the last item
+                return
+            if not self.armed or self.mode.behaviour is not Behaviour.MISSION:
+                return
+
+    def _mission_end(self) -> None:
+        self.mission_finished = True
+        self.mission_state = mav.MISSION_STATE_COMPLETE
+        self.text(mav.MAV_SEVERITY_INFO, "Mission complete" if self.is_ardupilot
+                  else "Mission finished, loitering")
+        if self.is_ardupilot:
+            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)  # AUTO, holding
+        elif not self.landed:
+            self.set_mode(self.p.hold_mode)
+        self.mission_store.set_current(max(len(self._mission_items()) - 1, 0),
+                                    self.mission_state)
+
+    def _run_item(self, it: MissionItem) -> bool:
+        """Fly one mission item; True when it is complete."""
+        now = self.now
+        cmd = it.command
+        if self.mission_item_started_s is None:
+            self.mission_item_started_s = now
+            self.mission_sub = ""
+        if cmd == mav.MAV_CMD_NAV_TAKEOFF:
+            target = self._item_pos(it)
+            alt = self.home_ned[2] - target[2]
+            if self.mission_sub == "":
+                self.mission_sub = "takeoff"
+                pos = self.est_pos
+                if self.alt_rel_m >= alt - 0.3:
+                    return True
+                self.goal = Goal(pos=np.array([pos[0], pos[1], target[2]]), yaw_rad=self.yaw,
+                                 speed_up_m_s=self._takeoff_speed())
+                if self.landed:
+                    self.landed_state = LANDED_TAKEOFF
+                    self.flight_started_s = now
+            return self.alt_rel_m >= alt - self._alt_radius()
+        if cmd in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME,
+                   mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_SPLINE_WAYPOINT):
+            if self.landed:
+                # PX4 takes off to MIS_TAKEOFF_ALT before the first waypoint; ArduCopter does not
+                if self.is_ardupilot:
+                    return False
+                target = self.est_pos.copy()
+                target[2] = self.home_ned[2] - self.param("MIS_TAKEOFF_ALT")
+                self.goal = Goal(pos=target, yaw_rad=self.yaw)
+                self.landed_state = LANDED_TAKEOFF
+                self.flight_started_s = now
+                return False
+            target = self._item_pos(it, default_alt_rel=self.alt_rel_m)
+            if self.mission_sub == "":
+                self.mission_sub = "wp"
+                yaw = (math.radians(it.param4) if cmd == mav.MAV_CMD_NAV_WAYPOINT
+                       and math.isfinite(it.param4) and it.param4 != 0 and not self.is_ardupilot
+                       else None)
+                # ArduCopter WP_YAW_BEHAVIOR 0: never turn towards the next waypoint
+                face = yaw is None and not (self.is_ardupilot
+                                            and self.param("WP_YAW_BEHAVIOR") == 0)
+                self.goal = Goal(pos=target, yaw_rad=yaw if yaw is not None else self.yaw,
+                                 face_travel=face,
+                                 speed_xy_m_s=self.cruise_speed_m_s())
+            if self.mission_hold_until_s is None:
+                err = target - self.est_pos
+                reached = (float(np.linalg.norm(err)) <= self.acceptance_radius_m(it)
+                           if self.is_ardupilot else
+                           float(np.hypot(err[0], err[1])) <= self.acceptance_radius_m(it)
+                           and abs(float(err[2])) <= self._alt_radius())
+                if not reached:
+                    return False
+                if cmd == mav.MAV_CMD_NAV_LOITER_UNLIM:
+                    self.mission_hold_until_s = math.inf
+                else:
+                    self.mission_hold_until_s = now + max(float(it.param1), 0.0)
+                if self.mission_hold_until_s > now:
+                    # arrival is reported before the hold time, as both autopilots do
+                    self.mission_store.item_reached(self.mission_seq)
+                    self.mission_reached_seq = self.mission_seq
+                    self.goal = Goal(pos=target, yaw_rad=self.yaw)
+            return now >= self.mission_hold_until_s
+        if cmd == mav.MAV_CMD_NAV_LAND:
+            if self.mission_sub == "":
+                self.mission_sub = "land"
+                target = self._item_pos(it)
+                self.land_xy = target[:2].copy()
+            if self._land_update():
+                self._auto_disarm_after_landing()
+                return True
+            return False
+        if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if self.mission_sub == "":
+                self.mission_sub = "rtl"
+                self._start_rtl()
+            if self._rtl_update():
+                self._auto_disarm_after_landing()
+                return True
+            return False
+        if cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
+            self._change_speed(float(it.param2))
+            return True
+        if cmd == mav.MAV_CMD_CONDITION_YAW:
+            self.goal.yaw_rad = math.radians(float(it.param1))
+            self.goal.face_travel = False
+            return True
+        if cmd == mav.MAV_CMD_DO_SET_HOME:
+            self.set_home(it.param1, it.x / 1e7, it.y / 1e7, float(it.z))
+            return True
+        # other DO_/CONDITION_ commands: skipped (they have no effect on this vehicle)
+        return True
+
+    def _change_speed(self, speed_m_s: float) -> None:
+        if math.isfinite(speed_m_s) and speed_m_s > 0:
+            self.mission_speed_m_s = speed_m_s
+            if self.goal.speed_xy_m_s is not None:
+                self.goal.speed_xy_m_s = speed_m_s
+
+    def set_home(self, use_current: float, lat: float, lon: float, alt: float) -> int:
+        """MAV_CMD_DO_SET_HOME: here (param1 = 1) or at lat/lon/alt (AMSL)."""
+        if use_current >= 0.5:
+            self.home_ned = self.est_pos.copy()
+        elif all(math.isfinite(x) for x in (lat, lon, alt)) and abs(lat) <= 90 \
+                and abs(lon) <= 180:
+            home = self.geo.to_ned(lat, lon, alt)[0]
+            if not np.isfinite(home).all() or float(np.hypot(*(home[:2] - self.est_pos[:2]))) \
+                    > 50_000.0:
+                return mav.MAV_RESULT_DENIED
+            self.home_ned = home
+        else:
+            return mav.MAV_RESULT_DENIED
+        self.home_set = True
+        self.services.report.home_changed()
+        return ACCEPTED

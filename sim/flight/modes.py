@@ -1,0 +1,165 @@
+"""Flight modes and arming: mode changes and their checks, what entering a mode does,
+arming and disarming with the autopilots' refusals, and auto-disarm on the ground."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from sim.flight.base import (
+    ACCEPTED,
+    FAILED,
+    LANDED_ON_GROUND,
+    UNSUPPORTED,
+    Goal,
+    VehicleBase,
+)
+from sim.personality import Behaviour, ModeSpec
+
+
+class ModesMixin(VehicleBase):
+    """Modes, arming, disarming and auto-disarm."""
+
+    def set_mode(self, name: str, *, reason: str = "") -> None:
+        """Switch mode unconditionally (the checks live in :meth:`try_mode`)."""
+        new = self.p.mode(name)
+        old = self.mode
+        self.mode = new
+        self.mode_entered_s = self.now
+        self.mode_changes.append((self.now, name))
+        self._enter(new, old)
+        for cb in self.on_mode_change:
+            cb(self)
+        if reason:
+            self.text(mav.MAV_SEVERITY_WARNING if self.is_ardupilot else mav.MAV_SEVERITY_INFO,
+                      reason)
+
+    def try_mode(self, custom_mode: int) -> int:
+        """MAV_RESULT of a mode-change request; on success the mode has changed."""
+        spec = self.p.mode_by_number(custom_mode)
+        if spec is None:
+            return UNSUPPORTED if not self.is_ardupilot else FAILED
+        refuse = self.p.refuse_result
+        if spec.needs_rc:
+            self.text(mav.MAV_SEVERITY_CRITICAL, f"Switching to {spec.name} is currently not "
+                      "available: no RC")
+            return refuse
+        if spec.needs_position and not self.has_position:
+            self.text(mav.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position"
+                      if self.is_ardupilot else "No valid global position estimate")
+            return refuse
+        if spec.behaviour is Behaviour.GUIDED and not self.is_ardupilot \
+                and not self.offboard_streaming():
+            self.text(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not "
+                      "available: no offboard signal")
+            return refuse
+        if spec.behaviour is Behaviour.MISSION and self.is_ardupilot and self.armed \
+                and self.landed and not self._mission_starts_with_takeoff():
+            self.text(mav.MAV_SEVERITY_CRITICAL, "Auto: Missing Takeoff Cmd")
+            return refuse
+        if spec is not self.mode:
+            self.set_mode(spec.name)
+        return ACCEPTED
+
+    def _enter(self, new: ModeSpec, old: ModeSpec) -> None:
+        b = new.behaviour
+        pos = self.est_pos
+        if b in (Behaviour.HOLD, Behaviour.MANUAL, Behaviour.BRAKE):
+            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+        elif b is Behaviour.GUIDED:
+            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+            self.guided_velocity_active = False
+        elif b is Behaviour.LAND:
+            self.land_xy = pos[:2].copy()
+        elif b is Behaviour.RTL:
+            self._start_rtl()
+        elif b is Behaviour.MISSION:
+            self._start_mission()
+        elif b is Behaviour.TAKEOFF:
+            if self.takeoff_alt_m is None:
+                self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")
+            self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
+                             yaw_rad=self.yaw, speed_up_m_s=self._takeoff_speed())
+        if b is not Behaviour.TAKEOFF and not (b is Behaviour.GUIDED and self.is_ardupilot):
+            self.takeoff_alt_m = None  # a takeoff in progress ends with the mode
+        if old.behaviour is Behaviour.MISSION and b is not Behaviour.MISSION \
+                and self.mission_state != mav.MISSION_STATE_COMPLETE:
+            self.mission_state = (mav.MISSION_STATE_PAUSED if self.mission_store.items() else
+                                  mav.MISSION_STATE_NO_MISSION)
+
+    def arm(self, force: bool = False) -> int:
+        refuse = self.p.refuse_result
+        if self.armed:
+            return ACCEPTED  # both autopilots acknowledge arming an armed vehicle
+        if not force:
+            if not self.on_ground:
+                # disarmed in the air (forced disarm, free fall): neither autopilot re-arms
+                self.text(mav.MAV_SEVERITY_CRITICAL, "Arm: vehicle in air" if self.is_ardupilot
+                          else "Arming denied: vehicle in air")
+                return refuse
+            if self.mode.needs_position and not self.has_position:
+                self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Need 3D Fix" if self.is_ardupilot
+                          else "Arming denied: no valid global position")
+                return refuse
+            if self.body.battery_remaining() < 0.1:
+                self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Battery below minimum"
+                          if self.is_ardupilot else "Arming denied: low battery")
+                return refuse
+            if self.mode.behaviour is Behaviour.LAND or self.mode.behaviour is Behaviour.RTL:
+                self.text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({self.mode.name})"
+                          if self.is_ardupilot else "Arming denied: not in an armable mode")
+                return refuse
+            if self.mode.behaviour is Behaviour.MISSION and self.is_ardupilot \
+                    and not self._mission_starts_with_takeoff():
+                self.text(mav.MAV_SEVERITY_CRITICAL, "Arm: Auto mode requires mission with "
+                          "takeoff")
+                return refuse
+        self.armed = True
+        self.armed_since_s = self.now
+        self.flight_started_s = None
+        self.text(mav.MAV_SEVERITY_INFO, "Arming motors" if self.is_ardupilot else "Armed by "
+                  "external command")
+        if self.mode.behaviour is Behaviour.MISSION:
+            self._start_mission()
+        return ACCEPTED
+
+    def disarm(self, force: bool = False, reason: str = "") -> int:
+        if not self.armed:
+            return ACCEPTED
+        if not force and not self.landed:
+            self.text(mav.MAV_SEVERITY_CRITICAL, "Disarm: not landed" if self.is_ardupilot
+                      else "Disarming denied: not landed")
+            return self.p.refuse_result
+        self.armed = False
+        self.armed_since_s = None
+        self.takeoff_alt_m = None
+        self.text(mav.MAV_SEVERITY_INFO, reason or ("Disarming motors" if self.is_ardupilot
+                                                    else "Disarmed by external command"))
+        return ACCEPTED
+
+    def _disarm_landed(self) -> None:
+        if self.is_ardupilot:
+            self.disarm(force=True, reason="Disarming motors (landed)")
+
+    def _auto_disarm_after_landing(self) -> None:
+        if self.is_ardupilot:
+            self.disarm(force=True, reason="Disarming motors (landed)")
+
+    def _auto_disarm_check(self) -> None:
+        """ArduCopter DISARM_DELAY / PX4 COM_DISARM_PRFLT (never took off) and
+        COM_DISARM_LAND (after landing)."""
+        if not self.armed or not self.landed or self.armed_since_s is None:
+            return
+        if self.landed_state != LANDED_ON_GROUND:
+            return
+        idle = self.now - self.armed_since_s
+        if self.is_ardupilot:
+            delay = self.param("DISARM_DELAY")
+        else:
+            delay = (self.param("COM_DISARM_LAND") if self.flight_started_s is not None
+                     else self.param("COM_DISARM_PRFLT"))
+        if delay > 0 and idle >= delay:
+            px4_text = ("Disarmed by landing" if self.flight_started_s is not None
+                        else "Disarmed by auto preflight disarming")
+            self.disarm(force=True, reason="Disarming: auto disarm" if self.is_ardupilot
+                        else px4_text)
