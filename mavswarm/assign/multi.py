@@ -12,9 +12,11 @@ that leg is flown anyway). Simulated event by event (ties: lower drone index fir
 construction (the drone that is free earliest takes its nearest PoI that the priority rule
 allows, high PoI first) is improved by relocate and swap moves between the drone with the
 largest route and the others; candidate moves are scored by cheapest-insertion estimates and
-accepted routes re-optimised by class-respecting 2-opt/or-opt. Each drone's final order comes
-from the given single-drone solver (a policy, or the ``local-search`` baseline for the min-max
-baseline), keeping it only when it is not worse than the route found by the search.
+accepted routes re-optimised by class-respecting 2-opt/or-opt (the moves and the insertion and
+removal deltas are those of :mod:`mavswarm.routing`). Each drone's final order comes
+from the given single-drone solver (a policy, or the classical ``local-search`` solver for the
+classical min-max split), keeping it only when it is not worse than the route found by the
+search.
 
 Each drone's order is priority-respecting (its high PoI before its low ones); ``high_done`` is
 the time the last high PoI is mapped by any drone.
@@ -29,8 +31,14 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.assign.classical import Solver
-from mavswarm.assign.problem import Instance, leg_steps, order_cost
-from mavswarm.routing import improve, path_cost
+from mavswarm.assign.problem import (
+    Instance,
+    is_priority_respecting,
+    leg_steps,
+    order_cost,
+    pairwise_steps,
+)
+from mavswarm.routing import improve, path_cost, priority_insertion, removal_savings
 
 IntArray = npt.NDArray[np.int64]
 
@@ -110,15 +118,10 @@ def plug_and_play(inst: Instance, solver: Solver) -> Assignment:
             arrived.append(d)
         for d in arrived:
             dispatch(d, t)
-    ok = all(_respecting(inst, o) for o in mapped_by)
+    ok = all(is_priority_respecting(inst.high, o) for o in mapped_by)
     high_done = float(mapped_at[inst.high].max()) if inst.high.any() else 0.0
     return Assignment(tuple(tuple(o) for o in mapped_by), float(sum(flown)), high_done,
                       float(mapped_at.max()), ok)
-
-
-def _respecting(inst: Instance, order: list[int]) -> bool:
-    hi = inst.high[np.asarray(order, dtype=np.int64)] if order else np.zeros(0, bool)
-    return not (~hi).any() or not bool(hi[int(np.argmin(hi)):].any())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -163,32 +166,15 @@ def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tupl
 def _insertion(route: list[int], d: int, nodes: npt.NDArray[np.int64], inst: Instance,
                dm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cheapest insertion of each PoI of ``nodes`` into ``route`` inside its priority block:
-    (added steps, path position to insert after), both (len(nodes),). Vectorised."""
-    m = inst.n_agents
-    p = _route_path(route, d, m)
+    (added steps, path position to insert after), both (len(nodes),)."""
     nh = int(inst.high[np.asarray(route, dtype=np.int64)].sum()) if route else 0
-    q = np.arange(len(p))
-    a = p[q]
-    has_next = q + 1 < len(p)
-    b = p[np.where(has_next, q + 1, 0)]
-    x = m + nodes
-    add = dm[a[None, :], x[:, None]] + np.where(
-        has_next[None, :], dm[x[:, None], b[None, :]] - dm[a, b][None, :], 0.0)
-    hi = inst.high[nodes]
-    allowed = np.where(hi[:, None], q[None, :] <= nh, q[None, :] >= nh)
-    add = np.where(allowed, add, np.inf)
-    pos = np.argmin(add, axis=1)
-    return add[np.arange(len(nodes)), pos], pos
+    return priority_insertion(_route_path(route, d, inst.n_agents), inst.n_agents + nodes, dm,
+                              inst.high[nodes], nh)
 
 
 def _removal(route: list[int], d: int, m: int, dm: np.ndarray) -> np.ndarray:
     """Steps saved by removing each PoI of ``route`` (open path from the drone's start)."""
-    p = _route_path(route, d, m)
-    i = np.arange(1, len(p))
-    has_next = i + 1 < len(p)
-    b = p[np.where(has_next, i + 1, 0)]
-    return np.asarray(dm[p[i - 1], p[i]] + np.where(
-        has_next, dm[p[i], b] - dm[p[i - 1], b], 0.0), dtype=float)
+    return removal_savings(_route_path(route, d, m), dm)
 
 
 def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds: int,
@@ -279,9 +265,7 @@ def _swap_pairs(inst: Instance, dm: np.ndarray, routes: list[list[int]], cost: l
 def min_makespan(inst: Instance, solver: Solver, max_rounds: int = 200) -> Assignment:
     """(b): split the PoI among the drones for a small makespan; order each drone's PoI with
     ``solver`` (kept when not worse than the search's own route)."""
-    pts = np.vstack([inst.starts_xy, inst.pois_xy])
-    diff = np.abs(pts[:, None] - pts[None])
-    dm = diff.max(-1) if inst.grid is not None else np.sqrt((diff**2).sum(-1)) / inst.step
+    dm = pairwise_steps(np.vstack([inst.starts_xy, inst.pois_xy]), inst.grid, inst.step)
     routes = _search(inst, dm, _greedy_split(inst, dm), max_rounds)
     subs: list[Instance] = []
     owners: list[int] = []
