@@ -67,11 +67,10 @@ from mavswarm.mavlink.router import (
     SystemLost,
 )
 from mavswarm.mavlink.signing import SigningConfig
+from mavswarm.mavlink.targeting import Message
 from mavswarm.mavlink.transport import LossConfig, Peer, Transport, open_transport
 
 log = logging.getLogger(__name__)
-
-Message = Any  # pymavlink's generated message classes are untyped
 
 
 class Machine(Protocol):

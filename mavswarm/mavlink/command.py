@@ -59,9 +59,15 @@ from typing import Any
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
-from mavswarm.mavlink.targeting import ROUTING, addressed_to, rule_for, targeted
-
-Message = Any  # a pymavlink MAVLink_message
+from mavswarm.mavlink.targeting import (
+    ROUTING,
+    Address,
+    Message,
+    for_me,
+    rule_for,
+    source_of,
+    targeted,
+)
 
 ACCEPTED: int = mav.MAV_RESULT_ACCEPTED
 IN_PROGRESS: int = mav.MAV_RESULT_IN_PROGRESS
@@ -144,7 +150,7 @@ class CommandRequest:
 
     @classmethod
     def from_message(cls, msg: Message) -> CommandRequest:
-        src_sys, src_comp = int(msg.get_srcSystem()), int(msg.get_srcComponent())
+        src_sys, src_comp = source_of(msg)
         if msg.get_type() == "COMMAND_INT":
             return cls(
                 msg.command,
@@ -348,7 +354,7 @@ class CommandServer:
         if kind not in ("COMMAND_LONG", "COMMAND_INT"):
             return []
         rule = rule_for(self.autopilot, "command", int(msg.command))
-        if not addressed_to(msg, self.system_id, self.component_id, rule):
+        if not for_me(msg, self, rule):
             return []
         request = CommandRequest.from_message(msg)
         signature = _signature(msg)
@@ -612,7 +618,9 @@ class CommandClient:
             events.append(CommandFinished(p.request_id, key[2], key[0], key[1], None, 0, error))
         return events
 
-    def _find(self, src: tuple[int, int], command: int) -> _Pending | None:
+    def _find(self, src: Address, command: int) -> _Pending | None:
+        """The request an ack from ``src`` answers: one sent to ``src``, to its system with
+        component 0, or as a broadcast (old autopilots answer those too)."""
         for key in (
             (src[0], src[1], command),
             (src[0], 0, command),
@@ -628,9 +636,9 @@ class CommandClient:
         if msg.get_type() != "COMMAND_ACK":
             return []
         # old autopilots leave the ack's target at 0
-        if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
+        if not for_me(msg, self, ROUTING):
             return []
-        p = self._find((int(msg.get_srcSystem()), int(msg.get_srcComponent())), msg.command)
+        p = self._find(source_of(msg), msg.command)
         if p is None:
             return []
         ts, tc, command = p.key

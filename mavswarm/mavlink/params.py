@@ -42,9 +42,17 @@ from typing import Any, Literal
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ParamError, ProtocolTimeout
-from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for, targeted
+from mavswarm.mavlink.targeting import (
+    Address,
+    Message,
+    TargetRule,
+    for_me,
+    rule_for,
+    source_of,
+    targeted,
+    targets_answered_by,
+)
 
-Message = Any  # a pymavlink MAVLink_message
 Encoding = Literal["bytewise", "cast"]
 Value = int | float
 
@@ -190,7 +198,7 @@ class ParamChanged:
     param: Param
     index: int
     previous: Value
-    source: tuple[int, int]
+    source: Address
 
 
 @dataclass(frozen=True)
@@ -199,7 +207,7 @@ class ParamSetRefused:
 
     name: str
     reason: str  # "type" | "range" | "veto"
-    source: tuple[int, int]
+    source: Address
 
 
 VetoHook = Callable[[str, Value], bool]
@@ -281,7 +289,7 @@ class ParamServer:
         kind = msg.get_type()
         if kind not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
             return []
-        if not addressed_to(msg, self.system_id, self.component_id, self.target_rule):
+        if not for_me(msg, self, self.target_rule):
             return []
         if kind == "PARAM_REQUEST_LIST":
             self._out.extend(self._value(i) for i in range(len(self._params)))
@@ -301,7 +309,7 @@ class ParamServer:
         i = self._index.get(name)
         if i is None:
             return []
-        source = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        source = source_of(msg)
         current = self._params[i]
         reason = ""
         value: Value | None = None
@@ -375,7 +383,7 @@ ParamEvent = ParamListComplete | ParamReadComplete | ParamSetComplete | ParamTra
 @dataclass
 class _Op:
     operation: str
-    target: tuple[int, int]
+    target: Address
     name: str
     deadline_s: float
     retries_left: int
@@ -404,7 +412,7 @@ class ParamClient:
         self.component_id = component_id
         self.encoding: Encoding = encoding
         self.config = config or ParamConfig()
-        self._ops: dict[tuple[tuple[int, int], str, str], _Op] = {}
+        self._ops: dict[tuple[Address, str, str], _Op] = {}
         self._out: list[Message] = []
 
     def _add(self, op: _Op) -> None:
@@ -538,7 +546,7 @@ class ParamClient:
         return events
 
     def _list_round(
-        self, key: tuple[tuple[int, int], str, str], op: _Op, now_s: float, events: list[ParamEvent]
+        self, key: tuple[Address, str, str], op: _Op, now_s: float, events: list[ParamEvent]
     ) -> None:
         if op.progress:
             op.progress = False
@@ -564,11 +572,11 @@ class ParamClient:
     def handle(self, msg: Message, now_s: float) -> list[ParamEvent]:
         if msg.get_type() != "PARAM_VALUE":
             return []
-        src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        answered = targets_answered_by(source_of(msg))
         events: list[ParamEvent] = []
         name = _name(msg.param_id)
         for key, op in list(self._ops.items()):
-            if op.target != src and op.target != (src[0], 0):
+            if op.target not in answered:
                 continue
             if msg.param_type not in SUPPORTED_TYPES:
                 continue
@@ -597,7 +605,7 @@ class ParamClient:
 
     def _on_list_value(
         self,
-        key: tuple[tuple[int, int], str, str],
+        key: tuple[Address, str, str],
         op: _Op,
         param: Param,
         msg: Message,

@@ -29,17 +29,37 @@ messages on every autopilot (:data:`EXACT_SYSTEM`, as PX4 does and as ArduPilot'
 MAVProxy, MAVSDK, this package) names the vehicle in its mission messages, so none is refused.
 
 Messages without target fields (HEARTBEAT, telemetry) are for everyone.
+
+The module also holds what every machine shares about addresses: the :data:`Message` alias,
+:data:`Address` (a ``(system id, component id)`` pair), :func:`source_of` (who sent a message),
+:func:`for_me` (the check above, for a machine with ``system_id``/``component_id``),
+:func:`targets_answered_by` (which of our requests a reply may answer) and :func:`targeted`
+(build a message addressed to someone).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, Protocol
 
 from mavswarm.mavlink.dialect import mavlink as mav
 
+Message = Any  # a pymavlink MAVLink_message (the generated classes are untyped)
+Address = tuple[int, int]  # (system id, component id) of a MAVLink component
 Service = Literal["mission", "param", "command"]
+
+
+def source_of(msg: Message) -> Address:
+    """The ``(system id, component id)`` that sent ``msg`` (from its header)."""
+    return int(msg.get_srcSystem()), int(msg.get_srcComponent())
+
+
+def targets_answered_by(source: Address) -> tuple[Address, Address]:
+    """The targets whose requests a reply from ``source`` may answer: ``source`` itself, and
+    its system with component 0 (a request sent to component 0 takes a reply from any
+    component of that system). Ground roles look their transfers up by these, in this order."""
+    return source, (source[0], 0)
 
 
 @dataclass(frozen=True)
@@ -104,7 +124,20 @@ def addressed_to(
     )
 
 
-def targeted(factory: Callable[..., Any], target: tuple[int, int], **fields: Any) -> Any:
+class Addressed(Protocol):
+    """A machine with its own ids (every machine of the core)."""
+
+    system_id: int
+    component_id: int
+
+
+def for_me(msg: Message, me: Addressed, rule: TargetRule = ROUTING) -> bool:
+    """Whether ``msg`` is for the machine ``me`` under ``rule``: :func:`addressed_to` with the
+    machine's own ids (the check every machine makes before it acts on a message)."""
+    return addressed_to(msg, me.system_id, me.component_id, rule)
+
+
+def targeted(factory: Callable[..., Message], target: Address, **fields: Any) -> Message:
     """The message ``factory`` (a pymavlink message class) builds with ``fields``, addressed to
     ``target`` = ``(target_system, target_component)``: the one way the machines build a
     targeted message."""
@@ -117,9 +150,15 @@ __all__ = [
     "PX4_BROADCAST_COMMANDS",
     "PX4_MISSION",
     "ROUTING",
+    "Address",
+    "Addressed",
+    "Message",
     "Service",
     "TargetRule",
     "addressed_to",
+    "for_me",
     "rule_for",
+    "source_of",
     "targeted",
+    "targets_answered_by",
 ]

@@ -58,7 +58,6 @@ from mavswarm.mavlink.mission.items import (
     MISSION_TYPES,
     RALLY,
     InvalidMissionItem,
-    Message,
     MissionConfig,
     MissionItem,
     coordinate_from_int,
@@ -66,6 +65,7 @@ from mavswarm.mavlink.mission.items import (
     mission_difference,
 )
 from mavswarm.mavlink.mission.server import MissionServer, Validator
+from mavswarm.mavlink.targeting import Message
 
 __all__ = [
     "ACCEPTED",

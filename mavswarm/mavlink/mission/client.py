@@ -54,11 +54,9 @@ from mavswarm.mavlink.mission.items import (
     MISSION,
     MISSION_TYPES,
     InvalidMissionItem,
-    Message,
     MissionConfig,
     MissionItem,
     _renumber,
-    _src,
     mission_difference,
 )
 from mavswarm.mavlink.mission.states import (
@@ -73,13 +71,21 @@ from mavswarm.mavlink.mission.states import (
     listens_to,
     transition,
 )
-from mavswarm.mavlink.targeting import ROUTING, addressed_to, targeted
+from mavswarm.mavlink.targeting import (
+    ROUTING,
+    Address,
+    Message,
+    for_me,
+    source_of,
+    targeted,
+    targets_answered_by,
+)
 
 
 class MissionBusy(ProtocolError):
     """A mission transfer was started while another one with the same target is running."""
 
-    def __init__(self, target: tuple[int, int]) -> None:
+    def __init__(self, target: Address) -> None:
         self.target = target
         super().__init__(f"a mission transfer with {target} is already running")
 
@@ -89,7 +95,7 @@ class MissionBusy(ProtocolError):
 class _Transfer:
     operation: Operation  # what the caller started (an upload with verify stays an UPLOAD)
     state: TransferState
-    target: tuple[int, int]
+    target: Address
     mission_type: int
     deadline_s: float
     retries_left: int
@@ -105,7 +111,7 @@ class _Transfer:
 
 @dataclass
 class _SetCurrent:
-    target: tuple[int, int]
+    target: Address
     seq: int
     deadline_s: float
     retries_left: int
@@ -134,8 +140,8 @@ class MissionClient:
         self.system_id = system_id
         self.component_id = component_id
         self.config = config or MissionConfig()
-        self._transfers: dict[tuple[int, int], _Transfer] = {}
-        self._set_current: dict[tuple[int, int], _SetCurrent] = {}
+        self._transfers: dict[Address, _Transfer] = {}
+        self._set_current: dict[Address, _SetCurrent] = {}
         self._out: list[Message] = []
 
     # -- starting transfers ------------------------------------------------------------
@@ -149,7 +155,7 @@ class MissionClient:
         return tr.state if tr is not None else None
 
     def _begin(
-        self, operation: Operation, target: tuple[int, int], mission_type: int, now_s: float
+        self, operation: Operation, target: Address, mission_type: int, now_s: float
     ) -> _Transfer:
         if target in self._transfers:
             raise MissionBusy(target)
@@ -303,12 +309,10 @@ class MissionClient:
         return events
 
     def _transfer_for(self, msg: Message) -> _Transfer | None:
-        if not addressed_to(msg, self.system_id, self.component_id, ROUTING):
+        if not for_me(msg, self, ROUTING):
             return None
-        src = _src(msg)
         kind = msg.get_type()
-        # a target given with component 0 accepts replies from any component
-        for key in (src, (src[0], 0)):
+        for key in targets_answered_by(source_of(msg)):
             tr = self._transfers.get(key)
             if (
                 tr is not None
@@ -322,18 +326,18 @@ class MissionClient:
         kind = msg.get_type()
         events: list[MissionEvent] = []
         if kind == "MISSION_CURRENT":
-            src = _src(msg)
+            src = source_of(msg)
             events.append(
                 MissionCurrentReport(src[0], src[1], msg.seq, msg.total, msg.mission_state)
             )
-            for target in (src, (src[0], 0)):
+            for target in targets_answered_by(src):
                 sc = self._set_current.get(target)
                 if sc is not None and msg.seq == sc.seq:
                     del self._set_current[target]
                     events.append(SetCurrentComplete(target[0], target[1], sc.seq))
             return events
         if kind == "MISSION_ITEM_REACHED":
-            src = _src(msg)
+            src = source_of(msg)
             events.append(MissionItemReachedReport(src[0], src[1], msg.seq))
             return events
         if kind not in _TRANSFER_MESSAGES:

@@ -17,12 +17,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Any
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ProtocolError
-
-Message = Any  # a pymavlink MAVLink_message (the generated classes are untyped)
+from mavswarm.mavlink.targeting import Message
 
 MISSION: int = mav.MAV_MISSION_TYPE_MISSION
 FENCE: int = mav.MAV_MISSION_TYPE_FENCE
@@ -222,6 +220,3 @@ def _replace(item: MissionItem, **changes: int) -> MissionItem:
     values.update(changes)
     return MissionItem(**values)
 
-
-def _src(msg: Message) -> tuple[int, int]:
-    return int(msg.get_srcSystem()), int(msg.get_srcComponent())

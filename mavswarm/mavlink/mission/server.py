@@ -56,13 +56,19 @@ from mavswarm.mavlink.mission.items import (
     MISSION,
     MISSION_TYPES,
     InvalidMissionItem,
-    Message,
     MissionConfig,
     MissionItem,
     _renumber,
-    _src,
 )
-from mavswarm.mavlink.targeting import TargetRule, addressed_to, rule_for, targeted
+from mavswarm.mavlink.targeting import (
+    Address,
+    Message,
+    TargetRule,
+    for_me,
+    rule_for,
+    source_of,
+    targeted,
+)
 
 Validator = Callable[[int, tuple["MissionItem", ...]], int]
 
@@ -74,7 +80,7 @@ Validator = Callable[[int, tuple["MissionItem", ...]], int]
 
 @dataclass
 class _Upload:
-    partner: tuple[int, int]
+    partner: Address
     mission_type: int
     count: int
     items: list[MissionItem]
@@ -132,8 +138,8 @@ class MissionServer:
             self._lists[mtype] = stored
         self._current = 0
         self._upload: _Upload | None = None
-        self._finished: dict[tuple[tuple[int, int], int], _Finished] = {}
-        self._snapshots: dict[tuple[tuple[int, int], int], _Snapshot] = {}
+        self._finished: dict[tuple[Address, int], _Finished] = {}
+        self._snapshots: dict[tuple[Address, int], _Snapshot] = {}
         self._out: list[Message] = []
 
     # -- queries and vehicle-side helpers ----------------------------------------------------
@@ -206,7 +212,7 @@ class MissionServer:
         method = self._DISPATCH.get(kind)
         if method is None:
             return []
-        if not addressed_to(msg, self.system_id, self.component_id, self.target_rule):
+        if not for_me(msg, self, self.target_rule):
             return []
         events: list[MissionEvent] = []
         method(self, msg, now_s, events)
@@ -214,7 +220,7 @@ class MissionServer:
 
     # -- handlers ----------------------------------------------------------------------
 
-    def _ack(self, partner: tuple[int, int], mission_type: int, result: int) -> None:
+    def _ack(self, partner: Address, mission_type: int, result: int) -> None:
         self._out.append(targeted(mav.MAVLink_mission_ack_message, partner, type=result,
                                   mission_type=mission_type))
 
@@ -230,7 +236,7 @@ class MissionServer:
         return self.max_items.get(mission_type)
 
     def _on_count(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         mtype = msg.mission_type
         count = msg.count
         if mtype not in MISSION_TYPES:
@@ -270,7 +276,7 @@ class MissionServer:
         self._ack(up.partner, up.mission_type, result)
 
     def _finish_record(
-        self, partner: tuple[int, int], mission_type: int, count: int, result: int
+        self, partner: Address, mission_type: int, count: int, result: int
     ) -> None:
         self._finished[(partner, mission_type)] = _Finished(count, result)
         if len(self._finished) > 64:  # bounded memory against many partners
@@ -280,7 +286,7 @@ class MissionServer:
         self,
         mission_type: int,
         items: tuple[MissionItem, ...],
-        partner: tuple[int, int],
+        partner: Address,
         events: list[MissionEvent],
     ) -> None:
         was = self._lists[mission_type]
@@ -293,7 +299,7 @@ class MissionServer:
             events.append(MissionCleared(mission_type, partner))
 
     def _on_item_int(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         up = self._upload
         if up is not None and up.partner == partner and msg.mission_type == up.mission_type:
             if msg.seq != len(up.items):
@@ -311,7 +317,7 @@ class MissionServer:
             self._ack(partner, msg.mission_type, done.result)  # the ground lost our ACK
 
     def _on_ack(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         self._snapshots.pop((partner, msg.mission_type), None)
         up = self._upload
         if (
@@ -325,7 +331,7 @@ class MissionServer:
             self._finish_record(partner, up.mission_type, up.count, msg.type)
             events.append(UploadRefused(up.mission_type, msg.type, partner))
 
-    def _busy_uploading(self, partner: tuple[int, int], mtype: int) -> bool:
+    def _busy_uploading(self, partner: Address, mtype: int) -> bool:
         """A download request while an upload runs: ArduPilot's MissionItemProtocol answers
         MAV_MISSION_DENIED, PX4's MavlinkMissionManager ignores it ("already active")."""
         if self._upload is None:
@@ -335,7 +341,7 @@ class MissionServer:
         return True
 
     def _on_request_list(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         mtype = msg.mission_type
         if mtype not in MISSION_TYPES:
             self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
@@ -350,7 +356,7 @@ class MissionServer:
                                   mission_type=mtype))
 
     def _on_request(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         mtype = msg.mission_type
         if mtype not in MISSION_TYPES:
             self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)
@@ -369,7 +375,7 @@ class MissionServer:
         self._out.append(items[msg.seq].to_message(*partner))
 
     def _on_clear_all(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
-        partner = _src(msg)
+        partner = source_of(msg)
         mtype = msg.mission_type
         if mtype not in (*MISSION_TYPES, ALL_TYPES):
             self._ack(partner, mtype, mav.MAV_MISSION_UNSUPPORTED)

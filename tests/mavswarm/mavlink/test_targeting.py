@@ -20,7 +20,11 @@ from mavswarm.mavlink.targeting import (
     PX4_MISSION,
     ROUTING,
     addressed_to,
+    for_me,
     rule_for,
+    source_of,
+    targeted,
+    targets_answered_by,
 )
 from tests.sim.sim_helpers import running_sim, wait_until
 
@@ -181,3 +185,21 @@ async def test_truncated_frames_over_udp_leave_the_stubs_mission(autopilot: str)
             assert [(i.x, i.z) for i in held] == [(i.x, i.z) for i in five_items()]
             await v.clear_mission()  # the addressed clear still works
             assert sim.swarm.nodes[0].mission.items() == ()
+
+
+class _Me:
+    system_id = 3
+    component_id = 1
+
+
+def test_shared_address_helpers() -> None:
+    msg = wire(targeted(mav.MAVLink_mission_count_message, (3, 1), count=2, mission_type=MISSION),
+               *GCS)
+    assert (msg.target_system, msg.target_component, msg.count) == (3, 1, 2)
+    assert source_of(msg) == GCS
+    assert for_me(msg, _Me(), EXACT_SYSTEM)
+    other = wire(targeted(mav.MAVLink_mission_count_message, (4, 1), count=2,
+                          mission_type=MISSION), *GCS)
+    assert not for_me(other, _Me(), ROUTING)
+    assert for_me(wire(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), *GCS), _Me())
+    assert targets_answered_by((3, 1)) == ((3, 1), (3, 0))
