@@ -138,7 +138,7 @@ def _bias_sigma(h_acc_m: float | None, v_acc_m: float | None,
 
 def _vec3(v: npt.ArrayLike, name: str) -> FloatArray:
     a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
+    if a.shape != (3,) or not all(map(math.isfinite, a.tolist())):
         raise ValueError(f"{name} must be 3 finite numbers (NED), got {v!r}")
     return a
 
@@ -228,6 +228,8 @@ def _solve3(S: FloatArray, y: FloatArray) -> FloatArray:
 
 def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray,
                   cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
+    """The gate and filterpy's ``update`` (Joseph form) for any ``H``: the reference that
+    :func:`_gated_update_sel` is tested against."""
     y, S = _innovation(s, z, R, H)
     try:
         nis = float(y @ _solve3(S, y)) if len(y) == 3 else float(y @ np.linalg.solve(S, y))
@@ -241,6 +243,52 @@ def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray
                           0), True, nis
 
 
+def _inv3(S: FloatArray) -> list[list[float]] | None:
+    """The inverse of a symmetric 3x3 matrix by its adjugate, on floats (None if singular)."""
+    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
+    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
+    det = a * A + b * B + c * C
+    if det == 0.0 or not math.isfinite(det):
+        return None
+    E, F, I_ = a * i - c * c, b * c - a * f, a * e - b * b
+    r = 1.0 / det
+    return [[A * r, B * r, C * r], [B * r, E * r, F * r], [C * r, F * r, I_ * r]]
+
+
+def _gated_update_sel(s: EstimatorState, z: FloatArray, r_var: float, H: FloatArray,
+                      cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
+    """:func:`_gated_update` for the two selection matrices ``H_POS`` / ``H_VEL`` with
+    ``R = r_var * I``, in closed form: ``P H^T`` and ``S`` by slicing, ``S^-1`` by its
+    adjugate, ``x + K y`` and ``P - K S K^T`` (equal to filterpy's Joseph form for the optimal
+    gain; the two agree to ~1e-12, tested). Five small numpy products instead of filterpy's
+    ~15 calls; this runs twice per control tick."""
+    P, x = s.P, s.x
+    if H is H_POS:
+        PHt = P[:, 0:3] + P[:, 6:9]  # (9, 3)
+        S = PHt[0:3] + PHt[6:9]
+        y = z - x[0:3] - x[6:9]
+    else:
+        PHt = P[:, 3:6]
+        S = PHt[3:6].copy()
+        y = z - x[3:6]
+    S[0, 0] += r_var
+    S[1, 1] += r_var
+    S[2, 2] += r_var
+    Si = _inv3(S)
+    yl = y.tolist()
+    if Si is None:
+        nis = math.inf
+    else:
+        w = [Si[k][0] * yl[0] + Si[k][1] * yl[1] + Si[k][2] * yl[2] for k in range(3)]
+        nis = yl[0] * w[0] + yl[1] * w[1] + yl[2] * w[2]
+    if not nis <= cfg.gate_chi2:
+        return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections + 1), False, nis
+    K = PHt @ np.array(Si)  # (9, 3)
+    x_new = x + PHt @ np.array(w)  # K y = P H^T S^-1 y
+    P_new = P - K @ PHt.T
+    return EstimatorState(s.t_s, x_new, 0.5 * (P_new + P_new.T), s.bias_sigma_m, 0), True, nis
+
+
 def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
                     v_acc_m: float, cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
     """Fuse a reported fix (NED about the estimator's frame) with its reported accuracy;
@@ -248,8 +296,7 @@ def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
     z = _vec3(pos_ned_m, "pos_ned_m")
     sb = _bias_sigma(h_acc_m, v_acc_m, cfg)
     s = EstimatorState(s.t_s, s.x, s.P, sb, s.rejections)
-    R = (cfg.pos_white_sigma_m**2) * _I3
-    out, ok, _ = _gated_update(s, z, R, H_POS, cfg)
+    out, ok, _ = _gated_update_sel(s, z, cfg.pos_white_sigma_m**2, H_POS, cfg)
     if not ok and out.rejections >= cfg.max_rejections:
         # locked out: restart around this fix, keeping the velocity estimate
         fresh = init(s.t_s, z, s.x[3:6], cfg, h_acc_m=h_acc_m, v_acc_m=v_acc_m)
@@ -263,7 +310,7 @@ def update_velocity(s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: floa
     z = _vec3(vel_ned_m_s, "vel_ned_m_s")
     sig = acc_m_s if math.isfinite(acc_m_s) else cfg.vel_sigma_floor_m_s
     sig = max(sig, cfg.vel_sigma_floor_m_s)
-    out, ok, _ = _gated_update(s, z, (sig * sig) * _I3, H_VEL, cfg)
+    out, ok, _ = _gated_update_sel(s, z, sig * sig, H_VEL, cfg)
     return out, ok
 
 
@@ -319,11 +366,9 @@ def range_points_ned(pos_ned_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
                     axis=1)
 
 
-def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
-                  hi: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(ranges (R,), outward face normals (R, 2)) of rays from ``p_ne`` along ``angles_rad``
-    into the 2D boxes ``lo``/``hi`` (B, 2) (slab method; ``inf`` and zero normal on a miss or
-    when the origin is inside a box)."""
+def raycast_boxes_reference(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
+                            hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`raycast_boxes` as first written, on (R, B, 2) arrays (the tests' reference)."""
     u = np.stack([np.cos(angles_rad), np.sin(angles_rad)], axis=1)  # (R, 2)
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / u
@@ -348,6 +393,38 @@ def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
     return r, n
 
 
+def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
+                  hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(ranges (R,), outward face normals (R, 2)) of rays from ``p_ne`` along ``angles_rad``
+    into the 2D boxes ``lo``/``hi`` (B, 2) (slab method; ``inf`` and zero normal on a miss or
+    when the origin is inside a box). Per axis on (R, B) arrays (reductions over a trailing
+    axis of 2 cost more than the elementwise min/max); equal to
+    :func:`raycast_boxes_reference`."""
+    ang = np.asarray(angles_rad, dtype=float)
+    c, s = np.cos(ang), np.sin(ang)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ix, iy = (1.0 / c)[:, None], (1.0 / s)[:, None]
+        t1x, t2x = (lo[:, 0] - p_ne[0])[None, :] * ix, (hi[:, 0] - p_ne[0])[None, :] * ix
+        t1y, t2y = (lo[:, 1] - p_ne[1])[None, :] * iy, (hi[:, 1] - p_ne[1])[None, :] * iy
+    if not (c.all() and s.all()):  # an axis-parallel ray: 0 * inf on a slab's plane
+        t1x, t1y = np.nan_to_num(t1x, nan=-np.inf), np.nan_to_num(t1y, nan=-np.inf)
+        t2x, t2y = np.nan_to_num(t2x, nan=np.inf), np.nan_to_num(t2y, nan=np.inf)
+    tminx, tminy = np.minimum(t1x, t2x), np.minimum(t1y, t2y)
+    t_in = np.maximum(tminx, tminy)
+    t_out = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))
+    t = np.where((t_out >= t_in) & (t_in > 1e-9), t_in, np.inf)
+    rows = np.arange(len(ang))
+    best = np.argmin(t, axis=1) if t.shape[1] else np.zeros(len(ang), dtype=np.intp)
+    r = t[rows, best] if t.shape[1] else np.full(len(ang), np.inf)
+    n = np.zeros((len(ang), 2))
+    if t.shape[1]:
+        on_y = tminy[rows, best] > tminx[rows, best]  # argmax of (tmin_x, tmin_y): x on ties
+        hit = np.isfinite(r)
+        n[:, 0] = np.where(hit & ~on_y, -np.sign(c), 0.0)
+        n[:, 1] = np.where(hit & on_y, -np.sign(s), 0.0)
+    return r, n
+
+
 def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.ArrayLike,
                   boxes_ned_m: npt.ArrayLike, cfg: EstimatorConfig, *,
                   sector_width_rad: float | None = None) -> tuple[EstimatorState, int]:
@@ -361,14 +438,19 @@ def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.
         raise ValueError(f"ranges_m ({len(r)}) and bearings_rad ({len(b)}) differ in length")
     if not len(boxes) or not len(r):
         return s, 0
+    width = sector_width_rad if sector_width_rad is not None else (
+        float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
+    finite = np.isfinite(r)
+    if not finite.any():  # nothing in range: nothing to fuse
+        return s, 0
+    if not finite.all():  # only sectors with a return are fused: cast only those
+        r, b = r[finite], b[finite]
     p = s.x[0:3]
     # boxes that the horizontal scan plane cuts (0.5 m away from their top and bottom)
     cut = (boxes[:, 0, 2] < p[2] - 0.5) & (boxes[:, 1, 2] > p[2] + 0.5)
     if not cut.any():
         return s, 0
     lo, hi = boxes[cut, 0, :2], boxes[cut, 1, :2]
-    width = sector_width_rad if sector_width_rad is not None else (
-        float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
     m = cfg.sector_subrays
     offs = (np.arange(m) - (m - 1) / 2.0) * (width / m)
     ang = (b[:, None] + offs[None, :]).reshape(-1)

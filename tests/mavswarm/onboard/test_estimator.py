@@ -222,3 +222,85 @@ def test_landed_at_home_fixes_the_height_and_it_carries_into_the_flight() -> Non
     # a vehicle that is not on the ground it is said to be on is refused
     s, ok = est.update_landed(s, float(s.x[2]) + 50.0, cfg)
     assert not ok
+
+
+def _random_state(rng: np.random.Generator) -> est.EstimatorState:
+    """A filter after a random history: a random SPD covariance of a realistic scale."""
+    a = rng.normal(0.0, 1.0, (9, 9))
+    P = a @ a.T * rng.uniform(0.01, 2.0) + 1e-3 * np.eye(9)
+    return est.EstimatorState(rng.uniform(0, 100), rng.normal(0.0, 3.0, 9), P,
+                              rng.uniform(0.5, 3.0, 3), int(rng.integers(0, 3)))
+
+
+@pytest.mark.parametrize("which", ["position", "velocity"])
+def test_closed_form_update_equals_filterpy_on_random_inputs(which: str) -> None:
+    """The per-tick position and velocity updates (closed form, selection H) against the
+    reference: the same gate and filterpy's ``update`` in Joseph form."""
+    cfg = est.EstimatorConfig()
+    rng = np.random.default_rng(5)
+    H = est.H_POS if which == "position" else est.H_VEL
+    accepted = rejected = 0
+    for _ in range(300):
+        s = _random_state(rng)
+        z = H @ s.x + rng.normal(0.0, rng.choice([0.1, 1.0, 10.0, 30.0]), 3)
+        r_var = float(rng.uniform(1e-4, 1.0))
+        ref, ok_ref, nis_ref = est._gated_update(s, z, r_var * np.eye(3), H, cfg)
+        fast, ok, nis = est._gated_update_sel(s, z, r_var, H, cfg)
+        assert ok == ok_ref
+        assert nis == pytest.approx(nis_ref, rel=1e-9)
+        assert fast.rejections == ref.rejections
+        scale = float(np.abs(s.P).max())
+        np.testing.assert_allclose(fast.x, ref.x, rtol=0, atol=1e-9 * max(1.0, scale))
+        np.testing.assert_allclose(fast.P, ref.P, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_array_equal(fast.P, fast.P.T)
+        accepted += ok
+        rejected += not ok
+    assert accepted > 50  # both branches are exercised
+    assert rejected > 20
+
+
+def test_fast_filter_run_equals_the_filterpy_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A whole noisy run (predict, position, velocity, landed, ranges) through the public
+    functions, with the closed-form updates and with filterpy's update everywhere."""
+    cfg = est.EstimatorConfig()
+
+    def run() -> list[np.ndarray]:
+        rng = np.random.default_rng(9)
+        s = est.init(0.0, [0.0, 0.0, -10.0], np.zeros(3), cfg, h_acc_m=1.5, v_acc_m=2.0)
+        out = []
+        for k in range(200):
+            t = 0.1 * (k + 1)
+            truth = np.array([2.0 * t, 0.5 * t, -10.0])
+            s = est.predict(s, t, cfg)
+            s, _ = est.update_position(s, truth + rng.normal(0, 1.5, 3), 1.5, 2.0, cfg)
+            s, _ = est.update_velocity(s, np.array([2.0, 0.5, 0.0]) + rng.normal(0, 0.1, 3),
+                                       0.2, cfg)
+            out.append(np.concatenate([s.x, s.P.ravel()]))
+        return out
+
+    fast = run()
+    monkeypatch.setattr(est, "_gated_update_sel",
+                        lambda s, z, r, H, c: est._gated_update(s, z, r * np.eye(3), H, c))
+    ref = run()
+    np.testing.assert_allclose(np.array(fast), np.array(ref), rtol=1e-8, atol=1e-10)
+
+
+def test_raycast_equals_the_reference_on_random_inputs() -> None:
+    """The per-axis ray cast against the (R, B, 2) reference, with axis-parallel rays, rays
+    along a box face and origins inside a box."""
+    rng = np.random.default_rng(2)
+    for case in range(200):
+        nb = int(rng.integers(1, 12))
+        lo = rng.uniform(-10, 10, (nb, 2))
+        hi = lo + rng.uniform(0.1, 4.0, (nb, 2))
+        p = rng.uniform(-10, 10, 2)
+        if case % 4 == 0 and nb:
+            p = np.array([lo[0, 0], rng.uniform(-10, 10)])  # on a box's west plane
+        if case % 5 == 0 and nb:
+            p = 0.5 * (lo[0] + hi[0])  # inside a box
+        ang = rng.uniform(-np.pi, np.pi, int(rng.integers(1, 40)))
+        ang[: min(4, len(ang))] = [0.0, np.pi / 2, np.pi, -np.pi / 2][: min(4, len(ang))]
+        r, n = est.raycast_boxes(p, ang, lo, hi)
+        r_ref, n_ref = est.raycast_boxes_reference(p, ang, lo, hi)
+        np.testing.assert_array_equal(r, r_ref)
+        np.testing.assert_array_equal(n, n_ref)
