@@ -251,6 +251,19 @@ def _instrument(timers: _Timers) -> list[tuple[Any, str, Any]]:
     return restore
 
 
+def warm_fields(world: Any, frames: list[dict[str, Any]]) -> float:
+    """Compute the wavefront field of every goal of the recording before the timed ticks (a
+    one-off per goal and world, shared by every drone, like ``fly``'s one world); returns the
+    mean milliseconds per goal."""
+    if world.wavefront is None:
+        return math.nan
+    goals = {tuple(g[:2]) for fr in frames for g in fr["goal"].tolist()}
+    t0 = time.perf_counter()
+    for g in sorted(goals):
+        world.wavefront.field(np.array(g))
+    return (time.perf_counter() - t0) / max(1, len(goals)) * 1e3
+
+
 def replay(rec: dict[str, Any], egos: list[int], repeats: int,
            breakdown: bool) -> dict[str, Any]:
     """Replay the recorded inputs of ``egos`` through the estimator and ``plan_step`` of the
@@ -264,8 +277,9 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
     lc = LoopConfig()
     cfg, ecfg = lc.planner, lc.estimator
     world = pl.PlannerWorld.from_scenario(s, cfg)
-    boxes_ned = world.boxes_ned_m
     frames = rec["frames"]
+    field_ms = warm_fields(world, frames)
+    boxes_ned = world.boxes_ned_m
     n = rec["n"]
     samples: dict[str, list[float]] = {k: [] for k in (*STAGES, "total")}
     cpu_s = 0.0
@@ -325,6 +339,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
         "median_ms": {k: float(np.median(v)) * 1e3 for k, v in samples.items()},
         "mean_ms": {k: float(np.mean(v)) * 1e3 for k, v in samples.items()},
         "replay_cpu_ms_per_tick": cpu_s / n_ticks * 1e3,
+        "field_per_goal_ms": field_ms,
         "commands": {str(k): v for k, v in commands.items()},
     }
     if breakdown:
@@ -348,6 +363,7 @@ def replay_batched(rec: dict[str, Any], repeats: int) -> dict[str, Any] | None:
     cfg, ecfg = lc.planner, lc.estimator
     world = pl.PlannerWorld.from_scenario(s, cfg)
     frames, n = rec["frames"], rec["n"]
+    warm_fields(world, frames)
     per_vehicle: list[float] = []
     commands: dict[int, list[list[float]]] = {i: [] for i in range(n)}
     for _ in range(repeats):
@@ -451,7 +467,8 @@ def merge_rounds(rounds: list[dict[str, Any]]) -> dict[str, Any]:
         w = dict(w0)
         for key in ("median_ms", "mean_ms", "parts_mean_ms"):
             w[key] = {name: min(x[key].get(name, 0.0) for x in ws) for name in w0[key]}
-        w["replay_cpu_ms_per_tick"] = min(x["replay_cpu_ms_per_tick"] for x in ws)
+        for key in ("replay_cpu_ms_per_tick", "field_per_goal_ms"):
+            w[key] = min(x[key] for x in ws)
         if w0.get("batched"):
             w["batched"] = dict(w0["batched"])
             for key in ("median_ms", "mean_ms"):
@@ -510,6 +527,10 @@ def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, li
             lines.append(f"{'':<8} {'':>3} {'  plan_step: ' + part + ' (mean)':<28} "
                          f"{b_ms:8.3f} {a_ms:8.3f} "
                          f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}")
+        a_f, b_f = w["field_per_goal_ms"], bw["field_per_goal_ms"] if bw else math.nan
+        lines.append(f"{'':<8} {'':>3} {'wavefront field, once a goal':<28} {b_f:8.3f} "
+                     f"{a_f:8.3f} {b_f / a_f:6.1f}")
+        row["field_per_goal_ms"] = {"before": b_f, "after": a_f}
         a_cpu = w["replay_cpu_ms_per_tick"]
         b_cpu = bw["replay_cpu_ms_per_tick"] if bw else math.nan
         lines.append(f"{'':<8} {'':>3} {'replay CPU/tick (process)':<28} {b_cpu:8.3f} "

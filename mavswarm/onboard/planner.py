@@ -26,6 +26,7 @@ wavefront cache inside :class:`PlannerWorld` (one distance transform per goal ce
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Literal, cast
@@ -236,12 +237,18 @@ class PlannerWorld:
         return np.stack([lo, lo + r], axis=1)
 
 
+_Segment = tuple[float, float, float, float, float, float, float, float, float]
+
+
 @dataclass(frozen=True)
 class PlannerState:
     goal_m: FloatArray | None = None  # (dims,) goal the path was planned to
     path_m: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # (L, dims)
     path_index: int = 0  # segment the drone is on (monotone along a path)
     pf: potential.PFState | None = None  # the field's oscillation memory
+    # ``path_m`` as per-segment floats (see :func:`_segments`), made once per path: a cache
+    # that :func:`plan_step` keeps in step with ``path_m`` (None: made from it when needed)
+    path_segments: tuple[_Segment, ...] | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -255,13 +262,29 @@ class PlanInfo:
     n_constraints: int
 
 
+def _segments(path: FloatArray) -> tuple[_Segment, ...]:
+    """Per segment of ``path`` (L, 2 or 3): its start and direction padded to 3D
+    ``(ax, ay, az, ex, ey, ez)``, ``|e|^2``, ``sqrt(|e|^2)`` and ``math.dist`` of its ends (the
+    two lengths :func:`_advance` uses, computed the same way)."""
+    pts = path.tolist()
+    out = []
+    for a, c in itertools.pairwise(pts):
+        a3 = (*a, 0.0) if len(a) == 2 else tuple(a)
+        c3 = (*c, 0.0) if len(c) == 2 else tuple(c)
+        e = [ci - ai for ai, ci in zip(a, c, strict=True)]
+        ee = sum(x * x for x in e)
+        out.append((a3[0], a3[1], a3[2], c3[0] - a3[0], c3[1] - a3[1], c3[2] - a3[2], ee,
+                    math.sqrt(ee), math.dist(a, c)))
+    return tuple(out)
+
+
 def _advance(path: FloatArray, idx: int, p: FloatArray,
              lookahead_m: float) -> tuple[int, FloatArray, float]:
     """(segment the drone is on, the point ``lookahead_m`` past its projection on the path,
     the squared distance from the path).
     Only a few segments ahead of ``idx`` are searched, so progress is monotone along a path
     that passes near itself. Plain floats: a handful of 2-3 vectors, where numpy's per-call
-    overhead would dominate."""
+    overhead would dominate. (The reference for :func:`_advance_segments`.)"""
     pts = path.tolist()
     q = p.tolist()
     n_seg = len(pts) - 1
@@ -287,6 +310,36 @@ def _advance(path: FloatArray, idx: int, p: FloatArray,
             frac = min(remaining / length, 1.0) if length > 1e-12 else 1.0
             return k, np.array([ai + frac * (ci - ai) for ai, ci in zip(a, c, strict=True)]), off2
         remaining -= length
+        j += 1
+
+
+def _advance_segments(segs: tuple[_Segment, ...], idx: int, q: list[float], dims: int,
+                      lookahead_m: float) -> tuple[int, FloatArray, float]:
+    """:func:`_advance` on the path's :func:`_segments` (the same arithmetic, so the same
+    result to the last bit; ``q`` the position as floats)."""
+    qx, qy = q[0], q[1]
+    qz = q[2] if dims == 3 else 0.0
+    n_seg = len(segs)
+    best_d2, k, t, length = math.inf, idx, 0.0, 0.0
+    for j in range(idx, min(idx + 4, n_seg)):
+        ax, ay, az, ex, ey, ez, ee, sq, _ = segs[j]
+        tj = 0.0
+        if ee > 1e-24:
+            tj = min(max(((qx - ax) * ex + (qy - ay) * ey + (qz - az) * ez) / ee, 0.0), 1.0)
+        d2 = (ax + tj * ex - qx) ** 2 + (ay + tj * ey - qy) ** 2 + (az + tj * ez - qz) ** 2
+        if d2 < best_d2:
+            best_d2, k, t, length = d2, j, tj, sq
+    remaining = lookahead_m + t * length
+    j = k
+    while True:
+        ax, ay, az, ex, ey, ez, _, _, seg_len = segs[j]
+        if remaining <= seg_len or j == n_seg - 1:
+            f = min(remaining / seg_len, 1.0) if seg_len > 1e-12 else 1.0
+            # a + f (c - a) with c - a = e
+            sub = [ax + f * ex, ay + f * ey, az + f * ez] if dims == 3 else \
+                [ax + f * ex, ay + f * ey]
+            return k, np.array(sub), best_d2
+        remaining -= seg_len
         j += 1
 
 
@@ -317,13 +370,18 @@ def plan_step(
     g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
     p, g = p3[:dims], g3[:dims]
     replanned = False
-    path, idx = st.path_m, st.path_index
+    path, idx, segs = st.path_m, st.path_index, st.path_segments
+    p_list = p.tolist()
     if st.goal_m is None or len(path) < 2 or st.goal_m.tolist() != g.tolist():
         path, idx, replanned = world.path(p, g), 0, True
-    idx, sub, off2 = _advance(path, idx, p, cfg.lookahead_m)
+        segs = _segments(path)
+    elif segs is None:
+        segs = _segments(path)
+    idx, sub, off2 = _advance_segments(segs, idx, p_list, dims, cfg.lookahead_m)
     if not replanned and off2 > cfg.replan_dist_m**2:  # pushed off the path: plan again
         path, replanned = world.path(p, g), True
-        idx, sub, _ = _advance(path, 0, p, cfg.lookahead_m)
+        segs = _segments(path)
+        idx, sub, _ = _advance_segments(segs, 0, p_list, dims, cfg.lookahead_m)
 
     # the paper's field towards the subgoal: map boxes, unexplained range cells, neighbours
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
@@ -386,7 +444,7 @@ def plan_step(
                                              sf_cfg.max_active)
         filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
         out[:dims] = v_safe
-    new = PlannerState(g.copy(), path, idx, pf_new)
+    new = PlannerState(g.copy(), path, idx, pf_new, segs)
     info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
     return new, out, info
 

@@ -193,3 +193,21 @@ def test_with_a_live_range_scan_a_large_sigma_does_not_block_the_paper_world() -
     neu = np.array(flown)
     neu[:, 2] = 5.0
     assert not s.inside_obstacle(neu, margin_m=0.3).any()
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_advance_on_segments_equals_the_reference(dims: int) -> None:
+    """The subgoal search on the per-path segment cache gives the reference's numbers
+    exactly (random paths with repeated points, positions on and off the path)."""
+    rng = np.random.default_rng(dims)
+    for _ in range(300):
+        n = int(rng.integers(2, 12))
+        path = np.cumsum(rng.normal(0.0, 1.0, (n, dims)) * rng.integers(0, 2, (n, 1)), axis=0)
+        segs = pl._segments(path)
+        p = path[int(rng.integers(0, n))] + rng.normal(0.0, rng.choice([0.01, 1.0, 5.0]), dims)
+        idx = int(rng.integers(0, n - 1))
+        look = float(rng.uniform(0.0, 6.0))
+        k, sub, off2 = pl._advance(path, idx, p, look)
+        k2, sub2, off22 = pl._advance_segments(segs, idx, p.tolist(), dims, look)
+        assert (k, off2) == (k2, off22)
+        assert sub.tolist() == sub2.tolist()
