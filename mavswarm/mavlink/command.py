@@ -144,6 +144,12 @@ class CommandRequest:
         )
 
     @property
+    def source(self) -> Address:
+        """``(source_system, source_component)``: the station that sent the command (the
+        ``source`` of the vehicle-side events)."""
+        return (self.source_system, self.source_component)
+
+    @property
     def key(self) -> tuple[int, int, int]:
         """(source system, source component, command): what an ack can be matched by."""
         return (self.source_system, self.source_component, self.command)
@@ -341,7 +347,7 @@ class CommandServer:
         self._out.append(
             targeted(
                 mav.MAVLink_command_ack_message,
-                (request.source_system, request.source_component),
+                request.source,
                 command=request.command,
                 result=reply.result,
                 progress=reply.progress,

@@ -5,6 +5,13 @@ Reference: the MAVLink developer guide, "Mission Protocol"
 (:class:`~mavswarm.mavlink.mission.client.MissionClient`) end a transfer or report what a
 vehicle sent; vehicle-role events (:class:`~mavswarm.mavlink.mission.server.MissionServer`)
 tell the vehicle code that its stored list or current item changed.
+
+Field names (the same across the mission, parameter and command events, see
+``docs/protocol-core.md``): a ground event names the vehicle it concerns
+``target_system``/``target_component`` (also a report the vehicle sent); a vehicle event names
+the station whose message caused it ``source``, an
+:data:`~mavswarm.mavlink.targeting.Address`. The older names ``system_id``/``component_id``
+(reports) and ``partner`` (vehicle events) remain as read-only aliases for now.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from dataclasses import dataclass
 
 from mavswarm.mavlink.errors import MissionFailed, ProtocolTimeout
 from mavswarm.mavlink.mission.items import MissionItem
+from mavswarm.mavlink.targeting import Address
 
 # --------------------------------------------------------------------------------------------
 # Events
@@ -81,22 +89,42 @@ class SetCurrentFailed:
 
 @dataclass(frozen=True)
 class MissionCurrentReport:
-    """Ground: a MISSION_CURRENT was heard from a vehicle."""
+    """Ground: a MISSION_CURRENT was heard from the vehicle ``target_system``."""
 
-    system_id: int
-    component_id: int
+    target_system: int
+    target_component: int
     seq: int
     total: int
     mission_state: int
 
+    @property
+    def system_id(self) -> int:
+        """Old name of :attr:`target_system`."""
+        return self.target_system
+
+    @property
+    def component_id(self) -> int:
+        """Old name of :attr:`target_component`."""
+        return self.target_component
+
 
 @dataclass(frozen=True)
 class MissionItemReachedReport:
-    """Ground: a MISSION_ITEM_REACHED was heard from a vehicle."""
+    """Ground: a MISSION_ITEM_REACHED was heard from the vehicle ``target_system``."""
 
-    system_id: int
-    component_id: int
+    target_system: int
+    target_component: int
     seq: int
+
+    @property
+    def system_id(self) -> int:
+        """Old name of :attr:`target_system`."""
+        return self.target_system
+
+    @property
+    def component_id(self) -> int:
+        """Old name of :attr:`target_component`."""
+        return self.target_component
 
 
 @dataclass(frozen=True)
@@ -105,7 +133,12 @@ class MissionReplaced:
 
     mission_type: int
     items: tuple[MissionItem, ...]
-    partner: tuple[int, int]
+    source: Address
+
+    @property
+    def partner(self) -> Address:
+        """Old name of :attr:`source`."""
+        return self.source
 
 
 @dataclass(frozen=True)
@@ -113,7 +146,12 @@ class MissionCleared:
     """Vehicle: a non-empty stored list was cleared."""
 
     mission_type: int
-    partner: tuple[int, int]
+    source: Address
+
+    @property
+    def partner(self) -> Address:
+        """Old name of :attr:`source`."""
+        return self.source
 
 
 @dataclass(frozen=True)
@@ -122,7 +160,12 @@ class UploadRefused:
 
     mission_type: int
     result: int
-    partner: tuple[int, int]
+    source: Address
+
+    @property
+    def partner(self) -> Address:
+        """Old name of :attr:`source`."""
+        return self.source
 
 
 @dataclass(frozen=True)

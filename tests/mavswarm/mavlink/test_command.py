@@ -66,6 +66,7 @@ def test_accepted_round_trip_and_ack_fields() -> None:
     assert len(events) == 1
     assert isinstance(events[0], CommandHandled)
     assert events[0].request.key == (255, 190, ARM)
+    assert events[0].request.source == GCS  # as ParamChanged.source, MissionReplaced.source
     (ack,) = s.drain()
     assert (ack.command, ack.result, ack.target_system, ack.target_component) == (ARM, 0, *GCS)
     ground_events = c.handle(wire(ack, *VEH), 0.02)
