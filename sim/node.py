@@ -26,6 +26,7 @@ from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim import telemetry as tm
+from sim.flight.base import AutopilotRules
 from sim.personality import Behaviour
 from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
 
@@ -57,13 +58,13 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 
 
 # The vehicle side of the mission protocol gives up later than the guide's ground-side
-# defaults, as the autopilots do: PX4's MavlinkMissionManager re-requests every 250 ms until
-# its 5 s protocol timeout; ArduPilot's MissionItemProtocol re-requests after 1 s and allows
-# 8 s for an upload.
-_MISSION_TIMING = {
-    "px4": mmis.MissionConfig(timeout_s=5.0, item_timeout_s=0.25, retries=20),
-    "ardupilot": mmis.MissionConfig(timeout_s=8.0, item_timeout_s=1.0, retries=8),
-}
+# defaults, as the autopilots do (the numbers are the rules'): PX4's MavlinkMissionManager
+# re-requests every 250 ms until its 5 s protocol timeout; ArduPilot's MissionItemProtocol
+# re-requests after 1 s and allows 8 s for an upload.
+def _mission_timing(rules: AutopilotRules) -> mmis.MissionConfig:
+    return mmis.MissionConfig(timeout_s=rules.mission_timeout_s,
+                              item_timeout_s=rules.mission_item_timeout_s,
+                              retries=rules.mission_retries)
 
 
 def _typed(value: float, param_type: int) -> int | float:
@@ -81,7 +82,7 @@ class VehicleNode:
         self.out: list[Message] = []
         self.mission = mmis.MissionServer(system_id=sysid, component_id=COMPONENT_ID,
                                           validator=self._validate_mission,
-                                          config=_MISSION_TIMING[vehicle.p.name],
+                                          config=_mission_timing(vehicle.rules),
                                           autopilot=vehicle.p.autopilot)
         self.commands = mcmd.CommandServer(self._on_command, system_id=sysid,
                                            component_id=COMPONENT_ID,
@@ -90,7 +91,7 @@ class VehicleNode:
             [mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
              for p in vehicle.p.params],
             system_id=sysid, component_id=COMPONENT_ID, on_set=self._on_param_set,
-            encoding=("cast" if vehicle.is_ardupilot else "bytewise"),
+            encoding=vehicle.rules.param_encoding,
             autopilot=vehicle.p.autopilot)
         self.intervals = mint.MessageIntervals(
             {k: (round(v * 1e6) if v > 0 else mint.DISABLED)
@@ -132,9 +133,10 @@ class VehicleNode:
             if msg.tc1 == 0:  # a request; a reply (tc1 != 0) is for whoever asked
                 self.out.append(tm.timesync_reply(now, msg))
             return
-        if kind == "PARAM_SET" and self.v.is_ardupilot and not math.isfinite(msg.param_value):
+        if kind == "PARAM_SET" and self.v.rules.ignores_nonfinite_param_set \
+                and not math.isfinite(msg.param_value):
             return  # GCS_MAVLINK::handle_param_set ignores NaN and infinities: no answer
-        if kind == "REQUEST_DATA_STREAM" and self.v.is_ardupilot:
+        if kind == "REQUEST_DATA_STREAM" and self.v.rules.serves_data_streams:
             self._on_request_data_stream(msg)
             return
         for machine in self.machines:
@@ -249,8 +251,9 @@ class VehicleNode:
             return False
         problem = self.v.p.param_spec(name).problem(float(value))
         if problem is not None:
-            if self.v.is_ardupilot:
-                self.v.text(mav.MAV_SEVERITY_WARNING, f"Param write denied ({name})")
+            denied = self.v.rules.text.param_denied
+            if denied is not None:
+                self.v.text(mav.MAV_SEVERITY_WARNING, denied.format(name=name))
             return False
         self.v.params[name] = float(value)
         self.v.apply_limits()
@@ -310,8 +313,8 @@ class VehicleNode:
             return UNSUPPORTED if custom is None else v.try_mode(custom)
         if c == mav.MAV_CMD_NAV_TAKEOFF:
             alt = p[6]
-            if not v.is_ardupilot or (req.is_int and req.frame in (mav.MAV_FRAME_GLOBAL,
-                                                                    mav.MAV_FRAME_GLOBAL_INT)):
+            if v.rules.takeoff_alt_is_amsl or (req.is_int and req.frame in (
+                    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)):
                 # PX4 reads param7 as AMSL altitude (NaN: MIS_TAKEOFF_ALT)
                 home_amsl = self.sw.geo.alt0_m - float(v.home_ned[2])
                 alt = alt - home_amsl if math.isfinite(alt) else math.nan
@@ -320,7 +323,7 @@ class VehicleNode:
             return v.try_mode(v.p.mode(v.p.land_mode).custom_mode)
         if c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return v.try_mode(v.p.mode(v.p.rtl_mode).custom_mode)
-        if c == mav.MAV_CMD_NAV_LOITER_UNLIM and not v.is_ardupilot:
+        if c == mav.MAV_CMD_NAV_LOITER_UNLIM and v.rules.loiter_unlim_holds:
             return v.try_mode(v.p.mode(v.p.hold_mode).custom_mode)
         if c == mav.MAV_CMD_DO_CHANGE_SPEED:
             if not math.isfinite(p[1]) or p[1] > 100:
@@ -334,7 +337,7 @@ class VehicleNode:
             first = int(p[0]) if math.isfinite(p[0]) else 0
             items = self.mission.items(mmis.MISSION)
             if not items:
-                return FAILED if v.is_ardupilot else mav.MAV_RESULT_DENIED
+                return v.rules.mission_start_empty_result
             if 0 < first < len(items):
                 self.mission.set_current(first)
             result = v.try_mode(v.p.mode(v.p.mission_mode).custom_mode)
@@ -395,7 +398,8 @@ class VehicleNode:
         if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
                 and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
             return FAILED  # no home before the first fix (both autopilots refuse)
-        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and not self.v.is_ardupilot \
+        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL \
+                and self.v.rules.heartbeat_interval_fixed \
                 and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT:
             return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
         reply = self.intervals.handle_command(req)

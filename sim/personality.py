@@ -24,6 +24,7 @@ outside them in the autopilot's own way of refusing a write (see :mod:`sim.node`
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 
@@ -113,6 +114,13 @@ class Personality:
     capabilities: int
     flight_sw_version: int
     params: tuple[ParamSpec, ...]
+    sysid_param: str  # the parameter that holds the system id
+    vendor_id: int  # AUTOPILOT_VERSION vendor_id / product_id (the flight controller's USB ids)
+    product_id: int
+    # HEARTBEAT base_mode of a mode (armed or not), and the custom_mode a DO_SET_MODE
+    # (param1..3) or SET_MODE asks for (None: unsupported): the autopilot's mode mapping
+    base_mode_bits: Callable[[ModeSpec, bool], int]
+    custom_mode_of: Callable[[float, float], int]
 
     def mode(self, name: str) -> ModeSpec:
         for m in self.modes:
@@ -127,32 +135,13 @@ class Personality:
         return None
 
     def base_mode(self, mode: ModeSpec, armed: bool) -> int:
-        bits = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if armed:
-            bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.name == "ardupilot":
-            bits |= mav.MAV_MODE_FLAG_STABILIZE_ENABLED | mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-            if mode.behaviour not in (Behaviour.MANUAL, Behaviour.LAND):
-                bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
-            return bits
-        if mode.behaviour is Behaviour.MANUAL:
-            bits |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            if mode.name == "POSCTL":
-                bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
-        else:
-            bits |= (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_GUIDED_ENABLED
-                     | mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
-        return bits
+        return self.base_mode_bits(mode, armed)
 
     def requested_mode(self, base_mode: float, custom: float, sub: float) -> int | None:
         """custom_mode asked for by DO_SET_MODE (param1..3) or SET_MODE; None if unsupported."""
         if not int(base_mode) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
-        if self.name == "ardupilot":
-            return int(custom)
-        if int(custom) >= 1 << 16:  # SET_MODE carries the packed value
-            return int(custom)
-        return _px4(int(custom), int(sub) if math.isfinite(sub) else 0)
+        return self.custom_mode_of(custom, sub)
 
     def param_value(self, name: str) -> float:
         return self.param_spec(name).value
@@ -162,6 +151,42 @@ class Personality:
             if p.name == name:
                 return p
         raise KeyError(name)
+
+
+def _copter_base_mode(mode: ModeSpec, armed: bool) -> int:
+    """``GCS_MAVLINK_Copter::base_mode()``."""
+    bits = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+    if armed:
+        bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+    if mode.behaviour not in (Behaviour.MANUAL, Behaviour.LAND):
+        bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+    return bits
+
+
+def _copter_custom_mode(custom: float, sub: float) -> int:
+    return int(custom)  # the mode number itself
+
+
+def _px4_base_mode(mode: ModeSpec, armed: bool) -> int:
+    """``get_mavlink_navigation_mode()``."""
+    bits = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if armed:
+        bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+    if mode.behaviour is Behaviour.MANUAL:
+        bits |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if mode.name == "POSCTL":
+            bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
+    else:
+        bits |= (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_GUIDED_ENABLED
+                 | mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+    return bits
+
+
+def _px4_custom_mode(custom: float, sub: float) -> int:
+    if int(custom) >= 1 << 16:  # SET_MODE carries the packed value
+        return int(custom)
+    return _px4(int(custom), int(sub) if math.isfinite(sub) else 0)  # main and sub mode
 
 
 _COPTER_MODES = (
@@ -233,6 +258,11 @@ ARDUCOPTER = Personality(
     ),
     flight_sw_version=_version(4, 5, 7),
     params=_COPTER_PARAMS,
+    sysid_param="SYSID_THISMAV",
+    vendor_id=0x1209,
+    product_id=0x5741,
+    base_mode_bits=_copter_base_mode,
+    custom_mode_of=_copter_custom_mode,
 )
 
 _PX4_MODES = (
@@ -302,6 +332,11 @@ PX4 = Personality(
     ),
     flight_sw_version=_version(1, 14, 3),
     params=_PX4_PARAMS,
+    sysid_param="MAV_SYS_ID",
+    vendor_id=0x26AC,
+    product_id=0x0011,
+    base_mode_bits=_px4_base_mode,
+    custom_mode_of=_px4_custom_mode,
 )
 
 PERSONALITIES: dict[str, Personality] = {"ardupilot": ARDUCOPTER, "px4": PX4}

@@ -151,8 +151,7 @@ class Swarm:
                                  f"{spec.autopilot!r}; expected one of {sorted(PERSONALITIES)}")
             pers = PERSONALITIES[spec.autopilot]
             params = {p.name: p.value for p in pers.params}
-            params["SYSID_THISMAV" if spec.autopilot == "ardupilot" else "MAV_SYS_ID"] = float(
-                spec.system_id)
+            params[pers.sysid_param] = float(spec.system_id)
             for k, val in cfg.params.items():
                 if k in params:
                     params[k] = float(val)

@@ -300,7 +300,7 @@ def autopilot_version(v: Vehicle) -> Message:
     uid = 0x5157_0000_0000_0000 + v.system_id
     return build(mav.MAVLink_autopilot_version_message,
                  v.p.capabilities, v.p.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                 0x1209 if v.is_ardupilot else 0x26AC, 0x5741 if v.is_ardupilot else 0x0011, uid,
+                 v.p.vendor_id, v.p.product_id, uid,
                  [0] * 18)
 
 

@@ -39,13 +39,16 @@ from sim.flight.base import (
     LANDED_TAKEOFF,
     TEMP_REJECTED,
     UNSUPPORTED,
+    FloatArray,
     Goal,
 )
 from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
 from sim.flight.modes import ModesMixin
-from sim.personality import Behaviour
+from sim.flight.rules import rules_for
+from sim.personality import Behaviour, Personality
+from sim.services import VehicleServices
 
 __all__ = [
     "ACCEPTED",
@@ -69,6 +72,11 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
     ``Vehicle(services, system_id, personality, params, home_ned=...)``; the concerns live in
     :mod:`sim.flight` (see :mod:`sim.flight.base`)."""
 
+    def __init__(self, services: VehicleServices, system_id: int, personality: Personality,
+                 params: dict[str, float], home_ned: FloatArray) -> None:
+        super().__init__(services, system_id, personality, params, home_ned,
+                         rules_for(personality))
+
     # -- the periodic update -----------------------------------------------------------------
 
     def update(self) -> None:
@@ -83,8 +91,7 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
             if now - self.touchdown_since_s >= 0.5:
                 self.landed_state = LANDED_ON_GROUND
                 self.touchdown_since_s = None
-                self.text(mav.MAV_SEVERITY_INFO, "Landing detected" if not self.is_ardupilot
-                          else "Land complete")
+                self.text(mav.MAV_SEVERITY_INFO, self.rules.text.landed)
                 self.armed_since_s = now
         else:
             self.touchdown_since_s = None

@@ -20,20 +20,8 @@ class ActuationMixin(VehicleBase):
         """Write the parameter-derived limits into this vehicle's row of the limit arrays."""
         lim = self.body.limits
         i = self.i
-        if self.is_ardupilot:
-            lim.speed_xy_m_s[i] = max(self.param("WPNAV_SPEED"), 20.0) / 100.0
-            lim.speed_up_m_s[i] = max(self.param("WPNAV_SPEED_UP"), 10.0) / 100.0
-            lim.speed_dn_m_s[i] = max(self.param("WPNAV_SPEED_DN"), 10.0) / 100.0
-            lim.accel_xy_m_s2[i] = max(self.param("WPNAV_ACCEL"), 50.0) / 100.0
-            lim.accel_z_m_s2[i] = max(self.param("WPNAV_ACCEL_Z"), 50.0) / 100.0
-            lim.yaw_rate_rad_s[i] = math.radians(max(self.param("ATC_SLEW_YAW"), 500.0) / 100.0)
-        else:
-            lim.speed_xy_m_s[i] = max(self.param("MPC_XY_VEL_MAX"), 0.5)
-            lim.speed_up_m_s[i] = max(self.param("MPC_Z_VEL_MAX_UP"), 0.5)
-            lim.speed_dn_m_s[i] = max(self.param("MPC_Z_VEL_MAX_DN"), 0.5)
-            lim.accel_xy_m_s2[i] = max(self.param("MPC_ACC_HOR"), 0.5)
-            lim.accel_z_m_s2[i] = max(self.param("MPC_ACC_UP_MAX"), 0.5)
-            lim.yaw_rate_rad_s[i] = math.radians(max(self.param("MPC_YAWRAUTO_MAX"), 5.0))
+        (lim.speed_xy_m_s[i], lim.speed_up_m_s[i], lim.speed_dn_m_s[i], lim.accel_xy_m_s2[i],
+         lim.accel_z_m_s2[i], lim.yaw_rate_rad_s[i]) = self.rules.limits(self)
 
     def _write_targets(self) -> None:
         lim = self.body.limits

@@ -14,9 +14,10 @@ them), so that each part type-checks alone and no part imports another.
 
 from __future__ import annotations
 
+import abc
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -62,12 +63,153 @@ class Goal:
     speed_up_m_s: float | None = None  # climb rate of the manoeuvre (None: the limit)
 
 
+@dataclass(frozen=True)
+class Texts:
+    """The STATUSTEXTs in which the autopilots word the same event differently."""
+
+    reason_severity: int  # of the text that comes with a mode change the vehicle made itself
+    mode_needs_position: str
+    arm_in_air: str
+    arm_no_fix: str
+    arm_low_battery: str
+    arm_mode: str  # "{mode}": the mode's name
+    armed: str
+    disarm_in_air: str
+    disarmed: str
+    landed: str
+    mission_complete: str
+    param_denied: str | None  # "{name}"; None: a refused PARAM_SET says nothing
+
+
+class AutopilotRules(abc.ABC):
+    """Where ArduCopter and PX4 differ, as one strategy object per autopilot
+    (:mod:`sim.flight.rules`); the controller and the node ask it instead of branching on the
+    autopilot. Flags and numbers are class attributes; decisions that read the vehicle are
+    methods taking it."""
+
+    text: Texts
+    unknown_mode_result: int  # MAV_RESULT for a custom mode the autopilot does not have
+    guided_takeoff: bool  # takes off in GUIDED (a takeoff in progress survives entering it)
+    disarm_at_touchdown: bool  # disarms when LAND / RTL / a NAV_LAND item touches down
+    guided_needs_takeoff: bool  # setpoints do not move a landed vehicle (takeoff first)
+    position_setpoint_faces_target: bool  # a position setpoint without yaw turns towards it
+    takeoff_alt_is_amsl: bool  # NAV_TAKEOFF param7 is AMSL (else relative to home)
+    loiter_unlim_holds: bool  # MAV_CMD_NAV_LOITER_UNLIM as a command switches to hold
+    mission_start_empty_result: int  # MAV_CMD_MISSION_START without a mission
+    param_encoding: Literal["cast", "bytewise"]  # the ParamServer's encoding
+    ignores_nonfinite_param_set: bool  # PARAM_SET with NaN/inf: no answer at all
+    serves_data_streams: bool  # REQUEST_DATA_STREAM (ArduPilot's stream groups)
+    heartbeat_interval_fixed: bool  # SET_MESSAGE_INTERVAL(HEARTBEAT) answers FAILED
+    mission_timeout_s: float  # the vehicle side of the mission protocol: whole transfer
+    mission_item_timeout_s: float  # ... re-request interval
+    mission_retries: int
+
+    @abc.abstractmethod
+    def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
+        """Physics limits from the parameters: horizontal speed, climb, descent (m/s),
+        horizontal and vertical acceleration (m/s/s), yaw rate (rad/s)."""
+
+    @abc.abstractmethod
+    def cruise_speed(self, v: VehicleBase) -> float:
+        """Mission speed (m/s) before any DO_CHANGE_SPEED."""
+
+    @abc.abstractmethod
+    def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
+        """Horizontal waypoint acceptance radius (m)."""
+
+    @abc.abstractmethod
+    def land_speed(self, v: VehicleBase) -> float:
+        """Descent rate (m/s) at the vehicle's altitude while landing."""
+
+    @abc.abstractmethod
+    def takeoff_speed(self, v: VehicleBase) -> float:
+        """Climb rate (m/s) of a takeoff."""
+
+    @abc.abstractmethod
+    def alt_radius(self, v: VehicleBase) -> float:
+        """Vertical acceptance (m) of a takeoff or waypoint altitude."""
+
+    @abc.abstractmethod
+    def offboard_loss_s(self, v: VehicleBase) -> float:
+        """How old the newest setpoint may be for the stream to count as alive (s)."""
+
+    @abc.abstractmethod
+    def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
+        """Why a switch to ``spec`` is refused beyond the common checks (RC, position)."""
+
+    @abc.abstractmethod
+    def arm_refusal(self, v: VehicleBase) -> str | None:
+        """Why arming is refused beyond the common pre-arm checks."""
+
+    @abc.abstractmethod
+    def auto_disarm(self, v: VehicleBase) -> tuple[float, str]:
+        """Idle time on the ground before auto-disarm (s; <= 0: never), and its text."""
+
+    @abc.abstractmethod
+    def takeoff(self, v: VehicleBase, alt_rel_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF to ``alt_rel_m`` above home (NaN: the default); MAV_RESULT."""
+
+    @abc.abstractmethod
+    def rtl_alt(self, v: VehicleBase) -> float:
+        """Altitude above home RTL climbs to before returning."""
+
+    @abc.abstractmethod
+    def rtl_speed(self, v: VehicleBase) -> float:
+        """Return speed (m/s; 0: the cruise speed)."""
+
+    @abc.abstractmethod
+    def rtl_loiter_alt(self, v: VehicleBase) -> float | None:
+        """Altitude above home to descend to over home before landing (None: stay)."""
+
+    @abc.abstractmethod
+    def rtl_loiter_s(self, v: VehicleBase) -> float:
+        """Time over home before the final descent (s)."""
+
+    @abc.abstractmethod
+    def rtl_final_alt(self, v: VehicleBase) -> float:
+        """Altitude to stop at instead of landing (m; 0: land)."""
+
+    @abc.abstractmethod
+    def reports_item(self, item: MissionItem) -> bool:
+        """Whether completing ``item`` sends MISSION_ITEM_REACHED."""
+
+    @abc.abstractmethod
+    def mission_takeoff_alt(self, v: VehicleBase) -> float | None:
+        """Altitude a landed vehicle climbs to before a first waypoint (None: it waits)."""
+
+    @abc.abstractmethod
+    def waypoint_yaw(self, v: VehicleBase, item: MissionItem) -> float | None:
+        """Heading a waypoint item asks for (rad; None: none)."""
+
+    @abc.abstractmethod
+    def waypoint_faces_travel(self, v: VehicleBase) -> bool:
+        """Whether the vehicle turns towards the waypoint it flies to."""
+
+    @abc.abstractmethod
+    def waypoint_reached(self, v: VehicleBase, err: FloatArray, item: MissionItem) -> bool:
+        """Whether the vehicle, ``err`` (NED m) short of ``item``, has arrived."""
+
+    @abc.abstractmethod
+    def mission_end(self, v: VehicleBase) -> None:
+        """What the vehicle does after the last item (it has announced the end)."""
+
+    @abc.abstractmethod
+    def reposition_mode(self, v: VehicleBase) -> int:
+        """Enter the mode DO_REPOSITION flies in; MAV_RESULT."""
+
+    @abc.abstractmethod
+    def guided_update(self, v: VehicleBase) -> None:
+        """The periodic GUIDED / OFFBOARD checks (timeouts and failsafes)."""
+
+
 class VehicleBase:
     """State and shared views of one vehicle's controller (see the module docstring)."""
 
     def __init__(self, services: VehicleServices, system_id: int, personality: Personality,
-                 params: dict[str, float], home_ned: FloatArray) -> None:
+                 params: dict[str, float], home_ned: FloatArray,
+                 rules: AutopilotRules) -> None:
         self.services = services
+        self.rules = rules  # the autopilot's strategy, chosen once
         self.clock = services.clock
         self.geo = services.geo
         self.body = services.body
@@ -145,6 +287,7 @@ class VehicleBase:
 
     @property
     def is_ardupilot(self) -> bool:
+        """For callers outside the controller (the controller asks :attr:`rules`)."""
         return self.p.name == "ardupilot"
 
     def param(self, name: str) -> float:
@@ -159,37 +302,10 @@ class VehicleBase:
         return self.gps_fix_type >= mav.GPS_FIX_TYPE_3D_FIX
 
     def cruise_speed_m_s(self) -> float:
+        """Mission speed: the last DO_CHANGE_SPEED, else the autopilot's cruise parameter."""
         if self.mission_speed_m_s is not None:
             return self.mission_speed_m_s
-        if self.is_ardupilot:
-            return self.param("WPNAV_SPEED") / 100.0
-        return self.param("MPC_XY_CRUISE")
-
-    def acceptance_radius_m(self, item: MissionItem | None = None) -> float:
-        if self.is_ardupilot:
-            return max(self.param("WPNAV_RADIUS") / 100.0, 0.05)
-        if item is not None and item.param2 > 0:
-            return float(item.param2)
-        return max(self.param("NAV_ACC_RAD"), 0.05)
-
-    def land_speed_m_s(self) -> float:
-        alt = self.alt_rel_m
-        if self.is_ardupilot:
-            if alt > self.param("LAND_ALT_LOW") / 100.0:
-                high = self.param("LAND_SPEED_HIGH")
-                return (high if high > 0 else self.param("WPNAV_SPEED_DN")) / 100.0
-            return max(self.param("LAND_SPEED"), 30.0) / 100.0
-        if alt > self.param("MPC_LAND_ALT1"):
-            return self.param("MPC_Z_VEL_MAX_DN")
-        return max(self.param("MPC_LAND_SPEED"), 0.1)
-
-    def _takeoff_speed(self) -> float:
-        if self.is_ardupilot:
-            return self.param("WPNAV_SPEED_UP") / 100.0
-        return self.param("MPC_TKO_SPEED")
-
-    def _alt_radius(self) -> float:
-        return 0.5 if self.is_ardupilot else max(self.param("NAV_MC_ALT_RAD"), 0.1)
+        return self.rules.cruise_speed(self)
 
     def _stop_point(self) -> FloatArray:
         """Where the vehicle can stop from its current velocity (ArduPilot's stopping point)."""
@@ -238,5 +354,5 @@ class VehicleBase:
     def set_home(self, use_current: float, lat: float, lon: float, alt: float) -> int:
         raise NotImplementedError  # mission
 
-    def _auto_disarm_after_landing(self) -> None:
+    def _disarm_landed(self) -> None:
         raise NotImplementedError  # modes

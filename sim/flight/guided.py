@@ -10,7 +10,6 @@ import numpy as np
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim.flight.base import (
     ACCEPTED,
-    LANDED_IN_AIR,
     LANDED_TAKEOFF,
     TM_VX,
     TM_VY,
@@ -43,7 +42,7 @@ class GuidedMixin(VehicleBase):
         t = [s for s in self.setpoint_times if now - s <= 1.0]
         if not t:
             return False
-        loss = self.param("COM_OF_LOSS_T") if not self.is_ardupilot else 1.0
+        loss = self.rules.offboard_loss_s(self)
         if now - t[-1] > min(loss, 0.5):
             return False
         return len(t) < 2 or (t[-1] - t[0]) / (len(t) - 1) < 0.5
@@ -96,7 +95,7 @@ class GuidedMixin(VehicleBase):
         cur = self.est_pos
         if offset:
             p = p + cur
-        if self.landed and self.armed and self.is_ardupilot:
+        if self.landed and self.armed and self.rules.guided_needs_takeoff:
             return  # ArduCopter GUIDED does not move a landed vehicle (takeoff first)
         if not self.armed:
             return
@@ -110,7 +109,7 @@ class GuidedMixin(VehicleBase):
             rate_t = float(yaw_rate)
         else:
             yaw_t = self.goal.yaw_rad if self.goal.yaw_rad is not None else self.yaw
-            face = self.is_ardupilot and any(use_pos)
+            face = self.rules.position_setpoint_faces_target and any(use_pos)
         self.goal = Goal(pos=target, pos_mask=(bool(use_pos[0]), bool(use_pos[1]),
                                                bool(use_pos[2])),
                          vel=v, yaw_rad=yaw_t, yaw_rate_rad_s=rate_t, face_travel=face)
@@ -138,13 +137,9 @@ class GuidedMixin(VehicleBase):
         down = float(cur[2]) if not math.isfinite(alt_amsl) else self.geo.alt0_m - alt_amsl
         if abs(down) > 10_000:
             return mav.MAV_RESULT_DENIED
-        if self.is_ardupilot:
-            if self.mode.behaviour is not Behaviour.GUIDED:
-                result = self.try_mode(self.p.mode("GUIDED").custom_mode)
-                if result != ACCEPTED:
-                    return result
-        elif self.mode.name != self.p.hold_mode:
-            self.set_mode(self.p.hold_mode)
+        result = self.rules.reposition_mode(self)  # ArduCopter: GUIDED; PX4: AUTO.LOITER
+        if result != ACCEPTED:
+            return result
         self.goal = Goal(pos=np.array([n, e, down]), face_travel=not math.isfinite(yaw_deg),
                          yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
                          speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None)
@@ -152,21 +147,4 @@ class GuidedMixin(VehicleBase):
         return ACCEPTED
 
     def _guided_update(self) -> None:
-        now = self.now
-        if self.is_ardupilot:
-            if self.landed_state == LANDED_TAKEOFF and self.takeoff_alt_m is not None \
-                    and self.alt_rel_m >= self.takeoff_alt_m - 0.1:
-                self.takeoff_alt_m = None
-                self.landed_state = LANDED_IN_AIR
-            if self.guided_velocity_active and self.last_velocity_setpoint_s is not None and \
-                    now - self.last_velocity_setpoint_s > self.param("GUID_TIMEOUT"):
-                # ArduCopter: velocity commands expire; the vehicle stops and holds
-                self.guided_velocity_active = False
-                self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
-            return
-        # PX4 offboard loss
-        last = self.setpoint_times[-1] if self.setpoint_times else -math.inf
-        if now - last > self.param("COM_OF_LOSS_T"):
-            assert self.p.offboard_fallback_mode is not None
-            self.set_mode(self.p.offboard_fallback_mode,
-                          reason="Failsafe activated: offboard signal lost, Hold")
+        self.rules.guided_update(self)  # ArduCopter GUID_TIMEOUT, PX4 COM_OF_LOSS_T

@@ -108,9 +108,7 @@ class MissionMixin(VehicleBase):
             it = items[self.mission_seq]
             if not self._run_item(it):
                 return
-            # ArduCopter reports navigation items only; PX4's navigator reports every item
-            reportable = it.command < mav.MAV_CMD_NAV_LAST or not self.is_ardupilot
-            if reportable and self.mission_reached_seq != self.mission_seq:
+            if self.rules.reports_item(it) and self.mission_reached_seq != self.mission_seq:
                 self.mission_store.item_reached(self.mission_seq)
             self.events.append((self.now, f"mission item {self.mission_seq} done"))
             self.mission_seq += 1
@@ -128,14 +126,9 @@ class MissionMixin(VehicleBase):
     def _mission_end(self) -> None:
         self.mission_finished = True
         self.mission_state = mav.MISSION_STATE_COMPLETE
-        self.text(mav.MAV_SEVERITY_INFO, "Mission complete" if self.is_ardupilot
-                  else "Mission finished, loitering")
-        if self.is_ardupilot:
-            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)  # AUTO, holding
-        elif not self.landed:
-            self.set_mode(self.p.hold_mode)
-        self.mission_store.set_current(max(len(self._mission_items()) - 1, 0),
-                                    self.mission_state)
+        self.text(mav.MAV_SEVERITY_INFO, self.rules.text.mission_complete)
+        self.rules.mission_end(self)
+        self.mission_store.set_current(max(len(self._mission_items()) - 1, 0), self.mission_state)
 
     def _run_item(self, it: MissionItem) -> bool:
         """Fly one mission item; True when it is complete."""
@@ -153,19 +146,19 @@ class MissionMixin(VehicleBase):
                 if self.alt_rel_m >= alt - 0.3:
                     return True
                 self.goal = Goal(pos=np.array([pos[0], pos[1], target[2]]), yaw_rad=self.yaw,
-                                 speed_up_m_s=self._takeoff_speed())
+                                 speed_up_m_s=self.rules.takeoff_speed(self))
                 if self.landed:
                     self.landed_state = LANDED_TAKEOFF
                     self.flight_started_s = now
-            return self.alt_rel_m >= alt - self._alt_radius()
+            return self.alt_rel_m >= alt - self.rules.alt_radius(self)
         if cmd in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME,
                    mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_SPLINE_WAYPOINT):
             if self.landed:
-                # PX4 takes off to MIS_TAKEOFF_ALT before the first waypoint; ArduCopter does not
-                if self.is_ardupilot:
-                    return False
+                climb_to = self.rules.mission_takeoff_alt(self)
+                if climb_to is None:
+                    return False  # ArduCopter: a waypoint does not take off
                 target = self.est_pos.copy()
-                target[2] = self.home_ned[2] - self.param("MIS_TAKEOFF_ALT")
+                target[2] = self.home_ned[2] - climb_to
                 self.goal = Goal(pos=target, yaw_rad=self.yaw)
                 self.landed_state = LANDED_TAKEOFF
                 self.flight_started_s = now
@@ -173,22 +166,14 @@ class MissionMixin(VehicleBase):
             target = self._item_pos(it, default_alt_rel=self.alt_rel_m)
             if self.mission_sub == "":
                 self.mission_sub = "wp"
-                yaw = (math.radians(it.param4) if cmd == mav.MAV_CMD_NAV_WAYPOINT
-                       and math.isfinite(it.param4) and it.param4 != 0 and not self.is_ardupilot
-                       else None)
-                # ArduCopter WP_YAW_BEHAVIOR 0: never turn towards the next waypoint
-                face = yaw is None and not (self.is_ardupilot
-                                            and self.param("WP_YAW_BEHAVIOR") == 0)
+                yaw = self.rules.waypoint_yaw(self, it)
+                face = yaw is None and self.rules.waypoint_faces_travel(self)
                 self.goal = Goal(pos=target, yaw_rad=yaw if yaw is not None else self.yaw,
                                  face_travel=face,
                                  speed_xy_m_s=self.cruise_speed_m_s())
             if self.mission_hold_until_s is None:
                 err = target - self.est_pos
-                reached = (float(np.linalg.norm(err)) <= self.acceptance_radius_m(it)
-                           if self.is_ardupilot else
-                           float(np.hypot(err[0], err[1])) <= self.acceptance_radius_m(it)
-                           and abs(float(err[2])) <= self._alt_radius())
-                if not reached:
+                if not self.rules.waypoint_reached(self, err, it):
                     return False
                 if cmd == mav.MAV_CMD_NAV_LOITER_UNLIM:
                     self.mission_hold_until_s = math.inf
@@ -206,7 +191,7 @@ class MissionMixin(VehicleBase):
                 target = self._item_pos(it)
                 self.land_xy = target[:2].copy()
             if self._land_update():
-                self._auto_disarm_after_landing()
+                self._disarm_landed()
                 return True
             return False
         if cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -214,7 +199,7 @@ class MissionMixin(VehicleBase):
                 self.mission_sub = "rtl"
                 self._start_rtl()
             if self._rtl_update():
-                self._auto_disarm_after_landing()
+                self._disarm_landed()
                 return True
             return False
         if cmd == mav.MAV_CMD_DO_CHANGE_SPEED:

@@ -8,9 +8,7 @@ import numpy as np
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim.flight.base import (
     ACCEPTED,
-    FAILED,
     LANDED_ON_GROUND,
-    UNSUPPORTED,
     Goal,
     VehicleBase,
 )
@@ -31,31 +29,24 @@ class ModesMixin(VehicleBase):
         for cb in self.on_mode_change:
             cb(self)
         if reason:
-            self.text(mav.MAV_SEVERITY_WARNING if self.is_ardupilot else mav.MAV_SEVERITY_INFO,
-                      reason)
+            self.text(self.rules.text.reason_severity, reason)
 
     def try_mode(self, custom_mode: int) -> int:
         """MAV_RESULT of a mode-change request; on success the mode has changed."""
         spec = self.p.mode_by_number(custom_mode)
         if spec is None:
-            return UNSUPPORTED if not self.is_ardupilot else FAILED
+            return self.rules.unknown_mode_result
         refuse = self.p.refuse_result
         if spec.needs_rc:
             self.text(mav.MAV_SEVERITY_CRITICAL, f"Switching to {spec.name} is currently not "
                       "available: no RC")
             return refuse
         if spec.needs_position and not self.has_position:
-            self.text(mav.MAV_SEVERITY_CRITICAL, "Mode change failed: requires position"
-                      if self.is_ardupilot else "No valid global position estimate")
+            self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.mode_needs_position)
             return refuse
-        if spec.behaviour is Behaviour.GUIDED and not self.is_ardupilot \
-                and not self.offboard_streaming():
-            self.text(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not "
-                      "available: no offboard signal")
-            return refuse
-        if spec.behaviour is Behaviour.MISSION and self.is_ardupilot and self.armed \
-                and self.landed and not self._mission_starts_with_takeoff():
-            self.text(mav.MAV_SEVERITY_CRITICAL, "Auto: Missing Takeoff Cmd")
+        refusal = self.rules.mode_refusal(self, spec)
+        if refusal is not None:
+            self.text(mav.MAV_SEVERITY_CRITICAL, refusal)
             return refuse
         if spec is not self.mode:
             self.set_mode(spec.name)
@@ -79,8 +70,8 @@ class ModesMixin(VehicleBase):
             if self.takeoff_alt_m is None:
                 self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")
             self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
-                             yaw_rad=self.yaw, speed_up_m_s=self._takeoff_speed())
-        if b is not Behaviour.TAKEOFF and not (b is Behaviour.GUIDED and self.is_ardupilot):
+                             yaw_rad=self.yaw, speed_up_m_s=self.rules.takeoff_speed(self))
+        if b is not Behaviour.TAKEOFF and not (b is Behaviour.GUIDED and self.rules.guided_takeoff):
             self.takeoff_alt_m = None  # a takeoff in progress ends with the mode
         if old.behaviour is Behaviour.MISSION and b is not Behaviour.MISSION \
                 and self.mission_state != mav.MISSION_STATE_COMPLETE:
@@ -94,31 +85,26 @@ class ModesMixin(VehicleBase):
         if not force:
             if not self.on_ground:
                 # disarmed in the air (forced disarm, free fall): neither autopilot re-arms
-                self.text(mav.MAV_SEVERITY_CRITICAL, "Arm: vehicle in air" if self.is_ardupilot
-                          else "Arming denied: vehicle in air")
+                self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_in_air)
                 return refuse
             if self.mode.needs_position and not self.has_position:
-                self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Need 3D Fix" if self.is_ardupilot
-                          else "Arming denied: no valid global position")
+                self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_no_fix)
                 return refuse
             if self.body.battery_remaining() < 0.1:
-                self.text(mav.MAV_SEVERITY_CRITICAL, "PreArm: Battery below minimum"
-                          if self.is_ardupilot else "Arming denied: low battery")
+                self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_low_battery)
                 return refuse
             if self.mode.behaviour is Behaviour.LAND or self.mode.behaviour is Behaviour.RTL:
-                self.text(mav.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({self.mode.name})"
-                          if self.is_ardupilot else "Arming denied: not in an armable mode")
+                self.text(mav.MAV_SEVERITY_CRITICAL,
+                          self.rules.text.arm_mode.format(mode=self.mode.name))
                 return refuse
-            if self.mode.behaviour is Behaviour.MISSION and self.is_ardupilot \
-                    and not self._mission_starts_with_takeoff():
-                self.text(mav.MAV_SEVERITY_CRITICAL, "Arm: Auto mode requires mission with "
-                          "takeoff")
+            refusal = self.rules.arm_refusal(self)
+            if refusal is not None:
+                self.text(mav.MAV_SEVERITY_CRITICAL, refusal)
                 return refuse
         self.armed = True
         self.armed_since_s = self.now
         self.flight_started_s = None
-        self.text(mav.MAV_SEVERITY_INFO, "Arming motors" if self.is_ardupilot else "Armed by "
-                  "external command")
+        self.text(mav.MAV_SEVERITY_INFO, self.rules.text.armed)
         if self.mode.behaviour is Behaviour.MISSION:
             self._start_mission()
         return ACCEPTED
@@ -127,22 +113,17 @@ class ModesMixin(VehicleBase):
         if not self.armed:
             return ACCEPTED
         if not force and not self.landed:
-            self.text(mav.MAV_SEVERITY_CRITICAL, "Disarm: not landed" if self.is_ardupilot
-                      else "Disarming denied: not landed")
+            self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.disarm_in_air)
             return self.p.refuse_result
         self.armed = False
         self.armed_since_s = None
         self.takeoff_alt_m = None
-        self.text(mav.MAV_SEVERITY_INFO, reason or ("Disarming motors" if self.is_ardupilot
-                                                    else "Disarmed by external command"))
+        self.text(mav.MAV_SEVERITY_INFO, reason or self.rules.text.disarmed)
         return ACCEPTED
 
     def _disarm_landed(self) -> None:
-        if self.is_ardupilot:
-            self.disarm(force=True, reason="Disarming motors (landed)")
-
-    def _auto_disarm_after_landing(self) -> None:
-        if self.is_ardupilot:
+        """Touchdown at the end of LAND, RTL or a NAV_LAND item."""
+        if self.rules.disarm_at_touchdown:
             self.disarm(force=True, reason="Disarming motors (landed)")
 
     def _auto_disarm_check(self) -> None:
@@ -153,13 +134,6 @@ class ModesMixin(VehicleBase):
         if self.landed_state != LANDED_ON_GROUND:
             return
         idle = self.now - self.armed_since_s
-        if self.is_ardupilot:
-            delay = self.param("DISARM_DELAY")
-        else:
-            delay = (self.param("COM_DISARM_LAND") if self.flight_started_s is not None
-                     else self.param("COM_DISARM_PRFLT"))
+        delay, reason = self.rules.auto_disarm(self)
         if delay > 0 and idle >= delay:
-            px4_text = ("Disarmed by landing" if self.flight_started_s is not None
-                        else "Disarmed by auto preflight disarming")
-            self.disarm(force=True, reason="Disarming: auto disarm" if self.is_ardupilot
-                        else px4_text)
+            self.disarm(force=True, reason=reason)

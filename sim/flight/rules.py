@@ -1,0 +1,321 @@
+"""The two autopilots' rules: how ArduCopter and PX4 differ in what the controller and the
+MAVLink node decide, each a strategy object chosen once per vehicle (:func:`rules_for`).
+
+The interface is :class:`sim.flight.base.AutopilotRules` (data flags, the texts, and methods
+that read the vehicle); the controller asks ``self.rules`` instead of branching on the
+autopilot. References are those of :mod:`sim.vehicle` and :mod:`sim.node`: ArduCopter's
+``ModeGuided``/``ModeAuto``/``ModeLand``/``ModeRTL``, ``AP_Arming`` and
+``GCS_MAVLINK::handle_*``; PX4's Commander, Navigator and ``MavlinkReceiver``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.mission import MissionItem
+from sim.flight.base import (
+    ACCEPTED,
+    LANDED_IN_AIR,
+    LANDED_TAKEOFF,
+    AutopilotRules,
+    FloatArray,
+    Goal,
+    Texts,
+    VehicleBase,
+)
+from sim.personality import Behaviour, ModeSpec, Personality
+
+
+class ArduCopterRules(AutopilotRules):
+    """ArduCopter 4.5: takeoff in GUIDED, item 0 is home, FAILED refusals, parameters in cm."""
+
+    text = Texts(
+        reason_severity=mav.MAV_SEVERITY_WARNING,
+        mode_needs_position="Mode change failed: requires position",
+        arm_in_air="Arm: vehicle in air",
+        arm_no_fix="PreArm: Need 3D Fix",
+        arm_low_battery="PreArm: Battery below minimum",
+        arm_mode="Arm: Mode not armable ({mode})",
+        armed="Arming motors",
+        disarm_in_air="Disarm: not landed",
+        disarmed="Disarming motors",
+        landed="Land complete",
+        mission_complete="Mission complete",
+        param_denied="Param write denied ({name})",
+    )
+    unknown_mode_result = mav.MAV_RESULT_FAILED
+    guided_takeoff = True
+    disarm_at_touchdown = True
+    guided_needs_takeoff = True
+    position_setpoint_faces_target = True
+    takeoff_alt_is_amsl = False
+    loiter_unlim_holds = False
+    mission_start_empty_result = mav.MAV_RESULT_FAILED
+    param_encoding = "cast"
+    ignores_nonfinite_param_set = True
+    serves_data_streams = True
+    heartbeat_interval_fixed = False
+    mission_timeout_s, mission_item_timeout_s, mission_retries = 8.0, 1.0, 8
+
+    def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
+        p = v.param
+        return (max(p("WPNAV_SPEED"), 20.0) / 100.0, max(p("WPNAV_SPEED_UP"), 10.0) / 100.0,
+                max(p("WPNAV_SPEED_DN"), 10.0) / 100.0, max(p("WPNAV_ACCEL"), 50.0) / 100.0,
+                max(p("WPNAV_ACCEL_Z"), 50.0) / 100.0,
+                math.radians(max(p("ATC_SLEW_YAW"), 500.0) / 100.0))
+
+    def cruise_speed(self, v: VehicleBase) -> float:
+        return v.param("WPNAV_SPEED") / 100.0
+
+    def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
+        return max(v.param("WPNAV_RADIUS") / 100.0, 0.05)  # item param2 is ignored, as Copter
+
+    def land_speed(self, v: VehicleBase) -> float:
+        if v.alt_rel_m > v.param("LAND_ALT_LOW") / 100.0:
+            high = v.param("LAND_SPEED_HIGH")
+            return (high if high > 0 else v.param("WPNAV_SPEED_DN")) / 100.0
+        return max(v.param("LAND_SPEED"), 30.0) / 100.0
+
+    def takeoff_speed(self, v: VehicleBase) -> float:
+        return v.param("WPNAV_SPEED_UP") / 100.0
+
+    def alt_radius(self, v: VehicleBase) -> float:
+        return 0.5
+
+    def offboard_loss_s(self, v: VehicleBase) -> float:
+        return 1.0  # no offboard failsafe; only the streaming check reads it
+
+    def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
+        if spec.behaviour is Behaviour.MISSION and v.armed and v.landed \
+                and not v._mission_starts_with_takeoff():
+            return "Auto: Missing Takeoff Cmd"
+        return None
+
+    def arm_refusal(self, v: VehicleBase) -> str | None:
+        if v.mode.behaviour is Behaviour.MISSION and not v._mission_starts_with_takeoff():
+            return "Arm: Auto mode requires mission with takeoff"
+        return None
+
+    def auto_disarm(self, v: VehicleBase) -> tuple[float, str]:
+        return v.param("DISARM_DELAY"), "Disarming: auto disarm"
+
+    def takeoff(self, v: VehicleBase, alt_rel_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF: only armed, landed and in GUIDED; the climb starts at once."""
+        if v.mode.behaviour is not Behaviour.GUIDED or not v.armed or not v.landed:
+            reason = ("Takeoff: not armed" if not v.armed else "Takeoff: already flying"
+                      if not v.landed else "Takeoff: mode not GUIDED")
+            v.text(mav.MAV_SEVERITY_CRITICAL, reason)
+            return v.p.refuse_result
+        if not math.isfinite(alt_rel_m) or alt_rel_m > 10_000:
+            return mav.MAV_RESULT_DENIED
+        alt = max(alt_rel_m, 0.5)
+        v.takeoff_alt_m = alt
+        pos = v.est_pos
+        v.goal = Goal(pos=np.array([pos[0], pos[1], v.home_ned[2] - alt]),
+                      yaw_rad=v.yaw, speed_up_m_s=self.takeoff_speed(v))
+        v.landed_state = LANDED_TAKEOFF
+        v.flight_started_s = v.now
+        return ACCEPTED
+
+    def rtl_alt(self, v: VehicleBase) -> float:
+        return max(v.alt_rel_m, v.param("RTL_ALT") / 100.0)
+
+    def rtl_speed(self, v: VehicleBase) -> float:
+        return v.param("RTL_SPEED") / 100.0
+
+    def rtl_loiter_alt(self, v: VehicleBase) -> float | None:
+        return None
+
+    def rtl_loiter_s(self, v: VehicleBase) -> float:
+        return v.param("RTL_LOIT_TIME") / 1000.0
+
+    def rtl_final_alt(self, v: VehicleBase) -> float:
+        return v.param("RTL_ALT_FINAL") / 100.0
+
+    def reports_item(self, item: MissionItem) -> bool:
+        return item.command < mav.MAV_CMD_NAV_LAST  # navigation items only
+
+    def mission_takeoff_alt(self, v: VehicleBase) -> float | None:
+        return None  # a waypoint does not take a landed vehicle off
+
+    def waypoint_yaw(self, v: VehicleBase, item: MissionItem) -> float | None:
+        return None
+
+    def waypoint_faces_travel(self, v: VehicleBase) -> bool:
+        return v.param("WP_YAW_BEHAVIOR") != 0  # 0: never turn towards the next waypoint
+
+    def waypoint_reached(self, v: VehicleBase, err: FloatArray, item: MissionItem) -> bool:
+        return float(np.linalg.norm(err)) <= self.acceptance_radius(v, item)
+
+    def mission_end(self, v: VehicleBase) -> None:
+        v.goal = Goal(pos=v._stop_point(), yaw_rad=v.yaw)  # stays in AUTO, holding
+
+    def reposition_mode(self, v: VehicleBase) -> int:
+        if v.mode.behaviour is not Behaviour.GUIDED:
+            return v.try_mode(v.p.mode(v.p.guided_mode).custom_mode)
+        return ACCEPTED
+
+    def guided_update(self, v: VehicleBase) -> None:
+        """The end of a GUIDED takeoff, and GUID_TIMEOUT: velocity commands expire, the vehicle
+        stops and holds."""
+        if v.landed_state == LANDED_TAKEOFF and v.takeoff_alt_m is not None \
+                and v.alt_rel_m >= v.takeoff_alt_m - 0.1:
+            v.takeoff_alt_m = None
+            v.landed_state = LANDED_IN_AIR
+        if v.guided_velocity_active and v.last_velocity_setpoint_s is not None and \
+                v.now - v.last_velocity_setpoint_s > v.param("GUID_TIMEOUT"):
+            v.guided_velocity_active = False
+            v.goal = Goal(pos=v._stop_point(), yaw_rad=v.yaw)
+
+
+class PX4Rules(AutopilotRules):
+    """PX4 v1.14: AUTO.TAKEOFF, OFFBOARD with a setpoint stream, TEMPORARILY_REJECTED refusals,
+    parameters in SI units."""
+
+    text = Texts(
+        reason_severity=mav.MAV_SEVERITY_INFO,
+        mode_needs_position="No valid global position estimate",
+        arm_in_air="Arming denied: vehicle in air",
+        arm_no_fix="Arming denied: no valid global position",
+        arm_low_battery="Arming denied: low battery",
+        arm_mode="Arming denied: not in an armable mode",
+        armed="Armed by external command",
+        disarm_in_air="Disarming denied: not landed",
+        disarmed="Disarmed by external command",
+        landed="Landing detected",
+        mission_complete="Mission finished, loitering",
+        param_denied=None,
+    )
+    unknown_mode_result = mav.MAV_RESULT_UNSUPPORTED
+    guided_takeoff = False
+    disarm_at_touchdown = False
+    guided_needs_takeoff = False
+    position_setpoint_faces_target = False
+    takeoff_alt_is_amsl = True
+    loiter_unlim_holds = True
+    mission_start_empty_result = mav.MAV_RESULT_DENIED
+    param_encoding = "bytewise"
+    ignores_nonfinite_param_set = False
+    serves_data_streams = False
+    heartbeat_interval_fixed = True
+    mission_timeout_s, mission_item_timeout_s, mission_retries = 5.0, 0.25, 20
+
+    def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
+        p = v.param
+        return (max(p("MPC_XY_VEL_MAX"), 0.5), max(p("MPC_Z_VEL_MAX_UP"), 0.5),
+                max(p("MPC_Z_VEL_MAX_DN"), 0.5), max(p("MPC_ACC_HOR"), 0.5),
+                max(p("MPC_ACC_UP_MAX"), 0.5), math.radians(max(p("MPC_YAWRAUTO_MAX"), 5.0)))
+
+    def cruise_speed(self, v: VehicleBase) -> float:
+        return v.param("MPC_XY_CRUISE")
+
+    def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
+        if item is not None and item.param2 > 0:
+            return float(item.param2)
+        return max(v.param("NAV_ACC_RAD"), 0.05)
+
+    def land_speed(self, v: VehicleBase) -> float:
+        if v.alt_rel_m > v.param("MPC_LAND_ALT1"):
+            return v.param("MPC_Z_VEL_MAX_DN")
+        return max(v.param("MPC_LAND_SPEED"), 0.1)
+
+    def takeoff_speed(self, v: VehicleBase) -> float:
+        return v.param("MPC_TKO_SPEED")
+
+    def alt_radius(self, v: VehicleBase) -> float:
+        return max(v.param("NAV_MC_ALT_RAD"), 0.1)
+
+    def offboard_loss_s(self, v: VehicleBase) -> float:
+        return v.param("COM_OF_LOSS_T")
+
+    def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
+        if spec.behaviour is Behaviour.GUIDED and not v.offboard_streaming():
+            return "Switching to Offboard is currently not available: no offboard signal"
+        return None
+
+    def arm_refusal(self, v: VehicleBase) -> str | None:
+        return None
+
+    def auto_disarm(self, v: VehicleBase) -> tuple[float, str]:
+        if v.flight_started_s is not None:
+            return v.param("COM_DISARM_LAND"), "Disarmed by landing"
+        return v.param("COM_DISARM_PRFLT"), "Disarmed by auto preflight disarming"
+
+    def takeoff(self, v: VehicleBase, alt_rel_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF switches to AUTO.TAKEOFF; an armed, landed vehicle then climbs."""
+        if not v.has_position:
+            v.text(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: no valid position")
+            return v.p.refuse_result
+        if not v.landed:
+            v.text(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: already in air")
+            return v.p.refuse_result
+        if math.isfinite(alt_rel_m) and alt_rel_m > 10_000:
+            return mav.MAV_RESULT_DENIED
+        v.takeoff_alt_m = alt_rel_m if math.isfinite(alt_rel_m) and alt_rel_m > 0 \
+            else v.param("MIS_TAKEOFF_ALT")
+        assert v.p.takeoff_mode is not None
+        v.set_mode(v.p.takeoff_mode)
+        return ACCEPTED
+
+    def rtl_alt(self, v: VehicleBase) -> float:
+        far = float(np.hypot(*(v.est_pos[:2] - v.home_ned[:2]))) > self.acceptance_radius(v)
+        return max(v.alt_rel_m, v.param("RTL_RETURN_ALT")) if far else v.alt_rel_m
+
+    def rtl_speed(self, v: VehicleBase) -> float:
+        return 0.0
+
+    def rtl_loiter_alt(self, v: VehicleBase) -> float | None:
+        return min(v.rtl_alt_m, v.param("RTL_DESCEND_ALT"))
+
+    def rtl_loiter_s(self, v: VehicleBase) -> float:
+        return max(v.param("RTL_LAND_DELAY"), 0.0)
+
+    def rtl_final_alt(self, v: VehicleBase) -> float:
+        return 0.0
+
+    def reports_item(self, item: MissionItem) -> bool:
+        return True  # the navigator reports every item (MAVSDK's "mission finished" needs it)
+
+    def mission_takeoff_alt(self, v: VehicleBase) -> float | None:
+        return v.param("MIS_TAKEOFF_ALT")  # climbs there before a first waypoint
+
+    def waypoint_yaw(self, v: VehicleBase, item: MissionItem) -> float | None:
+        if item.command == mav.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param4) \
+                and item.param4 != 0:
+            return math.radians(item.param4)
+        return None
+
+    def waypoint_faces_travel(self, v: VehicleBase) -> bool:
+        return True
+
+    def waypoint_reached(self, v: VehicleBase, err: FloatArray, item: MissionItem) -> bool:
+        return float(np.hypot(err[0], err[1])) <= self.acceptance_radius(v, item) \
+            and abs(float(err[2])) <= self.alt_radius(v)
+
+    def mission_end(self, v: VehicleBase) -> None:
+        if not v.landed:
+            v.set_mode(v.p.hold_mode)
+
+    def reposition_mode(self, v: VehicleBase) -> int:
+        if v.mode.name != v.p.hold_mode:
+            v.set_mode(v.p.hold_mode)
+        return ACCEPTED
+
+    def guided_update(self, v: VehicleBase) -> None:
+        """COM_OF_LOSS_T without a setpoint: the offboard failsafe (AUTO.LOITER)."""
+        last = v.setpoint_times[-1] if v.setpoint_times else -math.inf
+        if v.now - last > v.param("COM_OF_LOSS_T"):
+            assert v.p.offboard_fallback_mode is not None
+            v.set_mode(v.p.offboard_fallback_mode,
+                       reason="Failsafe activated: offboard signal lost, Hold")
+
+
+RULES: dict[str, AutopilotRules] = {"ardupilot": ArduCopterRules(), "px4": PX4Rules()}
+
+
+def rules_for(personality: Personality) -> AutopilotRules:
+    """The strategy of a personality (by its name)."""
+    return RULES[personality.name]
