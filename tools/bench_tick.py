@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark of the onboard work per vehicle per control tick, before and after, per stage.
 
-Usage: tools/bench_tick.py [--json PATH] [--ticks N] [--repeats R] [--egos E]
-       [--neighbours 0,1,3,7,15,31] [--before-rev REV | --no-before]
+Usage: tools/bench_tick.py [--json PATH] [--ticks N] [--egos E] [--rounds R] [--repeats K]
+       [--neighbours 0,1,3,7,15,31] [--no-demo] [--before-rev REV | --no-before]
 
 Deterministic and offline (no stub, no network, no sockets):
 
@@ -14,23 +14,27 @@ Deterministic and offline (no stub, no network, no sockets):
    lock-step, with the loop's planner config (safety filter on), perfect velocity tracking, a
    Gauss-Markov GPS error on its fix (tau 5 s, 1.5 m) and a 72-sector range scan at 5 Hz cast
    into the boxes and the other drones. What each drone saw is recorded: its fixes, velocity,
-   scans and neighbours.
+   scans, goals and the neighbours' bus poses.
 3. Replay, per implementation: the recorded inputs of ``--egos`` drones of each world go
-   through the onboard work of a tick exactly as ``mavswarm.onboard.loop`` runs it: estimator
+   through the onboard work of a tick as ``mavswarm.onboard.loop`` runs it: estimator
    predict, position update, velocity update, the range-scan update when a new scan came (every
    other tick), then the planner (``plan_step``: wavefront subgoal, the adaptive-delta
-   potential field, the safety filter) on the estimate. Each stage is timed per tick
-   (``time.perf_counter``; the table gives the median over ticks and repeats, the mean is in
-   the JSON along with the process CPU time of the whole replay). A second pass wraps the
-   planner's parts (path and subgoal, obstacle preparation, potential field, safety filter)
-   with timers for the breakdown (the wrappers add ~1 us per call: that pass is not the total).
+   potential field, the safety filter) on the estimate. The wavefront fields of the goals are
+   computed before the timed ticks (once per goal and world, shared by every drone as in
+   ``fly``; their cost per goal is a row of its own). Each stage is timed per tick in CPU time
+   of the thread (``time.thread_time``: the wall clock would also count the time other
+   processes of a loaded machine hold the core); the table gives medians over ticks (the range
+   update: half its median over the ticks with a scan; the total: the mean of the medians of
+   the ticks with and without a scan), the JSON also means and the process CPU time of the
+   whole replay. A second pass wraps the planner's parts (path and subgoal, obstacle
+   preparation, potential field, safety filter) with timers for the breakdown (means; the
+   wrappers add a few microseconds per call: that pass does not give the total).
 4. "before" is the committed code of ``--before-rev`` (default: the last commit before the
    performance work), extracted with ``git archive`` into a temporary folder and replayed in a
-   subprocess with that folder first on ``sys.path``; "after" is this checkout. The velocity
-   commands of both are compared tick by tick (same inputs, same random seed): the largest
-   difference is printed and written (it should be ~1e-12).
-5. "after, batched": the same ticks through ``plan_steps`` (one call for every drone of a
-   world), per vehicle, where the checkout has it.
+   subprocess with that folder first on ``sys.path``; "after" is this checkout, in a subprocess
+   too. The two alternate ``--rounds`` times so both see the same (varying) machine load; per
+   stage the least of the rounds is kept. The velocity commands of both are compared tick by
+   tick (same inputs, same random seed): the largest difference is printed and written.
 
 Progress goes to stderr, the table to stdout. Threads of the BLAS are pinned to one.
 This is a tool, not library code.
@@ -69,6 +73,9 @@ ALT_DOWN_M = -10.0
 STAGES = ("est.predict", "est.update_position", "est.update_velocity", "est.update_ranges",
           "planner.plan_step")
 PARTS = ("path+subgoal", "obstacles", "field", "safety")
+# CPU time of this thread: on a shared machine the wall clock also counts the time other
+# processes hold the core (a syscall per reading, ~0.5 us, against stages of 20 us and more)
+CLOCK = time.thread_time
 
 
 def say(text: str) -> None:
@@ -218,11 +225,11 @@ class _Timers:
             if self.depth:  # nested (e.g. path() inside a part already timed)
                 return fn(*args, **kwargs)
             self.depth += 1
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             try:
                 return fn(*args, **kwargs)
             finally:
-                self.acc[part] = self.acc.get(part, 0.0) + time.perf_counter() - t0
+                self.acc[part] = self.acc.get(part, 0.0) + CLOCK() - t0
                 self.depth -= 1
         return timed
 
@@ -258,10 +265,10 @@ def warm_fields(world: Any, frames: list[dict[str, Any]]) -> float:
     if world.wavefront is None:
         return math.nan
     goals = {tuple(g[:2]) for fr in frames for g in fr["goal"].tolist()}
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     for g in sorted(goals):
         world.wavefront.field(np.array(g))
-    return (time.perf_counter() - t0) / max(1, len(goals)) * 1e3
+    return (CLOCK() - t0) / max(1, len(goals)) * 1e3
 
 
 def replay(rec: dict[str, Any], egos: list[int], repeats: int,
@@ -282,11 +289,13 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
     boxes_ned = world.boxes_ned_m
     n = rec["n"]
     samples: dict[str, list[float]] = {k: [] for k in (*STAGES, "total")}
+    scan_total: list[float] = []  # ticks with a range update
+    plain_total: list[float] = []
     cpu_s = 0.0
     commands: dict[int, list[list[float]]] = {}
     timers = _Timers()
     restore = _instrument(timers) if breakdown else []
-    perf = time.perf_counter
+    perf = CLOCK
     try:
         for _rep in range(repeats):
             for ego in egos:
@@ -327,6 +336,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
                                         strict=True):
                         samples[name].append(dt)
                     samples["total"].append(t4 - t0 + t6 - t5)
+                    (scan_total if new is not None else plain_total).append(t4 - t0 + t6 - t5)
                     cmds.append([float(x) for x in v])
                 cpu_s += time.process_time() - c0
                 commands[ego] = cmds
@@ -337,6 +347,12 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
     out: dict[str, Any] = {
         "ticks": n_ticks,
         "median_ms": {k: float(np.median(v)) * 1e3 for k, v in samples.items()},
+        # per tick with a scan every other tick: the mean of the two kinds' medians
+        "per_tick_ms": {
+            "est.update_ranges": 0.5 * float(np.median(
+                [v for v in samples["est.update_ranges"] if v > 0] or [0.0])) * 1e3,
+            "total": 0.5 * (float(np.median(scan_total or [0.0]))
+                            + float(np.median(plain_total or [0.0]))) * 1e3},
         "mean_ms": {k: float(np.mean(v)) * 1e3 for k, v in samples.items()},
         "replay_cpu_ms_per_tick": cpu_s / n_ticks * 1e3,
         "field_per_goal_ms": field_ms,
@@ -345,63 +361,6 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
     if breakdown:
         out["parts_mean_ms"] = {k: v / n_ticks * 1e3 for k, v in timers.acc.items()}
     return out
-
-
-def replay_batched(rec: dict[str, Any], repeats: int) -> dict[str, Any] | None:
-    """Every drone of the world through one ``plan_steps`` call per tick (estimates from the
-    per-drone estimators); per-vehicle planner time. None when the API is missing."""
-    from mavswarm.onboard import estimator as est
-    from mavswarm.onboard import planner as pl
-    from mavswarm.onboard.loop import LoopConfig
-    from mavswarm.scenario import parse_scenario
-
-    plan_steps = getattr(pl, "plan_steps", None)
-    if plan_steps is None:
-        return None
-    s = parse_scenario(rec["doc"])
-    lc = LoopConfig()
-    cfg, ecfg = lc.planner, lc.estimator
-    world = pl.PlannerWorld.from_scenario(s, cfg)
-    frames, n = rec["frames"], rec["n"]
-    warm_fields(world, frames)
-    per_vehicle: list[float] = []
-    commands: dict[int, list[list[float]]] = {i: [] for i in range(n)}
-    for _ in range(repeats):
-        rngs = [np.random.default_rng([3, i]) for i in range(n)]
-        ests: list[Any] = [None] * n
-        states = [pl.PlannerState() for _ in range(n)]
-        scans: list[Any] = [None] * n
-        commands = {i: [] for i in range(n)}
-        for fr in frames:
-            inputs = []
-            for i in range(n):
-                e = ests[i]
-                if e is None:
-                    e = est.init(fr["t_s"] - DT_S, fr["fix"][i], fr["vel"][i], ecfg,
-                                 h_acc_m=1.5, v_acc_m=2.25)
-                e = est.predict(e, fr["t_s"], ecfg)
-                e, _ = est.update_position(e, fr["fix"][i], 1.5, 2.25, ecfg)
-                e, _ = est.update_velocity(e, fr["vel"][i], 0.2, ecfg)
-                if fr["scan"][i] is not None:
-                    scans[i] = fr["scan"][i]
-                    e, _ = est.update_ranges(e, scans[i][0], scans[i][1], world.boxes_ned_m,
-                                             ecfg, sector_width_rad=math.radians(5.0))
-                ests[i] = e
-                p = est.position_ned_m(e)
-                nbs = tuple(pl.Neighbour(j + 1, fr["nb_pos"][j], fr["nb_vel"][j], 0.5, 0.1)
-                            for j in range(n) if j != i)
-                inputs.append(pl.PlannerInputs(p, est.velocity_ned_m_s(e),
-                                               est.position_sigma_m(e), fr["goal"][i],
-                                               _range_points(p, scans[i]), nbs))
-            t0 = time.perf_counter()
-            outs = plan_steps(states, inputs, world, cfg, rngs)
-            per_vehicle.append((time.perf_counter() - t0) / n)
-            states = [o[0] for o in outs]
-            for i, o in enumerate(outs):
-                commands[i].append([float(x) for x in o[1]])
-    return {"median_ms": float(np.median(per_vehicle)) * 1e3,
-            "mean_ms": float(np.mean(per_vehicle)) * 1e3,
-            "commands": {str(k): v for k, v in commands.items()}}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -418,8 +377,8 @@ def extract_rev(rev: str, dest: Path) -> Path:
     return dest
 
 
-def run_child(code_dir: Path | None, recs_path: Path, egos: int, repeats: int,
-              batched: bool) -> dict[str, Any]:
+def run_child(code_dir: Path | None, recs_path: Path, egos: int,
+              repeats: int) -> dict[str, Any]:
     """Replay every recording in a fresh interpreter (``code_dir`` first on ``sys.path``, or
     this checkout)."""
     label = "before" if code_dir else "after"
@@ -427,8 +386,6 @@ def run_child(code_dir: Path | None, recs_path: Path, egos: int, repeats: int,
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(recs_path),
            "--child-out", str(out_path), "--egos", str(egos), "--repeats", str(repeats),
            "--child-label", label]
-    if batched:
-        cmd.append("--child-batched")
     env = dict(os.environ)
     if code_dir is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(code_dir), env.get("PYTHONPATH", "")])
@@ -438,8 +395,7 @@ def run_child(code_dir: Path | None, recs_path: Path, egos: int, repeats: int,
     return res
 
 
-def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, batched: bool,
-               label: str) -> None:
+def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, label: str) -> None:
     import mavswarm
 
     with open(recs_path, "rb") as f:
@@ -451,8 +407,6 @@ def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, batched
             f"{repeats} repeats ...")
         r = replay(rec, ids, repeats, breakdown=False)
         r["parts_mean_ms"] = replay(rec, ids, 1, breakdown=True)["parts_mean_ms"]
-        if batched:
-            r["batched"] = replay_batched(rec, repeats)
         res["worlds"].append({"name": rec["name"], "n": rec["n"], **r})
     with open(out_path, "w") as f:
         json.dump(res, f)
@@ -465,14 +419,10 @@ def merge_rounds(rounds: list[dict[str, Any]]) -> dict[str, Any]:
     for k, w0 in enumerate(rounds[0]["worlds"]):
         ws = [r["worlds"][k] for r in rounds]
         w = dict(w0)
-        for key in ("median_ms", "mean_ms", "parts_mean_ms"):
+        for key in ("median_ms", "mean_ms", "parts_mean_ms", "per_tick_ms"):
             w[key] = {name: min(x[key].get(name, 0.0) for x in ws) for name in w0[key]}
         for key in ("replay_cpu_ms_per_tick", "field_per_goal_ms"):
             w[key] = min(x[key] for x in ws)
-        if w0.get("batched"):
-            w["batched"] = dict(w0["batched"])
-            for key in ("median_ms", "mean_ms"):
-                w["batched"][key] = min(x["batched"][key] for x in ws)
         out["worlds"].append(w)
     return out
 
@@ -497,7 +447,7 @@ def _cmp(a: dict[str, list[list[float]]], b: dict[str, list[list[float]]]) -> fl
 def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, list[Any]]:
     rows: list[Any] = []
     lines = []
-    head = (f"{'world':<8} {'nb':>3} {'stage (median ms/tick)':<28} {'before':>8} "
+    head = (f"{'world':<8} {'nb':>3} {'stage (median CPU ms)':<28} {'before':>8} "
             f"{'after':>8} {'x':>6}")
     lines.append(head)
     lines.append("-" * len(head))
@@ -509,12 +459,13 @@ def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, li
         for name in names:
             a_ms = w["median_ms"][name]
             b_ms = bw["median_ms"][name] if bw else math.nan
-            # the range update runs on every other tick: its median over all ticks is ~0
-            if name == "est.update_ranges":
-                a_ms, b_ms = w["mean_ms"][name], bw["mean_ms"][name] if bw else math.nan
-                label = "est.update_ranges (mean)"
-            else:
-                label = name
+            # the range update runs on every other tick: half its median over scan ticks;
+            # the total: the mean of the medians of ticks with and without a scan
+            label = name
+            if name in w["per_tick_ms"]:
+                a_ms = w["per_tick_ms"][name]
+                b_ms = bw["per_tick_ms"][name] if bw else math.nan
+                label = name + " (per tick)"
             row["stages"][name] = {"before_ms": b_ms, "after_ms": a_ms,
                                    "before_mean_ms": bw["mean_ms"][name] if bw else math.nan,
                                    "after_mean_ms": w["mean_ms"][name]}
@@ -524,7 +475,7 @@ def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, li
             a_ms = w["parts_mean_ms"].get(part, 0.0)
             b_ms = bw["parts_mean_ms"].get(part, 0.0) if bw else math.nan
             row["stages"]["plan_step/" + part] = {"before_mean_ms": b_ms, "after_mean_ms": a_ms}
-            lines.append(f"{'':<8} {'':>3} {'  plan_step: ' + part + ' (mean)':<28} "
+            lines.append(f"{'':<8} {'':>3} {'  ' + part + ' (mean)':<28} "
                          f"{b_ms:8.3f} {a_ms:8.3f} "
                          f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}")
         a_f, b_f = w["field_per_goal_ms"], bw["field_per_goal_ms"] if bw else math.nan
@@ -536,12 +487,6 @@ def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, li
         lines.append(f"{'':<8} {'':>3} {'replay CPU/tick (process)':<28} {b_cpu:8.3f} "
                      f"{a_cpu:8.3f} {b_cpu / a_cpu:6.1f}")
         row["replay_cpu_ms_per_tick"] = {"before": b_cpu, "after": a_cpu}
-        if w.get("batched"):
-            bt = w["batched"]
-            lines.append(f"{'':<8} {'':>3} {'planner, batched per vehicle':<28} {'':>8} "
-                         f"{bt['median_ms']:8.3f}")
-            row["batched_planner_ms"] = {"median": bt["median_ms"], "mean": bt["mean_ms"]}
-            row["batched_vs_after_max_abs_diff_m_s"] = _cmp(w["commands"], bt["commands"])
         if bw:
             row["before_vs_after_max_abs_diff_m_s"] = _cmp(bw["commands"], w["commands"])
             lines.append(f"{'':<8} {'':>3} {'max |v_before - v_after| m/s':<28} "
@@ -565,12 +510,10 @@ def main() -> None:
     ap.add_argument("--no-before", action="store_true")
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", type=Path, help=argparse.SUPPRESS)
-    ap.add_argument("--child-batched", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child-label", default="after", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
-        child_main(args.child, args.child_out, args.egos, args.repeats, args.child_batched,
-                   args.child_label)
+        child_main(args.child, args.child_out, args.egos, args.repeats, args.child_label)
         return
 
     docs = []
@@ -598,10 +541,9 @@ def main() -> None:
         for k in range(args.rounds):  # alternate, so both see the same (varying) load
             say(f"[round {k + 1}/{args.rounds}]")
             if code is not None:
-                rounds_b.append(run_child(code, recs_path, args.egos, args.repeats,
-                                          batched=False))
+                rounds_b.append(run_child(code, recs_path, args.egos, args.repeats))
                 assert Path(rounds_b[-1]["code"]).is_relative_to(code), rounds_b[-1]["code"]
-            rounds_a.append(run_child(None, recs_path, args.egos, args.repeats, batched=True))
+            rounds_a.append(run_child(None, recs_path, args.egos, args.repeats))
         before = merge_rounds(rounds_b) if rounds_b else None
         after = merge_rounds(rounds_a)
     text, rows = table(before, after)

@@ -162,10 +162,25 @@ def init(t_s: float, pos_ned_m: npt.ArrayLike, vel_ned_m_s: npt.ArrayLike,
     return EstimatorState(float(t_s), np.concatenate([z, v, np.zeros(3)]), P, sb, 0)
 
 
+_TRANSITIONS: dict[tuple[int, float, tuple[float, ...]],
+                   tuple[EstimatorConfig, FloatArray, FloatArray]] = {}
+
+
 def transition(dt_s: float, cfg: EstimatorConfig,
                bias_sigma_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(F, Q) for a step of ``dt_s`` seconds (cached: telemetry comes at a few fixed rates)."""
-    return _transition(round(float(dt_s), 6), cfg, tuple(float(v) for v in bias_sigma_m))
+    """(F, Q) for a step of ``dt_s`` seconds (cached: telemetry comes at a few fixed rates;
+    keyed by the config's identity, as hashing a 16-field dataclass every tick costs more than
+    the lookup)."""
+    dt = round(float(dt_s), 6)
+    sb = tuple(np.asarray(bias_sigma_m, dtype=float).tolist())
+    key = (id(cfg), dt, sb)
+    hit = _TRANSITIONS.get(key)
+    if hit is None or hit[0] is not cfg:
+        if len(_TRANSITIONS) > 256:
+            _TRANSITIONS.clear()
+        hit = (cfg, *_transition(dt, cfg, sb))
+        _TRANSITIONS[key] = hit
+    return hit[1], hit[2]
 
 
 @functools.lru_cache(maxsize=64)
@@ -193,9 +208,8 @@ def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorSta
     if not dt > 0.0:
         return s
     F, Q = transition(dt, cfg, s.bias_sigma_m)
-    x, P = kf_predict(s.x, s.P, F=F, Q=Q)
-    return EstimatorState(float(t_s), np.asarray(x), np.asarray(P), s.bias_sigma_m,
-                          s.rejections)
+    x, P = kf_predict(s.x, s.P, F=F, Q=Q)  # filterpy's, with the cached fixed F and Q
+    return EstimatorState(float(t_s), x, P, s.bias_sigma_m, s.rejections)
 
 
 def _innovation(s: EstimatorState, z: FloatArray, R: FloatArray,
@@ -406,9 +420,11 @@ def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
         ix, iy = (1.0 / c)[:, None], (1.0 / s)[:, None]
         t1x, t2x = (lo[:, 0] - p_ne[0])[None, :] * ix, (hi[:, 0] - p_ne[0])[None, :] * ix
         t1y, t2y = (lo[:, 1] - p_ne[1])[None, :] * iy, (hi[:, 1] - p_ne[1])[None, :] * iy
-    if not (c.all() and s.all()):  # an axis-parallel ray: 0 * inf on a slab's plane
-        t1x, t1y = np.nan_to_num(t1x, nan=-np.inf), np.nan_to_num(t1y, nan=-np.inf)
-        t2x, t2y = np.nan_to_num(t2x, nan=np.inf), np.nan_to_num(t2y, nan=np.inf)
+    # an axis-parallel ray from a slab's plane: 0 * inf = nan, read as the reference does
+    if not c.all() and ((lo[:, 0] == p_ne[0]).any() or (hi[:, 0] == p_ne[0]).any()):
+        t1x, t2x = np.nan_to_num(t1x, nan=-np.inf), np.nan_to_num(t2x, nan=np.inf)
+    if not s.all() and ((lo[:, 1] == p_ne[1]).any() or (hi[:, 1] == p_ne[1]).any()):
+        t1y, t2y = np.nan_to_num(t1y, nan=-np.inf), np.nan_to_num(t2y, nan=np.inf)
     tminx, tminy = np.minimum(t1x, t2x), np.minimum(t1y, t2y)
     t_in = np.maximum(tminx, tminy)
     t_out = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))

@@ -296,6 +296,8 @@ def test_raycast_equals_the_reference_on_random_inputs() -> None:
         p = rng.uniform(-10, 10, 2)
         if case % 4 == 0 and nb:
             p = np.array([lo[0, 0], rng.uniform(-10, 10)])  # on a box's west plane
+        if case % 4 == 1 and nb:
+            p = np.array([rng.uniform(-10, 10), hi[-1, 1]])  # on a box's east plane
         if case % 5 == 0 and nb:
             p = 0.5 * (lo[0] + hi[0])  # inside a box
         ang = rng.uniform(-np.pi, np.pi, int(rng.integers(1, 40)))
