@@ -20,7 +20,7 @@ from dataclasses import dataclass, fields
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ProtocolError
-from mavswarm.mavlink.targeting import Message
+from mavswarm.mavlink.targeting import Message, targeted
 
 MISSION: int = mav.MAV_MISSION_TYPE_MISSION
 FENCE: int = mav.MAV_MISSION_TYPE_FENCE
@@ -106,9 +106,9 @@ class MissionItem:
         mission_type: int | None = None,
     ) -> Message:
         """The ``MISSION_ITEM_INT`` carrying this item (``seq``/``mission_type`` overridable)."""
-        return mav.MAVLink_mission_item_int_message(
-            target_system=target_system,
-            target_component=target_component,
+        return targeted(
+            mav.MAVLink_mission_item_int_message,
+            (target_system, target_component),
             seq=self.seq if seq is None else seq,
             frame=self.frame,
             command=self.command,
