@@ -143,6 +143,11 @@ class PlannerWorld:
         self.dims = dims
         self.boxes_ned_m = np.asarray(boxes_ned_m, dtype=float).reshape(-1, 2, 3)
         self.boxes_m = np.ascontiguousarray(self.boxes_ned_m[:, :, :dims])
+        # constant per world, for the per-tick queries
+        self._lo_m = np.ascontiguousarray(self.boxes_m[:, 0])
+        self._hi_m = np.ascontiguousarray(self.boxes_m[:, 1])
+        self._top_down_m = np.ascontiguousarray(self.boxes_ned_m[:, 0, 2])
+        self._bottom_down_m = np.ascontiguousarray(self.boxes_ned_m[:, 1, 2])
         self.resolution_m = cfg.grid_resolution_m
         self.wavefront: WavefrontPlanner | None = None
         self.area_min_m = None if area_min_ned_m is None else np.asarray(area_min_ned_m)[:dims]
@@ -201,15 +206,17 @@ class PlannerWorld:
         """(M, dims) nearest surface point of every box within ``range_m``; with
         ``except_cut_at_down_m``, not of the boxes that a horizontal scan at that depth cuts
         (0.5 m inside their top and bottom): a live range sensor measures those itself."""
-        boxes = self.boxes_m
-        if except_cut_at_down_m is not None and len(boxes):
-            z = self.boxes_ned_m[:, :, 2]
-            cut = (z[:, 0] < except_cut_at_down_m - 0.5) & (z[:, 1] > except_cut_at_down_m + 0.5)
-            boxes = boxes[~cut]
-        if not len(boxes):
+        lo, hi = self._lo_m, self._hi_m
+        if except_cut_at_down_m is not None and len(lo):
+            keep = (self._top_down_m >= except_cut_at_down_m - 0.5) | \
+                (self._bottom_down_m <= except_cut_at_down_m + 0.5)  # not cut
+            if not keep.all():
+                lo, hi = lo[keep], hi[keep]
+        if not len(lo):
             return np.zeros((0, self.dims))
-        q = np.clip(pos_m[None, :], boxes[:, 0], boxes[:, 1])
-        d = np.linalg.norm(q - pos_m[None, :], axis=1)
+        q = np.minimum(np.maximum(pos_m, lo), hi)  # np.clip(pos, lo, hi), without its wrapper
+        dq = q - pos_m
+        d = np.sqrt((dq * dq).sum(axis=1))
         return np.asarray(q[d <= range_m])
 
     def unknown_cells(self, points_m: FloatArray) -> FloatArray:
@@ -387,16 +394,18 @@ def plan_step(
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
     # returns that can matter: inside the field of view (plus a cell) for the field, within
     # the distance where a barrier row can bind at full speed for the filter
-    r_bind = _binding_radius_m(sf_cfg, 0.0)
+    extra = _EMPTY_BOXES[dims]
     if len(rp):
+        r_bind = _binding_radius_m(sf_cfg, 0.0)
         dr = rp - p[None, :]
         d2 = np.einsum("ij,ij->i", dr, dr)
-        rp = rp[d2 <= r_bind**2]
-        d2 = d2[d2 <= r_bind**2]
+        near = d2 <= r_bind**2
+        if not near.all():
+            rp, d2 = rp[near], d2[near]
         in_view = math.sqrt(dims) * cfg.fov_radius_m + cfg.grid_resolution_m
-        extra = world.unknown_cells(rp[d2 <= in_view**2])
-    else:
-        extra = world.unknown_cells(rp)
+        view = d2 <= in_view**2
+        if view.any():
+            extra = world.unknown_cells(rp[view])
     nbs = inputs.neighbours
     if nbs:
         nb_pos = np.array([n.pos_ned_m[:dims] for n in nbs], dtype=float)
@@ -409,6 +418,7 @@ def plan_step(
         nb_pos = nb_vel = _EMPTY[dims]
         nb_sigma = nb_age = _EMPTY[1][:, 0]
         boxes = np.concatenate([world.boxes_m, extra]) if len(extra) else world.boxes_m
+    # (``extra`` and the neighbours' boxes are what this tick adds to the map's boxes)
     prev = st.pf
     pf_state = potential.init_state(p[None, :], pf_cfg) if prev is None else \
         potential.PFState(p[None, :], prev.prev_m, prev.prev2_m, prev.goal_m, prev.rep_factor,
@@ -433,11 +443,12 @@ def plan_step(
         live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
         map_pts = world.nearest_points(p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m),
                                        float(p3[2]) if live else None)
+        sig = np.full(len(map_pts) + len(rp), inputs.pos_sigma_m)
         if len(rp):
             pts = np.concatenate([map_pts, rp])
-            sig = np.concatenate([np.full(len(map_pts), inputs.pos_sigma_m), np.zeros(len(rp))])
+            sig[len(map_pts):] = 0.0
         else:
-            pts, sig = map_pts, np.full(len(map_pts), inputs.pos_sigma_m)
+            pts = map_pts
         A, b = safety.constraints(p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts,
                                   sig, sf_cfg)
         v_safe, feasible, m = safety.project(v_des[:dims], A, b, sf_cfg.speed_max_m_s,
@@ -450,7 +461,8 @@ def plan_step(
 
 
 _EMPTY = {1: np.zeros((0, 1)), 2: np.zeros((0, 2)), 3: np.zeros((0, 3))}
-for _a in _EMPTY.values():
+_EMPTY_BOXES = {2: np.zeros((0, 2, 2)), 3: np.zeros((0, 2, 3))}
+for _a in (*_EMPTY.values(), *_EMPTY_BOXES.values()):
     _a.setflags(write=False)
 
 

@@ -211,3 +211,24 @@ def test_advance_on_segments_equals_the_reference(dims: int) -> None:
         k2, sub2, off22 = pl._advance_segments(segs, idx, p.tolist(), dims, look)
         assert (k, off2) == (k2, off22)
         assert sub.tolist() == sub2.tolist()
+
+
+def test_nearest_points_equal_the_direct_formula() -> None:
+    """The map's nearest surface points (precomputed extents, the scan-plane cut) against
+    clip + norm on the boxes written out."""
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        k = int(rng.integers(0, 10))
+        lo = rng.uniform(-10, 10, (k, 3))
+        boxes = np.stack([lo, lo + rng.uniform(0.5, 8.0, (k, 3))], axis=1)
+        dims = int(rng.choice([2, 3]))
+        world = pl.PlannerWorld(dims, boxes, None, None, pl.LocalPlannerConfig())
+        pos = rng.uniform(-12, 12, dims)
+        down = float(rng.uniform(-10, 10)) if rng.uniform() < 0.7 else None
+        r = float(rng.uniform(0.5, 10.0))
+        b = boxes[:, :, :dims]
+        if down is not None:
+            b = b[~((boxes[:, 0, 2] < down - 0.5) & (boxes[:, 1, 2] > down + 0.5))]
+        q = np.clip(pos[None, :], b[:, 0], b[:, 1]) if len(b) else np.zeros((0, dims))
+        want = q[np.linalg.norm(q - pos[None, :], axis=1) <= r]
+        np.testing.assert_array_equal(world.nearest_points(pos, r, down), want)
