@@ -178,6 +178,18 @@ class PlannerWorld:
         hi = np.array([s.area_max_m[0], s.area_max_m[1], -s.area_min_m[2]])
         return cls(s.dims, ned, lo, hi, cfg or LocalPlannerConfig())
 
+    def prepare(self, goals_ned_m: npt.ArrayLike) -> int:
+        """Compute the wavefront field of every goal ((G, 3) NED, e.g. the scenario's PoI and
+        the drones' homes) now, before flying, rather than on the first tick that targets it
+        (5-30 ms each on the bench worlds); returns how many were new. Without a map: 0."""
+        if self.wavefront is None:
+            return 0
+        g = np.asarray(goals_ned_m, dtype=float).reshape(-1, 3)[:, :self.dims]
+        before = len(self.wavefront._cache)
+        for goal in g:
+            self.wavefront.field(goal)
+        return len(self.wavefront._cache) - before
+
     def path(self, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
         """(L, dims) waypoints start -> goal along the wavefront (straight without a map or
         when the wavefront finds no way, e.g. a start inside an inflated cell)."""

@@ -232,3 +232,14 @@ def test_nearest_points_equal_the_direct_formula() -> None:
         q = np.clip(pos[None, :], b[:, 0], b[:, 1]) if len(b) else np.zeros((0, dims))
         want = q[np.linalg.norm(q - pos[None, :], axis=1) <= r]
         np.testing.assert_array_equal(world.nearest_points(pos, r, down), want)
+
+
+def test_prepare_computes_each_goal_field_once() -> None:
+    s = load_scenario(ROOT / "missions" / "demo-4.json")
+    world = pl.PlannerWorld.from_scenario(s)
+    goals = np.column_stack([s.poi_array()[:, :2], np.full(len(s.pois), -10.0)])
+    assert world.wavefront is not None
+    cells = {tuple(c) for c in world.wavefront.grid.cell_of(goals[:, :2]).tolist()}
+    assert world.prepare(goals) == len(cells)
+    assert world.prepare(goals) == 0  # cached
+    assert pl.PlannerWorld.empty().prepare(goals) == 0
