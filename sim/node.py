@@ -7,10 +7,12 @@ The node is sans-IO like the core: :meth:`VehicleNode.handle` takes a decoded me
 :meth:`VehicleNode.telemetry` queues what is due, :meth:`VehicleNode.drain` hands out the
 messages to send (the server encodes them with this vehicle's system id, component 1).
 
+Commands are answered by :class:`sim.commands.VehicleCommands` (one handler per command on the
+core's CommandDispatcher); the node uses only the vehicle's public methods.
+
 References: the MAVLink command, mission, parameter and message-interval microservices;
-ArduPilot's ``GCS_MAVLINK::handle_command_*`` and PX4's ``Commander::handle_command`` for the
-answers to each command; ArduPilot's stream groups (``GCS_MAVLINK::handle_request_data_stream``)
-for REQUEST_DATA_STREAM.
+ArduPilot's stream groups (``GCS_MAVLINK::handle_request_data_stream``) for
+REQUEST_DATA_STREAM.
 """
 
 from __future__ import annotations
@@ -26,9 +28,9 @@ from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim import telemetry as tm
+from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
-from sim.personality import Behaviour
-from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
+from sim.vehicle import UNSUPPORTED, Vehicle
 
 Message = Any
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
@@ -84,9 +86,6 @@ class VehicleNode:
                                           validator=self._validate_mission,
                                           config=_mission_timing(vehicle.rules),
                                           autopilot=vehicle.p.autopilot)
-        self.commands = mcmd.CommandServer(self._on_command, system_id=sysid,
-                                           component_id=COMPONENT_ID,
-                                           autopilot=vehicle.p.autopilot)
         self.params = mpar.ParamServer(
             [mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
              for p in vehicle.p.params],
@@ -98,6 +97,11 @@ class VehicleNode:
              for k, v in tm.DEFAULT_INTERVALS_S.items()},
             supported=set(self._builders()),
             min_interval_us=round(min_interval_s * 1e6))
+        self.command_handler = VehicleCommands(vehicle, self.mission, self.intervals, context,
+                                               self.queue)
+        self.commands = mcmd.CommandServer(self.command_handler, system_id=sysid,
+                                           component_id=COMPONENT_ID,
+                                           autopilot=vehicle.p.autopilot)
         self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
         self.last_gcs_heartbeat_s: float | None = None
         self.last_statustext = 0
@@ -223,6 +227,10 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: lambda: None,
         }
 
+    def queue(self, msg: Message) -> None:
+        """Send ``msg`` with the next batch."""
+        self.out.append(msg)
+
     def drain(self) -> list[Message]:
         out, self.out = self.out, []
         return out
@@ -242,22 +250,10 @@ class VehicleNode:
         return int(mav.MAV_MISSION_ACCEPTED)
 
     def _on_param_set(self, name: str, value: float) -> bool:
-        """The veto of the core's ParamServer: values outside the published range are refused.
-
-        The core then answers PARAM_VALUE with the unchanged value (the PARAM_SET answer both
-        autopilots give when they do not take a value); the ArduCopter personality also says
-        ``Param write denied (NAME)`` at WARNING, as ArduPilot does for a write it refuses."""
-        if name not in self.v.params:
-            return False
-        problem = self.v.p.param_spec(name).problem(float(value))
-        if problem is not None:
-            denied = self.v.rules.text.param_denied
-            if denied is not None:
-                self.v.text(mav.MAV_SEVERITY_WARNING, denied.format(name=name))
-            return False
-        self.v.params[name] = float(value)
-        self.v.apply_limits()
-        return True
+        """The veto of the core's ParamServer: the vehicle takes the value or refuses it
+        (outside the published range); the core then answers PARAM_VALUE with the value the
+        vehicle holds."""
+        return self.v.set_param(name, value)
 
     def _on_set_mode(self, msg: Message) -> None:
         if msg.target_system != self.system_id:
@@ -277,130 +273,3 @@ class VehicleNode:
             for msgid in STREAM_GROUPS.get(g, ()):
                 self.intervals.set_interval_us(
                     msgid, max(1, round(1e6 / rate)) if rate > 0 else mint.DISABLED)
-
-    def _on_command(self, req: mcmd.CommandRequest) -> mcmd.CommandReply:
-        try:
-            result = self._command(req)
-        except (ValueError, OverflowError):
-            result = mav.MAV_RESULT_DENIED
-        return mcmd.CommandReply(int(result))
-
-    def _latlon(self, req: mcmd.CommandRequest) -> tuple[float, float, float]:
-        """Latitude, longitude (deg) and altitude of a positional command (LONG or INT)."""
-        if req.is_int:
-            lat = req.param5 / 1e7 if req.param5 else math.nan
-            lon = req.param6 / 1e7 if req.param6 else math.nan
-        else:
-            lat, lon = req.param5, req.param6
-            if lat == 0 and lon == 0:
-                lat = lon = math.nan
-        alt = req.param7
-        if req.is_int and req.frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
-                and math.isfinite(alt):
-            alt = self.sw.geo.alt0_m - float(self.v.home_ned[2]) + alt
-        return lat, lon, alt
-
-    def _command(self, req: mcmd.CommandRequest) -> int:
-        v = self.v
-        c = req.command
-        p = req.params
-        if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = abs(p[1] - FORCE_MAGIC) < 0.5
-            return v.arm(force) if p[0] >= 0.5 else v.disarm(force)
-        if c == mav.MAV_CMD_DO_SET_MODE:
-            custom = v.p.requested_mode(p[0], p[1], p[2])
-            return UNSUPPORTED if custom is None else v.try_mode(custom)
-        if c == mav.MAV_CMD_NAV_TAKEOFF:
-            alt = p[6]
-            if v.rules.takeoff_alt_is_amsl or (req.is_int and req.frame in (
-                    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)):
-                # PX4 reads param7 as AMSL altitude (NaN: MIS_TAKEOFF_ALT)
-                home_amsl = self.sw.geo.alt0_m - float(v.home_ned[2])
-                alt = alt - home_amsl if math.isfinite(alt) else math.nan
-            return v.takeoff(alt)
-        if c == mav.MAV_CMD_NAV_LAND:
-            return v.try_mode(v.p.mode(v.p.land_mode).custom_mode)
-        if c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return v.try_mode(v.p.mode(v.p.rtl_mode).custom_mode)
-        if c == mav.MAV_CMD_NAV_LOITER_UNLIM and v.rules.loiter_unlim_holds:
-            return v.try_mode(v.p.mode(v.p.hold_mode).custom_mode)
-        if c == mav.MAV_CMD_DO_CHANGE_SPEED:
-            if not math.isfinite(p[1]) or p[1] > 100:
-                return mav.MAV_RESULT_DENIED
-            if p[1] > 0:
-                v.mission_speed_m_s = float(p[1])
-                if v.goal.speed_xy_m_s is not None or v.mode.behaviour is Behaviour.GUIDED:
-                    v.goal.speed_xy_m_s = float(p[1])
-            return ACCEPTED
-        if c == mav.MAV_CMD_MISSION_START:
-            first = int(p[0]) if math.isfinite(p[0]) else 0
-            items = self.mission.items(mmis.MISSION)
-            if not items:
-                return v.rules.mission_start_empty_result
-            if 0 < first < len(items):
-                self.mission.set_current(first)
-            result = v.try_mode(v.p.mode(v.p.mission_mode).custom_mode)
-            if result == ACCEPTED and v.armed:
-                v.mission_current_changed(self.mission.current_seq)
-                v._start_mission()
-            return result
-        if c == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
-            seq = int(p[0])
-            if not 0 <= seq < len(self.mission.items(mmis.MISSION)):
-                return mav.MAV_RESULT_DENIED
-            self.mission.set_current(seq)
-            v.mission_current_changed(seq)
-            return ACCEPTED
-        if c == mav.MAV_CMD_DO_PAUSE_CONTINUE:
-            if v.mode.behaviour is not Behaviour.MISSION:
-                return v.p.refuse_result
-            if p[0] < 0.5:
-                v.mission_paused = True
-                v.goal = type(v.goal)(pos=v._stop_point(), yaw_rad=v.yaw)
-            else:
-                v.mission_paused = False
-                v.mission_sub = ""
-                v.mission_hold_until_s = None
-            return ACCEPTED
-        if c == mav.MAV_CMD_DO_REPOSITION:
-            lat, lon, alt = self._latlon(req)
-            return v.reposition(lat, lon, alt, p[0], p[3])
-        if c == mav.MAV_CMD_DO_SET_HOME:
-            lat, lon, alt = self._latlon(req)
-            return v.set_home(p[0], lat, lon, alt)
-        if c == mav.MAV_CMD_CONDITION_YAW:
-            if v.mode.behaviour is not Behaviour.GUIDED or not v.armed:
-                return v.p.refuse_result
-            if not math.isfinite(p[0]):
-                return mav.MAV_RESULT_DENIED
-            target = math.radians(p[0])
-            if p[3] >= 0.5:
-                target = v.yaw + (target if p[2] >= 0 else -target)
-            v.goal.yaw_rad = target
-            v.goal.yaw_rate_rad_s = None
-            v.goal.face_travel = False
-            return ACCEPTED
-        if c == mav.MAV_CMD_GET_HOME_POSITION:
-            if not v.home_set:
-                return FAILED
-            self.out.append(tm.home_position(v, self.sw))
-            return ACCEPTED
-        if c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self.out.append(tm.autopilot_version(v))
-            return ACCEPTED
-        if c in (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_GET_MESSAGE_INTERVAL,
-                 mav.MAV_CMD_REQUEST_MESSAGE):
-            return self._interval_command(req)
-        return UNSUPPORTED
-
-    def _interval_command(self, req: mcmd.CommandRequest) -> int:
-        if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
-                and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
-            return FAILED  # no home before the first fix (both autopilots refuse)
-        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL \
-                and self.v.rules.heartbeat_interval_fixed \
-                and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
-        reply = self.intervals.handle_command(req)
-        return int(reply.result) if reply is not None else UNSUPPORTED

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from mavswarm.mavlink.dialect import mavlink as mav
 from sim.flight.base import (
     LANDED_ON_GROUND,
     VehicleBase,
@@ -22,6 +23,21 @@ class ActuationMixin(VehicleBase):
         i = self.i
         (lim.speed_xy_m_s[i], lim.speed_up_m_s[i], lim.speed_dn_m_s[i], lim.accel_xy_m_s2[i],
          lim.accel_z_m_s2[i], lim.yaw_rate_rad_s[i]) = self.rules.limits(self)
+
+    def set_param(self, name: str, value: float) -> bool:
+        """A parameter write (PARAM_SET, through the core's ParamServer veto): refused outside
+        the published range (ArduCopter also says ``Param write denied (NAME)``), else stored
+        and the limits follow; True when taken."""
+        if name not in self.params:
+            return False
+        if self.p.param_spec(name).problem(float(value)) is not None:
+            denied = self.rules.text.param_denied
+            if denied is not None:
+                self.text(mav.MAV_SEVERITY_WARNING, denied.format(name=name))
+            return False
+        self.params[name] = float(value)
+        self.apply_limits()
+        return True
 
     def _write_targets(self) -> None:
         lim = self.body.limits

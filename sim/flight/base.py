@@ -342,7 +342,7 @@ class VehicleBase:
     def _land_update(self) -> bool:
         raise NotImplementedError  # manoeuvres
 
-    def _start_mission(self) -> None:
+    def start_mission(self) -> None:
         raise NotImplementedError  # mission
 
     def _mission_starts_with_takeoff(self) -> bool:

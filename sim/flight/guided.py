@@ -146,5 +146,20 @@ class GuidedMixin(VehicleBase):
         self.guided_velocity_active = False
         return ACCEPTED
 
+    def condition_yaw(self, angle_deg: float, direction: float, *, relative: bool) -> int:
+        """MAV_CMD_CONDITION_YAW in GUIDED: turn to ``angle_deg`` (relative: by it, clockwise
+        unless ``direction`` < 0); MAV_RESULT."""
+        if self.mode.behaviour is not Behaviour.GUIDED or not self.armed:
+            return self.p.refuse_result
+        if not math.isfinite(angle_deg):
+            return mav.MAV_RESULT_DENIED
+        target = math.radians(angle_deg)
+        if relative:
+            target = self.yaw + (target if direction >= 0 else -target)
+        self.goal.yaw_rad = target
+        self.goal.yaw_rate_rad_s = None
+        self.goal.face_travel = False
+        return ACCEPTED
+
     def _guided_update(self) -> None:
         self.rules.guided_update(self)  # ArduCopter GUID_TIMEOUT, PX4 COM_OF_LOSS_T

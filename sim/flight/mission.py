@@ -35,7 +35,9 @@ class MissionMixin(VehicleBase):
         nav = [it for it in items[first:] if it.command < mav.MAV_CMD_NAV_LAST]
         return bool(nav) and nav[0].command == mav.MAV_CMD_NAV_TAKEOFF
 
-    def _start_mission(self) -> None:
+    def start_mission(self) -> None:
+        """(Re)start the mission at its current item (entering AUTO, arming in AUTO,
+        MAV_CMD_MISSION_START)."""
         items = self._mission_items()
         first = self._first_seq()
         self.mission_finished = False
@@ -60,7 +62,7 @@ class MissionMixin(VehicleBase):
         self.mission_speed_m_s = None
         self.mission_state = mav.MISSION_STATE_NOT_STARTED
         if self.mode.behaviour is Behaviour.MISSION:
-            self._start_mission()
+            self.start_mission()
 
     def mission_current_changed(self, seq: int) -> None:
         """MISSION_SET_CURRENT from a ground station."""
@@ -214,6 +216,31 @@ class MissionMixin(VehicleBase):
             return True
         # other DO_/CONDITION_ commands: skipped (they have no effect on this vehicle)
         return True
+
+    def set_speed(self, speed_m_s: float) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED (param2, m/s): the mission speed, and the speed of the
+        current manoeuvre where it has one or in GUIDED; 0 or less leaves it; MAV_RESULT."""
+        if not math.isfinite(speed_m_s) or speed_m_s > 100:
+            return mav.MAV_RESULT_DENIED
+        if speed_m_s > 0:
+            self.mission_speed_m_s = float(speed_m_s)
+            if self.goal.speed_xy_m_s is not None or self.mode.behaviour is Behaviour.GUIDED:
+                self.goal.speed_xy_m_s = float(speed_m_s)
+        return ACCEPTED
+
+    def pause_mission(self, pause: bool) -> int:
+        """MAV_CMD_DO_PAUSE_CONTINUE: stop where the vehicle can (pause) or fly the current item
+        again from its start (continue); only in the mission mode; MAV_RESULT."""
+        if self.mode.behaviour is not Behaviour.MISSION:
+            return self.p.refuse_result
+        if pause:
+            self.mission_paused = True
+            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+        else:
+            self.mission_paused = False
+            self.mission_sub = ""
+            self.mission_hold_until_s = None
+        return ACCEPTED
 
     def _change_speed(self, speed_m_s: float) -> None:
         if math.isfinite(speed_m_s) and speed_m_s > 0:

@@ -65,7 +65,7 @@ class ModesMixin(VehicleBase):
         elif b is Behaviour.RTL:
             self._start_rtl()
         elif b is Behaviour.MISSION:
-            self._start_mission()
+            self.start_mission()
         elif b is Behaviour.TAKEOFF:
             if self.takeoff_alt_m is None:
                 self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")
@@ -106,7 +106,7 @@ class ModesMixin(VehicleBase):
         self.flight_started_s = None
         self.text(mav.MAV_SEVERITY_INFO, self.rules.text.armed)
         if self.mode.behaviour is Behaviour.MISSION:
-            self._start_mission()
+            self.start_mission()
         return ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "") -> int:

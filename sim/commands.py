@@ -1,0 +1,190 @@
+"""The vehicle's answers to COMMAND_LONG / COMMAND_INT: one handler per command, registered on
+the protocol core's :class:`~mavswarm.mavlink.command.CommandDispatcher` (commands nobody
+registered are answered ``MAV_RESULT_UNSUPPORTED`` by the dispatcher).
+
+The handlers translate a command's parameters and call the vehicle's public methods; the
+autopilot-specific choices are the vehicle's rules (:mod:`sim.flight.rules`). References:
+ArduPilot's ``GCS_MAVLINK::handle_command_*`` and PX4's ``Commander::handle_command`` for the
+answer to each command.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from mavswarm.mavlink import command as mcmd
+from mavswarm.mavlink import intervals as mint
+from mavswarm.mavlink import mission as mmis
+from mavswarm.mavlink.dialect import mavlink as mav
+from sim import telemetry as tm
+from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
+
+Message = Any
+CommandHandler = Callable[[mcmd.CommandRequest], int]  # -> MAV_RESULT
+
+
+class VehicleCommands:
+    """The command handler of one vehicle's :class:`~mavswarm.mavlink.command.CommandServer`.
+
+    ``mission`` and ``intervals`` are the vehicle's protocol machines, ``sources`` what the
+    telemetry builders read, ``send`` queues a message (HOME_POSITION, AUTOPILOT_VERSION)."""
+
+    def __init__(self, vehicle: Vehicle, mission: mmis.MissionServer,
+                 intervals: mint.MessageIntervals, sources: tm.Sources,
+                 send: Callable[[Message], None]) -> None:
+        self.v = vehicle
+        self.mission = mission
+        self.intervals = intervals
+        self.sources = sources
+        self.send = send
+        self.dispatcher = mcmd.CommandDispatcher()
+        handlers: dict[int, CommandHandler] = {
+            mav.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
+            mav.MAV_CMD_DO_SET_MODE: self.set_mode,
+            mav.MAV_CMD_NAV_TAKEOFF: self.takeoff,
+            mav.MAV_CMD_NAV_LAND: self.land,
+            mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: self.return_to_launch,
+            mav.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
+            mav.MAV_CMD_MISSION_START: self.mission_start,
+            mav.MAV_CMD_DO_SET_MISSION_CURRENT: self.set_mission_current,
+            mav.MAV_CMD_DO_PAUSE_CONTINUE: self.pause_continue,
+            mav.MAV_CMD_DO_REPOSITION: self.reposition,
+            mav.MAV_CMD_DO_SET_HOME: self.set_home,
+            mav.MAV_CMD_CONDITION_YAW: self.condition_yaw,
+            mav.MAV_CMD_GET_HOME_POSITION: self.get_home_position,
+            mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self.autopilot_capabilities,
+            mav.MAV_CMD_SET_MESSAGE_INTERVAL: self.message_interval,
+            mav.MAV_CMD_GET_MESSAGE_INTERVAL: self.message_interval,
+            mav.MAV_CMD_REQUEST_MESSAGE: self.message_interval,
+        }
+        if vehicle.rules.loiter_unlim_holds:  # PX4: "hold" as a command
+            handlers[mav.MAV_CMD_NAV_LOITER_UNLIM] = self.loiter_unlim
+        for command, handler in handlers.items():
+            self.dispatcher.register(command, _as_reply(handler))
+
+    def __call__(self, req: mcmd.CommandRequest) -> mcmd.CommandReply:
+        try:
+            return self.dispatcher(req)
+        except (ValueError, OverflowError):  # a parameter no number can stand for
+            return mcmd.CommandReply(int(mav.MAV_RESULT_DENIED))
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _latlon(self, req: mcmd.CommandRequest) -> tuple[float, float, float]:
+        """Latitude, longitude (deg) and altitude of a positional command (LONG or INT)."""
+        if req.is_int:
+            lat = req.param5 / 1e7 if req.param5 else math.nan
+            lon = req.param6 / 1e7 if req.param6 else math.nan
+        else:
+            lat, lon = req.param5, req.param6
+            if lat == 0 and lon == 0:
+                lat = lon = math.nan
+        alt = req.param7
+        if req.is_int and req.frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
+                and math.isfinite(alt):
+            alt = self.sources.geo.alt0_m - float(self.v.home_ned[2]) + alt
+        return lat, lon, alt
+
+    def _switch(self, mode_name: str) -> int:
+        return self.v.try_mode(self.v.p.mode(mode_name).custom_mode)
+
+    # -- the handlers ------------------------------------------------------------------------
+
+    def arm_disarm(self, req: mcmd.CommandRequest) -> int:
+        force = abs(req.param2 - FORCE_MAGIC) < 0.5
+        return self.v.arm(force) if req.param1 >= 0.5 else self.v.disarm(force)
+
+    def set_mode(self, req: mcmd.CommandRequest) -> int:
+        custom = self.v.p.requested_mode(req.param1, req.param2, req.param3)
+        return UNSUPPORTED if custom is None else self.v.try_mode(custom)
+
+    def takeoff(self, req: mcmd.CommandRequest) -> int:
+        v = self.v
+        alt = req.param7
+        if v.rules.takeoff_alt_is_amsl or (req.is_int and req.frame in (
+                mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)):
+            # PX4 reads param7 as AMSL altitude (NaN: MIS_TAKEOFF_ALT)
+            home_amsl = self.sources.geo.alt0_m - float(v.home_ned[2])
+            alt = alt - home_amsl if math.isfinite(alt) else math.nan
+        return v.takeoff(alt)
+
+    def land(self, req: mcmd.CommandRequest) -> int:
+        return self._switch(self.v.p.land_mode)
+
+    def return_to_launch(self, req: mcmd.CommandRequest) -> int:
+        return self._switch(self.v.p.rtl_mode)
+
+    def loiter_unlim(self, req: mcmd.CommandRequest) -> int:
+        return self._switch(self.v.p.hold_mode)
+
+    def change_speed(self, req: mcmd.CommandRequest) -> int:
+        return self.v.set_speed(req.param2)
+
+    def mission_start(self, req: mcmd.CommandRequest) -> int:
+        v = self.v
+        first = int(req.param1) if math.isfinite(req.param1) else 0
+        items = self.mission.items(mmis.MISSION)
+        if not items:
+            return v.rules.mission_start_empty_result
+        if 0 < first < len(items):
+            self.mission.set_current(first)
+        result = self._switch(v.p.mission_mode)
+        if result == ACCEPTED and v.armed:
+            v.mission_current_changed(self.mission.current_seq)
+            v.start_mission()
+        return result
+
+    def set_mission_current(self, req: mcmd.CommandRequest) -> int:
+        seq = int(req.param1)
+        if not 0 <= seq < len(self.mission.items(mmis.MISSION)):
+            return mav.MAV_RESULT_DENIED
+        self.mission.set_current(seq)
+        self.v.mission_current_changed(seq)
+        return ACCEPTED
+
+    def pause_continue(self, req: mcmd.CommandRequest) -> int:
+        return self.v.pause_mission(req.param1 < 0.5)
+
+    def reposition(self, req: mcmd.CommandRequest) -> int:
+        lat, lon, alt = self._latlon(req)
+        return self.v.reposition(lat, lon, alt, req.param1, req.param4)
+
+    def set_home(self, req: mcmd.CommandRequest) -> int:
+        lat, lon, alt = self._latlon(req)
+        return self.v.set_home(req.param1, lat, lon, alt)
+
+    def condition_yaw(self, req: mcmd.CommandRequest) -> int:
+        return self.v.condition_yaw(req.param1, req.param3, relative=req.param4 >= 0.5)
+
+    def get_home_position(self, req: mcmd.CommandRequest) -> int:
+        if not self.v.home_set:
+            return FAILED
+        self.send(tm.home_position(self.v, self.sources))
+        return ACCEPTED
+
+    def autopilot_capabilities(self, req: mcmd.CommandRequest) -> int:
+        self.send(tm.autopilot_version(self.v))
+        return ACCEPTED
+
+    def message_interval(self, req: mcmd.CommandRequest) -> int:
+        """SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL and REQUEST_MESSAGE (the core's
+        interval table), with the autopilots' exceptions."""
+        if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
+                and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            return FAILED  # no home before the first fix (both autopilots refuse)
+        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL \
+                and self.v.rules.heartbeat_interval_fixed \
+                and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
+        reply = self.intervals.handle_command(req)
+        return int(reply.result) if reply is not None else UNSUPPORTED
+
+
+def _as_reply(handler: CommandHandler) -> mcmd.Handler:
+    def reply(req: mcmd.CommandRequest) -> mcmd.CommandReply:
+        return mcmd.CommandReply(int(handler(req)))
+
+    return reply
