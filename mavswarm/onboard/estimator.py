@@ -6,12 +6,12 @@ and the chi-square innovation gate (sec. 5.4); Maybeck, *Stochastic Models, Esti
 Control* vol. 1 (1979), sec. 4.9: a first-order Gauss-Markov process as a shaping filter
 (the "coloured measurement noise as an augmented state" construction). The predict step is
 filterpy's functional ``filterpy.kalman.predict`` on ``(x, P)`` with the cached fixed ``F``
-and ``Q``; so is the landed update (``filterpy.kalman.update``). The position, velocity and
-range updates, which run on every tick or scan, are the same Kalman update in closed form for
-their structured ``H`` (slices instead of products, a 3x3 adjugate instead of ``inv``): they
-equal filterpy's ``update`` (Joseph form) to ~1e-12, which the tests check on random inputs
-against :func:`_gated_update` (the gate + filterpy) and filterpy itself; filterpy's generic
-path costs several times more in numpy call overhead at this size
+and ``Q``; the range and landed updates are filterpy's ``filterpy.kalman.update``. The
+position and velocity updates, which run on every tick, are the same Kalman update in closed
+form for their selection ``H`` (slices instead of products, a 3x3 adjugate instead of
+``inv``): they equal filterpy's ``update`` (Joseph form) to ~1e-12, which the tests check on
+random inputs against :func:`_gated_update` (the gate + filterpy); filterpy's generic path
+costs several times more in numpy call overhead at this size
 (``docs/onboard-performance.md``).
 
 Why a bias state: a GPS position error is correlated over seconds (the SITL stub draws it
@@ -503,22 +503,12 @@ def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.
     if len(idx) > cfg.max_range_rows:
         pick = np.linspace(0, len(idx) - 1, cfg.max_range_rows).round().astype(int)
         J, y, sig = J[pick], y[pick], sig[pick]
-    x, P = _update_ne_rows(s.x, s.P, y, J, sig * sig)
-    return replace(s, x=x, P=0.5 * (P + P.T)), len(y)
-
-
-def _update_ne_rows(x: FloatArray, P: FloatArray, y: FloatArray, J: FloatArray,
-                    r_var: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The Kalman update for K rows ``H = [J 0]`` (``J`` (K, 2) on the north/east position),
-    innovations ``y`` and independent noise ``r_var`` (K,): ``P H^T = P[:, :2] J^T``,
-    ``S = J P_pp J^T + R``, then ``x + K y`` and ``P - K S K^T``. Equal to filterpy's
-    ``update(x, P, H x + y, diag(r_var), H)`` (Joseph form) to ~1e-12 (tested), in a third
-    of the calls."""
-    PHt = P[:, 0:2] @ J.T  # (9, K)
-    S = J @ PHt[0:2]
-    S[np.diag_indices_from(S)] += r_var
-    K = np.linalg.solve(S, PHt.T).T  # S is symmetric: (S^-1 H P)^T = P H^T S^-1
-    return x + K @ y, P - K @ PHt.T
+    H = np.zeros((len(y), 9))
+    H[:, 0:2] = J
+    z = y + H @ s.x  # the linearised measurement: z - H x = y
+    x, P = kf_update(s.x, s.P, z, np.diag(sig * sig), H)
+    P = np.asarray(P)
+    return replace(s, x=np.asarray(x).reshape(-1), P=0.5 * (P + P.T)), len(y)
 
 
 def position_ned_m(s: EstimatorState) -> FloatArray:

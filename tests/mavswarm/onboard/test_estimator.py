@@ -306,23 +306,3 @@ def test_raycast_equals_the_reference_on_random_inputs() -> None:
         r_ref, n_ref = est.raycast_boxes_reference(p, ang, lo, hi)
         np.testing.assert_array_equal(r, r_ref)
         np.testing.assert_array_equal(n, n_ref)
-
-
-def test_range_rows_update_equals_filterpy_on_random_inputs() -> None:
-    from filterpy.kalman import update as kf_update
-
-    rng = np.random.default_rng(8)
-    for _ in range(200):
-        s = _random_state(rng)
-        k = int(rng.integers(1, 13))
-        J = rng.normal(0.0, 1.0, (k, 2))
-        y = rng.normal(0.0, 0.5, k)
-        r_var = rng.uniform(1e-3, 1.0, k)
-        H = np.zeros((k, 9))
-        H[:, 0:2] = J
-        x_ref, P_ref = kf_update(s.x, s.P, y + H @ s.x, np.diag(r_var), H)
-        x, P = est._update_ne_rows(s.x, s.P, y, J, r_var)
-        scale = float(np.abs(s.P).max())
-        np.testing.assert_allclose(x, np.asarray(x_ref).reshape(-1), rtol=0,
-                                   atol=1e-9 * max(1.0, scale))
-        np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-9 * scale)
