@@ -38,8 +38,8 @@ from mavswarm.missions import build_mission
 from mavswarm.planning.cli import check_lattice
 from mavswarm.planning.geometry import segments_hit_boxes
 from mavswarm.planning.improved import ImprovedConfig
+from mavswarm.planning.kinematic import SimConfig, SimResult, simulate
 from mavswarm.planning.order import lattice_planner
-from mavswarm.planning.sim import SimConfig, SimResult, simulate
 from mavswarm.qgcplan import ARDUPILOT, PX4, MissionPlan, plan_frames, write_mission_file
 from mavswarm.scenario import Home, Scenario
 

@@ -36,9 +36,9 @@ from mavswarm.planning import order  # noqa: E402
 from mavswarm.planning.costs import LOSSES, loss_grad, loss_value  # noqa: E402
 from mavswarm.planning.delta import adaptive_delta  # noqa: E402
 from mavswarm.planning.improved import ImprovedConfig  # noqa: E402
+from mavswarm.planning.kinematic import PlannerSpec, SimConfig, WavefrontSpec, simulate  # noqa: E402
 from mavswarm.planning.potential import PFConfig, PFInputs, init_state, step  # noqa: E402
 from mavswarm.planning.scenarios import WorldOptions, paper_2d, paper_3d  # noqa: E402
-from mavswarm.planning.sim import PlannerSpec, SimConfig, WavefrontSpec, simulate  # noqa: E402
 from mavswarm.planning.wavefront import distance_transform  # noqa: E402
 from mavswarm.scenario import Scenario, load_scenario  # noqa: E402
 

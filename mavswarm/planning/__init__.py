@@ -6,6 +6,7 @@ Reference: Ganesan et al., "agent-oriented task assignment and path planning for
 Modules: :mod:`costs` (the per-coordinate losses), :mod:`delta` (adaptive Huber delta),
 :mod:`wavefront` (grid BFS planner), :mod:`potential` (vectorised potential-field step),
 :mod:`improved` (navigation-function planner with a safety filter), :mod:`scenarios` (seeded
-paper-like worlds), :mod:`order` (PoI split/order and the lower bound), :mod:`sim` (kinematic
-discrete-time simulation).
+paper-like worlds), :mod:`order` (PoI split/order and the lower bound, on the routing library
+:mod:`mavswarm.routing`), :mod:`kinematic` (the planners flown closed-loop in a kinematic
+discrete-time simulation; not the MAVLink SITL stub, which is the top-level ``sim`` package).
 """

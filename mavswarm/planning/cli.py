@@ -1,7 +1,8 @@
-"""``mavswarm plan SCENARIO --planner NAME [--plot PNG]``: fly a scenario in the kinematic sim.
+"""``mavswarm plan SCENARIO --planner NAME [--plot PNG]``: fly a scenario with a planner.
 
-The PoI are split and ordered as in the benchmark (:mod:`mavswarm.planning.order`); the command
-prints the step counts, collisions, minimum separation and the ratio to the lower bounds.
+The drones fly in the kinematic simulation (:mod:`mavswarm.planning.kinematic`). The PoI are
+split and ordered as in the benchmark (:mod:`mavswarm.planning.order`); the command prints the
+step counts, collisions, minimum separation and the ratio to the lower bounds.
 
 Supported sizes (``docs/robustness.md``), checked before any work: the planners run on a 1 m
 lattice (one cell per tick, the paper's setting) of at most :data:`MAX_CELLS` cells, with at
@@ -25,8 +26,8 @@ from mavswarm.errors import InputError, MavswarmError
 from mavswarm.files import check_output
 from mavswarm.planning import order
 from mavswarm.planning.improved import ImprovedConfig
+from mavswarm.planning.kinematic import PlannerSpec, SimConfig, WavefrontSpec, simulate
 from mavswarm.planning.potential import PFConfig
-from mavswarm.planning.sim import PlannerSpec, SimConfig, WavefrontSpec, simulate
 from mavswarm.planning.wavefront import WavefrontPlanner
 from mavswarm.scenario import Scenario, load_scenario
 

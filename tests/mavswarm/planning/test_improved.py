@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from mavswarm.planning.improved import ImprovedConfig
+from mavswarm.planning.kinematic import SimConfig, simulate
 from mavswarm.planning.order import optimal_orders, order_length_steps, split_and_order
 from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.scenarios import WorldOptions, paper_2d, paper_3d
-from mavswarm.planning.sim import SimConfig, simulate
 from mavswarm.scenario import parse_scenario
 
 

@@ -1,7 +1,9 @@
-"""Fast kinematic discrete-time simulation of drones following PoI orders with a planner.
+"""Kinematic closed-loop flight of the planners: drones following PoI orders, tick by tick.
 
-No MAVLink, no dynamics: each tick every drone asks its planner for a move (at most one unit
-per coordinate for the paper's planners) and jumps there. Counted per run:
+A fast discrete-time simulation for the planning benchmark, not the MAVLink SITL stub (that is
+the top-level ``sim`` package). No MAVLink, no dynamics: each tick every drone asks its
+planner for a move (at most one unit per coordinate for the paper's planners) and jumps there.
+Counted per run:
 
 - ``steps``: per drone, the tick at which it mapped its last PoI (``-1`` if it never did);
   the paper's "time steps" of two drones is read as their *sum* (``total_steps``); the

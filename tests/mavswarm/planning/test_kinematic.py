@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from mavswarm.planning.kinematic import SimConfig, WavefrontSpec, simulate
 from mavswarm.planning.order import optimal_orders, split_and_order
 from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.scenarios import paper_2d, paper_3d
-from mavswarm.planning.sim import SimConfig, WavefrontSpec, simulate
 from mavswarm.scenario import parse_scenario
 
 
