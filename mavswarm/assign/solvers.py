@@ -16,6 +16,7 @@ order (PoI indices, priority-respecting) per single-drone instance. Names:
 from __future__ import annotations
 
 import importlib.resources
+import pickle
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ import torch
 
 from mavswarm.assign.classical import ClassicalSolver, Solver, ortools_available
 from mavswarm.assign.policies.base import Policy, beam_search, make_batch, rollout
+from mavswarm.assign.policies.checkpoint import load_checkpoint
 from mavswarm.assign.policies.fast import FastLSTM, FastTransformer, fast_decoder
 from mavswarm.assign.policies.networks import NETWORKS
 from mavswarm.assign.problem import Instance, batch_steps
@@ -57,10 +59,6 @@ def read_checkpoint(path: str | Path, option: str = "--checkpoint") -> Policy:
     """A trained policy from a checkpoint file; :class:`InputError` naming the file when it is
     missing or not a mavswarm checkpoint (``torch.load`` raises a zoo of types for a bad
     file: unpickling, zip, key and size errors)."""
-    import pickle
-
-    from mavswarm.assign.train import load_checkpoint
-
     p = Path(path)
     if not p.is_file():
         raise InputError("no such checkpoint file", source=str(p), field=option)

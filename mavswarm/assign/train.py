@@ -28,6 +28,7 @@ import torch
 
 from mavswarm.assign.env import GridSetting, World, follow_orders, random_arrays
 from mavswarm.assign.policies.base import Policy, augmented_batch, make_batch, rollout
+from mavswarm.assign.policies.checkpoint import save_weights
 from mavswarm.assign.policies.networks import build
 from mavswarm.assign.problem import batch_steps
 
@@ -229,8 +230,7 @@ def save_checkpoint(result: TrainResult, path_pt: str | Path, extra: dict[str, A
     """Write ``NAME.pt`` (config + weights) and a ``.json`` beside it with training stats."""
     pt = Path(path_pt)
     pol = result.policy
-    torch.save({"name": pol.name, "config": pol.config,
-                "state_dict": {k: v.detach().clone() for k, v in pol.state_dict().items()}}, pt)
+    save_weights(pol, pt)
     meta: dict[str, Any] = {
         "policy": pol.name,
         "network_config": pol.config,
@@ -248,11 +248,3 @@ def save_checkpoint(result: TrainResult, path_pt: str | Path, extra: dict[str, A
         meta.update(extra)
     pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
     return meta
-
-
-def load_checkpoint(path: str | Path) -> Policy:
-    data = torch.load(Path(path), map_location="cpu", weights_only=True)
-    pol = build(data["name"], **data["config"])
-    pol.load_state_dict(data["state_dict"])
-    pol.eval()
-    return pol

@@ -105,3 +105,19 @@ def test_solver_small_and_large_batches_agree_with_augmentation():
     batched = solver.solve_many(insts)  # 10 >= fast_below: torch, all 8 copies batched
     single = [solver.solve(i) for i in insts]  # numpy path, copy by copy
     assert all((a == b).all() for a, b in zip(batched, single, strict=True))
+
+
+def test_inference_does_not_import_the_training_code():
+    """Loading a shipped policy and solving with it (also through the assign command's
+    module) must not load ``mavswarm.assign.train`` (the REINFORCE loop, SciPy)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from mavswarm.assign import cli, multi, solvers; "
+            "from mavswarm.assign.env import random_instances; "
+            "s = solvers.get_solver('pointer'); i = random_instances(1)[0]; "
+            "multi.assign(i, s); solvers.read_checkpoint(solvers.shipped_checkpoint('seq2seq')); "
+            "print(sorted(m for m in sys.modules if m.startswith('mavswarm.assign.train')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=True)
+    assert out.stdout.strip() == "[]"

@@ -9,11 +9,11 @@ import pytest
 import torch
 
 from mavswarm.assign.env import GridSetting, random_arrays
+from mavswarm.assign.policies.checkpoint import load_checkpoint
 from mavswarm.assign.train import (
     TrainConfig,
     default_network,
     greedy_steps,
-    load_checkpoint,
     save_checkpoint,
     train,
 )
