@@ -43,19 +43,12 @@ class CommandBusy(ProtocolError):
         super().__init__(f"command {key[2]} to {key[0]}/{key[1]} is already in flight")
 
 
-
 @dataclass(frozen=True)
 class CommandConfig:
     timeout_s: float = 1.0
     retries: int = 3
     progress_timeout_s: float = 3.0
     resend_in_progress: bool = False
-
-
-
-# --------------------------------------------------------------------------------------------
-# Ground role
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)

@@ -54,12 +54,6 @@ class CommandNotPending(ProtocolError):
     """``CommandServer.update`` for a command that is not in progress."""
 
 
-
-# --------------------------------------------------------------------------------------------
-# Vehicle role
-# --------------------------------------------------------------------------------------------
-
-
 @dataclass(frozen=True)
 class CommandRequest:
     """A received command. For COMMAND_INT, ``param5``/``param6`` are the int ``x``/``y`` and

@@ -22,6 +22,10 @@ Choices this module makes where the guide is silent (binding for users):
   time; starting a second one raises ``MissionBusy``.
 * Replies are taken when addressed to the client's ids or broadcast (the routing rule of
   :mod:`mavswarm.mavlink.targeting`).
+
+The transfer states and which input each takes are data, in :mod:`.states`; this module holds
+the steps. About 540 lines, one class: each step is a short method next to the ones it calls,
+and splitting the class would only scatter the rows of one table.
 """
 
 from __future__ import annotations
@@ -88,7 +92,6 @@ class MissionBusy(ProtocolError):
     def __init__(self, target: Address) -> None:
         self.target = target
         super().__init__(f"a mission transfer with {target} is already running")
-
 
 
 @dataclass

@@ -22,10 +22,6 @@ from mavswarm.mavlink.errors import MissionFailed, ProtocolTimeout
 from mavswarm.mavlink.mission.items import MissionItem
 from mavswarm.mavlink.targeting import Address
 
-# --------------------------------------------------------------------------------------------
-# Events
-# --------------------------------------------------------------------------------------------
-
 
 @dataclass(frozen=True)
 class UploadComplete:

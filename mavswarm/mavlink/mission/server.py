@@ -73,11 +73,6 @@ from mavswarm.mavlink.targeting import (
 Validator = Callable[[int, tuple["MissionItem", ...]], int]
 
 
-# --------------------------------------------------------------------------------------------
-# Vehicle role
-# --------------------------------------------------------------------------------------------
-
-
 @dataclass
 class _Upload:
     partner: Address

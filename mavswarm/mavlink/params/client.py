@@ -38,10 +38,6 @@ from mavswarm.mavlink.targeting import (
     targets_answered_by,
 )
 
-# --------------------------------------------------------------------------------------------
-# Ground role
-# --------------------------------------------------------------------------------------------
-
 
 @dataclass(frozen=True)
 class ParamConfig:
