@@ -13,7 +13,7 @@ machines' events into awaited results, raising the typed errors of
 :mod:`mavswarm.mavlink.telemetry`. ``Node``, ``open_node``, ``Machine`` and ``Position`` stay
 importable from here.
 
-About 540 lines: :class:`Connection` and :class:`VehicleHandle` are one API (a handle is a
+About 580 lines: :class:`Connection` and :class:`VehicleHandle` are one API (a handle is a
 connection's view of one vehicle and calls its private waiters), so they stay together.
 """
 
