@@ -110,14 +110,6 @@ class EnvState:
         return np.asarray(self.mapped.all(axis=1))
 
 
-def world_of(instances: list[Instance]) -> World:
-    grids = {i.grid for i in instances}
-    if len(grids) != 1 or None in grids:
-        raise ValueError("the step environment needs grid instances of one size")
-    return World(np.stack([i.pois_xy for i in instances]).astype(np.int64),
-                 np.stack([i.high for i in instances]), int(instances[0].grid or 0))
-
-
 def reset(world: World, starts: IntArray) -> EnvState:
     pos = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
     mapped = (world.pois == pos[:, None, :]).all(axis=-1)

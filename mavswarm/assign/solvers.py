@@ -5,8 +5,7 @@ order (PoI indices, priority-respecting) per single-drone instance. Names:
 
 * neural policies ``pointer``, ``transformer``, ``seq2seq``, ``seq2seq-attn`` (shipped
   checkpoints from ``mavswarm/assign/checkpoints`` unless a checkpoint path is given);
-  a shipped ``NAME-large`` checkpoint, where there is one, serves instances with 36 or more
-  PoI; decoding ``greedy``, ``sample:K`` (best of the greedy order and K sampled ones, seeded) or
+  decoding ``greedy``, ``sample:K`` (best of the greedy order and K sampled ones, seeded) or
   ``beam:K`` (best, by steps, of the K beams); ``augment=True`` decodes each of the 8
   symmetric copies of the instance and keeps the best order;
 * classical solvers (:mod:`mavswarm.assign.classical`) ``exact`` (two-stage Held-Karp),
@@ -90,8 +89,6 @@ class NeuralSolver(Solver):
     chunk: int = 1000
 
     fast_below: int = 8  # greedy batches smaller than this use the numpy path (policies/fast)
-    large: NeuralSolver | None = None  # used for instances with >= large_from PoI
-    large_from: int = 36
 
     def __post_init__(self) -> None:
         self.name = self.policy.name
@@ -156,12 +153,11 @@ class NeuralSolver(Solver):
         groups: dict[tuple[int, int | None, float], list[int]] = {}
         for idx, inst in enumerate(instances):
             groups.setdefault((inst.n_pois, inst.grid, inst.step), []).append(idx)
-        for (n_pois, grid, step), idxs in groups.items():
+        for (_, grid, step), idxs in groups.items():
             pois = np.stack([instances[i].pois_xy for i in idxs])
             high = np.stack([instances[i].high for i in idxs])
             starts = np.stack([instances[i].starts_xy[0] for i in idxs])
-            who = self.large if self.large is not None and n_pois >= self.large_from else self
-            orders = who.solve_arrays(pois, high, starts, grid, step)
+            orders = self.solve_arrays(pois, high, starts, grid, step)
             for j, i in enumerate(idxs):
                 out[i] = orders[j]
         return [o for o in out if o is not None]
@@ -177,12 +173,7 @@ def available() -> list[str]:
 def get_solver(name: str, *, decode: str = "greedy", checkpoint: str | Path | None = None,
                augment: bool = False) -> Solver:
     if name in NEURAL:
-        large = None
-        if checkpoint is None and shipped_checkpoint(f"{name}-large").is_file():
-            large = NeuralSolver(load_policy(name, shipped_checkpoint(f"{name}-large")),
-                                 decode=decode, augment=augment)
-        return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment,
-                            large=large)
+        return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment)
     if name == "ortools" and not ortools_available():
         raise ValueError("policy 'ortools' needs the optional ortools package "
                          "(pip install 'mavswarm[ortools]')")
