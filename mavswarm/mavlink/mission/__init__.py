@@ -18,7 +18,6 @@ partner, ``MAV_MISSION_OPERATION_CANCELLED`` when the vehicle gives up).
 Defaults: ``timeout_s = 1.5`` for the transaction steps, ``item_timeout_s = 0.25`` per item,
 ``retries = 5`` (the guide's recommended values).
 
-
 The package, by concern (each module's docstring lists the choices it makes where the guide is
 silent; they are binding for users):
 
@@ -26,7 +25,9 @@ silent; they are binding for users):
   shared :class:`MissionConfig`; :func:`mission_difference`;
 * :mod:`.events`: the events both roles return;
 * :mod:`.server`: :class:`MissionServer`, the vehicle role;
-* :mod:`.client`: :class:`MissionClient`, the ground role.
+* :mod:`.client`: :class:`MissionClient`, the ground role;
+* :mod:`.states`: the ground role's transfer states (an Enum) and its transition table, as
+  data (no IO).
 
 Every public name is re-exported here: ``from mavswarm.mavlink.mission import X`` works for all
 of them.
