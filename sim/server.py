@@ -1,4 +1,5 @@
-"""UDP endpoints of the SITL stub and the asyncio loop that paces the simulation.
+"""The SITL stub's UDP sockets (:class:`VehicleSocket`) and the asyncio loop that paces the
+simulation (:class:`SimServer`).
 
 Default layout (PX4 multi-vehicle SITL): vehicle ``i`` (system id ``i + 1``) binds
 ``127.0.0.1:(local_base + i)`` and sends to ``127.0.0.1:(api_base + i)`` (the API link,
@@ -11,13 +12,13 @@ vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
 UDP transport does. Each sender address gets its own decoding codec.
 
-Reading: an endpoint reads up to ``max_reads`` datagrams each time its socket becomes readable
+Reading: a socket reads up to ``max_reads`` datagrams each time its socket becomes readable
 (asyncio's datagram transport reads one per turn of the event loop, and a stub that runs behind
 its pace turns the loop once per batch of physics steps: a burst of traffic then queued for
 seconds in the kernel in front of a client's command). Sending never blocks: a datagram the
 socket cannot take is dropped and counted (UDP semantics).
 
-Peers. Besides its configured destinations (never dropped), an endpoint answers the addresses
+Peers. Besides its configured destinations (never dropped), a socket answers the addresses
 that send it valid MAVLink. The autopilots keep one such address per UDP link: PX4's
 ``MavlinkReceiver`` takes the first sender as its partner, ArduPilot's UDP server port answers
 the sender of the last packet; either way a one-shot sender costs nothing. The stub serves
@@ -27,7 +28,12 @@ else the one heard from longest ago), each dropped after ``peer_timeout_s`` of w
 silence (clients send HEARTBEAT at 1 Hz: MAVSDK, MAVProxy, QGroundControl and mavswarm all do).
 Datagrams without a valid frame (random bytes) add no peer. A fault while handling or encoding
 one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it never stops
-the endpoint.
+the socket.
+
+The per-sender decoding codecs are kept here, beside the peer table that bounds them: the core's
+asyncio runner (:class:`mavswarm.mavlink.node.Node`) keeps one codec per peer as well, but in a
+private, unbounded dict tied to its own transport, which the stub does not use (it reads its
+sockets in batches, see above).
 """
 
 from __future__ import annotations
@@ -58,12 +64,17 @@ class PortConfig:
     gcs_port: int | None = 14550  # every vehicle sends here too (None: not at all)
     shared_port: int | None = None  # all vehicles bind this one port instead
     max_datagram: int = 1400
-    max_peers: int = 8  # answered senders per endpoint (besides the configured destinations)
+    max_peers: int = 8  # answered senders per socket (besides the configured destinations)
     peer_timeout_s: float = 10.0  # a sender silent this long (wall clock) is no longer answered
 
 
-class Endpoint:
-    """One bound UDP socket serving one vehicle (or all of them on a shared port)."""
+class VehicleSocket:
+    """One bound UDP socket serving one vehicle (or all of them on a shared port): it reads
+    and decodes what its peers send (one decoding codec per answered sender), hands the
+    messages to the swarm, and encodes and sends what the vehicles queued.
+
+    (Named apart from :class:`mavswarm.mavlink.transport.Endpoint`, a parsed connection
+    string.)"""
 
     def __init__(self, swarm: Swarm, indices: list[int], destinations: list[Addr],
                  max_datagram: int, max_peers: int = 8, peer_timeout_s: float = 10.0,
@@ -130,7 +141,7 @@ class Endpoint:
 
     @property
     def peers(self) -> list[Addr]:
-        """Where this endpoint sends: its destinations, then the senders it answers."""
+        """Where this socket sends: its destinations, then the senders it answers."""
         return self.destinations + [p for p in self.heard_s if p not in self.destinations]
 
     def datagram_received(self, data: bytes, addr: Any) -> None:
@@ -188,7 +199,7 @@ class Endpoint:
         self.send_errors += 1  # ICMP port unreachable for a destination nobody listens on
 
     def flush(self) -> None:
-        """Encode and send everything the vehicles of this endpoint have queued."""
+        """Encode and send everything the vehicles of this socket have queued."""
         if self.sock is None:
             return
         now = time.monotonic()
@@ -233,12 +244,12 @@ class Endpoint:
 
 
 class SimServer:
-    """Binds the endpoints and runs the simulation loop until :meth:`stop`."""
+    """Binds the vehicles' sockets and runs the simulation loop until :meth:`stop`."""
 
     def __init__(self, swarm: Swarm, ports: PortConfig) -> None:
         self.sw = swarm
         self.ports = ports
-        self.endpoints: list[Endpoint] = []
+        self.sockets: list[VehicleSocket] = []
         self._stop = asyncio.Event()
         self.wall_start_s = 0.0
         self.cpu_start_s = 0.0
@@ -274,19 +285,19 @@ class SimServer:
                     f"no API link for system(s) {skipped}: api-port-base + i would hit the GCS "
                     "port or a vehicle's own port (use --api-port-base or --shared-port)")
         for indices, port, dests in groups:
-            ep = Endpoint(self.sw, indices, dests, pc.max_datagram, pc.max_peers,
+            ep = VehicleSocket(self.sw, indices, dests, pc.max_datagram, pc.max_peers,
                           pc.peer_timeout_s)
             try:
                 ep.open(pc.bind_host, port)
             except OSError:
                 self.close()
                 raise
-            self.endpoints.append(ep)
+            self.sockets.append(ep)
 
     def describe(self) -> list[str]:
-        """One line per endpoint: who binds where and sends where."""
+        """One line per socket: who binds where and sends where."""
         lines = []
-        for ep in self.endpoints:
+        for ep in self.sockets:
             ids = ", ".join(f"{self.sw.vehicles[i].system_id} ({self.sw.vehicles[i].p.name})"
                             for i in ep.indices)
             dests = ", ".join(f"{h}:{p}" for h, p in ep.peers) or "(replies only)"
@@ -300,6 +311,11 @@ class SimServer:
     @property
     def stopped(self) -> bool:
         return self._stop.is_set()
+
+    @property
+    def endpoints(self) -> list[VehicleSocket]:
+        """The former name of :attr:`sockets` (kept for callers outside sim/)."""
+        return self.sockets
 
     async def run(self, duration_s: float | None = None) -> None:
         """Step the swarm in pace with the wall clock until stopped (or ``duration_s`` of
@@ -321,7 +337,7 @@ class SimServer:
                     self._stop.set()
                     break
             if n:
-                for ep in self.endpoints:
+                for ep in self.sockets:
                     ep.flush()
             if unpaced:
                 await asyncio.sleep(0)
@@ -329,8 +345,9 @@ class SimServer:
                 await asyncio.sleep(pacer.sleep_s())
 
     def close(self) -> None:
-        """Close the sockets; the endpoints (and their counters, for :meth:`stats`) stay."""
-        for ep in self.endpoints:
+        """Close the sockets; the socket objects (and their counters, for :meth:`stats`)
+        stay."""
+        for ep in self.sockets:
             ep.close()
 
     def stats(self) -> dict[str, float]:
@@ -341,6 +358,6 @@ class SimServer:
             "wall_s": wall,
             "real_time_factor": self.sw.clock.now_s / wall,
             "cpu_fraction": cpu / wall,
-            "tx_datagrams": float(sum(ep.tx_datagrams for ep in self.endpoints)),
-            "rx_datagrams": float(sum(ep.rx_datagrams for ep in self.endpoints)),
+            "tx_datagrams": float(sum(ep.tx_datagrams for ep in self.sockets)),
+            "rx_datagrams": float(sum(ep.rx_datagrams for ep in self.sockets)),
         }

@@ -62,14 +62,14 @@ async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> 
     sw = make_swarm(n, speedup)
     server = SimServer(sw, PortConfig(local_base=0, api_base=None, gcs_port=sink_port))
     await server.start()
-    frames0 = sum(ep.codec.stats.frames_out for ep in server.endpoints)
+    frames0 = sum(ep.codec.stats.frames_out for ep in server.sockets)
     t0_wall, t0_cpu, t0_sim = time.monotonic(), time.process_time(), sw.clock.now_s
     await server.run(duration_s)
     wall = time.monotonic() - t0_wall
     cpu = time.process_time() - t0_cpu
     sim_s = sw.clock.now_s - t0_sim
-    frames = sum(ep.codec.stats.frames_out for ep in server.endpoints) - frames0
-    datagrams = sum(ep.tx_datagrams for ep in server.endpoints)
+    frames = sum(ep.codec.stats.frames_out for ep in server.sockets) - frames0
+    datagrams = sum(ep.tx_datagrams for ep in server.sockets)
     server.close()
     moved = float(np.mean(np.hypot(sw.state.pos_ned_m[:, 0], sw.state.pos_ned_m[:, 1])))
     return {

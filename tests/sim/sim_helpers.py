@@ -44,7 +44,7 @@ class RunningSim:
         return self.swarm.vehicles[i]
 
     def local_port(self, system_id: int) -> int:
-        for ep in self.server.endpoints:
+        for ep in self.server.sockets:
             if any(self.swarm.vehicles[i].system_id == system_id for i in ep.indices):
                 assert ep.local is not None
                 return ep.local[1]

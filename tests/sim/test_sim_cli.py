@@ -109,7 +109,7 @@ async def test_api_ports_that_would_collide_are_left_out() -> None:
     server = SimServer(sw, PortConfig(local_base=0, api_base=base, gcs_port=base + 10))
     await server.start()
     try:
-        dests = [ep.peers for ep in server.endpoints]
+        dests = [ep.peers for ep in server.sockets]
         assert dests[0] == [("127.0.0.1", base), ("127.0.0.1", base + 10)]
         assert dests[10] == [("127.0.0.1", base + 10)]  # 11th vehicle: API port = GCS port
         assert dests[11] == [("127.0.0.1", base + 11), ("127.0.0.1", base + 10)]

@@ -244,7 +244,7 @@ async def test_shared_port_vehicles_ignore_other_system_ids() -> None:
     # DISARM_DELAY 0: the armed vehicle stays armed however slowly the check comes
     async with running_sim(3, "ardupilot", speedup=5.0, shared=True,
                            params={"DISARM_DELAY": 0.0}) as sim:
-        assert len(sim.server.endpoints) == 1
+        assert len(sim.server.sockets) == 1
         res = await asyncio.wait_for(asyncio.to_thread(
             shared_port_session, sim.gcs_port, sim.local_port(1)), 20)
         assert res["seen"] == {1, 2, 3}
@@ -268,7 +268,7 @@ def api_port_session(api_base: int) -> set[int]:
 @pytest.mark.timeout(30)
 async def test_default_layout_sends_each_vehicle_to_its_own_api_port() -> None:
     async with running_sim(3, "px4", speedup=5.0, api=True) as sim:
-        assert len(sim.server.endpoints) == 3
+        assert len(sim.server.sockets) == 3
         assert sim.api_base is not None
         seen = await asyncio.wait_for(asyncio.to_thread(api_port_session, sim.api_base), 20)
         assert seen == {2}

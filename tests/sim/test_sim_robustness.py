@@ -275,7 +275,7 @@ def _heartbeat_frame(sysid: int) -> bytes:
 async def test_peer_table_forgets_silent_senders_and_stays_bounded() -> None:
     async with running_sim(1, speedup=2.0, port_options={"max_peers": 4,
                                                          "peer_timeout_s": 1.0}) as sim:
-        ep = sim.server.endpoints[0]
+        ep = sim.server.sockets[0]
         port = sim.local_port(1)
         frame = _heartbeat_frame(250)
         live = _udp()
