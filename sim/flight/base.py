@@ -10,6 +10,15 @@ land, RTL), :mod:`~sim.flight.mission` (AUTO mission execution), :mod:`~sim.flig
 glue: limits and targets). :class:`sim.vehicle.Vehicle` combines them. The methods one concern
 calls in another are declared here (they raise ``NotImplementedError`` until a mixin provides
 them), so that each part type-checks alone and no part imports another.
+
+Where ArduCopter and PX4 differ, the parts ask :attr:`VehicleBase.rules`, an
+:class:`AutopilotRules` strategy chosen once per vehicle (:mod:`sim.flight.rules` has the two);
+the interface lives here so that the strategies can take the vehicle as an argument without an
+import cycle. The vehicle sees the simulation around it only through
+:class:`sim.services.VehicleServices`.
+
+Layers (each imports only those below it): ``sim.vehicle`` -> the mixins and ``rules`` ->
+``base`` -> ``sim.services``, ``sim.personality``.
 """
 
 from __future__ import annotations
