@@ -316,7 +316,7 @@ class VehicleBase:
             return self.mission_speed_m_s
         return self.rules.cruise_speed(self)
 
-    def _stop_point(self) -> FloatArray:
+    def stop_point(self) -> FloatArray:
         """Where the vehicle can stop from its current velocity (ArduPilot's stopping point)."""
         pos = self.est_pos.copy()
         if self.landed:
@@ -354,7 +354,7 @@ class VehicleBase:
     def start_mission(self) -> None:
         raise NotImplementedError  # mission
 
-    def _mission_starts_with_takeoff(self) -> bool:
+    def mission_starts_with_takeoff(self) -> bool:
         raise NotImplementedError  # mission
 
     def offboard_streaming(self) -> bool:

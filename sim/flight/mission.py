@@ -29,7 +29,7 @@ class MissionMixin(VehicleBase):
     def _first_seq(self) -> int:
         return 1 if self.p.mission_home_item else 0
 
-    def _mission_starts_with_takeoff(self) -> bool:
+    def mission_starts_with_takeoff(self) -> bool:
         items = self._mission_items()
         first = self._first_seq()
         nav = [it for it in items[first:] if it.command < mav.MAV_CMD_NAV_LAST]
@@ -44,7 +44,7 @@ class MissionMixin(VehicleBase):
         self.mission_paused = False
         self.mission_item_started_s = None
         self.mission_hold_until_s = None
-        self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+        self.goal = Goal(pos=self.stop_point(), yaw_rad=self.yaw)
         if len(items) <= first:
             self.mission_state = mav.MISSION_STATE_NO_MISSION
             self.mission_finished = True
@@ -235,7 +235,7 @@ class MissionMixin(VehicleBase):
             return self.p.refuse_result
         if pause:
             self.mission_paused = True
-            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+            self.goal = Goal(pos=self.stop_point(), yaw_rad=self.yaw)
         else:
             self.mission_paused = False
             self.mission_sub = ""

@@ -56,9 +56,9 @@ class ModesMixin(VehicleBase):
         b = new.behaviour
         pos = self.est_pos
         if b in (Behaviour.HOLD, Behaviour.MANUAL, Behaviour.BRAKE):
-            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+            self.goal = Goal(pos=self.stop_point(), yaw_rad=self.yaw)
         elif b is Behaviour.GUIDED:
-            self.goal = Goal(pos=self._stop_point(), yaw_rad=self.yaw)
+            self.goal = Goal(pos=self.stop_point(), yaw_rad=self.yaw)
             self.guided_velocity_active = False
         elif b is Behaviour.LAND:
             self.land_xy = pos[:2].copy()

@@ -90,12 +90,12 @@ class ArduCopterRules(AutopilotRules):
 
     def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
         if spec.behaviour is Behaviour.MISSION and v.armed and v.landed \
-                and not v._mission_starts_with_takeoff():
+                and not v.mission_starts_with_takeoff():
             return "Auto: Missing Takeoff Cmd"
         return None
 
     def arm_refusal(self, v: VehicleBase) -> str | None:
-        if v.mode.behaviour is Behaviour.MISSION and not v._mission_starts_with_takeoff():
+        if v.mode.behaviour is Behaviour.MISSION and not v.mission_starts_with_takeoff():
             return "Arm: Auto mode requires mission with takeoff"
         return None
 
@@ -151,7 +151,7 @@ class ArduCopterRules(AutopilotRules):
         return float(np.linalg.norm(err)) <= self.acceptance_radius(v, item)
 
     def mission_end(self, v: VehicleBase) -> None:
-        v.goal = Goal(pos=v._stop_point(), yaw_rad=v.yaw)  # stays in AUTO, holding
+        v.goal = Goal(pos=v.stop_point(), yaw_rad=v.yaw)  # stays in AUTO, holding
 
     def reposition_mode(self, v: VehicleBase) -> int:
         if v.mode.behaviour is not Behaviour.GUIDED:
@@ -168,7 +168,7 @@ class ArduCopterRules(AutopilotRules):
         if v.guided_velocity_active and v.last_velocity_setpoint_s is not None and \
                 v.now - v.last_velocity_setpoint_s > v.param("GUID_TIMEOUT"):
             v.guided_velocity_active = False
-            v.goal = Goal(pos=v._stop_point(), yaw_rad=v.yaw)
+            v.goal = Goal(pos=v.stop_point(), yaw_rad=v.yaw)
 
 
 class PX4Rules(AutopilotRules):
