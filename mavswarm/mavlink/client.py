@@ -8,13 +8,13 @@ take-off semantics.
 
 The facade runs the ground machines on a :class:`~mavswarm.mavlink.node.Node` (the asyncio
 runner, in :mod:`mavswarm.mavlink.node`), adds a GCS heartbeat, waits for vehicles, and turns the
-machines' events into awaited results, raising the typed errors of
-:mod:`mavswarm.mavlink.errors`. Telemetry iterators and :class:`Position` live in
+machines' events into awaited results (:mod:`mavswarm.mavlink.results`), raising the typed
+errors of :mod:`mavswarm.mavlink.errors`. Telemetry iterators and :class:`Position` live in
 :mod:`mavswarm.mavlink.telemetry`. ``Node``, ``open_node``, ``Machine`` and ``Position`` stay
 importable from here.
 
-About 580 lines: :class:`Connection` and :class:`VehicleHandle` are one API (a handle is a
-connection's view of one vehicle and calls its private waiters), so they stay together.
+About 500 lines: :class:`Connection` and :class:`VehicleHandle` are one API (a handle is a
+connection's view of one vehicle), so they stay together.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-from collections.abc import AsyncIterator, Callable, Sequence
+from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 from mavswarm.mavlink import dialect
 from mavswarm.mavlink.command import CommandClient, CommandConfig, CommandFinished
@@ -33,14 +33,10 @@ from mavswarm.mavlink.errors import ProtocolTimeout, UnknownMode, VehicleNotFoun
 from mavswarm.mavlink.heartbeat import HeartbeatConfig, HeartbeatEmitter
 from mavswarm.mavlink.mission import (
     MISSION,
-    ClearComplete,
     DownloadComplete,
-    MissionBusy,
     MissionClient,
     MissionConfig,
     MissionItem,
-    MissionTransferFailed,
-    UploadComplete,
 )
 from mavswarm.mavlink.node import EventCallback, Machine, MessageCallback, Node, open_node
 from mavswarm.mavlink.params import (
@@ -50,10 +46,9 @@ from mavswarm.mavlink.params import (
     ParamConfig,
     ParamListComplete,
     ParamReadComplete,
-    ParamSetComplete,
-    ParamTransferFailed,
     Value,
 )
+from mavswarm.mavlink.results import PendingResults
 from mavswarm.mavlink.router import Router, RouterConfig, SystemDiscovered, SystemInfo, SystemLost
 from mavswarm.mavlink.signing import SigningConfig
 from mavswarm.mavlink.targeting import Message
@@ -116,9 +111,7 @@ class Connection:
         )
         for machine in (self.heartbeat, self.commands, self.missions, self.params):
             node.add_machine(machine)
-        self._command_waiters: dict[int, asyncio.Future[CommandFinished]] = {}
-        self._mission_waiters: dict[tuple[int, int], asyncio.Future[object]] = {}
-        self._param_waiters: dict[tuple[tuple[int, int], str, str], asyncio.Future[object]] = {}
+        self.results = PendingResults(node, self.commands, self.missions)
         self._changed = asyncio.Event()
         self._positions: dict[int, Position] = {}
         self._handles: dict[int, VehicleHandle] = {}
@@ -128,32 +121,8 @@ class Connection:
     # -- plumbing ----------------------------------------------------------------------------
 
     def _on_event(self, ev: object) -> None:
-        if isinstance(ev, CommandFinished):
-            fut = self._command_waiters.pop(ev.request_id, None)
-            if fut is not None and not fut.done():
-                fut.set_result(ev)
-        elif isinstance(ev, UploadComplete | DownloadComplete | ClearComplete
-                        | MissionTransferFailed):
-            fut2 = self._mission_waiters.pop((ev.target_system, ev.target_component), None)
-            if fut2 is not None and not fut2.done():
-                fut2.set_result(ev)
-        elif isinstance(ev, SystemDiscovered | SystemLost):
+        if isinstance(ev, SystemDiscovered | SystemLost):
             self._changed.set()
-        elif isinstance(ev, ParamListComplete | ParamReadComplete | ParamSetComplete
-                        | ParamTransferFailed):
-            target = (ev.target_system, ev.target_component)
-            if isinstance(ev, ParamListComplete):
-                keys = [(target, "list", "")]
-            elif isinstance(ev, ParamReadComplete):
-                keys = [(target, "read", ev.param.name), (target, "read", f"#{ev.index}")]
-            elif isinstance(ev, ParamSetComplete):
-                keys = [(target, "set", ev.param.name)]
-            else:
-                keys = [(target, ev.operation, ev.name)]
-            for key in keys:
-                fut3 = self._param_waiters.pop(key, None)
-                if fut3 is not None and not fut3.done():
-                    fut3.set_result(ev)
 
     def _on_message(self, msg: Message, peer: Peer) -> None:
         if msg._header.msgId == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
@@ -175,7 +144,7 @@ class Connection:
             command, params, target_system=target_system, target_component=target_component,
             now_s=self.node.now(), timeout_s=timeout_s, retries=retries,
         )
-        return await self._await_command(rid)
+        return await self.results.command(rid)
 
     async def command_int(
         self,
@@ -194,55 +163,7 @@ class Connection:
             command, params, frame=frame, x=x, y=y, z=z, target_system=target_system,
             target_component=target_component, now_s=self.node.now(),
         )
-        return await self._await_command(rid)
-
-    async def _await_command(self, rid: int) -> CommandFinished:
-        fut: asyncio.Future[CommandFinished] = asyncio.get_running_loop().create_future()
-        self._command_waiters[rid] = fut
-        self.node.poke()
-        try:
-            ev = await fut
-        except asyncio.CancelledError:
-            self.commands.cancel(rid)
-            self._command_waiters.pop(rid, None)
-            raise
-        if ev.error is not None:
-            raise ev.error
-        return ev
-
-    async def _mission(self, target: tuple[int, int], start: Callable[[], None]) -> object:
-        if target in self._mission_waiters:
-            raise MissionBusy(target)
-        start()
-        fut: asyncio.Future[object] = asyncio.get_running_loop().create_future()
-        self._mission_waiters[target] = fut
-        self.node.poke()
-        try:
-            ev = await fut
-        except asyncio.CancelledError:
-            self.missions.cancel(*target)
-            self._mission_waiters.pop(target, None)
-            self.node.poke()
-            raise
-        if isinstance(ev, MissionTransferFailed):
-            raise ev.error
-        return ev
-
-    async def _param(
-        self, key: tuple[tuple[int, int], str, str], start: Callable[[], None]
-    ) -> object:
-        start()  # raises ParamError at once if the same operation is running
-        fut: asyncio.Future[object] = asyncio.get_running_loop().create_future()
-        self._param_waiters[key] = fut
-        self.node.poke()
-        try:
-            ev = await fut
-        except asyncio.CancelledError:
-            self._param_waiters.pop(key, None)
-            raise
-        if isinstance(ev, ParamTransferFailed):
-            raise ev.error
-        return ev
+        return await self.results.command(rid)
 
     # -- vehicles ----------------------------------------------------------------------------
 
@@ -303,14 +224,7 @@ class Connection:
         return self._positions.get(sysid)
 
     async def close(self) -> None:
-        futures: list[asyncio.Future[Any]] = [
-                *self._command_waiters.values(),
-            *self._mission_waiters.values(),
-            *self._param_waiters.values(),
-        ]
-        for fut in futures:
-            if not fut.done():
-                fut.cancel()
+        self.results.cancel_all()
         await self.node.close()
 
 
@@ -455,14 +369,15 @@ class VehicleHandle:
         conn = self.conn
         check = conn.config.verify_uploads if verify is None else verify
         skip_home = self.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
-        await conn._mission((self.sysid, self.compid), lambda: conn.missions.start_upload(
+        await conn.results.mission((self.sysid, self.compid), lambda: conn.missions.start_upload(
             items, mission_type, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(), verify=check, skip_home=skip_home,
         ))
 
     async def download_mission(self, *, mission_type: int = MISSION) -> tuple[MissionItem, ...]:
         conn = self.conn
-        ev = await conn._mission((self.sysid, self.compid), lambda: conn.missions.start_download(
+        target = (self.sysid, self.compid)
+        ev = await conn.results.mission(target, lambda: conn.missions.start_download(
             mission_type, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(),
         ))
@@ -471,7 +386,7 @@ class VehicleHandle:
 
     async def clear_mission(self, *, mission_type: int = MISSION) -> None:
         conn = self.conn
-        await conn._mission((self.sysid, self.compid), lambda: conn.missions.start_clear(
+        await conn.results.mission((self.sysid, self.compid), lambda: conn.missions.start_clear(
             mission_type, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(),
         ))
@@ -486,7 +401,7 @@ class VehicleHandle:
     async def get_param(self, name: str) -> Value:
         """Read one parameter by name (PARAM_REQUEST_READ); ParamError / ProtocolTimeout."""
         conn, target = self.conn, (self.sysid, self.compid)
-        ev = await conn._param((target, "read", name), lambda: conn.params.start_read(
+        ev = await conn.results.param((target, "read", name), lambda: conn.params.start_read(
             name, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(), encoding=self._param_encoding,
         ))
@@ -497,7 +412,7 @@ class VehicleHandle:
         """Set a parameter (PARAM_SET), confirmed by the vehicle's PARAM_VALUE; ParamRejected
         (a ParamError) if the vehicle kept another value."""
         conn, target = self.conn, (self.sysid, self.compid)
-        await conn._param((target, "set", name), lambda: conn.params.start_set(
+        await conn.results.param((target, "set", name), lambda: conn.params.start_set(
             name, value, param_type, target_system=self.sysid, target_component=self.compid,
             now_s=conn.node.now(), encoding=self._param_encoding,
         ))
@@ -505,7 +420,7 @@ class VehicleHandle:
     async def list_params(self) -> tuple[Param, ...]:
         """Every parameter of the vehicle, by index (PARAM_REQUEST_LIST)."""
         conn, target = self.conn, (self.sysid, self.compid)
-        ev = await conn._param((target, "list", ""), lambda: conn.params.start_list(
+        ev = await conn.results.param((target, "list", ""), lambda: conn.params.start_list(
             target_system=self.sysid, target_component=self.compid, now_s=conn.node.now(),
             encoding=self._param_encoding,
         ))
