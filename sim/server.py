@@ -68,10 +68,72 @@ class PortConfig:
     peer_timeout_s: float = 10.0  # a sender silent this long (wall clock) is no longer answered
 
 
+class PeerTable:
+    """The senders one socket answers, each with its own decoding codec (sans-IO: the caller
+    passes the time). At most ``max_peers``; a new sender takes the slot of the oldest sender
+    heard only once, else of the one heard from longest ago; a sender silent for
+    ``timeout_s`` is forgotten (:meth:`expire`). A datagram without a valid frame adds no
+    peer."""
+
+    def __init__(self, system_id: int, max_peers: int = 8, timeout_s: float = 10.0) -> None:
+        self.system_id = system_id
+        self.max_peers = max_peers
+        self.timeout_s = timeout_s
+        self.heard_s: dict[Addr, float] = {}  # answered senders -> when last heard (monotonic)
+        self.heard_n: dict[Addr, int] = {}  # answered senders -> datagrams with a valid frame
+        self.decoders: dict[Addr, Codec] = {}  # one per answered sender
+        self.expired = 0
+        self.evicted = 0
+        self.next_expiry_s = 0.0  # when :meth:`expire` is next worth calling
+
+    def decode(self, peer: Addr, data: bytes, now: float) -> list[Any]:
+        """The messages of one datagram from ``peer``; a sender that is new and sent valid
+        MAVLink is admitted. The codec should not raise; if it does, the caller drops the
+        datagram."""
+        codec = self.decoders.get(peer)
+        known = codec is not None
+        if codec is None:
+            codec = Codec(self.system_id, COMPONENT_ID)
+        msgs = codec.decode_datagram(data)
+        if not msgs:
+            return msgs
+        if not known:
+            self._admit(peer, codec, now)
+        self.heard_s[peer] = now
+        self.heard_n[peer] = self.heard_n.get(peer, 0) + 1
+        return msgs
+
+    def _admit(self, peer: Addr, codec: Codec, now: float) -> None:
+        self.expire(now)
+        while len(self.heard_s) >= self.max_peers > 0:
+            # one-shot senders go first (oldest first), so that a flood of new addresses
+            # churns through their slots and leaves the established clients alone
+            victim = min(self.heard_s, key=lambda p: (self.heard_n.get(p, 0) > 1,
+                                                      self.heard_s[p]))
+            self._forget(victim)
+            self.evicted += 1
+        if self.max_peers > 0:
+            self.decoders[peer] = codec
+            self.heard_s[peer] = now
+
+    def _forget(self, peer: Addr) -> None:
+        self.heard_s.pop(peer, None)
+        self.heard_n.pop(peer, None)
+        self.decoders.pop(peer, None)
+
+    def expire(self, now: float) -> None:
+        """Forget the senders silent for ``timeout_s``."""
+        self.next_expiry_s = now + min(1.0, self.timeout_s / 4)
+        limit = now - self.timeout_s
+        for peer in [p for p, t in self.heard_s.items() if t < limit]:
+            self._forget(peer)
+            self.expired += 1
+
+
 class VehicleSocket:
     """One bound UDP socket serving one vehicle (or all of them on a shared port): it reads
-    and decodes what its peers send (one decoding codec per answered sender), hands the
-    messages to the swarm, and encodes and sends what the vehicles queued.
+    what its peers send, decodes it through its :class:`PeerTable`, hands the messages to the
+    swarm, and encodes and sends what the vehicles queued.
 
     (Named apart from :class:`mavswarm.mavlink.transport.Endpoint`, a parsed connection
     string.)"""
@@ -83,14 +145,10 @@ class VehicleSocket:
         self.indices = indices
         self.destinations: list[Addr] = list(dict.fromkeys(destinations))
         self.max_datagram = max_datagram
-        self.max_peers = max_peers
-        self.peer_timeout_s = peer_timeout_s
         self.max_reads = max_reads
         sysid = swarm.vehicles[indices[0]].system_id
         self.codec = Codec(sysid, COMPONENT_ID)
-        self.heard_s: dict[Addr, float] = {}  # answered senders -> when last heard (monotonic)
-        self.heard_n: dict[Addr, int] = {}  # answered senders -> datagrams with a valid frame
-        self.decoders: dict[Addr, Codec] = {}  # one per answered sender
+        self.table = PeerTable(sysid, max_peers, peer_timeout_s)
         self.sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self.local: Addr | None = None
@@ -98,9 +156,23 @@ class VehicleSocket:
         self.tx_datagrams = 0
         self.send_errors = 0
         self.tx_dropped = 0
-        self.peers_expired = 0
-        self.peers_evicted = 0
-        self._next_expiry_s = 0.0
+
+    # the table's state under the names the socket always had
+    @property
+    def heard_s(self) -> dict[Addr, float]:
+        return self.table.heard_s
+
+    @property
+    def decoders(self) -> dict[Addr, Codec]:
+        return self.table.decoders
+
+    @property
+    def peers_expired(self) -> int:
+        return self.table.expired
+
+    @property
+    def peers_evicted(self) -> int:
+        return self.table.evicted
 
     def open(self, host: str, port: int) -> None:
         """Bind ``host:port`` (0: an ephemeral port) and start reading on the running loop."""
@@ -147,53 +219,19 @@ class VehicleSocket:
     def datagram_received(self, data: bytes, addr: Any) -> None:
         peer: Addr = (addr[0], addr[1])
         self.rx_datagrams += 1
-        codec = self.decoders.get(peer)
-        known = codec is not None
-        if codec is None:
-            codec = Codec(self.codec.system_id, COMPONENT_ID)
         try:
-            msgs = codec.decode_datagram(data)
+            msgs = self.table.decode(peer, data, time.monotonic())
         except Exception as exc:  # the codec should not raise; if it does, drop the datagram
             log.warning("udp %s: undecodable datagram from %s:%d dropped (%s: %s)",
                         self.local, peer[0], peer[1], type(exc).__name__, exc)
             return
         if not msgs:
             return
-        now = time.monotonic()
-        if not known:
-            self._admit(peer, codec, now)
-        self.heard_s[peer] = now
-        self.heard_n[peer] = self.heard_n.get(peer, 0) + 1
         sw = self.sw
         for msg in msgs:
             for i in self.indices:
                 sw.handle(i, msg)  # contains its own faults (Swarm.handle)
         self.flush()
-
-    def _admit(self, peer: Addr, codec: Codec, now: float) -> None:
-        self._expire(now)
-        while len(self.heard_s) >= self.max_peers > 0:
-            # one-shot senders go first (oldest first), so that a flood of new addresses
-            # churns through their slots and leaves the established clients alone
-            victim = min(self.heard_s, key=lambda p: (self.heard_n.get(p, 0) > 1,
-                                                      self.heard_s[p]))
-            self._forget(victim)
-            self.peers_evicted += 1
-        if self.max_peers > 0:
-            self.decoders[peer] = codec
-            self.heard_s[peer] = now
-
-    def _forget(self, peer: Addr) -> None:
-        self.heard_s.pop(peer, None)
-        self.heard_n.pop(peer, None)
-        self.decoders.pop(peer, None)
-
-    def _expire(self, now: float) -> None:
-        self._next_expiry_s = now + min(1.0, self.peer_timeout_s / 4)
-        limit = now - self.peer_timeout_s
-        for peer in [p for p, t in self.heard_s.items() if t < limit]:
-            self._forget(peer)
-            self.peers_expired += 1
 
     def error_received(self, exc: Exception) -> None:
         self.send_errors += 1  # ICMP port unreachable for a destination nobody listens on
@@ -203,8 +241,8 @@ class VehicleSocket:
         if self.sock is None:
             return
         now = time.monotonic()
-        if now >= self._next_expiry_s:
-            self._expire(now)
+        if now >= self.table.next_expiry_s:
+            self.table.expire(now)
         sw = self.sw
         chunks: list[bytes] = []
         size = 0
