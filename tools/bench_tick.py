@@ -3,6 +3,7 @@
 
 Usage: tools/bench_tick.py [--json PATH] [--ticks N] [--egos E] [--rounds R] [--repeats K]
        [--neighbours 0,1,3,7,15,31] [--no-demo] [--before-rev REV | --no-before]
+       [--after-rev REV]
 
 Deterministic and offline (no stub, no network, no sockets):
 
@@ -31,10 +32,13 @@ Deterministic and offline (no stub, no network, no sockets):
    wrappers add a few microseconds per call: that pass does not give the total).
 4. "before" is the committed code of ``--before-rev`` (default: the last commit before the
    performance work), extracted with ``git archive`` into a temporary folder and replayed in a
-   subprocess with that folder first on ``sys.path``; "after" is this checkout, in a subprocess
-   too. The two alternate ``--rounds`` times so both see the same (varying) machine load; per
-   stage the least of the rounds is kept. The velocity commands of both are compared tick by
-   tick (same inputs, same random seed): the largest difference is printed and written.
+   subprocess with that folder first on ``sys.path``; "after" is this checkout (or the commit
+   ``--after-rev``, extracted the same way), in a subprocess too. The two alternate
+   ``--rounds`` times so both see the same (varying) machine load; per stage the least of the
+   rounds is kept. The velocity commands of both are compared tick by tick (same inputs, same
+   random seed): the largest difference is printed and written. It is ~1e-14 when only the
+   code of this work differs; modules that change behaviour on purpose (another module's
+   uncommitted edit in the checkout) show up there too: ``--after-rev HEAD`` leaves them out.
 
 Progress goes to stderr, the table to stdout. Threads of the BLAS are pinned to one.
 This is a tool, not library code.
@@ -377,11 +381,10 @@ def extract_rev(rev: str, dest: Path) -> Path:
     return dest
 
 
-def run_child(code_dir: Path | None, recs_path: Path, egos: int,
-              repeats: int) -> dict[str, Any]:
+def run_child(code_dir: Path | None, recs_path: Path, egos: int, repeats: int,
+              label: str) -> dict[str, Any]:
     """Replay every recording in a fresh interpreter (``code_dir`` first on ``sys.path``, or
     this checkout)."""
-    label = "before" if code_dir else "after"
     out_path = recs_path.with_suffix(f".{label}.json")
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(recs_path),
            "--child-out", str(out_path), "--egos", str(egos), "--repeats", str(repeats),
@@ -428,7 +431,9 @@ def merge_rounds(rounds: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def ego_ids(n: int, egos: int) -> list[int]:
-    return sorted({round(k * (n - 1) / max(1, egos - 1)) for k in range(min(egos, n))})
+    """``egos`` drones spread over ``0 .. n - 1`` (all of them when ``n <= egos``)."""
+    m = min(egos, n)
+    return sorted({round(k * (n - 1) / max(1, m - 1)) for k in range(m)})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -508,6 +513,9 @@ def main() -> None:
     ap.add_argument("--no-demo", action="store_true", help="skip missions/demo-4.json")
     ap.add_argument("--before-rev", default=BEFORE_REV)
     ap.add_argument("--no-before", action="store_true")
+    ap.add_argument("--after-rev", default="",
+                    help="replay this commit as 'after' instead of the checkout (e.g. HEAD, "
+                         "without the uncommitted changes of the working tree)")
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-label", default="after", help=argparse.SUPPRESS)
@@ -534,16 +542,20 @@ def main() -> None:
         recs_path = tmp_dir / "recordings.pkl"
         with open(recs_path, "wb") as f:
             pickle.dump(recs, f)
-        before = code = None
+        before = code = after_code = None
         if not args.no_before:
             code = extract_rev(args.before_rev, tmp_dir / "before")
+        if args.after_rev:
+            after_code = extract_rev(args.after_rev, tmp_dir / "after")
         rounds_b, rounds_a = [], []
         for k in range(args.rounds):  # alternate, so both see the same (varying) load
             say(f"[round {k + 1}/{args.rounds}]")
             if code is not None:
-                rounds_b.append(run_child(code, recs_path, args.egos, args.repeats))
+                rounds_b.append(run_child(code, recs_path, args.egos, args.repeats, "before"))
                 assert Path(rounds_b[-1]["code"]).is_relative_to(code), rounds_b[-1]["code"]
-            rounds_a.append(run_child(None, recs_path, args.egos, args.repeats))
+            rounds_a.append(run_child(after_code, recs_path, args.egos, args.repeats, "after"))
+            if after_code is not None:
+                assert Path(rounds_a[-1]["code"]).is_relative_to(after_code)
         before = merge_rounds(rounds_b) if rounds_b else None
         after = merge_rounds(rounds_a)
     text, rows = table(before, after)
