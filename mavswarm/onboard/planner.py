@@ -420,12 +420,12 @@ def plan_step(
             extra = world.unknown_cells(rp[view])
     nbs = inputs.neighbours
     if nbs:
-        nb_pos = np.array([n.pos_ned_m[:dims] for n in nbs], dtype=float)
-        nb_vel = np.array([n.vel_ned_m_s[:dims] for n in nbs], dtype=float)
-        nb_sigma = np.array([n.sigma_m for n in nbs], dtype=float)
-        nb_age = np.array([n.age_s for n in nbs], dtype=float)
-        h = 0.5 * cfg.grid_resolution_m
-        boxes = np.concatenate([world.boxes_m, extra, np.stack([nb_pos - h, nb_pos + h], 1)])
+        pv = np.array([(n.pos_ned_m, n.vel_ned_m_s) for n in nbs], dtype=float)  # (N, 2, 3)
+        sa = np.array([(n.sigma_m, n.age_s) for n in nbs], dtype=float)
+        nb_pos, nb_vel, nb_sigma, nb_age = pv[:, 0, :dims], pv[:, 1, :dims], sa[:, 0], sa[:, 1]
+        # one cell-sized box each: centre -/+ half a cell
+        half = 0.5 * cfg.grid_resolution_m * _CORNERS[dims]
+        boxes = np.concatenate([world.boxes_m, extra, nb_pos[:, None, :] + half])
     else:
         nb_pos = nb_vel = _EMPTY[dims]
         nb_sigma = nb_age = _EMPTY[1][:, 0]
@@ -474,7 +474,8 @@ def plan_step(
 
 _EMPTY = {1: np.zeros((0, 1)), 2: np.zeros((0, 2)), 3: np.zeros((0, 3))}
 _EMPTY_BOXES = {2: np.zeros((0, 2, 2)), 3: np.zeros((0, 2, 3))}
-for _a in (*_EMPTY.values(), *_EMPTY_BOXES.values()):
+_CORNERS = {d: np.array([[-1.0] * d, [1.0] * d]) for d in (2, 3)}  # (2, dims): min, max
+for _a in (*_EMPTY.values(), *_EMPTY_BOXES.values(), *_CORNERS.values()):
     _a.setflags(write=False)
 
 
