@@ -187,7 +187,8 @@ def _check_train_sizes(args: argparse.Namespace) -> None:
 
 def train_main(argv: Sequence[str]) -> int:
     from mavswarm.assign.policies.networks import NETWORKS
-    from mavswarm.assign.train import BASELINES, REWARDS, TrainConfig, save_checkpoint, train
+    from mavswarm.assign.reinforce_baseline import REINFORCE_BASELINES
+    from mavswarm.assign.train import REWARDS, TrainConfig, save_checkpoint, train
 
     ap = argparse.ArgumentParser(prog="mavswarm train",
                                  description="train a task-assignment policy with REINFORCE")
@@ -200,7 +201,7 @@ def train_main(argv: Sequence[str]) -> int:
     ap.add_argument("--batch", type=int, default=64, help="instances per update")
     ap.add_argument("--augment", type=int, default=8, help="symmetric copies per instance")
     ap.add_argument("--samples", type=int, default=1, help="sampled orders per copy")
-    ap.add_argument("--baseline", default="pomo", choices=BASELINES)
+    ap.add_argument("--baseline", default="pomo", choices=REINFORCE_BASELINES)
     ap.add_argument("--reward", default="order", choices=REWARDS)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--hidden", type=int, default=64)

@@ -1,12 +1,11 @@
 """REINFORCE training of the task-assignment policies.
 
-References: Williams (1992) REINFORCE; Bello et al. (2017) exponential-moving-average
-baseline and gradient clipping; Kool et al. (2019) greedy-rollout baseline, replaced when a
-one-sided paired t-test on a fixed validation set says the trained policy is better
-(p < 0.05); Kwon et al. (2020) POMO's shared baseline, here the mean cost over all samples of
-all symmetric copies of the same instance. The cost is either the order objective (``steps``,
-see :mod:`mavswarm.assign.problem`) or minus the return of the paper's step environment when
-the drone flies the order (:func:`mavswarm.assign.env.follow_orders`).
+References: Williams (1992) REINFORCE; Bello et al. (2017) gradient clipping. The REINFORCE
+baseline (POMO's shared mean, an exponential moving average or a greedy rollout with a
+paired t-test) is :mod:`mavswarm.assign.reinforce_baseline`. The cost of an order
+(:func:`reinforce_costs`) is either the order objective (``steps``, see
+:mod:`mavswarm.assign.problem`) or minus the return of the paper's step environment when the
+drone flies the order (:func:`mavswarm.assign.env.follow_orders`).
 
 The loop is a plain function of a frozen :class:`TrainConfig`; it reports progress through a
 callback and never prints or plots itself.
@@ -20,6 +19,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +31,13 @@ from mavswarm.assign.policies.base import Policy, augmented_batch, make_batch, r
 from mavswarm.assign.policies.checkpoint import save_weights
 from mavswarm.assign.policies.networks import build
 from mavswarm.assign.problem import batch_steps
+from mavswarm.assign.reinforce_baseline import (
+    REINFORCE_BASELINES,
+    EmaBaseline,
+    RolloutBaseline,
+    pomo_baseline,
+)
 
-BASELINES = ("pomo", "ema", "rollout")
 REWARDS = ("order", "paper")
 
 
@@ -62,8 +67,9 @@ class TrainConfig:
     threads: int = 1
 
     def __post_init__(self) -> None:
-        if self.baseline not in BASELINES:
-            raise ValueError(f"baseline must be one of {BASELINES}, got {self.baseline!r}")
+        if self.baseline not in REINFORCE_BASELINES:
+            raise ValueError(f"baseline must be one of {REINFORCE_BASELINES}, "
+                             f"got {self.baseline!r}")
         if self.reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if not 1 <= self.augment <= 8:
@@ -114,8 +120,10 @@ def greedy_steps(policy: Policy, pois: np.ndarray, high: np.ndarray, starts: np.
     return np.concatenate(out)
 
 
-def _costs(cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
-           orders: np.ndarray) -> np.ndarray:
+def reinforce_costs(cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
+                    orders: np.ndarray) -> np.ndarray:
+    """The cost REINFORCE minimises for each order: its steps (``reward="order"``) or minus
+    the return of the paper's step environment flying it (``reward="paper"``)."""
     if cfg.reward == "order":
         return batch_steps(pois, starts, orders, cfg.grid)
     world = World(pois.astype(np.int64), high, cfg.grid)
@@ -134,12 +142,11 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
     policy.train()
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     vp, vh, vs = random_arrays(cfg.val_size, setting, np.random.default_rng(cfg.val_seed))
-    baseline_policy: Policy | None = None
-    baseline_val: np.ndarray | None = None
+    frozen: RolloutBaseline | None = None
     if cfg.baseline == "rollout":
-        baseline_policy = copy.deepcopy(policy).eval()
-        baseline_val = greedy_steps(baseline_policy, vp, vh, vs, cfg.grid)
-    ema: float | None = None
+        frozen = RolloutBaseline(policy, lambda p: greedy_steps(p, vp, vh, vs, cfg.grid),
+                                 cfg.ttest_p)
+    ema = EmaBaseline(cfg.ema_beta)
     budget_s = cfg.minutes * 60.0
     t0 = time.monotonic()
     last_eval = t0
@@ -154,20 +161,12 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
         policy.train()
         mean = float(val.mean())
         result.curve.append((elapsed, it, mean))
-        nonlocal best_state, baseline_val, baseline_policy
+        nonlocal best_state
         if mean < result.best_val_steps:
             result.best_val_steps = mean
             best_state = copy.deepcopy(policy.state_dict())
-        if baseline_policy is not None and baseline_val is not None:
-            from scipy.stats import ttest_rel
-
-            diff = val - baseline_val
-            if diff.mean() < 0:
-                p = float(ttest_rel(val, baseline_val, alternative="less").pvalue)
-                if p < cfg.ttest_p:
-                    baseline_policy = copy.deepcopy(policy).eval()
-                    baseline_val = val
-                    result.baseline_updates += 1
+        if frozen is not None and frozen.consider(policy, val):
+            result.baseline_updates += 1
         return mean
 
     evaluate(0.0)
@@ -188,20 +187,15 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
         rep = group
         p_rep, h_rep, s_rep = (np.repeat(pois, rep, 0), np.repeat(high, rep, 0),
                                np.repeat(starts, rep, 0))
-        cost = _costs(cfg, p_rep, h_rep, s_rep, dec.orders.numpy())
+        cost = reinforce_costs(cfg, p_rep, h_rep, s_rep, dec.orders.numpy())
         if cfg.baseline == "pomo":
-            base = np.repeat(cost.reshape(cfg.batch, group).mean(1), group)
+            base = pomo_baseline(cost, group)
         elif cfg.baseline == "ema":
-            mean = float(cost.mean())
-            ema = mean if ema is None else cfg.ema_beta * ema + (1 - cfg.ema_beta) * mean
-            base = np.full_like(cost, ema)
+            base = ema(cost)
         else:
-            assert baseline_policy is not None
-            with torch.inference_mode():
-                bdec = rollout(baseline_policy, batch, greedy=True)
-            bcost = _costs(cfg, np.repeat(pois, cfg.augment, 0), np.repeat(high, cfg.augment, 0),
-                           np.repeat(starts, cfg.augment, 0), bdec.orders.numpy())
-            base = np.repeat(bcost, cfg.samples)
+            assert frozen is not None
+            copies = [np.repeat(a, cfg.augment, 0) for a in (pois, high, starts)]
+            base = frozen(batch, partial(reinforce_costs, cfg, *copies), cfg.samples)
         adv = torch.as_tensor(cost - base, dtype=torch.float32)
         loss = (adv * dec.logp).mean()
         opt.zero_grad()
