@@ -18,6 +18,11 @@ Lower bound: for each drone, the shortest open walk from its spawn through *all*
 PoI, the minimum spanning tree weight (a valid but weaker bound) above that. Summed over drones
 it bounds the summed step count of any collision-free lattice planner at one cell per step that
 serves this split.
+
+The routing itself (nearest neighbour, Held-Karp, 2-opt, the MST bound) is that of
+:mod:`mavswarm.routing`, shared with the task assignment; this module only builds the distance
+matrices a scenario gives (Euclidean for the split, wavefront steps on the lattice for the
+rest) and maps the routes back to PoI indices.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import itertools
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm import routing
 from mavswarm.planning.wavefront import WavefrontPlanner, grid_from_boxes
 from mavswarm.scenario import Scenario
 
@@ -34,16 +40,12 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
 
-def _nn_order(start: FloatArray, pts: FloatArray, idx: list[int]) -> tuple[list[int], FloatArray]:
-    out: list[int] = []
-    cur = start
-    left = list(idx)
-    while left:
-        d = [float(np.linalg.norm(pts[i] - cur)) for i in left]
-        j = left.pop(int(np.argmin(d)))
-        out.append(j)
-        cur = pts[j]
-    return out, cur
+def euclidean_matrix(points: FloatArray) -> FloatArray:
+    """(M, M) Euclidean distances (row = from), one ``np.linalg.norm`` per pair (not
+    vectorised: the rounding, and so the tie-breaking of the split, stays what it was)."""
+    m = len(points)
+    return np.array([[float(np.linalg.norm(points[b] - points[a])) for b in range(m)]
+                     for a in range(m)], dtype=np.float64).reshape(m, m)
 
 
 def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[list[int]]:
@@ -74,9 +76,9 @@ def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[lis
     orders: list[list[int]] = []
     for d in range(n):
         g = [int(i) for i in groups[perm[d]]]
-        high, cur = _nn_order(spawns[d], pts, [i for i in g if prio[i]])
-        low, _ = _nn_order(cur, pts, [i for i in g if not prio[i]])
-        orders.append(high + low)
+        dm = euclidean_matrix(np.vstack([spawns[d][None, :], pts[g]]))
+        nn = routing.nearest_neighbour(dm, np.array([bool(prio[i]) for i in g], dtype=bool))
+        orders.append([g[int(k)] for k in nn])
     return orders
 
 
@@ -98,84 +100,6 @@ def distance_matrix(planner: WavefrontPlanner, points_m: FloatArray) -> IntArray
     return out
 
 
-def held_karp(
-    dmat: npt.ArrayLike, first: npt.ArrayLike | None = None
-) -> tuple[float, list[int]]:
-    """Shortest open path from node 0 through all other nodes (exact dynamic programming).
-
-    ``first`` (bool per node 1..n) marks nodes that must all come before the others (the
-    high-priority PoI). Returns (length, visiting order as node numbers 1..n); length is
-    ``inf`` when some leg is unreachable (distance < 0).
-    """
-    d = np.asarray(dmat, dtype=float)
-    n = len(d) - 1
-    if n <= 0:
-        return 0.0, []
-    if (d < 0).any():
-        return float("inf"), list(range(1, n + 1))
-    must = np.zeros(n, dtype=bool) if first is None else np.asarray(first, dtype=bool)
-    must_mask = int(sum(1 << k for k in range(n) if must[k]))
-    full = 1 << n
-    dp = np.full((full, n), np.inf)
-    parent = np.full((full, n), -1, dtype=np.int64)
-    bits = 1 << np.arange(n)
-    for k in range(n):
-        if must[k] or must_mask == 0:
-            dp[1 << k, k] = d[0, k + 1]
-    inner = d[1:, 1:]
-    for mask in range(1, full):
-        row = dp[mask]
-        if not np.isfinite(row).any():
-            continue
-        cand = row[:, None] + inner
-        arg = np.argmin(cand, axis=0)
-        best = cand[arg, np.arange(n)]
-        ks = np.nonzero((mask & bits) == 0)[0]
-        if (mask & must_mask) != must_mask:
-            ks = ks[must[ks]]
-        if not ks.size:
-            continue
-        nm = mask | bits[ks]
-        better = best[ks] < dp[nm, ks]
-        ks, nm = ks[better], nm[better]
-        dp[nm, ks] = best[ks]
-        parent[nm, ks] = arg[ks]
-    last = int(np.argmin(dp[full - 1]))
-    length = float(dp[full - 1, last])
-    order: list[int] = []
-    mask = full - 1
-    while last >= 0:
-        order.append(last + 1)
-        prev = int(parent[mask, last])
-        mask &= ~(1 << last)
-        last = prev
-    return length, order[::-1]
-
-
-def held_karp_path(dmat: npt.ArrayLike) -> float:
-    """Length of the shortest open path from node 0 through all nodes (any order)."""
-    return held_karp(dmat)[0]
-
-
-def two_opt(dmat: npt.ArrayLike, order: list[int], lo: int, hi: int) -> list[int]:
-    """Improve ``order[lo:hi]`` (a stretch of an open path from node 0) by 2-opt reversals."""
-    d = np.asarray(dmat, dtype=float)
-    seq = [0, *order]
-    improved = True
-    while improved:
-        improved = False
-        for a in range(lo + 1, hi + 1):
-            for b in range(a + 1, hi + 1):
-                before = d[seq[a - 1], seq[a]] + (d[seq[b], seq[b + 1]] if b + 1 < len(seq)
-                                                  else 0.0)
-                after = d[seq[a - 1], seq[b]] + (d[seq[a], seq[b + 1]] if b + 1 < len(seq)
-                                                 else 0.0)
-                if after < before - 1e-9:
-                    seq[a:b + 1] = seq[a:b + 1][::-1]
-                    improved = True
-    return seq[1:]
-
-
 def optimal_orders(scenario: Scenario, groups: list[list[int]],
                    planner: WavefrontPlanner | None = None, exact_max: int = 14
                    ) -> list[list[int]]:
@@ -194,33 +118,13 @@ def optimal_orders(scenario: Scenario, groups: list[list[int]],
         seq2 = high + low
         dm = distance_matrix(wf, np.vstack([spawns[dr][None, :], pts[seq2]]))
         if len(seq2) <= exact_max:
-            _, nodes = held_karp(dm, np.array([prio[i] for i in seq2]))
+            _, nodes = routing.held_karp(dm, np.array([prio[i] for i in seq2]))
         else:
-            nodes = list(range(1, len(seq2) + 1))
-            nodes = two_opt(dm, nodes, 0, len(high))
-            nodes = two_opt(dm, nodes, len(high), len(seq2))
+            path = list(range(len(seq2) + 1))
+            path = routing.two_opt_first_improvement(path, dm, 1, len(high))
+            nodes = routing.two_opt_first_improvement(path, dm, len(high) + 1, len(seq2))[1:]
         out.append([seq2[k - 1] for k in nodes])
     return out
-
-
-def mst_weight(dmat: npt.ArrayLike) -> float:
-    """Minimum spanning tree weight (Prim) of a symmetric distance matrix."""
-    d = np.asarray(dmat, dtype=float)
-    d = np.minimum(d, d.T)
-    m = len(d)
-    if m <= 1:
-        return 0.0
-    inside = np.zeros(m, dtype=bool)
-    inside[0] = True
-    best = d[0].copy()
-    total = 0.0
-    for _ in range(m - 1):
-        cand = np.where(inside, np.inf, best)
-        j = int(np.argmin(cand))
-        total += float(cand[j])
-        inside[j] = True
-        best = np.minimum(best, d[j])
-    return total
 
 
 def lower_bound_steps(
@@ -236,7 +140,8 @@ def lower_bound_steps(
     for d, seq in enumerate(orders):
         nodes = np.vstack([spawns[d][None, :], pts[seq]])
         dm = distance_matrix(wf, nodes)
-        out.append(held_karp(dm)[0] if len(seq) <= exact_max else mst_weight(dm))
+        out.append(routing.held_karp(dm)[0] if len(seq) <= exact_max
+                   else routing.mst_weight(dm))
     return out
 
 

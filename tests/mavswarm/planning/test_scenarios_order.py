@@ -7,15 +7,14 @@ import numpy as np
 import pytest
 
 from mavswarm.planning.order import (
-    held_karp,
     lattice_planner,
     lower_bound_steps,
-    mst_weight,
     optimal_orders,
     order_length_steps,
     split_and_order,
 )
 from mavswarm.planning.scenarios import paper_2d, paper_3d, scenario_document
+from mavswarm.routing import held_karp, mst_weight
 from mavswarm.scenario import load_scenario, parse_scenario
 
 MISSIONS = Path(__file__).resolve().parents[3] / "missions"

@@ -14,6 +14,7 @@ import json
 import numpy as np
 import pytest
 
+from mavswarm import routing
 from mavswarm.assign import classical, multi
 from mavswarm.assign.classical import ClassicalSolver
 from mavswarm.assign.env import GridSetting, random_instances
@@ -107,9 +108,9 @@ def test_planning_held_karp_and_two_opt_give_the_pinned_paths():
         n = int(rng.integers(4, 9))
         d = rng.integers(1, 6, size=(n + 1, n + 1)).astype(float)
         first = rng.random(n) < 0.4
-        assert order.held_karp(d) == free
-        assert order.held_karp(d, first) == prio
-        assert order.two_opt(d, list(range(1, n + 1)), 0, n) == two
+        assert routing.held_karp(d) == free
+        assert routing.held_karp(d, first) == prio
+        assert routing.two_opt_first_improvement(list(range(n + 1)), d, 1, n)[1:] == two
 
 
 PLANNING = {
