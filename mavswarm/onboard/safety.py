@@ -25,8 +25,13 @@ For a single-integrator drone at estimated position ``p`` with velocity command 
 The QP in 2 or 3 unknowns is solved exactly by enumerating active sets (each subset of at most
 ``dims`` constraints, their KKT point, the nearest feasible one), vectorised; constraints that
 cannot bind at any speed up to ``speed_max`` are dropped first, and at most ``max_active`` of
-the most binding ones are kept. When the constraints contradict each other (boxed in), the
-candidate with the least worst violation is taken. The result is scaled into ``speed_max``.
+the most binding ones are kept. The answer is then checked against *every* row: a row left
+out can be violated by the projection onto the others (with many neighbours and range returns
+the kept ten are often near-copies of each other); the violated ones join the working set and
+the QP is solved again (a few rounds, ``max_rounds``). When the constraints contradict each
+other (boxed in), the candidate with the least worst violation, in m/s along each row's
+normal, is taken; braking (zero velocity) is always one of the candidates. The result is
+scaled into ``speed_max``.
 
 Pure functions; no state.
 """
@@ -107,11 +112,11 @@ def _subsets(m: int, dims: int) -> list[npt.NDArray[np.intp]]:
 
 
 def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
-            speed_max_m_s: float, max_active: int = 10) -> tuple[FloatArray, bool, int]:
+            speed_max_m_s: float, max_active: int = 10,
+            max_rounds: int = 3) -> tuple[FloatArray, bool, int]:
     """argmin |v - v_des| s.t. A v >= b (exact for dims <= 3), then scaled into the speed
-    limit; returns (v, feasible, constraints kept)."""
+    limit; returns (v, feasible, constraints that could bind)."""
     v_des = np.asarray(v_des, dtype=float)
-    dims = len(v_des)
     if len(b):
         norm = np.linalg.norm(A, axis=1)
         keep = b > -norm * speed_max_m_s - 1e-12  # otherwise slack at every |v| <= speed_max
@@ -122,10 +127,34 @@ def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
     slack = A @ v_des - b
     if np.all(slack >= 0):
         return _clip_speed(v_des, speed_max_m_s), True, m
-    if m > max_active:  # the most binding (least normalised slack) ones
-        order = np.argsort(slack / np.maximum(norm, 1e-12))[:max_active]
-        A, b, m = A[order], b[order], max_active
-    cands = [v_des[None, :]]
+    unit_A = A / np.maximum(norm, 1e-12)[:, None]
+    unit_b = b / np.maximum(norm, 1e-12)
+    # the most binding (least normalised slack) rows first; more join when violated
+    work = list(np.argsort(slack / np.maximum(norm, 1e-12))[:max_active])
+    v, feasible = v_des, False
+    for _ in range(max(1, max_rounds)):
+        idx = np.asarray(work, dtype=np.intp)
+        v, feasible = _solve(v_des, unit_A[idx], unit_b[idx])
+        viol = unit_b - unit_A @ v
+        bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
+        if not bad:
+            break
+        work.extend(bad[:max(1, max_active // 2)])
+    else:
+        feasible = feasible and bool(np.all(unit_A @ v >= unit_b - 1e-9))
+    if not feasible:
+        # boxed in: the least worst violation (m/s along the row normals) over all rows
+        cands = np.vstack([v[None, :], np.zeros((1, len(v_des)))])
+        worst = np.maximum(unit_b[None, :] - cands @ unit_A.T, 0.0).max(axis=1)
+        v = cands[int(np.argmin(worst + 1e-6 * np.linalg.norm(cands - v_des, axis=1)))]
+    return _clip_speed(v, speed_max_m_s), feasible, m
+
+
+def _solve(v_des: FloatArray, A: FloatArray, b: FloatArray) -> tuple[FloatArray, bool]:
+    """The exact QP on a small working set (rows of unit norm); (v, feasible)."""
+    dims = len(v_des)
+    m = len(b)
+    cands = [v_des[None, :], np.zeros((1, dims))]
     for idx in _subsets(m, dims):
         As = A[idx]  # (C, s, dims)
         G = As @ As.transpose(0, 2, 1)  # (C, s, s)
@@ -140,10 +169,8 @@ def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
     dist = np.linalg.norm(c - v_des[None, :], axis=1)
     feas = viol <= 1e-9
     if feas.any():
-        best = int(np.argmin(np.where(feas, dist, np.inf)))
-        return _clip_speed(c[best], speed_max_m_s), True, m
-    best = int(np.argmin(viol + 1e-6 * dist))
-    return _clip_speed(c[best], speed_max_m_s), False, m
+        return c[int(np.argmin(np.where(feas, dist, np.inf)))], True
+    return c[int(np.argmin(viol + 1e-6 * dist))], False
 
 
 def _clip_speed(v: FloatArray, speed_max_m_s: float) -> FloatArray:
