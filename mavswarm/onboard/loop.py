@@ -50,7 +50,7 @@ import math
 import time
 import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -145,6 +145,17 @@ class LoopConfig:
     flight_timeout_s: float = 1800.0  # the whole task
     takeoff_alt_m: float | None = None  # default: the mission's NAV_TAKEOFF altitude, else 5
     use_filter: bool = True  # feed the filtered (else the raw) pose to the planner
+    # the autopilot's velocity response (the stub: a first-order lag of 0.25 s, then its
+    # acceleration limit): the planner and the safety filter act on the pose predicted this
+    # far ahead (plus the tick's own delay), where the vehicle will be when the command acts
+    actuation_lag_s: float = 0.3
+    # a PoI something occupies is mapped from close by (VehicleLoop._check_blocked)
+    blocked_reach_m: float = 1.5
+    blocked_after_s: float = 3.0
+    lost_drift_s: float = 3.0  # ArduCopter GUID_TIMEOUT's default (PX4 holds after 1 s)
+    # a GPS + velocity filter beside the range-aided one checks it (see _check_integrity)
+    integrity_check: bool = True
+    integrity_reset_k: float = 3.0
     # one control tick per GLOBAL_POSITION_INT, asked for every planner.dt_s (10 Hz: the
     # autopilots' usual position rate; the setpoint sender repeats at setpoint_rate_hz)
     planner: pl.LocalPlannerConfig = field(
@@ -192,10 +203,13 @@ class LoopResult:
     tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
     filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
     stale_ticks: int = 0
+    integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
+    mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0
     track_t_s: list[float] = field(default_factory=list)
     track_raw_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
     track_est_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
+    track_sigma_m: list[float] = field(default_factory=list)  # the estimate's own sigma
 
     @property
     def ok(self) -> bool:
@@ -215,6 +229,7 @@ class LoopResult:
             "tick_lag_mean_ms": float(np.mean(self.tick_lag_s) * 1e3) if self.tick_lag_s
             else math.nan,
             "filter_changed": self.filter_changed, "stale_ticks": self.stale_ticks,
+            "integrity_resets": self.integrity_resets, "mapped_blocked": self.mapped_blocked,
             "setpoints_sent": self.setpoints_sent,
         }
 
@@ -389,6 +404,7 @@ class VehicleLoop:
         self._home_event = asyncio.Event()
         self._yaw_rad = 0.0
         self._ranges: Message | None = None
+        self._ranges_t_s = -math.inf  # vehicle time the newest scan was taken
         self._last_pos_msg: Message | None = None
         self._last_pos_boot_s = -math.inf
         self._last_msg_wall_s = time.monotonic()
@@ -397,6 +413,12 @@ class VehicleLoop:
         self._landed_state = mav.MAV_LANDED_STATE_UNDEFINED
         # estimation / planning
         self._est: est.EstimatorState | None = None
+        self._gps_est: est.EstimatorState | None = None  # without range rows: the check
+        self._integrity_sigma_m = 0.0
+        self._unexplained = np.zeros((0, 3))  # this tick's range returns no box explains
+        self._last_nb: dict[int, pl.Neighbour] = {}  # each neighbour's last pose
+        self._blocked_since: float | None = None
+        self._blocked_best_m = math.inf
         self._plan_state: pl.PlannerState | None = None
         self._pos = np.zeros(3)
         self._vel = np.zeros(3)
@@ -420,7 +442,6 @@ class VehicleLoop:
         self._tasks: list[asyncio.Task[None]] = []
         self._queue: asyncio.Queue[Message] | None = None
         self._hub: TelemetryHub | None = None
-        self._fused_scan: Message | None = None
         self._raw = np.zeros(3)
         self._raw_vel = np.zeros(3)
         self._raw_sigma = math.inf
@@ -471,6 +492,10 @@ class VehicleLoop:
             self._yaw_rad = float(msg.yaw)
         elif mid == _MSG["OBSTACLE_DISTANCE"]:
             self._ranges = msg
+            self._ranges_t_s = self._scan_time_s(msg)
+            c0 = time.perf_counter()
+            self._fuse_scan(msg, self._ranges_t_s)
+            self._est_cpu_s += time.perf_counter() - c0
         elif mid == _MSG["EXTENDED_SYS_STATE"]:
             self._landed_state = msg.landed_state
         elif mid == _MSG["GLOBAL_POSITION_INT"]:
@@ -479,7 +504,7 @@ class VehicleLoop:
             self._last_pos_boot_s = msg.time_boot_ms / 1000.0
             c0 = time.perf_counter()
             self._estimate(msg)
-            self._est_cpu_s = time.perf_counter() - c0
+            self._est_cpu_s += time.perf_counter() - c0
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
@@ -499,10 +524,12 @@ class VehicleLoop:
                         continue
                     await self._tick(msg)
                 elif self._est is not None and self.frame is not None:
+                    self._est_cpu_s = 0.0  # counted per control tick only
                     # not in control (yet, or any more): still tell the swarm where we are
                     await self._publish_pose(est.position_ned_m(self._est),
                                              est.velocity_ned_m_s(self._est),
-                                             est.position_sigma_m(self._est))
+                                             max(est.position_sigma_m(self._est),
+                                                 self._integrity_sigma_m))
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # a bug in a tick: stop commanding, end the loop as FAILED
@@ -748,10 +775,18 @@ class VehicleLoop:
         if v.autopilot == _PX4:
             # PX4 enters OFFBOARD only with a live setpoint stream: hold still for a while
             self.sender.set_velocity((0.0, 0.0, 0.0))
-            t0 = self.clock.now()
-            await self._wait_vehicle_s(lambda: self.clock.now() - t0 >= self.cfg.offboard_warmup_s,
-                                       self.cfg.offboard_warmup_s + 5.0, "the setpoint warm-up")
-            await self._retry(lambda: v.set_mode("OFFBOARD"))
+            await self._stream_for(self.cfg.offboard_warmup_s)
+            for attempt in range(3):
+                try:
+                    await self._retry(lambda: v.set_mode("OFFBOARD"))
+                    break
+                except CommandFailed as exc:
+                    # PX4 refuses while it does not see a live stream (a busy machine can
+                    # delay the sender's first setpoints); keep streaming, then ask again
+                    if exc.result != mav.MAV_RESULT_TEMPORARILY_REJECTED or attempt == 2:
+                        raise
+                    self._emit("warning", "OFFBOARD temporarily rejected: streaming longer")
+                    await self._stream_for(self.cfg.offboard_warmup_s)
             want = "OFFBOARD"
         else:
             if v.mode != "GUIDED":
@@ -762,6 +797,12 @@ class VehicleLoop:
         await self._wait_vehicle_s(lambda: v.mode == want, 5.0, f"the HEARTBEAT to show {want}")
         self._control_mode = want
         self._check_mode()
+
+    async def _stream_for(self, seconds: float) -> None:
+        """Let the sender stream its latest setpoint for ``seconds`` of vehicle time."""
+        t0 = self.clock.now()
+        await self._wait_vehicle_s(lambda: self.clock.now() - t0 >= seconds, seconds + 5.0,
+                                   "the setpoint warm-up")
 
     async def _fly(self) -> None:
         """Wait while the ticks fly the task; returns when every PoI is mapped and the return
@@ -793,27 +834,80 @@ class VehicleLoop:
         v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
         vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
         ecfg = cfg.estimator
-        if self._est is None or t < self._est.t_s - 1.0:
-            self._est = est.init(t, raw, vel, ecfg)
-        else:
-            s = est.predict(self._est, t, ecfg)
+        landed = self._ground_down_m is not None and not self.v.armed \
+            and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+
+        def fuse(s: est.EstimatorState | None) -> est.EstimatorState:
+            if s is None or t < s.t_s - 1.0:
+                return est.init(t, raw, vel, ecfg)
+            s = est.predict(s, t, ecfg)
             s, _ = est.update_position(s, raw, h_acc, v_acc, ecfg)
             s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
-            if self._ground_down_m is not None and not self.v.armed \
-                    and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+            if landed:
+                assert self._ground_down_m is not None
                 s, _ = est.update_landed(s, self._ground_down_m, ecfg)
-            scan = self._ranges
-            if scan is not None and scan is not self._fused_scan and len(self.world.boxes_ned_m):
-                self._fused_scan = scan
-                inc = scan.increment_f if scan.increment_f > 0 else float(scan.increment)
-                ranges, bearings = est.ranges_from_obstacle_distance(
-                    scan.distances, inc, scan.angle_offset, scan.min_distance,
-                    scan.max_distance, self._yaw_rad)
-                s, _ = est.update_ranges(s, ranges, bearings, self.world.boxes_ned_m, ecfg,
-                                         sector_width_rad=math.radians(inc))
-            self._est = s
+            return s
+
+        self._est = fuse(self._est)
+        if cfg.integrity_check and len(self.world.boxes_ned_m):
+            self._gps_est = fuse(self._gps_est)
+            self._check_integrity()
         self._raw, self._raw_vel = raw, vel
         self._raw_sigma = h_acc
+
+    def _check_integrity(self) -> None:
+        """Compare the range-aided estimate with the GPS + velocity one (the same filter
+        without the range rows: consistent, about 1 m of sigma).
+
+        The range rows are linearised about the estimate: from metres off (the first scans
+        after take-off, or returns of another drone that happen to match a box) they can pull
+        the estimate to a wrong place with a sigma of 0.1-0.2 m (measured on the stub: errors
+        of 2-4 m at sigma 0.2-0.6 m in 8-drone flights). The distance ``d`` between the two
+        estimates is at most the sum of their errors, so the range-aided error is at least
+        ``d - sigma_gps``: the sigma the loop uses for its margins and publishes is at least
+        that (``safety_sigma_m``). Beyond ``integrity_reset_k`` GPS sigmas (p ~ 1e-4 for a
+        consistent pair) the range-aided filter restarts from the GPS one and converges
+        again on the following scans."""
+        main, gps = self._est, self._gps_est
+        if main is None or gps is None:
+            return
+        dp = est.position_ned_m(main)[:2] - est.position_ned_m(gps)[:2]
+        d = math.hypot(float(dp[0]), float(dp[1]))
+        sg = est.position_sigma_m(gps)
+        if d > self.cfg.integrity_reset_k * sg:
+            self._est = gps
+            self.result.integrity_resets += 1
+            d = 0.0
+        self._integrity_sigma_m = max(0.0, d - sg)
+
+    def _scan_time_s(self, msg: Message) -> float:
+        """When a scan was taken, in vehicle time: its ``time_usec`` when that is time since
+        boot (it is close to the vehicle clock), else (UNIX time, or no clock yet) the time of
+        receipt."""
+        if not self.clock.started:
+            return -math.inf
+        now = self.clock.now()
+        t = msg.time_usec / 1e6
+        return t if now - 5.0 <= t <= now + 0.5 else now
+
+    def _fuse_scan(self, scan: Message, t_s: float) -> None:
+        """Fuse one OBSTACLE_DISTANCE against the known boxes at the time it was taken.
+        A scan measures from where the vehicle was then: fused later (at the next position
+        message, up to a tick and the queueing delay after it) it would be off by the distance
+        flown since, along the direction of flight, a bias the range rows' 0.1 m noise does
+        not allow for (measured: filtered errors of 0.4-1.2 m RMS in flight with a sigma of
+        0.1 m, against 0.01 m when the same scans are fused at their own time)."""
+        if self._est is None or not len(self.world.boxes_ned_m) or not math.isfinite(t_s):
+            return
+        ecfg = self.cfg.estimator
+        inc = scan.increment_f if scan.increment_f > 0 else float(scan.increment)
+        ranges, bearings = est.ranges_from_obstacle_distance(
+            scan.distances, inc, scan.angle_offset, scan.min_distance, scan.max_distance,
+            self._yaw_rad)
+        s = est.predict(self._est, t_s, ecfg)  # a no-op for a scan older than the state
+        s, _ = est.update_ranges(s, ranges, bearings, self.world.boxes_ned_m, ecfg,
+                                 sector_width_rad=math.radians(inc))
+        self._est = s
 
     async def _tick(self, msg: Message) -> None:
         if self.sender.stopped or self._est is None:
@@ -826,7 +920,7 @@ class VehicleLoop:
         if cfg.use_filter:
             pos = est.position_ned_m(self._est)
             v_now = est.velocity_ned_m_s(self._est)
-            sigma = est.position_sigma_m(self._est)
+            sigma = max(est.position_sigma_m(self._est), self._integrity_sigma_m)
         else:
             pos, v_now, sigma = raw, self._raw_vel, self._raw_sigma
         self._pos, self._vel, self._sigma = pos, v_now, sigma
@@ -838,23 +932,30 @@ class VehicleLoop:
             self.result.track_raw_ned_m.append((float(raw[0]), float(raw[1]), float(raw[2])))
             e = est.position_ned_m(self._est)
             self.result.track_est_ned_m.append((float(e[0]), float(e[1]), float(e[2])))
+            self.result.track_sigma_m.append(float(sigma))
 
         # the shared state: PoI others mapped, lost drones, neighbours
         changed = self._absorb_mapped()
         changed |= self._absorb_lost()
-        newly = self._check_arrival(pos, t)
-        goal = self._current_goal()
         neighbours = self._neighbours()
+        ranges = self._range_points(pos, v_now, t, sigma)
+        newly = self._check_arrival(pos, t)
+        newly += self._check_blocked(pos, t)
+        goal = self._current_goal()
         if neighbours:
             sep = min(float(np.linalg.norm(n.pos_ned_m - pos)) for n in neighbours)
             self.result.min_neighbour_sep_m = min(self.result.min_neighbour_sep_m, sep)
-        ranges = self._range_points(pos)
+        # the command acts after this tick's delay and the autopilot's velocity response:
+        # plan from where the vehicle will be by then (and the neighbours with it)
+        lag = self.clock.now() - t
+        lead = cfg.actuation_lag_s + min(max(lag, 0.0), cfg.stale_pose_s)
         if goal is None:
             velocity = np.zeros(3)
         else:
-            inputs = pl.PlannerInputs(pos_ned_m=pos, vel_ned_m_s=v_now, pos_sigma_m=sigma,
-                                      goal_ned_m=goal, range_points_ned_m=ranges,
-                                      neighbours=tuple(neighbours))
+            ahead = tuple(replace(n, age_s=n.age_s + lead) for n in neighbours)
+            inputs = pl.PlannerInputs(pos_ned_m=pos + v_now * lead, vel_ned_m_s=v_now,
+                                      pos_sigma_m=sigma, goal_ned_m=goal,
+                                      range_points_ned_m=ranges, neighbours=ahead)
             if self._plan_state is None:
                 self._plan_state = pl.PlannerState()
             self._plan_state, velocity, info = pl.plan_step(
@@ -862,14 +963,15 @@ class VehicleLoop:
             if info.filtered:
                 self.result.filter_changed += 1
         # stale pose: this position is old (queued), command zero rather than act on it
-        lag = self.clock.now() - t
         self.result.tick_lag_s.append(lag)
         if lag > cfg.stale_pose_s:
             velocity = np.zeros(3)
             self.result.stale_ticks += 1
         self.sender.set_velocity(velocity)
         self.result.ticks += 1
+        # this tick's work: planning here, and the estimator's since the last tick
         self.result.tick_cpu_s.append(time.perf_counter() - c0 + self._est_cpu_s)
+        self._est_cpu_s = 0.0
 
         # IO after the decision
         await self._publish_pose(pos, v_now, sigma)
@@ -927,6 +1029,60 @@ class VehicleLoop:
             self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped; "
                        f"{len(self._task)} left")
         return newly
+
+    def _check_blocked(self, pos: FloatArray, t: float) -> list[tuple[float, float, float]]:
+        """The rule for a PoI that something occupies (a lost drone hovering where its
+        autopilot stopped it, an obstacle the map does not have): the safety filter keeps this
+        vehicle ``obstacle_clearance_m`` plus the tick's margin from it, so it may never get
+        within ``gamma_m``. The PoI is then **mapped from where the vehicle is** (reported as
+        such, never dropped silently) when, for ``blocked_after_s`` of vehicle time without
+        getting 0.3 m closer, the vehicle has been within ``gamma_m + blocked_reach_m``
+        (horizontally) of it and an occupant is evident within ``blocked_reach_m`` of it: a
+        range return no known box explains, or the last pose of a lost vehicle (with the
+        drift its last reported velocity allows until an autopilot's failsafe stops it,
+        ``lost_drift_s``, plus 1 m)."""
+        cfg = self.cfg
+        if not self._task:
+            self._blocked_since = None
+            return []
+        goal = self._task[0]
+        dh = math.hypot(float(goal[0] - pos[0]), float(goal[1] - pos[1]))
+        reach = cfg.blocked_reach_m
+        why = None
+        if dh <= cfg.gamma_m + reach:
+            occ = self._unexplained
+            if len(occ):
+                near = np.hypot(occ[:, 0] - goal[0], occ[:, 1] - goal[1]) <= reach
+                if near.any():
+                    why = "range returns no known box explains"
+            if why is None:
+                for sid in sorted(self.bus.lost()):
+                    nb = self._last_nb.get(sid)
+                    if nb is None:
+                        continue
+                    q = nb.pos_ned_m[:2]
+                    u = nb.vel_ned_m_s[:2] * cfg.lost_drift_s
+                    k = float(np.clip(np.dot(goal[:2] - q, u) / max(float(u @ u), 1e-9), 0, 1))
+                    if float(np.linalg.norm(goal[:2] - q - k * u)) <= reach + 1.0:
+                        why = f"lost vehicle {sid}"
+                        break
+        if why is None:
+            self._blocked_since = None
+            return []
+        if self._blocked_since is None or dh < self._blocked_best_m - 0.3:
+            self._blocked_since, self._blocked_best_m = t, dh
+            return []
+        if t - self._blocked_since < cfg.blocked_after_s:
+            return []
+        self._blocked_since = None
+        p, g = self._pop_entry(0)
+        self.result.mapped.append((t, (float(p[0]), float(p[1]), float(p[2]))))
+        self.result.mapped_blocked += 1
+        self.result.t_last_mapped_s = t
+        self._plan_state = None
+        self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped from {dh:.1f} m: {why} "
+                   f"occupies it (within {reach:g} m); {len(self._task)} left")
+        return [g]
 
     def _absorb_mapped(self) -> bool:
         """Drop PoI that another drone mapped (within ``gamma_m`` horizontally)."""
@@ -1008,17 +1164,35 @@ class VehicleLoop:
                                 np.array([p.lon_deg for p in poses]),
                                 np.array([p.alt_amsl_m for p in poses]))
         now = time.time()
-        return [pl.Neighbour(sysid=p.sysid, pos_ned_m=ned[k],
-                             vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
-                             sigma_m=p.sigma_m, age_s=max(0.0, now - p.t_unix_s))
-                for k, p in enumerate(poses)]
+        out = [pl.Neighbour(sysid=p.sysid, pos_ned_m=ned[k],
+                            vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
+                            sigma_m=p.sigma_m, age_s=max(0.0, now - p.t_unix_s))
+               for k, p in enumerate(poses)]
+        self._last_nb.update((n.sysid, n) for n in out)  # where a lost one was last seen
+        return out
 
-    def _range_points(self, pos: FloatArray) -> FloatArray:
+    def _range_points(self, pos: FloatArray, vel: FloatArray, t_s: float,
+                      sigma_m: float = 0.0) -> FloatArray:
         """OBSTACLE_DISTANCE sectors with an obstacle in range, as world NED points (the
-        sensor is body FRD, sectors clockwise from the heading; ``max_distance + 1`` = none)."""
+        sensor is body FRD, sectors clockwise from the heading; ``max_distance + 1`` = none).
+
+        The returns are measured from where the vehicle was when the scan was taken (up to a
+        scan period, 0.2 s, and the queueing delay before this tick): they are placed about
+        that position (``pos - vel * age``), not about the current one, which would move every
+        obstacle ahead by the distance flown since (0.4 m at 2 m/s): margin the safety filter
+        does not have. A scan older than ``stale_pose_s`` is not used.
+
+        A return the map does not explain (farther than a grid cell plus ``sigma_m`` from
+        every known box) may be another vehicle, one that the bus no longer reports (a lost
+        drone drifting on its last command until its autopilot's failsafe stops it): such a
+        return is moved towards this vehicle by the distance it could have covered at cruise
+        speed since the scan and during the coming tick."""
         m = self._ranges
-        if m is None:
+        age = t_s - self._ranges_t_s
+        self._unexplained = np.zeros((0, 3))
+        if m is None or not age <= self.cfg.stale_pose_s:
             return np.zeros((0, 3))
+        at = pos - vel * max(age, 0.0)
         d = np.asarray(m.distances, dtype=float)
         inc = m.increment_f if m.increment_f > 0 else float(m.increment)
         n = len(d)
@@ -1027,8 +1201,22 @@ class VehicleLoop:
             return np.zeros((0, 3))
         ang = self._yaw_rad + np.radians(m.angle_offset + inc * np.arange(n))[ok]
         r = d[ok] / 100.0
-        return np.column_stack([pos[0] + r * np.cos(ang), pos[1] + r * np.sin(ang),
-                                np.full(len(r), pos[2])])
+        pts = np.column_stack([at[0] + r * np.cos(ang), at[1] + r * np.sin(ang),
+                               np.full(len(r), pos[2])])
+        boxes = self.world.boxes_ned_m
+        moving = np.ones(len(pts), dtype=bool)
+        if len(boxes):
+            q = np.clip(pts[:, None, :2], boxes[None, :, 0, :2], boxes[None, :, 1, :2])
+            gap = np.linalg.norm(q - pts[:, None, :2], axis=2).min(axis=1)
+            moving = gap > self.cfg.planner.grid_resolution_m + sigma_m
+        self._unexplained = pts[moving].copy()
+        if moving.any():
+            shift = self.cfg.planner.speed_m_s * (max(age, 0.0) + self.cfg.planner.dt_s)
+            off = pts[moving, :2] - pos[None, :2]
+            dist = np.linalg.norm(off, axis=1)
+            keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
+            pts[moving, :2] = pos[None, :2] + off * keep[:, None]
+        return pts
 
 
 class _HandedBack(Exception):
