@@ -479,6 +479,8 @@ def _demo_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bus", default="local")
     ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
     ap.add_argument("--timeout-s", type=float, default=150.0, help="wall-clock flight limit")
+    ap.add_argument("--pois", type=int, default=None, metavar="N",
+                    help="fly only the scenario's first N PoI (a shorter demo)")
     ap.add_argument("--auto", action="store_true",
                     help="the comparison: precomputed AUTO missions (tools/demo.py)")
     return ap
@@ -498,6 +500,16 @@ def demo_main(argv: Sequence[str]) -> int:
                                 "--speedup", str(args.speedup), "--out", str(out)])
     try:
         s = load_scenario(args.scenario)
+        if args.pois is not None:
+            if not 1 <= args.pois <= len(s.pois):
+                raise InputError(f"--pois must lie in 1..{len(s.pois)}, got {args.pois}",
+                                 source=s.source, field="pois")
+            # the stub flies the same reduced scenario: write it beside the results
+            doc = json.loads(Path(args.scenario).read_text())
+            doc["pois"] = doc["pois"][:args.pois]
+            reduced = out / "scenario.json"
+            reduced.write_text(json.dumps(doc, indent=1) + "\n")
+            s = load_scenario(reduced)
     except InputError as exc:
         print(f"mavswarm demo: {exc}", file=sys.stderr)
         return 2

@@ -61,6 +61,9 @@ async def test_killed_loop_process_its_poi_are_mapped_by_the_survivor_over_mqtt(
         text = (await asyncio.wait_for(survivor.stdout.read(), 150)).decode()
         rc = await survivor.wait()
         log = stub.stop()
+    # kept beside the stub's log for a post-mortem of a failed run
+    (tmp_path / "victim.txt").write_text("".join(victim_out))
+    (tmp_path / "survivor.txt").write_text(text)
     assert rc == 0, text[-3000:]
     assert "took over" in text or "dropped out" in text, text[-3000:]
     summary = json.loads(outs[1].read_text())
