@@ -35,10 +35,10 @@ from mavswarm.assign.solvers import get_solver
 from mavswarm.geo import ne_to_latlon
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.missions import build_mission
-from mavswarm.planning.cli import check_lattice
 from mavswarm.planning.geometry import segments_hit_boxes
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.kinematic import SimConfig, SimResult, simulate
+from mavswarm.planning.limits import check_lattice
 from mavswarm.planning.order import lattice_planner
 from mavswarm.qgcplan import ARDUPILOT, PX4, MissionPlan, plan_frames, write_mission_file
 from mavswarm.scenario import Home, Scenario

@@ -4,11 +4,10 @@ The drones fly in the kinematic simulation (:mod:`mavswarm.planning.kinematic`).
 split and ordered as in the benchmark (:mod:`mavswarm.planning.order`); the command prints the
 step counts, collisions, minimum separation and the ratio to the lower bounds.
 
-Supported sizes (``docs/robustness.md``), checked before any work: the planners run on a 1 m
-lattice (one cell per tick, the paper's setting) of at most :data:`MAX_CELLS` cells, with at
-most :data:`MAX_POIS` PoI and :data:`MAX_CELL_POIS` cells x PoI (every PoI gets a wavefront
-field over the whole lattice, 8 bytes a cell); a bigger area is refused with the lattice
-resolution it would need. Every PoI and spawn must lie in a free lattice cell and every PoI
+Supported sizes (:mod:`mavswarm.planning.limits`, ``docs/robustness.md``), checked before any
+work: the planners run on a 1 m lattice (one cell per tick, the paper's setting) of bounded
+size, PoI count and cells x PoI; a bigger area is refused with the lattice resolution it would
+need. Every PoI and spawn must lie in a free lattice cell and every PoI
 must be reachable from its drone's spawn. The ``--plot`` destination is checked before the
 work too.
 """
@@ -16,7 +15,6 @@ work too.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Sequence
 
@@ -27,13 +25,11 @@ from mavswarm.files import check_output
 from mavswarm.planning import order
 from mavswarm.planning.improved import ImprovedConfig
 from mavswarm.planning.kinematic import PlannerSpec, SimConfig, WavefrontSpec, simulate
+from mavswarm.planning.limits import check_lattice, lattice_cells
 from mavswarm.planning.potential import PFConfig
 from mavswarm.planning.wavefront import WavefrontPlanner
 from mavswarm.scenario import Scenario, load_scenario
 
-MAX_CELLS = 250_000  #: 500 x 500 m in 2D, 63 x 63 x 63 m in 3D
-MAX_POIS = 200
-MAX_CELL_POIS = 25_000_000  #: about 0.5 GB of wavefront fields
 MAX_TICKS = 100_000
 
 PLANNERS = ("l1", "mse", "logcosh", "huber0.5", "huber1", "adaptive-1-1", "adaptive-2-1",
@@ -60,42 +56,12 @@ def planner_spec(name: str, dims: int, fov_m: float = 2.0) -> PlannerSpec:
     raise ValueError(f"unknown planner {name!r}; choose from {', '.join(PLANNERS)}")
 
 
-def _lattice_cells(s: Scenario) -> tuple[int, tuple[float, ...]]:
-    ext = tuple(s.area_max_m[i] - s.area_min_m[i] for i in range(s.dims))
-    return math.prod(max(1, math.ceil(e - 1e-9)) for e in ext), ext
-
-
 def check_size(s: Scenario) -> None:
     """Refuse, at once, a scenario bigger than the planners' supported sizes, or one
     without PoI (``mavswarm plan`` reports ratios to lower bounds over the PoI)."""
     if not s.pois:
         raise InputError("mavswarm plan needs at least one PoI", source=s.source, field="pois")
     check_lattice(s)
-
-
-def check_lattice(s: Scenario) -> None:
-    """Refuse, at once, a scenario bigger than the 1 m lattice the planners support
-    (:data:`MAX_CELLS`, :data:`MAX_POIS`, :data:`MAX_CELL_POIS`); for every command that
-    runs the planners (``mavswarm plan``, ``mavswarm mission plan``)."""
-    cells, ext = _lattice_cells(s)
-    if cells > MAX_CELLS:
-        res = (cells / MAX_CELLS) ** (1 / s.dims)
-        need = math.ceil(res * 10) / 10
-        extent = " x ".join(f"{e:g}" for e in ext)
-        raise InputError(
-            f"the area ({extent} m) is {cells:,} cells on the planners' 1 m lattice; "
-            f"the planners support at most {MAX_CELLS:,} cells (500 x 500 m in 2D, 63 x 63 x "
-            f"63 m in 3D). This area needs a lattice of {need:g} m per cell to fit: scale the "
-            f"scenario down by {need:g} (the planners move one cell per tick)",
-            source=s.source, field="area")
-    if len(s.pois) > MAX_POIS:
-        raise InputError(f"{len(s.pois)} PoI; the planners support at most {MAX_POIS}",
-                         source=s.source, field="pois")
-    if cells * len(s.pois) > MAX_CELL_POIS:
-        raise InputError(
-            f"{len(s.pois)} PoI on {cells:,} cells need {cells * len(s.pois):.3g} cells of "
-            f"wavefront fields; the planners support at most {MAX_CELL_POIS:.3g} (e.g. "
-            f"{MAX_CELL_POIS // cells} PoI on this area)", source=s.source, field="pois")
 
 
 def check_reachable(s: Scenario, wf: WavefrontPlanner, groups: list[list[int]]) -> None:
@@ -152,7 +118,7 @@ def plan_main(argv: Sequence[str]) -> int:
         wf = order.lattice_planner(s)
         groups = order.split_and_order(s, n)
         check_reachable(s, wf, groups)
-        cells, _ = _lattice_cells(s)
+        cells, _ = lattice_cells(s)
         if cells * len(s.pois) > 1_000_000:
             print(f"mavswarm plan: {len(s.pois)} PoI on {cells:,} cells: ordering and "
                   "simulating (up to a minute)", file=sys.stderr, flush=True)
