@@ -1,10 +1,13 @@
 """One simulated vehicle's flight controller: modes, arming, takeoff, landing, RTL, AUTO missions
 and external setpoints, as ArduCopter and PX4 behave from the outside.
 
-The vehicle owns one row of the swarm's physics arrays (:mod:`sim.physics`) and writes its
+The vehicle sees the simulation only through :class:`sim.services.VehicleServices`: it owns
+one row of the swarm's physics arrays (:mod:`sim.physics`) and writes its
 :class:`~sim.physics.Targets` row at the controller rate; the protocol state machines of the
 MAVLink core (:mod:`mavswarm.mavlink`) serve missions, commands, parameters and message
-intervals, and this module supplies their vehicle-side decisions.
+intervals, and the controller supplies their vehicle-side decisions. This module combines the
+concerns of :mod:`sim.flight` (modes, manoeuvres, mission, guided, actuation) and picks the
+autopilot's rules (:mod:`sim.flight.rules`) once; it keeps the periodic :meth:`Vehicle.update`.
 
 Behaviour references (from the outside, as documented by the projects):
 - ArduCopter: GUIDED (``ModeGuided``: SET_POSITION_TARGET_* accepted only in GUIDED, velocity
