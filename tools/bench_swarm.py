@@ -200,15 +200,19 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
     planner = replace(base.planner, cost=v["cost"], use_safety_filter=v["filter"])
     cfg = LoopConfig(gamma_m=1.0, planner=planner, use_filter=not v["raw"], record_track=True)
     bound = lower_bound_s(doc, args.policy, planner.speed_m_s)
+    load0 = os.getloadavg()[0]
+    stub_w0 = time.monotonic()
     with stub(doc, work, args.speedup, args.gps_noise_m) as (path, port, _, log_path, proc):
         s = load_scenario(path)
         cpu0, w0 = time.process_time(), time.monotonic()
         rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], policy=args.policy,
                                     cfg=cfg, hub=LocalHub(), timeout_s=args.timeout_s))
         cpu, wall = time.process_time() - cpu0, time.monotonic() - w0
+        stub_wall = time.monotonic() - stub_w0
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
     log = StubLog.read(log_path)
+    sim_s = float(log.summary.get("sim_time_s", math.nan))
     errs = pose_errors(log, rep.results)
     lags = [x for r in rep.results for x in r.tick_lag_s]
     ticks = [x for r in rep.results for x in r.tick_cpu_s]
@@ -222,6 +226,14 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "tick_wall_mean_ms": float(np.mean(ticks) * 1e3) if ticks else math.nan,
         "tick_lag_mean_ms": float(np.mean(lags) * 1e3) if lags else math.nan,
         "tick_lag_p95_ms": float(np.percentile(lags, 95) * 1e3) if lags else math.nan,
+        # late: acting on a position more than one position period (0.1 s) old
+        "late_tick_fraction": float(np.mean(np.asarray(lags) > 0.1)) if lags else math.nan,
+        "stale_ticks": sum(r.stale_ticks for r in rep.results),
+        # the stub's own pace: simulated seconds per wall second (= --speedup when it keeps up)
+        "stub_speed": sim_s / stub_wall if stub_wall > 0 else math.nan,
+        "load_avg_1min": [load0, os.getloadavg()[0]],
+        "integrity_resets": sum(r.integrity_resets for r in rep.results),
+        "mapped_blocked": sum(r.mapped_blocked for r in rep.results),
         "failed": {str(k): e for k, e in rep.errors.items()},
     }
 
@@ -329,7 +341,7 @@ def main() -> int:
                 say(f"[mavsdk] {rm}")
     say("")
     say("drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
-        "filt err  cpu share  lag ms")
+        "filt err  cpu share  lag ms  late %  stub x  load")
     for r in out["flight"]:
         if "error" in r:
             say(f"{r['drones']:6d} {r['variant']:24s} error: {r['error']}")
@@ -337,7 +349,9 @@ def main() -> int:
         say(f"{r['drones']:6d} {r['variant']:24s} {r['mapped']:3d}/{r['pois']:<3d} "
             f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
             f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
-            f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f}")
+            f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f} "
+            f"{100 * r['late_tick_fraction']:7.1f} {r['stub_speed']:7.2f} "
+            f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}")
     for r in out["mavsdk"]:
         say(f"mavsdk {r}")
     if args.json:
