@@ -8,5 +8,6 @@ Modules: :mod:`costs` (the per-coordinate losses), :mod:`delta` (adaptive Huber 
 :mod:`improved` (navigation-function planner with a safety filter), :mod:`scenarios` (seeded
 paper-like worlds), :mod:`order` (PoI split/order and the lower bound, on the routing library
 :mod:`mavswarm.routing`), :mod:`kinematic` (the planners flown closed-loop in a kinematic
-discrete-time simulation; not the MAVLink SITL stub, which is the top-level ``sim`` package).
+discrete-time simulation; not the MAVLink SITL stub, which is the top-level ``sim`` package),
+:mod:`limits` (the sizes the planners support, checked before any work).
 """
