@@ -103,8 +103,6 @@ class VehicleNode:
                                            component_id=COMPONENT_ID,
                                            autopilot=vehicle.p.autopilot)
         self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
-        self.last_gcs_heartbeat_s: float | None = None
-        self.last_statustext = 0
 
     # -- incoming ----------------------------------------------------------------------------
 
@@ -127,9 +125,7 @@ class VehicleNode:
                 self.v.setpoint_global(msg)
             return
         if kind == "HEARTBEAT":
-            if msg.type == mav.MAV_TYPE_GCS:
-                self.last_gcs_heartbeat_s = now
-            return
+            return  # no GCS failsafe (docs/sim.md): a ground station's heartbeat changes nothing
         if kind == "SET_MODE":
             self._on_set_mode(msg)
             return

@@ -143,9 +143,6 @@ class Personality:
             return None
         return self.custom_mode_of(custom, sub)
 
-    def param_value(self, name: str) -> float:
-        return self.param_spec(name).value
-
     def param_spec(self, name: str) -> ParamSpec:
         for p in self.params:
             if p.name == name:

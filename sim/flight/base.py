@@ -41,7 +41,6 @@ Message = Any
 
 TM_X, TM_Y, TM_Z = 1, 2, 4
 TM_VX, TM_VY, TM_VZ = 8, 16, 32
-TM_AX, TM_AY, TM_AZ = 64, 128, 256
 TM_YAW, TM_YAW_RATE = 1024, 2048
 
 ACCEPTED = mav.MAV_RESULT_ACCEPTED
@@ -239,7 +238,6 @@ class VehicleBase:
         self.flight_started_s: float | None = None
         self.armed_since_s: float | None = None
         self.touchdown_since_s: float | None = None
-        self.mode_entered_s = 0.0
         # guided / offboard
         self.setpoint_times: deque[float] = deque(maxlen=8)
         self.last_velocity_setpoint_s: float | None = None
@@ -262,7 +260,6 @@ class VehicleBase:
         self.land_xy: FloatArray | None = None
         self.events: list[tuple[float, str]] = []  # (time, text) for the log
         self.mode_changes: list[tuple[float, str]] = []
-        self.on_mode_change: list[Any] = []
         self.failed = False  # its controller raised: it no longer runs (Swarm.fault)
 
     @property

@@ -23,11 +23,8 @@ class ModesMixin(VehicleBase):
         new = self.p.mode(name)
         old = self.mode
         self.mode = new
-        self.mode_entered_s = self.now
         self.mode_changes.append((self.now, name))
         self._enter(new, old)
-        for cb in self.on_mode_change:
-            cb(self)
         if reason:
             self.text(self.rules.text.reason_severity, reason)
 
