@@ -181,7 +181,7 @@ class PlannerWorld:
     def prepare(self, goals_ned_m: npt.ArrayLike) -> int:
         """Compute the wavefront field of every goal ((G, 3) NED, e.g. the scenario's PoI and
         the drones' homes) now, before flying, rather than on the first tick that targets it
-        (5-30 ms each on the bench worlds); returns how many were new. Without a map: 0."""
+        (3-26 ms each on the bench worlds); returns how many were new. Without a map: 0."""
         if self.wavefront is None:
             return 0
         g = np.asarray(goals_ned_m, dtype=float).reshape(-1, 3)[:, :self.dims]
