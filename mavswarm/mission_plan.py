@@ -90,7 +90,7 @@ class PlanSettings:
     acceptance_radius_m: float = 0.2
     finish: Literal["rtl", "land", "none"] = "land"
     alt_m: float | None = None  # 2D cruise altitude; default the scenario's cruise_alt_m (5)
-    baselines: tuple[str, ...] = ()  # other policies to compare (assignment only)
+    compare_with: tuple[str, ...] = ()  # other solvers to compare (assignment only)
 
 
 @dataclass
@@ -122,7 +122,7 @@ def plan_swarm(s: Scenario, settings: PlanSettings | None = None, *,
     check_lattice(s)  # refuse an area or PoI count beyond the planners' sizes before any work
     inst, unit_m = poi_instance(s)
     results: dict[str, tuple[Assignment, float]] = {}
-    for name in dict.fromkeys((cfg.policy, *cfg.baselines)):
+    for name in dict.fromkeys((cfg.policy, *cfg.compare_with)):
         t0 = time.perf_counter()
         a = assign(inst, get_solver(name), method="makespan")
         results[name] = (a, time.perf_counter() - t0)

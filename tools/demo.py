@@ -2,7 +2,7 @@
 
 1. Task assignment (``mavswarm.assign``): the scenario's PoI are split among its drones and
    ordered (minimum makespan, high priority first) by a shipped policy, beside the exact and
-   local-search baselines.
+   local-search solvers.
 2. Path planning (``mavswarm.planning``): the improved planner (wavefront navigation function
    + safety filter) flies those orders in the kinematic simulation, keeping ``--clearance-m``
    from obstacles (a wavefront that does not cut corners); each drone's path is reduced to its
@@ -174,7 +174,7 @@ def main() -> int:
     autopilots = {v.system_id: flavours[i % 2] for i, v in enumerate(s.vehicles)}
     settings = PlanSettings(policy=args.policy, clearance_m=args.clearance_m,
                             speed_m_s=args.speed_m_s, acceptance_radius_m=0.2, finish="land",
-                            baselines=("local-search", "exact"))
+                            compare_with=("local-search", "exact"))
     planned = plan_swarm(s, settings, autopilots=autopilots)
     results = planned.assignments
     say("[assign] policy          makespan  total steps  priority-respecting  time")
