@@ -62,39 +62,76 @@ def _port(text: str) -> int | None:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mavswarm-sim", description=__doc__.splitlines()[0])
-    ap.add_argument("--vehicles", type=int, default=None, help="number of vehicles (default 1, "
-                    "or the scenario's)")
-    ap.add_argument("--autopilot", choices=["ardupilot", "px4"], default=None,
-                    help="personality of every vehicle (default: the scenario's, or ardupilot)")
+    ap.add_argument(
+        "--vehicles",
+        type=int,
+        default=None,
+        help="number of vehicles (default 1, or the scenario's)",
+    )
+    ap.add_argument(
+        "--autopilot",
+        choices=["ardupilot", "px4"],
+        default=None,
+        help="personality of every vehicle (default: the scenario's, or ardupilot)",
+    )
     ap.add_argument("--scenario", default=None, help="scenario JSON (mavswarm.scenario format)")
     ap.add_argument("--speedup", type=_speedup, default=1.0, help="K times real time ('max')")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--gps-noise-m", type=float, default=0.0,
-                    help="GPS error standard deviation (horizontal, metres)")
-    ap.add_argument("--gps-fix-delay-s", type=float, default=None,
-                    help="no GPS fix (nor home) for this long after boot (default 0, or the "
-                         "scenario's gps_fix_delay_s)")
+    ap.add_argument(
+        "--gps-noise-m",
+        type=float,
+        default=0.0,
+        help="GPS error standard deviation (horizontal, metres)",
+    )
+    ap.add_argument(
+        "--gps-fix-delay-s",
+        type=float,
+        default=None,
+        help="no GPS fix (nor home) for this long after boot (default 0, or the "
+        "scenario's gps_fix_delay_s)",
+    )
     ap.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (AMSL)")
     ap.add_argument("--log", default=None, help="write the flight log (.npz) here at exit")
-    ap.add_argument("--duration", type=float, default=None,
-                    help="stop after this many simulated seconds")
+    ap.add_argument(
+        "--duration", type=float, default=None, help="stop after this many simulated seconds"
+    )
     ap.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind")
     ap.add_argument("--target-host", default="127.0.0.1", help="where the vehicles send")
-    ap.add_argument("--local-port-base", type=int, default=14580,
-                    help="vehicle i binds this + i (0: ephemeral)")
-    ap.add_argument("--api-port-base", type=_port, default=14540,
-                    help="vehicle i sends to this + i (0: off)")
-    ap.add_argument("--gcs-port", type=_port, default=14550,
-                    help="every vehicle also sends here (0: off)")
-    ap.add_argument("--shared-port", type=_port, default=None,
-                    help="all vehicles on this one bound port (distinct system ids)")
-    ap.add_argument("--max-peers", type=int, default=8,
-                    help="senders each vehicle port answers besides its destinations (default 8)")
-    ap.add_argument("--peer-timeout-s", type=float, default=10.0,
-                    help="a sender silent this long (wall clock) is no longer answered (10)")
+    ap.add_argument(
+        "--local-port-base", type=int, default=14580, help="vehicle i binds this + i (0: ephemeral)"
+    )
+    ap.add_argument(
+        "--api-port-base", type=_port, default=14540, help="vehicle i sends to this + i (0: off)"
+    )
+    ap.add_argument(
+        "--gcs-port", type=_port, default=14550, help="every vehicle also sends here (0: off)"
+    )
+    ap.add_argument(
+        "--shared-port",
+        type=_port,
+        default=None,
+        help="all vehicles on this one bound port (distinct system ids)",
+    )
+    ap.add_argument(
+        "--max-peers",
+        type=int,
+        default=8,
+        help="senders each vehicle port answers besides its destinations (default 8)",
+    )
+    ap.add_argument(
+        "--peer-timeout-s",
+        type=float,
+        default=10.0,
+        help="a sender silent this long (wall clock) is no longer answered (10)",
+    )
     ap.add_argument("--first-sysid", type=int, default=1)
-    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                    help="set an autopilot parameter on every vehicle (repeatable)")
+    ap.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set an autopilot parameter on every vehicle (repeatable)",
+    )
     ap.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return ap
 
@@ -117,13 +154,16 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
     gps_cfg = gps.GpsNoiseConfig(sigma_m=args.gps_noise_m)
     if args.scenario:
         scenario = load_scenario(args.scenario)
-        cfg = config_from_scenario(scenario, gps=gps_cfg, speedup=args.speedup, seed=args.seed,
-                                   params=params)
+        cfg = config_from_scenario(
+            scenario, gps=gps_cfg, speedup=args.speedup, seed=args.seed, params=params
+        )
         vehicles = cfg.vehicles
         if args.vehicles is not None:
             if args.vehicles > len(vehicles):
-                raise MavswarmError(f"{args.scenario}: --vehicles {args.vehicles} but the "
-                                    f"scenario defines {len(vehicles)}")
+                raise MavswarmError(
+                    f"{args.scenario}: --vehicles {args.vehicles} but the "
+                    f"scenario defines {len(vehicles)}"
+                )
             vehicles = vehicles[: args.vehicles]
         if args.autopilot:
             vehicles = tuple(replace(v, autopilot=args.autopilot) for v in vehicles)
@@ -136,9 +176,14 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
     n = 1 if args.vehicles is None else args.vehicles
     if not 1 <= n <= 254:
         raise MavswarmError(f"--vehicles must be 1..254, got {n}")
-    cfg = SwarmConfig(vehicles=specs_for(n, args.autopilot or "ardupilot", args.first_sysid),
-                      gps=gps_cfg, speedup=args.speedup, seed=args.seed, params=params,
-                      gps_fix_delay_s=args.gps_fix_delay_s or 0.0)
+    cfg = SwarmConfig(
+        vehicles=specs_for(n, args.autopilot or "ardupilot", args.first_sysid),
+        gps=gps_cfg,
+        speedup=args.speedup,
+        seed=args.seed,
+        params=params,
+        gps_fix_delay_s=args.gps_fix_delay_s or 0.0,
+    )
     if args.home is not None:
         cfg = replace(cfg, home=args.home)
     return Swarm(cfg)
@@ -146,10 +191,16 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
 
 async def _run(args: argparse.Namespace) -> int:
     swarm = make_swarm(args)
-    ports = PortConfig(bind_host=args.bind, target_host=args.target_host,
-                       local_base=args.local_port_base, api_base=args.api_port_base,
-                       gcs_port=args.gcs_port, shared_port=args.shared_port,
-                       max_peers=args.max_peers, peer_timeout_s=args.peer_timeout_s)
+    ports = PortConfig(
+        bind_host=args.bind,
+        target_host=args.target_host,
+        local_base=args.local_port_base,
+        api_base=args.api_port_base,
+        gcs_port=args.gcs_port,
+        shared_port=args.shared_port,
+        max_peers=args.max_peers,
+        peer_timeout_s=args.peer_timeout_s,
+    )
     server = SimServer(swarm, ports)
     await server.start()
     loop = asyncio.get_running_loop()
@@ -157,9 +208,11 @@ async def _run(args: argparse.Namespace) -> int:
         loop.add_signal_handler(sig, server.stop)
     if not args.quiet:
         speed = "max" if math.isinf(args.speedup) else f"{args.speedup:g}x"
-        print(f"mavswarm-sim: {swarm.n} vehicle(s), speedup {speed}, home "
-              f"{swarm.geo.lat0_deg:.6f},{swarm.geo.lon0_deg:.6f},{swarm.geo.alt0_m:g}",
-              flush=True)
+        print(
+            f"mavswarm-sim: {swarm.n} vehicle(s), speedup {speed}, home "
+            f"{swarm.geo.lat0_deg:.6f},{swarm.geo.lon0_deg:.6f},{swarm.geo.alt0_m:g}",
+            flush=True,
+        )
         for line in server.describe():
             print("  " + line, flush=True)
     for warning in server.warnings:
@@ -183,8 +236,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("mavswarm-sim: --max-peers must be >= 0 and --peer-timeout-s > 0", file=sys.stderr)
         return 2
     # contained faults (sim.swarm.Swarm.fault) are reported as one line each on stderr
-    logging.basicConfig(level=logging.WARNING, format="mavswarm-sim: %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.WARNING, format="mavswarm-sim: %(message)s", stream=sys.stderr
+    )
     try:
         return asyncio.run(_run(args))
     except MavswarmError as exc:

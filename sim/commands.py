@@ -31,9 +31,14 @@ class VehicleCommands:
     ``mission`` and ``intervals`` are the vehicle's protocol machines, ``sources`` what the
     telemetry builders read, ``send`` queues a message (HOME_POSITION, AUTOPILOT_VERSION)."""
 
-    def __init__(self, vehicle: Vehicle, mission: mmis.MissionServer,
-                 intervals: mint.MessageIntervals, sources: tm.Sources,
-                 send: Callable[[Message], None]) -> None:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        mission: mmis.MissionServer,
+        intervals: mint.MessageIntervals,
+        sources: tm.Sources,
+        send: Callable[[Message], None],
+    ) -> None:
         self.v = vehicle
         self.mission = mission
         self.intervals = intervals
@@ -82,9 +87,12 @@ class VehicleCommands:
             if lat == 0 and lon == 0:
                 lat = lon = math.nan
         alt = req.param7
-        if req.is_int and req.frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
-                and math.isfinite(alt):
+        if (
+            req.is_int
+            and req.frame
+            in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            and math.isfinite(alt)
+        ):
             alt = self.sources.geo.alt0_m - float(self.v.home_ned[2]) + alt
         return lat, lon, alt
 
@@ -104,8 +112,9 @@ class VehicleCommands:
     def takeoff(self, req: mcmd.CommandRequest) -> int:
         v = self.v
         alt = req.param7
-        if v.rules.takeoff_alt_is_amsl or (req.is_int and req.frame in (
-                mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)):
+        if v.rules.takeoff_alt_is_amsl or (
+            req.is_int and req.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT)
+        ):
             # PX4 reads param7 as AMSL altitude (NaN: MIS_TAKEOFF_ALT)
             home_amsl = self.sources.geo.alt0_m - float(v.home_ned[2])
             alt = alt - home_amsl if math.isfinite(alt) else math.nan
@@ -172,12 +181,17 @@ class VehicleCommands:
     def message_interval(self, req: mcmd.CommandRequest) -> int:
         """SET_MESSAGE_INTERVAL, GET_MESSAGE_INTERVAL and REQUEST_MESSAGE (the core's
         interval table), with the autopilots' exceptions."""
-        if req.command == mav.MAV_CMD_REQUEST_MESSAGE and not self.v.home_set \
-                and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION:
+        if (
+            req.command == mav.MAV_CMD_REQUEST_MESSAGE
+            and not self.v.home_set
+            and req.param1 == mav.MAVLINK_MSG_ID_HOME_POSITION
+        ):
             return FAILED  # no home before the first fix (both autopilots refuse)
-        if req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL \
-                and self.v.rules.heartbeat_interval_fixed \
-                and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT:
+        if (
+            req.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+            and self.v.rules.heartbeat_interval_fixed
+            and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT
+        ):
             return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
         reply = self.intervals.handle_command(req)
         return int(reply.result) if reply is not None else UNSUPPORTED

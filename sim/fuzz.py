@@ -36,18 +36,59 @@ from mavswarm.mavlink.dialect import mavlink as mav
 
 CATEGORIES = ("random_bytes", "random_frames", "truncated", "extreme_values", "mavlink1")
 
-_FLOATS = (math.nan, math.inf, -math.inf, 3.4028234663852886e38, -3.4028234663852886e38,
-           1.4e-45, -1.4e-45, 0.0, -0.0, 1e6, -1e6, 1e9, 21196.0, 1.0, 4.0, 6.0)
+_FLOATS = (
+    math.nan,
+    math.inf,
+    -math.inf,
+    3.4028234663852886e38,
+    -3.4028234663852886e38,
+    1.4e-45,
+    -1.4e-45,
+    0.0,
+    -0.0,
+    1e6,
+    -1e6,
+    1e9,
+    21196.0,
+    1.0,
+    4.0,
+    6.0,
+)
 _INTS32 = (0, 1, -1, 2**31 - 1, -(2**31), 0x7FFF_FFFF, 900_000_000, -900_000_000)
-_COMMANDS = (mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_NAV_TAKEOFF,
-             mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_CHANGE_SPEED,
-             mav.MAV_CMD_MISSION_START, mav.MAV_CMD_DO_REPOSITION, mav.MAV_CMD_DO_SET_HOME,
-             mav.MAV_CMD_CONDITION_YAW, mav.MAV_CMD_SET_MESSAGE_INTERVAL,
-             mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_DO_SET_MISSION_CURRENT,
-             mav.MAV_CMD_DO_PAUSE_CONTINUE, mav.MAV_CMD_GET_HOME_POSITION, 0, 65535)
-_PARAMS = (b"WPNAV_SPEED", b"WPNAV_ACCEL", b"WPNAV_SPEED_UP", b"MPC_XY_VEL_MAX",
-           b"MIS_TAKEOFF_ALT", b"GUID_TIMEOUT", b"COM_OF_LOSS_T", b"DISARM_DELAY", b"RTL_ALT",
-           b"SYSID_THISMAV", b"MAV_SYS_ID", b"NOPE", b"")
+_COMMANDS = (
+    mav.MAV_CMD_COMPONENT_ARM_DISARM,
+    mav.MAV_CMD_DO_SET_MODE,
+    mav.MAV_CMD_NAV_TAKEOFF,
+    mav.MAV_CMD_NAV_LAND,
+    mav.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    mav.MAV_CMD_DO_CHANGE_SPEED,
+    mav.MAV_CMD_MISSION_START,
+    mav.MAV_CMD_DO_REPOSITION,
+    mav.MAV_CMD_DO_SET_HOME,
+    mav.MAV_CMD_CONDITION_YAW,
+    mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+    mav.MAV_CMD_REQUEST_MESSAGE,
+    mav.MAV_CMD_DO_SET_MISSION_CURRENT,
+    mav.MAV_CMD_DO_PAUSE_CONTINUE,
+    mav.MAV_CMD_GET_HOME_POSITION,
+    0,
+    65535,
+)
+_PARAMS = (
+    b"WPNAV_SPEED",
+    b"WPNAV_ACCEL",
+    b"WPNAV_SPEED_UP",
+    b"MPC_XY_VEL_MAX",
+    b"MIS_TAKEOFF_ALT",
+    b"GUID_TIMEOUT",
+    b"COM_OF_LOSS_T",
+    b"DISARM_DELAY",
+    b"RTL_ALT",
+    b"SYSID_THISMAV",
+    b"MAV_SYS_ID",
+    b"NOPE",
+    b"",
+)
 
 
 def _crc(data: bytes, extra: int) -> int:
@@ -56,19 +97,32 @@ def _crc(data: bytes, extra: int) -> int:
     return int(crc.crc)
 
 
-def frame_v2(msgid: int, payload: bytes, *, sysid: int = 255, compid: int = 190,
-             seq: int = 0) -> bytes:
+def frame_v2(
+    msgid: int, payload: bytes, *, sysid: int = 255, compid: int = 190, seq: int = 0
+) -> bytes:
     """A MAVLink 2 frame with a valid CRC (``payload`` as given: short is legal)."""
     cls = mav.mavlink_map.get(msgid)
     extra = cls.crc_extra if cls is not None else 0
-    header = bytes([len(payload), 0, 0, seq & 0xFF, sysid, compid, msgid & 0xFF,
-                    (msgid >> 8) & 0xFF, (msgid >> 16) & 0xFF])
+    header = bytes(
+        [
+            len(payload),
+            0,
+            0,
+            seq & 0xFF,
+            sysid,
+            compid,
+            msgid & 0xFF,
+            (msgid >> 8) & 0xFF,
+            (msgid >> 16) & 0xFF,
+        ]
+    )
     body = header + payload
     return b"\xfd" + body + struct.pack("<H", _crc(body, extra))
 
 
-def frame_v1(msgid: int, payload: bytes, *, sysid: int = 255, compid: int = 190,
-             seq: int = 0) -> bytes:
+def frame_v1(
+    msgid: int, payload: bytes, *, sysid: int = 255, compid: int = 190, seq: int = 0
+) -> bytes:
     """A MAVLink 1 frame (message ids 0..255) with a valid CRC."""
     cls = mav.mavlink_map.get(msgid)
     extra = cls.crc_extra if cls is not None else 0
@@ -81,14 +135,19 @@ def _payload(msg: Any) -> bytes:
     buf = bytes(msg.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)))
     n = buf[1]
     full = msg.unpacker.size if hasattr(msg, "unpacker") else n
-    return buf[10:10 + n].ljust(full, b"\x00")
+    return buf[10 : 10 + n].ljust(full, b"\x00")
 
 
 class Generator:
     """Datagrams of each category for vehicles ``system_ids`` (seeded, reproducible)."""
 
-    def __init__(self, seed: int, system_ids: Sequence[int], lat_deg: float = 47.397742,
-                 lon_deg: float = 8.545594) -> None:
+    def __init__(
+        self,
+        seed: int,
+        system_ids: Sequence[int],
+        lat_deg: float = 47.397742,
+        lon_deg: float = 8.545594,
+    ) -> None:
         self.rng = random.Random(seed)
         self.ids = list(system_ids)
         self.lat_e7 = round(lat_deg * 1e7)
@@ -123,8 +182,9 @@ class Generator:
             size = cls.unpacker.size if cls is not None else r.randint(0, 255)
             payload = r.randbytes(r.randint(0, min(255, size + 4)))
             sysid, compid = self._sender()
-            frames.append(frame_v2(msgid, payload, sysid=sysid, compid=compid,
-                                   seq=self._next_seq()))
+            frames.append(
+                frame_v2(msgid, payload, sysid=sysid, compid=compid, seq=self._next_seq())
+            )
         return b"".join(frames)
 
     def mavlink1(self) -> bytes:
@@ -141,15 +201,17 @@ class Generator:
         t = r.choice(self.ids)
         kind = r.randrange(8)
         if kind == 0:
-            return mav.MAVLink_command_long_message(t, 1, r.choice(_COMMANDS), 0,
-                                                    *[r.uniform(-10, 10) for _ in range(7)])
+            return mav.MAVLink_command_long_message(
+                t, 1, r.choice(_COMMANDS), 0, *[r.uniform(-10, 10) for _ in range(7)]
+            )
         if kind == 1:
             return mav.MAVLink_mission_count_message(t, 1, r.randint(0, 5), r.choice([0, 1, 2]))
         if kind == 2:
             return mav.MAVLink_mission_clear_all_message(t, 1, r.choice([0, 1, 2, 255]))
         if kind == 3:
-            return mav.MAVLink_param_set_message(t, 1, r.choice(_PARAMS), r.uniform(0, 100),
-                                                 mav.MAV_PARAM_TYPE_REAL32)
+            return mav.MAVLink_param_set_message(
+                t, 1, r.choice(_PARAMS), r.uniform(0, 100), mav.MAV_PARAM_TYPE_REAL32
+            )
         if kind == 4:
             return mav.MAVLink_set_mode_message(t, 1, r.choice([0x04040000, 4, 3, 6]))
         if kind == 5:
@@ -157,7 +219,8 @@ class Generator:
         if kind == 6:
             return mav.MAVLink_mission_request_int_message(t, 1, r.randint(0, 5), 0)
         return mav.MAVLink_set_position_target_local_ned_message(
-            0, t, 1, mav.MAV_FRAME_LOCAL_NED, 0, *[r.uniform(-50, 50) for _ in range(11)])
+            0, t, 1, mav.MAV_FRAME_LOCAL_NED, 0, *[r.uniform(-50, 50) for _ in range(11)]
+        )
 
     def truncated(self) -> bytes:
         msg = self._handled_message()
@@ -177,38 +240,83 @@ class Generator:
         msg: Any
         if kind == 0:
             msg = mav.MAVLink_set_position_target_local_ned_message(
-                r.randrange(2**32), t, r.choice([0, 1]), r.choice([1, 7, 8, 9, 12, 255]),
-                r.choice([0, 0b0000_1111_1111_1000, 0b0000_1111_1100_0111, 0xFFFF,
-                          r.randrange(65536)]), *[self._f() for _ in range(11)])
+                r.randrange(2**32),
+                t,
+                r.choice([0, 1]),
+                r.choice([1, 7, 8, 9, 12, 255]),
+                r.choice(
+                    [0, 0b0000_1111_1111_1000, 0b0000_1111_1100_0111, 0xFFFF, r.randrange(65536)]
+                ),
+                *[self._f() for _ in range(11)],
+            )
         elif kind == 1:
             msg = mav.MAVLink_set_position_target_global_int_message(
-                r.randrange(2**32), t, 1, r.choice([0, 5, 6, 11, 3, 255]),
+                r.randrange(2**32),
+                t,
+                1,
+                r.choice([0, 5, 6, 11, 3, 255]),
                 r.choice([0, 0b0000_1111_1111_1000, r.randrange(65536)]),
-                r.choice((*_INTS32, self.lat_e7)), r.choice((*_INTS32, self.lon_e7)),
-                *[self._f() for _ in range(9)])
+                r.choice((*_INTS32, self.lat_e7)),
+                r.choice((*_INTS32, self.lon_e7)),
+                *[self._f() for _ in range(9)],
+            )
         elif kind == 2:
             msg = mav.MAVLink_param_set_message(
-                t, r.choice([0, 1]), r.choice(_PARAMS), self._f(),
-                r.choice([mav.MAV_PARAM_TYPE_REAL32, mav.MAV_PARAM_TYPE_INT32,
-                          mav.MAV_PARAM_TYPE_INT8, mav.MAV_PARAM_TYPE_INT16, 0, 255]))
+                t,
+                r.choice([0, 1]),
+                r.choice(_PARAMS),
+                self._f(),
+                r.choice(
+                    [
+                        mav.MAV_PARAM_TYPE_REAL32,
+                        mav.MAV_PARAM_TYPE_INT32,
+                        mav.MAV_PARAM_TYPE_INT8,
+                        mav.MAV_PARAM_TYPE_INT16,
+                        0,
+                        255,
+                    ]
+                ),
+            )
         elif kind == 3:
-            msg = mav.MAVLink_command_long_message(t, r.choice([0, 1]), r.choice(_COMMANDS),
-                                                   r.randrange(256),
-                                                   *[self._f() for _ in range(7)])
+            msg = mav.MAVLink_command_long_message(
+                t,
+                r.choice([0, 1]),
+                r.choice(_COMMANDS),
+                r.randrange(256),
+                *[self._f() for _ in range(7)],
+            )
         elif kind == 4:
             msg = mav.MAVLink_command_int_message(
-                t, 1, r.choice([0, 3, 5, 6, 11, 255]), r.choice(_COMMANDS), 0, r.choice([0, 1]),
-                *[self._f() for _ in range(4)], r.choice((*_INTS32, self.lat_e7)),
-                r.choice((*_INTS32, self.lon_e7)), self._f())
+                t,
+                1,
+                r.choice([0, 3, 5, 6, 11, 255]),
+                r.choice(_COMMANDS),
+                0,
+                r.choice([0, 1]),
+                *[self._f() for _ in range(4)],
+                r.choice((*_INTS32, self.lat_e7)),
+                r.choice((*_INTS32, self.lon_e7)),
+                self._f(),
+            )
         elif kind == 5:
-            msg = mav.MAVLink_set_mode_message(t, r.randrange(256),
-                                               r.choice(_INTS32[:6]) & 0xFFFF_FFFF)
+            msg = mav.MAVLink_set_mode_message(
+                t, r.randrange(256), r.choice(_INTS32[:6]) & 0xFFFF_FFFF
+            )
         else:
             msg = mav.MAVLink_mission_item_int_message(
-                t, 1, r.randint(0, 3), r.choice([0, 3, 6, 255]),
-                r.choice([16, 20, 21, 22, 178, 65535]), r.choice([0, 1, 2]), r.choice([0, 1]),
-                *[self._f() for _ in range(4)], r.choice(_INTS32), r.choice(_INTS32), self._f(),
-                r.choice([0, 1, 2]))
+                t,
+                1,
+                r.randint(0, 3),
+                r.choice([0, 3, 6, 255]),
+                r.choice([16, 20, 21, 22, 178, 65535]),
+                r.choice([0, 1, 2]),
+                r.choice([0, 1]),
+                *[self._f() for _ in range(4)],
+                r.choice(_INTS32),
+                r.choice(_INTS32),
+                self._f(),
+                r.choice([0, 1, 2]),
+            )
         sysid, compid = self._sender()
         return frame_v2(msg.id, _payload(msg), sysid=sysid, compid=compid, seq=self._next_seq())
 
@@ -225,11 +333,19 @@ class FuzzStats:
         return sum(self.datagrams.values())
 
 
-def fuzz(ports: Sequence[int], duration_s: float, rate_per_s: float, *, seed: int = 0,
-         system_ids: Sequence[int] = (1,), host: str = "127.0.0.1",
-         categories: Sequence[str] = CATEGORIES, senders: int = 4,
-         progress: Callable[[FuzzStats], None] | None = None,
-         progress_every_s: float = 5.0) -> FuzzStats:
+def fuzz(
+    ports: Sequence[int],
+    duration_s: float,
+    rate_per_s: float,
+    *,
+    seed: int = 0,
+    system_ids: Sequence[int] = (1,),
+    host: str = "127.0.0.1",
+    categories: Sequence[str] = CATEGORIES,
+    senders: int = 4,
+    progress: Callable[[FuzzStats], None] | None = None,
+    progress_every_s: float = 5.0,
+) -> FuzzStats:
     """Send fuzz datagrams to ``ports`` for ``duration_s`` at about ``rate_per_s`` (blocking),
     from ``senders`` sockets plus an occasional one-shot socket; return what was sent."""
     gen = Generator(seed, system_ids)
@@ -285,8 +401,9 @@ class ProbeResult:
         return self.heartbeat and self.command_ack is not None
 
 
-def probe(port: int, system_id: int = 1, timeout_s: float = 15.0,
-          host: str = "127.0.0.1") -> ProbeResult:
+def probe(
+    port: int, system_id: int = 1, timeout_s: float = 15.0, host: str = "127.0.0.1"
+) -> ProbeResult:
     """A normal pymavlink client on the vehicle's port: a COMMAND_ACK, then a HEARTBEAT.
 
     ArduPilot lets any client change the HEARTBEAT interval (SET_MESSAGE_INTERVAL), so a fuzz
@@ -294,8 +411,9 @@ def probe(port: int, system_id: int = 1, timeout_s: float = 15.0,
     the default (param2 = 0), as a ground station missing it would, and says so."""
     from pymavlink import mavutil
 
-    m = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=254,
-                                   source_component=191, dialect="ardupilotmega")
+    m = mavutil.mavlink_connection(
+        f"udpout:{host}:{port}", source_system=254, source_component=191, dialect="ardupilotmega"
+    )
 
     def ack_of(command: int, *params: float) -> int | None:
         p = [*params, *([0.0] * (7 - len(params)))]
@@ -305,8 +423,12 @@ def probe(port: int, system_id: int = 1, timeout_s: float = 15.0,
             deadline = time.monotonic() + 1.0
             while time.monotonic() < deadline:
                 msg = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
-                if msg is not None and msg.command == command and msg.target_system == 254 \
-                        and msg.get_srcSystem() == system_id:
+                if (
+                    msg is not None
+                    and msg.command == command
+                    and msg.target_system == 254
+                    and msg.get_srcSystem() == system_id
+                ):
                     return int(msg.result)
         return None
 
@@ -324,8 +446,10 @@ def probe(port: int, system_id: int = 1, timeout_s: float = 15.0,
         heartbeat = heartbeat_within(3.0)
         reset = False
         if not heartbeat:
-            reset = ack_of(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HEARTBEAT,
-                           0) is not None
+            reset = (
+                ack_of(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HEARTBEAT, 0)
+                is not None
+            )
             heartbeat = heartbeat_within(max(1.0, timeout_s - 3.0))
         return ProbeResult(heartbeat, ack, reset)
     finally:

@@ -48,8 +48,12 @@ class GeoFrame:
         lon = self.lon0_deg + np.degrees(ned[:, 1] / r_e)
         return lat, lon, self.alt0_m - ned[:, 2]
 
-    def to_ned(self, lat_deg: FloatArray | float, lon_deg: FloatArray | float,
-               alt_amsl_m: FloatArray | float) -> FloatArray:
+    def to_ned(
+        self,
+        lat_deg: FloatArray | float,
+        lon_deg: FloatArray | float,
+        alt_amsl_m: FloatArray | float,
+    ) -> FloatArray:
         """Geodetic -> (N, 3) NED metres."""
         r_m, r_e = self._radii_m
         lat = np.atleast_1d(np.asarray(lat_deg, dtype=float))
@@ -69,8 +73,9 @@ class GpsNoiseConfig:
     velocity_sigma_m_s: float = 0.05
 
 
-def noise_step(err_m: FloatArray, cfg: GpsNoiseConfig, dt_s: float,
-               rng: np.random.Generator) -> FloatArray:
+def noise_step(
+    err_m: FloatArray, cfg: GpsNoiseConfig, dt_s: float, rng: np.random.Generator
+) -> FloatArray:
     """Advance the (N, 3) position error by ``dt_s``; pure apart from drawing from ``rng``."""
     if cfg.sigma_m <= 0.0:
         return np.zeros_like(err_m)

@@ -97,8 +97,11 @@ class SimLog:
         return int(hits[0])
 
     def events_of(self, kind: str, system_id: int | None = None) -> list[dict[str, Any]]:
-        return [e for e in self.events if e["kind"] == kind
-                and (system_id is None or e["system_id"] == system_id)]
+        return [
+            e
+            for e in self.events
+            if e["kind"] == kind and (system_id is None or e["system_id"] == system_id)
+        ]
 
     def modes_of(self, system_id: int) -> list[str]:
         """Mode names of one vehicle per sample."""
@@ -149,14 +152,26 @@ class LogRecorder:
     def _collect_vehicle_events(self) -> None:
         for i, v in enumerate(self.sw.vehicles):
             if len(v.mode_changes) > self._seen_modes[i]:
-                for t, name in v.mode_changes[self._seen_modes[i]:]:
-                    self.events.append({"t_s": round(t, 3), "system_id": v.system_id,
-                                        "kind": "mode", "value": name})
+                for t, name in v.mode_changes[self._seen_modes[i] :]:
+                    self.events.append(
+                        {
+                            "t_s": round(t, 3),
+                            "system_id": v.system_id,
+                            "kind": "mode",
+                            "value": name,
+                        }
+                    )
                 self._seen_modes[i] = len(v.mode_changes)
             if len(v.events) > self._seen_texts[i]:
-                for t, text in v.events[self._seen_texts[i]:]:
-                    self.events.append({"t_s": round(t, 3), "system_id": v.system_id,
-                                        "kind": "text", "value": text})
+                for t, text in v.events[self._seen_texts[i] :]:
+                    self.events.append(
+                        {
+                            "t_s": round(t, 3),
+                            "system_id": v.system_id,
+                            "kind": "text",
+                            "value": text,
+                        }
+                    )
                 self._seen_texts[i] = len(v.events)
 
     def collision(self, ev: CollisionEvent) -> None:
@@ -164,16 +179,34 @@ class LogRecorder:
         other = ev.other
         if other.startswith("vehicle "):
             other = f"vehicle {self.sw.vehicles[int(other.split()[1])].system_id}"
-        self.events.append({"t_s": round(ev.time_s, 3), "system_id": v.system_id,
-                            "kind": "collision", "value": other})
+        self.events.append(
+            {
+                "t_s": round(ev.time_s, 3),
+                "system_id": v.system_id,
+                "kind": "collision",
+                "value": other,
+            }
+        )
 
     def mission_current(self, v: Vehicle, seq: int) -> None:
-        self.events.append({"t_s": round(self.sw.clock.now_s, 3), "system_id": v.system_id,
-                            "kind": "mission_current", "value": int(seq)})
+        self.events.append(
+            {
+                "t_s": round(self.sw.clock.now_s, 3),
+                "system_id": v.system_id,
+                "kind": "mission_current",
+                "value": int(seq),
+            }
+        )
 
     def mission_reached(self, v: Vehicle, seq: int) -> None:
-        self.events.append({"t_s": round(self.sw.clock.now_s, 3), "system_id": v.system_id,
-                            "kind": "mission_reached", "value": int(seq)})
+        self.events.append(
+            {
+                "t_s": round(self.sw.clock.now_s, 3),
+                "system_id": v.system_id,
+                "kind": "mission_reached",
+                "value": int(seq),
+            }
+        )
 
     def save(self, path: str | Path) -> None:
         self._collect_vehicle_events()
@@ -210,12 +243,17 @@ def read_log(path: str | Path) -> SimLog:
     try:
         with np.load(p, allow_pickle=False) as z:
             return SimLog(
-                t_s=z["t_s"], system_id=z["system_id"],
+                t_s=z["t_s"],
+                system_id=z["system_id"],
                 autopilot=tuple(str(a) for a in z["autopilot"]),
-                truth_ned_m=z["truth_ned_m"], reported_ned_m=z["reported_ned_m"],
-                yaw_rad=z["yaw_rad"], armed=z["armed"], mode=z["mode"],
+                truth_ned_m=z["truth_ned_m"],
+                reported_ned_m=z["reported_ned_m"],
+                yaw_rad=z["yaw_rad"],
+                armed=z["armed"],
+                mode=z["mode"],
                 mode_names=tuple(str(m) for m in z["mode_names"]),
-                landed_state=z["landed_state"], mission_seq=z["mission_seq"],
+                landed_state=z["landed_state"],
+                mission_seq=z["mission_seq"],
                 events=tuple(json.loads(str(z["events_json"]))),
                 summary=json.loads(str(z["summary_json"])),
                 scenario=json.loads(str(z["scenario_json"])),

@@ -44,18 +44,26 @@ class NodeContext(tm.Sources, Protocol):
         """Record an exception raised for ``v`` (``where``: what it was doing)."""
         ...
 
+
 # ArduPilot's stream groups (GCS_Common.cpp, ap_message lists), reduced to what the stub sends
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mav.MAV_DATA_STREAM_EXTENDED_STATUS: (
-        mav.MAVLINK_MSG_ID_SYS_STATUS, mav.MAVLINK_MSG_ID_GPS_RAW_INT,
-        mav.MAVLINK_MSG_ID_MISSION_CURRENT, mav.MAVLINK_MSG_ID_BATTERY_STATUS,
-        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+        mav.MAVLINK_MSG_ID_SYS_STATUS,
+        mav.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mav.MAVLINK_MSG_ID_MISSION_CURRENT,
+        mav.MAVLINK_MSG_ID_BATTERY_STATUS,
+        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
     mav.MAV_DATA_STREAM_POSITION: (
-        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    ),
     mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
-    mav.MAV_DATA_STREAM_EXTRA3: (mav.MAVLINK_MSG_ID_SYSTEM_TIME,
-                                 mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE),
+    mav.MAV_DATA_STREAM_EXTRA3: (
+        mav.MAVLINK_MSG_ID_SYSTEM_TIME,
+        mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
+    ),
 }
 
 
@@ -64,9 +72,11 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 # re-requests every 250 ms until its 5 s protocol timeout; ArduPilot's MissionItemProtocol
 # re-requests after 1 s and allows 8 s for an upload.
 def _mission_timing(rules: AutopilotRules) -> mmis.MissionConfig:
-    return mmis.MissionConfig(timeout_s=rules.mission_timeout_s,
-                              item_timeout_s=rules.mission_item_timeout_s,
-                              retries=rules.mission_retries)
+    return mmis.MissionConfig(
+        timeout_s=rules.mission_timeout_s,
+        item_timeout_s=rules.mission_item_timeout_s,
+        retries=rules.mission_retries,
+    )
 
 
 def _typed(value: float, param_type: int) -> int | float:
@@ -82,26 +92,41 @@ class VehicleNode:
         sysid = vehicle.system_id
         self.system_id = sysid
         self.out: list[Message] = []
-        self.mission = mmis.MissionServer(system_id=sysid, component_id=COMPONENT_ID,
-                                          validator=self._validate_mission,
-                                          config=_mission_timing(vehicle.rules),
-                                          autopilot=vehicle.p.autopilot)
+        self.mission = mmis.MissionServer(
+            system_id=sysid,
+            component_id=COMPONENT_ID,
+            validator=self._validate_mission,
+            config=_mission_timing(vehicle.rules),
+            autopilot=vehicle.p.autopilot,
+        )
         self.params = mpar.ParamServer(
-            [mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
-             for p in vehicle.p.params],
-            system_id=sysid, component_id=COMPONENT_ID, on_set=self._on_param_set,
+            [
+                mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
+                for p in vehicle.p.params
+            ],
+            system_id=sysid,
+            component_id=COMPONENT_ID,
+            on_set=self._on_param_set,
             encoding=vehicle.rules.param_encoding,
-            autopilot=vehicle.p.autopilot)
+            autopilot=vehicle.p.autopilot,
+        )
         self.intervals = mint.MessageIntervals(
-            {k: (round(v * 1e6) if v > 0 else mint.DISABLED)
-             for k, v in tm.DEFAULT_INTERVALS_S.items()},
+            {
+                k: (round(v * 1e6) if v > 0 else mint.DISABLED)
+                for k, v in tm.DEFAULT_INTERVALS_S.items()
+            },
             supported=set(self._builders()),
-            min_interval_us=round(min_interval_s * 1e6))
-        self.command_handler = VehicleCommands(vehicle, self.mission, self.intervals, context,
-                                               self.queue)
-        self.commands = mcmd.CommandServer(self.command_handler, system_id=sysid,
-                                           component_id=COMPONENT_ID,
-                                           autopilot=vehicle.p.autopilot)
+            min_interval_us=round(min_interval_s * 1e6),
+        )
+        self.command_handler = VehicleCommands(
+            vehicle, self.mission, self.intervals, context, self.queue
+        )
+        self.commands = mcmd.CommandServer(
+            self.command_handler,
+            system_id=sysid,
+            component_id=COMPONENT_ID,
+            autopilot=vehicle.p.autopilot,
+        )
         self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
 
     # -- incoming ----------------------------------------------------------------------------
@@ -133,8 +158,11 @@ class VehicleNode:
             if msg.tc1 == 0:  # a request; a reply (tc1 != 0) is for whoever asked
                 self.out.append(tm.timesync_reply(now, msg))
             return
-        if kind == "PARAM_SET" and self.v.rules.ignores_nonfinite_param_set \
-                and not math.isfinite(msg.param_value):
+        if (
+            kind == "PARAM_SET"
+            and self.v.rules.ignores_nonfinite_param_set
+            and not math.isfinite(msg.param_value)
+        ):
             return  # GCS_MAVLINK::handle_param_set ignores NaN and infinities: no answer
         if kind == "REQUEST_DATA_STREAM" and self.v.rules.serves_data_streams:
             self._on_request_data_stream(msg)
@@ -145,8 +173,10 @@ class VehicleNode:
         self._collect()
 
     def _on_event(self, event: Any) -> None:
-        if isinstance(event, mmis.MissionReplaced | mmis.MissionCleared) \
-                and event.mission_type == mmis.MISSION:
+        if (
+            isinstance(event, mmis.MissionReplaced | mmis.MissionCleared)
+            and event.mission_type == mmis.MISSION
+        ):
             self.v.mission_replaced()
         elif isinstance(event, mmis.CurrentChanged):
             self.v.mission_current_changed(event.seq)
@@ -214,10 +244,12 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_ATTITUDE: lambda: tm.attitude(v, sw),
             mav.MAVLINK_MSG_ID_VFR_HUD: lambda: tm.vfr_hud(v, sw),
             mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: lambda: tm.extended_sys_state(v),
-            mav.MAVLINK_MSG_ID_HOME_POSITION: lambda: (tm.home_position(v, sw) if v.home_set
-                                                       else None),
+            mav.MAVLINK_MSG_ID_HOME_POSITION: lambda: (
+                tm.home_position(v, sw) if v.home_set else None
+            ),
             mav.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.mission.current_message(
-                v.mission_state, 0),
+                v.mission_state, 0
+            ),
             mav.MAVLINK_MSG_ID_SYSTEM_TIME: lambda: tm.system_time(sw),
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda: tm.autopilot_version(v),
             mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: lambda: None,
@@ -238,10 +270,16 @@ class VehicleNode:
             return int(mav.MAV_MISSION_ACCEPTED)
         for it in items:
             if it.command < mav.MAV_CMD_NAV_LAST and it.frame not in (
-                    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT,
-                    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-                    mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU, mav.MAV_FRAME_MISSION):
+                mav.MAV_FRAME_GLOBAL,
+                mav.MAV_FRAME_GLOBAL_INT,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+                mav.MAV_FRAME_LOCAL_NED,
+                mav.MAV_FRAME_LOCAL_ENU,
+                mav.MAV_FRAME_MISSION,
+            ):
                 return int(mav.MAV_MISSION_UNSUPPORTED_FRAME)
         return int(mav.MAV_MISSION_ACCEPTED)
 
@@ -256,16 +294,23 @@ class VehicleNode:
             return
         custom = self.v.p.requested_mode(msg.base_mode, msg.custom_mode, math.nan)
         result = UNSUPPORTED if custom is None else self.v.try_mode(custom)
-        self.out.append(tm.command_ack(mav.MAVLINK_MSG_ID_SET_MODE, result, msg.get_srcSystem(),
-                                       msg.get_srcComponent()))
+        self.out.append(
+            tm.command_ack(
+                mav.MAVLINK_MSG_ID_SET_MODE, result, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
 
     def _on_request_data_stream(self, msg: Message) -> None:
         if msg.target_system != self.system_id:
             return
-        groups = list(STREAM_GROUPS) if msg.req_stream_id == mav.MAV_DATA_STREAM_ALL \
+        groups = (
+            list(STREAM_GROUPS)
+            if msg.req_stream_id == mav.MAV_DATA_STREAM_ALL
             else [msg.req_stream_id]
+        )
         rate = msg.req_message_rate if msg.start_stop else 0
         for g in groups:
             for msgid in STREAM_GROUPS.get(g, ()):
                 self.intervals.set_interval_us(
-                    msgid, max(1, round(1e6 / rate)) if rate > 0 else mint.DISABLED)
+                    msgid, max(1, round(1e6 / rate)) if rate > 0 else mint.DISABLED
+                )

@@ -152,8 +152,11 @@ class Personality:
 
 def _copter_base_mode(mode: ModeSpec, armed: bool) -> int:
     """``GCS_MAVLINK_Copter::base_mode()``."""
-    bits = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-            | mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+    bits = (
+        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+        | mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    )
     if armed:
         bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
     if mode.behaviour not in (Behaviour.MANUAL, Behaviour.LAND):
@@ -175,8 +178,11 @@ def _px4_base_mode(mode: ModeSpec, armed: bool) -> int:
         if mode.name == "POSCTL":
             bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
     else:
-        bits |= (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_GUIDED_ENABLED
-                 | mav.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        bits |= (
+            mav.MAV_MODE_FLAG_AUTO_ENABLED
+            | mav.MAV_MODE_FLAG_GUIDED_ENABLED
+            | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+        )
     return bits
 
 

@@ -81,13 +81,24 @@ class Limits:
     yaw_rate_rad_s: FloatArray
 
     @classmethod
-    def uniform(cls, n: int, *, speed_xy_m_s: float = 10.0, speed_up_m_s: float = 2.5,
-                speed_dn_m_s: float = 1.5, accel_xy_m_s2: float = 2.5,
-                accel_z_m_s2: float = 2.5, yaw_rate_rad_s: float = np.pi / 2) -> Limits:
+    def uniform(
+        cls,
+        n: int,
+        *,
+        speed_xy_m_s: float = 10.0,
+        speed_up_m_s: float = 2.5,
+        speed_dn_m_s: float = 1.5,
+        accel_xy_m_s2: float = 2.5,
+        accel_z_m_s2: float = 2.5,
+        yaw_rate_rad_s: float = np.pi / 2,
+    ) -> Limits:
         return cls(
-            speed_xy_m_s=np.full(n, speed_xy_m_s), speed_up_m_s=np.full(n, speed_up_m_s),
-            speed_dn_m_s=np.full(n, speed_dn_m_s), accel_xy_m_s2=np.full(n, accel_xy_m_s2),
-            accel_z_m_s2=np.full(n, accel_z_m_s2), yaw_rate_rad_s=np.full(n, yaw_rate_rad_s),
+            speed_xy_m_s=np.full(n, speed_xy_m_s),
+            speed_up_m_s=np.full(n, speed_up_m_s),
+            speed_dn_m_s=np.full(n, speed_dn_m_s),
+            accel_xy_m_s2=np.full(n, accel_xy_m_s2),
+            accel_z_m_s2=np.full(n, accel_z_m_s2),
+            yaw_rate_rad_s=np.full(n, yaw_rate_rad_s),
         )
 
 
@@ -116,11 +127,16 @@ class Targets:
     def idle(cls, state: State, limits: Limits) -> Targets:
         n = state.n
         return cls(
-            pos_ned_m=state.pos_ned_m.copy(), pos_mask=np.zeros((n, 3), dtype=bool),
-            vel_ned_m_s=np.zeros((n, 3)), yaw_rad=state.yaw_rad.copy(),
-            yaw_rate_rad_s=np.zeros(n), yaw_rate_mode=np.zeros(n, dtype=bool),
-            motors_on=np.zeros(n, dtype=bool), speed_xy_m_s=limits.speed_xy_m_s.copy(),
-            speed_up_m_s=limits.speed_up_m_s.copy(), speed_dn_m_s=limits.speed_dn_m_s.copy(),
+            pos_ned_m=state.pos_ned_m.copy(),
+            pos_mask=np.zeros((n, 3), dtype=bool),
+            vel_ned_m_s=np.zeros((n, 3)),
+            yaw_rad=state.yaw_rad.copy(),
+            yaw_rate_rad_s=np.zeros(n),
+            yaw_rate_mode=np.zeros(n, dtype=bool),
+            motors_on=np.zeros(n, dtype=bool),
+            speed_xy_m_s=limits.speed_xy_m_s.copy(),
+            speed_up_m_s=limits.speed_up_m_s.copy(),
+            speed_dn_m_s=limits.speed_dn_m_s.copy(),
         )
 
 
@@ -153,8 +169,9 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     # unit vector times shaped speed (0 at the target: the shaped speed is 0 there too)
     pos_vel_xy = err[:, :2] * (shaped[:, 0] / np.maximum(e2[:, 0], 1e-9))[:, None]
     cmd = tgt.vel_ned_m_s.copy()
-    cmd[:, :2] = np.where(mask_xy[:, None], pos_vel_xy + tgt.vel_ned_m_s[:, :2],
-                          tgt.vel_ned_m_s[:, :2])
+    cmd[:, :2] = np.where(
+        mask_xy[:, None], pos_vel_xy + tgt.vel_ned_m_s[:, :2], tgt.vel_ned_m_s[:, :2]
+    )
     # a single masked horizontal axis (unusual type masks): per-axis law
     single = tgt.pos_mask[:, :2] & ~mask_xy[:, None]
     if single.any():
@@ -166,8 +183,10 @@ def velocity_command(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig
     norm = np.hypot(cmd[:, 0], cmd[:, 1])
     scale = np.where(norm > vmax, vmax / np.maximum(norm, 1e-9), 1.0)
     cmd[:, :2] *= scale[:, None]
-    cmd[:, 2] = np.maximum(np.minimum(cmd[:, 2], np.minimum(tgt.speed_dn_m_s, lim.speed_dn_m_s)),
-                           -np.minimum(tgt.speed_up_m_s, lim.speed_up_m_s))
+    cmd[:, 2] = np.maximum(
+        np.minimum(cmd[:, 2], np.minimum(tgt.speed_dn_m_s, lim.speed_dn_m_s)),
+        -np.minimum(tgt.speed_up_m_s, lim.speed_up_m_s),
+    )
     return cmd
 
 
@@ -207,8 +226,7 @@ def step(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> State:
     rate = np.maximum(np.minimum(rate, lim.yaw_rate_rad_s), -lim.yaw_rate_rad_s)
     rate = np.where(off & ground, 0.0, rate)
     yaw = wrap_pi(state.yaw_rad + rate * dt)
-    return State(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw,
-                 yaw_rate_rad_s=rate)
+    return State(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=yaw, yaw_rate_rad_s=rate)
 
 
 def attitude_rad(state: State) -> tuple[FloatArray, FloatArray]:

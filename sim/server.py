@@ -108,8 +108,7 @@ class PeerTable:
         while len(self.heard_s) >= self.max_peers > 0:
             # one-shot senders go first (oldest first), so that a flood of new addresses
             # churns through their slots and leaves the established clients alone
-            victim = min(self.heard_s, key=lambda p: (self.heard_n.get(p, 0) > 1,
-                                                      self.heard_s[p]))
+            victim = min(self.heard_s, key=lambda p: (self.heard_n.get(p, 0) > 1, self.heard_s[p]))
             self._forget(victim)
             self.evicted += 1
         if self.max_peers > 0:
@@ -138,9 +137,16 @@ class VehicleSocket:
     (Named apart from :class:`mavswarm.mavlink.transport.Endpoint`, a parsed connection
     string.)"""
 
-    def __init__(self, swarm: Swarm, indices: list[int], destinations: list[Addr],
-                 max_datagram: int, max_peers: int = 8, peer_timeout_s: float = 10.0,
-                 max_reads: int = 256) -> None:
+    def __init__(
+        self,
+        swarm: Swarm,
+        indices: list[int],
+        destinations: list[Addr],
+        max_datagram: int,
+        max_peers: int = 8,
+        peer_timeout_s: float = 10.0,
+        max_reads: int = 256,
+    ) -> None:
         self.sw = swarm
         self.indices = indices
         self.destinations: list[Addr] = list(dict.fromkeys(destinations))
@@ -222,8 +228,14 @@ class VehicleSocket:
         try:
             msgs = self.table.decode(peer, data, time.monotonic())
         except Exception as exc:  # the codec should not raise; if it does, drop the datagram
-            log.warning("udp %s: undecodable datagram from %s:%d dropped (%s: %s)",
-                        self.local, peer[0], peer[1], type(exc).__name__, exc)
+            log.warning(
+                "udp %s: undecodable datagram from %s:%d dropped (%s: %s)",
+                self.local,
+                peer[0],
+                peer[1],
+                type(exc).__name__,
+                exc,
+            )
             return
         if not msgs:
             return
@@ -321,10 +333,12 @@ class SimServer:
             if skipped:
                 self.warnings.append(
                     f"no API link for system(s) {skipped}: api-port-base + i would hit the GCS "
-                    "port or a vehicle's own port (use --api-port-base or --shared-port)")
+                    "port or a vehicle's own port (use --api-port-base or --shared-port)"
+                )
         for indices, port, dests in groups:
-            ep = VehicleSocket(self.sw, indices, dests, pc.max_datagram, pc.max_peers,
-                          pc.peer_timeout_s)
+            ep = VehicleSocket(
+                self.sw, indices, dests, pc.max_datagram, pc.max_peers, pc.peer_timeout_s
+            )
             try:
                 ep.open(pc.bind_host, port)
             except OSError:
@@ -336,8 +350,10 @@ class SimServer:
         """One line per socket: who binds where and sends where."""
         lines = []
         for ep in self.sockets:
-            ids = ", ".join(f"{self.sw.vehicles[i].system_id} ({self.sw.vehicles[i].p.name})"
-                            for i in ep.indices)
+            ids = ", ".join(
+                f"{self.sw.vehicles[i].system_id} ({self.sw.vehicles[i].p.name})"
+                for i in ep.indices
+            )
             dests = ", ".join(f"{h}:{p}" for h, p in ep.peers) or "(replies only)"
             local = f"{ep.local[0]}:{ep.local[1]}" if ep.local else "?"
             lines.append(f"system {ids}: udp {local} -> {dests}")

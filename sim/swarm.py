@@ -83,16 +83,17 @@ def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
     Raises :class:`~mavswarm.errors.InputError` naming the scenario file and the field
     (``params.WPNAV_SPEED``, ``params.range_max_m``) when a value is outside what the stub (or
     the autopilot, for its parameters) accepts; nothing is half-applied."""
-    specs = tuple(VehicleSpec(v.system_id, v.autopilot, (v.spawn_m[0], v.spawn_m[1],
-                                                           -v.spawn_m[2]))
-                  for v in scenario.vehicles)
+    specs = tuple(
+        VehicleSpec(v.system_id, v.autopilot, (v.spawn_m[0], v.spawn_m[1], -v.spawn_m[2]))
+        for v in scenario.vehicles
+    )
     try:
         wcfg = world.WorldConfig(
             collision_radius_m=scenario.param("collision_radius_m", 0.5),
             range_max_m=scenario.param("range_max_m", 20.0),
         )
     except ValueError as exc:
-        field_name = ("collision_radius_m" if "collision_radius_m" in str(exc) else "range_max_m")
+        field_name = "collision_radius_m" if "collision_radius_m" in str(exc) else "range_max_m"
         raise InputError(str(exc), source=scenario.source, field=f"params.{field_name}") from None
     params = {k: float(v) for k, v in scenario.params.items() if k.isupper()}
     for name, value in params.items():
@@ -100,10 +101,14 @@ def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
         if problem is not None:
             raise InputError(problem, source=scenario.source, field=f"params.{name}")
     params.update(kw.pop("params", {}))
-    return SwarmConfig(vehicles=specs, home=scenario.home, world=wcfg, params=params,
-                       poi_radius_m=scenario.param("poi_radius_m", 1.0),
-                       **({"gps_fix_delay_s": scenario.param("gps_fix_delay_s", 0.0)}
-                          | kw))
+    return SwarmConfig(
+        vehicles=specs,
+        home=scenario.home,
+        world=wcfg,
+        params=params,
+        poi_radius_m=scenario.param("poi_radius_m", 1.0),
+        **({"gps_fix_delay_s": scenario.param("gps_fix_delay_s", 0.0)} | kw),
+    )
 
 
 class Swarm:
@@ -126,8 +131,11 @@ class Swarm:
         self.geo = gps.GeoFrame(cfg.home.lat_deg, cfg.home.lon_deg, cfg.home.alt_m)
         self.gps_cfg = cfg.gps
         self.world_cfg = cfg.world
-        self.obstacles = (world.Obstacles.from_scenario(scenario) if scenario is not None
-                          else world.Obstacles.empty())
+        self.obstacles = (
+            world.Obstacles.from_scenario(scenario)
+            if scenario is not None
+            else world.Obstacles.empty()
+        )
         spawn = np.array([s.spawn_ned_m for s in cfg.vehicles], dtype=float)
         yaw = np.radians([s.yaw_deg for s in cfg.vehicles])
         self.state = physics.initial_state(spawn, yaw)
@@ -142,26 +150,36 @@ class Swarm:
         self.distance_m = np.zeros(n)
         self.collisions = world.CollisionTracker()
         self.poi_reached: npt.NDArray[np.bool_] = np.zeros(
-            len(scenario.pois) if scenario is not None else 0, dtype=bool)
+            len(scenario.pois) if scenario is not None else 0, dtype=bool
+        )
         self.vehicles: list[Vehicle] = []
         self.nodes: list[VehicleNode] = []
         for i, spec in enumerate(cfg.vehicles):
             if spec.autopilot not in PERSONALITIES:
-                raise ValueError(f"vehicle {spec.system_id}: unknown autopilot "
-                                 f"{spec.autopilot!r}; expected one of {sorted(PERSONALITIES)}")
+                raise ValueError(
+                    f"vehicle {spec.system_id}: unknown autopilot "
+                    f"{spec.autopilot!r}; expected one of {sorted(PERSONALITIES)}"
+                )
             pers = PERSONALITIES[spec.autopilot]
             params = {p.name: p.value for p in pers.params}
             params[pers.sysid_param] = float(spec.system_id)
             for k, val in cfg.params.items():
                 if k in params:
                     params[k] = float(val)
-            services = VehicleServices(clock=self.clock, geo=self.geo, body=_Body(self, i),
-                                       mission=_Mission(self, i), report=_Reporter(self, i))
-            v = Vehicle(services, spec.system_id, pers, params,
-                        home_ned=self.state.pos_ned_m[i].copy())
+            services = VehicleServices(
+                clock=self.clock,
+                geo=self.geo,
+                body=_Body(self, i),
+                mission=_Mission(self, i),
+                report=_Reporter(self, i),
+            )
+            v = Vehicle(
+                services, spec.system_id, pers, params, home_ned=self.state.pos_ned_m[i].copy()
+            )
             v.apply_limits()
-            self.battery_capacity_mah[i] = params.get("BATT_CAPACITY",
-                                                      params.get("BAT1_CAPACITY", 5000.0))
+            self.battery_capacity_mah[i] = params.get(
+                "BATT_CAPACITY", params.get("BAT1_CAPACITY", 5000.0)
+            )
             self.vehicles.append(v)
             self.nodes.append(VehicleNode(self, v, min_interval_s=cfg.physics.dt_s))
         self._waiting_for_fix = cfg.gps_fix_delay_s > 0
@@ -175,10 +193,17 @@ class Swarm:
         # the targets as physics sees them: the same arrays, positions shifted by the GPS error
         t = self.targets
         self._truth_targets = physics.Targets(
-            pos_ned_m=t.pos_ned_m.copy(), pos_mask=t.pos_mask, vel_ned_m_s=t.vel_ned_m_s,
-            yaw_rad=t.yaw_rad, yaw_rate_rad_s=t.yaw_rate_rad_s, yaw_rate_mode=t.yaw_rate_mode,
-            motors_on=t.motors_on, speed_xy_m_s=t.speed_xy_m_s, speed_up_m_s=t.speed_up_m_s,
-            speed_dn_m_s=t.speed_dn_m_s)
+            pos_ned_m=t.pos_ned_m.copy(),
+            pos_mask=t.pos_mask,
+            vel_ned_m_s=t.vel_ned_m_s,
+            yaw_rad=t.yaw_rad,
+            yaw_rate_rad_s=t.yaw_rate_rad_s,
+            yaw_rate_mode=t.yaw_rate_mode,
+            motors_on=t.motors_on,
+            speed_xy_m_s=t.speed_xy_m_s,
+            speed_up_m_s=t.speed_up_m_s,
+            speed_dn_m_s=t.speed_dn_m_s,
+        )
         self._prev_pos = self.state.pos_ned_m.copy()
         self.fault_counts: dict[tuple[int, str, str], int] = {}
 
@@ -195,11 +220,21 @@ class Swarm:
             self.targets.motors_on[v.i] = False
             self.next_telemetry_s[v.i] = math.inf
             self.nodes[v.i].out.clear()
-            log.error("vehicle %d failed while %s: %s: %s; it stops (the others go on)",
-                      v.system_id, where, type(exc).__name__, exc)
+            log.error(
+                "vehicle %d failed while %s: %s: %s; it stops (the others go on)",
+                v.system_id,
+                where,
+                type(exc).__name__,
+                exc,
+            )
         elif n == 1:
-            log.warning("vehicle %d: %s failed (%s: %s); dropped, the vehicle goes on",
-                        v.system_id, where, type(exc).__name__, exc)
+            log.warning(
+                "vehicle %d: %s failed (%s: %s); dropped, the vehicle goes on",
+                v.system_id,
+                where,
+                type(exc).__name__,
+                exc,
+            )
         log.debug("vehicle %d: %s", v.system_id, where, exc_info=exc)
 
     @property
@@ -295,8 +330,9 @@ class Swarm:
 
     def obstacle_distances_cm(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
         est = self.state.pos_ned_m  # the sensor measures the truth
-        ranges = world.range_scan(self._neu(est), self.state.yaw_rad, self.obstacles,
-                                  self.world_cfg, rows)
+        ranges = world.range_scan(
+            self._neu(est), self.state.yaw_rad, self.obstacles, self.world_cfg, rows
+        )
         return world.ranges_to_cm(ranges, self.world_cfg)
 
     @staticmethod
@@ -359,8 +395,9 @@ class Swarm:
             "sim_time_s": round(self.clock.now_s, 3),
             "vehicles": self.n,
             "collisions": len(self.collisions.events),
-            "distance_flown_m": {v.system_id: round(float(self.distance_m[v.i]), 2)
-                                 for v in self.vehicles},
+            "distance_flown_m": {
+                v.system_id: round(float(self.distance_m[v.i]), 2) for v in self.vehicles
+            },
             "poi_reached": int(self.poi_reached.sum()),
             "poi_total": len(self.poi_reached),
             "faults": sum(self.fault_counts.values()),
@@ -368,12 +405,14 @@ class Swarm:
         }
 
 
-def specs_for(n: int, autopilot: str | Sequence[str] = "ardupilot", first_id: int = 1,
-              spacing_m: float = 3.0) -> tuple[VehicleSpec, ...]:
+def specs_for(
+    n: int, autopilot: str | Sequence[str] = "ardupilot", first_id: int = 1, spacing_m: float = 3.0
+) -> tuple[VehicleSpec, ...]:
     """N vehicles on a grid with system ids ``first_id..``."""
     aps = [autopilot] * n if isinstance(autopilot, str) else list(autopilot)
-    return tuple(VehicleSpec(first_id + i, aps[i], sp)
-                 for i, sp in enumerate(grid_spawns(n, spacing_m)))
+    return tuple(
+        VehicleSpec(first_id + i, aps[i], sp) for i, sp in enumerate(grid_spawns(n, spacing_m))
+    )
 
 
 # -- the swarm's side of sim.services: one adapter of each kind per vehicle --------------------

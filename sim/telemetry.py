@@ -67,6 +67,7 @@ class Sources(Protocol):
         """(volts, amps, remaining 0..1)."""
         ...
 
+
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -85,23 +86,33 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
 }
 
 _SENSORS = (
-    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS
-    | mav.MAV_SYS_STATUS_SENSOR_BATTERY | mav.MAV_SYS_STATUS_PREARM_CHECK
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mav.MAV_SYS_STATUS_AHRS
+    | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mav.MAV_SYS_STATUS_PREARM_CHECK
 )
 _GPS_DEPENDENT = mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_PREARM_CHECK
 
 
 _INT_RANGES: dict[str, tuple[int, int]] = {
-    "uint8_t": (0, 0xFF), "int8_t": (-0x80, 0x7F),
-    "uint16_t": (0, 0xFFFF), "int16_t": (-0x8000, 0x7FFF),
-    "uint32_t": (0, 0xFFFF_FFFF), "int32_t": (-0x8000_0000, 0x7FFF_FFFF),
-    "uint64_t": (0, 0xFFFF_FFFF_FFFF_FFFF), "int64_t": (-0x8000_0000_0000_0000,
-                                                     0x7FFF_FFFF_FFFF_FFFF),
+    "uint8_t": (0, 0xFF),
+    "int8_t": (-0x80, 0x7F),
+    "uint16_t": (0, 0xFFFF),
+    "int16_t": (-0x8000, 0x7FFF),
+    "uint32_t": (0, 0xFFFF_FFFF),
+    "int32_t": (-0x8000_0000, 0x7FFF_FFFF),
+    "uint64_t": (0, 0xFFFF_FFFF_FFFF_FFFF),
+    "int64_t": (-0x8000_0000_0000_0000, 0x7FFF_FFFF_FFFF_FFFF),
 }
 FLOAT32_MAX = 3.4028234663852886e38
 
@@ -157,7 +168,9 @@ def _as_is(value: Any, field: str) -> Any:
 
 _SATURATORS: dict[str, Callable[[Any, str], Any]] = {
     **{t: _int_saturator(t) for t in _INT_RANGES},
-    "float": _float_saturator, "double": _double_saturator, "char": _as_is,
+    "float": _float_saturator,
+    "double": _double_saturator,
+    "char": _as_is,
 }
 _PLANS: dict[type, tuple[tuple[str, Callable[[Any, str], Any]], ...]] = {}
 
@@ -165,8 +178,11 @@ _PLANS: dict[type, tuple[tuple[str, Callable[[Any, str], Any]], ...]] = {}
 def _plan(cls: type) -> tuple[tuple[str, Callable[[Any, str], Any]], ...]:
     plan = _PLANS.get(cls)
     if plan is None:
-        plan = tuple((name, _SATURATORS[wire]) for name, wire in
-                     zip(cls.fieldnames, cls.fieldtypes, strict=True))  # type: ignore[attr-defined]
+        fields: Any = cls  # a pymavlink message class: fieldnames, fieldtypes
+        plan = tuple(
+            (name, _SATURATORS[wire])
+            for name, wire in zip(fields.fieldnames, fields.fieldtypes, strict=True)
+        )
         _PLANS[cls] = plan
     return plan
 
@@ -199,17 +215,36 @@ def _round(x: float) -> float:
 
 def heartbeat(v: Vehicle) -> Message:
     status = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
-    return build(mav.MAVLink_heartbeat_message,
-                 v.p.mav_type, v.p.autopilot, v.p.base_mode(v.mode, v.armed), v.mode.custom_mode,
-                 status, 3)
+    return build(
+        mav.MAVLink_heartbeat_message,
+        v.p.mav_type,
+        v.p.autopilot,
+        v.p.base_mode(v.mode, v.armed),
+        v.mode.custom_mode,
+        status,
+        3,
+    )
 
 
 def sys_status(v: Vehicle, sw: Sources) -> Message:
     health = _SENSORS if v.has_position else _SENSORS & ~_GPS_DEPENDENT
     volt, cur, rem = sw.battery(v)
-    return build(mav.MAVLink_sys_status_message,
-                 _SENSORS, _SENSORS, health, 150, volt * 1000, cur * 100, rem * 100,
-                 0, 0, 0, 0, 0, 0)
+    return build(
+        mav.MAVLink_sys_status_message,
+        _SENSORS,
+        _SENSORS,
+        health,
+        150,
+        volt * 1000,
+        cur * 100,
+        rem * 100,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
 
 
 def battery_status(v: Vehicle, sw: Sources) -> Message:
@@ -218,10 +253,23 @@ def battery_status(v: Vehicle, sw: Sources) -> Message:
     per_cell = volt * 1000 / cells
     voltages = [per_cell] * cells + [0xFFFF] * (10 - cells)
     used_mah = float(sw.battery_used_mah[v.i])
-    return build(mav.MAVLink_battery_status_message,
-                 0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 0x7FFF, voltages,
-                 cur * 100, used_mah, used_mah * 3.6 * volt / 100, rem * 100,
-                 0, mav.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0)
+    return build(
+        mav.MAVLink_battery_status_message,
+        0,
+        mav.MAV_BATTERY_FUNCTION_ALL,
+        mav.MAV_BATTERY_TYPE_LIPO,
+        0x7FFF,
+        voltages,
+        cur * 100,
+        used_mah,
+        used_mah * 3.6 * volt / 100,
+        rem * 100,
+        0,
+        mav.MAV_BATTERY_CHARGE_STATE_OK,
+        [0, 0, 0, 0],
+        0,
+        0,
+    )
 
 
 def _geo(v: Vehicle, sw: Sources) -> tuple[float, float, float]:
@@ -237,37 +285,85 @@ def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
     cog = (math.degrees(math.atan2(vel[1], vel[0])) % 360.0) if gs > 0.2 else 0.0
     sigma = max(sw.gps_cfg.sigma_m, 0.3)
     if fix < mav.GPS_FIX_TYPE_2D_FIX:
-        return build(mav.MAVLink_gps_raw_int_message,
-                     sw.clock.unix_usec, fix, 0, 0, 0, 0xFFFF, 0xFFFF, 0, 0, 0 if fix == 0 else 3)
-    return build(mav.MAVLink_gps_raw_int_message,
-                 sw.clock.unix_usec, fix, lat * 1e7, lon * 1e7, alt * 1000,
-                 80 + 40 * sigma, 120 + 60 * sigma, gs * 100, cog * 100,
-                 v.satellites, alt * 1000 + 47000, sigma * 1000, 1.5 * sigma * 1000,
-                 200, 0, 0)
+        return build(
+            mav.MAVLink_gps_raw_int_message,
+            sw.clock.unix_usec,
+            fix,
+            0,
+            0,
+            0,
+            0xFFFF,
+            0xFFFF,
+            0,
+            0,
+            0 if fix == 0 else 3,
+        )
+    return build(
+        mav.MAVLink_gps_raw_int_message,
+        sw.clock.unix_usec,
+        fix,
+        lat * 1e7,
+        lon * 1e7,
+        alt * 1000,
+        80 + 40 * sigma,
+        120 + 60 * sigma,
+        gs * 100,
+        cog * 100,
+        v.satellites,
+        alt * 1000 + 47000,
+        sigma * 1000,
+        1.5 * sigma * 1000,
+        200,
+        0,
+        0,
+    )
 
 
 def global_position_int(v: Vehicle, sw: Sources) -> Message:
     lat, lon, alt = _geo(v, sw)
     vel = v.vel
     hdg = _round(math.degrees(v.yaw) % 360.0 * 100) % 36000
-    return build(mav.MAVLink_global_position_int_message,
-                 sw.clock.time_boot_ms, lat * 1e7, lon * 1e7, alt * 1000,
-                 v.alt_rel_m * 1000, _round(vel[0] * 100), _round(vel[1] * 100),
-                 _round(vel[2] * 100), hdg)
+    return build(
+        mav.MAVLink_global_position_int_message,
+        sw.clock.time_boot_ms,
+        lat * 1e7,
+        lon * 1e7,
+        alt * 1000,
+        v.alt_rel_m * 1000,
+        _round(vel[0] * 100),
+        _round(vel[1] * 100),
+        _round(vel[2] * 100),
+        hdg,
+    )
 
 
 def local_position_ned(v: Vehicle, sw: Sources) -> Message:
     p = v.est_pos
     vel = v.vel
-    return build(mav.MAVLink_local_position_ned_message,
-                 sw.clock.time_boot_ms, p[0], p[1], p[2], vel[0], vel[1], vel[2])
+    return build(
+        mav.MAVLink_local_position_ned_message,
+        sw.clock.time_boot_ms,
+        p[0],
+        p[1],
+        p[2],
+        vel[0],
+        vel[1],
+        vel[2],
+    )
 
 
 def attitude(v: Vehicle, sw: Sources) -> Message:
     i = v.i
-    return build(mav.MAVLink_attitude_message,
-                 sw.clock.time_boot_ms, sw.roll_rad[i], sw.pitch_rad[i], v.yaw, 0.0, 0.0,
-                 sw.state.yaw_rate_rad_s[i])
+    return build(
+        mav.MAVLink_attitude_message,
+        sw.clock.time_boot_ms,
+        sw.roll_rad[i],
+        sw.pitch_rad[i],
+        v.yaw,
+        0.0,
+        0.0,
+        sw.state.yaw_rate_rad_s[i],
+    )
 
 
 def vfr_hud(v: Vehicle, sw: Sources) -> Message:
@@ -275,21 +371,34 @@ def vfr_hud(v: Vehicle, sw: Sources) -> Message:
     gs = math.hypot(vel[0], vel[1])
     _, _, alt = _geo(v, sw)
     throttle = 0 if not v.armed else (15 if v.landed else 50)
-    return build(mav.MAVLink_vfr_hud_message,
-                 gs, gs, math.degrees(v.yaw) % 360.0, throttle, alt, -vel[2])
+    return build(
+        mav.MAVLink_vfr_hud_message, gs, gs, math.degrees(v.yaw) % 360.0, throttle, alt, -vel[2]
+    )
 
 
 def extended_sys_state(v: Vehicle) -> Message:
-    return build(mav.MAVLink_extended_sys_state_message,
-                 mav.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+    return build(
+        mav.MAVLink_extended_sys_state_message, mav.MAV_VTOL_STATE_UNDEFINED, v.landed_state
+    )
 
 
 def home_position(v: Vehicle, sw: Sources) -> Message:
     lat, lon, alt = sw.geo.to_geodetic(v.home_ned[None])
     h = v.home_ned
-    return build(mav.MAVLink_home_position_message,
-                 lat[0] * 1e7, lon[0] * 1e7, alt[0] * 1000, h[0], h[1], h[2],
-                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, sw.clock.time_usec)
+    return build(
+        mav.MAVLink_home_position_message,
+        lat[0] * 1e7,
+        lon[0] * 1e7,
+        alt[0] * 1000,
+        h[0],
+        h[1],
+        h[2],
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
+        sw.clock.time_usec,
+    )
 
 
 def system_time(sw: Sources) -> Message:
@@ -298,19 +407,37 @@ def system_time(sw: Sources) -> Message:
 
 def autopilot_version(v: Vehicle) -> Message:
     uid = 0x5157_0000_0000_0000 + v.system_id
-    return build(mav.MAVLink_autopilot_version_message,
-                 v.p.capabilities, v.p.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                 v.p.vendor_id, v.p.product_id, uid,
-                 [0] * 18)
+    return build(
+        mav.MAVLink_autopilot_version_message,
+        v.p.capabilities,
+        v.p.flight_sw_version,
+        0,
+        0,
+        0,
+        [0] * 8,
+        [0] * 8,
+        [0] * 8,
+        v.p.vendor_id,
+        v.p.product_id,
+        uid,
+        [0] * 18,
+    )
 
 
 def obstacle_distance(v: Vehicle, sw: Sources, distances_cm: np.ndarray) -> Message:
     cfg = sw.world_cfg
-    return build(mav.MAVLink_obstacle_distance_message,
-                 sw.clock.time_usec, mav.MAV_DISTANCE_SENSOR_LASER, [int(x) for x in distances_cm],
-                 int(world.SECTOR_DEG), _round(cfg.range_min_m * 100),
-                 _round(cfg.range_max_m * 100), float(world.SECTOR_DEG), 0.0,
-                 mav.MAV_FRAME_BODY_FRD)
+    return build(
+        mav.MAVLink_obstacle_distance_message,
+        sw.clock.time_usec,
+        mav.MAV_DISTANCE_SENSOR_LASER,
+        [int(x) for x in distances_cm],
+        int(world.SECTOR_DEG),
+        _round(cfg.range_min_m * 100),
+        _round(cfg.range_max_m * 100),
+        float(world.SECTOR_DEG),
+        0.0,
+        mav.MAV_FRAME_BODY_FRD,
+    )
 
 
 def statustext(severity: int, text: str) -> Message:
@@ -322,12 +449,18 @@ def timesync_reply(now_s: float, request: Message) -> Message:
     vehicle's time in nanoseconds, ``ts1`` the request's; ArduPilot and PX4 builds with the
     2023+ message also address it to the requester (extension fields, set when the dialect has
     them)."""
-    return build(mav.MAVLink_timesync_message, now_s * 1e9, request.ts1,
-                 optional={"target_system": request.get_srcSystem(),
-                           "target_component": request.get_srcComponent()})
+    return build(
+        mav.MAVLink_timesync_message,
+        now_s * 1e9,
+        request.ts1,
+        optional={
+            "target_system": request.get_srcSystem(),
+            "target_component": request.get_srcComponent(),
+        },
+    )
 
 
-def command_ack(command: int, result: int, target_system: int,
-                target_component: int) -> Message:
-    return build(mav.MAVLink_command_ack_message, command, result, 0, 0, target_system,
-                 target_component)
+def command_ack(command: int, result: int, target_system: int, target_component: int) -> Message:
+    return build(
+        mav.MAVLink_command_ack_message, command, result, 0, 0, target_system, target_component
+    )

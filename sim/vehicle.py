@@ -75,10 +75,15 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
     ``Vehicle(services, system_id, personality, params, home_ned=...)``; the concerns live in
     :mod:`sim.flight` (see :mod:`sim.flight.base`)."""
 
-    def __init__(self, services: VehicleServices, system_id: int, personality: Personality,
-                 params: dict[str, float], home_ned: FloatArray) -> None:
-        super().__init__(services, system_id, personality, params, home_ned,
-                         rules_for(personality))
+    def __init__(
+        self,
+        services: VehicleServices,
+        system_id: int,
+        personality: Personality,
+        params: dict[str, float],
+        home_ned: FloatArray,
+    ) -> None:
+        super().__init__(services, system_id, personality, params, home_ned, rules_for(personality))
 
     # -- the periodic update -----------------------------------------------------------------
 

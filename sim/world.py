@@ -43,15 +43,20 @@ class WorldConfig:
     vehicle_window_m: float = 1.0  # vertical half-window within which vehicles are seen
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.range_min_m) and math.isfinite(self.range_max_m)
-                and 0 <= self.range_min_m < self.range_max_m <= RANGE_MAX_LIMIT_M):
+        if not (
+            math.isfinite(self.range_min_m)
+            and math.isfinite(self.range_max_m)
+            and 0 <= self.range_min_m < self.range_max_m <= RANGE_MAX_LIMIT_M
+        ):
             raise ValueError(
                 f"range_max_m must be within {self.range_min_m:g}..{RANGE_MAX_LIMIT_M:g} m "
                 f"(OBSTACLE_DISTANCE carries uint16 centimetres, max_distance + 1 meaning "
-                f"'nothing in range'), got {self.range_max_m!r}")
+                f"'nothing in range'), got {self.range_max_m!r}"
+            )
         if not (math.isfinite(self.collision_radius_m) and self.collision_radius_m >= 0):
-            raise ValueError(f"collision_radius_m must be a finite number >= 0, got "
-                             f"{self.collision_radius_m!r}")
+            raise ValueError(
+                f"collision_radius_m must be a finite number >= 0, got {self.collision_radius_m!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -101,10 +106,14 @@ def obstacle_contacts(pos_m: FloatArray, obs: Obstacles, radius_m: float) -> Boo
     if len(obs.box_min_m):
         parts.append(_box_distance(pos_m, obs.box_min_m, obs.box_max_m) <= radius_m)
     if len(obs.col_radius_m):
-        dh = np.hypot(pos_m[:, None, 0] - obs.col_center_m[None, :, 0],
-                      pos_m[:, None, 1] - obs.col_center_m[None, :, 1])
-        parts.append((dh <= obs.col_radius_m[None] + radius_m)
-                     & (pos_m[:, None, 2] <= obs.col_height_m[None] + radius_m))
+        dh = np.hypot(
+            pos_m[:, None, 0] - obs.col_center_m[None, :, 0],
+            pos_m[:, None, 1] - obs.col_center_m[None, :, 1],
+        )
+        parts.append(
+            (dh <= obs.col_radius_m[None] + radius_m)
+            & (pos_m[:, None, 2] <= obs.col_height_m[None] + radius_m)
+        )
     if not parts:
         return np.zeros((n, 0), dtype=bool)
     return np.concatenate(parts, axis=1)
@@ -136,8 +145,9 @@ class CollisionTracker:
     vehicle_active: BoolArray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
     events: list[CollisionEvent] = field(default_factory=list)
 
-    def update(self, now_s: float, pos_m: FloatArray, airborne: BoolArray, obs: Obstacles,
-               cfg: WorldConfig) -> list[CollisionEvent]:
+    def update(
+        self, now_s: float, pos_m: FloatArray, airborne: BoolArray, obs: Obstacles, cfg: WorldConfig
+    ) -> list[CollisionEvent]:
         new: list[CollisionEvent] = []
         oc = obstacle_contacts(pos_m, obs, cfg.collision_radius_m)
         if self.obstacle_active.shape != oc.shape:
@@ -156,9 +166,14 @@ class CollisionTracker:
         return new
 
 
-def _circle_ranges(p: FloatArray, yaw: FloatArray, c: FloatArray, r: FloatArray,
-                   max_m: float, sectors: npt.NDArray[np.int64] | None = None
-                   ) -> tuple[npt.NDArray[np.int64], FloatArray]:
+def _circle_ranges(
+    p: FloatArray,
+    yaw: FloatArray,
+    c: FloatArray,
+    r: FloatArray,
+    max_m: float,
+    sectors: npt.NDArray[np.int64] | None = None,
+) -> tuple[npt.NDArray[np.int64], FloatArray]:
     """Ranges from P origins to P circles along sector centres: ``(sector, range)`` arrays of
     shape (P, W) for the W sectors examined per pair (``inf`` where the circle is missed).
 
@@ -179,8 +194,9 @@ def _circle_ranges(p: FloatArray, yaw: FloatArray, c: FloatArray, r: FloatArray,
     phi = (yaw[:, None] + k * step - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi
     seen = np.abs(phi) <= half[:, None] + step / 2
     pc = np.clip(phi, -half[:, None], half[:, None])
-    t = d[:, None] * np.cos(pc) - np.sqrt(np.maximum(r[:, None] ** 2
-                                                    - (d[:, None] * np.sin(pc)) ** 2, 0.0))
+    t = d[:, None] * np.cos(pc) - np.sqrt(
+        np.maximum(r[:, None] ** 2 - (d[:, None] * np.sin(pc)) ** 2, 0.0)
+    )
     t = np.where(d[:, None] <= r[:, None], 0.0, np.maximum(t, 0.0))
     return np.asarray(k), np.where(seen & (t <= max_m), t, np.inf)
 
@@ -188,8 +204,9 @@ def _circle_ranges(p: FloatArray, yaw: FloatArray, c: FloatArray, r: FloatArray,
 _NEAR_SECTORS = np.arange(-2, 3)  # enough for circles narrower than 15 degrees
 
 
-def _box_ranges(p: FloatArray, yaw: FloatArray, lo: FloatArray, hi: FloatArray,
-                max_m: float) -> FloatArray:
+def _box_ranges(
+    p: FloatArray, yaw: FloatArray, lo: FloatArray, hi: FloatArray, max_m: float
+) -> FloatArray:
     """(P, 72) ray-cast range from P origins to P boxes (2D slab method, 3 rays per sector)."""
     deg = np.arange(SECTORS)[:, None] * SECTOR_DEG + _SUBRAYS[None]  # (72, 3)
     ang = yaw[:, None, None] + np.radians(deg)[None]  # (P, 72, 3)
@@ -217,8 +234,13 @@ def _box_ranges(p: FloatArray, yaw: FloatArray, lo: FloatArray, hi: FloatArray,
     return np.asarray(t.min(axis=2))
 
 
-def range_scan(pos_m: FloatArray, yaw_rad: FloatArray, obs: Obstacles, cfg: WorldConfig,
-               rows: IntArray | None = None) -> FloatArray:
+def range_scan(
+    pos_m: FloatArray,
+    yaw_rad: FloatArray,
+    obs: Obstacles,
+    cfg: WorldConfig,
+    rows: IntArray | None = None,
+) -> FloatArray:
     """(M, 72) ranges in metres (inf = nothing within range) for vehicles ``rows`` (all if None).
 
     Other vehicles (all N) are seen as circles of ``collision_radius_m``.
@@ -235,10 +257,13 @@ def range_scan(pos_m: FloatArray, yaw_rad: FloatArray, obs: Obstacles, cfg: Worl
     # boxes at the sensor's altitude and within range
     if len(obs.box_min_m):
         alt_ok = (p[:, None, 2] >= obs.box_min_m[None, :, 2]) & (
-            p[:, None, 2] <= obs.box_max_m[None, :, 2])
-        near = _box_distance(np.column_stack([p[:, :2], np.zeros(m)]),
-                             np.column_stack([obs.box_min_m[:, :2], np.zeros(len(obs.box_min_m))]),
-                             np.column_stack([obs.box_max_m[:, :2], np.zeros(len(obs.box_max_m))]))
+            p[:, None, 2] <= obs.box_max_m[None, :, 2]
+        )
+        near = _box_distance(
+            np.column_stack([p[:, :2], np.zeros(m)]),
+            np.column_stack([obs.box_min_m[:, :2], np.zeros(len(obs.box_min_m))]),
+            np.column_stack([obs.box_max_m[:, :2], np.zeros(len(obs.box_max_m))]),
+        )
         vi, ki = np.nonzero(alt_ok & (near <= rmax))
         if len(vi):
             t = _box_ranges(p[vi], yaw[vi], obs.box_min_m[ki], obs.box_max_m[ki], rmax)
@@ -271,8 +296,9 @@ def range_scan(pos_m: FloatArray, yaw_rad: FloatArray, obs: Obstacles, cfg: Worl
             for sel, sectors in ((narrow, _NEAR_SECTORS), (~narrow, None)):
                 if sel.any():
                     rows = vi[sel]
-                    k, t = _circle_ranges(p[rows, :2], yaw[rows], centers[ci[sel]],
-                                          radii[ci[sel]], rmax, sectors)
+                    k, t = _circle_ranges(
+                        p[rows, :2], yaw[rows], centers[ci[sel]], radii[ci[sel]], rmax, sectors
+                    )
                     np.minimum.at(out, (np.broadcast_to(rows[:, None], k.shape), k), t)
     return out
 

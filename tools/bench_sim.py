@@ -51,8 +51,10 @@ def make_swarm(n: int, speedup: float) -> Swarm:
     sw.cfg = replace(sw.cfg, telemetry=True)
     lat, lon, alt = sw.geo.to_geodetic(np.array([[200.0, 0.0, -10.0]]))
     for v in sw.vehicles:
-        assert v.reposition(float(lat[0]), float(lon[0]) + 1e-5 * v.i, float(alt[0]), 0.0,
-                            math.nan) == mav.MAV_RESULT_ACCEPTED
+        assert (
+            v.reposition(float(lat[0]), float(lon[0]) + 1e-5 * v.i, float(alt[0]), 0.0, math.nan)
+            == mav.MAV_RESULT_ACCEPTED
+        )
     for d in sw.nodes:
         d.drain()
     return sw
@@ -97,27 +99,38 @@ async def main_async(args: argparse.Namespace) -> list[dict[str, Any]]:
             dur = args.duration * (1 if n >= 50 else 2 if n > 1 else 6)
             row = await run_one(n, dur, math.inf, port)
             rows.append(row)
-            print(f"N={n:4d} unpaced  RTF {row['real_time_factor']:8.2f}  "
-                  f"CPU {row['cpu_fraction']:.2f}  msgs/sim-s {row['messages_per_sim_s']}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"N={n:4d} unpaced  RTF {row['real_time_factor']:8.2f}  "
+                f"CPU {row['cpu_fraction']:.2f}  msgs/sim-s {row['messages_per_sim_s']}",
+                file=sys.stderr,
+                flush=True,
+            )
             if args.paced and n >= 50:
                 row = await run_one(n, min(dur, 5.0), 1.0, port)
                 rows.append(row)
-                print(f"N={n:4d} paced 1x RTF {row['real_time_factor']:8.2f}  "
-                      f"CPU {row['cpu_fraction']:.2f}", file=sys.stderr, flush=True)
+                print(
+                    f"N={n:4d} paced 1x RTF {row['real_time_factor']:8.2f}  "
+                    f"CPU {row['cpu_fraction']:.2f}",
+                    file=sys.stderr,
+                    flush=True,
+                )
     finally:
         sink.close()
     return rows
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    head = ("| vehicles | mode | real-time factor | CPU (process/wall) | vehicle-steps/s "
-            "| messages per sim-s |\n|---:|---|---:|---:|---:|---:|")
+    head = (
+        "| vehicles | mode | real-time factor | CPU (process/wall) | vehicle-steps/s "
+        "| messages per sim-s |\n|---:|---|---:|---:|---:|---:|"
+    )
     lines = [head]
     for r in rows:
-        lines.append(f"| {r['vehicles']} | {r['mode']} | {r['real_time_factor']:.2f} | "
-                     f"{r['cpu_fraction']:.2f} | {r['vehicle_steps_per_s']} | "
-                     f"{r['messages_per_sim_s']} |")
+        lines.append(
+            f"| {r['vehicles']} | {r['mode']} | {r['real_time_factor']:.2f} | "
+            f"{r['cpu_fraction']:.2f} | {r['vehicle_steps_per_s']} | "
+            f"{r['messages_per_sim_s']} |"
+        )
     return "\n".join(lines)
 
 
@@ -125,18 +138,34 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--counts", default="1,10,50,100,200")
-    ap.add_argument("--duration", type=float, default=10.0,
-                    help="simulated seconds per run (x2 below 50 vehicles, x6 for one)")
-    ap.add_argument("--no-paced", dest="paced", action="store_false",
-                    help="skip the runs of 50+ vehicles paced at 1x")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=10.0,
+        help="simulated seconds per run (x2 below 50 vehicles, x6 for one)",
+    )
+    ap.add_argument(
+        "--no-paced",
+        dest="paced",
+        action="store_false",
+        help="skip the runs of 50+ vehicles paced at 1x",
+    )
     args = ap.parse_args(argv)
     args.counts = [int(c) for c in args.counts.split(",")]
     rows = asyncio.run(main_async(args))
     print(table(rows))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"python": platform.python_version(), "machine": platform.machine(),
-                       "processor": platform.processor(), "results": rows}, fh, indent=2)
+            json.dump(
+                {
+                    "python": platform.python_version(),
+                    "machine": platform.machine(),
+                    "processor": platform.processor(),
+                    "results": rows,
+                },
+                fh,
+                indent=2,
+            )
     return 0
 
 

@@ -69,15 +69,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--speedup", default="5", help="the stub's --speedup (5)")
     ap.add_argument("--scenario", default=str(ROOT / "missions" / "sim-mixed-3d.json"))
-    ap.add_argument("--categories", default=",".join(fz.CATEGORIES),
-                    help=f"comma-separated subset of {', '.join(fz.CATEGORIES)}")
+    ap.add_argument(
+        "--categories",
+        default=",".join(fz.CATEGORIES),
+        help=f"comma-separated subset of {', '.join(fz.CATEGORIES)}",
+    )
     ap.add_argument("--json", default=None, help="write the results here")
     args = ap.parse_args(argv)
     categories = [c.strip() for c in args.categories.split(",") if c.strip()]
     unknown = sorted(set(categories) - set(fz.CATEGORIES))
     if unknown or not categories:
-        print(f"fuzz_sim: unknown categories {unknown}; expected {list(fz.CATEGORIES)}",
-              file=sys.stderr)
+        print(
+            f"fuzz_sim: unknown categories {unknown}; expected {list(fz.CATEGORIES)}",
+            file=sys.stderr,
+        )
         return 2
     if not (args.duration > 0 and args.rate > 0):
         print("fuzz_sim: --duration and --rate must be > 0", file=sys.stderr)
@@ -88,29 +93,64 @@ def main(argv: list[str] | None = None) -> int:
     n = len(ids)
     base = _free_block(n)
     gcs = _free_block(1)
-    cmd = [sys.executable, "-m", "sim", "--scenario", args.scenario, "--speedup", args.speedup,
-           "--local-port-base", str(base), "--gcs-port", str(gcs), "--api-port-base", "0"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    results: dict[str, Any] = {"command": cmd, "duration_s": args.duration,
-                               "rate_per_s": args.rate, "seed": args.seed}
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        args.scenario,
+        "--speedup",
+        args.speedup,
+        "--local-port-base",
+        str(base),
+        "--gcs-port",
+        str(gcs),
+        "--api-port-base",
+        "0",
+    ]
+    proc = subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    results: dict[str, Any] = {
+        "command": cmd,
+        "duration_s": args.duration,
+        "rate_per_s": args.rate,
+        "seed": args.seed,
+    }
     try:
         before = [fz.probe(base + k, sid) for k, sid in enumerate(ids)]
         if not all(p.ok for p in before):
             print("fuzz_sim: the stub does not answer before the fuzz", file=sys.stderr)
             return 1
         rss0 = _rss_kib(proc.pid)
-        print(f"fuzz_sim: stub pid {proc.pid}, vehicles {ids} on {base}..{base + n - 1}, "
-              f"RSS {rss0} KiB; fuzzing {args.duration:g} s at {args.rate:g}/s", flush=True)
+        print(
+            f"fuzz_sim: stub pid {proc.pid}, vehicles {ids} on {base}..{base + n - 1}, "
+            f"RSS {rss0} KiB; fuzzing {args.duration:g} s at {args.rate:g}/s",
+            flush=True,
+        )
 
         def progress(st: fz.FuzzStats) -> None:
             alive = "alive" if proc.poll() is None else f"EXITED {proc.returncode}"
-            print(f"  {st.wall_s:7.1f} s  sent {st.total:9d}  ({st.total / st.wall_s:7.0f}/s)  "
-                  f"stub {alive}, RSS {_rss_kib(proc.pid)} KiB", flush=True)
+            print(
+                f"  {st.wall_s:7.1f} s  sent {st.total:9d}  ({st.total / st.wall_s:7.0f}/s)  "
+                f"stub {alive}, RSS {_rss_kib(proc.pid)} KiB",
+                flush=True,
+            )
 
-        stats = fz.fuzz([base + k for k in range(n)], args.duration, args.rate,
-                        seed=args.seed, system_ids=ids, categories=categories,
-                        progress=progress)
+        stats = fz.fuzz(
+            [base + k for k in range(n)],
+            args.duration,
+            args.rate,
+            seed=args.seed,
+            system_ids=ids,
+            categories=categories,
+            progress=progress,
+        )
         alive = proc.poll() is None
         rss1 = _rss_kib(proc.pid)
         after = [fz.probe(base + k, sid) for k, sid in enumerate(ids)] if alive else []
@@ -134,29 +174,48 @@ def main(argv: list[str] | None = None) -> int:
         "no_traceback": tracebacks == 0,
         "no_fault": summary.get("faults", 1) == 0,
     }
-    results.update({
-        "sent": stats.datagrams, "bytes": stats.bytes, "sent_total": stats.total,
-        "send_errors": stats.send_errors, "wall_s": round(stats.wall_s, 2),
-        "stub_rx_datagrams": summary.get("rx_datagrams"), "stub_summary": summary,
-        "rss_kib_before": rss0, "rss_kib_after": rss1,
-        "probes_after": [{"system_id": sid, "heartbeat": p.heartbeat,
-                          "command_ack": p.command_ack, "heartbeat_reset": p.heartbeat_reset}
-                         for sid, p in zip(ids, after, strict=False)],
-        "tracebacks": tracebacks, "stderr_tail": err[-2000:], "checks": checks,
-        "ok": all(checks.values()),
-    })
+    results.update(
+        {
+            "sent": stats.datagrams,
+            "bytes": stats.bytes,
+            "sent_total": stats.total,
+            "send_errors": stats.send_errors,
+            "wall_s": round(stats.wall_s, 2),
+            "stub_rx_datagrams": summary.get("rx_datagrams"),
+            "stub_summary": summary,
+            "rss_kib_before": rss0,
+            "rss_kib_after": rss1,
+            "probes_after": [
+                {
+                    "system_id": sid,
+                    "heartbeat": p.heartbeat,
+                    "command_ack": p.command_ack,
+                    "heartbeat_reset": p.heartbeat_reset,
+                }
+                for sid, p in zip(ids, after, strict=False)
+            ],
+            "tracebacks": tracebacks,
+            "stderr_tail": err[-2000:],
+            "checks": checks,
+            "ok": all(checks.values()),
+        }
+    )
 
     print()
     print(f"{'category':<16} {'datagrams':>10} {'bytes':>12}")
     for cat in fz.CATEGORIES:
         print(f"{cat:<16} {stats.datagrams[cat]:>10} {stats.bytes[cat]:>12}")
     print(f"{'total':<16} {stats.total:>10} {sum(stats.bytes.values()):>12}")
-    print(f"\nstub read {summary.get('rx_datagrams')} datagrams (the rest the kernel dropped), "
-          f"RSS {rss0} -> {rss1} KiB, sim RTF {summary.get('real_time_factor')}")
+    print(
+        f"\nstub read {summary.get('rx_datagrams')} datagrams (the rest the kernel dropped), "
+        f"RSS {rss0} -> {rss1} KiB, sim RTF {summary.get('real_time_factor')}"
+    )
     for sid, p in zip(ids, after, strict=False):
         note = " (HEARTBEAT interval had been changed; reset)" if p.heartbeat_reset else ""
-        print(f"vehicle {sid}: heartbeat {'yes' if p.heartbeat else 'NO'}, command ack "
-              f"{p.command_ack}{note}")
+        print(
+            f"vehicle {sid}: heartbeat {'yes' if p.heartbeat else 'NO'}, command ack "
+            f"{p.command_ack}{note}"
+        )
     print()
     print(f"{'check':<22} result")
     for name, ok in checks.items():

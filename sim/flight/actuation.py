@@ -21,8 +21,14 @@ class ActuationMixin(VehicleBase):
         """Write the parameter-derived limits into this vehicle's row of the limit arrays."""
         lim = self.body.limits
         i = self.i
-        (lim.speed_xy_m_s[i], lim.speed_up_m_s[i], lim.speed_dn_m_s[i], lim.accel_xy_m_s2[i],
-         lim.accel_z_m_s2[i], lim.yaw_rate_rad_s[i]) = self.rules.limits(self)
+        (
+            lim.speed_xy_m_s[i],
+            lim.speed_up_m_s[i],
+            lim.speed_dn_m_s[i],
+            lim.accel_xy_m_s2[i],
+            lim.accel_z_m_s2[i],
+            lim.yaw_rate_rad_s[i],
+        ) = self.rules.limits(self)
 
     def set_param(self, name: str, value: float) -> bool:
         """A parameter write (PARAM_SET, through the core's ParamServer veto): refused outside

@@ -213,9 +213,15 @@ class AutopilotRules(abc.ABC):
 class VehicleBase:
     """State and shared views of one vehicle's controller (see the module docstring)."""
 
-    def __init__(self, services: VehicleServices, system_id: int, personality: Personality,
-                 params: dict[str, float], home_ned: FloatArray,
-                 rules: AutopilotRules) -> None:
+    def __init__(
+        self,
+        services: VehicleServices,
+        system_id: int,
+        personality: Personality,
+        params: dict[str, float],
+        home_ned: FloatArray,
+        rules: AutopilotRules,
+    ) -> None:
         self.services = services
         self.rules = rules  # the autopilot's strategy, chosen once
         self.clock = services.clock

@@ -49,17 +49,32 @@ class GuidedMixin(VehicleBase):
 
     def setpoint_local(self, msg: Message) -> None:
         frame = msg.coordinate_frame
-        if frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED,
-                         mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+        if frame not in (
+            mav.MAV_FRAME_LOCAL_NED,
+            mav.MAV_FRAME_LOCAL_OFFSET_NED,
+            mav.MAV_FRAME_BODY_NED,
+            mav.MAV_FRAME_BODY_OFFSET_NED,
+        ):
             return
-        self._setpoint(msg.type_mask, np.array([msg.x, msg.y, msg.z]),
-                       np.array([msg.vx, msg.vy, msg.vz]), msg.yaw, msg.yaw_rate, frame)
+        self._setpoint(
+            msg.type_mask,
+            np.array([msg.x, msg.y, msg.z]),
+            np.array([msg.vx, msg.vy, msg.vz]),
+            msg.yaw,
+            msg.yaw_rate,
+            frame,
+        )
 
     def setpoint_global(self, msg: Message) -> None:
         frame = msg.coordinate_frame
-        if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT,
-                         mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                         mav.MAV_FRAME_GLOBAL_TERRAIN_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+        if frame not in (
+            mav.MAV_FRAME_GLOBAL,
+            mav.MAV_FRAME_GLOBAL_INT,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+            mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+        ):
             return
         pos = np.zeros(3)
         if not msg.type_mask & (TM_X | TM_Y | TM_Z):
@@ -68,11 +83,18 @@ class GuidedMixin(VehicleBase):
             else:
                 alt_amsl = self.geo.alt0_m - float(self.home_ned[2]) + float(msg.alt)
             pos = self.geo.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, alt_amsl)[0]
-        self._setpoint(msg.type_mask, pos, np.array([msg.vx, msg.vy, msg.vz]), msg.yaw,
-                       msg.yaw_rate, mav.MAV_FRAME_LOCAL_NED)
+        self._setpoint(
+            msg.type_mask,
+            pos,
+            np.array([msg.vx, msg.vy, msg.vz]),
+            msg.yaw,
+            msg.yaw_rate,
+            mav.MAV_FRAME_LOCAL_NED,
+        )
 
-    def _setpoint(self, mask: int, pos: FloatArray, vel: FloatArray, yaw: float,
-                  yaw_rate: float, frame: int) -> None:
+    def _setpoint(
+        self, mask: int, pos: FloatArray, vel: FloatArray, yaw: float, yaw_rate: float, frame: int
+    ) -> None:
         now = self.now
         self.setpoint_times.append(now)
         if self.mode.behaviour is not Behaviour.GUIDED:
@@ -110,9 +132,14 @@ class GuidedMixin(VehicleBase):
         else:
             yaw_t = self.goal.yaw_rad if self.goal.yaw_rad is not None else self.yaw
             face = self.rules.position_setpoint_faces_target and any(use_pos)
-        self.goal = Goal(pos=target, pos_mask=(bool(use_pos[0]), bool(use_pos[1]),
-                                               bool(use_pos[2])),
-                         vel=v, yaw_rad=yaw_t, yaw_rate_rad_s=rate_t, face_travel=face)
+        self.goal = Goal(
+            pos=target,
+            pos_mask=(bool(use_pos[0]), bool(use_pos[1]), bool(use_pos[2])),
+            vel=v,
+            yaw_rad=yaw_t,
+            yaw_rate_rad_s=rate_t,
+            face_travel=face,
+        )
         self.guided_velocity_active = not all(use_pos) and any(vel_axes)
         if self.guided_velocity_active:
             self.last_velocity_setpoint_s = now
@@ -120,8 +147,9 @@ class GuidedMixin(VehicleBase):
             self.landed_state = LANDED_TAKEOFF  # PX4 offboard can take off
             self.flight_started_s = now
 
-    def reposition(self, lat: float, lon: float, alt_amsl: float, speed: float,
-                   yaw_deg: float) -> int:
+    def reposition(
+        self, lat: float, lon: float, alt_amsl: float, speed: float, yaw_deg: float
+    ) -> int:
         """MAV_CMD_DO_REPOSITION (PX4: go there in AUTO.LOITER; ArduCopter: GUIDED target)."""
         if not self.armed or self.landed:
             return self.p.refuse_result
@@ -140,9 +168,12 @@ class GuidedMixin(VehicleBase):
         result = self.rules.reposition_mode(self)  # ArduCopter: GUIDED; PX4: AUTO.LOITER
         if result != ACCEPTED:
             return result
-        self.goal = Goal(pos=np.array([n, e, down]), face_travel=not math.isfinite(yaw_deg),
-                         yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
-                         speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None)
+        self.goal = Goal(
+            pos=np.array([n, e, down]),
+            face_travel=not math.isfinite(yaw_deg),
+            yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
+            speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None,
+        )
         self.guided_velocity_active = False
         return ACCEPTED
 

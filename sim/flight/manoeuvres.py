@@ -24,12 +24,17 @@ class ManoeuvresMixin(VehicleBase):
     def _takeoff_mode_update(self) -> None:
         if self.landed and self.landed_state == LANDED_ON_GROUND and self.takeoff_alt_m:
             pos = self.est_pos
-            self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
-                             yaw_rad=self.yaw, speed_up_m_s=self.rules.takeoff_speed(self))
+            self.goal = Goal(
+                pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
+                yaw_rad=self.yaw,
+                speed_up_m_s=self.rules.takeoff_speed(self),
+            )
             self.landed_state = LANDED_TAKEOFF
             self.flight_started_s = self.now
-        if self.takeoff_alt_m is not None and \
-                self.alt_rel_m >= self.takeoff_alt_m - self.rules.alt_radius(self):
+        if (
+            self.takeoff_alt_m is not None
+            and self.alt_rel_m >= self.takeoff_alt_m - self.rules.alt_radius(self)
+        ):
             target_down = float(self.home_ned[2] - self.takeoff_alt_m)
             self.takeoff_alt_m = None
             self.set_mode(self.p.hold_mode)
@@ -44,8 +49,9 @@ class ManoeuvresMixin(VehicleBase):
         self.rtl_alt_m = self.rules.rtl_alt(self)
         self.rtl_phase = "climb"
         self.rtl_phase_since_s = self.now
-        self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.rtl_alt_m]),
-                         yaw_rad=self.yaw)
+        self.goal = Goal(
+            pos=np.array([pos[0], pos[1], self.home_ned[2] - self.rtl_alt_m]), yaw_rad=self.yaw
+        )
 
     def _rtl_update(self) -> bool:
         """Advance RTL; True when the vehicle has landed (RTL complete)."""
@@ -56,26 +62,31 @@ class ManoeuvresMixin(VehicleBase):
             if self.alt_rel_m >= self.rtl_alt_m - 0.3:
                 self.rtl_phase, self.rtl_phase_since_s = "return", now
                 speed = self.rules.rtl_speed(self)
-                self.goal = Goal(pos=np.array([home[0], home[1], home[2] - self.rtl_alt_m]),
-                                 face_travel=True,
-                                 speed_xy_m_s=speed if speed > 0 else self.cruise_speed_m_s())
+                self.goal = Goal(
+                    pos=np.array([home[0], home[1], home[2] - self.rtl_alt_m]),
+                    face_travel=True,
+                    speed_xy_m_s=speed if speed > 0 else self.cruise_speed_m_s(),
+                )
         elif self.rtl_phase == "return":
             if float(np.hypot(*(pos[:2] - home[:2]))) <= 0.5:
                 self.rtl_phase, self.rtl_phase_since_s = "loiter", now
                 descend = self.rules.rtl_loiter_alt(self)
                 if descend is not None:
-                    self.goal = Goal(pos=np.array([home[0], home[1], home[2] - descend]),
-                                     yaw_rad=self.yaw)
+                    self.goal = Goal(
+                        pos=np.array([home[0], home[1], home[2] - descend]), yaw_rad=self.yaw
+                    )
         elif self.rtl_phase == "loiter":
             wait = self.rules.rtl_loiter_s(self)
-            settled = abs(float(self.goal.pos[2] - pos[2])) < 0.3 if self.goal.pos is not None \
-                else True
+            settled = (
+                abs(float(self.goal.pos[2] - pos[2])) < 0.3 if self.goal.pos is not None else True
+            )
             if settled and now - self.rtl_phase_since_s >= wait:
                 final = self.rules.rtl_final_alt(self)
                 if final > 0:
                     self.rtl_phase = "final"
-                    self.goal = Goal(pos=np.array([home[0], home[1], home[2] - final]),
-                                     yaw_rad=self.yaw)
+                    self.goal = Goal(
+                        pos=np.array([home[0], home[1], home[2] - final]), yaw_rad=self.yaw
+                    )
                 else:
                     self.rtl_phase = "land"
                     self.land_xy = home[:2].copy()
@@ -87,8 +98,12 @@ class ManoeuvresMixin(VehicleBase):
         """Descend at the landing speed over ``land_xy``; True once landed."""
         pos = self.est_pos
         xy = self.land_xy if self.land_xy is not None else pos[:2]
-        self.goal = Goal(pos=np.array([xy[0], xy[1], pos[2]]), pos_mask=(True, True, False),
-                         vel=np.array([0.0, 0.0, self.rules.land_speed(self)]), yaw_rad=self.yaw)
+        self.goal = Goal(
+            pos=np.array([xy[0], xy[1], pos[2]]),
+            pos_mask=(True, True, False),
+            vel=np.array([0.0, 0.0, self.rules.land_speed(self)]),
+            yaw_rad=self.yaw,
+        )
         if not self.landed:
             self.landed_state = LANDED_LANDING
         return self.landed

@@ -80,8 +80,7 @@ class MissionMixin(VehicleBase):
         frame = it.frame
         if frame in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU):
             n, e, z = it.x / 1e4, it.y / 1e4, float(it.z)
-            return (np.array([n, e, z]) if frame == mav.MAV_FRAME_LOCAL_NED
-                    else np.array([e, n, -z]))
+            return np.array([n, e, z]) if frame == mav.MAV_FRAME_LOCAL_NED else np.array([e, n, -z])
         if it.x == 0 and it.y == 0:
             n, e = float(pos[0]), float(pos[1])
         else:
@@ -147,14 +146,21 @@ class MissionMixin(VehicleBase):
                 pos = self.est_pos
                 if self.alt_rel_m >= alt - 0.3:
                     return True
-                self.goal = Goal(pos=np.array([pos[0], pos[1], target[2]]), yaw_rad=self.yaw,
-                                 speed_up_m_s=self.rules.takeoff_speed(self))
+                self.goal = Goal(
+                    pos=np.array([pos[0], pos[1], target[2]]),
+                    yaw_rad=self.yaw,
+                    speed_up_m_s=self.rules.takeoff_speed(self),
+                )
                 if self.landed:
                     self.landed_state = LANDED_TAKEOFF
                     self.flight_started_s = now
             return self.alt_rel_m >= alt - self.rules.alt_radius(self)
-        if cmd in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME,
-                   mav.MAV_CMD_NAV_LOITER_UNLIM, mav.MAV_CMD_NAV_SPLINE_WAYPOINT):
+        if cmd in (
+            mav.MAV_CMD_NAV_WAYPOINT,
+            mav.MAV_CMD_NAV_LOITER_TIME,
+            mav.MAV_CMD_NAV_LOITER_UNLIM,
+            mav.MAV_CMD_NAV_SPLINE_WAYPOINT,
+        ):
             if self.landed:
                 climb_to = self.rules.mission_takeoff_alt(self)
                 if climb_to is None:
@@ -170,9 +176,12 @@ class MissionMixin(VehicleBase):
                 self.mission_sub = "wp"
                 yaw = self.rules.waypoint_yaw(self, it)
                 face = yaw is None and self.rules.waypoint_faces_travel(self)
-                self.goal = Goal(pos=target, yaw_rad=yaw if yaw is not None else self.yaw,
-                                 face_travel=face,
-                                 speed_xy_m_s=self.cruise_speed_m_s())
+                self.goal = Goal(
+                    pos=target,
+                    yaw_rad=yaw if yaw is not None else self.yaw,
+                    face_travel=face,
+                    speed_xy_m_s=self.cruise_speed_m_s(),
+                )
             if self.mission_hold_until_s is None:
                 err = target - self.est_pos
                 if not self.rules.waypoint_reached(self, err, it):
@@ -252,11 +261,12 @@ class MissionMixin(VehicleBase):
         """MAV_CMD_DO_SET_HOME: here (param1 = 1) or at lat/lon/alt (AMSL)."""
         if use_current >= 0.5:
             self.home_ned = self.est_pos.copy()
-        elif all(math.isfinite(x) for x in (lat, lon, alt)) and abs(lat) <= 90 \
-                and abs(lon) <= 180:
+        elif all(math.isfinite(x) for x in (lat, lon, alt)) and abs(lat) <= 90 and abs(lon) <= 180:
             home = self.geo.to_ned(lat, lon, alt)[0]
-            if not np.isfinite(home).all() or float(np.hypot(*(home[:2] - self.est_pos[:2]))) \
-                    > 50_000.0:
+            if (
+                not np.isfinite(home).all()
+                or float(np.hypot(*(home[:2] - self.est_pos[:2]))) > 50_000.0
+            ):
                 return mav.MAV_RESULT_DENIED
             self.home_ned = home
         else:

@@ -35,8 +35,10 @@ class ModesMixin(VehicleBase):
             return self.rules.unknown_mode_result
         refuse = self.p.refuse_result
         if spec.needs_rc:
-            self.text(mav.MAV_SEVERITY_CRITICAL, f"Switching to {spec.name} is currently not "
-                      "available: no RC")
+            self.text(
+                mav.MAV_SEVERITY_CRITICAL,
+                f"Switching to {spec.name} is currently not available: no RC",
+            )
             return refuse
         if spec.needs_position and not self.has_position:
             self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.mode_needs_position)
@@ -66,14 +68,23 @@ class ModesMixin(VehicleBase):
         elif b is Behaviour.TAKEOFF:
             if self.takeoff_alt_m is None:
                 self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")
-            self.goal = Goal(pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
-                             yaw_rad=self.yaw, speed_up_m_s=self.rules.takeoff_speed(self))
+            self.goal = Goal(
+                pos=np.array([pos[0], pos[1], self.home_ned[2] - self.takeoff_alt_m]),
+                yaw_rad=self.yaw,
+                speed_up_m_s=self.rules.takeoff_speed(self),
+            )
         if b is not Behaviour.TAKEOFF and not (b is Behaviour.GUIDED and self.rules.guided_takeoff):
             self.takeoff_alt_m = None  # a takeoff in progress ends with the mode
-        if old.behaviour is Behaviour.MISSION and b is not Behaviour.MISSION \
-                and self.mission_state != mav.MISSION_STATE_COMPLETE:
-            self.mission_state = (mav.MISSION_STATE_PAUSED if self.mission_store.items() else
-                                  mav.MISSION_STATE_NO_MISSION)
+        if (
+            old.behaviour is Behaviour.MISSION
+            and b is not Behaviour.MISSION
+            and self.mission_state != mav.MISSION_STATE_COMPLETE
+        ):
+            self.mission_state = (
+                mav.MISSION_STATE_PAUSED
+                if self.mission_store.items()
+                else mav.MISSION_STATE_NO_MISSION
+            )
 
     def arm(self, force: bool = False) -> int:
         refuse = self.p.refuse_result
@@ -91,8 +102,9 @@ class ModesMixin(VehicleBase):
                 self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_low_battery)
                 return refuse
             if self.mode.behaviour is Behaviour.LAND or self.mode.behaviour is Behaviour.RTL:
-                self.text(mav.MAV_SEVERITY_CRITICAL,
-                          self.rules.text.arm_mode.format(mode=self.mode.name))
+                self.text(
+                    mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_mode.format(mode=self.mode.name)
+                )
                 return refuse
             refusal = self.rules.arm_refusal(self)
             if refusal is not None:

@@ -62,10 +62,14 @@ class ArduCopterRules(AutopilotRules):
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
-        return (max(p("WPNAV_SPEED"), 20.0) / 100.0, max(p("WPNAV_SPEED_UP"), 10.0) / 100.0,
-                max(p("WPNAV_SPEED_DN"), 10.0) / 100.0, max(p("WPNAV_ACCEL"), 50.0) / 100.0,
-                max(p("WPNAV_ACCEL_Z"), 50.0) / 100.0,
-                math.radians(max(p("ATC_SLEW_YAW"), 500.0) / 100.0))
+        return (
+            max(p("WPNAV_SPEED"), 20.0) / 100.0,
+            max(p("WPNAV_SPEED_UP"), 10.0) / 100.0,
+            max(p("WPNAV_SPEED_DN"), 10.0) / 100.0,
+            max(p("WPNAV_ACCEL"), 50.0) / 100.0,
+            max(p("WPNAV_ACCEL_Z"), 50.0) / 100.0,
+            math.radians(max(p("ATC_SLEW_YAW"), 500.0) / 100.0),
+        )
 
     def cruise_speed(self, v: VehicleBase) -> float:
         return v.param("WPNAV_SPEED") / 100.0
@@ -89,8 +93,12 @@ class ArduCopterRules(AutopilotRules):
         return 1.0  # no offboard failsafe; only the streaming check reads it
 
     def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
-        if spec.behaviour is Behaviour.MISSION and v.armed and v.landed \
-                and not v.mission_starts_with_takeoff():
+        if (
+            spec.behaviour is Behaviour.MISSION
+            and v.armed
+            and v.landed
+            and not v.mission_starts_with_takeoff()
+        ):
             return "Auto: Missing Takeoff Cmd"
         return None
 
@@ -105,8 +113,13 @@ class ArduCopterRules(AutopilotRules):
     def takeoff(self, v: VehicleBase, alt_rel_m: float) -> int:
         """MAV_CMD_NAV_TAKEOFF: only armed, landed and in GUIDED; the climb starts at once."""
         if v.mode.behaviour is not Behaviour.GUIDED or not v.armed or not v.landed:
-            reason = ("Takeoff: not armed" if not v.armed else "Takeoff: already flying"
-                      if not v.landed else "Takeoff: mode not GUIDED")
+            reason = (
+                "Takeoff: not armed"
+                if not v.armed
+                else "Takeoff: already flying"
+                if not v.landed
+                else "Takeoff: mode not GUIDED"
+            )
             v.text(mav.MAV_SEVERITY_CRITICAL, reason)
             return v.p.refuse_result
         if not math.isfinite(alt_rel_m) or alt_rel_m > 10_000:
@@ -114,8 +127,11 @@ class ArduCopterRules(AutopilotRules):
         alt = max(alt_rel_m, 0.5)
         v.takeoff_alt_m = alt
         pos = v.est_pos
-        v.goal = Goal(pos=np.array([pos[0], pos[1], v.home_ned[2] - alt]),
-                      yaw_rad=v.yaw, speed_up_m_s=self.takeoff_speed(v))
+        v.goal = Goal(
+            pos=np.array([pos[0], pos[1], v.home_ned[2] - alt]),
+            yaw_rad=v.yaw,
+            speed_up_m_s=self.takeoff_speed(v),
+        )
         v.landed_state = LANDED_TAKEOFF
         v.flight_started_s = v.now
         return ACCEPTED
@@ -161,12 +177,18 @@ class ArduCopterRules(AutopilotRules):
     def guided_update(self, v: VehicleBase) -> None:
         """The end of a GUIDED takeoff, and GUID_TIMEOUT: velocity commands expire, the vehicle
         stops and holds."""
-        if v.landed_state == LANDED_TAKEOFF and v.takeoff_alt_m is not None \
-                and v.alt_rel_m >= v.takeoff_alt_m - 0.1:
+        if (
+            v.landed_state == LANDED_TAKEOFF
+            and v.takeoff_alt_m is not None
+            and v.alt_rel_m >= v.takeoff_alt_m - 0.1
+        ):
             v.takeoff_alt_m = None
             v.landed_state = LANDED_IN_AIR
-        if v.guided_velocity_active and v.last_velocity_setpoint_s is not None and \
-                v.now - v.last_velocity_setpoint_s > v.param("GUID_TIMEOUT"):
+        if (
+            v.guided_velocity_active
+            and v.last_velocity_setpoint_s is not None
+            and v.now - v.last_velocity_setpoint_s > v.param("GUID_TIMEOUT")
+        ):
             v.guided_velocity_active = False
             v.goal = Goal(pos=v.stop_point(), yaw_rad=v.yaw)
 
@@ -205,9 +227,14 @@ class PX4Rules(AutopilotRules):
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
-        return (max(p("MPC_XY_VEL_MAX"), 0.5), max(p("MPC_Z_VEL_MAX_UP"), 0.5),
-                max(p("MPC_Z_VEL_MAX_DN"), 0.5), max(p("MPC_ACC_HOR"), 0.5),
-                max(p("MPC_ACC_UP_MAX"), 0.5), math.radians(max(p("MPC_YAWRAUTO_MAX"), 5.0)))
+        return (
+            max(p("MPC_XY_VEL_MAX"), 0.5),
+            max(p("MPC_Z_VEL_MAX_UP"), 0.5),
+            max(p("MPC_Z_VEL_MAX_DN"), 0.5),
+            max(p("MPC_ACC_HOR"), 0.5),
+            max(p("MPC_ACC_UP_MAX"), 0.5),
+            math.radians(max(p("MPC_YAWRAUTO_MAX"), 5.0)),
+        )
 
     def cruise_speed(self, v: VehicleBase) -> float:
         return v.param("MPC_XY_CRUISE")
@@ -254,8 +281,9 @@ class PX4Rules(AutopilotRules):
             return v.p.refuse_result
         if math.isfinite(alt_rel_m) and alt_rel_m > 10_000:
             return mav.MAV_RESULT_DENIED
-        v.takeoff_alt_m = alt_rel_m if math.isfinite(alt_rel_m) and alt_rel_m > 0 \
-            else v.param("MIS_TAKEOFF_ALT")
+        v.takeoff_alt_m = (
+            alt_rel_m if math.isfinite(alt_rel_m) and alt_rel_m > 0 else v.param("MIS_TAKEOFF_ALT")
+        )
         assert v.p.takeoff_mode is not None
         v.set_mode(v.p.takeoff_mode)
         return ACCEPTED
@@ -283,8 +311,11 @@ class PX4Rules(AutopilotRules):
         return v.param("MIS_TAKEOFF_ALT")  # climbs there before a first waypoint
 
     def waypoint_yaw(self, v: VehicleBase, item: MissionItem) -> float | None:
-        if item.command == mav.MAV_CMD_NAV_WAYPOINT and math.isfinite(item.param4) \
-                and item.param4 != 0:
+        if (
+            item.command == mav.MAV_CMD_NAV_WAYPOINT
+            and math.isfinite(item.param4)
+            and item.param4 != 0
+        ):
             return math.radians(item.param4)
         return None
 
@@ -292,8 +323,9 @@ class PX4Rules(AutopilotRules):
         return True
 
     def waypoint_reached(self, v: VehicleBase, err: FloatArray, item: MissionItem) -> bool:
-        return float(np.hypot(err[0], err[1])) <= self.acceptance_radius(v, item) \
-            and abs(float(err[2])) <= self.alt_radius(v)
+        return float(np.hypot(err[0], err[1])) <= self.acceptance_radius(v, item) and abs(
+            float(err[2])
+        ) <= self.alt_radius(v)
 
     def mission_end(self, v: VehicleBase) -> None:
         if not v.landed:
@@ -309,8 +341,9 @@ class PX4Rules(AutopilotRules):
         last = v.setpoint_times[-1] if v.setpoint_times else -math.inf
         if v.now - last > v.param("COM_OF_LOSS_T"):
             assert v.p.offboard_fallback_mode is not None
-            v.set_mode(v.p.offboard_fallback_mode,
-                       reason="Failsafe activated: offboard signal lost, Hold")
+            v.set_mode(
+                v.p.offboard_fallback_mode, reason="Failsafe activated: offboard signal lost, Hold"
+            )
 
 
 RULES: dict[str, AutopilotRules] = {"ardupilot": ArduCopterRules(), "px4": PX4Rules()}

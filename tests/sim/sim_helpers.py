@@ -52,10 +52,18 @@ class RunningSim:
 
 
 @contextlib.asynccontextmanager
-async def running_sim(n: int = 1, autopilot: str = "ardupilot", speedup: float = 5.0, *,
-                      shared: bool = False, api: bool = False, scenario: Scenario | None = None,
-                      cfg: SwarmConfig | None = None, port_options: dict[str, Any] | None = None,
-                      **kw: Any) -> AsyncIterator[RunningSim]:
+async def running_sim(
+    n: int = 1,
+    autopilot: str = "ardupilot",
+    speedup: float = 5.0,
+    *,
+    shared: bool = False,
+    api: bool = False,
+    scenario: Scenario | None = None,
+    cfg: SwarmConfig | None = None,
+    port_options: dict[str, Any] | None = None,
+    **kw: Any,
+) -> AsyncIterator[RunningSim]:
     """A stub running on the current loop; vehicles send to a free GCS port (and API ports);
     ``port_options`` go to :class:`PortConfig` (``max_peers``, ``peer_timeout_s``)."""
     ports = free_udp_ports(2 + n)
@@ -64,12 +72,22 @@ async def running_sim(n: int = 1, autopilot: str = "ardupilot", speedup: float =
         cfg = SwarmConfig(vehicles=specs_for(n, autopilot), speedup=speedup, **kw)
     swarm = Swarm(cfg, scenario)
     opts = port_options or {}
-    pc = PortConfig(local_base=0, api_base=ports[2] if api else None, gcs_port=gcs,
-                    shared_port=ports[1] if shared else None, **opts)
+    pc = PortConfig(
+        local_base=0,
+        api_base=ports[2] if api else None,
+        gcs_port=gcs,
+        shared_port=ports[1] if shared else None,
+        **opts,
+    )
     if api:
         # api_base + i must be free for every i: take a fresh contiguous block
-        pc = PortConfig(local_base=0, api_base=contiguous_udp_block(n), gcs_port=gcs,
-                        shared_port=ports[1] if shared else None, **opts)
+        pc = PortConfig(
+            local_base=0,
+            api_base=contiguous_udp_block(n),
+            gcs_port=gcs,
+            shared_port=ports[1] if shared else None,
+            **opts,
+        )
     server = SimServer(swarm, pc)
     await server.start()
     task = asyncio.create_task(server.run())
@@ -103,8 +121,9 @@ def contiguous_udp_block(n: int) -> int:
     raise RuntimeError("no contiguous block of free UDP ports")
 
 
-async def wait_until(pred: Callable[[], bool], timeout_s: float, what: str,
-                     poll_s: float = 0.02) -> None:
+async def wait_until(
+    pred: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02
+) -> None:
     """Poll ``pred`` on the event loop until true, or fail the test after ``timeout_s`` wall."""
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout_s

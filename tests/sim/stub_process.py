@@ -62,8 +62,11 @@ class StubProcess:
         """A pymavlink ``udpout`` link to vehicle ``system_id``'s own port (it answers it after
         the first HEARTBEAT)."""
         m = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{self.local_base + system_id - 1}", source_system=source_system,
-            source_component=190, dialect="ardupilotmega")
+            f"udpout:127.0.0.1:{self.local_base + system_id - 1}",
+            source_system=source_system,
+            source_component=190,
+            dialect="ardupilotmega",
+        )
         return m
 
 
@@ -71,8 +74,9 @@ def wait_heartbeat(m: Any, timeout_s: float = 15.0) -> Any:
     """Send HEARTBEATs (a ground station's) until the vehicle's HEARTBEAT comes back."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-                             0, 0, 0)
+        m.mav.heartbeat_send(
+            mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+        )
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
         if hb is not None and hb.get_srcComponent() == 1:
             return hb
@@ -80,18 +84,33 @@ def wait_heartbeat(m: Any, timeout_s: float = 15.0) -> Any:
 
 
 @contextlib.contextmanager
-def stub_process(*args: str, vehicles: int = 1, api: bool = False,
-                 speedup: float = 5.0) -> Iterator[StubProcess]:
+def stub_process(
+    *args: str, vehicles: int = 1, api: bool = False, speedup: float = 5.0
+) -> Iterator[StubProcess]:
     """Run ``python -m sim`` with ``args`` on free ports; stops it (SIGINT) on exit."""
     local_base = contiguous_udp_block(vehicles)
     gcs = free_udp_ports(1)[0]
     api_base = contiguous_udp_block(vehicles) if api else None
-    cmd = [sys.executable, "-m", "sim", "--vehicles", str(vehicles), "--speedup", f"{speedup:g}",
-           "--local-port-base", str(local_base), "--gcs-port", str(gcs),
-           "--api-port-base", str(api_base or 0), *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--vehicles",
+        str(vehicles),
+        "--speedup",
+        f"{speedup:g}",
+        "--local-port-base",
+        str(local_base),
+        "--gcs-port",
+        str(gcs),
+        "--api-port-base",
+        str(api_base or 0),
+        *args,
+    ]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     stub = StubProcess(proc, local_base, gcs, api_base)
     try:
         yield stub

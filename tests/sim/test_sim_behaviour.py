@@ -18,8 +18,9 @@ POS_ONLY = 0b0000_1111_1111_1000
 VEL_ONLY = 0b0000_1111_1100_0111
 
 
-def guided_in_air(autopilot: str = "ardupilot", alt_m: float = 5.0,
-                  params: dict[str, float] | None = None) -> Swarm:
+def guided_in_air(
+    autopilot: str = "ardupilot", alt_m: float = 5.0, params: dict[str, float] | None = None
+) -> Swarm:
     sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot), params=params or {}))
     v = sw.vehicles[0]
     if autopilot == "ardupilot":
@@ -96,13 +97,16 @@ def test_mission_speed_hold_time_and_reached_order() -> None:
     v = sw.vehicles[0]
     x1, y1 = latlon(sw, 30.0, 0.0)
     x2, y2 = latlon(sw, 30.0, 30.0)
-    load_mission(sw, [
-        MissionItem(seq=0),  # home
-        MissionItem(seq=1, command=mav.MAV_CMD_DO_CHANGE_SPEED, param1=1, param2=3.0),
-        MissionItem(seq=2, x=x1, y=y1, z=5.0, param1=4.0),  # hold 4 s
-        MissionItem(seq=3, command=mav.MAV_CMD_DO_CHANGE_SPEED, param1=1, param2=8.0),
-        MissionItem(seq=4, x=x2, y=y2, z=5.0),
-    ])
+    load_mission(
+        sw,
+        [
+            MissionItem(seq=0),  # home
+            MissionItem(seq=1, command=mav.MAV_CMD_DO_CHANGE_SPEED, param1=1, param2=3.0),
+            MissionItem(seq=2, x=x1, y=y1, z=5.0, param1=4.0),  # hold 4 s
+            MissionItem(seq=3, command=mav.MAV_CMD_DO_CHANGE_SPEED, param1=1, param2=8.0),
+            MissionItem(seq=4, x=x2, y=y2, z=5.0),
+        ],
+    )
     assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 3) == 0
     speeds: list[tuple[int, float]] = []
     t_reached: dict[int, float] = {}
@@ -124,15 +128,28 @@ def test_mission_speed_hold_time_and_reached_order() -> None:
     currents = [e["value"] for e in sw.log.events if e["kind"] == "mission_current"]
     assert currents[:4] == [1, 2, 3, 4]
     # the hold: item 3 became current 4 s after item 2 was reached
-    t_cur3 = next(e["t_s"] for e in sw.log.events
-                  if e["kind"] == "mission_current" and e["value"] == 3)
+    t_cur3 = next(
+        e["t_s"] for e in sw.log.events if e["kind"] == "mission_current" and e["value"] == 3
+    )
     assert t_cur3 - t_reached[2] == pytest.approx(4.0, abs=0.1)
 
 
-def target_local(sw: Swarm, frame: int, mask: int, pos: tuple[float, float, float],
-                 vel: tuple[float, float, float] = (0, 0, 0), yaw: float = 0.0) -> None:
-    sw.handle(0, stamp(mav.MAVLink_set_position_target_local_ned_message(
-        sw.clock.time_boot_ms, 1, 1, frame, mask, *pos, *vel, 0, 0, 0, yaw, 0)))
+def target_local(
+    sw: Swarm,
+    frame: int,
+    mask: int,
+    pos: tuple[float, float, float],
+    vel: tuple[float, float, float] = (0, 0, 0),
+    yaw: float = 0.0,
+) -> None:
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_set_position_target_local_ned_message(
+                sw.clock.time_boot_ms, 1, 1, frame, mask, *pos, *vel, 0, 0, 0, yaw, 0
+            )
+        ),
+    )
 
 
 def test_position_targets_in_local_and_body_frames_and_global_int() -> None:
@@ -142,19 +159,18 @@ def test_position_targets_in_local_and_body_frames_and_global_int() -> None:
     run_s(sw, 15.0)
     assert v.est_pos == pytest.approx([10.0, 5.0, -8.0], abs=0.1)
     # yaw to east, then a BODY_NED offset of 4 m forward goes 4 m east
-    target_local(sw, mav.MAV_FRAME_LOCAL_NED, POS_ONLY & ~1024, (10.0, 5.0, -8.0),
-                 yaw=math.pi / 2)
+    target_local(sw, mav.MAV_FRAME_LOCAL_NED, POS_ONLY & ~1024, (10.0, 5.0, -8.0), yaw=math.pi / 2)
     run_s(sw, 5.0)
     assert v.yaw == pytest.approx(math.pi / 2, abs=0.02)
-    target_local(sw, mav.MAV_FRAME_BODY_NED, POS_ONLY & ~1024, (4.0, 0.0, 0.0),
-                 yaw=math.pi / 2)
+    target_local(sw, mav.MAV_FRAME_BODY_NED, POS_ONLY & ~1024, (4.0, 0.0, 0.0), yaw=math.pi / 2)
     run_s(sw, 8.0)
     assert v.est_pos == pytest.approx([10.0, 9.0, -8.0], abs=0.15)
     # BODY_NED velocity 1 m/s forward (east while facing east) for 3 s
     start = v.est_pos.copy()
     for _ in range(6):
-        target_local(sw, mav.MAV_FRAME_BODY_NED, VEL_ONLY & ~1024, (0, 0, 0), (1.0, 0, 0),
-                     yaw=math.pi / 2)
+        target_local(
+            sw, mav.MAV_FRAME_BODY_NED, VEL_ONLY & ~1024, (0, 0, 0), (1.0, 0, 0), yaw=math.pi / 2
+        )
         run_s(sw, 0.5)
     moved = v.est_pos - start
     assert moved[1] > 2.0
@@ -168,14 +184,40 @@ def test_position_targets_in_local_and_body_frames_and_global_int() -> None:
     assert v.est_pos[2] == pytest.approx(-6.0, abs=0.2)
     # SET_POSITION_TARGET_GLOBAL_INT, relative altitude
     lat, lon = latlon(sw, -5.0, -5.0)
-    sw.handle(0, stamp(mav.MAVLink_set_position_target_global_int_message(
-        sw.clock.time_boot_ms, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POS_ONLY, lat, lon,
-        3.0, 0, 0, 0, 0, 0, 0, 0, 0)))
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_set_position_target_global_int_message(
+                sw.clock.time_boot_ms,
+                1,
+                1,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                POS_ONLY,
+                lat,
+                lon,
+                3.0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        ),
+    )
     run_s(sw, 15.0)
     assert v.est_pos == pytest.approx([-5.0, -5.0, -3.0], abs=0.15)
     # targets for another system id are ignored
-    sw.handle(0, stamp(mav.MAVLink_set_position_target_local_ned_message(
-        0, 7, 1, mav.MAV_FRAME_LOCAL_NED, POS_ONLY, 50, 50, -5, 0, 0, 0, 0, 0, 0, 0, 0)))
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 7, 1, mav.MAV_FRAME_LOCAL_NED, POS_ONLY, 50, 50, -5, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        ),
+    )
     run_s(sw, 3.0)
     assert v.est_pos == pytest.approx([-5.0, -5.0, -3.0], abs=0.15)
 
@@ -200,17 +242,21 @@ def test_message_intervals_request_message_and_time_boot_ms() -> None:
     assert command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, interval, -1) == 0  # off
     run_s(sw, 3.0)
     assert count(sw.drain(0), "GLOBAL_POSITION_INT") == 0
-    assert command(sw, 1, mav.MAV_CMD_REQUEST_MESSAGE,
-                   mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
+    assert command(sw, 1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
     run_s(sw, 0.05)
     av = [m for m in sw.drain(0) if m.get_type() == "AUTOPILOT_VERSION"]
     assert len(av) == 1
     assert av[0].capabilities & mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    sw.handle(0, stamp(mav.MAVLink_command_long_message(
-        1, 1, mav.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)))
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_command_long_message(
+                1, 1, mav.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        ),
+    )
     home = [m for m in sw.drain(0) if m.get_type() == "HOME_POSITION"]
     assert home
     assert home[0].latitude == round(sw.geo.lat0_deg * 1e7)
     # an unknown message id is refused as an invalid parameter
-    assert command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 60000, 100000) == \
-        mav.MAV_RESULT_DENIED
+    assert command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 60000, 100000) == mav.MAV_RESULT_DENIED

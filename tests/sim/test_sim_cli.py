@@ -21,16 +21,43 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def sim_cmd(*args: str) -> list[str]:
     gcs, api = free_udp_ports(2)
-    return [sys.executable, "-m", "sim", "--local-port-base", "0", "--gcs-port", str(gcs),
-            "--api-port-base", str(api), *args]
+    return [
+        sys.executable,
+        "-m",
+        "sim",
+        "--local-port-base",
+        "0",
+        "--gcs-port",
+        str(gcs),
+        "--api-port-base",
+        str(api),
+        *args,
+    ]
 
 
 def test_duration_run_prints_endpoints_summary_and_writes_the_log(tmp_path: Path) -> None:
     log = tmp_path / "run.npz"
     out = subprocess.run(
-        sim_cmd("--scenario", str(ROOT / "missions" / "sim-mixed-3d.json"), "--speedup", "max",
-                "--duration", "2", "--log", str(log), "--gps-noise-m", "1.0", "--seed", "3"),
-        cwd=ROOT, capture_output=True, text=True, timeout=60, check=False)
+        sim_cmd(
+            "--scenario",
+            str(ROOT / "missions" / "sim-mixed-3d.json"),
+            "--speedup",
+            "max",
+            "--duration",
+            "2",
+            "--log",
+            str(log),
+            "--gps-noise-m",
+            "1.0",
+            "--seed",
+            "3",
+        ),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert lines[0].startswith("mavswarm-sim: 3 vehicle(s), speedup max")
@@ -52,8 +79,13 @@ def test_duration_run_prints_endpoints_summary_and_writes_the_log(tmp_path: Path
 
 def test_sigterm_exits_cleanly_and_writes_the_log(tmp_path: Path) -> None:
     log = tmp_path / "run.npz"
-    proc = subprocess.Popen(sim_cmd("--vehicles", "2", "--speedup", "5", "--log", str(log)),
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        sim_cmd("--vehicles", "2", "--speedup", "5", "--log", str(log)),
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline()
@@ -71,22 +103,40 @@ def test_sigterm_exits_cleanly_and_writes_the_log(tmp_path: Path) -> None:
 
 def test_bad_scenario_names_the_field(tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
-    bad.write_text('{"dims": 2, "area": {"min": [0, 0], "max": [10, 10]}, "pois": [],'
-                   ' "vehicles": [{"spawn": [20, 0]}]}')
-    out = subprocess.run(sim_cmd("--scenario", str(bad), "--duration", "1"), cwd=ROOT,
-                         capture_output=True, text=True, timeout=60, check=False)
+    bad.write_text(
+        '{"dims": 2, "area": {"min": [0, 0], "max": [10, 10]}, "pois": [],'
+        ' "vehicles": [{"spawn": [20, 0]}]}'
+    )
+    out = subprocess.run(
+        sim_cmd("--scenario", str(bad), "--duration", "1"),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert out.returncode == 2
     assert "vehicles[0].spawn" in out.stderr
     assert "outside the area" in out.stderr
 
 
-
 def test_make_swarm_options() -> None:
     from sim.cli import build_parser, make_swarm
 
-    args = build_parser().parse_args([
-        "--scenario", str(ROOT / "missions" / "sim-mixed-3d.json"), "--vehicles", "2",
-        "--autopilot", "px4", "--param", "MPC_XY_VEL_MAX=7", "--home", "40.0,-74.0,10"])
+    args = build_parser().parse_args(
+        [
+            "--scenario",
+            str(ROOT / "missions" / "sim-mixed-3d.json"),
+            "--vehicles",
+            "2",
+            "--autopilot",
+            "px4",
+            "--param",
+            "MPC_XY_VEL_MAX=7",
+            "--home",
+            "40.0,-74.0,10",
+        ]
+    )
     sw = make_swarm(args)
     assert [v.p.name for v in sw.vehicles] == ["px4", "px4"]
     assert [v.system_id for v in sw.vehicles] == [1, 2]

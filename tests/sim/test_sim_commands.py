@@ -29,12 +29,16 @@ def test_unknown_commands_answer_unsupported() -> None:
     assert command(sw, 1, mav.MAV_CMD_DO_SET_SERVO, 1, 1500) == mav.MAV_RESULT_UNSUPPORTED
 
 
-@pytest.mark.parametrize(("autopilot", "result", "mode"), [
-    ("ardupilot", mav.MAV_RESULT_UNSUPPORTED, "GUIDED"),
-    ("px4", mav.MAV_RESULT_ACCEPTED, "AUTO.LOITER"),
-])
-def test_loiter_unlim_as_a_command_holds_on_px4_only(autopilot: str, result: int,
-                                                    mode: str) -> None:
+@pytest.mark.parametrize(
+    ("autopilot", "result", "mode"),
+    [
+        ("ardupilot", mav.MAV_RESULT_UNSUPPORTED, "GUIDED"),
+        ("px4", mav.MAV_RESULT_ACCEPTED, "AUTO.LOITER"),
+    ],
+)
+def test_loiter_unlim_as_a_command_holds_on_px4_only(
+    autopilot: str, result: int, mode: str
+) -> None:
     sw = airborne(autopilot)
     assert command(sw, 1, mav.MAV_CMD_NAV_LOITER_UNLIM) == result
     assert sw.vehicles[0].mode.name == mode
@@ -70,8 +74,9 @@ def test_change_speed_denies_nonsense_and_ignores_zero() -> None:
     assert v.mission_speed_m_s == 7.0
 
 
-@pytest.mark.parametrize(("autopilot", "result"), [
-    ("ardupilot", mav.MAV_RESULT_FAILED), ("px4", mav.MAV_RESULT_DENIED)])
+@pytest.mark.parametrize(
+    ("autopilot", "result"), [("ardupilot", mav.MAV_RESULT_FAILED), ("px4", mav.MAV_RESULT_DENIED)]
+)
 def test_mission_start_without_a_mission(autopilot: str, result: int) -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot)))
     assert command(sw, 1, mav.MAV_CMD_MISSION_START, 0, 0) == result

@@ -20,11 +20,28 @@ DIALECTS = {"common": common, "ardupilotmega": ardupilotmega}
 
 # what the stub sends on its own or in answer to the requests below
 EXPECTED = {
-    "HEARTBEAT", "SYS_STATUS", "BATTERY_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT",
-    "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "EXTENDED_SYS_STATE", "HOME_POSITION",
-    "MISSION_CURRENT", "SYSTEM_TIME", "OBSTACLE_DISTANCE", "AUTOPILOT_VERSION", "STATUSTEXT",
-    "TIMESYNC", "COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_ACK",
-    "MISSION_COUNT", "MISSION_ITEM_INT",
+    "HEARTBEAT",
+    "SYS_STATUS",
+    "BATTERY_STATUS",
+    "GPS_RAW_INT",
+    "GLOBAL_POSITION_INT",
+    "LOCAL_POSITION_NED",
+    "ATTITUDE",
+    "VFR_HUD",
+    "EXTENDED_SYS_STATE",
+    "HOME_POSITION",
+    "MISSION_CURRENT",
+    "SYSTEM_TIME",
+    "OBSTACLE_DISTANCE",
+    "AUTOPILOT_VERSION",
+    "STATUSTEXT",
+    "TIMESYNC",
+    "COMMAND_ACK",
+    "PARAM_VALUE",
+    "MISSION_REQUEST_INT",
+    "MISSION_ACK",
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
 }
 
 
@@ -40,22 +57,47 @@ def exercise(sw: Swarm) -> list[Any]:
             out.extend(sw.drain(i))
 
         for msgid in (mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, mav.MAVLINK_MSG_ID_HOME_POSITION):
-            send(mav.MAVLink_command_long_message(sid, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
-                                                  msgid, 0, 0, 0, 0, 0, 0))
+            send(
+                mav.MAVLink_command_long_message(
+                    sid, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, msgid, 0, 0, 0, 0, 0, 0
+                )
+            )
         send(mav.MAVLink_timesync_message(0, 123456789))
         send(mav.MAVLink_set_mode_message(sid, 1, v.p.mode(v.p.hold_mode).custom_mode))
         send(mav.MAVLink_param_request_read_message(sid, 1, v.p.params[0].name.encode(), -1))
-        send(mav.MAVLink_param_set_message(sid, 1, v.p.params[0].name.encode(), 1e30,
-                                           mav.MAV_PARAM_TYPE_REAL32))
+        send(
+            mav.MAVLink_param_set_message(
+                sid, 1, v.p.params[0].name.encode(), 1e30, mav.MAV_PARAM_TYPE_REAL32
+            )
+        )
         send(mav.MAVLink_mission_count_message(sid, 1, 1, 0))
-        send(mav.MAVLink_mission_item_int_message(
-            sid, 1, 0, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1,
-            0, 0, 0, 0, int(sw.geo.lat0_deg * 1e7), int(sw.geo.lon0_deg * 1e7), 10.0, 0))
+        send(
+            mav.MAVLink_mission_item_int_message(
+                sid,
+                1,
+                0,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                mav.MAV_CMD_NAV_WAYPOINT,
+                0,
+                1,
+                0,
+                0,
+                0,
+                0,
+                int(sw.geo.lat0_deg * 1e7),
+                int(sw.geo.lon0_deg * 1e7),
+                10.0,
+                0,
+            )
+        )
         send(mav.MAVLink_mission_request_list_message(sid, 1, 0))
         send(mav.MAVLink_mission_request_int_message(sid, 1, 0, 0))
         sw.set_gps_fix(sid, 0)
-        send(mav.MAVLink_command_long_message(sid, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                              1, 0, 0, 0, 0, 0, 0))
+        send(
+            mav.MAVLink_command_long_message(
+                sid, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+            )
+        )
         sw.set_gps_fix(sid, 3)
     for _ in range(300):  # 3 s: every stream at least once
         sw.step()
@@ -66,7 +108,8 @@ def exercise(sw: Swarm) -> list[Any]:
 
 @pytest.mark.parametrize("build_with", sorted(DIALECTS))
 def test_every_stub_message_builds_and_packs_in_both_dialects(
-        build_with: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    build_with: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     dialect: ModuleType = DIALECTS[build_with]
     # the stub's builders take their message classes from this dialect
     monkeypatch.setattr(sim.telemetry, "mav", dialect)

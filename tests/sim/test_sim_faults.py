@@ -45,9 +45,29 @@ def command(sw: Swarm, sysid: int, cmd: int, *params: float) -> int:
 def velocity(sw: Swarm, sysid: int, vn: float, ve: float, vd: float = 0.0) -> None:
     i = sw.index_of(sysid)
     assert i is not None
-    sw.handle(i, stamp(mav.MAVLink_set_position_target_local_ned_message(
-        sw.clock.time_boot_ms, sysid, 1, mav.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0,
-        vn, ve, vd, 0, 0, 0, 0, 0)))
+    sw.handle(
+        i,
+        stamp(
+            mav.MAVLink_set_position_target_local_ned_message(
+                sw.clock.time_boot_ms,
+                sysid,
+                1,
+                mav.MAV_FRAME_LOCAL_NED,
+                VEL_ONLY,
+                0,
+                0,
+                0,
+                vn,
+                ve,
+                vd,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        ),
+    )
 
 
 def run_s(sw: Swarm, seconds: float, every_s: float = 0.0, action: Any = None) -> None:
@@ -118,16 +138,23 @@ def test_px4_offboard_loss_falls_back_to_hold_after_com_of_loss_t() -> None:
     assert any("offboard" in t.lower() for t in texts)
 
 
-@pytest.mark.parametrize(("autopilot", "refused"), [
-    ("ardupilot", mav.MAV_RESULT_FAILED), ("px4", mav.MAV_RESULT_TEMPORARILY_REJECTED)])
+@pytest.mark.parametrize(
+    ("autopilot", "refused"),
+    [("ardupilot", mav.MAV_RESULT_FAILED), ("px4", mav.MAV_RESULT_TEMPORARILY_REJECTED)],
+)
 def test_rejected_commands_leave_the_state_unchanged(autopilot: str, refused: int) -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot)))
     v = sw.vehicles[0]
     run_s(sw, 1.0)
 
     def snapshot() -> tuple[Any, ...]:
-        return (v.mode.name, v.armed, v.landed_state, tuple(np.round(v.est_pos, 3)),
-                sw.targets.motors_on[0])
+        return (
+            v.mode.name,
+            v.armed,
+            v.landed_state,
+            tuple(np.round(v.est_pos, 3)),
+            sw.targets.motors_on[0],
+        )
 
     # no GPS fix in a position mode (ArduCopter arms without GPS in STABILIZE, as the real one
     # does): arming refused, announced, nothing changes
@@ -172,8 +199,11 @@ def test_rejected_commands_leave_the_state_unchanged(autopilot: str, refused: in
     # a second takeoff in the air is refused
     assert command(sw, 1, mav.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), 20.0) == refused
     # an unknown mode number is refused; an unknown command is unsupported
-    assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 99, 0) in (refused, mav.MAV_RESULT_FAILED,
-                                                                 mav.MAV_RESULT_UNSUPPORTED)
+    assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 99, 0) in (
+        refused,
+        mav.MAV_RESULT_FAILED,
+        mav.MAV_RESULT_UNSUPPORTED,
+    )
     assert command(sw, 1, mav.MAV_CMD_DO_SET_SERVO, 1, 1500) == mav.MAV_RESULT_UNSUPPORTED
     run_s(sw, 1.0)
     after = snapshot()
@@ -198,8 +228,9 @@ def test_arducopter_auto_refused_on_the_ground_without_a_takeoff_item() -> None:
 
     lat, lon, _ = sw.geo.to_geodetic(np.array([[10.0, 0.0, 0.0]]))
     wp = MissionItem(seq=1, x=round(lat[0] * 1e7), y=round(lon[0] * 1e7), z=5.0)
-    node.mission = type(node.mission)(system_id=1, component_id=1,
-                                      initial={0: [MissionItem(seq=0), wp]})
+    node.mission = type(node.mission)(
+        system_id=1, component_id=1, initial={0: [MissionItem(seq=0), wp]}
+    )
     node.machines = (node.mission, node.commands, node.params)
     assert command(sw, 1, mav.MAV_CMD_DO_SET_MODE, 1, 4) == 0  # GUIDED
     assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
@@ -219,8 +250,9 @@ def test_auto_disarm_on_the_ground() -> None:
 
 
 def shared_port_session(port: int, local: int) -> dict[str, Any]:
-    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
-                                   source_component=190)
+    m = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=255, source_component=190
+    )
     seen: set[int] = set()
     end = time.monotonic() + 10
     while len(seen) < 3 and time.monotonic() < end:
@@ -242,11 +274,13 @@ def shared_port_session(port: int, local: int) -> dict[str, Any]:
 @pytest.mark.timeout(30)
 async def test_shared_port_vehicles_ignore_other_system_ids() -> None:
     # DISARM_DELAY 0: the armed vehicle stays armed however slowly the check comes
-    async with running_sim(3, "ardupilot", speedup=5.0, shared=True,
-                           params={"DISARM_DELAY": 0.0}) as sim:
+    async with running_sim(
+        3, "ardupilot", speedup=5.0, shared=True, params={"DISARM_DELAY": 0.0}
+    ) as sim:
         assert len(sim.server.sockets) == 1
-        res = await asyncio.wait_for(asyncio.to_thread(
-            shared_port_session, sim.gcs_port, sim.local_port(1)), 20)
+        res = await asyncio.wait_for(
+            asyncio.to_thread(shared_port_session, sim.gcs_port, sim.local_port(1)), 20
+        )
         assert res["seen"] == {1, 2, 3}
         assert res["acks"] == [(2, 0)]
         assert [v.armed for v in sim.swarm.vehicles] == [False, True, False]
@@ -291,11 +325,15 @@ def test_gps_cold_start_no_fix_no_home_then_armable(autopilot: str) -> None:
     assert all(m.fix_type == mav.GPS_FIX_TYPE_NO_FIX for m in gps)
     status = [m for m in msgs if m.get_type() == "SYS_STATUS"][-1]
     assert not status.onboard_control_sensors_health & mav.MAV_SYS_STATUS_SENSOR_GPS
-    assert command(sw, 1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION) == \
-        mav.MAV_RESULT_FAILED
+    assert (
+        command(sw, 1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION)
+        == mav.MAV_RESULT_FAILED
+    )
     if autopilot == "px4":  # boots in Hold, which needs a position
-        assert command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
-            mav.MAV_RESULT_TEMPORARILY_REJECTED
+        assert (
+            command(sw, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            == mav.MAV_RESULT_TEMPORARILY_REJECTED
+        )
     run_s(sw, 3.5)
     msgs = sw.drain(0)
     assert [m for m in msgs if m.get_type() == "GPS_RAW_INT"][-1].fix_type == 3

@@ -29,12 +29,18 @@ async def test_mavproxy_wp_load(tmp_path: Path) -> None:
     wpl = tmp_path / "mission.txt"
     wpl.write_text(WPL)
     async with running_sim(1, "ardupilot", speedup=5.0) as sim:
-        cmd = [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{sim.local_port(1)}",
-               "--daemon", "--non-interactive", "--default-modules=wp",
-               f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mav.tlog'}",
-               f"--cmd=set target_system 1; set target_component 1; wp load {wpl}"]
-        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT)
+        cmd = [
+            sys.executable,
+            MAVPROXY,
+            f"--master=udpout:127.0.0.1:{sim.local_port(1)}",
+            "--daemon",
+            "--non-interactive",
+            "--default-modules=wp",
+            f"--state-basedir={tmp_path}",
+            f"--logfile={tmp_path / 'mav.tlog'}",
+            f"--cmd=set target_system 1; set target_component 1; wp load {wpl}",
+        ]
+        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         node = sim.swarm.nodes[0]
         try:
             await wait_until(lambda: len(node.mission.items()) == 5, 30, "MAVProxy's upload")

@@ -55,8 +55,7 @@ async def systems_by_id(m: Mavsdk, n: int) -> dict[int, object]:
         await asyncio.sleep(0.05)
 
 
-def offsets_to_latlon(sim: RunningSim, ne: list[tuple[float, float]]) -> list[tuple[float,
-                                                                                  float]]:
+def offsets_to_latlon(sim: RunningSim, ne: list[tuple[float, float]]) -> list[tuple[float, float]]:
     geo = sim.swarm.geo
     lat, lon, _ = geo.to_geodetic(np.array([[n, e, 0.0] for n, e in ne]))
     return list(zip(lat.tolist(), lon.tolist(), strict=True))
@@ -79,8 +78,7 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
             assert pos.relative_altitude_m == pytest.approx(0.0, abs=0.1)
             assert await first(tel.subscribe_armed()) is False
             mode = await first(tel.subscribe_flight_mode())
-            assert mode == (FlightMode.STABILIZED if autopilot == "ardupilot"
-                            else FlightMode.HOLD)
+            assert mode == (FlightMode.STABILIZED if autopilot == "ardupilot" else FlightMode.HOLD)
 
             # arm and take off
             await asyncio.wait_for(act.set_takeoff_altitude(6.0), T)
@@ -93,17 +91,34 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
 
             # mission plugin: upload, download, fly to the end
             wps = offsets_to_latlon(sim, [(15.0, 0.0), (15.0, 15.0), (0.0, 15.0)])
-            items = [MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=8.0,
-                                 speed_m_s=5.0, is_fly_through=True, acceptance_radius_m=1.0,
-                                 loiter_time_s=0.0, yaw_deg=math.nan)
-                     for lat, lon in wps]
+            items = [
+                MissionItem(
+                    latitude_deg=lat,
+                    longitude_deg=lon,
+                    relative_altitude_m=8.0,
+                    speed_m_s=5.0,
+                    is_fly_through=True,
+                    acceptance_radius_m=1.0,
+                    loiter_time_s=0.0,
+                    yaw_deg=math.nan,
+                )
+                for lat, lon in wps
+            ]
             if autopilot == "ardupilot":
                 # ArduCopter keeps home in item 0 and never flies it; MAVSDK 4 does not add
                 # that item itself, so a MAVSDK user prepends one (as QGC and MAVProxy do)
                 home = offsets_to_latlon(sim, [(0.0, 0.0)])[0]
-                items.insert(0, MissionItem(latitude_deg=home[0], longitude_deg=home[1],
-                                            relative_altitude_m=0.0, speed_m_s=math.nan,
-                                            is_fly_through=True, yaw_deg=math.nan))
+                items.insert(
+                    0,
+                    MissionItem(
+                        latitude_deg=home[0],
+                        longitude_deg=home[1],
+                        relative_altitude_m=0.0,
+                        speed_m_s=math.nan,
+                        is_fly_through=True,
+                        yaw_deg=math.nan,
+                    ),
+                )
             await asyncio.wait_for(mission.upload_mission(MissionPlan(items)), T)
             down = await asyncio.wait_for(mission.download_mission(), T)
             assert len(down.mission_items) == len(items)
@@ -122,8 +137,11 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
             est = vehicle.est_pos
             assert math.hypot(est[0] - last[0], est[1] - last[1]) < 2.5
             assert vehicle.alt_rel_m == pytest.approx(8.0, abs=0.8)
-            reached = [e["value"] for e in sim.swarm.log.events
-                       if e["kind"] == "mission_reached" and e["system_id"] == 1]
+            reached = [
+                e["value"]
+                for e in sim.swarm.log.events
+                if e["kind"] == "mission_reached" and e["system_id"] == 1
+            ]
             stored = sim.swarm.nodes[0].mission.items()
             waypoints = [it.seq for it in stored if it.command == 16]
             if autopilot == "ardupilot":
@@ -137,9 +155,21 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
 
             # mission_raw: upload and download the same items raw
             raw_items = [
-                RawItem(seq=k, frame=6, command=16, current=int(k == 0), autocontinue=1,
-                        param1=0.0, param2=1.0, param3=0.0, param4=math.nan,
-                        x=round(lat * 1e7), y=round(lon * 1e7), z=7.0, mission_type=0)
+                RawItem(
+                    seq=k,
+                    frame=6,
+                    command=16,
+                    current=int(k == 0),
+                    autocontinue=1,
+                    param1=0.0,
+                    param2=1.0,
+                    param3=0.0,
+                    param4=math.nan,
+                    x=round(lat * 1e7),
+                    y=round(lon * 1e7),
+                    z=7.0,
+                    mission_type=0,
+                )
                 for k, (lat, lon) in enumerate(wps[:2])
             ]
             await asyncio.wait_for(raw.upload_mission(raw_items), T)
@@ -151,8 +181,9 @@ async def conformance(autopilot: str, speedup: float, **kw: Any) -> None:
             await wait_until(lambda: float(np.linalg.norm(vehicle.vel)) < 0.1, T, "settled")
             await asyncio.wait_for(off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0)), T)
             await asyncio.wait_for(off.start(), T)
-            await wait_until(lambda: vehicle.mode.name in ("GUIDED", "OFFBOARD"), T,
-                             "offboard/guided mode")
+            await wait_until(
+                lambda: vehicle.mode.name in ("GUIDED", "OFFBOARD"), T, "offboard/guided mode"
+            )
             start = vehicle.est_pos.copy()
             t0 = sim.swarm.clock.now_s
             await asyncio.wait_for(off.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0)), T)

@@ -26,15 +26,25 @@ def test_arducopter_mode_numbers_match_pymavlink_and_the_core() -> None:
     for m in ARDUCOPTER.modes:
         assert mavutil.mode_mapping_acm[m.custom_mode] == m.name
         assert dialect.custom_mode_for(mav.MAV_AUTOPILOT_ARDUPILOTMEGA, m.name) == m.custom_mode
-    required = {"STABILIZE": 0, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9,
-                "BRAKE": 17}
+    required = {
+        "STABILIZE": 0,
+        "AUTO": 3,
+        "GUIDED": 4,
+        "LOITER": 5,
+        "RTL": 6,
+        "LAND": 9,
+        "BRAKE": 17,
+    }
     assert {n: ARDUCOPTER.mode(n).custom_mode for n in required} == required
 
 
 def test_arducopter_base_mode_bits_as_arducopter_sets_them() -> None:
     f = mav
-    always = (f.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | f.MAV_MODE_FLAG_STABILIZE_ENABLED
-              | f.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
+    always = (
+        f.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        | f.MAV_MODE_FLAG_STABILIZE_ENABLED
+        | f.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    )
     assert ARDUCOPTER.base_mode(ARDUCOPTER.mode("STABILIZE"), False) == always
     assert ARDUCOPTER.base_mode(ARDUCOPTER.mode("LAND"), False) == always
     for name in ("GUIDED", "AUTO", "LOITER", "RTL", "BRAKE"):
@@ -44,10 +54,18 @@ def test_arducopter_base_mode_bits_as_arducopter_sets_them() -> None:
 
 
 def test_px4_custom_mode_encoding_matches_pymavlink_and_the_core() -> None:
-    names = {"AUTO.LOITER": "LOITER", "AUTO.MISSION": "MISSION", "AUTO.RTL": "RTL",
-             "AUTO.LAND": "LAND", "AUTO.TAKEOFF": "TAKEOFF", "OFFBOARD": "OFFBOARD",
-             "POSCTL": "POSCTL", "ALTCTL": "ALTCTL", "MANUAL": "MANUAL",
-             "STABILIZED": "STABILIZED"}
+    names = {
+        "AUTO.LOITER": "LOITER",
+        "AUTO.MISSION": "MISSION",
+        "AUTO.RTL": "RTL",
+        "AUTO.LAND": "LAND",
+        "AUTO.TAKEOFF": "TAKEOFF",
+        "OFFBOARD": "OFFBOARD",
+        "POSCTL": "POSCTL",
+        "ALTCTL": "ALTCTL",
+        "MANUAL": "MANUAL",
+        "STABILIZED": "STABILIZED",
+    }
     for m in PX4.modes:
         base, main, sub = mavutil.px4_map[names[m.name]]
         assert m.custom_mode == (main << 16) | (sub << 24)
@@ -69,22 +87,26 @@ def test_heartbeat_autopilot_version_and_params_per_personality() -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(2, ["ardupilot", "px4"])))
     ap, px = sw.vehicles
     hb = tm.heartbeat(ap)
-    assert (hb.type, hb.autopilot, hb.custom_mode) == (mav.MAV_TYPE_QUADROTOR,
-                                                      mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0)
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (
+        mav.MAV_TYPE_QUADROTOR,
+        mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        0,
+    )
     assert hb.system_status == mav.MAV_STATE_STANDBY
     hb = tm.heartbeat(px)
     assert (hb.autopilot, hb.custom_mode) == (mav.MAV_AUTOPILOT_PX4, 0x03040000)
     for v in (ap, px):
         caps = tm.autopilot_version(v).capabilities
-        for bit in (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
-                    mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
-                    mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
-                    mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2):
+        for bit in (
+            mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+            mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+            mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+            mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+        ):
             assert caps & bit
         assert not caps & mav.MAV_PROTOCOL_CAPABILITY_FTP  # not served: not claimed
     assert tm.autopilot_version(ap).capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-    assert tm.autopilot_version(px).capabilities & \
-        mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    assert tm.autopilot_version(px).capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     assert sw.nodes[0].params.get("GUID_TIMEOUT").value == pytest.approx(3.0)
     assert sw.nodes[1].params.get("COM_OF_LOSS_T").value == pytest.approx(1.0)
     assert sw.nodes[1].params.get("MAV_SYS_ID").value == 2
@@ -117,8 +139,10 @@ def test_scenario_files_load_into_a_swarm(tmp_path: Path) -> None:
     assert sw.vehicles[0].params["WPNAV_SPEED"] == 500.0  # upper-case params are overrides
     assert sw.limits.speed_xy_m_s[0] == pytest.approx(5.0)
     bad = tmp_path / "bad.json"
-    bad.write_text('{"dims": 2, "area": {"min": [0, 0], "max": [1, 1]}, "pois": [],'
-                   ' "vehicles": [{"spawn": [0, 0], "autopilot": "inav"}]}')
+    bad.write_text(
+        '{"dims": 2, "area": {"min": [0, 0], "max": [1, 1]}, "pois": [],'
+        ' "vehicles": [{"spawn": [0, 0], "autopilot": "inav"}]}'
+    )
     with pytest.raises(InputError, match=r"vehicles\[0\]\.autopilot"):
         load_scenario(bad)
 

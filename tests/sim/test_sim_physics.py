@@ -13,8 +13,9 @@ from sim.clock import Pacer, SimClock
 CFG = physics.PhysicsConfig()
 
 
-def fly(state: physics.State, tgt: physics.Targets, lim: physics.Limits,
-        seconds: float) -> tuple[physics.State, list[physics.State]]:
+def fly(
+    state: physics.State, tgt: physics.Targets, lim: physics.Limits, seconds: float
+) -> tuple[physics.State, list[physics.State]]:
     trace = []
     for _ in range(round(seconds / CFG.dt_s)):
         state = physics.step(state, tgt, lim, CFG)
@@ -22,8 +23,7 @@ def fly(state: physics.State, tgt: physics.Targets, lim: physics.Limits,
     return state, trace
 
 
-def airborne(n: int, alt_m: float = 10.0) -> tuple[physics.State, physics.Targets,
-                                                  physics.Limits]:
+def airborne(n: int, alt_m: float = 10.0) -> tuple[physics.State, physics.Targets, physics.Limits]:
     st = physics.initial_state(np.array([[0.0, 5.0 * i, -alt_m] for i in range(n)]))
     lim = physics.Limits.uniform(n)
     tgt = physics.Targets.idle(st, lim)
@@ -92,8 +92,9 @@ def test_ground_contact_and_free_fall_with_motors_off() -> None:
 
 def test_yaw_rate_limit_and_wrap() -> None:
     st, tgt, lim = airborne(1)
-    st = physics.State(st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, np.array([3.0]),
-                       st.yaw_rate_rad_s)
+    st = physics.State(
+        st.pos_ned_m, st.vel_ned_m_s, st.acc_ned_m_s2, np.array([3.0]), st.yaw_rate_rad_s
+    )
     tgt.yaw_rad[0] = -3.0  # shortest way is through +-pi: 0.28 rad
     st, trace = fly(st, tgt, lim, 3.0)
     assert st.yaw_rad[0] == pytest.approx(-3.0, abs=1e-3)

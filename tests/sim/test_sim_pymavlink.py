@@ -20,8 +20,12 @@ VEL_ONLY = 0b0000_1111_1100_0111  # ignore position, acceleration, yaw, yaw rate
 
 
 def connect(sim: RunningSim) -> mavutil.mavfile:
-    m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{sim.gcs_port}", source_system=255,
-                                   source_component=190, dialect="ardupilotmega")
+    m = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{sim.gcs_port}",
+        source_system=255,
+        source_component=190,
+        dialect="ardupilotmega",
+    )
     hb = m.wait_heartbeat(timeout=10)
     assert hb is not None, "no HEARTBEAT"
     return m
@@ -47,8 +51,19 @@ def guided_flight(sim: RunningSim) -> dict[str, Any]:
     out["mode_ack"] = ack(m, mavutil.mavlink.MAV_CMD_DO_SET_MODE)
     m.arducopter_arm()
     out["arm_ack"] = ack(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
-    m.mav.command_long_send(m.target_system, m.target_component,
-                            mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0)
+    m.mav.command_long_send(
+        m.target_system,
+        m.target_component,
+        mavutil.mavlink.MAV_CMD_NAV_TAKEOFF,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        5.0,
+    )
     out["takeoff_ack"] = ack(m, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF)
     v = sim.vehicle(1)
     end = time.monotonic() + 15
@@ -61,8 +76,23 @@ def guided_flight(sim: RunningSim) -> dict[str, Any]:
     t0 = clock.now_s
     while clock.now_s - t0 < 4.0:
         m.mav.set_position_target_local_ned_send(
-            clock.time_boot_ms, m.target_system, m.target_component,
-            mavutil.mavlink.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0, 1.5, 0, 0, 0, 0, 0, 0, 0)
+            clock.time_boot_ms,
+            m.target_system,
+            m.target_component,
+            mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+            VEL_ONLY,
+            0,
+            0,
+            0,
+            1.5,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
         time.sleep(0.25 / clock.speedup)
     out["stream_stopped_s"] = clock.now_s
     out["moved_while_streaming"] = (v.est_pos - start).tolist()
@@ -117,23 +147,26 @@ WPL = """QGC WPL 110
 def write_wpl(sim: RunningSim, path: Path) -> Path:
     geo = sim.swarm.geo
     lat, lon, _ = geo.to_geodetic(np.array([[0.0, 0.0, 0], [10.0, 0.0, 0], [10.0, 10.0, 0]]))
-    path.write_text(WPL.format(hlat=lat[0], hlon=lon[0], lat1=lat[1], lon1=lon[1], lat2=lat[2],
-                               lon2=lon[2]))
+    path.write_text(
+        WPL.format(hlat=lat[0], hlon=lon[0], lat1=lat[1], lon1=lon[1], lat2=lat[2], lon2=lon[2])
+    )
     return path
 
 
 def upload_with_mavwp(sim: RunningSim, wpl: Path) -> int:
     """The classic pymavlink upload: MISSION_COUNT, answer each request with wp(seq)."""
     m = connect(sim)
-    loader = mavwp.MAVWPLoader(target_system=m.target_system,
-                               target_component=m.target_component)
+    loader = mavwp.MAVWPLoader(target_system=m.target_system, target_component=m.target_component)
     n = loader.load(str(wpl))
     m.waypoint_count_send(n)
     end = time.monotonic() + 15
     result = -1
     while time.monotonic() < end:
-        msg = m.recv_match(type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
-                           blocking=True, timeout=0.5)
+        msg = m.recv_match(
+            type=["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"],
+            blocking=True,
+            timeout=0.5,
+        )
         if msg is None:
             continue
         if msg.get_type() == "MISSION_ACK":

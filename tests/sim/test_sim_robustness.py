@@ -33,8 +33,9 @@ ROOT = Path(__file__).resolve().parents[2]
 R32 = mav.MAV_PARAM_TYPE_REAL32
 
 
-def param_set(sw: Swarm, i: int, name: str, value: float,
-              ptype: int = R32) -> tuple[list[Any], list[str]]:
+def param_set(
+    sw: Swarm, i: int, name: str, value: float, ptype: int = R32
+) -> tuple[list[Any], list[str]]:
     """PARAM_SET to vehicle ``i``: (PARAM_VALUE answers, STATUSTEXTs) of the next step."""
     sid = sw.vehicles[i].system_id
     sw.drain(i)
@@ -46,27 +47,35 @@ def param_set(sw: Swarm, i: int, name: str, value: float,
     return values, texts
 
 
-@pytest.mark.parametrize(("autopilot", "name", "value", "kept"), [
-    ("ardupilot", "WPNAV_SPEED", 1e6, 1000.0),
-    ("ardupilot", "WPNAV_ACCEL", 1e6, 250.0),
-    ("ardupilot", "WPNAV_SPEED_UP", -250.0, 250.0),
-    ("px4", "MPC_XY_VEL_MAX", 3e38, 12.0),
-    ("px4", "MIS_TAKEOFF_ALT", 3e38, 2.5),
-    ("px4", "MPC_Z_VEL_MAX_DN", -1.0, 1.5),
-])
-def test_param_set_outside_the_published_range_is_refused(autopilot: str, name: str,
-                                                          value: float, kept: float) -> None:
+@pytest.mark.parametrize(
+    ("autopilot", "name", "value", "kept"),
+    [
+        ("ardupilot", "WPNAV_SPEED", 1e6, 1000.0),
+        ("ardupilot", "WPNAV_ACCEL", 1e6, 250.0),
+        ("ardupilot", "WPNAV_SPEED_UP", -250.0, 250.0),
+        ("px4", "MPC_XY_VEL_MAX", 3e38, 12.0),
+        ("px4", "MIS_TAKEOFF_ALT", 3e38, 2.5),
+        ("px4", "MPC_Z_VEL_MAX_DN", -1.0, 1.5),
+    ],
+)
+def test_param_set_outside_the_published_range_is_refused(
+    autopilot: str, name: str, value: float, kept: float
+) -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot)))
     lim = sw.limits
-    limits_before = [float(lim.speed_xy_m_s[0]), float(lim.accel_xy_m_s2[0]),
-                     float(lim.speed_up_m_s[0])]
+    limits_before = [
+        float(lim.speed_xy_m_s[0]),
+        float(lim.accel_xy_m_s2[0]),
+        float(lim.speed_up_m_s[0]),
+    ]
     values, texts = param_set(sw, 0, name, value)
     # both autopilots answer a write they do not take with PARAM_VALUE holding the old value
     assert [(m.param_id, m.param_value) for m in values] == [(name, pytest.approx(kept))]
     assert sw.vehicles[0].params[name] == pytest.approx(kept)
     assert sw.nodes[0].params.get(name).value == pytest.approx(kept)
-    assert [lim.speed_xy_m_s[0], lim.accel_xy_m_s2[0], lim.speed_up_m_s[0]] == \
-        pytest.approx(limits_before)
+    assert [lim.speed_xy_m_s[0], lim.accel_xy_m_s2[0], lim.speed_up_m_s[0]] == pytest.approx(
+        limits_before
+    )
     if autopilot == "ardupilot":
         assert f"Param write denied ({name})" in texts
     else:
@@ -93,7 +102,8 @@ def test_arducopter_ignores_a_non_finite_param_set() -> None:
 
 
 def test_overrides_outside_the_range_are_refused_before_anything_starts(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     with pytest.raises(ValueError, match=r"WPNAV_SPEED must be within 20\.\.2000"):
         Swarm(SwarmConfig(vehicles=specs_for(1), params={"WPNAV_SPEED": 1e6}))
     assert sim_main(["--param", "MPC_XY_VEL_MAX=3e38", "--duration", "0.1", "--quiet"]) == 2
@@ -111,13 +121,27 @@ def test_overrides_outside_the_range_are_refused_before_anything_starts(
 
 @pytest.mark.parametrize("range_max_m", [656.0, 700.0, 1e6])
 def test_scenario_range_beyond_obstacle_distance_is_a_clear_error(
-        range_max_m: float, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    range_max_m: float, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     scenario = json.loads((ROOT / "missions" / "sim-two-drones.json").read_text())
     scenario.setdefault("params", {})["range_max_m"] = range_max_m
     path = tmp_path / "far.json"
     path.write_text(json.dumps(scenario))
-    code = sim_main(["--scenario", str(path), "--duration", "0.1", "--quiet",
-                     "--local-port-base", "0", "--api-port-base", "0", "--gcs-port", "0"])
+    code = sim_main(
+        [
+            "--scenario",
+            str(path),
+            "--duration",
+            "0.1",
+            "--quiet",
+            "--local-port-base",
+            "0",
+            "--api-port-base",
+            "0",
+            "--gcs-port",
+            "0",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2
     assert f"{path}: params.range_max_m: range_max_m must be within 0.2..655 m" in err
@@ -150,7 +174,8 @@ def test_saturated_telemetry_of_a_vehicle_faster_than_its_fields() -> None:
 
 
 def test_an_exception_in_one_vehicle_stays_with_that_vehicle(
-        monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(3)))
     bad = sw.vehicles[1]
 
@@ -181,24 +206,48 @@ def test_an_exception_in_one_vehicle_stays_with_that_vehicle(
     assert sw.summary()["failed_vehicles"] == [2]
     assert sw.summary()["faults"] >= 2
     lines = [r.getMessage() for r in caplog.records]
-    assert any(line.startswith("vehicle 2 failed while running its controller: "
-                               "ZeroDivisionError") for line in lines)
+    assert any(
+        line.startswith("vehicle 2 failed while running its controller: ZeroDivisionError")
+        for line in lines
+    )
     assert sum("vehicle 3: building message 24 failed (OverflowError" in ln for ln in lines) == 1
 
 
 def test_an_exception_while_handling_a_message_drops_only_that_message(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     sw = Swarm(SwarmConfig(vehicles=specs_for(1)))
 
     def broken(msg: Any) -> None:
         raise KeyError("handler bug")
 
     monkeypatch.setattr(sw.vehicles[0], "setpoint_local", broken)
-    sw.handle(0, stamp(mav.MAVLink_set_position_target_local_ned_message(
-        0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0)))
-    sw.handle(0, stamp(mav.MAVLink_command_long_message(
-        1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-        0, 0, 0, 0, 0, 0)))
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0, 1, 2, 3, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        ),
+    )
+    sw.handle(
+        0,
+        stamp(
+            mav.MAVLink_command_long_message(
+                1,
+                1,
+                mav.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
+        ),
+    )
     assert "COMMAND_ACK" in {m.get_type() for m in sw.drain(0)}
     assert not sw.vehicles[0].failed
     assert sw.summary()["faults"] == 1
@@ -232,8 +281,23 @@ def test_stub_process_survives_huge_speed_params_and_a_far_target() -> None:
         for _ in range(10):
             m.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             m.mav.set_position_target_local_ned_send(
-                0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000, 9e5, 9e5, -1.5,
-                0, 0, 0, 0, 0, 0, 0, 0)
+                0,
+                1,
+                1,
+                mav.MAV_FRAME_LOCAL_NED,
+                0b0000_1111_1111_1000,
+                9e5,
+                9e5,
+                -1.5,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
             time.sleep(0.1)
         fastest = 0.0
         seen = set()
@@ -273,8 +337,9 @@ def _heartbeat_frame(sysid: int) -> bytes:
 
 
 async def test_peer_table_forgets_silent_senders_and_stays_bounded() -> None:
-    async with running_sim(1, speedup=2.0, port_options={"max_peers": 4,
-                                                         "peer_timeout_s": 1.0}) as sim:
+    async with running_sim(
+        1, speedup=2.0, port_options={"max_peers": 4, "peer_timeout_s": 1.0}
+    ) as sim:
         ep = sim.server.sockets[0]
         port = sim.local_port(1)
         frame = _heartbeat_frame(250)
@@ -352,14 +417,18 @@ def _drain(s: socket.socket) -> int:
         n += 1
 
 
-@pytest.mark.parametrize(("autopilot", "result"), [("px4", mav.MAV_RESULT_FAILED),
-                                                    ("ardupilot", mav.MAV_RESULT_ACCEPTED)])
+@pytest.mark.parametrize(
+    ("autopilot", "result"),
+    [("px4", mav.MAV_RESULT_FAILED), ("ardupilot", mav.MAV_RESULT_ACCEPTED)],
+)
 def test_heartbeat_interval_is_fixed_on_px4_only(autopilot: str, result: int) -> None:
     from tests.sim.test_sim_faults import command
 
     sw = Swarm(SwarmConfig(vehicles=specs_for(1, autopilot)))
-    assert command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HEARTBEAT,
-                   1e9) == result
+    assert (
+        command(sw, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HEARTBEAT, 1e9)
+        == result
+    )
     sw.drain(0)
     sw.run_steps(300)
     beats = [m for m in sw.drain(0) if m.get_type() == "HEARTBEAT"]

@@ -20,9 +20,12 @@ from sim.swarm import Swarm, SwarmConfig, specs_for
 
 SWARMS = {name: Swarm(SwarmConfig(vehicles=specs_for(1, name))) for name in PERSONALITIES}
 PACKER = mav.MAVLink(None, srcSystem=1, srcComponent=1)
-_TYPE_RANGE = {mav.MAV_PARAM_TYPE_INT8: (-128, 127), mav.MAV_PARAM_TYPE_INT16: (-32768, 32767),
-               mav.MAV_PARAM_TYPE_INT32: (-(2**31), 2**31 - 1),
-               mav.MAV_PARAM_TYPE_REAL32: (-3.4e38, 3.4e38)}
+_TYPE_RANGE = {
+    mav.MAV_PARAM_TYPE_INT8: (-128, 127),
+    mav.MAV_PARAM_TYPE_INT16: (-32768, 32767),
+    mav.MAV_PARAM_TYPE_INT32: (-(2**31), 2**31 - 1),
+    mav.MAV_PARAM_TYPE_REAL32: (-3.4e38, 3.4e38),
+}
 
 
 def finite(lo: float, hi: float) -> st.SearchStrategy[float]:
@@ -62,8 +65,13 @@ def states(draw: st.DrawFn) -> tuple[str, dict[str, Any]]:
         "armed": draw(st.booleans()),
         "landed": draw(st.sampled_from([0, 1, 2, 3, 4])),
         "params": {p.name: draw(param_value(p)) for p in pers.params},
-        "ranges": draw(st.lists(st.one_of(finite(0, 1e4), st.just(math.inf)),
-                                min_size=world.SECTORS, max_size=world.SECTORS)),
+        "ranges": draw(
+            st.lists(
+                st.one_of(finite(0, 1e4), st.just(math.inf)),
+                min_size=world.SECTORS,
+                max_size=world.SECTORS,
+            )
+        ),
         "text": draw(st.text(max_size=80)),
     }
 
@@ -92,11 +100,12 @@ def test_every_message_packs_for_any_reachable_state(case: tuple[str, dict[str, 
     v.params.update(s["params"])
     v.apply_limits()
     msgs = [build() for build in node._builders().values()]
-    msgs += [tm.obstacle_distance(v, sw, world.ranges_to_cm(np.array([s["ranges"]]),
-                                                              sw.world_cfg)[0]),
-             tm.statustext(mav.MAV_SEVERITY_INFO, s["text"]),
-             tm.timesync_reply(sw.clock.now_s, mav.MAVLink_timesync_message(0, 2**63 - 1)),
-             tm.command_ack(mav.MAV_CMD_DO_SET_MODE, mav.MAV_RESULT_ACCEPTED, 255, 190)]
+    msgs += [
+        tm.obstacle_distance(v, sw, world.ranges_to_cm(np.array([s["ranges"]]), sw.world_cfg)[0]),
+        tm.statustext(mav.MAV_SEVERITY_INFO, s["text"]),
+        tm.timesync_reply(sw.clock.now_s, mav.MAVLink_timesync_message(0, 2**63 - 1)),
+        tm.command_ack(mav.MAV_CMD_DO_SET_MODE, mav.MAV_RESULT_ACCEPTED, 255, 190),
+    ]
     for msg in msgs:
         if msg is None:
             continue

@@ -17,27 +17,33 @@ CFG = world.WorldConfig(collision_radius_m=0.5, range_min_m=0.2, range_max_m=20.
 
 
 def obstacles() -> world.Obstacles:
-    scenario = parse_scenario({
-        "dims": 3, "area": {"min": [-50, -50, 0], "max": [50, 50, 30]},
-        "obstacles": [
-            {"type": "box", "min": [10, -2, 0], "max": [12, 2, 5]},
-            {"type": "column", "center": [0, 10], "radius_m": 1.0, "height_m": 8},
-        ],
-        "vehicles": [{"spawn": [0, 0]}], "pois": [],
-    })
+    scenario = parse_scenario(
+        {
+            "dims": 3,
+            "area": {"min": [-50, -50, 0], "max": [50, 50, 30]},
+            "obstacles": [
+                {"type": "box", "min": [10, -2, 0], "max": [12, 2, 5]},
+                {"type": "column", "center": [0, 10], "radius_m": 1.0, "height_m": 8},
+            ],
+            "vehicles": [{"spawn": [0, 0]}],
+            "pois": [],
+        }
+    )
     return world.Obstacles.from_scenario(scenario)
 
 
 def test_obstacle_contacts_boxes_and_columns() -> None:
     obs = obstacles()
-    pts = np.array([
-        [9.6, 0.0, 3.0],   # 0.4 m from the box face: contact
-        [9.4, 0.0, 3.0],   # 0.6 m: clear
-        [11.0, 0.0, 5.4],  # just above the box top, within the radius: contact
-        [11.0, 0.0, 6.0],  # above: clear
-        [0.0, 8.6, 4.0],   # 1.4 m from the column axis: contact (1.0 + 0.5)
-        [0.0, 10.0, 9.0],  # above the column (height 8 + 0.5): clear
-    ])
+    pts = np.array(
+        [
+            [9.6, 0.0, 3.0],  # 0.4 m from the box face: contact
+            [9.4, 0.0, 3.0],  # 0.6 m: clear
+            [11.0, 0.0, 5.4],  # just above the box top, within the radius: contact
+            [11.0, 0.0, 6.0],  # above: clear
+            [0.0, 8.6, 4.0],  # 1.4 m from the column axis: contact (1.0 + 0.5)
+            [0.0, 10.0, 9.0],  # above the column (height 8 + 0.5): clear
+        ]
+    )
     hit = world.obstacle_contacts(pts, obs, 0.5)
     assert hit.shape == (6, 2)
     assert hit.any(axis=1).tolist() == [True, False, True, False, True, False]
@@ -93,12 +99,16 @@ def test_range_sensor_sees_other_vehicles_at_similar_altitude_only() -> None:
 
 
 def test_swarm_streams_obstacle_distance_and_announces_collisions() -> None:
-    scenario = parse_scenario({
-        "dims": 2, "area": {"min": [-20, -20], "max": [20, 20]},
-        "obstacles": [{"type": "box", "min": [3, -1], "max": [4, 1]}],
-        "vehicles": [{"spawn": [0, 0]}], "pois": [{"position": [2.0, 0.0]}],
-        "params": {"cruise_alt_m": 3.0},
-    })
+    scenario = parse_scenario(
+        {
+            "dims": 2,
+            "area": {"min": [-20, -20], "max": [20, 20]},
+            "obstacles": [{"type": "box", "min": [3, -1], "max": [4, 1]}],
+            "vehicles": [{"spawn": [0, 0]}],
+            "pois": [{"position": [2.0, 0.0]}],
+            "params": {"cruise_alt_m": 3.0},
+        }
+    )
     sw = Swarm(config_from_scenario(scenario), scenario)
     sw.run_steps(50)
     msgs = sw.drain(0)
@@ -124,12 +134,15 @@ def test_swarm_streams_obstacle_distance_and_announces_collisions() -> None:
 
 
 def test_poi_reached_counts_in_the_summary() -> None:
-    scenario = parse_scenario({
-        "dims": 2, "area": {"min": [-20, -20], "max": [20, 20]},
-        "vehicles": [{"spawn": [0, 0]}],
-        "pois": [{"position": [6.0, 0.0]}, {"position": [-10.0, 10.0]}],
-        "params": {"cruise_alt_m": 4.0, "poi_radius_m": 1.0},
-    })
+    scenario = parse_scenario(
+        {
+            "dims": 2,
+            "area": {"min": [-20, -20], "max": [20, 20]},
+            "vehicles": [{"spawn": [0, 0]}],
+            "pois": [{"position": [6.0, 0.0]}, {"position": [-10.0, 10.0]}],
+            "params": {"cruise_alt_m": 4.0, "poi_radius_m": 1.0},
+        }
+    )
     sw = Swarm(config_from_scenario(scenario), scenario)
     v = sw.vehicles[0]
     assert v.try_mode(4) == 0
