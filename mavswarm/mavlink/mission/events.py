@@ -10,8 +10,7 @@ Field names (the same across the mission, parameter and command events, see
 ``docs/protocol-core.md``): a ground event names the vehicle it concerns
 ``target_system``/``target_component`` (also a report the vehicle sent); a vehicle event names
 the station whose message caused it ``source``, an
-:data:`~mavswarm.mavlink.targeting.Address`. The older names ``system_id``/``component_id``
-(reports) and ``partner`` (vehicle events) remain as read-only aliases for now.
+:data:`~mavswarm.mavlink.targeting.Address`.
 """
 
 from __future__ import annotations
@@ -93,16 +92,6 @@ class MissionCurrentReport:
     total: int
     mission_state: int
 
-    @property
-    def system_id(self) -> int:
-        """Old name of :attr:`target_system`."""
-        return self.target_system
-
-    @property
-    def component_id(self) -> int:
-        """Old name of :attr:`target_component`."""
-        return self.target_component
-
 
 @dataclass(frozen=True)
 class MissionItemReachedReport:
@@ -111,16 +100,6 @@ class MissionItemReachedReport:
     target_system: int
     target_component: int
     seq: int
-
-    @property
-    def system_id(self) -> int:
-        """Old name of :attr:`target_system`."""
-        return self.target_system
-
-    @property
-    def component_id(self) -> int:
-        """Old name of :attr:`target_component`."""
-        return self.target_component
 
 
 @dataclass(frozen=True)
@@ -131,11 +110,6 @@ class MissionReplaced:
     items: tuple[MissionItem, ...]
     source: Address
 
-    @property
-    def partner(self) -> Address:
-        """Old name of :attr:`source`."""
-        return self.source
-
 
 @dataclass(frozen=True)
 class MissionCleared:
@@ -143,11 +117,6 @@ class MissionCleared:
 
     mission_type: int
     source: Address
-
-    @property
-    def partner(self) -> Address:
-        """Old name of :attr:`source`."""
-        return self.source
 
 
 @dataclass(frozen=True)
@@ -157,11 +126,6 @@ class UploadRefused:
     mission_type: int
     result: int
     source: Address
-
-    @property
-    def partner(self) -> Address:
-        """Old name of :attr:`source`."""
-        return self.source
 
 
 @dataclass(frozen=True)

@@ -105,7 +105,6 @@ def test_upload_step_by_step_and_vehicle_keeps_old_until_complete() -> None:
     replaced = events[0]
     assert isinstance(replaced, MissionReplaced)
     assert replaced.source == GCS  # the name shared with the param and command events
-    assert replaced.partner == GCS  # the old name, kept for now
     ack = s.drain()
     assert types_of(ack) == ["MISSION_ACK"]
     assert ack[0].type == mav.MAV_MISSION_ACCEPTED
@@ -331,7 +330,6 @@ def test_current_and_item_reached() -> None:
     report = events[0]
     assert isinstance(report, MissionCurrentReport)
     assert (report.target_system, report.target_component) == VEH  # as every ground event
-    assert (report.system_id, report.component_id) == VEH  # the old names, kept for now
     events = c.handle(wire(mav.MAVLink_mission_item_reached_message(2), *VEH), 0.2)
     assert events == [MissionItemReachedReport(1, 1, 2)]
     c.start_set_current(1, target_system=1, now_s=0.0)
