@@ -277,13 +277,16 @@ def _inv3(S: FloatArray) -> list[list[float]] | None:
 
 
 def _gated_update_sel(s: EstimatorState, z: FloatArray, r_var: float, H: FloatArray,
-                      cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
+                      cfg: EstimatorConfig, bias_sigma_m: FloatArray | None = None,
+                      ) -> tuple[EstimatorState, bool, float]:
     """:func:`_gated_update` for the two selection matrices ``H_POS`` / ``H_VEL`` with
     ``R = r_var * I``, in closed form: ``P H^T`` and ``S`` by slicing, ``S^-1`` by its
     adjugate, ``x + K y`` and ``P - K S K^T`` (equal to filterpy's Joseph form for the optimal
     gain; the two agree to ~1e-12, tested). Five small numpy products instead of filterpy's
-    ~15 calls; this runs twice per control tick."""
+    ~15 calls; this runs twice per control tick. ``bias_sigma_m``: the new state's (default
+    ``s``'s)."""
     P, x = s.P, s.x
+    sb = s.bias_sigma_m if bias_sigma_m is None else bias_sigma_m
     if H is H_POS:
         PHt = P[:, 0:3] + P[:, 6:9]  # (9, 3)
         S = PHt[0:3] + PHt[6:9]
@@ -303,11 +306,13 @@ def _gated_update_sel(s: EstimatorState, z: FloatArray, r_var: float, H: FloatAr
         w = [Si[k][0] * yl[0] + Si[k][1] * yl[1] + Si[k][2] * yl[2] for k in range(3)]
         nis = yl[0] * w[0] + yl[1] * w[1] + yl[2] * w[2]
     if not nis <= cfg.gate_chi2:
-        return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections + 1), False, nis
-    K = PHt @ np.array(Si)  # (9, 3)
-    x_new = x + PHt @ np.array(w)  # K y = P H^T S^-1 y
+        return EstimatorState(s.t_s, s.x, s.P, sb, s.rejections + 1), False, nis
+    assert Si is not None  # a finite NIS came from it
+    # one product for the gain and the correction: P H^T [S^-1 | S^-1 y] = [K | K y]
+    KG = PHt @ np.array([[*Si[0], w[0]], [*Si[1], w[1]], [*Si[2], w[2]]])  # (9, 4)
+    K = KG[:, 0:3]
     P_new = P - K @ PHt.T
-    return EstimatorState(s.t_s, x_new, 0.5 * (P_new + P_new.T), s.bias_sigma_m, 0), True, nis
+    return EstimatorState(s.t_s, x + KG[:, 3], 0.5 * (P_new + P_new.T), sb, 0), True, nis
 
 
 def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
@@ -316,8 +321,7 @@ def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
     ``False`` when the gate dropped it. Call :func:`predict` to the fix's time first."""
     z = _vec3(pos_ned_m, "pos_ned_m")
     sb = _bias_sigma(h_acc_m, v_acc_m, cfg)
-    s = EstimatorState(s.t_s, s.x, s.P, sb, s.rejections)
-    out, ok, _ = _gated_update_sel(s, z, cfg.pos_white_sigma_m**2, H_POS, cfg)
+    out, ok, _ = _gated_update_sel(s, z, cfg.pos_white_sigma_m**2, H_POS, cfg, sb)
     if not ok and out.rejections >= cfg.max_rejections:
         # locked out: restart around this fix, keeping the velocity estimate
         fresh = init(s.t_s, z, s.x[3:6], cfg, h_acc_m=h_acc_m, v_acc_m=v_acc_m)

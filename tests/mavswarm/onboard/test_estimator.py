@@ -3,7 +3,7 @@ its gate drops an outlier, and its covariance is consistent (NEES)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -279,8 +279,13 @@ def test_fast_filter_run_equals_the_filterpy_run(monkeypatch: pytest.MonkeyPatch
         return out
 
     fast = run()
-    monkeypatch.setattr(est, "_gated_update_sel",
-                        lambda s, z, r, H, c: est._gated_update(s, z, r * np.eye(3), H, c))
+    def reference(s: est.EstimatorState, z: np.ndarray, r: float, H: np.ndarray,
+                  c: est.EstimatorConfig, sb: np.ndarray | None = None,
+                  ) -> tuple[est.EstimatorState, bool, float]:
+        s = s if sb is None else replace(s, bias_sigma_m=sb)
+        return est._gated_update(s, z, r * np.eye(3), H, c)
+
+    monkeypatch.setattr(est, "_gated_update_sel", reference)
     ref = run()
     np.testing.assert_allclose(np.array(fast), np.array(ref), rtol=1e-8, atol=1e-10)
 
