@@ -366,11 +366,6 @@ class SimServer:
     def stopped(self) -> bool:
         return self._stop.is_set()
 
-    @property
-    def endpoints(self) -> list[VehicleSocket]:
-        """The former name of :attr:`sockets` (kept for callers outside sim/)."""
-        return self.sockets
-
     async def run(self, duration_s: float | None = None) -> None:
         """Step the swarm in pace with the wall clock until stopped (or ``duration_s`` of
         simulated time has passed)."""

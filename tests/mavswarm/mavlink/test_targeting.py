@@ -173,7 +173,7 @@ async def test_truncated_frames_over_udp_leave_the_stubs_mission(autopilot: str)
             (v,) = await conn.wait_vehicles(1, timeout_s=10.0)
             await v.upload_mission(five_items())
             assert len(sim.swarm.nodes[0].mission.items()) == 5
-            endpoint = next(ep for ep in sim.server.endpoints if 0 in ep.indices)
+            endpoint = next(ep for ep in sim.server.sockets if 0 in ep.indices)
             before = endpoint.rx_datagrams
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
                 for msgid in (mav.MAVLINK_MSG_ID_MISSION_COUNT,
