@@ -209,7 +209,9 @@ class LoopResult:
     track_t_s: list[float] = field(default_factory=list)
     track_raw_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
     track_est_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
-    track_sigma_m: list[float] = field(default_factory=list)  # the estimate's own sigma
+    track_sigma_m: list[float] = field(default_factory=list)  # the sigma used (margins)
+    track_cmd_ned_m_s: list[tuple[float, float, float]] = field(default_factory=list)
+    track_range_points: list[int] = field(default_factory=list)  # returns given the planner
 
     @property
     def ok(self) -> bool:
@@ -589,17 +591,26 @@ class VehicleLoop:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self._pos_event.wait(), self.clock.wall_delay(0.1))
 
-    async def _retry(self, what: Callable[[], Any], attempts: int = 3) -> None:
-        """Run a command, again after a ProtocolTimeout (the ground side's retries are
-        wall-clock; a busy link or simulator can outlast them); refusals are not retried."""
+    async def _retry(self, what: Callable[[], Any], attempts: int = 3) -> Any:
+        """Run a command (or a transfer), again after a ProtocolTimeout (the ground side's
+        retries are wall-clock; a busy link or simulator can outlast them) and, 1 s of vehicle
+        time later, after MAV_RESULT_TEMPORARILY_REJECTED (MAVLink: "try again later"; PX4
+        says so for a take-off or OFFBOARD it is not ready for yet); refusals are not
+        retried. Returns what ``what()`` returned. (32 drones on one connection: 16 mission
+        downloads timed out, 3 take-offs were temporarily rejected.)"""
         for k in range(attempts):
             try:
-                await what()
-                return
+                return await what()
             except ProtocolTimeout:
                 if k == attempts - 1:
                     raise
-                self._emit("warning", "command timed out: trying again")
+                self._emit("warning", "timed out: trying again")
+            except CommandFailed as exc:
+                if exc.result != mav.MAV_RESULT_TEMPORARILY_REJECTED or k == attempts - 1:
+                    raise
+                self._emit("warning", f"{exc}: trying again in 1 s")
+                await asyncio.sleep(self.clock.wall_delay(1.0))
+        return None
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -697,7 +708,7 @@ class VehicleLoop:
         with contextlib.suppress(ProtocolError):  # one control tick per position message
             await self.v.set_message_interval("GLOBAL_POSITION_INT",
                                               interval_s=cfg.planner.dt_s)
-        items = await self.v.download_mission()
+        items = await self._retry(self.v.download_mission)
         task = task_from_mission(items, home_alt_amsl_m=self._home[2],
                                  autopilot=self.v.autopilot, sysid=sysid)
         if self.frame is None:
@@ -968,6 +979,10 @@ class VehicleLoop:
             velocity = np.zeros(3)
             self.result.stale_ticks += 1
         self.sender.set_velocity(velocity)
+        if cfg.record_track:
+            self.result.track_cmd_ned_m_s.append(
+                (float(velocity[0]), float(velocity[1]), float(velocity[2])))
+            self.result.track_range_points.append(len(ranges))
         self.result.ticks += 1
         # this tick's work: planning here, and the estimator's since the last tick
         self.result.tick_cpu_s.append(time.perf_counter() - c0 + self._est_cpu_s)
