@@ -265,9 +265,11 @@ class PlannerState:
     path_m: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # (L, dims)
     path_index: int = 0  # segment the drone is on (monotone along a path)
     pf: potential.PFState | None = None  # the field's oscillation memory
-    # ``path_m`` as per-segment floats (see :func:`_segments`), made once per path: a cache
-    # that :func:`plan_step` keeps in step with ``path_m`` (None: made from it when needed)
-    path_segments: tuple[_Segment, ...] | None = field(default=None, repr=False, compare=False)
+    # (the path array, its per-segment floats (see :func:`_segments`)), made once per path: a
+    # cache, used only while its array *is* ``path_m`` (a state made with another path, e.g.
+    # by ``dataclasses.replace``, rebuilds it)
+    path_segments: tuple[FloatArray, tuple[_Segment, ...]] | None = field(
+        default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -389,13 +391,13 @@ def plan_step(
     g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
     p, g = p3[:dims], g3[:dims]
     replanned = False
-    path, idx, segs = st.path_m, st.path_index, st.path_segments
+    path, idx, cache = st.path_m, st.path_index, st.path_segments
     p_list = p.tolist()
     if st.goal_m is None or len(path) < 2 or st.goal_m.tolist() != g.tolist():
         path, idx, replanned = world.path(p, g), 0, True
         segs = _segments(path)
-    elif segs is None:
-        segs = _segments(path)
+    else:
+        segs = cache[1] if cache is not None and cache[0] is path else _segments(path)
     idx, sub, off2 = _advance_segments(segs, idx, p_list, dims, cfg.lookahead_m)
     if not replanned and off2 > cfg.replan_dist_m**2:  # pushed off the path: plan again
         path, replanned = world.path(p, g), True
@@ -467,7 +469,7 @@ def plan_step(
                                              sf_cfg.max_active)
         filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
         out[:dims] = v_safe
-    new = PlannerState(g.copy(), path, idx, pf_new, segs)
+    new = PlannerState(g.copy(), path, idx, pf_new, (path, segs))
     info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
     return new, out, info
 

@@ -243,3 +243,21 @@ def test_prepare_computes_each_goal_field_once() -> None:
     assert world.prepare(goals) == len(cells)
     assert world.prepare(goals) == 0  # cached
     assert pl.PlannerWorld.empty().prepare(goals) == 0
+
+
+def test_a_state_with_another_path_does_not_use_the_old_segment_cache() -> None:
+    """``dataclasses.replace(state, path_m=...)`` keeps the cache field; plan_step must not
+    follow the old path's segments then."""
+    from dataclasses import replace
+
+    cfg = pl.LocalPlannerConfig(use_safety_filter=False, noise=0.0)
+    world = pl.PlannerWorld.empty(cfg)
+    goal = np.array([10.0, 0.0, -5.0])
+    inp = pl.PlannerInputs(np.array([0.0, 0.0, -5.0]), np.zeros(3), 0.1, goal,
+                           np.zeros((0, 3)))
+    st, _, _ = pl.plan_step(pl.PlannerState(), inp, world, cfg, np.random.default_rng(0))
+    # the same goal, a path with a dog-leg through (0, 2): the subgoal must lie on it
+    bent = replace(st, path_m=np.array([[0.0, 0.0], [0.0, 2.0], [10.0, 2.0], [10.0, 0.0]]),
+                   path_index=0)
+    _, _, info = pl.plan_step(bent, inp, world, cfg, np.random.default_rng(0))
+    assert info.subgoal_ned_m.tolist() == [0.5, 2.0]
