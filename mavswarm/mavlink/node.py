@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 from mavswarm.mavlink.codec import Codec, CodecStats
+from mavswarm.mavlink.peers import PeerDecoders
 from mavswarm.mavlink.router import Router, RouterConfig
 from mavswarm.mavlink.signing import SigningConfig
 from mavswarm.mavlink.targeting import Message
@@ -53,8 +54,9 @@ class Node:
     """Run sans-IO machines over one transport, on the running asyncio loop.
 
     ``system_id``/``component_id`` are the source ids of everything this node sends. Each peer
-    gets its own decoding :class:`Codec` (streams from different peers never mix); one encoding
-    codec keeps the sequence numbers. Time is ``loop.time()``.
+    gets its own decoding :class:`Codec` (streams from different peers never mix), kept in
+    :attr:`decoders` (a :class:`~mavswarm.mavlink.peers.PeerDecoders` that admits every peer it
+    hears); one encoding codec keeps the sequence numbers. Time is ``loop.time()``.
     """
 
     def __init__(
@@ -74,8 +76,13 @@ class Node:
         self.codec = Codec(system_id, component_id, signing=signing)
         self.router = router or Router()
         self.machines: list[Machine] = list(machines)
-        self._decoders: dict[Peer, Codec] = {}
-        self._datagram = transport.datagram
+        self.decoders: PeerDecoders[Peer] = PeerDecoders(
+            system_id,
+            component_id,
+            signing=signing,
+            datagram=transport.datagram,
+            admit_all=True,
+        )
         self._event_cbs: list[EventCallback] = []
         self._message_cbs: list[MessageCallback] = []
         self._loop = asyncio.get_running_loop()
@@ -131,11 +138,7 @@ class Node:
     @property
     def decode_stats(self) -> CodecStats:
         """Decoding counters summed over every peer."""
-        total = CodecStats()
-        for codec in self._decoders.values():
-            for name, value in codec.stats.as_dict().items():
-                setattr(total, name, getattr(total, name) + value)
-        return total
+        return self.decoders.stats
 
     # -- sending -----------------------------------------------------------------------------
 
@@ -208,18 +211,9 @@ class Node:
             self._timer.cancel()
             self._timer = self._loop.call_later(0.001, self._on_timer)
 
-    def _decoder(self, peer: Peer) -> Codec:
-        codec = self._decoders.get(peer)
-        if codec is None:
-            codec = self._decoders[peer] = Codec(
-                self.system_id, self.component_id, signing=self.signing
-            )
-        return codec
-
     def feed(self, data: bytes, peer: Peer) -> None:
         """Process received bytes as if they came from ``peer`` (the rx loop calls this)."""
-        codec = self._decoder(peer)
-        msgs = codec.decode_datagram(data) if self._datagram else codec.decode(data)
+        msgs = self.decoders.decode(peer, data)
         if not msgs:
             return
         now = self.now()
