@@ -10,7 +10,7 @@ bound port, distinct system ids, and each ignores messages targeted at other sys
 Outgoing frames are MAVLink 2, encoded by the protocol core's :class:`Codec` with the
 vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames of one
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
-UDP transport does. Each sender address gets its own decoding codec.
+UDP transport does. Each answered sender address gets its own decoding codec.
 
 Reading: a socket reads up to ``max_reads`` datagrams each time its socket becomes readable
 (asyncio's datagram transport reads one per turn of the event loop, and a stub that runs behind
@@ -30,10 +30,10 @@ Datagrams without a valid frame (random bytes) add no peer. A fault while handli
 one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it never stops
 the socket.
 
-The per-sender decoding codecs are kept here, beside the peer table that bounds them: the core's
-asyncio runner (:class:`mavswarm.mavlink.node.Node`) keeps one codec per peer as well, but in a
-private, unbounded dict tied to its own transport, which the stub does not use (it reads its
-sockets in batches, see above).
+The per-sender decoding codecs are the core's :class:`mavswarm.mavlink.peers.PeerDecoders`, the
+table the core's asyncio runner (:class:`mavswarm.mavlink.node.Node`) uses too; the stub does not
+use the Node itself (it reads its sockets in batches, see above). :class:`PeerTable` adds only
+the stub's policy: which senders are admitted, evicted and expired.
 """
 
 from __future__ import annotations
@@ -43,10 +43,12 @@ import logging
 import math
 import socket
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from mavswarm.mavlink.codec import Codec
+from mavswarm.mavlink.peers import PeerDecoders
 from sim.clock import Pacer
 from sim.node import COMPONENT_ID
 from sim.swarm import Swarm
@@ -73,7 +75,11 @@ class PeerTable:
     passes the time). At most ``max_peers``; a new sender takes the slot of the oldest sender
     heard only once, else of the one heard from longest ago; a sender silent for
     ``timeout_s`` is forgotten (:meth:`expire`). A datagram without a valid frame adds no
-    peer."""
+    peer.
+
+    The codecs live in a :class:`~mavswarm.mavlink.peers.PeerDecoders` (:attr:`peer_decoders`):
+    a datagram from a sender not admitted is decoded with a fresh codec, which the table keeps
+    only when it admits the sender. This class is the admission policy on top of it."""
 
     def __init__(self, system_id: int, max_peers: int = 8, timeout_s: float = 10.0) -> None:
         self.system_id = system_id
@@ -81,7 +87,8 @@ class PeerTable:
         self.timeout_s = timeout_s
         self.heard_s: dict[Addr, float] = {}  # answered senders -> when last heard (monotonic)
         self.heard_n: dict[Addr, int] = {}  # answered senders -> datagrams with a valid frame
-        self.decoders: dict[Addr, Codec] = {}  # one per answered sender
+        # one decoding codec per answered sender; this table decides who is admitted
+        self.peer_decoders: PeerDecoders[Addr] = PeerDecoders(system_id, COMPONENT_ID)
         self.expired = 0
         self.evicted = 0
         self.next_expiry_s = 0.0  # when :meth:`expire` is next worth calling
@@ -90,20 +97,22 @@ class PeerTable:
         """The messages of one datagram from ``peer``; a sender that is new and sent valid
         MAVLink is admitted. The codec should not raise; if it does, the caller drops the
         datagram."""
-        codec = self.decoders.get(peer)
-        known = codec is not None
-        if codec is None:
-            codec = Codec(self.system_id, COMPONENT_ID)
-        msgs = codec.decode_datagram(data)
+        decoders = self.peer_decoders
+        msgs = decoders.decode(peer, data)
         if not msgs:
             return msgs
-        if not known:
-            self._admit(peer, codec, now)
+        if peer not in decoders:
+            self._admit(peer, now)
         self.heard_s[peer] = now
         self.heard_n[peer] = self.heard_n.get(peer, 0) + 1
         return msgs
 
-    def _admit(self, peer: Addr, codec: Codec, now: float) -> None:
+    @property
+    def decoders(self) -> Mapping[Addr, Codec]:
+        """The answered senders' decoding codecs (a live, read-only view)."""
+        return self.peer_decoders.codecs
+
+    def _admit(self, peer: Addr, now: float) -> None:
         self.expire(now)
         while len(self.heard_s) >= self.max_peers > 0:
             # one-shot senders go first (oldest first), so that a flood of new addresses
@@ -112,13 +121,13 @@ class PeerTable:
             self._forget(victim)
             self.evicted += 1
         if self.max_peers > 0:
-            self.decoders[peer] = codec
+            self.peer_decoders.admit(peer)  # keeps the codec that decoded this datagram
             self.heard_s[peer] = now
 
     def _forget(self, peer: Addr) -> None:
         self.heard_s.pop(peer, None)
         self.heard_n.pop(peer, None)
-        self.decoders.pop(peer, None)
+        self.peer_decoders.forget(peer)
 
     def expire(self, now: float) -> None:
         """Forget the senders silent for ``timeout_s``."""
@@ -169,7 +178,7 @@ class VehicleSocket:
         return self.table.heard_s
 
     @property
-    def decoders(self) -> dict[Addr, Codec]:
+    def decoders(self) -> Mapping[Addr, Codec]:
         return self.table.decoders
 
     @property

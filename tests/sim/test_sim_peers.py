@@ -43,3 +43,24 @@ def test_silent_senders_expire() -> None:
     assert set(table.heard_s) == {("h", 2)}
     assert table.expired == 1
     assert table.decoders.keys() == table.heard_s.keys()
+
+
+def test_the_codec_that_admitted_a_sender_is_the_one_kept() -> None:
+    table = PeerTable(1, max_peers=4, timeout_s=10.0)
+    tx = Codec(255, 190)
+    hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    peer = ("h", 1)
+    table.decode(peer, tx.encode(hb), 0.0)
+    table.decode(peer, tx.encode(hb), 1.0)
+    codec = table.decoders[peer]
+    assert codec.stats.frames_in == 2  # the first datagram's codec, not a fresh one
+    assert codec.stats.seq_gaps == 0
+    assert table.peer_decoders.peers == table.heard_s.keys()
+
+
+def test_junk_senders_are_counted_but_not_kept() -> None:
+    table = PeerTable(1, max_peers=4, timeout_s=10.0)
+    for port in range(50):
+        table.decode(("h", port), b"\x00garbage\xff", 0.0)
+    assert len(table.peer_decoders) == 0
+    assert table.peer_decoders.stats.bad_bytes == 50 * len(b"\x00garbage\xff")
