@@ -103,6 +103,8 @@ class PeerTable:
             return msgs
         if peer not in decoders:
             self._admit(peer, now)
+            if peer not in decoders:  # not admitted (``max_peers`` 0): decoded, never answered
+                return msgs
         self.heard_s[peer] = now
         self.heard_n[peer] = self.heard_n.get(peer, 0) + 1
         return msgs

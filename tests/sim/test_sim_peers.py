@@ -64,3 +64,14 @@ def test_junk_senders_are_counted_but_not_kept() -> None:
         table.decode(("h", port), b"\x00garbage\xff", 0.0)
     assert len(table.peer_decoders) == 0
     assert table.peer_decoders.stats.bad_bytes == 50 * len(b"\x00garbage\xff")
+
+
+def test_max_peers_zero_answers_no_sender() -> None:
+    """``--max-peers 0``: a port answers only its configured destinations, so no sender is
+    remembered, however often it sends (its messages are still decoded and handled)."""
+    table = PeerTable(1, max_peers=0, timeout_s=10.0)
+    for t in range(3):
+        msgs = table.decode(("h", 1), heartbeat(), float(t))
+        assert [m.get_type() for m in msgs] == ["HEARTBEAT"]
+    assert table.heard_s == {}
+    assert len(table.peer_decoders) == 0
