@@ -750,11 +750,17 @@ class VehicleLoop:
                 self._emit("warning", "disarmed during take-off: trying again")
                 self._alt_ok_since = None
                 await asyncio.sleep(self.clock.wall_delay(1.0))
+                # a vehicle disarmed above the ground falls first: ArduCopter refuses a
+                # take-off while it is not landed ("Takeoff: already flying", FAILED)
+                with contextlib.suppress(LoopError):
+                    await self._wait_vehicle_s(
+                        lambda: self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND, 5.0,
+                        "the vehicle on the ground")
                 self._takeoff_sent_s = self.clock.now()
                 if v.autopilot == _ARDU and v.mode != "GUIDED":
-                    await v.set_mode("GUIDED")
-                await v.arm()
-                await v.takeoff(alt)
+                    await self._retry(lambda: v.set_mode("GUIDED"))
+                await self._retry(v.arm)
+                await self._retry(lambda: v.takeoff(alt))
 
     def _took_off(self) -> bool:
         """Take-off done: PX4 has left AUTO.TAKEOFF by itself (it does at the altitude);
