@@ -90,6 +90,24 @@ class Poi:
     high_priority: bool
 
 
+#: fault names of a scenario's ``faults`` list (docs/scenario.md); ``link_loss`` needs a
+#: ``duration_s``, the others take one optionally (the matching ``_ok`` follows then)
+FAULTS: tuple[str, ...] = ("gps_off", "gps_ok", "motor_off", "motor_ok", "battery_off",
+                           "battery_ok", "mag_off", "mag_ok", "baro_off", "baro_ok", "link_loss")
+MAX_FAULTS = 10_000
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One entry of the timed fault list: ``fault`` hits vehicle ``vehicle`` (system id) at
+    ``t_s`` simulated seconds, for ``duration_s`` (None: until a later entry undoes it)."""
+
+    t_s: float
+    vehicle: int
+    fault: str
+    duration_s: float | None = None
+
+
 @dataclass(frozen=True)
 class Scenario:
     name: str
@@ -102,6 +120,7 @@ class Scenario:
     pois: tuple[Poi, ...]
     params: Mapping[str, float] = field(default_factory=dict)
     source: str = "<memory>"
+    faults: tuple[Fault, ...] = ()
 
     def poi_array(self) -> FloatArray:
         """(P, 3) PoI positions (north, east, alt)."""
@@ -161,6 +180,9 @@ class Scenario:
             "pois": [{"position": list(p.position_m[:n]),
                       "priority": "high" if p.high_priority else "low"} for p in self.pois],
             "params": dict(self.params),
+            **({"faults": [{"t_s": f.t_s, "vehicle": f.vehicle, "fault": f.fault}
+                           | ({} if f.duration_s is None else {"duration_s": f.duration_s})
+                           for f in self.faults]} if self.faults else {}),
         }
 
 
@@ -223,7 +245,7 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     """Validate a decoded JSON document and build a :class:`Scenario`."""
     r = _Reader(source)
     top = r.obj(doc, "<root>", {"name", "dims", "home", "area", "obstacles", "vehicles",
-                                "pois", "params", "description"})
+                                "pois", "params", "description", "faults"})
     for required in ("dims", "area", "vehicles", "pois"):
         if required not in top:
             raise r.fail(required, "missing required field")
@@ -334,14 +356,48 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
                          f"expected 'high' or 'low' (or 1/0), got {brief(prio)}")
         pois.append(Poi(pos3, prio in ("high", 1)))
 
+    faults = _parse_faults(r, top.get("faults", []), seen_ids)
+
     _check_not_inside(r, dims, obstacles, [v.spawn_m for v in vehicles], "vehicles", "spawn")
     _check_not_inside(r, dims, obstacles, [p.position_m for p in pois], "pois", "position")
 
     return Scenario(
         name=name, dims=3 if dims == 3 else 2, home=home, area_min_m=area_min,
         area_max_m=area_max, obstacles=tuple(obstacles), vehicles=tuple(vehicles),
-        pois=tuple(pois), params=params, source=source,
+        pois=tuple(pois), params=params, source=source, faults=faults,
     )
+
+
+def _parse_faults(r: _Reader, value: Any, vehicle_ids: set[int]) -> tuple[Fault, ...]:
+    """The timed fault list: each entry's time (>= 0), vehicle (a system id of ``vehicles``),
+    fault name (:data:`FAULTS`) and duration (> 0; required for ``link_loss``)."""
+    faults: list[Fault] = []
+    for i, f in enumerate(r.lst(value, "faults", MAX_FAULTS)):
+        path = f"faults[{i}]"
+        fo = r.obj(f, path, {"t_s", "vehicle", "fault", "duration_s"})
+        for required in ("t_s", "vehicle", "fault"):
+            if required not in fo:
+                raise r.fail(f"{path}.{required}", "missing required field")
+        t = r.num(fo["t_s"], f"{path}.t_s")
+        if t < 0:
+            raise r.fail(f"{path}.t_s", f"must be >= 0 (simulated seconds), got {brief(fo['t_s'])}")
+        vid = fo["vehicle"]
+        if isinstance(vid, bool) or not isinstance(vid, int) or vid not in vehicle_ids:
+            raise r.fail(f"{path}.vehicle", f"expected the system id of a vehicle "
+                         f"{sorted(vehicle_ids)}, got {brief(vid)}")
+        name = fo["fault"]
+        if name not in FAULTS:
+            raise r.fail(f"{path}.fault", f"unknown fault {brief(name)}; expected one of "
+                         f"{list(FAULTS)}")
+        duration = None
+        if "duration_s" in fo:
+            duration = r.num(fo["duration_s"], f"{path}.duration_s", positive=True)
+            if name.endswith("_ok"):
+                raise r.fail(f"{path}.duration_s", f"{name} takes no duration")
+        elif name == "link_loss":
+            raise r.fail(f"{path}.duration_s", "link_loss needs a duration_s")
+        faults.append(Fault(t, vid, str(name), duration))
+    return tuple(faults)
 
 
 def _check_not_inside(r: _Reader, dims: int, obstacles: Sequence[Obstacle],

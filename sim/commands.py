@@ -64,6 +64,8 @@ class VehicleCommands:
             mav.MAV_CMD_GET_MESSAGE_INTERVAL: self.message_interval,
             mav.MAV_CMD_REQUEST_MESSAGE: self.message_interval,
         }
+        if vehicle.rules.injects_failures:  # PX4's failure injection (SYS_FAILURE_EN)
+            handlers[mav.MAV_CMD_INJECT_FAILURE] = self.inject_failure
         if vehicle.rules.loiter_unlim_holds:  # PX4: "hold" as a command
             handlers[mav.MAV_CMD_NAV_LOITER_UNLIM] = self.loiter_unlim
         for command, handler in handlers.items():
@@ -167,6 +169,13 @@ class VehicleCommands:
 
     def condition_yaw(self, req: mcmd.CommandRequest) -> int:
         return self.v.condition_yaw(req.param1, req.param3, relative=req.param4 >= 0.5)
+
+    def inject_failure(self, req: mcmd.CommandRequest) -> int:
+        """PX4: DENIED while SYS_FAILURE_EN is 0 (Commander), else the simulated unit's answer
+        (ACCEPTED, or UNSUPPORTED for a unit or type the stub does not simulate)."""
+        if self.v.param("SYS_FAILURE_EN") < 0.5:
+            return mav.MAV_RESULT_DENIED
+        return self.v.inject_failure(int(req.param1), int(req.param2), int(req.param3))
 
     def get_home_position(self, req: mcmd.CommandRequest) -> int:
         if not self.v.home_set:

@@ -23,7 +23,9 @@ key                       shape / dtype           meaning
 ========================  ======================  ===============================================
 
 Events are dicts with ``t_s``, ``system_id``, ``kind`` (``mode``, ``collision``,
-``mission_current``, ``mission_reached``, ``text``) and a kind-specific ``value``.
+``mission_current``, ``mission_reached``, ``text``, ``fault``: an injected fault such as
+``gps_off``, ``crash``: ground contact without thrust, its speed) and a kind-specific
+``value``.
 """
 
 from __future__ import annotations
@@ -126,6 +128,7 @@ class LogRecorder:
         self._mode_index: dict[str, int] = {}
         self.events: list[dict[str, Any]] = []
         self._seen_texts = [0] * swarm.n
+        self._seen_faults = [0] * swarm.n
         self._seen_modes = [0] * swarm.n
 
     def _mode_id(self, name: str) -> int:
@@ -173,6 +176,12 @@ class LogRecorder:
                         }
                     )
                 self._seen_texts[i] = len(v.events)
+            if len(v.fault_events) > self._seen_faults[i]:
+                for t, kind, value in v.fault_events[self._seen_faults[i] :]:
+                    self.events.append(
+                        {"t_s": round(t, 3), "system_id": v.system_id, "kind": kind, "value": value}
+                    )
+                self._seen_faults[i] = len(v.fault_events)
 
     def collision(self, ev: CollisionEvent) -> None:
         v = self.sw.vehicles[ev.vehicle]

@@ -239,7 +239,11 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_SYS_STATUS: lambda: tm.sys_status(v, sw),
             mav.MAVLINK_MSG_ID_BATTERY_STATUS: lambda: tm.battery_status(v, sw),
             mav.MAVLINK_MSG_ID_GPS_RAW_INT: lambda: tm.gps_raw_int(v, sw),
-            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: tm.global_position_int(v, sw),
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: (
+                None
+                if v.gps_failed and v.rules.gps_loss_stops_global_position
+                else tm.global_position_int(v, sw)
+            ),
             mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda: tm.local_position_ned(v, sw),
             mav.MAVLINK_MSG_ID_ATTITUDE: lambda: tm.attitude(v, sw),
             mav.MAVLINK_MSG_ID_VFR_HUD: lambda: tm.vfr_hud(v, sw),

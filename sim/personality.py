@@ -233,6 +233,15 @@ _COPTER_PARAMS = (
     ParamSpec("BATT_LOW_VOLT", 10.5, R32),  # V (no range published)
     ParamSpec("FRAME_CLASS", 1.0, I8, 0, 17),
     ParamSpec("FRAME_TYPE", 1.0, I8, 0, 19),
+    ParamSpec("BATT_LOW_TIMER", 10.0, I8, 0, 120),  # s below BATT_LOW_VOLT before the failsafe
+    ParamSpec("BATT_FS_LOW_ACT", 0.0, I8, 0, 5),  # 0 none, 1 land, 2 RTL, 3/4 SmartRTL, 5 term.
+    ParamSpec("FS_EKF_ACTION", 1.0, I8, 1, 3),  # 1 land, 2 AltHold, 3 land even in manual
+    # ArduPilot SITL's own parameters (libraries/SITL/SITL.cpp as built for Copter 4.5; no
+    # @Range published for them: the stub's limits keep its physics sane)
+    ParamSpec("SIM_GPS_DISABLE", 0.0, I8, 0, 1),  # 1: the simulated GPS 1 stops (4.5 name)
+    ParamSpec("SIM_BATT_VOLTAGE", 12.6, R32, 0, 60),  # V, the simulated pack at full charge
+    ParamSpec("SIM_ENGINE_FAIL", 0.0, I32, 0, 2**31 - 1),  # bitmask of failed motors (bit 0: 1)
+    ParamSpec("SIM_ENGINE_MUL", 1.0, R32, 0, 1),  # thrust multiplier of the failed motors
 )
 
 ARDUCOPTER = Personality(
@@ -308,6 +317,8 @@ _PX4_PARAMS = (
     ParamSpec("SYS_AUTOSTART", 10015.0, I32, 0, 9999999),
     ParamSpec("BAT1_CAPACITY", 5000.0, R32, -1, 100000),  # mAh
     ParamSpec("NAV_DLL_ACT", 0.0, I32, 0, 6),
+    ParamSpec("SYS_FAILURE_EN", 0.0, I32, 0, 1),  # MAV_CMD_INJECT_FAILURE allowed
+    ParamSpec("COM_LOW_BAT_ACT", 0.0, I32, 0, 3),  # 0 warn, 2 land, 3 RTL then land
 )
 
 PX4 = Personality(

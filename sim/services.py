@@ -59,6 +59,10 @@ class Body(Protocol):
         """State of charge, 0..1."""
         ...
 
+    def battery_state(self) -> tuple[float, float]:
+        """What the battery monitor reads: volts and the remaining share (0..1)."""
+        ...
+
 
 class MissionStore(Protocol):
     """The vehicle's mission (MISSION_TYPE_MISSION) as the protocol core keeps it."""

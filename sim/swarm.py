@@ -206,6 +206,20 @@ class Swarm:
         )
         self._prev_pos = self.state.pos_ned_m.copy()
         self.fault_counts: dict[tuple[int, str, str], int] = {}
+        # injected faults: the timed list (scenario or schedule_fault) and link losses
+        self.link_down_until_s = np.full(n, -math.inf)
+        self._fault_plan: list[tuple[float, int, str, float | None]] = []  # t, id, fault, s
+        if scenario is not None:
+            for f in scenario.faults:
+                if self.index_of(f.vehicle) is None:
+                    log.warning(
+                        "%s: fault %s for vehicle %d ignored: that vehicle is not simulated",
+                        scenario.source,
+                        f.fault,
+                        f.vehicle,
+                    )
+                    continue
+                self.schedule_fault(f.t_s, f.vehicle, f.fault, f.duration_s)
 
     # -- faults ------------------------------------------------------------------------------
 
@@ -264,10 +278,15 @@ class Swarm:
         cfg = self.cfg
         dt = cfg.physics.dt_s * cfg.control_every
         now = self.clock.now_s
+        while self._fault_plan and self._fault_plan[0][0] <= now + 1e-9:
+            _, sysid, name, duration_s = self._fault_plan.pop(0)
+            self.inject(sysid, name, duration_s)
         pos = self.state.pos_ned_m
         if self._waiting_for_fix and now >= cfg.gps_fix_delay_s:
             self._waiting_for_fix = False
             for v in self.vehicles:  # first fix: 3D, and home where the vehicle stands
+                if v.gps_failed:
+                    continue
                 v.gps_fix_type = mav.GPS_FIX_TYPE_3D_FIX
                 v.satellites = 14
                 v.home_ned = v.est_pos.copy()
@@ -355,7 +374,7 @@ class Swarm:
 
     def handle(self, index: int, msg: Message) -> None:
         v = self.vehicles[index]
-        if v.failed:
+        if v.failed or self.link_down(index):
             return
         try:
             self.nodes[index].handle(msg)
@@ -365,23 +384,64 @@ class Swarm:
         self.next_telemetry_s[index] = self.nodes[index].next_telemetry_s()
 
     def drain(self, index: int) -> list[Message]:
-        return self.nodes[index].drain()
+        out = self.nodes[index].drain()
+        return [] if self.link_down(index) else out  # a lost link loses what was sent
+
+    def link_down(self, index: int) -> bool:
+        """Whether vehicle ``index``'s link is lost now (an injected ``link_loss``)."""
+        return bool(self.clock.now_s < self.link_down_until_s[index])
 
     # -- batteries ---------------------------------------------------------------------------
 
     def battery_remaining(self, v: Vehicle) -> float:
+        if v.battery_failed:  # PX4 SITL's forced empty battery
+            return 0.0
         cap = self.battery_capacity_mah[v.i]
         return float(max(0.0, 1.0 - self.battery_used_mah[v.i] / max(cap, 1.0)))
 
     def battery(self, v: Vehicle) -> tuple[float, float, float]:
-        """(volts, amps, remaining 0..1) of a 4S LiPo."""
+        """(volts, amps, remaining 0..1) of a LiPo: 4S for PX4, for ArduCopter the pack that
+        ArduPilot SITL's ``SIM_BATT_VOLTAGE`` sets (12.6 V: 3S), cells from 4.2 V full to
+        3.5 V empty."""
         rem = self.battery_remaining(v)
         airborne = not bool(self.on_ground[v.i])
         amps = self.cfg.battery_hover_a if (v.armed and airborne) else (3.0 if v.armed else 0.5)
-        volts = 4 * (3.5 + 0.7 * rem) - 0.01 * amps
+        full_v = v.params.get("SIM_BATT_VOLTAGE", 4 * 4.2)
+        volts = full_v * (3.5 + 0.7 * rem) / 4.2 - 0.01 * amps
         return volts, amps, rem
 
     # -- faults (for tests and scenarios) ---------------------------------------------------
+
+    def inject(self, system_id: int, fault: str, duration_s: float | None = None) -> None:
+        """Apply ``fault`` (a name of :data:`mavswarm.scenario.FAULTS`) to a vehicle now; with
+        ``duration_s`` it is undone that much later (``link_loss`` needs it)."""
+        i = self.index_of(system_id)
+        if i is None:
+            raise KeyError(system_id)
+        v = self.vehicles[i]
+        now = self.clock.now_s
+        if fault == "link_loss":
+            if duration_s is None:
+                raise ValueError("link_loss needs a duration")
+            self.link_down_until_s[i] = max(self.link_down_until_s[i], now + duration_s)
+            self.nodes[i].out.clear()
+            v.fault_events.append((now, "fault", f"link_loss {duration_s:g} s"))
+            return
+        v.apply_fault(fault)
+        if duration_s is not None:
+            self.schedule_fault(now + duration_s, system_id, fault.rsplit("_", 1)[0] + "_ok")
+
+    def schedule_fault(
+        self, t_s: float, system_id: int, fault: str, duration_s: float | None = None
+    ) -> None:
+        """Apply ``fault`` at simulated time ``t_s`` (see :meth:`inject`); faults due at the
+        same time apply in the order they were scheduled."""
+        if self.index_of(system_id) is None:
+            raise KeyError(system_id)
+        if fault == "link_loss" and duration_s is None:
+            raise ValueError("link_loss needs a duration")
+        self._fault_plan.append((t_s, system_id, fault, duration_s))
+        self._fault_plan.sort(key=lambda e: e[0])
 
     def set_gps_fix(self, system_id: int, fix_type: int) -> None:
         i = self.index_of(system_id)
@@ -444,6 +504,10 @@ class _Body:
 
     def battery_remaining(self) -> float:
         return self._sw.battery_remaining(self._sw.vehicles[self.index])
+
+    def battery_state(self) -> tuple[float, float]:
+        volts, _, remaining = self._sw.battery(self._sw.vehicles[self.index])
+        return volts, remaining
 
 
 class _Mission:

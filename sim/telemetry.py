@@ -228,6 +228,7 @@ def heartbeat(v: Vehicle) -> Message:
 
 def sys_status(v: Vehicle, sw: Sources) -> Message:
     health = _SENSORS if v.has_position else _SENSORS & ~_GPS_DEPENDENT
+    health &= ~v.sensors_failed  # injected mag / baro failures
     volt, cur, rem = sw.battery(v)
     return build(
         mav.MAVLink_sys_status_message,

@@ -45,6 +45,7 @@ from sim.flight.base import (
     FloatArray,
     Goal,
 )
+from sim.flight.faults import FaultsMixin
 from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
@@ -69,7 +70,7 @@ __all__ = [
 ]
 
 
-class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationMixin):
+class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationMixin, FaultsMixin):
     """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
     the simulation around it (:mod:`sim.services`). Built as
     ``Vehicle(services, system_id, personality, params, home_ned=...)``; the concerns live in
@@ -84,11 +85,14 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
         home_ned: FloatArray,
     ) -> None:
         super().__init__(services, system_id, personality, params, home_ned, rules_for(personality))
+        self.sim_params_changed()  # ArduPilot SITL's SIM_* faults set at start (--param)
+        self.fault_events.clear()  # (a fault set at start is not an event of the flight)
 
     # -- the periodic update -----------------------------------------------------------------
 
     def update(self) -> None:
         """Run the mode logic once (controller rate) and write the targets row."""
+        self._faults_update()
         now = self.now
         b = self.mode.behaviour
         ground = self.on_ground

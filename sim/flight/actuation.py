@@ -43,13 +43,15 @@ class ActuationMixin(VehicleBase):
             return False
         self.params[name] = float(value)
         self.apply_limits()
+        if name.startswith("SIM_"):
+            self.sim_params_changed()
         return True
 
     def _write_targets(self) -> None:
         lim = self.body.limits
         t = self.body.targets
         i = self.i
-        t.motors_on[i] = self.armed
+        t.motors_on[i] = self.armed and not self.thrust_lost  # a failed motor: it falls
         g = self.goal
         est = self.est_pos
         if not self.armed or (self.landed and self.landed_state == LANDED_ON_GROUND):

@@ -111,6 +111,18 @@ class AutopilotRules(abc.ABC):
     mission_timeout_s: float  # the vehicle side of the mission protocol: whole transfer
     mission_item_timeout_s: float  # ... re-request interval
     mission_retries: int
+    injects_failures: bool  # MAV_CMD_INJECT_FAILURE (PX4, behind SYS_FAILURE_EN)
+    gps_loss_stops_global_position: bool  # no GLOBAL_POSITION_INT without a GPS (PX4)
+    crash_text: str  # the text of the disarm after a crash
+
+    @abc.abstractmethod
+    def position_loss(self, v: VehicleBase) -> None:
+        """The failsafe of an armed, airborne vehicle that has lost its position estimate in a
+        mode that needs one (ArduCopter's EKF failsafe, PX4's position-loss failsafe)."""
+
+    @abc.abstractmethod
+    def battery_failsafe(self, v: VehicleBase, volts: float, remaining: float) -> None:
+        """The low-battery check of an armed vehicle, run at the controller rate."""
 
     @abc.abstractmethod
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
@@ -267,6 +279,16 @@ class VehicleBase:
         self.events: list[tuple[float, str]] = []  # (time, text) for the log
         self.mode_changes: list[tuple[float, str]] = []
         self.failed = False  # its controller raised: it no longer runs (Swarm.fault)
+        # injected faults (sim.flight.faults): what is broken, and the controller's reaction
+        self.gps_failed = False
+        self.motors_failed: set[int] = set()  # motor numbers (1-based); 0: all motors
+        self.battery_failed = False  # the battery reads empty
+        self.sensors_failed = 0  # SYS_STATUS sensor bits reported unhealthy (mag, baro)
+        self.crashed = False
+        self.position_lost_since_s: float | None = None
+        self.battery_low_since_s: float | None = None
+        self.battery_failsafe_level = 0  # 0 none, 1 low (ArduCopter) / critical, 2 emergency
+        self.fault_events: list[tuple[float, str, str]] = []  # (time, kind, value) for the log
 
     @property
     def now(self) -> float:
@@ -312,6 +334,11 @@ class VehicleBase:
     @property
     def has_position(self) -> bool:
         return self.gps_fix_type >= mav.GPS_FIX_TYPE_3D_FIX
+
+    @property
+    def thrust_lost(self) -> bool:
+        """A quadcopter with a failed motor cannot stay up: no thrust at all (sim.flight.faults)."""
+        return bool(self.motors_failed)
 
     def cruise_speed_m_s(self) -> float:
         """Mission speed: the last DO_CHANGE_SPEED, else the autopilot's cruise parameter."""
@@ -368,3 +395,6 @@ class VehicleBase:
 
     def _disarm_landed(self) -> None:
         raise NotImplementedError  # modes
+
+    def sim_params_changed(self) -> None:
+        raise NotImplementedError  # faults

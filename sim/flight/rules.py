@@ -59,6 +59,9 @@ class ArduCopterRules(AutopilotRules):
     serves_data_streams = True
     heartbeat_interval_fixed = False
     mission_timeout_s, mission_item_timeout_s, mission_retries = 8.0, 1.0, 8
+    injects_failures = False  # Copter 4.5 answers MAV_CMD_INJECT_FAILURE UNSUPPORTED
+    gps_loss_stops_global_position = False  # the EKF keeps reporting its dead-reckoned position
+    crash_text = "Crash: Disarming"  # Copter's crash_check
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
@@ -192,6 +195,38 @@ class ArduCopterRules(AutopilotRules):
             v.guided_velocity_active = False
             v.goal = Goal(pos=v.stop_point(), yaw_rad=v.yaw)
 
+    def position_loss(self, v: VehicleBase) -> None:
+        """The EKF failsafe (``ekf_check.cpp``): FS_EKF_ACTION 1 (default) and 3 land,
+        2 switches to ALT_HOLD."""
+        target = "ALT_HOLD" if v.param("FS_EKF_ACTION") == 2 else v.p.land_mode
+        v.set_mode(target, reason=f"EKF Failsafe: changed to {target} mode")
+
+    def battery_failsafe(self, v: VehicleBase, volts: float, remaining: float) -> None:
+        """AP_BattMonitor: below BATT_LOW_VOLT (0: off) for BATT_LOW_TIMER seconds the battery
+        is low; Copter then acts per BATT_FS_LOW_ACT (0 none, 1 land, 2 RTL, 3 SmartRTL or RTL,
+        4 SmartRTL or land, 5 terminate), once, and not when landed."""
+        low_v = v.param("BATT_LOW_VOLT")
+        if v.battery_failsafe_level > 0 or low_v <= 0:
+            return
+        if volts >= low_v:
+            v.battery_low_since_s = None
+            return
+        if v.battery_low_since_s is None:
+            v.battery_low_since_s = v.now
+        if v.now - v.battery_low_since_s < v.param("BATT_LOW_TIMER"):
+            return
+        v.battery_failsafe_level = 1
+        v.text(mav.MAV_SEVERITY_CRITICAL, f"Battery 1 is low {volts:.2f}V")
+        action = int(v.param("BATT_FS_LOW_ACT"))
+        if action == 0 or v.landed:
+            return
+        if action == 5:
+            v.disarm(force=True, reason="Battery failsafe: terminating")
+            return
+        target = v.p.rtl_mode if action in (2, 3) and v.has_position else v.p.land_mode
+        if v.mode.name != v.p.land_mode and v.mode.name != target:
+            v.set_mode(target, reason=f"Battery failsafe: changed to {target} mode")
+
 
 class PX4Rules(AutopilotRules):
     """PX4 v1.14: AUTO.TAKEOFF, OFFBOARD with a setpoint stream, TEMPORARILY_REJECTED refusals,
@@ -224,6 +259,9 @@ class PX4Rules(AutopilotRules):
     serves_data_streams = False
     heartbeat_interval_fixed = True
     mission_timeout_s, mission_item_timeout_s, mission_retries = 5.0, 0.25, 20
+    injects_failures = True
+    gps_loss_stops_global_position = True  # no valid global position: the stream stops
+    crash_text = "Critical failure detected: lockdown"
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
@@ -344,6 +382,32 @@ class PX4Rules(AutopilotRules):
             v.set_mode(
                 v.p.offboard_fallback_mode, reason="Failsafe activated: offboard signal lost, Hold"
             )
+
+    def position_loss(self, v: VehicleBase) -> None:
+        """The failsafe of a mode that cannot run without a global position: descend and
+        land (reported as AUTO.LAND)."""
+        v.set_mode(v.p.land_mode, reason="Failsafe activated: no global position, Land")
+
+    def battery_failsafe(self, v: VehicleBase, volts: float, remaining: float) -> None:
+        """The battery warning from the remaining share (BAT_CRIT_THR 0.07, BAT_EMERGEN_THR
+        0.05) and the failsafe's COM_LOW_BAT_ACT: 0 warn only, 2 land at critical, 3 return
+        at critical and land at emergency; not when landed."""
+        level = 2 if remaining < 0.05 else 1 if remaining < 0.07 else 0
+        if level <= v.battery_failsafe_level:
+            return
+        v.battery_failsafe_level = level
+        name = "Emergency" if level == 2 else "Critical"
+        act = int(v.param("COM_LOW_BAT_ACT"))
+        target: str | None = None
+        if act == 2 or (act == 3 and level == 2):
+            target = v.p.land_mode
+        elif act == 3:
+            target = v.p.rtl_mode if v.has_position else v.p.land_mode
+        if target is None or v.landed or v.mode.name in (target, v.p.land_mode):
+            v.text(mav.MAV_SEVERITY_CRITICAL, f"{name} battery level!")
+            return
+        word = "Land" if target == v.p.land_mode else "Return"
+        v.set_mode(target, reason=f"Failsafe activated: {name.lower()} battery level, {word}")
 
 
 RULES: dict[str, AutopilotRules] = {"ardupilot": ArduCopterRules(), "px4": PX4Rules()}
