@@ -38,12 +38,13 @@ class FaultsMixin(VehicleBase):
         self.fault_events.append((self.now, "fault", value))
 
     def set_gps_failed(self, failed: bool) -> None:
-        """The GPS stops (no fix, no satellites) or comes back with a 3D fix."""
+        """The GPS stops (fix type NO_GPS, no satellites: the receiver is gone) or comes back
+        with a 3D fix."""
         if failed == self.gps_failed:
             return
         self.gps_failed = failed
         if failed:
-            self.gps_fix_type = mav.GPS_FIX_TYPE_NO_FIX
+            self.gps_fix_type = mav.GPS_FIX_TYPE_NO_GPS
             self.satellites = 0
         else:
             self.gps_fix_type = mav.GPS_FIX_TYPE_3D_FIX

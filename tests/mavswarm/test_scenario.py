@@ -179,3 +179,16 @@ def test_the_largest_supported_scenario_loads() -> None:
         parse_scenario(doc)
     assert info.value.field == f"pois[{MAX_POIS - 1}].position"
     assert info.value.problem.endswith(f"lies inside obstacles[{MAX_OBSTACLES - 1}]")
+
+
+def test_fault_list_parses_and_round_trips(tmp_path: Path) -> None:
+    doc = base()
+    doc["faults"] = [{"t_s": 20, "vehicle": 2, "fault": "gps_off"},
+                     {"t_s": 40, "vehicle": 1, "fault": "link_loss", "duration_s": 10}]
+    s = parse_scenario(doc)
+    assert [(f.t_s, f.vehicle, f.fault, f.duration_s) for f in s.faults] == [
+        (20.0, 2, "gps_off", None), (40.0, 1, "link_loss", 10.0)]
+    save_scenario(s, tmp_path / "f.json")
+    assert load_scenario(tmp_path / "f.json").faults == s.faults
+    assert parse_scenario(base()).faults == ()
+    assert "faults" not in parse_scenario(base()).to_dict()  # files without faults unchanged
