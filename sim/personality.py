@@ -234,7 +234,7 @@ _COPTER_PARAMS = (
     ParamSpec("FRAME_CLASS", 1.0, I8, 0, 17),
     ParamSpec("FRAME_TYPE", 1.0, I8, 0, 19),
     ParamSpec("BATT_LOW_TIMER", 10.0, I8, 0, 120),  # s below BATT_LOW_VOLT before the failsafe
-    ParamSpec("BATT_FS_LOW_ACT", 0.0, I8, 0, 5),  # 0 none, 1 land, 2 RTL, 3/4 SmartRTL, 5 term.
+    ParamSpec("BATT_FS_LOW_ACT", 0.0, I8, 0, 6),  # 0 none, 1 land, 2 RTL, 3/4 SmartRTL, 5 term.
     ParamSpec("FS_EKF_ACTION", 1.0, I8, 1, 3),  # 1 land, 2 AltHold, 3 land even in manual
     # ArduPilot SITL's own parameters (libraries/SITL/SITL.cpp as built for Copter 4.5; no
     # @Range published for them: the stub's limits keep its physics sane)

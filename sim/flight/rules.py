@@ -204,7 +204,8 @@ class ArduCopterRules(AutopilotRules):
     def battery_failsafe(self, v: VehicleBase, volts: float, remaining: float) -> None:
         """AP_BattMonitor: below BATT_LOW_VOLT (0: off) for BATT_LOW_TIMER seconds the battery
         is low; Copter then acts per BATT_FS_LOW_ACT (0 none, 1 land, 2 RTL, 3 SmartRTL or RTL,
-        4 SmartRTL or land, 5 terminate), once, and not when landed."""
+        4 SmartRTL or land, 5 terminate, 6 Auto DO_LAND_START or RTL: RTL, the stub has no
+        DO_LAND_START), once, and not when landed."""
         low_v = v.param("BATT_LOW_VOLT")
         if v.battery_failsafe_level > 0 or low_v <= 0:
             return
@@ -223,7 +224,7 @@ class ArduCopterRules(AutopilotRules):
         if action == 5:
             v.disarm(force=True, reason="Battery failsafe: terminating")
             return
-        target = v.p.rtl_mode if action in (2, 3) and v.has_position else v.p.land_mode
+        target = v.p.rtl_mode if action in (2, 3, 6) and v.has_position else v.p.land_mode
         if v.mode.name != v.p.land_mode and v.mode.name != target:
             v.set_mode(target, reason=f"Battery failsafe: changed to {target} mode")
 
