@@ -462,6 +462,10 @@ class Swarm:
             "poi_total": len(self.poi_reached),
             "faults": sum(self.fault_counts.values()),
             "failed_vehicles": self.failed_vehicles,
+            "injected_faults": sum(
+                1 for v in self.vehicles for _, kind, _ in v.fault_events if kind == "fault"
+            ),
+            "crashed_vehicles": [v.system_id for v in self.vehicles if v.crashed],
         }
 
 

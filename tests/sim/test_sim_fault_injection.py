@@ -340,6 +340,7 @@ def test_pymavlink_arducopter_sim_gps_disable_and_engine_fail(tmp_path: Path) ->
         _wait(motor, "STATUSTEXT", lambda t: t.text == "Crash: Disarming", "the crash text")
         _wait(motor, "HEARTBEAT", lambda h: not h.base_mode & ARMED, "disarmed after the crash")
         _finished_cleanly(stub)
+    assert stub.summary["crashed_vehicles"] == [2]
     crashes = read_log(log).events_of("crash")
     assert [e["system_id"] for e in crashes] == [2]
 
@@ -360,3 +361,5 @@ def test_scenario_faults_at_speedup_in_the_stub_process(tmp_path: Path) -> None:
         _finished_cleanly(stub)
     faults = [(e["t_s"], e["system_id"], e["value"]) for e in read_log(log).events_of("fault")]
     assert faults == [(2.0, 2, "gps_off"), (3.0, 1, "link_loss 2 s")]
+    assert stub.summary["injected_faults"] == 2
+    assert stub.summary["crashed_vehicles"] == []
