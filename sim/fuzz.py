@@ -71,6 +71,7 @@ _COMMANDS = (
     mav.MAV_CMD_DO_SET_MISSION_CURRENT,
     mav.MAV_CMD_DO_PAUSE_CONTINUE,
     mav.MAV_CMD_GET_HOME_POSITION,
+    mav.MAV_CMD_INJECT_FAILURE,
     0,
     65535,
 )
@@ -86,6 +87,10 @@ _PARAMS = (
     b"RTL_ALT",
     b"SYSID_THISMAV",
     b"MAV_SYS_ID",
+    b"SYS_FAILURE_EN",
+    b"SIM_GPS_DISABLE",
+    b"SIM_ENGINE_FAIL",
+    b"SIM_BATT_VOLTAGE",
     b"NOPE",
     b"",
 )
