@@ -394,7 +394,7 @@ class Swarm:
     # -- batteries ---------------------------------------------------------------------------
 
     def battery_remaining(self, v: Vehicle) -> float:
-        if v.battery_failed:  # PX4 SITL's forced empty battery
+        if v.battery_failed:  # an injected battery failure: it reads empty
             return 0.0
         cap = self.battery_capacity_mah[v.i]
         return float(max(0.0, 1.0 - self.battery_used_mah[v.i] / max(cap, 1.0)))
