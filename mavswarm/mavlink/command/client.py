@@ -22,7 +22,7 @@ import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from mavswarm.mavlink.command.common import ACCEPTED, IN_PROGRESS, InvalidCommand, _command_name
+from mavswarm.mavlink.command.common import ACCEPTED, IN_PROGRESS, InvalidCommand, command_name
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
 from mavswarm.mavlink.targeting import (
@@ -252,7 +252,7 @@ class CommandClient:
                 self._out.append(p.message)
                 continue
             del self._pending[key]
-            error = ProtocolTimeout(f"command {_command_name(key[2])}", retries=p.sent - 1)
+            error = ProtocolTimeout(f"command {command_name(key[2])}", retries=p.sent - 1)
             events.append(CommandFinished(p.request_id, key[2], key[0], key[1], None, 0, error))
         return events
 

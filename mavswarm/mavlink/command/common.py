@@ -18,6 +18,6 @@ class InvalidCommand(ProtocolError, ValueError):
     """Caller misuse: a parameter list, reply or request that MAVLink cannot carry."""
 
 
-def _command_name(command: int) -> str:
+def command_name(command: int) -> str:
     entry = mav.enums["MAV_CMD"].get(command)
     return entry.name if entry is not None else str(command)

@@ -37,7 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from mavswarm.mavlink.command.common import IN_PROGRESS, InvalidCommand, _command_name
+from mavswarm.mavlink.command.common import IN_PROGRESS, InvalidCommand, command_name
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ProtocolError
 from mavswarm.mavlink.targeting import (
@@ -282,7 +282,7 @@ class CommandServer:
         reply.check()
         rec = self._records.get(request.key)
         if rec is None or not rec.in_progress:
-            raise CommandNotPending(f"{_command_name(request.command)} is not in progress")
+            raise CommandNotPending(f"{command_name(request.command)} is not in progress")
         rec.reply = reply
         rec.last_activity_s = now_s
         rec.next_progress_s = (

@@ -60,8 +60,8 @@ from mavswarm.mavlink.mission.items import (
     InvalidMissionItem,
     MissionConfig,
     MissionItem,
-    _renumber,
     mission_difference,
+    renumber,
 )
 from mavswarm.mavlink.mission.states import (
     DONE,
@@ -192,7 +192,7 @@ class MissionClient:
         the list is downloaded again after the vehicle's ACCEPTED and compared
         (:func:`mission_difference`; ``skip_home`` ignores item 0, which ArduPilot replaces by
         its home position): ``UploadComplete`` only if the vehicle holds what was sent."""
-        numbered = _renumber(items, mission_type) if mission_type in MISSION_TYPES else []
+        numbered = renumber(items, mission_type) if mission_type in MISSION_TYPES else []
         for it in numbered:
             it.check()
         if len(numbered) > 0xFFFF:

@@ -204,7 +204,7 @@ def mission_difference(
     return None
 
 
-def _renumber(items: Sequence[MissionItem], mission_type: int) -> list[MissionItem]:
+def renumber(items: Sequence[MissionItem], mission_type: int) -> list[MissionItem]:
     out = []
     for i, it in enumerate(items):
         if not isinstance(it, MissionItem):

@@ -58,7 +58,7 @@ from mavswarm.mavlink.mission.items import (
     InvalidMissionItem,
     MissionConfig,
     MissionItem,
-    _renumber,
+    renumber,
 )
 from mavswarm.mavlink.targeting import (
     Address,
@@ -127,7 +127,7 @@ class MissionServer:
         for mtype, items in (initial or {}).items():
             if mtype not in MISSION_TYPES:
                 raise InvalidMissionItem(f"unknown mission_type {mtype}")
-            stored = tuple(_renumber(items, mtype))
+            stored = tuple(renumber(items, mtype))
             for it in stored:
                 it.check()
             self._lists[mtype] = stored

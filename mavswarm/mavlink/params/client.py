@@ -24,11 +24,11 @@ from mavswarm.mavlink.params.values import (
     Param,
     ParamRejected,
     Value,
-    _name,
-    _normalise,
-    _same_value,
     decode_value,
     encode_value,
+    normalise,
+    param_name,
+    same_value,
 )
 from mavswarm.mavlink.targeting import (
     Address,
@@ -188,7 +188,7 @@ class ParamClient:
         enc = encoding or self.encoding
         p = Param(name, value, param_type)
         p.check(enc)
-        p = _normalise(p)
+        p = normalise(p)
         op = _Op(
             "set",
             (target_system, target_component),
@@ -276,7 +276,7 @@ class ParamClient:
             return []
         answered = targets_answered_by(source_of(msg))
         events: list[ParamEvent] = []
-        name = _name(msg.param_id)
+        name = param_name(msg.param_id)
         for key, op in list(self._ops.items()):
             if op.target not in answered:
                 continue
@@ -298,7 +298,7 @@ class ParamClient:
                     )
             elif name == op.name:
                 del self._ops[key]
-                if msg.param_type == op.param_type and _same_value(value, op.requested):
+                if msg.param_type == op.param_type and same_value(value, op.requested):
                     events.append(ParamSetComplete(*op.target, param))
                 else:
                     error = ParamRejected(name, op.requested, value)

@@ -6,13 +6,14 @@ Reference: the MAVLink developer guide, "Parameter Protocol"
 Vehicle role, :class:`ParamServer`: ``PARAM_REQUEST_LIST`` queues every parameter as
 ``PARAM_VALUE`` (with ``param_index``/``param_count``); ``PARAM_REQUEST_READ`` reads by name
 (``param_index == -1``) or by index; ``PARAM_SET`` checks the name, the type (must equal the
-stored type), the range of integer types and the ``on_set(name, value) -> bool`` veto hook, and
-answers ``PARAM_VALUE`` with the new value, or with the current value when it refuses (as PX4 and
-ArduPilot do). Unknown names or indices get no answer. Addressing
-(:mod:`mavswarm.mavlink.targeting`): by default (and with ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``)
-the routing rule, so a broadcast (``target_system`` 0) request or set is served, as ArduPilot
-serves it; with ``autopilot=MAV_AUTOPILOT_PX4`` only ``target_system`` equal to the own id, as
-PX4's ``MavlinkParametersManager``.
+stored type; with ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA`` the message's type is ignored and
+the value taken as the stored type, as ArduPilot does), the range of integer types and the
+``on_set(name, value) -> bool`` veto hook, and answers ``PARAM_VALUE`` with the new value, or
+with the current value when it refuses (as PX4 and ArduPilot do). Unknown names or indices get
+no answer. Addressing (:mod:`mavswarm.mavlink.targeting`): by default (and with
+``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``) the routing rule, so a broadcast (``target_system``
+0) request or set is served, as ArduPilot serves it; with ``autopilot=MAV_AUTOPILOT_PX4`` only
+``target_system`` equal to the own id, as PX4's ``MavlinkParametersManager``.
 """
 
 from __future__ import annotations
@@ -20,16 +21,17 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.params.values import (
     Encoding,
     InvalidParam,
     Param,
     Value,
-    _name,
-    _normalise,
-    _same_value,
-    _value_message,
     decode_value,
+    normalise,
+    param_name,
+    same_value,
+    value_message,
 )
 from mavswarm.mavlink.targeting import (
     Address,
@@ -87,6 +89,9 @@ class ParamServer:
         self.on_set = on_set
         self.autopilot = autopilot
         self.target_rule = target_rule or rule_for(autopilot, "param")
+        # ArduPilot's GCS_Param::handle_param_set looks the parameter up by name and sets it
+        # with its own stored type, ignoring the message's param_type; PX4 refuses a mismatch
+        self._any_type = autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         self._params: list[Param] = []
         self._index: dict[str, int] = {}
         for p in params:
@@ -94,7 +99,7 @@ class ParamServer:
             if p.name in self._index:
                 raise InvalidParam(p.name, "duplicate name")
             self._index[p.name] = len(self._params)
-            self._params.append(_normalise(p))
+            self._params.append(normalise(p))
         if len(self._params) > 0xFFFF:
             raise InvalidParam("<list>", "more than 65535 parameters")
         self._out: list[Message] = []
@@ -116,7 +121,7 @@ class ParamServer:
         new = Param(name, value, old.type)
         new.check(self.encoding)
         i = self._index[name]
-        self._params[i] = _normalise(new)
+        self._params[i] = normalise(new)
         if notify:
             self._out.append(self._value(i))
 
@@ -133,7 +138,7 @@ class ParamServer:
         return []
 
     def _value(self, i: int) -> Message:
-        return _value_message(self._params[i], i, len(self._params), self.encoding)
+        return value_message(self._params[i], i, len(self._params), self.encoding)
 
     def handle(self, msg: Message, now_s: float) -> list[ParamChanged | ParamSetRefused]:
         kind = msg.get_type()
@@ -146,7 +151,7 @@ class ParamServer:
             return []
         if kind == "PARAM_REQUEST_READ":
             if msg.param_index == -1:
-                i = self._index.get(_name(msg.param_id))
+                i = self._index.get(param_name(msg.param_id))
             else:
                 i = msg.param_index if 0 <= msg.param_index < len(self._params) else None
             if i is not None:
@@ -155,7 +160,7 @@ class ParamServer:
         return self._on_set(msg)
 
     def _on_set(self, msg: Message) -> list[ParamChanged | ParamSetRefused]:
-        name = _name(msg.param_id)
+        name = param_name(msg.param_id)
         i = self._index.get(name)
         if i is None:
             return []
@@ -163,7 +168,7 @@ class ParamServer:
         current = self._params[i]
         reason = ""
         value: Value | None = None
-        if msg.param_type != current.type:
+        if msg.param_type != current.type and not self._any_type:
             reason = "type"
         else:
             value = decode_value(msg.param_value, current.type, self.encoding)
@@ -175,8 +180,8 @@ class ParamServer:
             self._out.append(self._value(i))
             return [ParamSetRefused(name, reason or "range", source)]
         new = Param(name, value, current.type)
-        self._params[i] = _normalise(new)
+        self._params[i] = normalise(new)
         self._out.append(self._value(i))
-        if _same_value(current.value, self._params[i].value):
+        if same_value(current.value, self._params[i].value):
             return []
         return [ParamChanged(self._params[i], i, current.value, source)]

@@ -134,23 +134,23 @@ class Param:
             )
 
 
-def _normalise(p: Param) -> Param:
+def normalise(p: Param) -> Param:
     if p.type == REAL32:
         return Param(p.name, _f32(float(p.value)), p.type)
     return p
 
 
-def _name(raw: Any) -> str:
+def param_name(raw: Any) -> str:
     if isinstance(raw, bytes | bytearray):
         raw = bytes(raw).split(b"\x00", 1)[0].decode("ascii", errors="replace")
     return str(raw).split("\x00", 1)[0]
 
 
-def _same_value(a: Value, b: Value) -> bool:
+def same_value(a: Value, b: Value) -> bool:
     return a == b or (isinstance(a, float) and isinstance(b, float) and a != a and b != b)
 
 
-def _value_message(p: Param, index: int, count: int, encoding: Encoding) -> Message:
+def value_message(p: Param, index: int, count: int, encoding: Encoding) -> Message:
     return mav.MAVLink_param_value_message(
         param_id=p.name.encode("ascii"),
         param_value=encode_value(p.value, p.type, encoding),
