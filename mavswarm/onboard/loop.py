@@ -736,6 +736,7 @@ class VehicleLoop:
                 await self._retry(lambda: v.set_mode("GUIDED"))
             await self._retry(v.arm)
             await self._retry(lambda: v.takeoff(alt))
+            self._takeoff_sent_s = self.clock.now()  # the disarm watch counts from the ack
         for attempt in range(3):
             try:
                 await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
@@ -761,6 +762,7 @@ class VehicleLoop:
                     await self._retry(lambda: v.set_mode("GUIDED"))
                 await self._retry(v.arm)
                 await self._retry(lambda: v.takeoff(alt))
+                self._takeoff_sent_s = self.clock.now()
 
     def _took_off(self) -> bool:
         """Take-off done: PX4 has left AUTO.TAKEOFF by itself (it does at the altitude);
@@ -769,7 +771,13 @@ class VehicleLoop:
         metres of noise at 1.5 m GPS sigma); then 1 s of vehicle time to settle. Raises
         ``_Disarmed`` when the vehicle disarmed after the take-off command."""
         now = self.clock.now()
-        if not self.v.armed and now - self._takeoff_sent_s > 1.0:
+        # disarmed, and on the ground by EXTENDED_SYS_STATE when the vehicle reports it: the
+        # armed flag comes from HEARTBEAT, and with many vehicles on a busy machine a stale one
+        # read "disarmed" while the vehicle climbed (the re-take-off was then refused as
+        # "already flying": every ArduCopter of a 32-drone flight)
+        on_ground = self._landed_state in (mav.MAV_LANDED_STATE_ON_GROUND,
+                                           mav.MAV_LANDED_STATE_UNDEFINED)
+        if not self.v.armed and on_ground and now - self._takeoff_sent_s > 1.5:
             raise _Disarmed
         if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             return False
