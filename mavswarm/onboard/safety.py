@@ -29,9 +29,11 @@ the most binding ones are kept. The answer is then checked against *every* row: 
 out can be violated by the projection onto the others (with many neighbours and range returns
 the kept ten are often near-copies of each other); the violated ones join the working set and
 the QP is solved again (a few rounds, ``max_rounds``). When the constraints contradict each
-other (boxed in), the candidate with the least worst violation, in m/s along each row's
-normal, is taken; braking (zero velocity) is always one of the candidates. The result is
-scaled into ``speed_max``.
+other (boxed in: rows of drones already inside their margins asking to move apart in opposing
+directions), each row that asks to move apart is relaxed to "do not get closer" and the QP is
+solved on those; zero velocity meets them all, so there is always an answer (braking when
+nothing better is found), and it closes in on no one. ``feasible`` is then False. The result
+is scaled into ``speed_max``.
 
 Pure functions; no state.
 """
@@ -143,10 +145,24 @@ def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
     else:
         feasible = feasible and bool(np.all(unit_A @ v >= unit_b - 1e-9))
     if not feasible:
-        # boxed in: the least worst violation (m/s along the row normals) over all rows
-        cands = np.vstack([v[None, :], np.zeros((1, len(v_des)))])
-        worst = np.maximum(unit_b[None, :] - cands @ unit_A.T, 0.0).max(axis=1)
-        v = cands[int(np.argmin(worst + 1e-6 * np.linalg.norm(cands - v_des, axis=1)))]
+        # boxed in: the rows that ask to move apart (b > 0: already inside a margin) contradict
+        # each other. Relax each to "do not get closer" (b = 0): zero velocity meets every
+        # relaxed row, so this always has an answer, and it closes in on no one; moving apart
+        # from one drone by flying at another (the least-violation answer) did (32-drone
+        # bench: contacts with accurate estimates on both drones)
+        relaxed = np.minimum(unit_b, 0.0)
+        order = np.argsort(unit_A @ v_des - relaxed)[:max_active]
+        work = [int(k) for k in order]
+        for _ in range(max(1, max_rounds)):
+            idx = np.asarray(work, dtype=np.intp)
+            v, _ok = _solve(v_des, unit_A[idx], relaxed[idx])
+            viol = relaxed - unit_A @ v
+            bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
+            if not bad:
+                break
+            work.extend(bad[:max(1, max_active // 2)])
+        if np.any(relaxed - unit_A @ v > 1e-9):
+            v = np.zeros(len(v_des))  # brake: meets every relaxed row
     return _clip_speed(v, speed_max_m_s), feasible, m
 
 
