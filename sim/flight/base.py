@@ -134,6 +134,11 @@ class AutopilotRules(abc.ABC):
         """Mission speed (m/s) before any DO_CHANGE_SPEED."""
 
     @abc.abstractmethod
+    def reposition_speed(self, v: VehicleBase, requested_m_s: float) -> float:
+        """Horizontal speed (m/s) of a MAV_CMD_DO_REPOSITION whose param1 is
+        ``requested_m_s`` (NaN or -1: none given)."""
+
+    @abc.abstractmethod
     def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
         """Horizontal waypoint acceptance radius (m)."""
 

@@ -150,7 +150,8 @@ class GuidedMixin(VehicleBase):
     def reposition(
         self, lat: float, lon: float, alt_amsl: float, speed: float, yaw_deg: float
     ) -> int:
-        """MAV_CMD_DO_REPOSITION (PX4: go there in AUTO.LOITER; ArduCopter: GUIDED target)."""
+        """MAV_CMD_DO_REPOSITION (PX4: go there in AUTO.LOITER; ArduCopter: GUIDED target), at
+        the autopilot's reposition speed (``AutopilotRules.reposition_speed``)."""
         if not self.armed or self.landed:
             return self.p.refuse_result
         cur = self.est_pos
@@ -172,7 +173,7 @@ class GuidedMixin(VehicleBase):
             pos=np.array([n, e, down]),
             face_travel=not math.isfinite(yaw_deg),
             yaw_rad=math.radians(yaw_deg) if math.isfinite(yaw_deg) else None,
-            speed_xy_m_s=speed if math.isfinite(speed) and speed > 0 else None,
+            speed_xy_m_s=self.rules.reposition_speed(self, speed),
         )
         self.guided_velocity_active = False
         return ACCEPTED

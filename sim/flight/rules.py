@@ -77,6 +77,12 @@ class ArduCopterRules(AutopilotRules):
     def cruise_speed(self, v: VehicleBase) -> float:
         return v.param("WPNAV_SPEED") / 100.0
 
+    def reposition_speed(self, v: VehicleBase, requested_m_s: float) -> float:
+        # GCS_MAVLINK_Copter::handle_command_int_do_reposition calls
+        # mode_guided.set_destination() without a speed: param1 is not read, and the target is
+        # flown at GUIDED's waypoint speed (WPNAV_SPEED, or the last DO_CHANGE_SPEED).
+        return v.cruise_speed_m_s()
+
     def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
         return max(v.param("WPNAV_RADIUS") / 100.0, 0.05)  # item param2 is ignored, as Copter
 
@@ -277,6 +283,13 @@ class PX4Rules(AutopilotRules):
 
     def cruise_speed(self, v: VehicleBase) -> float:
         return v.param("MPC_XY_CRUISE")
+
+    def reposition_speed(self, v: VehicleBase, requested_m_s: float) -> float:
+        # Navigator (VEHICLE_CMD_DO_REPOSITION): param1 > 0 is the cruising speed, else -1
+        # ("default"), which FlightTaskAuto flies at MPC_XY_CRUISE, not at MPC_XY_VEL_MAX.
+        if math.isfinite(requested_m_s) and requested_m_s > 0:
+            return float(requested_m_s)
+        return max(v.param("MPC_XY_CRUISE"), 0.5)
 
     def acceptance_radius(self, v: VehicleBase, item: MissionItem | None = None) -> float:
         if item is not None and item.param2 > 0:
