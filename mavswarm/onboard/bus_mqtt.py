@@ -39,12 +39,10 @@ from urllib.parse import unquote, urlsplit
 
 import aiomqtt
 
-from mavswarm.onboard.bus import (
+from mavswarm.onboard.messages import (
     BusError,
     DecodeError,
     MappedMsg,
-    PeerTable,
-    PeerViews,
     PoseMsg,
     StateMsg,
     decode_alive,
@@ -56,6 +54,7 @@ from mavswarm.onboard.bus import (
     encode_pose,
     encode_state,
 )
+from mavswarm.onboard.peer_table import PeerTable, PeerViews
 
 BACKOFF_MIN_S = 0.1
 BACKOFF_MAX_S = 2.0
