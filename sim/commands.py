@@ -202,6 +202,15 @@ class VehicleCommands:
             and req.param1 == mav.MAVLINK_MSG_ID_HEARTBEAT
         ):
             return FAILED  # PX4's MavlinkReceiver::set_message_interval: HEARTBEAT is fixed
+        msgid = req.param1
+        if (
+            req.command in (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_REQUEST_MESSAGE)
+            and math.isfinite(msgid)
+            and msgid == int(msgid)
+            and 0 <= msgid <= 0xFFFFFF
+            and int(msgid) not in self.intervals.supported
+        ):
+            return self.v.rules.unknown_message_result  # a message this vehicle cannot produce
         reply = self.intervals.handle_command(req)
         return int(reply.result) if reply is not None else UNSUPPORTED
 

@@ -47,6 +47,10 @@ class NodeContext(tm.Sources, Protocol):
 
 # ArduPilot's stream groups (GCS_Common.cpp, ap_message lists), reduced to what the stub sends
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    mav.MAV_DATA_STREAM_RAW_SENSORS: (
+        mav.MAVLINK_MSG_ID_RAW_IMU,
+        mav.MAVLINK_MSG_ID_SCALED_PRESSURE,
+    ),
     mav.MAV_DATA_STREAM_EXTENDED_STATUS: (
         mav.MAVLINK_MSG_ID_SYS_STATUS,
         mav.MAVLINK_MSG_ID_GPS_RAW_INT,
@@ -257,6 +261,10 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_SYSTEM_TIME: lambda: tm.system_time(sw),
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda: tm.autopilot_version(v),
             mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: lambda: None,
+            mav.MAVLINK_MSG_ID_HIGHRES_IMU: lambda: tm.highres_imu(v, sw),
+            mav.MAVLINK_MSG_ID_SCALED_IMU: lambda: tm.scaled_imu(v, sw),
+            mav.MAVLINK_MSG_ID_RAW_IMU: lambda: tm.raw_imu(v, sw),
+            mav.MAVLINK_MSG_ID_SCALED_PRESSURE: lambda: tm.scaled_pressure(v, sw),
         }
 
     def queue(self, msg: Message) -> None:

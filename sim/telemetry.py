@@ -28,7 +28,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from sim import world
 from sim.clock import SimClock
 from sim.gps import GeoFrame, GpsNoiseConfig
-from sim.physics import State
+from sim.physics import GRAVITY_M_S2, State
 
 if TYPE_CHECKING:
     from sim.vehicle import Vehicle
@@ -83,6 +83,10 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE: 0.2,
     mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
+    mav.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,  # on request (MAVSDK's set_rate_imu)
+    mav.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
+    mav.MAVLINK_MSG_ID_RAW_IMU: 0.0,
+    mav.MAVLINK_MSG_ID_SCALED_PRESSURE: 0.0,
 }
 
 _SENSORS = (
@@ -399,6 +403,115 @@ def home_position(v: Vehicle, sw: Sources) -> Message:
         0.0,
         0.0,
         sw.clock.time_usec,
+    )
+
+
+# -- inertial sensors (HIGHRES_IMU, SCALED_IMU, RAW_IMU, SCALED_PRESSURE) -----------------------
+# Built from the truth state: the accelerometer reads the specific force (acceleration minus
+# gravity) in the body frame FRD, so a vehicle at rest reads z = -g; the gyroscope the body
+# rates of the yaw rate (the small-tilt model has no roll/pitch rates); the magnetometer a
+# fixed earth field rotated into the body; the barometer the ISA pressure of the true altitude.
+EARTH_FIELD_NED_GAUSS = np.array([0.21, 0.0, 0.43])  # no declination, about 64 deg inclination
+HIGHRES_ALL_FIELDS = 0x1FFF  # HIGHRES_IMU_UPDATED_ALL (acc, gyro, mag, pressures, temperature)
+_HIGHRES_MAG = 0x01C0  # xmag, ymag, zmag
+_HIGHRES_BARO = 0x1E00  # abs/diff pressure, pressure altitude, temperature
+IMU_TEMPERATURE_C = 35.0  # a warm board
+
+
+def _body_dcm(roll: float, pitch: float, yaw: float) -> npt.NDArray[np.float64]:
+    """Rotation body FRD -> NED (ZYX Euler angles)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy],
+            [cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy],
+            [-sp, sr * cp, cr * cp],
+        ]
+    )
+
+
+def imu_sample(
+    v: Vehicle, sw: Sources
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], float, float]:
+    """(specific force m/s/s, body rates rad/s, field gauss) in FRD, pressure hPa and pressure
+    altitude m (ISA) of vehicle ``v`` now."""
+    i = v.i
+    roll, pitch = float(sw.roll_rad[i]), float(sw.pitch_rad[i])
+    st = sw.state
+    r = _body_dcm(roll, pitch, float(st.yaw_rad[i]))
+    acc = np.asarray(st.acc_ned_m_s2[i], dtype=float) - np.array([0.0, 0.0, GRAVITY_M_S2])
+    f_body = r.T @ acc
+    yr = float(st.yaw_rate_rad_s[i])
+    rates = np.array(
+        [
+            -yr * math.sin(pitch),
+            yr * math.sin(roll) * math.cos(pitch),
+            yr * math.cos(roll) * math.cos(pitch),
+        ]
+    )
+    mag = r.T @ EARTH_FIELD_NED_GAUSS
+    alt = sw.geo.alt0_m - float(st.pos_ned_m[i, 2])
+    press = 1013.25 * max(1.0 - 2.25577e-5 * alt, 1e-6) ** 5.25588
+    return f_body, rates, mag, press, alt
+
+
+def _failed_fields(v: Vehicle) -> int:
+    failed = 0
+    if v.sensors_failed & mav.MAV_SYS_STATUS_SENSOR_3D_MAG:
+        failed |= _HIGHRES_MAG
+    if v.sensors_failed & mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE:
+        failed |= _HIGHRES_BARO
+    return failed
+
+
+def highres_imu(v: Vehicle, sw: Sources) -> Message:
+    """HIGHRES_IMU (SI units); an injected mag / baro failure leaves those fields 0 and their
+    ``fields_updated`` bits clear."""
+    f, w, m, press, alt = imu_sample(v, sw)
+    failed = _failed_fields(v)
+    if failed & _HIGHRES_MAG:
+        m = np.zeros(3)
+    baro = (0.0, 0.0, 0.0, 0.0) if failed & _HIGHRES_BARO else (press, 0.0, alt, IMU_TEMPERATURE_C)
+    return build(
+        mav.MAVLink_highres_imu_message,
+        sw.clock.time_usec,
+        *f,
+        *w,
+        *m,
+        *baro,
+        HIGHRES_ALL_FIELDS & ~failed,
+    )
+
+
+def _milli(v: Vehicle, sw: Sources) -> list[float]:
+    """SCALED_IMU / RAW_IMU fields: mG, mrad/s, mgauss (ArduPilot fills RAW_IMU so too)."""
+    f, w, m, _, _ = imu_sample(v, sw)
+    if _failed_fields(v) & _HIGHRES_MAG:
+        m = np.zeros(3)
+    return [_round(x) for x in (*(f / GRAVITY_M_S2 * 1000.0), *(w * 1000.0), *(m * 1000.0))]
+
+
+def scaled_imu(v: Vehicle, sw: Sources) -> Message:
+    return build(mav.MAVLink_scaled_imu_message, sw.clock.time_boot_ms, *_milli(v, sw))
+
+
+def raw_imu(v: Vehicle, sw: Sources) -> Message:
+    return build(mav.MAVLink_raw_imu_message, sw.clock.time_usec, *_milli(v, sw))
+
+
+def scaled_pressure(v: Vehicle, sw: Sources) -> Message | None:
+    """SCALED_PRESSURE (hPa, cdegC); none while the barometer is failed."""
+    if _failed_fields(v) & _HIGHRES_BARO:
+        return None
+    _, _, _, press, _ = imu_sample(v, sw)
+    return build(
+        mav.MAVLink_scaled_pressure_message,
+        sw.clock.time_boot_ms,
+        press,
+        0.0,
+        _round(IMU_TEMPERATURE_C * 100.0),
     )
 
 

@@ -108,6 +108,7 @@ class AutopilotRules(abc.ABC):
     ignores_nonfinite_param_set: bool  # PARAM_SET with NaN/inf: no answer at all
     serves_data_streams: bool  # REQUEST_DATA_STREAM (ArduPilot's stream groups)
     heartbeat_interval_fixed: bool  # SET_MESSAGE_INTERVAL(HEARTBEAT) answers FAILED
+    unknown_message_result: int  # SET_MESSAGE_INTERVAL / REQUEST_MESSAGE of an id it lacks
     mission_timeout_s: float  # the vehicle side of the mission protocol: whole transfer
     mission_item_timeout_s: float  # ... re-request interval
     mission_retries: int

@@ -58,6 +58,9 @@ class ArduCopterRules(AutopilotRules):
     ignores_nonfinite_param_set = True
     serves_data_streams = True
     heartbeat_interval_fixed = False
+    # GCS_MAVLINK::set_message_interval / handle_command_request_message: an id without an
+    # ap_message is FAILED
+    unknown_message_result = mav.MAV_RESULT_FAILED
     mission_timeout_s, mission_item_timeout_s, mission_retries = 8.0, 1.0, 8
     injects_failures = False  # Copter 4.5 answers MAV_CMD_INJECT_FAILURE UNSUPPORTED
     gps_loss_stops_global_position = False  # the EKF keeps reporting its dead-reckoned position
@@ -265,6 +268,9 @@ class PX4Rules(AutopilotRules):
     ignores_nonfinite_param_set = False
     serves_data_streams = False
     heartbeat_interval_fixed = True
+    # MavlinkReceiver::handle_request_message_command: no stream of that id, DENIED (the stub
+    # answers SET_MESSAGE_INTERVAL so too; docs/sim.md)
+    unknown_message_result = mav.MAV_RESULT_DENIED
     mission_timeout_s, mission_item_timeout_s, mission_retries = 5.0, 0.25, 20
     injects_failures = True
     gps_loss_stops_global_position = True  # no valid global position: the stream stops
