@@ -34,6 +34,12 @@ scenario's home, or the vehicle's own home); the bus carries geodetic positions,
 velocity setpoints (MAV_FRAME_LOCAL_NED) are orientation-only, so no autopilot's LOCAL_NED
 origin is ever needed.
 
+Modules: this one holds :class:`VehicleLoop`; its settings, states, events, result and errors
+are in :mod:`.loop_types`, the task read from the vehicle's mission and the local frame in
+:mod:`.task`, the per-connection telemetry fan-out in :mod:`.telemetry_hub` (all re-exported
+here). ``VehicleLoop`` stays one class of about 900 lines: its phases share one vehicle's
+estimator, planner, bus and task state, and read as one state machine top to bottom.
+
 References: ArduCopter GUIDED mode and MAV_CMD_NAV_TAKEOFF (ardupilot.org, "Copter commands in
 Guided mode"); PX4 offboard mode ("the vehicle must be receiving a stream of setpoints before
 switching to offboard", docs.px4.io, Offboard Mode); the MAVLink mission protocol (mission
@@ -45,306 +51,57 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import enum
 import math
 import time
-import weakref
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.errors import MavswarmError
-from mavswarm.geo import latlon_to_ne, ne_to_latlon
-from mavswarm.mavlink.client import Connection, Node, VehicleHandle
+from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
-from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
-from mavswarm.mavlink.transport import Peer
+from mavswarm.mavlink.targeting import Message
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.bus import Bus, MappedMsg, PoseMsg, StateMsg
+from mavswarm.onboard.loop_types import (
+    ARDUPILOT_TAKEOVER_MODES,
+    BUS_STATUS,
+    PX4_TAKEOVER_MODES,
+    LoopConfig,
+    LoopError,
+    LoopEvent,
+    LoopResult,
+    LoopState,
+    PreflightRefused,
+)
 from mavswarm.onboard.setpoints import SetpointSender, VehicleClock, velocity_sender
 from mavswarm.onboard.takeover import split_swarm
+from mavswarm.onboard.task import LocalFrame, Task, task_from_mission
+from mavswarm.onboard.telemetry_hub import TelemetryHub
 from mavswarm.scenario import Home
 
 FloatArray = npt.NDArray[np.float64]
-Message = Any
 
-
-# ----------------------------------------------------------------------------------------------
-# Errors, states, configuration
-# ----------------------------------------------------------------------------------------------
-
-
-class LoopError(MavswarmError):
-    """The onboard loop could not do its job; ``sysid`` names the vehicle."""
-
-    def __init__(self, sysid: int, problem: str) -> None:
-        self.sysid = sysid
-        self.problem = problem
-        super().__init__(f"vehicle {sysid}: {problem}")
-
-
-class PreflightRefused(LoopError):
-    """The loop refused to start. ``reason`` is one of ``no-fix``, ``no-home``, ``mode``,
-    ``no-mission``, ``no-telemetry``; ``detail`` says what it saw."""
-
-    def __init__(self, sysid: int, reason: str, detail: str) -> None:
-        self.reason = reason
-        self.detail = detail
-        super().__init__(sysid, f"refusing to start ({reason}): {detail}")
-
-
-class LoopState(enum.Enum):
-    CHECKING = "checking"
-    REFUSED = "refused"
-    TAKING_OFF = "taking-off"
-    ENGAGING = "engaging"
-    FLYING = "flying"
-    RETURNING = "returning"
-    LANDING = "landing"
-    DONE = "done"
-    HANDED_BACK = "handed-back"
-    LINK_LOST = "link-lost"
-    FAILED = "failed"
-
-
-# the bus status of each loop state (docs/bus.md)
-_BUS_STATUS = {
-    LoopState.CHECKING: "starting", LoopState.TAKING_OFF: "starting",
-    LoopState.ENGAGING: "starting", LoopState.FLYING: "flying",
-    LoopState.RETURNING: "returning", LoopState.LANDING: "returning", LoopState.DONE: "done",
-    LoopState.REFUSED: "failed", LoopState.HANDED_BACK: "failed", LoopState.LINK_LOST: "failed",
-    LoopState.FAILED: "failed",
-}
-
-# modes the loop may take a vehicle over from (it never takes a vehicle out of a mission, a
-# return or a landing somebody else started)
-ARDUPILOT_TAKEOVER_MODES = frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "GUIDED", "POSHOLD",
-                                      "BRAKE"})
-PX4_TAKEOVER_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "POSCTL", "ALTCTL", "MANUAL",
-                                "OFFBOARD"})
-
-
-@dataclass(frozen=True)
-class LoopConfig:
-    """Settings of one vehicle's loop (times in vehicle seconds unless named ``_wall_s``)."""
-
-    gamma_m: float = 1.0  # a PoI is mapped when the estimated position is this close
-    setpoint_rate_hz: float = 20.0
-    offboard_warmup_s: float = 1.5  # PX4: setpoints streamed before asking for OFFBOARD
-    stale_pose_s: float = 1.0  # no position for this long: command zero velocity
-    link_lost_s: float = 3.0  # no message at all for this long: stop sending
-    neighbour_max_age_s: float = 2.0  # bus poses older than this are ignored
-    preflight_wait_s: float = 3.0  # time to collect fix/home telemetry before refusing
-    takeoff_timeout_s: float = 60.0
-    landing_timeout_s: float = 90.0
-    flight_timeout_s: float = 1800.0  # the whole task
-    takeoff_alt_m: float | None = None  # default: the mission's NAV_TAKEOFF altitude, else 5
-    use_filter: bool = True  # feed the filtered (else the raw) pose to the planner
-    # the autopilot's velocity response (the stub: a first-order lag of 0.25 s, then its
-    # acceleration limit): the planner and the safety filter act on the pose predicted this
-    # far ahead (plus the tick's own delay), where the vehicle will be when the command acts
-    actuation_lag_s: float = 0.3
-    # a PoI something occupies is mapped from close by (VehicleLoop._check_blocked)
-    blocked_reach_m: float = 1.5
-    blocked_after_s: float = 3.0
-    lost_drift_s: float = 3.0  # ArduCopter GUID_TIMEOUT's default (PX4 holds after 1 s)
-    # a GPS + velocity filter beside the range-aided one checks it (see _check_integrity)
-    integrity_check: bool = True
-    integrity_reset_k: float = 3.0
-    # one control tick per GLOBAL_POSITION_INT, asked for every planner.dt_s (10 Hz: the
-    # autopilots' usual position rate; the setpoint sender repeats at setpoint_rate_hz)
-    planner: pl.LocalPlannerConfig = field(
-        default_factory=lambda: pl.LocalPlannerConfig(dt_s=0.1))
-    estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
-    record_track: bool = True
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        for name in ("gamma_m", "setpoint_rate_hz", "stale_pose_s", "link_lost_s",
-                     "neighbour_max_age_s", "preflight_wait_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
-
-
-@dataclass(frozen=True)
-class LoopEvent:
-    """A progress report (the CLI prints these)."""
-
-    sysid: int
-    t_s: float  # vehicle time
-    kind: str  # "state", "mapped", "skipped", "takeover", "warning"
-    text: str
-
-
-@dataclass
-class LoopResult:
-    """What one loop did. Times are vehicle times (``time_boot_ms`` / 1000)."""
-
-    sysid: int
-    autopilot: str
-    state: LoopState = LoopState.CHECKING
-    reason: str = ""
-    pois_assigned: int = 0
-    pois_taken_over: int = 0
-    mapped: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
-    skipped: int = 0  # mapped by another drone first
-    t_control_s: float = math.nan  # when the loop took control
-    t_last_mapped_s: float = math.nan
-    t_end_s: float = math.nan
-    distance_m: float = 0.0
-    min_neighbour_sep_m: float = math.inf  # between estimates (truth is the simulator's)
-    ticks: int = 0
-    tick_cpu_s: list[float] = field(default_factory=list)  # compute per tick (wall clock)
-    tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
-    filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
-    stale_ticks: int = 0
-    integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
-    mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
-    setpoints_sent: int = 0
-    track_t_s: list[float] = field(default_factory=list)
-    track_raw_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
-    track_est_ned_m: list[tuple[float, float, float]] = field(default_factory=list)
-    track_sigma_m: list[float] = field(default_factory=list)  # the sigma used (margins)
-    track_cmd_ned_m_s: list[tuple[float, float, float]] = field(default_factory=list)
-    track_range_points: list[int] = field(default_factory=list)  # returns given the planner
-
-    @property
-    def ok(self) -> bool:
-        return self.state is LoopState.DONE
-
-    def summary(self) -> dict[str, Any]:
-        cpu = np.asarray(self.tick_cpu_s) if self.tick_cpu_s else np.zeros(1)
-        return {
-            "sysid": self.sysid, "autopilot": self.autopilot, "state": self.state.value,
-            "reason": self.reason, "pois_assigned": self.pois_assigned,
-            "pois_taken_over": self.pois_taken_over, "mapped": len(self.mapped),
-            "skipped": self.skipped, "t_control_s": self.t_control_s,
-            "t_last_mapped_s": self.t_last_mapped_s, "t_end_s": self.t_end_s,
-            "distance_m": self.distance_m, "min_neighbour_sep_m": self.min_neighbour_sep_m,
-            "ticks": self.ticks, "tick_cpu_mean_ms": float(cpu.mean() * 1e3),
-            "tick_cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
-            "tick_lag_mean_ms": float(np.mean(self.tick_lag_s) * 1e3) if self.tick_lag_s
-            else math.nan,
-            "filter_changed": self.filter_changed, "stale_ticks": self.stale_ticks,
-            "integrity_resets": self.integrity_resets, "mapped_blocked": self.mapped_blocked,
-            "setpoints_sent": self.setpoints_sent,
-        }
-
-
-# ----------------------------------------------------------------------------------------------
-# Frames and the vehicle's task
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LocalFrame:
-    """A NED frame about a geodetic origin (``mavswarm.geo``'s azimuthal equidistant
-    projection; down = origin altitude - AMSL altitude)."""
-
-    home: Home
-
-    def to_ned(self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
-               alt_amsl_m: npt.ArrayLike) -> FloatArray:
-        n, e = latlon_to_ne(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
-        d = self.home.alt_m - np.asarray(alt_amsl_m, dtype=float)
-        return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)
-
-    def to_geodetic(self, ned_m: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        p = np.asarray(ned_m, dtype=float)
-        lat, lon = ne_to_latlon(p[..., 0], p[..., 1], self.home.lat_deg, self.home.lon_deg)
-        return lat, lon, self.home.alt_m - p[..., 2]
-
-
-@dataclass(frozen=True)
-class Task:
-    """The vehicle's task as read from its mission: PoI (geodetic, AMSL) in visiting order, the
-    take-off altitude and how the mission ends (``rtl``, ``land``; ``none`` lands too)."""
-
-    pois: tuple[tuple[float, float, float], ...]
-    takeoff_alt_m: float | None
-    finish: str
-
-
-def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, autopilot: int,
-                      sysid: int = 0) -> Task:
-    """Read a downloaded mission: NAV_WAYPOINT items in order are the PoI; NAV_TAKEOFF gives
-    the take-off altitude; the last NAV_RETURN_TO_LAUNCH / NAV_LAND the end. ArduPilot's item 0
-    (home) is skipped. Raises :class:`PreflightRefused` (``no-mission``) on an item whose frame
-    it cannot place or a mission without waypoints."""
-    pois: list[tuple[float, float, float]] = []
-    takeoff: float | None = None
-    finish = "none"
-    rel = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
-    amsl = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
-    for k, it in enumerate(items):
-        if k == 0 and autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
-            continue  # ArduPilot's home
-        if it.command == mav.MAV_CMD_NAV_TAKEOFF:
-            takeoff = float(it.z) if it.frame in rel else None
-        elif it.command == mav.MAV_CMD_NAV_WAYPOINT:
-            if it.frame not in rel | amsl:
-                raise PreflightRefused(sysid, "no-mission",
-                                       f"mission item {it.seq}: frame {it.frame} not supported"
-                                       " (global frames only)")
-            lat = coordinate_from_int(it.frame, it.x)
-            lon = coordinate_from_int(it.frame, it.y)
-            alt = float(it.z) + (home_alt_amsl_m if it.frame in rel else 0.0)
-            pois.append((lat, lon, alt))
-        elif it.command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            finish = "rtl"
-        elif it.command == mav.MAV_CMD_NAV_LAND:
-            finish = "land"
-    if not pois:
-        raise PreflightRefused(sysid, "no-mission",
-                               f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT")
-    return Task(tuple(pois), takeoff, finish)
-
-
-_HUBS: weakref.WeakKeyDictionary[Node, TelemetryHub] = weakref.WeakKeyDictionary()
-
-# ----------------------------------------------------------------------------------------------
-# Telemetry fan-out: one message callback per connection, one queue per vehicle
-# ----------------------------------------------------------------------------------------------
-
-
-class TelemetryHub:
-    """Route a connection's messages to per-vehicle queues by source system, in O(1) per
-    message (a subscription per vehicle would filter every message once per vehicle)."""
-
-    def __init__(self, node: Node) -> None:
-        self._queues: dict[int, asyncio.Queue[Message]] = {}
-        self.dropped = 0
-        node.on_message(self._on_message)
-
-    @classmethod
-    def of(cls, conn: Connection) -> TelemetryHub:
-        """The hub of ``conn`` (made on first use)."""
-        hub = _HUBS.get(conn.node)
-        if hub is None:
-            hub = _HUBS[conn.node] = cls(conn.node)
-        return hub
-
-    def _on_message(self, msg: Message, peer: Peer) -> None:
-        q = self._queues.get(msg._header.srcSystem)
-        if q is None:
-            return
-        if q.full():
-            q.get_nowait()
-            self.dropped += 1
-        q.put_nowait(msg)
-
-    def subscribe(self, sysid: int, maxsize: int = 500) -> asyncio.Queue[Message]:
-        q: asyncio.Queue[Message] = asyncio.Queue(maxsize)
-        self._queues[sysid] = q
-        return q
-
-    def unsubscribe(self, sysid: int) -> None:
-        self._queues.pop(sysid, None)
+# the loop's public face: its own class and the types of loop_types, task and telemetry_hub
+__all__ = [
+    "ARDUPILOT_TAKEOVER_MODES",
+    "PX4_TAKEOVER_MODES",
+    "LocalFrame",
+    "LoopConfig",
+    "LoopError",
+    "LoopEvent",
+    "LoopResult",
+    "LoopState",
+    "PreflightRefused",
+    "Task",
+    "TelemetryHub",
+    "VehicleLoop",
+    "task_from_mission",
+]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1141,7 +898,7 @@ class VehicleLoop:
         return True
 
     def _my_state(self) -> StateMsg:
-        return StateMsg(sysid=self.sysid, t_unix_s=time.time(), status=_BUS_STATUS[self.state],
+        return StateMsg(sysid=self.sysid, t_unix_s=time.time(), status=BUS_STATUS[self.state],
                         pois=tuple(self._task_geo), anchor=self._anchor)
 
     def _absorb_lost(self) -> bool:

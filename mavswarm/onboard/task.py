@@ -1,0 +1,89 @@
+"""A vehicle's task as the onboard loop reads it from the vehicle's own mission (its
+NAV_WAYPOINT items in order as PoI, then the mission's end: RTL or LAND), and the local NED
+frame about a fixed geodetic origin the loop works in.
+
+Reference: the MAVLink mission protocol (ArduPilot keeps its home at seq 0; item frames and
+the ``_INT`` coordinate encoding), MAV_CMD_NAV_WAYPOINT / NAV_RETURN_TO_LAUNCH / NAV_LAND.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from mavswarm.geo import latlon_to_ne, ne_to_latlon
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
+from mavswarm.onboard.loop_types import (
+    PreflightRefused,
+)
+from mavswarm.scenario import Home
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """A NED frame about a geodetic origin (``mavswarm.geo``'s azimuthal equidistant
+    projection; down = origin altitude - AMSL altitude)."""
+
+    home: Home
+
+    def to_ned(self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
+               alt_amsl_m: npt.ArrayLike) -> FloatArray:
+        n, e = latlon_to_ne(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
+        d = self.home.alt_m - np.asarray(alt_amsl_m, dtype=float)
+        return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)
+
+    def to_geodetic(self, ned_m: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        p = np.asarray(ned_m, dtype=float)
+        lat, lon = ne_to_latlon(p[..., 0], p[..., 1], self.home.lat_deg, self.home.lon_deg)
+        return lat, lon, self.home.alt_m - p[..., 2]
+
+
+@dataclass(frozen=True)
+class Task:
+    """The vehicle's task as read from its mission: PoI (geodetic, AMSL) in visiting order, the
+    take-off altitude and how the mission ends (``rtl``, ``land``; ``none`` lands too)."""
+
+    pois: tuple[tuple[float, float, float], ...]
+    takeoff_alt_m: float | None
+    finish: str
+
+
+def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, autopilot: int,
+                      sysid: int = 0) -> Task:
+    """Read a downloaded mission: NAV_WAYPOINT items in order are the PoI; NAV_TAKEOFF gives
+    the take-off altitude; the last NAV_RETURN_TO_LAUNCH / NAV_LAND the end. ArduPilot's item 0
+    (home) is skipped. Raises :class:`PreflightRefused` (``no-mission``) on an item whose frame
+    it cannot place or a mission without waypoints."""
+    pois: list[tuple[float, float, float]] = []
+    takeoff: float | None = None
+    finish = "none"
+    rel = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+    amsl = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
+    for k, it in enumerate(items):
+        if k == 0 and autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            continue  # ArduPilot's home
+        if it.command == mav.MAV_CMD_NAV_TAKEOFF:
+            takeoff = float(it.z) if it.frame in rel else None
+        elif it.command == mav.MAV_CMD_NAV_WAYPOINT:
+            if it.frame not in rel | amsl:
+                raise PreflightRefused(sysid, "no-mission",
+                                       f"mission item {it.seq}: frame {it.frame} not supported"
+                                       " (global frames only)")
+            lat = coordinate_from_int(it.frame, it.x)
+            lon = coordinate_from_int(it.frame, it.y)
+            alt = float(it.z) + (home_alt_amsl_m if it.frame in rel else 0.0)
+            pois.append((lat, lon, alt))
+        elif it.command == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            finish = "rtl"
+        elif it.command == mav.MAV_CMD_NAV_LAND:
+            finish = "land"
+    if not pois:
+        raise PreflightRefused(sysid, "no-mission",
+                               f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT")
+    return Task(tuple(pois), takeoff, finish)
