@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("mavswarm.planning.cli:plan_main", "run the path planners on a scenario"),
     "mission": ("mavswarm.mission_cli:mission_main", "mission files: upload, download, show, plan"),
     "fly": ("mavswarm.onboard.fly:fly_main", "fly a scenario's swarm with onboard loops"),
-    "demo": ("mavswarm.onboard.fly:demo_main", "fly the demo swarm on the SITL stub"),
+    "demo": ("mavswarm.onboard.demo:demo_main", "fly the demo swarm on the SITL stub"),
 }
 
 

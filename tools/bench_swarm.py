@@ -51,13 +51,8 @@ import numpy as np
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.bus import LocalHub
-from mavswarm.onboard.fly import (
-    StubLog,
-    assign_orders,
-    fly_swarm,
-    free_udp_port,
-    pose_errors,
-)
+from mavswarm.onboard.demo import StubLog, free_udp_port, pose_errors
+from mavswarm.onboard.fly import assign_orders, fly_swarm
 from mavswarm.onboard.loop import LoopConfig
 from mavswarm.scenario import load_scenario, parse_scenario
 

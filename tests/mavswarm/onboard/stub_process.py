@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mavswarm.onboard.fly import StubLog
+from mavswarm.onboard.demo import StubLog
 from tests.sim.sim_helpers import contiguous_udp_block, free_udp_ports
 
 

@@ -48,7 +48,7 @@ def test_demo_flies_four_drones_maps_every_poi_without_collision(tmp_path: Path)
 
 
 def test_demo_refuses_a_pois_count_out_of_range(tmp_path: Path) -> None:
-    from mavswarm.onboard.fly import demo_main
+    from mavswarm.onboard.demo import demo_main
 
     assert demo_main(["--pois", "0", "--out", str(tmp_path)]) == 2
     assert demo_main(["--pois", "26", "--out", str(tmp_path)]) == 2

@@ -147,7 +147,7 @@ async def test_a_pilot_mode_change_hands_control_back(tmp_path: Path) -> None:
 
 
 def log_modes(log: object, sysid: int) -> list[str]:
-    from mavswarm.onboard.fly import StubLog
+    from mavswarm.onboard.demo import StubLog
 
     assert isinstance(log, StubLog)
     return [e["value"] for e in log.events if e["kind"] == "mode" and e["system_id"] == sysid]
