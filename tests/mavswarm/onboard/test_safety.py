@@ -1,7 +1,7 @@
 """The reciprocal barrier safety filter: its projection is the exact QP optimum, two drones
 that both apply it keep their separation under adversarial commands and bounded estimation
-error, a static obstacle keeps its clearance, and a boxed-in drone gets the least-violating
-command."""
+error, a static obstacle keeps its clearance, and a boxed-in drone gets a command that closes
+in on no one."""
 
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ def test_an_obstacle_keeps_its_clearance_and_sliding_along_is_allowed() -> None:
     assert p[1] > 5.0  # and kept moving east along it (1 m/s desired, bumps between points)
 
 
-def test_boxed_in_drone_gets_the_least_violating_command() -> None:
+def test_boxed_in_drone_closes_in_on_no_one() -> None:
     cfg = sf.SafetyConfig(min_separation_m=2.0, dt_s=0.05)
     nb = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
     res = sf.safety_filter([1.0, 0.0], [0.0, 0.0], 0.1, nb, np.zeros((4, 2)),
@@ -101,3 +101,5 @@ def test_boxed_in_drone_gets_the_least_violating_command() -> None:
     assert not res.feasible
     assert np.all(np.isfinite(res.velocity_m_s))
     assert np.linalg.norm(res.velocity_m_s) <= cfg.speed_max_m_s + 1e-9
+    # every neighbour is inside the margin: the answer moves towards none of them
+    assert all(float(np.dot(res.velocity_m_s, q)) <= 1e-9 for q in nb)
