@@ -241,9 +241,18 @@ class Generator:
     def extreme_values(self) -> bytes:
         r = self.rng
         t = r.choice([*self.ids, 0])
-        kind = r.randrange(7)
+        kind = r.randrange(8)
         msg: Any
-        if kind == 0:
+        if kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
+            msg = mav.MAVLink_set_attitude_target_message(
+                r.randrange(2**32),
+                t,
+                r.choice([0, 1]),
+                r.choice([0, 0b0000_0111, 0b0100_0000, 0b1000_0000, r.randrange(256)]),
+                [self._f() for _ in range(4)],
+                *[self._f() for _ in range(4)],
+            )
+        elif kind == 0:
             msg = mav.MAVLink_set_position_target_local_ned_message(
                 r.randrange(2**32),
                 t,

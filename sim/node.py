@@ -153,6 +153,10 @@ class VehicleNode:
             else:
                 self.v.setpoint_global(msg)
             return
+        if kind == "SET_ATTITUDE_TARGET":
+            if msg.target_component in (0, COMPONENT_ID):
+                self.v.setpoint_attitude(msg)
+            return
         if kind == "HEARTBEAT":
             return  # no GCS failsafe (docs/sim.md): a ground station's heartbeat changes nothing
         if kind == "SET_MODE":

@@ -115,6 +115,7 @@ class AutopilotRules(abc.ABC):
     injects_failures: bool  # MAV_CMD_INJECT_FAILURE (PX4, behind SYS_FAILURE_EN)
     gps_loss_stops_global_position: bool  # no GLOBAL_POSITION_INT without a GPS (PX4)
     crash_text: str  # the text of the disarm after a crash
+    attitude_thrust_is_climb_rate: bool  # SET_ATTITUDE_TARGET thrust: climb rate (else accel.)
 
     @abc.abstractmethod
     def position_loss(self, v: VehicleBase) -> None:
@@ -266,6 +267,11 @@ class VehicleBase:
         self.setpoint_times: deque[float] = deque(maxlen=8)
         self.last_velocity_setpoint_s: float | None = None
         self.guided_velocity_active = False
+        # SET_ATTITUDE_TARGET: (roll, pitch, yaw rad, thrust 0..1), when it arrived, and the
+        # controller time of its last integration step
+        self.attitude_sp: tuple[float, float, float, float] | None = None
+        self.attitude_sp_s = 0.0
+        self.attitude_step_s = 0.0
         self.takeoff_alt_m: float | None = None  # relative to home, while taking off
         # mission execution
         self.mission_seq = 0

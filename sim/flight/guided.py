@@ -1,5 +1,6 @@
-"""External control: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT setpoints, PX4's offboard
-stream check and loss failsafe, ArduCopter's GUID_TIMEOUT, and DO_REPOSITION."""
+"""External control: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT and SET_ATTITUDE_TARGET
+setpoints, PX4's offboard stream check and loss failsafe, ArduCopter's GUID_TIMEOUT, and
+DO_REPOSITION."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import numpy as np
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim.flight.base import (
     ACCEPTED,
+    LANDED_ON_GROUND,
     LANDED_TAKEOFF,
     TM_VX,
     TM_VY,
@@ -25,6 +27,22 @@ from sim.flight.base import (
     VehicleBase,
 )
 from sim.personality import Behaviour
+
+GRAVITY_M_S2 = 9.80665
+HOVER_THRUST = 0.5  # PX4 MPC_THR_HOVER default: the thrust that holds height
+MAX_TILT_RAD = math.radians(45.0)  # PX4 MPC_TILTMAX_AIR / ArduCopter ANGLE_MAX (4500 cdeg)
+AT_RATES_IGNORE = 0b0000_0111  # ATTITUDE_TARGET_TYPEMASK_BODY_*_RATE_IGNORE
+AT_YAW_RATE_IGNORE = 0b0000_0100
+AT_THROTTLE_IGNORE = 0b0100_0000
+AT_ATTITUDE_IGNORE = 0b1000_0000
+
+
+def euler_from_quaternion(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (rad, ZYX) of the unit quaternion (w, x, y, z)."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
 
 
 class GuidedMixin(VehicleBase):
@@ -92,6 +110,91 @@ class GuidedMixin(VehicleBase):
             mav.MAV_FRAME_LOCAL_NED,
         )
 
+    def setpoint_attitude(self, msg: Message) -> None:
+        """SET_ATTITUDE_TARGET: an offboard signal on PX4 (counted as the position setpoints
+        are); in GUIDED / OFFBOARD the attitude and thrust the vehicle flies (see
+        :meth:`_attitude_step`). NaN or a degenerate quaternion: ignored."""
+        now = self.now
+        self.setpoint_times.append(now)
+        if self.mode.behaviour is not Behaviour.GUIDED or not self.armed:
+            return
+        if self.landed and self.rules.guided_needs_takeoff:
+            return  # ArduCopter GUIDED does not move a landed vehicle (takeoff first)
+        mask = int(msg.type_mask)
+        q = [float(c) for c in msg.q]
+        thrust = float(msg.thrust)
+        yaw_rate = float(msg.body_yaw_rate)
+        if mask & AT_ATTITUDE_IGNORE:
+            roll, pitch, yaw = 0.0, 0.0, self.yaw
+        else:
+            norm = math.sqrt(sum(c * c for c in q)) if all(map(math.isfinite, q)) else 0.0
+            if not 0.5 < norm < 2.0:
+                return
+            roll, pitch, yaw = euler_from_quaternion(*(c / norm for c in q))
+        if mask & AT_THROTTLE_IGNORE or not math.isfinite(thrust):
+            thrust = HOVER_THRUST
+        thrust = min(max(thrust, 0.0), 1.0)
+        if not mask & AT_YAW_RATE_IGNORE and math.isfinite(yaw_rate):
+            self.goal.yaw_rate_rad_s = yaw_rate
+            self.goal.yaw_rad = None
+        else:
+            self.goal.yaw_rad = yaw
+            self.goal.yaw_rate_rad_s = None
+        if self.attitude_sp is None:  # from the velocity the vehicle has
+            self.goal = Goal(
+                pos=None,
+                pos_mask=(False, False, False),
+                vel=self.vel.copy(),
+                yaw_rad=self.goal.yaw_rad,
+                yaw_rate_rad_s=self.goal.yaw_rate_rad_s,
+            )
+            self.attitude_step_s = now
+        self.attitude_sp = (roll, pitch, yaw, thrust)
+        self.attitude_sp_s = now
+        self.guided_velocity_active = False
+
+    def _attitude_step(self) -> None:
+        """The attitude model: a tilt of the thrust gives a horizontal acceleration of
+        g tan(tilt) (up to 45 deg), integrated into the velocity the physics tracks (which
+        applies the acceleration and speed limits); vertically PX4's thrust is an
+        acceleration g (thrust / hover - 1) around the hover thrust 0.5, ArduCopter's a climb
+        rate. ArduCopter levels out (climb 0) after GUID_TIMEOUT without a new target."""
+        sp = self.attitude_sp
+        if sp is None or self.goal.vel is None:
+            return
+        now = self.now
+        dt = max(now - self.attitude_step_s, 0.0)
+        self.attitude_step_s = now
+        roll, pitch, _, thrust = sp
+        cc = self.rules.attitude_thrust_is_climb_rate
+        if cc and now - self.attitude_sp_s > self.param("GUID_TIMEOUT"):
+            roll, pitch, thrust = 0.0, 0.0, HOVER_THRUST
+        tilt = (
+            max(-MAX_TILT_RAD, min(MAX_TILT_RAD, pitch)),
+            max(-MAX_TILT_RAD, min(MAX_TILT_RAD, roll)),
+        )
+        a_fwd = -GRAVITY_M_S2 * math.tan(tilt[0])  # nose down (pitch < 0): forward
+        a_right = GRAVITY_M_S2 * math.tan(tilt[1])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        vel = self.goal.vel.astype(float)
+        vel[0] += (c * a_fwd - s * a_right) * dt
+        vel[1] += (s * a_fwd + c * a_right) * dt
+        lim = self.body.limits
+        vmax = float(lim.speed_xy_m_s[self.i])
+        h = math.hypot(vel[0], vel[1])
+        if h > vmax:  # no wind-up beyond what the vehicle can fly
+            vel[:2] *= vmax / h
+        up, dn = float(lim.speed_up_m_s[self.i]), float(lim.speed_dn_m_s[self.i])
+        if cc:  # thrust 0.5: hold height, 1: WPNAV_SPEED_UP, 0: WPNAV_SPEED_DN
+            vel[2] = -(thrust - 0.5) * 2.0 * up if thrust >= 0.5 else (0.5 - thrust) * 2.0 * dn
+        else:
+            vel[2] += GRAVITY_M_S2 * (1.0 - thrust / HOVER_THRUST) * dt
+            vel[2] = min(max(vel[2], -up), dn)
+        self.goal.vel = vel
+        if self.landed and self.landed_state == LANDED_ON_GROUND and vel[2] < -0.1:
+            self.landed_state = LANDED_TAKEOFF  # enough thrust lifts it off
+            self.flight_started_s = now
+
     def _setpoint(
         self, mask: int, pos: FloatArray, vel: FloatArray, yaw: float, yaw_rate: float, frame: int
     ) -> None:
@@ -132,6 +235,7 @@ class GuidedMixin(VehicleBase):
         else:
             yaw_t = self.goal.yaw_rad if self.goal.yaw_rad is not None else self.yaw
             face = self.rules.position_setpoint_faces_target and any(use_pos)
+        self.attitude_sp = None  # a position / velocity setpoint replaces an attitude target
         self.goal = Goal(
             pos=target,
             pos_mask=(bool(use_pos[0]), bool(use_pos[1]), bool(use_pos[2])),
@@ -176,6 +280,7 @@ class GuidedMixin(VehicleBase):
             speed_xy_m_s=self.rules.reposition_speed(self, speed),
         )
         self.guided_velocity_active = False
+        self.attitude_sp = None
         return ACCEPTED
 
     def condition_yaw(self, angle_deg: float, direction: float, *, relative: bool) -> int:
@@ -194,4 +299,5 @@ class GuidedMixin(VehicleBase):
         return ACCEPTED
 
     def _guided_update(self) -> None:
+        self._attitude_step()
         self.rules.guided_update(self)  # ArduCopter GUID_TIMEOUT, PX4 COM_OF_LOSS_T

@@ -59,6 +59,7 @@ class ModesMixin(VehicleBase):
         elif b is Behaviour.GUIDED:
             self.goal = Goal(pos=self.stop_point(), yaw_rad=self.yaw)
             self.guided_velocity_active = False
+            self.attitude_sp = None
         elif b is Behaviour.LAND:
             self.land_xy = pos[:2].copy()
         elif b is Behaviour.RTL:

@@ -65,6 +65,9 @@ class ArduCopterRules(AutopilotRules):
     injects_failures = False  # Copter 4.5 answers MAV_CMD_INJECT_FAILURE UNSUPPORTED
     gps_loss_stops_global_position = False  # the EKF keeps reporting its dead-reckoned position
     crash_text = "Crash: Disarming"  # Copter's crash_check
+    # GCS_MAVLINK_Copter SET_ATTITUDE_TARGET: without GUID_OPTIONS bit 3 the thrust is a climb
+    # rate (0.5: none, 1: WPNAV_SPEED_UP, 0: WPNAV_SPEED_DN)
+    attitude_thrust_is_climb_rate = True
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
@@ -275,6 +278,7 @@ class PX4Rules(AutopilotRules):
     injects_failures = True
     gps_loss_stops_global_position = True  # no valid global position: the stream stops
     crash_text = "Critical failure detected: lockdown"
+    attitude_thrust_is_climb_rate = False  # collective thrust; MPC_THR_HOVER 0.5 holds height
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param

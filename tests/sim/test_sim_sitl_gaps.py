@@ -1,8 +1,9 @@
 """Gaps a real MAVSDK / pymavlink user of PX4 or ArduPilot SITL hits (issue 13): the speed of
 DO_REPOSITION without a speed (item 9); IMU and pressure messages on request, capped at the
-physics rate, and the answer for an id the vehicle cannot produce (item 6). The in-process checks drive the swarm through its
-MAVLink node; the client flows go against the stub process over loopback, and its output must
-carry no traceback."""
+physics rate, and the answer for an id the vehicle cannot produce (item 6); SET_ATTITUDE_TARGET
+as PX4's offboard signal and in ArduCopter's GUIDED (item 5). The in-process checks drive the
+swarm through its MAVLink node; the client flows go against the stub process over loopback,
+and its output must carry no traceback."""
 
 from __future__ import annotations
 
@@ -288,5 +289,131 @@ def test_pymavlink_arducopter_highres_imu_raw_sensors_and_an_unknown_id() -> Non
                 stamps.append(int(msg.time_usec))
         rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-6)
         assert 40.0 < rate < 60.0
+        c.close()
+        _finished_cleanly(stub)
+
+
+# -- item 5: attitude setpoints ----------------------------------------------------------------
+
+
+def _attitude_msg(roll_deg: float, pitch_deg: float, yaw_deg: float, thrust: float) -> Any:
+    r, p, y = (math.radians(a) / 2 for a in (roll_deg, pitch_deg, yaw_deg))
+    cr, sr, cp, sp, cy, sy = (f(a) for a in (r, p, y) for f in (math.cos, math.sin))
+    q = [
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ]
+    return mav.MAVLink_set_attitude_target_message(0, 1, 1, 0b0000_0111, q, 0, 0, 0, thrust)
+
+
+def _fly_attitude(sw: Swarm, seconds: float, *att: float) -> None:
+    run_s(sw, seconds, 0.05, lambda: sw.handle(0, stamp(_attitude_msg(*att))))
+
+
+def test_px4_attitude_target_is_an_offboard_signal_and_tilts_the_vehicle() -> None:
+    sw = guided_in_air("px4")
+    v = sw.vehicles[0]
+    offboard = v.p.mode("OFFBOARD").custom_mode
+    assert v.try_mode(offboard) != 0  # no signal yet
+    sw.handle(0, stamp(_attitude_msg(0, 0, 0, 0.5)))
+    assert v.try_mode(offboard) == 0
+    alt = v.alt_rel_m
+    _fly_attitude(sw, 3.0, 0, -10, 0, 0.5)  # nose down 10 deg at hover thrust
+    assert float(v.vel[0]) == pytest.approx(3 * 9.80665 * math.tan(math.radians(10)), rel=0.25)
+    assert abs(float(v.vel[1])) < 0.3
+    assert v.alt_rel_m == pytest.approx(alt, abs=0.3)  # hover thrust holds height
+    assert float(sw.pitch_rad[0]) < -0.05  # the reported attitude follows the acceleration
+    _fly_attitude(sw, 2.0, 0, 0, 0, 0.6)  # level, more thrust: climbs
+    assert v.alt_rel_m > alt + 1.0
+    run_s(sw, 1.5)  # the signal stops: COM_OF_LOSS_T, the offboard failsafe
+    assert v.mode.name == "AUTO.LOITER"
+
+
+def test_arducopter_guided_attitude_target_thrust_as_climb_rate() -> None:
+    sw = guided_in_air("ardupilot")
+    v = sw.vehicles[0]
+    alt = v.alt_rel_m
+    _fly_attitude(sw, 3.0, 10, 0, 0, 0.5)  # roll right 10 deg: east, height held
+    assert float(v.vel[1]) > 2.0
+    assert v.alt_rel_m == pytest.approx(alt, abs=0.3)
+    _fly_attitude(sw, 4.0, 0, 0, 0, 1.0)  # full thrust: WPNAV_SPEED_UP 2.5 m/s
+    assert -float(v.vel[2]) == pytest.approx(2.5, abs=0.2)
+    assert v.mode.name == "GUIDED"
+
+
+from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
+from mavsdk.plugins.offboard import Attitude  # noqa: E402
+
+
+async def _mavsdk_offboard_attitude(port: int) -> tuple[float, float]:
+    """Arm, take off, pitch -10 deg at hover thrust in offboard: (north m, height change m)."""
+    m, system = await _connect(port)
+    try:
+        tel, _ = await _airborne(system)
+        off = OffboardAsync(system)
+
+        async def settled() -> Any:  # the takeoff has ended: no vertical speed left
+            async for pv in tel.subscribe_position_velocity_ned():
+                if pv.position.down_m < -4.8 and abs(pv.velocity.down_m_s) < 0.05:
+                    return pv
+
+        start = await asyncio.wait_for(settled(), T)
+        await asyncio.wait_for(off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5)), T)
+        await asyncio.wait_for(off.start(), T)
+        await asyncio.wait_for(off.set_attitude(Attitude(0.0, -10.0, 0.0, 0.5)), T)
+        last: Any = None
+
+        async def north() -> None:
+            nonlocal last
+            async for pv in tel.subscribe_position_velocity_ned():
+                last = pv
+                if pv.position.north_m - start.position.north_m > 8.0:
+                    return
+
+        await asyncio.wait_for(north(), T)
+        await asyncio.wait_for(off.stop(), T)
+        return (
+            last.position.north_m - start.position.north_m,
+            last.position.down_m - start.position.down_m,
+        )
+    finally:
+        await m.__aexit__(None, None, None)
+
+
+def test_mavsdk_offboard_attitude_moves_north_on_px4() -> None:
+    with stub_process("--autopilot", "px4", vehicles=1, speedup=5) as stub:
+        north, down = asyncio.run(_mavsdk_offboard_attitude(stub.gcs_port))
+        assert north > 8.0
+        assert abs(down) < 1.0  # hover thrust holds height
+        _finished_cleanly(stub)
+
+
+def test_pymavlink_arducopter_guided_attitude_target_moves_east() -> None:
+    with stub_process("--autopilot", "ardupilot", vehicles=1, speedup=5) as stub:
+        c = stub.client()
+        wait_heartbeat(c)
+        c.target_system = 1
+        c.set_mode("GUIDED")
+        c.arducopter_arm()
+        c.motors_armed_wait()
+        c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5)
+        end = time.monotonic() + T
+        start: Any = None
+        while True:
+            assert time.monotonic() < end, "the attitude target did not move the vehicle east"
+            pos = c.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if pos is None:
+                continue
+            if start is None:
+                if pos.z < -4.5:
+                    start = pos
+                continue
+            att = _attitude_msg(10.0, 0.0, 0.0, 0.5)  # roll right 10 deg, hold height
+            c.mav.set_attitude_target_send(0, 1, 1, att.type_mask, att.q, 0, 0, 0, 0.5)
+            if pos.y - start.y > 5.0:
+                assert abs(pos.z - start.z) < 1.0
+                break
         c.close()
         _finished_cleanly(stub)
