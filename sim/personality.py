@@ -42,6 +42,7 @@ class Behaviour(Enum):
     LAND = "land"
     TAKEOFF = "takeoff"  # PX4 AUTO.TAKEOFF
     BRAKE = "brake"
+    CIRCLE = "circle"  # ArduCopter CIRCLE: round a point ahead at CIRCLE_RADIUS, CIRCLE_RATE
 
 
 @dataclass(frozen=True)
@@ -202,6 +203,7 @@ _COPTER_MODES = (
     ModeSpec("LAND", 9, Behaviour.LAND, False),
     ModeSpec("POSHOLD", 16, Behaviour.HOLD, True),
     ModeSpec("BRAKE", 17, Behaviour.BRAKE, True),
+    ModeSpec("CIRCLE", 7, Behaviour.CIRCLE, True),
 )
 
 # Copter 4.5 defaults and @Range / @Values (ardupilot.org/copter/docs/parameters.html)
@@ -221,6 +223,8 @@ _COPTER_PARAMS = (
     ParamSpec("RTL_ALT_FINAL", 0.0, I16, 0, 1000),  # cm, 0 = land
     ParamSpec("RTL_SPEED", 0.0, I16, 0, 2000),  # cm/s, 0 = WPNAV_SPEED
     ParamSpec("RTL_LOIT_TIME", 5000.0, I32, 0, 60000),  # ms above home before descending
+    ParamSpec("CIRCLE_RADIUS", 1000.0, R32, 0, 200000),  # cm, CIRCLE mode
+    ParamSpec("CIRCLE_RATE", 20.0, R32, -90, 90),  # deg/s, positive clockwise
     ParamSpec("GUID_TIMEOUT", 3.0, R32, 0.1, 5),  # s, guided velocity commands expire
     ParamSpec("DISARM_DELAY", 10.0, I8, 0, 127),  # s, auto-disarm on the ground
     ParamSpec("ARMING_CHECK", 1.0, I32),  # bitmask

@@ -126,6 +126,8 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
                 self._disarm_landed()
             elif b is Behaviour.TAKEOFF:
                 self._takeoff_mode_update()
+            elif b is Behaviour.CIRCLE:
+                self._circle_update()
             elif b is Behaviour.BRAKE and self.goal.pos is None:
                 self.goal.pos = self.est_pos.copy()
             self._auto_disarm_check()

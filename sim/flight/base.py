@@ -273,6 +273,10 @@ class VehicleBase:
         self.attitude_sp_s = 0.0
         self.attitude_step_s = 0.0
         self.takeoff_alt_m: float | None = None  # relative to home, while taking off
+        # CIRCLE: centre (NED, estimate frame), radius (m), speed (m/s, > 0 clockwise)
+        self.circle_centre: FloatArray | None = None
+        self.circle_radius_m = 0.0
+        self.circle_speed_m_s = 0.0
         # mission execution
         self.mission_seq = 0
         self.mission_reached_seq = -1
@@ -391,6 +395,12 @@ class VehicleBase:
         raise NotImplementedError  # manoeuvres
 
     def _land_update(self) -> bool:
+        raise NotImplementedError  # manoeuvres
+
+    def _circle_enter(self) -> None:
+        raise NotImplementedError  # manoeuvres
+
+    def _circle_update(self) -> None:
         raise NotImplementedError  # manoeuvres
 
     def start_mission(self) -> None:

@@ -3,6 +3,8 @@ mission (and inside one, for NAV_TAKEOFF, NAV_LAND and NAV_RETURN_TO_LAUNCH item
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.flight.base import (
@@ -12,6 +14,9 @@ from sim.flight.base import (
     Goal,
     VehicleBase,
 )
+from sim.physics import PhysicsConfig
+
+VELOCITY_LAG_S = PhysicsConfig.velocity_lag_s  # the physics' velocity response (s)
 
 
 class ManoeuvresMixin(VehicleBase):
@@ -107,3 +112,50 @@ class ManoeuvresMixin(VehicleBase):
         if not self.landed:
             self.landed_state = LANDED_LANDING
         return self.landed
+
+    # -- ArduCopter CIRCLE ---------------------------------------------------------------------
+
+    def _circle_enter(self) -> None:
+        """AC_Circle::init: the centre is CIRCLE_RADIUS ahead of the stopping point along the
+        heading; the speed is CIRCLE_RATE (deg/s, > 0 clockwise) times the radius, limited to
+        WPNAV_SPEED and to sqrt(0.5 WPNAV_ACCEL r) (AC_Circle::calc_velocities)."""
+        stop = self.stop_point()
+        r = max(self.param("CIRCLE_RADIUS"), 0.0) / 100.0
+        ahead = np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0]) * r
+        self.circle_centre = stop + ahead
+        self.circle_radius_m = r
+        lim = self.body.limits
+        vmax = float(lim.speed_xy_m_s[self.i])
+        if r > 0:
+            vmax = min(vmax, math.sqrt(0.5 * float(lim.accel_xy_m_s2[self.i]) * r))
+        speed = math.radians(self.param("CIRCLE_RATE")) * r
+        self.circle_speed_m_s = max(-vmax, min(vmax, speed))
+        self.goal = Goal(pos=stop, yaw_rad=self.yaw)
+
+    def _circle_update(self) -> None:
+        """Fly the circle: the tangential speed plus a radial correction towards the radius
+        (1/s), at the centre's altitude, facing the centre; radius 0 turns in place at
+        CIRCLE_RATE (a panorama)."""
+        c = self.circle_centre
+        if c is None:
+            return
+        r = self.circle_radius_m
+        if r < 0.1:
+            self.goal = Goal(pos=c.copy(), yaw_rate_rad_s=math.radians(self.param("CIRCLE_RATE")))
+            return
+        d = self.est_pos[:2] - c[:2]
+        dist = float(np.hypot(d[0], d[1]))
+        u = d / dist if dist > 1e-3 else np.array([1.0, 0.0])
+        tangent = np.array([-u[1], u[0]])  # clockwise seen from above (north -> east)
+        vel_xy = tangent * self.circle_speed_m_s + (r - dist) * u
+        # lead the turn by the velocity response (PhysicsConfig.velocity_lag_s, 0.25 s), the
+        # centripetal feed-forward a velocity command can carry: no outward drift
+        a = self.circle_speed_m_s / r * VELOCITY_LAG_S
+        ca, sa = math.cos(a), math.sin(a)
+        vel_xy = np.array([ca * vel_xy[0] - sa * vel_xy[1], sa * vel_xy[0] + ca * vel_xy[1]])
+        self.goal = Goal(
+            pos=np.array([0.0, 0.0, float(c[2])]),
+            pos_mask=(False, False, True),
+            vel=np.array([vel_xy[0], vel_xy[1], 0.0]),
+            yaw_rad=math.atan2(-float(d[1]), -float(d[0])) if dist > 0.5 else self.yaw,
+        )

@@ -66,6 +66,8 @@ class ModesMixin(VehicleBase):
             self._start_rtl()
         elif b is Behaviour.MISSION:
             self.start_mission()
+        elif b is Behaviour.CIRCLE:
+            self._circle_enter()
         elif b is Behaviour.TAKEOFF:
             if self.takeoff_alt_m is None:
                 self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")

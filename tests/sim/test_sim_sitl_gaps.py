@@ -1,7 +1,8 @@
 """Gaps a real MAVSDK / pymavlink user of PX4 or ArduPilot SITL hits (issue 13): the speed of
 DO_REPOSITION without a speed (item 9); IMU and pressure messages on request, capped at the
 physics rate, and the answer for an id the vehicle cannot produce (item 6); SET_ATTITUDE_TARGET
-as PX4's offboard signal and in ArduCopter's GUIDED (item 5). The in-process checks drive the
+as PX4's offboard signal and in ArduCopter's GUIDED (item 5); ArduCopter's CIRCLE mode and its
+DO_ORBIT answer (item 3). The in-process checks drive the
 swarm through its MAVLink node; the client flows go against the stub process over loopback,
 and its output must carry no traceback."""
 
@@ -415,5 +416,74 @@ def test_pymavlink_arducopter_guided_attitude_target_moves_east() -> None:
             if pos.y - start.y > 5.0:
                 assert abs(pos.z - start.z) < 1.0
                 break
+        c.close()
+        _finished_cleanly(stub)
+
+
+# -- item 3: orbit / CIRCLE ----------------------------------------------------------------------
+
+
+def test_arducopter_circle_mode_rounds_a_point_ahead_at_circle_radius_and_rate() -> None:
+    sw = guided_in_air("ardupilot", params={"CIRCLE_RADIUS": 800.0, "CIRCLE_RATE": 15.0})
+    v = sw.vehicles[0]
+    assert command(sw, 1, mav.MAV_CMD_DO_ORBIT, 10, 2, 0, 0, 0, 0, math.nan) == (
+        mav.MAV_RESULT_UNSUPPORTED  # Copter has no DO_ORBIT handler; CIRCLE is a mode
+    )
+    start = v.est_pos.copy()
+    heading = v.yaw
+    assert v.try_mode(v.p.mode("CIRCLE").custom_mode) == 0
+    assert v.mode.name == "CIRCLE"
+    centre = v.circle_centre
+    assert centre is not None
+    ahead = np.array([math.cos(heading), math.sin(heading)]) * 8.0
+    assert np.allclose(centre[:2], start[:2] + ahead, atol=0.3)
+    run_s(sw, 6.0)  # onto the circle
+    radii, angles = [], []
+    for _ in range(100):
+        run_s(sw, 0.1)
+        d = sw.vehicles[0].est_pos[:2] - centre[:2]
+        radii.append(float(np.hypot(d[0], d[1])))
+        angles.append(math.atan2(float(d[1]), float(d[0])))
+    assert min(radii) > 7.5
+    assert max(radii) < 8.5
+    turned = float(np.sum(np.diff(np.unwrap(angles))))
+    assert math.degrees(turned) == pytest.approx(15.0 * 9.9, rel=0.15)  # clockwise, 15 deg/s
+    assert v.alt_rel_m == pytest.approx(5.0, abs=0.3)
+
+
+def test_pymavlink_arducopter_circle_by_mode_change() -> None:
+    with stub_process("--autopilot", "ardupilot", vehicles=1, speedup=8) as stub:
+        c = stub.client()
+        wait_heartbeat(c)
+        c.target_system = 1
+        c.set_mode("GUIDED")
+        c.arducopter_arm()
+        c.motors_armed_wait()
+        c.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5)
+        end = time.monotonic() + T
+        start: Any = None
+        while start is None:
+            assert time.monotonic() < end, "no takeoff"
+            pos = c.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if pos is not None and pos.z < -4.8:
+                start = pos
+        c.set_mode("CIRCLE")  # CIRCLE_RADIUS 1000 cm ahead (north: the heading is 0)
+        radii: list[float] = []
+        angles: list[float] = []
+        samples = 0  # LOCAL_POSITION_NED at 10 Hz: 80 of them (8 s) to settle, then 40
+        while len(radii) < 40:
+            assert time.monotonic() < end, "CIRCLE did not fly"
+            pos = c.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if pos is None or c.flightmode != "CIRCLE":
+                continue
+            samples += 1
+            if samples > 80:
+                dn, de = pos.x - (start.x + 10.0), pos.y - start.y
+                radii.append(math.hypot(dn, de))
+                angles.append(math.atan2(de, dn))
+        assert min(radii) > 9.0
+        assert max(radii) < 11.0
+        turned = math.degrees(float(np.sum(np.diff(np.unwrap(angles)))))
+        assert 40.0 < turned < 100.0  # 20 deg/s clockwise for about 3.9 s
         c.close()
         _finished_cleanly(stub)
