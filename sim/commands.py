@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
 
 from mavswarm.mavlink import command as mcmd
 from mavswarm.mavlink import intervals as mint
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.targeting import Message
 from sim import telemetry as tm
 from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
 
-Message = Any
 CommandHandler = Callable[[mcmd.CommandRequest], int]  # -> MAV_RESULT
 
 

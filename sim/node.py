@@ -27,12 +27,12 @@ from mavswarm.mavlink import intervals as mint
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.targeting import Message
 from sim import telemetry as tm
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
 from sim.vehicle import UNSUPPORTED, Vehicle
 
-Message = Any
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
 
 

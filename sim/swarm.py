@@ -29,6 +29,7 @@ import numpy.typing as npt
 from mavswarm.errors import InputError
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
+from mavswarm.mavlink.targeting import Message
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
 from sim import gps, physics, world
 from sim import telemetry as tm
@@ -40,7 +41,6 @@ from sim.services import VehicleServices
 from sim.vehicle import Vehicle
 
 FloatArray = npt.NDArray[np.float64]
-Message = Any
 log = logging.getLogger("sim")
 
 

@@ -18,22 +18,24 @@ GPS_RAW_INT instead of failing to pack, as a C autopilot's saturating casts woul
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.targeting import Message
 from sim import world
 from sim.clock import SimClock
 from sim.gps import GeoFrame, GpsNoiseConfig
 from sim.physics import GRAVITY_M_S2, State
+from sim.wire import (
+    build,
+)
 
 if TYPE_CHECKING:
     from sim.vehicle import Vehicle
 
-Message = Any
 
 
 class Sources(Protocol):
@@ -108,108 +110,22 @@ _SENSORS = (
 _GPS_DEPENDENT = mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_PREARM_CHECK
 
 
-_INT_RANGES: dict[str, tuple[int, int]] = {
-    "uint8_t": (0, 0xFF),
-    "int8_t": (-0x80, 0x7F),
-    "uint16_t": (0, 0xFFFF),
-    "int16_t": (-0x8000, 0x7FFF),
-    "uint32_t": (0, 0xFFFF_FFFF),
-    "int32_t": (-0x8000_0000, 0x7FFF_FFFF),
-    "uint64_t": (0, 0xFFFF_FFFF_FFFF_FFFF),
-    "int64_t": (-0x8000_0000_0000_0000, 0x7FFF_FFFF_FFFF_FFFF),
-}
-FLOAT32_MAX = 3.4028234663852886e38
 
 
-def saturate(value: Any, wire_type: str, field: str = "?") -> Any:
-    """``value`` clamped to the range of the MAVLink ``wire_type`` (``"int16_t"``, ``"float"``,
-    ...); integers are truncated towards zero, as a C cast of an in-range value is. Float fields
-    keep NaN and infinities (they are valid IEEE values on the wire); an integer field has no
-    place for NaN and raises ``ValueError`` naming ``field``."""
-    return _SATURATORS[wire_type](value, field)
 
 
-def _int_saturator(wire_type: str) -> Callable[[Any, str], Any]:
-    lo, hi = _INT_RANGES[wire_type]
-
-    def sat(value: Any, field: str) -> Any:
-        if type(value) is int:
-            return value if lo <= value <= hi else (lo if value < lo else hi)
-        if isinstance(value, list | tuple | np.ndarray):
-            return [sat(x, field) for x in value]
-        if isinstance(value, np.integer):
-            return max(lo, min(hi, int(value)))
-        x = float(value)
-        if x != x:
-            raise ValueError(f"field {field} ({wire_type}) cannot carry NaN")
-        if x <= lo:
-            return lo
-        if x >= hi:
-            return hi
-        return int(x)
-
-    return sat
 
 
-def _float_saturator(value: Any, field: str) -> Any:
-    if isinstance(value, list | tuple | np.ndarray):
-        return [_float_saturator(x, field) for x in value]
-    x = float(value)
-    if -FLOAT32_MAX <= x <= FLOAT32_MAX or x != x or math.isinf(x):
-        return x
-    return FLOAT32_MAX if x > 0 else -FLOAT32_MAX
 
 
-def _double_saturator(value: Any, field: str) -> Any:
-    if isinstance(value, list | tuple | np.ndarray):
-        return [float(x) for x in value]
-    return float(value)
 
 
-def _as_is(value: Any, field: str) -> Any:
-    return value
 
 
-_SATURATORS: dict[str, Callable[[Any, str], Any]] = {
-    **{t: _int_saturator(t) for t in _INT_RANGES},
-    "float": _float_saturator,
-    "double": _double_saturator,
-    "char": _as_is,
-}
-_PLANS: dict[type, tuple[tuple[str, Callable[[Any, str], Any]], ...]] = {}
 
 
-def _plan(cls: type) -> tuple[tuple[str, Callable[[Any, str], Any]], ...]:
-    plan = _PLANS.get(cls)
-    if plan is None:
-        fields: Any = cls  # a pymavlink message class: fieldnames, fieldtypes
-        plan = tuple(
-            (name, _SATURATORS[wire])
-            for name, wire in zip(fields.fieldnames, fields.fieldtypes, strict=True)
-        )
-        _PLANS[cls] = plan
-    return plan
 
 
-def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Message:
-    """An instance of the pymavlink message class ``cls`` from its fields in definition order
-    (``cls.fieldnames``), each saturated to its wire type (lists element by element).
-
-    ``optional`` holds extension fields that only newer dialects define (TIMESYNC's
-    ``target_system``): they are set when ``cls`` has them and left out otherwise."""
-    plan = _plan(cls)
-    values = list(args)
-    if optional:
-        names = [name for name, _ in plan]
-        for name, value in optional.items():
-            if name in names:
-                k = names.index(name)
-                values.extend([0] * (k - len(values)))
-                if len(values) == k:
-                    values.append(value)
-    if len(values) > len(plan):
-        raise TypeError(f"{cls.__name__} has {len(plan)} fields, got {len(values)} values")
-    return cls(*[sat(value, name) for (name, sat), value in zip(plan, values, strict=False)])
 
 
 def _round(x: float) -> float:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import abc
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -37,7 +37,6 @@ from sim.personality import ModeSpec, Personality
 from sim.services import VehicleServices
 
 FloatArray = npt.NDArray[np.float64]
-Message = Any
 
 TM_X, TM_Y, TM_Z = 1, 2, 4
 TM_VX, TM_VY, TM_VZ = 8, 16, 32

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.targeting import Message
 from sim.flight.base import (
     ACCEPTED,
     LANDED_ON_GROUND,
@@ -23,7 +24,6 @@ from sim.flight.base import (
     TM_Z,
     FloatArray,
     Goal,
-    Message,
     VehicleBase,
 )
 from sim.personality import Behaviour

@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega, common
 
 import sim.node
 import sim.telemetry
+import sim.wire
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim.swarm import Swarm, SwarmConfig, specs_for
 from tests.sim.test_sim_faults import stamp
@@ -145,7 +146,7 @@ def test_timesync_request_is_answered_with_own_time_and_the_request_ts1(autopilo
 
 
 def test_saturate_clamps_every_wire_type() -> None:
-    sat = sim.telemetry.saturate
+    sat = sim.wire.saturate
     assert sat(70000.0, "uint16_t") == 65535
     assert sat(-1.0, "uint16_t") == 0
     assert sat(-40000, "int16_t") == -32768
