@@ -41,13 +41,14 @@ def read_text(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES) -> str:
             total = _size(p.stat().st_size)
         except OSError:
             total = f"more than {_size(max_bytes)}"
-        raise InputError(f"file too large ({total}); the limit for this kind of file is "
-                         f"{_size(max_bytes)}", source=str(p))
+        raise InputError(
+            f"file too large ({total}); the limit for this kind of file is {_size(max_bytes)}",
+            source=str(p),
+        )
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(f"cannot read: not UTF-8 text (byte {exc.start})",
-                         source=str(p)) from exc
+        raise InputError(f"cannot read: not UTF-8 text (byte {exc.start})", source=str(p)) from exc
 
 
 def parse_json(text: str, *, source: str = "<memory>") -> Any:
@@ -55,15 +56,19 @@ def parse_json(text: str, *, source: str = "<memory>") -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg}", source=source,
-                         field=f"line {exc.lineno} column {exc.colno}") from exc
+        raise InputError(
+            f"invalid JSON: {exc.msg}", source=source, field=f"line {exc.lineno} column {exc.colno}"
+        ) from exc
     except RecursionError as exc:
-        raise InputError("invalid input: arrays/objects nested too deeply for the JSON parser "
-                         "(no mavswarm file nests more than a few levels)",
-                         source=source) from exc
+        raise InputError(
+            "invalid input: arrays/objects nested too deeply for the JSON parser "
+            "(no mavswarm file nests more than a few levels)",
+            source=source,
+        ) from exc
     except ValueError as exc:  # int() refuses integers of more than 4300 digits
-        raise InputError("invalid input: a number has more than 4300 digits",
-                         source=source) from exc
+        raise InputError(
+            "invalid input: a number has more than 4300 digits", source=source
+        ) from exc
 
 
 def read_json(path: str | Path, *, max_bytes: int = MAX_FILE_BYTES) -> Any:
@@ -79,7 +84,6 @@ def check_output(path: str | Path, option: str) -> None:
     if p.is_dir():
         raise InputError("is a directory; give a file name", source=str(p), field=option)
     if not parent.is_dir():
-        raise InputError(f"directory {str(parent)!r} does not exist", source=str(p),
-                         field=option)
+        raise InputError(f"directory {str(parent)!r} does not exist", source=str(p), field=option)
     if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise InputError("not writable", source=str(p), field=option)

@@ -83,8 +83,9 @@ def directory_files(directory: Path) -> dict[int, Path]:
             continue
         found[sysid] = p
     if not found:
-        raise InputError("no mission files named by system id (N.plan, N.waypoints) here",
-                         source=str(directory))
+        raise InputError(
+            "no mission files named by system id (N.plan, N.waypoints) here", source=str(directory)
+        )
     return found
 
 
@@ -93,8 +94,13 @@ def directory_files(directory: Path) -> dict[int, Path]:
 # --------------------------------------------------------------------------------------------
 
 
-async def find_vehicles(conn: Connection, sysids: Sequence[int] | None, every: bool,
-                        timeout_s: float, settle_s: float = 1.5) -> list[VehicleHandle]:
+async def find_vehicles(
+    conn: Connection,
+    sysids: Sequence[int] | None,
+    every: bool,
+    timeout_s: float,
+    settle_s: float = 1.5,
+) -> list[VehicleHandle]:
     """The vehicles to talk to: the given system ids (all must be heard), or every vehicle
     heard (``every``), or the only one."""
     if sysids:
@@ -106,8 +112,10 @@ async def find_vehicles(conn: Connection, sysids: Sequence[int] | None, every: b
                 return [heard[s] for s in sysids]
             if loop.time() > end:
                 missing = [s for s in sysids if s not in heard]
-                raise VehicleError(f"no HEARTBEAT from system id(s) {missing} in {timeout_s:g} s"
-                                   f" (heard: {sorted(heard) or 'none'})")
+                raise VehicleError(
+                    f"no HEARTBEAT from system id(s) {missing} in {timeout_s:g} s"
+                    f" (heard: {sorted(heard) or 'none'})"
+                )
             await asyncio.sleep(0.05)
     try:
         await conn.wait_vehicles(1, timeout_s=timeout_s)
@@ -116,8 +124,11 @@ async def find_vehicles(conn: Connection, sysids: Sequence[int] | None, every: b
     await asyncio.sleep(settle_s)  # heartbeats come at 1 Hz: let the rest of a swarm speak
     handles = sorted(conn.vehicles(), key=lambda h: h.sysid)
     if not every and len(handles) > 1:
-        raise InputError(f"several vehicles heard ({', '.join(str(h.sysid) for h in handles)}):"
-                         " give --sysid N or --all", source=PROG)
+        raise InputError(
+            f"several vehicles heard ({', '.join(str(h.sysid) for h in handles)}):"
+            " give --sysid N or --all",
+            source=PROG,
+        )
     return handles
 
 
@@ -132,8 +143,9 @@ async def _progress(conn: Connection, sysid: int, what: str, count: int) -> None
         last = seq
 
 
-async def upload_list(h: VehicleHandle, items: Sequence[MissionItem], mission_type: int, *,
-                      attempts: int = 2) -> tuple[MissionItem, ...]:
+async def upload_list(
+    h: VehicleHandle, items: Sequence[MissionItem], mission_type: int, *, attempts: int = 2
+) -> tuple[MissionItem, ...]:
     """Upload one list with progress, then read it back, compare and return what was read
     back. An upload the vehicle
     cancels (MAV_MISSION_OPERATION_CANCELLED: its own item timeouts ran out, e.g. on a slow
@@ -147,15 +159,21 @@ async def upload_list(h: VehicleHandle, items: Sequence[MissionItem], mission_ty
             break
         except MissionFailed as exc:
             if exc.result == mav.MAV_MISSION_OPERATION_CANCELLED and attempt < attempts:
-                say(f"vehicle {h.sysid}: the vehicle cancelled the {what} upload (its item "
-                    "timeouts ran out); trying again")
+                say(
+                    f"vehicle {h.sysid}: the vehicle cancelled the {what} upload (its item "
+                    "timeouts ran out); trying again"
+                )
                 continue
-            raise VehicleError(f"vehicle {h.sysid}: {what} upload refused: "
-                               f"{enum_name('MAV_MISSION_RESULT', exc.result)} (the vehicle "
-                               f"keeps its previous {what})") from exc
+            raise VehicleError(
+                f"vehicle {h.sysid}: {what} upload refused: "
+                f"{enum_name('MAV_MISSION_RESULT', exc.result)} (the vehicle "
+                f"keeps its previous {what})"
+            ) from exc
         except ProtocolTimeout as exc:
-            raise VehicleError(f"vehicle {h.sysid}: {what} upload: no answer ({exc}); the "
-                               f"vehicle keeps its previous {what}") from exc
+            raise VehicleError(
+                f"vehicle {h.sysid}: {what} upload: no answer ({exc}); the "
+                f"vehicle keeps its previous {what}"
+            ) from exc
         finally:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -174,8 +192,10 @@ async def _download(h: VehicleHandle, mission_type: int) -> tuple[MissionItem, .
     try:
         return await h.download_mission(mission_type=mission_type)
     except MissionFailed as exc:
-        raise VehicleError(f"vehicle {h.sysid}: {what} download refused: "
-                           f"{enum_name('MAV_MISSION_RESULT', exc.result)}") from exc
+        raise VehicleError(
+            f"vehicle {h.sysid}: {what} download refused: "
+            f"{enum_name('MAV_MISSION_RESULT', exc.result)}"
+        ) from exc
     except ProtocolTimeout as exc:
         raise VehicleError(f"vehicle {h.sysid}: {what} download: no answer ({exc})") from exc
 
@@ -185,17 +205,22 @@ async def upload_plan(h: VehicleHandle, plan: MissionPlan, *, fence: bool, rally
     if fence:
         await upload_list(h, plan.fence, FENCE)
     elif plan.fence:
-        say(f"vehicle {h.sysid}: the file's geofence ({len(plan.fence)} items) not uploaded:"
-            " add --fence")
+        say(
+            f"vehicle {h.sysid}: the file's geofence ({len(plan.fence)} items) not uploaded:"
+            " add --fence"
+        )
     if rally:
         await upload_list(h, plan.rally, RALLY)
     elif plan.rally:
-        say(f"vehicle {h.sysid}: the file's rally points ({len(plan.rally)} items) not "
-            "uploaded: add --rally")
+        say(
+            f"vehicle {h.sysid}: the file's rally points ({len(plan.rally)} items) not "
+            "uploaded: add --rally"
+        )
 
 
 async def vehicle_home(h: VehicleHandle, timeout_s: float = 3.0) -> Home | None:
     """HOME_POSITION, asked for with MAV_CMD_REQUEST_MESSAGE; None if it does not come."""
+
     async def wait() -> Home:
         async for msg in h.telemetry("HOME_POSITION"):
             return Home(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
@@ -231,10 +256,13 @@ async def download_plan(h: VehicleHandle, *, with_fence_rally: bool) -> MissionP
             else:
                 rally = got
     home = None if h.autopilot == ARDUPILOT else await vehicle_home(h)
-    plan = MissionPlan.from_vehicle(items, h.autopilot, home=home, fence=fence, rally=rally,
-                                    source=f"vehicle {h.sysid}")
-    say(f"vehicle {h.sysid}: {len(items)} mission items, {len(fence)} geofence items, "
-        f"{len(rally)} rally points")
+    plan = MissionPlan.from_vehicle(
+        items, h.autopilot, home=home, fence=fence, rally=rally, source=f"vehicle {h.sysid}"
+    )
+    say(
+        f"vehicle {h.sysid}: {len(items)} mission items, {len(fence)} geofence items, "
+        f"{len(rally)} rally points"
+    )
     return plan
 
 
@@ -267,19 +295,23 @@ def _load_targets(args: argparse.Namespace) -> tuple[list[_Target], bool]:
 async def _run_upload(args: argparse.Namespace) -> int:
     targets, shared = _load_targets(args)
     for t in targets:
-        say(f"{t.path}: {len(t.plan.items)} mission items, {len(t.plan.fence)} geofence items,"
-            f" {len(t.plan.rally)} rally points")
+        say(
+            f"{t.path}: {len(t.plan.items)} mission items, {len(t.plan.fence)} geofence items,"
+            f" {len(t.plan.rally)} rally points"
+        )
     async with connect(args.connect) as conn:
         if shared:
             handles = await find_vehicles(conn, args.sysid, args.all, args.timeout_s)
             jobs = [(h, targets[0].plan) for h in handles]
         else:
-            handles = await find_vehicles(conn, [t.sysid for t in targets if t.sysid],
-                                          False, args.timeout_s)
+            handles = await find_vehicles(
+                conn, [t.sysid for t in targets if t.sysid], False, args.timeout_s
+            )
             jobs = list(zip(handles, [t.plan for t in targets], strict=True))
         results = await asyncio.gather(
             *(upload_plan(h, p, fence=args.fence, rally=args.rally) for h, p in jobs),
-            return_exceptions=True)
+            return_exceptions=True,
+        )
     failed = 0
     for r in results:
         if isinstance(r, VehicleError):
@@ -314,8 +346,10 @@ async def _run_download(args: argparse.Namespace) -> int:
                 continue
             path = out if single else out / f"{h.sysid}.{'plan' if kind == 'plan' else 'waypoints'}"
             lost = write_mission_file(path, plan)
-            say(f"vehicle {h.sysid}: wrote {path}" + (f" (not in this format: "
-                                                       f"{', '.join(lost)})" if lost else ""))
+            say(
+                f"vehicle {h.sysid}: wrote {path}"
+                + (f" (not in this format: {', '.join(lost)})" if lost else "")
+            )
     return 1 if failed else 0
 
 
@@ -325,11 +359,18 @@ def _fmt(v: float, digits: int) -> str:
 
 def show(plan: MissionPlan, path: str) -> str:
     """The table ``mission show`` prints."""
-    lines = [f"{path}: {len(plan.items)} mission items"
-             + (f", home {plan.home.lat_deg:.7f} {plan.home.lon_deg:.7f} {plan.home.alt_m:g} m AMSL"
-                if plan.home else "")]
-    head = f"{'seq':>4}  {'command':<22} {'frame':<20} {'lat':>12} {'lon':>12} {'alt m':>8} " \
-           f"{'speed m/s':>9}"
+    lines = [
+        f"{path}: {len(plan.items)} mission items"
+        + (
+            f", home {plan.home.lat_deg:.7f} {plan.home.lon_deg:.7f} {plan.home.alt_m:g} m AMSL"
+            if plan.home
+            else ""
+        )
+    ]
+    head = (
+        f"{'seq':>4}  {'command':<22} {'frame':<20} {'lat':>12} {'lon':>12} {'alt m':>8} "
+        f"{'speed m/s':>9}"
+    )
     lines.append(head)
     start = 1  # seq as the vehicle (ArduPilot) and both files number them: home is 0
     for k, it in enumerate(plan.items, start=start):
@@ -340,15 +381,19 @@ def show(plan: MissionPlan, path: str) -> str:
         if it.command < mav.MAV_CMD_NAV_LAST:
             alt = float(it.z)
         speed = it.param2 if it.command == mav.MAV_CMD_DO_CHANGE_SPEED else math.nan
-        lines.append(f"{k:>4}  {command_name(it.command):<22} {frame_name(it.frame):<20} "
-                     f"{_fmt(lat, 7):>12} {_fmt(lon, 7):>12} {_fmt(alt, 1):>8} "
-                     f"{_fmt(speed, 1):>9}")
+        lines.append(
+            f"{k:>4}  {command_name(it.command):<22} {frame_name(it.frame):<20} "
+            f"{_fmt(lat, 7):>12} {_fmt(lon, 7):>12} {_fmt(alt, 1):>8} "
+            f"{_fmt(speed, 1):>9}"
+        )
     for name, lst in (("geofence", plan.fence), ("rally points", plan.rally)):
         if lst:
             cmds = sorted({command_name(it.command) for it in lst})
             lines.append(f"{name}: {len(lst)} items ({', '.join(cmds)})")
-    lines.append(f"path length: {path_length_m(plan):.1f} m (home, takeoff and every positioned"
-                 " navigation item)")
+    lines.append(
+        f"path length: {path_length_m(plan):.1f} m (home, takeoff and every positioned"
+        " navigation item)"
+    )
     return "\n".join(lines)
 
 
@@ -357,19 +402,28 @@ def _run_plan(args: argparse.Namespace) -> int:
     from mavswarm.scenario import load_scenario
 
     s = load_scenario(args.scenario)
-    settings = PlanSettings(policy=args.policy, clearance_m=args.clearance_m,
-                            speed_m_s=args.speed_m_s, acceptance_radius_m=args.acceptance_m,
-                            finish=args.finish, alt_m=args.alt_m)
+    settings = PlanSettings(
+        policy=args.policy,
+        clearance_m=args.clearance_m,
+        speed_m_s=args.speed_m_s,
+        acceptance_radius_m=args.acceptance_m,
+        finish=args.finish,
+        alt_m=args.alt_m,
+    )
     autopilots = {v.system_id: args.autopilot for v in s.vehicles} if args.autopilot else None
     planned = plan_swarm(s, settings, autopilots=autopilots)
     a, dt = planned.assignments[args.policy]
-    say(f"[assign] {args.policy}: makespan {a.makespan:.1f}, total {a.steps:.1f} steps "
+    say(
+        f"[assign] {args.policy}: makespan {a.makespan:.1f}, total {a.steps:.1f} steps "
         f"(x {planned.unit_m:g} m), priority-respecting {a.priority_respecting}, "
-        f"{dt * 1000:.0f} ms")
+        f"{dt * 1000:.0f} ms"
+    )
     sim = planned.sim
-    say(f"[plan] complete={sim.complete}, obstacle collisions {sim.obstacle_collisions}, min "
+    say(
+        f"[plan] complete={sim.complete}, obstacle collisions {sim.obstacle_collisions}, min "
         f"separation {sim.min_separation_m:.2f} m, segments within "
-        f"{settings.check_margin_m} m of an obstacle: {planned.segments_near_obstacles}")
+        f"{settings.check_margin_m} m of an obstacle: {planned.segments_near_obstacles}"
+    )
     written = write_plan_outputs(planned, args.out)
     for sysid, plan in sorted(planned.plans.items()):
         say(f"vehicle {sysid}: {len(plan.items)} items, {path_length_m(plan):.1f} m")
@@ -394,42 +448,67 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     def vehicles(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--connect", required=True, help="connection string, e.g. "
-                       "udpin:0.0.0.0:14550 (see the README)")
+        p.add_argument(
+            "--connect",
+            required=True,
+            help="connection string, e.g. udpin:0.0.0.0:14550 (see the README)",
+        )
         p.add_argument("--sysid", type=_sysid, nargs="+", help="target system id(s)")
         p.add_argument("--all", action="store_true", help="every vehicle heard")
-        p.add_argument("--timeout-s", type=float, default=10.0,
-                       help="how long to wait for the vehicles' HEARTBEAT")
+        p.add_argument(
+            "--timeout-s",
+            type=float,
+            default=10.0,
+            help="how long to wait for the vehicles' HEARTBEAT",
+        )
 
     up = sub.add_parser("upload", help="upload a mission file (or a directory of them)")
     up.add_argument("file", help="FILE.plan, FILE.waypoints, or DIR with N.plan/N.waypoints")
     vehicles(up)
-    up.add_argument("--fence", action="store_true", help="also upload the .plan's geofence "
-                    "(replaces the vehicle's; an empty one clears it)")
+    up.add_argument(
+        "--fence",
+        action="store_true",
+        help="also upload the .plan's geofence (replaces the vehicle's; an empty one clears it)",
+    )
     up.add_argument("--rally", action="store_true", help="also upload the .plan's rally points")
 
     down = sub.add_parser("download", help="download missions into a file or directory")
     vehicles(down)
     down.add_argument("--out", required=True, help="FILE.plan, FILE.waypoints or DIR")
-    down.add_argument("--format", choices=("plan", "wpl"), default="plan",
-                      help="file format in a directory (default plan)")
+    down.add_argument(
+        "--format",
+        choices=("plan", "wpl"),
+        default="plan",
+        help="file format in a directory (default plan)",
+    )
 
     sh = sub.add_parser("show", help="print a mission file as a table")
     sh.add_argument("file")
 
     pl = sub.add_parser("plan", help="plan per-drone missions for a scenario")
     pl.add_argument("scenario")
-    pl.add_argument("--policy", default="pointer", help="assignment policy (default pointer, "
-                    "the shipped checkpoint; see mavswarm assign)")
+    pl.add_argument(
+        "--policy",
+        default="pointer",
+        help="assignment policy (default pointer, the shipped checkpoint; see mavswarm assign)",
+    )
     pl.add_argument("--out", required=True, help="directory for N.plan, N.waypoints, plan.png")
     pl.add_argument("--clearance-m", type=float, default=0.3)
     pl.add_argument("--speed-m-s", type=float, default=1.5)
     pl.add_argument("--acceptance-m", type=float, default=0.2, help="waypoint radius (param2)")
-    pl.add_argument("--alt-m", type=float, default=None, help="2D cruise altitude (default "
-                    "the scenario's cruise_alt_m)")
+    pl.add_argument(
+        "--alt-m",
+        type=float,
+        default=None,
+        help="2D cruise altitude (default the scenario's cruise_alt_m)",
+    )
     pl.add_argument("--finish", choices=("land", "rtl", "none"), default="land")
-    pl.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None,
-                    help="mission layout for every vehicle (default each vehicle's own)")
+    pl.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default=None,
+        help="mission layout for every vehicle (default each vehicle's own)",
+    )
     return ap
 
 

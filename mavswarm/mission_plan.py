@@ -57,12 +57,18 @@ def poi_instance(s: Scenario) -> tuple[Instance, float]:
     xs, ys = np.unique(pois[:, 0]), np.unique(pois[:, 1])
     n = len(xs)
     spacing = float(np.diff(xs).mean()) if n > 1 else 1.0
-    lattice = (n == len(ys) and n * n == len(pois) and n > 1
-               and np.allclose(np.diff(xs), spacing) and np.allclose(np.diff(ys), spacing))
+    lattice = (
+        n == len(ys)
+        and n * n == len(pois)
+        and n > 1
+        and np.allclose(np.diff(xs), spacing)
+        and np.allclose(np.diff(ys), spacing)
+    )
     if lattice:
         origin = np.array([xs[0], ys[0]])
-        return Instance((starts - origin) / spacing, (pois - origin) / spacing,
-                        s.priority_array(), grid=n), spacing
+        return Instance(
+            (starts - origin) / spacing, (pois - origin) / spacing, s.priority_array(), grid=n
+        ), spacing
     return Instance(starts, pois, s.priority_array(), grid=None, step=1.0), 1.0
 
 
@@ -73,8 +79,11 @@ def simplify(path: FloatArray) -> FloatArray:
         a, b = path[i] - path[keep[-1]], path[i + 1] - path[i]
         if np.linalg.norm(b) < 1e-9:
             continue
-        turn = float(np.linalg.norm(np.cross(a, b))) if len(a) == 3 else abs(
-            float(a[0] * b[1] - a[1] * b[0]))
+        turn = (
+            float(np.linalg.norm(np.cross(a, b)))
+            if len(a) == 3
+            else abs(float(a[0] * b[1] - a[1] * b[0]))
+        )
         if turn > 1e-9 or float(np.dot(a, b)) < 0:
             keep.append(i)
     keep.append(len(path) - 1)
@@ -109,12 +118,19 @@ class PlannedSwarm:
 
     @property
     def ok(self) -> bool:
-        return self.sim.complete and self.sim.obstacle_collisions == 0 \
+        return (
+            self.sim.complete
+            and self.sim.obstacle_collisions == 0
             and self.segments_near_obstacles == 0
+        )
 
 
-def plan_swarm(s: Scenario, settings: PlanSettings | None = None, *,
-               autopilots: Mapping[int, Autopilot] | None = None) -> PlannedSwarm:
+def plan_swarm(
+    s: Scenario,
+    settings: PlanSettings | None = None,
+    *,
+    autopilots: Mapping[int, Autopilot] | None = None,
+) -> PlannedSwarm:
     """Assign, plan and build every vehicle's mission. ``autopilots`` overrides the scenario's
     autopilot per system id (the mission layout differs: ArduPilot's home item, PX4's NaN yaw).
     Raises ValueError for an unknown policy."""
@@ -127,13 +143,18 @@ def plan_swarm(s: Scenario, settings: PlanSettings | None = None, *,
         a = assign(inst, get_solver(name), method="makespan")
         results[name] = (a, time.perf_counter() - t0)
     orders = [list(o) for o in results[cfg.policy][0].orders]
-    res = simulate(s, ImprovedConfig(dims=s.dims, clearance_m=cfg.clearance_m), orders,
-                   cfg=SimConfig(record=True), wavefront=lattice_planner(s, corner_cutting=False))
+    res = simulate(
+        s,
+        ImprovedConfig(dims=s.dims, clearance_m=cfg.clearance_m),
+        orders,
+        cfg=SimConfig(record=True),
+        wavefront=lattice_planner(s, corner_cutting=False),
+    )
     assert res.trajectory is not None
     paths = [res.trajectory[:, d, :].astype(float) for d in range(len(orders))]
     waypoints = [simplify(p) for p in paths]
     grow = np.array([-1.0, 1.0])[None, :, None] * cfg.check_margin_m
-    boxes = s.box_array()[:, :, :s.dims] + grow if len(s.box_array()) else s.box_array()
+    boxes = s.box_array()[:, :, : s.dims] + grow if len(s.box_array()) else s.box_array()
     hits = 0
     if len(boxes):
         hits = sum(int(segments_hit_boxes(w[:-1], w[1:], boxes).any()) for w in waypoints)
@@ -142,26 +163,37 @@ def plan_swarm(s: Scenario, settings: PlanSettings | None = None, *,
     for v, wps in zip(s.vehicles, waypoints, strict=False):
         autopilot = (autopilots or {}).get(v.system_id, v.autopilot)
         # 2D paths fly at the cruise altitude; 3D paths carry their own
-        pts = np.column_stack([wps[1:], np.full(len(wps) - 1, alt_m)]) if s.dims == 2 \
-            else wps[1:]
-        items = build_mission(pts, home=s.home, takeoff_alt_m=alt_m, autopilot=autopilot,
-                              speed_m_s=cfg.speed_m_s,
-                              acceptance_radius_m=cfg.acceptance_radius_m, finish=cfg.finish)
+        pts = np.column_stack([wps[1:], np.full(len(wps) - 1, alt_m)]) if s.dims == 2 else wps[1:]
+        items = build_mission(
+            pts,
+            home=s.home,
+            takeoff_alt_m=alt_m,
+            autopilot=autopilot,
+            speed_m_s=cfg.speed_m_s,
+            acceptance_radius_m=cfg.acceptance_radius_m,
+            finish=cfg.finish,
+        )
         if autopilot == "ardupilot":
             items = items[1:]  # the plan keeps home apart; vehicle_items() puts it back
         lat, lon = ne_to_latlon(v.spawn_m[0], v.spawn_m[1], s.home.lat_deg, s.home.lon_deg)
         home = Home(float(lat), float(lon), s.home.alt_m + v.spawn_m[2])
         out.plans[v.system_id] = MissionPlan(
-            items=tuple(plan_frames(items)), home=home,
+            items=tuple(plan_frames(items)),
+            home=home,
             firmware_type=ARDUPILOT if autopilot == "ardupilot" else PX4,
             vehicle_type=mav.MAV_TYPE_QUADROTOR,
-            hover_speed_m_s=cfg.speed_m_s or 5.0)
+            hover_speed_m_s=cfg.speed_m_s or 5.0,
+        )
     return out
 
 
-def write_plan_outputs(planned: PlannedSwarm, out_dir: str | Path, *,
-                       formats: Sequence[str] = (".plan", ".waypoints"),
-                       plot: bool = True) -> list[Path]:
+def write_plan_outputs(
+    planned: PlannedSwarm,
+    out_dir: str | Path,
+    *,
+    formats: Sequence[str] = (".plan", ".waypoints"),
+    plot: bool = True,
+) -> list[Path]:
     """``DIR/N.plan`` and ``DIR/N.waypoints`` per system id, and ``DIR/plan.png``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -173,14 +205,23 @@ def write_plan_outputs(planned: PlannedSwarm, out_dir: str | Path, *,
             written.append(path)
     if plot:
         png = out / "plan.png"
-        plot_plan(planned.scenario, planned.paths, png,
-                  f"plan: {planned.settings.policy} orders, improved planner")
+        plot_plan(
+            planned.scenario,
+            planned.paths,
+            png,
+            f"plan: {planned.settings.policy} orders, improved planner",
+        )
         written.append(png)
     return written
 
 
-def plot_plan(s: Scenario, paths: Sequence[FloatArray], png: str | Path, title: str,
-              flown: Sequence[FloatArray] | None = None) -> None:
+def plot_plan(
+    s: Scenario,
+    paths: Sequence[FloatArray],
+    png: str | Path,
+    title: str,
+    flown: Sequence[FloatArray] | None = None,
+) -> None:
     """Obstacles, PoI and each drone's planned path (and, if given, the flown one), seen from
     above (east right, north up)."""
     import matplotlib
@@ -191,17 +232,35 @@ def plot_plan(s: Scenario, paths: Sequence[FloatArray], png: str | Path, title: 
 
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     for b in s.box_array():
-        ax.add_patch(Rectangle((b[0, 1], b[0, 0]), b[1, 1] - b[0, 1], b[1, 0] - b[0, 0],
-                               color="tab:gray", alpha=0.6))
+        ax.add_patch(
+            Rectangle(
+                (b[0, 1], b[0, 0]),
+                b[1, 1] - b[0, 1],
+                b[1, 0] - b[0, 0],
+                color="tab:gray",
+                alpha=0.6,
+            )
+        )
     pois, high = s.poi_array(), s.priority_array()
     ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
     ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red", label="high PoI")
     for i, p in enumerate(paths):
-        ax.plot(p[:, 1], p[:, 0], "--" if flown else "-", lw=1.2, color=f"C{i}",
-                label=f"drone {i + 1} plan")
+        ax.plot(
+            p[:, 1],
+            p[:, 0],
+            "--" if flown else "-",
+            lw=1.2,
+            color=f"C{i}",
+            label=f"drone {i + 1} plan",
+        )
         if flown:
-            ax.plot(flown[i][:, 1], flown[i][:, 0], lw=1.5, color=f"C{i}",
-                    label=f"drone {i + 1} flown (truth)")
+            ax.plot(
+                flown[i][:, 1],
+                flown[i][:, 0],
+                lw=1.5,
+                color=f"C{i}",
+                label=f"drone {i + 1} flown (truth)",
+            )
     ax.set_xlabel("east [m]")
     ax.set_ylabel("north [m]")
     ax.set_aspect("equal")

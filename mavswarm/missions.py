@@ -39,6 +39,7 @@ from mavswarm.scenario import Home
 
 WPL_HEADER = "QGC WPL 110"
 
+
 def build_mission(
     waypoints_m: npt.ArrayLike,
     *,
@@ -63,22 +64,52 @@ def build_mission(
     frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     items: list[MissionItem] = []
     if autopilot == "ardupilot":
-        items.append(MissionItem(frame=mav.MAV_FRAME_GLOBAL_INT, command=mav.MAV_CMD_NAV_WAYPOINT,
-                                 x=home_lat_e7, y=home_lon_e7, z=home.alt_m))
-    items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_TAKEOFF,
-                             x=home_lat_e7, y=home_lon_e7, z=float(takeoff_alt_m),
-                             param4=math.nan if autopilot == "px4" else 0.0))
+        items.append(
+            MissionItem(
+                frame=mav.MAV_FRAME_GLOBAL_INT,
+                command=mav.MAV_CMD_NAV_WAYPOINT,
+                x=home_lat_e7,
+                y=home_lon_e7,
+                z=home.alt_m,
+            )
+        )
+    items.append(
+        MissionItem(
+            frame=frame,
+            command=mav.MAV_CMD_NAV_TAKEOFF,
+            x=home_lat_e7,
+            y=home_lon_e7,
+            z=float(takeoff_alt_m),
+            param4=math.nan if autopilot == "px4" else 0.0,
+        )
+    )
     if speed_m_s is not None:
-        items.append(MissionItem(frame=mav.MAV_FRAME_MISSION, command=mav.MAV_CMD_DO_CHANGE_SPEED,
-                                 param1=1.0, param2=float(speed_m_s), param3=-1.0))
+        items.append(
+            MissionItem(
+                frame=mav.MAV_FRAME_MISSION,
+                command=mav.MAV_CMD_DO_CHANGE_SPEED,
+                param1=1.0,
+                param2=float(speed_m_s),
+                param3=-1.0,
+            )
+        )
     for k in range(len(pts)):
-        items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_WAYPOINT,
-                                 param1=float(hold_s), param2=float(acceptance_radius_m),
-                                 param4=math.nan if autopilot == "px4" else 0.0,
-                                 x=int(lat_e7[k]), y=int(lon_e7[k]), z=float(pts[k, 2])))
+        items.append(
+            MissionItem(
+                frame=frame,
+                command=mav.MAV_CMD_NAV_WAYPOINT,
+                param1=float(hold_s),
+                param2=float(acceptance_radius_m),
+                param4=math.nan if autopilot == "px4" else 0.0,
+                x=int(lat_e7[k]),
+                y=int(lon_e7[k]),
+                z=float(pts[k, 2]),
+            )
+        )
     if finish == "rtl":
-        items.append(MissionItem(frame=mav.MAV_FRAME_MISSION,
-                                 command=mav.MAV_CMD_NAV_RETURN_TO_LAUNCH))
+        items.append(
+            MissionItem(frame=mav.MAV_FRAME_MISSION, command=mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        )
     elif finish == "land":
         last = items[-1]
         items.append(MissionItem(frame=frame, command=mav.MAV_CMD_NAV_LAND, x=last.x, y=last.y))
@@ -98,22 +129,39 @@ def format_waypoints(items: Sequence[MissionItem], *, home: Home | None = None) 
     first."""
     lines = [WPL_HEADER]
     if home is not None:
-        items = [MissionItem(frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT,
-                             current=1, x=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lat_deg),
-                             y=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lon_deg),
-                             z=float(home.alt_m)), *items]
+        items = [
+            MissionItem(
+                frame=mav.MAV_FRAME_GLOBAL,
+                command=mav.MAV_CMD_NAV_WAYPOINT,
+                current=1,
+                x=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lat_deg),
+                y=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lon_deg),
+                z=float(home.alt_m),
+            ),
+            *items,
+        ]
     for seq, it in enumerate(items):
-        fields = [str(seq), str(it.current), str(it.frame), str(it.command),
-                  _fmt(it.param1), _fmt(it.param2), _fmt(it.param3), _fmt(it.param4),
-                  f"{coordinate_from_int(it.frame, it.x):.8f}",
-                  f"{coordinate_from_int(it.frame, it.y):.8f}",
-                  _fmt(it.z), str(it.autocontinue)]
+        fields = [
+            str(seq),
+            str(it.current),
+            str(it.frame),
+            str(it.command),
+            _fmt(it.param1),
+            _fmt(it.param2),
+            _fmt(it.param3),
+            _fmt(it.param4),
+            f"{coordinate_from_int(it.frame, it.x):.8f}",
+            f"{coordinate_from_int(it.frame, it.y):.8f}",
+            _fmt(it.z),
+            str(it.autocontinue),
+        ]
         lines.append("\t".join(fields))
     return "\n".join(lines) + "\n"
 
 
-def write_waypoints(path: str | Path, items: Sequence[MissionItem], *,
-                    home: Home | None = None) -> None:
+def write_waypoints(
+    path: str | Path, items: Sequence[MissionItem], *, home: Home | None = None
+) -> None:
     Path(path).write_text(format_waypoints(items, home=home), encoding="utf-8")
 
 
@@ -122,8 +170,9 @@ _F32_MAX = 3.4028234663852886e38
 _I32_MAX = 2**31 - 1
 
 
-def _check_values(frame: int, params: Sequence[float], x: float, y: float, z: float,
-                  *, source: str, where: str) -> None:
+def _check_values(
+    frame: int, params: Sequence[float], x: float, y: float, z: float, *, source: str, where: str
+) -> None:
     """The values a WPL line may carry into MISSION_ITEM_INT, checked rather than clamped.
 
     MAVLink (MISSION_ITEM_INT): "NaN or INT32_MAX may be used in float/integer params
@@ -137,31 +186,45 @@ def _check_values(frame: int, params: Sequence[float], x: float, y: float, z: fl
     names = ("param1", "param2", "param3", "param4")
     for name, v in zip(names, params, strict=True):
         if not (math.isnan(v) or abs(v) <= _F32_MAX):
-            raise InputError(f"{name} must be a float32 number or nan, got {v!r}", source=source,
-                             field=where)
+            raise InputError(
+                f"{name} must be a float32 number or nan, got {v!r}", source=source, field=where
+            )
     if not (math.isnan(z) or abs(z) <= _F32_MAX):
-        raise InputError(f"z must be a float32 number or nan, got {z!r}", source=source,
-                         field=where)
+        raise InputError(
+            f"z must be a float32 number or nan, got {z!r}", source=source, field=where
+        )
     if not (math.isfinite(x) and math.isfinite(y)):
         raise InputError(f"x/y must be finite, got {x!r}, {y!r}", source=source, field=where)
     if frame in GLOBAL_FRAMES:
         if not -90.0 <= x <= 90.0:
-            raise InputError(f"latitude (x) must be within -90..90 degrees, got {x!r}",
-                             source=source, field=where)
+            raise InputError(
+                f"latitude (x) must be within -90..90 degrees, got {x!r}",
+                source=source,
+                field=where,
+            )
         if not -180.0 <= y <= 180.0:
-            raise InputError(f"longitude (y) must be within -180..180 degrees, got {y!r}",
-                             source=source, field=where)
+            raise InputError(
+                f"longitude (y) must be within -180..180 degrees, got {y!r}",
+                source=source,
+                field=where,
+            )
     elif frame in LOCAL_FRAMES:
         lim = _I32_MAX / 1e4
         if abs(x) > lim or abs(y) > lim:
-            raise InputError(f"local x/y must be within +-{lim:.4f} m (int32 of 1e-4 m), got "
-                             f"{x!r}, {y!r}", source=source, field=where)
+            raise InputError(
+                f"local x/y must be within +-{lim:.4f} m (int32 of 1e-4 m), got {x!r}, {y!r}",
+                source=source,
+                field=where,
+            )
     else:
         for name, v in (("x", x), ("y", y)):
             if v != round(v) or abs(v) > _I32_MAX:
-                raise InputError(f"{name} (param5/6) must be an int32 integer in frame {frame} "
-                                 f"(MISSION_ITEM_INT carries it as one), got {v!r}",
-                                 source=source, field=where)
+                raise InputError(
+                    f"{name} (param5/6) must be an int32 integer in frame {frame} "
+                    f"(MISSION_ITEM_INT carries it as one), got {v!r}",
+                    source=source,
+                    field=where,
+                )
 
 
 def parse_waypoints(text: str, *, source: str = "<memory>") -> list[MissionItem]:
@@ -188,13 +251,24 @@ def parse_waypoints(text: str, *, source: str = "<memory>") -> list[MissionItem]
         except ValueError as exc:
             raise InputError(f"not a number: {exc}", source=source, field=where) from exc
         if seq != len(items):
-            raise InputError(f"sequence number {seq}, expected {len(items)}", source=source,
-                             field=where)
+            raise InputError(
+                f"sequence number {seq}, expected {len(items)}", source=source, field=where
+            )
         _check_values(frame, (p1, p2, p3, p4), x, y, z, source=source, where=where)
-        item = MissionItem(seq=seq, frame=frame, command=command, current=current,
-                           autocontinue=autocontinue, param1=p1, param2=p2, param3=p3,
-                           param4=p4, x=coordinate_to_int(frame, x),
-                           y=coordinate_to_int(frame, y), z=z)
+        item = MissionItem(
+            seq=seq,
+            frame=frame,
+            command=command,
+            current=current,
+            autocontinue=autocontinue,
+            param1=p1,
+            param2=p2,
+            param3=p3,
+            param4=p4,
+            x=coordinate_to_int(frame, x),
+            y=coordinate_to_int(frame, y),
+            z=z,
+        )
         try:
             item.check()
         except Exception as exc:

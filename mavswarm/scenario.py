@@ -92,8 +92,19 @@ class Poi:
 
 #: fault names of a scenario's ``faults`` list (docs/scenario.md); ``link_loss`` needs a
 #: ``duration_s``, the others take one optionally (the matching ``_ok`` follows then)
-FAULTS: tuple[str, ...] = ("gps_off", "gps_ok", "motor_off", "motor_ok", "battery_off",
-                           "battery_ok", "mag_off", "mag_ok", "baro_off", "baro_ok", "link_loss")
+FAULTS: tuple[str, ...] = (
+    "gps_off",
+    "gps_ok",
+    "motor_off",
+    "motor_ok",
+    "battery_off",
+    "battery_ok",
+    "mag_off",
+    "mag_ok",
+    "baro_off",
+    "baro_ok",
+    "link_loss",
+)
 MAX_FAULTS = 10_000
 
 
@@ -171,18 +182,36 @@ class Scenario:
         return {
             "name": self.name,
             "dims": self.dims,
-            "home": {"lat_deg": self.home.lat_deg, "lon_deg": self.home.lon_deg,
-                     "alt_m": self.home.alt_m},
+            "home": {
+                "lat_deg": self.home.lat_deg,
+                "lon_deg": self.home.lon_deg,
+                "alt_m": self.home.alt_m,
+            },
             "area": {"min": list(self.area_min_m[:n]), "max": list(self.area_max_m[:n])},
             "obstacles": [obstacle(o) for o in self.obstacles],
-            "vehicles": [{"system_id": v.system_id, "spawn": list(v.spawn_m),
-                          "autopilot": v.autopilot} for v in self.vehicles],
-            "pois": [{"position": list(p.position_m[:n]),
-                      "priority": "high" if p.high_priority else "low"} for p in self.pois],
+            "vehicles": [
+                {"system_id": v.system_id, "spawn": list(v.spawn_m), "autopilot": v.autopilot}
+                for v in self.vehicles
+            ],
+            "pois": [
+                {
+                    "position": list(p.position_m[:n]),
+                    "priority": "high" if p.high_priority else "low",
+                }
+                for p in self.pois
+            ],
             "params": dict(self.params),
-            **({"faults": [{"t_s": f.t_s, "vehicle": f.vehicle, "fault": f.fault}
-                           | ({} if f.duration_s is None else {"duration_s": f.duration_s})
-                           for f in self.faults]} if self.faults else {}),
+            **(
+                {
+                    "faults": [
+                        {"t_s": f.t_s, "vehicle": f.vehicle, "fault": f.fault}
+                        | ({} if f.duration_s is None else {"duration_s": f.duration_s})
+                        for f in self.faults
+                    ]
+                }
+                if self.faults
+                else {}
+            ),
         }
 
 
@@ -203,8 +232,9 @@ class _Reader:
             raise self.fail(path, f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
         return value
 
-    def num(self, value: Any, path: str, *, positive: bool = False,
-            limit: float | None = None) -> float:
+    def num(
+        self, value: Any, path: str, *, positive: bool = False, limit: float | None = None
+    ) -> float:
         """A finite number; ``limit``: its magnitude must not exceed it (metres)."""
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(path, f"expected a number, got {brief(value)}")
@@ -217,8 +247,9 @@ class _Reader:
         if positive and x <= 0:
             raise self.fail(path, f"must be > 0, got {brief(value)}")
         if limit is not None and abs(x) > limit:
-            raise self.fail(path, f"expected a number within +-{limit:g} m of home, "
-                            f"got {brief(value)}")
+            raise self.fail(
+                path, f"expected a number within +-{limit:g} m of home, got {brief(value)}"
+            )
         return x
 
     def vec(self, value: Any, path: str, lengths: Sequence[int]) -> tuple[float, ...]:
@@ -226,15 +257,15 @@ class _Reader:
         if not isinstance(value, list) or len(value) not in lengths:
             want = " or ".join(str(n) for n in lengths)
             raise self.fail(path, f"expected a list of {want} numbers, got {brief(value)}")
-        return tuple(self.num(v, f"{path}[{i}]", limit=MAX_COORD_M)
-                     for i, v in enumerate(value))
+        return tuple(self.num(v, f"{path}[{i}]", limit=MAX_COORD_M) for i, v in enumerate(value))
 
     def lst(self, value: Any, path: str, max_len: int | None = None) -> list[Any]:
         if not isinstance(value, list):
             raise self.fail(path, f"expected a list, got {type(value).__name__}")
         if max_len is not None and len(value) > max_len:
-            raise self.fail(path, f"{len(value)} entries; at most {max_len} are supported "
-                            "(docs/robustness.md)")
+            raise self.fail(
+                path, f"{len(value)} entries; at most {max_len} are supported (docs/robustness.md)"
+            )
         return value
 
 
@@ -244,8 +275,22 @@ DEFAULT_HOME = Home(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)  # PX4 SIT
 def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     """Validate a decoded JSON document and build a :class:`Scenario`."""
     r = _Reader(source)
-    top = r.obj(doc, "<root>", {"name", "dims", "home", "area", "obstacles", "vehicles",
-                                "pois", "params", "description", "faults"})
+    top = r.obj(
+        doc,
+        "<root>",
+        {
+            "name",
+            "dims",
+            "home",
+            "area",
+            "obstacles",
+            "vehicles",
+            "pois",
+            "params",
+            "description",
+            "faults",
+        },
+    )
     for required in ("dims", "area", "vehicles", "pois"):
         if required not in top:
             raise r.fail(required, "missing required field")
@@ -278,8 +323,9 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     if dims == 2:
         ceiling = params.get("ceiling_m", 50.0)
         if not 0 < ceiling <= MAX_COORD_M:
-            raise r.fail("params.ceiling_m", f"expected 0 < ceiling_m <= {MAX_COORD_M:g}, "
-                         f"got {ceiling:g}")
+            raise r.fail(
+                "params.ceiling_m", f"expected 0 < ceiling_m <= {MAX_COORD_M:g}, got {ceiling:g}"
+            )
         amin, amax = (*amin, 0.0), (*amax, ceiling)
     for i, axis in enumerate(("north", "east", "alt")[:n]):
         if amax[i] <= amin[i]:
@@ -309,11 +355,12 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         elif kind == "column":
             oc = r.obj(o, path, {"type", "center", "radius_m", "height_m"})
             c = r.vec(oc.get("center"), f"{path}.center", (2,))
-            rad = r.num(oc.get("radius_m"), f"{path}.radius_m", positive=True,
-                        limit=MAX_COORD_M)
-            height = (r.num(oc.get("height_m"), f"{path}.height_m", positive=True,
-                            limit=MAX_COORD_M)
-                      if dims == 3 or "height_m" in oc else area_max[2])
+            rad = r.num(oc.get("radius_m"), f"{path}.radius_m", positive=True, limit=MAX_COORD_M)
+            height = (
+                r.num(oc.get("height_m"), f"{path}.height_m", positive=True, limit=MAX_COORD_M)
+                if dims == 3 or "height_m" in oc
+                else area_max[2]
+            )
             obstacles.append(Column((c[0], c[1]), rad, height))
         else:
             raise r.fail(f"{path}.type", f"expected 'box' or 'column', got {brief(kind)}")
@@ -337,8 +384,9 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         inside(spawn, f"{path}.spawn")
         ap = vo.get("autopilot", "ardupilot")
         if ap not in AUTOPILOTS:
-            raise r.fail(f"{path}.autopilot",
-                         f"expected one of {list(AUTOPILOTS)}, got {brief(ap)}")
+            raise r.fail(
+                f"{path}.autopilot", f"expected one of {list(AUTOPILOTS)}, got {brief(ap)}"
+            )
         vehicles.append(Vehicle(sysid, spawn, ap))
 
     cruise = params.get("cruise_alt_m", 5.0)
@@ -352,8 +400,9 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
         inside(pos3, f"{path}.position")
         prio = po.get("priority", "low")
         if prio not in ("high", "low", 0, 1) or isinstance(prio, bool):
-            raise r.fail(f"{path}.priority",
-                         f"expected 'high' or 'low' (or 1/0), got {brief(prio)}")
+            raise r.fail(
+                f"{path}.priority", f"expected 'high' or 'low' (or 1/0), got {brief(prio)}"
+            )
         pois.append(Poi(pos3, prio in ("high", 1)))
 
     faults = _parse_faults(r, top.get("faults", []), seen_ids)
@@ -362,9 +411,17 @@ def parse_scenario(doc: Any, *, source: str = "<memory>") -> Scenario:
     _check_not_inside(r, dims, obstacles, [p.position_m for p in pois], "pois", "position")
 
     return Scenario(
-        name=name, dims=3 if dims == 3 else 2, home=home, area_min_m=area_min,
-        area_max_m=area_max, obstacles=tuple(obstacles), vehicles=tuple(vehicles),
-        pois=tuple(pois), params=params, source=source, faults=faults,
+        name=name,
+        dims=3 if dims == 3 else 2,
+        home=home,
+        area_min_m=area_min,
+        area_max_m=area_max,
+        obstacles=tuple(obstacles),
+        vehicles=tuple(vehicles),
+        pois=tuple(pois),
+        params=params,
+        source=source,
+        faults=faults,
     )
 
 
@@ -383,12 +440,15 @@ def _parse_faults(r: _Reader, value: Any, vehicle_ids: set[int]) -> tuple[Fault,
             raise r.fail(f"{path}.t_s", f"must be >= 0 (simulated seconds), got {brief(fo['t_s'])}")
         vid = fo["vehicle"]
         if isinstance(vid, bool) or not isinstance(vid, int) or vid not in vehicle_ids:
-            raise r.fail(f"{path}.vehicle", f"expected the system id of a vehicle "
-                         f"{sorted(vehicle_ids)}, got {brief(vid)}")
+            raise r.fail(
+                f"{path}.vehicle",
+                f"expected the system id of a vehicle {sorted(vehicle_ids)}, got {brief(vid)}",
+            )
         name = fo["fault"]
         if name not in FAULTS:
-            raise r.fail(f"{path}.fault", f"unknown fault {brief(name)}; expected one of "
-                         f"{list(FAULTS)}")
+            raise r.fail(
+                f"{path}.fault", f"unknown fault {brief(name)}; expected one of {list(FAULTS)}"
+            )
         duration = None
         if "duration_s" in fo:
             duration = r.num(fo["duration_s"], f"{path}.duration_s", positive=True)
@@ -400,8 +460,14 @@ def _parse_faults(r: _Reader, value: Any, vehicle_ids: set[int]) -> tuple[Fault,
     return tuple(faults)
 
 
-def _check_not_inside(r: _Reader, dims: int, obstacles: Sequence[Obstacle],
-                      points: Sequence[tuple[float, float, float]], what: str, key: str) -> None:
+def _check_not_inside(
+    r: _Reader,
+    dims: int,
+    obstacles: Sequence[Obstacle],
+    points: Sequence[tuple[float, float, float]],
+    what: str,
+    key: str,
+) -> None:
     """No point strictly inside an obstacle (on its surface is allowed; in 2D only the
     horizontal position counts, obstacles spanning the whole height). The points are sorted
     by north once; each obstacle checks only those within its north extent (searchsorted), so
@@ -411,15 +477,17 @@ def _check_not_inside(r: _Reader, dims: int, obstacles: Sequence[Obstacle],
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     order = np.argsort(pts[:, 0], kind="stable")
     north = pts[order, 0]
-    lo_n = np.array([o.min_m[0] if isinstance(o, Box) else o.center_m[0] - o.radius_m
-                     for o in obstacles])
-    hi_n = np.array([o.max_m[0] if isinstance(o, Box) else o.center_m[0] + o.radius_m
-                     for o in obstacles])
+    lo_n = np.array(
+        [o.min_m[0] if isinstance(o, Box) else o.center_m[0] - o.radius_m for o in obstacles]
+    )
+    hi_n = np.array(
+        [o.max_m[0] if isinstance(o, Box) else o.center_m[0] + o.radius_m for o in obstacles]
+    )
     first = np.searchsorted(north, lo_n, side="right")
     last = np.searchsorted(north, hi_n, side="left")
     for k in np.nonzero(last > first)[0]:
         o = obstacles[int(k)]
-        idx = order[first[k]:last[k]]
+        idx = order[first[k] : last[k]]
         q = pts[idx]
         if isinstance(o, Box):
             inside = (q[:, 1] > o.min_m[1]) & (q[:, 1] < o.max_m[1])

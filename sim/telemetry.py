@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     from sim.vehicle import Vehicle
 
 
-
 class Sources(Protocol):
     """What the builders read besides the vehicle itself (:class:`sim.swarm.Swarm` is one)."""
 
@@ -108,24 +107,6 @@ _SENSORS = (
     | mav.MAV_SYS_STATUS_PREARM_CHECK
 )
 _GPS_DEPENDENT = mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_PREARM_CHECK
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 def _round(x: float) -> float:

@@ -130,8 +130,10 @@ def test_layers_import_only_what_they_may() -> None:
         for target, line in deps.items():
             theirs = layer_of(target)
             if theirs not in ALLOWED[mine]:
-                bad.append(f"{MODULES[module].relative_to(ROOT)}:{line}: {module} ({mine}) "
-                           f"imports {target} ({theirs})")
+                bad.append(
+                    f"{MODULES[module].relative_to(ROOT)}:{line}: {module} ({mine}) "
+                    f"imports {target} ({theirs})"
+                )
     assert not bad, "\n".join(bad)
 
 
@@ -190,23 +192,31 @@ def test_cycle_finder_finds_a_cycle() -> None:
 def test_no_import_cycles() -> None:
     cycles = _cycles(GRAPH)
     assert not cycles, "import cycles (each line one cycle):\n" + "\n".join(
-        " <-> ".join(c) for c in cycles)
+        " <-> ".join(c) for c in cycles
+    )
 
 
 @pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("mavswarm")))
 def test_library_avoids_mavutil(module: str) -> None:
     """The library uses pymavlink's generated codec only; ``mavutil`` is for peers in tests."""
     names = [name for name, _ in _imports(module, MODULES[module])]
-    assert not any(n == "pymavlink.mavutil" or n.startswith("pymavlink.mavutil.")
-                   for n in names)
+    assert not any(n == "pymavlink.mavutil" or n.startswith("pymavlink.mavutil.") for n in names)
 
 
 def test_the_bridge_loads_without_torch() -> None:
     """The onboard loop and the take-over rule run on a companion computer without PyTorch:
     importing them must not load it (learned policies are imported only when asked for)."""
-    code = ("import sys; import mavswarm.onboard.loop, mavswarm.onboard.takeover, "
-            "mavswarm.onboard.fly, mavswarm.mission_cli; "
-            "print('torch' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120, check=True)
+    code = (
+        "import sys; import mavswarm.onboard.loop, mavswarm.onboard.takeover, "
+        "mavswarm.onboard.fly, mavswarm.mission_cli; "
+        "print('torch' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     assert out.stdout.strip() == "False"

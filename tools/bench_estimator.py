@@ -66,15 +66,30 @@ LANES_M = (-16.0, 0.0, 16.0)
 PILLARS_M = (-24.0, -8.0, 8.0, 24.0)
 
 
-async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[float]],
-                   gps: dict[int, tuple[float, ...]], rng: np.random.Generator,
-                   flight_s: float, alt_m: float, speed_m_s: float,
-                   phases: dict[int, list[float]], speedup: float,
-                   lags: dict[int, list[float]]) -> None:
+async def _fly_one(
+    h: VehicleHandle,
+    rows: list[list[float]],
+    scans: list[list[float]],
+    gps: dict[int, tuple[float, ...]],
+    rng: np.random.Generator,
+    flight_s: float,
+    alt_m: float,
+    speed_m_s: float,
+    phases: dict[int, list[float]],
+    speedup: float,
+    lags: dict[int, list[float]],
+) -> None:
     px4 = h.autopilot == mav.MAV_AUTOPILOT_PX4
     sysid = h.sysid
-    tel = h.telemetry("LOCAL_POSITION_NED", "GPS_RAW_INT", "ATTITUDE", "OBSTACLE_DISTANCE",
-                      "EXTENDED_SYS_STATE", "HOME_POSITION", maxsize=10000)
+    tel = h.telemetry(
+        "LOCAL_POSITION_NED",
+        "GPS_RAW_INT",
+        "ATTITUDE",
+        "OBSTACLE_DISTANCE",
+        "EXTENDED_SYS_STATE",
+        "HOME_POSITION",
+        maxsize=10000,
+    )
     last_t = 0.0
     yaw = float("nan")
     landed = 0.0  # MAV_LANDED_STATE_ON_GROUND seen last
@@ -107,8 +122,13 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
                 continue
             if kind == "OBSTACLE_DISTANCE":
                 rng_m, bear = est.ranges_from_obstacle_distance(
-                    m.distances, m.increment_f or m.increment, m.angle_offset,
-                    m.min_distance, m.max_distance, yaw)
+                    m.distances,
+                    m.increment_f or m.increment,
+                    m.angle_offset,
+                    m.min_distance,
+                    m.max_distance,
+                    yaw,
+                )
                 scans.append([sysid, m.time_usec / 1e6, *rng_m.tolist(), *bear.tolist()])
                 continue
             last_t = m.time_boot_ms / 1000.0
@@ -116,8 +136,7 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
             if newest is not None:
                 lag[0] = max(lag[0], newest.time_boot_s - last_t)
             acc = gps.get(sysid, (float("nan"),) * 3)
-            rows.append([sysid, last_t, m.x, m.y, m.z, m.vx, m.vy, m.vz, *acc, landed,
-                         home_down])
+            rows.append([sysid, last_t, m.x, m.y, m.z, m.vx, m.vy, m.vz, *acc, landed, home_down])
             if pred(m):
                 return
 
@@ -138,8 +157,10 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
             await record_until(lambda m: last_t >= start + 1.5)
             await h.set_mode("OFFBOARD")
         phases[sysid] = [last_t, last_t + flight_s]
-        print(f"[bench] vehicle {sysid}: flying the lanes for {flight_s:g} s from "
-              f"t = {last_t:.1f} s", flush=True)
+        print(
+            f"[bench] vehicle {sysid}: flying the lanes for {flight_s:g} s from t = {last_t:.1f} s",
+            flush=True,
+        )
         end = last_t + flight_s
         # a random walk over the lane crossings (and out to the lane ends), one axis at a time
         node = [1, 1]  # the (0, 0) crossing: where the vehicles take off
@@ -165,8 +186,14 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
             cmd = [float(v[0]), float(v[1]), float(np.clip(-alt_m - m.z, -1, 1))]
             h.send_velocity_ned(*cmd)  # at once, and repeated by the sender
             if DEBUG and int(last_t * 10) % 20 == 0:
-                print(sysid, round(last_t, 1), wp, np.round([m.x, m.y, m.vx, m.vy], 1),
-                      np.round(cmd, 1), flush=True)
+                print(
+                    sysid,
+                    round(last_t, 1),
+                    wp,
+                    np.round([m.x, m.y, m.vx, m.vy], 1),
+                    np.round(cmd, 1),
+                    flush=True,
+                )
             return last_t >= end
 
         await record_until(steer)
@@ -176,26 +203,57 @@ async def _fly_one(h: VehicleHandle, rows: list[list[float]], scans: list[list[f
         sender.cancel()
 
 
-async def fly(args: argparse.Namespace, out: Path) -> tuple[FloatArray, FloatArray,
-                                                            dict[int, list[float]], Path]:
+async def fly(
+    args: argparse.Namespace, out: Path
+) -> tuple[FloatArray, FloatArray, dict[int, list[float]], Path]:
     port = free_port()
     log_path = out / "bench_estimator_flight.npz"
     scen = out / "bench_estimator_scenario.json"
-    cmd = [sys.executable, "-m", "sim", "--scenario", str(scen),
-           "--speedup", str(args.speedup), "--gps-noise-m", str(args.gps_noise_m),
-           "--gcs-port", str(port), "--api-port-base", "0", "--local-port-base", "0",
-           "--log", str(log_path), "--seed", str(args.seed), "--quiet"]
-    scen.write_text(json.dumps({
-        "name": "bench-estimator", "dims": 3,
-        "home": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
-        "area": {"min": [-40, -40, 0], "max": [40, 40, 30]},
-        "obstacles": [{"type": "box", "min": [x - 1, y - 1, 0], "max": [x + 1, y + 1, 30]}
-                      for x in PILLARS_M for y in PILLARS_M],
-        "vehicles": [{"system_id": 1, "spawn": [0, -1.5, 0], "autopilot": "ardupilot"},
-                     {"system_id": 2, "spawn": [0, 1.5, 0], "autopilot": "px4"}],
-        "pois": [{"position": [10, 10, 10], "priority": "low"}]}))
-    stub = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(scen),
+        "--speedup",
+        str(args.speedup),
+        "--gps-noise-m",
+        str(args.gps_noise_m),
+        "--gcs-port",
+        str(port),
+        "--api-port-base",
+        "0",
+        "--local-port-base",
+        "0",
+        "--log",
+        str(log_path),
+        "--seed",
+        str(args.seed),
+        "--quiet",
+    ]
+    scen.write_text(
+        json.dumps(
+            {
+                "name": "bench-estimator",
+                "dims": 3,
+                "home": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
+                "area": {"min": [-40, -40, 0], "max": [40, 40, 30]},
+                "obstacles": [
+                    {"type": "box", "min": [x - 1, y - 1, 0], "max": [x + 1, y + 1, 30]}
+                    for x in PILLARS_M
+                    for y in PILLARS_M
+                ],
+                "vehicles": [
+                    {"system_id": 1, "spawn": [0, -1.5, 0], "autopilot": "ardupilot"},
+                    {"system_id": 2, "spawn": [0, 1.5, 0], "autopilot": "px4"},
+                ],
+                "pois": [{"position": [10, 10, 10], "priority": "low"}],
+            }
+        )
+    )
+    stub = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     rows: list[list[float]] = []
     scans: list[list[float]] = []
     phases: dict[int, list[float]] = {}
@@ -204,10 +262,24 @@ async def fly(args: argparse.Namespace, out: Path) -> tuple[FloatArray, FloatArr
         async with connect(f"udpin:127.0.0.1:{port}") as conn:
             handles = await conn.wait_vehicles(2, timeout_s=30)
             gps: dict[int, tuple[float, ...]] = {}
-            await asyncio.gather(*(_fly_one(h, rows, scans, gps, np.random.default_rng(
-                [args.seed, h.sysid]), args.flight_s, 10.0, args.speed_m_s, phases,
-                args.speedup, lags)
-                for h in handles))
+            await asyncio.gather(
+                *(
+                    _fly_one(
+                        h,
+                        rows,
+                        scans,
+                        gps,
+                        np.random.default_rng([args.seed, h.sysid]),
+                        args.flight_s,
+                        10.0,
+                        args.speed_m_s,
+                        phases,
+                        args.speedup,
+                        lags,
+                    )
+                    for h in handles
+                )
+            )
     finally:
         stub.send_signal(signal.SIGINT)
         try:
@@ -222,9 +294,15 @@ async def fly(args: argparse.Namespace, out: Path) -> tuple[FloatArray, FloatArr
 
 # -- 3: the filters --------------------------------------------------------------------------
 
-def run_filter(rows: FloatArray, cfg: est.EstimatorConfig, scans: FloatArray | None = None,
-               boxes_ned_m: FloatArray | None = None, *,
-               landed: bool = False) -> tuple[FloatArray, FloatArray, float, int, int]:
+
+def run_filter(
+    rows: FloatArray,
+    cfg: est.EstimatorConfig,
+    scans: FloatArray | None = None,
+    boxes_ned_m: FloatArray | None = None,
+    *,
+    landed: bool = False,
+) -> tuple[FloatArray, FloatArray, float, int, int]:
     """(filtered position at each fix, sigmas, mean CPU seconds per fix cycle, gate drops,
     range returns fused) for one vehicle; ``scans`` rows are (sysid, t, 72 ranges,
     72 bearings), fused in time order with the fixes when given; with ``landed``, fixes taken
@@ -300,31 +378,49 @@ def run_white_kf(rows: FloatArray, cfg: est.EstimatorConfig) -> FloatArray:
 
 # -- 4: statistics ---------------------------------------------------------------------------
 
+
 def stats(err: FloatArray) -> dict[str, float]:
     h = np.linalg.norm(err[:, :2], axis=1)
     d3 = np.linalg.norm(err, axis=1)
-    return {"h_rms_m": float(np.sqrt(np.mean(h**2))), "h_median_m": float(np.median(h)),
-            "h_p95_m": float(np.percentile(h, 95)), "d3_rms_m": float(np.sqrt(np.mean(d3**2))),
-            "d3_median_m": float(np.median(d3)), "d3_p95_m": float(np.percentile(d3, 95))}
+    return {
+        "h_rms_m": float(np.sqrt(np.mean(h**2))),
+        "h_median_m": float(np.median(h)),
+        "h_p95_m": float(np.percentile(h, 95)),
+        "d3_rms_m": float(np.sqrt(np.mean(d3**2))),
+        "d3_median_m": float(np.median(d3)),
+        "d3_p95_m": float(np.percentile(d3, 95)),
+    }
 
 
-VARIANTS = ("raw", "white_kf", "filtered", "filtered_landed", "filtered_ranges",
-            "filtered_all")
+VARIANTS = ("raw", "white_kf", "filtered", "filtered_landed", "filtered_ranges", "filtered_all")
 FILTERS = VARIANTS[1:]
-LABELS = {"raw": "raw", "white_kf": "white KF", "filtered": "GPS+vel",
-          "filtered_landed": "+landed", "filtered_ranges": "+ranges", "filtered_all": "+both"}
+LABELS = {
+    "raw": "raw",
+    "white_kf": "white KF",
+    "filtered": "GPS+vel",
+    "filtered_landed": "+landed",
+    "filtered_ranges": "+ranges",
+    "filtered_all": "+both",
+}
 
 
-def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]],
-             log_path: Path, cfg: est.EstimatorConfig) -> dict[str, Any]:
+def evaluate(
+    rows: FloatArray,
+    scans: FloatArray,
+    phases: dict[int, list[float]],
+    log_path: Path,
+    cfg: est.EstimatorConfig,
+) -> dict[str, Any]:
     from sim.log import read_log
 
     log = read_log(log_path)
-    boxes = np.array([[[x - 1, y - 1, -30.0], [x + 1, y + 1, 0.0]]
-                      for x in PILLARS_M for y in PILLARS_M])
+    boxes = np.array(
+        [[[x - 1, y - 1, -30.0], [x + 1, y + 1, 0.0]] for x in PILLARS_M for y in PILLARS_M]
+    )
     res: dict[str, Any] = {"per_vehicle": {}, "cycle_us": [], "cycle_ranges_us": []}
     pooled: dict[str, dict[str, list[FloatArray]]] = {
-        ph: {v: [] for v in VARIANTS} for ph in ("all", "airborne")}
+        ph: {v: [] for v in VARIANTS} for ph in ("all", "airborne")
+    }
     for sysid in sorted({int(s) for s in rows[:, 0]}):
         r = rows[rows[:, 0] == sysid]
         r = r[np.argsort(r[:, 1], kind="stable")]
@@ -333,16 +429,18 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
             r = np.hstack([r, np.zeros((len(r), 1)), np.full((len(r), 1), np.nan)])
         sc = scans[scans[:, 0] == sysid] if len(scans) else np.zeros((0, 146))
         col = log.column(sysid)
-        truth = np.stack([np.interp(r[:, 1], log.t_s, log.truth_ned_m[:, col, a])
-                          for a in range(3)], axis=1)
+        truth = np.stack(
+            [np.interp(r[:, 1], log.t_s, log.truth_ned_m[:, col, a]) for a in range(3)], axis=1
+        )
         # the log samples every 0.1 s, telemetry one physics step later: the reported position
         # at the log sample just before must agree up to the motion in that step
-        near = np.clip(np.searchsorted(log.t_s, r[:, 1], side="right") - 1, 0,
-                       len(log.t_s) - 1)
+        near = np.clip(np.searchsorted(log.t_s, r[:, 1], side="right") - 1, 0, len(log.t_s) - 1)
         align_m = float(np.median(np.abs(log.reported_ned_m[near, col] - r[:, 2:5])))
         if align_m > 0.1:
-            raise SystemExit(f"vehicle {sysid}: telemetry and log disagree by {align_m:.3f} m "
-                             "(median): time alignment broken")
+            raise SystemExit(
+                f"vehicle {sysid}: telemetry and log disagree by {align_m:.3f} m "
+                "(median): time alignment broken"
+            )
         filt, sig, cyc, drops, _ = run_filter(r, cfg)
         filt_l, _, _, _, _ = run_filter(r, cfg, landed=True)
         filt_r, sig_r, cyc_r, drops_r, fused = run_filter(r, cfg, sc, boxes)
@@ -352,20 +450,31 @@ def evaluate(rows: FloatArray, scans: FloatArray, phases: dict[int, list[float]]
         res["cycle_ranges_us"].append(cyc_r * 1e6)
         t_air = phases.get(sysid, [r[0, 1], r[-1, 1]])[:2]
         lag_s = phases.get(sysid, [0.0, 0.0, float("nan")])[2:3] or [float("nan")]
-        masks = {"all": np.ones(len(r), bool),
-                 "airborne": (r[:, 1] >= t_air[0]) & (r[:, 1] <= t_air[1])}
-        per: dict[str, Any] = {"samples": len(r), "scans": len(sc), "align_median_m": align_m,
-                               "gate_drops": drops, "gate_drops_ranges": drops_r,
-                               "range_returns_fused": fused,
-                               "duration_s": float(r[-1, 1] - r[0, 1]),
-                               "max_consumer_lag_s": float(lag_s[0]),
-                               "max_truth_offset_m": float(np.abs(truth[:, :2]).max()),
-                               "airborne_s": float(t_air[1] - t_air[0])}
+        masks = {
+            "all": np.ones(len(r), bool),
+            "airborne": (r[:, 1] >= t_air[0]) & (r[:, 1] <= t_air[1]),
+        }
+        per: dict[str, Any] = {
+            "samples": len(r),
+            "scans": len(sc),
+            "align_median_m": align_m,
+            "gate_drops": drops,
+            "gate_drops_ranges": drops_r,
+            "range_returns_fused": fused,
+            "duration_s": float(r[-1, 1] - r[0, 1]),
+            "max_consumer_lag_s": float(lag_s[0]),
+            "max_truth_offset_m": float(np.abs(truth[:, :2]).max()),
+            "airborne_s": float(t_air[1] - t_air[0]),
+        }
         for ph, mk in masks.items():
-            e = {"raw": r[mk, 2:5] - truth[mk], "white_kf": white[mk] - truth[mk],
-                 "filtered": filt[mk] - truth[mk], "filtered_landed": filt_l[mk] - truth[mk],
-                 "filtered_ranges": filt_r[mk] - truth[mk],
-                 "filtered_all": filt_a[mk] - truth[mk]}
+            e = {
+                "raw": r[mk, 2:5] - truth[mk],
+                "white_kf": white[mk] - truth[mk],
+                "filtered": filt[mk] - truth[mk],
+                "filtered_landed": filt_l[mk] - truth[mk],
+                "filtered_ranges": filt_r[mk] - truth[mk],
+                "filtered_all": filt_a[mk] - truth[mk],
+            }
             per[ph] = {k: stats(v) for k, v in e.items()}
             for v in FILTERS:
                 for m in ("h_rms_m", "d3_rms_m"):
@@ -390,6 +499,7 @@ METRICS = ("h_rms_m", "h_median_m", "h_p95_m", "d3_rms_m", "d3_median_m", "d3_p9
 
 # -- 5: micro-benchmarks ---------------------------------------------------------------------
 
+
 def bench_planner(n_ticks: int = 400) -> dict[str, float]:
     s = load_scenario(ROOT / "missions" / "paper-2d.json")
     cfg = pl.LocalPlannerConfig()
@@ -399,8 +509,10 @@ def bench_planner(n_ticks: int = 400) -> dict[str, float]:
     goal = np.array([2.5, 2.5, -5.0])
     ang = np.radians(np.arange(72) * 5.0)
     st = pl.PlannerState()
-    nbs = tuple(pl.Neighbour(k + 2, np.array([10.0 + 3 * k, 10.0, -5.0]), np.zeros(3), 0.5,
-                             0.1) for k in range(3))
+    nbs = tuple(
+        pl.Neighbour(k + 2, np.array([10.0 + 3 * k, 10.0, -5.0]), np.zeros(3), 0.5, 0.1)
+        for k in range(3)
+    )
     times = []
     c0 = 0.0
     for k in range(n_ticks):
@@ -430,9 +542,13 @@ def bench_planner(n_ticks: int = 400) -> dict[str, float]:
             np.linalg.norm(a)
         reps.append((time.perf_counter() - c1) / 1000 * 1e6)
     norm_us = float(min(reps))
-    return {"plan_step_median_ms": float(np.median(t)), "plan_step_p95_ms":
-            float(np.percentile(t, 95)), "plan_step_first_ms": float(times[0] * 1e3),
-            "plan_step_cpu_mean_ms": cpu_ms, "numpy_norm3_us": norm_us}
+    return {
+        "plan_step_median_ms": float(np.median(t)),
+        "plan_step_p95_ms": float(np.percentile(t, 95)),
+        "plan_step_first_ms": float(times[0] * 1e3),
+        "plan_step_cpu_mean_ms": cpu_ms,
+        "numpy_norm3_us": norm_us,
+    }
 
 
 def print_table(res: dict[str, Any]) -> None:
@@ -443,19 +559,23 @@ def print_table(res: dict[str, Any]) -> None:
         for m in METRICS:
             print(f"{m:<17}" + "".join(f"{p[v][m]:>10.3f}" for v in VARIANTS))
         for m in METRICS:
-            print(f"{'ratio ' + m[:-2]:<17}{'':>10}"
-                  + "".join(f"{p[f'ratio_{m}_{v}']:>10.3f}" for v in FILTERS))
+            print(
+                f"{'ratio ' + m[:-2]:<17}{'':>10}"
+                + "".join(f"{p[f'ratio_{m}_{v}']:>10.3f}" for v in FILTERS)
+            )
     for sysid, per in res["per_vehicle"].items():
         a = per["airborne"]
-        print(f"vehicle {sysid}: {per['samples']} fixes, {per['scans']} scans over "
-              f"{per['duration_s']:.0f} s ({per['airborne_s']:.0f} s airborne); airborne h-RMS "
-              f"ratio {a['ratio_h_rms_m_filtered']:.3f} (GPS+vel), "
-              f"{a['ratio_h_rms_m_filtered_ranges']:.3f} (+ranges); 3D-RMS ratio "
-              f"{a['ratio_d3_rms_m_filtered']:.3f} / {a['ratio_d3_rms_m_filtered_landed']:.3f}"
-              f" (+landed) / {a['ratio_d3_rms_m_filtered_all']:.3f} (+both); gate drops "
-              f"{per['gate_drops']}, range returns fused {per['range_returns_fused']}; "
-              f"farthest from the centre {per['max_truth_offset_m']:.1f} m (lanes end at 30 m), "
-              f"telemetry consumer lag up to {per['max_consumer_lag_s']:.2f} s")
+        print(
+            f"vehicle {sysid}: {per['samples']} fixes, {per['scans']} scans over "
+            f"{per['duration_s']:.0f} s ({per['airborne_s']:.0f} s airborne); airborne h-RMS "
+            f"ratio {a['ratio_h_rms_m_filtered']:.3f} (GPS+vel), "
+            f"{a['ratio_h_rms_m_filtered_ranges']:.3f} (+ranges); 3D-RMS ratio "
+            f"{a['ratio_d3_rms_m_filtered']:.3f} / {a['ratio_d3_rms_m_filtered_landed']:.3f}"
+            f" (+landed) / {a['ratio_d3_rms_m_filtered_all']:.3f} (+both); gate drops "
+            f"{per['gate_drops']}, range returns fused {per['range_returns_fused']}; "
+            f"farthest from the centre {per['max_truth_offset_m']:.1f} m (lanes end at 30 m), "
+            f"telemetry consumer lag up to {per['max_consumer_lag_s']:.2f} s"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -463,14 +583,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--gps-noise-m", type=float, default=1.5)
     ap.add_argument("--flight-s", type=float, default=150.0, help="simulated seconds of flight")
-    ap.add_argument("--speedup", type=float, default=1.0,
-                    help="stub speedup; above 1 this client falls behind the telemetry on a "
-                    "loaded 2-core machine (see max_consumer_lag_s)")
+    ap.add_argument(
+        "--speedup",
+        type=float,
+        default=1.0,
+        help="stub speedup; above 1 this client falls behind the telemetry on a "
+        "loaded 2-core machine (see max_consumer_lag_s)",
+    )
     ap.add_argument("--speed-m-s", type=float, default=3.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None, help="keep the stub's log and telemetry here")
-    ap.add_argument("--replay", default=None, metavar="DIR",
-                    help="evaluate a flight recorded before with --out DIR (no new flight)")
+    ap.add_argument(
+        "--replay",
+        default=None,
+        metavar="DIR",
+        help="evaluate a flight recorded before with --out DIR (no new flight)",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_estimator_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -480,8 +608,10 @@ def main(argv: list[str] | None = None) -> int:
         rec = Path(args.replay)
         rows = np.load(rec / "bench_estimator_telemetry.npy")
         scans = np.load(rec / "bench_estimator_scans.npy")
-        phases = {int(k): v for k, v in
-                  json.loads((rec / "bench_estimator_phases.json").read_text()).items()}
+        phases = {
+            int(k): v
+            for k, v in json.loads((rec / "bench_estimator_phases.json").read_text()).items()
+        }
         log_path = rec / "bench_estimator_flight.npz"
     else:
         rows, scans, phases, log_path = asyncio.run(fly(args, out))
@@ -489,23 +619,32 @@ def main(argv: list[str] | None = None) -> int:
         np.save(out / "bench_estimator_scans.npy", scans)
         (out / "bench_estimator_phases.json").write_text(json.dumps(phases))
     res = evaluate(rows, scans, phases, log_path, cfg)
-    res["config"] = {"gps_noise_m": args.gps_noise_m, "flight_s": args.flight_s,
-                     "speed_m_s": args.speed_m_s, "seed": args.seed, "speedup": args.speedup,
-                     "estimator": cfg.__dict__}
+    res["config"] = {
+        "gps_noise_m": args.gps_noise_m,
+        "flight_s": args.flight_s,
+        "speed_m_s": args.speed_m_s,
+        "seed": args.seed,
+        "speedup": args.speedup,
+        "estimator": cfg.__dict__,
+    }
     res["wall_s"] = time.monotonic() - t0
     res["micro"] = bench_planner()
     res["micro"]["estimator_cycle_us"] = float(np.mean(res["cycle_us"]))
     res["micro"]["estimator_cycle_with_ranges_us"] = float(np.mean(res["cycle_ranges_us"]))
     print_table(res)
     m = res["micro"]
-    print(f"\nestimator CPU per fix (predict + position + velocity update): "
-          f"{m['estimator_cycle_us']:.0f} us; with the range scans: "
-          f"{m['estimator_cycle_with_ranges_us']:.0f} us")
-    print(f"plan_step with safety filter (best of 3 per tick): median "
-          f"{m['plan_step_median_ms']:.3f} ms wall, "
-          f"mean {m['plan_step_cpu_mean_ms']:.3f} ms CPU, p95 {m['plan_step_p95_ms']:.3f} ms "
-          f"(first tick {m['plan_step_first_ms']:.1f} ms); load indicator: np.linalg.norm of "
-          f"3 floats {m['numpy_norm3_us']:.1f} us (about 1.5 us on an idle core)")
+    print(
+        f"\nestimator CPU per fix (predict + position + velocity update): "
+        f"{m['estimator_cycle_us']:.0f} us; with the range scans: "
+        f"{m['estimator_cycle_with_ranges_us']:.0f} us"
+    )
+    print(
+        f"plan_step with safety filter (best of 3 per tick): median "
+        f"{m['plan_step_median_ms']:.3f} ms wall, "
+        f"mean {m['plan_step_cpu_mean_ms']:.3f} ms CPU, p95 {m['plan_step_p95_ms']:.3f} ms "
+        f"(first tick {m['plan_step_first_ms']:.1f} ms); load indicator: np.linalg.norm of "
+        f"3 floats {m['numpy_norm3_us']:.1f} us (about 1.5 us on an idle core)"
+    )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(res, indent=1))

@@ -57,14 +57,30 @@ def message_mix(n: int) -> list[Any]:
     makers: list[Callable[[int], Any]] = [
         lambda i: mav.MAVLink_heartbeat_message(2, 3, 81, 4, 4, 3),
         lambda i: mav.MAVLink_global_position_int_message(
-            i, 473977420 + i, 85455940 - i, 488000 + i, 10000, 120, -35, 4, 9000),
+            i, 473977420 + i, 85455940 - i, 488000 + i, 10000, 120, -35, 4, 9000
+        ),
         lambda i: mav.MAVLink_attitude_message(i, 0.01, -0.02, 1.57, 0.001, 0.002, 0.003),
         lambda i: mav.MAVLink_mission_item_int_message(
-            1, 1, i % 700, 6, 16, 0, 1, 0.0, 2.0, 0.0, float("nan"),
-            473977420 + i, 85455940, 10.0, 0),
+            1,
+            1,
+            i % 700,
+            6,
+            16,
+            0,
+            1,
+            0.0,
+            2.0,
+            0.0,
+            float("nan"),
+            473977420 + i,
+            85455940,
+            10.0,
+            0,
+        ),
         lambda i: mav.MAVLink_command_long_message(1, 1, 400, i % 5, 1, 0, 0, 0, 0, 0, 0),
         lambda i: mav.MAVLink_sys_status_message(
-            0x3F, 0x3F, 0x3F, 250, 12100, -1, 87, 0, 0, 0, 0, 0, 0),
+            0x3F, 0x3F, 0x3F, 250, 12100, -1, 87, 0, 0, 0, 0, 0, 0
+        ),
         lambda i: mav.MAVLink_vfr_hud_message(3.2, 3.1, 90, 45, 10.5, 0.2),
         lambda i: mav.MAVLink_local_position_ned_message(i, 1.0, 2.0, -10.0, 0.1, 0.2, 0.0),
         lambda i: mav.MAVLink_param_value_message(b"WPNAV_SPEED", 500.0, 9, 900, i % 900),
@@ -214,23 +230,31 @@ def main(argv: list[str] | None = None) -> int:
     codec = bench_codec(args.messages, args.repeats)
     missions = [] if args.skip_missions else asyncio.run(bench_missions(args.retries, args.seed))
 
-    print(f"\ncodec, mix of 10 message types, {args.repeats} paired rounds of {args.messages}"
-          " messages (medians)")
-    print(f"{'op':8s} {'raw msg/s':>12s} {'core msg/s':>12s} {'raw us':>8s} {'core us':>8s}"
-          f" {'core/raw':>9s} {'quartiles':>13s}")
+    print(
+        f"\ncodec, mix of 10 message types, {args.repeats} paired rounds of {args.messages}"
+        " messages (medians)"
+    )
+    print(
+        f"{'op':8s} {'raw msg/s':>12s} {'core msg/s':>12s} {'raw us':>8s} {'core us':>8s}"
+        f" {'core/raw':>9s} {'quartiles':>13s}"
+    )
     for op in ("encode", "decode"):
         r = codec[op]
         q1, _, q3 = r["ratio_quartiles"]
-        print(f"{op:8s} {r['raw_msgs_per_s']:12.0f} {r['core_msgs_per_s']:12.0f}"
-              f" {r['raw_us_per_msg']:8.2f} {r['core_us_per_msg']:8.2f}"
-              f" {r['ratio_core_over_raw']:8.3f}x {q1:6.3f}-{q3:5.3f}")
+        print(
+            f"{op:8s} {r['raw_msgs_per_s']:12.0f} {r['core_msgs_per_s']:12.0f}"
+            f" {r['raw_us_per_msg']:8.2f} {r['core_us_per_msg']:8.2f}"
+            f" {r['ratio_core_over_raw']:8.3f}x {q1:6.3f}-{q3:5.3f}"
+        )
     if missions:
         print("\nmission upload over loopback UDP (MissionClient -> MissionServer)")
         print(f"{'items':>6s} {'loss':>5s} {'retries':>7s} {'seconds':>8s} {'ok':>4s}  result")
         for row in missions:
-            print(f"{row['items']:6d} {row['loss']:5.0%} {row['retries']:7d}"
-                  f" {row['seconds']:8.2f} {'yes' if row['completed'] else 'NO':>4s}"
-                  f"  {row['result']}")
+            print(
+                f"{row['items']:6d} {row['loss']:5.0%} {row['retries']:7d}"
+                f" {row['seconds']:8.2f} {'yes' if row['completed'] else 'NO':>4s}"
+                f"  {row['result']}"
+            )
     doc = {
         "python": platform.python_version(),
         "machine": platform.machine(),

@@ -55,34 +55,55 @@ class Row:
 
 
 def rows_2d() -> list[Row]:
-    r = [Row("L1", PFConfig(loss="l1"), 137), Row("MSE", PFConfig(loss="mse"), 228),
-         Row("log-cosh", PFConfig(loss="logcosh"), 122),
-         Row("Huber d=0.5", PFConfig(loss="huber", delta=0.5), 221),
-         Row("Huber d=1.0", PFConfig(loss="huber", delta=1.0), 94)]
+    r = [
+        Row("L1", PFConfig(loss="l1"), 137),
+        Row("MSE", PFConfig(loss="mse"), 228),
+        Row("log-cosh", PFConfig(loss="logcosh"), 122),
+        Row("Huber d=0.5", PFConfig(loss="huber", delta=0.5), 221),
+        Row("Huber d=1.0", PFConfig(loss="huber", delta=1.0), 94),
+    ]
     paper = (121, 138, 185, 173)
-    r += [Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b)), p)
-          for (a, b), p in zip(ADAPTIVE, paper, strict=True)]
-    r += [Row("Wavefront, 1 drone", WavefrontSpec(), 113, 1),
-          Row("Wavefront, 2 drones", WavefrontSpec(), None),
-          Row("improved (nav-PF + filter)", ImprovedConfig(), None),
-          Row("improved, 0.3 m clearance", ImprovedConfig(clearance_m=0.3), None,
-              corner_cutting=False),
-          Row("hybrid (Huber 1 + filter + fallback)",
-              ImprovedConfig(nominal=PFConfig(loss="huber", delta=1.0)), None)]
+    r += [
+        Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b)), p)
+        for (a, b), p in zip(ADAPTIVE, paper, strict=True)
+    ]
+    r += [
+        Row("Wavefront, 1 drone", WavefrontSpec(), 113, 1),
+        Row("Wavefront, 2 drones", WavefrontSpec(), None),
+        Row("improved (nav-PF + filter)", ImprovedConfig(), None),
+        Row(
+            "improved, 0.3 m clearance", ImprovedConfig(clearance_m=0.3), None, corner_cutting=False
+        ),
+        Row(
+            "hybrid (Huber 1 + filter + fallback)",
+            ImprovedConfig(nominal=PFConfig(loss="huber", delta=1.0)),
+            None,
+        ),
+    ]
     return r
 
 
 def rows_3d() -> list[Row]:
     r = [Row("L1", PFConfig(loss="l1", dims=3), 561)]
     paper = (309, 371, 469, 524)
-    r += [Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b), dims=3), p)
-          for (a, b), p in zip(ADAPTIVE, paper, strict=True)]
-    r += [Row("improved (nav-PF + filter)", ImprovedConfig(dims=3), None),
-          Row("improved, 0.3 m clearance", ImprovedConfig(dims=3, clearance_m=0.3), None,
-              corner_cutting=False),
-          Row("hybrid (adaptive 1,1 + filter + fallback)",
-              ImprovedConfig(dims=3, nominal=PFConfig(loss="huber", adaptive=(1.0, 1.0),
-                                                      dims=3)), None)]
+    r += [
+        Row(f"adaptive a={a:g} b={b:g}", PFConfig(loss="huber", adaptive=(a, b), dims=3), p)
+        for (a, b), p in zip(ADAPTIVE, paper, strict=True)
+    ]
+    r += [
+        Row("improved (nav-PF + filter)", ImprovedConfig(dims=3), None),
+        Row(
+            "improved, 0.3 m clearance",
+            ImprovedConfig(dims=3, clearance_m=0.3),
+            None,
+            corner_cutting=False,
+        ),
+        Row(
+            "hybrid (adaptive 1,1 + filter + fallback)",
+            ImprovedConfig(dims=3, nominal=PFConfig(loss="huber", adaptive=(1.0, 1.0), dims=3)),
+            None,
+        ),
+    ]
     return r
 
 
@@ -107,18 +128,29 @@ def prepare(s: Scenario, order_mode: str = "optimal") -> Prepared:
         orders[n] = o
         lb_free[n] = float(sum(order.lower_bound_steps(s, groups, wf)))
         lb_prio[n] = float(sum(order.order_length_steps(s, o, wf)))
-    return Prepared(s, orders, lb_free, lb_prio, wf,
-                    order.lattice_planner(s, corner_cutting=False))
+    return Prepared(s, orders, lb_free, lb_prio, wf, order.lattice_planner(s, corner_cutting=False))
 
 
 def run_row(row: Row, prep: Prepared, seed: int, sim: SimConfig) -> dict[str, Any]:
-    res = simulate(prep.scenario, row.spec, prep.orders[row.n_drones], seed=seed, cfg=sim,
-                   wavefront=prep.wf if row.corner_cutting else prep.wf_no_corners)
-    return {"total": res.total_steps, "makespan": res.makespan, "complete": res.complete,
-            "obst": res.obstacle_collisions, "drone": res.drone_collisions,
-            "min_sep": res.min_separation_m, "path": float(sum(res.path_length_m)),
-            "ratio_prio": res.total_steps / prep.lb_prio[row.n_drones],
-            "ratio_free": res.total_steps / prep.lb_free[row.n_drones]}
+    res = simulate(
+        prep.scenario,
+        row.spec,
+        prep.orders[row.n_drones],
+        seed=seed,
+        cfg=sim,
+        wavefront=prep.wf if row.corner_cutting else prep.wf_no_corners,
+    )
+    return {
+        "total": res.total_steps,
+        "makespan": res.makespan,
+        "complete": res.complete,
+        "obst": res.obstacle_collisions,
+        "drone": res.drone_collisions,
+        "min_sep": res.min_separation_m,
+        "path": float(sum(res.path_length_m)),
+        "ratio_prio": res.total_steps / prep.lb_prio[row.n_drones],
+        "ratio_free": res.total_steps / prep.lb_free[row.n_drones],
+    }
 
 
 def progress(msg: str) -> None:
@@ -136,22 +168,28 @@ def table(
         for w, prep in enumerate(worlds):
             many.append(run_row(row, prep, w, sim))
         tot = np.array([m["total"] for m in many], dtype=float)
-        out.append({
-            "row": row.name, "paper": row.paper, "drones": row.n_drones,
-            "best_of_3": int(min(b["total"] for b in best)),
-            "best_of_3_complete": all(b["complete"] for b in best),
-            "mean": float(tot.mean()), "sd": float(tot.std(ddof=1)) if len(tot) > 1 else 0.0,
-            "makespan_mean": float(np.mean([m["makespan"] for m in many])),
-            "complete": int(sum(m["complete"] for m in many)), "worlds": len(many),
-            "obst_coll_mean": float(np.mean([m["obst"] for m in many])),
-            "obst_coll_total": int(sum(m["obst"] for m in many)),
-            "drone_coll_total": int(sum(m["drone"] for m in many)),
-            "min_sep_m": float(min(m["min_sep"] for m in many)),
-            "ratio_prio": float(np.mean([m["ratio_prio"] for m in many])),
-            "ratio_free": float(np.mean([m["ratio_free"] for m in many])),
-            "ratio_prio_max": float(max(m["ratio_prio"] for m in many)),
-            "runs": many,
-        })
+        out.append(
+            {
+                "row": row.name,
+                "paper": row.paper,
+                "drones": row.n_drones,
+                "best_of_3": int(min(b["total"] for b in best)),
+                "best_of_3_complete": all(b["complete"] for b in best),
+                "mean": float(tot.mean()),
+                "sd": float(tot.std(ddof=1)) if len(tot) > 1 else 0.0,
+                "makespan_mean": float(np.mean([m["makespan"] for m in many])),
+                "complete": int(sum(m["complete"] for m in many)),
+                "worlds": len(many),
+                "obst_coll_mean": float(np.mean([m["obst"] for m in many])),
+                "obst_coll_total": int(sum(m["obst"] for m in many)),
+                "drone_coll_total": int(sum(m["drone"] for m in many)),
+                "min_sep_m": float(min(m["min_sep"] for m in many)),
+                "ratio_prio": float(np.mean([m["ratio_prio"] for m in many])),
+                "ratio_free": float(np.mean([m["ratio_free"] for m in many])),
+                "ratio_prio_max": float(max(m["ratio_prio"] for m in many)),
+                "runs": many,
+            }
+        )
     progress("")
     print("", file=sys.stderr)
     return out
@@ -159,25 +197,31 @@ def table(
 
 def print_table(title: str, res: list[dict[str, Any]]) -> None:
     print(f"\n### {title}\n")
-    print("| planner | paper | ours best of 3 | ours mean ± sd | makespan | done | "
-          "obst. coll./run | drone coll. | min sep | ratio LB_order | ratio LB_free |")
+    print(
+        "| planner | paper | ours best of 3 | ours mean ± sd | makespan | done | "
+        "obst. coll./run | drone coll. | min sep | ratio LB_order | ratio LB_free |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in res:
         paper = "-" if r["paper"] is None else str(r["paper"])
         star = "" if r["best_of_3_complete"] else "*"
         sep = "-" if r["drones"] == 1 else f"{r['min_sep_m']:.2f}"
-        print(f"| {r['row']} | {paper} | {r['best_of_3']}{star} | {r['mean']:.1f} ± "
-              f"{r['sd']:.1f} | {r['makespan_mean']:.1f} | {r['complete']}/{r['worlds']} | "
-              f"{r['obst_coll_mean']:.2f} | {r['drone_coll_total']} | {sep} | "
-              f"{r['ratio_prio']:.3f} | {r['ratio_free']:.3f} |")
+        print(
+            f"| {r['row']} | {paper} | {r['best_of_3']}{star} | {r['mean']:.1f} ± "
+            f"{r['sd']:.1f} | {r['makespan_mean']:.1f} | {r['complete']}/{r['worlds']} | "
+            f"{r['obst_coll_mean']:.2f} | {r['drone_coll_total']} | {sep} | "
+            f"{r['ratio_prio']:.3f} | {r['ratio_free']:.3f} |"
+        )
 
 
 def timings() -> dict[str, Any]:
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
-    for label, cfg in (("pf_step_huber_fixed_3d", PFConfig(dims=3)),
-                       ("pf_step_adaptive_3d", PFConfig(dims=3, adaptive=(1.0, 1.0))),
-                       ("pf_step_adaptive_2d", PFConfig(dims=2, adaptive=(1.0, 1.0)))):
+    for label, cfg in (
+        ("pf_step_huber_fixed_3d", PFConfig(dims=3)),
+        ("pf_step_adaptive_3d", PFConfig(dims=3, adaptive=(1.0, 1.0))),
+        ("pf_step_adaptive_2d", PFConfig(dims=2, adaptive=(1.0, 1.0))),
+    ):
         d = cfg.dims
         pos = rng.uniform(0, 60, (100, d))
         c = rng.uniform(0, 60, (200, d))
@@ -193,8 +237,8 @@ def timings() -> dict[str, Any]:
     growth = []
     for side in (100, 200, 300, 400, 500, 700, 1000):
         blk = np.zeros((side, side), dtype=bool)
-        blk[side // 5: 4 * side // 5, side // 2] = True
-        blk[side // 4, side // 10: 9 * side // 10] = True
+        blk[side // 5 : 4 * side // 5, side // 2] = True
+        blk[side // 4, side // 10 : 9 * side // 10] = True
         ts = []
         for _ in range(5 if side <= 500 else 2):
             t0 = time.perf_counter()
@@ -202,8 +246,13 @@ def timings() -> dict[str, Any]:
             if dist.max() <= side // 2:
                 raise RuntimeError("the wave did not cross the timing grid")
             ts.append(time.perf_counter() - t0)
-        growth.append({"cells": side * side, "ms": 1e3 * float(min(ts)),
-                       "ns_per_cell": 1e9 * float(min(ts)) / (side * side)})
+        growth.append(
+            {
+                "cells": side * side,
+                "ms": 1e3 * float(min(ts)),
+                "ns_per_cell": 1e9 * float(min(ts)) / (side * side),
+            }
+        )
     out["wavefront_2d_growth"] = growth
     out["wavefront_2d_500x500_ms"] = next(g["ms"] for g in growth if g["cells"] == 250000)
     blk3 = np.zeros((60, 60, 60), dtype=bool)
@@ -214,13 +263,16 @@ def timings() -> dict[str, Any]:
 
 
 def sensitivity(n_seeds: int, sim: SimConfig) -> list[dict[str, Any]]:
-    base_rows = [Row("L1", PFConfig(loss="l1"), 137), Row("MSE", PFConfig(loss="mse"), 228),
-                 Row("Huber 0.5", PFConfig(loss="huber", delta=0.5), 221),
-                 Row("Huber 1.0", PFConfig(loss="huber", delta=1.0), 94),
-                 Row("adapt 1,1", PFConfig(loss="huber", adaptive=(1.0, 1.0)), 121),
-                 Row("adapt 2,1", PFConfig(loss="huber", adaptive=(2.0, 1.0)), 138),
-                 Row("adapt 4,1", PFConfig(loss="huber", adaptive=(4.0, 1.0)), 185),
-                 Row("adapt 1,2", PFConfig(loss="huber", adaptive=(1.0, 2.0)), 173)]
+    base_rows = [
+        Row("L1", PFConfig(loss="l1"), 137),
+        Row("MSE", PFConfig(loss="mse"), 228),
+        Row("Huber 0.5", PFConfig(loss="huber", delta=0.5), 221),
+        Row("Huber 1.0", PFConfig(loss="huber", delta=1.0), 94),
+        Row("adapt 1,1", PFConfig(loss="huber", adaptive=(1.0, 1.0)), 121),
+        Row("adapt 2,1", PFConfig(loss="huber", adaptive=(2.0, 1.0)), 138),
+        Row("adapt 4,1", PFConfig(loss="huber", adaptive=(4.0, 1.0)), 185),
+        Row("adapt 1,2", PFConfig(loss="huber", adaptive=(1.0, 2.0)), 173),
+    ]
     pf_variants: list[tuple[str, dict[str, Any], WorldOptions, str]] = [
         ("baseline", {}, WorldOptions(), "optimal"),
         ("lr 0.5", {"lr": 0.5}, WorldOptions(), "optimal"),
@@ -251,12 +303,15 @@ def sensitivity(n_seeds: int, sim: SimConfig) -> list[dict[str, Any]]:
         for row in base_rows:
             assert isinstance(row.spec, PFConfig)
             spec = replace(row.spec, **over)
-            runs = [run_row(Row(row.name, spec, row.paper), w, k, sim)
-                    for k, w in enumerate(worlds)]
-            entry[row.name] = {"sum_mean": float(np.mean([r["total"] for r in runs])),
-                               "makespan_mean": float(np.mean([r["makespan"] for r in runs])),
-                               "complete": int(sum(r["complete"] for r in runs)),
-                               "obst": float(np.mean([r["obst"] for r in runs]))}
+            runs = [
+                run_row(Row(row.name, spec, row.paper), w, k, sim) for k, w in enumerate(worlds)
+            ]
+            entry[row.name] = {
+                "sum_mean": float(np.mean([r["total"] for r in runs])),
+                "makespan_mean": float(np.mean([r["makespan"] for r in runs])),
+                "complete": int(sum(r["complete"] for r in runs)),
+                "obst": float(np.mean([r["obst"] for r in runs])),
+            }
         out.append(entry)
     progress("")
     print("", file=sys.stderr)
@@ -265,16 +320,21 @@ def sensitivity(n_seeds: int, sim: SimConfig) -> list[dict[str, Any]]:
 
 def print_sensitivity(sens: list[dict[str, Any]]) -> None:
     names = [k for k in sens[0] if k not in ("variant", "_n")]
-    print("\n### Sensitivity (2D, summed steps, mean over worlds; "
-          "[incomplete runs] and obstacle collisions per run in brackets)\n")
+    print(
+        "\n### Sensitivity (2D, summed steps, mean over worlds; "
+        "[incomplete runs] and obstacle collisions per run in brackets)\n"
+    )
     print("| variant | " + " | ".join(names) + " |")
     print("|---|" + "---:|" * len(names))
     for e in sens:
         cells = []
         for n in names:
             v = e[n]
-            inc = f" [{e['_n'] - v['complete']} inc.]" if "_n" in e and v["complete"] < e["_n"] \
+            inc = (
+                f" [{e['_n'] - v['complete']} inc.]"
+                if "_n" in e and v["complete"] < e["_n"]
                 else ""
+            )
             cells.append(f"{v['sum_mean']:.0f} ({v['obst']:.1f}){inc}")
         print(f"| {e['variant']} | " + " | ".join(cells) + " |")
 
@@ -310,8 +370,12 @@ def figures(figdir: Path, fixed2: Prepared, fixed3: Prepared, sim: SimConfig) ->
         o = np.linspace(0, f, 200)
         for a, b in ADAPTIVE:
             axi.plot(o, adaptive_delta(o, fov, dims, a, b), label=f"α={a:g}, β={b:g}")
-        axi.set(title=f"{dims}D: FoV edge d={fov:g}, F={f:g}", xlabel="F ∩ O",
-                ylabel="δ", ylim=(0, 0.5 * fov * 1.05))
+        axi.set(
+            title=f"{dims}D: FoV edge d={fov:g}, F={f:g}",
+            xlabel="F ∩ O",
+            ylabel="δ",
+            ylim=(0, 0.5 * fov * 1.05),
+        )
         axi.legend()
     fig.tight_layout()
     p = figdir / "adaptive_delta.png"
@@ -321,12 +385,24 @@ def figures(figdir: Path, fixed2: Prepared, fixed3: Prepared, sim: SimConfig) ->
 
     rec = replace(sim, record=True)
     cases: list[tuple[Prepared, list[tuple[str, PlannerSpec]], str]] = [
-        (fixed2, [("Huber δ=1", PFConfig(loss="huber")),
-                  ("adaptive (1,1)", PFConfig(loss="huber", adaptive=(1.0, 1.0))),
-                  ("improved", ImprovedConfig())], "trajectories_2d.png"),
-        (fixed3, [("L1", PFConfig(loss="l1", dims=3)),
-                  ("adaptive (1,1)", PFConfig(loss="huber", adaptive=(1.0, 1.0), dims=3)),
-                  ("improved", ImprovedConfig(dims=3))], "trajectories_3d.png"),
+        (
+            fixed2,
+            [
+                ("Huber δ=1", PFConfig(loss="huber")),
+                ("adaptive (1,1)", PFConfig(loss="huber", adaptive=(1.0, 1.0))),
+                ("improved", ImprovedConfig()),
+            ],
+            "trajectories_2d.png",
+        ),
+        (
+            fixed3,
+            [
+                ("L1", PFConfig(loss="l1", dims=3)),
+                ("adaptive (1,1)", PFConfig(loss="huber", adaptive=(1.0, 1.0), dims=3)),
+                ("improved", ImprovedConfig(dims=3)),
+            ],
+            "trajectories_3d.png",
+        ),
     ]
     for prep, specs, fname in cases:
         s = prep.scenario
@@ -346,8 +422,15 @@ def figures(figdir: Path, fixed2: Prepared, fixed3: Prepared, sim: SimConfig) ->
                     for cx, cy in zip(xs[:4], ys[:4], strict=True):
                         axk.plot([cx, cx], [cy, cy], [0, hi[2]], color="tab:blue", lw=0.5)
                 else:
-                    axk.add_patch(plt.Rectangle((lo[0], lo[1]), hi[0] - lo[0], hi[1] - lo[1],
-                                                color="tab:blue", alpha=0.6))
+                    axk.add_patch(
+                        plt.Rectangle(
+                            (lo[0], lo[1]),
+                            hi[0] - lo[0],
+                            hi[1] - lo[1],
+                            color="tab:blue",
+                            alpha=0.6,
+                        )
+                    )
             pts = s.poi_array()
             pr = s.priority_array()
             cols = np.where(pr, "red", "black")
@@ -378,8 +461,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--json", required=True, type=Path, help="write all results here")
     ap.add_argument("--seeds", type=int, default=20, help="generated worlds per row (>= 1)")
     ap.add_argument("--sens-seeds", type=int, default=8, help="worlds per sensitivity cell")
-    ap.add_argument("--figdir", type=Path, default=None,
-                    help="figure directory (default: next to the JSON file)")
+    ap.add_argument(
+        "--figdir",
+        type=Path,
+        default=None,
+        help="figure directory (default: next to the JSON file)",
+    )
     ap.add_argument("--max-ticks", type=int, default=1500)
     args = ap.parse_args(argv)
     if args.seeds < 1:
@@ -411,23 +498,38 @@ def main(argv: Sequence[str] | None = None) -> int:
     print_table(f"Table II analogue: 2D, 2 drones, 25 PoI ({args.seeds} worlds)", t2)
     print_table(f"Table III analogue: 3D, 2 drones, 25 PoI ({args.seeds} worlds)", t3)
     print("\nSteps are summed over the drones (see docs/planning.md); * = some run incomplete.")
-    print(f"LB_order (fixed mission, 2 drones): 2D {fixed2.lb_prio[2]:.0f}, "
-          f"3D {fixed3.lb_prio[2]:.0f}; LB_free: 2D {fixed2.lb_free[2]:.0f}, "
-          f"3D {fixed3.lb_free[2]:.0f}; 1 drone 2D LB_order {fixed2.lb_prio[1]:.0f} "
-          f"(2-opt order), MST bound {fixed2.lb_free[1]:.0f}")
+    print(
+        f"LB_order (fixed mission, 2 drones): 2D {fixed2.lb_prio[2]:.0f}, "
+        f"3D {fixed3.lb_prio[2]:.0f}; LB_free: 2D {fixed2.lb_free[2]:.0f}, "
+        f"3D {fixed3.lb_free[2]:.0f}; 1 drone 2D LB_order {fixed2.lb_prio[1]:.0f} "
+        f"(2-opt order), MST bound {fixed2.lb_free[1]:.0f}"
+    )
     print_sensitivity(sens)
     print("\n### Timings (one core)\n")
     for k, v in tm.items():
         if k != "wavefront_2d_growth":
             print(f"- {k}: {v}")
-    print("- wavefront 2D growth: " + ", ".join(
-        f"{g['cells']} cells {g['ms']:.1f} ms ({g['ns_per_cell']:.0f} ns/cell)"
-        for g in tm["wavefront_2d_growth"]))
+    print(
+        "- wavefront 2D growth: "
+        + ", ".join(
+            f"{g['cells']} cells {g['ms']:.1f} ms ({g['ns_per_cell']:.0f} ns/cell)"
+            for g in tm["wavefront_2d_growth"]
+        )
+    )
     print("\nfigures: " + ", ".join(figs))
-    doc = {"table2": t2, "table3": t3, "timings": tm, "sensitivity": sens, "figures": figs,
-           "seeds": args.seeds, "elapsed_s": time.perf_counter() - t0,
-           "fixed_bounds": {"2d": [fixed2.lb_prio, fixed2.lb_free],
-                            "3d": [fixed3.lb_prio, fixed3.lb_free]}}
+    doc = {
+        "table2": t2,
+        "table3": t3,
+        "timings": tm,
+        "sensitivity": sens,
+        "figures": figs,
+        "seeds": args.seeds,
+        "elapsed_s": time.perf_counter() - t0,
+        "fixed_bounds": {
+            "2d": [fixed2.lb_prio, fixed2.lb_free],
+            "3d": [fixed3.lb_prio, fixed3.lb_free],
+        },
+    }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(doc, indent=1, default=str) + "\n", encoding="utf-8")
     print(f"\nwrote {args.json} in {doc['elapsed_s']:.0f} s")

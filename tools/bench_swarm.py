@@ -83,22 +83,44 @@ def world_doc(n: int, seed: int, cruise_alt_m: float = 10.0) -> dict[str, Any]:
     y0 = 4.0 * rows_spawn + 8.0
     width = max(8.0 * cols, 4.0 * min(n, 8) + 8.0)
     lattice = [(y0 + 8.0 * (k // cols), 4.0 + 8.0 * (k % cols)) for k in range(n_poi)]
-    mids = [(y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c) for r in range(math.ceil(n_poi / cols))
-            for c in range(cols - 1)]
+    mids = [
+        (y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c)
+        for r in range(math.ceil(n_poi / cols))
+        for c in range(cols - 1)
+    ]
     picks = rng.choice(len(mids), size=min(len(mids), n // 2 + 3), replace=False)
-    boxes = [{"type": "box", "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
-              "max": [mids[i][0] + 1.0, mids[i][1] + 1.0]} for i in sorted(picks)]
+    boxes = [
+        {
+            "type": "box",
+            "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
+            "max": [mids[i][0] + 1.0, mids[i][1] + 1.0],
+        }
+        for i in sorted(picks)
+    ]
     north_max = max(p[0] for p in lattice) + 6.0
     return {
-        "name": f"bench-{n}-s{seed}", "dims": 2,
+        "name": f"bench-{n}-s{seed}",
+        "dims": 2,
         "area": {"min": [0.0, 0.0], "max": [north_max, width + 4.0]},
         "obstacles": boxes,
-        "vehicles": [{"system_id": i + 1, "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
-                      "autopilot": ("ardupilot", "px4")[i % 2]} for i in range(n)],
+        "vehicles": [
+            {
+                "system_id": i + 1,
+                "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
+                "autopilot": ("ardupilot", "px4")[i % 2],
+            }
+            for i in range(n)
+        ],
         "pois": [{"position": [p[0], p[1]]} for p in lattice],
-        "params": {"cruise_alt_m": cruise_alt_m, "ceiling_m": 30.0, "collision_radius_m": 0.5,
-                   "gamma_m": 1.0, "range_max_m": 10.0, "LAND_SPEED": 150.0,
-                   "MPC_LAND_SPEED": 1.2},
+        "params": {
+            "cruise_alt_m": cruise_alt_m,
+            "ceiling_m": 30.0,
+            "collision_radius_m": 0.5,
+            "gamma_m": 1.0,
+            "range_max_m": 10.0,
+            "LAND_SPEED": 150.0,
+            "MPC_LAND_SPEED": 1.2,
+        },
     }
 
 
@@ -129,8 +151,12 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
     goal = np.array((*s.pois[-1].position_m[:2], -10.0))
     e = est.init(0.0, pos, np.zeros(3), ecfg)
     st = pl.PlannerState()
-    nb = tuple(pl.Neighbour(k + 100, pos + np.array([3.0 + k % 5, 3.0 * (k // 5), 0.0]),
-                            np.zeros(3), 0.5, 0.1) for k in range(neighbours))
+    nb = tuple(
+        pl.Neighbour(
+            k + 100, pos + np.array([3.0 + k % 5, 3.0 * (k // 5), 0.0]), np.zeros(3), 0.5, 0.1
+        )
+        for k in range(neighbours)
+    )
     ranges = np.full(72, np.inf)
     ranges[10:14] = 4.0
     bearings = np.radians(np.arange(72) * 5.0)
@@ -150,11 +176,16 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
     # the range update runs at the scan rate (5 Hz), every other tick
     t1 = time.process_time()
     for _ in range(max(1, iterations // 2)):
-        est.update_ranges(e, ranges, bearings, world.boxes_ned_m, ecfg,
-                          sector_width_rad=math.radians(5.0))
+        est.update_ranges(
+            e, ranges, bearings, world.boxes_ned_m, ecfg, sector_width_rad=math.radians(5.0)
+        )
     scan = (time.process_time() - t1) / max(1, iterations // 2)
-    return {"neighbours": float(neighbours), "tick_cpu_ms": cpu * 1e3,
-            "range_update_ms": scan * 1e3, "per_tick_total_ms": (cpu + scan / 2) * 1e3}
+    return {
+        "neighbours": float(neighbours),
+        "tick_cpu_ms": cpu * 1e3,
+        "range_update_ms": scan * 1e3,
+        "per_tick_total_ms": (cpu + scan / 2) * 1e3,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -162,8 +193,15 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
 
 
 @contextlib.contextmanager
-def stub(doc: dict[str, Any], work: Path, speedup: float, noise: float, *, api: bool = False,
-         seed: int = 1) -> Any:
+def stub(
+    doc: dict[str, Any],
+    work: Path,
+    speedup: float,
+    noise: float,
+    *,
+    api: bool = False,
+    seed: int = 1,
+) -> Any:
     path = work / f"{doc['name']}.json"
     path.write_text(json.dumps(doc))
     port = free_udp_port()
@@ -171,9 +209,27 @@ def stub(doc: dict[str, Any], work: Path, speedup: float, noise: float, *, api: 
     api_base = 0
     if api:
         api_base = 30000 + (os.getpid() * 37) % 20000
-    cmd = [sys.executable, "-m", "sim", "--scenario", str(path), "--speedup", str(speedup),
-           "--gcs-port", str(port), "--api-port-base", str(api_base), "--local-port-base", "0",
-           "--log", str(log), "--seed", str(seed), "--gps-noise-m", str(noise)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(path),
+        "--speedup",
+        str(speedup),
+        "--gcs-port",
+        str(port),
+        "--api-port-base",
+        str(api_base),
+        "--local-port-base",
+        "0",
+        "--log",
+        str(log),
+        "--seed",
+        str(seed),
+        "--gps-noise-m",
+        str(noise),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         yield path, port, api_base, log, proc
@@ -200,8 +256,16 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
     with stub(doc, work, args.speedup, args.gps_noise_m) as (path, port, _, log_path, proc):
         s = load_scenario(path)
         cpu0, w0 = time.process_time(), time.monotonic()
-        rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], policy=args.policy,
-                                    cfg=cfg, hub=LocalHub(), timeout_s=args.timeout_s))
+        rep = asyncio.run(
+            fly_swarm(
+                s,
+                [f"udpin:127.0.0.1:{port}"],
+                policy=args.policy,
+                cfg=cfg,
+                hub=LocalHub(),
+                timeout_s=args.timeout_s,
+            )
+        )
         cpu, wall = time.process_time() - cpu0, time.monotonic() - w0
         stub_wall = time.monotonic() - stub_w0
         proc.send_signal(signal.SIGINT)
@@ -212,12 +276,18 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
     lags = [x for r in rep.results for x in r.tick_lag_s]
     ticks = [x for r in rep.results for x in r.tick_cpu_s]
     return {
-        "drones": n, "variant": variant, "pois": rep.pois_total, "mapped": rep.pois_mapped,
-        "time_to_map_all_s": rep.time_to_map_all_s, "lower_bound_s": bound,
+        "drones": n,
+        "variant": variant,
+        "pois": rep.pois_total,
+        "mapped": rep.pois_mapped,
+        "time_to_map_all_s": rep.time_to_map_all_s,
+        "lower_bound_s": bound,
         "collisions": int(log.summary.get("collisions", -1)),
         "collision_events": [e for e in log.events if e.get("kind") == "collision"],
-        "min_separation_truth_m": log.min_separation_m(), **errs,
-        "process_cpu_share": cpu / wall if wall > 0 else math.nan, "wall_s": wall,
+        "min_separation_truth_m": log.min_separation_m(),
+        **errs,
+        "process_cpu_share": cpu / wall if wall > 0 else math.nan,
+        "wall_s": wall,
         "tick_wall_mean_ms": float(np.mean(ticks) * 1e3) if ticks else math.nan,
         "tick_lag_mean_ms": float(np.mean(lags) * 1e3) if lags else math.nan,
         "tick_lag_p95_ms": float(np.percentile(lags, 95) * 1e3) if lags else math.nan,
@@ -307,8 +377,10 @@ def main() -> int:
         for k in (0, 1, 3, 7, 15, 31):
             rt = tick_cost(k, args.tick_iterations)
             out["tick"].append(rt)
-            say(f"[tick] {k:2d} neighbours: {rt['tick_cpu_ms']:.3f} ms/tick CPU "
-                f"(+ range update {rt['range_update_ms']:.3f} ms at half the ticks)")
+            say(
+                f"[tick] {k:2d} neighbours: {rt['tick_cpu_ms']:.3f} ms/tick CPU "
+                f"(+ range update {rt['range_update_ms']:.3f} ms at half the ticks)"
+            )
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if "flight" not in skip:
@@ -319,8 +391,7 @@ def main() -> int:
                     try:
                         r = fly_once(n, v, args, work)
                     except Exception as exc:  # keep the bench going; record why
-                        r = {"drones": n, "variant": v,
-                             "error": f"{type(exc).__name__}: {exc}"}
+                        r = {"drones": n, "variant": v, "error": f"{type(exc).__name__}: {exc}"}
                     out["flight"].append(r)
                     brief = {k: r[k] for k in r if k != "collision_events"}
                     say(f"[flight] {json.dumps(brief, default=str)}")
@@ -335,18 +406,22 @@ def main() -> int:
                 out["mavsdk"].append(rm)
                 say(f"[mavsdk] {rm}")
     say("")
-    say("drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
-        "filt err  cpu share  lag ms  late %  stub x  load")
+    say(
+        "drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
+        "filt err  cpu share  lag ms  late %  stub x  load"
+    )
     for r in out["flight"]:
         if "error" in r:
             say(f"{r['drones']:6d} {r['variant']:24s} error: {r['error']}")
             continue
-        say(f"{r['drones']:6d} {r['variant']:24s} {r['mapped']:3d}/{r['pois']:<3d} "
+        say(
+            f"{r['drones']:6d} {r['variant']:24s} {r['mapped']:3d}/{r['pois']:<3d} "
             f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
             f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
             f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f} "
             f"{100 * r['late_tick_fraction']:7.1f} {r['stub_speed']:7.2f} "
-            f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}")
+            f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}"
+        )
     for r in out["mavsdk"]:
         say(f"mavsdk {r}")
     if args.json:

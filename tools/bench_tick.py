@@ -74,8 +74,13 @@ FloatArray = npt.NDArray[np.float64]
 BEFORE_REV = "62771b7"  # the onboard code before the performance work (docs/onboard-performance.md)
 DT_S = 0.1  # the loop's control tick (LoopConfig.planner.dt_s)
 ALT_DOWN_M = -10.0
-STAGES = ("est.predict", "est.update_position", "est.update_velocity", "est.update_ranges",
-          "planner.plan_step")
+STAGES = (
+    "est.predict",
+    "est.update_position",
+    "est.update_velocity",
+    "est.update_ranges",
+    "planner.plan_step",
+)
 PARTS = ("path+subgoal", "obstacles", "field", "safety")
 # CPU time of this thread: on a shared machine the wall clock also counts the time other
 # processes hold the core (a syscall per reading, ~0.5 us, against stages of 20 us and more)
@@ -100,26 +105,51 @@ def world_doc(n: int, seed: int = 0) -> dict[str, Any]:
     y0 = 4.0 * rows_spawn + 8.0
     width = max(8.0 * cols, 4.0 * min(n, 8) + 8.0)
     lattice = [(y0 + 8.0 * (k // cols), 4.0 + 8.0 * (k % cols)) for k in range(n_poi)]
-    mids = [(y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c) for r in range(math.ceil(n_poi / cols))
-            for c in range(cols - 1)]
+    mids = [
+        (y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c)
+        for r in range(math.ceil(n_poi / cols))
+        for c in range(cols - 1)
+    ]
     picks = rng.choice(len(mids), size=min(len(mids), n // 2 + 3), replace=False)
-    boxes = [{"type": "box", "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
-              "max": [mids[i][0] + 1.0, mids[i][1] + 1.0]} for i in sorted(picks)]
+    boxes = [
+        {
+            "type": "box",
+            "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
+            "max": [mids[i][0] + 1.0, mids[i][1] + 1.0],
+        }
+        for i in sorted(picks)
+    ]
     north_max = max(p[0] for p in lattice) + 6.0
     return {
-        "name": f"gen-{n}", "dims": 2,
+        "name": f"gen-{n}",
+        "dims": 2,
         "area": {"min": [0.0, 0.0], "max": [north_max, width + 4.0]},
         "obstacles": boxes,
-        "vehicles": [{"system_id": i + 1, "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
-                      "autopilot": ("ardupilot", "px4")[i % 2]} for i in range(n)],
+        "vehicles": [
+            {
+                "system_id": i + 1,
+                "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
+                "autopilot": ("ardupilot", "px4")[i % 2],
+            }
+            for i in range(n)
+        ],
         "pois": [{"position": [p[0], p[1]]} for p in lattice],
-        "params": {"cruise_alt_m": 10.0, "ceiling_m": 30.0, "collision_radius_m": 0.5,
-                   "gamma_m": 1.0, "range_max_m": 10.0},
+        "params": {
+            "cruise_alt_m": 10.0,
+            "ceiling_m": 30.0,
+            "collision_radius_m": 0.5,
+            "gamma_m": 1.0,
+            "range_max_m": 10.0,
+        },
     }
 
 
-def _scan(p_ne: FloatArray, boxes_ne: tuple[FloatArray, FloatArray], others_ne: FloatArray,
-          range_max_m: float = 10.0) -> tuple[FloatArray, FloatArray]:
+def _scan(
+    p_ne: FloatArray,
+    boxes_ne: tuple[FloatArray, FloatArray],
+    others_ne: FloatArray,
+    range_max_m: float = 10.0,
+) -> tuple[FloatArray, FloatArray]:
     """72 sectors of 5 degrees (NED bearings), the nearest hit of 3 rays per sector into the
     boxes and the other drones (0.5 m squares); ``inf`` beyond ``range_max_m``."""
     lo, hi = boxes_ne
@@ -158,8 +188,10 @@ def record(doc: dict[str, Any], ticks: int, seed: int = 0) -> dict[str, Any]:
     pois = s.poi_array()
     pos = np.column_stack([s.spawn_array()[:, :2], np.full(n, ALT_DOWN_M)])
     vel = np.zeros((n, 3))
-    task = [[i + k * n for k in range(len(pois)) if i + k * n < len(pois)] or [i % len(pois)]
-            for i in range(n)]
+    task = [
+        [i + k * n for k in range(len(pois)) if i + k * n < len(pois)] or [i % len(pois)]
+        for i in range(n)
+    ]
     nxt = [0] * n
     states = [pl.PlannerState() for _ in range(n)]
     a = math.exp(-DT_S / 5.0)
@@ -173,11 +205,17 @@ def record(doc: dict[str, Any], ticks: int, seed: int = 0) -> dict[str, Any]:
         bias = a * bias + math.sqrt(1.0 - a * a) * rng.normal(0.0, 1.5, (n, 3))
         fix = pos + bias + rng.normal(0.0, 0.05, (n, 3))
         meas_vel = vel + rng.normal(0.0, 0.05, (n, 3))
-        goals = np.array([(*pois[task[i][nxt[i] % len(task[i])]][:2], ALT_DOWN_M)
-                          for i in range(n)])
+        goals = np.array(
+            [(*pois[task[i][nxt[i] % len(task[i])]][:2], ALT_DOWN_M) for i in range(n)]
+        )
         new_scan = k % 2 == 0
-        frame: dict[str, Any] = {"t_s": t, "fix": fix.copy(), "vel": meas_vel.copy(),
-                                 "goal": goals, "scan": [None] * n}
+        frame: dict[str, Any] = {
+            "t_s": t,
+            "fix": fix.copy(),
+            "vel": meas_vel.copy(),
+            "goal": goals,
+            "scan": [None] * n,
+        }
         nb_est = pos + 0.3 * bias  # what the bus carries: the others' filtered estimates
         for i in range(n):
             if new_scan:
@@ -189,8 +227,9 @@ def record(doc: dict[str, Any], ticks: int, seed: int = 0) -> dict[str, Any]:
         frames.append(frame)
         new_vel = np.zeros((n, 3))
         for i in range(n):
-            nbs = tuple(pl.Neighbour(j + 1, nb_est[j], vel[j], 0.5, 0.1)
-                        for j in range(n) if j != i)
+            nbs = tuple(
+                pl.Neighbour(j + 1, nb_est[j], vel[j], 0.5, 0.1) for j in range(n) if j != i
+            )
             sc = scans[i]
             rp = _range_points(pos[i], sc)
             inp = pl.PlannerInputs(pos[i], vel[i], 0.5, goals[i], rp, nbs)
@@ -209,8 +248,9 @@ def _range_points(p: FloatArray, scan: tuple[FloatArray, FloatArray] | None) -> 
         return np.zeros((0, 3))
     r, b = scan
     ok = np.isfinite(r)
-    return np.column_stack([p[0] + r[ok] * np.cos(b[ok]), p[1] + r[ok] * np.sin(b[ok]),
-                            np.full(int(ok.sum()), p[2])])
+    return np.column_stack(
+        [p[0] + r[ok] * np.cos(b[ok]), p[1] + r[ok] * np.sin(b[ok]), np.full(int(ok.sum()), p[2])]
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -235,6 +275,7 @@ class _Timers:
             finally:
                 self.acc[part] = self.acc.get(part, 0.0) + CLOCK() - t0
                 self.depth -= 1
+
         return timed
 
 
@@ -246,11 +287,14 @@ def _instrument(timers: _Timers) -> list[tuple[Any, str, Any]]:
     from mavswarm.planning import potential
 
     targets: list[tuple[Any, str, str]] = [
-        (pl, "_advance", "path+subgoal"), (pl.PlannerWorld, "path", "path+subgoal"),
+        (pl, "_advance", "path+subgoal"),
+        (pl.PlannerWorld, "path", "path+subgoal"),
         (pl.PlannerWorld, "unknown_cells", "obstacles"),
         (pl.PlannerWorld, "nearest_points", "obstacles"),
-        (potential, "step", "field"), (potential, "step_one", "field"),
-        (safety, "constraints", "safety"), (safety, "project", "safety"),
+        (potential, "step", "field"),
+        (potential, "step_one", "field"),
+        (safety, "constraints", "safety"),
+        (safety, "project", "safety"),
     ]
     restore = []
     for owner, name, part in targets:
@@ -275,8 +319,7 @@ def warm_fields(world: Any, frames: list[dict[str, Any]]) -> float:
     return (CLOCK() - t0) / max(1, len(goals)) * 1e3
 
 
-def replay(rec: dict[str, Any], egos: list[int], repeats: int,
-           breakdown: bool) -> dict[str, Any]:
+def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) -> dict[str, Any]:
     """Replay the recorded inputs of ``egos`` through the estimator and ``plan_step`` of the
     implementation on ``sys.path``; per-stage per-tick times and the commands."""
     from mavswarm.onboard import estimator as est
@@ -324,20 +367,31 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
                     new = fr["scan"][ego]
                     if new is not None:
                         scan = new
-                        e, _ = est.update_ranges(e, new[0], new[1], boxes_ned, ecfg,
-                                                 sector_width_rad=math.radians(5.0))
+                        e, _ = est.update_ranges(
+                            e, new[0], new[1], boxes_ned, ecfg, sector_width_rad=math.radians(5.0)
+                        )
                     t4 = perf()
                     # what the loop hands the planner (its own cost is the loop's, not timed)
                     p = est.position_ned_m(e)
-                    nbs = tuple(pl.Neighbour(j + 1, fr["nb_pos"][j], fr["nb_vel"][j], 0.5, 0.1)
-                                for j in range(n) if j != ego)
-                    inp = pl.PlannerInputs(p, est.velocity_ned_m_s(e), est.position_sigma_m(e),
-                                           fr["goal"][ego], _range_points(p, scan), nbs)
+                    nbs = tuple(
+                        pl.Neighbour(j + 1, fr["nb_pos"][j], fr["nb_vel"][j], 0.5, 0.1)
+                        for j in range(n)
+                        if j != ego
+                    )
+                    inp = pl.PlannerInputs(
+                        p,
+                        est.velocity_ned_m_s(e),
+                        est.position_sigma_m(e),
+                        fr["goal"][ego],
+                        _range_points(p, scan),
+                        nbs,
+                    )
                     t5 = perf()
                     st, v, _ = pl.plan_step(st, inp, world, cfg, rng)
                     t6 = perf()
-                    for name, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t5),
-                                        strict=True):
+                    for name, dt in zip(
+                        STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t5), strict=True
+                    ):
                         samples[name].append(dt)
                     samples["total"].append(t4 - t0 + t6 - t5)
                     (scan_total if new is not None else plain_total).append(t4 - t0 + t6 - t5)
@@ -353,10 +407,13 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
         "median_ms": {k: float(np.median(v)) * 1e3 for k, v in samples.items()},
         # per tick with a scan every other tick: the mean of the two kinds' medians
         "per_tick_ms": {
-            "est.update_ranges": 0.5 * float(np.median(
-                [v for v in samples["est.update_ranges"] if v > 0] or [0.0])) * 1e3,
-            "total": 0.5 * (float(np.median(scan_total or [0.0]))
-                            + float(np.median(plain_total or [0.0]))) * 1e3},
+            "est.update_ranges": 0.5
+            * float(np.median([v for v in samples["est.update_ranges"] if v > 0] or [0.0]))
+            * 1e3,
+            "total": 0.5
+            * (float(np.median(scan_total or [0.0])) + float(np.median(plain_total or [0.0])))
+            * 1e3,
+        },
         "mean_ms": {k: float(np.mean(v)) * 1e3 for k, v in samples.items()},
         "replay_cpu_ms_per_tick": cpu_s / n_ticks * 1e3,
         "field_per_goal_ms": field_ms,
@@ -374,21 +431,36 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int,
 def extract_rev(rev: str, dest: Path) -> Path:
     """``git archive REV mavswarm`` unpacked under ``dest``; returns the folder to put first
     on ``sys.path``."""
-    blob = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", rev, "mavswarm"],
-                          check=True, capture_output=True).stdout
+    blob = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", "--format=tar", rev, "mavswarm"],
+        check=True,
+        capture_output=True,
+    ).stdout
     with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
         tar.extractall(dest, filter="data")
     return dest
 
 
-def run_child(code_dir: Path | None, recs_path: Path, egos: int, repeats: int,
-              label: str) -> dict[str, Any]:
+def run_child(
+    code_dir: Path | None, recs_path: Path, egos: int, repeats: int, label: str
+) -> dict[str, Any]:
     """Replay every recording in a fresh interpreter (``code_dir`` first on ``sys.path``, or
     this checkout)."""
     out_path = recs_path.with_suffix(f".{label}.json")
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(recs_path),
-           "--child-out", str(out_path), "--egos", str(egos), "--repeats", str(repeats),
-           "--child-label", label]
+    cmd = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        str(recs_path),
+        "--child-out",
+        str(out_path),
+        "--egos",
+        str(egos),
+        "--repeats",
+        str(repeats),
+        "--child-label",
+        label,
+    ]
     env = dict(os.environ)
     if code_dir is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(code_dir), env.get("PYTHONPATH", "")])
@@ -406,8 +478,10 @@ def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, label: 
     res: dict[str, Any] = {"code": str(Path(mavswarm.__file__).resolve().parent), "worlds": []}
     for rec in recs:
         ids = ego_ids(rec["n"], egos)
-        say(f"[{label}] {rec['name']}: {len(rec['frames'])} ticks x {len(ids)} drones x "
-            f"{repeats} repeats ...")
+        say(
+            f"[{label}] {rec['name']}: {len(rec['frames'])} ticks x {len(ids)} drones x "
+            f"{repeats} repeats ..."
+        )
         r = replay(rec, ids, repeats, breakdown=False)
         r["parts_mean_ms"] = replay(rec, ids, 1, breakdown=True)["parts_mean_ms"]
         res["worlds"].append({"name": rec["name"], "n": rec["n"], **r})
@@ -452,8 +526,9 @@ def _cmp(a: dict[str, list[list[float]]], b: dict[str, list[list[float]]]) -> fl
 def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, list[Any]]:
     rows: list[Any] = []
     lines = []
-    head = (f"{'world':<8} {'nb':>3} {'stage (median CPU ms)':<28} {'before':>8} "
-            f"{'after':>8} {'x':>6}")
+    head = (
+        f"{'world':<8} {'nb':>3} {'stage (median CPU ms)':<28} {'before':>8} {'after':>8} {'x':>6}"
+    )
     lines.append(head)
     lines.append("-" * len(head))
     b_worlds = {w["name"]: w for w in before["worlds"]} if before else {}
@@ -471,31 +546,44 @@ def table(before: dict[str, Any] | None, after: dict[str, Any]) -> tuple[str, li
                 a_ms = w["per_tick_ms"][name]
                 b_ms = bw["per_tick_ms"][name] if bw else math.nan
                 label = name + " (per tick)"
-            row["stages"][name] = {"before_ms": b_ms, "after_ms": a_ms,
-                                   "before_mean_ms": bw["mean_ms"][name] if bw else math.nan,
-                                   "after_mean_ms": w["mean_ms"][name]}
-            lines.append(f"{w['name']:<8} {w['n'] - 1:>3} {label:<28} {b_ms:8.3f} {a_ms:8.3f} "
-                         f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}")
+            row["stages"][name] = {
+                "before_ms": b_ms,
+                "after_ms": a_ms,
+                "before_mean_ms": bw["mean_ms"][name] if bw else math.nan,
+                "after_mean_ms": w["mean_ms"][name],
+            }
+            lines.append(
+                f"{w['name']:<8} {w['n'] - 1:>3} {label:<28} {b_ms:8.3f} {a_ms:8.3f} "
+                f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}"
+            )
         for part in PARTS:
             a_ms = w["parts_mean_ms"].get(part, 0.0)
             b_ms = bw["parts_mean_ms"].get(part, 0.0) if bw else math.nan
             row["stages"]["plan_step/" + part] = {"before_mean_ms": b_ms, "after_mean_ms": a_ms}
-            lines.append(f"{'':<8} {'':>3} {'  ' + part + ' (mean)':<28} "
-                         f"{b_ms:8.3f} {a_ms:8.3f} "
-                         f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}")
+            lines.append(
+                f"{'':<8} {'':>3} {'  ' + part + ' (mean)':<28} "
+                f"{b_ms:8.3f} {a_ms:8.3f} "
+                f"{b_ms / a_ms if a_ms > 0 else math.nan:6.1f}"
+            )
         a_f, b_f = w["field_per_goal_ms"], bw["field_per_goal_ms"] if bw else math.nan
-        lines.append(f"{'':<8} {'':>3} {'wavefront field, once a goal':<28} {b_f:8.3f} "
-                     f"{a_f:8.3f} {b_f / a_f:6.1f}")
+        lines.append(
+            f"{'':<8} {'':>3} {'wavefront field, once a goal':<28} {b_f:8.3f} "
+            f"{a_f:8.3f} {b_f / a_f:6.1f}"
+        )
         row["field_per_goal_ms"] = {"before": b_f, "after": a_f}
         a_cpu = w["replay_cpu_ms_per_tick"]
         b_cpu = bw["replay_cpu_ms_per_tick"] if bw else math.nan
-        lines.append(f"{'':<8} {'':>3} {'replay CPU/tick (process)':<28} {b_cpu:8.3f} "
-                     f"{a_cpu:8.3f} {b_cpu / a_cpu:6.1f}")
+        lines.append(
+            f"{'':<8} {'':>3} {'replay CPU/tick (process)':<28} {b_cpu:8.3f} "
+            f"{a_cpu:8.3f} {b_cpu / a_cpu:6.1f}"
+        )
         row["replay_cpu_ms_per_tick"] = {"before": b_cpu, "after": a_cpu}
         if bw:
             row["before_vs_after_max_abs_diff_m_s"] = _cmp(bw["commands"], w["commands"])
-            lines.append(f"{'':<8} {'':>3} {'max |v_before - v_after| m/s':<28} "
-                         f"{row['before_vs_after_max_abs_diff_m_s']:17.2e}")
+            lines.append(
+                f"{'':<8} {'':>3} {'max |v_before - v_after| m/s':<28} "
+                f"{row['before_vs_after_max_abs_diff_m_s']:17.2e}"
+            )
         rows.append(row)
     return "\n".join(lines), rows
 
@@ -505,17 +593,25 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--ticks", type=int, default=200, help="control ticks per world (0.1 s)")
     ap.add_argument("--repeats", type=int, default=1, help="replays per drone per round")
-    ap.add_argument("--rounds", type=int, default=3,
-                    help="before/after alternations (per stage: the least median of rounds)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="before/after alternations (per stage: the least median of rounds)",
+    )
     ap.add_argument("--egos", type=int, default=3, help="drones replayed per world")
-    ap.add_argument("--neighbours", default="0,1,3,7,15,31",
-                    help="generated worlds with k + 1 drones")
+    ap.add_argument(
+        "--neighbours", default="0,1,3,7,15,31", help="generated worlds with k + 1 drones"
+    )
     ap.add_argument("--no-demo", action="store_true", help="skip missions/demo-4.json")
     ap.add_argument("--before-rev", default=BEFORE_REV)
     ap.add_argument("--no-before", action="store_true")
-    ap.add_argument("--after-rev", default="",
-                    help="replay this commit as 'after' instead of the checkout (e.g. HEAD, "
-                         "without the uncommitted changes of the working tree)")
+    ap.add_argument(
+        "--after-rev",
+        default="",
+        help="replay this commit as 'after' instead of the checkout (e.g. HEAD, "
+        "without the uncommitted changes of the working tree)",
+    )
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-label", default="after", help=argparse.SUPPRESS)
@@ -565,10 +661,18 @@ def main() -> None:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         with open(args.json, "w") as f:
-            json.dump({"args": {k: str(v) for k, v in vars(args).items()},
-                       "before_rev": None if args.no_before else args.before_rev,
-                       "uptime": uptime, "python": sys.version, "numpy": np.__version__,
-                       "rows": rows}, f, indent=1)
+            json.dump(
+                {
+                    "args": {k: str(v) for k, v in vars(args).items()},
+                    "before_rev": None if args.no_before else args.before_rev,
+                    "uptime": uptime,
+                    "python": sys.version,
+                    "numpy": np.__version__,
+                    "rows": rows,
+                },
+                f,
+                indent=1,
+            )
         say(f"wrote {args.json}")
 
 

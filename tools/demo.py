@@ -79,18 +79,37 @@ def flight_scenario(s: Scenario, out: Path) -> Scenario:
     return load_scenario(path)
 
 
-async def fly(s: Scenario, missions: Path, speedup: float, out: Path,
-              timeout_s: float) -> dict[str, object]:
+async def fly(
+    s: Scenario, missions: Path, speedup: float, out: Path, timeout_s: float
+) -> dict[str, object]:
     port = free_port()
     log_path = out / "flight.npz"
-    cmd = [sys.executable, "-m", "sim", "--scenario", str(s.source), "--speedup", str(speedup),
-           "--gcs-port", str(port), "--api-port-base", "0", "--local-port-base", "0",
-           "--log", str(log_path), "--seed", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(s.source),
+        "--speedup",
+        str(speedup),
+        "--gcs-port",
+        str(port),
+        "--api-port-base",
+        "0",
+        "--local-port-base",
+        "0",
+        "--log",
+        str(log_path),
+        "--seed",
+        "1",
+    ]
     say(f"[fly] starting the SITL stub: {' '.join(cmd[1:])}")
-    stub = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    stub = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     plans: dict[int, MissionPlan] = {
-        v.system_id: read_mission_file(missions / f"{v.system_id}.plan") for v in s.vehicles}
+        v.system_id: read_mission_file(missions / f"{v.system_id}.plan") for v in s.vehicles
+    }
     try:
         async with connect(f"udpin:127.0.0.1:{port}") as conn:
             handles = await conn.wait_vehicles(len(plans), timeout_s=30)
@@ -105,11 +124,14 @@ async def fly(s: Scenario, missions: Path, speedup: float, out: Path,
                     await h.set_param("WPNAV_RADIUS", 20.0)
                 items = plans[v.system_id].vehicle_items(h.autopilot)
                 back = await upload_list(h, items, MISSION)  # progress, read back, compared
-                write_mission_file(out / f"vehicle{v.system_id}.waypoints",
-                                   MissionPlan.from_vehicle(back, h.autopilot,
-                                                            home=plans[v.system_id].home))
-                say(f"[fly] vehicle {v.system_id} ({v.autopilot}): uploaded {len(items)} items "
-                    f"from {missions.name}/{v.system_id}.plan")
+                write_mission_file(
+                    out / f"vehicle{v.system_id}.waypoints",
+                    MissionPlan.from_vehicle(back, h.autopilot, home=plans[v.system_id].home),
+                )
+                say(
+                    f"[fly] vehicle {v.system_id} ({v.autopilot}): uploaded {len(items)} items "
+                    f"from {missions.name}/{v.system_id}.plan"
+                )
                 flights.append(Flight(h, len(items), set()))
             for f in flights:
                 if f.handle.autopilot == mav.MAV_AUTOPILOT_PX4:
@@ -136,8 +158,10 @@ async def fly(s: Scenario, missions: Path, speedup: float, out: Path,
                 if done or time.monotonic() - start > timeout_s:
                     break
             landed = all(seen_armed[f.handle.sysid] and not f.handle.armed for f in flights)
-            say(f"[fly] {'all vehicles landed and disarmed' if landed else 'TIMED OUT'}"
-                f" after {time.monotonic() - start:.1f} s wall ({speedup:g}x)")
+            say(
+                f"[fly] {'all vehicles landed and disarmed' if landed else 'TIMED OUT'}"
+                f" after {time.monotonic() - start:.1f} s wall ({speedup:g}x)"
+            )
     finally:
         stub.send_signal(signal.SIGINT)
         try:
@@ -146,8 +170,11 @@ async def fly(s: Scenario, missions: Path, speedup: float, out: Path,
             stub.kill()
             tail = stub.communicate()[0]
     say("[fly] stub summary: " + " | ".join(tail.strip().splitlines()[-3:]))
-    return {"landed": landed, "reached": {f.handle.sysid: sorted(f.reached) for f in flights},
-            "log": str(log_path)}
+    return {
+        "landed": landed,
+        "reached": {f.handle.sysid: sorted(f.reached) for f in flights},
+        "log": str(log_path),
+    }
 
 
 def main() -> int:
@@ -165,41 +192,57 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("MPLBACKEND", "Agg")
     s = load_scenario(args.scenario)
-    say(f"scenario {s.name}: {len(s.vehicles)} drones, {len(s.pois)} PoI "
-        f"({int(s.priority_array().sum())} high), {len(s.obstacles)} obstacles")
+    say(
+        f"scenario {s.name}: {len(s.vehicles)} drones, {len(s.pois)} PoI "
+        f"({int(s.priority_array().sum())} high), {len(s.obstacles)} obstacles"
+    )
 
     # 1.+2. task assignment and path planning: `mavswarm mission plan`, with the flight's
     # personalities (the mission layout differs: ArduPilot's home item, PX4's NaN yaw)
     flavours: tuple[Autopilot, Autopilot] = ("ardupilot", "px4")
     autopilots = {v.system_id: flavours[i % 2] for i, v in enumerate(s.vehicles)}
-    settings = PlanSettings(policy=args.policy, clearance_m=args.clearance_m,
-                            speed_m_s=args.speed_m_s, acceptance_radius_m=0.2, finish="land",
-                            compare_with=("local-search", "exact"))
+    settings = PlanSettings(
+        policy=args.policy,
+        clearance_m=args.clearance_m,
+        speed_m_s=args.speed_m_s,
+        acceptance_radius_m=0.2,
+        finish="land",
+        compare_with=("local-search", "exact"),
+    )
     planned = plan_swarm(s, settings, autopilots=autopilots)
     results = planned.assignments
     say("[assign] policy          makespan  total steps  priority-respecting  time")
     for name, (a, dt) in results.items():
-        say(f"[assign] {name:14s} {a.makespan:9.1f} {a.steps:12.1f} {a.priority_respecting!s:>20}"
-            f"  {dt * 1000:6.1f} ms")
+        say(
+            f"[assign] {name:14s} {a.makespan:9.1f} {a.steps:12.1f} {a.priority_respecting!s:>20}"
+            f"  {dt * 1000:6.1f} ms"
+        )
     res, paths, waypoints = planned.sim, planned.paths, planned.waypoints
     hits = planned.segments_near_obstacles
-    say(f"[plan] improved planner: complete={res.complete}, ticks per drone {res.steps}, "
+    say(
+        f"[plan] improved planner: complete={res.complete}, ticks per drone {res.steps}, "
         f"obstacle collisions {res.obstacle_collisions}, min separation "
         f"{res.min_separation_m:.2f} m; waypoints {[len(w) for w in waypoints]}, "
-        f"segments within 0.25 m of an obstacle: {hits}")
+        f"segments within 0.25 m of an obstacle: {hits}"
+    )
     missions = out / "missions"
     write_plan_outputs(planned, missions, plot=False)
     plot_plan(s, paths, out / "plan.png", f"plan: {args.policy} orders, improved planner")
-    say(f"[plan] mission files in {missions}/: "
-        f"{', '.join(sorted(p.name for p in missions.iterdir()))}")
+    say(
+        f"[plan] mission files in {missions}/: "
+        f"{', '.join(sorted(p.name for p in missions.iterdir()))}"
+    )
     summary: dict[str, object] = {
-        "scenario": s.name, "assign": {k: {**a.to_dict(), "seconds": dt}
-                                       for k, (a, dt) in results.items()},
+        "scenario": s.name,
+        "assign": {k: {**a.to_dict(), "seconds": dt} for k, (a, dt) in results.items()},
         "assign_unit_m": planned.unit_m,
-        "plan": {"complete": res.complete, "steps": res.steps,
-                 "obstacle_collisions": res.obstacle_collisions,
-                 "min_separation_m": res.min_separation_m,
-                 "waypoints": [len(w) for w in waypoints]},
+        "plan": {
+            "complete": res.complete,
+            "steps": res.steps,
+            "obstacle_collisions": res.obstacle_collisions,
+            "min_separation_m": res.min_separation_m,
+            "waypoints": [len(w) for w in waypoints],
+        },
     }
     if not args.no_fly:
         s = flight_scenario(s, out)

@@ -36,9 +36,17 @@ from mavswarm.routing import MAX_EXACT_CLASS
 
 IntArray = npt.NDArray[np.int64]
 
-__all__ = ["MAX_EXACT_CLASS", "ClassicalSolver", "Solver", "brute_force_order",
-           "exact_order", "local_search_order", "nearest_order", "ortools_available",
-           "ortools_order"]
+__all__ = [
+    "MAX_EXACT_CLASS",
+    "ClassicalSolver",
+    "Solver",
+    "brute_force_order",
+    "exact_order",
+    "local_search_order",
+    "nearest_order",
+    "ortools_available",
+    "ortools_order",
+]
 
 
 class Solver:
@@ -56,8 +64,12 @@ class ClassicalSolver(Solver):
     name: str
 
     def solve_many(self, instances: Sequence[Instance]) -> list[IntArray]:
-        fn = {"exact": exact_order, "nearest": nearest_order,
-              "local-search": local_search_order, "ortools": ortools_order}[self.name]
+        fn = {
+            "exact": exact_order,
+            "nearest": nearest_order,
+            "local-search": local_search_order,
+            "ortools": ortools_order,
+        }[self.name]
         return [fn(i) for i in instances]
 
 
@@ -132,7 +144,8 @@ def ortools_order(inst: Instance, time_limit_s: float = 1.0) -> IntArray:  # pra
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH)
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    )
     params.time_limit.FromMilliseconds(int(time_limit_s * 1000))
     sol = model.SolveWithParameters(params)
     if sol is None:

@@ -34,6 +34,7 @@ from mavswarm.files import check_output
 MAX_POIS = 1000  #: per instance; two drones' makespan split on 1,000 PoI takes about a minute
 MAX_AGENTS = 100
 
+
 def _write_atomic(path: Path, text: str) -> None:
     fd, tmp = tempfile.mkstemp(dir=str(path.parent) or ".", prefix=f".{path.name}.")
     try:
@@ -49,19 +50,34 @@ def assign_main(argv: Sequence[str]) -> int:
     from mavswarm.assign import multi, solvers
     from mavswarm.assign.problem import load_instances
 
-    ap = argparse.ArgumentParser(prog="mavswarm assign",
-                                 description="predict PoI visiting orders for instances")
+    ap = argparse.ArgumentParser(
+        prog="mavswarm assign", description="predict PoI visiting orders for instances"
+    )
     ap.add_argument("instances", help="JSON list of instances (docs/assign.md)")
-    ap.add_argument("--policy", required=True,
-                    help="pointer, transformer, seq2seq, seq2seq-attn, exact, nearest, "
-                         "local-search (ortools where installed)")
-    ap.add_argument("--agents", type=int, default=None,
-                    help="number of drones (default: every start of the instance)")
+    ap.add_argument(
+        "--policy",
+        required=True,
+        help="pointer, transformer, seq2seq, seq2seq-attn, exact, nearest, "
+        "local-search (ortools where installed)",
+    )
+    ap.add_argument(
+        "--agents",
+        type=int,
+        default=None,
+        help="number of drones (default: every start of the instance)",
+    )
     ap.add_argument("--decode", default="greedy", help="greedy | sample:K | beam:K")
-    ap.add_argument("--augment", action="store_true",
-                    help="neural policies: decode the 8 symmetric copies, keep the best")
-    ap.add_argument("--multi", default="makespan", choices=("makespan", "plug"),
-                    help="several drones: min-makespan split (default) or plug-and-play")
+    ap.add_argument(
+        "--augment",
+        action="store_true",
+        help="neural policies: decode the 8 symmetric copies, keep the best",
+    )
+    ap.add_argument(
+        "--multi",
+        default="makespan",
+        choices=("makespan", "plug"),
+        help="several drones: min-makespan split (default) or plug-and-play",
+    )
     ap.add_argument("--checkpoint", default=None, help="neural policies: checkpoint file")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ap.add_argument("--out", required=True, help="where to write the orders JSON")
@@ -81,18 +97,25 @@ def assign_main(argv: Sequence[str]) -> int:
         instances = load_instances(args.instances)
         for i, inst in enumerate(instances):
             if inst.n_pois > MAX_POIS:
-                raise InputError(f"{inst.n_pois} PoI; mavswarm assign supports at most "
-                                 f"{MAX_POIS} per instance", source=args.instances,
-                                 field=f"instances[{i}].pois")
+                raise InputError(
+                    f"{inst.n_pois} PoI; mavswarm assign supports at most {MAX_POIS} per instance",
+                    source=args.instances,
+                    field=f"instances[{i}].pois",
+                )
             if inst.n_agents > MAX_AGENTS and (args.agents or inst.n_agents) > MAX_AGENTS:
-                raise InputError(f"{inst.n_agents} starts; mavswarm assign supports at most "
-                                 f"{MAX_AGENTS} drones", source=args.instances,
-                                 field=f"instances[{i}].starts")
+                raise InputError(
+                    f"{inst.n_agents} starts; mavswarm assign supports at most {MAX_AGENTS} drones",
+                    source=args.instances,
+                    field=f"instances[{i}].starts",
+                )
         if args.agents is not None:
             for i, inst in enumerate(instances):
                 if inst.n_agents < args.agents:
-                    raise InputError(f"--agents {args.agents} but only {inst.n_agents} start(s)",
-                                     source=args.instances, field=f"instances[{i}].starts")
+                    raise InputError(
+                        f"--agents {args.agents} but only {inst.n_agents} start(s)",
+                        source=args.instances,
+                        field=f"instances[{i}].starts",
+                    )
             instances = [inst.with_starts(inst.starts_xy[: args.agents]) for inst in instances]
         if args.policy == "exact":
             from mavswarm.assign.classical import MAX_EXACT_CLASS
@@ -100,14 +123,17 @@ def assign_main(argv: Sequence[str]) -> int:
             for i, inst in enumerate(instances):
                 nh = int(inst.high.sum())
                 if max(nh, inst.n_pois - nh) > MAX_EXACT_CLASS:
-                    raise InputError(f"exact supports at most {MAX_EXACT_CLASS} PoI per "
-                                     "priority class", source=args.instances,
-                                     field=f"instances[{i}].pois")
+                    raise InputError(
+                        f"exact supports at most {MAX_EXACT_CLASS} PoI per priority class",
+                        source=args.instances,
+                        field=f"instances[{i}].pois",
+                    )
         import torch
 
         torch.set_num_threads(max(1, args.threads))
-        solver = solvers.get_solver(args.policy, decode=args.decode,
-                                    checkpoint=args.checkpoint, augment=args.augment)
+        solver = solvers.get_solver(
+            args.policy, decode=args.decode, checkpoint=args.checkpoint, augment=args.augment
+        )
     except (MavswarmError, ValueError, FileNotFoundError) as exc:
         print(f"mavswarm assign: {exc}", file=sys.stderr)
         return 2
@@ -116,36 +142,50 @@ def assign_main(argv: Sequence[str]) -> int:
     shown = t0
     big = max(inst.n_pois for inst in instances)
     if big > 200 and any(inst.n_agents > 1 for inst in instances):
-        print(f"mavswarm assign: instances of up to {big} PoI: splitting among the drones "
-              "(up to a minute per instance)", file=sys.stderr, flush=True)
+        print(
+            f"mavswarm assign: instances of up to {big} PoI: splitting among the drones "
+            "(up to a minute per instance)",
+            file=sys.stderr,
+            flush=True,
+        )
     for k, inst in enumerate(instances):
         results.append(multi.assign(inst, solver, args.multi).to_dict())
         now = time.perf_counter()
         if now - shown > 2.0:
             shown = now
-            print(f"mavswarm assign: {k + 1}/{len(instances)} instances, {now - t0:.0f} s",
-                  file=sys.stderr, flush=True)
+            print(
+                f"mavswarm assign: {k + 1}/{len(instances)} instances, {now - t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     wall = time.perf_counter() - t0
     out = Path(args.out)
     try:
         text = "[\n" + ",\n".join(json.dumps(r, allow_nan=False) for r in results) + "\n]\n"
     except ValueError:
-        print("mavswarm assign: a result is not finite (NaN or Infinity is not JSON); nothing "
-              "written", file=sys.stderr)
+        print(
+            "mavswarm assign: a result is not finite (NaN or Infinity is not JSON); nothing "
+            "written",
+            file=sys.stderr,
+        )
         return 2
     try:
         _write_atomic(out, text)
     except OSError as exc:
-        print(f"mavswarm assign: {out}: --out: cannot write: {exc.strerror or exc}",
-              file=sys.stderr)
+        print(
+            f"mavswarm assign: {out}: --out: cannot write: {exc.strerror or exc}", file=sys.stderr
+        )
         return 2
-    print(f"mavswarm assign: {len(results)} instance(s) with {args.policy} in {wall:.3f} s "
-          f"-> {out}", file=sys.stderr)
+    print(
+        f"mavswarm assign: {len(results)} instance(s) with {args.policy} in {wall:.3f} s -> {out}",
+        file=sys.stderr,
+    )
     return 0
 
 
-def plot_curve(curve: list[tuple[float, int, float]], path: Path, title: str,
-               reference: float | None = None) -> None:
+def plot_curve(
+    curve: list[tuple[float, int, float]], path: Path, title: str, reference: float | None = None
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -168,10 +208,15 @@ def plot_curve(curve: list[tuple[float, int, float]], path: Path, title: str,
 #: ``mavswarm train`` ranges: (option, attribute, low, high); a training batch holds
 #: batch x augment x samples rollouts of grid^2 PoI, so these keep one update in memory.
 TRAIN_RANGES: tuple[tuple[str, str, float, float], ...] = (
-    ("--grid", "grid", 1, 31), ("--batch", "batch", 1, 4096), ("--samples", "samples", 1, 64),
-    ("--hidden", "hidden", 1, 1024), ("--val-size", "val_size", 1, 100_000),
-    ("--threads", "threads", 1, 256), ("--iterations", "iterations", 0, 10_000_000),
-    ("--minutes", "minutes", 0.01, 7 * 24 * 60), ("--eval-every", "eval_every", 0, 1e9),
+    ("--grid", "grid", 1, 31),
+    ("--batch", "batch", 1, 4096),
+    ("--samples", "samples", 1, 64),
+    ("--hidden", "hidden", 1, 1024),
+    ("--val-size", "val_size", 1, 100_000),
+    ("--threads", "threads", 1, 256),
+    ("--iterations", "iterations", 0, 10_000_000),
+    ("--minutes", "minutes", 0.01, 7 * 24 * 60),
+    ("--eval-every", "eval_every", 0, 1e9),
     ("--lr", "lr", 1e-9, 10.0),
 )
 
@@ -190,8 +235,9 @@ def train_main(argv: Sequence[str]) -> int:
     from mavswarm.assign.reinforce_baseline import REINFORCE_BASELINES
     from mavswarm.assign.train import REWARDS, TrainConfig, save_checkpoint, train
 
-    ap = argparse.ArgumentParser(prog="mavswarm train",
-                                 description="train a task-assignment policy with REINFORCE")
+    ap = argparse.ArgumentParser(
+        prog="mavswarm train", description="train a task-assignment policy with REINFORCE"
+    )
     ap.add_argument("--policy", required=True, choices=sorted(NETWORKS))
     ap.add_argument("--grid", type=int, default=5)
     ap.add_argument("--pois", type=int, default=None, help="PoI per instance (default grid^2)")
@@ -216,12 +262,25 @@ def train_main(argv: Sequence[str]) -> int:
     pois = args.pois if args.pois is not None else args.grid**2
     high = args.high if args.high is not None else pois // 5
     try:
-        cfg = TrainConfig(policy=args.policy, grid=args.grid, n_pois=pois, n_high=high,
-                          batch=args.batch, augment=args.augment, samples=args.samples,
-                          baseline=args.baseline, reward=args.reward, lr=args.lr,
-                          minutes=args.minutes, iterations=args.iterations, seed=args.seed,
-                          hidden=args.hidden, val_size=args.val_size,
-                          eval_every_s=args.eval_every, threads=args.threads)
+        cfg = TrainConfig(
+            policy=args.policy,
+            grid=args.grid,
+            n_pois=pois,
+            n_high=high,
+            batch=args.batch,
+            augment=args.augment,
+            samples=args.samples,
+            baseline=args.baseline,
+            reward=args.reward,
+            lr=args.lr,
+            minutes=args.minutes,
+            iterations=args.iterations,
+            seed=args.seed,
+            hidden=args.hidden,
+            val_size=args.val_size,
+            eval_every_s=args.eval_every,
+            threads=args.threads,
+        )
         if not 0 < pois <= args.grid**2 or not 0 <= high <= pois:
             raise ValueError(f"need 0 < pois <= grid^2 and 0 <= high <= pois ({pois}, {high})")
         _check_train_sizes(args)
@@ -244,8 +303,9 @@ def train_main(argv: Sequence[str]) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"mavswarm train: {out}: --out: cannot create: {exc.strerror or exc}",
-              file=sys.stderr)
+        print(
+            f"mavswarm train: {out}: --out: cannot create: {exc.strerror or exc}", file=sys.stderr
+        )
         return 2
     state = {"val": float("nan")}
 
@@ -258,11 +318,14 @@ def train_main(argv: Sequence[str]) -> int:
         if args.quiet:
             return
         total = f"{args.iterations} it" if args.iterations else f"{args.minutes:.1f} min"
-        frac = (p.iteration / args.iterations if args.iterations
-                else p.elapsed_s / (60 * args.minutes))
+        frac = (
+            p.iteration / args.iterations if args.iterations else p.elapsed_s / (60 * args.minutes)
+        )
         bar = "#" * int(30 * min(1.0, frac))
-        sys.stderr.write(f"\r[{bar:<30s}] it {p.iteration} {p.elapsed_s:6.0f} s / {total} "
-                         f"train {p.train_cost:6.2f} val {state['val']:6.2f}")
+        sys.stderr.write(
+            f"\r[{bar:<30s}] it {p.iteration} {p.elapsed_s:6.0f} s / {total} "
+            f"train {p.train_cost:6.2f} val {state['val']:6.2f}"
+        )
         sys.stderr.flush()
 
     result = train(cfg, init=init, on_progress=progress)
@@ -270,8 +333,23 @@ def train_main(argv: Sequence[str]) -> int:
         sys.stderr.write("\n")
     pt = out / f"{args.policy}.pt"
     meta = save_checkpoint(result, pt, extra={"init": args.init})
-    plot_curve(result.curve, out / f"{args.policy}-curve.png",
-               f"{args.policy}: REINFORCE ({args.baseline} baseline)")
-    print(json.dumps({k: meta[k] for k in ("policy", "parameters", "train_wall_s", "iterations",
-                                           "best_val_greedy_steps")}))
+    plot_curve(
+        result.curve,
+        out / f"{args.policy}-curve.png",
+        f"{args.policy}: REINFORCE ({args.baseline} baseline)",
+    )
+    print(
+        json.dumps(
+            {
+                k: meta[k]
+                for k in (
+                    "policy",
+                    "parameters",
+                    "train_wall_s",
+                    "iterations",
+                    "best_val_greedy_steps",
+                )
+            }
+        )
+    )
     return 0

@@ -28,8 +28,9 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 # action index -> (dx, dy): N, NE, E, SE, S, SW, W, NW
-ACTIONS = np.array([(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)],
-                   dtype=np.int64)
+ACTIONS = np.array(
+    [(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], dtype=np.int64
+)
 
 
 @dataclass(frozen=True)
@@ -46,8 +47,9 @@ PAPER_SETTING = GridSetting()
 LARGE_SETTING = GridSetting(grid=10, n_pois=50, n_high=10)
 
 
-def random_instances(count: int, setting: GridSetting = PAPER_SETTING,
-                     seed: int | np.random.Generator = 0) -> list[Instance]:
+def random_instances(
+    count: int, setting: GridSetting = PAPER_SETTING, seed: int | np.random.Generator = 0
+) -> list[Instance]:
     """``count`` random grid instances: PoI on distinct random cells (all cells when
     ``n_pois = grid**2``), listed in random order, ``n_high`` of them high, starts on random
     cells (independent, may coincide with PoI)."""
@@ -66,8 +68,9 @@ def random_instances(count: int, setting: GridSetting = PAPER_SETTING,
     return out
 
 
-def random_arrays(count: int, setting: GridSetting, rng: np.random.Generator
-                  ) -> tuple[FloatArray, BoolArray, FloatArray]:
+def random_arrays(
+    count: int, setting: GridSetting, rng: np.random.Generator
+) -> tuple[FloatArray, BoolArray, FloatArray]:
     """Vectorised generator for training: (B, N, 2) PoI, (B, N) high, (B, 2) start."""
     n = setting.grid
     keys = rng.random((count, n * n))
@@ -116,8 +119,9 @@ def reset(world: World, starts: IntArray) -> EnvState:
     return EnvState(pos, mapped, 0)
 
 
-def step(state: EnvState, actions: IntArray, world: World, cfg: EnvConfig = EnvConfig()
-         ) -> tuple[EnvState, FloatArray]:
+def step(
+    state: EnvState, actions: IntArray, world: World, cfg: EnvConfig = EnvConfig()
+) -> tuple[EnvState, FloatArray]:
     """Apply one action per drone; returns the new state and the reward per drone.
 
     Drones whose instance is already fully mapped stay put and get reward 0.
@@ -147,9 +151,13 @@ def toward(pos: IntArray, target: IntArray) -> IntArray:
     return lut[d[:, 0] + 1, d[:, 1] + 1]
 
 
-def follow_orders(world: World, starts: IntArray, orders: IntArray,
-                  cfg: EnvConfig = EnvConfig(), max_steps: int | None = None
-                  ) -> tuple[FloatArray, IntArray]:
+def follow_orders(
+    world: World,
+    starts: IntArray,
+    orders: IntArray,
+    cfg: EnvConfig = EnvConfig(),
+    max_steps: int | None = None,
+) -> tuple[FloatArray, IntArray]:
     """Fly each drone through its order in the step environment (king moves toward the next
     PoI of the order that is still unmapped). Returns (return, steps) per drone."""
     state = reset(world, starts)

@@ -52,13 +52,16 @@ class Assignment:
     priority_respecting: bool
 
     def to_dict(self) -> dict[str, object]:
-        return {"orders": [list(o) for o in self.orders], "steps": self.steps,
-                "high_done": self.high_done, "makespan": self.makespan,
-                "priority_respecting": self.priority_respecting}
+        return {
+            "orders": [list(o) for o in self.orders],
+            "steps": self.steps,
+            "high_done": self.high_done,
+            "makespan": self.makespan,
+            "priority_respecting": self.priority_respecting,
+        }
 
 
-def evaluate(inst: Instance, orders: list[list[int]] | tuple[tuple[int, ...], ...]
-             ) -> Assignment:
+def evaluate(inst: Instance, orders: list[list[int]] | tuple[tuple[int, ...], ...]) -> Assignment:
     """Assignment metrics of per-drone orders (each drone flies its own order)."""
     seen = [i for o in orders for i in o]
     if sorted(seen) != list(range(inst.n_pois)):
@@ -73,8 +76,9 @@ def evaluate(inst: Instance, orders: list[list[int]] | tuple[tuple[int, ...], ..
         makespan = max(makespan, c.steps)
         high_done = max(high_done, c.high_done)
         ok &= c.priority_respecting
-    return Assignment(tuple(tuple(int(i) for i in o) for o in orders), steps, high_done,
-                      makespan, ok)
+    return Assignment(
+        tuple(tuple(int(i) for i in o) for o in orders), steps, high_done, makespan, ok
+    )
 
 
 def single(inst: Instance, solver: Solver) -> Assignment:
@@ -84,7 +88,7 @@ def single(inst: Instance, solver: Solver) -> Assignment:
 def plug_and_play(inst: Instance, solver: Solver) -> Assignment:
     """(a): replicate the single-drone solver on every drone, skipping mapped PoI."""
     m = inst.n_agents
-    subs = [inst.with_starts(inst.starts_xy[d:d + 1]) for d in range(m)]
+    subs = [inst.with_starts(inst.starts_xy[d : d + 1]) for d in range(m)]
     plans = [o.tolist() for o in solver.solve_many(subs)]
     mapped_at = np.full(inst.n_pois, np.inf)
     pos = [inst.starts_xy[d].copy() for d in range(m)]
@@ -120,8 +124,9 @@ def plug_and_play(inst: Instance, solver: Solver) -> Assignment:
             dispatch(d, t)
     ok = all(is_priority_respecting(inst.high, o) for o in mapped_by)
     high_done = float(mapped_at[inst.high].max()) if inst.high.any() else 0.0
-    return Assignment(tuple(tuple(o) for o in mapped_by), float(sum(flown)), high_done,
-                      float(mapped_at.max()), ok)
+    return Assignment(
+        tuple(tuple(o) for o in mapped_by), float(sum(flown)), high_done, float(mapped_at.max()), ok
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -152,8 +157,7 @@ def _route_path(route: list[int], d: int, m: int) -> np.ndarray:
     return np.array([d, *[m + j for j in route]], dtype=np.int64)
 
 
-def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tuple[list[int],
-                                                                                 float]:
+def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tuple[list[int], float]:
     """Class-respecting 2-opt/or-opt of one drone's route (high PoI first)."""
     m = inst.n_agents
     hi = [j for j in route if inst.high[j]]
@@ -163,13 +167,15 @@ def _opt_route(route: list[int], d: int, inst: Instance, dm: np.ndarray) -> tupl
     return r, path_cost(p, dm)
 
 
-def _insertion(route: list[int], d: int, nodes: npt.NDArray[np.int64], inst: Instance,
-               dm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _insertion(
+    route: list[int], d: int, nodes: npt.NDArray[np.int64], inst: Instance, dm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Cheapest insertion of each PoI of ``nodes`` into ``route`` inside its priority block:
     (added steps, path position to insert after), both (len(nodes),)."""
     nh = int(inst.high[np.asarray(route, dtype=np.int64)].sum()) if route else 0
-    return priority_insertion(_route_path(route, d, inst.n_agents), inst.n_agents + nodes, dm,
-                              inst.high[nodes], nh)
+    return priority_insertion(
+        _route_path(route, d, inst.n_agents), inst.n_agents + nodes, dm, inst.high[nodes], nh
+    )
 
 
 def _removal(route: list[int], d: int, m: int, dm: np.ndarray) -> np.ndarray:
@@ -177,8 +183,14 @@ def _removal(route: list[int], d: int, m: int, dm: np.ndarray) -> np.ndarray:
     return removal_savings(_route_path(route, d, m), dm)
 
 
-def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds: int,
-            exact_pairs: int = 4096, swap_candidates: int = 16) -> list[list[int]]:
+def _search(
+    inst: Instance,
+    dm: np.ndarray,
+    routes: list[list[int]],
+    max_rounds: int,
+    exact_pairs: int = 4096,
+    swap_candidates: int = 16,
+) -> list[list[int]]:
     """Relocate/swap moves out of the drone with the largest route while the makespan drops.
 
     A relocation of PoI j to drone d is scored exactly (removal saving, cheapest insertion)
@@ -215,16 +227,20 @@ def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds:
             move = (d_best, [x for x in routes[w] if x != j], [*routes[d_best], j])
         else:
             best = np.inf
-            for jw, d, kd in _swap_pairs(inst, dm, routes, cost, w, sav_w, exact_pairs,
-                                         swap_candidates):
+            for jw, d, kd in _swap_pairs(
+                inst, dm, routes, cost, w, sav_w, exact_pairs, swap_candidates
+            ):
                 j, k = routes[w][jw], routes[d][kd]
                 a = [x for x in routes[w] if x != j]
                 b = [x for x in routes[d] if x != k]
                 ca, _ = _insertion(a, w, np.array([k]), inst, dm)
                 cb, _ = _insertion(b, d, np.array([j]), inst, dm)
                 others = max([c for q, c in enumerate(cost) if q not in (w, d)], default=0.0)
-                e = max(others, path_cost(_route_path(a, w, m), dm) + float(ca[0]),
-                        path_cost(_route_path(b, d, m), dm) + float(cb[0]))
+                e = max(
+                    others,
+                    path_cost(_route_path(a, w, m), dm) + float(ca[0]),
+                    path_cost(_route_path(b, d, m), dm) + float(cb[0]),
+                )
                 if e < cur - 1e-9 and e < best:
                     best, move = e, (d, [*a, k], [*b, j])
         if move is None:
@@ -235,16 +251,28 @@ def _search(inst: Instance, dm: np.ndarray, routes: list[list[int]], max_rounds:
     return routes
 
 
-def _swap_pairs(inst: Instance, dm: np.ndarray, routes: list[list[int]], cost: list[float],
-                w: int, sav_w: np.ndarray, exact_pairs: int, candidates: int
-                ) -> list[tuple[int, int, int]]:
+def _swap_pairs(
+    inst: Instance,
+    dm: np.ndarray,
+    routes: list[list[int]],
+    cost: list[float],
+    w: int,
+    sav_w: np.ndarray,
+    exact_pairs: int,
+    candidates: int,
+) -> list[tuple[int, int, int]]:
     """(position in the worst route, drone, position in its route) of the swaps to score
     exactly, in (j, d, k) order."""
     m = inst.n_agents
     n_w = len(routes[w])
     if n_w * sum(len(r) for d, r in enumerate(routes) if d != w) <= exact_pairs:
-        return [(jw, d, kd) for jw in range(n_w) for d in range(m) if d != w
-                for kd in range(len(routes[d]))]
+        return [
+            (jw, d, kd)
+            for jw in range(n_w)
+            for d in range(m)
+            if d != w
+            for kd in range(len(routes[d]))
+        ]
     rw = np.asarray(routes[w], dtype=np.int64)
     picked: list[tuple[int, int, int]] = []
     for d in range(m):
@@ -254,8 +282,10 @@ def _swap_pairs(inst: Instance, dm: np.ndarray, routes: list[list[int]], cost: l
         sav_d = _removal(routes[d], d, m, dm)
         ins_k_w, _ = _insertion(routes[w], w, rd, inst, dm)
         ins_j_d, _ = _insertion(routes[d], d, rw, inst, dm)
-        approx = np.maximum((cost[w] - sav_w)[:, None] + ins_k_w[None, :],
-                            (cost[d] - sav_d)[None, :] + ins_j_d[:, None])
+        approx = np.maximum(
+            (cost[w] - sav_w)[:, None] + ins_k_w[None, :],
+            (cost[d] - sav_d)[None, :] + ins_j_d[:, None],
+        )
         for f in np.argsort(approx, axis=None, kind="stable")[:candidates]:
             jw, kd = np.unravel_index(int(f), approx.shape)
             picked.append((int(jw), d, int(kd)))

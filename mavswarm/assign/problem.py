@@ -63,18 +63,24 @@ class Instance:
         return int(self.starts_xy.shape[0])
 
     def with_starts(self, starts_xy: FloatArray) -> Instance:
-        return Instance(np.asarray(starts_xy, float).reshape(-1, 2), self.pois_xy, self.high,
-                        self.grid, self.step)
+        return Instance(
+            np.asarray(starts_xy, float).reshape(-1, 2),
+            self.pois_xy,
+            self.high,
+            self.grid,
+            self.step,
+        )
 
     def subset(self, idx: Sequence[int] | IntArray, start: int = 0) -> Instance:
         """The single-drone instance of PoI ``idx`` (in that order) from start ``start``."""
         ii = np.asarray(idx, dtype=np.int64)
-        return Instance(self.starts_xy[start:start + 1], self.pois_xy[ii], self.high[ii],
-                        self.grid, self.step)
+        return Instance(
+            self.starts_xy[start : start + 1], self.pois_xy[ii], self.high[ii], self.grid, self.step
+        )
 
     def points(self, start: int = 0) -> FloatArray:
         """(N+1, 2): start ``start`` first, then the PoI."""
-        return np.vstack([self.starts_xy[start:start + 1], self.pois_xy])
+        return np.vstack([self.starts_xy[start : start + 1], self.pois_xy])
 
     def dist_matrix(self, start: int = 0) -> FloatArray:
         """(N+1, N+1) steps between start (index 0) and the PoI (index i+1)."""
@@ -87,8 +93,9 @@ class Instance:
         d: dict[str, Any] = {
             "grid": self.grid,
             "starts": [[num(x), num(y)] for x, y in self.starts_xy],
-            "pois": [[num(x), num(y), int(h)] for (x, y), h in zip(self.pois_xy, self.high,
-                                                                   strict=True)],
+            "pois": [
+                [num(x), num(y), int(h)] for (x, y), h in zip(self.pois_xy, self.high, strict=True)
+            ],
         }
         if self.grid is None and self.step != 1.0:
             d["step"] = self.step
@@ -130,7 +137,7 @@ def order_cost(inst: Instance, order: Sequence[int] | IntArray, start: int = 0) 
         return OrderCost(0.0, 0.0, True)
     if len(set(o.tolist())) != len(o) or o.min() < 0 or o.max() >= inst.n_pois:
         raise ValueError(f"order {o.tolist()} is not a set of distinct PoI indices")
-    path = np.vstack([inst.starts_xy[start:start + 1], inst.pois_xy[o]])
+    path = np.vstack([inst.starts_xy[start : start + 1], inst.pois_xy[o]])
     legs = leg_steps(path[1:], path[:-1], inst.grid, inst.step)
     cum = np.cumsum(legs)
     hi = inst.high[o]
@@ -141,8 +148,13 @@ def order_cost(inst: Instance, order: Sequence[int] | IntArray, start: int = 0) 
     return OrderCost(float(cum[-1]), high_done, respecting)
 
 
-def batch_steps(pois_xy: FloatArray, starts_xy: FloatArray, orders: IntArray,
-                grid: int | None, step: float = 1.0) -> FloatArray:
+def batch_steps(
+    pois_xy: FloatArray,
+    starts_xy: FloatArray,
+    orders: IntArray,
+    grid: int | None,
+    step: float = 1.0,
+) -> FloatArray:
     """Vectorised steps of (B, N) orders on (B, N, 2) PoI from (B, 2) starts."""
     path = np.take_along_axis(pois_xy, orders[..., None].repeat(2, axis=-1), axis=1)
     path = np.concatenate([starts_xy[:, None, :], path], axis=1)
@@ -153,7 +165,7 @@ def is_priority_respecting(high: BoolArray, order: Sequence[int] | IntArray) -> 
     hi = np.asarray(high)[np.asarray(order, dtype=np.int64)]
     if not (~hi).any():
         return True
-    return not bool(hi[int(np.argmin(hi)):].any())
+    return not bool(hi[int(np.argmin(hi)) :].any())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -188,16 +200,19 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
     allowed = {"grid", "starts", "pois", "step", "name"}
     unknown = set(doc) - allowed
     if unknown:
-        raise _fail(source, where,
-                    f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
+        raise _fail(
+            source, where, f"unknown field(s) {sorted(unknown)}; allowed: {sorted(allowed)}"
+        )
     for req in ("grid", "starts", "pois"):
         if req not in doc:
             raise _fail(source, f"{where}.{req}", "missing required field")
     grid = doc["grid"]
-    if grid is not None and (isinstance(grid, bool) or not isinstance(grid, int)
-                             or not 1 <= grid <= MAX_GRID):
-        raise _fail(source, f"{where}.grid",
-                    f"expected an integer 1..{MAX_GRID} or null, got {brief(grid)}")
+    if grid is not None and (
+        isinstance(grid, bool) or not isinstance(grid, int) or not 1 <= grid <= MAX_GRID
+    ):
+        raise _fail(
+            source, f"{where}.grid", f"expected an integer 1..{MAX_GRID} or null, got {brief(grid)}"
+        )
     step = 1.0
     if "step" in doc:
         step = _number(doc["step"], source, f"{where}.step")
@@ -207,8 +222,9 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
     def coord(v: Any, field: str) -> float:
         x = _number(v, source, field)
         if grid is not None and (x != int(x) or not 0 <= x < grid):
-            raise _fail(source, field, f"expected an integer cell coordinate 0..{grid - 1}, "
-                        f"got {brief(v)}")
+            raise _fail(
+                source, field, f"expected an integer cell coordinate 0..{grid - 1}, got {brief(v)}"
+            )
         if grid is None and abs(x) > MAX_COORD:
             raise _fail(source, field, f"expected |x| <= {MAX_COORD:g}, got {brief(v)}")
         return x
@@ -235,15 +251,23 @@ def parse_instance(doc: Any, *, source: str = "<memory>", where: str = "instance
         if isinstance(p[2], bool) or p[2] not in (0, 1):
             raise _fail(source, f"{f}[2]", f"priority must be 1 (high) or 0 (low), got {p[2]!r}")
         high.append(p[2] == 1)
-    inst = Instance(np.array(starts, float).reshape(-1, 2), np.array(pois, float).reshape(-1, 2),
-                    np.array(high, bool), grid, step)
+    inst = Instance(
+        np.array(starts, float).reshape(-1, 2),
+        np.array(pois, float).reshape(-1, 2),
+        np.array(high, bool),
+        grid,
+        step,
+    )
     if grid is None:
         pts = np.vstack([inst.starts_xy, inst.pois_xy])
         span = float(np.ptp(pts, axis=0).max())
         if span / step > MAX_SPAN_STEPS:
-            raise _fail(source, f"{where}.step",
-                        f"the instance spans {span:g} / step {step:g} = {span / step:.3g} steps; "
-                        f"at most {MAX_SPAN_STEPS:g} are supported (use a larger step)")
+            raise _fail(
+                source,
+                f"{where}.step",
+                f"the instance spans {span:g} / step {step:g} = {span / step:.3g} steps; "
+                f"at most {MAX_SPAN_STEPS:g} are supported (use a larger step)",
+            )
     return inst
 
 

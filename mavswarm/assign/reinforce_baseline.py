@@ -49,23 +49,24 @@ class EmaBaseline:
 
     def __call__(self, cost: FloatArray) -> FloatArray:
         mean = float(cost.mean())
-        self.value = mean if self.value is None else self.beta * self.value + (
-            1 - self.beta) * mean
+        self.value = mean if self.value is None else self.beta * self.value + (1 - self.beta) * mean
         return np.full_like(cost, self.value)
 
 
 class RolloutBaseline:
     """The greedy rollout of a frozen copy of the policy, and its validation steps."""
 
-    def __init__(self, policy: Policy, validate: Callable[[Policy], FloatArray],
-                 p_value: float) -> None:
+    def __init__(
+        self, policy: Policy, validate: Callable[[Policy], FloatArray], p_value: float
+    ) -> None:
         self.policy = copy.deepcopy(policy).eval()
         self.val_steps = validate(self.policy)
         self.p_value = p_value
         self.updates = 0
 
-    def __call__(self, batch: Batch, costs_of: Callable[[IntArray], FloatArray], samples: int
-                 ) -> FloatArray:
+    def __call__(
+        self, batch: Batch, costs_of: Callable[[IntArray], FloatArray], samples: int
+    ) -> FloatArray:
         """Baselines for ``samples`` sampled orders per row of ``batch`` (sample-major within
         a row): the cost (``costs_of``) of the frozen policy's greedy order of that row."""
         with torch.inference_mode():

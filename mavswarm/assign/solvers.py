@@ -45,8 +45,9 @@ def parse_decode(spec: str) -> tuple[str, int]:
     mode, _, k = spec.partition(":")
     if mode in ("sample", "beam") and k.isdigit() and 1 <= int(k) <= MAX_DECODE_K:
         return mode, int(k)
-    raise ValueError(f"decode must be greedy, sample:K or beam:K (K = 1..{MAX_DECODE_K}), "
-                     f"got {spec[:40]!r}")
+    raise ValueError(
+        f"decode must be greedy, sample:K or beam:K (K = 1..{MAX_DECODE_K}), got {spec[:40]!r}"
+    )
 
 
 def shipped_checkpoint(name: str) -> Path:
@@ -63,10 +64,21 @@ def read_checkpoint(path: str | Path, option: str = "--checkpoint") -> Policy:
         raise InputError("no such checkpoint file", source=str(p), field=option)
     try:
         return load_checkpoint(p)
-    except (OSError, RuntimeError, ValueError, KeyError, TypeError, AttributeError, EOFError,
-            pickle.UnpicklingError) as exc:
-        raise InputError(f"not a mavswarm checkpoint (torch.load: {type(exc).__name__})",
-                         source=str(p), field=option) from exc
+    except (
+        OSError,
+        RuntimeError,
+        ValueError,
+        KeyError,
+        TypeError,
+        AttributeError,
+        EOFError,
+        pickle.UnpicklingError,
+    ) as exc:
+        raise InputError(
+            f"not a mavswarm checkpoint (torch.load: {type(exc).__name__})",
+            source=str(p),
+            field=option,
+        ) from exc
 
 
 def load_policy(name: str, checkpoint: str | Path | None = None) -> Policy:
@@ -98,8 +110,9 @@ class NeuralSolver(Solver):
         if self.mode == "greedy":
             self._fast = fast_decoder(self.policy)
 
-    def _candidates(self, pois: np.ndarray, high: np.ndarray, starts: np.ndarray
-                    ) -> list[torch.Tensor]:
+    def _candidates(
+        self, pois: np.ndarray, high: np.ndarray, starts: np.ndarray
+    ) -> list[torch.Tensor]:
         """Candidate orders, each (B, C, N)."""
         out = []
         gen = torch.Generator().manual_seed(self.seed)
@@ -107,31 +120,50 @@ class NeuralSolver(Solver):
             batch = make_batch(pois, high, starts, sym)
             b, n = batch.size, batch.n
             if self.mode == "beam":
-                out.append(beam_search(self.policy, batch, self.k,
-                                       priority_mask=self.priority_mask))
+                out.append(
+                    beam_search(self.policy, batch, self.k, priority_mask=self.priority_mask)
+                )
                 continue
             enc = self.policy.encode(batch)
-            g = rollout(self.policy, batch, greedy=True, priority_mask=self.priority_mask,
-                        enc=enc)
+            g = rollout(self.policy, batch, greedy=True, priority_mask=self.priority_mask, enc=enc)
             out.append(g.orders[:, None])
             if self.mode == "sample":
-                s = rollout(self.policy, batch, greedy=False, samples=self.k,
-                            priority_mask=self.priority_mask, enc=enc, generator=gen)
+                s = rollout(
+                    self.policy,
+                    batch,
+                    greedy=False,
+                    samples=self.k,
+                    priority_mask=self.priority_mask,
+                    enc=enc,
+                    generator=gen,
+                )
                 out.append(s.orders.reshape(b, self.k, n))
         return out
 
-    def solve_arrays(self, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
-                     grid: int | None, step: float = 1.0) -> IntArray:
+    def solve_arrays(
+        self,
+        pois: np.ndarray,
+        high: np.ndarray,
+        starts: np.ndarray,
+        grid: int | None,
+        step: float = 1.0,
+    ) -> IntArray:
         """(B, N) best orders for arrays of same-sized instances."""
         if self._fast is not None and len(pois) < self.fast_below:
             fast = self._fast
             out = []
             for i in range(len(pois)):
-                cands = [fast.greedy(pois[i], high[i], starts[i], self.priority_mask, sym)
-                         for sym in range(8 if self.augment else 1)]
-                cost = batch_steps(np.repeat(pois[i:i + 1], len(cands), 0),
-                                   np.repeat(starts[i:i + 1], len(cands), 0),
-                                   np.stack(cands), grid, step)
+                cands = [
+                    fast.greedy(pois[i], high[i], starts[i], self.priority_mask, sym)
+                    for sym in range(8 if self.augment else 1)
+                ]
+                cost = batch_steps(
+                    np.repeat(pois[i : i + 1], len(cands), 0),
+                    np.repeat(starts[i : i + 1], len(cands), 0),
+                    np.stack(cands),
+                    grid,
+                    step,
+                )
                 out.append(cands[int(np.argmin(cost))])
             return np.stack(out).astype(np.int64)
         res = []
@@ -143,8 +175,13 @@ class NeuralSolver(Solver):
                 if c == 1:
                     res.append(cand[:, 0])
                     continue
-                cost = batch_steps(np.repeat(pois[sl], c, 0), np.repeat(starts[sl], c, 0),
-                                   cand.reshape(b * c, n), grid, step).reshape(b, c)
+                cost = batch_steps(
+                    np.repeat(pois[sl], c, 0),
+                    np.repeat(starts[sl], c, 0),
+                    cand.reshape(b * c, n),
+                    grid,
+                    step,
+                ).reshape(b, c)
                 res.append(cand[np.arange(b), cost.argmin(1)])
         return np.concatenate(res).astype(np.int64)
 
@@ -170,13 +207,19 @@ def available() -> list[str]:
     return names
 
 
-def get_solver(name: str, *, decode: str = "greedy", checkpoint: str | Path | None = None,
-               augment: bool = False) -> Solver:
+def get_solver(
+    name: str,
+    *,
+    decode: str = "greedy",
+    checkpoint: str | Path | None = None,
+    augment: bool = False,
+) -> Solver:
     if name in NEURAL:
         return NeuralSolver(load_policy(name, checkpoint), decode=decode, augment=augment)
     if name == "ortools" and not ortools_available():
-        raise ValueError("policy 'ortools' needs the optional ortools package "
-                         "(pip install 'mavswarm[ortools]')")
+        raise ValueError(
+            "policy 'ortools' needs the optional ortools package (pip install 'mavswarm[ortools]')"
+        )
     if name in CLASSICAL:
         return ClassicalSolver(name)
     raise ValueError(f"unknown policy {name!r}; known: {available()}")

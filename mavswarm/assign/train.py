@@ -68,8 +68,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.baseline not in REINFORCE_BASELINES:
-            raise ValueError(f"baseline must be one of {REINFORCE_BASELINES}, "
-                             f"got {self.baseline!r}")
+            raise ValueError(
+                f"baseline must be one of {REINFORCE_BASELINES}, got {self.baseline!r}"
+            )
         if self.reward not in REWARDS:
             raise ValueError(f"reward must be one of {REWARDS}, got {self.reward!r}")
         if not 1 <= self.augment <= 8:
@@ -103,13 +104,24 @@ def default_network(cfg: TrainConfig) -> Policy:
     """The network trained by default: ``hidden`` units; the transformer with a feed-forward
     width of ``2 * hidden``, 4 heads (8 from 128 units) and the offset term."""
     if cfg.policy == "transformer":
-        return build("transformer", hidden=cfg.hidden, ff=2 * cfg.hidden,
-                     heads=8 if cfg.hidden >= 128 else 4, offsets=True)
+        return build(
+            "transformer",
+            hidden=cfg.hidden,
+            ff=2 * cfg.hidden,
+            heads=8 if cfg.hidden >= 128 else 4,
+            offsets=True,
+        )
     return build(cfg.policy, hidden=cfg.hidden)
 
 
-def greedy_steps(policy: Policy, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
-                 grid: int | None, chunk: int = 512) -> np.ndarray:
+def greedy_steps(
+    policy: Policy,
+    pois: np.ndarray,
+    high: np.ndarray,
+    starts: np.ndarray,
+    grid: int | None,
+    chunk: int = 512,
+) -> np.ndarray:
     """Greedy order steps of a policy on arrays of instances (priority mask on)."""
     out = []
     with torch.inference_mode():
@@ -120,8 +132,9 @@ def greedy_steps(policy: Policy, pois: np.ndarray, high: np.ndarray, starts: np.
     return np.concatenate(out)
 
 
-def reinforce_costs(cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts: np.ndarray,
-                    orders: np.ndarray) -> np.ndarray:
+def reinforce_costs(
+    cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts: np.ndarray, orders: np.ndarray
+) -> np.ndarray:
     """The cost REINFORCE minimises for each order: its steps (``reward="order"``) or minus
     the return of the paper's step environment flying it (``reward="paper"``)."""
     if cfg.reward == "order":
@@ -131,8 +144,12 @@ def reinforce_costs(cfg: TrainConfig, pois: np.ndarray, high: np.ndarray, starts
     return -ret
 
 
-def train(cfg: TrainConfig, *, init: Policy | None = None,
-          on_progress: Callable[[Progress], None] | None = None) -> TrainResult:
+def train(
+    cfg: TrainConfig,
+    *,
+    init: Policy | None = None,
+    on_progress: Callable[[Progress], None] | None = None,
+) -> TrainResult:
     """Train ``cfg.policy`` (or continue ``init``) until the time or iteration budget ends."""
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -144,8 +161,9 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
     vp, vh, vs = random_arrays(cfg.val_size, setting, np.random.default_rng(cfg.val_seed))
     frozen: RolloutBaseline | None = None
     if cfg.baseline == "rollout":
-        frozen = RolloutBaseline(policy, lambda p: greedy_steps(p, vp, vh, vs, cfg.grid),
-                                 cfg.ttest_p)
+        frozen = RolloutBaseline(
+            policy, lambda p: greedy_steps(p, vp, vh, vs, cfg.grid), cfg.ttest_p
+        )
     ema = EmaBaseline(cfg.ema_beta)
     budget_s = cfg.minutes * 60.0
     t0 = time.monotonic()
@@ -177,16 +195,21 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
         if cfg.iterations <= 0 and elapsed >= budget_s:
             break
         frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
-        lr = cfg.lr * (cfg.lr_final_fraction + (1 - cfg.lr_final_fraction) * 0.5 * (
-            1 + math.cos(math.pi * frac)))
+        lr = cfg.lr * (
+            cfg.lr_final_fraction
+            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
+        )
         for gparam in opt.param_groups:
             gparam["lr"] = lr
         pois, high, starts = random_arrays(cfg.batch, setting, rng)
         batch = augmented_batch(pois, high, starts, cfg.augment)
         dec = rollout(policy, batch, greedy=False, samples=cfg.samples)
         rep = group
-        p_rep, h_rep, s_rep = (np.repeat(pois, rep, 0), np.repeat(high, rep, 0),
-                               np.repeat(starts, rep, 0))
+        p_rep, h_rep, s_rep = (
+            np.repeat(pois, rep, 0),
+            np.repeat(high, rep, 0),
+            np.repeat(starts, rep, 0),
+        )
         cost = reinforce_costs(cfg, p_rep, h_rep, s_rep, dec.orders.numpy())
         if cfg.baseline == "pomo":
             base = pomo_baseline(cost, group)
@@ -219,8 +242,9 @@ def train(cfg: TrainConfig, *, init: Policy | None = None,
     return result
 
 
-def save_checkpoint(result: TrainResult, path_pt: str | Path, extra: dict[str, Any] | None = None
-                    ) -> dict[str, Any]:
+def save_checkpoint(
+    result: TrainResult, path_pt: str | Path, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Write ``NAME.pt`` (config + weights) and a ``.json`` beside it with training stats."""
     pt = Path(path_pt)
     pol = result.policy

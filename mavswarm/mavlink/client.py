@@ -141,8 +141,13 @@ class Connection:
         """Send a COMMAND_LONG and wait for its final ack; raises CommandFailed /
         ProtocolTimeout (from the command machine) unless it was accepted."""
         rid = self.commands.send_long(
-            command, params, target_system=target_system, target_component=target_component,
-            now_s=self.node.now(), timeout_s=timeout_s, retries=retries,
+            command,
+            params,
+            target_system=target_system,
+            target_component=target_component,
+            now_s=self.node.now(),
+            timeout_s=timeout_s,
+            retries=retries,
         )
         return await self.results.command(rid)
 
@@ -160,8 +165,15 @@ class Connection:
     ) -> CommandFinished:
         """Send a COMMAND_INT and wait for its final ack (errors as :meth:`command_long`)."""
         rid = self.commands.send_int(
-            command, params, frame=frame, x=x, y=y, z=z, target_system=target_system,
-            target_component=target_component, now_s=self.node.now(),
+            command,
+            params,
+            frame=frame,
+            x=x,
+            y=y,
+            z=z,
+            target_system=target_system,
+            target_component=target_component,
+            now_s=self.node.now(),
         )
         return await self.results.command(rid)
 
@@ -199,8 +211,12 @@ class Connection:
         return self.vehicles()
 
     def messages(
-        self, *types: str, sysid: int | None = None, maxsize: int = 1000,
-        raise_on_loss: bool = True, compid: int | None = None,
+        self,
+        *types: str,
+        sysid: int | None = None,
+        maxsize: int = 1000,
+        raise_on_loss: bool = True,
+        compid: int | None = None,
     ) -> AsyncIterator[Message]:
         """Every decoded message (of the given types, from the given system) as an async
         iterator; when the consumer falls ``maxsize`` behind, the oldest are dropped.
@@ -272,12 +288,20 @@ class VehicleHandle:
     # -- commands ----------------------------------------------------------------------------
 
     async def command_long(
-        self, command: int, params: Sequence[float] = (), *, timeout_s: float | None = None,
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        timeout_s: float | None = None,
         retries: int | None = None,
     ) -> CommandFinished:
         return await self.conn.command_long(
-            command, params, target_system=self.sysid, target_component=self.compid,
-            timeout_s=timeout_s, retries=retries,
+            command,
+            params,
+            target_system=self.sysid,
+            target_component=self.compid,
+            timeout_s=timeout_s,
+            retries=retries,
         )
 
     async def arm(self, *, force: bool = False) -> None:
@@ -348,16 +372,34 @@ class VehicleHandle:
         node = self.conn.node
         mask = _VELOCITY_ONLY if yaw_rate_rad_s is None else _VELOCITY_YAW_RATE
         boot_ms = int(node.now() * 1000) & 0xFFFFFFFF
-        node.send(mav.MAVLink_set_position_target_local_ned_message(
-            boot_ms, self.sysid, self.compid, mav.MAV_FRAME_LOCAL_NED, mask,
-            0.0, 0.0, 0.0, float(vn_m_s), float(ve_m_s), float(vd_m_s), 0.0, 0.0, 0.0,
-            0.0, 0.0 if yaw_rate_rad_s is None else float(yaw_rate_rad_s),
-        ))
+        node.send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                boot_ms,
+                self.sysid,
+                self.compid,
+                mav.MAV_FRAME_LOCAL_NED,
+                mask,
+                0.0,
+                0.0,
+                0.0,
+                float(vn_m_s),
+                float(ve_m_s),
+                float(vd_m_s),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0 if yaw_rate_rad_s is None else float(yaw_rate_rad_s),
+            )
+        )
 
     # -- missions ----------------------------------------------------------------------------
 
     async def upload_mission(
-        self, items: Sequence[MissionItem], *, mission_type: int = MISSION,
+        self,
+        items: Sequence[MissionItem],
+        *,
+        mission_type: int = MISSION,
         verify: bool | None = None,
     ) -> None:
         """Upload a list (renumbered ``seq = index``); returns once the vehicle accepted it
@@ -369,27 +411,45 @@ class VehicleHandle:
         conn = self.conn
         check = conn.config.verify_uploads if verify is None else verify
         skip_home = self.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
-        await conn.results.mission((self.sysid, self.compid), lambda: conn.missions.start_upload(
-            items, mission_type, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(), verify=check, skip_home=skip_home,
-        ))
+        await conn.results.mission(
+            (self.sysid, self.compid),
+            lambda: conn.missions.start_upload(
+                items,
+                mission_type,
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+                verify=check,
+                skip_home=skip_home,
+            ),
+        )
 
     async def download_mission(self, *, mission_type: int = MISSION) -> tuple[MissionItem, ...]:
         conn = self.conn
         target = (self.sysid, self.compid)
-        ev = await conn.results.mission(target, lambda: conn.missions.start_download(
-            mission_type, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(),
-        ))
+        ev = await conn.results.mission(
+            target,
+            lambda: conn.missions.start_download(
+                mission_type,
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+            ),
+        )
         assert isinstance(ev, DownloadComplete)
         return ev.items
 
     async def clear_mission(self, *, mission_type: int = MISSION) -> None:
         conn = self.conn
-        await conn.results.mission((self.sysid, self.compid), lambda: conn.missions.start_clear(
-            mission_type, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(),
-        ))
+        await conn.results.mission(
+            (self.sysid, self.compid),
+            lambda: conn.missions.start_clear(
+                mission_type,
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+            ),
+        )
 
     # -- parameters --------------------------------------------------------------------------
 
@@ -401,10 +461,16 @@ class VehicleHandle:
     async def get_param(self, name: str) -> Value:
         """Read one parameter by name (PARAM_REQUEST_READ); ParamError / ProtocolTimeout."""
         conn, target = self.conn, (self.sysid, self.compid)
-        ev = await conn.results.param((target, "read", name), lambda: conn.params.start_read(
-            name, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(), encoding=self._param_encoding,
-        ))
+        ev = await conn.results.param(
+            (target, "read", name),
+            lambda: conn.params.start_read(
+                name,
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+                encoding=self._param_encoding,
+            ),
+        )
         assert isinstance(ev, ParamReadComplete)
         return ev.param.value
 
@@ -412,18 +478,31 @@ class VehicleHandle:
         """Set a parameter (PARAM_SET), confirmed by the vehicle's PARAM_VALUE; ParamRejected
         (a ParamError) if the vehicle kept another value."""
         conn, target = self.conn, (self.sysid, self.compid)
-        await conn.results.param((target, "set", name), lambda: conn.params.start_set(
-            name, value, param_type, target_system=self.sysid, target_component=self.compid,
-            now_s=conn.node.now(), encoding=self._param_encoding,
-        ))
+        await conn.results.param(
+            (target, "set", name),
+            lambda: conn.params.start_set(
+                name,
+                value,
+                param_type,
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+                encoding=self._param_encoding,
+            ),
+        )
 
     async def list_params(self) -> tuple[Param, ...]:
         """Every parameter of the vehicle, by index (PARAM_REQUEST_LIST)."""
         conn, target = self.conn, (self.sysid, self.compid)
-        ev = await conn.results.param((target, "list", ""), lambda: conn.params.start_list(
-            target_system=self.sysid, target_component=self.compid, now_s=conn.node.now(),
-            encoding=self._param_encoding,
-        ))
+        ev = await conn.results.param(
+            (target, "list", ""),
+            lambda: conn.params.start_list(
+                target_system=self.sysid,
+                target_component=self.compid,
+                now_s=conn.node.now(),
+                encoding=self._param_encoding,
+            ),
+        )
         assert isinstance(ev, ParamListComplete)
         return ev.params
 
@@ -436,16 +515,22 @@ class VehicleHandle:
         ends with :class:`~mavswarm.mavlink.errors.LinkLost` when the vehicle's HEARTBEAT stops
         for ``ConnectionConfig.lost_after_s`` (at once if the vehicle is lost already); after
         :meth:`wait_alive`, a new iteration goes on cleanly."""
-        return self.conn.messages(*types, sysid=self.sysid, maxsize=maxsize,
-                                  raise_on_loss=raise_on_loss, compid=self.compid)
+        return self.conn.messages(
+            *types,
+            sysid=self.sysid,
+            maxsize=maxsize,
+            raise_on_loss=raise_on_loss,
+            compid=self.compid,
+        )
 
     async def positions(
         self, *, maxsize: int = 100, raise_on_loss: bool = True
     ) -> AsyncIterator[Position]:
         """GLOBAL_POSITION_INT of this vehicle as :class:`Position` values (ends with
         LinkLost, as :meth:`telemetry`)."""
-        async for msg in self.telemetry("GLOBAL_POSITION_INT", maxsize=maxsize,
-                                        raise_on_loss=raise_on_loss):
+        async for msg in self.telemetry(
+            "GLOBAL_POSITION_INT", maxsize=maxsize, raise_on_loss=raise_on_loss
+        ):
             yield Position.from_message(msg)
 
     async def wait_alive(self, *, timeout_s: float = 10.0) -> None:
@@ -464,15 +549,16 @@ class VehicleHandle:
 
 
 @contextlib.asynccontextmanager
-async def connect(
-    url: str, *, config: ConnectionConfig | None = None
-) -> AsyncIterator[Connection]:
+async def connect(url: str, *, config: ConnectionConfig | None = None) -> AsyncIterator[Connection]:
     """``async with connect("udpin:0.0.0.0:14550") as conn:`` a ground station on ``url``
     (connection strings: :mod:`mavswarm.mavlink.transport`)."""
     cfg = config or ConnectionConfig()
     transport = await open_transport(url, loss=cfg.loss)
     node = Node(
-        transport, system_id=cfg.system_id, component_id=cfg.component_id, signing=cfg.signing,
+        transport,
+        system_id=cfg.system_id,
+        component_id=cfg.component_id,
+        signing=cfg.signing,
         router=Router(RouterConfig(lost_after_s=cfg.lost_after_s)),
     )
     conn = Connection(node, cfg)

@@ -33,12 +33,23 @@ DEFAULT_BAUD = 57600
 
 # scheme -> kind, for "kind:..." (pymavlink) and "scheme://..." (MAVSDK) forms
 _PLAIN: dict[str, Kind] = {
-    "udpin": "udpin", "udp": "udpin", "udpout": "udpout", "udpbcast": "udpout",
-    "tcp": "tcp", "tcpout": "tcp", "tcpin": "tcpin", "serial": "serial",
+    "udpin": "udpin",
+    "udp": "udpin",
+    "udpout": "udpout",
+    "udpbcast": "udpout",
+    "tcp": "tcp",
+    "tcpout": "tcp",
+    "tcpin": "tcpin",
+    "serial": "serial",
 }
 _URL: dict[str, Kind] = {
-    "udpin": "udpin", "udp": "udpin", "udpout": "udpout",
-    "tcp": "tcp", "tcpout": "tcp", "tcpin": "tcpin", "serial": "serial",
+    "udpin": "udpin",
+    "udp": "udpin",
+    "udpout": "udpout",
+    "tcp": "tcp",
+    "tcpout": "tcp",
+    "tcpin": "tcpin",
+    "serial": "serial",
 }
 _LISTENING = ("udpin", "tcpin")
 
@@ -70,8 +81,9 @@ def parse_connection_string(url: str) -> Endpoint:
         kind = _URL.get(scheme.lower())
         if kind is None:
             raise ConnectionStringError(
-                url, f"unknown scheme {scheme!r}://; expected one of "
-                + ", ".join(f"{s}://" for s in _URL)
+                url,
+                f"unknown scheme {scheme!r}://; expected one of "
+                + ", ".join(f"{s}://" for s in _URL),
             )
     elif text.startswith("/") or text.upper().startswith("COM"):
         kind, rest = "serial", text  # a bare device path, as pymavlink accepts
@@ -80,9 +92,11 @@ def parse_connection_string(url: str) -> Endpoint:
         kind = _PLAIN.get(scheme.lower()) if sep else None
         if kind is None:
             raise ConnectionStringError(
-                url, f"unknown kind {scheme!r}; expected KIND:... with KIND one of "
-                + ", ".join(KINDS) + " (or MAVSDK's udpin://, udpout://, tcpin://, tcpout://, "
-                "serial://)"
+                url,
+                f"unknown kind {scheme!r}; expected KIND:... with KIND one of "
+                + ", ".join(KINDS)
+                + " (or MAVSDK's udpin://, udpout://, tcpin://, tcpout://, "
+                "serial://)",
             )
     if kind == "serial":
         return _parse_serial(url, rest)

@@ -59,12 +59,24 @@ ARDUCOPTER_MODES: dict[str, int] = {
 
 # PX4 main modes and AUTO sub modes (px4_custom_mode.h)
 PX4_MAIN_MODES: dict[str, int] = {
-    "MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
-    "STABILIZED": 7, "RATTITUDE": 8,
+    "MANUAL": 1,
+    "ALTCTL": 2,
+    "POSCTL": 3,
+    "AUTO": 4,
+    "ACRO": 5,
+    "OFFBOARD": 6,
+    "STABILIZED": 7,
+    "RATTITUDE": 8,
 }
 PX4_AUTO_SUB_MODES: dict[str, int] = {
-    "READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6,
-    "FOLLOW_TARGET": 8, "PRECLAND": 9,
+    "READY": 1,
+    "TAKEOFF": 2,
+    "LOITER": 3,
+    "MISSION": 4,
+    "RTL": 5,
+    "LAND": 6,
+    "FOLLOW_TARGET": 8,
+    "PRECLAND": 9,
 }
 PX4_MODES: dict[str, tuple[int, int]] = {
     **{name: (main, 0) for name, main in PX4_MAIN_MODES.items() if name != "AUTO"},
@@ -72,12 +84,19 @@ PX4_MODES: dict[str, tuple[int, int]] = {
 }
 # names that mean the same on both autopilots, so a swarm of mixed vehicles can share them
 _PX4_ALIASES = {
-    "MISSION": "AUTO.MISSION", "AUTO": "AUTO.MISSION", "LOITER": "AUTO.LOITER",
-    "HOLD": "AUTO.LOITER", "RTL": "AUTO.RTL", "LAND": "AUTO.LAND", "TAKEOFF": "AUTO.TAKEOFF",
-    "GUIDED": "OFFBOARD", "POSITION": "POSCTL", "ALTITUDE": "ALTCTL", "STABILIZE": "STABILIZED",
+    "MISSION": "AUTO.MISSION",
+    "AUTO": "AUTO.MISSION",
+    "LOITER": "AUTO.LOITER",
+    "HOLD": "AUTO.LOITER",
+    "RTL": "AUTO.RTL",
+    "LAND": "AUTO.LAND",
+    "TAKEOFF": "AUTO.TAKEOFF",
+    "GUIDED": "OFFBOARD",
+    "POSITION": "POSCTL",
+    "ALTITUDE": "ALTCTL",
+    "STABILIZE": "STABILIZED",
 }
-_ARDU_ALIASES = {"MISSION": "AUTO", "HOLD": "LOITER", "POSITION": "POSHOLD",
-                 "ALTITUDE": "ALT_HOLD"}
+_ARDU_ALIASES = {"MISSION": "AUTO", "HOLD": "LOITER", "POSITION": "POSHOLD", "ALTITUDE": "ALT_HOLD"}
 
 
 def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:

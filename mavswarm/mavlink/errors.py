@@ -29,9 +29,7 @@ class CommandFailed(ProtocolError):
         self.result_param2 = result_param2
         cmd = mav.enums["MAV_CMD"].get(command)
         res = mav.enums["MAV_RESULT"].get(result)
-        super().__init__(
-            f"{cmd.name if cmd else command} failed: {res.name if res else result}"
-        )
+        super().__init__(f"{cmd.name if cmd else command} failed: {res.name if res else result}")
 
 
 class MissionFailed(ProtocolError):
@@ -57,8 +55,10 @@ class MissionConflict(MissionFailed):
 
         super().__init__(mission_type, int(mav.MAV_MISSION_ERROR), "mission upload")
         self.problem = problem
-        self.args = (f"mission upload (type {mission_type}) failed: {problem}; is another "
-                     "ground station using the same system/component ids?",)
+        self.args = (
+            f"mission upload (type {mission_type}) failed: {problem}; is another "
+            "ground station using the same system/component ids?",
+        )
 
 
 class SigningError(ProtocolError):
@@ -110,8 +110,9 @@ class UnknownMode(ProtocolError, ValueError):
         self.name = name
         self.autopilot = autopilot
         self.known = known
-        super().__init__(f"unknown flight mode {name!r} for autopilot {autopilot}; "
-                         f"known: {', '.join(known)}")
+        super().__init__(
+            f"unknown flight mode {name!r} for autopilot {autopilot}; known: {', '.join(known)}"
+        )
 
 
 class VehicleNotFound(ProtocolError, LookupError):

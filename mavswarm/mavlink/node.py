@@ -231,8 +231,7 @@ class Node:
                     events = machine.handle(msg, now)
                 except Exception:  # a machine bug must not kill the receive loop
                     self.machine_errors += 1
-                    log.exception("%s.handle failed on %s", type(machine).__name__,
-                                  msg.get_type())
+                    log.exception("%s.handle failed on %s", type(machine).__name__, msg.get_type())
                     continue
                 if events:
                     self._emit(events)
@@ -272,4 +271,3 @@ async def open_node(
     )
     node.start()
     return node
-

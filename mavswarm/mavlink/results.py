@@ -41,9 +41,7 @@ class PendingResults:
     """The futures of one connection's running commands, mission transfers and parameter
     operations, resolved from ``node``'s events."""
 
-    def __init__(
-        self, node: Node, commands: CommandClient, missions: MissionClient
-    ) -> None:
+    def __init__(self, node: Node, commands: CommandClient, missions: MissionClient) -> None:
         self.node = node
         self.commands = commands
         self.missions = missions
@@ -57,13 +55,15 @@ class PendingResults:
             fut = self._command_waiters.pop(ev.request_id, None)
             if fut is not None and not fut.done():
                 fut.set_result(ev)
-        elif isinstance(ev, UploadComplete | DownloadComplete | ClearComplete
-                        | MissionTransferFailed):
+        elif isinstance(
+            ev, UploadComplete | DownloadComplete | ClearComplete | MissionTransferFailed
+        ):
             fut2 = self._mission_waiters.pop((ev.target_system, ev.target_component), None)
             if fut2 is not None and not fut2.done():
                 fut2.set_result(ev)
-        elif isinstance(ev, ParamListComplete | ParamReadComplete | ParamSetComplete
-                        | ParamTransferFailed):
+        elif isinstance(
+            ev, ParamListComplete | ParamReadComplete | ParamSetComplete | ParamTransferFailed
+        ):
             target = (ev.target_system, ev.target_component)
             if isinstance(ev, ParamListComplete):
                 keys = [(target, "list", "")]

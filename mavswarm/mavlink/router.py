@@ -61,9 +61,9 @@ class SystemInfo:
     @property
     def is_vehicle(self) -> bool:
         """An autopilot (not a GCS, not a companion/peripheral without autopilot)."""
-        return (
-            self.autopilot != mav.MAV_AUTOPILOT_INVALID
-            and self.mav_type not in (mav.MAV_TYPE_GCS, mav.MAV_TYPE_ONBOARD_CONTROLLER)
+        return self.autopilot != mav.MAV_AUTOPILOT_INVALID and self.mav_type not in (
+            mav.MAV_TYPE_GCS,
+            mav.MAV_TYPE_ONBOARD_CONTROLLER,
         )
 
     @property

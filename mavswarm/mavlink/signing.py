@@ -76,8 +76,10 @@ class SigningConfig:
         if not isinstance(self.secret_key, bytes | bytearray) or len(self.secret_key) != KEY_LEN:
             got = len(self.secret_key) if isinstance(self.secret_key, bytes | bytearray) else None
             raise SigningError(f"secret_key must be {KEY_LEN} bytes, got {got!r}")
-        if isinstance(self.link_id, bool) or not isinstance(self.link_id, int) or not (
-            0 <= self.link_id <= 255
+        if (
+            isinstance(self.link_id, bool)
+            or not isinstance(self.link_id, int)
+            or not (0 <= self.link_id <= 255)
         ):
             raise SigningError(f"link_id must be an integer 0..255, got {self.link_id!r}")
         object.__setattr__(self, "secret_key", bytes(self.secret_key))

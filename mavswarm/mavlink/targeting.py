@@ -90,12 +90,15 @@ PX4_MISSION = TargetRule(
     broadcast_system=False,
     components=frozenset({mav.MAV_COMP_ID_ALL, mav.MAV_COMP_ID_MISSIONPLANNER}),
 )
-BROADCAST_ANY_COMPONENT = TargetRule(broadcast_system=True, components=frozenset(),
-                                     any_component=True)
-PX4_BROADCAST_COMMANDS: frozenset[int] = frozenset({
-    mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-    mav.MAV_CMD_REQUEST_PROTOCOL_VERSION,
-})
+BROADCAST_ANY_COMPONENT = TargetRule(
+    broadcast_system=True, components=frozenset(), any_component=True
+)
+PX4_BROADCAST_COMMANDS: frozenset[int] = frozenset(
+    {
+        mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+        mav.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+    }
+)
 
 
 def rule_for(autopilot: int | None, service: Service, command: int | None = None) -> TargetRule:
@@ -111,9 +114,7 @@ def rule_for(autopilot: int | None, service: Service, command: int | None = None
     return EXACT_SYSTEM
 
 
-def addressed_to(
-    msg: Any, system_id: int, component_id: int, rule: TargetRule = ROUTING
-) -> bool:
+def addressed_to(msg: Any, system_id: int, component_id: int, rule: TargetRule = ROUTING) -> bool:
     """Whether ``msg`` is for the component ``(system_id, component_id)`` under ``rule``
     (always true for a message without a ``target_system`` field)."""
     target_system = getattr(msg, "target_system", None)

@@ -101,8 +101,9 @@ class _Subscription:
         sysid, compid = self._watch
         if compid is not None:
             return self._router.system(sysid, compid)
-        found = [i for i in self._router.systems(include_lost=True)
-                 if i.sysid == sysid and i.is_vehicle]
+        found = [
+            i for i in self._router.systems(include_lost=True) if i.sysid == sysid and i.is_vehicle
+        ]
         alive = [i for i in found if self._router.is_alive(i.sysid, i.compid)]
         candidates = alive or found
         return candidates[0] if candidates else None
@@ -126,8 +127,11 @@ class _Subscription:
         info = self._router.system(ev.sysid, ev.compid)
         if compid is None and (info is None or not info.is_vehicle):
             return  # another component of that system (a camera, a companion)
-        self._lose(LinkLost(ev.sysid, ev.silence_s,
-                            last_heard_s=None if info is None else info.last_heard_s))
+        self._lose(
+            LinkLost(
+                ev.sysid, ev.silence_s, last_heard_s=None if info is None else info.last_heard_s
+            )
+        )
 
     def close(self) -> None:
         for unsubscribe in self._unsubscribes:

@@ -101,8 +101,10 @@ class Transport(abc.ABC):
     def _deliver(self, data: bytes, peer: Peer) -> None:
         if self._closed:
             return
-        if self._rng_in is not None and self._loss is not None and (
-            self._rng_in.random() < self._loss.drop_rate
+        if (
+            self._rng_in is not None
+            and self._loss is not None
+            and (self._rng_in.random() < self._loss.drop_rate)
         ):
             self.stats.dropped_in += 1
             return
@@ -114,8 +116,10 @@ class Transport(abc.ABC):
             self.stats.overflow += 1
 
     def _drop_out(self) -> bool:
-        if self._rng_out is not None and self._loss is not None and (
-            self._rng_out.random() < self._loss.drop_rate
+        if (
+            self._rng_out is not None
+            and self._loss is not None
+            and (self._rng_out.random() < self._loss.drop_rate)
         ):
             self.stats.dropped_out += 1
             return True
@@ -328,9 +332,11 @@ class TcpTransport(Transport):
     def send(self, data: bytes, peer: Peer | None = None) -> None:
         if self._closed:
             raise TransportClosed(f"{self.endpoint}: closed")
-        conns = list(self._conns.values()) if peer is None else [
-            c for c in (self._conns.get(peer),) if c is not None
-        ]
+        conns = (
+            list(self._conns.values())
+            if peer is None
+            else [c for c in (self._conns.get(peer),) if c is not None]
+        )
         if not conns:
             self.stats.no_peer += 1
             return

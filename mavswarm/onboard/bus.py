@@ -199,8 +199,9 @@ class LocalBus(PeerViews):
 
 
 @asynccontextmanager
-async def _open_local(hub: LocalHub, swarm: str, sysid: int, lost_after_s: float
-                      ) -> AsyncIterator[LocalBus]:
+async def _open_local(
+    hub: LocalHub, swarm: str, sysid: int, lost_after_s: float
+) -> AsyncIterator[LocalBus]:
     bus = LocalBus(hub, swarm, sysid, lost_after_s)
     hub._join(bus)
     clean = False
@@ -237,10 +238,16 @@ def _check_args(swarm: str, sysid: int, keepalive_s: float, lost_after_s: float)
         raise BusError("keepalive_s and lost_after_s must be positive")
 
 
-def open_bus(url: str, *, swarm: str, sysid: int, hub: LocalHub | None = None,
-             keepalive_s: float = DEFAULT_KEEPALIVE_S,
-             lost_after_s: float = DEFAULT_LOST_AFTER_S,
-             clock: Callable[[], float] = time.monotonic) -> AbstractAsyncContextManager[Bus]:
+def open_bus(
+    url: str,
+    *,
+    swarm: str,
+    sysid: int,
+    hub: LocalHub | None = None,
+    keepalive_s: float = DEFAULT_KEEPALIVE_S,
+    lost_after_s: float = DEFAULT_LOST_AFTER_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> AbstractAsyncContextManager[Bus]:
     """Open vehicle ``sysid``'s bus to swarm ``swarm``: ``async with open_bus(...) as bus``.
 
     ``url``: ``local`` (in-process; ``hub`` or the module's :data:`DEFAULT_HUB`) or
@@ -258,6 +265,12 @@ def open_bus(url: str, *, swarm: str, sysid: int, hub: LocalHub | None = None,
     if url.startswith("mqtt://"):
         from mavswarm.onboard.bus_mqtt import open_mqtt, parse_mqtt_url
 
-        return open_mqtt(parse_mqtt_url(url), swarm=swarm, sysid=sysid,
-                         keepalive_s=keepalive_s, lost_after_s=lost_after_s, clock=clock)
+        return open_mqtt(
+            parse_mqtt_url(url),
+            swarm=swarm,
+            sysid=sysid,
+            keepalive_s=keepalive_s,
+            lost_after_s=lost_after_s,
+            clock=clock,
+        )
     raise BusError(f"bus URL must be 'local' or 'mqtt://[user:pass@]HOST:PORT', got {url!r}")

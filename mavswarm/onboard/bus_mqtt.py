@@ -79,9 +79,12 @@ def parse_mqtt_url(url: str) -> MqttUrl:
         raise BusError(f"bad bus URL {url!r}: {e}") from None
     if u.scheme != "mqtt" or not u.hostname or u.path not in ("", "/") or u.query:
         raise BusError(f"bus URL must be mqtt://[user:pass@]HOST:PORT, got {url!r}")
-    return MqttUrl(u.hostname, port or 1883,
-                   unquote(u.username) if u.username is not None else None,
-                   unquote(u.password) if u.password is not None else None)
+    return MqttUrl(
+        u.hostname,
+        port or 1883,
+        unquote(u.username) if u.username is not None else None,
+        unquote(u.password) if u.password is not None else None,
+    )
 
 
 def topic_prefix(swarm: str) -> str:
@@ -103,8 +106,15 @@ class _DispatchQueue(asyncio.Queue[aiomqtt.Message]):
 class MqttBus(PeerViews):
     """One vehicle's MQTT bus (see :class:`mavswarm.onboard.bus.Bus`)."""
 
-    def __init__(self, url: MqttUrl, swarm: str, sysid: int, keepalive_s: float,
-                 lost_after_s: float, clock: Callable[[], float]) -> None:
+    def __init__(
+        self,
+        url: MqttUrl,
+        swarm: str,
+        sysid: int,
+        keepalive_s: float,
+        lost_after_s: float,
+        clock: Callable[[], float],
+    ) -> None:
         self.url = url
         self.swarm = swarm
         self.sysid = sysid
@@ -155,17 +165,25 @@ class MqttBus(PeerViews):
         self._dirty_mapped = True
         self._wake.set()
 
-
     # -- connection -----------------------------------------------------------------------
 
     def _client_for(self) -> aiomqtt.Client:
-        will = aiomqtt.Will(self.topic("alive"), encode_alive(self.sysid, time.time(), False),
-                            qos=1, retain=True)
+        will = aiomqtt.Will(
+            self.topic("alive"), encode_alive(self.sysid, time.time(), False), qos=1, retain=True
+        )
         queue = type("BusQueue", (_DispatchQueue,), {"bus": self})
-        return aiomqtt.Client(self.url.host, self.url.port, username=self.url.username,
-                              password=self.url.password, identifier=self.identifier,
-                              keepalive=self.keepalive_s, will=will, clean_session=True,
-                              timeout=max(2.0, 2.0 * self.keepalive_s), queue_type=queue)
+        return aiomqtt.Client(
+            self.url.host,
+            self.url.port,
+            username=self.url.username,
+            password=self.url.password,
+            identifier=self.identifier,
+            keepalive=self.keepalive_s,
+            will=will,
+            clean_session=True,
+            timeout=max(2.0, 2.0 * self.keepalive_s),
+            queue_type=queue,
+        )
 
     async def run(self) -> None:
         """Keep a connection open until cancelled, reconnecting with backoff."""
@@ -189,8 +207,9 @@ class MqttBus(PeerViews):
 
     async def _session(self, client: aiomqtt.Client) -> None:
         await client.subscribe(f"{self.prefix}/+/+", qos=1)
-        await client.publish(self.topic("alive"), encode_alive(self.sysid, time.time(), True),
-                             qos=1, retain=True)
+        await client.publish(
+            self.topic("alive"), encode_alive(self.sysid, time.time(), True), qos=1, retain=True
+        )
         self._dirty_state = self._state is not None
         self._dirty_mapped = bool(self._own_mapped)
         self._wake.set()
@@ -212,24 +231,25 @@ class MqttBus(PeerViews):
         if self._pose is not None:
             pose, self._pose = self._pose, None
             try:
-                await client.publish(self.topic("pose"), encode_pose(pose), qos=0,
-                                     retain=False)
+                await client.publish(self.topic("pose"), encode_pose(pose), qos=0, retain=False)
             except aiomqtt.MqttError:
                 self.poses_dropped += 1
                 raise
         if self._dirty_state and self._state is not None:
             self._dirty_state = False
             try:
-                await client.publish(self.topic("state"), encode_state(self._state), qos=1,
-                                     retain=True)
+                await client.publish(
+                    self.topic("state"), encode_state(self._state), qos=1, retain=True
+                )
             except BaseException:
                 self._dirty_state = True
                 raise
         if self._dirty_mapped:
             self._dirty_mapped = False
             try:
-                await client.publish(self.topic("mapped"), encode_mapped(self._own_mapped),
-                                     qos=1, retain=True)
+                await client.publish(
+                    self.topic("mapped"), encode_mapped(self._own_mapped), qos=1, retain=True
+                )
             except BaseException:
                 self._dirty_mapped = True
                 raise
@@ -305,15 +325,25 @@ class MqttBus(PeerViews):
                 if clean:  # an empty retained payload deletes the retained alive
                     await client.publish(self.topic("alive"), b"", qos=1, retain=True)
                 else:
-                    await client.publish(self.topic("alive"),
-                                         encode_alive(self.sysid, time.time(), False),
-                                         qos=1, retain=True)
+                    await client.publish(
+                        self.topic("alive"),
+                        encode_alive(self.sysid, time.time(), False),
+                        qos=1,
+                        retain=True,
+                    )
 
 
 @asynccontextmanager
-async def open_mqtt(url: MqttUrl, *, swarm: str, sysid: int, keepalive_s: float,
-                    lost_after_s: float, clock: Callable[[], float] = time.monotonic,
-                    connect_timeout_s: float = CONNECT_TIMEOUT_S) -> AsyncIterator[MqttBus]:
+async def open_mqtt(
+    url: MqttUrl,
+    *,
+    swarm: str,
+    sysid: int,
+    keepalive_s: float,
+    lost_after_s: float,
+    clock: Callable[[], float] = time.monotonic,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
+) -> AsyncIterator[MqttBus]:
     """Connect (waiting up to ``connect_timeout_s`` for the first connection), yield the bus,
     keep it connected, and close it as :func:`mavswarm.onboard.bus.open_bus` describes."""
     bus = MqttBus(url, swarm, sysid, keepalive_s, lost_after_s, clock)
@@ -323,8 +353,10 @@ async def open_mqtt(url: MqttUrl, *, swarm: str, sysid: int, keepalive_s: float,
             async with asyncio.timeout(connect_timeout_s):
                 await bus.connected.wait()
         except TimeoutError:
-            raise BusError(f"bus: no MQTT broker answered at {url.host}:{url.port} within "
-                           f"{connect_timeout_s:g} s ({bus.last_error or 'no answer'})") from None
+            raise BusError(
+                f"bus: no MQTT broker answered at {url.host}:{url.port} within "
+                f"{connect_timeout_s:g} s ({bus.last_error or 'no answer'})"
+            ) from None
         clean = False
         try:
             yield bus

@@ -61,9 +61,14 @@ class StubLog:
     @classmethod
     def read(cls, path: Path) -> StubLog:
         with np.load(path, allow_pickle=False) as z:
-            return cls(z["t_s"].astype(float), z["system_id"].astype(np.int64),
-                       z["truth_ned_m"].astype(float), z["reported_ned_m"].astype(float),
-                       json.loads(str(z["summary_json"])), json.loads(str(z["events_json"])))
+            return cls(
+                z["t_s"].astype(float),
+                z["system_id"].astype(np.int64),
+                z["truth_ned_m"].astype(float),
+                z["reported_ned_m"].astype(float),
+                json.loads(str(z["summary_json"])),
+                json.loads(str(z["events_json"])),
+            )
 
     def min_separation_m(self) -> float:
         p = self.truth_ned_m
@@ -88,8 +93,9 @@ def pose_errors(log: StubLog, results: Sequence[LoopResult]) -> dict[str, float]
         c = int(cols[0])
         t = np.asarray(r.track_t_s)
         ok = (t >= log.t_s[0]) & (t <= log.t_s[-1])
-        truth = np.column_stack([np.interp(t[ok], log.t_s, log.truth_ned_m[:, c, k])
-                                 for k in range(2)])
+        truth = np.column_stack(
+            [np.interp(t[ok], log.t_s, log.truth_ned_m[:, c, k]) for k in range(2)]
+        )
         raw_e.append(np.linalg.norm(np.asarray(r.track_raw_ned_m)[ok, :2] - truth, axis=1))
         est_e.append(np.linalg.norm(np.asarray(r.track_est_ned_m)[ok, :2] - truth, axis=1))
     if not raw_e:
@@ -108,13 +114,19 @@ def plot_flight(s: Scenario, log: StubLog, png: Path, title: str) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 7))
     for b in s.box_array():
-        ax.add_patch(Rectangle((b[0, 1], b[0, 0]), b[1, 1] - b[0, 1], b[1, 0] - b[0, 0],
-                               color="tab:gray", alpha=0.6))
+        ax.add_patch(
+            Rectangle(
+                (b[0, 1], b[0, 0]),
+                b[1, 1] - b[0, 1],
+                b[1, 0] - b[0, 0],
+                color="tab:gray",
+                alpha=0.6,
+            )
+        )
     if s.pois:
         pois, high = s.poi_array(), s.priority_array()
         ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
-        ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red",
-                   label="high PoI")
+        ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red", label="high PoI")
     for i, sid in enumerate(log.system_id):
         tr = log.truth_ned_m[:, i, :]
         ax.plot(tr[:, 1], tr[:, 0], lw=1.3, color=f"C{i}", label=f"vehicle {sid} (truth)")
@@ -131,8 +143,9 @@ def plot_flight(s: Scenario, log: StubLog, png: Path, title: str) -> None:
 
 
 def _demo_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="mavswarm demo",
-                                 description="fly the demo swarm on the SITL stub")
+    ap = argparse.ArgumentParser(
+        prog="mavswarm demo", description="fly the demo swarm on the SITL stub"
+    )
     ap.add_argument("--scenario", default=str(ROOT / "missions" / "demo-4.json"))
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--speedup", type=float, default=2.0, help="stub speed-up")
@@ -141,10 +154,18 @@ def _demo_parser() -> argparse.ArgumentParser:
     ap.add_argument("--bus", default="local")
     ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
     ap.add_argument("--timeout-s", type=float, default=150.0, help="wall-clock flight limit")
-    ap.add_argument("--pois", type=int, default=None, metavar="N",
-                    help="fly only the scenario's first N PoI (a shorter demo)")
-    ap.add_argument("--auto", action="store_true",
-                    help="the comparison: precomputed AUTO missions (tools/demo.py)")
+    ap.add_argument(
+        "--pois",
+        type=int,
+        default=None,
+        metavar="N",
+        help="fly only the scenario's first N PoI (a shorter demo)",
+    )
+    ap.add_argument(
+        "--auto",
+        action="store_true",
+        help="the comparison: precomputed AUTO missions (tools/demo.py)",
+    )
     return ap
 
 
@@ -155,20 +176,35 @@ def demo_main(argv: Sequence[str]) -> int:
     if args.auto:
         tool = ROOT / "tools" / "demo.py"
         if not tool.is_file():
-            print("mavswarm demo --auto: tools/demo.py not found (needs a source checkout)",
-                  file=sys.stderr)
+            print(
+                "mavswarm demo --auto: tools/demo.py not found (needs a source checkout)",
+                file=sys.stderr,
+            )
             return 2
-        return subprocess.call([sys.executable, str(tool), "--scenario", args.scenario,
-                                "--speedup", str(args.speedup), "--out", str(out)])
+        return subprocess.call(
+            [
+                sys.executable,
+                str(tool),
+                "--scenario",
+                args.scenario,
+                "--speedup",
+                str(args.speedup),
+                "--out",
+                str(out),
+            ]
+        )
     try:
         s = load_scenario(args.scenario)
         if args.pois is not None:
             if not 1 <= args.pois <= len(s.pois):
-                raise InputError(f"--pois must lie in 1..{len(s.pois)}, got {args.pois}",
-                                 source=s.source, field="pois")
+                raise InputError(
+                    f"--pois must lie in 1..{len(s.pois)}, got {args.pois}",
+                    source=s.source,
+                    field="pois",
+                )
             # the stub flies the same reduced scenario: write it beside the results
             doc = json.loads(Path(args.scenario).read_text())
-            doc["pois"] = doc["pois"][:args.pois]
+            doc["pois"] = doc["pois"][: args.pois]
             reduced = out / "scenario.json"
             reduced.write_text(json.dumps(doc, indent=1) + "\n")
             s = load_scenario(reduced)
@@ -177,24 +213,53 @@ def demo_main(argv: Sequence[str]) -> int:
         return 2
     port = free_udp_port()
     log_path = out / "flight.npz"
-    cmd = [sys.executable, "-m", "sim", "--scenario", str(s.source), "--speedup",
-           str(args.speedup), "--gcs-port", str(port), "--api-port-base", "0",
-           "--local-port-base", "0", "--log", str(log_path), "--seed", str(args.seed),
-           "--gps-noise-m", str(args.gps_noise_m)]
-    print(f"[demo] scenario {s.name}: {len(s.vehicles)} drones "
-          f"({', '.join(v.autopilot for v in s.vehicles)}), {len(s.pois)} PoI, "
-          f"{len(s.obstacles)} obstacles; GPS noise {args.gps_noise_m:g} m", flush=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(s.source),
+        "--speedup",
+        str(args.speedup),
+        "--gcs-port",
+        str(port),
+        "--api-port-base",
+        "0",
+        "--local-port-base",
+        "0",
+        "--log",
+        str(log_path),
+        "--seed",
+        str(args.seed),
+        "--gps-noise-m",
+        str(args.gps_noise_m),
+    ]
+    print(
+        f"[demo] scenario {s.name}: {len(s.vehicles)} drones "
+        f"({', '.join(v.autopilot for v in s.vehicles)}), {len(s.pois)} PoI, "
+        f"{len(s.obstacles)} obstacles; GPS noise {args.gps_noise_m:g} m",
+        flush=True,
+    )
     print(f"[demo] starting the SITL stub: python {' '.join(cmd[1:])}", flush=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    stub = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env)
+    stub = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+    )
     t0 = time.monotonic()
     rep: FlyReport | None = None
     try:
         cfg = LoopConfig(gamma_m=s.param("gamma_m", 1.0))
-        rep = asyncio.run(fly_swarm(s, [f"udpin:127.0.0.1:{port}"], bus_url=args.bus,
-                                    policy=args.policy, cfg=cfg, on_event=progress_printer(t0),
-                                    timeout_s=args.timeout_s))
+        rep = asyncio.run(
+            fly_swarm(
+                s,
+                [f"udpin:127.0.0.1:{port}"],
+                bus_url=args.bus,
+                policy=args.policy,
+                cfg=cfg,
+                on_event=progress_printer(t0),
+                timeout_s=args.timeout_s,
+            )
+        )
     except (MavswarmError, OSError) as exc:
         print(f"mavswarm demo: {exc}", file=sys.stderr)
     finally:
@@ -216,19 +281,32 @@ def demo_main(argv: Sequence[str]) -> int:
         return 1
     errs = pose_errors(log, rep.results)
     collisions = [e for e in log.events if e.get("kind") == "collision"]
-    summary["stub"] = {**log.summary, "collision_events": collisions,
-                       "min_separation_truth_m": log.min_separation_m()}
+    summary["stub"] = {
+        **log.summary,
+        "collision_events": collisions,
+        "min_separation_truth_m": log.min_separation_m(),
+    }
     summary["pose_error"] = errs
     summary["demo_wall_s"] = time.monotonic() - t0
-    plot_flight(s, log, out / "flight.png",
-                f"{s.name}: onboard loops on the SITL stub (truth; raw fix faint)")
+    plot_flight(
+        s,
+        log,
+        out / "flight.png",
+        f"{s.name}: onboard loops on the SITL stub (truth; raw fix faint)",
+    )
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    print(f"[demo] stub: collisions {log.summary.get('collisions')}, min separation (truth) "
-          f"{log.min_separation_m():.2f} m, stub PoI reached {log.summary.get('poi_reached')}/"
-          f"{log.summary.get('poi_total')}")
-    print(f"[demo] pose error vs truth (RMS, horizontal): raw fix {errs['raw_rms_m']:.2f} m, "
-          f"filtered {errs['filtered_rms_m']:.2f} m (ratio {errs['ratio']:.2f})")
-    print(f"[demo] {time.monotonic() - t0:.1f} s wall; results in {out}/ "
-          "(summary.json, flight.png, flight.npz)")
+    print(
+        f"[demo] stub: collisions {log.summary.get('collisions')}, min separation (truth) "
+        f"{log.min_separation_m():.2f} m, stub PoI reached {log.summary.get('poi_reached')}/"
+        f"{log.summary.get('poi_total')}"
+    )
+    print(
+        f"[demo] pose error vs truth (RMS, horizontal): raw fix {errs['raw_rms_m']:.2f} m, "
+        f"filtered {errs['filtered_rms_m']:.2f} m (ratio {errs['ratio']:.2f})"
+    )
+    print(
+        f"[demo] {time.monotonic() - t0:.1f} s wall; results in {out}/ "
+        "(summary.json, flight.png, flight.npz)"
+    )
     ok = rep.ok and log.summary.get("collisions", 1) == 0
     return 0 if ok else 1

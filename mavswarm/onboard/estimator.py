@@ -108,18 +108,30 @@ class EstimatorConfig:
     landed_sigma_m: float = 0.05  # a landed vehicle's height above the ground it stands on
 
     def __post_init__(self) -> None:
-        for name in ("max_accel_m_s2", "pos_sigma_floor_m", "vel_sigma_floor_m_s",
-                     "gps_bias_tau_s", "gps_bias_sigma_m", "gps_bias_vertical_factor",
-                     "gate_chi2", "pos_white_sigma_m", "accel_psd_scale", "range_sigma_m",
-                     "yaw_sigma_rad", "range_gate_chi2", "landed_sigma_m"):
+        for name in (
+            "max_accel_m_s2",
+            "pos_sigma_floor_m",
+            "vel_sigma_floor_m_s",
+            "gps_bias_tau_s",
+            "gps_bias_sigma_m",
+            "gps_bias_vertical_factor",
+            "gate_chi2",
+            "pos_white_sigma_m",
+            "accel_psd_scale",
+            "range_sigma_m",
+            "yaw_sigma_rad",
+            "range_gate_chi2",
+            "landed_sigma_m",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
         if self.max_range_rows < 1 or self.sector_subrays < 1:
             raise ValueError("EstimatorConfig.max_range_rows and sector_subrays must be >= 1")
         if self.max_rejections < 1:
-            raise ValueError(f"EstimatorConfig.max_rejections must be >= 1, "
-                             f"got {self.max_rejections}")
+            raise ValueError(
+                f"EstimatorConfig.max_rejections must be >= 1, got {self.max_rejections}"
+            )
 
 
 @dataclass(frozen=True)
@@ -128,12 +140,12 @@ class EstimatorState:
     x: FloatArray  # (9,) position, velocity, GPS bias (NED), see the module docstring
     P: FloatArray  # (9, 9)
     bias_sigma_m: FloatArray = field(
-        default_factory=lambda: np.array([1.5, 1.5, 2.25]))  # stationary bias sigma per axis
+        default_factory=lambda: np.array([1.5, 1.5, 2.25])
+    )  # stationary bias sigma per axis
     rejections: int = 0  # gate drops in a row
 
 
-def _bias_sigma(h_acc_m: float | None, v_acc_m: float | None,
-                cfg: EstimatorConfig) -> FloatArray:
+def _bias_sigma(h_acc_m: float | None, v_acc_m: float | None, cfg: EstimatorConfig) -> FloatArray:
     h = cfg.gps_bias_sigma_m if h_acc_m is None or not math.isfinite(h_acc_m) else h_acc_m
     if v_acc_m is None or not math.isfinite(v_acc_m):
         v = h * cfg.gps_bias_vertical_factor
@@ -150,9 +162,15 @@ def _vec3(v: npt.ArrayLike, name: str) -> FloatArray:
     return a
 
 
-def init(t_s: float, pos_ned_m: npt.ArrayLike, vel_ned_m_s: npt.ArrayLike,
-         cfg: EstimatorConfig, *, h_acc_m: float | None = None,
-         v_acc_m: float | None = None) -> EstimatorState:
+def init(
+    t_s: float,
+    pos_ned_m: npt.ArrayLike,
+    vel_ned_m_s: npt.ArrayLike,
+    cfg: EstimatorConfig,
+    *,
+    h_acc_m: float | None = None,
+    v_acc_m: float | None = None,
+) -> EstimatorState:
     """A filter started at a fix: position = fix, bias 0, with the bias's full variance on
     both and the exact anticorrelation ``z = position + bias`` between them."""
     z = _vec3(pos_ned_m, "pos_ned_m")
@@ -169,12 +187,14 @@ def init(t_s: float, pos_ned_m: npt.ArrayLike, vel_ned_m_s: npt.ArrayLike,
     return EstimatorState(float(t_s), np.concatenate([z, v, np.zeros(3)]), P, sb, 0)
 
 
-_TRANSITIONS: dict[tuple[int, float, tuple[float, ...]],
-                   tuple[EstimatorConfig, FloatArray, FloatArray]] = {}
+_TRANSITIONS: dict[
+    tuple[int, float, tuple[float, ...]], tuple[EstimatorConfig, FloatArray, FloatArray]
+] = {}
 
 
-def transition(dt_s: float, cfg: EstimatorConfig,
-               bias_sigma_m: FloatArray) -> tuple[FloatArray, FloatArray]:
+def transition(
+    dt_s: float, cfg: EstimatorConfig, bias_sigma_m: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """(F, Q) for a step of ``dt_s`` seconds (cached: telemetry comes at a few fixed rates;
     keyed by the config's identity, as hashing a 16-field dataclass every tick costs more than
     the lookup)."""
@@ -191,8 +211,9 @@ def transition(dt_s: float, cfg: EstimatorConfig,
 
 
 @functools.lru_cache(maxsize=64)
-def _transition(dt_s: float, cfg: EstimatorConfig,
-                bias_sigma_m: tuple[float, ...]) -> tuple[FloatArray, FloatArray]:
+def _transition(
+    dt_s: float, cfg: EstimatorConfig, bias_sigma_m: tuple[float, ...]
+) -> tuple[FloatArray, FloatArray]:
     sb = np.asarray(bias_sigma_m)
     a = math.exp(-dt_s / cfg.gps_bias_tau_s)
     F = np.eye(9)
@@ -219,8 +240,9 @@ def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorSta
     return EstimatorState(float(t_s), x, P, s.bias_sigma_m, s.rejections)
 
 
-def _innovation(s: EstimatorState, z: FloatArray, R: FloatArray,
-                H: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _innovation(
+    s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """(y, S) for the two selection-type H matrices, by slicing instead of products."""
     P, x = s.P, s.x
     if H is H_VEL:
@@ -243,12 +265,15 @@ def _solve3(S: FloatArray, y: FloatArray) -> FloatArray:
         raise ZeroDivisionError
     E, F, I_ = a * i - c * c, b * c - a * f, a * e - b * b
     y0, y1, y2 = y
-    return np.array([A * y0 + B * y1 + C * y2, B * y0 + E * y1 + F * y2,
-                     C * y0 + F * y1 + I_ * y2]) / det
+    return (
+        np.array([A * y0 + B * y1 + C * y2, B * y0 + E * y1 + F * y2, C * y0 + F * y1 + I_ * y2])
+        / det
+    )
 
 
-def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray,
-                  cfg: EstimatorConfig) -> tuple[EstimatorState, bool, float]:
+def _gated_update(
+    s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray, cfg: EstimatorConfig
+) -> tuple[EstimatorState, bool, float]:
     """The gate and filterpy's ``update`` (Joseph form) for any ``H``: the reference that
     :func:`_gated_update_sel` is tested against."""
     y, S = _innovation(s, z, R, H)
@@ -260,8 +285,11 @@ def _gated_update(s: EstimatorState, z: FloatArray, R: FloatArray, H: FloatArray
         return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections + 1), False, nis
     x, P = kf_update(s.x, s.P, z, R, H)
     P = np.asarray(P)
-    return EstimatorState(s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m,
-                          0), True, nis
+    return (
+        EstimatorState(s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m, 0),
+        True,
+        nis,
+    )
 
 
 def _inv3(S: FloatArray) -> list[list[float]] | None:
@@ -276,9 +304,14 @@ def _inv3(S: FloatArray) -> list[list[float]] | None:
     return [[A * r, B * r, C * r], [B * r, E * r, F * r], [C * r, F * r, I_ * r]]
 
 
-def _gated_update_sel(s: EstimatorState, z: FloatArray, r_var: float, H: FloatArray,
-                      cfg: EstimatorConfig, bias_sigma_m: FloatArray | None = None,
-                      ) -> tuple[EstimatorState, bool, float]:
+def _gated_update_sel(
+    s: EstimatorState,
+    z: FloatArray,
+    r_var: float,
+    H: FloatArray,
+    cfg: EstimatorConfig,
+    bias_sigma_m: FloatArray | None = None,
+) -> tuple[EstimatorState, bool, float]:
     """:func:`_gated_update` for the two selection matrices ``H_POS`` / ``H_VEL`` with
     ``R = r_var * I``, in closed form: ``P H^T`` and ``S`` by slicing, ``S^-1`` by its
     adjugate, ``x + K y`` and ``P - K S K^T`` (equal to filterpy's Joseph form for the optimal
@@ -315,8 +348,13 @@ def _gated_update_sel(s: EstimatorState, z: FloatArray, r_var: float, H: FloatAr
     return EstimatorState(s.t_s, x + KG[:, 3], 0.5 * (P_new + P_new.T), sb, 0), True, nis
 
 
-def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
-                    v_acc_m: float, cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+def update_position(
+    s: EstimatorState,
+    pos_ned_m: npt.ArrayLike,
+    h_acc_m: float,
+    v_acc_m: float,
+    cfg: EstimatorConfig,
+) -> tuple[EstimatorState, bool]:
     """Fuse a reported fix (NED about the estimator's frame) with its reported accuracy;
     ``False`` when the gate dropped it. Call :func:`predict` to the fix's time first."""
     z = _vec3(pos_ned_m, "pos_ned_m")
@@ -329,8 +367,9 @@ def update_position(s: EstimatorState, pos_ned_m: npt.ArrayLike, h_acc_m: float,
     return out, ok
 
 
-def update_velocity(s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: float,
-                    cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+def update_velocity(
+    s: EstimatorState, vel_ned_m_s: npt.ArrayLike, acc_m_s: float, cfg: EstimatorConfig
+) -> tuple[EstimatorState, bool]:
     """Fuse a reported NED velocity with its accuracy (floored); ``False`` when gated out."""
     z = _vec3(vel_ned_m_s, "vel_ned_m_s")
     sig = acc_m_s if math.isfinite(acc_m_s) else cfg.vel_sigma_floor_m_s
@@ -343,8 +382,9 @@ _H_DOWN = np.zeros((1, 9))
 _H_DOWN[0, 2] = 1.0
 
 
-def update_landed(s: EstimatorState, ground_down_m: float,
-                  cfg: EstimatorConfig) -> tuple[EstimatorState, bool]:
+def update_landed(
+    s: EstimatorState, ground_down_m: float, cfg: EstimatorConfig
+) -> tuple[EstimatorState, bool]:
     """Fuse "the vehicle stands on the ground at down = ``ground_down_m``" (a pseudo
     measurement of the true position's down coordinate, noise ``landed_sigma_m``); ``False``
     (state unchanged) when the gate rejects it, e.g. a vehicle that is not where the caller
@@ -359,13 +399,18 @@ def update_landed(s: EstimatorState, ground_down_m: float,
         return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections), False
     x, P = kf_update(s.x, s.P, z, R, _H_DOWN)
     P = np.asarray(P)
-    return EstimatorState(s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m,
-                          s.rejections), True
+    return EstimatorState(
+        s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m, s.rejections
+    ), True
 
 
 def ranges_from_obstacle_distance(
-    distances_cm: npt.ArrayLike, increment_deg: float, angle_offset_deg: float,
-    min_distance_cm: int, max_distance_cm: int, yaw_rad: float,
+    distances_cm: npt.ArrayLike,
+    increment_deg: float,
+    angle_offset_deg: float,
+    min_distance_cm: int,
+    max_distance_cm: int,
+    yaw_rad: float,
 ) -> tuple[FloatArray, FloatArray]:
     """An OBSTACLE_DISTANCE message in MAV_FRAME_BODY_FRD (common.xml: sector ``k`` points
     ``angle_offset + k * increment`` degrees clockwise from the heading; ``max_distance + 1``
@@ -379,20 +424,21 @@ def ranges_from_obstacle_distance(
     return ranges, np.asarray(bearings)
 
 
-def range_points_ned(pos_ned_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
-                     bearings_rad: npt.ArrayLike) -> FloatArray:
+def range_points_ned(
+    pos_ned_m: npt.ArrayLike, ranges_m: npt.ArrayLike, bearings_rad: npt.ArrayLike
+) -> FloatArray:
     """(K, 3) world NED points of the finite returns, at the position's depth."""
     p = np.asarray(pos_ned_m, dtype=float).reshape(3)
     r = np.asarray(ranges_m, dtype=float)
     b = np.asarray(bearings_rad, dtype=float)
     ok = np.isfinite(r)
     r, b = r[ok], b[ok]
-    return np.stack([p[0] + r * np.cos(b), p[1] + r * np.sin(b), np.full(len(r), p[2])],
-                    axis=1)
+    return np.stack([p[0] + r * np.cos(b), p[1] + r * np.sin(b), np.full(len(r), p[2])], axis=1)
 
 
-def raycast_boxes_reference(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
-                            hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+def raycast_boxes_reference(
+    p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray, hi: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """:func:`raycast_boxes` as first written, on (R, B, 2) arrays (the tests' reference)."""
     u = np.stack([np.cos(angles_rad), np.sin(angles_rad)], axis=1)  # (R, 2)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -418,8 +464,9 @@ def raycast_boxes_reference(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatA
     return r, n
 
 
-def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
-                  hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+def raycast_boxes(
+    p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray, hi: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """(ranges (R,), outward face normals (R, 2)) of rays from ``p_ne`` along ``angles_rad``
     into the 2D boxes ``lo``/``hi`` (B, 2) (slab method; ``inf`` and zero normal on a miss or
     when the origin is inside a box). Per axis on (R, B) arrays (reductions over a trailing
@@ -452,9 +499,15 @@ def raycast_boxes(p_ne: FloatArray, angles_rad: FloatArray, lo: FloatArray,
     return r, n
 
 
-def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.ArrayLike,
-                  boxes_ned_m: npt.ArrayLike, cfg: EstimatorConfig, *,
-                  sector_width_rad: float | None = None) -> tuple[EstimatorState, int]:
+def update_ranges(
+    s: EstimatorState,
+    ranges_m: npt.ArrayLike,
+    bearings_rad: npt.ArrayLike,
+    boxes_ned_m: npt.ArrayLike,
+    cfg: EstimatorConfig,
+    *,
+    sector_width_rad: float | None = None,
+) -> tuple[EstimatorState, int]:
     """Fuse a horizontal range scan against the known obstacle boxes ((B, 2, 3) NED min/max
     corners); returns the new state and how many returns were fused (0: unchanged). See the
     module docstring for the model."""
@@ -465,8 +518,11 @@ def update_ranges(s: EstimatorState, ranges_m: npt.ArrayLike, bearings_rad: npt.
         raise ValueError(f"ranges_m ({len(r)}) and bearings_rad ({len(b)}) differ in length")
     if not len(boxes) or not len(r):
         return s, 0
-    width = sector_width_rad if sector_width_rad is not None else (
-        float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
+    width = (
+        sector_width_rad
+        if sector_width_rad is not None
+        else (float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
+    )
     finite = np.isfinite(r)
     if not finite.any():  # nothing in range: nothing to fuse
         return s, 0

@@ -71,16 +71,23 @@ def assign_orders(s: Scenario, policy: str) -> list[list[int]]:
     return [list(o) for o in a.orders]
 
 
-def mission_for(s: Scenario, order: Sequence[int], autopilot: int, *,
-                speed_m_s: float | None = None) -> list[MissionItem]:
+def mission_for(
+    s: Scenario, order: Sequence[int], autopilot: int, *, speed_m_s: float | None = None
+) -> list[MissionItem]:
     """One vehicle's mission: take-off to the cruise altitude, its PoI in order, RTL."""
     pts = s.poi_array()[list(order)]
     alt = s.param("cruise_alt_m", 5.0)
     if s.dims == 2:
         pts = np.column_stack([pts[:, :2], np.full(len(pts), alt)])
     ap = "px4" if autopilot == mav.MAV_AUTOPILOT_PX4 else "ardupilot"
-    return build_mission(pts, home=s.home, takeoff_alt_m=alt, autopilot=ap,  # type: ignore[arg-type]
-                         speed_m_s=speed_m_s, finish="rtl")
+    return build_mission(
+        pts,
+        home=s.home,
+        takeoff_alt_m=alt,
+        autopilot=ap,  # type: ignore[arg-type]
+        speed_m_s=speed_m_s,
+        finish="rtl",
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -117,13 +124,18 @@ class FlyReport:
     def summary(self) -> dict[str, Any]:
         cpu = [c for r in self.results for c in r.tick_cpu_s]
         return {
-            "scenario": self.scenario, "ok": self.ok, "pois_total": self.pois_total,
-            "pois_mapped": self.pois_mapped, "time_to_map_all_s": self.time_to_map_all_s,
-            "min_separation_est_m": min((r.min_neighbour_sep_m for r in self.results),
-                                        default=math.inf),
+            "scenario": self.scenario,
+            "ok": self.ok,
+            "pois_total": self.pois_total,
+            "pois_mapped": self.pois_mapped,
+            "time_to_map_all_s": self.time_to_map_all_s,
+            "min_separation_est_m": min(
+                (r.min_neighbour_sep_m for r in self.results), default=math.inf
+            ),
             "distance_m": sum(r.distance_m for r in self.results),
             "tick_cpu_mean_ms": float(np.mean(cpu) * 1e3) if cpu else math.nan,
-            "wall_s": self.wall_s, "errors": {str(k): v for k, v in self.errors.items()},
+            "wall_s": self.wall_s,
+            "errors": {str(k): v for k, v in self.errors.items()},
             "vehicles": [r.summary() for r in self.results],
         }
 
@@ -133,15 +145,19 @@ def count_mapped(s: Scenario, mapped: Sequence[MappedMsg], gamma_m: float) -> in
     if not mapped or not s.pois:
         return 0
     frame = LocalFrame(s.home)
-    m = frame.to_ned(np.array([x.lat_deg for x in mapped]), np.array([x.lon_deg for x in mapped]),
-                     np.array([x.alt_amsl_m for x in mapped]))
+    m = frame.to_ned(
+        np.array([x.lat_deg for x in mapped]),
+        np.array([x.lon_deg for x in mapped]),
+        np.array([x.alt_amsl_m for x in mapped]),
+    )
     p = s.poi_array()[:, :2]
     d = np.linalg.norm(p[:, None, :] - m[None, :, :2], axis=2).min(axis=1)
     return int((d <= gamma_m + 1e-6).sum())
 
 
-async def upload_with_retries(h: VehicleHandle, items: Sequence[MissionItem],
-                              attempts: int = 3) -> None:
+async def upload_with_retries(
+    h: VehicleHandle, items: Sequence[MissionItem], attempts: int = 3
+) -> None:
     """Upload a mission, again after a failed transfer (a vehicle's own transfer timeouts run
     on its clock: at a high simulator speed-up a busy ground side can miss them)."""
     for k in range(attempts):
@@ -154,8 +170,9 @@ async def upload_with_retries(h: VehicleHandle, items: Sequence[MissionItem],
             await asyncio.sleep(0.2)
 
 
-async def _find(conns: Sequence[Connection], sysids: Sequence[int], timeout_s: float
-                ) -> dict[int, VehicleHandle]:
+async def _find(
+    conns: Sequence[Connection], sysids: Sequence[int], timeout_s: float
+) -> dict[int, VehicleHandle]:
     loop = asyncio.get_running_loop()
     end = loop.time() + timeout_s
     while True:
@@ -164,17 +181,25 @@ async def _find(conns: Sequence[Connection], sysids: Sequence[int], timeout_s: f
             return {s: found[s] for s in sysids}
         if loop.time() > end:
             missing = [s for s in sysids if s not in found]
-            raise ProtocolTimeout(f"waiting for vehicle(s) {missing} (heard "
-                                  f"{sorted(found)})")
+            raise ProtocolTimeout(f"waiting for vehicle(s) {missing} (heard {sorted(found)})")
         await asyncio.sleep(0.05)
 
 
 async def fly_swarm(
-    s: Scenario, urls: Sequence[str], *, bus_url: str = "local", policy: str = "pointer",
-    vehicle: int | None = None, cfg: LoopConfig | None = None,
-    on_event: Callable[[LoopEvent], None] | None = None, swarm: str | None = None,
-    wait_s: float = 30.0, hub: LocalHub | None = None, speed_m_s: float | None = None,
-    settle_s: float = 0.0, timeout_s: float | None = None,
+    s: Scenario,
+    urls: Sequence[str],
+    *,
+    bus_url: str = "local",
+    policy: str = "pointer",
+    vehicle: int | None = None,
+    cfg: LoopConfig | None = None,
+    on_event: Callable[[LoopEvent], None] | None = None,
+    swarm: str | None = None,
+    wait_s: float = 30.0,
+    hub: LocalHub | None = None,
+    speed_m_s: float | None = None,
+    settle_s: float = 0.0,
+    timeout_s: float | None = None,
 ) -> FlyReport:
     """Fly scenario ``s`` over the vehicles reached through ``urls`` (see the module
     docstring). ``vehicle``: fly only that one, on the mission already on it. ``settle_s``:
@@ -189,9 +214,11 @@ async def fly_swarm(
     swarm = swarm or s.name
     sysids = [vehicle] if vehicle is not None else [v.system_id for v in s.vehicles]
     if vehicle is not None and vehicle not in {v.system_id for v in s.vehicles}:
-        raise InputError(f"vehicle {vehicle} is not in the scenario "
-                         f"({[v.system_id for v in s.vehicles]})", source=s.source,
-                         field="vehicles")
+        raise InputError(
+            f"vehicle {vehicle} is not in the scenario ({[v.system_id for v in s.vehicles]})",
+            source=s.source,
+            field="vehicles",
+        )
     results: list[LoopResult] = []
     errors: dict[int, str] = {}
     mapped: list[MappedMsg] = []
@@ -205,14 +232,23 @@ async def fly_swarm(
                 if not order:  # nothing to do: it stays on the ground, no loop
                     sysids.remove(v.system_id)
                     if on_event is not None:
-                        on_event(LoopEvent(v.system_id, math.nan, "state",
-                                           "no PoI assigned: stays on the ground"))
+                        on_event(
+                            LoopEvent(
+                                v.system_id,
+                                math.nan,
+                                "state",
+                                "no PoI assigned: stays on the ground",
+                            )
+                        )
                     continue
                 items = mission_for(s, order, h.autopilot, speed_m_s=speed_m_s)
                 await upload_with_retries(h, items)
                 if on_event is not None:
-                    on_event(LoopEvent(v.system_id, math.nan, "state",
-                                       f"mission uploaded: {len(order)} PoI"))
+                    on_event(
+                        LoopEvent(
+                            v.system_id, math.nan, "state", f"mission uploaded: {len(order)} PoI"
+                        )
+                    )
 
         if vehicle is None:  # this process flies the whole swarm: forget the last flight's
             await reset_swarm(bus_url, swarm, hub=hub)  # retained states (docs/bus.md)
@@ -222,14 +258,22 @@ async def fly_swarm(
         async def one(h: VehicleHandle) -> LoopResult:
             async with open_bus(bus_url, swarm=swarm, sysid=h.sysid, hub=hub) as bus:
                 spawn = next(v.spawn_m for v in s.vehicles if v.system_id == h.sysid)
-                loop = loops[h.sysid] = VehicleLoop(h, bus, cfg=cfg, world=world, frame=frame,
-                                                    on_event=on_event, takeover=reassign,
-                                                    ground_down_m=-float(spawn[2]))
+                loop = loops[h.sysid] = VehicleLoop(
+                    h,
+                    bus,
+                    cfg=cfg,
+                    world=world,
+                    frame=frame,
+                    on_event=on_event,
+                    takeover=reassign,
+                    ground_down_m=-float(spawn[2]),
+                )
                 res = await loop.run()
                 if vehicle is not None and settle_s > 0:
                     end = time.monotonic() + settle_s
-                    while (time.monotonic() < end
-                           and count_mapped(s, bus.mapped(), cfg.gamma_m) < len(s.pois)):
+                    while time.monotonic() < end and count_mapped(
+                        s, bus.mapped(), cfg.gamma_m
+                    ) < len(s.pois):
                         await asyncio.sleep(0.2)
                 mapped.extend(bus.mapped())
                 return res
@@ -260,8 +304,15 @@ async def fly_swarm(
                 raise out
     unique = {(m.sysid, m.lat_deg, m.lon_deg, m.alt_amsl_m): m for m in mapped}
     allm = list(unique.values())
-    return FlyReport(s.name, results, len(s.pois), count_mapped(s, allm, cfg.gamma_m), allm,
-                     errors, time.monotonic() - t_wall)
+    return FlyReport(
+        s.name,
+        results,
+        len(s.pois),
+        count_mapped(s, allm, cfg.gamma_m),
+        allm,
+        errors,
+        time.monotonic() - t_wall,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -278,20 +329,26 @@ def progress_printer(t0: float) -> Callable[[LoopEvent], None]:
 
 
 def print_summary(rep: FlyReport) -> None:
-    print(f"{'sysid':>5} {'ap':>9} {'state':>12} {'PoI':>4} {'mapped':>6} {'skip':>4} "
-          f"{'taken':>5} {'dist m':>7} {'min sep m':>9} {'ticks':>6} {'ms/tick':>7} "
-          f"{'filt %':>6}")
+    print(
+        f"{'sysid':>5} {'ap':>9} {'state':>12} {'PoI':>4} {'mapped':>6} {'skip':>4} "
+        f"{'taken':>5} {'dist m':>7} {'min sep m':>9} {'ticks':>6} {'ms/tick':>7} "
+        f"{'filt %':>6}"
+    )
     for r in rep.results:
         ft = 100.0 * r.filter_changed / max(r.ticks, 1)
         cpu = np.mean(r.tick_cpu_s) * 1e3 if r.tick_cpu_s else math.nan
-        print(f"{r.sysid:5d} {r.autopilot:>9} {r.state.value:>12} {r.pois_assigned:4d} "
-              f"{len(r.mapped):6d} {r.skipped:4d} {r.pois_taken_over:5d} {r.distance_m:7.1f} "
-              f"{r.min_neighbour_sep_m:9.2f} {r.ticks:6d} {cpu:7.3f} {ft:6.1f}")
+        print(
+            f"{r.sysid:5d} {r.autopilot:>9} {r.state.value:>12} {r.pois_assigned:4d} "
+            f"{len(r.mapped):6d} {r.skipped:4d} {r.pois_taken_over:5d} {r.distance_m:7.1f} "
+            f"{r.min_neighbour_sep_m:9.2f} {r.ticks:6d} {cpu:7.3f} {ft:6.1f}"
+        )
     sm = rep.summary()
-    print(f"PoI mapped {rep.pois_mapped}/{rep.pois_total}; time to map all "
-          f"{sm['time_to_map_all_s']:.1f} s (vehicle time); min separation (estimates) "
-          f"{sm['min_separation_est_m']:.2f} m; distance {sm['distance_m']:.1f} m; "
-          f"wall {rep.wall_s:.1f} s")
+    print(
+        f"PoI mapped {rep.pois_mapped}/{rep.pois_total}; time to map all "
+        f"{sm['time_to_map_all_s']:.1f} s (vehicle time); min separation (estimates) "
+        f"{sm['min_separation_est_m']:.2f} m; distance {sm['distance_m']:.1f} m; "
+        f"wall {rep.wall_s:.1f} s"
+    )
     for sid, err in rep.errors.items():
         print(f"vehicle {sid}: {err}")
 
@@ -299,12 +356,22 @@ def print_summary(rep: FlyReport) -> None:
 def _fly_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mavswarm fly", description=__doc__.splitlines()[0])
     ap.add_argument("scenario", help="scenario file (docs/scenario.md)")
-    ap.add_argument("--connect", action="append", required=True, metavar="URL",
-                    help="MAVLink connection string (repeatable), e.g. udpin:0.0.0.0:14550")
+    ap.add_argument(
+        "--connect",
+        action="append",
+        required=True,
+        metavar="URL",
+        help="MAVLink connection string (repeatable), e.g. udpin:0.0.0.0:14550",
+    )
     ap.add_argument("--bus", default="local", help="swarm bus: local or mqtt://HOST:PORT")
     ap.add_argument("--swarm", default=None, help="swarm name on the bus (default: scenario)")
-    ap.add_argument("--vehicle", type=int, default=None, metavar="SYSID",
-                    help="run only this vehicle's loop, on the mission already on it")
+    ap.add_argument(
+        "--vehicle",
+        type=int,
+        default=None,
+        metavar="SYSID",
+        help="run only this vehicle's loop, on the mission already on it",
+    )
     ap.add_argument("--policy", default="pointer", help="assignment policy (mavswarm assign)")
     ap.add_argument("--gamma-m", type=float, default=None, help="PoI mapped within this")
     ap.add_argument("--speed-m-s", type=float, default=None, help="cruise speed")
@@ -312,8 +379,12 @@ def _fly_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-safety-filter", action="store_true")
     ap.add_argument("--cost", default=None, choices=pl.COSTS, help="potential-field cost")
     ap.add_argument("--wait-s", type=float, default=30.0, help="wait for vehicles (wall)")
-    ap.add_argument("--settle-s", type=float, default=60.0,
-                    help="with --vehicle: wait for the others' PoI after the own loop (wall)")
+    ap.add_argument(
+        "--settle-s",
+        type=float,
+        default=60.0,
+        help="with --vehicle: wait for the others' PoI after the own loop (wall)",
+    )
     ap.add_argument("--timeout-s", type=float, default=None, help="wall-clock flight limit")
     ap.add_argument("--json", default=None, metavar="PATH", help="write the summary here")
     return ap
@@ -334,26 +405,42 @@ def loop_config(s: Scenario, args: argparse.Namespace) -> LoopConfig:
 def fly_main(argv: Sequence[str]) -> int:
     args = _fly_parser().parse_args(list(argv))
     if args.bus != "local" and not args.bus.startswith("mqtt://"):
-        print(f"mavswarm fly: --bus must be 'local' or 'mqtt://[user:pass@]HOST:PORT', got "
-              f"{args.bus!r}", file=sys.stderr)
+        print(
+            f"mavswarm fly: --bus must be 'local' or 'mqtt://[user:pass@]HOST:PORT', got "
+            f"{args.bus!r}",
+            file=sys.stderr,
+        )
         return 2
     try:
         s = load_scenario(args.scenario)
         cfg = loop_config(s, args)
         if args.vehicle is not None and args.vehicle not in {v.system_id for v in s.vehicles}:
-            raise InputError(f"--vehicle {args.vehicle} is not one of the scenario's vehicles "
-                             f"{[v.system_id for v in s.vehicles]}", source=s.source,
-                             field="vehicles")
+            raise InputError(
+                f"--vehicle {args.vehicle} is not one of the scenario's vehicles "
+                f"{[v.system_id for v in s.vehicles]}",
+                source=s.source,
+                field="vehicles",
+            )
     except (InputError, ValueError) as exc:
         print(f"mavswarm fly: {exc}", file=sys.stderr)
         return 2
     try:
-        rep = asyncio.run(fly_swarm(
-            s, args.connect, bus_url=args.bus, policy=args.policy, vehicle=args.vehicle,
-            cfg=cfg, on_event=progress_printer(time.monotonic()), swarm=args.swarm,
-            wait_s=args.wait_s,
-            speed_m_s=args.speed_m_s, settle_s=args.settle_s if args.vehicle else 0.0,
-            timeout_s=args.timeout_s))
+        rep = asyncio.run(
+            fly_swarm(
+                s,
+                args.connect,
+                bus_url=args.bus,
+                policy=args.policy,
+                vehicle=args.vehicle,
+                cfg=cfg,
+                on_event=progress_printer(time.monotonic()),
+                swarm=args.swarm,
+                wait_s=args.wait_s,
+                speed_m_s=args.speed_m_s,
+                settle_s=args.settle_s if args.vehicle else 0.0,
+                timeout_s=args.timeout_s,
+            )
+        )
     except (MavswarmError, OSError) as exc:
         print(f"mavswarm fly: {exc}", file=sys.stderr)
         return 1
@@ -361,5 +448,3 @@ def fly_main(argv: Sequence[str]) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(rep.summary(), indent=2, default=str) + "\n")
     return 0 if rep.ok else 1
-
-

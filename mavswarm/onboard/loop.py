@@ -110,9 +110,20 @@ __all__ = [
 
 _ARDU = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
 _PX4 = mav.MAV_AUTOPILOT_PX4
-_MSG = {name: getattr(mav, f"MAVLINK_MSG_ID_{name}") for name in (
-    "HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HOME_POSITION", "OBSTACLE_DISTANCE",
-    "ATTITUDE", "SYSTEM_TIME", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE")}
+_MSG = {
+    name: getattr(mav, f"MAVLINK_MSG_ID_{name}")
+    for name in (
+        "HEARTBEAT",
+        "GLOBAL_POSITION_INT",
+        "GPS_RAW_INT",
+        "HOME_POSITION",
+        "OBSTACLE_DISTANCE",
+        "ATTITUDE",
+        "SYSTEM_TIME",
+        "LOCAL_POSITION_NED",
+        "EXTENDED_SYS_STATE",
+    )
+}
 
 
 class VehicleLoop:
@@ -128,11 +139,18 @@ class VehicleLoop:
     early by landing.
     """
 
-    def __init__(self, vehicle: VehicleHandle, bus: Bus, *, cfg: LoopConfig | None = None,
-                 world: pl.PlannerWorld | None = None, frame: LocalFrame | None = None,
-                 on_event: Callable[[LoopEvent], None] | None = None,
-                 takeover: Callable[..., dict[int, tuple[tuple[float, float, float], ...]]]
-                 | None = None, ground_down_m: float | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleHandle,
+        bus: Bus,
+        *,
+        cfg: LoopConfig | None = None,
+        world: pl.PlannerWorld | None = None,
+        frame: LocalFrame | None = None,
+        on_event: Callable[[LoopEvent], None] | None = None,
+        takeover: Callable[..., dict[int, tuple[tuple[float, float, float], ...]]] | None = None,
+        ground_down_m: float | None = None,
+    ) -> None:
         self.v = vehicle
         self.sysid = vehicle.sysid
         self.bus = bus
@@ -145,11 +163,15 @@ class VehicleLoop:
         self.clock = VehicleClock()
         node = vehicle.conn.node
         self.sender = SetpointSender(
-            velocity_sender(node.send, target_system=self.sysid,
-                            target_component=vehicle.compid,
-                            boot_ms=lambda: int(self.clock.now() * 1000)
-                            if self.clock.started else 0),
-            self.clock, rate_hz=self.cfg.setpoint_rate_hz)
+            velocity_sender(
+                node.send,
+                target_system=self.sysid,
+                target_component=vehicle.compid,
+                boot_ms=lambda: int(self.clock.now() * 1000) if self.clock.started else 0,
+            ),
+            self.clock,
+            rate_hz=self.cfg.setpoint_rate_hz,
+        )
         self.state = LoopState.CHECKING
         ap = "px4" if vehicle.autopilot == _PX4 else "ardupilot"
         self.result = LoopResult(self.sysid, ap)
@@ -278,17 +300,18 @@ class VehicleLoop:
                     continue
                 if self.state in (LoopState.FLYING, LoopState.RETURNING):
                     # only the newest position counts: skip ticks on a backlog
-                    if any(m._header.msgId == _MSG["GLOBAL_POSITION_INT"]
-                           for m in self._queue._queue):  # type: ignore[attr-defined]
+                    backlog = self._queue._queue  # type: ignore[attr-defined]
+                    if any(m._header.msgId == _MSG["GLOBAL_POSITION_INT"] for m in backlog):
                         continue
                     await self._tick(msg)
                 elif self._est is not None and self.frame is not None:
                     self._est_cpu_s = 0.0  # counted per control tick only
                     # not in control (yet, or any more): still tell the swarm where we are
-                    await self._publish_pose(est.position_ned_m(self._est),
-                                             est.velocity_ned_m_s(self._est),
-                                             max(est.position_sigma_m(self._est),
-                                                 self._integrity_sigma_m))
+                    await self._publish_pose(
+                        est.position_ned_m(self._est),
+                        est.velocity_ned_m_s(self._est),
+                        max(est.position_sigma_m(self._est), self._integrity_sigma_m),
+                    )
         except asyncio.CancelledError:
             raise
         except Exception as exc:  # a bug in a tick: stop commanding, end the loop as FAILED
@@ -298,8 +321,7 @@ class VehicleLoop:
 
     def _check_mode(self) -> None:
         mode = self.v.mode
-        if self._control_mode is None or self._expect_mode_change \
-                or self._handed_back.is_set():
+        if self._control_mode is None or self._expect_mode_change or self._handed_back.is_set():
             return
         if mode != self._control_mode:
             self._handed_back.set()
@@ -320,15 +342,16 @@ class VehicleLoop:
                 self.sender.stopped = True
                 self._link_lost.set()
                 return
-            if (self.state in (LoopState.FLYING, LoopState.RETURNING)
-                    and self.clock.now() - self._last_pos_boot_s > cfg.stale_pose_s):
+            if (
+                self.state in (LoopState.FLYING, LoopState.RETURNING)
+                and self.clock.now() - self._last_pos_boot_s > cfg.stale_pose_s
+            ):
                 self.result.stale_ticks += 1
                 self.sender.set_velocity((0.0, 0.0, 0.0))
 
     _link_lost: asyncio.Event
 
-    async def _wait_vehicle_s(self, pred: Callable[[], bool], timeout_s: float, what: str
-                              ) -> None:
+    async def _wait_vehicle_s(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Wait until ``pred()`` (checked on every message), at most ``timeout_s`` of vehicle
         time; LoopError on timeout, on link loss or hand-back."""
         start = self.clock.now() if self.clock.started else None
@@ -340,8 +363,9 @@ class VehicleLoop:
                 raise _LinkLost
             if start is None and self.clock.started:
                 start = self.clock.now()
-            elapsed = (self.clock.now() - start) if start is not None else \
-                time.monotonic() - start_wall
+            elapsed = (
+                (self.clock.now() - start) if start is not None else time.monotonic() - start_wall
+            )
             if elapsed > timeout_s:
                 raise LoopError(self.sysid, f"timed out waiting for {what} ({timeout_s:g} s)")
             self._pos_event.clear()
@@ -383,8 +407,9 @@ class VehicleLoop:
             await self._take_off()
             await self._set_state(LoopState.ENGAGING)
             await self._engage()
-            self._tasks.append(asyncio.create_task(self._supervisor(),
-                                                   name=f"loop{self.sysid}-watchdog"))
+            self._tasks.append(
+                asyncio.create_task(self._supervisor(), name=f"loop{self.sysid}-watchdog")
+            )
             self.result.t_control_s = self.clock.now()
             await self._set_state(LoopState.FLYING)
             await self._fly()
@@ -395,17 +420,24 @@ class VehicleLoop:
             raise
         except _HandedBack:
             await self.sender.stop()
-            why = f"mode {self.v.mode} set by someone else" if self.v.armed else \
-                "the vehicle disarmed"
+            why = (
+                f"mode {self.v.mode} set by someone else"
+                if self.v.armed
+                else "the vehicle disarmed"
+            )
             await self._set_state(LoopState.HANDED_BACK, f"{why}; the loop stopped commanding")
         except _LinkLost:
             await self.sender.stop()
             if self._crash is not None:
-                await self._set_state(LoopState.FAILED, "control tick failed: "
-                                      f"{type(self._crash).__name__}: {self._crash}")
+                await self._set_state(
+                    LoopState.FAILED,
+                    f"control tick failed: {type(self._crash).__name__}: {self._crash}",
+                )
             else:
-                await self._set_state(LoopState.LINK_LOST, "no telemetry for "
-                                      f"{self.cfg.link_lost_s:g} s; setpoints stopped")
+                await self._set_state(
+                    LoopState.LINK_LOST,
+                    f"no telemetry for {self.cfg.link_lost_s:g} s; setpoints stopped",
+                )
         except (LoopError, ProtocolError) as exc:
             await self.sender.stop()
             await self._set_state(LoopState.FAILED, str(exc))
@@ -435,15 +467,20 @@ class VehicleLoop:
         deadline_wall = time.monotonic() + max(10.0, cfg.preflight_wait_s)
         while self._fix_type < 0 or self._last_pos_msg is None:
             if time.monotonic() > deadline_wall:
-                raise PreflightRefused(sysid, "no-telemetry",
-                                       "no GPS_RAW_INT / GLOBAL_POSITION_INT heard")
+                raise PreflightRefused(
+                    sysid, "no-telemetry", "no GPS_RAW_INT / GLOBAL_POSITION_INT heard"
+                )
             await asyncio.sleep(0.02)
         with contextlib.suppress(LoopError):
-            await self._wait_vehicle_s(lambda: self._fix_type >= mav.GPS_FIX_TYPE_3D_FIX,
-                                       cfg.preflight_wait_s, "a 3D fix")
+            await self._wait_vehicle_s(
+                lambda: self._fix_type >= mav.GPS_FIX_TYPE_3D_FIX, cfg.preflight_wait_s, "a 3D fix"
+            )
         if self._fix_type < mav.GPS_FIX_TYPE_3D_FIX:
-            name = mav.enums["GPS_FIX_TYPE"][self._fix_type].name \
-                if self._fix_type in mav.enums["GPS_FIX_TYPE"] else str(self._fix_type)
+            name = (
+                mav.enums["GPS_FIX_TYPE"][self._fix_type].name
+                if self._fix_type in mav.enums["GPS_FIX_TYPE"]
+                else str(self._fix_type)
+            )
             raise PreflightRefused(sysid, "no-fix", f"GPS fix type is {name}, need a 3D fix")
         if self._home is None:
             try:
@@ -453,21 +490,25 @@ class VehicleLoop:
             except ProtocolError:
                 pass  # not supported: the 0.5 Hz stream may still bring it
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._home_event.wait(),
-                                       self.clock.wall_delay(cfg.preflight_wait_s))
+                await asyncio.wait_for(
+                    self._home_event.wait(), self.clock.wall_delay(cfg.preflight_wait_s)
+                )
         if self._home is None:
             raise PreflightRefused(sysid, "no-home", "no HOME_POSITION received")
         mode = self.v.mode
         allowed = PX4_TAKEOVER_MODES if self.v.autopilot == _PX4 else ARDUPILOT_TAKEOVER_MODES
         if mode not in allowed:
-            raise PreflightRefused(sysid, "mode", f"vehicle is in {mode}; the loop takes over "
-                                   f"only from {', '.join(sorted(allowed))}")
+            raise PreflightRefused(
+                sysid,
+                "mode",
+                f"vehicle is in {mode}; the loop takes over only from {', '.join(sorted(allowed))}",
+            )
         with contextlib.suppress(ProtocolError):  # one control tick per position message
-            await self.v.set_message_interval("GLOBAL_POSITION_INT",
-                                              interval_s=cfg.planner.dt_s)
+            await self.v.set_message_interval("GLOBAL_POSITION_INT", interval_s=cfg.planner.dt_s)
         items = await self._retry(self.v.download_mission)
-        task = task_from_mission(items, home_alt_amsl_m=self._home[2],
-                                 autopilot=self.v.autopilot, sysid=sysid)
+        task = task_from_mission(
+            items, home_alt_amsl_m=self._home[2], autopilot=self.v.autopilot, sysid=sysid
+        )
         if self.frame is None:
             self.frame = LocalFrame(Home(*self._home))
         self._finish = task.finish if task.finish != "none" else "land"
@@ -481,8 +522,11 @@ class VehicleLoop:
         alt = cfg.takeoff_alt_m or task.takeoff_alt_m or 5.0
         self._takeoff_alt_m = float(alt)
         self._cruise_down_m = float(self._home_ned[2] - alt)
-        self._emit("state", f"task: {len(self._task)} PoI, then {self._finish}; take-off to "
-                   f"{alt:g} m; autopilot {self.result.autopilot}, mode {mode}")
+        self._emit(
+            "state",
+            f"task: {len(self._task)} PoI, then {self._finish}; take-off to "
+            f"{alt:g} m; autopilot {self.result.autopilot}, mode {mode}",
+        )
 
     async def _take_off(self) -> None:
         v, alt = self.v, self._takeoff_alt_m
@@ -496,15 +540,17 @@ class VehicleLoop:
             self._takeoff_sent_s = self.clock.now()  # the disarm watch counts from the ack
         for attempt in range(3):
             try:
-                await self._wait_vehicle_s(self._took_off, self.cfg.takeoff_timeout_s,
-                                           f"take-off to {alt:g} m")
+                await self._wait_vehicle_s(
+                    self._took_off, self.cfg.takeoff_timeout_s, f"take-off to {alt:g} m"
+                )
                 return
             except _Disarmed:
                 # the autopilot saw a touchdown and disarmed (a noisy altitude can do that
                 # right after lift-off): arm and take off again, twice at most
                 if attempt == 2:
-                    raise LoopError(self.sysid,
-                                    "the vehicle disarmed during take-off, 3 times") from None
+                    raise LoopError(
+                        self.sysid, "the vehicle disarmed during take-off, 3 times"
+                    ) from None
                 self._emit("warning", "disarmed during take-off: trying again")
                 self._alt_ok_since = None
                 await asyncio.sleep(self.clock.wall_delay(1.0))
@@ -512,8 +558,10 @@ class VehicleLoop:
                 # take-off while it is not landed ("Takeoff: already flying", FAILED)
                 with contextlib.suppress(LoopError):
                     await self._wait_vehicle_s(
-                        lambda: self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND, 5.0,
-                        "the vehicle on the ground")
+                        lambda: self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND,
+                        5.0,
+                        "the vehicle on the ground",
+                    )
                 self._takeoff_sent_s = self.clock.now()
                 if v.autopilot == _ARDU and v.mode != "GUIDED":
                     await self._retry(lambda: v.set_mode("GUIDED"))
@@ -532,21 +580,26 @@ class VehicleLoop:
         # armed flag comes from HEARTBEAT, and with many vehicles on a busy machine a stale one
         # read "disarmed" while the vehicle climbed (the re-take-off was then refused as
         # "already flying": every ArduCopter of a 32-drone flight)
-        on_ground = self._landed_state in (mav.MAV_LANDED_STATE_ON_GROUND,
-                                           mav.MAV_LANDED_STATE_UNDEFINED)
+        on_ground = self._landed_state in (
+            mav.MAV_LANDED_STATE_ON_GROUND,
+            mav.MAV_LANDED_STATE_UNDEFINED,
+        )
         if not self.v.armed and on_ground and now - self._takeoff_sent_s > 1.5:
             raise _Disarmed
         if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             return False
         if self._alt_ok_since is None:
             if self.v.autopilot == _PX4:
-                reached = self.v.mode != "AUTO.TAKEOFF" and \
-                    self._relative_alt_m > 0.5 * self._takeoff_alt_m
+                reached = (
+                    self.v.mode != "AUTO.TAKEOFF"
+                    and self._relative_alt_m > 0.5 * self._takeoff_alt_m
+                )
             else:
                 # or climbing for as long as 1 m/s would need, GPS noise or not
                 reached = self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and (
                     self._relative_alt_m >= self._takeoff_alt_m - 1.0
-                    or now - self._takeoff_sent_s > self._takeoff_alt_m / 1.0 + 2.0)
+                    or now - self._takeoff_sent_s > self._takeoff_alt_m / 1.0 + 2.0
+                )
             if reached:
                 self._alt_ok_since = now
             return False
@@ -583,22 +636,25 @@ class VehicleLoop:
     async def _stream_for(self, seconds: float) -> None:
         """Let the sender stream its latest setpoint for ``seconds`` of vehicle time."""
         t0 = self.clock.now()
-        await self._wait_vehicle_s(lambda: self.clock.now() - t0 >= seconds, seconds + 5.0,
-                                   "the setpoint warm-up")
+        await self._wait_vehicle_s(
+            lambda: self.clock.now() - t0 >= seconds, seconds + 5.0, "the setpoint warm-up"
+        )
 
     async def _fly(self) -> None:
         """Wait while the ticks fly the task; returns when every PoI is mapped and the return
         leg (RTL) is done."""
-        await self._wait_vehicle_s(lambda: self.state is LoopState.LANDING,
-                                   self.cfg.flight_timeout_s, "the task to finish")
+        await self._wait_vehicle_s(
+            lambda: self.state is LoopState.LANDING, self.cfg.flight_timeout_s, "the task to finish"
+        )
 
     async def _land(self) -> None:
         self._expect_mode_change = True
         self.sender.set_velocity((0.0, 0.0, 0.0))
         await self._retry(self.v.land)
         await self.sender.stop()
-        await self._wait_vehicle_s(lambda: not self.v.armed, self.cfg.landing_timeout_s,
-                                   "landing and disarm")
+        await self._wait_vehicle_s(
+            lambda: not self.v.armed, self.cfg.landing_timeout_s, "landing and disarm"
+        )
 
     # -- the control tick --------------------------------------------------------------------
 
@@ -616,8 +672,11 @@ class VehicleLoop:
         v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
         vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
         ecfg = cfg.estimator
-        landed = self._ground_down_m is not None and not self.v.armed \
+        landed = (
+            self._ground_down_m is not None
+            and not self.v.armed
             and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        )
 
         def fuse(s: est.EstimatorState | None) -> est.EstimatorState:
             if s is None or t < s.t_s - 1.0:
@@ -684,11 +743,17 @@ class VehicleLoop:
         ecfg = self.cfg.estimator
         inc = scan.increment_f if scan.increment_f > 0 else float(scan.increment)
         ranges, bearings = est.ranges_from_obstacle_distance(
-            scan.distances, inc, scan.angle_offset, scan.min_distance, scan.max_distance,
-            self._yaw_rad)
+            scan.distances,
+            inc,
+            scan.angle_offset,
+            scan.min_distance,
+            scan.max_distance,
+            self._yaw_rad,
+        )
         s = est.predict(self._est, t_s, ecfg)  # a no-op for a scan older than the state
-        s, _ = est.update_ranges(s, ranges, bearings, self.world.boxes_ned_m, ecfg,
-                                 sector_width_rad=math.radians(inc))
+        s, _ = est.update_ranges(
+            s, ranges, bearings, self.world.boxes_ned_m, ecfg, sector_width_rad=math.radians(inc)
+        )
         self._est = s
 
     async def _tick(self, msg: Message) -> None:
@@ -735,13 +800,19 @@ class VehicleLoop:
             velocity = np.zeros(3)
         else:
             ahead = tuple(replace(n, age_s=n.age_s + lead) for n in neighbours)
-            inputs = pl.PlannerInputs(pos_ned_m=pos + v_now * lead, vel_ned_m_s=v_now,
-                                      pos_sigma_m=sigma, goal_ned_m=goal,
-                                      range_points_ned_m=ranges, neighbours=ahead)
+            inputs = pl.PlannerInputs(
+                pos_ned_m=pos + v_now * lead,
+                vel_ned_m_s=v_now,
+                pos_sigma_m=sigma,
+                goal_ned_m=goal,
+                range_points_ned_m=ranges,
+                neighbours=ahead,
+            )
             if self._plan_state is None:
                 self._plan_state = pl.PlannerState()
             self._plan_state, velocity, info = pl.plan_step(
-                self._plan_state, inputs, self.world, cfg.planner, self._rng)
+                self._plan_state, inputs, self.world, cfg.planner, self._rng
+            )
             if info.filtered:
                 self.result.filter_changed += 1
         # stale pose: this position is old (queued), command zero rather than act on it
@@ -752,7 +823,8 @@ class VehicleLoop:
         self.sender.set_velocity(velocity)
         if cfg.record_track:
             self.result.track_cmd_ned_m_s.append(
-                (float(velocity[0]), float(velocity[1]), float(velocity[2])))
+                (float(velocity[0]), float(velocity[1]), float(velocity[2]))
+            )
             self.result.track_range_points.append(len(ranges))
         self.result.ticks += 1
         # this tick's work: planning here, and the estimator's since the last tick
@@ -763,9 +835,15 @@ class VehicleLoop:
         await self._publish_pose(pos, v_now, sigma)
         for p_geo in newly:
             with contextlib.suppress(Exception):
-                await self.bus.publish_mapped(MappedMsg(
-                    sysid=self.sysid, t_unix_s=time.time(), lat_deg=p_geo[0],
-                    lon_deg=p_geo[1], alt_amsl_m=p_geo[2]))
+                await self.bus.publish_mapped(
+                    MappedMsg(
+                        sysid=self.sysid,
+                        t_unix_s=time.time(),
+                        lat_deg=p_geo[0],
+                        lon_deg=p_geo[1],
+                        alt_amsl_m=p_geo[2],
+                    )
+                )
         if newly or changed:
             await self._publish_state()
 
@@ -773,11 +851,17 @@ class VehicleLoop:
         assert self.frame is not None
         lat, lon, alt = self.frame.to_geodetic(pos)
         with contextlib.suppress(Exception):  # best effort: the bus never stops the loop
-            await self.bus.publish_pose(PoseMsg(
-                sysid=self.sysid, t_unix_s=time.time(), lat_deg=float(lat),
-                lon_deg=float(lon), alt_amsl_m=float(alt),
-                vel_ned_m_s=(float(vel[0]), float(vel[1]), float(vel[2])),
-                sigma_m=float(sigma)))
+            await self.bus.publish_pose(
+                PoseMsg(
+                    sysid=self.sysid,
+                    t_unix_s=time.time(),
+                    lat_deg=float(lat),
+                    lon_deg=float(lon),
+                    alt_amsl_m=float(alt),
+                    vel_ned_m_s=(float(vel[0]), float(vel[1]), float(vel[2])),
+                    sigma_m=float(sigma),
+                )
+            )
 
     def _current_goal(self) -> FloatArray | None:
         if self._task:
@@ -812,8 +896,7 @@ class VehicleLoop:
             self.result.t_last_mapped_s = t
             newly.append(g)
             self._plan_state = None  # a new leg
-            self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped; "
-                       f"{len(self._task)} left")
+            self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped; {len(self._task)} left")
         return newly
 
     def _check_blocked(self, pos: FloatArray, t: float) -> list[tuple[float, float, float]]:
@@ -866,8 +949,11 @@ class VehicleLoop:
         self.result.mapped_blocked += 1
         self.result.t_last_mapped_s = t
         self._plan_state = None
-        self._emit("mapped", f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped from {dh:.1f} m: {why} "
-                   f"occupies it (within {reach:g} m); {len(self._task)} left")
+        self._emit(
+            "mapped",
+            f"PoI ({p[0]:.1f}, {p[1]:.1f}) mapped from {dh:.1f} m: {why} "
+            f"occupies it (within {reach:g} m); {len(self._task)} left",
+        )
         return [g]
 
     def _absorb_mapped(self) -> bool:
@@ -881,9 +967,11 @@ class VehicleLoop:
         if not others:
             return False
         assert self.frame is not None
-        pts = self.frame.to_ned(np.array([m.lat_deg for m in others]),
-                                np.array([m.lon_deg for m in others]),
-                                np.array([m.alt_amsl_m for m in others]))
+        pts = self.frame.to_ned(
+            np.array([m.lat_deg for m in others]),
+            np.array([m.lon_deg for m in others]),
+            np.array([m.alt_amsl_m for m in others]),
+        )
         task = np.array(self._task)
         d = np.linalg.norm(task[:, None, :2] - pts[None, :, :2], axis=2).min(axis=1)
         gone = [k for k in range(len(task)) if d[k] <= self.cfg.gamma_m]
@@ -898,8 +986,13 @@ class VehicleLoop:
         return True
 
     def _my_state(self) -> StateMsg:
-        return StateMsg(sysid=self.sysid, t_unix_s=time.time(), status=BUS_STATUS[self.state],
-                        pois=tuple(self._task_geo), anchor=self._anchor)
+        return StateMsg(
+            sysid=self.sysid,
+            t_unix_s=time.time(),
+            status=BUS_STATUS[self.state],
+            pois=tuple(self._task_geo),
+            anchor=self._anchor,
+        )
 
     def _absorb_lost(self) -> bool:
         """Take over the PoI of drones that dropped out, by the shared take-over rule
@@ -917,8 +1010,13 @@ class VehicleLoop:
         if not key:
             return False
         assert self.frame is not None
-        plan = self._takeover({s: dropped[s] for s in key}, survivors, self.bus.mapped(),
-                              gamma_m=self.cfg.gamma_m, home=self.frame.home)
+        plan = self._takeover(
+            {s: dropped[s] for s in key},
+            survivors,
+            self.bus.mapped(),
+            gamma_m=self.cfg.gamma_m,
+            home=self.frame.home,
+        )
         add = [tuple(map(float, g)) for g in plan.get(self.sysid, ())]
         # replace the previous take-over list (the rule gives the complete list)
         for k in reversed(range(len(self._task))):
@@ -936,29 +1034,42 @@ class VehicleLoop:
             if len(self._task) == len(added):
                 self._plan_state = None
         self.result.pois_taken_over = max(self.result.pois_taken_over, len(added))
-        self._emit("takeover", f"vehicle(s) {sorted(key)} dropped out: {len(added)} of their "
-                   "PoI are mine")
+        self._emit(
+            "takeover", f"vehicle(s) {sorted(key)} dropped out: {len(added)} of their PoI are mine"
+        )
         return True
 
     def _neighbours(self) -> list[pl.Neighbour]:
-        poses = [p for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
-                 if p.sysid != self.sysid]
+        poses = [
+            p
+            for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
+            if p.sysid != self.sysid
+        ]
         if not poses:
             return []
         assert self.frame is not None
-        ned = self.frame.to_ned(np.array([p.lat_deg for p in poses]),
-                                np.array([p.lon_deg for p in poses]),
-                                np.array([p.alt_amsl_m for p in poses]))
+        ned = self.frame.to_ned(
+            np.array([p.lat_deg for p in poses]),
+            np.array([p.lon_deg for p in poses]),
+            np.array([p.alt_amsl_m for p in poses]),
+        )
         now = time.time()
-        out = [pl.Neighbour(sysid=p.sysid, pos_ned_m=ned[k],
-                            vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
-                            sigma_m=p.sigma_m, age_s=max(0.0, now - p.t_unix_s))
-               for k, p in enumerate(poses)]
+        out = [
+            pl.Neighbour(
+                sysid=p.sysid,
+                pos_ned_m=ned[k],
+                vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
+                sigma_m=p.sigma_m,
+                age_s=max(0.0, now - p.t_unix_s),
+            )
+            for k, p in enumerate(poses)
+        ]
         self._last_nb.update((n.sysid, n) for n in out)  # where a lost one was last seen
         return out
 
-    def _range_points(self, pos: FloatArray, vel: FloatArray, t_s: float,
-                      sigma_m: float = 0.0) -> FloatArray:
+    def _range_points(
+        self, pos: FloatArray, vel: FloatArray, t_s: float, sigma_m: float = 0.0
+    ) -> FloatArray:
         """OBSTACLE_DISTANCE sectors with an obstacle in range, as world NED points (the
         sensor is body FRD, sectors clockwise from the heading; ``max_distance + 1`` = none).
 
@@ -987,8 +1098,9 @@ class VehicleLoop:
             return np.zeros((0, 3))
         ang = self._yaw_rad + np.radians(m.angle_offset + inc * np.arange(n))[ok]
         r = d[ok] / 100.0
-        pts = np.column_stack([at[0] + r * np.cos(ang), at[1] + r * np.sin(ang),
-                               np.full(len(r), pos[2])])
+        pts = np.column_stack(
+            [at[0] + r * np.cos(ang), at[1] + r * np.sin(ang), np.full(len(r), pos[2])]
+        )
         boxes = self.world.boxes_ned_m
         moving = np.ones(len(pts), dtype=bool)
         if len(boxes):

@@ -52,22 +52,30 @@ class LoopState(enum.Enum):
 
 # the bus status of each loop state (docs/bus.md)
 BUS_STATUS = {
-    LoopState.CHECKING: "starting", LoopState.TAKING_OFF: "starting",
-    LoopState.ENGAGING: "starting", LoopState.FLYING: "flying",
-    LoopState.RETURNING: "returning", LoopState.LANDING: "returning", LoopState.DONE: "done",
-    LoopState.REFUSED: "failed", LoopState.HANDED_BACK: "failed", LoopState.LINK_LOST: "failed",
+    LoopState.CHECKING: "starting",
+    LoopState.TAKING_OFF: "starting",
+    LoopState.ENGAGING: "starting",
+    LoopState.FLYING: "flying",
+    LoopState.RETURNING: "returning",
+    LoopState.LANDING: "returning",
+    LoopState.DONE: "done",
+    LoopState.REFUSED: "failed",
+    LoopState.HANDED_BACK: "failed",
+    LoopState.LINK_LOST: "failed",
     LoopState.FAILED: "failed",
 }
 
 
 # modes the loop may take a vehicle over from (it never takes a vehicle out of a mission, a
 # return or a landing somebody else started)
-ARDUPILOT_TAKEOVER_MODES = frozenset({"STABILIZE", "ALT_HOLD", "LOITER", "GUIDED", "POSHOLD",
-                                      "BRAKE"})
+ARDUPILOT_TAKEOVER_MODES = frozenset(
+    {"STABILIZE", "ALT_HOLD", "LOITER", "GUIDED", "POSHOLD", "BRAKE"}
+)
 
 
-PX4_TAKEOVER_MODES = frozenset({"AUTO.LOITER", "AUTO.READY", "POSCTL", "ALTCTL", "MANUAL",
-                                "OFFBOARD"})
+PX4_TAKEOVER_MODES = frozenset(
+    {"AUTO.LOITER", "AUTO.READY", "POSCTL", "ALTCTL", "MANUAL", "OFFBOARD"}
+)
 
 
 @dataclass(frozen=True)
@@ -99,15 +107,20 @@ class LoopConfig:
     integrity_reset_k: float = 3.0
     # one control tick per GLOBAL_POSITION_INT, asked for every planner.dt_s (10 Hz: the
     # autopilots' usual position rate; the setpoint sender repeats at setpoint_rate_hz)
-    planner: pl.LocalPlannerConfig = field(
-        default_factory=lambda: pl.LocalPlannerConfig(dt_s=0.1))
+    planner: pl.LocalPlannerConfig = field(default_factory=lambda: pl.LocalPlannerConfig(dt_s=0.1))
     estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
     record_track: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("gamma_m", "setpoint_rate_hz", "stale_pose_s", "link_lost_s",
-                     "neighbour_max_age_s", "preflight_wait_s"):
+        for name in (
+            "gamma_m",
+            "setpoint_rate_hz",
+            "stale_pose_s",
+            "link_lost_s",
+            "neighbour_max_age_s",
+            "preflight_wait_s",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
 
@@ -161,17 +174,28 @@ class LoopResult:
     def summary(self) -> dict[str, Any]:
         cpu = np.asarray(self.tick_cpu_s) if self.tick_cpu_s else np.zeros(1)
         return {
-            "sysid": self.sysid, "autopilot": self.autopilot, "state": self.state.value,
-            "reason": self.reason, "pois_assigned": self.pois_assigned,
-            "pois_taken_over": self.pois_taken_over, "mapped": len(self.mapped),
-            "skipped": self.skipped, "t_control_s": self.t_control_s,
-            "t_last_mapped_s": self.t_last_mapped_s, "t_end_s": self.t_end_s,
-            "distance_m": self.distance_m, "min_neighbour_sep_m": self.min_neighbour_sep_m,
-            "ticks": self.ticks, "tick_cpu_mean_ms": float(cpu.mean() * 1e3),
+            "sysid": self.sysid,
+            "autopilot": self.autopilot,
+            "state": self.state.value,
+            "reason": self.reason,
+            "pois_assigned": self.pois_assigned,
+            "pois_taken_over": self.pois_taken_over,
+            "mapped": len(self.mapped),
+            "skipped": self.skipped,
+            "t_control_s": self.t_control_s,
+            "t_last_mapped_s": self.t_last_mapped_s,
+            "t_end_s": self.t_end_s,
+            "distance_m": self.distance_m,
+            "min_neighbour_sep_m": self.min_neighbour_sep_m,
+            "ticks": self.ticks,
+            "tick_cpu_mean_ms": float(cpu.mean() * 1e3),
             "tick_cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
-            "tick_lag_mean_ms": float(np.mean(self.tick_lag_s) * 1e3) if self.tick_lag_s
+            "tick_lag_mean_ms": float(np.mean(self.tick_lag_s) * 1e3)
+            if self.tick_lag_s
             else math.nan,
-            "filter_changed": self.filter_changed, "stale_ticks": self.stale_ticks,
-            "integrity_resets": self.integrity_resets, "mapped_blocked": self.mapped_blocked,
+            "filter_changed": self.filter_changed,
+            "stale_ticks": self.stale_ticks,
+            "integrity_resets": self.integrity_resets,
+            "mapped_blocked": self.mapped_blocked,
             "setpoints_sent": self.setpoints_sent,
         }

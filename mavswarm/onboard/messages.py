@@ -109,8 +109,9 @@ def encode_pose(m: PoseMsg) -> bytes:
     """50 bytes, little-endian: version, sysid, t, lat, lon, alt (float64), vel NED, sigma
     (float32)."""
     vn, ve, vd = m.vel_ned_m_s
-    return POSE_FORMAT.pack(VERSION, m.sysid, m.t_unix_s, m.lat_deg, m.lon_deg, m.alt_amsl_m,
-                            vn, ve, vd, m.sigma_m)
+    return POSE_FORMAT.pack(
+        VERSION, m.sysid, m.t_unix_s, m.lat_deg, m.lon_deg, m.alt_amsl_m, vn, ve, vd, m.sigma_m
+    )
 
 
 def decode_pose(payload: bytes) -> PoseMsg:
@@ -162,8 +163,13 @@ def _compact(doc: dict[str, Any]) -> bytes:
 
 
 def encode_state(m: StateMsg) -> bytes:
-    doc: dict[str, Any] = {"v": VERSION, "sysid": m.sysid, "t": m.t_unix_s,
-                           "status": m.status, "pois": [list(p) for p in m.pois]}
+    doc: dict[str, Any] = {
+        "v": VERSION,
+        "sysid": m.sysid,
+        "t": m.t_unix_s,
+        "status": m.status,
+        "pois": [list(p) for p in m.pois],
+    }
     if m.high:
         doc["high"] = [1 if h else 0 for h in m.high]
     if m.anchor is not None:
@@ -181,20 +187,33 @@ def decode_state(payload: bytes) -> StateMsg:
         raise DecodeError("state: pois is not a list")
     pois = tuple(_geo(p, f"state.pois[{i}]") for i, p in enumerate(pois_raw))
     high_raw = d.get("high", [])
-    if not isinstance(high_raw, list) or (high_raw and len(high_raw) != len(pois)) or any(
-            h not in (0, 1) or isinstance(h, float) for h in high_raw):
+    if (
+        not isinstance(high_raw, list)
+        or (high_raw and len(high_raw) != len(pois))
+        or any(h not in (0, 1) or isinstance(h, float) for h in high_raw)
+    ):
         raise DecodeError("state: high must be a list of 0/1, one per PoI")
     anchor = _geo(d["anchor"], "state.anchor") if d.get("anchor") is not None else None
-    return StateMsg(_sysid(d.get("sysid"), "state"), _num(d.get("t"), "state.t"), status,
-                    pois, tuple(bool(h) for h in high_raw), anchor)
+    return StateMsg(
+        _sysid(d.get("sysid"), "state"),
+        _num(d.get("t"), "state.t"),
+        status,
+        pois,
+        tuple(bool(h) for h in high_raw),
+        anchor,
+    )
 
 
 def encode_mapped(history: list[MappedMsg]) -> bytes:
     """A vehicle's whole mapped history: ``{"v":1,"sysid":S,"mapped":[[t,lat,lon,alt],...]}``."""
     sysid = history[0].sysid if history else 0
-    return _compact({"v": VERSION, "sysid": sysid,
-                     "mapped": [[m.t_unix_s, m.lat_deg, m.lon_deg, m.alt_amsl_m]
-                                for m in history]})
+    return _compact(
+        {
+            "v": VERSION,
+            "sysid": sysid,
+            "mapped": [[m.t_unix_s, m.lat_deg, m.lon_deg, m.alt_amsl_m] for m in history],
+        }
+    )
 
 
 def decode_mapped(payload: bytes) -> list[MappedMsg]:

@@ -77,37 +77,65 @@ class LocalPlannerConfig:
 
     def __post_init__(self) -> None:
         if self.cost not in COSTS:
-            raise ValueError(f"LocalPlannerConfig.cost must be one of {list(COSTS)}, "
-                             f"got {self.cost!r}")
-        for name in ("speed_m_s", "lookahead_m", "fov_radius_m", "grid_resolution_m",
-                     "min_separation_m", "dt_s", "gamma_per_s", "huber_delta"):
+            raise ValueError(
+                f"LocalPlannerConfig.cost must be one of {list(COSTS)}, got {self.cost!r}"
+            )
+        for name in (
+            "speed_m_s",
+            "lookahead_m",
+            "fov_radius_m",
+            "grid_resolution_m",
+            "min_separation_m",
+            "dt_s",
+            "gamma_per_s",
+            "huber_delta",
+        ):
             if not getattr(self, name) > 0:
-                raise ValueError(f"LocalPlannerConfig.{name} must be > 0, "
-                                 f"got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"LocalPlannerConfig.{name} must be > 0, got {getattr(self, name)!r}"
+                )
         if self.gamma_per_s * self.dt_s > 1.0:
             raise ValueError("LocalPlannerConfig: gamma_per_s * dt_s must be <= 1")
         if not 0.0 < self.repulsion_scale < 1.0:
-            raise ValueError(f"LocalPlannerConfig.repulsion_scale must lie in (0, 1), "
-                             f"got {self.repulsion_scale}")
+            raise ValueError(
+                f"LocalPlannerConfig.repulsion_scale must lie in (0, 1), got {self.repulsion_scale}"
+            )
 
     def safety_config(self) -> safety.SafetyConfig:
         return safety.SafetyConfig(
             min_separation_m=self.min_separation_m,
-            obstacle_clearance_m=self.obstacle_clearance_m, gamma_per_s=self.gamma_per_s,
-            sigma_k=self.sigma_k, latency_s=self.bus_latency_s,
+            obstacle_clearance_m=self.obstacle_clearance_m,
+            gamma_per_s=self.gamma_per_s,
+            sigma_k=self.sigma_k,
+            latency_s=self.bus_latency_s,
             max_accel_m_s2=self.max_accel_m_s2,
-            speed_max_m_s=max(self.speed_m_s, self.climb_max_m_s), dt_s=self.dt_s)
+            speed_max_m_s=max(self.speed_m_s, self.climb_max_m_s),
+            dt_s=self.dt_s,
+        )
 
     def pf_config(self, dims: int) -> PFConfig:
         adaptive = (self.alpha, self.beta) if self.cost == "adaptive-huber" else None
-        loss: LossName = "huber" if self.cost in ("adaptive-huber", "huber") \
-            else cast(LossName, self.cost)
-        return PFConfig(loss=loss, delta=self.huber_delta, adaptive=adaptive, dims=dims,
-                        fov_m=2.0 * self.fov_radius_m, lr=1.0, max_step_m=self.speed_m_s,
-                        step_norm="l2", rep_weight=self.repulsion_weight,
-                        obstacle_point="surface", drones_as_obstacles=False,
-                        stall_threshold_m=0.05 * self.speed_m_s, noise_m=self.noise,
-                        osc_tol_m=0.05, rep_scale=self.repulsion_scale, dt_s=1.0)
+        loss: LossName = (
+            "huber" if self.cost in ("adaptive-huber", "huber") else cast(LossName, self.cost)
+        )
+        return PFConfig(
+            loss=loss,
+            delta=self.huber_delta,
+            adaptive=adaptive,
+            dims=dims,
+            fov_m=2.0 * self.fov_radius_m,
+            lr=1.0,
+            max_step_m=self.speed_m_s,
+            step_norm="l2",
+            rep_weight=self.repulsion_weight,
+            obstacle_point="surface",
+            drones_as_obstacles=False,
+            stall_threshold_m=0.05 * self.speed_m_s,
+            noise_m=self.noise,
+            osc_tol_m=0.05,
+            rep_scale=self.repulsion_scale,
+            dt_s=1.0,
+        )
 
 
 @dataclass(frozen=True)
@@ -136,8 +164,14 @@ class PlannerWorld:
     (no map: the subgoal is the goal itself; range returns and neighbours still count).
     """
 
-    def __init__(self, dims: int, boxes_ned_m: FloatArray, area_min_ned_m: FloatArray | None,
-                 area_max_ned_m: FloatArray | None, cfg: LocalPlannerConfig) -> None:
+    def __init__(
+        self,
+        dims: int,
+        boxes_ned_m: FloatArray,
+        area_min_ned_m: FloatArray | None,
+        area_max_ned_m: FloatArray | None,
+        cfg: LocalPlannerConfig,
+    ) -> None:
         if dims not in (2, 3):
             raise ValueError(f"dims must be 2 or 3, got {dims}")
         self.dims = dims
@@ -154,14 +188,24 @@ class PlannerWorld:
         self.area_max_m = None if area_max_ned_m is None else np.asarray(area_max_ned_m)[:dims]
         if self.area_min_m is not None and self.area_max_m is not None:
             lo, hi = self.area_min_m.tolist(), self.area_max_m.tolist()
-            grid = grid_from_boxes(lo, hi, self.boxes_m,
-                                   resolution_m=cfg.grid_resolution_m, dims=dims,
-                                   inflate_m=cfg.obstacle_clearance_m)
+            grid = grid_from_boxes(
+                lo,
+                hi,
+                self.boxes_m,
+                resolution_m=cfg.grid_resolution_m,
+                dims=dims,
+                inflate_m=cfg.obstacle_clearance_m,
+            )
             self.wavefront = WavefrontPlanner(grid, corner_cutting=False)
             # the map without inflation: which range-return cells it already explains
-            self._known = grid_from_boxes(lo, hi, self.boxes_m,
-                                          resolution_m=cfg.grid_resolution_m, dims=dims,
-                                          inflate_m=cfg.grid_resolution_m)
+            self._known = grid_from_boxes(
+                lo,
+                hi,
+                self.boxes_m,
+                resolution_m=cfg.grid_resolution_m,
+                dims=dims,
+                inflate_m=cfg.grid_resolution_m,
+            )
 
     @classmethod
     def empty(cls, cfg: LocalPlannerConfig | None = None, dims: int = 2) -> PlannerWorld:
@@ -184,7 +228,7 @@ class PlannerWorld:
         (3-26 ms each on the bench worlds); returns how many were new. Without a map: 0."""
         if self.wavefront is None:
             return 0
-        g = np.asarray(goals_ned_m, dtype=float).reshape(-1, 3)[:, :self.dims]
+        g = np.asarray(goals_ned_m, dtype=float).reshape(-1, 3)[:, : self.dims]
         before = len(self.wavefront._cache)
         for goal in g:
             self.wavefront.field(goal)
@@ -213,15 +257,17 @@ class PlannerWorld:
         mid = plan.waypoints_m[1:-1] if not len(via) else plan.waypoints_m[:-1]
         return np.vstack([start_m[None, :], mid, goal_m[None, :]])
 
-    def nearest_points(self, pos_m: FloatArray, range_m: float,
-                       except_cut_at_down_m: float | None = None) -> FloatArray:
+    def nearest_points(
+        self, pos_m: FloatArray, range_m: float, except_cut_at_down_m: float | None = None
+    ) -> FloatArray:
         """(M, dims) nearest surface point of every box within ``range_m``; with
         ``except_cut_at_down_m``, not of the boxes that a horizontal scan at that depth cuts
         (0.5 m inside their top and bottom): a live range sensor measures those itself."""
         lo, hi = self._lo_m, self._hi_m
         if except_cut_at_down_m is not None and len(lo):
-            keep = (self._top_down_m >= except_cut_at_down_m - 0.5) | \
-                (self._bottom_down_m <= except_cut_at_down_m + 0.5)  # not cut
+            keep = (self._top_down_m >= except_cut_at_down_m - 0.5) | (
+                self._bottom_down_m <= except_cut_at_down_m + 0.5
+            )  # not cut
             if not keep.all():
                 lo, hi = lo[keep], hi[keep]
         if not len(lo):
@@ -269,7 +315,8 @@ class PlannerState:
     # cache, used only while its array *is* ``path_m`` (a state made with another path, e.g.
     # by ``dataclasses.replace``, rebuilds it)
     path_segments: tuple[FloatArray, tuple[_Segment, ...]] | None = field(
-        default=None, repr=False, compare=False)
+        default=None, repr=False, compare=False
+    )
 
 
 @dataclass(frozen=True)
@@ -294,13 +341,25 @@ def _segments(path: FloatArray) -> tuple[_Segment, ...]:
         c3 = (*c, 0.0) if len(c) == 2 else tuple(c)
         e = [ci - ai for ai, ci in zip(a, c, strict=True)]
         ee = sum(x * x for x in e)
-        out.append((a3[0], a3[1], a3[2], c3[0] - a3[0], c3[1] - a3[1], c3[2] - a3[2], ee,
-                    math.sqrt(ee), math.dist(a, c)))
+        out.append(
+            (
+                a3[0],
+                a3[1],
+                a3[2],
+                c3[0] - a3[0],
+                c3[1] - a3[1],
+                c3[2] - a3[2],
+                ee,
+                math.sqrt(ee),
+                math.dist(a, c),
+            )
+        )
     return tuple(out)
 
 
-def _advance(path: FloatArray, idx: int, p: FloatArray,
-             lookahead_m: float) -> tuple[int, FloatArray, float]:
+def _advance(
+    path: FloatArray, idx: int, p: FloatArray, lookahead_m: float
+) -> tuple[int, FloatArray, float]:
     """(segment the drone is on, the point ``lookahead_m`` past its projection on the path,
     the squared distance from the path).
     Only a few segments ahead of ``idx`` are searched, so progress is monotone along a path
@@ -316,8 +375,9 @@ def _advance(path: FloatArray, idx: int, p: FloatArray,
         ee = sum(x * x for x in e)
         t = 0.0
         if ee > 1e-24:
-            t = min(max(sum((qi - ai) * ei for qi, ai, ei in zip(q, a, e, strict=True)) / ee,
-                        0.0), 1.0)
+            t = min(
+                max(sum((qi - ai) * ei for qi, ai, ei in zip(q, a, e, strict=True)) / ee, 0.0), 1.0
+            )
         d2 = sum((ai + t * ei - qi) ** 2 for ai, ei, qi in zip(a, e, q, strict=True))
         if d2 < best[0]:
             best = (d2, k, t, math.sqrt(ee))
@@ -334,8 +394,9 @@ def _advance(path: FloatArray, idx: int, p: FloatArray,
         j += 1
 
 
-def _advance_segments(segs: tuple[_Segment, ...], idx: int, q: list[float], dims: int,
-                      lookahead_m: float) -> tuple[int, FloatArray, float]:
+def _advance_segments(
+    segs: tuple[_Segment, ...], idx: int, q: list[float], dims: int, lookahead_m: float
+) -> tuple[int, FloatArray, float]:
     """:func:`_advance` on the path's :func:`_segments` (the same arithmetic, so the same
     result to the last bit; ``q`` the position as floats)."""
     qx, qy = q[0], q[1]
@@ -357,8 +418,9 @@ def _advance_segments(segs: tuple[_Segment, ...], idx: int, q: list[float], dims
         if remaining <= seg_len or j == n_seg - 1:
             f = min(remaining / seg_len, 1.0) if seg_len > 1e-12 else 1.0
             # a + f (c - a) with c - a = e
-            sub = [ax + f * ex, ay + f * ey, az + f * ez] if dims == 3 else \
-                [ax + f * ex, ay + f * ey]
+            sub = (
+                [ax + f * ex, ay + f * ey, az + f * ez] if dims == 3 else [ax + f * ex, ay + f * ey]
+            )
             return k, np.array(sub), best_d2
         remaining -= seg_len
         j += 1
@@ -380,7 +442,10 @@ def _configs(cfg: LocalPlannerConfig, dims: int) -> tuple[PFConfig, safety.Safet
 
 
 def plan_step(
-    st: PlannerState, inputs: PlannerInputs, world: PlannerWorld, cfg: LocalPlannerConfig,
+    st: PlannerState,
+    inputs: PlannerInputs,
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
     rng: np.random.Generator,
 ) -> tuple[PlannerState, FloatArray, PlanInfo]:
     """One control tick: the next state, the velocity command (3,) NED m/s after the safety
@@ -434,9 +499,21 @@ def plan_step(
         boxes = np.concatenate([world.boxes_m, extra]) if len(extra) else world.boxes_m
     # (``extra`` and the neighbours' boxes are what this tick adds to the map's boxes)
     prev = st.pf
-    pf_state = potential.init_state(p[None, :], pf_cfg) if prev is None else \
-        potential.PFState(p[None, :], prev.prev_m, prev.prev2_m, prev.goal_m, prev.rep_factor,
-                          prev.velocity_m_s, prev.delta, prev.stalled, prev.oscillating)
+    pf_state = (
+        potential.init_state(p[None, :], pf_cfg)
+        if prev is None
+        else potential.PFState(
+            p[None, :],
+            prev.prev_m,
+            prev.prev2_m,
+            prev.goal_m,
+            prev.rep_factor,
+            prev.velocity_m_s,
+            prev.delta,
+            prev.stalled,
+            prev.oscillating,
+        )
+    )
     pf_new = potential.step_one(pf_state, sub, boxes, pf_cfg, rng)
     # slow down on the final approach (the field's step is bounded, not proportional)
     vd = pf_new.velocity_m_s[0].tolist()
@@ -446,8 +523,9 @@ def plan_step(
     if speed > cap:
         vd = [v * (cap / speed) for v in vd]
     if dims == 2:
-        vd.append(min(max(cfg.climb_gain_per_s * (gl[2] - pl_[2]), -cfg.climb_max_m_s),
-                      cfg.climb_max_m_s))
+        vd.append(
+            min(max(cfg.climb_gain_per_s * (gl[2] - pl_[2]), -cfg.climb_max_m_s), cfg.climb_max_m_s)
+        )
     v_des = np.array(vd)
     out = v_des.copy()
     filtered, feasible, m = False, True, 0
@@ -455,18 +533,21 @@ def plan_step(
         # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
         # their map points, inflated by the position sigma, would only add a stricter copy
         live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
-        map_pts = world.nearest_points(p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m),
-                                       float(p3[2]) if live else None)
+        map_pts = world.nearest_points(
+            p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m), float(p3[2]) if live else None
+        )
         sig = np.full(len(map_pts) + len(rp), inputs.pos_sigma_m)
         if len(rp):
             pts = np.concatenate([map_pts, rp])
-            sig[len(map_pts):] = 0.0
+            sig[len(map_pts) :] = 0.0
         else:
             pts = map_pts
-        A, b = safety.constraints(p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts,
-                                  sig, sf_cfg)
-        v_safe, feasible, m = safety.project(v_des[:dims], A, b, sf_cfg.speed_max_m_s,
-                                             sf_cfg.max_active)
+        A, b = safety.constraints(
+            p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
+        )
+        v_safe, feasible, m = safety.project(
+            v_des[:dims], A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active
+        )
         filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
         out[:dims] = v_safe
     new = PlannerState(g.copy(), path, idx, pf_new, (path, segs))

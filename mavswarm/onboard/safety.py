@@ -72,9 +72,15 @@ class SafetyResult:
 
 
 def constraints(
-    pos_m: FloatArray, pos_sigma_m: float, nb_pos_m: FloatArray, nb_vel_m_s: FloatArray,
-    nb_sigma_m: FloatArray, nb_age_s: FloatArray, obstacle_pts_m: FloatArray,
-    obstacle_sigma_m: FloatArray, cfg: SafetyConfig,
+    pos_m: FloatArray,
+    pos_sigma_m: float,
+    nb_pos_m: FloatArray,
+    nb_vel_m_s: FloatArray,
+    nb_sigma_m: FloatArray,
+    nb_age_s: FloatArray,
+    obstacle_pts_m: FloatArray,
+    obstacle_sigma_m: FloatArray,
+    cfg: SafetyConfig,
 ) -> tuple[FloatArray, FloatArray]:
     """Half-spaces ``A v >= b`` ((M, dims), (M,)) from neighbours and obstacle points."""
     dims = len(pos_m)
@@ -83,11 +89,18 @@ def constraints(
     margin_tick = cfg.speed_max_m_s * cfg.dt_s
     if len(nb_pos_m):
         tau = np.asarray(nb_age_s, dtype=float) + cfg.latency_s
-        q = np.asarray(nb_pos_m, dtype=float)[:, :dims] \
+        q = (
+            np.asarray(nb_pos_m, dtype=float)[:, :dims]
             + np.asarray(nb_vel_m_s, dtype=float)[:, :dims] * tau[:, None]
+        )
         r = pos_m[None, :] - q
-        d = (cfg.min_separation_m + cfg.sigma_k * (pos_sigma_m + np.asarray(nb_sigma_m))
-             + cfg.nb_vel_sigma_m_s * tau + 0.5 * cfg.max_accel_m_s2 * tau * tau + margin_tick)
+        d = (
+            cfg.min_separation_m
+            + cfg.sigma_k * (pos_sigma_m + np.asarray(nb_sigma_m))
+            + cfg.nb_vel_sigma_m_s * tau
+            + 0.5 * cfg.max_accel_m_s2 * tau * tau
+            + margin_tick
+        )
         h = np.sum(r * r, axis=1) - d * d
         rows.append(r)
         rhs.append(-0.25 * cfg.gamma_per_s * h)
@@ -108,14 +121,21 @@ _SUBSETS: dict[tuple[int, int], list[npt.NDArray[np.intp]]] = {}
 def _subsets(m: int, dims: int) -> list[npt.NDArray[np.intp]]:
     key = (m, dims)
     if key not in _SUBSETS:
-        _SUBSETS[key] = [np.array(list(itertools.combinations(range(m), s)), dtype=np.intp)
-                         for s in range(1, min(dims, m) + 1)]
+        _SUBSETS[key] = [
+            np.array(list(itertools.combinations(range(m), s)), dtype=np.intp)
+            for s in range(1, min(dims, m) + 1)
+        ]
     return _SUBSETS[key]
 
 
-def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
-            speed_max_m_s: float, max_active: int = 10,
-            max_rounds: int = 3) -> tuple[FloatArray, bool, int]:
+def project(
+    v_des: FloatArray,
+    A: FloatArray,
+    b: FloatArray,
+    speed_max_m_s: float,
+    max_active: int = 10,
+    max_rounds: int = 3,
+) -> tuple[FloatArray, bool, int]:
     """argmin |v - v_des| s.t. A v >= b (exact for dims <= 3), then scaled into the speed
     limit; returns (v, feasible, constraints that could bind)."""
     v_des = np.asarray(v_des, dtype=float)
@@ -141,7 +161,7 @@ def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
         bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
         if not bad:
             break
-        work.extend(bad[:max(1, max_active // 2)])
+        work.extend(bad[: max(1, max_active // 2)])
     else:
         feasible = feasible and bool(np.all(unit_A @ v >= unit_b - 1e-9))
     if not feasible:
@@ -160,7 +180,7 @@ def project(v_des: FloatArray, A: FloatArray, b: FloatArray,
             bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
             if not bad:
                 break
-            work.extend(bad[:max(1, max_active // 2)])
+            work.extend(bad[: max(1, max_active // 2)])
         if np.any(relaxed - unit_A @ v > 1e-9):
             v = np.zeros(len(v_des))  # brake: meets every relaxed row
     return _clip_speed(v, speed_max_m_s), feasible, m
@@ -202,10 +222,16 @@ def _rows(a: npt.ArrayLike, dims: int) -> FloatArray:
 
 
 def safety_filter(
-    v_des_m_s: npt.ArrayLike, pos_m: npt.ArrayLike, pos_sigma_m: float,
-    nb_pos_m: npt.ArrayLike, nb_vel_m_s: npt.ArrayLike, nb_sigma_m: npt.ArrayLike,
-    nb_age_s: npt.ArrayLike, obstacle_pts_m: npt.ArrayLike,
-    obstacle_sigma_m: npt.ArrayLike | float, cfg: SafetyConfig,
+    v_des_m_s: npt.ArrayLike,
+    pos_m: npt.ArrayLike,
+    pos_sigma_m: float,
+    nb_pos_m: npt.ArrayLike,
+    nb_vel_m_s: npt.ArrayLike,
+    nb_sigma_m: npt.ArrayLike,
+    nb_age_s: npt.ArrayLike,
+    obstacle_pts_m: npt.ArrayLike,
+    obstacle_sigma_m: npt.ArrayLike | float,
+    cfg: SafetyConfig,
 ) -> SafetyResult:
     """The filtered velocity (same dims as ``v_des``, 2 or 3) for one drone.
 

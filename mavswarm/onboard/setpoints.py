@@ -50,8 +50,14 @@ class VehicleClock:
     (the vehicle rebooted) resets the estimate.
     """
 
-    def __init__(self, *, window_s: float = 3.0, wall: Callable[[], float] = time.monotonic,
-                 min_rate: float = 0.05, max_rate: float = 200.0) -> None:
+    def __init__(
+        self,
+        *,
+        window_s: float = 3.0,
+        wall: Callable[[], float] = time.monotonic,
+        min_rate: float = 0.05,
+        max_rate: float = 200.0,
+    ) -> None:
         if window_s <= 0:
             raise ValueError(f"window_s must be > 0, got {window_s}")
         self._wall = wall
@@ -142,7 +148,8 @@ class SetpointSender:
             self._wake.set()
         if self._task is None:
             self._task = asyncio.get_running_loop().create_task(
-                self._run(), name="mavswarm-setpoints")
+                self._run(), name="mavswarm-setpoints"
+            )
 
     def _emit(self) -> None:
         v = self._velocity
@@ -164,8 +171,7 @@ class SetpointSender:
             self._wake.clear()
             if self.stopped:
                 return
-            if time.monotonic() - self.last_sent_wall_s >= 0.9 * self._clock.wall_delay(
-                    period_s):
+            if time.monotonic() - self.last_sent_wall_s >= 0.9 * self._clock.wall_delay(period_s):
                 self._emit()
 
     async def stop(self) -> None:
@@ -179,14 +185,36 @@ class SetpointSender:
                 await task
 
 
-def velocity_sender(node_send: Callable[[object], None], *, target_system: int,
-                    target_component: int, boot_ms: Callable[[], int]) -> SendFn:
+def velocity_sender(
+    node_send: Callable[[object], None],
+    *,
+    target_system: int,
+    target_component: int,
+    boot_ms: Callable[[], int],
+) -> SendFn:
     """A :data:`SendFn` that sends SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED,
     velocity only) through ``node_send`` (e.g. ``Node.send``)."""
 
     def send(vn: float, ve: float, vd: float) -> None:
-        node_send(mav.MAVLink_set_position_target_local_ned_message(
-            boot_ms() & 0xFFFFFFFF, target_system, target_component, mav.MAV_FRAME_LOCAL_NED,
-            VELOCITY_ONLY_MASK, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, 0.0, 0.0))
+        node_send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                boot_ms() & 0xFFFFFFFF,
+                target_system,
+                target_component,
+                mav.MAV_FRAME_LOCAL_NED,
+                VELOCITY_ONLY_MASK,
+                0.0,
+                0.0,
+                0.0,
+                vn,
+                ve,
+                vd,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            )
+        )
 
     return send

@@ -62,8 +62,9 @@ class LatLon(Protocol):
     def lon_deg(self) -> float: ...
 
 
-def split_swarm(states: Mapping[int, StateMsg], lost: set[int]
-                ) -> tuple[dict[int, StateMsg], dict[int, StateMsg]]:
+def split_swarm(
+    states: Mapping[int, StateMsg], lost: set[int]
+) -> tuple[dict[int, StateMsg], dict[int, StateMsg]]:
     """(dropped out, survivors) among ``states`` (every vehicle's latest state, this one's
     included). Dropped out: lost on the bus (``lost``: last will or pose age), or ``failed`` /
     ``lost``, or ``returning`` / ``done`` with PoI left (it landed or turned home early).
@@ -72,8 +73,11 @@ def split_swarm(states: Mapping[int, StateMsg], lost: set[int]
     dropped: dict[int, StateMsg] = {}
     survivors: dict[int, StateMsg] = {}
     for s, st in sorted(states.items()):
-        if s in lost or st.status in ("failed", "lost") or (
-                st.status in ("returning", "done") and st.pois):
+        if (
+            s in lost
+            or st.status in ("failed", "lost")
+            or (st.status in ("returning", "done") and st.pois)
+        ):
             dropped[s] = st
         elif st.status in ACTIVE:
             survivors[s] = st
@@ -88,8 +92,9 @@ def _ne(points: Sequence[Geo], home: LatLon) -> np.ndarray:
     return np.stack([n, e], axis=1)
 
 
-def _mapped_mask(ne: np.ndarray, mapped: Sequence[MappedMsg], home: LatLon,
-                 gamma_m: float) -> np.ndarray:
+def _mapped_mask(
+    ne: np.ndarray, mapped: Sequence[MappedMsg], home: LatLon, gamma_m: float
+) -> np.ndarray:
     if not len(ne) or not mapped:
         return np.zeros(len(ne), dtype=bool)
     m = _ne([(x.lat_deg, x.lon_deg, x.alt_amsl_m) for x in mapped], home)
@@ -97,8 +102,9 @@ def _mapped_mask(ne: np.ndarray, mapped: Sequence[MappedMsg], home: LatLon,
     return np.asarray((d <= gamma_m).any(axis=1))
 
 
-def pool(lost: Mapping[int, StateMsg], mapped: Sequence[MappedMsg], *, gamma_m: float,
-         home: LatLon) -> tuple[list[Geo], list[bool]]:
+def pool(
+    lost: Mapping[int, StateMsg], mapped: Sequence[MappedMsg], *, gamma_m: float, home: LatLon
+) -> tuple[list[Geo], list[bool]]:
     """The lost vehicles' remaining PoI (sysid, then visiting order), deduplicated, without
     those the lost vehicles mapped themselves; with their priorities."""
     pts: list[Geo] = []
@@ -120,8 +126,11 @@ def pool(lost: Mapping[int, StateMsg], mapped: Sequence[MappedMsg], *, gamma_m: 
     out_high: list[bool] = []
     kept: list[int] = []
     for i in range(len(pts)):
-        dup = [j for j in kept if np.hypot(*(ne[i] - ne[j])) < DUPLICATE_M
-               and abs(alt[i] - alt[j]) < DUPLICATE_M]
+        dup = [
+            j
+            for j in kept
+            if np.hypot(*(ne[i] - ne[j])) < DUPLICATE_M and abs(alt[i] - alt[j]) < DUPLICATE_M
+        ]
         if dup:
             j = dup[0]
             out_high[kept.index(j)] |= high[i]
@@ -132,9 +141,14 @@ def pool(lost: Mapping[int, StateMsg], mapped: Sequence[MappedMsg], *, gamma_m: 
     return out, out_high
 
 
-def reassign(lost: Mapping[int, StateMsg], survivors: Mapping[int, StateMsg],
-             mapped: Sequence[MappedMsg], *, gamma_m: float, home: LatLon
-             ) -> dict[int, tuple[Geo, ...]]:
+def reassign(
+    lost: Mapping[int, StateMsg],
+    survivors: Mapping[int, StateMsg],
+    mapped: Sequence[MappedMsg],
+    *,
+    gamma_m: float,
+    home: LatLon,
+) -> dict[int, tuple[Geo, ...]]:
     """Each survivor's complete take-over list (geodetic PoI in visiting order, flown after its
     own task) for the vehicles in ``lost``. Every survivor gets an entry (maybe empty); every
     PoI of the pool that nobody has mapped is in exactly one list; none is mapped.
@@ -156,12 +170,12 @@ def reassign(lost: Mapping[int, StateMsg], survivors: Mapping[int, StateMsg],
     anchors: list[Geo | None] = []
     for s in ids:
         st = survivors[s]
-        anchors.append(st.anchor if st.anchor is not None
-                       else (st.pois[-1] if st.pois else None))
+        anchors.append(st.anchor if st.anchor is not None else (st.pois[-1] if st.pois else None))
     fallback = pts[0]
     starts_ne = _ne([a if a is not None else fallback for a in anchors], home)
     inst = Instance(starts_ne, pois_ne, np.asarray(high, dtype=bool), grid=None, step=1.0)
     orders = assign(inst, ClassicalSolver(SOLVER), "makespan").orders
     done = _mapped_mask(pois_ne, mapped, home, gamma_m)
-    return {s: tuple(pts[i] for i in order if not done[i])
-            for s, order in zip(ids, orders, strict=True)}
+    return {
+        s: tuple(pts[i] for i in order if not done[i]) for s, order in zip(ids, orders, strict=True)
+    }

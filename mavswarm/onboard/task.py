@@ -32,8 +32,9 @@ class LocalFrame:
 
     home: Home
 
-    def to_ned(self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike,
-               alt_amsl_m: npt.ArrayLike) -> FloatArray:
+    def to_ned(
+        self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_amsl_m: npt.ArrayLike
+    ) -> FloatArray:
         n, e = latlon_to_ne(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
         d = self.home.alt_m - np.asarray(alt_amsl_m, dtype=float)
         return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)
@@ -54,8 +55,9 @@ class Task:
     finish: str
 
 
-def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, autopilot: int,
-                      sysid: int = 0) -> Task:
+def task_from_mission(
+    items: Sequence[MissionItem], *, home_alt_amsl_m: float, autopilot: int, sysid: int = 0
+) -> Task:
     """Read a downloaded mission: NAV_WAYPOINT items in order are the PoI; NAV_TAKEOFF gives
     the take-off altitude; the last NAV_RETURN_TO_LAUNCH / NAV_LAND the end. ArduPilot's item 0
     (home) is skipped. Raises :class:`PreflightRefused` (``no-mission``) on an item whose frame
@@ -72,9 +74,11 @@ def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, a
             takeoff = float(it.z) if it.frame in rel else None
         elif it.command == mav.MAV_CMD_NAV_WAYPOINT:
             if it.frame not in rel | amsl:
-                raise PreflightRefused(sysid, "no-mission",
-                                       f"mission item {it.seq}: frame {it.frame} not supported"
-                                       " (global frames only)")
+                raise PreflightRefused(
+                    sysid,
+                    "no-mission",
+                    f"mission item {it.seq}: frame {it.frame} not supported (global frames only)",
+                )
             lat = coordinate_from_int(it.frame, it.x)
             lon = coordinate_from_int(it.frame, it.y)
             alt = float(it.z) + (home_alt_amsl_m if it.frame in rel else 0.0)
@@ -84,6 +88,7 @@ def task_from_mission(items: Sequence[MissionItem], *, home_alt_amsl_m: float, a
         elif it.command == mav.MAV_CMD_NAV_LAND:
             finish = "land"
     if not pois:
-        raise PreflightRefused(sysid, "no-mission",
-                               f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT")
+        raise PreflightRefused(
+            sysid, "no-mission", f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT"
+        )
     return Task(tuple(pois), takeoff, finish)

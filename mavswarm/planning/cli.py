@@ -32,8 +32,19 @@ from mavswarm.scenario import Scenario, load_scenario
 
 MAX_TICKS = 100_000
 
-PLANNERS = ("l1", "mse", "logcosh", "huber0.5", "huber1", "adaptive-1-1", "adaptive-2-1",
-            "adaptive-4-1", "adaptive-1-2", "wavefront", "improved")
+PLANNERS = (
+    "l1",
+    "mse",
+    "logcosh",
+    "huber0.5",
+    "huber1",
+    "adaptive-1-1",
+    "adaptive-2-1",
+    "adaptive-4-1",
+    "adaptive-1-2",
+    "wavefront",
+    "improved",
+)
 
 
 def planner_spec(name: str, dims: int, fov_m: float = 2.0) -> PlannerSpec:
@@ -74,9 +85,13 @@ def check_reachable(s: Scenario, wf: WavefrontPlanner, groups: list[list[int]]) 
         bad = np.nonzero(blocked[tuple(cells.T)])[0]
         if len(bad):
             i = int(bad[0])
-            raise InputError(f"{[float(v) for v in arr[i]]} lies in a 1 m planning cell "
-                             f"blocked by an obstacle (cell {cells[i].tolist()}); move it "
-                             "clear of the obstacle", source=s.source, field=f"{what}[{i}].{key}")
+            raise InputError(
+                f"{[float(v) for v in arr[i]]} lies in a 1 m planning cell "
+                f"blocked by an obstacle (cell {cells[i].tolist()}); move it "
+                "clear of the obstacle",
+                source=s.source,
+                field=f"{what}[{i}].{key}",
+            )
     for d, group in enumerate(groups):
         if not group:
             continue
@@ -85,8 +100,11 @@ def check_reachable(s: Scenario, wf: WavefrontPlanner, groups: list[list[int]]) 
         unreached = np.nonzero(dist[tuple(cells.T)] < 0)[0]
         if len(unreached):
             i = group[int(unreached[0])]
-            raise InputError(f"cannot be reached from vehicles[{d}].spawn: the obstacles wall "
-                             "it in", source=s.source, field=f"pois[{i}].position")
+            raise InputError(
+                f"cannot be reached from vehicles[{d}].spawn: the obstacles wall it in",
+                source=s.source,
+                field=f"pois[{i}].position",
+            )
 
 
 def _ratio(a: float, b: float) -> str:
@@ -112,33 +130,55 @@ def plan_main(argv: Sequence[str]) -> int:
         s = load_scenario(args.scenario)
         n = args.drones if args.drones is not None else len(s.vehicles)
         if not 1 <= n <= len(s.vehicles):
-            raise InputError(f"expected 1..{len(s.vehicles)} (the scenario's vehicles), got {n}",
-                             source=s.source, field="--drones")
+            raise InputError(
+                f"expected 1..{len(s.vehicles)} (the scenario's vehicles), got {n}",
+                source=s.source,
+                field="--drones",
+            )
         check_size(s)
         wf = order.lattice_planner(s)
         groups = order.split_and_order(s, n)
         check_reachable(s, wf, groups)
         cells, _ = lattice_cells(s)
         if cells * len(s.pois) > 1_000_000:
-            print(f"mavswarm plan: {len(s.pois)} PoI on {cells:,} cells: ordering and "
-                  "simulating (up to a minute)", file=sys.stderr, flush=True)
+            print(
+                f"mavswarm plan: {len(s.pois)} PoI on {cells:,} cells: ordering and "
+                "simulating (up to a minute)",
+                file=sys.stderr,
+                flush=True,
+            )
         orders = order.optimal_orders(s, groups, wf)
         spec = planner_spec(args.planner, s.dims, s.param("fov_m", 2.0))
-        res = simulate(s, spec, orders, seed=args.seed, wavefront=wf,
-                       cfg=SimConfig(max_ticks=args.max_ticks, gamma_m=s.param("gamma_m", 0.5),
-                                     record=args.plot is not None))
+        res = simulate(
+            s,
+            spec,
+            orders,
+            seed=args.seed,
+            wavefront=wf,
+            cfg=SimConfig(
+                max_ticks=args.max_ticks,
+                gamma_m=s.param("gamma_m", 0.5),
+                record=args.plot is not None,
+            ),
+        )
     except (MavswarmError, ValueError) as exc:
         print(f"mavswarm plan: {exc}", file=sys.stderr)
         return 2
     lb_order = sum(order.order_length_steps(s, orders, wf))
     lb_free = sum(order.lower_bound_steps(s, groups, wf))
     print(f"scenario {s.name} ({s.dims}D, {n} drones, {len(s.pois)} PoI), planner {args.planner}")
-    print(f"complete: {res.complete}  steps per drone: {res.steps}  total: {res.total_steps}  "
-          f"makespan: {res.makespan}")
-    print(f"collisions: obstacle {res.obstacle_collisions}, drone-drone {res.drone_collisions}; "
-          f"min separation {res.min_separation_m:.2f} m")
-    print(f"ratio to LB_order ({lb_order:.0f}): {_ratio(res.total_steps, lb_order)}; "
-          f"to LB_free ({lb_free:.0f}): {_ratio(res.total_steps, lb_free)}")
+    print(
+        f"complete: {res.complete}  steps per drone: {res.steps}  total: {res.total_steps}  "
+        f"makespan: {res.makespan}"
+    )
+    print(
+        f"collisions: obstacle {res.obstacle_collisions}, drone-drone {res.drone_collisions}; "
+        f"min separation {res.min_separation_m:.2f} m"
+    )
+    print(
+        f"ratio to LB_order ({lb_order:.0f}): {_ratio(res.total_steps, lb_order)}; "
+        f"to LB_free ({lb_free:.0f}): {_ratio(res.total_steps, lb_free)}"
+    )
     if args.plot is not None and res.trajectory is not None:
         import matplotlib
 
@@ -149,21 +189,36 @@ def plan_main(argv: Sequence[str]) -> int:
         fig = plt.figure(figsize=(6, 6))
         ax = fig.add_subplot(1, 1, 1)
         for b in s.box_array():
-            ax.add_patch(plt.Rectangle((b[0][0], b[0][1]), b[1][0] - b[0][0], b[1][1] - b[0][1],
-                                       color="tab:blue", alpha=0.6))
+            ax.add_patch(
+                plt.Rectangle(
+                    (b[0][0], b[0][1]),
+                    b[1][0] - b[0][0],
+                    b[1][1] - b[0][1],
+                    color="tab:blue",
+                    alpha=0.6,
+                )
+            )
         pts = s.poi_array()
-        ax.scatter(pts[:, 0], pts[:, 1], c=["red" if p else "black" for p in s.priority_array()],
-                   marker="*", zorder=3)
+        ax.scatter(
+            pts[:, 0],
+            pts[:, 1],
+            c=["red" if p else "black" for p in s.priority_array()],
+            marker="*",
+            zorder=3,
+        )
         for d in range(tr.shape[1]):
             ax.plot(tr[:, d, 0], tr[:, d, 1], lw=1, marker=".", ms=2)
         ax.set_aspect("equal")
-        ax.set(title=f"{args.planner}: {res.total_steps} steps", xlabel="north (m)",
-               ylabel="east (m)")
+        ax.set(
+            title=f"{args.planner}: {res.total_steps} steps", xlabel="north (m)", ylabel="east (m)"
+        )
         try:
             fig.savefig(args.plot, dpi=100)
         except OSError as exc:
-            print(f"mavswarm plan: {args.plot}: --plot: cannot write: {exc.strerror or exc}",
-                  file=sys.stderr)
+            print(
+                f"mavswarm plan: {args.plot}: --plot: cannot write: {exc.strerror or exc}",
+                file=sys.stderr,
+            )
             return 2
         finally:
             plt.close(fig)

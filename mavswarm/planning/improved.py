@@ -86,9 +86,16 @@ def init_state(pos_m: npt.ArrayLike, cfg: ImprovedConfig) -> ImprovedState:
     p = np.array(np.atleast_2d(pos_m), dtype=float)[:, : cfg.dims]
     n = len(p)
     pf = potential.init_state(p, cfg.nominal) if cfg.nominal is not None else None
-    return ImprovedState(p, np.zeros(n, dtype=np.int64), np.zeros_like(p),
-                         np.full_like(p, np.nan), np.full(n, np.inf),
-                         np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), pf)
+    return ImprovedState(
+        p,
+        np.zeros(n, dtype=np.int64),
+        np.zeros_like(p),
+        np.full_like(p, np.nan),
+        np.full(n, np.inf),
+        np.zeros(n, dtype=np.int64),
+        np.zeros(n, dtype=bool),
+        pf,
+    )
 
 
 def _moves(dims: int, step_m: float) -> FloatArray:
@@ -96,8 +103,14 @@ def _moves(dims: int, step_m: float) -> FloatArray:
 
 
 def _admissible(
-    i: int, cand: FloatArray, x: FloatArray, new: FloatArray, boxes_m: FloatArray,
-    lo: FloatArray, hi: FloatArray, cfg: ImprovedConfig,
+    i: int,
+    cand: FloatArray,
+    x: FloatArray,
+    new: FloatArray,
+    boxes_m: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    cfg: ImprovedConfig,
 ) -> tuple[BoolArray, FloatArray]:
     """(admissible mask, drone barrier cost) of drone i's candidate end points."""
     n = len(x)
@@ -113,7 +126,7 @@ def _admissible(
         sep = closest_approach(p0, cand, x[j][None, :], bj1[None, :])
         ok &= sep >= cfg.safe_sep_m - 1e-9
         rho = np.maximum(np.linalg.norm(cand - bj1, axis=1), 1e-6)
-        barrier += cfg.barrier_gain * np.maximum(0.0, 1.0 / rho - 1.0 / cfg.barrier_range_m)**2
+        barrier += cfg.barrier_gain * np.maximum(0.0, 1.0 / rho - 1.0 / cfg.barrier_range_m) ** 2
     return ok, barrier
 
 
@@ -148,8 +161,12 @@ def step(
     pf_new: PFState | None = None
     corners = np.array(list(itertools.product((-1e-6, 1e-6), repeat=dims)))
     if cfg.nominal is not None and state.pf is not None:
-        pf_new = potential.step(state.pf, PFInputs(g, active, boxes_m), cfg.nominal,
-                                rng if rng is not None else np.random.default_rng(0))
+        pf_new = potential.step(
+            state.pf,
+            PFInputs(g, active, boxes_m),
+            cfg.nominal,
+            rng if rng is not None else np.random.default_rng(0),
+        )
     for i in range(n):
         if not active[i]:
             waited[i] = 0
@@ -192,8 +209,11 @@ def step(
         ok &= reach
         phi = phi_of(cand)
         # an unknown distance (no free cell around the point) ranks last but stays comparable
-        cost = np.where(np.isfinite(phi), phi, 1e6) + barrier \
+        cost = (
+            np.where(np.isfinite(phi), phi, 1e6)
+            + barrier
             + cfg.tie_weight * np.linalg.norm(cand - g[i], axis=1)
+        )
         cost = np.where(ok, cost, np.inf)
         if waited[i] >= cfg.wait_limit:
             forced = cost.copy()
@@ -203,8 +223,7 @@ def step(
         best = int(np.argmin(cost))
         if not np.isfinite(cost[best]):
             best = stay
-        progress = bool(phi[best] < phi[stay]) or (not np.isfinite(phi[stay])
-                                                    and best != stay)
+        progress = bool(phi[best] < phi[stay]) or (not np.isfinite(phi[stay]) and best != stay)
         waited[i] = 0 if progress else waited[i] + 1
         best_phi[i] = min(best_phi[i], phi[best])
         new[i] = cand[best]

@@ -99,16 +99,21 @@ def simulate(
     area_hi = np.asarray(scenario.area_max_m)[:dims]
     pos = scenario.spawn_array()[:n, :dims].copy()
     rng = np.random.default_rng([7, seed])
-    wf = wavefront if wavefront is not None else (
-        lattice_planner(scenario) if not isinstance(planner, potential.PFConfig) else None)
+    wf = (
+        wavefront
+        if wavefront is not None
+        else (lattice_planner(scenario) if not isinstance(planner, potential.PFConfig) else None)
+    )
     ptr = np.zeros(n, dtype=np.int64)
     lengths = np.array([len(o) for o in orders])
     steps = [-1 if lengths[d] else 0 for d in range(n)]
     events: list[MapEvent] = []
-    pf_state = potential.init_state(pos, planner) if isinstance(planner, potential.PFConfig) \
-        else None
-    imp_state = improved.init_state(pos, planner) if isinstance(planner, improved.ImprovedConfig) \
-        else None
+    pf_state = (
+        potential.init_state(pos, planner) if isinstance(planner, potential.PFConfig) else None
+    )
+    imp_state = (
+        improved.init_state(pos, planner) if isinstance(planner, improved.ImprovedConfig) else None
+    )
     traj = [pos.copy()] if sc.record else []
     in_obst: npt.NDArray[np.bool_] = np.zeros(n, dtype=bool)
     iu = np.triu_indices(n, 1)
@@ -123,18 +128,24 @@ def simulate(
     while tick < sc.max_ticks and (ptr < lengths).any():
         tick += 1
         active = ptr < lengths
-        goal = np.array([pois[orders[d][min(ptr[d], lengths[d] - 1)]] if lengths[d] else pos[d]
-                         for d in range(n)])
+        goal = np.array(
+            [
+                pois[orders[d][min(ptr[d], lengths[d] - 1)]] if lengths[d] else pos[d]
+                for d in range(n)
+            ]
+        )
         if pf_state is not None:
             assert isinstance(planner, potential.PFConfig)
-            pf_state = potential.step(pf_state, potential.PFInputs(goal, active, boxes),
-                                      planner, rng)
+            pf_state = potential.step(
+                pf_state, potential.PFInputs(goal, active, boxes), planner, rng
+            )
             new = pf_state.pos_m
         elif imp_state is not None:
             assert isinstance(planner, improved.ImprovedConfig)
             assert wf is not None
-            imp_state = improved.step(imp_state, goal, active, boxes, area_lo, area_hi, wf,
-                                      planner, rng)
+            imp_state = improved.step(
+                imp_state, goal, active, boxes, area_lo, area_hi, wf, planner, rng
+            )
             new = imp_state.pos_m
         else:
             assert wf is not None
@@ -169,5 +180,14 @@ def simulate(
                 if ptr[d] == lengths[d]:
                     steps[d] = tick
     complete = bool((ptr >= lengths).all())
-    return SimResult(steps, tick, complete, obst_hits, drone_hits, min_sep, path.tolist(),
-                     events, np.array(traj) if sc.record else None)
+    return SimResult(
+        steps,
+        tick,
+        complete,
+        obst_hits,
+        drone_hits,
+        min_sep,
+        path.tolist(),
+        events,
+        np.array(traj) if sc.record else None,
+    )

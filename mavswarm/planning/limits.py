@@ -38,12 +38,20 @@ def check_lattice(s: Scenario) -> None:
             f"the planners support at most {MAX_CELLS:,} cells (500 x 500 m in 2D, 63 x 63 x "
             f"63 m in 3D). This area needs a lattice of {need:g} m per cell to fit: scale the "
             f"scenario down by {need:g} (the planners move one cell per tick)",
-            source=s.source, field="area")
+            source=s.source,
+            field="area",
+        )
     if len(s.pois) > MAX_POIS:
-        raise InputError(f"{len(s.pois)} PoI; the planners support at most {MAX_POIS}",
-                         source=s.source, field="pois")
+        raise InputError(
+            f"{len(s.pois)} PoI; the planners support at most {MAX_POIS}",
+            source=s.source,
+            field="pois",
+        )
     if cells * len(s.pois) > MAX_CELL_POIS:
         raise InputError(
             f"{len(s.pois)} PoI on {cells:,} cells need {cells * len(s.pois):.3g} cells of "
             f"wavefront fields; the planners support at most {MAX_CELL_POIS:.3g} (e.g. "
-            f"{MAX_CELL_POIS // cells} PoI on this area)", source=s.source, field="pois")
+            f"{MAX_CELL_POIS // cells} PoI on this area)",
+            source=s.source,
+            field="pois",
+        )

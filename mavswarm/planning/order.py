@@ -44,8 +44,10 @@ def euclidean_matrix(points: FloatArray) -> FloatArray:
     """(M, M) Euclidean distances (row = from), one ``np.linalg.norm`` per pair (not
     vectorised: the rounding, and so the tie-breaking of the split, stays what it was)."""
     m = len(points)
-    return np.array([[float(np.linalg.norm(points[b] - points[a])) for b in range(m)]
-                     for a in range(m)], dtype=np.float64).reshape(m, m)
+    return np.array(
+        [[float(np.linalg.norm(points[b] - points[a])) for b in range(m)] for a in range(m)],
+        dtype=np.float64,
+    ).reshape(m, m)
 
 
 def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[list[int]]:
@@ -62,6 +64,7 @@ def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[lis
     cents = np.array([pts[g].mean(axis=0) if len(g) else np.zeros(dims) for g in groups])
     cost = np.linalg.norm(spawns[:, None, :] - cents[None, :, :], axis=2)
     if n <= 6:
+
         def perm_cost(p: tuple[int, ...]) -> float:
             return float(sum(cost[d, p[d]] for d in range(n)))
 
@@ -84,9 +87,16 @@ def split_and_order(scenario: Scenario, n_drones: int | None = None) -> list[lis
 
 def lattice_planner(scenario: Scenario, *, corner_cutting: bool = True) -> WavefrontPlanner:
     """Wavefront planner on the scenario's 1-unit lattice (the lower bound's metric)."""
-    return WavefrontPlanner(grid_from_boxes(scenario.area_min_m, scenario.area_max_m,
-                                            scenario.box_array(), resolution_m=1.0,
-                                            dims=scenario.dims), corner_cutting=corner_cutting)
+    return WavefrontPlanner(
+        grid_from_boxes(
+            scenario.area_min_m,
+            scenario.area_max_m,
+            scenario.box_array(),
+            resolution_m=1.0,
+            dims=scenario.dims,
+        ),
+        corner_cutting=corner_cutting,
+    )
 
 
 def distance_matrix(planner: WavefrontPlanner, points_m: FloatArray) -> IntArray:
@@ -100,9 +110,12 @@ def distance_matrix(planner: WavefrontPlanner, points_m: FloatArray) -> IntArray
     return out
 
 
-def optimal_orders(scenario: Scenario, groups: list[list[int]],
-                   planner: WavefrontPlanner | None = None, exact_max: int = 14
-                   ) -> list[list[int]]:
+def optimal_orders(
+    scenario: Scenario,
+    groups: list[list[int]],
+    planner: WavefrontPlanner | None = None,
+    exact_max: int = 14,
+) -> list[list[int]]:
     """Re-order each group optimally (high priority first) by wavefront distance: exact
     Held-Karp up to ``exact_max`` PoI, else the given order improved by 2-opt within each
     priority class."""
@@ -128,7 +141,9 @@ def optimal_orders(scenario: Scenario, groups: list[list[int]],
 
 
 def lower_bound_steps(
-    scenario: Scenario, orders: list[list[int]], planner: WavefrontPlanner | None = None,
+    scenario: Scenario,
+    orders: list[list[int]],
+    planner: WavefrontPlanner | None = None,
     exact_max: int = 14,
 ) -> list[float]:
     """Per-drone lower bound (see the module docstring) for the split given by ``orders``."""
@@ -140,13 +155,13 @@ def lower_bound_steps(
     for d, seq in enumerate(orders):
         nodes = np.vstack([spawns[d][None, :], pts[seq]])
         dm = distance_matrix(wf, nodes)
-        out.append(routing.held_karp(dm)[0] if len(seq) <= exact_max
-                   else routing.mst_weight(dm))
+        out.append(routing.held_karp(dm)[0] if len(seq) <= exact_max else routing.mst_weight(dm))
     return out
 
 
-def order_length_steps(scenario: Scenario, orders: list[list[int]],
-                       planner: WavefrontPlanner | None = None) -> list[float]:
+def order_length_steps(
+    scenario: Scenario, orders: list[list[int]], planner: WavefrontPlanner | None = None
+) -> list[float]:
     """Wavefront length of the given orders (what a perfect lattice planner would fly)."""
     wf = planner or lattice_planner(scenario)
     dims = scenario.dims

@@ -95,8 +95,17 @@ class PFState:
 def init_state(pos_m: npt.ArrayLike, cfg: PFConfig) -> PFState:
     p = np.array(np.atleast_2d(pos_m), dtype=float)[:, : cfg.dims]
     n = len(p)
-    return PFState(p, p.copy(), p.copy(), np.full_like(p, np.nan), np.ones(n), np.zeros_like(p),
-                   np.full(n, cfg.delta), np.zeros(n, bool), np.zeros(n, bool))
+    return PFState(
+        p,
+        p.copy(),
+        p.copy(),
+        np.full_like(p, np.nan),
+        np.ones(n),
+        np.zeros_like(p),
+        np.full(n, cfg.delta),
+        np.zeros(n, bool),
+        np.zeros(n, bool),
+    )
 
 
 def _clip_step(s: FloatArray, cfg: PFConfig) -> FloatArray:
@@ -182,8 +191,13 @@ def _clip1(s: list[float], cfg: PFConfig) -> list[float]:
     return [v * f for v in s]
 
 
-def step_one(state: PFState, goal_m: npt.ArrayLike, boxes_m: FloatArray, cfg: PFConfig,
-             rng: np.random.Generator) -> PFState:
+def step_one(
+    state: PFState,
+    goal_m: npt.ArrayLike,
+    boxes_m: FloatArray,
+    cfg: PFConfig,
+    rng: np.random.Generator,
+) -> PFState:
     """:func:`step` for one active drone (``state`` of one row, ``goal_m`` (dims,) or (1, dims),
     ``boxes_m`` (K, 2, >=dims)), equal to ``step(state, PFInputs(goal[None], [True], boxes))``
     up to the summation order (~1e-15), with the same draws from ``rng``.
@@ -242,17 +256,29 @@ def step_one(state: PFState, goal_m: npt.ArrayLike, boxes_m: FloatArray, cfg: PF
     elif cfg.loss == "huber" and cfg.adaptive is not None:
         delta = 0.5 * cfg.fov_m
     w = cfg.rep_weight * rep
-    s = _clip1([-cfg.lr * (_grad1(xi - gi, cfg.loss, delta) - w * ri)
-                for xi, gi, ri in zip(x, g, rg, strict=True)], cfg)
+    s = _clip1(
+        [
+            -cfg.lr * (_grad1(xi - gi, cfg.loss, delta) - w * ri)
+            for xi, gi, ri in zip(x, g, rg, strict=True)
+        ],
+        cfg,
+    )
     stalled = math.sqrt(sum(v * v for v in s)) < cfg.stall_threshold_m
     if cfg.noise_m > 0 and (stalled or osc):
         noise = rng.normal(0.0, cfg.noise_m, size=(1, dims))[0].tolist()
         s = _clip1([a + b for a, b in zip(s, noise, strict=True)], cfg)
     dt = cfg.dt_s
-    return PFState(np.array([[a + b for a, b in zip(x, s, strict=True)]]), np.array([x]),
-                   np.array([prev]), np.array([g]), np.array([rep]),
-                   np.array([[v / dt for v in s]]), np.array([delta]),
-                   np.array([stalled]), np.array([osc]))
+    return PFState(
+        np.array([[a + b for a, b in zip(x, s, strict=True)]]),
+        np.array([x]),
+        np.array([prev]),
+        np.array([g]),
+        np.array([rep]),
+        np.array([[v / dt for v in s]]),
+        np.array([delta]),
+        np.array([stalled]),
+        np.array([osc]),
+    )
 
 
 def step(state: PFState, inputs: PFInputs, cfg: PFConfig, rng: np.random.Generator) -> PFState:

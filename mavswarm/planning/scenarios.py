@@ -65,7 +65,10 @@ def _layout(rng: np.random.Generator, opt: WorldOptions) -> tuple[np.ndarray, np
 
 
 def _spawns(
-    rng: np.random.Generator, opt: WorldOptions, side: float, pois: np.ndarray,
+    rng: np.random.Generator,
+    opt: WorldOptions,
+    side: float,
+    pois: np.ndarray,
     obstacles: np.ndarray,
 ) -> np.ndarray:
     cells = np.arange(int(side)) + 0.5
@@ -91,8 +94,12 @@ def _spawns(
 
 
 def _params(opt: WorldOptions, seed: int) -> dict[str, float]:
-    return {"fov_m": opt.fov_m, "gamma_m": opt.gamma_m, "seed": float(seed),
-            "spacing_m": opt.spacing_m}
+    return {
+        "fov_m": opt.fov_m,
+        "gamma_m": opt.gamma_m,
+        "seed": float(seed),
+        "spacing_m": opt.spacing_m,
+    }
 
 
 def paper_2d(seed: int, opt: WorldOptions | None = None) -> Scenario:
@@ -103,16 +110,26 @@ def paper_2d(seed: int, opt: WorldOptions | None = None) -> Scenario:
     high = set(rng.choice(len(pois), size=o.n_high, replace=False).tolist())
     spawns = _spawns(rng, o, side, pois, obst)
     h = o.obstacle_size_m / 2
-    boxes = tuple(Box((float(x - h), float(y - h), 0.0), (float(x + h), float(y + h),
-                                                           o.ceiling_2d_m)) for x, y in obst)
+    boxes = tuple(
+        Box((float(x - h), float(y - h), 0.0), (float(x + h), float(y + h), o.ceiling_2d_m))
+        for x, y in obst
+    )
     params = _params(o, seed) | {"ceiling_m": o.ceiling_2d_m, "cruise_alt_m": o.cruise_alt_2d_m}
     return Scenario(
-        name=f"paper-2d-seed{seed}", dims=2, home=DEFAULT_HOME, area_min_m=(0.0, 0.0, 0.0),
-        area_max_m=(side, side, o.ceiling_2d_m), obstacles=boxes,
-        vehicles=tuple(Vehicle(i + 1, (float(p[0]), float(p[1]), 0.0), "ardupilot")
-                       for i, p in enumerate(spawns)),
-        pois=tuple(Poi((float(p[0]), float(p[1]), o.cruise_alt_2d_m), i in high)
-                   for i, p in enumerate(pois)),
+        name=f"paper-2d-seed{seed}",
+        dims=2,
+        home=DEFAULT_HOME,
+        area_min_m=(0.0, 0.0, 0.0),
+        area_max_m=(side, side, o.ceiling_2d_m),
+        obstacles=boxes,
+        vehicles=tuple(
+            Vehicle(i + 1, (float(p[0]), float(p[1]), 0.0), "ardupilot")
+            for i, p in enumerate(spawns)
+        ),
+        pois=tuple(
+            Poi((float(p[0]), float(p[1]), o.cruise_alt_2d_m), i in high)
+            for i, p in enumerate(pois)
+        ),
         params=params,
     )
 
@@ -130,15 +147,25 @@ def paper_3d(seed: int, opt: WorldOptions | None = None) -> Scenario:
     hmin, hmax = o.obstacle_height_range_m
     heights = rng.integers(hmin, hmax + 1, size=len(obst))
     h = o.obstacle_size_m / 2
-    boxes = tuple(Box((float(x - h), float(y - h), 0.0), (float(x + h), float(y + h), float(z)))
-                  for (x, y), z in zip(obst, heights, strict=True))
+    boxes = tuple(
+        Box((float(x - h), float(y - h), 0.0), (float(x + h), float(y + h), float(z)))
+        for (x, y), z in zip(obst, heights, strict=True)
+    )
     return Scenario(
-        name=f"paper-3d-seed{seed}", dims=3, home=DEFAULT_HOME, area_min_m=(0.0, 0.0, 0.0),
-        area_max_m=(side, side, o.ceiling_3d_m), obstacles=boxes,
-        vehicles=tuple(Vehicle(i + 1, (float(p[0]), float(p[1]), 0.5), "ardupilot")
-                       for i, p in enumerate(spawns)),
-        pois=tuple(Poi((float(p[0]), float(p[1]), float(a)), i in high)
-                   for i, (p, a) in enumerate(zip(pois, alts, strict=True))),
+        name=f"paper-3d-seed{seed}",
+        dims=3,
+        home=DEFAULT_HOME,
+        area_min_m=(0.0, 0.0, 0.0),
+        area_max_m=(side, side, o.ceiling_3d_m),
+        obstacles=boxes,
+        vehicles=tuple(
+            Vehicle(i + 1, (float(p[0]), float(p[1]), 0.5), "ardupilot")
+            for i, p in enumerate(spawns)
+        ),
+        pois=tuple(
+            Poi((float(p[0]), float(p[1]), float(a)), i in high)
+            for i, (p, a) in enumerate(zip(pois, alts, strict=True))
+        ),
         params=_params(o, seed),
     )
 
@@ -156,12 +183,19 @@ def scenario_document(s: Scenario, description: str = "") -> dict[str, Any]:
         "dims": s.dims,
         "home": {"lat_deg": s.home.lat_deg, "lon_deg": s.home.lon_deg, "alt_m": s.home.alt_m},
         "area": {"min": v(s.area_min_m), "max": v(s.area_max_m)},
-        "obstacles": [{"type": "box", "min": v(o.min_m), "max": v(o.max_m)}
-                      for o in s.obstacles if isinstance(o, Box)],
-        "vehicles": [{"system_id": veh.system_id, "spawn": list(veh.spawn_m),
-                      "autopilot": veh.autopilot} for veh in s.vehicles],
-        "pois": [{"position": v(p.position_m), "priority": "high" if p.high_priority else "low"}
-                 for p in s.pois],
+        "obstacles": [
+            {"type": "box", "min": v(o.min_m), "max": v(o.max_m)}
+            for o in s.obstacles
+            if isinstance(o, Box)
+        ],
+        "vehicles": [
+            {"system_id": veh.system_id, "spawn": list(veh.spawn_m), "autopilot": veh.autopilot}
+            for veh in s.vehicles
+        ],
+        "pois": [
+            {"position": v(p.position_m), "priority": "high" if p.high_priority else "low"}
+            for p in s.pois
+        ],
         "params": dict(s.params),
     }
     if description:

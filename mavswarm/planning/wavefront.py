@@ -174,20 +174,23 @@ def next_hop(dist: IntArray, blocked: BoolArray | None = None) -> IntArray:
     pad = np.full(pshape, big, dtype=np.int64)
     pad[inner] = np.where(d >= 0, d, big)
     _, deltas = _offsets(pshape)
-    vals = np.stack([pad[tuple(slice(1 + a, n + 1 + a) for a, n in zip(dl, d.shape,
-                                                                       strict=True))]
-                     for dl in deltas])
+    vals = np.stack(
+        [
+            pad[tuple(slice(1 + a, n + 1 + a) for a, n in zip(dl, d.shape, strict=True))]
+            for dl in deltas
+        ]
+    )
     if blocked is not None:
         free = np.zeros(pshape, dtype=bool)
         free[inner] = ~np.asarray(blocked, dtype=bool)
-        allowed = _move_allowed(free, deltas).reshape(len(deltas), *pshape)[(slice(None),
-                                                                            *inner)]
+        allowed = _move_allowed(free, deltas).reshape(len(deltas), *pshape)[(slice(None), *inner)]
         vals = np.where(allowed, vals, big)
     best = np.argmin(vals, axis=0)
     delta_arr = np.array(deltas, dtype=np.int64)[best]  # (*shape, dims)
     idx = np.indices(d.shape).transpose(*range(1, d.ndim + 1), 0) + delta_arr
-    flat = np.ravel_multi_index(tuple(np.moveaxis(np.clip(idx, 0, np.array(d.shape) - 1), -1,
-                                                  0)), d.shape)
+    flat = np.ravel_multi_index(
+        tuple(np.moveaxis(np.clip(idx, 0, np.array(d.shape) - 1), -1, 0)), d.shape
+    )
     out = np.where(d > 0, flat, -1)
     out = np.where(d == 0, np.ravel_multi_index(tuple(np.indices(d.shape)), d.shape), out)
     return np.asarray(out, dtype=np.int64)
@@ -224,8 +227,7 @@ class WavefrontPlanner:
         """(distance transform, next-hop table) for the goal cell containing ``goal_m``."""
         key = tuple(int(v) for v in self.grid.cell_of(goal_m)[0])
         if key not in self._cache:
-            dist = distance_transform(self.grid.blocked, key,
-                                      corner_cutting=self.corner_cutting)
+            dist = distance_transform(self.grid.blocked, key, corner_cutting=self.corner_cutting)
             hop = next_hop(dist, None if self.corner_cutting else self.grid.blocked)
             self._cache[key] = (dist, hop)
         return self._cache[key]

@@ -111,8 +111,12 @@ def check_item(item: MissionItem, *, source: str, field: str) -> None:
     if item.frame not in mav.enums["MAV_FRAME"]:
         raise InputError(f"unknown frame {item.frame}", source=source, field=field)
     if item.frame in GLOBAL_FRAMES:
-        check_latlon(coordinate_from_int(item.frame, item.x),
-                     coordinate_from_int(item.frame, item.y), source=source, field=field)
+        check_latlon(
+            coordinate_from_int(item.frame, item.x),
+            coordinate_from_int(item.frame, item.y),
+            source=source,
+            field=field,
+        )
     for name in ("param1", "param2", "param3", "param4", "z"):
         if math.isinf(getattr(item, name)):
             raise InputError(f"{name} is infinite", source=source, field=field)

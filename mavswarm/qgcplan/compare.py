@@ -26,8 +26,13 @@ def _f32(v: float) -> float:
 def same_item(a: MissionItem, b: MissionItem) -> bool:
     """Equal as MISSION_ITEM_INT carries them: ints exactly, floats after float32 rounding,
     NaN equal to NaN; ``current`` is the vehicle's business and is not compared."""
-    if (a.frame, a.command, a.autocontinue, a.x, a.y) != (b.frame, b.command, b.autocontinue,
-                                                          b.x, b.y):
+    if (a.frame, a.command, a.autocontinue, a.x, a.y) != (
+        b.frame,
+        b.command,
+        b.autocontinue,
+        b.x,
+        b.y,
+    ):
         return False
     for name in ("param1", "param2", "param3", "param4", "z"):
         va, vb = _f32(getattr(a, name)), _f32(getattr(b, name))
@@ -36,8 +41,9 @@ def same_item(a: MissionItem, b: MissionItem) -> bool:
     return True
 
 
-def first_difference(sent: Sequence[MissionItem], got: Sequence[MissionItem], *,
-                     skip_first: bool = False) -> str | None:
+def first_difference(
+    sent: Sequence[MissionItem], got: Sequence[MissionItem], *, skip_first: bool = False
+) -> str | None:
     """None if the lists are the same (``skip_first``: ArduPilot rewrites item 0 with its
     home), else a sentence naming the first difference."""
     if len(sent) != len(got):
@@ -51,8 +57,10 @@ def first_difference(sent: Sequence[MissionItem], got: Sequence[MissionItem], *,
 
 
 def _brief(it: MissionItem) -> str:
-    return (f"{command_name(it.command)} frame {it.frame} p=({it.param1:g}, {it.param2:g}, "
-            f"{it.param3:g}, {it.param4:g}) x={it.x} y={it.y} z={it.z:g}")
+    return (
+        f"{command_name(it.command)} frame {it.frame} p=({it.param1:g}, {it.param2:g}, "
+        f"{it.param3:g}, {it.param4:g}) x={it.x} y={it.y} z={it.z:g}"
+    )
 
 
 def command_name(command: int) -> str:
@@ -67,8 +75,9 @@ def frame_name(frame: int) -> str:
 
 def has_position(it: MissionItem) -> bool:
     """A navigation item with a global position (lat/lon not both 0)."""
-    return (it.command < mav.MAV_CMD_NAV_LAST and it.frame in GLOBAL_FRAMES
-            and (it.x != 0 or it.y != 0))
+    return (
+        it.command < mav.MAV_CMD_NAV_LAST and it.frame in GLOBAL_FRAMES and (it.x != 0 or it.y != 0)
+    )
 
 
 def path_length_m(plan: MissionPlan) -> float:
@@ -88,8 +97,7 @@ def path_length_m(plan: MissionPlan) -> float:
         alt = float(it.z) if math.isfinite(it.z) else (pts[-1][2] if pts else 0.0)
         if it.frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT):
             alt -= home_alt
-        pts.append((coordinate_from_int(it.frame, it.x), coordinate_from_int(it.frame, it.y),
-                    alt))
+        pts.append((coordinate_from_int(it.frame, it.x), coordinate_from_int(it.frame, it.y), alt))
     if len(pts) < 2:
         return 0.0
     arr = np.array(pts)

@@ -20,9 +20,11 @@ def file_format(path: str | Path) -> str:
         return "plan"
     if suffix in WPL_EXTENSIONS:
         return "wpl"
-    raise InputError(f"unknown mission file extension {suffix or '(none)'!r}: use .plan "
-                     f"(QGroundControl) or {', '.join(WPL_EXTENSIONS)} (QGC WPL 110)",
-                     source=str(path))
+    raise InputError(
+        f"unknown mission file extension {suffix or '(none)'!r}: use .plan "
+        f"(QGroundControl) or {', '.join(WPL_EXTENSIONS)} (QGC WPL 110)",
+        source=str(path),
+    )
 
 
 def read_mission_file(path: str | Path) -> MissionPlan:

@@ -27,15 +27,23 @@ PLAN_EXTENSIONS = (".plan",)
 WPL_EXTENSIONS = (".waypoints", ".txt", ".mission")
 
 # QGroundControl's AltMode enum (QGroundControlQmlGlobal.h) per item frame
-ALT_MODE = {mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, mav.MAV_FRAME_GLOBAL: 2,
-             mav.MAV_FRAME_GLOBAL_TERRAIN_ALT: 4}
+ALT_MODE = {
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1,
+    mav.MAV_FRAME_GLOBAL: 2,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT: 4,
+}
 # QGroundControl keeps the float-message frame numbers in .plan files (MISSION_ITEM_INT carries
 # the same meaning with either); its MissionManager maps the _INT ones on download
-PLAN_FRAME = {mav.MAV_FRAME_GLOBAL_INT: mav.MAV_FRAME_GLOBAL,
-               mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-               mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT}
-RALLY_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                 mav.MAV_FRAME_GLOBAL_TERRAIN_ALT)
+PLAN_FRAME = {
+    mav.MAV_FRAME_GLOBAL_INT: mav.MAV_FRAME_GLOBAL,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+RALLY_FRAMES = (
+    mav.MAV_FRAME_GLOBAL,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+)
 
 POLY_IN: int = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 POLY_OUT: int = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
@@ -69,23 +77,36 @@ class MissionPlan:
         return renumber([shift_jump(it, -1) for it in self.items], MISSION)
 
     @classmethod
-    def from_vehicle(cls, items: Sequence[MissionItem], autopilot: int, *,
-                     home: Home | None = None, fence: Sequence[MissionItem] = (),
-                     rally: Sequence[MissionItem] = (), source: str = "<vehicle>"
-                     ) -> MissionPlan:
+    def from_vehicle(
+        cls,
+        items: Sequence[MissionItem],
+        autopilot: int,
+        *,
+        home: Home | None = None,
+        fence: Sequence[MissionItem] = (),
+        rally: Sequence[MissionItem] = (),
+        source: str = "<vehicle>",
+    ) -> MissionPlan:
         """The plan of lists downloaded from a vehicle. ArduPilot's item 0 is its home; for
         other autopilots ``home`` (from HOME_POSITION) is kept if given."""
         body = list(items)
         if autopilot == ARDUPILOT and body:
             first, body = body[0], body[1:]
-            home = Home(coordinate_from_int(first.frame, first.x),
-                        coordinate_from_int(first.frame, first.y), float(first.z))
+            home = Home(
+                coordinate_from_int(first.frame, first.x),
+                coordinate_from_int(first.frame, first.y),
+                float(first.z),
+            )
         elif autopilot != ARDUPILOT:
             body = [shift_jump(it, +1) for it in body]
-        return cls(items=tuple(renumber(body, MISSION)), home=home,
-                   fence=tuple(renumber(fence, FENCE)), rally=tuple(renumber(rally, RALLY)),
-                   firmware_type=autopilot if autopilot in (ARDUPILOT, PX4) else ARDUPILOT,
-                   source=source)
+        return cls(
+            items=tuple(renumber(body, MISSION)),
+            home=home,
+            fence=tuple(renumber(fence, FENCE)),
+            rally=tuple(renumber(rally, RALLY)),
+            firmware_type=autopilot if autopilot in (ARDUPILOT, PX4) else ARDUPILOT,
+            source=source,
+        )
 
 
 def home_item(home: Home | None) -> MissionItem:
@@ -93,10 +114,13 @@ def home_item(home: Home | None) -> MissionItem:
     AMSL altitude); zeros when the home is unknown, as MAVProxy sends it."""
     if home is None:
         return MissionItem(frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT)
-    return MissionItem(frame=mav.MAV_FRAME_GLOBAL, command=mav.MAV_CMD_NAV_WAYPOINT,
-                       x=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lat_deg),
-                       y=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lon_deg),
-                       z=float(home.alt_m))
+    return MissionItem(
+        frame=mav.MAV_FRAME_GLOBAL,
+        command=mav.MAV_CMD_NAV_WAYPOINT,
+        x=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lat_deg),
+        y=coordinate_to_int(mav.MAV_FRAME_GLOBAL, home.lon_deg),
+        z=float(home.alt_m),
+    )
 
 
 def plan_frames(items: Iterable[MissionItem]) -> list[MissionItem]:

@@ -25,13 +25,20 @@ def parse_wpl(text: str, *, source: str = "<memory>") -> MissionPlan:
     for k, it in enumerate(rows):
         where = f"line {lineno[k] if k < len(lineno) else '?'}"
         if k == 0:  # the home row: only its position is used (Mission Planner writes command 0)
-            check_latlon(coordinate_from_int(it.frame, it.x), coordinate_from_int(it.frame, it.y),
-                         source=source, field=where)
+            check_latlon(
+                coordinate_from_int(it.frame, it.x),
+                coordinate_from_int(it.frame, it.y),
+                source=source,
+                field=where,
+            )
         else:
             check_item(it, source=source, field=where)
     first = rows[0]
-    home = Home(coordinate_from_int(first.frame, first.x),
-                coordinate_from_int(first.frame, first.y), float(first.z))
+    home = Home(
+        coordinate_from_int(first.frame, first.x),
+        coordinate_from_int(first.frame, first.y),
+        float(first.z),
+    )
     return MissionPlan(items=tuple(renumber(rows[1:], MISSION)), home=home, source=source)
 
 

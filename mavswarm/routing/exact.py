@@ -56,8 +56,9 @@ def _dp_dtype(init: FloatArray, d: FloatArray) -> tuple[type, float]:
     return np.float32, np.inf
 
 
-def held_karp_table(init: FloatArray, d: FloatArray, dtype: type | None = None
-                    ) -> tuple[FloatArray, npt.NDArray[np.generic]]:
+def held_karp_table(
+    init: FloatArray, d: FloatArray, dtype: type | None = None
+) -> tuple[FloatArray, npt.NDArray[np.generic]]:
     """Open-path subset DP. ``init[k]``: cost of reaching node k first; ``d``: (n, n) costs.
     Returns (cost of visiting all nodes ending at k, the DP table ``dp[k, subset]``).
 
@@ -73,7 +74,7 @@ def held_karp_table(init: FloatArray, d: FloatArray, dtype: type | None = None
         for k in range(n):
             sub = tables[s][k]
             prev = sub ^ (1 << k)
-            dp[k, sub] = (dp[:, prev] + dd[:, k:k + 1]).min(axis=0)
+            dp[k, sub] = (dp[:, prev] + dd[:, k : k + 1]).min(axis=0)
     return dp[:, (1 << n) - 1].astype(np.float64), dp
 
 
@@ -92,8 +93,9 @@ def backtrack(dp: npt.NDArray[np.generic], d: FloatArray, end: int) -> list[int]
     return path[::-1]
 
 
-def pruned_held_karp(init: FloatArray, d: FloatArray, ub: float, cap: int = 3_000_000
-                     ) -> list[int] | None:
+def pruned_held_karp(
+    init: FloatArray, d: FloatArray, ub: float, cap: int = 3_000_000
+) -> list[int] | None:
     """Sparse layer-by-layer Held-Karp keeping only states whose cost plus a lower bound on
     the rest (``remaining nodes * shortest leg``) stays within ``ub``. Returns the best path
     (node indices) or ``None`` when a layer exceeds ``cap`` states or nothing fits ``ub``."""
@@ -143,9 +145,14 @@ def _summed_legs(dm: FloatArray, order: IntArray) -> float:
     return float(np.cumsum(dm[p[:-1], p[1:]])[-1]) if len(order) else 0.0
 
 
-def priority_held_karp(dm: FloatArray, high: BoolArray, *, upper_bound: float | None = None,
-                       bound_above: int | None = 12, dtype: type | None = None
-                       ) -> tuple[IntArray, float]:
+def priority_held_karp(
+    dm: FloatArray,
+    high: BoolArray,
+    *,
+    upper_bound: float | None = None,
+    bound_above: int | None = 12,
+    dtype: type | None = None,
+) -> tuple[IntArray, float]:
     """The minimum-steps priority-respecting order (PoI indices) and its steps.
 
     A low class of more than ``bound_above`` nodes (``None``: never) first runs the pruned
@@ -157,8 +164,10 @@ def priority_held_karp(dm: FloatArray, high: BoolArray, *, upper_bound: float | 
     hi = np.nonzero(high)[0]
     lo = np.nonzero(~high)[0]
     if max(len(hi), len(lo)) > MAX_EXACT_CLASS:
-        raise ValueError(f"exact DP supports at most {MAX_EXACT_CLASS} PoI per priority class, "
-                         f"got {len(hi)} high and {len(lo)} low")
+        raise ValueError(
+            f"exact DP supports at most {MAX_EXACT_CLASS} PoI per priority class, "
+            f"got {len(hi)} high and {len(lo)} low"
+        )
     if len(hi) == 0 or len(lo) == 0:
         cls = hi if len(hi) else lo
         d = dm[np.ix_(cls + 1, cls + 1)]
@@ -172,8 +181,7 @@ def priority_held_karp(dm: FloatArray, high: BoolArray, *, upper_bound: float | 
     init_l = bridge.min(axis=0)
     if upper_bound is None and bound_above is not None and len(lo) > bound_above:
         upper_bound = _summed_legs(dm, local_search(dm, high, kicks=0))
-    pruned = (pruned_held_karp(init_l, dl, upper_bound) if upper_bound is not None
-              else None)
+    pruned = pruned_held_karp(init_l, dl, upper_bound) if upper_bound is not None else None
     steps: float | None = None
     if pruned is not None:
         low_path = pruned
@@ -188,8 +196,7 @@ def priority_held_karp(dm: FloatArray, high: BoolArray, *, upper_bound: float | 
     return order, _summed_legs(dm, order) if steps is None else steps
 
 
-def held_karp(dmat: npt.ArrayLike, first: npt.ArrayLike | None = None
-              ) -> tuple[float, list[int]]:
+def held_karp(dmat: npt.ArrayLike, first: npt.ArrayLike | None = None) -> tuple[float, list[int]]:
     """Shortest open path from node 0 through all other nodes (exact, float64 throughout).
 
     ``first`` (bool per node 1..n) marks nodes that must all come before the others (the

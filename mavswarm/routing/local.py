@@ -45,13 +45,12 @@ def two_opt_move(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArra
     b = int(np.argmin(delta))
     if delta[b] < -1e-9:
         q = p.copy()
-        q[i[b]:j[b] + 1] = p[i[b]:j[b] + 1][::-1]
+        q[i[b] : j[b] + 1] = p[i[b] : j[b] + 1][::-1]
         return q, True
     return p, False
 
 
-def two_opt_first_improvement(path: list[int], dm: npt.ArrayLike, lo: int, hi: int
-                              ) -> list[int]:
+def two_opt_first_improvement(path: list[int], dm: npt.ArrayLike, lo: int, hi: int) -> list[int]:
     """Reverse stretches ``path[a..b]`` (lo <= a < b <= hi) whenever that shortens the path,
     scanning (a, b) in order and going on from the changed path, until a whole scan changes
     nothing. Returns the new path (a list; ``path`` is not modified)."""
@@ -62,12 +61,12 @@ def two_opt_first_improvement(path: list[int], dm: npt.ArrayLike, lo: int, hi: i
         improved = False
         for a in range(lo, hi + 1):
             for b in range(a + 1, hi + 1):
-                before = d[seq[a - 1], seq[a]] + (d[seq[b], seq[b + 1]] if b + 1 < len(seq)
-                                                  else 0.0)
-                after = d[seq[a - 1], seq[b]] + (d[seq[a], seq[b + 1]] if b + 1 < len(seq)
-                                                 else 0.0)
+                before = d[seq[a - 1], seq[a]] + (
+                    d[seq[b], seq[b + 1]] if b + 1 < len(seq) else 0.0
+                )
+                after = d[seq[a - 1], seq[b]] + (d[seq[a], seq[b + 1]] if b + 1 < len(seq) else 0.0)
                 if after < before - 1e-9:
-                    seq[a:b + 1] = seq[a:b + 1][::-1]
+                    seq[a : b + 1] = seq[a : b + 1][::-1]
                     improved = True
     return seq
 
@@ -93,8 +92,12 @@ def or_opt_move(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArray
         prev = p[i - 1]
         has_after = i + seg_len <= m
         after = p[np.where(has_after, i + seg_len, 0)]
-        rest_cost = base - inner - dm[prev, first] - np.where(
-            has_after, dm[last, after] - dm[prev, after], 0.0)
+        rest_cost = (
+            base
+            - inner
+            - dm[prev, first]
+            - np.where(has_after, dm[last, after] - dm[prev, after], 0.0)
+        )
         # the path without the segment: rest[k] = p[k] for k < i, else p[k + seg_len]
         ii, qq = i[:, None], q[None, :]
         a = p[np.where(qq < ii, qq, qq + seg_len)]
@@ -106,8 +109,12 @@ def or_opt_move(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArray
         best_k = np.zeros((2, len(i)), dtype=np.int64)
         better = np.zeros((2, len(i)), dtype=bool)
         for o, (s0, s1) in enumerate(((first, last), (last, first))):
-            add = dm[a, s0[:, None]] + inner[:, None] + bridge + np.where(
-                has_next, dm[s1[:, None], b], 0.0)
+            add = (
+                dm[a, s0[:, None]]
+                + inner[:, None]
+                + bridge
+                + np.where(has_next, dm[s1[:, None], b], 0.0)
+            )
             add = np.where(keep, add, np.inf)
             k = np.argmin(add, axis=1)
             best_k[o] = k
@@ -117,11 +124,11 @@ def or_opt_move(p: IntArray, dm: FloatArray, lo: int, hi: int) -> tuple[IntArray
             r = int(hits[0])
             o = 0 if better[0, r] else 1
             start = int(i[r])
-            seg = p[start:start + seg_len]
+            seg = p[start : start + seg_len]
             s = seg if o == 0 else seg[::-1]
-            rest = np.concatenate([p[:start], p[start + seg_len:]])
+            rest = np.concatenate([p[:start], p[start + seg_len :]])
             qk = int(q[best_k[o, r]])
-            return np.concatenate([rest[:qk + 1], s, rest[qk + 1:]]), True
+            return np.concatenate([rest[: qk + 1], s, rest[qk + 1 :]]), True
     return p, False
 
 
@@ -156,14 +163,14 @@ def double_bridge_kick(p: IntArray, split: int, rng: np.random.Generator) -> Int
         return p
     lo, hi = blocks[int(rng.choice(2, p=sizes / sizes.sum()))]
     q = p.copy()
-    blk = q[lo:hi + 1]
+    blk = q[lo : hi + 1]
     if len(blk) >= 8:
         a, b, c = np.sort(rng.choice(np.arange(1, len(blk)), 3, replace=False))
-        q[lo:hi + 1] = np.concatenate([blk[:a], blk[b:c], blk[a:b], blk[c:]])
+        q[lo : hi + 1] = np.concatenate([blk[:a], blk[b:c], blk[a:b], blk[c:]])
     elif len(blk) >= 2:
         a, b = np.sort(rng.choice(len(blk), 2, replace=False))
-        blk[a:b + 1] = blk[a:b + 1][::-1].copy()
-        q[lo:hi + 1] = blk
+        blk[a : b + 1] = blk[a : b + 1][::-1].copy()
+        q[lo : hi + 1] = blk
     return q
 
 
@@ -173,9 +180,10 @@ def local_search(dm: FloatArray, high: BoolArray, kicks: int = 20, seed: int = 0
     hi = (np.nonzero(high)[0] + 1).tolist()
     lo = (np.nonzero(~high)[0] + 1).tolist()
     split = len(hi)
-    starts = [np.array(cheapest_insertion(lo, cheapest_insertion(hi, [0], dm), dm),
-                       dtype=np.int64),
-              np.concatenate([[0], nearest_neighbour(dm, high) + 1]).astype(np.int64)]
+    starts = [
+        np.array(cheapest_insertion(lo, cheapest_insertion(hi, [0], dm), dm), dtype=np.int64),
+        np.concatenate([[0], nearest_neighbour(dm, high) + 1]).astype(np.int64),
+    ]
     best = min((improve(s, dm, split) for s in starts), key=lambda q: path_cost(q, dm))
     best_cost = path_cost(best, dm)
     rng = np.random.default_rng(seed)

@@ -22,21 +22,23 @@ def path_cost(path: IntArray, dm: FloatArray) -> float:
     return float(dm[path[:-1], path[1:]].sum())
 
 
-def insertion_costs(path: IntArray, nodes: IntArray, dm: FloatArray, after: int = 0
-                    ) -> FloatArray:
+def insertion_costs(path: IntArray, nodes: IntArray, dm: FloatArray, after: int = 0) -> FloatArray:
     """(len(nodes), len(path) - after): the steps added by inserting ``nodes[r]`` after
     position ``after + c`` of ``path``."""
     q = np.arange(after, len(path))
     a = path[q]
     has_next = q + 1 < len(path)
     b = path[np.where(has_next, q + 1, 0)]
-    return np.asarray(dm[a[None, :], nodes[:, None]] + np.where(
-        has_next[None, :], dm[nodes[:, None], b[None, :]] - dm[a, b][None, :], 0.0),
-        dtype=np.float64)
+    return np.asarray(
+        dm[a[None, :], nodes[:, None]]
+        + np.where(has_next[None, :], dm[nodes[:, None], b[None, :]] - dm[a, b][None, :], 0.0),
+        dtype=np.float64,
+    )
 
 
-def priority_insertion(path: IntArray, nodes: IntArray, dm: FloatArray, nodes_high: BoolArray,
-                       split: int) -> tuple[FloatArray, IntArray]:
+def priority_insertion(
+    path: IntArray, nodes: IntArray, dm: FloatArray, nodes_high: BoolArray, split: int
+) -> tuple[FloatArray, IntArray]:
     """The cheapest priority-respecting insertion of each of ``nodes`` into ``path``, whose
     positions ``1..split`` hold its high nodes: a high node goes after a position ``<= split``,
     a low one after a position ``>= split``. Returns (added steps, position to insert after),
@@ -54,8 +56,10 @@ def removal_savings(path: IntArray, dm: FloatArray) -> FloatArray:
     i = np.arange(1, len(path))
     has_next = i + 1 < len(path)
     b = path[np.where(has_next, i + 1, 0)]
-    return np.asarray(dm[path[i - 1], path[i]] + np.where(
-        has_next, dm[path[i], b] - dm[path[i - 1], b], 0.0), dtype=float)
+    return np.asarray(
+        dm[path[i - 1], path[i]] + np.where(has_next, dm[path[i], b] - dm[path[i - 1], b], 0.0),
+        dtype=float,
+    )
 
 
 def mst_weight(dmat: npt.ArrayLike) -> float:

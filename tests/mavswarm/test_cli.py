@@ -27,15 +27,21 @@ def test_unknown_command_exits_nonzero() -> None:
     assert info.value.code == 2
 
 
-def test_unbuilt_command_says_so(monkeypatch: pytest.MonkeyPatch,
-                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_unbuilt_command_says_so(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.setitem(cli.COMMANDS, "later", ("mavswarm.not_a_module:main", "future job"))
     assert cli.main(["later"]) == 2
     assert "not built yet" in capsys.readouterr().err
 
 
 def test_console_entry_point_runs() -> None:
-    proc = subprocess.run([sys.executable, "-m", "mavswarm", "--help"],
-                          capture_output=True, text=True, timeout=60, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mavswarm", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert proc.returncode == 0
     assert "assign" in proc.stdout

@@ -57,8 +57,9 @@ def test_too_large_is_refused_before_reading(tmp_path: Path) -> None:
     path.write_bytes(b" " * 5000 + b"[]")
     with pytest.raises(InputError) as info:
         read_json(path, max_bytes=4096)
-    assert info.value.problem == ("file too large (5002 bytes); the limit for this kind of file "
-                                  "is 4096 bytes")
+    assert info.value.problem == (
+        "file too large (5002 bytes); the limit for this kind of file is 4096 bytes"
+    )
     assert read_json(path, max_bytes=5002) == []
 
 

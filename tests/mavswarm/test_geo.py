@@ -11,8 +11,7 @@ from mavswarm.geo import EARTH_RADIUS_M, deg_to_e7, latlon_to_ne, ne_to_latlon
 HOME = (47.397742, 8.545594)
 
 
-@given(st.floats(-5000, 5000), st.floats(-5000, 5000),
-       st.floats(-80, 80), st.floats(-179, 179))
+@given(st.floats(-5000, 5000), st.floats(-5000, 5000), st.floats(-80, 80), st.floats(-179, 179))
 def test_round_trip(north: float, east: float, lat0: float, lon0: float) -> None:
     lat, lon = ne_to_latlon(north, east, lat0, lon0)
     n2, e2 = latlon_to_ne(lat, lon, lat0, lon0)

@@ -43,28 +43,72 @@ REL = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
 def sample_plan(home: Home, n_wp: int = 3, alt_m: float = 6.0) -> MissionPlan:
     """Takeoff, speed, n waypoints (NaN yaw), land; a fence polygon and circle; a rally point."""
     lat0, lon0 = home.lat_deg, home.lon_deg
-    items = [MissionItem(frame=REL, command=mav.MAV_CMD_NAV_TAKEOFF, param4=math.nan,
-                         x=round(lat0 * 1e7), y=round(lon0 * 1e7), z=alt_m),
-             MissionItem(frame=mav.MAV_FRAME_MISSION, command=mav.MAV_CMD_DO_CHANGE_SPEED,
-                         param1=1.0, param2=2.5, param3=-1.0)]
+    items = [
+        MissionItem(
+            frame=REL,
+            command=mav.MAV_CMD_NAV_TAKEOFF,
+            param4=math.nan,
+            x=round(lat0 * 1e7),
+            y=round(lon0 * 1e7),
+            z=alt_m,
+        ),
+        MissionItem(
+            frame=mav.MAV_FRAME_MISSION,
+            command=mav.MAV_CMD_DO_CHANGE_SPEED,
+            param1=1.0,
+            param2=2.5,
+            param3=-1.0,
+        ),
+    ]
     for k in range(n_wp):
-        items.append(MissionItem(frame=REL, command=mav.MAV_CMD_NAV_WAYPOINT, param2=0.5,
-                                 param4=math.nan, x=round((lat0 + 2e-5 * (k + 1)) * 1e7),
-                                 y=round((lon0 + 1e-5 * k) * 1e7), z=alt_m + k))
-    items.append(MissionItem(frame=REL, command=mav.MAV_CMD_NAV_LAND, x=items[-1].x,
-                             y=items[-1].y))
+        items.append(
+            MissionItem(
+                frame=REL,
+                command=mav.MAV_CMD_NAV_WAYPOINT,
+                param2=0.5,
+                param4=math.nan,
+                x=round((lat0 + 2e-5 * (k + 1)) * 1e7),
+                y=round((lon0 + 1e-5 * k) * 1e7),
+                z=alt_m + k,
+            )
+        )
+    items.append(MissionItem(frame=REL, command=mav.MAV_CMD_NAV_LAND, x=items[-1].x, y=items[-1].y))
     g = mav.MAV_FRAME_GLOBAL
     corners = [(-1e-3, -1e-3), (1e-3, -1e-3), (1e-3, 1e-3), (-1e-3, 1e-3)]
-    fence = [MissionItem(frame=g, command=mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                         autocontinue=0, param1=4.0, x=round((lat0 + a) * 1e7),
-                         y=round((lon0 + b) * 1e7)) for a, b in corners]
-    fence.append(MissionItem(frame=g, command=mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
-                             autocontinue=0, param1=5.0, x=round((lat0 + 5e-4) * 1e7),
-                             y=round((lon0 + 5e-4) * 1e7)))
-    rally = [MissionItem(frame=REL, command=mav.MAV_CMD_NAV_RALLY_POINT, autocontinue=0,
-                         x=round((lat0 - 2e-4) * 1e7), y=round(lon0 * 1e7), z=15.0)]
-    plan = MissionPlan(items=tuple(items), home=home, fence=tuple(fence), rally=tuple(rally),
-                       firmware_type=PX4)
+    fence = [
+        MissionItem(
+            frame=g,
+            command=mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+            autocontinue=0,
+            param1=4.0,
+            x=round((lat0 + a) * 1e7),
+            y=round((lon0 + b) * 1e7),
+        )
+        for a, b in corners
+    ]
+    fence.append(
+        MissionItem(
+            frame=g,
+            command=mav.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+            autocontinue=0,
+            param1=5.0,
+            x=round((lat0 + 5e-4) * 1e7),
+            y=round((lon0 + 5e-4) * 1e7),
+        )
+    )
+    rally = [
+        MissionItem(
+            frame=REL,
+            command=mav.MAV_CMD_NAV_RALLY_POINT,
+            autocontinue=0,
+            x=round((lat0 - 2e-4) * 1e7),
+            y=round(lon0 * 1e7),
+            z=15.0,
+        )
+    ]
+    plan = MissionPlan(
+        items=tuple(items), home=home, fence=tuple(fence), rally=tuple(rally), firmware_type=PX4
+    )
     return parse_plan(format_plan(plan))  # numbered as read from a file
 
 
@@ -80,10 +124,21 @@ async def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str,
 
 
 def from_raw(r: Any) -> MissionItem:
-    return MissionItem(seq=r.seq, frame=r.frame, command=r.command, current=r.current,
-                       autocontinue=r.autocontinue, param1=r.param1, param2=r.param2,
-                       param3=r.param3, param4=r.param4, x=r.x, y=r.y, z=r.z,
-                       mission_type=r.mission_type)
+    return MissionItem(
+        seq=r.seq,
+        frame=r.frame,
+        command=r.command,
+        current=r.current,
+        autocontinue=r.autocontinue,
+        param1=r.param1,
+        param2=r.param2,
+        param3=r.param3,
+        param4=r.param4,
+        x=r.x,
+        y=r.y,
+        z=r.z,
+        mission_type=r.mission_type,
+    )
 
 
 async def mavsdk_system(url: str) -> tuple[Mavsdk, Any]:
@@ -96,14 +151,16 @@ async def mavsdk_system(url: str) -> tuple[Mavsdk, Any]:
 
 @pytest.mark.timeout(90)
 async def test_upload_read_by_mavsdk_and_downloaded_back(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     async with running_sim(1, "px4", speedup=1.0, api=True) as sim:
         plan = sample_plan(home_of(sim))
         path = tmp_path / "one.plan"
         write_mission_file(path, plan)
         url = f"udpin:127.0.0.1:{sim.gcs_port}"
-        rc, out, err = await cli(capsys, "upload", str(path), "--connect", url, "--fence",
-                                 "--rally")
+        rc, out, err = await cli(
+            capsys, "upload", str(path), "--connect", url, "--fence", "--rally"
+        )
         assert rc == 0, out + err
         assert "vehicle 1: mission item 1/" in out  # progress while the vehicle pulls items
         for what in ("mission", "geofence", "rally points"):
@@ -124,8 +181,7 @@ async def test_upload_read_by_mavsdk_and_downloaded_back(
             # MAVSDK's own .plan reader gives the items ours does (PX4: no home item)
             data = await asyncio.wait_for(raw.import_qgroundcontrol_mission(str(path)), T)
             assert first_difference(sent, [from_raw(r) for r in data.mission_items]) is None
-            assert first_difference(plan.fence,
-                                    [from_raw(r) for r in data.geofence_items]) is None
+            assert first_difference(plan.fence, [from_raw(r) for r in data.geofence_items]) is None
             assert first_difference(plan.rally, [from_raw(r) for r in data.rally_items]) is None
             assert all(r.mission_type == FENCE for r in data.geofence_items)
             assert all(r.mission_type == RALLY for r in data.rally_items)
@@ -145,7 +201,8 @@ async def test_upload_read_by_mavsdk_and_downloaded_back(
 
 @pytest.mark.timeout(120)
 async def test_swarm_directory_refusal_and_bad_file_keep_the_mission(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg = SwarmConfig(vehicles=specs_for(2, ["ardupilot", "px4"]), speedup=1.0)
     async with running_sim(2, cfg=cfg) as sim:
         home = home_of(sim)
@@ -168,8 +225,9 @@ async def test_swarm_directory_refusal_and_bad_file_keep_the_mission(
         assert sim.swarm.nodes[0].mission.items(FENCE) == ()
 
         down = tmp_path / "down"
-        rc, out, err = await cli(capsys, "download", "--connect", url, "--all", "--out",
-                                 str(down), "--format", "wpl")
+        rc, out, err = await cli(
+            capsys, "download", "--connect", url, "--all", "--out", str(down), "--format", "wpl"
+        )
         assert rc == 0, out + err
         for sysid in (1, 2):
             back = read_mission_file(down / f"{sysid}.waypoints")
@@ -180,8 +238,7 @@ async def test_swarm_directory_refusal_and_bad_file_keep_the_mission(
         doc = format_plan(plans[1]).replace('"frame": 3', '"frame": 8', 1)
         refused = tmp_path / "refused.plan"
         refused.write_text(doc)
-        rc, out, err = await cli(capsys, "upload", str(refused), "--connect", url, "--sysid",
-                                 "1")
+        rc, out, err = await cli(capsys, "upload", str(refused), "--connect", url, "--sysid", "1")
         assert rc == 1
         assert "MAV_MISSION_UNSUPPORTED_FRAME" in err
         assert "keeps its previous mission" in err
@@ -196,15 +253,24 @@ async def test_swarm_directory_refusal_and_bad_file_keep_the_mission(
         assert f"{bad}: mission.items[2].command: unknown command id 9999" in err
         assert "Traceback" not in err
         assert "uploading" not in out
-        rc, out, err = await cli(capsys, "download", "--connect", url, "--sysid", "1", "--out",
-                                 str(tmp_path / "after.plan"))
+        rc, out, err = await cli(
+            capsys,
+            "download",
+            "--connect",
+            url,
+            "--sysid",
+            "1",
+            "--out",
+            str(tmp_path / "after.plan"),
+        )
         assert rc == 0, out + err
         after = read_mission_file(tmp_path / "after.plan")
         assert first_difference(plans[1].items, after.items) is None  # the previous mission
 
         # one file to several vehicles: each gets it in its autopilot's layout
-        rc, out, err = await cli(capsys, "upload", str(swarm_dir / "2.waypoints"), "--connect",
-                                 url, "--sysid", "1", "2")
+        rc, out, err = await cli(
+            capsys, "upload", str(swarm_dir / "2.waypoints"), "--connect", url, "--sysid", "1", "2"
+        )
         assert rc == 0, out + err
         ap, px4 = (n.mission.items() for n in sim.swarm.nodes)
         assert first_difference(plans[2].vehicle_items(ARDUPILOT), ap, skip_first=True) is None
@@ -215,10 +281,16 @@ BAD_FILES = {
     "empty.plan": ("", "empty file"),
     "text.plan": ("QGC WPL 110\n", "not JSON"),
     "mission.plan": ('{"fileType": "Mission", "version": 1}', 'fileType: expected "Plan"'),
-    "lat.waypoints": ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.3\t8.5\t488\t1\n"
-                      "1\t0\t3\t16\t0\t0\t0\t0\t123.4\t8.5\t5\t1\n", "line 3"),
-    "cmd.waypoints": ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.3\t8.5\t488\t1\n"
-                      "1\t0\t3\t4242\t0\t0\t0\t0\t47.3\t8.5\t5\t1\n", "unknown command id 4242"),
+    "lat.waypoints": (
+        "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.3\t8.5\t488\t1\n"
+        "1\t0\t3\t16\t0\t0\t0\t0\t123.4\t8.5\t5\t1\n",
+        "line 3",
+    ),
+    "cmd.waypoints": (
+        "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.3\t8.5\t488\t1\n"
+        "1\t0\t3\t4242\t0\t0\t0\t0\t47.3\t8.5\t5\t1\n",
+        "unknown command id 4242",
+    ),
 }
 
 
@@ -246,19 +318,27 @@ def test_show_and_bad_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
 
 
 TINY = {
-    "name": "tiny", "dims": 2, "home": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
+    "name": "tiny",
+    "dims": 2,
+    "home": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_m": 488.0},
     "area": {"min": [0.0, 0.0], "max": [12.0, 12.0]},
     "obstacles": [{"type": "box", "min": [4.0, 4.0], "max": [7.0, 7.0]}],
-    "vehicles": [{"system_id": 1, "spawn": [1.0, 1.0], "autopilot": "ardupilot"},
-                 {"system_id": 2, "spawn": [1.0, 10.0], "autopilot": "px4"}],
-    "pois": [{"position": [10.0, 2.0], "priority": "high"}, {"position": [10.0, 10.0]},
-             {"position": [2.0, 6.0]}],
+    "vehicles": [
+        {"system_id": 1, "spawn": [1.0, 1.0], "autopilot": "ardupilot"},
+        {"system_id": 2, "spawn": [1.0, 10.0], "autopilot": "px4"},
+    ],
+    "pois": [
+        {"position": [10.0, 2.0], "priority": "high"},
+        {"position": [10.0, 10.0]},
+        {"position": [2.0, 6.0]},
+    ],
     "params": {"cruise_alt_m": 5.0},
 }
 
 
-def test_plan_writes_one_mission_per_vehicle(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_plan_writes_one_mission_per_vehicle(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     scenario = tmp_path / "tiny.json"
     scenario.write_text(json.dumps(TINY))
     out_dir = tmp_path / "out"
@@ -284,24 +364,37 @@ MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mav
 
 @pytest.mark.timeout(90)
 async def test_mavproxy_wp_save_returns_what_we_uploaded(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     async with running_sim(1, "ardupilot", speedup=1.0) as sim:
         plan = sample_plan(home_of(sim), 3)
         path = tmp_path / "m.waypoints"
         write_mission_file(path, plan)
-        rc, out, err = await cli(capsys, "upload", str(path), "--connect",
-                                 f"udpin:127.0.0.1:{sim.gcs_port}")
+        rc, out, err = await cli(
+            capsys, "upload", str(path), "--connect", f"udpin:127.0.0.1:{sim.gcs_port}"
+        )
         assert rc == 0, out + err
         saved = tmp_path / "saved.txt"
-        cmd = [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{sim.local_port(1)}",
-               "--daemon", "--non-interactive", "--default-modules=wp",
-               f"--state-basedir={tmp_path}", f"--logfile={tmp_path / 'mav.tlog'}",
-               f"--cmd=set target_system 1; set target_component 1; wp save {saved}"]
-        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT)
+        cmd = [
+            sys.executable,
+            MAVPROXY,
+            f"--master=udpout:127.0.0.1:{sim.local_port(1)}",
+            "--daemon",
+            "--non-interactive",
+            "--default-modules=wp",
+            f"--state-basedir={tmp_path}",
+            f"--logfile={tmp_path / 'mav.tlog'}",
+            f"--cmd=set target_system 1; set target_component 1; wp save {saved}",
+        ]
+        proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         try:
-            await wait_until(lambda: saved.exists() and len(saved.read_text().splitlines())
-                             == len(plan.items) + 2, 40, "MAVProxy's wp save")
+            await wait_until(
+                lambda: (
+                    saved.exists() and len(saved.read_text().splitlines()) == len(plan.items) + 2
+                ),
+                40,
+                "MAVProxy's wp save",
+            )
         finally:
             proc.terminate()
             try:

@@ -27,18 +27,28 @@ POINTS = np.array([[10.0, 0.0, 5.0], [10.0, 12.0, 6.0], [-3.0, 4.0, 7.5]])
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_build_mission_layout(autopilot: str) -> None:
-    items = build_mission(POINTS, home=HOME, takeoff_alt_m=5.0, autopilot=autopilot,  # type: ignore[arg-type]
-                          speed_m_s=4.0, hold_s=1.0)
+    items = build_mission(
+        POINTS,
+        home=HOME,
+        takeoff_alt_m=5.0,
+        autopilot=autopilot,  # type: ignore[arg-type]
+        speed_m_s=4.0,
+        hold_s=1.0,
+    )
     assert [it.seq for it in items] == list(range(len(items)))
     cmds = [it.command for it in items]
     offset = 1 if autopilot == "ardupilot" else 0
     assert cmds[offset] == mav.MAV_CMD_NAV_TAKEOFF
     assert cmds[offset + 1] == mav.MAV_CMD_DO_CHANGE_SPEED
-    wps = [it for it in items[offset + 2:] if it.command == mav.MAV_CMD_NAV_WAYPOINT]
+    wps = [it for it in items[offset + 2 :] if it.command == mav.MAV_CMD_NAV_WAYPOINT]
     assert len(wps) == 3
     assert cmds[-1] == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH
-    north, east = latlon_to_ne(np.array([w.x for w in wps]) / 1e7,
-                               np.array([w.y for w in wps]) / 1e7, HOME.lat_deg, HOME.lon_deg)
+    north, east = latlon_to_ne(
+        np.array([w.x for w in wps]) / 1e7,
+        np.array([w.y for w in wps]) / 1e7,
+        HOME.lat_deg,
+        HOME.lon_deg,
+    )
     assert np.allclose(north, POINTS[:, 0], atol=0.02)
     assert np.allclose(east, POINTS[:, 1], atol=0.02)
     assert [w.z for w in wps] == POINTS[:, 2].tolist()
@@ -74,9 +84,24 @@ def test_mavwp_reads_what_we_write(tmp_path: Path) -> None:
 def test_we_read_what_mavwp_writes(tmp_path: Path) -> None:
     loader = mavwp.MAVWPLoader()
     for seq, (lat, lon, alt) in enumerate([(47.39, 8.54, 0.0), (47.3981, 8.5461, 10.0)]):
-        loader.add(mav.MAVLink_mission_item_message(
-            1, 1, seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_CMD_NAV_WAYPOINT, 0, 1,
-            0, 2.0, 0, 0, lat, lon, alt))
+        loader.add(
+            mav.MAVLink_mission_item_message(
+                1,
+                1,
+                seq,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                mav.MAV_CMD_NAV_WAYPOINT,
+                0,
+                1,
+                0,
+                2.0,
+                0,
+                0,
+                lat,
+                lon,
+                alt,
+            )
+        )
     path = tmp_path / "theirs.waypoints"
     loader.save(str(path))
     items = read_waypoints(path)
@@ -90,8 +115,11 @@ def test_we_read_what_mavwp_writes(tmp_path: Path) -> None:
     [
         ("QGC WPL 100\n", "line 1"),
         ("QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t47\t8\t5\n", "line 2"),
-        ("QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t47\t8\t5\t1\n"
-         "2\t0\t3\t16\t0\t0\t0\t0\t47\t8\t5\t1\n", "line 3"),
+        (
+            "QGC WPL 110\n0\t0\t3\t16\t0\t0\t0\t0\t47\t8\t5\t1\n"
+            "2\t0\t3\t16\t0\t0\t0\t0\t47\t8\t5\t1\n",
+            "line 3",
+        ),
         ("QGC WPL 110\n0\t0\t3\t16\tx\t0\t0\t0\t47\t8\t5\t1\n", "line 2"),
         ("QGC WPL 110\n0\t0\t3\t99999\t0\t0\t0\t0\t47\t8\t5\t1\n", "line 2"),
     ],
@@ -116,8 +144,9 @@ def test_format_is_tab_separated() -> None:
     assert all(len(row.split("\t")) == 12 for row in text.splitlines()[1:])
 
 
-def _row(frame: int = 3, p: str = "0\t0\t0\t0", x: str = "47.3", y: str = "8.5",
-         z: str = "10") -> str:
+def _row(
+    frame: int = 3, p: str = "0\t0\t0\t0", x: str = "47.3", y: str = "8.5", z: str = "10"
+) -> str:
     return f"QGC WPL 110\n0\t1\t{frame}\t16\t{p}\t{x}\t{y}\t{z}\t1\n"
 
 
@@ -130,11 +159,15 @@ def _row(frame: int = 3, p: str = "0\t0\t0\t0", x: str = "47.3", y: str = "8.5",
         (_row(z="1e39"), "z must be a float32 number or nan, got 1e+39"),
         (_row(p="0\t-inf\t0\t0"), "param2 must be a float32 number or nan, got -inf"),
         (_row(x="nan"), "x/y must be finite, got nan, 8.5"),
-        (_row(frame=1, x="300000"),
-         "local x/y must be within +-214748.3647 m (int32 of 1e-4 m), got 300000.0, 8.5"),
-        (_row(frame=2, x="1.5", y="0"),
-         "x (param5/6) must be an int32 integer in frame 2 (MISSION_ITEM_INT carries it as "
-         "one), got 1.5"),
+        (
+            _row(frame=1, x="300000"),
+            "local x/y must be within +-214748.3647 m (int32 of 1e-4 m), got 300000.0, 8.5",
+        ),
+        (
+            _row(frame=2, x="1.5", y="0"),
+            "x (param5/6) must be an int32 integer in frame 2 (MISSION_ITEM_INT carries it as "
+            "one), got 1.5",
+        ),
     ],
 )
 def test_values_are_checked_not_clamped(text: str, problem: str) -> None:

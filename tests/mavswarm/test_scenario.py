@@ -20,8 +20,10 @@ def base() -> dict[str, Any]:
         "name": "t",
         "dims": 2,
         "area": {"min": [0, 0], "max": [20, 20]},
-        "obstacles": [{"type": "box", "min": [8, 8], "max": [10, 10]},
-                      {"type": "column", "center": [3, 15], "radius_m": 1.0}],
+        "obstacles": [
+            {"type": "box", "min": [8, 8], "max": [10, 10]},
+            {"type": "column", "center": [3, 15], "radius_m": 1.0},
+        ],
         "vehicles": [{"spawn": [0, 0]}, {"spawn": [0, 2], "autopilot": "px4"}],
         "pois": [{"position": [15, 15], "priority": "high"}, {"position": [5, 15]}],
         "params": {"collision_radius_m": 0.5, "cruise_alt_m": 7},
@@ -78,8 +80,10 @@ def test_round_trip(tmp_path: Path) -> None:
         (lambda d: d["pois"][1].update(position=[3.5, 15]), "pois[1].position"),
         (lambda d: d["vehicles"][1].update(spawn=[9.5, 8.5]), "vehicles[1].spawn"),
         (lambda d: d.update(pois=[{"position": [1, 1]}] * 10_001), "pois"),
-        (lambda d: d.update(obstacles=[{"type": "box", "min": [1, 1], "max": [2, 2]}] * 10_001),
-         "obstacles"),
+        (
+            lambda d: d.update(obstacles=[{"type": "box", "min": [1, 1], "max": [2, 2]}] * 10_001),
+            "obstacles",
+        ),
     ],
 )
 def test_errors_name_the_field(mutate: Any, field: str) -> None:
@@ -112,8 +116,7 @@ def test_3d_requires_column_height() -> None:
 
 
 def test_committed_scenarios_are_valid() -> None:
-    files = [p for p in sorted(MISSIONS.glob("*.json"))
-             if "dims" in json.loads(p.read_text())]
+    files = [p for p in sorted(MISSIONS.glob("*.json")) if "dims" in json.loads(p.read_text())]
     for path in files:
         s = load_scenario(path)
         assert s.vehicles, path
@@ -124,8 +127,9 @@ def test_hostile_values_are_shown_briefly() -> None:
     doc["area"]["max"] = [int("9" * 401), 20]
     with pytest.raises(InputError) as info:
         parse_scenario(doc, source="x.json")
-    assert str(info.value) == ("x.json: area.max[0]: expected a finite number, got an integer "
-                               "of 401 digits")
+    assert str(info.value) == (
+        "x.json: area.max[0]: expected a finite number, got an integer of 401 digits"
+    )
 
 
 def test_points_on_an_obstacle_surface_are_allowed() -> None:
@@ -140,15 +144,18 @@ def test_3d_points_above_an_obstacle_are_allowed() -> None:
     doc = base()
     doc.update(dims=3, area={"min": [0, 0, 0], "max": [20, 20, 12]})
     doc["vehicles"] = [{"spawn": [0, 0, 0]}]
-    doc["obstacles"] = [{"type": "box", "min": [8, 8, 0], "max": [10, 10, 4]},
-                        {"type": "column", "center": [3, 15], "radius_m": 1, "height_m": 3}]
+    doc["obstacles"] = [
+        {"type": "box", "min": [8, 8, 0], "max": [10, 10, 4]},
+        {"type": "column", "center": [3, 15], "radius_m": 1, "height_m": 3},
+    ]
     doc["pois"] = [{"position": [9, 9, 6]}, {"position": [3, 15, 5]}]
     assert len(parse_scenario(doc).pois) == 2
     doc["pois"] = [{"position": [9, 9, 6]}, {"position": [3, 15, 2]}]
     with pytest.raises(InputError) as info:
         parse_scenario(doc)
-    assert str(info.value) == ("<memory>: pois[1].position: [3.0, 15.0, 2.0] lies inside "
-                               "obstacles[1]")
+    assert str(info.value) == (
+        "<memory>: pois[1].position: [3.0, 15.0, 2.0] lies inside obstacles[1]"
+    )
 
 
 def test_oversized_file_is_refused(tmp_path: Path) -> None:
@@ -167,11 +174,15 @@ def test_the_largest_supported_scenario_loads() -> None:
 
     doc = base()
     doc["area"] = {"min": [0, 0], "max": [1000, 1000]}
-    doc["obstacles"] = [{"type": "box", "min": [10 * (i % 100) + 1, 10 * (i // 100) + 1],
-                         "max": [10 * (i % 100) + 2, 10 * (i // 100) + 2]}
-                        for i in range(MAX_OBSTACLES)]
-    doc["pois"] = [{"position": [10 * (i % 100) + 5, 10 * (i // 100) + 5]}
-                   for i in range(MAX_POIS)]
+    doc["obstacles"] = [
+        {
+            "type": "box",
+            "min": [10 * (i % 100) + 1, 10 * (i // 100) + 1],
+            "max": [10 * (i % 100) + 2, 10 * (i // 100) + 2],
+        }
+        for i in range(MAX_OBSTACLES)
+    ]
+    doc["pois"] = [{"position": [10 * (i % 100) + 5, 10 * (i // 100) + 5]} for i in range(MAX_POIS)]
     s = parse_scenario(doc)
     assert (len(s.pois), len(s.obstacles)) == (MAX_POIS, MAX_OBSTACLES)
     doc["pois"][-1]["position"] = [991.5, 991.5]  # inside the last box
@@ -183,11 +194,15 @@ def test_the_largest_supported_scenario_loads() -> None:
 
 def test_fault_list_parses_and_round_trips(tmp_path: Path) -> None:
     doc = base()
-    doc["faults"] = [{"t_s": 20, "vehicle": 2, "fault": "gps_off"},
-                     {"t_s": 40, "vehicle": 1, "fault": "link_loss", "duration_s": 10}]
+    doc["faults"] = [
+        {"t_s": 20, "vehicle": 2, "fault": "gps_off"},
+        {"t_s": 40, "vehicle": 1, "fault": "link_loss", "duration_s": 10},
+    ]
     s = parse_scenario(doc)
     assert [(f.t_s, f.vehicle, f.fault, f.duration_s) for f in s.faults] == [
-        (20.0, 2, "gps_off", None), (40.0, 1, "link_loss", 10.0)]
+        (20.0, 2, "gps_off", None),
+        (40.0, 1, "link_loss", 10.0),
+    ]
     save_scenario(s, tmp_path / "f.json")
     assert load_scenario(tmp_path / "f.json").faults == s.faults
     assert parse_scenario(base()).faults == ()

@@ -12,9 +12,21 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_demo_flies_every_poi_without_collision(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "tools" / "demo.py"), "--speedup", "20", "--out",
-         str(tmp_path), "--timeout-s", "90"],
-        cwd=ROOT, capture_output=True, text=True, timeout=150, check=False,
+        [
+            sys.executable,
+            str(ROOT / "tools" / "demo.py"),
+            "--speedup",
+            "20",
+            "--out",
+            str(tmp_path),
+            "--timeout-s",
+            "90",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=150,
+        check=False,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -59,12 +59,16 @@ class Batch:
         return torch.cat([self.pois, self.high.to(self.pois.dtype)[..., None]], dim=-1)
 
     def repeat(self, k: int) -> Batch:
-        return Batch(self.pois.repeat_interleave(k, 0), self.high.repeat_interleave(k, 0),
-                     self.start.repeat_interleave(k, 0))
+        return Batch(
+            self.pois.repeat_interleave(k, 0),
+            self.high.repeat_interleave(k, 0),
+            self.start.repeat_interleave(k, 0),
+        )
 
 
-def normalise(pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64]
-              ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def normalise(
+    pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Shift (B, N, 2) PoI and (B, 2) starts to the minimum corner, scale by the largest
     extent (per instance) into [0, 1]."""
     allp = np.concatenate([pois, start[:, None, :]], axis=1)
@@ -74,39 +78,57 @@ def normalise(pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64]
     return (pois - lo) / ext, (start - lo[:, 0]) / ext[:, 0]
 
 
-def symmetric_inputs(pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
-                     symmetry: int = 0
-                     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def symmetric_inputs(
+    pois: npt.NDArray[np.float64], start: npt.NDArray[np.float64], symmetry: int = 0
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Normalised (B, N, 2) PoI and (B, 2) starts transformed by ``SYMMETRIES[symmetry]``."""
     p, s = normalise(np.asarray(pois, float), np.asarray(start, float))
     swap, fx, fy = SYMMETRIES[symmetry]
     if swap:
         p, s = p[..., ::-1], s[..., ::-1]
     if fx:
-        p, s = p * np.array([-1.0, 1.0]) + np.array([1.0, 0.0]), s * np.array([-1.0, 1.0]) + \
-            np.array([1.0, 0.0])
+        p, s = (
+            p * np.array([-1.0, 1.0]) + np.array([1.0, 0.0]),
+            s * np.array([-1.0, 1.0]) + np.array([1.0, 0.0]),
+        )
     if fy:
-        p, s = p * np.array([1.0, -1.0]) + np.array([0.0, 1.0]), s * np.array([1.0, -1.0]) + \
-            np.array([0.0, 1.0])
+        p, s = (
+            p * np.array([1.0, -1.0]) + np.array([0.0, 1.0]),
+            s * np.array([1.0, -1.0]) + np.array([0.0, 1.0]),
+        )
     return np.ascontiguousarray(p), np.ascontiguousarray(s)
 
 
-def make_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], symmetry: int = 0) -> Batch:
+def make_batch(
+    pois: npt.NDArray[np.float64],
+    high: npt.NDArray[np.bool_],
+    start: npt.NDArray[np.float64],
+    symmetry: int = 0,
+) -> Batch:
     """Build a normalised :class:`Batch`, optionally transformed by ``SYMMETRIES[symmetry]``."""
     p, s = symmetric_inputs(pois, start, symmetry)
-    return Batch(torch.as_tensor(p, dtype=torch.float32),
-                 torch.as_tensor(np.asarray(high, bool)),
-                 torch.as_tensor(s, dtype=torch.float32))
+    return Batch(
+        torch.as_tensor(p, dtype=torch.float32),
+        torch.as_tensor(np.asarray(high, bool)),
+        torch.as_tensor(s, dtype=torch.float32),
+    )
 
 
-def augmented_batch(pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-                    start: npt.NDArray[np.float64], count: int = 8) -> Batch:
+def augmented_batch(
+    pois: npt.NDArray[np.float64],
+    high: npt.NDArray[np.bool_],
+    start: npt.NDArray[np.float64],
+    count: int = 8,
+) -> Batch:
     """All ``count`` symmetric copies, instance-major: row ``b * count + a``."""
     parts = [make_batch(pois, high, start, a) for a in range(count)]
     b = parts[0].size
-    stack = [torch.stack([getattr(q, f) for q in parts], 1).reshape(b * count, *getattr(
-        parts[0], f).shape[1:]) for f in ("pois", "high", "start")]
+    stack = [
+        torch.stack([getattr(q, f) for q in parts], 1).reshape(
+            b * count, *getattr(parts[0], f).shape[1:]
+        )
+        for f in ("pois", "high", "start")
+    ]
     return Batch(stack[0], stack[1], stack[2])
 
 
@@ -126,8 +148,7 @@ class Policy(nn.Module):
     def init_state(self, enc: TensorDict) -> TensorDict:
         raise NotImplementedError
 
-    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
-             ) -> tuple[Tensor, TensorDict]:
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         raise NotImplementedError
 
     def n_parameters(self) -> int:
@@ -156,9 +177,16 @@ class Decoded:
     logp: Tensor  # (B',) sum of log-probabilities of the chosen PoI
 
 
-def rollout(policy: Policy, batch: Batch, *, greedy: bool, samples: int = 1,
-            priority_mask: bool = True, enc: TensorDict | None = None,
-            generator: torch.Generator | None = None) -> Decoded:
+def rollout(
+    policy: Policy,
+    batch: Batch,
+    *,
+    greedy: bool,
+    samples: int = 1,
+    priority_mask: bool = True,
+    enc: TensorDict | None = None,
+    generator: torch.Generator | None = None,
+) -> Decoded:
     """Greedy or sampled decoding; with ``samples = K`` row ``b * K + k`` is sample k of b."""
     if enc is None:
         enc = policy.encode(batch)
@@ -189,8 +217,7 @@ def rollout(policy: Policy, batch: Batch, *, greedy: bool, samples: int = 1,
     return Decoded(torch.stack(orders, 1), logp)
 
 
-def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool = True
-                ) -> Tensor:
+def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool = True) -> Tensor:
     """Beam search of width ``width``: (B, width, N) orders, best log-probability first.
     Beams that could not be filled repeat the best one."""
     enc = _repeat(policy.encode(batch), width)
@@ -215,10 +242,16 @@ def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool
         # unfilled beams (score -inf) copy the best beam
         bad = ~torch.isfinite(top)
         if bad.any():
-            parent = torch.where(bad.reshape(-1), parent.reshape(b, width)[:, :1].expand(
-                b, width).reshape(-1), parent)
-            choice = torch.where(bad.reshape(-1), choice.reshape(b, width)[:, :1].expand(
-                b, width).reshape(-1), choice)
+            parent = torch.where(
+                bad.reshape(-1),
+                parent.reshape(b, width)[:, :1].expand(b, width).reshape(-1),
+                parent,
+            )
+            choice = torch.where(
+                bad.reshape(-1),
+                choice.reshape(b, width)[:, :1].expand(b, width).reshape(-1),
+                choice,
+            )
             top = torch.where(bad, top[:, :1].expand(b, width), top)
         score = top
         state = _select(state, parent)

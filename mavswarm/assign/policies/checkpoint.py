@@ -18,9 +18,14 @@ from mavswarm.assign.policies.networks import build
 
 def save_weights(policy: Policy, path: str | Path) -> None:
     """Write ``policy`` (name, config, a detached copy of the weights) to ``path``."""
-    torch.save({"name": policy.name, "config": policy.config,
-                "state_dict": {k: v.detach().clone() for k, v in policy.state_dict().items()}},
-               Path(path))
+    torch.save(
+        {
+            "name": policy.name,
+            "config": policy.config,
+            "state_dict": {k: v.detach().clone() for k, v in policy.state_dict().items()},
+        },
+        Path(path),
+    )
 
 
 def load_checkpoint(path: str | Path) -> Policy:

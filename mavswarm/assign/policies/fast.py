@@ -31,29 +31,34 @@ class FastTransformer:
     """Greedy, priority-masked decoding of a :class:`Transformer` with numpy (batch 1)."""
 
     def __init__(self, net: Transformer) -> None:
-        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in
-              net.state_dict().items()}
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.d, self.h = net.hidden, net.heads
         self.sd = sd
         self.layers = []
         for i in range(len(net.encoder.layers)):
             p = f"encoder.layers.{i}."
             lay = net.encoder.layers[i]
-            self.layers.append({
-                "wqkv": sd[p + "self_attn.in_proj_weight"].T.copy(),
-                "bqkv": sd[p + "self_attn.in_proj_bias"],
-                "wo": sd[p + "self_attn.out_proj.weight"].T.copy(),
-                "bo": sd[p + "self_attn.out_proj.bias"],
-                "w1": sd[p + "linear1.weight"].T.copy(), "b1": sd[p + "linear1.bias"],
-                "w2": sd[p + "linear2.weight"].T.copy(), "b2": sd[p + "linear2.bias"],
-                "n1w": sd[p + "norm1.weight"], "n1b": sd[p + "norm1.bias"],
-                "n2w": sd[p + "norm2.weight"], "n2b": sd[p + "norm2.bias"],
-                "eps": float(lay.norm1.eps),
-            })
+            self.layers.append(
+                {
+                    "wqkv": sd[p + "self_attn.in_proj_weight"].T.copy(),
+                    "bqkv": sd[p + "self_attn.in_proj_bias"],
+                    "wo": sd[p + "self_attn.out_proj.weight"].T.copy(),
+                    "bo": sd[p + "self_attn.out_proj.bias"],
+                    "w1": sd[p + "linear1.weight"].T.copy(),
+                    "b1": sd[p + "linear1.bias"],
+                    "w2": sd[p + "linear2.weight"].T.copy(),
+                    "b2": sd[p + "linear2.bias"],
+                    "n1w": sd[p + "norm1.weight"],
+                    "n1b": sd[p + "norm1.bias"],
+                    "n2w": sd[p + "norm2.weight"],
+                    "n2b": sd[p + "norm2.bias"],
+                    "eps": float(lay.norm1.eps),
+                }
+            )
         self.we, self.be = sd["embed.weight"].T.copy(), sd["embed.bias"]
         self.ws, self.bs = sd["embed_start.weight"].T.copy(), sd["embed_start.bias"]
         wc = sd["ctx.weight"]  # (d, 2d): [mean, prev]
-        self.wc_mean, self.wc_prev = wc[:, : self.d].T.copy(), wc[:, self.d:].T.copy()
+        self.wc_mean, self.wc_prev = wc[:, : self.d].T.copy(), wc[:, self.d :].T.copy()
         self.wkvl = sd["kvl.weight"].T.copy()
         self.wout = sd["out.weight"].T.copy()
         self.woff = sd["offset.weight"].T.copy() if "offset.weight" in sd else None
@@ -64,8 +69,9 @@ class FastTransformer:
         t = x.shape[0]
         for lay in self.layers:
             qkv = x @ lay["wqkv"] + lay["bqkv"]
-            q, k, v = (qkv[:, i * d:(i + 1) * d].reshape(t, nh, hd).transpose(1, 0, 2)
-                       for i in range(3))
+            q, k, v = (
+                qkv[:, i * d : (i + 1) * d].reshape(t, nh, hd).transpose(1, 0, 2) for i in range(3)
+            )
             a = q @ k.transpose(0, 2, 1) / math.sqrt(hd)
             a = np.exp(a - a.max(-1, keepdims=True))
             a /= a.sum(-1, keepdims=True)
@@ -75,23 +81,27 @@ class FastTransformer:
             x = _ln(x + f, lay["n2w"], lay["n2b"], lay["eps"])
         return x
 
-    def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], priority_mask: bool = True, symmetry: int = 0
-               ) -> npt.NDArray[np.int64]:
+    def greedy(
+        self,
+        pois: npt.NDArray[np.float64],
+        high: npt.NDArray[np.bool_],
+        start: npt.NDArray[np.float64],
+        priority_mask: bool = True,
+        symmetry: int = 0,
+    ) -> npt.NDArray[np.int64]:
         """Greedy order of one instance: (N, 2) PoI, (N,) high, (2,) start; the network sees
         the instance transformed by ``SYMMETRIES[symmetry]``."""
         p, s = symmetric_inputs(pois[None], start[None], symmetry)
         feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
-        tokens = np.vstack([s.astype(np.float32) @ self.ws + self.bs,
-                            feats @ self.we + self.be])
+        tokens = np.vstack([s.astype(np.float32) @ self.ws + self.bs, feats @ self.we + self.be])
         h = self._encode(tokens)
         nodes = h[1:]
         n, d = nodes.shape
         nh, hd = self.h, d // self.h
         kvl = nodes @ self.wkvl
         k = kvl[:, :d].reshape(n, nh, hd).transpose(1, 0, 2)  # (H, N, hd)
-        v = kvl[:, d:2 * d].reshape(n, nh, hd).transpose(1, 0, 2)
-        lk = kvl[:, 2 * d:]
+        v = kvl[:, d : 2 * d].reshape(n, nh, hd).transpose(1, 0, 2)
+        lk = kvl[:, 2 * d :]
         q_const = h.mean(0) @ self.wc_mean
         q_nodes = nodes @ self.wc_prev  # (N, d)
         q_prev = h[0] @ self.wc_prev
@@ -139,7 +149,7 @@ class _Cell:
         """The cell given its input part ``x @ w_ih + b`` already computed."""
         z = zx + h @ self.w_hh
         k = len(h)
-        i, f, g, o = (z[j * k:(j + 1) * k] for j in range(4))
+        i, f, g, o = (z[j * k : (j + 1) * k] for j in range(4))
         c = _sigmoid(f) * c + _sigmoid(i) * np.tanh(g)
         return _sigmoid(o) * np.tanh(c), c
 
@@ -149,16 +159,25 @@ class FastLSTM:
     numpy (batch 1): the same computation as their ``encode``/``step`` in torch."""
 
     def __init__(self, net: Policy) -> None:
-        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in
-              net.state_dict().items()}
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.kind = net.name
         self.layers = int(net.config["layers"])
-        self.enc = [_Cell(sd[f"encoder.weight_ih_l{i}"], sd[f"encoder.weight_hh_l{i}"],
-                          sd[f"encoder.bias_ih_l{i}"] + sd[f"encoder.bias_hh_l{i}"])
-                    for i in range(self.layers)]
-        self.dec = [_Cell(sd[f"decoder.cells.{i}.weight_ih"], sd[f"decoder.cells.{i}.weight_hh"],
-                          sd[f"decoder.cells.{i}.bias_ih"] + sd[f"decoder.cells.{i}.bias_hh"])
-                    for i in range(self.layers)]
+        self.enc = [
+            _Cell(
+                sd[f"encoder.weight_ih_l{i}"],
+                sd[f"encoder.weight_hh_l{i}"],
+                sd[f"encoder.bias_ih_l{i}"] + sd[f"encoder.bias_hh_l{i}"],
+            )
+            for i in range(self.layers)
+        ]
+        self.dec = [
+            _Cell(
+                sd[f"decoder.cells.{i}.weight_ih"],
+                sd[f"decoder.cells.{i}.weight_hh"],
+                sd[f"decoder.cells.{i}.bias_ih"] + sd[f"decoder.cells.{i}.bias_hh"],
+            )
+            for i in range(self.layers)
+        ]
         self.sd = sd
         self.mlp = "embed.0.weight" in sd
         if self.mlp:
@@ -172,9 +191,14 @@ class FastLSTM:
     def _t(self, name: str) -> F32:
         return self.sd[name].T.copy()
 
-    def greedy(self, pois: npt.NDArray[np.float64], high: npt.NDArray[np.bool_],
-               start: npt.NDArray[np.float64], priority_mask: bool = True, symmetry: int = 0
-               ) -> npt.NDArray[np.int64]:
+    def greedy(
+        self,
+        pois: npt.NDArray[np.float64],
+        high: npt.NDArray[np.bool_],
+        start: npt.NDArray[np.float64],
+        priority_mask: bool = True,
+        symmetry: int = 0,
+    ) -> npt.NDArray[np.int64]:
         p, s = symmetric_inputs(pois[None], start[None], symmetry)
         feats = np.concatenate([p[0], high[:, None].astype(np.float64)], 1).astype(np.float32)
         emb = feats @ self.we + self.be

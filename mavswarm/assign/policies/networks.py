@@ -54,8 +54,7 @@ def _offsets(enc: TensorDict, last: Tensor) -> Tensor:
     """(B, N, 2): |dx|, |dy| from the drone's current position (the last chosen PoI, or the
     start) to every PoI, in normalised coordinates."""
     pois = enc["xy"]
-    cur = torch.where((last >= 0)[:, None], _gather_rows(pois, last.clamp(min=0)),
-                      enc["start_xy"])
+    cur = torch.where((last >= 0)[:, None], _gather_rows(pois, last.clamp(min=0)), enc["start_xy"])
     return (pois - cur[:, None]).abs()
 
 
@@ -66,16 +65,21 @@ def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
 
 def _lstm_init_state(enc: TensorDict) -> TensorDict:
     """Decoder state of the LSTM policies: the encoder's final (h, c), nothing visited."""
-    return {"h": enc["h0"], "c": enc["c0"],
-            "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool)}
+    return {
+        "h": enc["h0"],
+        "c": enc["c0"],
+        "mask": torch.zeros(enc["emb"].shape[:2], dtype=torch.bool),
+    }
 
 
-def _decoder_input(emb: Tensor, state: TensorDict, last: Tensor, start: Tensor
-                   ) -> tuple[Tensor, Tensor]:
+def _decoder_input(
+    emb: Tensor, state: TensorDict, last: Tensor, start: Tensor
+) -> tuple[Tensor, Tensor]:
     """The LSTM decoder's input (the last PoI's embedding, or the learnable start vector before
     the first step) and the visited mask including ``last``."""
-    x = torch.where((last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)),
-                    start.expand(emb.shape[0], -1))
+    x = torch.where(
+        (last >= 0)[:, None], _gather_rows(emb, last.clamp(min=0)), start.expand(emb.shape[0], -1)
+    )
     return x, _visit(state["mask"], last)
 
 
@@ -85,7 +89,8 @@ class _LSTMStack(nn.Module):
     def __init__(self, d_in: int, hidden: int, layers: int) -> None:
         super().__init__()
         self.cells = nn.ModuleList(
-            [nn.LSTMCell(d_in if i == 0 else hidden, hidden) for i in range(layers)])
+            [nn.LSTMCell(d_in if i == 0 else hidden, hidden) for i in range(layers)]
+        )
 
     def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         hs, cs = [], []
@@ -123,8 +128,13 @@ class _Seq2SeqBase(Policy):
         emb = self.embed(batch.features())
         seq = torch.cat([self.embed_start(batch.start)[:, None], emb], dim=1)
         out, (h, c) = self.encoder(seq)
-        enc = {"emb": emb, "h0": h.transpose(0, 1).contiguous(),
-               "c0": c.transpose(0, 1).contiguous(), "xy": batch.pois, "start_xy": batch.start}
+        enc = {
+            "emb": emb,
+            "h0": h.transpose(0, 1).contiguous(),
+            "c0": c.transpose(0, 1).contiguous(),
+            "xy": batch.pois,
+            "start_xy": batch.start,
+        }
         if self.attention:
             enc["states"] = out[:, 1:]
             enc["keys"] = self.att_enc(out[:, 1:])
@@ -133,8 +143,7 @@ class _Seq2SeqBase(Policy):
     def init_state(self, enc: TensorDict) -> TensorDict:
         return _lstm_init_state(enc)
 
-    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
-             ) -> tuple[Tensor, TensorDict]:
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         emb = enc["emb"]
         x, mask = _decoder_input(emb, state, last, self.lw)
         if self.attention:
@@ -183,39 +192,57 @@ class PointerNet(Policy):
         seq = torch.cat([self.embed_start(batch.start)[:, None], emb], dim=1)
         out, (h, c) = self.encoder(seq)
         states = out[:, 1:]
-        return {"emb": emb, "states": states, "gk": self.g_ref(states),
-                "pk": self.p_ref(states), "h0": h.transpose(0, 1).contiguous(),
-                "c0": c.transpose(0, 1).contiguous(), "xy": batch.pois, "start_xy": batch.start}
+        return {
+            "emb": emb,
+            "states": states,
+            "gk": self.g_ref(states),
+            "pk": self.p_ref(states),
+            "h0": h.transpose(0, 1).contiguous(),
+            "c0": c.transpose(0, 1).contiguous(),
+            "xy": batch.pois,
+            "start_xy": batch.start,
+        }
 
     def init_state(self, enc: TensorDict) -> TensorDict:
         return _lstm_init_state(enc)
 
-    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
-             ) -> tuple[Tensor, TensorDict]:
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         emb = enc["emb"]
         x, mask = _decoder_input(emb, state, last, self.lw)
         top, h, c = self.decoder(x, state["h"], state["c"])
         # the glimpse looks at the PoI not yet visited; the decoder masks the pointer logits
         a = self.g_v(torch.tanh(enc["gk"] + self.g_q(top)[:, None])).squeeze(-1)
         g = (_masked_softmax(a, mask)[..., None] * enc["states"]).sum(1)
-        u = self.p_v(torch.tanh(enc["pk"] + self.p_q(torch.cat([g, top], -1))[:, None]
-                                + self.p_off(_offsets(enc, last)))).squeeze(-1)
+        u = self.p_v(
+            torch.tanh(
+                enc["pk"]
+                + self.p_q(torch.cat([g, top], -1))[:, None]
+                + self.p_off(_offsets(enc, last))
+            )
+        ).squeeze(-1)
         return self.clip * torch.tanh(u), {"h": h, "c": c, "mask": mask}
 
 
 class Transformer(Policy):
     name: ClassVar[str] = "transformer"
 
-    def __init__(self, hidden: int = 128, blocks: int = 2, heads: int = 8, ff: int = 256,
-                 offsets: bool = False, **extra: Any) -> None:
-        super().__init__(hidden=hidden, blocks=blocks, heads=heads, ff=ff, offsets=offsets,
-                         **extra)
+    def __init__(
+        self,
+        hidden: int = 128,
+        blocks: int = 2,
+        heads: int = 8,
+        ff: int = 256,
+        offsets: bool = False,
+        **extra: Any,
+    ) -> None:
+        super().__init__(hidden=hidden, blocks=blocks, heads=heads, ff=ff, offsets=offsets, **extra)
         self.offsets = offsets
         self.hidden, self.heads = hidden, heads
         self.embed = nn.Linear(3, hidden)
         self.embed_start = nn.Linear(2, hidden)
-        layer = nn.TransformerEncoderLayer(hidden, heads, ff, dropout=0.0, batch_first=True,
-                                           norm_first=False)
+        layer = nn.TransformerEncoderLayer(
+            hidden, heads, ff, dropout=0.0, batch_first=True, norm_first=False
+        )
         self.encoder = nn.TransformerEncoder(layer, blocks, enable_nested_tensor=False)
         self.ctx = nn.Linear(2 * hidden, hidden, bias=False)
         self.kvl = nn.Linear(hidden, 3 * hidden, bias=False)
@@ -224,27 +251,34 @@ class Transformer(Policy):
             self.offset = nn.Linear(2, hidden, bias=False)  # |dx|, |dy| to each PoI
 
     def encode(self, batch: Batch) -> TensorDict:
-        seq = torch.cat([self.embed_start(batch.start)[:, None], self.embed(batch.features())],
-                        dim=1)
+        seq = torch.cat(
+            [self.embed_start(batch.start)[:, None], self.embed(batch.features())], dim=1
+        )
         h = self.encoder(seq)
         nodes = h[:, 1:]
         k, v, lk = self.kvl(nodes).chunk(3, dim=-1)
         b, n, d = nodes.shape
         hd = d // self.heads
-        return {"nodes": nodes, "start": h[:, 0], "mean": h.mean(1),
-                "k": k.reshape(b, n, self.heads, hd).transpose(1, 2),
-                "v": v.reshape(b, n, self.heads, hd).transpose(1, 2), "lk": lk,
-                "xy": batch.pois, "start_xy": batch.start}
+        return {
+            "nodes": nodes,
+            "start": h[:, 0],
+            "mean": h.mean(1),
+            "k": k.reshape(b, n, self.heads, hd).transpose(1, 2),
+            "v": v.reshape(b, n, self.heads, hd).transpose(1, 2),
+            "lk": lk,
+            "xy": batch.pois,
+            "start_xy": batch.start,
+        }
 
     def init_state(self, enc: TensorDict) -> TensorDict:
         return {"mask": torch.zeros(enc["lk"].shape[:2], dtype=torch.bool)}
 
-    def step(self, enc: TensorDict, state: TensorDict, last: Tensor
-             ) -> tuple[Tensor, TensorDict]:
+    def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         nodes = enc["nodes"]
         b, _n, d = nodes.shape
-        prev = torch.where((last >= 0)[:, None], _gather_rows(nodes, last.clamp(min=0)),
-                           enc["start"])
+        prev = torch.where(
+            (last >= 0)[:, None], _gather_rows(nodes, last.clamp(min=0)), enc["start"]
+        )
         mask = state["mask"]
         if bool((last >= 0).any()):
             mask = mask.clone()

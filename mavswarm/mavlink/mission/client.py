@@ -415,8 +415,9 @@ class MissionClient:
             tr.target[0], tr.target[1], tr.mission_type, tr.operation.value, error
         )
 
-    def _conflict(self, tr: _Transfer, problem: str, events: list[MissionEvent], *,
-                  cancel: bool) -> TransferState:
+    def _conflict(
+        self, tr: _Transfer, problem: str, events: list[MissionEvent], *, cancel: bool
+    ) -> TransferState:
         """End an upload whose vehicle side does not match ours; ``cancel`` tells the vehicle
         to drop the upload it is running (so it keeps its previous list)."""
         if cancel:
@@ -434,7 +435,9 @@ class MissionClient:
         seq = int(msg.seq)
         if seq >= tr.count:
             return self._conflict(
-                tr, f"the vehicle asked for item {seq} of an upload of {tr.count}", events,
+                tr,
+                f"the vehicle asked for item {seq} of an upload of {tr.count}",
+                events,
                 cancel=True,
             )
         tr.max_requested = max(tr.max_requested, seq)
@@ -467,8 +470,9 @@ class MissionClient:
             if tr.sent is not None:  # the verify phase of an upload
                 problem = mission_difference(tr.sent, tr.items, skip_home=tr.skip_home)
                 if problem is None:
-                    events.append(UploadComplete(tr.target[0], tr.target[1], tr.mission_type,
-                                                 len(tr.sent)))
+                    events.append(
+                        UploadComplete(tr.target[0], tr.target[1], tr.mission_type, len(tr.sent))
+                    )
                 else:
                     error = MissionConflict(tr.mission_type, f"verify: {problem}")
                     events.append(self._failed(tr, error))
@@ -505,8 +509,10 @@ class MissionClient:
             return tr.state  # a stale ACCEPTED cannot end a transfer early
         # ACCEPTED before our last item was even asked for: a stale ACK (the vehicle goes on
         # asking) or the end of someone else's upload (silence follows)
-        tr.suspect = (f"the vehicle accepted the upload after asking for items up to "
-                      f"{tr.max_requested} of our {tr.count}")
+        tr.suspect = (
+            f"the vehicle accepted the upload after asking for items up to "
+            f"{tr.max_requested} of our {tr.count}"
+        )
         return TransferState.SUSPECT
 
     def _on_download_ack(

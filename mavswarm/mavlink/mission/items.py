@@ -136,13 +136,19 @@ class MissionItem:
 
 
 # Frames whose x/y are latitude/longitude (degE7 in MISSION_ITEM_INT) and local metres (1e-4 m).
-GLOBAL_FRAMES = frozenset({
-    mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-})
-LOCAL_FRAMES = frozenset({mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU,
-                          mav.MAV_FRAME_LOCAL_OFFSET_NED})
+GLOBAL_FRAMES = frozenset(
+    {
+        mav.MAV_FRAME_GLOBAL,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mav.MAV_FRAME_GLOBAL_INT,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+LOCAL_FRAMES = frozenset(
+    {mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_ENU, mav.MAV_FRAME_LOCAL_OFFSET_NED}
+)
 
 
 def coordinate_to_int(frame: int, value: float) -> int:
@@ -153,8 +159,9 @@ def coordinate_to_int(frame: int, value: float) -> int:
     v = value * scale
     if math.isnan(v):
         return 0
-    return max(-(2**31), min(2**31 - 1, round(v) if math.isfinite(v) else int(math.copysign(
-        2**31, v))))
+    return max(
+        -(2**31), min(2**31 - 1, round(v) if math.isfinite(v) else int(math.copysign(2**31, v)))
+    )
 
 
 def coordinate_from_int(frame: int, value: int) -> float:
@@ -219,4 +226,3 @@ def _replace(item: MissionItem, **changes: int) -> MissionItem:
     values = {f.name: getattr(item, f.name) for f in fields(MissionItem)}
     values.update(changes)
     return MissionItem(**values)
-

@@ -216,12 +216,21 @@ class MissionServer:
     # -- handlers ----------------------------------------------------------------------
 
     def _ack(self, partner: Address, mission_type: int, result: int) -> None:
-        self._out.append(targeted(mav.MAVLink_mission_ack_message, partner, type=result,
-                                  mission_type=mission_type))
+        self._out.append(
+            targeted(
+                mav.MAVLink_mission_ack_message, partner, type=result, mission_type=mission_type
+            )
+        )
 
     def _request(self, up: _Upload, seq: int) -> None:
-        self._out.append(targeted(mav.MAVLink_mission_request_int_message, up.partner, seq=seq,
-                                  mission_type=up.mission_type))
+        self._out.append(
+            targeted(
+                mav.MAVLink_mission_request_int_message,
+                up.partner,
+                seq=seq,
+                mission_type=up.mission_type,
+            )
+        )
 
     def _limit(self, mission_type: int) -> int | None:
         if self.max_items is None:
@@ -270,9 +279,7 @@ class MissionServer:
         self._finish_record(up.partner, up.mission_type, up.count, result)
         self._ack(up.partner, up.mission_type, result)
 
-    def _finish_record(
-        self, partner: Address, mission_type: int, count: int, result: int
-    ) -> None:
+    def _finish_record(self, partner: Address, mission_type: int, count: int, result: int) -> None:
         self._finished[(partner, mission_type)] = _Finished(count, result)
         if len(self._finished) > 64:  # bounded memory against many partners
             self._finished.pop(next(iter(self._finished)))
@@ -347,8 +354,11 @@ class MissionServer:
         self._snapshots[(partner, mtype)] = _Snapshot(items, now_s + 4 * self.config.timeout_s)
         if len(self._snapshots) > 64:
             self._snapshots.pop(next(iter(self._snapshots)))
-        self._out.append(targeted(mav.MAVLink_mission_count_message, partner, count=len(items),
-                                  mission_type=mtype))
+        self._out.append(
+            targeted(
+                mav.MAVLink_mission_count_message, partner, count=len(items), mission_type=mtype
+            )
+        )
 
     def _on_request(self, msg: Message, now_s: float, events: list[MissionEvent]) -> None:
         partner = source_of(msg)
@@ -411,4 +421,3 @@ class MissionServer:
         "MISSION_CLEAR_ALL": _on_clear_all,
         "MISSION_SET_CURRENT": _on_set_current,
     }
-

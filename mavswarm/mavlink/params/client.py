@@ -266,8 +266,9 @@ class ParamClient:
         missing_idx = [i for i in range(op.count) if i not in op.received]
         for i in missing_idx[: self.config.max_reads_per_round]:
             self._out.append(
-                targeted(mav.MAVLink_param_request_read_message, op.target, param_id=b"",
-                         param_index=i)
+                targeted(
+                    mav.MAVLink_param_request_read_message, op.target, param_id=b"", param_index=i
+                )
             )
         op.deadline_s = now_s + max(self.config.gap_timeout_s, self.config.timeout_s / 2)
 

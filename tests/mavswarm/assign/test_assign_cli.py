@@ -23,11 +23,18 @@ def write_instances(tmp_path, n_pois: int):
     return path, insts
 
 
-@pytest.mark.parametrize(("policy", "extra"), [
-    ("nearest", []), ("local-search", ["--multi", "plug"]), ("exact", ["--agents", "1"]),
-    ("transformer", ["--decode", "sample:4"]), ("pointer", ["--decode", "beam:3"]),
-    ("seq2seq", ["--agents", "1", "--augment"]), ("seq2seq-attn", []),
-])
+@pytest.mark.parametrize(
+    ("policy", "extra"),
+    [
+        ("nearest", []),
+        ("local-search", ["--multi", "plug"]),
+        ("exact", ["--agents", "1"]),
+        ("transformer", ["--decode", "sample:4"]),
+        ("pointer", ["--decode", "beam:3"]),
+        ("seq2seq", ["--agents", "1", "--augment"]),
+        ("seq2seq-attn", []),
+    ],
+)
 def test_assign_round_trips_its_json(policy, extra, tmp_path):
     n_pois = 16 if policy == "exact" else 25
     path, insts = write_instances(tmp_path, n_pois)
@@ -50,12 +57,20 @@ def test_assign_round_trips_its_json(policy, extra, tmp_path):
             assert r["steps"] == costs[0].steps
 
 
-@pytest.mark.parametrize(("doc", "needle"), [
-    ([{"grid": 5, "starts": [[0, 0]], "pois": [[1, 1, 1]]},
-      {"grid": 5, "starts": [[0, 0]], "pois": [[1, 7, 0]]}], "instances[1].pois[0][1]"),
-    ([{"grid": 5, "starts": [[0, 0]], "pois": [[1, 1, "high"]]}], "instances[0].pois[0][2]"),
-    ([{"grid": 5, "pois": [[1, 1, 1]]}], "instances[0].starts"),
-])
+@pytest.mark.parametrize(
+    ("doc", "needle"),
+    [
+        (
+            [
+                {"grid": 5, "starts": [[0, 0]], "pois": [[1, 1, 1]]},
+                {"grid": 5, "starts": [[0, 0]], "pois": [[1, 7, 0]]},
+            ],
+            "instances[1].pois[0][1]",
+        ),
+        ([{"grid": 5, "starts": [[0, 0]], "pois": [[1, 1, "high"]]}], "instances[0].pois[0][2]"),
+        ([{"grid": 5, "pois": [[1, 1, 1]]}], "instances[0].starts"),
+    ],
+)
 def test_assign_rejects_malformed_input_and_writes_nothing(doc, needle, tmp_path, capsys):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
@@ -69,8 +84,7 @@ def test_assign_rejects_too_few_starts_and_invalid_json(tmp_path, capsys):
     path = tmp_path / "one.json"
     path.write_text(json.dumps([{"grid": 5, "starts": [[0, 0]], "pois": [[1, 1, 1]]}]))
     out = tmp_path / "out.json"
-    assert assign_main([str(path), "--policy", "nearest", "--agents", "2",
-                        "--out", str(out)]) == 2
+    assert assign_main([str(path), "--policy", "nearest", "--agents", "2", "--out", str(out)]) == 2
     assert "instances[0].starts" in capsys.readouterr().err
     path.write_text("[{")
     assert assign_main([str(path), "--policy", "nearest", "--out", str(out)]) == 2
@@ -104,9 +118,30 @@ def test_shipped_checkpoints_load_and_decode_well(name):
 
 def test_train_cli_writes_checkpoint_json_and_curve(tmp_path, capsys):
     out = tmp_path / "ck"
-    assert train_main(["--policy", "pointer", "--grid", "3", "--iterations", "2", "--batch",
-                       "4", "--augment", "2", "--hidden", "16", "--val-size", "8", "--quiet",
-                       "--out", str(out)]) == 0
+    assert (
+        train_main(
+            [
+                "--policy",
+                "pointer",
+                "--grid",
+                "3",
+                "--iterations",
+                "2",
+                "--batch",
+                "4",
+                "--augment",
+                "2",
+                "--hidden",
+                "16",
+                "--val-size",
+                "8",
+                "--quiet",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert (out / "pointer.pt").is_file()
     assert (out / "pointer-curve.png").stat().st_size > 1000
     meta = json.loads((out / "pointer.json").read_text())
@@ -122,24 +157,54 @@ def _hostile(tmp_path, text: str):
     return path
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ('[{"grid": null, "starts": [[0, 0]], "pois": [[1e308, 1e308, 1], [5, 1, 0]]}]',
-     "instances[0].pois[0][0]: expected |x| <= 1e+09, got 1e+308"),
-    ('[{"grid": null, "step": 1e-320, "starts": [[0, 0]], "pois": [[1, 2, 1], [5, 1, 0]]}]',
-     "instances[0].step: the instance spans 5 / step 9.99989e-321 = inf steps; at most 1e+07 "
-     "are supported (use a larger step)"),
-    ('[{"grid": null, "starts": [[0, 0]], "pois": [[' + "9" * 401 + ', 2, 1]]}]',
-     "instances[0].pois[0][0]: expected a finite number, got an integer of 401 digits"),
-    ('[{"grid": 1000000000000000000, "starts": [[0, 0]], "pois": [[999999999999999999, 2, 1]]}]',
-     "instances[0].grid: expected an integer 1..100000 or null, got 1000000000000000000"),
-    (json.dumps([{"grid": 40, "starts": [[0, 0]],
-                  "pois": [[i % 40, i // 40, 0] for i in range(1001)]}]),
-     "instances[0].pois: 1001 PoI; mavswarm assign supports at most 1000 per instance"),
-    (json.dumps([{"grid": 20, "starts": [[i % 20, i // 20] for i in range(101)],
-                  "pois": [[1, 1, 0]]}]),
-     "instances[0].starts: 101 starts; mavswarm assign supports at most 100 drones"),
-    ("[" * 50_000 + "]" * 50_000, "nested too deeply"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            '[{"grid": null, "starts": [[0, 0]], "pois": [[1e308, 1e308, 1], [5, 1, 0]]}]',
+            "instances[0].pois[0][0]: expected |x| <= 1e+09, got 1e+308",
+        ),
+        (
+            '[{"grid": null, "step": 1e-320, "starts": [[0, 0]], "pois": [[1, 2, 1], [5, 1, 0]]}]',
+            "instances[0].step: the instance spans 5 / step 9.99989e-321 = inf steps; at most 1e+07 "  # noqa: E501
+            "are supported (use a larger step)",
+        ),
+        (
+            '[{"grid": null, "starts": [[0, 0]], "pois": [[' + "9" * 401 + ", 2, 1]]}]",
+            "instances[0].pois[0][0]: expected a finite number, got an integer of 401 digits",
+        ),
+        (
+            '[{"grid": 1000000000000000000, "starts": [[0, 0]], '
+            '"pois": [[999999999999999999, 2, 1]]}]',
+            "instances[0].grid: expected an integer 1..100000 or null, got 1000000000000000000",
+        ),
+        (
+            json.dumps(
+                [
+                    {
+                        "grid": 40,
+                        "starts": [[0, 0]],
+                        "pois": [[i % 40, i // 40, 0] for i in range(1001)],
+                    }
+                ]
+            ),
+            "instances[0].pois: 1001 PoI; mavswarm assign supports at most 1000 per instance",
+        ),
+        (
+            json.dumps(
+                [
+                    {
+                        "grid": 20,
+                        "starts": [[i % 20, i // 20] for i in range(101)],
+                        "pois": [[1, 1, 0]],
+                    }
+                ]
+            ),
+            "instances[0].starts: 101 starts; mavswarm assign supports at most 100 drones",
+        ),
+        ("[" * 50_000 + "]" * 50_000, "nested too deeply"),
+    ],
+)
 def test_hostile_instances_get_one_clear_line(text, message, tmp_path, capsys):
     path = _hostile(tmp_path, text)
     out = tmp_path / "out.json"
@@ -162,17 +227,21 @@ def test_out_destination_is_checked_before_the_work(where, tmp_path, capsys):
     assert "instance(s) with" not in err  # nothing was computed
 
 
-@pytest.mark.parametrize(("args", "message"), [
-    (["--grid", "100000"], "--grid must be within 1..31, got 100000"),
-    (["--batch", "100000000"], "--batch must be within 1..4096, got 1e+08"),
-    (["--minutes", "-1"], "--minutes must be within 0.01..10080, got -1"),
-    (["--lr", "nan"], "--lr must be within 1e-09..10, got nan"),
-    (["--val-size", "0"], "--val-size must be within 1..100000, got 0"),
-])
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--grid", "100000"], "--grid must be within 1..31, got 100000"),
+        (["--batch", "100000000"], "--batch must be within 1..4096, got 1e+08"),
+        (["--minutes", "-1"], "--minutes must be within 0.01..10080, got -1"),
+        (["--lr", "nan"], "--lr must be within 1e-09..10, got nan"),
+        (["--val-size", "0"], "--val-size must be within 1..100000, got 0"),
+    ],
+)
 def test_train_refuses_unbounded_options_at_once(args, message, tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
-        train_main(["--policy", "pointer", "--iterations", "1", "--out", str(tmp_path / "c"),
-                    *args])
+        train_main(
+            ["--policy", "pointer", "--iterations", "1", "--out", str(tmp_path / "c"), *args]
+        )
     assert info.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
@@ -181,12 +250,27 @@ def test_train_refuses_unbounded_options_at_once(args, message, tmp_path, capsys
 def test_a_file_that_is_not_a_checkpoint_is_named(tmp_path, capsys):
     bad = tmp_path / "bad.pt"
     bad.write_text("[]")
-    assert train_main(["--policy", "pointer", "--init", str(bad), "--iterations", "1",
-                       "--out", str(tmp_path / "c")]) == 2
+    assert (
+        train_main(
+            [
+                "--policy",
+                "pointer",
+                "--init",
+                str(bad),
+                "--iterations",
+                "1",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 2
+    )
     assert f"{bad}: --init: not a mavswarm checkpoint (torch.load: " in capsys.readouterr().err
     path, _ = write_instances(tmp_path, 25)
     out = tmp_path / "o.json"
-    assert assign_main([str(path), "--policy", "pointer", "--checkpoint", str(bad),
-                        "--out", str(out)]) == 2
+    assert (
+        assign_main([str(path), "--policy", "pointer", "--checkpoint", str(bad), "--out", str(out)])
+        == 2
+    )
     assert f"{bad}: --checkpoint: not a mavswarm checkpoint" in capsys.readouterr().err
     assert not out.exists()

@@ -75,19 +75,19 @@ def _or_opt_reference(p, dm, lo, hi):
     base = float(dm[p[:-1], p[1:]].sum())
     for seg_len in (1, 2, 3):
         for i in range(lo, hi - seg_len + 2):
-            seg = p[i:i + seg_len]
-            rest = np.concatenate([p[:i], p[i + seg_len:]])
+            seg = p[i : i + seg_len]
+            rest = np.concatenate([p[:i], p[i + seg_len :]])
             for s in (seg, seg[::-1]):
                 best, best_q = np.inf, -1
                 for q in range(lo - 1, hi - seg_len + 1):
                     if q == i - 1:
                         continue
-                    cand = np.concatenate([rest[:q + 1], s, rest[q + 1:]])
+                    cand = np.concatenate([rest[: q + 1], s, rest[q + 1 :]])
                     c = float(dm[cand[:-1], cand[1:]].sum())
                     if c < best:
                         best, best_q = c, q
                 if best_q >= 0 and best < base - 1e-9:
-                    return np.concatenate([rest[:best_q + 1], s, rest[best_q + 1:]]), True
+                    return np.concatenate([rest[: best_q + 1], s, rest[best_q + 1 :]]), True
     return p, False
 
 
@@ -96,10 +96,13 @@ def test_vectorised_or_opt_picks_the_reference_move():
     moved = 0
     for trial in range(300):
         n = int(rng.integers(2, 12))
-        pts = (rng.integers(0, 6, (n + 1, 2)).astype(float) if trial % 2
-               else rng.uniform(0, 10, (n + 1, 2)))
+        pts = (
+            rng.integers(0, 6, (n + 1, 2)).astype(float)
+            if trial % 2
+            else rng.uniform(0, 10, (n + 1, 2))
+        )
         diff = np.abs(pts[:, None] - pts[None])
-        dm = diff.max(-1) if trial % 2 else np.sqrt((diff ** 2).sum(-1))
+        dm = diff.max(-1) if trial % 2 else np.sqrt((diff**2).sum(-1))
         p = np.concatenate([[0], rng.permutation(np.arange(1, n + 1))]).astype(np.int64)
         split = int(rng.integers(0, n + 1))
         for lo, hi in ((1, split), (split + 1, n)):

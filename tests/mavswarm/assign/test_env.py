@@ -60,8 +60,9 @@ def test_follow_order_matches_hand_episode_and_order_steps():
 
 def test_follow_order_never_needs_more_steps_than_the_order_objective():
     insts = random_instances(20, PAPER_SETTING, 3)
-    world = World(np.stack([i.pois_xy for i in insts]).astype(np.int64),
-                  np.stack([i.high for i in insts]), 5)
+    world = World(
+        np.stack([i.pois_xy for i in insts]).astype(np.int64), np.stack([i.high for i in insts]), 5
+    )
     starts = np.stack([i.starts_xy[0] for i in insts]).astype(np.int64)
     rng = np.random.default_rng(0)
     orders = np.stack([rng.permutation(25) for _ in insts])

@@ -60,11 +60,22 @@ def test_min_makespan_on_hundreds_of_poi_splits_and_covers():
     # scoring); 300 PoI here keep the test quick, the scoring is the same code
     rng = np.random.default_rng(5)
     pois = rng.uniform(0, 100, (300, 2))
-    inst = Instance(np.array([[0.0, 0.0], [50.0, 50.0]]), pois, rng.random(300) < 0.2,
-                    grid=None)
-    greedy = multi.evaluate(inst, multi._greedy_split(
-        inst, np.sqrt(((np.vstack([inst.starts_xy, pois])[:, None]
-                        - np.vstack([inst.starts_xy, pois])[None]) ** 2).sum(-1))))
+    inst = Instance(np.array([[0.0, 0.0], [50.0, 50.0]]), pois, rng.random(300) < 0.2, grid=None)
+    greedy = multi.evaluate(
+        inst,
+        multi._greedy_split(
+            inst,
+            np.sqrt(
+                (
+                    (
+                        np.vstack([inst.starts_xy, pois])[:, None]
+                        - np.vstack([inst.starts_xy, pois])[None]
+                    )
+                    ** 2
+                ).sum(-1)
+            ),
+        ),
+    )
     a = multi.min_makespan(inst, get_solver("nearest"))
     assert covers(inst, a)
     assert a.priority_respecting

@@ -39,8 +39,11 @@ def test_decodes_are_priority_respecting_permutations(name):
         g = rollout(net, batch, greedy=True).orders.numpy()
         s = rollout(net, batch, greedy=False, samples=3).orders.numpy()
         b = beam_search(net, batch, 4).numpy()
-    for orders, hi in ((g, high), (s, np.repeat(high, 3, 0)), (b.reshape(-1, 25),
-                                                               np.repeat(high, 4, 0))):
+    for orders, hi in (
+        (g, high),
+        (s, np.repeat(high, 3, 0)),
+        (b.reshape(-1, 25), np.repeat(high, 4, 0)),
+    ):
         assert is_perm(orders, 25)
         assert all(is_priority_respecting(h, o) for h, o in zip(hi, orders, strict=True))
 
@@ -50,11 +53,13 @@ def test_without_priority_mask_orders_are_permutations_and_can_break_priority():
     net = build("pointer", hidden=32).eval()
     pois, high, starts = arrays(16)
     with torch.inference_mode():
-        o = rollout(net, make_batch(pois, high, starts), greedy=False, samples=4,
-                    priority_mask=False).orders.numpy()
+        o = rollout(
+            net, make_batch(pois, high, starts), greedy=False, samples=4, priority_mask=False
+        ).orders.numpy()
     assert is_perm(o, 25)
-    assert not all(is_priority_respecting(h, x)
-                   for h, x in zip(np.repeat(high, 4, 0), o, strict=True))
+    assert not all(
+        is_priority_respecting(h, x) for h, x in zip(np.repeat(high, 4, 0), o, strict=True)
+    )
 
 
 def test_log_probabilities_are_finite_and_gradients_flow():
@@ -80,8 +85,9 @@ def test_symmetries_preserve_distances():
     assert not torch.equal(aug.pois[0], aug.pois[1])
 
 
-@pytest.mark.parametrize(("name", "extra"), [(n, {}) for n in sorted(NETWORKS)]
-                         + [("transformer", {"offsets": True})])
+@pytest.mark.parametrize(
+    ("name", "extra"), [(n, {}) for n in sorted(NETWORKS)] + [("transformer", {"offsets": True})]
+)
 def test_fast_numpy_decoders_match_torch_greedy(name, extra):
     torch.manual_seed(3)
     net = build(name, hidden=32, **extra).eval()
@@ -113,11 +119,14 @@ def test_inference_does_not_import_the_training_code():
     import subprocess
     import sys
 
-    code = ("import sys; from mavswarm.assign import cli, multi, solvers; "
-            "from mavswarm.assign.env import random_instances; "
-            "s = solvers.get_solver('pointer'); i = random_instances(1)[0]; "
-            "multi.assign(i, s); solvers.read_checkpoint(solvers.shipped_checkpoint('seq2seq')); "
-            "print(sorted(m for m in sys.modules if m.startswith('mavswarm.assign.train')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=300, check=True)
+    code = (
+        "import sys; from mavswarm.assign import cli, multi, solvers; "
+        "from mavswarm.assign.env import random_instances; "
+        "s = solvers.get_solver('pointer'); i = random_instances(1)[0]; "
+        "multi.assign(i, s); solvers.read_checkpoint(solvers.shipped_checkpoint('seq2seq')); "
+        "print(sorted(m for m in sys.modules if m.startswith('mavswarm.assign.train')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+    )
     assert out.stdout.strip() == "[]"

@@ -22,9 +22,19 @@ from mavswarm.assign.train import (
     train,
 )
 
-SMALL: dict[str, Any] = dict(grid=3, n_pois=9, n_high=2, batch=32, augment=4, samples=2,
-                             hidden=32, lr=2e-3,
-             val_size=64, eval_every_s=1e9, seed=0)
+SMALL: dict[str, Any] = dict(
+    grid=3,
+    n_pois=9,
+    n_high=2,
+    batch=32,
+    augment=4,
+    samples=2,
+    hidden=32,
+    lr=2e-3,
+    val_size=64,
+    eval_every_s=1e9,
+    seed=0,
+)
 
 
 def random_policy_steps(cfg: TrainConfig, vp, vh, vs) -> float:
@@ -83,15 +93,16 @@ def test_paper_reward_prefers_high_priority_first_where_steps_prefer_the_near_po
     high = np.array([[False, True]] * 2)
     starts = np.zeros((2, 2))
     orders = np.array([[1, 0], [0, 1]])  # high first, low first
-    paper = reinforce_costs(TrainConfig(reward="paper", grid=3, n_pois=2, n_high=1),
-                            pois, high, starts, orders)
-    steps = reinforce_costs(TrainConfig(reward="order", grid=3, n_pois=2, n_high=1),
-                            pois, high, starts, orders)
+    paper = reinforce_costs(
+        TrainConfig(reward="paper", grid=3, n_pois=2, n_high=1), pois, high, starts, orders
+    )
+    steps = reinforce_costs(
+        TrainConfig(reward="order", grid=3, n_pois=2, n_high=1), pois, high, starts, orders
+    )
     assert steps.tolist() == [4.0, 3.0]
     # high first: -sqrt(2) - 1, then 10 - 1, -1, 5 - 1; low first: 5 - sqrt(5) - 1, -2, 10 - 1
     assert paper.tolist() == pytest.approx([-(11 - np.sqrt(2)), -(11 - np.sqrt(5))])
-    ret, _ = follow_orders(World(pois.astype(np.int64), high, 3), starts.astype(np.int64),
-                           orders)
+    ret, _ = follow_orders(World(pois.astype(np.int64), high, 3), starts.astype(np.int64), orders)
     assert paper.tolist() == (-ret).tolist()
 
 

@@ -140,6 +140,7 @@ async def test_node_survives_failing_callbacks_and_garbage() -> None:
         await asyncio.wait_for(seen.wait(), 10)
         assert vehicle.callback_errors == 1
         assert vehicle.decode_stats.bad_bytes > 0
+
         # a machine that raises is logged and counted; the node keeps running
         class Broken:
             def handle(self, msg: object, now_s: float) -> list[object]:
@@ -185,9 +186,19 @@ class _Telemetry:
         if now_s >= self.next_s:
             self.next_s = now_s + 0.05
             v = self.vehicle
-            self.extra.append(mav.MAVLink_global_position_int_message(
-                int(now_s * 1000) & 0xFFFFFFFF, 473977420, 85455940,
-                int((HOME_AMSL_M + v.alt_m) * 1000), int(v.alt_m * 1000), 150, -20, 0, 9000))
+            self.extra.append(
+                mav.MAVLink_global_position_int_message(
+                    int(now_s * 1000) & 0xFFFFFFFF,
+                    473977420,
+                    85455940,
+                    int((HOME_AMSL_M + v.alt_m) * 1000),
+                    int(v.alt_m * 1000),
+                    150,
+                    -20,
+                    0,
+                    9000,
+                )
+            )
         return []
 
     def drain(self) -> list[object]:
@@ -224,9 +235,13 @@ class TinyVehicle:
         self.mission_server = MissionServer(system_id=sysid, component_id=1)
         self.telemetry = _Telemetry(self)
         self.param_server = ParamServer(
-            [Param("WPNAV_SPEED", 500.0), Param("FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8),
-             Param("SYSID_THISMAV", sysid, mav.MAV_PARAM_TYPE_INT32)],
-            system_id=sysid, component_id=1,
+            [
+                Param("WPNAV_SPEED", 500.0),
+                Param("FENCE_ENABLE", 1, mav.MAV_PARAM_TYPE_INT8),
+                Param("SYSID_THISMAV", sysid, mav.MAV_PARAM_TYPE_INT32),
+            ],
+            system_id=sysid,
+            component_id=1,
             encoding="bytewise" if autopilot == PX4 else "cast",
             on_set=lambda name, value: name != "SYSID_THISMAV",
         )
@@ -272,8 +287,11 @@ class TinyVehicle:
         self._log(r)
         if int(r.param1) != mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return CommandReply(mav.MAV_RESULT_UNSUPPORTED)
-        self.telemetry.extra.append(mav.MAVLink_autopilot_version_message(
-            0, 1, 2, 3, 4, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, 0, b"\0" * 18))
+        self.telemetry.extra.append(
+            mav.MAVLink_autopilot_version_message(
+                0, 1, 2, 3, 4, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, 0, b"\0" * 18
+            )
+        )
         return CommandReply(mav.MAV_RESULT_ACCEPTED)
 
     async def start(
@@ -281,9 +299,19 @@ class TinyVehicle:
     ) -> TinyVehicle:
         """Send to a ground station listening on ``port`` (or open ``url`` instead)."""
         t = await open_transport(url or f"udpout:127.0.0.1:{port}")
-        self.node = Node(t, system_id=self.sysid, component_id=1, signing=signing, machines=[
-            self.heartbeat, self.command_server, self.mission_server, self.telemetry,
-            self.param_server])
+        self.node = Node(
+            t,
+            system_id=self.sysid,
+            component_id=1,
+            signing=signing,
+            machines=[
+                self.heartbeat,
+                self.command_server,
+                self.mission_server,
+                self.telemetry,
+                self.param_server,
+            ],
+        )
         self.node.on_message(self._watch)
         self.node.start()
         return self
@@ -300,7 +328,8 @@ class TinyVehicle:
 
 
 FAST = ConnectionConfig(
-    heartbeat_interval_s=0.2, lost_after_s=0.6,
+    heartbeat_interval_s=0.2,
+    lost_after_s=0.6,
     command=CommandConfig(timeout_s=0.2, retries=3),
     mission=MissionConfig(timeout_s=0.3, item_timeout_s=0.1, retries=3),
     params=ParamConfig(timeout_s=0.2, gap_timeout_s=0.1, retries=2),
@@ -406,8 +435,9 @@ async def test_many_vehicles_on_one_port_commands_routed_to_the_right_one() -> N
             assert [v.command_frames > 0 for v in vs] == [False, True, False]
             assert [len(v.commands) for v in vs] == [0, 1, 0]
             gcs_id = conn.config.system_id
-            await _eventually(lambda: all(v.node is not None and v.node.router.knows(gcs_id)
-                                          for v in vs))
+            await _eventually(
+                lambda: all(v.node is not None and v.node.router.knows(gcs_id) for v in vs)
+            )
             uploads = [h.upload_mission([MissionItem(seq=0, z=float(h.sysid))]) for h in hs]
             await asyncio.gather(*uploads)
             assert [v.mission_server.items()[0].z for v in vs] == [1.0, 2.0, 3.0]
@@ -472,7 +502,10 @@ async def test_parameters_read_set_list(autopilot: int) -> None:
                 await h.set_param("SYSID_THISMAV", 9, param_type=mav.MAV_PARAM_TYPE_INT32)
             params = await h.list_params()
             assert [(p.name, p.value) for p in params] == [
-                ("WPNAV_SPEED", 750.0), ("FENCE_ENABLE", 0), ("SYSID_THISMAV", 4)]
+                ("WPNAV_SPEED", 750.0),
+                ("FENCE_ENABLE", 0),
+                ("SYSID_THISMAV", 4),
+            ]
             with pytest.raises(ProtocolTimeout):
                 await h.get_param("NO_SUCH")
         finally:
@@ -482,7 +515,9 @@ async def test_parameters_read_set_list(autopilot: int) -> None:
 async def test_signed_link_ignores_unsigned_and_wrongly_signed_vehicles() -> None:
     key = key_from_passphrase("swarm secret")
     cfg = ConnectionConfig(
-        heartbeat_interval_s=0.1, lost_after_s=0.6, command=FAST.command,
+        heartbeat_interval_s=0.1,
+        lost_after_s=0.6,
+        command=FAST.command,
         signing=SigningConfig(key, link_id=1),
     )
     async with connect("udpin:127.0.0.1:0", config=cfg) as conn:
@@ -490,7 +525,8 @@ async def test_signed_link_ignores_unsigned_and_wrongly_signed_vehicles() -> Non
         good = await TinyVehicle(1, ARDU).start(port, signing=SigningConfig(key, link_id=2))
         unsigned = await TinyVehicle(2, ARDU).start(port)
         wrong = await TinyVehicle(3, ARDU).start(
-            port, signing=SigningConfig(key_from_passphrase("guess"), link_id=3))
+            port, signing=SigningConfig(key_from_passphrase("guess"), link_id=3)
+        )
         try:
             (h,) = await conn.wait_vehicles(1, timeout_s=5)
             await h.arm()  # the signed vehicle accepts our signed command

@@ -68,8 +68,11 @@ def test_mutated_real_traffic_never_raises() -> None:
     stream = bytearray()
     for i in range(300):
         stream += tx.encode(mav.MAVLink_attitude_message(i, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
-        stream += tx.encode(mav.MAVLink_mission_item_int_message(
-            1, 1, i, 6, 16, 0, 1, 0, 0, 0, 0, 473977420 + i, 85455940, 10.0, 0))
+        stream += tx.encode(
+            mav.MAVLink_mission_item_int_message(
+                1, 1, i, 6, 16, 0, 1, 0, 0, 0, 0, 473977420 + i, 85455940, 10.0, 0
+            )
+        )
     for _ in range(2000):
         stream[rnd.randrange(len(stream))] = rnd.getrandbits(8)
     rx = Codec(255, 190)
@@ -77,7 +80,7 @@ def test_mutated_real_traffic_never_raises() -> None:
     pos = 0
     while pos < len(stream):
         n = rnd.randint(1, 64)
-        got += len(rx.decode(bytes(stream[pos:pos + n])))
+        got += len(rx.decode(bytes(stream[pos : pos + n])))
         pos += n
     assert 0 < got < 600
     assert rx.stats.bad_frames > 0
@@ -85,8 +88,12 @@ def test_mutated_real_traffic_never_raises() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(
-    msgs=st.lists(st.tuples(messages, st.integers(0, 255), st.integers(0, 255),
-                            st.sampled_from(["a", "b", 3])), max_size=12),
+    msgs=st.lists(
+        st.tuples(
+            messages, st.integers(0, 255), st.integers(0, 255), st.sampled_from(["a", "b", 3])
+        ),
+        max_size=12,
+    ),
     times=st.lists(st.floats(0, 100), min_size=1, max_size=5),
 )
 def test_arbitrary_decoded_messages_never_break_router_or_heartbeat(

@@ -30,8 +30,10 @@ N_ITEMS = 12
 
 
 def _items() -> list[MissionItem]:
-    return [MissionItem(seq=i, x=473977420 + 10 * i, y=85455940 - 7 * i, z=5.0 + i)
-            for i in range(N_ITEMS)]
+    return [
+        MissionItem(seq=i, x=473977420 + 10 * i, y=85455940 - 7 * i, z=5.0 + i)
+        for i in range(N_ITEMS)
+    ]
 
 
 def _recv(conn: Any, types: list[str], timeout_s: float = 5.0) -> Any:
@@ -42,8 +44,9 @@ def _recv(conn: Any, types: list[str], timeout_s: float = 5.0) -> Any:
 
 def mavutil_gcs(port: int) -> dict[str, Any]:
     """The ground station side, written the way a pymavlink script would be."""
-    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
-                                     source_component=190, dialect="ardupilotmega")
+    gcs = mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{port}", source_system=255, source_component=190, dialect="ardupilotmega"
+    )
     out: dict[str, Any] = {}
     try:
         gcs.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -69,9 +72,23 @@ def mavutil_gcs(port: int) -> dict[str, Any]:
                 break
             requested.append(m.seq)
             it = items[m.seq]
-            gcs.mav.mission_item_int_send(1, 1, it.seq, it.frame, it.command, it.current,
-                                          it.autocontinue, it.param1, it.param2, it.param3,
-                                          it.param4, it.x, it.y, it.z, it.mission_type)
+            gcs.mav.mission_item_int_send(
+                1,
+                1,
+                it.seq,
+                it.frame,
+                it.command,
+                it.current,
+                it.autocontinue,
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+                it.x,
+                it.y,
+                it.z,
+                it.mission_type,
+            )
         out["requested"] = requested
 
         # mission download, the new way (REQUEST_INT) for even items, legacy REQUEST for odd
@@ -84,8 +101,12 @@ def mavutil_gcs(port: int) -> dict[str, Any]:
             else:
                 gcs.mav.mission_request_int_send(1, 1, seq, mav.MAV_MISSION_TYPE_MISSION)
             m = _recv(gcs, ["MISSION_ITEM_INT", "MISSION_ITEM"])
-            got.append((m.get_type(), MissionItem.from_message(m) if m.get_type() ==
-                        "MISSION_ITEM_INT" else None))
+            got.append(
+                (
+                    m.get_type(),
+                    MissionItem.from_message(m) if m.get_type() == "MISSION_ITEM_INT" else None,
+                )
+            )
         gcs.mav.mission_ack_send(1, 1, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
         out["downloaded"] = got
         return out
@@ -123,8 +144,9 @@ def _free_udp_port() -> int:
 
 def mavutil_vehicle(port: int, stop: threading.Event, log: dict[str, Any]) -> None:
     """A minimal vehicle in pymavlink: heartbeats, acks every command, accepts uploads."""
-    veh = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=7,
-                                     source_component=1, dialect="ardupilotmega")
+    veh = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=7, source_component=1, dialect="ardupilotmega"
+    )
     log["commands"] = []
     stored: list[Any] = []
     upload: dict[str, Any] = {}
@@ -134,17 +156,27 @@ def mavutil_vehicle(port: int, stop: threading.Event, log: dict[str, Any]) -> No
             now = time.monotonic()
             if now >= next_hb:  # (mavutil's udpin sends nothing until it heard a peer)
                 next_hb = now + 0.1
-                veh.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4,
-                                       mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
-                                       mav.MAV_STATE_STANDBY)
+                veh.mav.heartbeat_send(
+                    mav.MAV_TYPE_QUADROTOR,
+                    mav.MAV_AUTOPILOT_PX4,
+                    mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    0,
+                    mav.MAV_STATE_STANDBY,
+                )
             m = veh.recv_match(blocking=True, timeout=0.02)
             if m is None:
                 continue
             kind = m.get_type()
             if kind == "COMMAND_LONG" and m.target_system == 7:
                 log["commands"].append((m.command, m.param1, m.param2, m.param3))
-                veh.mav.command_ack_send(m.command, mav.MAV_RESULT_ACCEPTED, 0, 0,
-                                         m.get_srcSystem(), m.get_srcComponent())
+                veh.mav.command_ack_send(
+                    m.command,
+                    mav.MAV_RESULT_ACCEPTED,
+                    0,
+                    0,
+                    m.get_srcSystem(),
+                    m.get_srcComponent(),
+                )
             elif kind == "MISSION_COUNT" and m.target_system == 7:
                 upload = {"count": m.count, "items": [], "src": m.get_srcSystem()}
                 veh.mav.mission_request_int_send(m.get_srcSystem(), m.get_srcComponent(), 0, 0)
@@ -152,12 +184,14 @@ def mavutil_vehicle(port: int, stop: threading.Event, log: dict[str, Any]) -> No
                 if m.seq == len(upload["items"]):
                     upload["items"].append(MissionItem.from_message(m))
                 if len(upload["items"]) < upload["count"]:
-                    veh.mav.mission_request_int_send(m.get_srcSystem(), m.get_srcComponent(),
-                                                     len(upload["items"]), 0)
+                    veh.mav.mission_request_int_send(
+                        m.get_srcSystem(), m.get_srcComponent(), len(upload["items"]), 0
+                    )
                 else:
                     stored = upload["items"]
-                    veh.mav.mission_ack_send(m.get_srcSystem(), m.get_srcComponent(),
-                                             mav.MAV_MISSION_ACCEPTED, 0)
+                    veh.mav.mission_ack_send(
+                        m.get_srcSystem(), m.get_srcComponent(), mav.MAV_MISSION_ACCEPTED, 0
+                    )
     finally:
         log["stored"] = stored
         veh.close()
@@ -169,8 +203,11 @@ async def test_core_ground_facade_against_a_mavutil_vehicle() -> None:
     log: dict[str, Any] = {}
     thread = asyncio.ensure_future(asyncio.to_thread(mavutil_vehicle, port, stop, log))
     await asyncio.sleep(0.2)  # let it bind
-    cfg = ConnectionConfig(heartbeat_interval_s=0.1, command=CommandConfig(timeout_s=0.5),
-                           mission=MissionConfig(timeout_s=0.5, item_timeout_s=0.2))
+    cfg = ConnectionConfig(
+        heartbeat_interval_s=0.1,
+        command=CommandConfig(timeout_s=0.5),
+        mission=MissionConfig(timeout_s=0.5, item_timeout_s=0.2),
+    )
     try:
         async with connect(f"udpout:127.0.0.1:{port}", config=cfg) as conn:
             (h,) = await conn.wait_vehicles(1, timeout_s=10)

@@ -447,24 +447,68 @@ def test_legacy_float_items_are_accepted_and_converted() -> None:
     s.handle(count(3), 0.0)
     s.drain()
     legacy = [
-        mav.MAVLink_mission_item_message(1, 1, 0, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                         mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
-                                         47.3977421, 8.5455941, 12.5),
-        mav.MAVLink_mission_item_message(1, 1, 1, mav.MAV_FRAME_LOCAL_NED,
-                                         mav.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
-                                         1.25, -3.5, -4.0),
-        mav.MAVLink_mission_item_message(1, 1, 2, mav.MAV_FRAME_MISSION,
-                                         mav.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1, 4.0, -1, 0,
-                                         float("nan"), 1e12, 0.0),
+        mav.MAVLink_mission_item_message(
+            1,
+            1,
+            0,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            mav.MAV_CMD_NAV_WAYPOINT,
+            0,
+            1,
+            0,
+            0,
+            0,
+            0,
+            47.3977421,
+            8.5455941,
+            12.5,
+        ),
+        mav.MAVLink_mission_item_message(
+            1,
+            1,
+            1,
+            mav.MAV_FRAME_LOCAL_NED,
+            mav.MAV_CMD_NAV_WAYPOINT,
+            0,
+            1,
+            0,
+            0,
+            0,
+            0,
+            1.25,
+            -3.5,
+            -4.0,
+        ),
+        mav.MAVLink_mission_item_message(
+            1,
+            1,
+            2,
+            mav.MAV_FRAME_MISSION,
+            mav.MAV_CMD_DO_CHANGE_SPEED,
+            0,
+            1,
+            1,
+            4.0,
+            -1,
+            0,
+            float("nan"),
+            1e12,
+            0.0,
+        ),
     ]
     for m in legacy:
         s.handle(wire(m, *GCS), 0.1)
     stored = s.items()
-    assert [it.frame for it in stored] == [mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                           mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_MISSION]
+    assert [it.frame for it in stored] == [
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mav.MAV_FRAME_LOCAL_NED,
+        mav.MAV_FRAME_MISSION,
+    ]
     # the legacy message carries float32 degrees (about 1 m of resolution): that is what arrives
-    assert (stored[0].x, stored[0].y) == (round(float(np.float32(47.3977421)) * 1e7),
-                                          round(float(np.float32(8.5455941)) * 1e7))
+    assert (stored[0].x, stored[0].y) == (
+        round(float(np.float32(47.3977421)) * 1e7),
+        round(float(np.float32(8.5455941)) * 1e7),
+    )
     assert (stored[1].x, stored[1].y) == (12500, -35000)
     assert (stored[2].x, stored[2].y) == (0, 2**31 - 1)  # NaN and overflow cannot raise
     assert stored[2].param2 == 4.0

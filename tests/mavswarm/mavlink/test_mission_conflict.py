@@ -41,15 +41,16 @@ def _outcome(events: list[object]) -> object:
     return done[0]
 
 
-def _race(n_a: int, n_b: int, *, verify: bool, b_after: int = 0,
-          autopilot: int | None = None):
+def _race(n_a: int, n_b: int, *, verify: bool, b_after: int = 0, autopilot: int | None = None):
     """A starts; B starts once the vehicle has sent ``b_after`` messages (A's upload is then
     under way). Every message is delivered at once, the vehicle's to both stations. Returns
     (outcome A, outcome B, the vehicle's list, A's items, B's items)."""
     old = make_items(3, salt=900)
     server = MissionServer(initial={MISSION: old}, config=FAST, autopilot=autopilot)
-    a, b = MissionClient(system_id=GCS[0], component_id=GCS[1], config=FAST), \
-        MissionClient(system_id=GCS[0], component_id=GCS[1], config=FAST)
+    a, b = (
+        MissionClient(system_id=GCS[0], component_id=GCS[1], config=FAST),
+        MissionClient(system_id=GCS[0], component_id=GCS[1], config=FAST),
+    )
     items_a, items_b = make_items(n_a, salt=1), make_items(n_b, salt=500)
     ev_a: list[object] = []
     ev_b: list[object] = []
@@ -75,8 +76,11 @@ def _race(n_a: int, n_b: int, *, verify: bool, b_after: int = 0,
             continue
         if started_b and not a.busy(1) and not b.busy(1):
             break
-        deadlines = [d for d in (a.next_deadline(), b.next_deadline(), server.next_deadline())
-                     if d is not None]
+        deadlines = [
+            d
+            for d in (a.next_deadline(), b.next_deadline(), server.next_deadline())
+            if d is not None
+        ]
         if not started_b:
             pytest.fail("A finished before B could start")
         now = max(now, min(deadlines))
@@ -130,8 +134,7 @@ def test_request_beyond_the_count_fails_at_once_and_cancels() -> None:
     c = MissionClient(system_id=GCS[0], component_id=GCS[1], config=FAST)
     c.start_upload(make_items(2), target_system=1, now_s=0.0)
     c.drain()
-    events = c.handle(wire(mav.MAVLink_mission_request_int_message(*GCS, 2, MISSION), *VEH),
-                      0.0)
+    events = c.handle(wire(mav.MAVLink_mission_request_int_message(*GCS, 2, MISSION), *VEH), 0.0)
     assert len(events) == 1
     assert isinstance(events[0], MissionTransferFailed)
     assert isinstance(events[0].error, MissionConflict)
@@ -226,14 +229,32 @@ def test_mission_difference_rules() -> None:
     home = MissionItem(seq=0, x=123, y=456, z=789.0)
     assert mission_difference(a, [home, *a[1:]], skip_home=True) is None
     assert mission_difference(a, [home, *a[1:]]) is not None
-    twin = MissionItem(seq=1, frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, command=a[1].command,
-                       param1=a[1].param1, param2=a[1].param2, param4=a[1].param4,
-                       x=a[1].x, y=a[1].y, z=a[1].z + 0.004)
+    twin = MissionItem(
+        seq=1,
+        frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        command=a[1].command,
+        param1=a[1].param1,
+        param2=a[1].param2,
+        param4=a[1].param4,
+        x=a[1].x,
+        y=a[1].y,
+        z=a[1].z + 0.004,
+    )
     assert mission_difference(a, [a[0], twin, a[2]]) is None  # float twin of _INT, cm altitude
     nan = [MissionItem(seq=0, param4=math.nan)]
     assert mission_difference(nan, nan) is None
-    moved = [MissionItem(seq=0, x=a[0].x + 1, y=a[0].y, z=a[0].z, param1=a[0].param1,
-                         param2=a[0].param2, param4=a[0].param4), *a[1:]]
+    moved = [
+        MissionItem(
+            seq=0,
+            x=a[0].x + 1,
+            y=a[0].y,
+            z=a[0].z,
+            param1=a[0].param1,
+            param2=a[0].param2,
+            param4=a[0].param4,
+        ),
+        *a[1:],
+    ]
     assert "x=" in str(mission_difference(a, moved))
 
 
@@ -241,8 +262,11 @@ def test_mission_difference_rules() -> None:
 async def test_two_stations_with_the_same_ids_over_udp(autopilot: str, n_a: int, n_b: int) -> None:
     # timeouts a loaded test machine keeps (it delays the in-process stub by tenths of a
     # second): item re-requests slower than the guide's 0.25 s
-    cfg = ConnectionConfig(system_id=GCS[0], component_id=GCS[1],
-                           mission=MissionConfig(timeout_s=1.0, item_timeout_s=0.5, retries=4))
+    cfg = ConnectionConfig(
+        system_id=GCS[0],
+        component_id=GCS[1],
+        mission=MissionConfig(timeout_s=1.0, item_timeout_s=0.5, retries=4),
+    )
     base = make_items(3, salt=900)
     async with running_sim(1, autopilot, speedup=1.0) as sim:
         url = f"udpout:127.0.0.1:{sim.local_port(1)}"
@@ -251,9 +275,9 @@ async def test_two_stations_with_the_same_ids_over_udp(autopilot: str, n_a: int,
             (vb,) = await cb.wait_vehicles(1, timeout_s=10.0)
             await va.upload_mission(base)
             items_a, items_b = make_items(n_a, salt=1), make_items(n_b, salt=500)
-            res_a, res_b = await asyncio.gather(va.upload_mission(items_a),
-                                                vb.upload_mission(items_b),
-                                                return_exceptions=True)
+            res_a, res_b = await asyncio.gather(
+                va.upload_mission(items_a), vb.upload_mission(items_b), return_exceptions=True
+            )
         held = sim.swarm.nodes[0].mission.items()
     for res in (res_a, res_b):
         assert res is None or isinstance(res, MissionFailed | ProtocolTimeout), res

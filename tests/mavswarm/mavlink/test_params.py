@@ -330,14 +330,19 @@ def test_list_survives_heavy_loss_by_gap_requests() -> None:
     assert link.stats.dropped > 80  # the stream itself lost many: the gaps were re-requested
 
 
-@pytest.mark.parametrize(("autopilot", "taken"), [(mav.MAV_AUTOPILOT_ARDUPILOTMEGA, True),
-                                                  (mav.MAV_AUTOPILOT_PX4, False)])
+@pytest.mark.parametrize(
+    ("autopilot", "taken"),
+    [(mav.MAV_AUTOPILOT_ARDUPILOTMEGA, True), (mav.MAV_AUTOPILOT_PX4, False)],
+)
 def test_server_param_type_mismatch_per_autopilot(autopilot: int, taken: bool) -> None:
     """ArduPilot sets a parameter with its stored type whatever PARAM_SET's param_type says
     (a script sending REAL32 for an INT8 parameter works); PX4 refuses the mismatch."""
     encoding = "cast" if autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA else "bytewise"
-    s = ParamServer([Param("RATE", 50, U16)], encoding=encoding,  # type: ignore[arg-type]
-                    autopilot=autopilot)
+    s = ParamServer(
+        [Param("RATE", 50, U16)],
+        encoding=encoding,  # type: ignore[arg-type]
+        autopilot=autopilot,
+    )
     msg = wire(mav.MAVLink_param_set_message(1, 1, b"RATE", 90.0, REAL32), *GCS)
     events = s.handle(msg, 0.0)
     (ans,) = s.drain()

@@ -21,14 +21,19 @@ def wire(msg: mav.MAVLink_message, sysid: int, compid: int = 1) -> mav.MAVLink_m
     return m
 
 
-def heartbeat(sysid: int, compid: int = 1, mav_type: int = mav.MAV_TYPE_QUADROTOR,
-              autopilot: int = mav.MAV_AUTOPILOT_PX4) -> mav.MAVLink_message:
+def heartbeat(
+    sysid: int,
+    compid: int = 1,
+    mav_type: int = mav.MAV_TYPE_QUADROTOR,
+    autopilot: int = mav.MAV_AUTOPILOT_PX4,
+) -> mav.MAVLink_message:
     return wire(mav.MAVLink_heartbeat_message(mav_type, autopilot, 0, 0, 4, 3), sysid, compid)
 
 
 def command(target_system: int, target_component: int = 1) -> mav.MAVLink_message:
-    return mav.MAVLink_command_long_message(target_system, target_component, 400, 0,
-                                            1, 0, 0, 0, 0, 0, 0)
+    return mav.MAVLink_command_long_message(
+        target_system, target_component, 400, 0, 1, 0, 0, 0, 0, 0, 0
+    )
 
 
 def test_discovery_many_systems_many_links() -> None:
@@ -45,8 +50,11 @@ def test_discovery_many_systems_many_links() -> None:
     assert r.system(12) is not None
     info = r.system(12)
     assert info is not None
-    assert (info.link, info.mav_type, info.autopilot) == ("b", mav.MAV_TYPE_QUADROTOR,
-                                                         mav.MAV_AUTOPILOT_PX4)
+    assert (info.link, info.mav_type, info.autopilot) == (
+        "b",
+        mav.MAV_TYPE_QUADROTOR,
+        mav.MAV_AUTOPILOT_PX4,
+    )
     assert r.links == ["a", "b", "c"]
     # a second heartbeat is not a new discovery
     assert r.handle(heartbeat(1), 0.5, "a") == []

@@ -39,28 +39,33 @@ STRANGER = (77, 77)
 def truncated_frame(msgid: int, src: tuple[int, int] = STRANGER) -> bytes:
     """A valid MAVLink 2 frame whose payload was truncated to nothing: 10 header bytes and the
     CRC. Every field reads as 0, so targets are 0/0 (broadcast)."""
-    header = struct.pack("<BBBBBBBHB", 0xFD, 0, 0, 0, 0, src[0], src[1], msgid & 0xFFFF,
-                         msgid >> 16)
+    header = struct.pack(
+        "<BBBBBBBHB", 0xFD, 0, 0, 0, 0, src[0], src[1], msgid & 0xFFFF, msgid >> 16
+    )
     crc = mav.x25crc(header[1:])
     crc.accumulate(bytes([mav.mavlink_map[msgid].crc_extra]))
     return header + struct.pack("<H", crc.crc)
 
 
 def five_items(lat_deg: float = 47.0) -> list[MissionItem]:
-    return [MissionItem(seq=i, x=round((lat_deg + i * 1e-5) * 1e7), y=85_000_000, z=10.0 + i)
-            for i in range(5)]
+    return [
+        MissionItem(seq=i, x=round((lat_deg + i * 1e-5) * 1e7), y=85_000_000, z=10.0 + i)
+        for i in range(5)
+    ]
 
 
-@pytest.mark.parametrize("msgid", [mav.MAVLINK_MSG_ID_MISSION_COUNT,
-                                   mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL])
+@pytest.mark.parametrize(
+    "msgid", [mav.MAVLINK_MSG_ID_MISSION_COUNT, mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL]
+)
 @pytest.mark.parametrize("autopilot", [ARDU, PX4, None])
 def test_truncated_broadcast_frame_leaves_the_mission(msgid: int, autopilot: int | None) -> None:
     frame = truncated_frame(msgid)
     assert len(frame) == 12
     (msg,) = Codec(1, 1).decode_datagram(frame)
     assert (msg.target_system, msg.target_component) == (0, 0)
-    s = MissionServer(system_id=1, component_id=1, autopilot=autopilot,
-                      initial={MISSION: five_items()})
+    s = MissionServer(
+        system_id=1, component_id=1, autopilot=autopilot, initial={MISSION: five_items()}
+    )
     assert s.handle(msg, 0.0) == []
     assert s.drain() == []  # no answer either: the message was not for this vehicle
     assert len(s.items()) == 5
@@ -76,8 +81,9 @@ def test_truncated_broadcast_frame_leaves_the_mission(msgid: int, autopilot: int
 
 @pytest.mark.parametrize("autopilot", [ARDU, PX4])
 def test_truncated_set_current_does_not_restart_the_mission(autopilot: int) -> None:
-    s = MissionServer(system_id=1, component_id=1, autopilot=autopilot,
-                      initial={MISSION: five_items()})
+    s = MissionServer(
+        system_id=1, component_id=1, autopilot=autopilot, initial={MISSION: five_items()}
+    )
     s.set_current(3)
     s.drain()
     (msg,) = Codec(1, 1).decode_datagram(truncated_frame(mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT))
@@ -103,8 +109,11 @@ def test_rules_table() -> None:
     assert rule_for(ARDU, "mission") == rule_for(None, "mission") == EXACT_SYSTEM
     assert rule_for(PX4, "mission") == PX4_MISSION
     assert rule_for(ARDU, "param") == rule_for(None, "command") == ROUTING
-    assert rule_for(PX4, "param") == rule_for(PX4, "command", mav.MAV_CMD_COMPONENT_ARM_DISARM) \
+    assert (
+        rule_for(PX4, "param")
+        == rule_for(PX4, "command", mav.MAV_CMD_COMPONENT_ARM_DISARM)
         == EXACT_SYSTEM
+    )
     caps = rule_for(PX4, "command", mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
     assert caps.accepts(0, 42, 1, 1)
     assert caps.accepts(1, 42, 1, 1)
@@ -114,9 +123,13 @@ def test_rules_table() -> None:
 
 
 def _params(autopilot: int) -> ParamServer:
-    return ParamServer([Param("WPNAV_SPEED", 500.0, mav.MAV_PARAM_TYPE_REAL32)],
-                       system_id=1, component_id=1, autopilot=autopilot,
-                       encoding="cast" if autopilot == ARDU else "bytewise")
+    return ParamServer(
+        [Param("WPNAV_SPEED", 500.0, mav.MAV_PARAM_TYPE_REAL32)],
+        system_id=1,
+        component_id=1,
+        autopilot=autopilot,
+        encoding="cast" if autopilot == ARDU else "bytewise",
+    )
 
 
 def test_broadcast_parameter_requests_follow_each_autopilot() -> None:
@@ -124,11 +137,17 @@ def test_broadcast_parameter_requests_follow_each_autopilot() -> None:
         p = _params(autopilot)
         p.handle(wire(mav.MAVLink_param_request_list_message(0, 0), *GCS), 0.0)
         assert bool(p.drain()) is served
-        p.handle(wire(mav.MAVLink_param_set_message(0, 0, b"WPNAV_SPEED", 700.0,
-                                                    mav.MAV_PARAM_TYPE_REAL32), *GCS), 0.0)
+        p.handle(
+            wire(
+                mav.MAVLink_param_set_message(
+                    0, 0, b"WPNAV_SPEED", 700.0, mav.MAV_PARAM_TYPE_REAL32
+                ),
+                *GCS,
+            ),
+            0.0,
+        )
         assert (p.get("WPNAV_SPEED").value == 700.0) is served
-        p.handle(wire(mav.MAVLink_param_request_read_message(1, 0, b"WPNAV_SPEED", -1), *GCS),
-                 0.0)
+        p.handle(wire(mav.MAVLink_param_request_read_message(1, 0, b"WPNAV_SPEED", -1), *GCS), 0.0)
         assert [m.get_type() for m in p.drain()][-1:] == ["PARAM_VALUE"]  # addressed: both
     p = _params(PX4)
     p.handle(wire(mav.MAVLink_param_request_list_message(1, 7), *GCS), 0.0)
@@ -150,18 +169,23 @@ def test_broadcast_commands_follow_each_autopilot() -> None:
     caps = mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
     for autopilot, broadcast_arm in ((ARDU, True), (PX4, False)):
         s, ran = _commands(autopilot)
-        s.handle(wire(mav.MAVLink_command_long_message(0, 0, arm, 0, 1, 0, 0, 0, 0, 0, 0),
-                      *GCS), 0.0)
-        s.handle(wire(mav.MAVLink_command_int_message(0, 0, 0, arm, 0, 0, 1, 0, 0, 0, 0, 0, 0),
-                      *GCS), 0.0)
+        s.handle(
+            wire(mav.MAVLink_command_long_message(0, 0, arm, 0, 1, 0, 0, 0, 0, 0, 0), *GCS), 0.0
+        )
+        s.handle(
+            wire(mav.MAVLink_command_int_message(0, 0, 0, arm, 0, 0, 1, 0, 0, 0, 0, 0, 0), *GCS),
+            0.0,
+        )
         assert ran == ([arm, arm] if broadcast_arm else [])
         ran.clear()
-        s.handle(wire(mav.MAVLink_command_long_message(0, 0, caps, 0, 1, 0, 0, 0, 0, 0, 0),
-                      *GCS), 0.0)
+        s.handle(
+            wire(mav.MAVLink_command_long_message(0, 0, caps, 0, 1, 0, 0, 0, 0, 0, 0), *GCS), 0.0
+        )
         assert ran == [caps]  # both take this one as a broadcast
         ran.clear()
-        s.handle(wire(mav.MAVLink_command_long_message(1, 1, arm, 0, 1, 0, 0, 0, 0, 0, 0),
-                      *GCS), 0.0)
+        s.handle(
+            wire(mav.MAVLink_command_long_message(1, 1, arm, 0, 1, 0, 0, 0, 0, 0, 0), *GCS), 0.0
+        )
         assert ran == [arm]
 
 
@@ -176,11 +200,14 @@ async def test_truncated_frames_over_udp_leave_the_stubs_mission(autopilot: str)
             endpoint = next(ep for ep in sim.server.sockets if 0 in ep.indices)
             before = endpoint.rx_datagrams
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                for msgid in (mav.MAVLINK_MSG_ID_MISSION_COUNT,
-                              mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL):
+                for msgid in (
+                    mav.MAVLINK_MSG_ID_MISSION_COUNT,
+                    mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+                ):
                     s.sendto(truncated_frame(msgid), ("127.0.0.1", port))
-                await wait_until(lambda: endpoint.rx_datagrams >= before + 2, 5.0,
-                                 "the stub reading both frames")
+                await wait_until(
+                    lambda: endpoint.rx_datagrams >= before + 2, 5.0, "the stub reading both frames"
+                )
             held = await v.download_mission()
             assert [(i.x, i.z) for i in held] == [(i.x, i.z) for i in five_items()]
             await v.clear_mission()  # the addressed clear still works
@@ -193,13 +220,15 @@ class _Me:
 
 
 def test_shared_address_helpers() -> None:
-    msg = wire(targeted(mav.MAVLink_mission_count_message, (3, 1), count=2, mission_type=MISSION),
-               *GCS)
+    msg = wire(
+        targeted(mav.MAVLink_mission_count_message, (3, 1), count=2, mission_type=MISSION), *GCS
+    )
     assert (msg.target_system, msg.target_component, msg.count) == (3, 1, 2)
     assert source_of(msg) == GCS
     assert for_me(msg, _Me(), EXACT_SYSTEM)
-    other = wire(targeted(mav.MAVLink_mission_count_message, (4, 1), count=2,
-                          mission_type=MISSION), *GCS)
+    other = wire(
+        targeted(mav.MAVLink_mission_count_message, (4, 1), count=2, mission_type=MISSION), *GCS
+    )
     assert not for_me(other, _Me(), ROUTING)
     assert for_me(wire(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), *GCS), _Me())
     assert targets_answered_by((3, 1)) == ((3, 1), (3, 0))

@@ -70,8 +70,12 @@ def test_bad_connection_strings_name_the_problem(url: str, problem: str) -> None
 
 
 def test_endpoint_str_round_trips() -> None:
-    for url in ("udpin:0.0.0.0:14550", "tcp:127.0.0.1:5760", "serial:/dev/ttyS0:57600",
-                "udpout:[::1]:9"):
+    for url in (
+        "udpin:0.0.0.0:14550",
+        "tcp:127.0.0.1:5760",
+        "serial:/dev/ttyS0:57600",
+        "udpout:[::1]:9",
+    ):
         assert str(parse_connection_string(url)) == url
 
 

@@ -24,8 +24,11 @@ SEARCH = ("/usr/sbin/mosquitto", "/usr/local/sbin/mosquitto", "/opt/homebrew/sbi
 def mosquitto_binary() -> str:
     found = shutil.which("mosquitto") or next((p for p in SEARCH if Path(p).is_file()), None)
     if found is None:
-        pytest.fail("no mosquitto binary on PATH or in /usr/sbin: install the Debian package "
-                    "'mosquitto' (tools/setup.sh installs it when run as root)", pytrace=False)
+        pytest.fail(
+            "no mosquitto binary on PATH or in /usr/sbin: install the Debian package "
+            "'mosquitto' (tools/setup.sh installs it when run as root)",
+            pytrace=False,
+        )
     return found
 
 
@@ -47,11 +50,13 @@ class Broker:
 
     def start(self, timeout_s: float = 10.0) -> None:
         conf = self.workdir / "mosquitto.conf"
-        conf.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\n"
-                        "persistence false\n")
+        conf.write_text(
+            f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n"
+        )
         log = (self.workdir / "mosquitto.log").open("ab")
-        self.proc = subprocess.Popen([mosquitto_binary(), "-c", str(conf)], stdout=log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            [mosquitto_binary(), "-c", str(conf)], stdout=log, stderr=subprocess.STDOUT
+        )
         deadline = time.monotonic() + timeout_s
         while True:
             if self.proc.poll() is not None:

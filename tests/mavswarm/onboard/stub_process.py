@@ -22,22 +22,31 @@ from mavswarm.onboard.demo import StubLog
 from tests.sim.sim_helpers import contiguous_udp_block, free_udp_ports
 
 
-def small_world(autopilots: Sequence[str] = ("ardupilot", "px4"), *, pois: int = 4,
-                **params: float) -> dict[str, Any]:
+def small_world(
+    autopilots: Sequence[str] = ("ardupilot", "px4"), *, pois: int = 4, **params: float
+) -> dict[str, Any]:
     """A 24 m x 24 m world with one box in the middle, vehicles 6 m apart on the south edge
     and ``pois`` PoI on the far side."""
-    spots = [(18.0, 4.0), (18.0, 18.0), (10.0, 20.0), (10.0, 3.0), (20.0, 11.0),
-             (4.0, 20.0)][:pois]
+    spots = [(18.0, 4.0), (18.0, 18.0), (10.0, 20.0), (10.0, 3.0), (20.0, 11.0), (4.0, 20.0)][:pois]
     return {
-        "name": "onboard-test", "dims": 2,
+        "name": "onboard-test",
+        "dims": 2,
         "area": {"min": [0.0, 0.0], "max": [24.0, 24.0]},
         "obstacles": [{"type": "box", "min": [10.0, 10.0], "max": [12.0, 12.0]}],
-        "vehicles": [{"system_id": i + 1, "spawn": [1.0, 6.0 + 6.0 * i], "autopilot": ap}
-                     for i, ap in enumerate(autopilots)],
+        "vehicles": [
+            {"system_id": i + 1, "spawn": [1.0, 6.0 + 6.0 * i], "autopilot": ap}
+            for i, ap in enumerate(autopilots)
+        ],
         "pois": [{"position": list(p)} for p in spots],
-        "params": {"cruise_alt_m": 8.0, "collision_radius_m": 0.4, "gamma_m": 1.0,
-                   "range_max_m": 10.0, "LAND_SPEED": 150.0, "MPC_LAND_SPEED": 1.2,
-                   **params},
+        "params": {
+            "cruise_alt_m": 8.0,
+            "collision_radius_m": 0.4,
+            "gamma_m": 1.0,
+            "range_max_m": 10.0,
+            "LAND_SPEED": 150.0,
+            "MPC_LAND_SPEED": 1.2,
+            **params,
+        },
     }
 
 
@@ -76,9 +85,15 @@ class Stub:
 
 
 @contextlib.contextmanager
-def stub_process(tmp_path: Path, doc: dict[str, Any], *, speedup: float = 4.0,
-                 gps_noise_m: float = 0.0, extra: Sequence[str] = (), api: bool = False
-                 ) -> Iterator[Stub]:
+def stub_process(
+    tmp_path: Path,
+    doc: dict[str, Any],
+    *,
+    speedup: float = 4.0,
+    gps_noise_m: float = 0.0,
+    extra: Sequence[str] = (),
+    api: bool = False,
+) -> Iterator[Stub]:
     path = tmp_path / "scenario.json"
     path.write_text(json.dumps(doc))
     n = len(doc["vehicles"])
@@ -86,10 +101,28 @@ def stub_process(tmp_path: Path, doc: dict[str, Any], *, speedup: float = 4.0,
     base = contiguous_udp_block(n)
     log_path = tmp_path / "flight.npz"
     api_base = contiguous_udp_block(n) if api else None
-    cmd = [sys.executable, "-m", "sim", "--scenario", str(path), "--speedup", str(speedup),
-           "--gcs-port", str(gcs), "--api-port-base", str(api_base or 0),
-           "--local-port-base", str(base),
-           "--log", str(log_path), "--seed", "1", "--gps-noise-m", str(gps_noise_m), *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(path),
+        "--speedup",
+        str(speedup),
+        "--gcs-port",
+        str(gcs),
+        "--api-port-base",
+        str(api_base or 0),
+        "--local-port-base",
+        str(base),
+        "--log",
+        str(log_path),
+        "--seed",
+        "1",
+        "--gps-noise-m",
+        str(gps_noise_m),
+        *extra,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     stub = Stub(proc, path, gcs, base, log_path, api_base)
     try:

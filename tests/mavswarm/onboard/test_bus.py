@@ -51,9 +51,11 @@ def pose(sysid: int, t: float = 0.0) -> PoseMsg:
 
 async def test_three_vehicles_see_each_other_not_themselves() -> None:
     hub = LocalHub(FakeClock())
-    async with open_bus("local", swarm="s", sysid=1, hub=hub) as a, \
-            open_bus("local", swarm="s", sysid=2, hub=hub) as b, \
-            open_bus("local", swarm="s", sysid=3, hub=hub) as c:
+    async with (
+        open_bus("local", swarm="s", sysid=1, hub=hub) as a,
+        open_bus("local", swarm="s", sysid=2, hub=hub) as b,
+        open_bus("local", swarm="s", sysid=3, hub=hub) as c,
+    ):
         await a.publish_pose(pose(1))
         await b.publish_pose(pose(2))
         await c.publish_state(StateMsg(3, 1.0, "flying", ((47.4, 8.5, 430.0),)))
@@ -72,8 +74,10 @@ async def test_three_vehicles_see_each_other_not_themselves() -> None:
 
 async def test_swarms_on_one_hub_are_separate() -> None:
     hub = LocalHub(FakeClock())
-    async with open_bus("local", swarm="red", sysid=1, hub=hub) as a, \
-            open_bus("local", swarm="blue", sysid=2, hub=hub) as b:
+    async with (
+        open_bus("local", swarm="red", sysid=1, hub=hub) as a,
+        open_bus("local", swarm="blue", sysid=2, hub=hub) as b,
+    ):
         await b.publish_pose(pose(2))
         await b.publish_state(StateMsg(2, 0.0, "flying"))
         assert a.neighbours(max_age_s=10) == []
@@ -118,9 +122,11 @@ async def test_reset_swarm_forgets_the_last_flight() -> None:
 async def test_neighbours_expire_by_age_and_silent_vehicles_become_lost() -> None:
     clock = FakeClock()
     hub = LocalHub(clock)
-    async with open_bus("local", swarm="s", sysid=1, hub=hub, lost_after_s=3.0) as a, \
-            open_bus("local", swarm="s", sysid=2, hub=hub) as b, \
-            open_bus("local", swarm="s", sysid=3, hub=hub) as c:
+    async with (
+        open_bus("local", swarm="s", sysid=1, hub=hub, lost_after_s=3.0) as a,
+        open_bus("local", swarm="s", sysid=2, hub=hub) as b,
+        open_bus("local", swarm="s", sysid=3, hub=hub) as c,
+    ):
         await b.publish_pose(pose(2))
         await c.publish_pose(pose(3))
         await c.publish_state(StateMsg(3, 0.0, "done"))
@@ -137,8 +143,10 @@ async def test_neighbours_expire_by_age_and_silent_vehicles_become_lost() -> Non
 async def test_flying_vehicle_that_never_sends_a_pose_is_lost() -> None:
     clock = FakeClock()
     hub = LocalHub(clock)
-    async with open_bus("local", swarm="s", sysid=2, hub=hub) as b, \
-            open_bus("local", swarm="s", sysid=3, hub=hub) as c:
+    async with (
+        open_bus("local", swarm="s", sysid=2, hub=hub) as b,
+        open_bus("local", swarm="s", sysid=3, hub=hub) as c,
+    ):
         await b.publish_state(StateMsg(2, 0.0, "flying", ((47.0, 8.0, 400.0),)))
         await c.publish_state(StateMsg(3, 0.0, "starting"))
         async with open_bus("local", swarm="s", sysid=1, hub=hub, lost_after_s=3.0) as a:
@@ -218,8 +226,7 @@ def test_state_checks_its_fields() -> None:
 # ---------------------------------------------------------------------------------------------
 # payloads
 
-finite = st.floats(allow_nan=False, allow_infinity=False, width=32, min_value=-1e6,
-                   max_value=1e6)
+finite = st.floats(allow_nan=False, allow_infinity=False, width=32, min_value=-1e6, max_value=1e6)
 lat = st.floats(-90, 90, allow_nan=False)
 lon = st.floats(-180, 180, allow_nan=False)
 alt = st.floats(-500, 9000, allow_nan=False)
@@ -227,31 +234,61 @@ geo = st.tuples(lat, lon, alt)
 sysids = st.integers(1, 255)
 
 
-@given(sysids, st.floats(0, 2e9), lat, lon, alt, st.tuples(finite, finite, finite),
-       st.floats(0, 1e3, width=32))
-def test_pose_round_trip(sysid: int, t: float, la: float, lo: float, al: float,
-                         vel: tuple[float, float, float], sigma: float) -> None:
+@given(
+    sysids,
+    st.floats(0, 2e9),
+    lat,
+    lon,
+    alt,
+    st.tuples(finite, finite, finite),
+    st.floats(0, 1e3, width=32),
+)
+def test_pose_round_trip(
+    sysid: int,
+    t: float,
+    la: float,
+    lo: float,
+    al: float,
+    vel: tuple[float, float, float],
+    sigma: float,
+) -> None:
     m = PoseMsg(sysid, t, la, lo, al, vel, sigma)
     raw = encode_pose(m)
     assert len(raw) == POSE_FORMAT.size == 50
     assert decode_pose(raw) == m
 
 
-@given(sysids, st.floats(0, 2e9), st.sampled_from(["starting", "flying", "returning", "done",
-                                                     "failed", "lost"]),
-       st.lists(st.tuples(geo, st.booleans()), max_size=30), st.booleans(),
-       st.none() | geo)
-def test_state_round_trip(sysid: int, t: float, status: str,
-                          pois: list[tuple[tuple[float, float, float], bool]], with_high: bool,
-                          anchor: tuple[float, float, float] | None) -> None:
-    m = StateMsg(sysid, t, status, tuple(p for p, _ in pois),
-                 tuple(h for _, h in pois) if with_high and pois else (), anchor)
+@given(
+    sysids,
+    st.floats(0, 2e9),
+    st.sampled_from(["starting", "flying", "returning", "done", "failed", "lost"]),
+    st.lists(st.tuples(geo, st.booleans()), max_size=30),
+    st.booleans(),
+    st.none() | geo,
+)
+def test_state_round_trip(
+    sysid: int,
+    t: float,
+    status: str,
+    pois: list[tuple[tuple[float, float, float], bool]],
+    with_high: bool,
+    anchor: tuple[float, float, float] | None,
+) -> None:
+    m = StateMsg(
+        sysid,
+        t,
+        status,
+        tuple(p for p, _ in pois),
+        tuple(h for _, h in pois) if with_high and pois else (),
+        anchor,
+    )
     assert decode_state(encode_state(m)) == m
 
 
 @given(sysids, st.lists(st.tuples(st.floats(0, 2e9), geo), max_size=30))
-def test_mapped_history_round_trip(sysid: int, entries: list[tuple[float, tuple[float, float,
-                                                                             float]]]) -> None:
+def test_mapped_history_round_trip(
+    sysid: int, entries: list[tuple[float, tuple[float, float, float]]]
+) -> None:
     hist = [MappedMsg(sysid, t, *g) for t, g in entries]
     assert decode_mapped(encode_mapped(hist)) == hist
 
@@ -266,16 +303,19 @@ def test_alive_round_trip_and_versions() -> None:
         decode_pose(bytes(bad))
 
 
-@pytest.mark.parametrize("doc", [
-    {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[91, 0, 0]]},
-    {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[1, 2]]},
-    {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[1, 2, 3]], "high": [1, 0]},
-    {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": "x"},
-    {"v": 1, "sysid": 0, "t": 0, "status": "flying"},
-    {"v": 1, "sysid": True, "t": 0, "status": "flying"},
-    {"v": 1, "sysid": 1, "t": "now", "status": "flying"},
-    {"v": 1, "sysid": 1, "t": 0, "status": "bored"},
-])
+@pytest.mark.parametrize(
+    "doc",
+    [
+        {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[91, 0, 0]]},
+        {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[1, 2]]},
+        {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": [[1, 2, 3]], "high": [1, 0]},
+        {"v": 1, "sysid": 1, "t": 0, "status": "flying", "pois": "x"},
+        {"v": 1, "sysid": 0, "t": 0, "status": "flying"},
+        {"v": 1, "sysid": True, "t": 0, "status": "flying"},
+        {"v": 1, "sysid": 1, "t": "now", "status": "flying"},
+        {"v": 1, "sysid": 1, "t": 0, "status": "bored"},
+    ],
+)
 def test_bad_states_are_decode_errors(doc: dict[str, object]) -> None:
     with pytest.raises(DecodeError):
         decode_state(json.dumps(doc).encode())
@@ -287,17 +327,31 @@ def test_non_finite_pose_is_refused() -> None:
         decode_pose(raw)
 
 
-scalars = st.none() | st.booleans() | st.integers(-300, 300) | st.floats() | st.sampled_from(
-    ["flying", "done", ""])
+scalars = (
+    st.none()
+    | st.booleans()
+    | st.integers(-300, 300)
+    | st.floats()
+    | st.sampled_from(["flying", "done", ""])
+)
 json_values = st.recursive(
     scalars,
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
-        st.sampled_from(["v", "sysid", "t", "status", "pois", "high", "anchor", "mapped",
-                         "alive", "x"]), inner, max_size=6),
-    max_leaves=12)
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(
+                ["v", "sysid", "t", "status", "pois", "high", "anchor", "mapped", "alive", "x"]
+            ),
+            inner,
+            max_size=6,
+        )
+    ),
+    max_leaves=12,
+)
 keys = st.sampled_from(["sysid", "t", "status", "pois", "high", "anchor", "mapped", "alive"])
 versioned = st.dictionaries(keys, json_values, max_size=6).map(
-    lambda d: json.dumps({"v": 1, **d}).encode())
+    lambda d: json.dumps({"v": 1, **d}).encode()
+)
 
 
 @settings(max_examples=100)
@@ -309,9 +363,11 @@ def test_fuzz_decoders_raise_only_decode_errors(payload: bytes) -> None:
 
 
 @settings(max_examples=100)
-@given(st.sampled_from(["pose", "state", "mapped", "alive", "junk", "pose/extra"]),
-       st.sampled_from(["2", "0", "999", "x", "1", ""]),
-       st.binary(max_size=80) | versioned)
+@given(
+    st.sampled_from(["pose", "state", "mapped", "alive", "junk", "pose/extra"]),
+    st.sampled_from(["2", "0", "999", "x", "1", ""]),
+    st.binary(max_size=80) | versioned,
+)
 def test_fuzz_mqtt_dispatch_never_raises(kind: str, sid: str, payload: bytes) -> None:
     bus = MqttBus(MqttUrl("127.0.0.1", 1), "s", 1, 1.0, 3.0, FakeClock())
     bus.dispatch(f"mavswarm/s/{sid}/{kind}", payload)
@@ -330,11 +386,14 @@ def test_mqtt_dispatch_counts_mismatched_sysid() -> None:
     assert bus.neighbours(max_age_s=1.0) == []
 
 
-@pytest.mark.parametrize(("url", "expect"), [
-    ("mqtt://127.0.0.1:1883", MqttUrl("127.0.0.1", 1883)),
-    ("mqtt://broker.local", MqttUrl("broker.local", 1883)),
-    ("mqtt://drone:s%40cret@10.0.0.2:11883", MqttUrl("10.0.0.2", 11883, "drone", "s@cret")),
-])
+@pytest.mark.parametrize(
+    ("url", "expect"),
+    [
+        ("mqtt://127.0.0.1:1883", MqttUrl("127.0.0.1", 1883)),
+        ("mqtt://broker.local", MqttUrl("broker.local", 1883)),
+        ("mqtt://drone:s%40cret@10.0.0.2:11883", MqttUrl("10.0.0.2", 11883, "drone", "s@cret")),
+    ],
+)
 def test_parse_mqtt_url(url: str, expect: MqttUrl) -> None:
     assert parse_mqtt_url(url) == expect
 

@@ -31,8 +31,7 @@ POI = (47.3977, 8.5456, 488.0)
 
 
 def pose(sysid: int) -> PoseMsg:
-    return PoseMsg(sysid, time.time(), 47.3977 + sysid * 1e-5, 8.5456, 498.0, (2.0, 0.0, -0.1),
-                   0.7)
+    return PoseMsg(sysid, time.time(), 47.3977 + sysid * 1e-5, 8.5456, 498.0, (2.0, 0.0, -0.1), 0.7)
 
 
 async def wait_until(pred: Callable[[], bool], timeout_s: float = 10.0) -> float:
@@ -47,15 +46,24 @@ async def wait_until(pred: Callable[[], bool], timeout_s: float = 10.0) -> float
 
 async def test_three_vehicles_share_pose_state_and_mapped(mqtt_broker: Broker) -> None:
     url = mqtt_broker.url
-    async with open_bus(url, swarm="t", sysid=1) as a, open_bus(url, swarm="t", sysid=2) as b, \
-            open_bus(url, swarm="t", sysid=3) as c:
+    async with (
+        open_bus(url, swarm="t", sysid=1) as a,
+        open_bus(url, swarm="t", sysid=2) as b,
+        open_bus(url, swarm="t", sysid=3) as c,
+    ):
         await b.publish_state(StateMsg(2, time.time(), "flying", (POI,), (True,), POI))
         await c.publish_mapped(MappedMsg(3, time.time(), *POI))
         await b.publish_pose(pose(2))
         await c.publish_pose(pose(3))
-        await wait_until(lambda: len(a.neighbours(max_age_s=5)) == 2 and 2 in a.states()
-                         and len(a.mapped()) == 1 and len(b.mapped()) == 1
-                         and len(c.neighbours(max_age_s=5)) == 1)
+        await wait_until(
+            lambda: (
+                len(a.neighbours(max_age_s=5)) == 2
+                and 2 in a.states()
+                and len(a.mapped()) == 1
+                and len(b.mapped()) == 1
+                and len(c.neighbours(max_age_s=5)) == 1
+            )
+        )
         assert a.neighbours(max_age_s=5)[0].vel_ned_m_s == (2.0, 0.0, pytest.approx(-0.1))
         st = a.states()[2]
         assert (st.status, st.pois, st.high, st.anchor) == ("flying", (POI,), (True,), POI)
@@ -105,8 +113,9 @@ asyncio.run(main(sys.argv[1], int(sys.argv[2])))
 
 def spawn(url: str, sysid: int) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": os.getcwd()}
-    p = subprocess.Popen([sys.executable, "-c", CHILD, url, str(sysid)], stdout=subprocess.PIPE,
-                         text=True, env=env)
+    p = subprocess.Popen(
+        [sys.executable, "-c", CHILD, url, str(sysid)], stdout=subprocess.PIPE, text=True, env=env
+    )
     assert p.stdout is not None
     if p.stdout.readline().strip() != "ready":
         p.kill()
@@ -125,10 +134,13 @@ async def test_killed_and_frozen_vehicles_are_lost_by_their_will(mqtt_broker: Br
     killed = spawn(mqtt_broker.url, 7)
     frozen = spawn(mqtt_broker.url, 8)
     try:
-        async with open_bus(mqtt_broker.url, swarm="t", sysid=1, lost_after_s=60.0) as a, \
-                open_bus(mqtt_broker.url, swarm="t", sysid=2, lost_after_s=1.0) as b:
-            await wait_until(lambda: all({7, 8} <= {p.sysid for p in x.neighbours(max_age_s=2)}
-                                         for x in (a, b)))
+        async with (
+            open_bus(mqtt_broker.url, swarm="t", sysid=1, lost_after_s=60.0) as a,
+            open_bus(mqtt_broker.url, swarm="t", sysid=2, lost_after_s=1.0) as b,
+        ):
+            await wait_until(
+                lambda: all({7, 8} <= {p.sysid for p in x.neighbours(max_age_s=2)} for x in (a, b))
+            )
             assert a.lost() == set()
             killed.send_signal(signal.SIGKILL)
             frozen.send_signal(signal.SIGSTOP)
@@ -137,8 +149,9 @@ async def test_killed_and_frozen_vehicles_are_lost_by_their_will(mqtt_broker: Br
             await wait_until(lambda: 8 in b.lost(), timeout_s=1.0 + margin_s)
             assert isinstance(b, MqttBus)
             assert 8 not in b.table.wills  # pose age, not the will yet
-            await wait_until(lambda: 8 in a.lost(),
-                             timeout_s=1.5 * keepalive_s + mosquitto_check_s + margin_s)
+            await wait_until(
+                lambda: 8 in a.lost(), timeout_s=1.5 * keepalive_s + mosquitto_check_s + margin_s
+            )
             assert a.states()[7].pois == ((47.0, 8.0, 400.0),)  # their last states stay
             assert a.states()[8].status == "flying"
             async with open_bus(mqtt_broker.url, swarm="t", sysid=3) as late:
@@ -151,10 +164,10 @@ async def test_killed_and_frozen_vehicles_are_lost_by_their_will(mqtt_broker: Br
 
 async def test_bus_survives_a_broker_restart(mqtt_broker: Broker) -> None:
     url = mqtt_broker.url
-    async with open_mqtt(parse_mqtt_url(url), swarm="t", sysid=1, keepalive_s=1.0,
-                         lost_after_s=1.0) as a, \
-            open_mqtt(parse_mqtt_url(url), swarm="t", sysid=2, keepalive_s=1.0,
-                      lost_after_s=1.0) as b:
+    async with (
+        open_mqtt(parse_mqtt_url(url), swarm="t", sysid=1, keepalive_s=1.0, lost_after_s=1.0) as a,
+        open_mqtt(parse_mqtt_url(url), swarm="t", sysid=2, keepalive_s=1.0, lost_after_s=1.0) as b,
+    ):
         await b.publish_state(StateMsg(2, time.time(), "flying", (POI,)))
         await b.publish_mapped(MappedMsg(2, time.time(), *POI))
         await b.publish_pose(pose(2))
@@ -167,8 +180,9 @@ async def test_bus_survives_a_broker_restart(mqtt_broker: Broker) -> None:
         mqtt_broker.start()  # same port, no persistence: retained messages are gone
         await wait_until(lambda: a.connects == 2 and b.connects == 2, timeout_s=15)
         await b.publish_pose(pose(2))
-        await wait_until(lambda: any(p.t_unix_s > time.time() - 1
-                                     for p in a.neighbours(max_age_s=1)))
+        await wait_until(
+            lambda: any(p.t_unix_s > time.time() - 1 for p in a.neighbours(max_age_s=1))
+        )
         assert b.poses_dropped >= 1
         # b published its state and mapped history again: a newcomer learns them
         async with open_bus(url, swarm="t", sysid=3) as late:
@@ -177,13 +191,19 @@ async def test_bus_survives_a_broker_restart(mqtt_broker: Broker) -> None:
 
 async def test_garbage_from_others_is_counted_and_dropped(mqtt_broker: Broker) -> None:
     u = parse_mqtt_url(mqtt_broker.url)
-    async with open_bus(mqtt_broker.url, swarm="t", sysid=1) as a, \
-            aiomqtt.Client(u.host, u.port) as raw:
-        for topic, payload in [("mavswarm/t/7/pose", b"xx"), ("mavswarm/t/7/state", b"{"),
-                               ("mavswarm/t/abc/state", b"{}"), ("mavswarm/t/7/mapped", b"[1]"),
-                               ("mavswarm/t/7/alive", b'{"v":1,"sysid":7,"t":0,"alive":3}'),
-                               ("mavswarm/t/8/pose", encode_pose(pose(7))),
-                               ("mavswarm/t/7/what", b"?")]:
+    async with (
+        open_bus(mqtt_broker.url, swarm="t", sysid=1) as a,
+        aiomqtt.Client(u.host, u.port) as raw,
+    ):
+        for topic, payload in [
+            ("mavswarm/t/7/pose", b"xx"),
+            ("mavswarm/t/7/state", b"{"),
+            ("mavswarm/t/abc/state", b"{}"),
+            ("mavswarm/t/7/mapped", b"[1]"),
+            ("mavswarm/t/7/alive", b'{"v":1,"sysid":7,"t":0,"alive":3}'),
+            ("mavswarm/t/8/pose", encode_pose(pose(7))),
+            ("mavswarm/t/7/what", b"?"),
+        ]:
             await raw.publish(topic, payload, qos=1)
         await raw.publish("mavswarm/t/7/pose", encode_pose(pose(7)), qos=1)
         await wait_until(lambda: bool(a.neighbours(max_age_s=5)))
@@ -196,8 +216,14 @@ async def test_garbage_from_others_is_counted_and_dropped(mqtt_broker: Broker) -
 async def test_no_broker_is_a_clear_error() -> None:
     port = free_tcp_port()
     with pytest.raises(BusError, match=f"no MQTT broker answered at 127.0.0.1:{port}"):
-        async with open_mqtt(parse_mqtt_url(f"mqtt://127.0.0.1:{port}"), swarm="t", sysid=1,
-                             keepalive_s=1.0, lost_after_s=3.0, connect_timeout_s=1.0):
+        async with open_mqtt(
+            parse_mqtt_url(f"mqtt://127.0.0.1:{port}"),
+            swarm="t",
+            sysid=1,
+            keepalive_s=1.0,
+            lost_after_s=3.0,
+            connect_timeout_s=1.0,
+        ):
             pass
 
 

@@ -19,10 +19,26 @@ ROOT = Path(__file__).resolve().parents[3]
 def test_demo_flies_four_drones_maps_every_poi_without_collision(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     proc = subprocess.run(
-        [sys.executable, "-m", "mavswarm", "demo", "--pois", "6", "--speedup", "2.5",
-         "--out", str(out), "--timeout-s", "120"],
-        cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"), capture_output=True, text=True,
-        timeout=240)
+        [
+            sys.executable,
+            "-m",
+            "mavswarm",
+            "demo",
+            "--pois",
+            "6",
+            "--speedup",
+            "2.5",
+            "--out",
+            str(out),
+            "--timeout-s",
+            "120",
+        ],
+        cwd=ROOT,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     text = proc.stdout[-4000:] + proc.stderr[-2000:]
     assert proc.returncode == 0, text
     summary = json.loads((out / "summary.json").read_text())

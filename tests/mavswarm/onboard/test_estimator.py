@@ -143,12 +143,12 @@ def test_reported_accuracy_sets_the_bias_and_is_floored() -> None:
     assert est.position_sigma_m(s) == pytest.approx(np.sqrt(2 * (0.25 + 0.05**2)))
 
 
-PILLARS = np.array([[[x - 1.0, y - 1.0, -30.0], [x + 1.0, y + 1.0, 0.0]]
-                    for x in (-8.0, 8.0) for y in (-8.0, 8.0)])
+PILLARS = np.array(
+    [[[x - 1.0, y - 1.0, -30.0], [x + 1.0, y + 1.0, 0.0]] for x in (-8.0, 8.0) for y in (-8.0, 8.0)]
+)
 
 
-def scan(p: np.ndarray, yaw_rad: float = 0.3, max_m: float = 20.0) -> tuple[np.ndarray,
-                                                                           np.ndarray]:
+def scan(p: np.ndarray, yaw_rad: float = 0.3, max_m: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
     """A 72-sector scan from the true position: each sector's minimum over three sub-rays,
     rounded to cm; the ray cast is the estimator's own (what a perfect map predicts)."""
     width = np.radians(5.0)
@@ -167,8 +167,12 @@ def test_range_scans_against_the_map_remove_the_gps_bias() -> None:
     t = tr.t_s[:, None]
     circle = np.hstack([4.0 * np.cos(w * t), 4.0 * np.sin(w * t), np.full_like(t, -10.0)])
     circle_v = np.hstack([-4.0 * w * np.sin(w * t), 4.0 * w * np.cos(w * t), 0.0 * t])
-    tr = Track(tr.t_s, circle, circle + (tr.fix - tr.truth),
-               circle_v + (tr.vel - np.gradient(tr.truth, DT_S, axis=0)))
+    tr = Track(
+        tr.t_s,
+        circle,
+        circle + (tr.fix - tr.truth),
+        circle_v + (tr.vel - np.gradient(tr.truth, DT_S, axis=0)),
+    )
     s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
     err = []
     used = 0
@@ -186,7 +190,8 @@ def test_range_scans_against_the_map_remove_the_gps_bias() -> None:
     raw = (tr.fix - tr.truth)[51:, :2]
     assert used > 0
     assert h_rms(np.column_stack([e, np.zeros(len(e))])) < 0.2 * h_rms(
-        np.column_stack([raw, np.zeros(len(raw))]))
+        np.column_stack([raw, np.zeros(len(raw))])
+    )
 
 
 def test_obstacle_distance_conversion() -> None:
@@ -228,8 +233,13 @@ def _random_state(rng: np.random.Generator) -> est.EstimatorState:
     """A filter after a random history: a random SPD covariance of a realistic scale."""
     a = rng.normal(0.0, 1.0, (9, 9))
     P = a @ a.T * rng.uniform(0.01, 2.0) + 1e-3 * np.eye(9)
-    return est.EstimatorState(rng.uniform(0, 100), rng.normal(0.0, 3.0, 9), P,
-                              rng.uniform(0.5, 3.0, 3), int(rng.integers(0, 3)))
+    return est.EstimatorState(
+        rng.uniform(0, 100),
+        rng.normal(0.0, 3.0, 9),
+        P,
+        rng.uniform(0.5, 3.0, 3),
+        int(rng.integers(0, 3)),
+    )
 
 
 @pytest.mark.parametrize("which", ["position", "velocity"])
@@ -273,15 +283,22 @@ def test_fast_filter_run_equals_the_filterpy_run(monkeypatch: pytest.MonkeyPatch
             truth = np.array([2.0 * t, 0.5 * t, -10.0])
             s = est.predict(s, t, cfg)
             s, _ = est.update_position(s, truth + rng.normal(0, 1.5, 3), 1.5, 2.0, cfg)
-            s, _ = est.update_velocity(s, np.array([2.0, 0.5, 0.0]) + rng.normal(0, 0.1, 3),
-                                       0.2, cfg)
+            s, _ = est.update_velocity(
+                s, np.array([2.0, 0.5, 0.0]) + rng.normal(0, 0.1, 3), 0.2, cfg
+            )
             out.append(np.concatenate([s.x, s.P.ravel()]))
         return out
 
     fast = run()
-    def reference(s: est.EstimatorState, z: np.ndarray, r: float, H: np.ndarray,
-                  c: est.EstimatorConfig, sb: np.ndarray | None = None,
-                  ) -> tuple[est.EstimatorState, bool, float]:
+
+    def reference(
+        s: est.EstimatorState,
+        z: np.ndarray,
+        r: float,
+        H: np.ndarray,
+        c: est.EstimatorConfig,
+        sb: np.ndarray | None = None,
+    ) -> tuple[est.EstimatorState, bool, float]:
         s = s if sb is None else replace(s, bias_sigma_m=sb)
         return est._gated_update(s, z, r * np.eye(3), H, c)
 

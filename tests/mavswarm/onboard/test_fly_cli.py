@@ -17,8 +17,9 @@ def _scenario(tmp_path: Path) -> str:
     return str(path)
 
 
-def test_unknown_vehicle_is_an_input_error(tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_unknown_vehicle_is_an_input_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = _scenario(tmp_path)
     assert fly_main([path, "--connect", "udpin:127.0.0.1:9", "--vehicle", "99"]) == 2
     err = capsys.readouterr().err
@@ -28,8 +29,9 @@ def test_unknown_vehicle_is_an_input_error(tmp_path: Path,
 
 
 def test_bad_bus_url_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert fly_main([_scenario(tmp_path), "--connect", "udpin:127.0.0.1:9", "--bus",
-                     "amqp://x"]) == 2
+    assert (
+        fly_main([_scenario(tmp_path), "--connect", "udpin:127.0.0.1:9", "--bus", "amqp://x"]) == 2
+    )
     assert "--bus" in capsys.readouterr().err
 
 

@@ -13,11 +13,18 @@ from tests.mavswarm.onboard.stub_process import small_world, stub_process
 
 async def test_two_drones_both_autopilots_map_every_poi_local_bus(tmp_path: Path) -> None:
     events: list[LoopEvent] = []
-    with stub_process(tmp_path, small_world(("ardupilot", "px4")), speedup=2.5,
-                      gps_noise_m=1.0) as stub:
+    with stub_process(
+        tmp_path, small_world(("ardupilot", "px4")), speedup=2.5, gps_noise_m=1.0
+    ) as stub:
         s = load_scenario(stub.scenario_path)
-        rep = await fly_swarm(s, [stub.gcs_url], policy="local-search", hub=LocalHub(),
-                              on_event=events.append, timeout_s=100)
+        rep = await fly_swarm(
+            s,
+            [stub.gcs_url],
+            policy="local-search",
+            hub=LocalHub(),
+            on_event=events.append,
+            timeout_s=100,
+        )
         log = stub.stop()
     text = "\n".join(f"{e.sysid} {e.t_s:.1f} {e.kind} {e.text}" for e in events)
     assert rep.ok, text + "\n" + str(rep.errors) + stub.output[-2000:]

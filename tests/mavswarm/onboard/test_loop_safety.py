@@ -38,14 +38,19 @@ async def _wait(pred: object, timeout_s: float, what: str) -> None:
 
 def _loop(h: VehicleHandle, bus: object, s: Scenario) -> VehicleLoop:
     cfg = LoopConfig()
-    return VehicleLoop(h, bus, cfg=cfg,  # type: ignore[arg-type]
-                       world=pl.PlannerWorld.from_scenario(s, cfg.planner),
-                       frame=LocalFrame(s.home))
+    return VehicleLoop(
+        h,
+        bus,  # type: ignore[arg-type]
+        cfg=cfg,
+        world=pl.PlannerWorld.from_scenario(s, cfg.planner),
+        frame=LocalFrame(s.home),
+    )
 
 
 async def test_refuses_without_a_3d_fix(tmp_path: Path) -> None:
-    with stub_process(tmp_path, small_world(("ardupilot",)), speedup=2.0,
-                      extra=["--gps-fix-delay-s", "600"]) as stub:
+    with stub_process(
+        tmp_path, small_world(("ardupilot",)), speedup=2.0, extra=["--gps-fix-delay-s", "600"]
+    ) as stub:
         s = load_scenario(stub.scenario_path)
         async with connect(stub.gcs_url) as conn:
             h = (await conn.wait_vehicles(1, timeout_s=10))[0]
@@ -61,9 +66,9 @@ async def test_refuses_without_a_3d_fix(tmp_path: Path) -> None:
 
 
 @contextlib.asynccontextmanager
-async def _flying(tmp_path: Path, autopilot: str, *, relay: bool = False
-                  ) -> AsyncIterator[tuple[object, VehicleLoop, asyncio.Task[object], Scenario,
-                                           _Relay | None]]:
+async def _flying(
+    tmp_path: Path, autopilot: str, *, relay: bool = False
+) -> AsyncIterator[tuple[object, VehicleLoop, asyncio.Task[object], Scenario, _Relay | None]]:
     with stub_process(tmp_path, small_world((autopilot,)), speedup=2.0) as stub:
         s = load_scenario(stub.scenario_path)
         relay_obj: _Relay | None = None
@@ -117,8 +122,9 @@ class _Relay:
                 if not r.cut and r.a is not None and r.stub_addr is not None:
                     r.a.sendto(data, r.stub_addr)
 
-        r.a, _ = await loop.create_datagram_endpoint(FromStub, local_addr=("127.0.0.1",
-                                                                            stub_side_port))
+        r.a, _ = await loop.create_datagram_endpoint(
+            FromStub, local_addr=("127.0.0.1", stub_side_port)
+        )
         r.b, _ = await loop.create_datagram_endpoint(FromLoop, local_addr=("127.0.0.1", 0))
         return r
 

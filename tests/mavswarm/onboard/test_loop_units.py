@@ -28,8 +28,14 @@ HOME = Home(47.397742, 8.545594, 488.0)
 @pytest.mark.parametrize(("autopilot", "finish"), [("ardupilot", "rtl"), ("px4", "land")])
 def test_task_from_mission_reads_waypoints_in_order(autopilot: str, finish: str) -> None:
     pts = np.array([[10.0, 0.0, 6.0], [0.0, 10.0, 7.0]])
-    items = build_mission(pts, home=HOME, takeoff_alt_m=6.0, autopilot=autopilot,  # type: ignore[arg-type]
-                          speed_m_s=2.0, finish=finish)  # type: ignore[arg-type]
+    items = build_mission(
+        pts,
+        home=HOME,
+        takeoff_alt_m=6.0,
+        autopilot=autopilot,  # type: ignore[arg-type]
+        speed_m_s=2.0,
+        finish=finish,  # type: ignore[arg-type]
+    )
     ap = mav.MAV_AUTOPILOT_PX4 if autopilot == "px4" else mav.MAV_AUTOPILOT_ARDUPILOTMEGA
     task = task_from_mission(items, home_alt_amsl_m=490.0, autopilot=ap)
     assert task.finish == finish
@@ -42,14 +48,16 @@ def test_task_from_mission_reads_waypoints_in_order(autopilot: str, finish: str)
 def test_task_from_mission_refuses_missions_it_cannot_fly() -> None:
     items = build_mission(np.zeros((0, 3)), home=HOME, takeoff_alt_m=5.0, autopilot="px4")
     with pytest.raises(PreflightRefused) as info:
-        task_from_mission(items, home_alt_amsl_m=488.0, autopilot=mav.MAV_AUTOPILOT_PX4,
-                          sysid=7)
+        task_from_mission(items, home_alt_amsl_m=488.0, autopilot=mav.MAV_AUTOPILOT_PX4, sysid=7)
     assert info.value.reason == "no-mission"
     assert info.value.sysid == 7
-    local = [item for item in build_mission(np.ones((1, 3)), home=HOME, takeoff_alt_m=5.0,
-                                            autopilot="px4")]
-    local[1] = type(local[1])(seq=1, frame=mav.MAV_FRAME_LOCAL_NED,
-                              command=mav.MAV_CMD_NAV_WAYPOINT)
+    local = [
+        item
+        for item in build_mission(np.ones((1, 3)), home=HOME, takeoff_alt_m=5.0, autopilot="px4")
+    ]
+    local[1] = type(local[1])(
+        seq=1, frame=mav.MAV_FRAME_LOCAL_NED, command=mav.MAV_CMD_NAV_WAYPOINT
+    )
     with pytest.raises(PreflightRefused, match="frame"):
         task_from_mission(local, home_alt_amsl_m=488.0, autopilot=mav.MAV_AUTOPILOT_PX4)
 
@@ -111,9 +119,14 @@ def test_frame_round_trip_and_mapped_counting() -> None:
     ned = np.array([[12.0, -7.0, -5.0], [0.0, 0.0, 0.0]])
     lat, lon, alt = f.to_geodetic(ned)
     np.testing.assert_allclose(f.to_ned(lat, lon, alt), ned, atol=1e-6)
-    s = parse_scenario({"dims": 2, "area": {"min": [0, 0], "max": [20, 20]},
-                        "vehicles": [{"spawn": [0, 0]}],
-                        "pois": [{"position": [5, 5]}, {"position": [15, 15]}]})
+    s = parse_scenario(
+        {
+            "dims": 2,
+            "area": {"min": [0, 0], "max": [20, 20]},
+            "vehicles": [{"spawn": [0, 0]}],
+            "pois": [{"position": [5, 5]}, {"position": [15, 15]}],
+        }
+    )
     la, lo, al = f.to_geodetic(np.array([5.4, 5.3, -5.0]))
     near = MappedMsg(1, 0.0, float(la), float(lo), float(al))
     assert count_mapped(s, [near], gamma_m=1.0) == 1

@@ -15,9 +15,16 @@ from mavswarm.scenario import load_scenario, parse_scenario
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def fly(world: pl.PlannerWorld, cfg: pl.LocalPlannerConfig, starts: np.ndarray,
-        goals: np.ndarray, *, max_ticks: int, seed: int = 0,
-        sigma_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+def fly(
+    world: pl.PlannerWorld,
+    cfg: pl.LocalPlannerConfig,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    *,
+    max_ticks: int,
+    seed: int = 0,
+    sigma_m: float = 0.3,
+) -> tuple[np.ndarray, np.ndarray]:
     """(trajectories (T, N, 3), reached (N,)): every drone plans for itself and sees the
     others as bus neighbours one tick old."""
     rng = np.random.default_rng(seed)
@@ -30,8 +37,11 @@ def fly(world: pl.PlannerWorld, cfg: pl.LocalPlannerConfig, starts: np.ndarray,
     for _ in range(max_ticks):
         new_vel = np.zeros_like(vel)
         for i in range(n):
-            nbs = tuple(pl.Neighbour(j + 1, pos[j].copy(), vel[j].copy(), sigma_m, cfg.dt_s)
-                        for j in range(n) if j != i)
+            nbs = tuple(
+                pl.Neighbour(j + 1, pos[j].copy(), vel[j].copy(), sigma_m, cfg.dt_s)
+                for j in range(n)
+                if j != i
+            )
             inp = pl.PlannerInputs(pos[i], vel[i], sigma_m, goals[i], np.zeros((0, 3)), nbs)
             states[i], v, _ = pl.plan_step(states[i], inp, world, cfg, rng)
             new_vel[i] = v
@@ -69,19 +79,24 @@ def test_without_the_filter_head_on_drones_come_too_close() -> None:
 
 
 def _wall_world(cfg: pl.LocalPlannerConfig) -> pl.PlannerWorld:
-    doc = {"name": "wall", "dims": 2, "area": {"min": [0, 0], "max": [20, 12]},
-           "obstacles": [{"type": "box", "min": [8, 3], "max": [11, 9]}],
-           "vehicles": [{"system_id": 1, "spawn": [2, 6, 0], "autopilot": "ardupilot"}],
-           "pois": [{"position": [18, 6], "priority": "low"}],
-           "params": {"cruise_alt_m": 5.0}}
+    doc = {
+        "name": "wall",
+        "dims": 2,
+        "area": {"min": [0, 0], "max": [20, 12]},
+        "obstacles": [{"type": "box", "min": [8, 3], "max": [11, 9]}],
+        "vehicles": [{"system_id": 1, "spawn": [2, 6, 0], "autopilot": "ardupilot"}],
+        "pois": [{"position": [18, 6], "priority": "low"}],
+        "params": {"cruise_alt_m": 5.0},
+    }
     return pl.PlannerWorld.from_scenario(parse_scenario(doc), cfg)
 
 
 def test_an_obstacle_between_start_and_goal_is_avoided() -> None:
     cfg = pl.LocalPlannerConfig()
     world = _wall_world(cfg)
-    traj, reached = fly(world, cfg, np.array([[2.0, 6.0, -5.0]]),
-                        np.array([[18.0, 6.0, -5.0]]), max_ticks=600)
+    traj, reached = fly(
+        world, cfg, np.array([[2.0, 6.0, -5.0]]), np.array([[18.0, 6.0, -5.0]]), max_ticks=600
+    )
     assert reached.all()
     p = traj[:, 0, :2]
     lo, hi = np.array([8.0, 3.0]), np.array([11.0, 9.0])
@@ -92,8 +107,9 @@ def test_an_obstacle_between_start_and_goal_is_avoided() -> None:
 def test_the_straight_line_would_have_hit_the_obstacle() -> None:
     cfg = pl.LocalPlannerConfig(use_safety_filter=False)
     world = pl.PlannerWorld.empty(cfg)  # no map: straight at the goal
-    traj, _ = fly(world, cfg, np.array([[2.0, 6.0, -5.0]]), np.array([[18.0, 6.0, -5.0]]),
-                  max_ticks=600)
+    traj, _ = fly(
+        world, cfg, np.array([[2.0, 6.0, -5.0]]), np.array([[18.0, 6.0, -5.0]]), max_ticks=600
+    )
     p = traj[:, 0, :2]
     assert np.any(np.all((p > [8.0, 3.0]) & (p < [11.0, 9.0]), axis=1))
 
@@ -115,17 +131,27 @@ def test_the_filter_reports_what_it_did_and_climbs_in_2d() -> None:
     cfg = pl.LocalPlannerConfig()
     world = pl.PlannerWorld.empty(cfg)
     nb = pl.Neighbour(2, np.array([1.6, 0.0, -5.0]), np.zeros(3), 0.2, 0.05)
-    inp = pl.PlannerInputs(np.array([0.0, 0.0, -3.0]), np.zeros(3), 0.2,
-                           np.array([10.0, 0.0, -5.0]), np.zeros((0, 3)), (nb,))
+    inp = pl.PlannerInputs(
+        np.array([0.0, 0.0, -3.0]),
+        np.zeros(3),
+        0.2,
+        np.array([10.0, 0.0, -5.0]),
+        np.zeros((0, 3)),
+        (nb,),
+    )
     _, v, info = pl.plan_step(pl.PlannerState(), inp, world, cfg, np.random.default_rng(0))
     assert info.filtered
     assert v[0] < info.v_desired_m_s[0]
     assert v[2] < 0  # 2 m below the goal's altitude: climb (NED down < 0)
     # the neighbour, one cell-sized box in the field of view, lowers the adaptive delta
     assert 0 < info.delta < cfg.fov_radius_m
-    _, _, alone = pl.plan_step(pl.PlannerState(), pl.PlannerInputs(
-        inp.pos_ned_m, inp.vel_ned_m_s, 0.2, inp.goal_ned_m, np.zeros((0, 3)), ()),
-        world, cfg, np.random.default_rng(0))
+    _, _, alone = pl.plan_step(
+        pl.PlannerState(),
+        pl.PlannerInputs(inp.pos_ned_m, inp.vel_ned_m_s, 0.2, inp.goal_ned_m, np.zeros((0, 3)), ()),
+        world,
+        cfg,
+        np.random.default_rng(0),
+    )
     assert alone.delta == pytest.approx(cfg.fov_radius_m)
     assert not alone.filtered
 
@@ -253,11 +279,11 @@ def test_a_state_with_another_path_does_not_use_the_old_segment_cache() -> None:
     cfg = pl.LocalPlannerConfig(use_safety_filter=False, noise=0.0)
     world = pl.PlannerWorld.empty(cfg)
     goal = np.array([10.0, 0.0, -5.0])
-    inp = pl.PlannerInputs(np.array([0.0, 0.0, -5.0]), np.zeros(3), 0.1, goal,
-                           np.zeros((0, 3)))
+    inp = pl.PlannerInputs(np.array([0.0, 0.0, -5.0]), np.zeros(3), 0.1, goal, np.zeros((0, 3)))
     st, _, _ = pl.plan_step(pl.PlannerState(), inp, world, cfg, np.random.default_rng(0))
     # the same goal, a path with a dog-leg through (0, 2): the subgoal must lie on it
-    bent = replace(st, path_m=np.array([[0.0, 0.0], [0.0, 2.0], [10.0, 2.0], [10.0, 0.0]]),
-                   path_index=0)
+    bent = replace(
+        st, path_m=np.array([[0.0, 0.0], [0.0, 2.0], [10.0, 2.0], [10.0, 0.0]]), path_index=0
+    )
     _, _, info = pl.plan_step(bent, inp, world, cfg, np.random.default_rng(0))
     assert info.subgoal_ned_m.tolist() == [0.5, 2.0]

@@ -52,16 +52,25 @@ def test_two_drones_applying_it_independently_keep_separation() -> None:
         v = np.zeros((2, 2))
         for _ in range(200):
             err = rng.normal(size=(2, 2))
-            err *= sigma * rng.uniform(0, 1, (2, 1)) / np.linalg.norm(err, axis=1,
-                                                                      keepdims=True)
+            err *= sigma * rng.uniform(0, 1, (2, 1)) / np.linalg.norm(err, axis=1, keepdims=True)
             est = p + err
             new_v = np.zeros_like(v)
             for i in (0, 1):
                 j = 1 - i
                 toward = est[j] - est[i]
                 v_des = 3.0 * toward / np.linalg.norm(toward)
-                res = sf.safety_filter(v_des, est[i], sigma, est[j][None], v[j][None],
-                                       [sigma], [cfg.dt_s], np.zeros((0, 2)), 0.0, cfg)
+                res = sf.safety_filter(
+                    v_des,
+                    est[i],
+                    sigma,
+                    est[j][None],
+                    v[j][None],
+                    [sigma],
+                    [cfg.dt_s],
+                    np.zeros((0, 2)),
+                    0.0,
+                    cfg,
+                )
                 new_v[i] = res.velocity_m_s
             v = new_v
             p = p + v * cfg.dt_s
@@ -85,8 +94,9 @@ def test_an_obstacle_keeps_its_clearance_and_sliding_along_is_allowed() -> None:
     wall = np.stack([np.full(41, 5.0), np.linspace(-10, 10, 41)], axis=1)  # north = 5
     p = np.array([0.0, 0.0])
     for _ in range(300):
-        res = sf.safety_filter([2.0, 1.0], p, 0.2, np.zeros((0, 2)), np.zeros((0, 2)), [],
-                               [], wall, 0.2, cfg)
+        res = sf.safety_filter(
+            [2.0, 1.0], p, 0.2, np.zeros((0, 2)), np.zeros((0, 2)), [], [], wall, 0.2, cfg
+        )
         p = p + res.velocity_m_s * cfg.dt_s
     assert 5.0 - p[0] >= cfg.obstacle_clearance_m
     assert 5.0 - p[0] < 2.0 * cfg.obstacle_clearance_m  # it went up to the wall
@@ -96,8 +106,18 @@ def test_an_obstacle_keeps_its_clearance_and_sliding_along_is_allowed() -> None:
 def test_boxed_in_drone_closes_in_on_no_one() -> None:
     cfg = sf.SafetyConfig(min_separation_m=2.0, dt_s=0.05)
     nb = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-    res = sf.safety_filter([1.0, 0.0], [0.0, 0.0], 0.1, nb, np.zeros((4, 2)),
-                           [0.1] * 4, [0.0] * 4, np.zeros((0, 2)), 0.0, cfg)
+    res = sf.safety_filter(
+        [1.0, 0.0],
+        [0.0, 0.0],
+        0.1,
+        nb,
+        np.zeros((4, 2)),
+        [0.1] * 4,
+        [0.0] * 4,
+        np.zeros((0, 2)),
+        0.0,
+        cfg,
+    )
     assert not res.feasible
     assert np.all(np.isfinite(res.velocity_m_s))
     assert np.linalg.norm(res.velocity_m_s) <= cfg.speed_max_m_s + 1e-9

@@ -43,7 +43,8 @@ def mapped_at(sysid: int, p: Geo, t: float = 0.0, off_m: float = 0.5) -> MappedM
 
 
 grid_points = st.tuples(st.integers(-30, 30), st.integers(-30, 30)).map(
-    lambda ne: geo(5.0 * ne[0], 5.0 * ne[1]))
+    lambda ne: geo(5.0 * ne[0], 5.0 * ne[1])
+)
 
 
 @st.composite
@@ -54,14 +55,16 @@ def swarms(draw: st.DrawFn) -> tuple[dict[int, StateMsg], dict[int, StateMsg], l
     lost: dict[int, StateMsg] = {}
     survivors: dict[int, StateMsg] = {}
     mapped: list[MappedMsg] = []
-    cut = sorted(draw(st.lists(st.integers(0, len(points)), min_size=len(ids) - 1,
-                               max_size=len(ids) - 1)))
+    cut = sorted(
+        draw(st.lists(st.integers(0, len(points)), min_size=len(ids) - 1, max_size=len(ids) - 1))
+    )
     chunks = [points[a:b] for a, b in zip([0, *cut], [*cut, len(points)], strict=True)]
     for k, (s, chunk) in enumerate(zip(ids, chunks, strict=True)):
         high = tuple(draw(st.lists(st.booleans(), min_size=len(chunk), max_size=len(chunk))))
         if k < n_lost:
-            lost[s] = StateMsg(s, 1.0, draw(st.sampled_from(["flying", "failed", "lost"])),
-                               tuple(chunk), high)
+            lost[s] = StateMsg(
+                s, 1.0, draw(st.sampled_from(["flying", "failed", "lost"])), tuple(chunk), high
+            )
         else:
             anchor = draw(st.none() | grid_points)
             survivors[s] = StateMsg(s, 1.0, "flying", tuple(chunk), high, anchor)
@@ -87,8 +90,8 @@ def is_mapped(p: Geo, mapped: list[MappedMsg]) -> bool:
 @settings(max_examples=40, deadline=None)
 @given(swarms(), st.randoms(use_true_random=False))
 def test_survivors_agree_and_every_unmapped_poi_is_taken_once(
-        case: tuple[dict[int, StateMsg], dict[int, StateMsg], list[MappedMsg]],
-        rnd: random.Random) -> None:
+    case: tuple[dict[int, StateMsg], dict[int, StateMsg], list[MappedMsg]], rnd: random.Random
+) -> None:
     lost, survivors, mapped = case
     first = reassign(lost, survivors, mapped, gamma_m=GAMMA_M, home=HOME)
     # another survivor received the same shared state in another order
@@ -98,8 +101,9 @@ def test_survivors_agree_and_every_unmapped_poi_is_taken_once(
     surv_items = list(survivors.items())
     rnd.shuffle(lost_items)
     rnd.shuffle(surv_items)
-    other = reassign(dict(lost_items), dict(surv_items), shuffled_mapped, gamma_m=GAMMA_M,
-                     home=HOME)
+    other = reassign(
+        dict(lost_items), dict(surv_items), shuffled_mapped, gamma_m=GAMMA_M, home=HOME
+    )
     assert other == first
     assert set(first) == set(survivors)
     lost_pois = [p for st_ in lost.values() for p in st_.pois]
@@ -107,9 +111,13 @@ def test_survivors_agree_and_every_unmapped_poi_is_taken_once(
     got = assigned(first)
     assert sorted(got) == expected  # each unmapped PoI exactly once, no mapped one
     for s, share in first.items():  # high first in every share
-        hs = dict(zip(lost_pois, (h for st_ in lost.values()
-                                  for h in (st_.high or (False,) * len(st_.pois))),
-                      strict=True))
+        hs = dict(
+            zip(
+                lost_pois,
+                (h for st_ in lost.values() for h in (st_.high or (False,) * len(st_.pois))),
+                strict=True,
+            )
+        )
         flags = [hs[p] for p in share]
         assert flags == sorted(flags, reverse=True), s
 
@@ -131,8 +139,10 @@ def test_survivors_progress_does_not_change_the_split() -> None:
 
 def test_a_late_mapped_message_only_removes_that_poi() -> None:
     lost = {3: StateMsg(3, 9.0, "lost", tuple(geo(0.0, 10.0 * k) for k in range(1, 7)))}
-    surv = {1: StateMsg(1, 0, "flying", anchor=geo(0, 0)),
-            2: StateMsg(2, 0, "flying", anchor=geo(0, 70))}
+    surv = {
+        1: StateMsg(1, 0, "flying", anchor=geo(0, 0)),
+        2: StateMsg(2, 0, "flying", anchor=geo(0, 70)),
+    }
     before = reassign(lost, surv, [], gamma_m=GAMMA_M, home=HOME)
     gone = lost[3].pois[2]
     after = reassign(lost, surv, [mapped_at(2, gone)], gamma_m=GAMMA_M, home=HOME)
@@ -146,7 +156,9 @@ def test_what_the_lost_vehicle_mapped_itself_is_not_taken_over() -> None:
     res = reassign(lost, surv, [mapped_at(3, pois[0])], gamma_m=GAMMA_M, home=HOME)
     assert res == {1: pois[1:]}  # nearest first from the anchor
     assert pool(lost, [mapped_at(3, pois[0])], gamma_m=GAMMA_M, home=HOME) == (
-        list(pois[1:]), [False, False])
+        list(pois[1:]),
+        [False, False],
+    )
 
 
 def test_second_loss_recomputes_without_duplicates() -> None:
@@ -162,11 +174,14 @@ def test_second_loss_recomputes_without_duplicates() -> None:
 
 def test_priorities_merge_on_duplicates_and_high_go_first() -> None:
     p, q = geo(0, 10), geo(0, 90)
-    lost = {3: StateMsg(3, 0, "failed", (p, q), (False, False)),
-            4: StateMsg(4, 0, "failed", (q,), (True,))}
+    lost = {
+        3: StateMsg(3, 0, "failed", (p, q), (False, False)),
+        4: StateMsg(4, 0, "failed", (q,), (True,)),
+    }
     assert pool(lost, [], gamma_m=GAMMA_M, home=HOME) == ([p, q], [False, True])
-    res = reassign(lost, {1: StateMsg(1, 0, "flying", anchor=geo(0, 0))}, [], gamma_m=GAMMA_M,
-                   home=HOME)
+    res = reassign(
+        lost, {1: StateMsg(1, 0, "flying", anchor=geo(0, 0))}, [], gamma_m=GAMMA_M, home=HOME
+    )
     assert res == {1: (q, p)}  # the high PoI first although it is farther
 
 
@@ -177,14 +192,14 @@ def test_split_matches_the_shipped_min_makespan_assignment() -> None:
     res = reassign({9: StateMsg(9, 0, "lost", pois)}, surv, [], gamma_m=GAMMA_M, home=HOME)
 
     def ne(points: list[Geo]) -> np.ndarray:
-        n, e = latlon_to_ne([x[0] for x in points], [x[1] for x in points], HOME.lat_deg,
-                            HOME.lon_deg)
+        n, e = latlon_to_ne(
+            [x[0] for x in points], [x[1] for x in points], HOME.lat_deg, HOME.lon_deg
+        )
         return np.stack([n, e], axis=1)
 
     inst = Instance(ne(list(anchors.values())), ne(list(pois)), np.zeros(12, bool), grid=None)
     want = assign(inst, ClassicalSolver(SOLVER), "makespan")
-    assert res == {s: tuple(pois[i] for i in o) for s, o in zip(anchors, want.orders,
-                                                                 strict=True)}
+    assert res == {s: tuple(pois[i] for i in o) for s, o in zip(anchors, want.orders, strict=True)}
 
 
 def test_edge_cases() -> None:
@@ -192,23 +207,27 @@ def test_edge_cases() -> None:
     assert reassign(lost, {}, [], gamma_m=GAMMA_M, home=HOME) == {}
     surv = {1: StateMsg(1, 0, "flying")}  # no anchor, no PoI: planned from the pool
     assert reassign(lost, surv, [], gamma_m=GAMMA_M, home=HOME) == {1: (geo(0, 10),)}
-    assert reassign({3: StateMsg(3, 0, "failed")}, surv, [], gamma_m=GAMMA_M,
-                    home=HOME) == {1: ()}
+    assert reassign({3: StateMsg(3, 0, "failed")}, surv, [], gamma_m=GAMMA_M, home=HOME) == {1: ()}
     with pytest.raises(ValueError, match="gamma_m"):
         reassign(lost, surv, [], gamma_m=-1.0, home=HOME)
 
 
 def test_split_swarm() -> None:
     p = (geo(0, 1),)
-    states = {1: StateMsg(1, 0, "flying", p), 2: StateMsg(2, 0, "starting"),
-              3: StateMsg(3, 0, "failed", p), 4: StateMsg(4, 0, "returning", p),
-              5: StateMsg(5, 0, "returning"), 6: StateMsg(6, 0, "done"),
-              7: StateMsg(7, 0, "flying", p), 8: StateMsg(8, 0, "done", p),
-              9: StateMsg(9, 0, "lost")}
+    states = {
+        1: StateMsg(1, 0, "flying", p),
+        2: StateMsg(2, 0, "starting"),
+        3: StateMsg(3, 0, "failed", p),
+        4: StateMsg(4, 0, "returning", p),
+        5: StateMsg(5, 0, "returning"),
+        6: StateMsg(6, 0, "done"),
+        7: StateMsg(7, 0, "flying", p),
+        8: StateMsg(8, 0, "done", p),
+        9: StateMsg(9, 0, "lost"),
+    }
     dropped, survivors = split_swarm(states, lost={7})
     assert set(dropped) == {3, 4, 7, 8, 9}
     assert set(survivors) == {1, 2}
-
 
 
 CHILD = """
@@ -252,22 +271,28 @@ async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Brok
     tasks = {1: [geo(0, 0), geo(0, 10)], 2: [geo(60, 60)], 3: [geo(-20, 40), geo(-30, 50)]}
 
     def start(sysid: int, role: str, task: list[Geo]) -> subprocess.Popen[str]:
-        p = subprocess.Popen([sys.executable, "-c", CHILD, mqtt_broker.url, str(sysid),
-                              role, json.dumps(task)], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True, env=env)
+        p = subprocess.Popen(
+            [sys.executable, "-c", CHILD, mqtt_broker.url, str(sysid), role, json.dumps(task)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
         assert p.stdout is not None
         assert p.stdout.readline().strip() == "ready", f"child {sysid} did not start"
         return p
 
     async def here(sysid: int, result: asyncio.Future[dict[int, tuple[Geo, ...]]]) -> None:
         async with open_bus(mqtt_broker.url, swarm="tk", sysid=sysid, lost_after_s=30.0) as bus:
-            me = StateMsg(sysid, time.time(), "flying", tuple(tasks[sysid]),
-                          anchor=tasks[sysid][-1])
+            me = StateMsg(
+                sysid, time.time(), "flying", tuple(tasks[sysid]), anchor=tasks[sysid][-1]
+            )
             await bus.publish_state(me)
             heard.set()
             while not bus.lost():
-                await bus.publish_pose(PoseMsg(sysid, time.time(), *tasks[sysid][-1],
-                                               (0.0, 0.0, 0.0), 0.5))
+                await bus.publish_pose(
+                    PoseMsg(sysid, time.time(), *tasks[sysid][-1], (0.0, 0.0, 0.0), 0.5)
+                )
                 await asyncio.sleep(0.05)
             dropped, surv = split_swarm({**bus.states(), sysid: me}, bus.lost() | bus.left())
             result.set_result(reassign(dropped, surv, bus.mapped(), gamma_m=GAMMA_M, home=HOME))
@@ -280,8 +305,7 @@ async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Brok
     try:
         loop = asyncio.get_running_loop()
         results = [loop.create_future(), loop.create_future()]
-        mine = [asyncio.create_task(here(2, results[0])),
-                asyncio.create_task(here(3, results[1]))]
+        mine = [asyncio.create_task(here(2, results[0])), asyncio.create_task(here(3, results[1]))]
         await heard.wait()
         await asyncio.sleep(1.0)  # everyone has heard everyone
         victim.kill()
@@ -297,8 +321,10 @@ async def test_survivors_in_separate_processes_agree_over_mqtt(mqtt_broker: Brok
         for p in (victim, child):
             p.kill()
             p.wait()
-    res1 = {int(k): tuple(tuple(p) for p in v)
-            for k, v in json.loads(out.strip().splitlines()[-1]).items()}
+    res1 = {
+        int(k): tuple(tuple(p) for p in v)
+        for k, v in json.loads(out.strip().splitlines()[-1]).items()
+    }
     assert res1 == res2 == res3
     assert set(res1) == {1, 2, 3}
     flown = sorted(p for share in res1.values() for p in share)

@@ -63,9 +63,13 @@ def test_delta_known_values():
 
 
 def test_fov_overlap_area_and_volume():
-    boxes2 = np.array([[[0.5, 0.5], [1.5, 1.5]],  # fully inside a FoV at (1, 1), edge 2
-                       [[1.5, -5.0], [9.0, 5.0]],  # cut to 0.5 x 2
-                       [[5.0, 5.0], [6.0, 6.0]]])  # outside
+    boxes2 = np.array(
+        [
+            [[0.5, 0.5], [1.5, 1.5]],  # fully inside a FoV at (1, 1), edge 2
+            [[1.5, -5.0], [9.0, 5.0]],  # cut to 0.5 x 2
+            [[5.0, 5.0], [6.0, 6.0]],
+        ]
+    )  # outside
     ov = fov_overlap([[1.0, 1.0]], boxes2, 2.0, 2)
     np.testing.assert_allclose(ov, [[1.0, 1.0, 0.0]])
     boxes3 = np.array([[[0.0, 0.0, 0.0], [1.0, 1.0, 10.0]]])

@@ -51,11 +51,14 @@ def test_four_drones_in_a_crowded_world_keep_separation():
 
 
 def test_head_on_swap_resolves_without_contact():
-    s = parse_scenario({
-        "dims": 2, "area": {"min": [0, 0], "max": [14, 14]},
-        "vehicles": [{"spawn": [0.5, 5.5]}, {"spawn": [12.5, 5.5]}],
-        "pois": [{"position": [11.5, 5.5]}, {"position": [1.5, 5.5]}],
-    })
+    s = parse_scenario(
+        {
+            "dims": 2,
+            "area": {"min": [0, 0], "max": [14, 14]},
+            "vehicles": [{"spawn": [0.5, 5.5]}, {"spawn": [12.5, 5.5]}],
+            "pois": [{"position": [11.5, 5.5]}, {"position": [1.5, 5.5]}],
+        }
+    )
     res = simulate(s, ImprovedConfig(), [[0], [1]], cfg=SimConfig(record=True))
     assert res.complete
     assert res.min_separation_m >= 1.0 - 1e-9

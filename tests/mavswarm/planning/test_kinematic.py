@@ -11,12 +11,15 @@ from mavswarm.scenario import parse_scenario
 
 
 def world(vehicles, pois, boxes=()):
-    return parse_scenario({
-        "dims": 2, "area": {"min": [0, 0], "max": [14, 14]},
-        "obstacles": [{"type": "box", "min": list(lo), "max": list(hi)} for lo, hi in boxes],
-        "vehicles": [{"spawn": list(v)} for v in vehicles],
-        "pois": [{"position": list(p)} for p in pois],
-    })
+    return parse_scenario(
+        {
+            "dims": 2,
+            "area": {"min": [0, 0], "max": [14, 14]},
+            "obstacles": [{"type": "box", "min": list(lo), "max": list(hi)} for lo, hi in boxes],
+            "vehicles": [{"spawn": list(v)} for v in vehicles],
+            "pois": [{"position": list(p)} for p in pois],
+        }
+    )
 
 
 def test_drone_flying_through_an_obstacle_counts_one_collision():
@@ -61,8 +64,11 @@ def test_a_drone_never_reports_a_poi_it_did_not_reach(make, spec):
     s = make(1)
     orders = optimal_orders(s, split_and_order(s))
     dims = s.dims
-    cfg = PFConfig(loss="l1", dims=dims) if spec == "l1" else \
-        PFConfig(loss="huber", adaptive=(4.0, 1.0), dims=dims)
+    cfg = (
+        PFConfig(loss="l1", dims=dims)
+        if spec == "l1"
+        else PFConfig(loss="huber", adaptive=(4.0, 1.0), dims=dims)
+    )
     res = simulate(s, cfg, orders, seed=3, cfg=SimConfig(record=True, max_ticks=800))
     traj = res.trajectory
     assert traj is not None

@@ -29,8 +29,11 @@ def brute_force(blocked, goal):
         c = q.popleft()
         for d in deltas:
             nb = tuple(a + b for a, b in zip(c, d, strict=True))
-            if all(0 <= v < n for v, n in zip(nb, blocked.shape, strict=True)) \
-                    and not blocked[nb] and dist[nb] < 0:
+            if (
+                all(0 <= v < n for v, n in zip(nb, blocked.shape, strict=True))
+                and not blocked[nb]
+                and dist[nb] < 0
+            ):
                 dist[nb] = dist[c] + 1
                 q.append(nb)
     return dist
@@ -141,8 +144,9 @@ def test_no_corner_cutting_paths_never_touch_obstacles(seed: int) -> None:
     plan = planner.plan((0.5, 0.5), (6.5, 6.5))
     if not plan.reachable:
         return
-    boxes = np.array([[[i, j], [i + 1, j + 1]] for i, j in zip(*np.nonzero(blocked),
-                                                                strict=True)], dtype=float)
+    boxes = np.array(
+        [[[i, j], [i + 1, j + 1]] for i, j in zip(*np.nonzero(blocked), strict=True)], dtype=float
+    )
     w = plan.waypoints_m
     for a, b in itertools.pairwise(w):
         # axis moves pass obstacle faces 0.5 cell away, diagonals past free corners ~0.71:

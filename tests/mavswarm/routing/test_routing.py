@@ -19,8 +19,11 @@ def symmetric(rng: np.random.Generator, n: int, grid: bool) -> np.ndarray:
 def brute(dm: np.ndarray, high: np.ndarray) -> float:
     hi = [int(i) + 1 for i in np.nonzero(high)[0]]
     lo = [int(i) + 1 for i in np.nonzero(~high)[0]]
-    return min(routing.path_cost(np.array([0, *a, *b]), dm)
-               for a in itertools.permutations(hi) for b in itertools.permutations(lo))
+    return min(
+        routing.path_cost(np.array([0, *a, *b]), dm)
+        for a in itertools.permutations(hi)
+        for b in itertools.permutations(lo)
+    )
 
 
 def respecting(high: np.ndarray, order: np.ndarray) -> bool:
