@@ -890,10 +890,7 @@ class VehicleLoop:
 
     def _check_arrival(self, pos: FloatArray, t: float) -> list[tuple[float, float, float]]:
         newly: list[tuple[float, float, float]] = []
-        # mapped when the vehicle is within gamma of the PoI with some confidence, not only its
-        # estimate: the estimate must come within gamma less its sigma (at most gamma / 2)
-        reach_m = self.cfg.gamma_m - min(self._sigma, 0.5 * self.cfg.gamma_m)
-        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= reach_m:
+        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= self.cfg.gamma_m:
             p, g = self._pop_entry(0)
             self.result.mapped.append((t, (float(p[0]), float(p[1]), float(p[2]))))
             self.result.t_last_mapped_s = t

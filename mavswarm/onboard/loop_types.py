@@ -82,8 +82,7 @@ PX4_TAKEOVER_MODES = frozenset(
 class LoopConfig:
     """Settings of one vehicle's loop (times in vehicle seconds unless named ``_wall_s``)."""
 
-    gamma_m: float = 1.0  # a PoI is mapped when the estimate is this close, less its sigma
-    #                       (at most gamma / 2), so that the vehicle itself is likely this close
+    gamma_m: float = 1.0  # a PoI is mapped when the estimated position is this close
     setpoint_rate_hz: float = 20.0
     offboard_warmup_s: float = 1.5  # PX4: setpoints streamed before asking for OFFBOARD
     stale_pose_s: float = 1.0  # no position for this long: command zero velocity
