@@ -1,19 +1,7 @@
 """Thin asyncio transports for MAVLink bytes, opened from connection strings.
 
-References: pymavlink's ``mavutil.mavlink_connection`` strings (``udpin:HOST:PORT``,
-``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``) and MAVSDK's URLs
-(``udpin://HOST:PORT``, ``udpout://HOST:PORT``, ``tcpin://HOST:PORT``, ``tcpout://HOST:PORT``,
-``serial:///dev/ttyUSB0:57600``, and the legacy ``udp://[HOST]:PORT`` = listen,
-``tcp://HOST:PORT`` = connect).
-
-=====================  =====================================================================
-``udpin:HOST:PORT``    bind and listen; every address that sent us a datagram becomes a peer;
-                       ``send(data)`` goes to every peer (``send(data, peer)`` to one)
-``udpout:HOST:PORT``   send to HOST:PORT from an ephemeral port; replies are accepted
-``tcp:HOST:PORT``      connect to a TCP server
-``tcpin:HOST:PORT``    listen for TCP clients; each client is a peer
-``serial:DEV:BAUD``    a serial port (pyserial, POSIX; BAUD defaults to 57600); one peer
-=====================  =====================================================================
+The connection strings (pymavlink and MAVSDK forms) and what each opens are listed in
+:mod:`mavswarm.mavlink.connection_string`.
 
 A transport moves bytes only (no MAVLink knowledge): ``send(data, peer=None)``,
 ``await recv()`` / ``await recv_from() -> (data, peer)``, ``close()``. Stream transports (TCP,

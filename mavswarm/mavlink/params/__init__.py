@@ -9,16 +9,8 @@ autopilots carry integer parameters in the float ``param_value`` field:
 * ``"cast"`` (ArduPilot, ``..._PARAM_ENCODE_C_CAST``): the integer converted to float (exact up
   to 2**24).
 
-Vehicle role, :class:`ParamServer`: ``PARAM_REQUEST_LIST`` queues every parameter as
-``PARAM_VALUE`` (with ``param_index``/``param_count``); ``PARAM_REQUEST_READ`` reads by name
-(``param_index == -1``) or by index; ``PARAM_SET`` checks the name, the type (must equal the
-stored type), the range of integer types and the ``on_set(name, value) -> bool`` veto hook, and
-answers ``PARAM_VALUE`` with the new value, or with the current value when it refuses (as PX4 and
-ArduPilot do). Unknown names or indices get no answer. Addressing
-(:mod:`mavswarm.mavlink.targeting`): by default (and with ``autopilot=MAV_AUTOPILOT_ARDUPILOTMEGA``)
-the routing rule, so a broadcast (``target_system`` 0) request or set is served, as ArduPilot
-serves it; with ``autopilot=MAV_AUTOPILOT_PX4`` only ``target_system`` equal to the own id, as
-PX4's ``MavlinkParametersManager``.
+Vehicle role: :class:`ParamServer` (list, read, set with its checks and each autopilot's
+addressing and type rule; described in full in :mod:`.server`).
 
 Ground role, :class:`ParamClient`: ``start_list`` collects the whole list; when the stream stops
 (``gap_timeout_s``) it re-requests the missing indices one by one with ``PARAM_REQUEST_READ``
