@@ -54,6 +54,7 @@ from mavswarm.onboard.bus import LocalHub
 from mavswarm.onboard.demo import StubLog, free_udp_port, pose_errors
 from mavswarm.onboard.fly import assign_orders, fly_swarm
 from mavswarm.onboard.loop import LoopConfig
+from mavswarm.planning.scenarios import swarm_world_doc
 from mavswarm.scenario import load_scenario, parse_scenario
 
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -67,61 +68,6 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 def say(text: str) -> None:
     print(text, flush=True)
-
-
-# ----------------------------------------------------------------------------------------------
-# worlds
-
-
-def world_doc(n: int, seed: int, cruise_alt_m: float = 10.0) -> dict[str, Any]:
-    """N drones on the south edge (4 m apart, rows of 8), 2N PoI (at least 6) on an 8 m
-    lattice north of them, N/2 + 3 boxes of 2 x 2 m between PoI."""
-    rng = np.random.default_rng([7, n, seed])
-    n_poi = max(6, 2 * n)
-    cols = max(3, math.ceil(math.sqrt(n_poi)))
-    rows_spawn = math.ceil(n / 8)
-    y0 = 4.0 * rows_spawn + 8.0
-    width = max(8.0 * cols, 4.0 * min(n, 8) + 8.0)
-    lattice = [(y0 + 8.0 * (k // cols), 4.0 + 8.0 * (k % cols)) for k in range(n_poi)]
-    mids = [
-        (y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c)
-        for r in range(math.ceil(n_poi / cols))
-        for c in range(cols - 1)
-    ]
-    picks = rng.choice(len(mids), size=min(len(mids), n // 2 + 3), replace=False)
-    boxes = [
-        {
-            "type": "box",
-            "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
-            "max": [mids[i][0] + 1.0, mids[i][1] + 1.0],
-        }
-        for i in sorted(picks)
-    ]
-    north_max = max(p[0] for p in lattice) + 6.0
-    return {
-        "name": f"bench-{n}-s{seed}",
-        "dims": 2,
-        "area": {"min": [0.0, 0.0], "max": [north_max, width + 4.0]},
-        "obstacles": boxes,
-        "vehicles": [
-            {
-                "system_id": i + 1,
-                "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
-                "autopilot": ("ardupilot", "px4")[i % 2],
-            }
-            for i in range(n)
-        ],
-        "pois": [{"position": [p[0], p[1]]} for p in lattice],
-        "params": {
-            "cruise_alt_m": cruise_alt_m,
-            "ceiling_m": 30.0,
-            "collision_radius_m": 0.5,
-            "gamma_m": 1.0,
-            "range_max_m": 10.0,
-            "LAND_SPEED": 150.0,
-            "MPC_LAND_SPEED": 1.2,
-        },
-    }
 
 
 def lower_bound_s(doc: dict[str, Any], policy: str, speed_m_s: float) -> float:
@@ -141,7 +87,7 @@ def lower_bound_s(doc: dict[str, Any], policy: str, speed_m_s: float) -> float:
 
 
 def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
-    doc = world_doc(8, 0)
+    doc = swarm_world_doc(8, 0)
     s = parse_scenario(doc)
     cfg = LoopConfig()
     world = pl.PlannerWorld.from_scenario(s, cfg.planner)
@@ -246,7 +192,7 @@ def stub(
 def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """One closed-loop flight of ``n`` drones with one planner variant."""
     v = VARIANTS[variant]
-    doc = world_doc(n, args.seed)
+    doc = swarm_world_doc(n, args.seed)
     base = LoopConfig()
     planner = replace(base.planner, cost=v["cost"], use_safety_filter=v["filter"])
     cfg = LoopConfig(gamma_m=1.0, planner=planner, use_filter=not v["raw"], record_track=True)
@@ -341,7 +287,7 @@ async def _mavsdk_stream(n: int, gcs_port: int, seconds: float) -> dict[str, Any
 
 
 def mavsdk_once(n: int, args: argparse.Namespace, work: Path) -> dict[str, Any]:
-    doc = world_doc(n, args.seed)
+    doc = swarm_world_doc(n, args.seed)
     for v in doc["vehicles"]:
         v["autopilot"] = "px4"
     with stub(doc, work, 1.0, 0.0) as (_, port, _, _, _):

@@ -21,6 +21,7 @@ Construction (everything on the 1-unit lattice, so grid planners and the lower b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -201,3 +202,55 @@ def scenario_document(s: Scenario, description: str = "") -> dict[str, Any]:
     if description:
         doc["description"] = description
     return doc
+
+
+def swarm_world_doc(n: int, seed: int, cruise_alt_m: float = 10.0) -> dict[str, Any]:
+    """The benchmarks' generated swarm world (``tools/bench_swarm.py``, ``tools/bench_tick.py``)
+    as a scenario document: N drones on the south edge (4 m apart, rows of 8), 2N PoI (at
+    least 6) on an 8 m lattice north of them, N/2 + 3 boxes of 2 x 2 m between PoI."""
+    rng = np.random.default_rng([7, n, seed])
+    n_poi = max(6, 2 * n)
+    cols = max(3, math.ceil(math.sqrt(n_poi)))
+    rows_spawn = math.ceil(n / 8)
+    y0 = 4.0 * rows_spawn + 8.0
+    width = max(8.0 * cols, 4.0 * min(n, 8) + 8.0)
+    lattice = [(y0 + 8.0 * (k // cols), 4.0 + 8.0 * (k % cols)) for k in range(n_poi)]
+    mids = [
+        (y0 + 8.0 * r + 4.0, 8.0 + 8.0 * c)
+        for r in range(math.ceil(n_poi / cols))
+        for c in range(cols - 1)
+    ]
+    picks = rng.choice(len(mids), size=min(len(mids), n // 2 + 3), replace=False)
+    boxes = [
+        {
+            "type": "box",
+            "min": [mids[i][0] - 1.0, mids[i][1] - 1.0],
+            "max": [mids[i][0] + 1.0, mids[i][1] + 1.0],
+        }
+        for i in sorted(picks)
+    ]
+    north_max = max(p[0] for p in lattice) + 6.0
+    return {
+        "name": f"bench-{n}-s{seed}",
+        "dims": 2,
+        "area": {"min": [0.0, 0.0], "max": [north_max, width + 4.0]},
+        "obstacles": boxes,
+        "vehicles": [
+            {
+                "system_id": i + 1,
+                "spawn": [1.0 + 4.0 * (i // 8), 4.0 + 4.0 * (i % 8)],
+                "autopilot": ("ardupilot", "px4")[i % 2],
+            }
+            for i in range(n)
+        ],
+        "pois": [{"position": [p[0], p[1]]} for p in lattice],
+        "params": {
+            "cruise_alt_m": cruise_alt_m,
+            "ceiling_m": 30.0,
+            "collision_radius_m": 0.5,
+            "gamma_m": 1.0,
+            "range_max_m": 10.0,
+            "LAND_SPEED": 150.0,
+            "MPC_LAND_SPEED": 1.2,
+        },
+    }
