@@ -12,8 +12,9 @@ indices, every one priority-respecting:
 * ``nearest``, :func:`nearest_order`: nearest neighbour under the priority rule;
 * ``local-search``, :func:`local_search_order`: cheapest insertion, 2-opt (Croes 1958) and
   or-opt (Or 1976) inside each class, then seeded double-bridge kicks;
-* ``ortools``, :func:`ortools_order`: OR-Tools' routing solver when the optional ``ortools``
-  package is importable (it is not a dependency).
+* ``ortools``, :func:`ortools_order`: OR-Tools' routing solver (guided local search under a
+  time limit) when the optional ``ortools`` package is importable: the "best known" reference
+  of the benchmarks (:mod:`mavswarm.assign.ortools_ref`).
 
 The neural solvers live in :mod:`mavswarm.assign.solvers`, which imports torch; this module
 does not, so a process that only needs a classical split (a companion computer taking over a
@@ -31,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm import routing
+from mavswarm.assign import ortools_ref
 from mavswarm.assign.problem import Instance, order_cost
 from mavswarm.routing import MAX_EXACT_CLASS
 
@@ -108,51 +110,10 @@ def local_search_order(inst: Instance, kicks: int = 20, seed: int = 0) -> IntArr
 
 
 def ortools_available() -> bool:
-    try:
-        import ortools.constraint_solver.pywrapcp  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether OR-Tools' routing library can be imported."""
+    return ortools_ref.ortools_available()
 
 
-def ortools_order(inst: Instance, time_limit_s: float = 1.0) -> IntArray:  # pragma: no cover
-    """OR-Tools routing with a dummy free return to the depot and priority as a
-    precedence-by-dimension (high PoI must be visited while the class counter is 0)."""
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
-
-    dm = inst.dist_matrix()
-    n = inst.n_pois + 1
-    scale = 1000.0
-    cost = np.zeros((n, n), dtype=np.int64)
-    cost[:, 1:] = np.round(dm[:, 1:] * scale).astype(np.int64)  # return to 0 is free
-    manager = pywrapcp.RoutingIndexManager(n, 1, 0)
-    model = pywrapcp.RoutingModel(manager)
-
-    def arc(i: int, j: int) -> int:
-        return int(cost[manager.IndexToNode(i), manager.IndexToNode(j)])
-
-    model.SetArcCostEvaluatorOfAllVehicles(model.RegisterTransitCallback(arc))
-    low = np.concatenate([[0], (~inst.high).astype(np.int64)])
-
-    def lows(i: int) -> int:
-        return int(low[manager.IndexToNode(i)])
-
-    model.AddDimension(model.RegisterUnaryTransitCallback(lows), 0, n, True, "lows")
-    dim = model.GetDimensionOrDie("lows")
-    for k in np.nonzero(inst.high)[0]:
-        dim.CumulVar(manager.NodeToIndex(int(k) + 1)).SetMax(0)
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
-    params.local_search_metaheuristic = (
-        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    )
-    params.time_limit.FromMilliseconds(int(time_limit_s * 1000))
-    sol = model.SolveWithParameters(params)
-    if sol is None:
-        return local_search_order(inst)
-    order: list[int] = []
-    idx = sol.Value(model.NextVar(model.Start(0)))
-    while not model.IsEnd(idx):
-        order.append(manager.IndexToNode(idx) - 1)
-        idx = sol.Value(model.NextVar(idx))
-    return np.array(order, dtype=np.int64)
+def ortools_order(inst: Instance, time_limit_s: float = 1.0) -> IntArray:
+    """OR-Tools' priority-respecting order (:func:`mavswarm.assign.ortools_ref.ortools_order`)."""
+    return ortools_ref.ortools_order(inst, time_limit_s)

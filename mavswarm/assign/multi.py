@@ -7,7 +7,8 @@ counted) it picks the next PoI of its own order that no drone
 has mapped yet (a drone does not turn around mid-leg when another drone maps its target first;
 that leg is flown anyway). Simulated event by event (ties: lower drone index first).
 
-(b) :func:`min_makespan`: PoI are split among the drones and ordered to minimise the makespan
+(b) :func:`min_makespan` (and :func:`ortools_makespan`, the same problem by OR-Tools): PoI
+are split among the drones and ordered to minimise the makespan
 (the time the last PoI is mapped, all drones flying one step per time step). A greedy
 construction (the drone that is free earliest takes its nearest PoI that the priority rule
 allows, high PoI first) is improved by relocate and swap moves between the drone with the
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.assign import ortools_ref
 from mavswarm.assign.classical import Solver
 from mavswarm.assign.problem import (
     Instance,
@@ -310,6 +312,12 @@ def min_makespan(inst: Instance, solver: Solver, max_rounds: int = 200) -> Assig
             if order_cost(inst, cand, d).steps <= order_cost(inst, routes[d], d).steps:
                 final[d] = cand
     return evaluate(inst, final)
+
+
+def ortools_makespan(inst: Instance, time_limit_s: float = 2.0) -> Assignment:
+    """(b) by OR-Tools' routing solver: the "best known" reference of the benchmarks
+    (:func:`mavswarm.assign.ortools_ref.ortools_split`; needs the optional ``ortools``)."""
+    return evaluate(inst, ortools_ref.ortools_split(inst, time_limit_s))
 
 
 def assign(inst: Instance, solver: Solver, method: str = "makespan") -> Assignment:
