@@ -101,10 +101,8 @@ def _solve_routes(
     manager = pywrapcp.RoutingIndexManager(n_nodes, m, list(range(m)), [end] * m)
     model = pywrapcp.RoutingModel(manager)
 
-    def arc(i: int, j: int) -> int:
-        return int(cost[manager.IndexToNode(i), manager.IndexToNode(j)])
-
-    step_cb = model.RegisterTransitCallback(arc)
+    # the matrices live in the solver (RegisterTransitMatrix): no Python call per arc
+    step_cb = model.RegisterTransitMatrix(cost.tolist())
     if m > 1:
         horizon = int(cost.sum()) + 1
         model.AddDimension(step_cb, 0, horizon, True, "steps")
@@ -117,11 +115,7 @@ def _solve_routes(
     is_low[m : m + len(high)] = ~high
     penalty = (SPAN_WEIGHT + 1) * (int(cost.sum()) + 1)
     priced = cost + np.where(is_low[:, None] & is_high[None, :], penalty, 0)
-
-    def priced_arc(i: int, j: int) -> int:
-        return int(priced[manager.IndexToNode(i), manager.IndexToNode(j)])
-
-    model.SetArcCostEvaluatorOfAllVehicles(model.RegisterTransitCallback(priced_arc))
+    model.SetArcCostEvaluatorOfAllVehicles(model.RegisterTransitMatrix(priced.tolist()))
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = enums.FirstSolutionStrategy.PATH_CHEAPEST_ARC
     params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
@@ -136,7 +130,8 @@ def _solve_routes(
         while not model.IsEnd(idx):
             route.append(manager.IndexToNode(idx) - m)
             idx = sol.Value(model.NextVar(idx))
-        routes.append(route)
+        # stopped by the time limit with a priced arc left: high PoI first, order kept
+        routes.append(sorted(route, key=lambda k: not high[k]))
     return routes
 
 

@@ -1,0 +1,223 @@
+#!/usr/bin/env python3
+"""Task assignment on the real-scenario families of issue 12, side by side in one run.
+
+Sets (seeded, :mod:`mavswarm.assign.families`): continuous 20 PoI (4 high) against the exact
+optimum, continuous 50 PoI (10 high) against the best known (OR-Tools' routing solver with a
+time limit), an 8 x 8 grid with 16 PoI against the exact optimum, and 50 PoI for 2, 4 and 8
+drones (makespan against the best of the methods per instance). Rows: the shipped policies
+(greedy, greedy with the 8 symmetries, sampling, and the augmented order polished by
+class-respecting 2-opt/or-opt), the classical solvers and OR-Tools at several time limits.
+Time is CPU wall time per instance on one thread.
+
+Run ``python tools/bench_assign_families.py --json out/bench_assign_families.json``
+(``--quick`` for fewer instances; about 15 minutes by default on one core, mostly OR-Tools'
+time limits). ``tools/bench_assign.py`` is the paper's grid setting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavswarm import routing
+from mavswarm.assign import classical, multi, ortools_ref
+from mavswarm.assign.families import BENCH_FAMILIES, Family, family_instances, multi_family
+from mavswarm.assign.policies.base import Policy
+from mavswarm.assign.problem import Instance, order_cost
+from mavswarm.assign.solvers import NEURAL, NeuralSolver, Solver, get_solver, load_policy
+
+SEED = 20_261_216
+Order = np.ndarray
+Row = dict[str, Any]
+
+
+def log(msg: str) -> None:
+    sys.stderr.write(msg + "\n")
+    sys.stderr.flush()
+
+
+def polish(inst: Instance, order: Order) -> Order:
+    """Class-respecting 2-opt/or-opt descent from a priority-respecting order."""
+    path = np.concatenate([[0], order + 1]).astype(np.int64)
+    out = routing.improve(path, inst.dist_matrix(), int(inst.high.sum()))
+    return (out[1:] - 1).astype(np.int64)
+
+
+def timed(fn: Callable[[Instance], Order], insts: Sequence[Instance]) -> tuple[list[Order], float]:
+    t0 = time.perf_counter()
+    orders = [fn(i) for i in insts]
+    return orders, 1e3 * (time.perf_counter() - t0) / len(insts)
+
+
+def row(
+    label: str, insts: Sequence[Instance], orders: Sequence[Order], ref: np.ndarray, ms: float
+) -> Row:
+    costs = [order_cost(i, o) for i, o in zip(insts, orders, strict=True)]
+    steps = np.array([c.steps for c in costs])
+    return {
+        "solver": label,
+        "ms": ms,
+        "mean_steps": float(steps.mean()),
+        "gap_pct": float(100 * np.mean((steps - ref) / ref)),
+        "respecting_pct": float(100 * np.mean([c.priority_respecting for c in costs])),
+    }
+
+
+def single_family(family: Family, n: int, nets: dict[str, Policy], ref_limit_s: float) -> Row:
+    insts = family_instances(family, n, SEED)
+    rows: list[Row] = []
+    if family.n_pois - family.n_high <= classical.MAX_EXACT_CLASS:
+        log(f"{family.name}: exact optimum of {n} instances ...")
+        exact, ms = timed(classical.exact_order, insts)
+        ref = np.array([order_cost(i, o).steps for i, o in zip(insts, exact, strict=True)])
+        ref_name = "exact"
+        rows.append(row("exact", insts, exact, ref, ms))
+    else:
+        log(f"{family.name}: OR-Tools {ref_limit_s:g} s on {n} instances (best known) ...")
+        known, ms = timed(lambda i: ortools_ref.ortools_order(i, ref_limit_s), insts)
+        ref = np.array([order_cost(i, o).steps for i, o in zip(insts, known, strict=True)])
+        ref_name = f"OR-Tools {ref_limit_s:g} s"
+        rows.append(row(f"ortools {ref_limit_s:g}s", insts, known, ref, ms))
+    for name, net in nets.items():
+        for decode, aug in (("greedy", False), ("greedy", True), ("sample:8", True)):
+            label = f"{name} {decode}" + ("+aug8" if aug else "")
+            log(f"{family.name}: {label} ...")
+            solver = NeuralSolver(net, decode=decode, augment=aug)
+            orders, ms = timed(solver.solve, insts)
+            rows.append(row(label, insts, orders, ref, ms))
+            if decode == "greedy" and aug:
+                t0 = time.perf_counter()
+                polished = [polish(i, o) for i, o in zip(insts, orders, strict=True)]
+                ms_p = ms + 1e3 * (time.perf_counter() - t0) / len(insts)
+                rows.append(row(label + " +polish", insts, polished, ref, ms_p))
+    solvers: list[tuple[str, Callable[[Instance], Order]]] = [
+        ("nearest", classical.nearest_order),
+        ("local-search", classical.local_search_order),
+        ("ortools 0.1s", lambda i: ortools_ref.ortools_order(i, 0.1)),
+        ("ortools 1s", lambda i: ortools_ref.ortools_order(i, 1.0)),
+    ]
+    for label, fn in solvers:
+        log(f"{family.name}: {label} ...")
+        orders, ms = timed(fn, insts)
+        rows.append(row(label, insts, orders, ref, ms))
+    return {"family": family.name, "n": n, "reference": ref_name, "rows": rows}
+
+
+def split_then(solver: Solver) -> Callable[[Instance], multi.Assignment]:
+    """Today's neural several-drone method: the min-max split, each part ordered by ``solver``."""
+    return lambda inst: multi.min_makespan(inst, solver)
+
+
+def multi_family_rows(m: int, n: int, nets: dict[str, Policy], limit_s: float) -> Row:
+    family = multi_family(m)
+    insts = family_instances(family, n, SEED + m)
+    ls = get_solver("local-search")
+    methods: list[tuple[str, Callable[[Instance], multi.Assignment]]] = [
+        ("min-max local-search", lambda i: multi.min_makespan(i, ls)),
+    ]
+    for name, net in nets.items():
+        methods.append((f"min-makespan split + {name} order", split_then(NeuralSolver(net))))
+    methods.append((f"ortools {limit_s:g}s", lambda i: multi.ortools_makespan(i, limit_s)))
+    spans: dict[str, np.ndarray] = {}
+    out: list[Row] = []
+    for label, fn in methods:
+        log(f"{m} drones: {label} ...")
+        t0 = time.perf_counter()
+        res = [fn(i) for i in insts]
+        ms = 1e3 * (time.perf_counter() - t0) / n
+        spans[label] = np.array([r.makespan for r in res])
+        out.append(
+            {
+                "method": label,
+                "ms": ms,
+                "respecting_pct": float(100 * np.mean([r.priority_respecting for r in res])),
+            }
+        )
+    best = np.min(np.stack(list(spans.values())), axis=0)
+    for r in out:
+        s = spans[str(r["method"])]
+        r["makespan"] = float(s.mean())
+        r["gap_pct"] = float(100 * np.mean((s - best) / best))
+    return {"drones": m, "family": family.name, "n": n, "rows": out}
+
+
+def print_tables(single: Sequence[Row], several: Sequence[Row]) -> None:
+    for t in single:
+        print(f"\n{t['family']}, {t['n']} seeded instances, 1 drone; gap to {t['reference']}")
+        print(f"{'solver':34s} {'ms':>8s} {'steps':>8s} {'gap %':>7s} {'prio %':>6s}")
+        for r in t["rows"]:
+            print(
+                f"{r['solver']!s:34s} {r['ms']:8.2f} {r['mean_steps']:8.2f} "
+                f"{r['gap_pct']:7.2f} {r['respecting_pct']:6.1f}"
+            )
+    for t in several:
+        print(
+            f"\n{t['family']}: {t['drones']} drones, {t['n']} seeded instances; makespan "
+            "gap to the best method per instance"
+        )
+        print(f"{'method':40s} {'ms':>8s} {'makespan':>9s} {'gap %':>7s} {'prio %':>6s}")
+        for r in t["rows"]:
+            print(
+                f"{r['method']!s:40s} {r['ms']:8.1f} {r['makespan']:9.2f} "
+                f"{r['gap_pct']:7.2f} {r['respecting_pct']:6.1f}"
+            )
+
+
+def run(
+    n: int,
+    n_multi: int,
+    policies: Sequence[str],
+    ref_limit_s: float,
+    multi_limit_s: float,
+    checkpoint_dir: str | None = None,
+) -> dict[str, object]:
+    torch.set_num_threads(1)
+    nets = {
+        p: load_policy(p, str(Path(checkpoint_dir) / f"{p}.pt") if checkpoint_dir else None)
+        for p in policies
+    }
+    single = [single_family(f, n, nets, ref_limit_s) for f in BENCH_FAMILIES]
+    several = [multi_family_rows(m, n_multi, nets, multi_limit_s) for m in (2, 4, 8)]
+    print_tables(single, several)
+    return {"seed": SEED, "single": single, "several": several}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", required=True, help="write all results here")
+    ap.add_argument("--n", type=int, default=50, help="instances per single-drone family")
+    ap.add_argument("--n-multi", type=int, default=20, help="instances per drone count")
+    ap.add_argument("--policies", default="pointer,transformer", help=f"of {','.join(NEURAL)}")
+    ap.add_argument("--ref-limit-s", type=float, default=5.0, help="OR-Tools, best known")
+    ap.add_argument("--multi-limit-s", type=float, default=5.0, help="OR-Tools, several drones")
+    ap.add_argument("--checkpoint-dir", default=None)
+    ap.add_argument("--quick", action="store_true", help="n=10, n-multi=5, limits 1 s")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.n, args.n_multi, args.ref_limit_s, args.multi_limit_s = 10, 5, 1.0, 1.0
+    if not ortools_ref.ortools_available():
+        log("OR-Tools is needed for the best-known reference: pip install 'mavswarm[ortools]'")
+        return 2
+    res = run(
+        args.n,
+        args.n_multi,
+        [p for p in args.policies.split(",") if p],
+        args.ref_limit_s,
+        args.multi_limit_s,
+        args.checkpoint_dir,
+    )
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
