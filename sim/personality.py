@@ -240,6 +240,18 @@ _COPTER_PARAMS = (
     ParamSpec("BATT_LOW_TIMER", 10.0, I8, 0, 120),  # s below BATT_LOW_VOLT before the failsafe
     ParamSpec("BATT_FS_LOW_ACT", 0.0, I8, 0, 6),  # 0 none, 1 land, 2 RTL, 3/4 SmartRTL, 5 term.
     ParamSpec("FS_EKF_ACTION", 1.0, I8, 1, 3),  # 1 land, 2 AltHold, 3 land even in manual
+    # manual control (RC): pilot modes (AC_Loiter, AP_MultiCopter, Copter Parameters.cpp), the
+    # radio failsafe (FS_THR_*, RC_FS_TIMEOUT), GCS overrides (RC_OVERRIDE_TIME: @Range 0..120;
+    # its description also gives -1 "never time out", which is allowed) and SITL's RC failure
+    ParamSpec("LOIT_SPEED", 1250.0, R32, 20, 3500),  # cm/s, LOITER / POSHOLD stick speed
+    ParamSpec("ANGLE_MAX", 3000.0, I16, 1000, 8000),  # cdeg, lean angle in ALT_HOLD / STABILIZE
+    ParamSpec("THR_DZ", 100.0, I16, 0, 300),  # PWM, throttle dead zone around mid-stick
+    ParamSpec("PILOT_Y_RATE", 202.5, R32, 1, 360),  # deg/s, yaw stick rate
+    ParamSpec("FS_THR_ENABLE", 1.0, I8, 0, 7),  # 1 RTL, 3 land, 4/5 SmartRTL, 6 RTL, 7 brake
+    ParamSpec("FS_THR_VALUE", 975.0, I16, 910, 1100),  # PWM, throttle below it: failsafe
+    ParamSpec("RC_FS_TIMEOUT", 1.0, R32, 0.5, 10),  # s without an RC frame: radio failsafe
+    ParamSpec("RC_OVERRIDE_TIME", 3.0, R32, -1, 120),  # s an override lasts (0 off, -1 forever)
+    ParamSpec("SIM_RC_FAIL", 0.0, I8, 0, 2),  # SITL receiver: 1 no pulses, 2 neutral, thr 950
     # ArduPilot SITL's own parameters (libraries/SITL/SITL.cpp as built for Copter 4.5; no
     # @Range published for them: the stub's limits keep its physics sane)
     ParamSpec("SIM_GPS_DISABLE", 0.0, I8, 0, 1),  # 1: the simulated GPS 1 stops (4.5 name)
@@ -323,6 +335,16 @@ _PX4_PARAMS = (
     ParamSpec("NAV_DLL_ACT", 0.0, I32, 0, 6),
     ParamSpec("SYS_FAILURE_EN", 0.0, I32, 0, 1),  # MAV_CMD_INJECT_FAILURE allowed
     ParamSpec("COM_LOW_BAT_ACT", 0.0, I32, 0, 3),  # 0 warn, 2 land, 3 RTL then land
+    # manual control (RC): commander_params.c (COM_RC_IN_MODE 1 is PX4 SITL's rcS default, 3
+    # the firmware's), mc_pos_control_params.c
+    ParamSpec("COM_RC_IN_MODE", 1.0, I32, 0, 4),  # 0 RC, 1 joystick, 2 both, 3 first, 4 none
+    ParamSpec("COM_RC_LOSS_T", 0.5, R32, 0, 35),  # s without stick input: RC lost
+    ParamSpec("NAV_RCL_ACT", 2.0, I32, 1, 6),  # RC loss: 1 hold, 2 RTL, 3 land, 5 term., 6 disarm
+    ParamSpec("COM_RCL_EXCEPT", 0.0, I32, 0, 31),  # RC loss ignored in: 1 mission, 2 hold, 4 offb.
+    ParamSpec("MPC_VEL_MANUAL", 10.0, R32, 3, 20),  # m/s, POSCTL stick speed
+    ParamSpec("MPC_MAN_TILT_MAX", 35.0, R32, 0, 90),  # deg, ALTCTL / STABILIZED stick tilt
+    ParamSpec("MPC_MAN_Y_MAX", 150.0, R32, 0, 400),  # deg/s, yaw stick rate
+    ParamSpec("MPC_HOLD_DZ", 0.1, R32, 0, 1),  # stick dead zone (share of full deflection)
 )
 
 PX4 = Personality(
