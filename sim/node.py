@@ -62,6 +62,7 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
         mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
         mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     ),
+    mav.MAV_DATA_STREAM_RC_CHANNELS: (mav.MAVLINK_MSG_ID_RC_CHANNELS,),
     mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
     mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
     mav.MAV_DATA_STREAM_EXTRA3: (
@@ -114,11 +115,10 @@ class VehicleNode:
             encoding=vehicle.rules.param_encoding,
             autopilot=vehicle.p.autopilot,
         )
+        defaults_s = dict(tm.DEFAULT_INTERVALS_S)
+        defaults_s[mav.MAVLINK_MSG_ID_RC_CHANNELS] = vehicle.rules.rc_channels_interval_s
         self.intervals = mint.MessageIntervals(
-            {
-                k: (round(v * 1e6) if v > 0 else mint.DISABLED)
-                for k, v in tm.DEFAULT_INTERVALS_S.items()
-            },
+            {k: (round(v * 1e6) if v > 0 else mint.DISABLED) for k, v in defaults_s.items()},
             supported=set(self._builders()),
             min_interval_us=round(min_interval_s * 1e6),
         )
@@ -156,6 +156,9 @@ class VehicleNode:
         if kind == "SET_ATTITUDE_TARGET":
             if msg.target_component in (0, COMPONENT_ID):
                 self.v.setpoint_attitude(msg)
+            return
+        if kind in ("MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE"):  # manual control (RC)
+            self.v.pilot_input(msg)
             return
         if kind == "HEARTBEAT":
             return  # no GCS failsafe (docs/sim.md): a ground station's heartbeat changes nothing
@@ -269,6 +272,7 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_SCALED_IMU: lambda: tm.scaled_imu(v, sw),
             mav.MAVLINK_MSG_ID_RAW_IMU: lambda: tm.raw_imu(v, sw),
             mav.MAVLINK_MSG_ID_SCALED_PRESSURE: lambda: tm.scaled_pressure(v, sw),
+            mav.MAVLINK_MSG_ID_RC_CHANNELS: lambda: tm.rc_channels(v, sw),
         }
 
     def queue(self, msg: Message) -> None:

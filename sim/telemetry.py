@@ -475,3 +475,14 @@ def command_ack(command: int, result: int, target_system: int, target_component:
     return build(
         mav.MAVLink_command_ack_message, command, result, 0, 0, target_system, target_component
     )
+
+
+def rc_channels(v: Vehicle, sw: Sources) -> Message | None:
+    """RC_CHANNELS: the channel values the autopilot reads (PWM us), ``chancount`` and
+    ``rssi`` (255: unknown), as the vehicle's rules give them (``AutopilotRules.rc_channels``;
+    None: the autopilot has nothing to send)."""
+    content = v.rules.rc_channels(v)
+    if content is None:
+        return None
+    count, pwm, rssi = content
+    return build(mav.MAVLink_rc_channels_message, sw.clock.time_boot_ms, count, *pwm[:18], rssi)

@@ -50,6 +50,7 @@ from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
 from sim.flight.modes import ModesMixin
+from sim.flight.pilot import PilotMixin
 from sim.flight.rules import rules_for
 from sim.personality import Behaviour, Personality
 from sim.services import VehicleServices
@@ -70,7 +71,15 @@ __all__ = [
 ]
 
 
-class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationMixin, FaultsMixin):
+class Vehicle(
+    ModesMixin,
+    ManoeuvresMixin,
+    MissionMixin,
+    GuidedMixin,
+    ActuationMixin,
+    FaultsMixin,
+    PilotMixin,
+):
     """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
     the simulation around it (:mod:`sim.services`). Built as
     ``Vehicle(services, system_id, personality, params, home_ned=...)``; the concerns live in
@@ -114,6 +123,8 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
         elif not self.armed and ground:
             self.landed_state = LANDED_ON_GROUND
 
+        self._pilot_update()  # manual control (RC): presence, failsafes, the pilot modes
+        b = self.mode.behaviour  # (an RC failsafe may have changed the mode)
         if self.armed:
             if b is Behaviour.GUIDED:
                 self._guided_update()

@@ -33,6 +33,9 @@ import numpy.typing as npt
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem
+from mavswarm.mavlink.targeting import Message
+from sim.flight.manual import PilotCommand
+from sim.flight.rc import RcInput, Sticks
 from sim.personality import ModeSpec, Personality
 from sim.services import VehicleServices
 
@@ -227,6 +230,29 @@ class AutopilotRules(abc.ABC):
     def guided_update(self, v: VehicleBase) -> None:
         """The periodic GUIDED / OFFBOARD checks (timeouts and failsafes)."""
 
+    # manual control (RC): sim.flight.pilot has both autopilots' rules
+    rc_channels_interval_s: float  # default RC_CHANNELS stream interval (0: on request)
+
+    @abc.abstractmethod
+    def pilot_input(self, v: VehicleBase, msg: Message) -> None:
+        """MANUAL_CONTROL or RC_CHANNELS_OVERRIDE as this autopilot takes it."""
+
+    @abc.abstractmethod
+    def pilot_sticks(self, v: VehicleBase) -> Sticks | None:
+        """The pilot's live sticks (None: no pilot input counts now)."""
+
+    @abc.abstractmethod
+    def pilot_command(self, v: VehicleBase, kind: str, sticks: Sticks) -> PilotCommand:
+        """What the sticks ask for in a pilot mode of ``kind`` (:mod:`sim.flight.manual`)."""
+
+    @abc.abstractmethod
+    def rc_check(self, v: VehicleBase) -> None:
+        """RC presence and the RC-loss failsafe, at the controller rate."""
+
+    @abc.abstractmethod
+    def rc_channels(self, v: VehicleBase) -> tuple[int, list[int], int] | None:
+        """RC_CHANNELS content: (chancount, 18 PWM values, rssi); None: nothing to send."""
+
 
 class VehicleBase:
     """State and shared views of one vehicle's controller (see the module docstring)."""
@@ -304,6 +330,14 @@ class VehicleBase:
         self.battery_low_since_s: float | None = None
         self.battery_failsafe_level = 0  # 0 none, 1 low (ArduCopter) / critical, 2 emergency
         self.fault_events: list[tuple[float, str, str]] = []  # (time, kind, value) for the log
+        # manual control (RC): the pilot input received, and the pilot modes' hold points
+        self.rc = RcInput()
+        self.pilot_mode = ""  # the pilot mode the state below belongs to
+        self.pilot_active = False
+        self.pilot_step_s = 0.0
+        self.pilot_hold_xy: FloatArray | None = None
+        self.pilot_hold_z: float | None = None
+        self.pilot_hold_yaw: float | None = None
 
     @property
     def now(self) -> float:

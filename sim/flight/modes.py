@@ -34,7 +34,7 @@ class ModesMixin(VehicleBase):
         if spec is None:
             return self.rules.unknown_mode_result
         refuse = self.p.refuse_result
-        if spec.needs_rc:
+        if spec.needs_rc and self.rules.pilot_sticks(self) is None:  # manual control (RC)
             self.text(
                 mav.MAV_SEVERITY_CRITICAL,
                 f"Switching to {spec.name} is currently not available: no RC",

@@ -16,6 +16,8 @@ import numpy as np
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem
+from mavswarm.mavlink.targeting import Message
+from sim.flight import manual, pilot
 from sim.flight.base import (
     ACCEPTED,
     LANDED_IN_AIR,
@@ -26,6 +28,7 @@ from sim.flight.base import (
     Texts,
     VehicleBase,
 )
+from sim.flight.rc import Sticks
 from sim.personality import Behaviour, ModeSpec, Personality
 
 
@@ -240,6 +243,24 @@ class ArduCopterRules(AutopilotRules):
         if v.mode.name != v.p.land_mode and v.mode.name != target:
             v.set_mode(target, reason=f"Battery failsafe: changed to {target} mode")
 
+    # manual control (RC): sim.flight.pilot; SR0_RC_CHAN defaults to 0 (GCS_Mavlink.cpp)
+    rc_channels_interval_s = 0.0
+
+    def pilot_input(self, v: VehicleBase, msg: Message) -> None:
+        pilot.copter_pilot_input(v, msg)
+
+    def pilot_sticks(self, v: VehicleBase) -> Sticks | None:
+        return pilot.copter_sticks(v)
+
+    def pilot_command(self, v: VehicleBase, kind: str, sticks: Sticks) -> manual.PilotCommand:
+        return manual.copter_command(kind, sticks, v.param)
+
+    def rc_check(self, v: VehicleBase) -> None:
+        pilot.copter_rc_check(v)
+
+    def rc_channels(self, v: VehicleBase) -> tuple[int, list[int], int] | None:
+        return pilot.copter_rc_channels(v)
+
 
 class PX4Rules(AutopilotRules):
     """PX4 v1.14: AUTO.TAKEOFF, OFFBOARD with a setpoint stream, TEMPORARILY_REJECTED refusals,
@@ -432,6 +453,25 @@ class PX4Rules(AutopilotRules):
             return
         word = "Land" if target == v.p.land_mode else "Return"
         v.set_mode(target, reason=f"Failsafe activated: {name.lower()} battery level, {word}")
+
+    # manual control (RC): sim.flight.pilot; RC_CHANNELS at 5 Hz (mavlink_main.cpp, normal
+    # link), sent only for an RC receiver's input_rc, which the stub's PX4 does not have
+    rc_channels_interval_s = 0.2
+
+    def pilot_input(self, v: VehicleBase, msg: Message) -> None:
+        pilot.px4_pilot_input(v, msg)
+
+    def pilot_sticks(self, v: VehicleBase) -> Sticks | None:
+        return pilot.px4_sticks(v)
+
+    def pilot_command(self, v: VehicleBase, kind: str, sticks: Sticks) -> manual.PilotCommand:
+        return manual.px4_command(kind, sticks, v.param)
+
+    def rc_check(self, v: VehicleBase) -> None:
+        pilot.px4_rc_check(v)
+
+    def rc_channels(self, v: VehicleBase) -> tuple[int, list[int], int] | None:
+        return None
 
 
 RULES: dict[str, AutopilotRules] = {"ardupilot": ArduCopterRules(), "px4": PX4Rules()}
