@@ -17,7 +17,8 @@ Categories (each datagram is one of them):
   their payload cut short and the CRC recomputed;
 - ``extreme_values``: SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT, PARAM_SET, COMMAND_LONG/INT,
   SET_MODE, MISSION_ITEM_INT with NaN, infinities, float32 extremes, denormals and integer
-  extremes, addressed to the vehicles;
+  extremes, and MANUAL_CONTROL / RC_CHANNELS_OVERRIDE at their integer extremes, addressed to
+  the vehicles;
 - ``mavlink1``: MAVLink 1 frames (0xFE) of random ids with valid CRC and random payloads.
 """
 
@@ -88,6 +89,8 @@ _PARAMS = (
     b"SYSID_THISMAV",
     b"MAV_SYS_ID",
     b"SYS_FAILURE_EN",
+    b"RC_OVERRIDE_TIME",
+    b"COM_RC_LOSS_T",
     b"SIM_GPS_DISABLE",
     b"SIM_ENGINE_FAIL",
     b"SIM_BATT_VOLTAGE",
@@ -241,7 +244,7 @@ class Generator:
     def extreme_values(self) -> bytes:
         r = self.rng
         t = r.choice([*self.ids, 0])
-        kind = r.randrange(8)
+        kind = r.randrange(10)
         msg: Any
         if kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
             msg = mav.MAVLink_set_attitude_target_message(
@@ -315,6 +318,16 @@ class Generator:
         elif kind == 5:
             msg = mav.MAVLink_set_mode_message(
                 t, r.randrange(256), r.choice(_INTS32[:6]) & 0xFFFF_FFFF
+            )
+        elif kind == 8:  # manual control (RC): joystick axes at the int16 extremes
+            axes = (-32768, -1000, 0, 500, 1000, 32767)
+            msg = mav.MAVLink_manual_control_message(
+                t, *[r.choice((*axes, r.randrange(-32768, 32768))) for _ in range(4)], 0
+            )
+        elif kind == 9:  # ... RC overrides: release, ignore, absurd PWMs
+            pwm = (0, 1, 900, 1500, 2100, 65534, 65535)
+            msg = mav.MAVLink_rc_channels_override_message(
+                t, 1, *[r.choice((*pwm, r.randrange(65536))) for _ in range(8)]
             )
         else:
             msg = mav.MAVLink_mission_item_int_message(
