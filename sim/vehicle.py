@@ -22,9 +22,10 @@ Behaviour references (from the outside, as documented by the projects):
   mission acceptance ``NAV_ACC_RAD``/item param2 and ``NAV_MC_ALT_RAD``, AUTO.LOITER after the
   last item, RTL to ``RTL_RETURN_ALT``, ``COM_DISARM_LAND`` and ``COM_DISARM_PRFLT``).
 
-Simplifications (documented in docs/sim.md): no RC (manual modes hold position when airborne),
-acceleration-only setpoints are ignored, waypoints are flown as straight lines with a stop-free
-square-root approach, DO_* mission items execute instantly in sequence.
+Simplifications (documented in docs/sim.md): manual modes fly the pilot's sticks
+(:mod:`sim.flight.pilot`) and hold position without them, acceleration-only setpoints are
+ignored, waypoints are flown as straight lines with a stop-free square-root approach, DO_*
+mission items execute instantly in sequence.
 """
 
 from __future__ import annotations
