@@ -5,6 +5,7 @@ MISSION_CURRENT / MISSION_ITEM_REACHED through the mission store, and the end of
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -19,9 +20,22 @@ from sim.flight.base import (
 )
 from sim.personality import Behaviour
 
+# mission items a camera runs (the autopilot forwards them; sim.camera.MISSION_ITEMS)
+CAMERA_ITEMS = frozenset(
+    {
+        mav.MAV_CMD_IMAGE_START_CAPTURE,
+        mav.MAV_CMD_IMAGE_STOP_CAPTURE,
+        mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+        mav.MAV_CMD_DO_DIGICAM_CONTROL,
+    }
+)
+
 
 class MissionMixin(VehicleBase):
     """AUTO mission execution."""
+
+    # set by the swarm: runs the camera items of a mission (sim.camera.Camera.mission_item)
+    mission_do_hook: Callable[[MissionItem], object] | None = None
 
     def _mission_items(self) -> tuple[MissionItem, ...]:
         return self.mission_store.items()
@@ -223,6 +237,9 @@ class MissionMixin(VehicleBase):
         if cmd == mav.MAV_CMD_DO_SET_HOME:
             self.set_home(it.param1, it.x / 1e7, it.y / 1e7, float(it.z))
             return True
+        hook = self.mission_do_hook
+        if hook is not None and cmd in CAMERA_ITEMS:
+            hook(it)  # the autopilot hands camera items to its camera (sim.camera)
         # other DO_/CONDITION_ commands: skipped (they have no effect on this vehicle)
         return True
 
