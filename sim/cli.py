@@ -91,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
         "scenario's gps_fix_delay_s)",
     )
     ap.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (AMSL)")
+    ap.add_argument(
+        "--camera",
+        action="store_true",
+        help="each vehicle carries a MAVLink camera, component 100 (default: the scenario's "
+        "camera parameter, else none)",
+    )
     ap.add_argument("--log", default=None, help="write the flight log (.npz) here at exit")
     ap.add_argument(
         "--duration", type=float, default=None, help="stop after this many simulated seconds"
@@ -172,6 +178,8 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
             cfg = replace(cfg, gps_fix_delay_s=args.gps_fix_delay_s)
         if args.home is not None:
             cfg = replace(cfg, home=args.home)
+        if getattr(args, "camera", False):
+            cfg = replace(cfg, camera=True)
         return Swarm(cfg, scenario)
     n = 1 if args.vehicles is None else args.vehicles
     if not 1 <= n <= 254:
@@ -183,6 +191,7 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
         seed=args.seed,
         params=params,
         gps_fix_delay_s=args.gps_fix_delay_s or 0.0,
+        camera=getattr(args, "camera", False),
     )
     if args.home is not None:
         cfg = replace(cfg, home=args.home)

@@ -73,6 +73,12 @@ _COMMANDS = (
     mav.MAV_CMD_DO_PAUSE_CONTINUE,
     mav.MAV_CMD_GET_HOME_POSITION,
     mav.MAV_CMD_INJECT_FAILURE,
+    # the camera component's (sim.camera; addressed to component 100 below)
+    mav.MAV_CMD_IMAGE_START_CAPTURE,
+    mav.MAV_CMD_IMAGE_STOP_CAPTURE,
+    mav.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+    mav.MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE,
+    mav.MAV_CMD_SET_CAMERA_MODE,
     0,
     65535,
 )
@@ -297,7 +303,7 @@ class Generator:
         elif kind == 3:
             msg = mav.MAVLink_command_long_message(
                 t,
-                r.choice([0, 1]),
+                r.choice([0, 1, mav.MAV_COMP_ID_CAMERA]),
                 r.choice(_COMMANDS),
                 r.randrange(256),
                 *[self._f() for _ in range(7)],

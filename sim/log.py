@@ -24,8 +24,11 @@ key                       shape / dtype           meaning
 
 Events are dicts with ``t_s``, ``system_id``, ``kind`` (``mode``, ``collision``,
 ``mission_current``, ``mission_reached``, ``text``, ``fault``: an injected fault such as
-``gps_off``, ``crash``: ground contact without thrust, its speed) and a kind-specific
-``value``.
+``gps_off``, ``crash``: ground contact without thrust, its speed, ``capture``: an image of the
+vehicle's camera, :mod:`sim.camera`) and a kind-specific ``value``. A ``capture`` value holds
+``index``, the true ``lat``/``lon``/``alt_m`` (AMSL) and ``rel_alt_m`` of the camera, ``poi``
+(the scenario PoI indices the image shows) and ``footprint`` (its four ground corners as
+``[lat, lon]``, or None when the horizon is in the image).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from mavswarm.errors import InputError
 
 if TYPE_CHECKING:
     from mavswarm.scenario import Scenario
+    from sim.camera import Capture
     from sim.clock import SimClock
     from sim.physics import State
     from sim.vehicle import Vehicle
@@ -215,6 +219,29 @@ class LogRecorder:
                 "kind": "mission_reached",
                 "value": int(seq),
             }
+        )
+
+    def capture(self, v: Vehicle, c: Capture) -> None:
+        """An image of vehicle ``v``'s camera (:class:`sim.camera.Capture`)."""
+        corners = None
+        if c.footprint_ne_m is not None:
+            ned = np.array([[n, e, 0.0] for n, e in c.footprint_ne_m])
+            lat, lon, _ = v.geo.to_geodetic(ned)
+            corners = [
+                [round(float(a), 8), round(float(b), 8)] for a, b in zip(lat, lon, strict=True)
+            ]
+        p = c.pose
+        value = {
+            "index": c.index,
+            "lat": round(p.lat_deg, 8),
+            "lon": round(p.lon_deg, 8),
+            "alt_m": round(p.alt_amsl_m, 3),
+            "rel_alt_m": round(p.rel_alt_m, 3),
+            "poi": list(c.pois),
+            "footprint": corners,
+        }
+        self.events.append(
+            {"t_s": round(c.t_s, 3), "system_id": v.system_id, "kind": "capture", "value": value}
         )
 
     def save(self, path: str | Path) -> None:

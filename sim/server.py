@@ -8,7 +8,8 @@ answers every address that sends to its own port. With ``shared_port`` all vehic
 bound port, distinct system ids, and each ignores messages targeted at other system ids.
 
 Outgoing frames are MAVLink 2, encoded by the protocol core's :class:`Codec` with the
-vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1); a vehicle's frames of one
+vehicle's system id and component 1 (MAV_COMP_ID_AUTOPILOT1), the camera's
+(:mod:`sim.camera`) with component 100 (MAV_COMP_ID_CAMERA); a vehicle's frames of one
 simulation step are packed into datagrams of at most ``max_datagram`` bytes, as PX4's MAVLink
 UDP transport does. Each answered sender address gets its own decoding codec.
 
@@ -49,6 +50,7 @@ from typing import Any
 
 from mavswarm.mavlink.codec import Codec
 from mavswarm.mavlink.peers import PeerDecoders
+from sim.camera import CAMERA_COMPONENT_ID
 from sim.clock import Pacer
 from sim.node import COMPONENT_ID
 from sim.swarm import Swarm
@@ -272,12 +274,16 @@ class VehicleSocket:
         encode = self.codec.encode
         for i in self.indices:
             msgs = sw.drain(i)
+            n_autopilot = len(msgs)
+            if sw.cameras:  # then the camera's, as component 100 (sim.camera)
+                msgs += sw.drain_camera(i)
             if not msgs:
                 continue
             v = sw.vehicles[i]
-            for m in msgs:
+            for k, m in enumerate(msgs):
+                compid = COMPONENT_ID if k < n_autopilot else CAMERA_COMPONENT_ID
                 try:
-                    buf = encode(m, src_system=v.system_id, src_component=COMPONENT_ID)
+                    buf = encode(m, src_system=v.system_id, src_component=compid)
                 except Exception as exc:  # drop this message only
                     sw.fault(v, f"encoding {m.get_type()}", exc)
                     continue

@@ -31,7 +31,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.mavlink.targeting import Message
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
-from sim import gps, physics, world
+from sim import camera, gps, physics, world
 from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
@@ -68,6 +68,7 @@ class SwarmConfig:
     poi_radius_m: float = 1.0
     telemetry: bool = True
     gps_fix_delay_s: float = 0.0  # no fix (and no home) until then, as a GPS cold start
+    camera: bool = False  # each vehicle carries a MAVLink camera, component 100 (sim.camera)
 
 
 def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, float]]:
@@ -107,7 +108,13 @@ def config_from_scenario(scenario: Scenario, **kw: Any) -> SwarmConfig:
         world=wcfg,
         params=params,
         poi_radius_m=scenario.param("poi_radius_m", 1.0),
-        **({"gps_fix_delay_s": scenario.param("gps_fix_delay_s", 0.0)} | kw),
+        **(
+            {
+                "gps_fix_delay_s": scenario.param("gps_fix_delay_s", 0.0),
+                "camera": scenario.param("camera", 0.0) != 0.0,
+            }
+            | kw
+        ),
     )
 
 
@@ -190,6 +197,8 @@ class Swarm:
                 v.home_set = False
         self.next_telemetry_s = np.array([nd.next_telemetry_s() for nd in self.nodes])
         self.log = LogRecorder(self)
+        # component 100 of each vehicle, when it carries one
+        self.cameras = camera.attach_cameras(self) if cfg.camera else []
         # the targets as physics sees them: the same arrays, positions shifted by the GPS error
         t = self.targets
         self._truth_targets = physics.Targets(
@@ -322,6 +331,10 @@ class Swarm:
                     node.flush_texts()
             except Exception as exc:  # one vehicle's bug must not stop the swarm
                 self.fault(v, "running its controller", exc, fatal=True)
+        for cam in self.cameras:  # (none unless the vehicles carry one)
+            v = self.vehicles[cam.index]
+            if now >= cam.next_tick_s and not (cam.failed or v.failed):
+                self._camera_call(v, cam, "running its camera", cam.tick)
 
     def _collision_label(self, other: str) -> str:
         if other.startswith("vehicle "):
@@ -382,6 +395,24 @@ class Swarm:
             self.fault(v, f"handling {msg.get_type()}", exc)
         # a command may have changed what is due (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL)
         self.next_telemetry_s[index] = self.nodes[index].next_telemetry_s()
+        if self.cameras and not self.cameras[index].failed:
+            cam = self.cameras[index]
+            self._camera_call(v, cam, f"camera handling {msg.get_type()}", cam.handle, msg)
+
+    def _camera_call(self, v: Vehicle, cam: camera.Camera, where: str, fn: Any, *args: Any) -> None:
+        """Run ``fn`` of vehicle ``v``'s camera; an exception silences the camera only."""
+        try:
+            fn(*args)
+        except Exception as exc:
+            cam.failed = True
+            self.fault(v, where, exc)
+
+    def drain_camera(self, index: int) -> list[Message]:
+        """What vehicle ``index``'s camera (component 100) sends."""
+        if not self.cameras:
+            return []
+        out = self.cameras[index].drain()
+        return [] if self.link_down(index) or self.vehicles[index].failed else out
 
     def drain(self, index: int) -> list[Message]:
         out = self.nodes[index].drain()
@@ -451,7 +482,7 @@ class Swarm:
         self.vehicles[i].satellites = 14 if fix_type >= 3 else (4 if fix_type else 0)
 
     def summary(self) -> dict[str, Any]:
-        return {
+        out = {
             "sim_time_s": round(self.clock.now_s, 3),
             "vehicles": self.n,
             "collisions": len(self.collisions.events),
@@ -467,6 +498,12 @@ class Swarm:
             ),
             "crashed_vehicles": [v.system_id for v in self.vehicles if v.crashed],
         }
+        if self.cameras:  # images and the PoI they show, per vehicle (sim.camera)
+            cams = list(zip(self.vehicles, self.cameras, strict=True))
+            out["images"] = {v.system_id: len(c.captures) for v, c in cams}
+            out["poi_photographed"] = {v.system_id: sorted(c.photographed) for v, c in cams}
+            out["poi_photographed_total"] = len(set().union(*(c.photographed for _, c in cams)))
+        return out
 
 
 def specs_for(
