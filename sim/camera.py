@@ -2,7 +2,8 @@
 :mod:`sim.node`: :meth:`Camera.handle` takes decoded messages, :meth:`Camera.tick` runs the
 time-driven part (heartbeat, interval and distance captures), :meth:`Camera.drain` hands out
 what to send, which the server encodes with the vehicle's system id and component
-``MAV_COMP_ID_CAMERA`` (100).
+``MAV_COMP_ID_CAMERA`` (100). Its configuration and messages: :mod:`sim.camera_messages`; what
+an image shows: :mod:`sim.footprint`.
 
 References: the MAVLink camera protocol (https://mavlink.io/en/services/camera.html) and
 common.xml (HEARTBEAT ``MAV_TYPE_CAMERA``/``MAV_AUTOPILOT_INVALID``; CAMERA_INFORMATION,
@@ -39,7 +40,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Protocol
 
@@ -50,10 +50,11 @@ from mavswarm.mavlink import command as mcmd
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
 from mavswarm.mavlink.targeting import Message
+from sim import camera_messages as cm
 from sim import footprint as fp
+from sim.camera_messages import CameraConfig, Capture, Pose
 from sim.clock import SimClock
 from sim.flight.mission import CAMERA_ITEMS
-from sim.wire import build
 
 CAMERA_COMPONENT_ID = mav.MAV_COMP_ID_CAMERA
 ACCEPTED = int(mav.MAV_RESULT_ACCEPTED)
@@ -70,45 +71,6 @@ CAMERA_MESSAGES = frozenset(
         mav.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED,
     }
 )
-
-
-@dataclass(frozen=True)
-class CameraConfig:
-    lens: fp.Lens = field(default_factory=fp.Lens)
-    vendor: str = "mavswarm"
-    model: str = "sim nadir camera"
-    firmware_version: int = 0x00000001  # major | minor << 8 | patch << 16 | dev << 24
-    min_interval_s: float = 0.5  # shortest time between two interval captures
-    storage_mib: float = 32768.0  # a 32 GiB card
-    image_mib: float = 4.0
-    heartbeat_interval_s: float = 1.0
-
-
-@dataclass(frozen=True)
-class Pose:
-    """Where the camera is when it takes a picture (the truth)."""
-
-    neu_m: tuple[float, float, float]  # north, east, alt above home (ground 0)
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-    rel_alt_m: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-
-
-@dataclass(frozen=True)
-class Capture:
-    """One image: its index, time, pose, the scenario PoI it shows (indices) and its ground
-    footprint (four north/east corners, None when the horizon is in the image)."""
-
-    index: int
-    t_s: float
-    pose: Pose
-    pois: tuple[int, ...]
-    footprint_ne_m: tuple[tuple[float, float], ...] | None
-    file_url: str
 
 
 class Camera:
@@ -388,100 +350,32 @@ class Camera:
         self.photographed.update(capture.pois)
         self._last_shot_ne = (pose.neu_m[0], pose.neu_m[1])
         self._pending.append(self._image_captured(capture))
-        self._pending.append(build(mav.MAVLink_camera_trigger_message, self.clock.time_usec, index))
+        self._pending.append(cm.camera_trigger(self.clock.time_usec, index))
         if self.on_capture is not None:
             self.on_capture(capture)
 
     # -- messages ----------------------------------------------------------------------------
 
     def heartbeat(self) -> Message:
-        return build(
-            mav.MAVLink_heartbeat_message,
-            mav.MAV_TYPE_CAMERA,
-            mav.MAV_AUTOPILOT_INVALID,
-            0,
-            0,
-            mav.MAV_STATE_ACTIVE,
-            3,
-        )
+        return cm.heartbeat()
 
     def information(self) -> Message:
-        c = self.cfg
-        lens = c.lens
-        return build(
-            mav.MAVLink_camera_information_message,
-            self.clock.time_boot_ms,
-            list(c.vendor.encode()[:32].ljust(32, b"\0")),
-            list(c.model.encode()[:32].ljust(32, b"\0")),
-            c.firmware_version,
-            lens.focal_length_mm,
-            lens.sensor_h_mm,
-            lens.sensor_v_mm,
-            lens.resolution_h_px,
-            lens.resolution_v_px,
-            0,
-            mav.CAMERA_CAP_FLAGS_CAPTURE_IMAGE,
-            0,
-            b"",  # no camera definition file
-        )
+        return cm.information(self.cfg, self.clock.time_boot_ms)
 
     def settings(self) -> Message:
-        return build(
-            mav.MAVLink_camera_settings_message,
-            self.clock.time_boot_ms,
-            mav.CAMERA_MODE_IMAGE,
-            optional={"zoomLevel": math.nan, "focusLevel": math.nan},
-        )
-
-    def _used_mib(self) -> float:
-        return min(len(self.captures) * self.cfg.image_mib, self.cfg.storage_mib)
+        return cm.settings(self.clock.time_boot_ms)
 
     def storage(self) -> Message:
-        total = self.cfg.storage_mib
-        used = self._used_mib()
-        return build(
-            mav.MAVLink_storage_information_message,
-            self.clock.time_boot_ms,
-            1,
-            1,
-            mav.STORAGE_STATUS_READY,
-            total,
-            used,
-            total - used,
-            90.0,
-            60.0,
-            optional={"type": mav.STORAGE_TYPE_MICROSD, "name": b"sim"},
-        )
+        return cm.storage(self.cfg, self.clock.time_boot_ms, len(self.captures))
 
     def capture_status(self) -> Message:
-        interval = self._interval_s
-        return build(
-            mav.MAVLink_camera_capture_status_message,
-            self.clock.time_boot_ms,
-            0 if interval is None else 2,  # idle / interval capture set
-            0,
-            0.0 if interval is None else interval,
-            0,
-            self.cfg.storage_mib - self._used_mib(),
-            optional={"image_count": len(self.captures)},
+        return cm.capture_status(
+            self.cfg, self.clock.time_boot_ms, self._interval_s, len(self.captures)
         )
 
     def _image_captured(self, c: Capture) -> Message:
-        p = c.pose
-        return build(
-            mav.MAVLink_camera_image_captured_message,
-            round(c.t_s * 1000),
-            self.clock.unix_usec - round((self.clock.now_s - c.t_s) * 1e6),
-            0,  # camera_id: unused, the component id tells the camera
-            round(p.lat_deg * 1e7),
-            round(p.lon_deg * 1e7),
-            round(p.alt_amsl_m * 1000),
-            round(p.rel_alt_m * 1000),
-            list(fp.quaternion(p.roll_rad, p.pitch_rad, p.yaw_rad)),
-            c.index,
-            1,  # capture_result: success
-            c.file_url.encode()[:205],
-        )
+        clock = self.clock
+        return cm.image_captured(c, clock.unix_usec - round((clock.now_s - c.t_s) * 1e6))
 
 
 def _as_reply(handler: Callable[[mcmd.CommandRequest], int]) -> mcmd.Handler:

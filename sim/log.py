@@ -46,7 +46,7 @@ from mavswarm.errors import InputError
 
 if TYPE_CHECKING:
     from mavswarm.scenario import Scenario
-    from sim.camera import Capture
+    from sim.camera_messages import Capture
     from sim.clock import SimClock
     from sim.physics import State
     from sim.vehicle import Vehicle
@@ -222,7 +222,7 @@ class LogRecorder:
         )
 
     def capture(self, v: Vehicle, c: Capture) -> None:
-        """An image of vehicle ``v``'s camera (:class:`sim.camera.Capture`)."""
+        """An image of vehicle ``v``'s camera (:class:`sim.camera_messages.Capture`)."""
         corners = None
         if c.footprint_ne_m is not None:
             ned = np.array([[n, e, 0.0] for n, e in c.footprint_ne_m])
