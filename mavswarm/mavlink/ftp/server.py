@@ -1,0 +1,210 @@
+"""The vehicle role of MAVLink FTP as a sans-IO state machine, serving a read-only virtual
+file system.
+
+Reference: the MAVLink developer guide, "File Transfer Protocol (FTP)"
+(https://mavlink.io/en/services/ftp.html); PX4's ``MavlinkFTP`` (mavlink_ftp.cpp) and
+ArduPilot's ``GCS_FTP`` (GCS_FTP.cpp) for the details the guide leaves open:
+
+* every reply carries ``seq_number`` = request's + 1 (a burst numbers its packets on from
+  there), ``req_opcode`` = the request's opcode and the request's session;
+* a request that repeats the previous one byte for byte from the same sender (its reply was
+  lost and the client re-sent it) is answered with the stored last reply instead of running
+  again (PX4: ``payload->seq_number + 1 == _last_reply_seq``), so a lost OpenFileRO ACK does
+  not turn into ``NoSessionsAvailable``; for a burst only its last packet is re-sent, as PX4
+  does, and the client fills the rest from its gaps;
+* sessions: ``max_sessions`` open files (PX4 and ArduPilot: one); OpenFileRO with none free
+  is ``NoSessionsAvailable``, a read or terminate of a session that is not open
+  ``InvalidSession``; ResetSessions closes all; an open file is a snapshot of its bytes;
+* ListDirectory from entry ``offset``: as many ``F<name>\\t<size>`` / ``D<name>`` entries as
+  fit in the 239 data bytes (an entry too long for one reply is sent as ``S``, skip), ``EOF``
+  at or past the last entry, ``FileNotFound`` for a path that is not a directory;
+* ReadFile / BurstReadFile: ``min(size, 239)`` bytes per packet (0 reads as 239), ``EOF`` at or
+  past the end; a burst sends up to ``burst_packets`` packets and sets ``burst_complete`` on
+  its last one (at the end of the file or of the burst; the client asks for the next burst);
+* CalcFileCRC32: the CRC of :func:`.protocol.crc32` as a uint32;
+* the write operations (CreateFile, WriteFile, RemoveFile, CreateDirectory, RemoveDirectory,
+  OpenFileWO, TruncateFile, Rename) are refused as a read-only mount refuses them:
+  ``FailErrno`` with ``EROFS``; any other opcode is ``UnknownCommand``; ``size`` above 239 is
+  ``InvalidDataSize``. ACK and NAK frames (replies of other servers) are ignored.
+
+Addressing: ``target_system`` own or 0 and ``target_component`` own or 0 (PX4
+``MavlinkFTP::handle_message``, ArduPilot's routing), unless ``target_rule`` says otherwise.
+Nothing a peer sends raises: a file system that raises is answered ``Fail``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import mavswarm.mavlink.ftp.protocol as p
+from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.targeting import ROUTING, Address, Message, TargetRule, for_me, source_of
+
+
+class FileSystem(Protocol):
+    """What the server serves: directory listings and whole-file reads (None: no such
+    directory / file). Paths are the client's, e.g. ``/fs/microsd/log`` or ``@PARAM/param.pck``."""
+
+    def list_dir(self, path: str) -> Sequence[p.DirEntry] | None: ...
+
+    def read(self, path: str) -> bytes | None: ...
+
+
+@dataclass(frozen=True)
+class FtpServerConfig:
+    """``max_sessions``: files open at once; ``burst_packets``: packets per BurstReadFile."""
+
+    max_sessions: int = 1
+    burst_packets: int = 64
+
+
+def ftp_message(payload: p.Payload, target: Address) -> Message:
+    """The FILE_TRANSFER_PROTOCOL message carrying ``payload`` to ``target``."""
+    return mav.MAVLink_file_transfer_protocol_message(
+        target_network=0,
+        target_system=target[0],
+        target_component=target[1],
+        payload=list(payload.pack()),
+    )
+
+
+class FtpServer:
+    """Vehicle role: answers FILE_TRANSFER_PROTOCOL requests from ``files``."""
+
+    def __init__(
+        self,
+        files: FileSystem,
+        *,
+        system_id: int = 1,
+        component_id: int = 1,
+        config: FtpServerConfig | None = None,
+        target_rule: TargetRule | None = None,
+    ) -> None:
+        self.files = files
+        self.system_id = system_id
+        self.component_id = component_id
+        self.config = config or FtpServerConfig()
+        self.target_rule = target_rule or ROUTING
+        self._sessions: dict[int, bytes] = {}
+        self._last_request: tuple[Address, bytes] | None = None
+        self._last_reply: p.Payload | None = None
+        self._out: list[Message] = []
+
+    # -- machine interface ---------------------------------------------------------------
+
+    def drain(self) -> list[Message]:
+        out, self._out = self._out, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        return None
+
+    def tick(self, now_s: float) -> list[object]:
+        return []
+
+    @property
+    def open_sessions(self) -> tuple[int, ...]:
+        return tuple(sorted(self._sessions))
+
+    def handle(self, msg: Message, now_s: float) -> list[object]:
+        if msg.get_type() != "FILE_TRANSFER_PROTOCOL" or not for_me(msg, self, self.target_rule):
+            return []
+        raw = bytes(msg.payload)
+        request = p.Payload.unpack(raw)
+        if request.opcode in (p.ACK, p.NAK):
+            return []
+        source = source_of(msg)
+        key = (source, request.pack())
+        if self._last_request == key and self._last_reply is not None:
+            self._out.append(ftp_message(self._last_reply, source))
+            return []
+        replies = self._serve(request)
+        self._last_request = key
+        self._last_reply = replies[-1]
+        self._out.extend(ftp_message(r, source) for r in replies)
+        return []
+
+    # -- the operations ------------------------------------------------------------------
+
+    def _serve(self, rq: p.Payload) -> list[p.Payload]:
+        seq = (rq.seq + 1) & 0xFFFF
+        if rq.size > p.MAX_DATA:
+            return [p.nak(rq, seq, p.ERR_INVALID_DATA_SIZE)]
+        op = rq.opcode
+        try:
+            if op == p.NONE:
+                return [p.ack(rq, seq)]
+            if op == p.TERMINATE_SESSION:
+                if self._sessions.pop(rq.session, None) is None:
+                    return [p.nak(rq, seq, p.ERR_INVALID_SESSION)]
+                return [p.ack(rq, seq)]
+            if op == p.RESET_SESSIONS:
+                self._sessions.clear()
+                return [p.ack(rq, seq)]
+            if op == p.LIST_DIRECTORY:
+                return [self._list(rq, seq)]
+            if op == p.OPEN_FILE_RO:
+                return [self._open(rq, seq)]
+            if op in (p.READ_FILE, p.BURST_READ_FILE):
+                return self._read(rq, seq)
+            if op == p.CALC_FILE_CRC32:
+                content = self.files.read(p.path_of(rq))
+                if content is None:
+                    return [p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)]
+                return [p.ack(rq, seq, struct.pack("<I", p.crc32(content)))]
+            if op in p.WRITE_OPCODES:
+                return [p.nak(rq, seq, p.ERR_FAIL_ERRNO, p.EROFS)]
+        except Exception:  # a broken file system: the request fails, the server goes on
+            return [p.nak(rq, seq, p.ERR_FAIL)]
+        return [p.nak(rq, seq, p.ERR_UNKNOWN_COMMAND)]
+
+    def _list(self, rq: p.Payload, seq: int) -> p.Payload:
+        entries = self.files.list_dir(p.path_of(rq))
+        if entries is None:
+            return p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)
+        if rq.offset >= len(entries):
+            return p.nak(rq, seq, p.ERR_EOF)
+        data = b""
+        for entry in entries[rq.offset :]:
+            text = p.encode_entry(entry)
+            if len(text) > p.MAX_DATA:
+                text = b"S\0"
+            if len(data) + len(text) > p.MAX_DATA:
+                break
+            data += text
+        return p.ack(rq, seq, data, offset=rq.offset)
+
+    def _open(self, rq: p.Payload, seq: int) -> p.Payload:
+        content = self.files.read(p.path_of(rq))
+        if content is None:
+            return p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)
+        free = [s for s in range(self.config.max_sessions) if s not in self._sessions]
+        if not free:
+            return p.nak(rq, seq, p.ERR_NO_SESSIONS_AVAILABLE)
+        session = free[0]
+        self._sessions[session] = bytes(content)
+        return p.ack(rq, seq, struct.pack("<I", len(content)), session=session)
+
+    def _read(self, rq: p.Payload, seq: int) -> list[p.Payload]:
+        content = self._sessions.get(rq.session)
+        if content is None:
+            return [p.nak(rq, seq, p.ERR_INVALID_SESSION)]
+        if rq.offset >= len(content):
+            return [p.nak(rq, seq, p.ERR_EOF)]
+        chunk = min(rq.size or p.MAX_DATA, p.MAX_DATA)
+        if rq.opcode == p.READ_FILE:
+            return [p.ack(rq, seq, content[rq.offset : rq.offset + chunk], offset=rq.offset)]
+        out: list[p.Payload] = []
+        offset = rq.offset
+        n = max(1, self.config.burst_packets)
+        for k in range(n):
+            data = content[offset : offset + chunk]
+            last = offset + len(data) >= len(content) or k == n - 1
+            out.append(p.ack(rq, (seq + k) & 0xFFFF, data, offset=offset, burst_complete=int(last)))
+            offset += len(data)
+            if last:
+                break
+        return out
