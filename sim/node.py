@@ -23,11 +23,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from mavswarm.mavlink import command as mcmd
+from mavswarm.mavlink import ftp as mftp
 from mavswarm.mavlink import intervals as mint
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.targeting import Message
+from sim import ftp_files
 from sim import telemetry as tm
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
@@ -131,7 +133,12 @@ class VehicleNode:
             component_id=COMPONENT_ID,
             autopilot=vehicle.p.autopilot,
         )
-        self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
+        # MAVLink FTP (sim/ftp_files.py); a flight-log store is attached as ``files.logs``
+        self.files = ftp_files.files_for(
+            vehicle.p.autopilot, self.params.params, self.mission.items
+        )
+        self.ftp = mftp.FtpServer(self.files, system_id=sysid, component_id=COMPONENT_ID)
+        self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params, self.ftp)
 
     # -- incoming ----------------------------------------------------------------------------
 
