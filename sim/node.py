@@ -31,6 +31,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.targeting import Message
 from sim import ftp_files
 from sim import telemetry as tm
+from sim.calibration import Calibration
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
 from sim.vehicle import UNSUPPORTED, Vehicle
@@ -138,7 +139,16 @@ class VehicleNode:
             vehicle.p.autopilot, self.params.params, self.mission.items
         )
         self.ftp = mftp.FtpServer(self.files, system_id=sysid, component_id=COMPONENT_ID)
-        self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params, self.ftp)
+        self.calibration = Calibration(
+            vehicle, system_id=sysid, component_id=COMPONENT_ID, autopilot=vehicle.p.autopilot
+        )
+        self.machines: tuple[Any, ...] = (
+            self.mission,
+            self.commands,
+            self.params,
+            self.ftp,
+            self.calibration,
+        )
 
     # -- incoming ----------------------------------------------------------------------------
 
@@ -184,6 +194,10 @@ class VehicleNode:
             return  # GCS_MAVLINK::handle_param_set ignores NaN and infinities: no answer
         if kind == "REQUEST_DATA_STREAM" and self.v.rules.serves_data_streams:
             self._on_request_data_stream(msg)
+            return
+        if self.calibration.takes(msg):  # answered by sim/calibration.py, not the CommandServer
+            self.calibration.handle(msg, now)
+            self._collect()
             return
         for machine in self.machines:
             for event in machine.handle(msg, now):
