@@ -13,8 +13,8 @@ Categories (each datagram is one of them):
 - ``random_bytes``: 1..300 random bytes (sometimes starting with a magic byte);
 - ``random_frames``: well-formed MAVLink 2 frames (valid CRC) of a random message id of the
   dialect, random payload of random length, random sender;
-- ``truncated``: real messages the stub handles (commands, missions, parameters, setpoints),
-  their payload cut short and the CRC recomputed;
+- ``truncated``: real messages the stub handles (commands, missions, parameters, setpoints,
+  MAVLink FTP requests), their payload cut short and the CRC recomputed;
 - ``extreme_values``: SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT, PARAM_SET, COMMAND_LONG/INT,
   SET_MODE, MISSION_ITEM_INT with NaN, infinities, float32 extremes, denormals and integer
   extremes, and MANUAL_CONTROL / RC_CHANNELS_OVERRIDE at their integer extremes, addressed to
@@ -79,9 +79,12 @@ _COMMANDS = (
     mav.MAV_CMD_REQUEST_CAMERA_INFORMATION,
     mav.MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE,
     mav.MAV_CMD_SET_CAMERA_MODE,
+    mav.MAV_CMD_PREFLIGHT_CALIBRATION,
+    mav.MAV_CMD_ACCELCAL_VEHICLE_POS,
     0,
     65535,
 )
+_FTP_PATHS = (b"/", b"@PARAM/param.pck", b"@MISSION/mission.dat", b"/fs/microsd/params", b"x" * 300)
 _PARAMS = (
     b"WPNAV_SPEED",
     b"WPNAV_ACCEL",
@@ -232,6 +235,21 @@ class Generator:
             return mav.MAVLink_mission_set_current_message(t, 1, r.randint(0, 5))
         if kind == 6:
             return mav.MAVLink_mission_request_int_message(t, 1, r.randint(0, 5), 0)
+        if r.random() < 0.5:  # MAVLink FTP: a request with a random opcode, session and path
+            path = r.choice(_FTP_PATHS)[:239]
+            head = struct.pack(
+                "<HBBBBBxI",
+                r.randrange(65536),
+                r.choice([0, 1, 255]),
+                r.choice([1, 2, 3, 4, 5, 6, 7, 14, 15, 16, 128, 255]),
+                r.choice([len(path), 0, 239, 255]),
+                0,
+                0,
+                r.choice([0, 239, 2**32 - 1]),
+            )
+            return mav.MAVLink_file_transfer_protocol_message(
+                0, t, 1, list(head + path.ljust(239, b"\0"))
+            )
         return mav.MAVLink_set_position_target_local_ned_message(
             0, t, 1, mav.MAV_FRAME_LOCAL_NED, 0, *[r.uniform(-50, 50) for _ in range(11)]
         )
