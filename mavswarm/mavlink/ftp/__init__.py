@@ -5,9 +5,10 @@ Reference: the MAVLink developer guide, "File Transfer Protocol (FTP)"
 for the server's behaviour, MAVSDK's ``MavlinkFtpClient`` for the client's.
 
 The package, by concern: :mod:`.protocol` (the payload, opcodes, error codes, directory
-entries, the CRC-32), :mod:`.server` (:class:`FtpServer`, the vehicle role over a read-only
-:class:`FileSystem`), :mod:`.client` (:class:`FtpClient`, the ground role). Every public name
-is re-exported here.
+entries, the CRC-32), :mod:`.server` (:class:`FtpServer`, the vehicle role over a
+:class:`FileSystem`, written to when it is a :class:`WritableFileSystem`), :mod:`.ramfs`
+(:class:`RamFileSystem`, one in memory), :mod:`.client` (:class:`FtpClient`, the ground
+role). Every public name is re-exported here.
 """
 
 from mavswarm.mavlink.ftp.client import (
@@ -22,6 +23,7 @@ from mavswarm.mavlink.ftp.client import (
     ListComplete,
 )
 from mavswarm.mavlink.ftp.protocol import DirEntry, Payload, crc32, decode_entries, encode_entry
+from mavswarm.mavlink.ftp.ramfs import RamFileSystem, WritableFileSystem
 from mavswarm.mavlink.ftp.server import FileSystem, FtpServer, FtpServerConfig, ftp_message
 
 __all__ = [
@@ -39,6 +41,8 @@ __all__ = [
     "FtpTransferFailed",
     "ListComplete",
     "Payload",
+    "RamFileSystem",
+    "WritableFileSystem",
     "crc32",
     "decode_entries",
     "encode_entry",

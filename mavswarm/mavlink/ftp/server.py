@@ -22,9 +22,13 @@ ArduPilot's ``GCS_FTP`` (GCS_FTP.cpp) for the details the guide leaves open:
   past the end; a burst sends up to ``burst_packets`` packets and sets ``burst_complete`` on
   its last one (at the end of the file or of the burst; the client asks for the next burst);
 * CalcFileCRC32: the CRC of :func:`.protocol.crc32` as a uint32;
-* the write operations (CreateFile, WriteFile, RemoveFile, CreateDirectory, RemoveDirectory,
-  OpenFileWO, TruncateFile, Rename) are refused as a read-only mount refuses them:
-  ``FailErrno`` with ``EROFS``; any other opcode is ``UnknownCommand``; ``size`` above 239 is
+* the write operations (CreateFile (truncates), OpenFileWO, WriteFile at ``offset`` in a write
+  session, RemoveFile, CreateDirectory, RemoveDirectory, Rename (``old\\0new``), TruncateFile to
+  ``offset``) go to a :class:`~.ramfs.WritableFileSystem`; its ``OSError`` is the NAK:
+  ``FileExists`` (EEXIST), ``FileNotFound`` (ENOENT), ``FileProtected`` (EACCES, EPERM), else
+  ``FailErrno`` with the errno. A file system without them is read-only: ``FailErrno`` with
+  ``EROFS``, as a read-only mount answers. A read on a write session or a write on a read
+  session is ``InvalidSession``. Any other opcode is ``UnknownCommand``; ``size`` above 239 is
   ``InvalidDataSize``. ACK and NAK frames (replies of other servers) are ignored.
 
 Addressing: ``target_system`` own or 0 and ``target_component`` own or 0 (PX4
@@ -34,6 +38,7 @@ Nothing a peer sends raises: a file system that raises is answered ``Fail``.
 
 from __future__ import annotations
 
+import errno
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -41,6 +46,7 @@ from typing import Protocol
 
 import mavswarm.mavlink.ftp.protocol as p
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.ftp.ramfs import WritableFileSystem
 from mavswarm.mavlink.targeting import ROUTING, Address, Message, TargetRule, for_me, source_of
 
 
@@ -59,6 +65,13 @@ class FtpServerConfig:
 
     max_sessions: int = 1
     burst_packets: int = 64
+
+
+@dataclass(frozen=True)
+class _Session:
+    path: str
+    content: bytes  # a read session's snapshot
+    writable: bool = False
 
 
 def ftp_message(payload: p.Payload, target: Address) -> Message:
@@ -88,7 +101,7 @@ class FtpServer:
         self.component_id = component_id
         self.config = config or FtpServerConfig()
         self.target_rule = target_rule or ROUTING
-        self._sessions: dict[int, bytes] = {}
+        self._sessions: dict[int, _Session] = {}
         self._last_request: tuple[Address, bytes] | None = None
         self._last_reply: p.Payload | None = None
         self._out: list[Message] = []
@@ -156,7 +169,9 @@ class FtpServer:
                     return [p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)]
                 return [p.ack(rq, seq, struct.pack("<I", p.crc32(content)))]
             if op in p.WRITE_OPCODES:
-                return [p.nak(rq, seq, p.ERR_FAIL_ERRNO, p.EROFS)]
+                return [self._write(rq, seq)]
+        except OSError as exc:  # a writable file system's refusal, with its errno
+            return [_os_error(rq, seq, exc)]
         except Exception:  # a broken file system: the request fails, the server goes on
             return [p.nak(rq, seq, p.ERR_FAIL)]
         return [p.nak(rq, seq, p.ERR_UNKNOWN_COMMAND)]
@@ -185,13 +200,14 @@ class FtpServer:
         if not free:
             return p.nak(rq, seq, p.ERR_NO_SESSIONS_AVAILABLE)
         session = free[0]
-        self._sessions[session] = bytes(content)
+        self._sessions[session] = _Session(p.path_of(rq), bytes(content))
         return p.ack(rq, seq, struct.pack("<I", len(content)), session=session)
 
     def _read(self, rq: p.Payload, seq: int) -> list[p.Payload]:
-        content = self._sessions.get(rq.session)
-        if content is None:
+        s = self._sessions.get(rq.session)
+        if s is None or s.writable:
             return [p.nak(rq, seq, p.ERR_INVALID_SESSION)]
+        content = s.content
         if rq.offset >= len(content):
             return [p.nak(rq, seq, p.ERR_EOF)]
         chunk = min(rq.size or p.MAX_DATA, p.MAX_DATA)
@@ -208,3 +224,49 @@ class FtpServer:
             if last:
                 break
         return out
+
+    def _write(self, rq: p.Payload, seq: int) -> p.Payload:
+        """The write operations (PX4 ``_workCreateFile``/``_workWrite``/``_workRemoveFile``/
+        ``_workCreateDirectory``/``_workRemoveDirectory``/``_workRename``/``_workTruncateFile``):
+        on a read-only file system ``FailErrno`` with ``EROFS``."""
+        fs = self.files
+        if not isinstance(fs, WritableFileSystem):
+            return p.nak(rq, seq, p.ERR_FAIL_ERRNO, p.EROFS)
+        op, path = rq.opcode, p.path_of(rq)
+        if op in (p.CREATE_FILE, p.OPEN_FILE_WO):
+            free = [s for s in range(self.config.max_sessions) if s not in self._sessions]
+            if not free:
+                return p.nak(rq, seq, p.ERR_NO_SESSIONS_AVAILABLE)
+            fs.create(path, truncate=op == p.CREATE_FILE)
+            self._sessions[free[0]] = _Session(path, b"", writable=True)
+            return p.ack(rq, seq, session=free[0])
+        if op == p.WRITE_FILE:
+            s = self._sessions.get(rq.session)
+            if s is None or not s.writable:
+                return p.nak(rq, seq, p.ERR_INVALID_SESSION)
+            fs.write(s.path, rq.offset, rq.data)
+            return p.ack(rq, seq, struct.pack("<I", len(rq.data)))
+        if op == p.REMOVE_FILE:
+            fs.remove(path)
+        elif op == p.CREATE_DIRECTORY:
+            fs.mkdir(path)
+        elif op == p.REMOVE_DIRECTORY:
+            fs.rmdir(path)
+        elif op == p.TRUNCATE_FILE:
+            fs.truncate(path, rq.offset)
+        else:  # RENAME: "old\0new"
+            old, _, rest = rq.data.partition(b"\0")
+            new = rest.split(b"\0", 1)[0]
+            fs.rename(old.decode("utf-8", "replace"), new.decode("utf-8", "replace"))
+        return p.ack(rq, seq)
+
+
+def _os_error(rq: p.Payload, seq: int, exc: OSError) -> p.Payload:
+    code = exc.errno or errno.EIO
+    if code == errno.EEXIST:
+        return p.nak(rq, seq, p.ERR_FILE_EXISTS)
+    if code == errno.ENOENT:
+        return p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)
+    if code in (errno.EACCES, errno.EPERM):
+        return p.nak(rq, seq, p.ERR_FILE_PROTECTED)
+    return p.nak(rq, seq, p.ERR_FAIL_ERRNO, code)
