@@ -15,12 +15,14 @@ ArduCopter (``AP_Filesystem``'s virtual back ends), paths with or without a lead
 * ``@MISSION/mission.dat``, ``fence.dat``, ``rally.dat`` (``AP_Filesystem_Mission``): a header
   ``<HHHHI`` (magic 0x763d, MAV_MISSION_TYPE, options 0, start 0, item count) and the items
   as packed MISSION_ITEM_INT payloads (38 bytes each, wire order).
-* ``APM/LOGS/``: the flight logs of the log store, if one is given.
+* ``APM/LOGS/``: the flight logs of the log store, if one is given; other files and
+  directories under ``APM/`` may be uploaded (kept in memory).
 
 PX4 (the NuttX tree as a ground station lists it): ``/fs/microsd/`` with ``params`` (the
 parameter file: a BSON document, int32 parameters as BSON int32, floats as BSON double, as
 ``param_export`` writes it; the stub writes every parameter, PX4 the changed ones) and
-``log/`` (the log store's ``/fs/microsd/log/<date>/<time>.ulg``), and an empty ``/etc``.
+``log/`` (the log store's ``/fs/microsd/log/<date>/<time>.ulg``), and an empty ``/etc``; other
+files and directories under ``/fs/microsd/`` may be uploaded (kept in memory).
 
 Sizes are exact (ArduPilot announces estimates for its generated files and ends them with
 ``EOF``; a client that reads to ``EOF`` sees no difference). Every file is generated from the
@@ -29,6 +31,7 @@ vehicle's current state when it is opened.
 
 from __future__ import annotations
 
+import errno
 import struct
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -37,7 +40,7 @@ from typing import Protocol
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.ftp import DirEntry
+from mavswarm.mavlink.ftp import DirEntry, RamFileSystem
 
 PARAM_MAGIC = 0x671B
 MISSION_MAGIC = 0x763D
@@ -183,11 +186,18 @@ class _Tree:
 
 
 class VehicleFiles:
-    """One vehicle's file system; ``logs`` (a :class:`LogStore`) may be set at any time."""
+    """One vehicle's file system: the generated tree, the log store's files (``logs``, a
+    :class:`LogStore`, may be set at any time) and, under the ``writable`` directories, a RAM
+    file system for what clients upload (lost when the stub exits). Generated files and
+    directories cannot be changed (``EACCES``: the FTP server's ``FileProtected``)."""
 
-    def __init__(self, base: _Tree, logs: LogStore | None = None) -> None:
+    def __init__(
+        self, base: _Tree, logs: LogStore | None = None, writable: Sequence[str] = ()
+    ) -> None:
         self.base = base
         self.logs = logs
+        self.writable = tuple(_norm(w) for w in writable)
+        self.ram = RamFileSystem(self.writable)
 
     def _tree(self) -> _Tree:
         if self.logs is None:
@@ -206,10 +216,45 @@ class VehicleFiles:
         return tree
 
     def list_dir(self, path: str) -> Sequence[DirEntry] | None:
-        return self._tree().list_dir(path)
+        generated = self._tree().list_dir(path)
+        uploaded = self.ram.list_dir(path)
+        if generated is None:
+            return uploaded
+        names = {e.name for e in generated}
+        return [*generated, *(e for e in uploaded or () if e.name not in names)]
 
     def read(self, path: str) -> bytes | None:
-        return self._tree().read(path)
+        content = self._tree().read(path)
+        return self.ram.read(path) if content is None else content
+
+    def _user(self, path: str) -> str:
+        p = _norm(path)
+        tree = self._tree()
+        inside = any(p.startswith(w + "/") for w in self.writable)
+        if not inside or p in tree.files or p in tree.dirs:
+            raise PermissionError(errno.EACCES, "read-only", path)
+        return p
+
+    def create(self, path: str, *, truncate: bool) -> None:
+        self.ram.create(self._user(path), truncate=truncate)
+
+    def write(self, path: str, offset: int, data: bytes) -> None:
+        self.ram.write(self._user(path), offset, data)
+
+    def remove(self, path: str) -> None:
+        self.ram.remove(self._user(path))
+
+    def mkdir(self, path: str) -> None:
+        self.ram.mkdir(self._user(path))
+
+    def rmdir(self, path: str) -> None:
+        self.ram.rmdir(self._user(path))
+
+    def rename(self, old: str, new: str) -> None:
+        self.ram.rename(self._user(old), self._user(new))
+
+    def truncate(self, path: str, size: int) -> None:
+        self.ram.truncate(self._user(path), size)
 
 
 def _mission_file(items: ItemsSource, mission_type: int) -> bytes:
@@ -223,13 +268,13 @@ def ardupilot_files(
     tree.files["@PARAM/param.pck"] = lambda: pack_params(params())
     for name, mtype in _MISSION_FILES.items():
         tree.files[f"@MISSION/{name}"] = partial(_mission_file, items, mtype)
-    return VehicleFiles(tree, logs)
+    return VehicleFiles(tree, logs, writable=("APM",))
 
 
 def px4_files(params: ParamsSource, logs: LogStore | None = None) -> VehicleFiles:
     tree = _Tree(["fs", "fs/microsd", "fs/microsd/log", "etc"])
     tree.files["fs/microsd/params"] = lambda: pack_bson_params(params())
-    return VehicleFiles(tree, logs)
+    return VehicleFiles(tree, logs, writable=("fs/microsd",))
 
 
 def files_for(

@@ -21,7 +21,7 @@ from tests.sim.sim_helpers import running_sim
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.asyncio.plugins.ftp import FtpAsync  # noqa: E402
+from mavsdk.asyncio.plugins.ftp import FtpAsync, FtpError  # noqa: E402
 
 T = 20.0
 
@@ -124,6 +124,27 @@ async def test_mavsdk_lists_and_downloads_on_px4(tmp_path: Path) -> None:
             bson = (tmp_path / "params").read_bytes()
             assert struct.unpack_from("<i", bson)[0] == len(bson)
             assert b"\x01MPC_XY_CRUISE\0" + struct.pack("<d", 5.0) in bson
+
+            # uploads go to the RAM area under /fs/microsd; generated files are protected
+            up = tmp_path / "mission.plan"
+            up.write_bytes(ULG[:1000])
+            async for _ in f.upload(str(up), "/fs/microsd"):
+                pass
+            files = sim.swarm.nodes[0].files
+            assert files.read("/fs/microsd/mission.plan") == ULG[:1000]
+            assert await f.are_files_identical(str(up), "/fs/microsd/mission.plan")
+            await f.create_directory("/fs/microsd/plans")
+            await f.rename("/fs/microsd/mission.plan", "/fs/microsd/plans/a.plan")
+            listed = await f.list_directory("/fs/microsd/plans")
+            assert [(e.name, e.size_bytes) for e in listed.entries] == [("a.plan", 1000)]
+            await f.remove_file("/fs/microsd/plans/a.plan")
+            assert files.read("/fs/microsd/plans/a.plan") is None
+            (tmp_path / "up").mkdir()
+            (tmp_path / "up" / "params").write_bytes(b"overwrite")
+            with pytest.raises(FtpError):
+                async for _ in f.upload(str(tmp_path / "up" / "params"), "/fs/microsd"):
+                    pass
+            assert files.read("/fs/microsd/params") == bson
 
 
 async def test_core_client_reads_ardupilot_params_and_mission() -> None:
