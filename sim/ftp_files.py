@@ -22,7 +22,8 @@ PX4 (the NuttX tree as a ground station lists it): ``/fs/microsd/`` with ``param
 parameter file: a BSON document, int32 parameters as BSON int32, floats as BSON double, as
 ``param_export`` writes it; the stub writes every parameter, PX4 the changed ones) and
 ``log/`` (the log store's ``/fs/microsd/log/<date>/<time>.ulg``), and an empty ``/etc``; other
-files and directories under ``/fs/microsd/`` may be uploaded (kept in memory).
+files and directories under ``/fs/microsd/`` may be uploaded (kept in memory, at most
+:data:`UPLOAD_CAPACITY_BYTES` per vehicle, then ``ENOSPC``).
 
 Sizes are exact (ArduPilot announces estimates for its generated files and ends them with
 ``EOF``; a client that reads to ``EOF`` sees no difference). Every file is generated from the
@@ -45,6 +46,7 @@ from mavswarm.mavlink.ftp import DirEntry, RamFileSystem
 PARAM_MAGIC = 0x671B
 MISSION_MAGIC = 0x763D
 PCK_BLOCK = 239  # the read size the padding is laid out for
+UPLOAD_CAPACITY_BYTES = 4 * 1024 * 1024  # RAM for uploads, per vehicle (then ENOSPC)
 # MAV_PARAM_TYPE -> (AP_Param type, struct format)
 _AP_TYPES: dict[int, tuple[int, str]] = {
     mav.MAV_PARAM_TYPE_INT8: (1, "<b"),
@@ -197,7 +199,7 @@ class VehicleFiles:
         self.base = base
         self.logs = logs
         self.writable = tuple(_norm(w) for w in writable)
-        self.ram = RamFileSystem(self.writable)
+        self.ram = RamFileSystem(self.writable, capacity_bytes=UPLOAD_CAPACITY_BYTES)
 
     def _tree(self) -> _Tree:
         if self.logs is None:

@@ -19,6 +19,7 @@ from typing import Protocol, runtime_checkable
 from mavswarm.mavlink.ftp.protocol import DirEntry
 
 MAX_FILE_BYTES = 64 * 1024 * 1024  # a write beyond this offset is refused (EFBIG)
+ENTRY_BYTES = 64  # what a file or directory entry counts against the capacity besides its data
 
 
 @runtime_checkable
@@ -57,15 +58,27 @@ def _parent(path: str) -> str:
 
 
 class RamFileSystem:
-    """Directories and files in memory; ``dirs`` are created (with their parents) at start."""
+    """Directories and files in memory; ``dirs`` are created (with their parents) at start.
+    ``capacity_bytes`` bounds the data plus :data:`ENTRY_BYTES` per entry: beyond it a write,
+    truncate, create or mkdir fails with ``ENOSPC``, so no client can exhaust the memory."""
 
-    def __init__(self, dirs: Sequence[str] = ()) -> None:
+    def __init__(self, dirs: Sequence[str] = (), *, capacity_bytes: int = 16 * 1024 * 1024) -> None:
+        self.capacity_bytes = capacity_bytes
         self.dirs: set[str] = {""}
         self.files: dict[str, bytearray] = {}
         for d in dirs:
             parts = norm(d).split("/")
             for i in range(1, len(parts) + 1):
                 self.dirs.add("/".join(parts[:i]))
+
+    @property
+    def used_bytes(self) -> int:
+        data = sum(len(c) for c in self.files.values())
+        return data + ENTRY_BYTES * (len(self.files) + len(self.dirs))
+
+    def _room(self, extra: int, path: str) -> None:
+        if extra > 0 and self.used_bytes + extra > self.capacity_bytes:
+            raise OSError(errno.ENOSPC, "no space left", path)
 
     def _file(self, path: str) -> str:
         p = norm(path)
@@ -104,7 +117,10 @@ class RamFileSystem:
 
     def create(self, path: str, *, truncate: bool) -> None:
         p = self._new(path)
-        if truncate or p not in self.files:
+        if p not in self.files:
+            self._room(ENTRY_BYTES, path)
+            self.files[p] = bytearray()
+        elif truncate:
             self.files[p] = bytearray()
 
     def write(self, path: str, offset: int, data: bytes) -> None:
@@ -112,6 +128,7 @@ class RamFileSystem:
         if offset + len(data) > MAX_FILE_BYTES:
             raise OSError(errno.EFBIG, "file too large", path)
         content = self.files[p]
+        self._room(offset + len(data) - len(content), path)
         if offset > len(content):
             content.extend(bytes(offset - len(content)))
         content[offset : offset + len(data)] = data
@@ -125,6 +142,7 @@ class RamFileSystem:
             raise FileExistsError(errno.EEXIST, "exists", path)
         if _parent(p) not in self.dirs:
             raise FileNotFoundError(errno.ENOENT, "no such directory", path)
+        self._room(ENTRY_BYTES, path)
         self.dirs.add(p)
 
     def rmdir(self, path: str) -> None:
@@ -162,4 +180,5 @@ class RamFileSystem:
         if size < len(content):
             del content[size:]
         else:
+            self._room(size - len(content), path)
             content.extend(bytes(size - len(content)))

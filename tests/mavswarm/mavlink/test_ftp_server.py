@@ -11,7 +11,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.ftp import DirEntry, FtpServer, FtpServerConfig, Payload, crc32
+from mavswarm.mavlink.ftp import (
+    DirEntry,
+    FtpServer,
+    FtpServerConfig,
+    Payload,
+    RamFileSystem,
+    crc32,
+)
 from mavswarm.mavlink.ftp import protocol as p
 from mavswarm.mavlink.ftp.server import ftp_message
 
@@ -204,22 +211,18 @@ def test_a_failing_file_system_is_answered_fail() -> None:
         assert r.data == bytes([p.ERR_FAIL])
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    frames=st.lists(
-        st.tuples(
-            st.binary(min_size=0, max_size=251),
-            st.sampled_from([0, 1, 2, 3, 4, 5, 14, 15, 6, 128, 129, 200]),
-            st.integers(0, 0xFFFF),
-        ),
-        min_size=1,
-        max_size=12,
-    )
+FRAMES = st.lists(
+    st.tuples(
+        st.binary(min_size=0, max_size=251),
+        st.sampled_from([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 128, 129, 200]),
+        st.integers(0, 0xFFFF),
+    ),
+    min_size=1,
+    max_size=12,
 )
-def test_fuzz_random_payloads_never_raise_and_replies_encode(
-    frames: list[tuple[bytes, int, int]],
-) -> None:
-    s = FtpServer(FS, config=FtpServerConfig(burst_packets=3))
+
+
+def fuzz_server(s: FtpServer, frames: list[tuple[bytes, int, int]]) -> None:
     packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     for raw, opcode, seq in frames:
         b = bytearray(raw.ljust(251, b"\0"))
@@ -236,3 +239,21 @@ def test_fuzz_random_payloads_never_raise_and_replies_encode(
             reply = Payload.unpack(bytes(out.payload))
             assert reply.opcode in (p.ACK, p.NAK)
             assert reply.size <= p.MAX_DATA
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(frames=FRAMES)
+def test_fuzz_random_payloads_never_raise_and_replies_encode(
+    frames: list[tuple[bytes, int, int]],
+) -> None:
+    fuzz_server(FtpServer(FS, config=FtpServerConfig(burst_packets=3)), frames)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(frames=FRAMES)
+def test_fuzz_a_writable_server(frames: list[tuple[bytes, int, int]]) -> None:
+    fs = RamFileSystem(["/log"], capacity_bytes=100_000)
+    fs.create("/log/a.ulg", truncate=True)
+    fs.write("/log/a.ulg", 0, CONTENT)
+    fuzz_server(FtpServer(fs, config=FtpServerConfig(burst_packets=3)), frames)
+    assert fs.used_bytes <= 100_000

@@ -91,3 +91,18 @@ def test_ramfs_refusals_are_oserrors() -> None:
     assert fs.read("d/f") == b"\0\0\0"
     with pytest.raises(OSError, match="too large"):
         fs.write("d/f", 2**40, b"x")
+
+
+def test_capacity_bounds_what_clients_can_store() -> None:
+    fs = RamFileSystem(capacity_bytes=1000)
+    s = FtpServer(fs)
+    (r,) = ask(s, path_rq(0, p.CREATE_FILE, "/big"))
+    (r,) = ask(s, write_rq(1, r.session, 2**20, b"x"))  # a megabyte of zeros: refused
+    assert r.data == bytes([p.ERR_FAIL_ERRNO, errno.ENOSPC])
+    (r,) = ask(s, write_rq(2, 0, 0, b"y" * 200))
+    assert r.opcode == p.ACK
+    ask(s, Payload(3, 0, p.TERMINATE_SESSION, 0))
+    for i in range(20):
+        ask(s, path_rq(4 + i, p.CREATE_DIRECTORY, f"/d{i}"))
+    assert fs.used_bytes <= 1000
+    assert len(fs.dirs) < 20
