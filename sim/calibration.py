@@ -31,8 +31,8 @@ Accel (param5=1): gyros first (late ACCEPTED), then for each of the six position
 MAV_CMD_ACCELCAL_VEHICLE_POS (param1 = position) to the station; the station confirms with any
 COMMAND_ACK or with MAV_CMD_ACCELCAL_VEHICLE_POS of that position (ACCEPTED; another position
 FAILED), the sample takes ``sample_s``; at the end ``Calibration successful`` and
-ACCELCAL_VEHICLE_POS_SUCCESS. Other PREFLIGHT_CALIBRATION values are UNSUPPORTED (the compass
-is calibrated with MAV_CMD_DO_START_MAG_CAL, which the stub does not have).
+ACCELCAL_VEHICLE_POS_SUCCESS. Other PREFLIGHT_CALIBRATION values are UNSUPPORTED (ArduPilot
+calibrates the compass with MAV_CMD_DO_START_MAG_CAL: :mod:`sim.compass_cal`).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ from typing import Protocol
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.targeting import Address, Message, for_me, rule_for, source_of, targeted
+from sim import compass_cal
 
 INFO = mav.MAV_SEVERITY_INFO
 PX4_SIDES = ("back", "front", "left", "right", "up", "down")  # detect_orientation_str order
@@ -118,21 +119,26 @@ class Calibration:
         self._accel_step = 0  # ArduPilot: position awaited (1..6), 0 when not waiting
         self._station: Address = (0, 0)
         self._blocked = False  # ArduPilot: inside calibrate_gyros(), no command is answered
+        self.compass = compass_cal.CompassCalibration()  # ArduPilot's DO_START_MAG_CAL
 
     # -- machine interface -------------------------------------------------------------
 
     def drain(self) -> list[Message]:
-        out, self._out = self._out, []
+        out, self._out = self._out + self.compass.drain(), []
         return out
 
     def next_deadline(self) -> float | None:
-        return self._steps[0][0] if self._steps else None
+        times = [t for t in (self.compass.next_deadline(),) if t is not None]
+        if self._steps:
+            times.append(self._steps[0][0])
+        return min(times) if times else None
 
     def tick(self, now_s: float) -> list[object]:
         self._now = now_s
         while self._steps and self._steps[0][0] <= now_s:
             _, action = self._steps.popleft()
             action()
+        self.compass.tick(now_s)
         return []
 
     def takes(self, msg: Message) -> bool:
@@ -140,7 +146,7 @@ class Calibration:
         if msg.get_type() not in ("COMMAND_LONG", "COMMAND_INT"):
             return False
         ours = (mav.MAV_CMD_PREFLIGHT_CALIBRATION,) + (
-            () if self.px4 else (mav.MAV_CMD_ACCELCAL_VEHICLE_POS,)
+            () if self.px4 else (mav.MAV_CMD_ACCELCAL_VEHICLE_POS, *compass_cal.COMMANDS)
         )
         return int(msg.command) in ours and for_me(
             msg, self, rule_for(self.autopilot, "command", int(msg.command))
@@ -163,6 +169,11 @@ class Calibration:
         source = source_of(msg)
         if int(msg.command) == mav.MAV_CMD_ACCELCAL_VEHICLE_POS:
             self._ack(msg, self._accel_position(p[0]), source)
+            return []
+        if int(msg.command) in compass_cal.COMMANDS:
+            if self.v.armed and int(msg.command) == mav.MAV_CMD_DO_START_MAG_CAL:
+                self.v.text(mav.MAV_SEVERITY_NOTICE, "Disarm to allow compass calibration")
+            self._ack(msg, self.compass.command(int(msg.command), p, self.v.armed, now_s), source)
             return []
         result = self._px4_command(p) if self.px4 else self._ap_command(p, source, msg)
         if result is not None:

@@ -166,3 +166,48 @@ async def test_ardupilot_accel_calibration_dialogue() -> None:
             "Place vehicle nose UP and press any key.",
             "Place vehicle on its BACK and press any key.",
         ]
+
+
+async def test_ardupilot_compass_calibration_progress_report_accept() -> None:
+    async with running_sim(1, "ardupilot", speedup=10.0) as sim, ground(sim) as (conn, texts):
+        progress: list[tuple[int, int]] = []
+        reports: list[object] = []
+
+        async def listen() -> None:
+            async for msg in conn.messages("MAG_CAL_PROGRESS", "MAG_CAL_REPORT", sysid=1):
+                if msg.get_type() == "MAG_CAL_PROGRESS":
+                    progress.append((msg.cal_status, msg.completion_pct))
+                else:
+                    reports.append(msg)
+
+        task = asyncio.create_task(listen())
+        try:
+            start = mav.MAV_CMD_DO_START_MAG_CAL
+            ack = await conn.command_long(start, [0, 0, 0, 0, 0, 0, 0], target_system=1)
+            assert ack.result == mav.MAV_RESULT_ACCEPTED
+            await wait_until(lambda: bool(reports), T, "MAG_CAL_REPORT")
+            statuses = [s for s, _ in progress]
+            assert statuses[0] == mav.MAG_CAL_RUNNING_STEP_ONE
+            assert mav.MAG_CAL_RUNNING_STEP_TWO in statuses
+            assert statuses == sorted(statuses)
+            pcts = [pct for _, pct in progress]
+            assert pcts == sorted(pcts)
+            assert pcts[-1] < 100
+            report = reports[0]
+            assert report.cal_status == mav.MAG_CAL_SUCCESS  # type: ignore[attr-defined]
+            assert report.autosaved == 0  # type: ignore[attr-defined]
+            accept = mav.MAV_CMD_DO_ACCEPT_MAG_CAL
+            ack = await conn.command_long(accept, [0, 0, 0, 0, 0, 0, 0], target_system=1)
+            assert ack.result == mav.MAV_RESULT_ACCEPTED
+            assert sim.swarm.nodes[0].calibration.compass.saved
+            (v,) = conn.vehicles()
+            await v.arm()
+            with pytest.raises(CommandFailed):
+                await conn.command_long(start, [0, 0, 1, 0, 0, 0, 0], target_system=1)
+            await wait_until(
+                lambda: "Disarm to allow compass calibration" in texts, T, "refusal text"
+            )
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
