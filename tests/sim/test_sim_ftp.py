@@ -170,6 +170,9 @@ async def test_core_client_reads_ardupilot_params_and_mission() -> None:
             assert isinstance(ev, DownloadComplete)
             decoded = decode_param_pck(ev.data)
             assert decoded == pytest.approx(listed)
+            param_ftp = pytest.importorskip("MAVProxy.modules.lib.param_ftp")
+            theirs = param_ftp.ftp_param_decode(ev.data)  # MAVProxy's reader of param.pck
+            assert {n.decode(): v for n, v, _ in theirs.params} == pytest.approx(listed)
             assert decoded["WPNAV_SPEED"] == 777.0
             assert decoded["FS_EKF_ACTION"] == 2.0
 
