@@ -238,3 +238,26 @@ def test_px4_tree_and_unknown_paths() -> None:
     assert files.read("/fs/microsd/nope") is None
     bson = files.read("/fs/microsd/params")
     assert bson == struct.pack("<i", 21) + b"\x10MAV_SYS_ID\0" + struct.pack("<i", 1) + b"\0"
+
+
+def test_pymavlink_mavftp_reads_ardupilot_params_and_lists() -> None:
+    """pymavlink's MAVFTP (ArduPilot's own tools' client: 80-byte bursts) against the stub
+    process."""
+    mavftp = pytest.importorskip("pymavlink.mavftp")
+    from tests.sim.stub_process import stub_process, wait_heartbeat
+
+    with stub_process("--autopilot", "ardupilot", "--param", "WPNAV_SPEED=640") as stub:
+        m = stub.client(1)
+        wait_heartbeat(m)
+        ftp = mavftp.MAVFTP(m, 1, 1)
+        got: list[bytes] = []
+        ftp.cmd_get(["@PARAM/param.pck"], callback=lambda fh: got.append(fh.read()))
+        assert ftp.process_ftp_reply("OpenFileRO", timeout=10).return_code == 0
+        (data,) = got
+        decoded = mavftp.MAVFTP.ftp_param_decode(data)
+        values = {n.decode(): v for n, v, _ in decoded.params}
+        assert values["WPNAV_SPEED"] == 640.0
+        assert values == pytest.approx(decode_param_pck(data))
+        assert ftp.cmd_list(["@MISSION"]).return_code == 0  # it waits for the listing
+        assert {e.name for e in ftp.list_result} >= {"mission.dat", "fence.dat", "rally.dat"}
+        m.close()
