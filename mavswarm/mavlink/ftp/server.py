@@ -1,5 +1,5 @@
-"""The vehicle role of MAVLink FTP as a sans-IO state machine, serving a read-only virtual
-file system.
+"""The vehicle role of MAVLink FTP as a sans-IO state machine, serving a virtual file system
+(written to only when it is a :class:`~.ramfs.WritableFileSystem`).
 
 Reference: the MAVLink developer guide, "File Transfer Protocol (FTP)"
 (https://mavlink.io/en/services/ftp.html); PX4's ``MavlinkFTP`` (mavlink_ftp.cpp) and
@@ -12,9 +12,13 @@ ArduPilot's ``GCS_FTP`` (GCS_FTP.cpp) for the details the guide leaves open:
   again (PX4: ``payload->seq_number + 1 == _last_reply_seq``), so a lost OpenFileRO ACK does
   not turn into ``NoSessionsAvailable``; for a burst only its last packet is re-sent, as PX4
   does, and the client fills the rest from its gaps;
-* sessions: ``max_sessions`` open files (PX4 and ArduPilot: one); OpenFileRO with none free
-  is ``NoSessionsAvailable``, a read or terminate of a session that is not open
-  ``InvalidSession``; ResetSessions closes all; an open file is a snapshot of its bytes;
+* sessions (PX4's rule): ``max_sessions`` open files (PX4: one), numbered by the server from
+  0; OpenFileRO with none free is ``NoSessionsAvailable``, a read or terminate of a session
+  that is not open ``InvalidSession``; ResetSessions closes all; an open file is a snapshot of
+  its bytes. ArduPilot's ``GCS_FTP::Session::handle_request`` differs in its codes: ``Fail``
+  for an open while a file is open (unless idle for 3 s), ``FileNotFound`` for a read without
+  one, ``Fail`` for TruncateFile, bursts of up to 2000 packets ended by a NAK ``EOF``, a
+  WriteFile ACK without data; every client tested (MAVSDK, pymavlink's MAVFTP) handles both;
 * ListDirectory from entry ``offset``: as many ``F<name>\\t<size>`` / ``D<name>`` entries as
   fit in the 239 data bytes (an entry too long for one reply is sent as ``S``, skip), ``EOF``
   at or past the last entry, ``FileNotFound`` for a path that is not a directory;

@@ -116,7 +116,7 @@ def test_open_read_eof_terminate_and_sessions() -> None:
     assert struct.unpack("<I", r.data) == (772,)
     session = r.session
     (r,) = ask(s, path_rq(1, p.OPEN_FILE_RO, "/log/sub/b.txt"))
-    assert r.data == bytes([p.ERR_NO_SESSIONS_AVAILABLE])  # PX4 and ArduPilot: one session
+    assert r.data == bytes([p.ERR_NO_SESSIONS_AVAILABLE])  # PX4: one session
     (r,) = ask(s, Payload(2, session, p.READ_FILE, 239, offset=700))
     assert (r.opcode, r.offset, r.data) == (p.ACK, 700, CONTENT[700:])
     (r,) = ask(s, Payload(3, session, p.READ_FILE, 10, offset=5))
