@@ -41,7 +41,7 @@ from typing import Protocol
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
-from mavswarm.mavlink.ftp import DirEntry, RamFileSystem
+from mavswarm.mavlink.ftp import DirEntry, FtpServerConfig, RamFileSystem
 
 PARAM_MAGIC = 0x671B
 MISSION_MAGIC = 0x763D
@@ -286,3 +286,8 @@ def files_for(
     if autopilot == mav.MAV_AUTOPILOT_PX4:
         return px4_files(params, logs)
     return ardupilot_files(params, items, logs)
+
+
+def server_config(autopilot: int) -> FtpServerConfig:
+    """The FTP server's session and error rules of ``autopilot`` (a MAV_AUTOPILOT)."""
+    return FtpServerConfig(rules="px4" if autopilot == mav.MAV_AUTOPILOT_PX4 else "ardupilot")

@@ -138,7 +138,12 @@ class VehicleNode:
         self.files = ftp_files.files_for(
             vehicle.p.autopilot, self.params.params, self.mission.items
         )
-        self.ftp = mftp.FtpServer(self.files, system_id=sysid, component_id=COMPONENT_ID)
+        self.ftp = mftp.FtpServer(
+            self.files,
+            system_id=sysid,
+            component_id=COMPONENT_ID,
+            config=ftp_files.server_config(vehicle.p.autopilot),
+        )
         self.calibration = Calibration(
             vehicle, system_id=sysid, component_id=COMPONENT_ID, autopilot=vehicle.p.autopilot
         )

@@ -15,8 +15,8 @@ One operation at a time (``start_*`` raises :class:`FtpBusy` while one runs):
   is re-read with ReadFile, a gap at the end with a new burst; ``EOF`` before the announced
   size ends the file there (ArduPilot announces estimates for its generated files); then
   TerminateSession and :class:`DownloadComplete`. ``burst=False`` reads with ReadFile only.
-  A ``NoSessionsAvailable`` answer to the open (a session left open by a lost terminate) is
-  followed by one ResetSessions and a new open;
+  A ``NoSessionsAvailable`` (PX4) or ``Fail`` (ArduPilot) answer to the open (a session left
+  open by a lost terminate) is followed by one ResetSessions and a new open;
 * ``start_crc32(path)``: :class:`Crc32Complete`.
 
 A reply is taken when it answers the request in flight: ACK/NAK with ``req_opcode`` = its
@@ -294,9 +294,9 @@ class FtpClient:
                 return self._next_read(op, now_s)
             if rq.opcode == p.TERMINATE_SESSION:
                 return self._finish_download(op)
-            if (
+            if (  # PX4 says NoSessionsAvailable, ArduPilot Fail
                 rq.opcode == p.OPEN_FILE_RO
-                and error == p.ERR_NO_SESSIONS_AVAILABLE
+                and error in (p.ERR_NO_SESSIONS_AVAILABLE, p.ERR_FAIL)
                 and not op.reset_done
             ):
                 op.reset_done = True

@@ -12,13 +12,16 @@ ArduPilot's ``GCS_FTP`` (GCS_FTP.cpp) for the details the guide leaves open:
   again (PX4: ``payload->seq_number + 1 == _last_reply_seq``), so a lost OpenFileRO ACK does
   not turn into ``NoSessionsAvailable``; for a burst only its last packet is re-sent, as PX4
   does, and the client fills the rest from its gaps;
-* sessions (PX4's rule): ``max_sessions`` open files (PX4: one), numbered by the server from
-  0; OpenFileRO with none free is ``NoSessionsAvailable``, a read or terminate of a session
-  that is not open ``InvalidSession``; ResetSessions closes all; an open file is a snapshot of
-  its bytes. ArduPilot's ``GCS_FTP::Session::handle_request`` differs in its codes: ``Fail``
-  for an open while a file is open (unless idle for 3 s), ``FileNotFound`` for a read without
-  one, ``Fail`` for TruncateFile, bursts of up to 2000 packets ended by a NAK ``EOF``, a
-  WriteFile ACK without data; every client tested (MAVSDK, pymavlink's MAVFTP) handles both;
+* sessions, with ``rules="px4"`` (PX4's): ``max_sessions`` open files (PX4: one), numbered
+  by the server from 0; OpenFileRO, CreateFile or OpenFileWO with none free is
+  ``NoSessionsAvailable``, a read, write or terminate of a session that is not open (or of the
+  other mode) ``InvalidSession``; ResetSessions closes all; an open file is a snapshot of its
+  bytes. With ``rules="ardupilot"`` (``GCS_FTP::Session::handle_request``): one open file
+  whatever the session number (the reply keeps the client's), an open while a file is open is
+  ``Fail`` (an OpenFileRO first closes a file idle for 3 s), a read or write without an open
+  file ``FileNotFound`` and in the wrong mode ``Fail``, TerminateSession always ACK, a burst
+  that reaches the end is followed by a NAK ``EOF``, WriteFile's ACK carries no data and
+  TruncateFile is ``Fail``;
 * ListDirectory from entry ``offset``: as many ``F<name>\\t<size>`` / ``D<name>`` entries as
   fit in the 239 data bytes (an entry too long for one reply is sent as ``S``, skip), ``EOF``
   at or past the last entry, ``FileNotFound`` for a path that is not a directory;
@@ -46,7 +49,7 @@ import errno
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import mavswarm.mavlink.ftp.protocol as p
 from mavswarm.mavlink.dialect import mavlink as mav
@@ -65,10 +68,16 @@ class FileSystem(Protocol):
 
 @dataclass(frozen=True)
 class FtpServerConfig:
-    """``max_sessions``: files open at once; ``burst_packets``: packets per BurstReadFile."""
+    """``max_sessions``: files open at once; ``burst_packets``: packets per BurstReadFile;
+    ``rules``: whose session and error codes (``"px4"``, ``"ardupilot"``: see the module
+    docstring)."""
 
     max_sessions: int = 1
     burst_packets: int = 64
+    rules: Literal["px4", "ardupilot"] = "px4"
+
+
+ARDUPILOT_SESSION_TIMEOUT_S = 3.0  # GCS_FTP's FTP_SESSION_TIMEOUT: an idle open file is closed
 
 
 @dataclass(frozen=True)
@@ -106,6 +115,9 @@ class FtpServer:
         self.config = config or FtpServerConfig()
         self.target_rule = target_rule or ROUTING
         self._sessions: dict[int, _Session] = {}
+        self._ardupilot = self.config.rules == "ardupilot"
+        self._now_s = 0.0
+        self._last_send_s = 0.0
         self._last_request: tuple[Address, bytes] | None = None
         self._last_reply: p.Payload | None = None
         self._out: list[Message] = []
@@ -138,7 +150,9 @@ class FtpServer:
         if self._last_request == key and self._last_reply is not None:
             self._out.append(ftp_message(self._last_reply, source))
             return []
+        self._now_s = now_s
         replies = self._serve(request)
+        self._last_send_s = now_s
         self._last_request = key
         self._last_reply = replies[-1]
         self._out.extend(ftp_message(r, source) for r in replies)
@@ -155,7 +169,9 @@ class FtpServer:
             if op == p.NONE:
                 return [p.ack(rq, seq)]
             if op == p.TERMINATE_SESSION:
-                if self._sessions.pop(rq.session, None) is None:
+                if self._ardupilot:  # Session::close(): ACK whether a file was open or not
+                    self._sessions.clear()
+                elif self._sessions.pop(rq.session, None) is None:
                     return [p.nak(rq, seq, p.ERR_INVALID_SESSION)]
                 return [p.ack(rq, seq)]
             if op == p.RESET_SESSIONS:
@@ -200,17 +216,43 @@ class FtpServer:
         content = self.files.read(p.path_of(rq))
         if content is None:
             return p.nak(rq, seq, p.ERR_FILE_NOT_FOUND)
-        free = [s for s in range(self.config.max_sessions) if s not in self._sessions]
-        if not free:
-            return p.nak(rq, seq, p.ERR_NO_SESSIONS_AVAILABLE)
-        session = free[0]
+        session = self._new_session(rq)
+        if session is None:
+            return p.nak(rq, seq, self._busy_error)
         self._sessions[session] = _Session(p.path_of(rq), bytes(content))
         return p.ack(rq, seq, struct.pack("<I", len(content)), session=session)
 
-    def _read(self, rq: p.Payload, seq: int) -> list[p.Payload]:
+    @property
+    def _busy_error(self) -> int:
+        return p.ERR_FAIL if self._ardupilot else p.ERR_NO_SESSIONS_AVAILABLE
+
+    def _new_session(self, rq: p.Payload, *, idle_close: bool = True) -> int | None:
+        """A free session number (None: none): PX4 numbers them from 0; ArduPilot keeps the
+        client's and (for OpenFileRO) closes a file left open and idle for 3 s."""
+        if self._ardupilot:
+            idle = self._now_s - self._last_send_s > ARDUPILOT_SESSION_TIMEOUT_S
+            if self._sessions and idle and idle_close:
+                self._sessions.clear()
+            return None if self._sessions else rq.session
+        free = [s for s in range(self.config.max_sessions) if s not in self._sessions]
+        return free[0] if free else None
+
+    def _session(self, rq: p.Payload, *, writable: bool) -> _Session | int:
+        """The open session a read or write names, or the NAK code: PX4 ``InvalidSession``;
+        ArduPilot (one open file, whatever the number) ``FileNotFound`` without a file and
+        ``Fail`` in the wrong mode."""
+        if self._ardupilot:
+            s = next(iter(self._sessions.values()), None)
+            if s is None:
+                return p.ERR_FILE_NOT_FOUND
+            return s if s.writable == writable else p.ERR_FAIL
         s = self._sessions.get(rq.session)
-        if s is None or s.writable:
-            return [p.nak(rq, seq, p.ERR_INVALID_SESSION)]
+        return s if s is not None and s.writable == writable else p.ERR_INVALID_SESSION
+
+    def _read(self, rq: p.Payload, seq: int) -> list[p.Payload]:
+        s = self._session(rq, writable=False)
+        if isinstance(s, int):
+            return [p.nak(rq, seq, s)]
         content = s.content
         if rq.offset >= len(content):
             return [p.nak(rq, seq, p.ERR_EOF)]
@@ -227,6 +269,21 @@ class FtpServer:
             offset += len(data)
             if last:
                 break
+        if self._ardupilot and offset >= len(content):  # its next read returns 0: NAK EOF
+            end = out[-1]
+            eof = bytes([p.ERR_EOF])
+            out.append(
+                p.Payload(
+                    (end.seq + 1) & 0xFFFF,
+                    rq.session,
+                    p.NAK,
+                    1,
+                    rq.opcode,
+                    end.burst_complete,
+                    offset,
+                    eof,
+                )
+            )
         return out
 
     def _write(self, rq: p.Payload, seq: int) -> p.Payload:
@@ -238,18 +295,22 @@ class FtpServer:
             return p.nak(rq, seq, p.ERR_FAIL_ERRNO, p.EROFS)
         op, path = rq.opcode, p.path_of(rq)
         if op in (p.CREATE_FILE, p.OPEN_FILE_WO):
-            free = [s for s in range(self.config.max_sessions) if s not in self._sessions]
-            if not free:
-                return p.nak(rq, seq, p.ERR_NO_SESSIONS_AVAILABLE)
+            session = self._new_session(rq, idle_close=False)
+            if session is None:
+                return p.nak(rq, seq, self._busy_error)
             fs.create(path, truncate=op == p.CREATE_FILE)
-            self._sessions[free[0]] = _Session(path, b"", writable=True)
-            return p.ack(rq, seq, session=free[0])
+            self._sessions[session] = _Session(path, b"", writable=True)
+            return p.ack(rq, seq, session=session)
         if op == p.WRITE_FILE:
-            s = self._sessions.get(rq.session)
-            if s is None or not s.writable:
-                return p.nak(rq, seq, p.ERR_INVALID_SESSION)
+            s = self._session(rq, writable=True)
+            if isinstance(s, int):
+                return p.nak(rq, seq, s)
             fs.write(s.path, rq.offset, rq.data)
+            if self._ardupilot:  # GCS_FTP acknowledges the offset, without data
+                return p.ack(rq, seq, offset=rq.offset)
             return p.ack(rq, seq, struct.pack("<I", len(rq.data)))
+        if op == p.TRUNCATE_FILE and self._ardupilot:
+            return p.nak(rq, seq, p.ERR_FAIL)  # "Unsupported FTP" in GCS_FTP
         if op == p.REMOVE_FILE:
             fs.remove(path)
         elif op == p.CREATE_DIRECTORY:

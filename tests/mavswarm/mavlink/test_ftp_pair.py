@@ -41,11 +41,14 @@ LOSSY = [
 ]
 
 
-def run(cfg: LinkConfig, start: str, path: str, **kw: object) -> tuple[object, FtpServer]:
+def run(
+    cfg: LinkConfig, start: str, path: str, rules: str = "px4", **kw: object
+) -> tuple[object, FtpServer]:
     client = FtpClient(
         system_id=255, component_id=190, config=FtpClientConfig(timeout_s=0.3, retries=8)
     )
-    server = FtpServer(DictFS(FILES), config=FtpServerConfig(burst_packets=16))
+    server_cfg = FtpServerConfig(burst_packets=16, rules=rules)  # type: ignore[arg-type]
+    server = FtpServer(DictFS(FILES), config=server_cfg)
     link, ground, _, clock = make_pair([client], [server], cfg)
     getattr(client, start)(path, target=(1, 1), now_s=0.0, **kw)
     pump(link, clock, until=lambda: not client.busy and link.in_flight() == 0)
@@ -64,8 +67,9 @@ def test_list_directory(cfg: LinkConfig) -> None:
 
 @pytest.mark.parametrize("cfg", LOSSY)
 @pytest.mark.parametrize("burst", [True, False], ids=["burst", "read"])
-def test_download(cfg: LinkConfig, burst: bool) -> None:
-    event, server = run(cfg, "start_download", "/fs/microsd/big.bin", burst=burst)
+@pytest.mark.parametrize("rules", ["px4", "ardupilot"])
+def test_download(cfg: LinkConfig, burst: bool, rules: str) -> None:
+    event, server = run(cfg, "start_download", "/fs/microsd/big.bin", rules, burst=burst)
     assert isinstance(event, DownloadComplete), event
     assert event.data == BIG
     assert server.open_sessions == ()  # terminated (or reset by the next open)
@@ -109,8 +113,9 @@ def test_silent_server_times_out_and_busy_is_refused() -> None:
     assert not client.busy
 
 
-def test_a_session_left_open_is_reset_once() -> None:
-    server = FtpServer(DictFS(FILES))
+@pytest.mark.parametrize("rules", ["px4", "ardupilot"])
+def test_a_session_left_open_is_reset_once(rules: str) -> None:
+    server = FtpServer(DictFS(FILES), config=FtpServerConfig(rules=rules))  # type: ignore[arg-type]
     ask(server, path_rq(0, p.OPEN_FILE_RO, "/fs/microsd/empty"), src=(250, 1))
     assert server.open_sessions == (0,)  # another station opened it and never terminated
     client = FtpClient(system_id=255, component_id=190)

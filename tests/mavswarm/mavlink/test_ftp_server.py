@@ -196,6 +196,49 @@ def test_addressing_and_replies_of_other_servers_are_ignored() -> None:
     assert len(s.drain()) == 1
 
 
+def test_ardupilot_rules_for_sessions_and_bursts() -> None:
+    s = FtpServer(FS, config=FtpServerConfig(rules="ardupilot", burst_packets=8))
+    (r,) = ask(s, Payload(0, 7, p.READ_FILE, 10))
+    assert r.data == bytes([p.ERR_FILE_NOT_FOUND])  # no open file
+    (r,) = ask(s, Payload(1, 7, p.OPEN_FILE_RO, 11, data=b"/log/a.ulg\0"))
+    assert (r.opcode, r.session) == (p.ACK, 7)  # the client's session number
+    (r,) = ask(s, Payload(2, 7, p.OPEN_FILE_RO, 15, data=b"/log/sub/b.txt\0"))
+    assert r.data == bytes([p.ERR_FAIL])  # one open file
+    rs = ask(s, Payload(3, 7, p.BURST_READ_FILE, 239, offset=500))
+    assert [(x.opcode, x.seq, x.offset) for x in rs] == [
+        (p.ACK, 4, 500),
+        (p.ACK, 5, 739),
+        (p.NAK, 6, 772),
+    ]
+    assert rs[-1].data == bytes([p.ERR_EOF])
+    (r,) = ask(s, Payload(4, 9, p.TERMINATE_SESSION, 0))
+    assert r.opcode == p.ACK
+    (r,) = ask(s, Payload(5, 9, p.TERMINATE_SESSION, 0))
+    assert r.opcode == p.ACK  # nothing open: still ACK
+    ask(s, Payload(6, 3, p.OPEN_FILE_RO, 11, data=b"/log/a.ulg\0"))
+    msg = wire(
+        ftp_message(Payload(7, 3, p.OPEN_FILE_RO, 15, data=b"/log/sub/b.txt\0"), (1, 1)), *GCS
+    )
+    s.handle(msg, 10.0)  # the first file was left idle for more than 3 s: it is closed
+    (r,) = [Payload.unpack(bytes(m.payload)) for m in s.drain()]
+    assert (r.opcode, r.data) == (p.ACK, struct.pack("<I", 5))
+
+
+def test_ardupilot_rules_for_writes() -> None:
+    fs = RamFileSystem(["/APM"])
+    s = FtpServer(fs, config=FtpServerConfig(rules="ardupilot"))
+    (r,) = ask(s, Payload(0, 4, p.CREATE_FILE, 10, data=b"/APM/x.lua"))
+    assert (r.opcode, r.session) == (p.ACK, 4)
+    (r,) = ask(s, Payload(1, 4, p.WRITE_FILE, 3, offset=0, data=b"abc"))
+    assert (r.opcode, r.size, r.offset) == (p.ACK, 0, 0)
+    (r,) = ask(s, Payload(2, 4, p.READ_FILE, 3))
+    assert r.data == bytes([p.ERR_FAIL])  # a write session
+    ask(s, Payload(3, 4, p.TERMINATE_SESSION, 0))
+    (r,) = ask(s, Payload(4, 4, p.TRUNCATE_FILE, 10, data=b"/APM/x.lua"))
+    assert r.data == bytes([p.ERR_FAIL])
+    assert fs.read("/APM/x.lua") == b"abc"
+
+
 class BrokenFS:
     def list_dir(self, path: str) -> Sequence[DirEntry] | None:
         raise RuntimeError("disk on fire")
@@ -250,10 +293,11 @@ def test_fuzz_random_payloads_never_raise_and_replies_encode(
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(frames=FRAMES)
-def test_fuzz_a_writable_server(frames: list[tuple[bytes, int, int]]) -> None:
+@given(frames=FRAMES, rules=st.sampled_from(["px4", "ardupilot"]))
+def test_fuzz_a_writable_server(frames: list[tuple[bytes, int, int]], rules: str) -> None:
     fs = RamFileSystem(["/log"], capacity_bytes=100_000)
     fs.create("/log/a.ulg", truncate=True)
     fs.write("/log/a.ulg", 0, CONTENT)
-    fuzz_server(FtpServer(fs, config=FtpServerConfig(burst_packets=3)), frames)
+    cfg = FtpServerConfig(burst_packets=3, rules=rules)  # type: ignore[arg-type]
+    fuzz_server(FtpServer(fs, config=cfg), frames)
     assert fs.used_bytes <= 100_000
