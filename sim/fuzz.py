@@ -13,8 +13,9 @@ Categories (each datagram is one of them):
 - ``random_bytes``: 1..300 random bytes (sometimes starting with a magic byte);
 - ``random_frames``: well-formed MAVLink 2 frames (valid CRC) of a random message id of the
   dialect, random payload of random length, random sender;
-- ``truncated``: real messages the stub handles (commands, missions, parameters, setpoints,
-  MAVLink FTP requests), their payload cut short and the CRC recomputed;
+- ``truncated``: real messages the stub handles (commands, calibration commands, missions,
+  parameters, setpoints, MAVLink FTP requests), their payload cut short and the CRC
+  recomputed;
 - ``extreme_values``: SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT, PARAM_SET, COMMAND_LONG/INT,
   SET_MODE, MISSION_ITEM_INT with NaN, infinities, float32 extremes, denormals and integer
   extremes, and MANUAL_CONTROL / RC_CHANNELS_OVERRIDE at their integer extremes, addressed to
@@ -79,14 +80,16 @@ _COMMANDS = (
     mav.MAV_CMD_REQUEST_CAMERA_INFORMATION,
     mav.MAV_CMD_REQUEST_CAMERA_IMAGE_CAPTURE,
     mav.MAV_CMD_SET_CAMERA_MODE,
-    mav.MAV_CMD_PREFLIGHT_CALIBRATION,
-    mav.MAV_CMD_ACCELCAL_VEHICLE_POS,
-    mav.MAV_CMD_DO_START_MAG_CAL,
-    mav.MAV_CMD_DO_ACCEPT_MAG_CAL,
     0,
     65535,
 )
 _FTP_PATHS = (b"/", b"@PARAM/param.pck", b"@MISSION/mission.dat", b"/fs/microsd/params", b"x" * 300)
+_CALIBRATION_COMMANDS = (  # sim/calibration.py, sim/compass_cal.py
+    mav.MAV_CMD_PREFLIGHT_CALIBRATION,
+    mav.MAV_CMD_ACCELCAL_VEHICLE_POS,
+    mav.MAV_CMD_DO_START_MAG_CAL,
+    mav.MAV_CMD_DO_ACCEPT_MAG_CAL,
+)
 _PARAMS = (
     b"WPNAV_SPEED",
     b"WPNAV_ACCEL",
@@ -237,6 +240,14 @@ class Generator:
             return mav.MAVLink_mission_set_current_message(t, 1, r.randint(0, 5))
         if kind == 6:
             return mav.MAVLink_mission_request_int_message(t, 1, r.randint(0, 5), 0)
+        if kind == 7 and r.random() < 0.3:  # calibration, with plausible parameters
+            return mav.MAVLink_command_long_message(
+                t,
+                1,
+                r.choice(_CALIBRATION_COMMANDS),
+                0,
+                *[float(r.randint(0, 4)) for _ in range(7)],
+            )
         if r.random() < 0.5:  # MAVLink FTP: a request with a random opcode, session and path
             path = r.choice(_FTP_PATHS)[:239]
             head = struct.pack(
