@@ -147,6 +147,30 @@ async def test_mavsdk_lists_and_downloads_on_px4(tmp_path: Path) -> None:
             assert files.read("/fs/microsd/params") == bson
 
 
+async def test_mavsdk_on_ardupilot_with_its_session_rules(tmp_path: Path) -> None:
+    """MAVSDK against the ArduCopter personality (GCS_FTP's codes, the trailing NAK EOF of a
+    burst): listing, a burst download, an upload into APM/ and a CRC comparison."""
+    async with running_sim(1, "ardupilot", speedup=2.0) as sim:
+        files = sim.swarm.nodes[0].files
+        files.logs = FakeLogs({"/APM/LOGS/00000001.BIN": ULG})
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://127.0.0.1:{sim.gcs_port}")
+            system = await m.first_autopilot(timeout_s=T)
+            f = FtpAsync(system)
+            root = await asyncio.wait_for(f.list_directory("/"), T)
+            assert sorted(e.name for e in root.entries) == ["@MISSION", "@PARAM", "APM"]
+            async for _ in f.download("/APM/LOGS/00000001.BIN", str(tmp_path), True):
+                pass
+            assert (tmp_path / "00000001.BIN").read_bytes() == ULG
+            script = tmp_path / "hello.lua"
+            script.write_bytes(b"return 1")
+            async for _ in f.upload(str(script), "/APM"):
+                pass
+            assert files.read("APM/hello.lua") == b"return 1"
+            assert await f.are_files_identical(str(script), "/APM/hello.lua")
+
+
 async def test_core_client_reads_ardupilot_params_and_mission() -> None:
     async with running_sim(1, "ardupilot", speedup=2.0) as sim:
         sim.swarm.nodes[0].files.logs = FakeLogs({"/APM/LOGS/00000001.BIN": ULG})
