@@ -25,6 +25,7 @@ import numpy as np
 from mavswarm.mavlink import command as mcmd
 from mavswarm.mavlink import ftp as mftp
 from mavswarm.mavlink import intervals as mint
+from mavswarm.mavlink import logs as mlogs
 from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink import params as mpar
 from mavswarm.mavlink.dialect import mavlink as mav
@@ -34,6 +35,7 @@ from sim import telemetry as tm
 from sim.calibration import Calibration
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
+from sim.logs.store import VehicleLogStore
 from sim.vehicle import UNSUPPORTED, Vehicle
 
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
@@ -94,7 +96,14 @@ def _typed(value: float, param_type: int) -> int | float:
 class VehicleNode:
     """Protocol machines and telemetry of one vehicle."""
 
-    def __init__(self, context: NodeContext, vehicle: Vehicle, *, min_interval_s: float) -> None:
+    def __init__(
+        self,
+        context: NodeContext,
+        vehicle: Vehicle,
+        *,
+        min_interval_s: float,
+        log_store: VehicleLogStore | None = None,
+    ) -> None:
         self.sw = context
         self.v = vehicle
         sysid = vehicle.system_id
@@ -134,9 +143,10 @@ class VehicleNode:
             component_id=COMPONENT_ID,
             autopilot=vehicle.p.autopilot,
         )
-        # MAVLink FTP (sim/ftp_files.py); a flight-log store is attached as ``files.logs``
+        # MAVLink FTP (sim/ftp_files.py): the flight logs are listed there too
+        self.log_store = log_store
         self.files = ftp_files.files_for(
-            vehicle.p.autopilot, self.params.params, self.mission.items
+            vehicle.p.autopilot, self.params.params, self.mission.items, log_store
         )
         self.ftp = mftp.FtpServer(
             self.files,
@@ -154,6 +164,15 @@ class VehicleNode:
             self.ftp,
             self.calibration,
         )
+        if log_store is not None:  # LOG_* (docs/sim.md, "Flight logs")
+            self.logs = mlogs.LogServer(
+                log_store,
+                system_id=sysid,
+                component_id=COMPONENT_ID,
+                autopilot=vehicle.p.autopilot,
+                armed=lambda: vehicle.armed,
+            )
+            self.machines += (self.logs,)
 
     # -- incoming ----------------------------------------------------------------------------
 
@@ -262,6 +281,8 @@ class VehicleNode:
         while texts:
             severity, text = texts.popleft()
             self.out.append(tm.statustext(severity, text))
+            if self.log_store is not None:
+                self.log_store.recorder.text(self.v.i, self.sw.clock.now_s, severity, text)
 
     def next_telemetry_s(self) -> float:
         d = self.intervals.next_due_s()

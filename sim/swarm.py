@@ -35,6 +35,7 @@ from sim import camera, gps, physics, world
 from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
+from sim.logs import FlightLogConfig, FlightRecorder, VehicleLogStore
 from sim.node import VehicleNode
 from sim.personality import PERSONALITIES, param_problem
 from sim.services import VehicleServices
@@ -69,6 +70,7 @@ class SwarmConfig:
     telemetry: bool = True
     gps_fix_delay_s: float = 0.0  # no fix (and no home) until then, as a GPS cold start
     camera: bool = False  # each vehicle carries a MAVLink camera, component 100 (sim.camera)
+    flight_log: FlightLogConfig = field(default_factory=FlightLogConfig)  # sim.logs
 
 
 def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, float]]:
@@ -161,6 +163,7 @@ class Swarm:
         )
         self.vehicles: list[Vehicle] = []
         self.nodes: list[VehicleNode] = []
+        self.flight_logs = FlightRecorder(self, cfg.flight_log, cfg.physics.dt_s)
         for i, spec in enumerate(cfg.vehicles):
             if spec.autopilot not in PERSONALITIES:
                 raise ValueError(
@@ -188,7 +191,10 @@ class Swarm:
                 "BATT_CAPACITY", params.get("BAT1_CAPACITY", 5000.0)
             )
             self.vehicles.append(v)
-            self.nodes.append(VehicleNode(self, v, min_interval_s=cfg.physics.dt_s))
+            store = VehicleLogStore(self.flight_logs, i, v, self.geo)
+            self.nodes.append(
+                VehicleNode(self, v, min_interval_s=cfg.physics.dt_s, log_store=store)
+            )
         self._waiting_for_fix = cfg.gps_fix_delay_s > 0
         if self._waiting_for_fix:
             for v in self.vehicles:
@@ -282,6 +288,8 @@ class Swarm:
             self._telemetry()
         if steps % cfg.log_every == 0:
             self.log.sample()
+        if steps % self.flight_logs.every_steps == 0:
+            self.flight_logs.sample()
 
     def _control(self) -> None:
         cfg = self.cfg
