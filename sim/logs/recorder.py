@@ -39,7 +39,7 @@ COL = {name: k for k, name in enumerate(COLUMNS)}
 @dataclass(frozen=True)
 class FlightLogConfig:
     rate_hz: float = 10.0  # samples per second (rounded to whole physics steps)
-    max_samples: int = 36_000  # per vehicle, all its logs together (1 h at 10 Hz)
+    max_samples: int = 18_000  # per vehicle, all its logs together (30 min at 10 Hz)
     max_texts: int = 500  # per log
     block_samples: int = 128  # samples buffered for all vehicles before they move per log
 

@@ -10,9 +10,10 @@ Naming and numbering per autopilot:
 * ArduPilot (``AP_Logger_File``): ``/APM/LOGS/00000001.BIN``, ... (the vehicle's log number),
   log ids 1, 2, ... oldest first (``AP_Logger_MAVLinkLogTransfer``: id 1 is the oldest log).
 
-A log is encoded when it is listed or read (:mod:`sim.logs.ulog`, :mod:`sim.logs.dataflash`)
-and the bytes are kept until the log changes, so the size a listing reports is the size a
-download of the same state gets; the log being written is readable as it is so far.
+A log is encoded when it is listed or read (:mod:`sim.logs.ulog`, :mod:`sim.logs.dataflash`);
+the size of every log and the bytes of the last one encoded are kept until that log changes,
+so the size a listing reports is the size a download of the same state gets (a closed log never
+changes); the log being written is readable as it is so far.
 """
 
 from __future__ import annotations
@@ -55,7 +56,9 @@ class VehicleLogStore:
         self.geo = geo
         self.px4 = vehicle.p.name == "px4"
         self.first_id = 0 if self.px4 else 1
-        self._cache: dict[int, tuple[tuple[int, int, bool], bytes]] = {}
+        # sizes of every log as last encoded, the bytes of the last one only (memory)
+        self._sizes: dict[int, tuple[tuple[int, int, bool], int]] = {}
+        self._last: tuple[int, tuple[int, int, bool], bytes] | None = None
 
     def _path(self, log: FlightLog) -> str:
         if self.px4:
@@ -64,19 +67,26 @@ class VehicleLogStore:
         return f"/APM/LOGS/{log.number:08d}.BIN"
 
     def _encoded(self, log: FlightLog) -> bytes:
-        hit = self._cache.get(log.number)
-        if hit is not None and hit[0] == log.version:
-            return hit[1]
+        last = self._last
+        if last is not None and last[0] == log.number and last[1] == log.version:
+            return last[2]
         flight = self.flight(log)
         data = encode_ulog(flight) if self.px4 else encode_dataflash(flight)
-        self._cache[log.number] = (log.version, data)
+        self._last = (log.number, log.version, data)
+        self._sizes[log.number] = (log.version, len(data))
         return data
+
+    def _size(self, log: FlightLog) -> int:
+        hit = self._sizes.get(log.number)
+        if hit is not None and hit[0] == log.version:
+            return hit[1]
+        return len(self._encoded(log))
 
     def _logs(self) -> tuple[FlightLog, ...]:
         logs = self.recorder.logs_of(self.index)
         numbers = {lg.number for lg in logs}
-        for k in [k for k in self._cache if k not in numbers]:
-            del self._cache[k]
+        for k in [k for k in self._sizes if k not in numbers]:
+            del self._sizes[k]
         return logs
 
     # -- the store interface -----------------------------------------------------------------
@@ -87,7 +97,7 @@ class VehicleLogStore:
                 self.first_id + k,
                 self._path(log),
                 int(log.start_unix_s),
-                len(self._encoded(log)),
+                self._size(log),
             )
             for k, log in enumerate(self._logs())
         )
