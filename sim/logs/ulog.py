@@ -20,6 +20,7 @@ level ``'0' + MAV_SEVERITY`` (PX4's ``mavlink_log`` levels are the same numbers)
 
 from __future__ import annotations
 
+import math
 import struct
 
 import numpy as np
@@ -158,7 +159,8 @@ def _param(name: str, value: float, ptype: int) -> bytes:
     if ptype == mav.MAV_PARAM_TYPE_REAL32:
         k, v = f"float {name}".encode(), struct.pack("<f", value)
     else:
-        k, v = f"int32_t {name}".encode(), struct.pack("<i", round(value))
+        as_int = round(value) if math.isfinite(value) else 0
+        k, v = f"int32_t {name}".encode(), struct.pack("<i", max(-(2**31), min(as_int, 2**31 - 1)))
     return _msg(b"P", bytes([len(k)]) + k + v)
 
 

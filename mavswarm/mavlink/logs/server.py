@@ -21,9 +21,10 @@ last one may be shorter, and a request at or beyond the end gets one ``LOG_DATA`
 ``LOG_REQUEST_END`` stops the transfer. The stream is paced: at most
 ``LogServerConfig.chunks_per_tick`` LOG_DATA per :meth:`LogServer.tick` (ArduPilot SITL sends 40
 per call of ``handle_log_sending``; PX4 fills its link's transmit buffer), the first batch at
-once. A log's bytes are taken from the store once per transfer (``content``), so a log still
-being written downloads as it was when the transfer of that id began; a new
-``LOG_REQUEST_LIST`` takes a fresh snapshot.
+once. A log's bytes are taken from the store (``content``) at the first request for it after a
+listing and kept while that log is downloaded, so a log still being written downloads as it
+was then (the ranges of one download fit together); a new ``LOG_REQUEST_LIST`` takes fresh
+ones.
 
 Addressing: PX4 needs ``target_system`` to be the own id (as its parameter protocol), ArduPilot
 also takes a broadcast (its routing rule, :mod:`mavswarm.mavlink.targeting`).
@@ -215,9 +216,10 @@ class LogServer:
         data = self._data.get(log_id)
         if data is None:
             try:
-                data = self._data[log_id] = bytes(self.store.content(log_id))
+                data = bytes(self.store.content(log_id))
             except KeyError:
                 return [LogTransferRefused("bad_id", source)]
+            self._data = {log_id: data}  # one snapshot at a time (memory)
         ofs = max(0, int(msg.ofs))
         left = max(0, min(int(msg.count), len(data) - ofs))
         self._sending = (log_id, ofs, left)
