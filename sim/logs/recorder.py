@@ -5,8 +5,9 @@ default; ArduPilot ``LOG_DISARMED`` 0, its default: a new numbered log at arming
 Recording is cheap and vectorised over the vehicles: every ``FlightLogConfig.rate_hz`` the
 swarm's arrays (position estimate, velocity, attitude) are copied into one float32 block of
 ``(block_samples, vehicles, columns)``; per vehicle in Python are only its battery and GPS
-state (armed vehicles only), the arm/disarm transitions and, when the block is full, the move
-of each armed vehicle's rows into its open log. Buffers are bounded: a vehicle's logs hold at
+state (armed vehicles only, at ``slow_rate_hz`` and at arming, held in between), the
+arm/disarm transitions and, when the block is full, the move of each armed vehicle's rows into
+its open log. Buffers are bounded: a vehicle's logs hold at
 most ``max_samples`` samples together (the oldest closed log is dropped first, as both
 autopilots delete the oldest logs when the card is full; a single log that reaches the bound
 stops growing) and ``max_texts`` texts each. Encoding happens only when a log is listed or
@@ -34,6 +35,7 @@ FloatArray = npt.NDArray[np.float64]
 COLUMNS: tuple[str, ...] = ("n", "e", "d", "vn", "ve", "vd", "roll", "pitch", "yaw")
 COLUMNS += ("volts", "amps", "rem", "fix", "sats")
 COL = {name: k for k, name in enumerate(COLUMNS)}
+SLOW = COL["volts"]  # the columns from here on are sampled at FlightLogConfig.slow_rate_hz
 
 
 @dataclass(frozen=True)
@@ -42,10 +44,13 @@ class FlightLogConfig:
     max_samples: int = 18_000  # per vehicle, all its logs together (30 min at 10 Hz)
     max_texts: int = 500  # per log
     block_samples: int = 128  # samples buffered for all vehicles before they move per log
+    slow_rate_hz: float = 1.0  # battery and GPS state (per vehicle in Python), held between
 
     def __post_init__(self) -> None:
         if not 0.1 <= self.rate_hz <= 100.0:
             raise ValueError(f"rate_hz must be within 0.1..100, got {self.rate_hz}")
+        if not 0 < self.slow_rate_hz <= self.rate_hz:
+            raise ValueError(f"slow_rate_hz must be within 0..rate_hz, got {self.slow_rate_hz}")
         if self.max_samples < 1 or self.max_texts < 0 or self.block_samples < 1:
             raise ValueError("max_samples and block_samples must be >= 1, max_texts >= 0")
 
@@ -113,6 +118,9 @@ class FlightRecorder:
         n = source.n
         self.n = n
         self.every_steps = max(1, round(1.0 / (cfg.rate_hz * dt_s)))
+        self._slow_every = max(1, round(cfg.rate_hz / cfg.slow_rate_hz))
+        self._slow = np.zeros((n, len(COLUMNS) - SLOW), np.float32)  # the held slow columns
+        self._samples = 0
         b = cfg.block_samples
         self._block = np.zeros((b, n, len(COLUMNS)), np.float32)
         self._t = np.zeros(b)
@@ -152,10 +160,13 @@ class FlightRecorder:
         row[:, 6] = src.roll_rad
         row[:, 7] = src.pitch_rad
         row[:, 8] = st.yaw_rad
-        for i in np.nonzero(armed)[0]:
+        slow = self._samples % self._slow_every == 0
+        self._samples += 1
+        for i in np.nonzero(armed if slow else armed & changed)[0]:
             v = vehicles[int(i)]
             volts, amps, rem = src.battery(v)
-            row[i, 9:14] = (volts, amps, rem, v.gps_fix_type, v.satellites)
+            self._slow[i] = (volts, amps, rem, v.gps_fix_type, v.satellites)
+        row[:, SLOW:] = self._slow
         self._t[k] = now
         self._armed[k] = armed
         self._k = k + 1

@@ -11,7 +11,8 @@ subscriptions, ``D`` data, ``L`` logged strings). Every format starts with
 The topics and their fields are PX4 v1.14's uORB messages (``msg/*.msg``) of the same names,
 reduced to what the stub knows: ``vehicle_local_position``, ``vehicle_global_position``,
 ``vehicle_attitude``, ``vehicle_status``, ``battery_status``, ``vehicle_gps_position`` (a
-``sensor_gps``; 1.14's integer ``lat``/``lon``/``alt``), all at the recorder's rate. Info keys
+``sensor_gps``; 1.14's integer ``lat``/``lon``/``alt``, and ``time_utc_usec``, where Flight
+Review takes the flight's date from), all at the recorder's rate. Info keys
 as PX4's logger writes them (``logger/logger.cpp``, ``write_version``): ``sys_name``,
 ``ver_hw``, ``ver_sw``, ``ver_sw_release``, ``sys_os_name``, ``sys_uuid``, ``time_ref_utc``;
 every parameter at arming as ``P``; every STATUSTEXT as an ``L`` message with the kernel-style
@@ -117,6 +118,7 @@ TOPICS: dict[str, tuple[Column, ...]] = {
     ),
     "vehicle_gps_position": _topic(
         ("timestamp_sample", "<u8"),
+        ("time_utc_usec", "<u8"),
         ("device_id", "<u4"),
         ("lat", "<i4"),
         ("lon", "<i4"),
@@ -215,6 +217,7 @@ def _values(f: Flight) -> dict[str, dict[str, object]]:
         },
         "vehicle_gps_position": {
             "timestamp": ts, "timestamp_sample": ts, "device_id": 0,
+            "time_utc_usec": us(f.t_s + (f.start_unix_s - f.start_s)),
             "lat": saturate(f.lat_deg * 1e7, "<i4"), "lon": saturate(f.lon_deg * 1e7, "<i4"),
             "alt": saturate(f.alt_amsl_m * 1e3, "<i4"), "eph": 0.8, "epv": 1.2,
             "vel_m_s": np.hypot(vn, ve), "vel_n_m_s": vn, "vel_e_m_s": ve, "vel_d_m_s": vd,
