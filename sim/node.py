@@ -236,6 +236,9 @@ class VehicleNode:
             self.v.mission_replaced()
         elif isinstance(event, mmis.CurrentChanged):
             self.v.mission_current_changed(event.seq)
+        elif isinstance(event, mpar.ParamChanged) and self.log_store is not None:
+            p = event.param
+            self.log_store.recorder.param_changed(self.v.i, self.sw.clock.now_s, p.name, p.value)
 
     def _collect(self) -> None:
         for machine in self.machines:

@@ -8,9 +8,10 @@ give the units and multipliers of every column. The message names, formats, colu
 below are Copter 4.5's (``LogStructure.h``, ``AP_GPS_Backend``/``AP_AHRS_Logging``,
 ``AP_BattMonitor_Logging``, ``Copter/Log.cpp``), reduced to what the stub knows; the type
 numbers are the stub's (a reader takes them from ``FMT``). Written: ``PARM`` (every parameter
-at arming), ``MSG`` (every STATUSTEXT, and the firmware line first), ``MODE`` at the start and
-at each change, ``EV`` ARMED (10) at the start and DISARMED (11) at the end, and per sample
-``GPS``, ``POS``, ``ATT``, ``BAT`` and ``CTUN``.
+at arming with its default, and each change by PARAM_SET at its time, as ``GCS_Param`` calls
+``Write_Parameter``), ``MSG`` (every STATUSTEXT, and the firmware line first), ``MODE`` at the
+start and at each change, ``EV`` ARMED (10) at the start and DISARMED (11) at the end, and per
+sample ``GPS``, ``POS``, ``ATT``, ``BAT`` and ``CTUN``.
 """
 
 from __future__ import annotations
@@ -174,7 +175,8 @@ def encode(f: Flight) -> bytes:
     out = _definitions()
     out.append(record("MSG", t0, f"ArduCopter V{major}.{minor}.{patch} (mavswarm-sim)"))
     out.append(record("MSG", t0, f"Frame: QUAD/X, log {f.number}"))
-    out += [record("PARM", t0, name, value, value) for name, value, _ in f.params]
+    dflt = f.param_defaults
+    out += [record("PARM", t0, name, value, dflt.get(name, value)) for name, value, _ in f.params]
     events: list[tuple[float, bytes]] = []
     mode0 = f.modes[0]
     events.append((f.start_s, record("MODE", t0, mode0[1], mode0[1], MODE_REASON_GCS_COMMAND)))
@@ -183,6 +185,8 @@ def encode(f: Flight) -> bytes:
         events.append((t, record("MODE", int(us(t)), num, num, MODE_REASON_GCS_COMMAND)))
     for t, _, text in f.texts:
         events.append((t, record("MSG", int(us(t)), text)))
+    for t, name, value in f.param_changes:  # GCS_Param: Write_Parameter on every set
+        events.append((t, record("PARM", int(us(t)), name, value, dflt.get(name, value))))
     if f.closed:
         events.append((f.end_s, record("EV", int(us(f.end_s)), EV_DISARMED)))
     return b"".join(out) + interleave(f.t_s, _sample_rows(f), events)

@@ -26,7 +26,9 @@ class Flight:
     lon_deg: FloatArray
     alt_amsl_m: FloatArray
     home: tuple[float, float, float]  # the vehicle's home: latitude, longitude deg, m AMSL
-    params: tuple[tuple[str, float, int], ...]  # name, value, MAV_PARAM_TYPE
+    params: tuple[tuple[str, float, int], ...]  # name, value at arming, MAV_PARAM_TYPE
+    param_changes: tuple[tuple[float, str, float], ...]  # (t_s, name, value) from PARAM_SET
+    param_defaults: dict[str, float]  # the autopilot's default of each parameter
     modes: tuple[tuple[float, int, str], ...]  # (t_s, custom mode, name): at start, each change
     texts: tuple[tuple[float, int, str], ...]  # (t_s, MAV_SEVERITY, text)
     flight_sw_version: int  # AUTOPILOT_VERSION.flight_sw_version

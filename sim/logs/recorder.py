@@ -42,7 +42,7 @@ SLOW = COL["volts"]  # the columns from here on are sampled at FlightLogConfig.s
 class FlightLogConfig:
     rate_hz: float = 10.0  # samples per second (rounded to whole physics steps)
     max_samples: int = 18_000  # per vehicle, all its logs together (30 min at 10 Hz)
-    max_texts: int = 500  # per log
+    max_texts: int = 500  # per log (and as many parameter changes)
     block_samples: int = 128  # samples buffered for all vehicles before they move per log
     slow_rate_hz: float = 1.0  # battery and GPS state (per vehicle in Python), held between
 
@@ -68,6 +68,7 @@ class FlightLog:
     row_chunks: list[npt.NDArray[np.float32]] = field(default_factory=list)
     samples: int = 0
     texts: list[tuple[float, int, str]] = field(default_factory=list)
+    param_changes: list[tuple[float, str, float]] = field(default_factory=list)
     truncated: bool = False
 
     def arrays(self) -> tuple[FloatArray, npt.NDArray[np.float32]]:
@@ -79,7 +80,7 @@ class FlightLog:
     @property
     def version(self) -> tuple[int, int, bool]:
         """Changes whenever what an encoder would write changes."""
-        return self.samples, len(self.texts), self.end_s is not None
+        return self.samples, len(self.texts) + len(self.param_changes), self.end_s is not None
 
 
 class RecorderSource(Protocol):
@@ -230,6 +231,12 @@ class FlightRecorder:
             self._recent[i].append(entry)
         elif len(log.texts) < self.cfg.max_texts:
             log.texts.append(entry)
+
+    def param_changed(self, i: int, now_s: float, name: str, value: float) -> None:
+        """A parameter vehicle ``i`` took from a PARAM_SET (both autopilots log the change)."""
+        log = self._open[i]
+        if log is not None and len(log.param_changes) < self.cfg.max_texts:
+            log.param_changes.append((now_s, name, float(value)))
 
     # -- reading -----------------------------------------------------------------------------
 

@@ -146,6 +146,8 @@ class VehicleLogStore:
             alt_amsl_m=alt,
             home=(float(hlat[0]), float(hlon[0]), float(halt[0])),
             params=tuple((k, float(val), specs.get(k, 9)) for k, val in sorted(log.params.items())),
+            param_changes=tuple(log.param_changes),
+            param_defaults={p.name: p.value for p in v.p.params},
             modes=tuple((ts, v.p.mode(name).custom_mode, name) for ts, name in modes),
             texts=tuple(log.texts),
             flight_sw_version=v.p.flight_sw_version,

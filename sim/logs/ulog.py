@@ -15,8 +15,10 @@ reduced to what the stub knows: ``vehicle_local_position``, ``vehicle_global_pos
 Review takes the flight's date from), all at the recorder's rate. Info keys
 as PX4's logger writes them (``logger/logger.cpp``, ``write_version``): ``sys_name``,
 ``ver_hw``, ``ver_sw``, ``ver_sw_release``, ``sys_os_name``, ``sys_uuid``, ``time_ref_utc``;
-every parameter at arming as ``P``; every STATUSTEXT as an ``L`` message with the kernel-style
-level ``'0' + MAV_SEVERITY`` (PX4's ``mavlink_log`` levels are the same numbers).
+every parameter at arming as ``P`` in the definitions, each change by PARAM_SET as ``P`` in
+the data section at its time (as PX4's logger writes changed parameters); every STATUSTEXT as
+an ``L`` message with the kernel-style level ``'0' + MAV_SEVERITY`` (PX4's ``mavlink_log``
+levels are the same numbers).
 """
 
 from __future__ import annotations
@@ -265,4 +267,6 @@ def encode(f: Flight) -> bytes:
         )
         for t, sev, text in f.texts
     ]
+    types = {name: ptype for name, _, ptype in f.params}
+    events += [(t, _param(name, value, types.get(name, 9))) for t, name, value in f.param_changes]
     return b"".join(out) + interleave(f.t_s, rows, events)

@@ -19,11 +19,12 @@ import pytest
 from pymavlink import DFReader, mavutil
 from pyulog import ULog  # type: ignore[import-untyped]  # (no py.typed)
 
+from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.logs import LogClient, LogDownloadComplete, LogListComplete
 from sim.logs import FlightLogConfig
 from sim.swarm import Swarm, SwarmConfig, specs_for
 from tests.sim.sim_helpers import RunningSim, running_sim, wait_until
-from tests.sim.test_sim_faults import run_s
+from tests.sim.test_sim_faults import run_s, stamp
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk  # noqa: E402
@@ -47,6 +48,9 @@ def fly(autopilot: str, **kw: Any) -> Swarm:
         assert v.arm() == 0
         assert v.takeoff(math.nan) == 0
     run_s(sw, 12.0)
+    name, value = ("WPNAV_SPEED", 800.0) if autopilot == "ardupilot" else ("MPC_XY_CRUISE", 6.0)
+    sw.handle(0, stamp(mav.MAVLink_param_set_message(1, 1, name.encode(), value, 9)))
+    assert v.params[name] == value
     lat, lon, _ = sw.geo.to_geodetic(np.array([[30.0, 10.0, 0.0]]))
     assert v.reposition(lat[0], lon[0], sw.geo.alt0_m + 10.0, 0, math.nan) == 0
     run_s(sw, 12.0)
@@ -101,6 +105,10 @@ def test_px4_log_is_a_ulog_of_the_flight() -> None:
     assert u.msg_info_dict["ver_sw_release"] == sw.vehicles[0].p.flight_sw_version
     assert u.initial_parameters["MIS_TAKEOFF_ALT"] == pytest.approx(10.0)
     assert u.initial_parameters["MAV_SYS_ID"] == 1
+    assert u.initial_parameters["MPC_XY_CRUISE"] == pytest.approx(5.0)  # at arming
+    (change,) = u.changed_parameters  # the PARAM_SET in flight
+    assert change[1:] == ("MPC_XY_CRUISE", pytest.approx(6.0))
+    assert lp["timestamp"][0] < change[0] < lp["timestamp"][-1]
     texts = [m.message for m in u.logged_messages]
     assert any("Disarmed" in t or "disarmed" in t for t in texts), texts
     assert u.start_timestamp <= lp["timestamp"][0]
@@ -129,7 +137,9 @@ def test_arducopter_log_is_a_dataflash_bin_of_the_flight(tmp_path: Path) -> None
     assert seen["POS"][k].Lat == pytest.approx(lat[0], abs=1e-5)  # DFReader scales 1e-7
     assert seen["GPS"][k].Lng == pytest.approx(lon[0], abs=1e-5)
     assert seen["GPS"][k].Alt == pytest.approx(sw.geo.alt0_m + 10.0, abs=0.5)  # cm -> m
-    assert r.params["WPNAV_SPEED"] == pytest.approx(1000.0)
+    wpnav = [m for m in seen["PARM"] if m.Name == "WPNAV_SPEED"]
+    assert [(m.Value, m.Default) for m in wpnav] == [(1000.0, 1000.0), (800.0, 1000.0)]
+    assert wpnav[0].TimeUS < seen["POS"][0].TimeUS < wpnav[1].TimeUS  # at arming, in flight
     assert r.params["SYSID_THISMAV"] == 1
     texts = [m.Message for m in seen["MSG"]]
     assert texts[0].startswith("ArduCopter V4.5")
