@@ -28,6 +28,10 @@ ones.
 
 Addressing: PX4 needs ``target_system`` to be the own id (as its parameter protocol), ArduPilot
 also takes a broadcast (its routing rule, :mod:`mavswarm.mavlink.targeting`).
+
+Simplification: a ``LOG_REQUEST_DATA`` without a listing before it (or after
+``LOG_REQUEST_END``) is served from a fresh snapshot on both; PX4's ``MavlinkLogHandler``
+ignores it until the next ``LOG_REQUEST_LIST`` (ArduPilot serves it).
 """
 
 from __future__ import annotations
@@ -173,6 +177,8 @@ class LogServer:
         self._warned_armed = False
         if kind == "LOG_REQUEST_END":
             self._sending = None
+            self._entries.clear()  # the next request takes a fresh snapshot
+            self._data.clear()
             return []
         if kind == "LOG_ERASE":
             self._sending = None
