@@ -18,10 +18,12 @@ Categories (each datagram is one of them):
   recomputed;
 - ``extreme_values``: SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT, PARAM_SET, COMMAND_LONG/INT,
   SET_MODE, MISSION_ITEM_INT with NaN, infinities, float32 extremes, denormals and integer
-  extremes, MANUAL_CONTROL / RC_CHANNELS_OVERRIDE at their integer extremes, and
-  LOG_REQUEST_LIST/DATA/END, LOG_ERASE with extreme ids, offsets and counts, addressed to the
-  vehicles;
+  extremes, and MANUAL_CONTROL / RC_CHANNELS_OVERRIDE at their integer extremes, addressed to
+  the vehicles;
 - ``mavlink1``: MAVLink 1 frames (0xFE) of random ids with valid CRC and random payloads.
+
+One ``extreme_values`` datagram in ten is a LOG_REQUEST_LIST/DATA/END or LOG_ERASE with extreme
+ids, offsets and counts (the flight logs, ``sim.logs``).
 """
 
 from __future__ import annotations
@@ -279,23 +281,33 @@ class Generator:
         r = self.rng
         return r.choice(_FLOATS) if r.random() < 0.8 else r.uniform(-1e6, 1e6)
 
-    def extreme_values(self) -> bytes:
+    def _log_message(self) -> Any:
+        """A LOG_* request with extreme ids, offsets and counts."""
         r = self.rng
         t = r.choice([*self.ids, 0])
-        kind = r.randrange(11)
-        msg: Any
-        if kind == 10:  # LOG_* (sim.logs): ids, offsets and counts at the extremes
-            u32 = r.choice([0, 1, 89, 90, 0xFFFF, 0x7FFFFFFF, 0xFFFFFFFF])
-            msg = r.choice(
-                [
-                    mav.MAVLink_log_request_list_message(t, 1, r.randrange(65536), u32 & 0xFFFF),
-                    mav.MAVLink_log_request_data_message(t, 1, r.randrange(65536), u32, u32),
-                    mav.MAVLink_log_request_data_message(t, 1, r.choice([0, 1]), u32, u32),
-                    mav.MAVLink_log_request_end_message(t, 1),
-                    mav.MAVLink_log_erase_message(t, 1),
-                ]
+        u32 = r.choice([0, 1, 89, 90, 0xFFFF, 0x7FFFFFFF, 0xFFFFFFFF])
+        return r.choice(
+            [
+                mav.MAVLink_log_request_list_message(t, 1, r.randrange(65536), u32 & 0xFFFF),
+                mav.MAVLink_log_request_data_message(t, 1, r.randrange(65536), u32, u32),
+                mav.MAVLink_log_request_data_message(t, 1, r.choice([0, 1]), u32, u32),
+                mav.MAVLink_log_request_end_message(t, 1),
+                mav.MAVLink_log_erase_message(t, 1),
+            ]
+        )
+
+    def extreme_values(self) -> bytes:
+        r = self.rng
+        if r.random() < 0.1:
+            log_msg = self._log_message()
+            sysid, compid = self._sender()
+            return frame_v2(
+                log_msg.id, _payload(log_msg), sysid=sysid, compid=compid, seq=self._next_seq()
             )
-        elif kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
+        t = r.choice([*self.ids, 0])
+        kind = r.randrange(10)
+        msg: Any
+        if kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
             msg = mav.MAVLink_set_attitude_target_message(
                 r.randrange(2**32),
                 t,

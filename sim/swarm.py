@@ -64,13 +64,13 @@ class SwarmConfig:
     seed: int = 0
     control_every: int = 5  # controller / collision / GPS-error period in physics steps
     log_every: int = 10  # log sample period in physics steps (10 Hz at 100 Hz physics)
+    flight_log: FlightLogConfig = field(default_factory=FlightLogConfig)  # sim.logs
     params: dict[str, float] = field(default_factory=dict)  # overrides for all vehicles
     battery_hover_a: float = 18.0
     poi_radius_m: float = 1.0
     telemetry: bool = True
     gps_fix_delay_s: float = 0.0  # no fix (and no home) until then, as a GPS cold start
     camera: bool = False  # each vehicle carries a MAVLink camera, component 100 (sim.camera)
-    flight_log: FlightLogConfig = field(default_factory=FlightLogConfig)  # sim.logs
 
 
 def grid_spawns(n: int, spacing_m: float = 3.0) -> list[tuple[float, float, float]]:
