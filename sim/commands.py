@@ -19,9 +19,12 @@ from mavswarm.mavlink import mission as mmis
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.targeting import Message
 from sim import telemetry as tm
+from sim.personality import Behaviour
 from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
 
 CommandHandler = Callable[[mcmd.CommandRequest], int]  # -> MAV_RESULT
+_INT32_MAX = 2**31 - 1
+_NAN_AS_INT = 0x7FF80000
 
 
 class VehicleCommands:
@@ -67,6 +70,8 @@ class VehicleCommands:
             handlers[mav.MAV_CMD_INJECT_FAILURE] = self.inject_failure
         if vehicle.rules.loiter_unlim_holds:  # PX4: "hold" as a command
             handlers[mav.MAV_CMD_NAV_LOITER_UNLIM] = self.loiter_unlim
+        if any(m.behaviour is Behaviour.ORBIT for m in vehicle.p.modes):  # PX4's Orbit mode
+            handlers[mav.MAV_CMD_DO_ORBIT] = self.orbit
         for command, handler in handlers.items():
             self.dispatcher.register(command, _as_reply(handler))
 
@@ -168,6 +173,21 @@ class VehicleCommands:
 
     def condition_yaw(self, req: mcmd.CommandRequest) -> int:
         return self.v.condition_yaw(req.param1, req.param3, relative=req.param4 >= 0.5)
+
+    def orbit(self, req: mcmd.CommandRequest) -> int:
+        """MAV_CMD_DO_ORBIT (PX4 only; ArduCopter 4.5 has no handler: UNSUPPORTED). As PX4's
+        MavlinkReceiver reads COMMAND_INT: x/y both INT32_MAX mean "no centre" (NaN), both
+        0x7ff80000 (a NaN sent as an int) are DENIED, and ``z`` is taken as the AMSL altitude
+        whatever the frame (MAVSDK's ``do_orbit`` sends GLOBAL_RELATIVE_ALT with an AMSL z)."""
+        lat, lon = req.param5, req.param6
+        if req.is_int:
+            if req.param5 == _NAN_AS_INT and req.param6 == _NAN_AS_INT:
+                return mav.MAV_RESULT_DENIED
+            if req.param5 == _INT32_MAX and req.param6 == _INT32_MAX:
+                lat = lon = math.nan
+            else:
+                lat, lon = req.param5 / 1e7, req.param6 / 1e7
+        return self.v.orbit(req.param1, req.param2, req.param3, lat, lon, req.param7)
 
     def inject_failure(self, req: mcmd.CommandRequest) -> int:
         """PX4: DENIED while SYS_FAILURE_EN is 0 (Commander), else the simulated unit's answer

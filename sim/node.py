@@ -31,6 +31,7 @@ from mavswarm.mavlink.targeting import Message
 from sim import telemetry as tm
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
+from sim.personality import Behaviour
 from sim.vehicle import UNSUPPORTED, Vehicle
 
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
@@ -93,6 +94,7 @@ class VehicleNode:
     def __init__(self, context: NodeContext, vehicle: Vehicle, *, min_interval_s: float) -> None:
         self.sw = context
         self.v = vehicle
+        self.has_orbit = any(m.behaviour is Behaviour.ORBIT for m in vehicle.p.modes)
         sysid = vehicle.system_id
         self.system_id = sysid
         self.out: list[Message] = []
@@ -114,12 +116,14 @@ class VehicleNode:
             encoding=vehicle.rules.param_encoding,
             autopilot=vehicle.p.autopilot,
         )
+        builders = self._builders()
         self.intervals = mint.MessageIntervals(
             {
                 k: (round(v * 1e6) if v > 0 else mint.DISABLED)
                 for k, v in tm.DEFAULT_INTERVALS_S.items()
+                if k in builders  # a message this personality sends
             },
-            supported=set(self._builders()),
+            supported=set(builders),
             min_interval_us=round(min_interval_s * 1e6),
         )
         self.command_handler = VehicleCommands(
@@ -157,6 +161,9 @@ class VehicleNode:
             if msg.target_component in (0, COMPONENT_ID):
                 self.v.setpoint_attitude(msg)
             return
+        if kind in ("FOLLOW_TARGET", "GLOBAL_POSITION_INT"):
+            self.overhear(msg.get_srcSystem(), msg)
+            return
         if kind == "HEARTBEAT":
             return  # no GCS failsafe (docs/sim.md): a ground station's heartbeat changes nothing
         if kind == "SET_MODE":
@@ -179,6 +186,35 @@ class VehicleNode:
             for event in machine.handle(msg, now):
                 self._on_event(event)
         self._collect()
+
+    def overhear(self, system_id: int, msg: Message) -> None:
+        """A target position for the follow modes: a FOLLOW_TARGET (position bit 0 of
+        ``est_capabilities`` required, the velocity with bit 1 for ArduCopter, or when finite
+        for PX4) or another system's GLOBAL_POSITION_INT (ArduCopter's lead; the swarm relays
+        those of its own vehicles here, :meth:`sim.swarm.Swarm`)."""
+        if msg.get_type() == "FOLLOW_TARGET":
+            caps = int(msg.est_capabilities)
+            if not caps & 1:
+                return
+            vel = tuple(float(x) for x in msg.vel[:3])
+            given = caps & 2 or not self.v.rules.follow_velocity_needs_bit
+            self.v.hear_follow_target(
+                system_id,
+                msg.lat / 1e7,
+                msg.lon / 1e7,
+                float(msg.alt),
+                (vel[0], vel[1], vel[2]) if given else None,
+            )
+        else:
+            self.v.hear_global_position(
+                system_id,
+                msg.lat / 1e7,
+                msg.lon / 1e7,
+                msg.alt / 1000.0,
+                msg.relative_alt / 1000.0,
+                (msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
+                msg.hdg / 100.0 if msg.hdg <= 36000 else None,
+            )
 
     def _on_event(self, event: Any) -> None:
         if (
@@ -269,6 +305,15 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_SCALED_IMU: lambda: tm.scaled_imu(v, sw),
             mav.MAVLINK_MSG_ID_RAW_IMU: lambda: tm.raw_imu(v, sw),
             mav.MAVLINK_MSG_ID_SCALED_PRESSURE: lambda: tm.scaled_pressure(v, sw),
+            **(
+                {
+                    mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: lambda: tm.orbit_execution_status(
+                        v, sw
+                    )
+                }
+                if self.has_orbit
+                else {}
+            ),
         }
 
     def queue(self, msg: Message) -> None:

@@ -43,6 +43,8 @@ class Behaviour(Enum):
     TAKEOFF = "takeoff"  # PX4 AUTO.TAKEOFF
     BRAKE = "brake"
     CIRCLE = "circle"  # ArduCopter CIRCLE: round a point ahead at CIRCLE_RADIUS, CIRCLE_RATE
+    ORBIT = "orbit"  # PX4 Orbit (MAV_CMD_DO_ORBIT): round a commanded centre
+    FOLLOW = "follow"  # ArduCopter FOLLOW, PX4 AUTO.FOLLOW_TARGET (sim.flight.follow)
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,8 @@ class ModeSpec:
     behaviour: Behaviour
     needs_position: bool
     needs_rc: bool = False  # PX4 manual modes refuse without RC
+    # arming refused in this mode (PX4's mode_req_prevent_arming; ArduCopter's allows_arming())
+    prevents_arming: bool = False
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,8 @@ PX4_MAIN_MANUAL, PX4_MAIN_ALTCTL, PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 1, 2, 3, 4
 PX4_MAIN_ACRO, PX4_MAIN_OFFBOARD, PX4_MAIN_STABILIZED = 5, 6, 7
 PX4_SUB_READY, PX4_SUB_TAKEOFF, PX4_SUB_LOITER, PX4_SUB_MISSION = 1, 2, 3, 4
 PX4_SUB_RTL, PX4_SUB_LAND = 5, 6
+PX4_SUB_FOLLOW_TARGET = 8
+PX4_SUB_POSCTL_ORBIT = 1  # POSCTL's sub mode (px4_custom_mode.h PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT)
 
 R32 = mav.MAV_PARAM_TYPE_REAL32
 I8 = mav.MAV_PARAM_TYPE_INT8
@@ -174,9 +180,9 @@ def _px4_base_mode(mode: ModeSpec, armed: bool) -> int:
     bits = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if armed:
         bits |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-    if mode.behaviour is Behaviour.MANUAL:
+    if mode.behaviour in (Behaviour.MANUAL, Behaviour.ORBIT):  # Orbit is a POSCTL sub mode
         bits |= mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if mode.name == "POSCTL":
+        if mode.name in ("POSCTL", "ORBIT"):
             bits |= mav.MAV_MODE_FLAG_GUIDED_ENABLED
     else:
         bits |= (
@@ -204,6 +210,8 @@ _COPTER_MODES = (
     ModeSpec("POSHOLD", 16, Behaviour.HOLD, True),
     ModeSpec("BRAKE", 17, Behaviour.BRAKE, True),
     ModeSpec("CIRCLE", 7, Behaviour.CIRCLE, True),
+    # ModeFollow (a ModeGuided): needs FOLL_ENABLE and a position; allows_arming() is false
+    ModeSpec("FOLLOW", 23, Behaviour.FOLLOW, True, prevents_arming=True),
 )
 
 # Copter 4.5 defaults and @Range / @Values (ardupilot.org/copter/docs/parameters.html)
@@ -246,6 +254,17 @@ _COPTER_PARAMS = (
     ParamSpec("SIM_BATT_VOLTAGE", 12.6, R32, 0, 60),  # V, the simulated pack at full charge
     ParamSpec("SIM_ENGINE_FAIL", 0.0, I32, 0, 2**31 - 1),  # bitmask of failed motors (bit 0: 1)
     ParamSpec("SIM_ENGINE_MUL", 1.0, R32, 0, 1),  # thrust multiplier of the failed motors
+    # orbit and follow: AP_Follow (libraries/AP_Follow/AP_Follow.cpp var_info, Copter 4.5)
+    ParamSpec("FOLL_ENABLE", 0.0, I8, 0, 1),  # FOLLOW mode refused while 0
+    ParamSpec("FOLL_SYSID", 0.0, I16, 0, 255),  # lead's system id; 0: the first one heard
+    ParamSpec("FOLL_DIST_MAX", 100.0, R32, 1, 1000),  # m, a farther lead is ignored
+    ParamSpec("FOLL_OFS_TYPE", 0.0, I8, 0, 1),  # 0 NED offsets, 1 relative to the lead's heading
+    ParamSpec("FOLL_OFS_X", 0.0, R32, -100, 100),  # m, north / forward of the lead
+    ParamSpec("FOLL_OFS_Y", 0.0, R32, -100, 100),  # m, east / right
+    ParamSpec("FOLL_OFS_Z", 0.0, R32, -100, 100),  # m, down
+    ParamSpec("FOLL_YAW_BEHAVE", 1.0, I8, 0, 3),  # 0 none, 1 face lead, 2 lead's heading, 3 travel
+    ParamSpec("FOLL_POS_P", 0.1, R32, 0.01, 1),  # 1/s, position error gain
+    ParamSpec("FOLL_ALT_TYPE", 1.0, I8, 0, 1),  # 0 AMSL, 1 relative (the lead's relative_alt)
 )
 
 ARDUCOPTER = Personality(
@@ -292,6 +311,21 @@ _PX4_MODES = (
     ModeSpec("AUTO.RTL", _px4(PX4_MAIN_AUTO, PX4_SUB_RTL), Behaviour.RTL, True),
     ModeSpec("AUTO.LAND", _px4(PX4_MAIN_AUTO, PX4_SUB_LAND), Behaviour.LAND, False),
     ModeSpec("OFFBOARD", _px4(PX4_MAIN_OFFBOARD), Behaviour.GUIDED, True),
+    # mode_requirements.cpp: local position, and mode_req_prevent_arming for both
+    ModeSpec(
+        "ORBIT",
+        _px4(PX4_MAIN_POSCTL, PX4_SUB_POSCTL_ORBIT),
+        Behaviour.ORBIT,
+        True,
+        prevents_arming=True,
+    ),
+    ModeSpec(
+        "AUTO.FOLLOW_TARGET",
+        _px4(PX4_MAIN_AUTO, PX4_SUB_FOLLOW_TARGET),
+        Behaviour.FOLLOW,
+        True,
+        prevents_arming=True,
+    ),
 )
 
 # PX4 v1.14 defaults and [min, max] (docs.px4.io/v1.14/en/advanced_config/parameter_reference)
@@ -323,6 +357,13 @@ _PX4_PARAMS = (
     ParamSpec("NAV_DLL_ACT", 0.0, I32, 0, 6),
     ParamSpec("SYS_FAILURE_EN", 0.0, I32, 0, 1),  # MAV_CMD_INJECT_FAILURE allowed
     ParamSpec("COM_LOW_BAT_ACT", 0.0, I32, 0, 3),  # 0 warn, 2 land, 3 RTL then land
+    # orbit and follow: FlightTaskAutoFollowTarget (follow_target_params.c, v1.14)
+    ParamSpec("FLW_TGT_HT", 8.0, R32, 8, None),  # m above home (or the target), min only
+    ParamSpec("FLW_TGT_DST", 8.0, R32, 1, None),  # m from the target, min only
+    ParamSpec("FLW_TGT_FA", 180.0, R32, -180, 180),  # deg from the target's course, 180 behind
+    ParamSpec("FLW_TGT_ALT_M", 0.0, I32, 0, 2),  # 0 above home, 1 above terrain, 2 track target
+    ParamSpec("FLW_TGT_MAX_VEL", 5.0, R32, 0, 20),  # m/s, tangential speed of angle changes
+    ParamSpec("FLW_TGT_RS", 0.1, R32, 0, 1),  # target estimator responsiveness
 )
 
 PX4 = Personality(

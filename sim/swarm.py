@@ -206,6 +206,7 @@ class Swarm:
         )
         self._prev_pos = self.state.pos_ned_m.copy()
         self.fault_counts: dict[tuple[int, str, str], int] = {}
+        self._listeners: list[int] = []  # vehicles that hear the others' positions (follow)
         # injected faults: the timed list (scenario or schedule_fault) and link losses
         self.link_down_until_s = np.full(n, -math.inf)
         self._fault_plan: list[tuple[float, int, str, float | None]] = []  # t, id, fault, s
@@ -322,6 +323,7 @@ class Swarm:
                     node.flush_texts()
             except Exception as exc:  # one vehicle's bug must not stop the swarm
                 self.fault(v, "running its controller", exc, fatal=True)
+        self._listeners = [i for i, v in enumerate(self.vehicles) if v.listens_to_peers]
 
     def _collision_label(self, other: str) -> str:
         if other.startswith("vehicle "):
@@ -344,8 +346,31 @@ class Swarm:
             node = self.nodes[i]
             if self.vehicles[i].failed:
                 continue
+            first = len(node.out)
             node.telemetry(ids, scans.get(i))
             self.next_telemetry_s[i] = node.next_telemetry_s()
+            if self._listeners and mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in ids:
+                self._relay_position(i, node.out[first:])
+
+    def _relay_position(self, i: int, sent: list[Message]) -> None:
+        """Vehicle ``i``'s GLOBAL_POSITION_INT also reaches the vehicles that follow another
+        one (ArduCopter FOLLOW: ``AP_Follow::handle_msg``), as a MAVLink router between SITL
+        instances would deliver it; a lost link neither sends nor hears, a failure in one
+        listener drops that message for it only."""
+        if self.link_down(i):
+            return
+        sender = self.vehicles[i].system_id
+        for msg in sent:
+            if msg.get_msgId() != mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+                continue
+            for j in self._listeners:
+                v = self.vehicles[j]
+                if j == i or v.failed or self.link_down(j):
+                    continue
+                try:
+                    self.nodes[j].overhear(sender, msg)
+                except Exception as exc:
+                    self.fault(v, "hearing GLOBAL_POSITION_INT", exc)
 
     def obstacle_distances_cm(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
         est = self.state.pos_ned_m  # the sensor measures the truth

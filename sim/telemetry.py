@@ -28,6 +28,7 @@ from mavswarm.mavlink.targeting import Message
 from sim import world
 from sim.clock import SimClock
 from sim.gps import GeoFrame, GpsNoiseConfig
+from sim.personality import Behaviour
 from sim.physics import GRAVITY_M_S2, State
 from sim.wire import (
     build,
@@ -88,6 +89,7 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
     mav.MAVLINK_MSG_ID_RAW_IMU: 0.0,
     mav.MAVLINK_MSG_ID_SCALED_PRESSURE: 0.0,
+    mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: 0.5,  # PX4 (2 Hz, only while in Orbit)
 }
 
 _SENSORS = (
@@ -474,4 +476,24 @@ def timesync_reply(now_s: float, request: Message) -> Message:
 def command_ack(command: int, result: int, target_system: int, target_component: int) -> Message:
     return build(
         mav.MAVLink_command_ack_message, command, result, 0, 0, target_system, target_component
+    )
+
+
+def orbit_execution_status(v: Vehicle, sw: Sources) -> Message | None:
+    """ORBIT_EXECUTION_STATUS while the vehicle is in PX4's Orbit mode (None otherwise), as
+    ``FlightTaskOrbit::sendTelemetry`` publishes it: the radius signed by the direction (> 0
+    clockwise), MAV_FRAME_GLOBAL, the centre's latitude/longitude (degE7) and AMSL altitude."""
+    c = v.circle_centre
+    if v.mode.behaviour is not Behaviour.ORBIT or c is None:
+        return None
+    lat, lon, alt = sw.geo.to_geodetic(c[None])
+    radius = v.circle_radius_m if v.circle_speed_m_s >= 0 else -v.circle_radius_m
+    return build(
+        mav.MAVLink_orbit_execution_status_message,
+        sw.clock.now_s * 1e6,
+        radius,
+        mav.MAV_FRAME_GLOBAL,
+        float(lat[0]) * 1e7,
+        float(lon[0]) * 1e7,
+        float(alt[0]),
     )

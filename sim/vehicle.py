@@ -46,6 +46,7 @@ from sim.flight.base import (
     Goal,
 )
 from sim.flight.faults import FaultsMixin
+from sim.flight.follow import FollowMixin
 from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
@@ -70,7 +71,15 @@ __all__ = [
 ]
 
 
-class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationMixin, FaultsMixin):
+class Vehicle(
+    ModesMixin,
+    ManoeuvresMixin,
+    MissionMixin,
+    GuidedMixin,
+    ActuationMixin,
+    FaultsMixin,
+    FollowMixin,
+):
     """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
     the simulation around it (:mod:`sim.services`). Built as
     ``Vehicle(services, system_id, personality, params, home_ned=...)``; the concerns live in
@@ -128,6 +137,10 @@ class Vehicle(ModesMixin, ManoeuvresMixin, MissionMixin, GuidedMixin, ActuationM
                 self._takeoff_mode_update()
             elif b is Behaviour.CIRCLE:
                 self._circle_update()
+            elif b is Behaviour.ORBIT:
+                self._orbit_update()
+            elif b is Behaviour.FOLLOW:
+                self._follow_update()
             elif b is Behaviour.BRAKE and self.goal.pos is None:
                 self.goal.pos = self.est_pos.copy()
             self._auto_disarm_check()

@@ -78,9 +78,13 @@ PX4_AUTO_SUB_MODES: dict[str, int] = {
     "FOLLOW_TARGET": 8,
     "PRECLAND": 9,
 }
+# POSCTL's sub modes: 0 is plain POSCTL, 1 the Orbit flight mode (PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT,
+# the navigation state MAV_CMD_DO_ORBIT switches to; QGroundControl and MAVSDK call it "Orbit")
+PX4_POSCTL_SUB_MODES: dict[str, int] = {"ORBIT": 1}
 PX4_MODES: dict[str, tuple[int, int]] = {
     **{name: (main, 0) for name, main in PX4_MAIN_MODES.items() if name != "AUTO"},
     **{f"AUTO.{name}": (4, sub) for name, sub in PX4_AUTO_SUB_MODES.items()},
+    **{name: (3, sub) for name, sub in PX4_POSCTL_SUB_MODES.items()},
 }
 # names that mean the same on both autopilots, so a swarm of mixed vehicles can share them
 _PX4_ALIASES = {
@@ -95,6 +99,7 @@ _PX4_ALIASES = {
     "POSITION": "POSCTL",
     "ALTITUDE": "ALTCTL",
     "STABILIZE": "STABILIZED",
+    "FOLLOW": "AUTO.FOLLOW_TARGET",
 }
 _ARDU_ALIASES = {"MISSION": "AUTO", "HOLD": "LOITER", "POSITION": "POSHOLD", "ALTITUDE": "ALT_HOLD"}
 
@@ -154,7 +159,7 @@ def mode_name(autopilot: int, custom_mode: int) -> str:
     if autopilot == mavlink.MAV_AUTOPILOT_PX4:
         main, sub = px4_split_custom_mode(custom_mode)
         for name, pair in PX4_MODES.items():
-            if pair == (main, sub if main == 4 else 0):
+            if pair == (main, sub if main in (3, 4) else 0):  # AUTO and POSCTL have sub modes
                 return name
         return f"MODE({custom_mode})"
     for name, number in ARDUCOPTER_MODES.items():

@@ -71,6 +71,19 @@ class Goal:
 
 
 @dataclass(frozen=True)
+class TargetFix:
+    """The newest position of a followed target (FOLLOW_TARGET or a GLOBAL_POSITION_INT), in
+    the vehicle's estimate frame (NED metres from the swarm's origin), as :mod:`sim.flight.follow`
+    keeps it."""
+
+    t_s: float  # when it was heard (simulated time)
+    pos_ned_m: FloatArray  # (3,)
+    vel_ned_m_s: FloatArray  # (3,) zero when the sender gave none
+    heading_rad: float | None  # None: unknown
+    system_id: int  # who sent it
+
+
+@dataclass(frozen=True)
 class Texts:
     """The STATUSTEXTs in which the autopilots word the same event differently."""
 
@@ -115,6 +128,18 @@ class AutopilotRules(abc.ABC):
     gps_loss_stops_global_position: bool  # no GLOBAL_POSITION_INT without a GPS (PX4)
     crash_text: str  # the text of the disarm after a crash
     attitude_thrust_is_climb_rate: bool  # SET_ATTITUDE_TARGET thrust: climb rate (else accel.)
+    follows_global_position: bool  # a lead's GLOBAL_POSITION_INT feeds follow (AP_Follow)
+    follow_velocity_needs_bit: bool  # FOLLOW_TARGET's velocity only with est_capabilities bit 1
+
+    @abc.abstractmethod
+    def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:
+        """Whether a target position from ``system_id`` is taken (FOLL_ENABLE, FOLL_SYSID);
+        None: whether any could be."""
+
+    @abc.abstractmethod
+    def follow_goal(self, v: VehicleBase, fix: TargetFix | None) -> Goal:
+        """The follow mode's manoeuvre towards the (extrapolated) target ``fix``, or without
+        one (None: lost or never heard)."""
 
     @abc.abstractmethod
     def position_loss(self, v: VehicleBase) -> None:
@@ -276,6 +301,18 @@ class VehicleBase:
         self.circle_centre: FloatArray | None = None
         self.circle_radius_m = 0.0
         self.circle_speed_m_s = 0.0
+        # PX4 Orbit (sim.flight.manoeuvres): ORBIT_YAW_BEHAVIOUR, the heading when commanded,
+        # and whether the vehicle is still approaching the circle
+        self.orbit_yaw_behaviour = 0
+        self.orbit_initial_yaw_rad = 0.0
+        self.orbit_approach = False
+        # follow (sim.flight.follow): the newest target position, the lead heard first
+        # (FOLL_SYSID 0), the offset ArduCopter captures when none is set, PX4's follow angle
+        self.follow_fix: TargetFix | None = None
+        self.follow_sysid = 0
+        self.follow_offset_ned_m: FloatArray | None = None
+        self.follow_angle_rad: float | None = None
+        self.follow_step_s = 0.0  # the controller time of the last follow step
         # mission execution
         self.mission_seq = 0
         self.mission_reached_seq = -1
@@ -401,6 +438,12 @@ class VehicleBase:
 
     def _circle_update(self) -> None:
         raise NotImplementedError  # manoeuvres
+
+    def _orbit_enter(self) -> None:
+        raise NotImplementedError  # manoeuvres
+
+    def _follow_enter(self) -> None:
+        raise NotImplementedError  # follow
 
     def start_mission(self) -> None:
         raise NotImplementedError  # mission

@@ -68,6 +68,10 @@ class ModesMixin(VehicleBase):
             self.start_mission()
         elif b is Behaviour.CIRCLE:
             self._circle_enter()
+        elif b is Behaviour.ORBIT:
+            self._orbit_enter()
+        elif b is Behaviour.FOLLOW:
+            self._follow_enter()
         elif b is Behaviour.TAKEOFF:
             if self.takeoff_alt_m is None:
                 self.takeoff_alt_m = self.param("MIS_TAKEOFF_ALT")
@@ -104,7 +108,11 @@ class ModesMixin(VehicleBase):
             if self.body.battery_remaining() < 0.1:
                 self.text(mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_low_battery)
                 return refuse
-            if self.mode.behaviour is Behaviour.LAND or self.mode.behaviour is Behaviour.RTL:
+            if (
+                self.mode.behaviour is Behaviour.LAND
+                or self.mode.behaviour is Behaviour.RTL
+                or self.mode.prevents_arming
+            ):
                 self.text(
                     mav.MAV_SEVERITY_CRITICAL, self.rules.text.arm_mode.format(mode=self.mode.name)
                 )

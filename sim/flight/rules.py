@@ -23,9 +23,11 @@ from sim.flight.base import (
     AutopilotRules,
     FloatArray,
     Goal,
+    TargetFix,
     Texts,
     VehicleBase,
 )
+from sim.flight.follow import SYSID_TIMEOUT_S, copter_follow_goal, px4_follow_goal
 from sim.personality import Behaviour, ModeSpec, Personality
 
 
@@ -68,6 +70,30 @@ class ArduCopterRules(AutopilotRules):
     # GCS_MAVLINK_Copter SET_ATTITUDE_TARGET: without GUID_OPTIONS bit 3 the thrust is a climb
     # rate (0.5: none, 1: WPNAV_SPEED_UP, 0: WPNAV_SPEED_DN)
     attitude_thrust_is_climb_rate = True
+    follows_global_position = True  # AP_Follow::handle_msg reads the lead's GLOBAL_POSITION_INT
+    follow_velocity_needs_bit = True  # AP_Follow::handle_follow_target_message
+
+    def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:
+        """AP_Follow::handle_msg: nothing while FOLL_ENABLE is 0; only FOLL_SYSID, or (0) the
+        first system heard, forgotten after 10 s without a position from it."""
+        if v.param("FOLL_ENABLE") < 0.5:
+            return False
+        if system_id is None:
+            return True
+        wanted = int(v.param("FOLL_SYSID"))
+        if wanted:
+            return system_id == wanted
+        current = v.follow_sysid
+        if current and system_id != current:
+            fix = v.follow_fix
+            if fix is None or v.now - fix.t_s > SYSID_TIMEOUT_S:
+                v.follow_sysid = 0  # the next one heard is followed
+            return False
+        v.follow_sysid = system_id
+        return True
+
+    def follow_goal(self, v: VehicleBase, fix: TargetFix | None) -> Goal:
+        return copter_follow_goal(v, fix)
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param
@@ -108,6 +134,8 @@ class ArduCopterRules(AutopilotRules):
         return 1.0  # no offboard failsafe; only the streaming check reads it
 
     def mode_refusal(self, v: VehicleBase, spec: ModeSpec) -> str | None:
+        if spec.behaviour is Behaviour.FOLLOW and v.param("FOLL_ENABLE") < 0.5:
+            return "Set FOLL_ENABLE = 1"  # ModeFollow::init
         if (
             spec.behaviour is Behaviour.MISSION
             and v.armed
@@ -279,6 +307,14 @@ class PX4Rules(AutopilotRules):
     gps_loss_stops_global_position = True  # no valid global position: the stream stops
     crash_text = "Critical failure detected: lockdown"
     attitude_thrust_is_climb_rate = False  # collective thrust; MPC_THR_HOVER 0.5 holds height
+    follows_global_position = False  # follow-me is fed by FOLLOW_TARGET only
+    follow_velocity_needs_bit = False  # the target estimator takes a finite velocity
+
+    def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:
+        return True  # MavlinkReceiver takes FOLLOW_TARGET from any sender
+
+    def follow_goal(self, v: VehicleBase, fix: TargetFix | None) -> Goal:
+        return px4_follow_goal(v, fix)
 
     def limits(self, v: VehicleBase) -> tuple[float, float, float, float, float, float]:
         p = v.param

@@ -65,16 +65,24 @@ def test_px4_custom_mode_encoding_matches_pymavlink_and_the_core() -> None:
         "ALTCTL": "ALTCTL",
         "MANUAL": "MANUAL",
         "STABILIZED": "STABILIZED",
+        "AUTO.FOLLOW_TARGET": "FOLLOWME",
     }
+    # pymavlink's px4_map has no Orbit: POSCTL (3) with sub mode ORBIT (1), and the base_mode
+    # get_mavlink_navigation_mode() gives NAVIGATION_STATE_ORBIT (MANUAL_INPUT | STABILIZE |
+    # GUIDED, no AUTO)
+    px4_map = {**mavutil.px4_map, "ORBIT": (89, 3, 1)}
+    names["ORBIT"] = "ORBIT"
     for m in PX4.modes:
-        base, main, sub = mavutil.px4_map[names[m.name]]
+        base, main, sub = px4_map[names[m.name]]
         assert m.custom_mode == (main << 16) | (sub << 24)
         assert dialect.mode_name(mav.MAV_AUTOPILOT_PX4, m.custom_mode) == m.name
+        assert dialect.custom_mode_for(mav.MAV_AUTOPILOT_PX4, m.name) == m.custom_mode
         bits = PX4.base_mode(m, False)
-        if m.behaviour is Behaviour.MANUAL:
+        if m.behaviour in (Behaviour.MANUAL, Behaviour.ORBIT):
             assert bits & base == base  # PX4 adds GUIDED_ENABLED in POSCTL
         else:
             assert bits == base == 29  # CUSTOM | AUTO | GUIDED | STABILIZE
+    assert PX4.base_mode(PX4.mode("ORBIT"), False) == 89
     assert PX4.mode("AUTO.MISSION").custom_mode == 0x04040000
     # DO_SET_MODE: param2 main, param3 sub; SET_MODE carries the packed value
     assert PX4.requested_mode(1, 4, 4) == 0x04040000
