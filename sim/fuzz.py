@@ -72,6 +72,7 @@ _COMMANDS = (
     mav.MAV_CMD_DO_PAUSE_CONTINUE,
     mav.MAV_CMD_GET_HOME_POSITION,
     mav.MAV_CMD_INJECT_FAILURE,
+    mav.MAV_CMD_DO_ORBIT,
     0,
     65535,
 )
@@ -91,6 +92,10 @@ _PARAMS = (
     b"SIM_GPS_DISABLE",
     b"SIM_ENGINE_FAIL",
     b"SIM_BATT_VOLTAGE",
+    b"FOLL_ENABLE",
+    b"FOLL_OFS_X",
+    b"FLW_TGT_HT",
+    b"FLW_TGT_DST",
     b"NOPE",
     b"",
 )
@@ -241,9 +246,33 @@ class Generator:
     def extreme_values(self) -> bytes:
         r = self.rng
         t = r.choice([*self.ids, 0])
-        kind = r.randrange(8)
+        kind = r.randrange(10)
         msg: Any
-        if kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
+        if kind == 8:  # follow-me targets (FOLLOW_TARGET from a ground station)
+            msg = mav.MAVLink_follow_target_message(
+                r.randrange(2**64),
+                r.choice([0, 1, 3, 15, 255]),
+                r.choice((*_INTS32, self.lat_e7)),
+                r.choice((*_INTS32, self.lon_e7)),
+                self._f(),
+                [self._f() for _ in range(3)],
+                [self._f() for _ in range(3)],
+                [self._f() for _ in range(4)],
+                [self._f() for _ in range(3)],
+                [self._f() for _ in range(3)],
+                r.randrange(2**64),
+            )
+        elif kind == 9:  # another system's position (what ArduCopter's FOLLOW reads)
+            msg = mav.MAVLink_global_position_int_message(
+                r.randrange(2**32),
+                r.choice((*_INTS32, self.lat_e7)),
+                r.choice((*_INTS32, self.lon_e7)),
+                r.choice(_INTS32),
+                r.choice(_INTS32),
+                *[r.randrange(-32768, 32768) for _ in range(3)],
+                r.randrange(65536),
+            )
+        elif kind == 7:  # attitude targets: quaternion, rates and thrust at the extremes
             msg = mav.MAVLink_set_attitude_target_message(
                 r.randrange(2**32),
                 t,
