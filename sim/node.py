@@ -188,16 +188,18 @@ class VehicleNode:
         self._collect()
 
     def overhear(self, system_id: int, msg: Message) -> None:
-        """A target position for the follow modes: a FOLLOW_TARGET (position bit 0 of
-        ``est_capabilities`` required, the velocity with bit 1 for ArduCopter, or when finite
-        for PX4) or another system's GLOBAL_POSITION_INT (ArduCopter's lead; the swarm relays
-        those of its own vehicles here, :meth:`sim.swarm.Swarm`)."""
+        """A target position for the follow modes: a FOLLOW_TARGET (ArduCopter needs the
+        position bit 0 of ``est_capabilities`` and takes the velocity with bit 1; PX4 reads
+        position and velocity whatever the bits) or another system's GLOBAL_POSITION_INT
+        (ArduCopter's lead; the swarm relays those of its own vehicles here,
+        :meth:`sim.swarm.Swarm`)."""
         if msg.get_type() == "FOLLOW_TARGET":
             caps = int(msg.est_capabilities)
-            if not caps & 1:
+            reads_caps = self.v.rules.follow_target_reads_caps
+            if reads_caps and not caps & 1:
                 return
             vel = tuple(float(x) for x in msg.vel[:3])
-            given = caps & 2 or not self.v.rules.follow_velocity_needs_bit
+            given = caps & 2 or not reads_caps
             self.v.hear_follow_target(
                 system_id,
                 msg.lat / 1e7,

@@ -6,10 +6,11 @@ part of the controller uses (time, the position estimate, parameters, STATUSTEXT
 are mixins in this package, one per concern, each a subclass of :class:`VehicleBase`:
 :mod:`~sim.flight.modes` (modes, arming, auto-disarm), :mod:`~sim.flight.manoeuvres` (takeoff,
 land, RTL), :mod:`~sim.flight.mission` (AUTO mission execution), :mod:`~sim.flight.guided`
-(external setpoints, GUIDED/OFFBOARD, reposition) and :mod:`~sim.flight.actuation` (physics
-glue: limits and targets). :class:`sim.vehicle.Vehicle` combines them. The methods one concern
-calls in another are declared here (they raise ``NotImplementedError`` until a mixin provides
-them), so that each part type-checks alone and no part imports another.
+(external setpoints, GUIDED/OFFBOARD, reposition), :mod:`~sim.flight.follow` (the follow
+modes) and :mod:`~sim.flight.actuation` (physics glue: limits and targets).
+:class:`sim.vehicle.Vehicle` combines them. The methods one concern calls in another are
+declared here (they raise ``NotImplementedError`` until a mixin provides them), so that each
+part type-checks alone and no part imports another.
 
 Where ArduCopter and PX4 differ, the parts ask :attr:`VehicleBase.rules`, an
 :class:`AutopilotRules` strategy chosen once per vehicle (:mod:`sim.flight.rules` has the two);
@@ -129,7 +130,8 @@ class AutopilotRules(abc.ABC):
     crash_text: str  # the text of the disarm after a crash
     attitude_thrust_is_climb_rate: bool  # SET_ATTITUDE_TARGET thrust: climb rate (else accel.)
     follows_global_position: bool  # a lead's GLOBAL_POSITION_INT feeds follow (AP_Follow)
-    follow_velocity_needs_bit: bool  # FOLLOW_TARGET's velocity only with est_capabilities bit 1
+    follow_target_reads_caps: bool  # FOLLOW_TARGET: position with est_capabilities bit 0 only,
+    # velocity with bit 1 only (else both are read whatever the bits)
 
     @abc.abstractmethod
     def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:

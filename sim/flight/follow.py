@@ -1,10 +1,11 @@
 """Follow-me: PX4's AUTO.FOLLOW_TARGET mode and ArduCopter's FOLLOW mode (23).
 
 What feeds them (the node decodes the messages, :mod:`sim.node`):
-- PX4: FOLLOW_TARGET from any sender with the position bit of ``est_capabilities``
-  (``MavlinkReceiver::handle_message_follow_target``; MAVSDK's follow_me plugin sends one at
-  once and then every second). ``TargetEstimator`` extrapolates the target with its velocity
-  and drops it after ``GNSS_MESSAGE_STALE_TIMEOUT_MS`` (3 s).
+- PX4: FOLLOW_TARGET from any sender, its position and velocity whatever
+  ``est_capabilities`` says (``MavlinkReceiver::handle_message_follow_target``; MAVSDK's
+  follow_me plugin sends one at once and then every second). ``TargetEstimator``
+  extrapolates the target with its velocity and drops it after
+  ``GNSS_MESSAGE_STALE_TIMEOUT_MS`` (3 s).
 - ArduCopter (``AP_Follow::handle_msg``, Copter 4.5): with ``FOLL_ENABLE`` 1, the
   GLOBAL_POSITION_INT and FOLLOW_TARGET of the system ``FOLL_SYSID`` (0: the first one heard,
   forgotten after 10 s of silence), never its own; GLOBAL_POSITION_INT's altitude is

@@ -71,7 +71,7 @@ class ArduCopterRules(AutopilotRules):
     # rate (0.5: none, 1: WPNAV_SPEED_UP, 0: WPNAV_SPEED_DN)
     attitude_thrust_is_climb_rate = True
     follows_global_position = True  # AP_Follow::handle_msg reads the lead's GLOBAL_POSITION_INT
-    follow_velocity_needs_bit = True  # AP_Follow::handle_follow_target_message
+    follow_target_reads_caps = True  # AP_Follow::handle_follow_target_message
 
     def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:
         """AP_Follow::handle_msg: nothing while FOLL_ENABLE is 0; only FOLL_SYSID, or (0) the
@@ -308,7 +308,7 @@ class PX4Rules(AutopilotRules):
     crash_text = "Critical failure detected: lockdown"
     attitude_thrust_is_climb_rate = False  # collective thrust; MPC_THR_HOVER 0.5 holds height
     follows_global_position = False  # follow-me is fed by FOLLOW_TARGET only
-    follow_velocity_needs_bit = False  # the target estimator takes a finite velocity
+    follow_target_reads_caps = False  # MavlinkReceiver::handle_message_follow_target
 
     def follow_accepts(self, v: VehicleBase, system_id: int | None) -> bool:
         return True  # MavlinkReceiver takes FOLLOW_TARGET from any sender

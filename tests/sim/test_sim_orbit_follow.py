@@ -347,9 +347,14 @@ def test_follow_targets_from_a_ground_station_and_odd_values_contained() -> None
     for lat_e7, lon_e7 in ((0, 0), (2**31 - 1, 2**31 - 1), (-(2**31), 900_000_000)):
         for i in (0, 1):
             follow_target(i, 200, lat_e7, lon_e7, 1e30, [1e30] * 3)
-    follow_target(1, 201, *good, 1e30, [1.0] * 3)  # not FOLL_SYSID: ignored
-    follow_target(0, 200, *good, 1e30, [1.0] * 3, caps=0)  # no position bit: ignored
+    elsewhere = sw.geo.alt0_m + 30.0
+    follow_target(1, 201, *good, elsewhere, [1.0] * 3)  # not FOLL_SYSID: ignored
+    follow_target(1, 200, *good, elsewhere, [1.0] * 3, caps=0)  # ArduCopter: no position bit
     assert [v.follow_fix for v in (px, ap)] == fixes
+    follow_target(0, 200, *good, elsewhere, [0.5, 0.0, 0.0], caps=0)  # PX4 reads it anyway
+    assert px.follow_fix is not None
+    assert px.follow_fix.pos_ned_m[2] == pytest.approx(float(px.home_ned[2]) - 30.0)
+    assert np.array_equal(px.follow_fix.vel_ned_m_s, [0.5, 0.0, 0.0])
     sw.run_steps(1500)
     assert not sw.fault_counts
     assert not sw.failed_vehicles
