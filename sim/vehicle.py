@@ -22,9 +22,10 @@ Behaviour references (from the outside, as documented by the projects):
   mission acceptance ``NAV_ACC_RAD``/item param2 and ``NAV_MC_ALT_RAD``, AUTO.LOITER after the
   last item, RTL to ``RTL_RETURN_ALT``, ``COM_DISARM_LAND`` and ``COM_DISARM_PRFLT``).
 
-Simplifications (documented in docs/sim.md): no RC (manual modes hold position when airborne),
-acceleration-only setpoints are ignored, waypoints are flown as straight lines with a stop-free
-square-root approach, DO_* mission items execute instantly in sequence.
+Simplifications (documented in docs/sim.md): manual modes fly the pilot's sticks
+(:mod:`sim.flight.pilot`) and hold position without them, acceleration-only setpoints are
+ignored, waypoints are flown as straight lines with a stop-free square-root approach, DO_*
+mission items execute instantly in sequence.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
 from sim.flight.modes import ModesMixin
+from sim.flight.pilot import PilotMixin
 from sim.flight.rules import rules_for
 from sim.personality import Behaviour, Personality
 from sim.services import VehicleServices
@@ -78,6 +80,7 @@ class Vehicle(
     GuidedMixin,
     ActuationMixin,
     FaultsMixin,
+    PilotMixin,
     FollowMixin,
 ):
     """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
@@ -123,6 +126,8 @@ class Vehicle(
         elif not self.armed and ground:
             self.landed_state = LANDED_ON_GROUND
 
+        self._pilot_update()  # manual control (RC): presence, failsafes, the pilot modes
+        b = self.mode.behaviour  # (an RC failsafe may have changed the mode)
         if self.armed:
             if b is Behaviour.GUIDED:
                 self._guided_update()
