@@ -36,6 +36,7 @@ from sim.calibration import Calibration
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
 from sim.logs.store import VehicleLogStore
+from sim.personality import Behaviour
 from sim.vehicle import UNSUPPORTED, Vehicle
 
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
@@ -106,6 +107,7 @@ class VehicleNode:
     ) -> None:
         self.sw = context
         self.v = vehicle
+        self.has_orbit = any(m.behaviour is Behaviour.ORBIT for m in vehicle.p.modes)
         sysid = vehicle.system_id
         self.system_id = sysid
         self.out: list[Message] = []
@@ -127,11 +129,16 @@ class VehicleNode:
             encoding=vehicle.rules.param_encoding,
             autopilot=vehicle.p.autopilot,
         )
+        builders = self._builders()
         defaults_s = dict(tm.DEFAULT_INTERVALS_S)
         defaults_s[mav.MAVLINK_MSG_ID_RC_CHANNELS] = vehicle.rules.rc_channels_interval_s
         self.intervals = mint.MessageIntervals(
-            {k: (round(v * 1e6) if v > 0 else mint.DISABLED) for k, v in defaults_s.items()},
-            supported=set(self._builders()),
+            {
+                k: (round(v * 1e6) if v > 0 else mint.DISABLED)
+                for k, v in defaults_s.items()
+                if k in builders  # a message this personality sends
+            },
+            supported=set(builders),
             min_interval_us=round(min_interval_s * 1e6),
         )
         self.command_handler = VehicleCommands(
@@ -201,6 +208,9 @@ class VehicleNode:
         if kind in ("MANUAL_CONTROL", "RC_CHANNELS_OVERRIDE"):  # manual control (RC)
             self.v.pilot_input(msg)
             return
+        if kind in ("FOLLOW_TARGET", "GLOBAL_POSITION_INT"):
+            self.overhear(msg.get_srcSystem(), msg)
+            return
         if kind == "HEARTBEAT":
             return  # no GCS failsafe (docs/sim.md): a ground station's heartbeat changes nothing
         if kind == "SET_MODE":
@@ -227,6 +237,37 @@ class VehicleNode:
             for event in machine.handle(msg, now):
                 self._on_event(event)
         self._collect()
+
+    def overhear(self, system_id: int, msg: Message) -> None:
+        """A target position for the follow modes: a FOLLOW_TARGET (ArduCopter needs the
+        position bit 0 of ``est_capabilities`` and takes the velocity with bit 1; PX4 reads
+        position and velocity whatever the bits) or another system's GLOBAL_POSITION_INT
+        (ArduCopter's lead; the swarm relays those of its own vehicles here,
+        :meth:`sim.swarm.Swarm`)."""
+        if msg.get_type() == "FOLLOW_TARGET":
+            caps = int(msg.est_capabilities)
+            reads_caps = self.v.rules.follow_target_reads_caps
+            if reads_caps and not caps & 1:
+                return
+            vel = tuple(float(x) for x in msg.vel[:3])
+            given = caps & 2 or not reads_caps
+            self.v.hear_follow_target(
+                system_id,
+                msg.lat / 1e7,
+                msg.lon / 1e7,
+                float(msg.alt),
+                (vel[0], vel[1], vel[2]) if given else None,
+            )
+        else:
+            self.v.hear_global_position(
+                system_id,
+                msg.lat / 1e7,
+                msg.lon / 1e7,
+                msg.alt / 1000.0,
+                msg.relative_alt / 1000.0,
+                (msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
+                msg.hdg / 100.0 if msg.hdg <= 36000 else None,
+            )
 
     def _on_event(self, event: Any) -> None:
         if (
@@ -323,6 +364,15 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_RAW_IMU: lambda: tm.raw_imu(v, sw),
             mav.MAVLINK_MSG_ID_SCALED_PRESSURE: lambda: tm.scaled_pressure(v, sw),
             mav.MAVLINK_MSG_ID_RC_CHANNELS: lambda: tm.rc_channels(v, sw),
+            **(
+                {
+                    mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: lambda: tm.orbit_execution_status(
+                        v, sw
+                    )
+                }
+                if self.has_orbit
+                else {}
+            ),
         }
 
     def queue(self, msg: Message) -> None:

@@ -47,6 +47,7 @@ from sim.flight.base import (
     Goal,
 )
 from sim.flight.faults import FaultsMixin
+from sim.flight.follow import FollowMixin
 from sim.flight.guided import GuidedMixin
 from sim.flight.manoeuvres import ManoeuvresMixin
 from sim.flight.mission import MissionMixin
@@ -80,6 +81,7 @@ class Vehicle(
     ActuationMixin,
     FaultsMixin,
     PilotMixin,
+    FollowMixin,
 ):
     """The controller of one vehicle (system id ``system_id``); ``services`` is all it sees of
     the simulation around it (:mod:`sim.services`). Built as
@@ -140,6 +142,10 @@ class Vehicle(
                 self._takeoff_mode_update()
             elif b is Behaviour.CIRCLE:
                 self._circle_update()
+            elif b is Behaviour.ORBIT:
+                self._orbit_update()
+            elif b is Behaviour.FOLLOW:
+                self._follow_update()
             elif b is Behaviour.BRAKE and self.goal.pos is None:
                 self.goal.pos = self.est_pos.copy()
             self._auto_disarm_check()
