@@ -13,12 +13,17 @@ References:
   the v1.14 parameter reference (defaults, and ``[min, max]`` as the accepted ranges), and
   ``Commander::handle_command`` (refusals answer ``MAV_RESULT_TEMPORARILY_REJECTED``).
 
+Parameters: each personality serves its generated table (:mod:`sim.params`: PX4 v1.14 and
+ArduCopter 4.5, from the firmware's own metadata) merged with the hand entries below, which
+win (the stub's behaviour parameters, SITL defaults and SITL-only ``SIM_*``).
+
 Parameter ranges: neither firmware checks the published metadata on PARAM_SET (ArduPilot's
 ``GCS_MAVLINK::handle_param_set`` drops NaN/inf and otherwise stores any value, integer types
 clamped to the C type; PX4's ``MavlinkParametersManager`` stores any value of the right type);
 the ground station is expected to. The stub checks them itself, so that a careless or hostile
 client cannot drive its physics outside what the autopilot is specified for, and refuses a value
-outside them in the autopilot's own way of refusing a write (see :mod:`sim.node`).
+outside them in the autopilot's own way of refusing a write (see :mod:`sim.node`); the default
+itself is always taken.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from dataclasses import dataclass
 from enum import Enum
 
 from mavswarm.mavlink.dialect import mavlink as mav
+from sim.params import COPTER_TABLE, PX4_TABLE, ParamSpec, load_table, merged
+from sim.params.sitl import COPTER_SITL_DEFAULTS, PX4_SITL_DEFAULTS
 
 
 class Behaviour(Enum):
@@ -56,29 +63,6 @@ class ModeSpec:
     needs_rc: bool = False  # PX4 manual modes refuse without RC
     # arming refused in this mode (PX4's mode_req_prevent_arming; ArduCopter's allows_arming())
     prevents_arming: bool = False
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    value: float
-    type: int  # MAV_PARAM_TYPE
-    min: float | None = None  # published range (None: none published; the type's range)
-    max: float | None = None
-
-    def problem(self, value: float) -> str | None:
-        """Why ``value`` is not accepted for this parameter (None when it is)."""
-        if not math.isfinite(value):
-            return f"{self.name} must be a finite number, got {value!r}"
-        lo = -math.inf if self.min is None else self.min
-        hi = math.inf if self.max is None else self.max
-        if not lo <= value <= hi:
-            return f"{self.name} must be within {_num(lo)}..{_num(hi)}, got {value!r}"
-        return None
-
-
-def _num(x: float) -> str:
-    return "" if math.isinf(x) else f"{x:g}"
 
 
 def _px4(main: int, sub: int = 0) -> int:
@@ -151,10 +135,19 @@ class Personality:
         return self.custom_mode_of(custom, sub)
 
     def param_spec(self, name: str) -> ParamSpec:
-        for p in self.params:
-            if p.name == name:
-                return p
-        raise KeyError(name)
+        return _spec_index(self.params)[name]
+
+
+_SPEC_INDEX: dict[int, tuple[tuple[ParamSpec, ...], dict[str, ParamSpec]]] = {}
+
+
+def _spec_index(params: tuple[ParamSpec, ...]) -> dict[str, ParamSpec]:
+    """name -> spec of a personality's parameters, built once per parameter tuple (the tuple
+    is kept with its index, so its id cannot be reused by another)."""
+    hit = _SPEC_INDEX.get(id(params))
+    if hit is None or hit[0] is not params:
+        hit = _SPEC_INDEX[id(params)] = (params, {p.name: p for p in params})
+    return hit[1]
 
 
 def _copter_base_mode(mode: ModeSpec, armed: bool) -> int:
@@ -227,7 +220,7 @@ _COPTER_PARAMS = (
     ParamSpec("LAND_SPEED", 50.0, I16, 30, 200),  # cm/s, final descent
     ParamSpec("LAND_SPEED_HIGH", 0.0, I16, 0, 500),  # cm/s, 0 = WPNAV_SPEED_DN
     ParamSpec("LAND_ALT_LOW", 1000.0, I16, 100, 10000),  # cm, where the final descent starts
-    ParamSpec("RTL_ALT", 1500.0, I32, 30, 300000),  # cm
+    ParamSpec("RTL_ALT", 1500.0, I32, 200, 300000),  # cm
     ParamSpec("RTL_ALT_FINAL", 0.0, I16, 0, 1000),  # cm, 0 = land
     ParamSpec("RTL_SPEED", 0.0, I16, 0, 2000),  # cm/s, 0 = WPNAV_SPEED
     ParamSpec("RTL_LOIT_TIME", 5000.0, I32, 0, 60000),  # ms above home before descending
@@ -304,7 +297,7 @@ ARDUCOPTER = Personality(
         | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     ),
     flight_sw_version=_version(4, 5, 7),
-    params=_COPTER_PARAMS,
+    params=merged(load_table(COPTER_TABLE), _COPTER_PARAMS, COPTER_SITL_DEFAULTS),  # hand wins
     sysid_param="SYSID_THISMAV",
     vendor_id=0x1209,
     product_id=0x5741,
@@ -355,14 +348,14 @@ _PX4_PARAMS = (
     ParamSpec("MPC_YAWRAUTO_MAX", 45.0, R32, 0, 360),  # deg/s
     ParamSpec("MIS_TAKEOFF_ALT", 2.5, R32, 0, 80),  # m
     ParamSpec("NAV_ACC_RAD", 2.0, R32, 0.05, 200),  # m (rc.mc_defaults)
-    ParamSpec("NAV_MC_ALT_RAD", 0.8, R32, 0.05, 5),  # m
+    ParamSpec("NAV_MC_ALT_RAD", 0.8, R32, 0.05, 200),  # m
     ParamSpec("COM_OF_LOSS_T", 1.0, R32, 0, 60),  # s
     ParamSpec("COM_OBL_RC_ACT", 0.0, I32, 0, 7),
-    ParamSpec("COM_DISARM_LAND", 2.0, R32, -1, 20),  # s
-    ParamSpec("COM_DISARM_PRFLT", 10.0, R32, -1, 20),  # s
-    ParamSpec("RTL_RETURN_ALT", 60.0, R32, 0, 150),  # m
-    ParamSpec("RTL_DESCEND_ALT", 30.0, R32, 2, 100),  # m
-    ParamSpec("RTL_LAND_DELAY", 0.0, R32, -1, 300),  # s
+    ParamSpec("COM_DISARM_LAND", 2.0, R32),  # s
+    ParamSpec("COM_DISARM_PRFLT", 10.0, R32),  # s
+    ParamSpec("RTL_RETURN_ALT", 60.0, R32, 0, None),  # m
+    ParamSpec("RTL_DESCEND_ALT", 30.0, R32, 0, None),  # m
+    ParamSpec("RTL_LAND_DELAY", 0.0, R32, -1, None),  # s
     ParamSpec("MAV_SYS_ID", 1.0, I32, 1, 250),
     ParamSpec("SYS_AUTOSTART", 10015.0, I32, 0, 9999999),
     ParamSpec("BAT1_CAPACITY", 5000.0, R32, -1, 100000),  # mAh
@@ -412,7 +405,7 @@ PX4 = Personality(
         | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     ),
     flight_sw_version=_version(1, 14, 3),
-    params=_PX4_PARAMS,
+    params=merged(load_table(PX4_TABLE), _PX4_PARAMS, PX4_SITL_DEFAULTS),  # hand wins
     sysid_param="MAV_SYS_ID",
     vendor_id=0x26AC,
     product_id=0x0011,
