@@ -118,6 +118,11 @@ _PARAMS = (
     b"FLW_TGT_DST",
     b"NOPE",
     b"",
+    # from the generated tables (sim/params): a REAL32, an INT16, a default outside its range
+    b"FENCE_RADIUS",
+    b"MPC_TILTMAX_AIR",
+    b"RC1_MIN",
+    b"BAT1_N_CELLS",
 )
 
 
