@@ -37,6 +37,8 @@ from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
 from sim.logs.store import VehicleLogStore
 from sim.personality import Behaviour
+
+from sim.params import ParamSpec
 from sim.vehicle import UNSUPPORTED, Vehicle
 
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1
@@ -94,6 +96,24 @@ def _typed(value: float, param_type: int) -> int | float:
     return float(value) if param_type == mav.MAV_PARAM_TYPE_REAL32 else round(value)
 
 
+_DEFAULT_PARAMS: dict[tuple[str, int, float], mpar.Param] = {}
+
+
+def _param(spec: ParamSpec, value: float) -> mpar.Param:
+    """The core's Param for a vehicle's value; a value at its default is one Param object
+    shared by every vehicle (Params are immutable; a PARAM_SET replaces the vehicle's own)."""
+    if value != spec.value:
+        return mpar.Param(spec.name, _typed(value, spec.type), spec.type)
+    key = (spec.name, spec.type, spec.value)
+    shared = _DEFAULT_PARAMS.get(key)
+    if shared is None:
+        shared = mpar.Param(spec.name, _typed(value, spec.type), spec.type)
+        if spec.type == mav.MAV_PARAM_TYPE_REAL32:
+            shared = mpar.Param(spec.name, float(np.float32(shared.value)), spec.type)
+        shared = _DEFAULT_PARAMS.setdefault(key, shared)
+    return shared
+
+
 class VehicleNode:
     """Protocol machines and telemetry of one vehicle."""
 
@@ -119,10 +139,7 @@ class VehicleNode:
             autopilot=vehicle.p.autopilot,
         )
         self.params = mpar.ParamServer(
-            [
-                mpar.Param(p.name, _typed(vehicle.params[p.name], p.type), p.type)
-                for p in vehicle.p.params
-            ],
+            [_param(p, vehicle.params[p.name]) for p in vehicle.p.params],
             system_id=sysid,
             component_id=COMPONENT_ID,
             on_set=self._on_param_set,

@@ -19,6 +19,7 @@ from sim.params import COPTER_TABLE, PX4_TABLE, ParamSpec, load_table, merged
 from sim.personality import ARDUCOPTER, PERSONALITIES, PX4
 from sim.swarm import Swarm, SwarmConfig, specs_for
 from tests.sim.sim_helpers import RunningSim, running_sim
+from tests.sim.test_sim_faults import stamp
 from tools import gen_param_tables as gen
 
 R32, I8, I16, I32 = (
@@ -212,6 +213,20 @@ def test_start_parameters_keep_to_the_table() -> None:
     assert sw.nodes[0].params.get("FENCE_RADIUS").value == 150.0
     with pytest.raises(ValueError, match="MPC_TILTMAX_AIR"):
         Swarm(SwarmConfig(vehicles=specs_for(1, "px4"), params={"MPC_TILTMAX_AIR": 95.0}))
+
+
+def test_vehicles_share_the_default_params_and_keep_their_own_writes() -> None:
+    sw = Swarm(SwarmConfig(vehicles=specs_for(3, "px4")))
+    a, b = sw.nodes[0].params, sw.nodes[1].params
+    assert a.get("MPC_TILTMAX_AIR") is b.get("MPC_TILTMAX_AIR")  # one object for the default
+    assert a.get("MAV_SYS_ID").value == 1
+    assert b.get("MAV_SYS_ID").value == 2
+    sid = sw.vehicles[0].system_id
+    sw.handle(0, stamp(mav.MAVLink_param_set_message(sid, 1, b"MPC_TILTMAX_AIR", 30.0, R32)))
+    sw.run_steps(2)
+    assert a.get("MPC_TILTMAX_AIR").value == 30.0
+    assert b.get("MPC_TILTMAX_AIR").value == 45.0
+    assert sw.vehicles[1].params["MPC_TILTMAX_AIR"] == 45.0
 
 
 def _param_session(sim: RunningSim, name: str, good: float, bad: float) -> list[float]:

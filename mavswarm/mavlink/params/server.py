@@ -18,8 +18,10 @@ no answer. Addressing (:mod:`mavswarm.mavlink.targeting`): by default (and with
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from types import MappingProxyType
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.params.values import (
@@ -65,6 +67,18 @@ class ParamSetRefused:
 VetoHook = Callable[[str, Value], bool]
 
 
+@functools.lru_cache(maxsize=64)
+def _index_of(names: tuple[str, ...]) -> Mapping[str, int]:
+    """name -> index of a parameter list, read-only and shared by every server with the same
+    names (a swarm of one personality holds one index, not one per vehicle)."""
+    index: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if name in index:
+            raise InvalidParam(name, "duplicate name")
+        index[name] = i
+    return MappingProxyType(index)
+
+
 class ParamServer:
     """Vehicle role: a fixed, ordered set of parameters (index = position)."""
 
@@ -92,14 +106,10 @@ class ParamServer:
         # ArduPilot's GCS_Param::handle_param_set looks the parameter up by name and sets it
         # with its own stored type, ignoring the message's param_type; PX4 refuses a mismatch
         self._any_type = autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
-        self._params: list[Param] = []
-        self._index: dict[str, int] = {}
         for p in params:
             p.check(encoding)
-            if p.name in self._index:
-                raise InvalidParam(p.name, "duplicate name")
-            self._index[p.name] = len(self._params)
-            self._params.append(normalise(p))
+        self._params: list[Param] = [normalise(p) for p in params]
+        self._index = _index_of(tuple(p.name for p in self._params))
         if len(self._params) > 0xFFFF:
             raise InvalidParam("<list>", "more than 65535 parameters")
         self._out: list[Message] = []

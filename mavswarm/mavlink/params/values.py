@@ -135,8 +135,10 @@ class Param:
 
 
 def normalise(p: Param) -> Param:
+    """``p`` with a REAL32 value rounded to float32 (``p`` itself when it already is)."""
     if p.type == REAL32:
-        return Param(p.name, _f32(float(p.value)), p.type)
+        v = _f32(float(p.value))
+        return p if isinstance(p.value, float) and v == p.value else Param(p.name, v, p.type)
     return p
 
 
