@@ -67,6 +67,13 @@ class ParamSetRefused:
 VetoHook = Callable[[str, Value], bool]
 
 
+@functools.lru_cache(maxsize=8192)
+def _check(p: Param, value_type: str, encoding: Encoding) -> None:
+    """``p.check(encoding)``, once per distinct parameter (``value_type`` keeps 1 and 1.0
+    apart); a swarm's vehicles mostly hold the same defaults."""
+    p.check(encoding)
+
+
 @functools.lru_cache(maxsize=64)
 def _index_of(names: tuple[str, ...]) -> Mapping[str, int]:
     """name -> index of a parameter list, read-only and shared by every server with the same
@@ -107,7 +114,7 @@ class ParamServer:
         # with its own stored type, ignoring the message's param_type; PX4 refuses a mismatch
         self._any_type = autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
         for p in params:
-            p.check(encoding)
+            _check(p, type(p.value).__name__, encoding)
         self._params: list[Param] = [normalise(p) for p in params]
         self._index = _index_of(tuple(p.name for p in self._params))
         if len(self._params) > 0xFFFF:
