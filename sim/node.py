@@ -36,9 +36,8 @@ from sim.calibration import Calibration
 from sim.commands import VehicleCommands
 from sim.flight.base import AutopilotRules
 from sim.logs.store import VehicleLogStore
-from sim.personality import Behaviour
-
 from sim.params import ParamSpec
+from sim.personality import Behaviour
 from sim.vehicle import UNSUPPORTED, Vehicle
 
 COMPONENT_ID = mav.MAV_COMP_ID_AUTOPILOT1

@@ -40,11 +40,31 @@ DIFFERENCES: dict[str, dict[str, str]] = {
         "SIM_BATT_VOLTAGE": "range 0..60 V: SITL.cpp publishes none; the stub's physics limit",
         "SIM_ENGINE_FAIL": "SITL.cpp has no @Param block for it (not in the metadata)",
         "SIM_ENGINE_MUL": "SITL.cpp has no @Param block for it (not in the metadata)",
+        "SIM_RC_FAIL": "ArduPilot SITL's own (SITL.cpp), not in the flight code's metadata",
+        "RC_OVERRIDE_TIME": "range -1..120 s: the published 0..120 omits the documented -1, never",
+        "PILOT_Y_RATE": "not in the generated table; the Copter 4.5 reference: 202.5 deg/s, 1..360",
+        **{
+            name: "AP_Follow's FOLL_ group is not among the generator's selected groups; values "
+            "from AP_Follow.cpp (Copter 4.5)"
+            for name in (
+                "FOLL_ENABLE",
+                "FOLL_SYSID",
+                "FOLL_DIST_MAX",
+                "FOLL_OFS_TYPE",
+                "FOLL_OFS_X",
+                "FOLL_OFS_Y",
+                "FOLL_OFS_Z",
+                "FOLL_YAW_BEHAVE",
+                "FOLL_POS_P",
+                "FOLL_ALT_TYPE",
+            )
+        },
     },
     "px4": {
         "NAV_ACC_RAD": "default 2 m: rc.mc_defaults sets it for multicopters (firmware 10)",
         "SYS_AUTOSTART": "default 10015: the SITL airframe (firmware 0)",
         "BAT1_CAPACITY": "default 5000 mAh: the stub's simulated pack (firmware -1, unknown)",
+        "COM_RC_IN_MODE": "default 1 (joystick only): PX4 SITL's start-up setting (firmware 3)",
     },
 }
 
