@@ -20,6 +20,7 @@ from pymavlink import DFReader, mavutil
 from pyulog import ULog  # type: ignore[import-untyped]  # (no py.typed)
 
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.ftp import DownloadComplete, FtpClient, FtpTransferFailed, ListComplete
 from mavswarm.mavlink.logs import LogClient, LogDownloadComplete, LogListComplete
 from sim.logs import FlightLogConfig
 from sim.swarm import Swarm, SwarmConfig, specs_for
@@ -295,3 +296,41 @@ async def test_core_downloader_gets_the_arducopter_bin_over_pymavlink(tmp_path: 
     assert modes == [4, 9]  # GUIDED, LAND
     assert max(a for a, _ in pos) == pytest.approx(6.0, abs=0.5)
     assert r.params["SYSID_THISMAV"] == 1
+
+
+def ftp_pump(sw: Swarm, client: Any, until: type, *, seconds: float = 30.0) -> Any:
+    """Run an in-process FTP exchange between ``client`` and vehicle 1 until an event of type
+    ``until`` (or a failure) arrives."""
+    for _ in range(round(seconds / sw.clock.dt_s)):
+        for m in client.drain():
+            sw.handle(0, stamp(m, (client.system_id, client.component_id)))
+        sw.step()
+        now = sw.clock.now_s
+        events = [e for m in sw.drain(0) for e in client.handle(stamp(m, (1, 1)), now)]
+        events += client.tick(now)
+        for ev in events:
+            if isinstance(ev, until | FtpTransferFailed):
+                return ev
+    raise AssertionError(f"no {until.__name__} within {seconds} s")
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_the_logs_are_files_on_the_vehicles_ftp_server(autopilot: str) -> None:
+    """The log store is served over MAVLink FTP too, at the autopilot's path, with the bytes
+    the LOG_* service sends."""
+    sw = fly(autopilot)
+    store = sw.nodes[0].log_store
+    assert store is not None
+    (entry,) = store.entries()
+    folder, name = entry.path.rsplit("/", 1)
+    client = FtpClient(system_id=246, component_id=190)
+    client.start_list(folder, target=(1, 1), now_s=sw.clock.now_s)
+    listed = ftp_pump(sw, client, ListComplete)
+    assert isinstance(listed, ListComplete), listed
+    assert [(e.name, e.size_bytes) for e in listed.entries if not e.is_dir] == [
+        (name, entry.size_bytes)
+    ]
+    client.start_download(entry.path, target=(1, 1), now_s=sw.clock.now_s)
+    got = ftp_pump(sw, client, DownloadComplete)
+    assert isinstance(got, DownloadComplete), got
+    assert got.data == store.content(entry.log_id)
