@@ -1,0 +1,56 @@
+"""The flight default: the best of the policy, the local search and OR-Tools, labelled."""
+
+from __future__ import annotations
+
+import pytest
+
+from mavswarm.assign import best, multi
+from mavswarm.assign.families import Family, family_instances, multi_family
+
+
+def covers(inst: object, a: multi.Assignment) -> bool:
+    return sorted(i for o in a.orders for i in o) == list(range(inst.n_pois))  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("drones", [1, 3])
+def test_keeps_the_smallest_makespan_of_its_candidates_and_names_it(drones: int) -> None:
+    inst = family_instances(multi_family(drones, n_pois=20, n_high=4), 1, seed=5)[0]
+    got = best.best_assignment(inst, policy="pointer", budget_s=1.0)
+    labels = [c.label for c in got.candidates]
+    assert len(labels) == 3  # the policy, the local search, OR-Tools with the rest
+    assert labels[2].startswith("OR-Tools")
+    assert got.label in labels
+    winner = got.candidates[labels.index(got.label)]
+    assert got.assignment.makespan == winner.makespan
+    assert got.assignment.makespan == min(c.makespan for c in got.candidates)
+    assert got.assignment.priority_respecting
+    assert covers(inst, got.assignment)
+    assert got.label in got.describe()
+
+
+def test_no_budget_left_means_no_ortools() -> None:
+    inst = family_instances(Family("c", 12, 3), 1, seed=2)[0]
+    got = best.best_assignment(inst, budget_s=0.0)
+    assert [c.label for c in got.candidates] == [
+        "pointer greedy+aug8 +2-opt/or-opt",
+        "min-max local-search",
+    ]
+
+
+def test_polish_never_lengthens_a_route() -> None:
+    inst = family_instances(multi_family(2, n_pois=30, n_high=6), 1, seed=9)[0]
+    # PoI by index parity, high ones first, otherwise in index order: far from short
+    orders = [sorted(range(d, inst.n_pois, 2), key=lambda k: not inst.high[k]) for d in (0, 1)]
+    a = multi.evaluate(inst, orders)
+    assert a.priority_respecting
+    p = best.polish(inst, a)
+    assert p.priority_respecting
+    assert covers(inst, p)
+    assert p.steps <= a.steps + 1e-9
+    assert p.steps < 0.8 * a.steps
+
+
+def test_unknown_policy_is_refused_by_name() -> None:
+    inst = family_instances(Family("c", 5, 1), 1, seed=1)[0]
+    with pytest.raises(ValueError, match="'bogus'"):
+        best.best_assignment(inst, policy="bogus")
