@@ -409,12 +409,14 @@ def _run_plan(args: argparse.Namespace) -> int:
         acceptance_radius_m=args.acceptance_m,
         finish=args.finish,
         alt_m=args.alt_m,
+        assign_budget_s=args.assign_budget_s,
     )
     autopilots = {v.system_id: args.autopilot for v in s.vehicles} if args.autopilot else None
     planned = plan_swarm(s, settings, autopilots=autopilots)
     a, dt = planned.assignments[args.policy]
     say(
-        f"[assign] {args.policy}: makespan {a.makespan:.1f}, total {a.steps:.1f} steps "
+        f"[assign] {planned.labels[args.policy]}: makespan {a.makespan:.1f}, "
+        f"total {a.steps:.1f} steps "
         f"(x {planned.unit_m:g} m), priority-respecting {a.priority_respecting}, "
         f"{dt * 1000:.0f} ms"
     )
@@ -489,8 +491,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("scenario")
     pl.add_argument(
         "--policy",
-        default="pointer",
-        help="assignment policy (default pointer, the shipped checkpoint; see mavswarm assign)",
+        default="auto",
+        help="assignment policy: auto (default: the best of the pointer policy, the min-max "
+        "local search and OR-Tools within --assign-budget-s; the winner is printed) or one of "
+        "mavswarm assign's",
+    )
+    pl.add_argument(
+        "--assign-budget-s",
+        type=float,
+        default=1.0,
+        help="with --policy auto: the seconds the methods share (OR-Tools gets the rest)",
     )
     pl.add_argument("--out", required=True, help="directory for N.plan, N.waypoints, plan.png")
     pl.add_argument("--clearance-m", type=float, default=0.3)

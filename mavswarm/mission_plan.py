@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.assign.best import AUTO, best_assignment
 from mavswarm.assign.multi import Assignment, assign
 from mavswarm.assign.problem import Instance
 from mavswarm.assign.solvers import get_solver
@@ -45,7 +46,7 @@ from mavswarm.scenario import Home, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 Autopilot = Literal["ardupilot", "px4"]
-DEFAULT_POLICY = "pointer"
+DEFAULT_POLICY = AUTO  # the best of the policy, the local search and OR-Tools (assign.best)
 
 
 def poi_instance(s: Scenario) -> tuple[Instance, float]:
@@ -100,6 +101,7 @@ class PlanSettings:
     finish: Literal["rtl", "land", "none"] = "land"
     alt_m: float | None = None  # 2D cruise altitude; default the scenario's cruise_alt_m (5)
     compare_with: tuple[str, ...] = ()  # other solvers to compare (assignment only)
+    assign_budget_s: float = 1.0  # policy "auto": the time the methods share (assign.best)
 
 
 @dataclass
@@ -115,6 +117,7 @@ class PlannedSwarm:
     waypoints: list[FloatArray]  # turning points per drone (north, east[, alt])
     segments_near_obstacles: int
     plans: dict[int, MissionPlan] = field(default_factory=dict)
+    labels: dict[str, str] = field(default_factory=dict)  # policy -> what it ran (auto: winner)
 
     @property
     def ok(self) -> bool:
@@ -138,9 +141,15 @@ def plan_swarm(
     check_lattice(s)  # refuse an area or PoI count beyond the planners' sizes before any work
     inst, unit_m = poi_instance(s)
     results: dict[str, tuple[Assignment, float]] = {}
+    labels: dict[str, str] = {}
     for name in dict.fromkeys((cfg.policy, *cfg.compare_with)):
         t0 = time.perf_counter()
-        a = assign(inst, get_solver(name), method="makespan")
+        if name == AUTO:
+            chosen = best_assignment(inst, budget_s=cfg.assign_budget_s)
+            a, labels[name] = chosen.assignment, chosen.describe()
+        else:
+            a = assign(inst, get_solver(name), method="makespan")
+            labels[name] = name
         results[name] = (a, time.perf_counter() - t0)
     orders = [list(o) for o in results[cfg.policy][0].orders]
     res = simulate(
@@ -158,7 +167,7 @@ def plan_swarm(
     hits = 0
     if len(boxes):
         hits = sum(int(segments_hit_boxes(w[:-1], w[1:], boxes).any()) for w in waypoints)
-    out = PlannedSwarm(s, cfg, results, unit_m, res, paths, waypoints, hits)
+    out = PlannedSwarm(s, cfg, results, unit_m, res, paths, waypoints, hits, labels=labels)
     alt_m = cfg.alt_m if cfg.alt_m is not None else s.param("cruise_alt_m", 5.0)
     for v, wps in zip(s.vehicles, waypoints, strict=False):
         autopilot = (autopilots or {}).get(v.system_id, v.autopilot)

@@ -58,17 +58,30 @@ ROOT = Path(__file__).resolve().parents[2]
 # ----------------------------------------------------------------------------------------------
 
 
-def assign_orders(s: Scenario, policy: str) -> list[list[int]]:
-    """PoI orders per scenario vehicle (minimum makespan with ``policy``; high PoI first).
-    PoI on a regular square lattice become a grid instance in lattice units, as the policies
-    were trained on; others a continuous instance in metres."""
+def assign_orders(s: Scenario, policy: str, *, budget_s: float = 1.0) -> list[list[int]]:
+    """PoI orders per scenario vehicle (:func:`assign_labelled` without the label)."""
+    return assign_labelled(s, policy, budget_s=budget_s)[0]
+
+
+def assign_labelled(
+    s: Scenario, policy: str, *, budget_s: float = 1.0
+) -> tuple[list[list[int]], str]:
+    """PoI orders per scenario vehicle (minimum makespan with ``policy``; high PoI first) and
+    what gave them: ``policy`` itself, or for ``auto`` (:mod:`mavswarm.assign.best`) the
+    method that won within ``budget_s`` and every candidate's makespan. PoI on a regular square
+    lattice become a grid instance in lattice units, as the policies were trained on; others a
+    continuous instance in metres."""
+    from mavswarm.assign.best import AUTO, best_assignment
     from mavswarm.assign.multi import assign
     from mavswarm.assign.solvers import get_solver
     from mavswarm.mission_plan import poi_instance
 
     inst, _ = poi_instance(s)
+    if policy == AUTO:
+        chosen = best_assignment(inst, budget_s=budget_s)
+        return [list(o) for o in chosen.assignment.orders], chosen.describe()
     a = assign(inst, get_solver(policy), method="makespan")
-    return [list(o) for o in a.orders]
+    return [list(o) for o in a.orders], policy
 
 
 def mission_for(
@@ -106,6 +119,7 @@ class FlyReport:
     mapped: list[MappedMsg] = field(default_factory=list)
     errors: dict[int, str] = field(default_factory=dict)
     wall_s: float = 0.0
+    assignment: str = ""  # what assigned the PoI (the policy; auto: the winner), "" if on board
 
     @property
     def ok(self) -> bool:
@@ -135,6 +149,7 @@ class FlyReport:
             "distance_m": sum(r.distance_m for r in self.results),
             "tick_cpu_mean_ms": float(np.mean(cpu) * 1e3) if cpu else math.nan,
             "wall_s": self.wall_s,
+            "assignment": self.assignment,
             "errors": {str(k): v for k, v in self.errors.items()},
             "vehicles": [r.summary() for r in self.results],
         }
@@ -190,7 +205,8 @@ async def fly_swarm(
     urls: Sequence[str],
     *,
     bus_url: str = "local",
-    policy: str = "pointer",
+    policy: str = "auto",
+    assign_budget_s: float = 1.0,
     vehicle: int | None = None,
     cfg: LoopConfig | None = None,
     on_event: Callable[[LoopEvent], None] | None = None,
@@ -221,12 +237,13 @@ async def fly_swarm(
         )
     results: list[LoopResult] = []
     errors: dict[int, str] = {}
+    assigned_by = ""
     mapped: list[MappedMsg] = []
     async with contextlib.AsyncExitStack() as stack:
         conns = [await stack.enter_async_context(connect(u)) for u in urls]
         handles = await _find(conns, sysids, wait_s)
         if vehicle is None:
-            orders = assign_orders(s, policy)
+            orders, assigned_by = assign_labelled(s, policy, budget_s=assign_budget_s)
             for v, order in zip(s.vehicles, orders, strict=True):
                 h = handles[v.system_id]
                 if not order:  # nothing to do: it stays on the ground, no loop
@@ -312,6 +329,7 @@ async def fly_swarm(
         allm,
         errors,
         time.monotonic() - t_wall,
+        assigned_by,
     )
 
 
@@ -329,6 +347,8 @@ def progress_printer(t0: float) -> Callable[[LoopEvent], None]:
 
 
 def print_summary(rep: FlyReport) -> None:
+    if rep.assignment:
+        print(f"assignment: {rep.assignment}")
     print(
         f"{'sysid':>5} {'ap':>9} {'state':>12} {'PoI':>4} {'mapped':>6} {'skip':>4} "
         f"{'taken':>5} {'dist m':>7} {'min sep m':>9} {'ticks':>6} {'ms/tick':>7} "
@@ -372,7 +392,18 @@ def _fly_parser() -> argparse.ArgumentParser:
         metavar="SYSID",
         help="run only this vehicle's loop, on the mission already on it",
     )
-    ap.add_argument("--policy", default="pointer", help="assignment policy (mavswarm assign)")
+    ap.add_argument(
+        "--policy",
+        default="auto",
+        help="assignment policy: auto (default: the best of the pointer policy, the min-max "
+        "local search and OR-Tools within --assign-budget-s) or one of mavswarm assign's",
+    )
+    ap.add_argument(
+        "--assign-budget-s",
+        type=float,
+        default=1.0,
+        help="with --policy auto: the seconds the assignment methods share",
+    )
     ap.add_argument("--gamma-m", type=float, default=None, help="PoI mapped within this")
     ap.add_argument("--speed-m-s", type=float, default=None, help="cruise speed")
     ap.add_argument("--raw-pose", action="store_true", help="feed the raw fix to the planner")
@@ -431,6 +462,7 @@ def fly_main(argv: Sequence[str]) -> int:
                 args.connect,
                 bus_url=args.bus,
                 policy=args.policy,
+                assign_budget_s=args.assign_budget_s,
                 vehicle=args.vehicle,
                 cfg=cfg,
                 on_event=progress_printer(time.monotonic()),

@@ -359,6 +359,26 @@ def test_plan_writes_one_mission_per_vehicle(
     assert (out_dir / "plan.png").stat().st_size > 0
 
 
+def test_plan_by_default_flies_the_best_assignment_and_says_which(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The default --policy auto runs the policy, the local search and OR-Tools within the
+    budget and prints the winner and every candidate (mavswarm.assign.best)."""
+    scenario = tmp_path / "tiny.json"
+    scenario.write_text(json.dumps(TINY))
+    rc = mission_main(
+        ["plan", str(scenario), "--assign-budget-s", "0.5", "--out", str(tmp_path / "out")]
+    )
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    line = next(ln for ln in out.splitlines() if ln.startswith("[assign]"))
+    assert "(of: pointer greedy+aug8 +2-opt/or-opt" in line
+    assert "min-max local-search" in line
+    assert "OR-Tools" in line
+    winner = line.removeprefix("[assign] ").split(" (of:")[0]
+    assert winner in line.split("(of:")[1]
+
+
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
 
 
