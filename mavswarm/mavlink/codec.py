@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from mavswarm.mavlink import fastpack
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.signing import SigningConfig, SigningState, Verdict
 
@@ -113,6 +114,54 @@ class Codec:
         The message object's header is updated (pymavlink packs in place), so ``msg.get_seq()``
         and ``msg.get_srcSystem()`` afterwards tell what was sent.
         """
+        if self._signing is not None:
+            return self._encode_pymavlink(msg, src_system, src_component)
+        frame = self.encode_frame(msg, src_system=src_system, src_component=src_component)
+        hdr = msg._header
+        msg._header = mav.MAVLink_header(
+            hdr.msgId,
+            mlen=frame[1],
+            seq=frame[4],
+            srcSystem=frame[5],
+            srcComponent=frame[6],
+        )
+        msg._payload = frame[10:-2]
+        msg._msgbuf = bytearray(frame)
+        msg._crc = frame[-2] | frame[-1] << 8
+        return frame
+
+    def encode_frame(
+        self,
+        msg: mav.MAVLink_message,
+        *,
+        src_system: int | None = None,
+        src_component: int | None = None,
+    ) -> bytes:
+        """Like :meth:`encode`, but the message object is left as it was (no header update):
+        the sender's hot path. Unsigned frames are packed by :mod:`mavswarm.mavlink.fastpack`
+        (pymavlink's bytes, several times faster); signed frames and message classes it has no
+        packer for go through pymavlink's ``pack``."""
+        if self._signing is not None:
+            return self._encode_pymavlink(msg, src_system, src_component)
+        packer = fastpack.packer_for(type(msg))
+        if packer is None:
+            return self._encode_pymavlink(msg, src_system, src_component)
+        sysid = self.system_id if src_system is None else src_system
+        compid = self.component_id if src_component is None else src_component
+        key = self._cur_key
+        if key[0] != sysid or key[1] != compid:
+            self._switch_sender(sysid, compid)
+        out = self._out
+        buf = packer(msg, out.seq, sysid, compid)
+        out.seq = (out.seq + 1) & 0xFF
+        stats = self.stats
+        stats.frames_out += 1
+        stats.bytes_out += len(buf)
+        return buf
+
+    def _encode_pymavlink(
+        self, msg: mav.MAVLink_message, src_system: int | None, src_component: int | None
+    ) -> bytes:
         out = self._out
         if src_system is not None or src_component is not None:
             self._switch_sender(
