@@ -267,21 +267,26 @@ class VehicleSocket:
         if now >= self.table.next_expiry_s:
             self.table.expire(now)
         sw = self.sw
+        nodes = sw.nodes
         chunks: list[bytes] = []
         size = 0
-        encode = self.codec.encode
+        encode = self.codec.encode_frame
+        max_datagram = self.max_datagram
         for i in self.indices:
+            if not nodes[i].out:  # nothing queued (most vehicles at most steps)
+                continue
             msgs = sw.drain(i)
             if not msgs:
                 continue
             v = sw.vehicles[i]
+            sysid = v.system_id
             for m in msgs:
                 try:
-                    buf = encode(m, src_system=v.system_id, src_component=COMPONENT_ID)
+                    buf = encode(m, src_system=sysid, src_component=COMPONENT_ID)
                 except Exception as exc:  # drop this message only
                     sw.fault(v, f"encoding {m.get_type()}", exc)
                     continue
-                if size + len(buf) > self.max_datagram and chunks:
+                if size + len(buf) > max_datagram and chunks:
                     self._send(b"".join(chunks))
                     chunks, size = [], 0
                 chunks.append(buf)

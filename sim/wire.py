@@ -89,6 +89,7 @@ _SATURATORS: dict[str, Callable[[Any, str], Any]] = {
 
 
 _PLANS: dict[type, tuple[tuple[str, Callable[[Any, str], Any]], ...]] = {}
+_FAST: dict[type, Callable[..., Message]] = {}
 
 
 def _plan(cls: type) -> tuple[tuple[str, Callable[[Any, str], Any]], ...]:
@@ -103,6 +104,42 @@ def _plan(cls: type) -> tuple[tuple[str, Callable[[Any, str], Any]], ...]:
     return plan
 
 
+def _inline(k: int, wire: str, names: list[str]) -> str:
+    """The expression that saturates argument ``a{k}``: the common in-range cases inline (an
+    int in range kept, a float in range truncated / kept), everything else through the
+    field's saturator ``s{k}``, so the result is always the saturator's."""
+    a, slow = f"a{k}", f"s{k}(a{k}, {names[k]!r})"
+    if wire in _INT_RANGES:
+        lo, hi = _INT_RANGES[wire]
+        return (
+            f"({a} if type({a}) is int and {lo} <= {a} <= {hi} else "
+            f"int({a}) if type({a}) is float and {lo} < {a} < {hi} else {slow})"
+        )
+    if wire == "float":
+        return f"({a} if type({a}) is float and -FMAX <= {a} <= FMAX else {slow})"
+    if wire == "double":
+        return f"({a} if type({a}) is float else {slow})"
+    return a  # char: as is
+
+
+def _fast_builder(cls: type) -> Callable[..., Message]:
+    """``cls`` built from all its fields in order, each saturated as :func:`saturate` does
+    (generated once per class from its ``fieldtypes``)."""
+    fn = _FAST.get(cls)
+    if fn is None:
+        fields: Any = cls
+        names = list(fields.fieldnames)
+        args = ", ".join(f"a{k}" for k in range(len(names)))
+        body = ", ".join(_inline(k, w, names) for k, w in enumerate(fields.fieldtypes))
+        src = f"def build({args}):\n    return cls({body})\n"
+        scope: dict[str, Any] = {"cls": cls, "FMAX": FLOAT32_MAX}
+        for k, (_, sat) in enumerate(_plan(cls)):
+            scope[f"s{k}"] = sat
+        exec(compile(src, f"<build {fields.__name__}>", "exec"), scope)  # from metadata only
+        fn = _FAST[cls] = scope["build"]
+    return fn
+
+
 def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Message:
     """An instance of the pymavlink message class ``cls`` from its fields in definition order
     (``cls.fieldnames``), each saturated to its wire type (lists element by element).
@@ -110,6 +147,8 @@ def build(cls: type, *args: Any, optional: dict[str, Any] | None = None) -> Mess
     ``optional`` holds extension fields that only newer dialects define (TIMESYNC's
     ``target_system``): they are set when ``cls`` has them and left out otherwise."""
     plan = _plan(cls)
+    if optional is None and len(args) == len(plan):
+        return _fast_builder(cls)(*args)
     values = list(args)
     if optional:
         names = [name for name, _ in plan]
