@@ -1,4 +1,4 @@
-"""Benchmark of the SITL stub: real-time factor and CPU use for swarms of 1..200 vehicles.
+"""Benchmark of the SITL stub: real-time factor and CPU use for swarms of 1..500 vehicles.
 
 For each N the whole stub runs in this process (physics 100 Hz, controllers 20 Hz, the default
 telemetry set: position messages at 10 Hz per vehicle, plus attitude, GPS, status, ...), every
@@ -11,7 +11,16 @@ checks and the range sensor all work.
   CPU use = process s / wall s is the share of one core the swarm needs (single-threaded: 1.0
   = one core saturated).
 
-Usage: ``python tools/bench_sim.py --json bench_sim.json [--counts 1,10,50,100,200]``.
+MAVLink system ids are 8 bit, so a swarm holds at most 254 vehicles: N above 250 runs as
+several swarms of equal size (at most 250 each, ids 1..), each with its own server and sockets,
+all in this one process and one asyncio loop (one core).
+
+``--baseline REV`` (default: the merge base of HEAD with ``main``; ``none`` skips it) checks
+REV out into a temporary git worktree and runs this same script there (a subprocess with
+``PYTHONPATH`` at that worktree), alternating with the current tree for each N, and prints one
+table with both figures side by side; the JSON holds both.
+
+Usage: ``python tools/bench_sim.py --json bench_sim.json [--counts 1,10,50,200,500]``.
 """
 
 from __future__ import annotations
@@ -20,11 +29,15 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import platform
 import socket
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -60,22 +73,39 @@ def make_swarm(n: int, speedup: float) -> Swarm:
     return sw
 
 
+MAX_SWARM = 250  # vehicles per swarm (MAVLink system ids are 1..255)
+
+
+def split(n: int) -> list[int]:
+    """Swarm sizes for N vehicles: as equal as possible, at most :data:`MAX_SWARM` each."""
+    k = max(1, math.ceil(n / MAX_SWARM))
+    return [n // k + (1 if i < n % k else 0) for i in range(k)]
+
+
 async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> dict[str, Any]:
-    sw = make_swarm(n, speedup)
-    server = SimServer(sw, PortConfig(local_base=0, api_base=None, gcs_port=sink_port))
-    await server.start()
-    frames0 = sum(ep.codec.stats.frames_out for ep in server.sockets)
+    swarms = [make_swarm(size, speedup) for size in split(n)]
+    servers = [
+        SimServer(sw, PortConfig(local_base=0, api_base=None, gcs_port=sink_port)) for sw in swarms
+    ]
+    for server in servers:
+        await server.start()
+    sockets = [ep for server in servers for ep in server.sockets]
+    frames0 = sum(ep.codec.stats.frames_out for ep in sockets)
+    sw = swarms[0]
     t0_wall, t0_cpu, t0_sim = time.monotonic(), time.process_time(), sw.clock.now_s
-    await server.run(duration_s)
+    await asyncio.gather(*(server.run(duration_s) for server in servers))
     wall = time.monotonic() - t0_wall
     cpu = time.process_time() - t0_cpu
     sim_s = sw.clock.now_s - t0_sim
-    frames = sum(ep.codec.stats.frames_out for ep in server.sockets) - frames0
-    datagrams = sum(ep.tx_datagrams for ep in server.sockets)
-    server.close()
-    moved = float(np.mean(np.hypot(sw.state.pos_ned_m[:, 0], sw.state.pos_ned_m[:, 1])))
+    frames = sum(ep.codec.stats.frames_out for ep in sockets) - frames0
+    datagrams = sum(ep.tx_datagrams for ep in sockets)
+    for server in servers:
+        server.close()
+    pos = np.concatenate([s.state.pos_ned_m for s in swarms])
+    moved = float(np.mean(np.hypot(pos[:, 0], pos[:, 1])))
     return {
         "vehicles": n,
+        "swarms": len(swarms),
         "mode": "unpaced" if math.isinf(speedup) else f"paced {speedup:g}x",
         "sim_s": round(sim_s, 3),
         "wall_s": round(wall, 3),
@@ -88,56 +118,105 @@ async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> 
     }
 
 
-async def main_async(args: argparse.Namespace) -> list[dict[str, Any]]:
+def runs_for(n: int, args: argparse.Namespace) -> list[tuple[float, float]]:
+    """(simulated seconds, speedup) of the runs for N vehicles."""
+    # small swarms run fast: give them more simulated time for a steady figure
+    dur = args.duration * (1 if n >= 50 else 2 if n > 1 else 6)
+    runs = [(dur, math.inf)]
+    if args.paced and n >= 50:
+        runs.append((min(dur, 5.0), 1.0))
+    return runs
+
+
+async def measure(n: int, args: argparse.Namespace) -> list[dict[str, Any]]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))  # never read: the kernel drops what overflows its buffer
     port = sink.getsockname()[1]
-    rows = []
     try:
-        for n in args.counts:
-            # small swarms run fast: give them more simulated time for a steady figure
-            dur = args.duration * (1 if n >= 50 else 2 if n > 1 else 6)
-            row = await run_one(n, dur, math.inf, port)
-            rows.append(row)
-            print(
-                f"N={n:4d} unpaced  RTF {row['real_time_factor']:8.2f}  "
-                f"CPU {row['cpu_fraction']:.2f}  msgs/sim-s {row['messages_per_sim_s']}",
-                file=sys.stderr,
-                flush=True,
-            )
-            if args.paced and n >= 50:
-                row = await run_one(n, min(dur, 5.0), 1.0, port)
-                rows.append(row)
-                print(
-                    f"N={n:4d} paced 1x RTF {row['real_time_factor']:8.2f}  "
-                    f"CPU {row['cpu_fraction']:.2f}",
-                    file=sys.stderr,
-                    flush=True,
-                )
+        return [await run_one(n, dur, speedup, port) for dur, speedup in runs_for(n, args)]
     finally:
         sink.close()
+
+
+def _worker_command(args: argparse.Namespace, n: int, out: Path) -> list[str]:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--json", str(out)]
+    cmd += ["--counts", str(n), "--duration", str(args.duration)]
+    return cmd + ([] if args.paced else ["--no-paced"])
+
+
+def run_tree(tree: Path, n: int, args: argparse.Namespace, tmp: Path) -> list[dict[str, Any]]:
+    """The measurement for N vehicles with the code of ``tree`` (a subprocess)."""
+    out = tmp / f"{tree.name}-{n}.json"
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    subprocess.run(_worker_command(args, n, out), env=env, cwd=tree, check=True)
+    rows: list[dict[str, Any]] = json.loads(out.read_text(encoding="utf-8"))["results"]
     return rows
 
 
-def table(rows: list[dict[str, Any]]) -> str:
-    head = (
-        "| vehicles | mode | real-time factor | CPU (process/wall) | vehicle-steps/s "
-        "| messages per sim-s |\n|---:|---|---:|---:|---:|---:|"
+def git(*argv: str, cwd: Path) -> str:
+    return subprocess.run(
+        ["git", *argv], cwd=cwd, check=True, capture_output=True, text=True
+    ).stdout.strip()
+
+
+def progress(label: str, row: dict[str, Any]) -> None:
+    print(
+        f"{label:>8} N={row['vehicles']:4d} {row['mode']:<9} RTF {row['real_time_factor']:8.2f}  "
+        f"CPU {row['cpu_fraction']:.2f}  msgs/sim-s {row['messages_per_sim_s']}",
+        file=sys.stderr,
+        flush=True,
     )
-    lines = [head]
-    for r in rows:
-        lines.append(
-            f"| {r['vehicles']} | {r['mode']} | {r['real_time_factor']:.2f} | "
-            f"{r['cpu_fraction']:.2f} | {r['vehicle_steps_per_s']} | "
-            f"{r['messages_per_sim_s']} |"
-        )
+
+
+def compare(args: argparse.Namespace) -> tuple[list[dict[str, Any]], str]:
+    """Baseline and current rows, alternating per N; returns (rows, baseline commit)."""
+    root = Path(git("rev-parse", "--show-toplevel", cwd=Path(__file__).parent))
+    rev = args.baseline or git("merge-base", "HEAD", "main", cwd=root)
+    commit = git("rev-parse", "--verify", f"{rev}^{{commit}}", cwd=root)
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="bench_sim_") as tmp_name:
+        tmp = Path(tmp_name)
+        base = tmp / "baseline"
+        git("worktree", "add", "--detach", str(base), commit, cwd=root)
+        try:
+            for n in args.counts:
+                for label, tree in (("baseline", base), ("current", root)):
+                    for row in run_tree(tree, n, args, tmp):
+                        row["code"] = label
+                        rows.append(row)
+                        progress(label, row)
+        finally:
+            git("worktree", "remove", "--force", str(base), cwd=root)
+    return rows, commit
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    """One line per (N, mode): baseline and current side by side (current only without a
+    baseline)."""
+    base = {(r["vehicles"], r["mode"]): r for r in rows if r.get("code") == "baseline"}
+    cur = [r for r in rows if r.get("code", "current") == "current"]
+    cols = ("real-time factor", "CPU (process/wall)", "vehicle-steps/s", "messages per sim-s")
+    keys = ("real_time_factor", "cpu_fraction", "vehicle_steps_per_s", "messages_per_sim_s")
+    fmt = ("{:.2f}", "{:.2f}", "{}", "{}")
+    if base:
+        head = "| vehicles | mode | " + " | ".join(f"{c} before / after" for c in cols) + " |"
+    else:
+        head = "| vehicles | mode | " + " | ".join(cols) + " |"
+    lines = [head, "|---:|---|" + "---:|" * len(cols)]
+    for r in cur:
+        b = base.get((r["vehicles"], r["mode"]))
+        cells = []
+        for k, f in zip(keys, fmt, strict=True):
+            now = f.format(r[k])
+            cells.append(f"{f.format(b[k])} / {now}" if b else now)
+        lines.append(f"| {r['vehicles']} | {r['mode']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=None, help="write the results here")
-    ap.add_argument("--counts", default="1,10,50,100,200")
+    ap.add_argument("--counts", default="1,10,50,200,500")
     ap.add_argument(
         "--duration",
         type=float,
@@ -150,10 +229,26 @@ def main(argv: list[str] | None = None) -> int:
         action="store_false",
         help="skip the runs of 50+ vehicles paced at 1x",
     )
+    ap.add_argument(
+        "--baseline",
+        default="",
+        help="git revision to compare with (default: the merge base with main; none: skip)",
+    )
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     args.counts = [int(c) for c in args.counts.split(",")]
-    rows = asyncio.run(main_async(args))
-    print(table(rows))
+    commit = None
+    if args.worker or args.baseline.lower() == "none":
+        rows = []
+        for n in args.counts:
+            for row in asyncio.run(measure(n, args)):
+                rows.append(row)
+                if not args.worker:
+                    progress("current", row)
+    else:
+        rows, commit = compare(args)
+    if not args.worker:
+        print(table(rows))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(
@@ -161,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
                     "python": platform.python_version(),
                     "machine": platform.machine(),
                     "processor": platform.processor(),
+                    "load_average": list(os.getloadavg()),
+                    "baseline_commit": commit,
                     "results": rows,
                 },
                 fh,
