@@ -132,6 +132,7 @@ class VehicleNode:
             autopilot=vehicle.p.autopilot,
         )
         self.machines: tuple[Any, ...] = (self.mission, self.commands, self.params)
+        self._builder_table: dict[int, Any] | None = None  # _builders(), made once
 
     # -- incoming ----------------------------------------------------------------------------
 
@@ -212,7 +213,9 @@ class VehicleNode:
 
     def telemetry(self, msgids: list[int], obstacle_cm: np.ndarray | None = None) -> None:
         """Queue the messages ``msgids`` (from :meth:`due`) and pending STATUSTEXTs."""
-        builders = self._builders()
+        builders = self._builder_table
+        if builders is None:  # the lambdas read the vehicle at call time: one table will do
+            builders = self._builder_table = self._builders()
         for msgid in msgids:
             try:
                 if msgid == mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE:

@@ -205,6 +205,8 @@ class Swarm:
             speed_dn_m_s=t.speed_dn_m_s,
         )
         self._prev_pos = self.state.pos_ned_m.copy()
+        # the kinematics of all vehicles while _telemetry builds (sim.telemetry.TelemetryView)
+        self.telemetry_view: tm.TelemetryView | None = None
         self.fault_counts: dict[tuple[int, str, str], int] = {}
         # injected faults: the timed list (scenario or schedule_fault) and link losses
         self.link_down_until_s = np.full(n, -math.inf)
@@ -340,12 +342,19 @@ class Swarm:
         if rows:
             cm = self.obstacle_distances_cm(np.array(rows))
             scans = {i: cm[k] for k, i in enumerate(rows)}
-        for i, ids in wanted:
-            node = self.nodes[i]
-            if self.vehicles[i].failed:
-                continue
-            node.telemetry(ids, scans.get(i))
-            self.next_telemetry_s[i] = node.next_telemetry_s()
+        st = self.state
+        self.telemetry_view = tm.TelemetryView(
+            st.pos_ned_m + self.gps_err_m, st.vel_ned_m_s, st.yaw_rad, self.geo
+        )
+        try:
+            for i, ids in wanted:
+                node = self.nodes[i]
+                if self.vehicles[i].failed:
+                    continue
+                node.telemetry(ids, scans.get(i))
+                self.next_telemetry_s[i] = node.next_telemetry_s()
+        finally:
+            self.telemetry_view = None
 
     def obstacle_distances_cm(self, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.uint16]:
         est = self.state.pos_ned_m  # the sensor measures the truth

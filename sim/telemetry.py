@@ -68,6 +68,46 @@ class Sources(Protocol):
         """(volts, amps, remaining 0..1)."""
         ...
 
+    @property
+    def telemetry_view(self) -> TelemetryView | None:
+        """The kinematics of all vehicles for the telemetry of this step, while it is being
+        built (None otherwise: the builders then read the vehicle)."""
+        ...
+
+
+class TelemetryView:
+    """What the position messages of every vehicle read, computed for all vehicles at once
+    (one vectorised geodetic conversion instead of three per vehicle) and held as Python
+    floats, which the saturating builders take without conversion. Row ``i`` holds the same
+    numbers the vehicle's own properties give (``est_pos``, ``vel``, ``yaw``): the same IEEE
+    operations, element by element."""
+
+    __slots__ = ("alt", "est", "lat", "lon", "vel", "yaw")
+
+    def __init__(
+        self,
+        est_ned_m: npt.NDArray[np.float64],
+        vel_ned_m_s: npt.NDArray[np.float64],
+        yaw_rad: npt.NDArray[np.float64],
+        geo: GeoFrame,
+    ) -> None:
+        lat, lon, alt = geo.to_geodetic(est_ned_m)
+        self.est: list[list[float]] = est_ned_m.tolist()
+        self.vel: list[list[float]] = vel_ned_m_s.tolist()
+        self.yaw: list[float] = yaw_rad.tolist()
+        self.lat: list[float] = lat.tolist()
+        self.lon: list[float] = lon.tolist()
+        self.alt: list[float] = alt.tolist()
+
+
+def _row(v: Vehicle, sw: Sources) -> tuple[TelemetryView, int]:
+    """The view and row of vehicle ``v``: the swarm's during its telemetry pass, else one
+    made of ``v`` alone (a message built on request or by a test)."""
+    view = sw.telemetry_view
+    if view is not None:
+        return view, v.i
+    return TelemetryView(v.est_pos[None], v.vel[None], np.array([v.yaw]), sw.geo), 0
+
 
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -175,14 +215,15 @@ def battery_status(v: Vehicle, sw: Sources) -> Message:
 
 
 def _geo(v: Vehicle, sw: Sources) -> tuple[float, float, float]:
-    lat, lon, alt = sw.geo.to_geodetic(v.est_pos[None])
-    return float(lat[0]), float(lon[0]), float(alt[0])
+    view, i = _row(v, sw)
+    return view.lat[i], view.lon[i], view.alt[i]
 
 
 def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
-    lat, lon, alt = _geo(v, sw)
+    view, i = _row(v, sw)
+    lat, lon, alt = view.lat[i], view.lon[i], view.alt[i]
     fix = v.gps_fix_type
-    vel = v.vel
+    vel = view.vel[i]
     gs = math.hypot(vel[0], vel[1])
     cog = (math.degrees(math.atan2(vel[1], vel[0])) % 360.0) if gs > 0.2 else 0.0
     sigma = max(sw.gps_cfg.sigma_m, 0.3)
@@ -222,16 +263,17 @@ def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def global_position_int(v: Vehicle, sw: Sources) -> Message:
-    lat, lon, alt = _geo(v, sw)
-    vel = v.vel
-    hdg = _round(math.degrees(v.yaw) % 360.0 * 100) % 36000
+    view, i = _row(v, sw)
+    vel = view.vel[i]
+    hdg = _round(math.degrees(view.yaw[i]) % 360.0 * 100) % 36000
+    alt_rel_m = float(v.home_ned[2]) - view.est[i][2]  # Vehicle.alt_rel_m
     return build(
         mav.MAVLink_global_position_int_message,
         sw.clock.time_boot_ms,
-        lat * 1e7,
-        lon * 1e7,
-        alt * 1000,
-        v.alt_rel_m * 1000,
+        view.lat[i] * 1e7,
+        view.lon[i] * 1e7,
+        view.alt[i] * 1000,
+        alt_rel_m * 1000,
         _round(vel[0] * 100),
         _round(vel[1] * 100),
         _round(vel[2] * 100),
@@ -240,8 +282,9 @@ def global_position_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def local_position_ned(v: Vehicle, sw: Sources) -> Message:
-    p = v.est_pos
-    vel = v.vel
+    view, i = _row(v, sw)
+    p = view.est[i]
+    vel = view.vel[i]
     return build(
         mav.MAVLink_local_position_ned_message,
         sw.clock.time_boot_ms,
@@ -256,25 +299,32 @@ def local_position_ned(v: Vehicle, sw: Sources) -> Message:
 
 def attitude(v: Vehicle, sw: Sources) -> Message:
     i = v.i
+    view, row = _row(v, sw)
     return build(
         mav.MAVLink_attitude_message,
         sw.clock.time_boot_ms,
-        sw.roll_rad[i],
-        sw.pitch_rad[i],
-        v.yaw,
+        float(sw.roll_rad[i]),
+        float(sw.pitch_rad[i]),
+        view.yaw[row],
         0.0,
         0.0,
-        sw.state.yaw_rate_rad_s[i],
+        float(sw.state.yaw_rate_rad_s[i]),
     )
 
 
 def vfr_hud(v: Vehicle, sw: Sources) -> Message:
-    vel = v.vel
+    view, i = _row(v, sw)
+    vel = view.vel[i]
     gs = math.hypot(vel[0], vel[1])
-    _, _, alt = _geo(v, sw)
     throttle = 0 if not v.armed else (15 if v.landed else 50)
     return build(
-        mav.MAVLink_vfr_hud_message, gs, gs, math.degrees(v.yaw) % 360.0, throttle, alt, -vel[2]
+        mav.MAVLink_vfr_hud_message,
+        gs,
+        gs,
+        math.degrees(view.yaw[i]) % 360.0,
+        throttle,
+        view.alt[i],
+        -vel[2],
     )
 
 
@@ -441,7 +491,7 @@ def obstacle_distance(v: Vehicle, sw: Sources, distances_cm: np.ndarray) -> Mess
         mav.MAVLink_obstacle_distance_message,
         sw.clock.time_usec,
         mav.MAV_DISTANCE_SENSOR_LASER,
-        [int(x) for x in distances_cm],
+        np.asarray(distances_cm).tolist(),
         int(world.SECTOR_DEG),
         _round(cfg.range_min_m * 100),
         _round(cfg.range_max_m * 100),

@@ -46,7 +46,8 @@ def _int_saturator(wire_type: str) -> Callable[[Any, str], Any]:
         if type(value) is int:
             return value if lo <= value <= hi else (lo if value < lo else hi)
         if isinstance(value, list | tuple | np.ndarray):
-            return [sat(x, field) for x in value]
+            # elements: an int in range as is, anything else through this saturator
+            return [x if type(x) is int and lo <= x <= hi else sat(x, field) for x in value]
         if isinstance(value, np.integer):
             return max(lo, min(hi, int(value)))
         x = float(value)
