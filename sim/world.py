@@ -120,14 +120,32 @@ def obstacle_contacts(pos_m: FloatArray, obs: Obstacles, radius_m: float) -> Boo
 
 
 def vehicle_contacts(pos_m: FloatArray, radius_m: float, airborne: BoolArray) -> BoolArray:
-    """(N, N) upper-triangular pairs closer than two radii, at least one of them airborne."""
+    """(N, N) upper-triangular pairs closer than two radii, at least one of them airborne.
+
+    Only pairs within two radii along the axis of widest spread are measured (a sorted
+    sweep), so a spread-out swarm costs about N log N instead of N squared."""
     n = len(pos_m)
+    out = np.zeros((n, n), dtype=bool)
     if n < 2:
-        return np.zeros((n, n), dtype=bool)
-    diff = pos_m[:, None, :] - pos_m[None, :, :]
-    close = np.einsum("ijk,ijk->ij", diff, diff) < (2.0 * radius_m) ** 2
-    close &= airborne[:, None] | airborne[None, :]
-    return np.triu(close, k=1)
+        return out
+    reach = 2.0 * radius_m
+    axis = int(np.argmax(np.ptp(pos_m, axis=0)))
+    order = np.argsort(pos_m[:, axis], kind="stable")
+    coord = pos_m[order, axis]
+    end = np.searchsorted(coord, coord + reach, side="right")  # sorted candidates k+1..end-1
+    counts = end - np.arange(n) - 1
+    total = int(counts.sum())
+    if total == 0:
+        return out
+    first = np.repeat(np.arange(n), counts)
+    second = first + 1 + np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    a, b = order[first], order[second]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    diff = pos_m[lo] - pos_m[hi]
+    close = np.einsum("ij,ij->i", diff, diff) < reach**2
+    close &= airborne[lo] | airborne[hi]
+    out[lo[close], hi[close]] = True
+    return out
 
 
 @dataclass(frozen=True)
