@@ -31,7 +31,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.mavlink.targeting import Message
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
-from sim import gps, physics, world
+from sim import batch, gps, physics, world
 from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
@@ -207,6 +207,7 @@ class Swarm:
         self._prev_pos = self.state.pos_ned_m.copy()
         # the kinematics of all vehicles while _telemetry builds (sim.telemetry.TelemetryView)
         self.telemetry_view: tm.TelemetryView | None = None
+        self._batch_failed = False
         self.fault_counts: dict[tuple[int, str, str], int] = {}
         # injected faults: the timed list (scenario or schedule_fault) and link losses
         self.link_down_until_s = np.full(n, -math.inf)
@@ -343,9 +344,17 @@ class Swarm:
             cm = self.obstacle_distances_cm(np.array(rows))
             scans = {i: cm[k] for k, i in enumerate(rows)}
         st = self.state
-        self.telemetry_view = tm.TelemetryView(
+        view = self.telemetry_view = tm.TelemetryView(
             st.pos_ned_m + self.gps_err_m, st.vel_ned_m_s, st.yaw_rad, self.geo
         )
+        try:
+            view.prebuilt = batch.prebuild(self, view, self.vehicles, wanted)
+        except Exception as exc:  # a bug here must not stop telemetry: build one by one
+            if not self._batch_failed:
+                log.warning(
+                    "batched telemetry failed (%s: %s); built per vehicle", type(exc).__name__, exc
+                )
+            self._batch_failed = True
         try:
             for i, ids in wanted:
                 node = self.nodes[i]

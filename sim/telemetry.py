@@ -82,7 +82,21 @@ class TelemetryView:
     numbers the vehicle's own properties give (``est_pos``, ``vel``, ``yaw``): the same IEEE
     operations, element by element."""
 
-    __slots__ = ("alt", "est", "lat", "lon", "vel", "yaw")
+    __slots__ = (
+        "alt",
+        "alt_array",
+        "est",
+        "est_array",
+        "lat",
+        "lat_array",
+        "lon",
+        "lon_array",
+        "prebuilt",
+        "vel",
+        "vel_array",
+        "yaw",
+        "yaw_array",
+    )
 
     def __init__(
         self,
@@ -92,12 +106,26 @@ class TelemetryView:
         geo: GeoFrame,
     ) -> None:
         lat, lon, alt = geo.to_geodetic(est_ned_m)
+        self.est_array, self.vel_array, self.yaw_array = est_ned_m, vel_ned_m_s, yaw_rad
+        self.lat_array, self.lon_array, self.alt_array = lat, lon, alt
         self.est: list[list[float]] = est_ned_m.tolist()
         self.vel: list[list[float]] = vel_ned_m_s.tolist()
         self.yaw: list[float] = yaw_rad.tolist()
         self.lat: list[float] = lat.tolist()
         self.lon: list[float] = lon.tolist()
         self.alt: list[float] = alt.tolist()
+        # messages built for many vehicles at once (sim.batch): msgid -> vehicle index -> msg
+        self.prebuilt: dict[int, dict[int, Message]] = {}
+
+    def take(self, msgid: int, index: int) -> Message | None:
+        """The prebuilt message ``msgid`` of vehicle ``index`` (once), None if there is none."""
+        row = self.prebuilt.get(msgid)
+        return None if row is None else row.pop(index, None)
+
+
+def _prebuilt(msgid: int, v: Vehicle, sw: Sources) -> Message | None:
+    view = sw.telemetry_view
+    return None if view is None else view.take(msgid, v.i)
 
 
 def _row(v: Vehicle, sw: Sources) -> tuple[TelemetryView, int]:
@@ -263,6 +291,9 @@ def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def global_position_int(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, v, sw)
+    if pre is not None:
+        return pre
     view, i = _row(v, sw)
     vel = view.vel[i]
     hdg = _round(math.degrees(view.yaw[i]) % 360.0 * 100) % 36000
@@ -282,6 +313,9 @@ def global_position_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def local_position_ned(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, v, sw)
+    if pre is not None:
+        return pre
     view, i = _row(v, sw)
     p = view.est[i]
     vel = view.vel[i]
@@ -298,6 +332,9 @@ def local_position_ned(v: Vehicle, sw: Sources) -> Message:
 
 
 def attitude(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_ATTITUDE, v, sw)
+    if pre is not None:
+        return pre
     i = v.i
     view, row = _row(v, sw)
     return build(
@@ -491,7 +528,7 @@ def obstacle_distance(v: Vehicle, sw: Sources, distances_cm: np.ndarray) -> Mess
         mav.MAVLink_obstacle_distance_message,
         sw.clock.time_usec,
         mav.MAV_DISTANCE_SENSOR_LASER,
-        np.asarray(distances_cm).tolist(),
+        distances_cm,
         int(world.SECTOR_DEG),
         _round(cfg.range_min_m * 100),
         _round(cfg.range_max_m * 100),
