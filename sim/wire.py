@@ -45,6 +45,10 @@ def _int_saturator(wire_type: str) -> Callable[[Any, str], Any]:
     def sat(value: Any, field: str) -> Any:
         if type(value) is int:
             return value if lo <= value <= hi else (lo if value < lo else hi)
+        if isinstance(value, np.ndarray) and value.dtype.kind in "iu":
+            info = np.iinfo(value.dtype)
+            if lo <= info.min and info.max <= hi:  # every value of the dtype fits the field
+                return value.tolist()
         if isinstance(value, list | tuple | np.ndarray):
             # elements: an int in range as is, anything else through this saturator
             return [x if type(x) is int and lo <= x <= hi else sat(x, field) for x in value]

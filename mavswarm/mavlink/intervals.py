@@ -155,10 +155,10 @@ class MessageIntervals:
 
     def next_due_s(self) -> float | None:
         """When :meth:`due` next returns something (``-inf`` if something is due now)."""
-        if self._once or any(t is None for t in self._next_s.values()):
+        times = self._next_s.values()
+        if self._once or None in times:
             return -math.inf
-        times = [t for t in self._next_s.values() if t is not None]
-        return min(times) if times else None
+        return min(times) if times else None  # type: ignore[type-var]
 
     def drain(self) -> list[mav.MAVLink_message]:
         """The MESSAGE_INTERVAL messages to send (answers to GET / REQUEST_MESSAGE(244))."""
