@@ -37,6 +37,7 @@ GPI = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 LPN = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 ATT = mav.MAVLINK_MSG_ID_ATTITUDE
 BATCHED = (GPI, LPN, ATT)
+MIN_ROWS = 8  # below this many vehicles numpy's call overhead outweighs the batch
 
 
 def sat_int(x: FloatArray, wire: str) -> tuple[list[int], npt.NDArray[np.bool_]]:
@@ -72,11 +73,11 @@ def prebuild(
     wanted: Sequence[tuple[int, Sequence[int]]],
 ) -> dict[int, dict[int, Message]]:
     """The batched messages of this telemetry step for the vehicles that have them due
-    (``wanted``: (vehicle index, due message ids))."""
+    (``wanted``: (vehicle index, due message ids)); none for fewer than :data:`MIN_ROWS`."""
     out: dict[int, dict[int, Message]] = {}
     for msgid in BATCHED:
         rows = [i for i, ids in wanted if msgid in ids and not vehicles[i].failed]
-        if rows:
+        if len(rows) >= MIN_ROWS:
             out[msgid] = _BUILDERS[msgid](sw, view, vehicles, np.array(rows))
     return out
 

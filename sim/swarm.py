@@ -31,7 +31,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.mavlink.targeting import Message
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
-from sim import batch, gps, physics, world
+from sim import batch, gps, physics, physics_one, world
 from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
@@ -139,6 +139,8 @@ class Swarm:
         spawn = np.array([s.spawn_ned_m for s in cfg.vehicles], dtype=float)
         yaw = np.radians([s.yaw_deg for s in cfg.vehicles])
         self.state = physics.initial_state(spawn, yaw)
+        # one vehicle: the same law in Python floats (numpy's call overhead dominates there)
+        self._physics_step = physics_one.step_one if n == 1 else physics.step
         self.limits = physics.Limits.uniform(n)
         self.targets = physics.Targets.idle(self.state, self.limits)
         self.gps_err_m = gps.initial_noise(n, cfg.gps, self.rng)
@@ -266,7 +268,7 @@ class Swarm:
         # controllers fly on their estimate: shift position targets into the truth frame
         truth_tgt = self._truth_targets
         np.subtract(tgt.pos_ned_m, self.gps_err_m, out=truth_tgt.pos_ned_m)
-        self.state = physics.step(self.state, truth_tgt, self.limits, cfg.physics)
+        self.state = self._physics_step(self.state, truth_tgt, self.limits, cfg.physics)
         self.clock.advance()
         self.on_ground = self.state.on_ground(cfg.physics)
         steps = self.clock.steps
@@ -307,10 +309,13 @@ class Swarm:
         self.battery_used_mah += amps * dt / 3.6
         # world
         neu = self._neu(pos)
-        for ev in self.collisions.update(now, neu, airborne, self.obstacles, self.world_cfg):
-            v = self.vehicles[ev.vehicle]
-            v.text(mav.MAV_SEVERITY_CRITICAL, f"Collision with {self._collision_label(ev.other)}")
-            self.log.collision(ev)
+        if self.n > 1 or self.obstacles.count:  # a lone vehicle in an empty world hits nothing
+            for ev in self.collisions.update(now, neu, airborne, self.obstacles, self.world_cfg):
+                v = self.vehicles[ev.vehicle]
+                v.text(
+                    mav.MAV_SEVERITY_CRITICAL, f"Collision with {self._collision_label(ev.other)}"
+                )
+                self.log.collision(ev)
         if len(self.poi_reached) and self.scenario is not None:
             pois = self.scenario.poi_array()
             d = np.linalg.norm(neu[:, None, :] - pois[None, :, :], axis=2)

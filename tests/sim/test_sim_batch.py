@@ -68,10 +68,14 @@ def test_batched_messages_equal_the_per_vehicle_builders(seed: int) -> None:
 
 
 def test_failed_vehicles_get_nothing() -> None:
-    sw = _swarm(6, 5)
+    sw = _swarm(10, 5)
     sw.vehicles[1].failed = True
     view = tm.TelemetryView(
         sw.state.pos_ned_m + sw.gps_err_m, sw.state.vel_ned_m_s, sw.state.yaw_rad, sw.geo
     )
-    pre = batch.prebuild(sw, view, sw.vehicles, [(i, [batch.ATT]) for i in range(6)])
-    assert sorted(pre[batch.ATT]) == [0, 2, 3, 4, 5]
+    pre = batch.prebuild(sw, view, sw.vehicles, [(i, [batch.ATT]) for i in range(10)])
+    assert sorted(pre[batch.ATT]) == [0, *range(2, 10)]
+    few = batch.prebuild(
+        sw, view, sw.vehicles, [(i, [batch.ATT]) for i in range(batch.MIN_ROWS - 1)]
+    )
+    assert few == {}  # a handful: built one by one
