@@ -56,6 +56,9 @@ from sim.swarm import Swarm
 Addr = tuple[str, int]
 log = logging.getLogger("sim")
 
+WAKE_S = 0.001  # shortest wall time between turns of the event loop while stepping
+MAX_BATCH = 200  # most physics steps per turn of the loop when unpaced
+
 
 @dataclass(frozen=True)
 class PortConfig:
@@ -392,22 +395,32 @@ class SimServer:
         self.cpu_start_s = time.process_time()
         end_steps = (clock.steps + round(duration_s / clock.dt_s)) if duration_s else None
         unpaced = math.isinf(clock.speedup)
-        # unpaced: a few steps per turn of the event loop (IO latency stays ~1 ms of wall time)
+        # unpaced: at least a few steps per turn of the event loop, more while the turn has
+        # taken less than WAKE_S of wall time (a fast small swarm: fewer turns, same latency)
         batch = 2 * sw.cfg.control_every if unpaced else 0
+        step = sw.step
         while not self._stop.is_set():
             n = batch or pacer.steps_due()
-            for _ in range(n):
-                sw.step()
+            t0 = time.monotonic()
+            done = 0
+            while done < n:
+                step()
+                done += 1
                 if end_steps is not None and clock.steps >= end_steps:
                     self._stop.set()
                     break
-            if n:
+                if unpaced and done == n and n < MAX_BATCH and time.monotonic() - t0 < WAKE_S:
+                    n += batch
+            if done:
                 for ep in self.sockets:
                     ep.flush()
             if unpaced:
                 await asyncio.sleep(0)
             else:
-                await asyncio.sleep(pacer.sleep_s())
+                # at a high speedup the next step is due within microseconds: wait a little
+                # longer and run the steps due by then in one turn of the loop
+                sleep_s = pacer.sleep_s()
+                await asyncio.sleep(WAKE_S if 0.0 < sleep_s < WAKE_S else sleep_s)
 
     def close(self) -> None:
         """Close the sockets; the socket objects (and their counters, for :meth:`stats`)
