@@ -10,6 +10,9 @@ checks and the range sensor all work.
 * ``paced 1x`` (for 50 vehicles and more; ``--no-paced`` skips it): the loop keeps real time;
   CPU use = process s / wall s is the share of one core the swarm needs (single-threaded: 1.0
   = one core saturated).
+* ``sim-s per CPU-s``: simulated seconds per second of this process's CPU time, the real-time
+  factor it would reach on a core of its own (on a shared machine an unpaced run gets less
+  than a core: its CPU share shows how much).
 
 MAVLink system ids are 8 bit, so a swarm holds at most 254 vehicles: N above 250 runs as
 several swarms of equal size (at most 250 each, ids 1..), each with its own server and sockets,
@@ -111,6 +114,7 @@ async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> 
         "wall_s": round(wall, 3),
         "real_time_factor": round(sim_s / wall, 2),
         "cpu_fraction": round(cpu / wall, 3),
+        "sim_s_per_cpu_s": round(sim_s / max(cpu, 1e-9), 2),
         "vehicle_steps_per_s": round(n * sim_s / sw.clock.dt_s / wall),
         "messages_per_sim_s": round(frames / sim_s),
         "datagrams_per_wall_s": round(datagrams / wall),
@@ -162,7 +166,8 @@ def git(*argv: str, cwd: Path) -> str:
 def progress(label: str, row: dict[str, Any]) -> None:
     print(
         f"{label:>8} N={row['vehicles']:4d} {row['mode']:<9} RTF {row['real_time_factor']:8.2f}  "
-        f"CPU {row['cpu_fraction']:.2f}  msgs/sim-s {row['messages_per_sim_s']}",
+        f"CPU {row['cpu_fraction']:.2f}  sim-s/CPU-s {row['sim_s_per_cpu_s']:8.1f}  "
+        f"msgs/sim-s {row['messages_per_sim_s']}  load {os.getloadavg()[0]:.1f}",
         file=sys.stderr,
         flush=True,
     )
@@ -195,9 +200,21 @@ def table(rows: list[dict[str, Any]]) -> str:
     baseline)."""
     base = {(r["vehicles"], r["mode"]): r for r in rows if r.get("code") == "baseline"}
     cur = [r for r in rows if r.get("code", "current") == "current"]
-    cols = ("real-time factor", "CPU (process/wall)", "vehicle-steps/s", "messages per sim-s")
-    keys = ("real_time_factor", "cpu_fraction", "vehicle_steps_per_s", "messages_per_sim_s")
-    fmt = ("{:.2f}", "{:.2f}", "{}", "{}")
+    cols = (
+        "real-time factor",
+        "CPU (process/wall)",
+        "sim-s per CPU-s",
+        "vehicle-steps/s",
+        "messages per sim-s",
+    )
+    keys = (
+        "real_time_factor",
+        "cpu_fraction",
+        "sim_s_per_cpu_s",
+        "vehicle_steps_per_s",
+        "messages_per_sim_s",
+    )
+    fmt = ("{:.2f}", "{:.2f}", "{:.1f}", "{}", "{}")
     if base:
         head = "| vehicles | mode | " + " | ".join(f"{c} before / after" for c in cols) + " |"
     else:
