@@ -53,7 +53,7 @@ def step_one(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> Sta
     (tx, ty, tz), (fx, fy, fz) = tgt.pos_ned_m[0].tolist(), tgt.vel_ned_m_s[0].tolist()
     mx, my, mz = tgt.pos_mask[0].tolist()
     lag, gain, dt = cfg.velocity_lag_s, cfg.position_gain_1_s, cfg.dt_s
-    acc_xy, acc_z = float(lim.accel_xy_m_s2[0]), float(lim.accel_z_m_s2[0])
+    acc_xy, acc_z = lim.accel_xy_m_s2.item(0), lim.accel_z_m_s2.item(0)
     # velocity_command
     ex, ey, ez = tx - (px + vx * lag), ty - (py + vy * lag), tz - (pz + vz * lag)
     mask_xy = mx and my
@@ -69,12 +69,12 @@ def step_one(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> Sta
         if my:
             cy = _shape(ey, gain, acc_xy) + fy
     cz = cz + (shaped_z if mz else 0.0)
-    vmax = _min(float(tgt.speed_xy_m_s[0]), float(lim.speed_xy_m_s[0]))
+    vmax = _min(tgt.speed_xy_m_s.item(0), lim.speed_xy_m_s.item(0))
     norm = float(_hypot(cx, cy))
     scale = vmax / _max(norm, 1e-9) if norm > vmax else 1.0
     cx, cy = cx * scale, cy * scale
-    dn = _min(float(tgt.speed_dn_m_s[0]), float(lim.speed_dn_m_s[0]))
-    up = _min(float(tgt.speed_up_m_s[0]), float(lim.speed_up_m_s[0]))
+    dn = _min(tgt.speed_dn_m_s.item(0), lim.speed_dn_m_s.item(0))
+    up = _min(tgt.speed_up_m_s.item(0), lim.speed_up_m_s.item(0))
     cz = _max(_min(cz, dn), -up)
     # step
     ax, ay, az = (cx - vx) / lag, (cy - vy) / lag, (cz - vz) / lag
@@ -82,7 +82,7 @@ def step_one(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> Sta
     s = acc_xy / _max(a_xy, 1e-9) if a_xy > acc_xy else 1.0
     ax, ay = ax * s, ay * s
     az = _max(_min(az, acc_z), -acc_z)
-    off = not bool(tgt.motors_on[0])
+    off = not tgt.motors_on.item(0)
     if off:
         ax, ay, az = -cfg.horizontal_drag_1_s * vx, -cfg.horizontal_drag_1_s * vy, GRAVITY_M_S2
     nvx, nvy, nvz = vx + ax * dt, vy + ay * dt, vz + az * dt
@@ -95,11 +95,11 @@ def step_one(state: State, tgt: Targets, lim: Limits, cfg: PhysicsConfig) -> Sta
             nvx = nvy = 0.0
             npx, npy = px, py
         az = 0.0
-    yaw, yaw_max = float(state.yaw_rad[0]), float(lim.yaw_rate_rad_s[0])
-    if tgt.yaw_rate_mode[0]:
-        rate = float(tgt.yaw_rate_rad_s[0])
+    yaw, yaw_max = state.yaw_rad.item(0), lim.yaw_rate_rad_s.item(0)
+    if tgt.yaw_rate_mode.item(0):
+        rate = tgt.yaw_rate_rad_s.item(0)
     else:
-        rate = cfg.yaw_gain_1_s * _wrap_pi(float(tgt.yaw_rad[0]) - yaw)
+        rate = cfg.yaw_gain_1_s * _wrap_pi(tgt.yaw_rad.item(0) - yaw)
     rate = _max(_min(rate, yaw_max), -yaw_max)
     if off and ground:
         rate = 0.0

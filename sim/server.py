@@ -412,8 +412,10 @@ class SimServer:
                 if unpaced and done == n and n < MAX_BATCH and time.monotonic() - t0 < WAKE_S:
                     n += batch
             if done:
+                out = [node.out for node in sw.nodes]
                 for ep in self.sockets:
-                    ep.flush()
+                    if any(out[i] for i in ep.indices):  # most sockets at most steps: nothing
+                        ep.flush()
             if unpaced:
                 await asyncio.sleep(0)
             else:

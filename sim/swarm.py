@@ -298,7 +298,8 @@ class Swarm:
                 v.home_ned[2] = float(self.state.pos_ned_m[v.i, 2])
                 v.home_set = True
                 v.text(mav.MAV_SEVERITY_INFO, "GPS 1: detected as u-blox, 3D fix; home set")
-        self.distance_m += np.linalg.norm(pos - self._prev_pos, axis=1)
+        step_m = pos - self._prev_pos  # numpy.linalg.norm(axis=1) without its wrapper:
+        self.distance_m += np.sqrt(np.add.reduce(step_m * step_m, axis=1))
         self._prev_pos = pos.copy()
         self.gps_err_m = gps.noise_step(self.gps_err_m, cfg.gps, dt, self.rng)
         self.roll_rad, self.pitch_rad = physics.attitude_rad(self.state)
@@ -338,7 +339,7 @@ class Swarm:
 
     def _telemetry(self) -> None:
         now = self.clock.now_s
-        due = np.nonzero(self.next_telemetry_s <= now + 1e-9)[0]
+        due = (self.next_telemetry_s <= now + 1e-9).nonzero()[0]
         if len(due) == 0:
             return
         obstacle_id = mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
@@ -419,15 +420,15 @@ class Swarm:
     def battery_remaining(self, v: Vehicle) -> float:
         if v.battery_failed:  # an injected battery failure: it reads empty
             return 0.0
-        cap = self.battery_capacity_mah[v.i]
-        return float(max(0.0, 1.0 - self.battery_used_mah[v.i] / max(cap, 1.0)))
+        cap = self.battery_capacity_mah.item(v.i)  # Python floats: the same IEEE operations
+        return max(0.0, 1.0 - self.battery_used_mah.item(v.i) / max(cap, 1.0))
 
     def battery(self, v: Vehicle) -> tuple[float, float, float]:
         """(volts, amps, remaining 0..1) of a LiPo: 4S for PX4, for ArduCopter the pack that
         ArduPilot SITL's ``SIM_BATT_VOLTAGE`` sets (12.6 V: 3S), cells from 4.2 V full to
         3.5 V empty."""
         rem = self.battery_remaining(v)
-        airborne = not bool(self.on_ground[v.i])
+        airborne = not self.on_ground.item(v.i)
         amps = self.cfg.battery_hover_a if (v.armed and airborne) else (3.0 if v.armed else 0.5)
         full_v = v.params.get("SIM_BATT_VOLTAGE", 4 * 4.2)
         volts = full_v * (3.5 + 0.7 * rem) / 4.2 - 0.01 * amps

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from mavswarm.mavlink.codec import Codec
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim.server import PortConfig, SimServer
 from sim.swarm import Swarm, SwarmConfig, specs_for
@@ -71,8 +72,14 @@ def make_swarm(n: int, speedup: float) -> Swarm:
             v.reposition(float(lat[0]), float(lon[0]) + 1e-5 * v.i, float(alt[0]), 0.0, math.nan)
             == mav.MAV_RESULT_ACCEPTED
         )
-    for d in sw.nodes:
-        d.drain()
+    # warm up (untimed): one simulated second with telemetry, every message encoded once, so
+    # that what is built or compiled on first use is not in the timed runs
+    warm = Codec(255, 1)
+    for _ in range(100):
+        sw.step()
+        for i, v in enumerate(sw.vehicles):
+            for m in sw.drain(i):
+                warm.encode(m, src_system=v.system_id, src_component=1)
     return sw
 
 
