@@ -248,6 +248,9 @@ def _geo(v: Vehicle, sw: Sources) -> tuple[float, float, float]:
 
 
 def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_GPS_RAW_INT, v, sw)
+    if pre is not None:
+        return pre
     view, i = _row(v, sw)
     lat, lon, alt = view.lat[i], view.lon[i], view.alt[i]
     fix = v.gps_fix_type
@@ -350,6 +353,9 @@ def attitude(v: Vehicle, sw: Sources) -> Message:
 
 
 def vfr_hud(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_VFR_HUD, v, sw)
+    if pre is not None:
+        return pre
     view, i = _row(v, sw)
     vel = view.vel[i]
     gs = math.hypot(vel[0], vel[1])

@@ -17,6 +17,8 @@ _SINGLE = {
     batch.GPI: tm.global_position_int,
     batch.LPN: tm.local_position_ned,
     batch.ATT: tm.attitude,
+    batch.GPS: tm.gps_raw_int,
+    batch.VFR: tm.vfr_hud,
 }
 
 
@@ -36,6 +38,9 @@ def _swarm(n: int, seed: int) -> Swarm:
     st.yaw_rad[2] = 0.0049999  # heading just below half a centidegree: rounds to 0
     st.pos_ned_m[3] = [1e12, -1e12, 0.0]  # lat/lon beyond int32 degE7
     st.vel_ned_m_s[4, 0] = 0.125  # 12.5 cm/s: round half to even
+    st.vel_ned_m_s[6, :2] = [0.1, 0.1]  # below 0.2 m/s: no course over ground
+    sw.set_gps_fix(sw.vehicles[7].system_id, mav.GPS_FIX_TYPE_NO_FIX)  # the builder's form
+    sw.vehicles[3].armed = True  # VFR_HUD throttle
     return sw
 
 
@@ -52,10 +57,11 @@ def test_batched_messages_equal_the_per_vehicle_builders(seed: int) -> None:
     link = mav.MAVLink(None, 1, 1)
     for msgid, single in _SINGLE.items():
         for v in sw.vehicles:
-            if msgid == batch.GPI and v.i == 5:
-                assert v.i not in pre[msgid]
-                with pytest.raises(ValueError, match="NaN"):
-                    single(v, sw)
+            if (msgid in (batch.GPI, batch.GPS) and v.i == 5) or (msgid == batch.GPS and v.i == 7):
+                assert v.i not in pre[msgid]  # NaN in an integer field / no fix: the builder's
+                if v.i == 5:
+                    with pytest.raises(ValueError, match="NaN"):
+                        single(v, sw)
                 continue
             expected = single(v, sw)  # no view: computed from the vehicle alone
             got = pre[msgid][v.i]

@@ -1,8 +1,9 @@
 """The stub's frames stay byte for byte what they were before the fast encoder and the batched
-telemetry: a seeded in-process scenario (``tools/sim_frames_digest.py``: four vehicles of
-both personalities flying, GPS noise, range sensor, inertial streams) against the digest that
-script printed for the code before (commit c43495e), and the codec's fast packer against
-pymavlink's ``pack`` frame by frame."""
+telemetry: a seeded in-process scenario (``tools/sim_frames_digest.py``: vehicles of both
+personalities flying, GPS noise and a lost fix, range sensor, inertial streams; 4 vehicles
+for the per-vehicle builders, 10 for the batched ones) against the digests that script
+printed for the code before (commit c43495e), and the codec's fast packer against pymavlink's
+``pack`` frame by frame."""
 
 from __future__ import annotations
 
@@ -11,11 +12,15 @@ import itertools
 from pathlib import Path
 from types import ModuleType
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
-# `PYTHONPATH=<tree of c43495e> python tools/sim_frames_digest.py` (1500 steps, pymavlink)
-RECORDED_DIGEST = "b5a466c657e1387cc249d47bcb41cdf082ce2ea5c9a2be9a0e49af5d2e9aa521"
-RECORDED_FRAMES = 3397
+# `PYTHONPATH=<tree of c43495e> python tools/sim_frames_digest.py --vehicles N` (pymavlink)
+RECORDED = {
+    4: ("9e1f6bf14c20fe1f3e12da2bb379b28f0780af6bfbc6ba79ce87f0fb80d9feea", 2266),
+    10: ("33630bd5e9fef024e7204888273ebbf2682c900ff70602f891b83fb6d345dd60", 5364),
+}
 
 
 def _tool() -> ModuleType:
@@ -29,8 +34,9 @@ def _tool() -> ModuleType:
     return module
 
 
-def test_frames_match_the_recorded_digest_of_the_previous_code() -> None:
-    assert _tool().digest(encoder="fast") == (RECORDED_DIGEST, RECORDED_FRAMES)
+@pytest.mark.parametrize("vehicles", sorted(RECORDED))
+def test_frames_match_the_recorded_digest_of_the_previous_code(vehicles: int) -> None:
+    assert _tool().digest(encoder="fast", vehicles=vehicles) == RECORDED[vehicles]
 
 
 def test_fast_encoder_equals_pymavlink_frame_by_frame() -> None:
