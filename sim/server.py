@@ -30,6 +30,14 @@ Datagrams without a valid frame (random bytes) add no peer. A fault while handli
 one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it never stops
 the socket.
 
+Garbage collection. A swarm is a large graph of long-lived objects (thousands per vehicle) and
+its telemetry allocates tens of thousands of short-lived messages per second; CPython's
+collector would traverse the whole graph in each full collection (tens of milliseconds for 250
+vehicles, a stall of several physics steps, and about a tenth of the CPU time). While a server
+runs, the objects that existed when it started are moved out of the collector's generations
+(:func:`gc.freeze`; :func:`gc.unfreeze` when the last running server stops, so that what they
+left behind can be collected again).
+
 The per-sender decoding codecs are the core's :class:`mavswarm.mavlink.peers.PeerDecoders`, the
 table the core's asyncio runner (:class:`mavswarm.mavlink.node.Node`) uses too; the stub does not
 use the Node itself (it reads its sockets in batches, see above). :class:`PeerTable` adds only
@@ -39,6 +47,7 @@ the stub's policy: which senders are admitted, evicted and expired.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import math
 import socket
@@ -58,6 +67,18 @@ log = logging.getLogger("sim")
 
 WAKE_S = 0.001  # shortest wall time between turns of the event loop while stepping
 MAX_BATCH = 200  # most physics steps per turn of the loop when unpaced
+_running = [0]  # servers in run(): the objects of the first one's start are frozen
+
+
+def _freeze_gc(delta: int) -> None:
+    """Count a server into (+1) or out of (-1) :meth:`SimServer.run`: the first one in freezes
+    the collector's view of the existing objects, the last one out unfreezes it."""
+    before = _running[0]
+    _running[0] = before + delta
+    if before == 0 and delta > 0:
+        gc.freeze()
+    elif _running[0] == 0 and delta < 0:
+        gc.unfreeze()
 
 
 @dataclass(frozen=True)
@@ -388,6 +409,13 @@ class SimServer:
     async def run(self, duration_s: float | None = None) -> None:
         """Step the swarm in pace with the wall clock until stopped (or ``duration_s`` of
         simulated time has passed)."""
+        _freeze_gc(+1)
+        try:
+            await self._run(duration_s)
+        finally:
+            _freeze_gc(-1)
+
+    async def _run(self, duration_s: float | None) -> None:
         sw = self.sw
         clock = sw.clock
         pacer = Pacer(clock)
