@@ -321,7 +321,8 @@ class VehicleSocket:
     def _send(self, data: bytes) -> None:
         sock = self.sock
         assert sock is not None
-        for peer in self.peers:
+        peers = self.destinations if not self.heard_s else self.peers
+        for peer in peers:
             try:
                 sock.sendto(data, peer)
             except (BlockingIOError, InterruptedError):

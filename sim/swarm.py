@@ -413,7 +413,7 @@ class Swarm:
 
     def link_down(self, index: int) -> bool:
         """Whether vehicle ``index``'s link is lost now (an injected ``link_loss``)."""
-        return bool(self.clock.now_s < self.link_down_until_s[index])
+        return self.clock.now_s < self.link_down_until_s.item(index)
 
     # -- batteries ---------------------------------------------------------------------------
 
