@@ -339,11 +339,14 @@ class Swarm:
 
     def _telemetry(self) -> None:
         now = self.clock.now_s
-        due = (self.next_telemetry_s <= now + 1e-9).nonzero()[0]
+        deadlines = self.next_telemetry_s
+        if self.n <= 8 and min(deadlines.tolist()) > now + 1e-9:
+            return  # nothing due (most steps); for a few vehicles cheaper than numpy's test
+        due = (deadlines <= now + 1e-9).nonzero()[0]
         if len(due) == 0:
             return
         obstacle_id = mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
-        wanted = [(int(i), self.nodes[i].due()) for i in due]
+        wanted = [(i, self.nodes[i].due()) for i in due.tolist()]
         rows = [i for i, ids in wanted if obstacle_id in ids]
         scans: dict[int, npt.NDArray[np.uint16]] = {}
         if rows:
