@@ -291,13 +291,12 @@ class VehicleSocket:
         if now >= self.table.next_expiry_s:
             self.table.expire(now)
         sw = self.sw
-        nodes = sw.nodes
         chunks: list[bytes] = []
         size = 0
         encode = self.codec.encode_frame
         max_datagram = self.max_datagram
         for i in self.indices:
-            if not nodes[i].out:  # nothing queued (most vehicles at most steps)
+            if not sw.has_queued(i):  # nothing queued (most vehicles at most steps)
                 continue
             msgs = sw.drain(i)
             if not msgs:
@@ -441,9 +440,9 @@ class SimServer:
                 if unpaced and done == n and n < MAX_BATCH and time.monotonic() - t0 < WAKE_S:
                     n += batch
             if done:
-                out = [node.out for node in sw.nodes]
+                queued = sw.has_queued
                 for ep in self.sockets:
-                    if any(out[i] for i in ep.indices):  # most sockets at most steps: nothing
+                    if any(queued(i) for i in ep.indices):  # most sockets, most steps: nothing
                         ep.flush()
             if unpaced:
                 await asyncio.sleep(0)

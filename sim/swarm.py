@@ -410,6 +410,12 @@ class Swarm:
         # a command may have changed what is due (REQUEST_MESSAGE, SET_MESSAGE_INTERVAL)
         self.next_telemetry_s[index] = self.nodes[index].next_telemetry_s()
 
+    def has_queued(self, index: int) -> bool:
+        """Whether vehicle ``index`` has messages waiting for :meth:`drain` (the server
+        flushes only the sockets of those; a component with a queue of its own must answer
+        here too)."""
+        return bool(self.nodes[index].out)
+
     def drain(self, index: int) -> list[Message]:
         out = self.nodes[index].drain()
         return [] if self.link_down(index) else out  # a lost link loses what was sent
