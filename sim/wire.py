@@ -41,13 +41,17 @@ def saturate(value: Any, wire_type: str, field: str = "?") -> Any:
 
 def _int_saturator(wire_type: str) -> Callable[[Any, str], Any]:
     lo, hi = _INT_RANGES[wire_type]
+    fits_by_dtype: dict[np.dtype[Any], bool] = {}  # integer dtype -> all its values fit this type
 
     def sat(value: Any, field: str) -> Any:
         if type(value) is int:
             return value if lo <= value <= hi else (lo if value < lo else hi)
         if isinstance(value, np.ndarray) and value.dtype.kind in "iu":
-            info = np.iinfo(value.dtype)
-            if lo <= info.min and info.max <= hi:  # every value of the dtype fits the field
+            fits = fits_by_dtype.get(value.dtype)
+            if fits is None:
+                info = np.iinfo(value.dtype)
+                fits = fits_by_dtype[value.dtype] = lo <= info.min and info.max <= hi
+            if fits:  # every value of the dtype fits the field
                 return value.tolist()
         if isinstance(value, list | tuple | np.ndarray):
             # elements: an int in range as is, anything else through this saturator
