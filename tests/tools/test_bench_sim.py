@@ -1,0 +1,54 @@
+"""tools/bench_sim.py: how N vehicles are split into swarms (MAVLink system ids are 8 bit)
+and the side-by-side table of a baseline and the current code."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _bench() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("bench_sim", ROOT / "tools" / "bench_sim.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(code: str, rtf: float) -> dict[str, Any]:
+    return {
+        "code": code,
+        "vehicles": 500,
+        "mode": "paced 1x",
+        "real_time_factor": rtf,
+        "cpu_fraction": 0.5,
+        "sim_s_per_cpu_s": 2.0,
+        "vehicle_steps_per_s": 50000,
+        "messages_per_sim_s": 25800,
+    }
+
+
+def test_swarms_hold_at_most_250_vehicles_each() -> None:
+    split = _bench().split
+    assert split(1) == [1]
+    assert split(250) == [250]
+    assert split(251) == [126, 125]
+    assert split(500) == [250, 250]
+    assert sum(split(777)) == 777
+    assert max(split(777)) <= 250
+
+
+def test_table_puts_baseline_and_current_side_by_side() -> None:
+    bench = _bench()
+    text = bench.table([_row("baseline", 0.89), _row("current", 1.0)])
+    lines = text.splitlines()
+    assert "before / after" in lines[0]
+    assert lines[2].startswith("| 500 | paced 1x | 0.89 / 1.00 | 0.50 / 0.50 |")
+    alone = bench.table([{k: v for k, v in _row("current", 1.0).items() if k != "code"}])
+    assert "before" not in alone
+    assert "| 500 | paced 1x | 1.00 |" in alone
