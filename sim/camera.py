@@ -193,6 +193,10 @@ class Camera:
         out, self._out = self._out, []
         return out
 
+    def has_queued(self) -> bool:
+        """Whether :meth:`drain` would return something."""
+        return bool(self._out)
+
     # -- mission items (handed over by the autopilot) ----------------------------------------
 
     def mission_item(self, it: MissionItem) -> int:

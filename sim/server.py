@@ -31,6 +31,14 @@ Datagrams without a valid frame (random bytes) add no peer. A fault while handli
 one message drops that message and is logged (:meth:`sim.swarm.Swarm.fault`); it never stops
 the socket.
 
+Garbage collection. A swarm is a large graph of long-lived objects (thousands per vehicle) and
+its telemetry allocates tens of thousands of short-lived messages per second; CPython's
+collector would traverse the whole graph in each full collection (tens of milliseconds for 250
+vehicles, a stall of several physics steps, and about a tenth of the CPU time). While a server
+runs, the objects that existed when it started are moved out of the collector's generations
+(:func:`gc.freeze`; :func:`gc.unfreeze` when the last running server stops, so that what they
+left behind can be collected again).
+
 The per-sender decoding codecs are the core's :class:`mavswarm.mavlink.peers.PeerDecoders`, the
 table the core's asyncio runner (:class:`mavswarm.mavlink.node.Node`) uses too; the stub does not
 use the Node itself (it reads its sockets in batches, see above). :class:`PeerTable` adds only
@@ -40,6 +48,7 @@ the stub's policy: which senders are admitted, evicted and expired.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import math
 import socket
@@ -57,6 +66,21 @@ from sim.swarm import Swarm
 
 Addr = tuple[str, int]
 log = logging.getLogger("sim")
+
+WAKE_S = 0.001  # shortest wall time between turns of the event loop while stepping
+MAX_BATCH = 200  # most physics steps per turn of the loop when unpaced
+_running = [0]  # servers in run(): the objects of the first one's start are frozen
+
+
+def _freeze_gc(delta: int) -> None:
+    """Count a server into (+1) or out of (-1) :meth:`SimServer.run`: the first one in freezes
+    the collector's view of the existing objects, the last one out unfreezes it."""
+    before = _running[0]
+    _running[0] = before + delta
+    if before == 0 and delta > 0:
+        gc.freeze()
+    elif _running[0] == 0 and delta < 0:
+        gc.unfreeze()
 
 
 @dataclass(frozen=True)
@@ -271,8 +295,11 @@ class VehicleSocket:
         sw = self.sw
         chunks: list[bytes] = []
         size = 0
-        encode = self.codec.encode
+        encode = self.codec.encode_frame
+        max_datagram = self.max_datagram
         for i in self.indices:
+            if not sw.has_queued(i):  # nothing queued (most vehicles at most steps)
+                continue
             msgs = sw.drain(i)
             n_autopilot = len(msgs)
             if sw.cameras:  # then the camera's, as component 100 (sim.camera)
@@ -280,14 +307,15 @@ class VehicleSocket:
             if not msgs:
                 continue
             v = sw.vehicles[i]
+            sysid = v.system_id
             for k, m in enumerate(msgs):
                 compid = COMPONENT_ID if k < n_autopilot else CAMERA_COMPONENT_ID
                 try:
-                    buf = encode(m, src_system=v.system_id, src_component=compid)
+                    buf = encode(m, src_system=sysid, src_component=compid)
                 except Exception as exc:  # drop this message only
                     sw.fault(v, f"encoding {m.get_type()}", exc)
                     continue
-                if size + len(buf) > self.max_datagram and chunks:
+                if size + len(buf) > max_datagram and chunks:
                     self._send(b"".join(chunks))
                     chunks, size = [], 0
                 chunks.append(buf)
@@ -298,7 +326,8 @@ class VehicleSocket:
     def _send(self, data: bytes) -> None:
         sock = self.sock
         assert sock is not None
-        for peer in self.peers:
+        peers = self.destinations if not self.heard_s else self.peers
+        for peer in peers:
             try:
                 sock.sendto(data, peer)
             except (BlockingIOError, InterruptedError):
@@ -386,6 +415,13 @@ class SimServer:
     async def run(self, duration_s: float | None = None) -> None:
         """Step the swarm in pace with the wall clock until stopped (or ``duration_s`` of
         simulated time has passed)."""
+        _freeze_gc(+1)
+        try:
+            await self._run(duration_s)
+        finally:
+            _freeze_gc(-1)
+
+    async def _run(self, duration_s: float | None) -> None:
         sw = self.sw
         clock = sw.clock
         pacer = Pacer(clock)
@@ -393,22 +429,34 @@ class SimServer:
         self.cpu_start_s = time.process_time()
         end_steps = (clock.steps + round(duration_s / clock.dt_s)) if duration_s else None
         unpaced = math.isinf(clock.speedup)
-        # unpaced: a few steps per turn of the event loop (IO latency stays ~1 ms of wall time)
+        # unpaced: at least a few steps per turn of the event loop, more while the turn has
+        # taken less than WAKE_S of wall time (a fast small swarm: fewer turns, same latency)
         batch = 2 * sw.cfg.control_every if unpaced else 0
+        step = sw.step
         while not self._stop.is_set():
             n = batch or pacer.steps_due()
-            for _ in range(n):
-                sw.step()
+            t0 = time.monotonic()
+            done = 0
+            while done < n:
+                step()
+                done += 1
                 if end_steps is not None and clock.steps >= end_steps:
                     self._stop.set()
                     break
-            if n:
+                if unpaced and done == n and n < MAX_BATCH and time.monotonic() - t0 < WAKE_S:
+                    n += batch
+            if done:
+                queued = sw.has_queued
                 for ep in self.sockets:
-                    ep.flush()
+                    if any(queued(i) for i in ep.indices):  # most sockets, most steps: nothing
+                        ep.flush()
             if unpaced:
                 await asyncio.sleep(0)
             else:
-                await asyncio.sleep(pacer.sleep_s())
+                # at a high speedup the next step is due within microseconds: wait a little
+                # longer and run the steps due by then in one turn of the loop
+                sleep_s = pacer.sleep_s()
+                await asyncio.sleep(WAKE_S if 0.0 < sleep_s < WAKE_S else sleep_s)
 
     def close(self) -> None:
         """Close the sockets; the socket objects (and their counters, for :meth:`stats`)

@@ -31,7 +31,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MISSION, MissionItem
 from mavswarm.mavlink.targeting import Message
 from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
-from sim import camera, gps, physics, world
+from sim import batch, camera, gps, physics, physics_one, world
 from sim import telemetry as tm
 from sim.clock import SimClock
 from sim.log import LogRecorder
@@ -148,6 +148,8 @@ class Swarm:
         spawn = np.array([s.spawn_ned_m for s in cfg.vehicles], dtype=float)
         yaw = np.radians([s.yaw_deg for s in cfg.vehicles])
         self.state = physics.initial_state(spawn, yaw)
+        # one vehicle: the same law in Python floats (numpy's call overhead dominates there)
+        self._physics_step = physics_one.step_one if n == 1 else physics.step
         self.limits = physics.Limits.uniform(n)
         self.targets = physics.Targets.idle(self.state, self.limits)
         self.gps_err_m = gps.initial_noise(n, cfg.gps, self.rng)
@@ -220,6 +222,9 @@ class Swarm:
             speed_dn_m_s=t.speed_dn_m_s,
         )
         self._prev_pos = self.state.pos_ned_m.copy()
+        # the kinematics of all vehicles while _telemetry builds (sim.telemetry.TelemetryView)
+        self.telemetry_view: tm.TelemetryView | None = None
+        self._batch_failed = False
         self.fault_counts: dict[tuple[int, str, str], int] = {}
         self._listeners: list[int] = []  # vehicles that hear the others' positions (follow)
         # injected faults: the timed list (scenario or schedule_fault) and link losses
@@ -279,7 +284,7 @@ class Swarm:
         # controllers fly on their estimate: shift position targets into the truth frame
         truth_tgt = self._truth_targets
         np.subtract(tgt.pos_ned_m, self.gps_err_m, out=truth_tgt.pos_ned_m)
-        self.state = physics.step(self.state, truth_tgt, self.limits, cfg.physics)
+        self.state = self._physics_step(self.state, truth_tgt, self.limits, cfg.physics)
         self.clock.advance()
         self.on_ground = self.state.on_ground(cfg.physics)
         steps = self.clock.steps
@@ -311,7 +316,8 @@ class Swarm:
                 v.home_ned[2] = float(self.state.pos_ned_m[v.i, 2])
                 v.home_set = True
                 v.text(mav.MAV_SEVERITY_INFO, "GPS 1: detected as u-blox, 3D fix; home set")
-        self.distance_m += np.linalg.norm(pos - self._prev_pos, axis=1)
+        step_m = pos - self._prev_pos  # numpy.linalg.norm(axis=1) without its wrapper:
+        self.distance_m += np.sqrt(np.add.reduce(step_m * step_m, axis=1))
         self._prev_pos = pos.copy()
         self.gps_err_m = gps.noise_step(self.gps_err_m, cfg.gps, dt, self.rng)
         self.roll_rad, self.pitch_rad = physics.attitude_rad(self.state)
@@ -322,10 +328,13 @@ class Swarm:
         self.battery_used_mah += amps * dt / 3.6
         # world
         neu = self._neu(pos)
-        for ev in self.collisions.update(now, neu, airborne, self.obstacles, self.world_cfg):
-            v = self.vehicles[ev.vehicle]
-            v.text(mav.MAV_SEVERITY_CRITICAL, f"Collision with {self._collision_label(ev.other)}")
-            self.log.collision(ev)
+        if self.n > 1 or self.obstacles.count:  # a lone vehicle in an empty world hits nothing
+            for ev in self.collisions.update(now, neu, airborne, self.obstacles, self.world_cfg):
+                v = self.vehicles[ev.vehicle]
+                v.text(
+                    mav.MAV_SEVERITY_CRITICAL, f"Collision with {self._collision_label(ev.other)}"
+                )
+                self.log.collision(ev)
         if len(self.poi_reached) and self.scenario is not None:
             pois = self.scenario.poi_array()
             d = np.linalg.norm(neu[:, None, :] - pois[None, :, :], axis=2)
@@ -353,25 +362,43 @@ class Swarm:
 
     def _telemetry(self) -> None:
         now = self.clock.now_s
-        due = np.nonzero(self.next_telemetry_s <= now + 1e-9)[0]
+        deadlines = self.next_telemetry_s
+        if self.n <= 8 and min(deadlines.tolist()) > now + 1e-9:
+            return  # nothing due (most steps); for a few vehicles cheaper than numpy's test
+        due = (deadlines <= now + 1e-9).nonzero()[0]
         if len(due) == 0:
             return
         obstacle_id = mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE
-        wanted = [(int(i), self.nodes[i].due()) for i in due]
+        wanted = [(i, self.nodes[i].due()) for i in due.tolist()]
         rows = [i for i, ids in wanted if obstacle_id in ids]
         scans: dict[int, npt.NDArray[np.uint16]] = {}
         if rows:
             cm = self.obstacle_distances_cm(np.array(rows))
             scans = {i: cm[k] for k, i in enumerate(rows)}
-        for i, ids in wanted:
-            node = self.nodes[i]
-            if self.vehicles[i].failed:
-                continue
-            first = len(node.out)
-            node.telemetry(ids, scans.get(i))
-            self.next_telemetry_s[i] = node.next_telemetry_s()
-            if self._listeners and mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in ids:
-                self._relay_position(i, node.out[first:])
+        st = self.state
+        view = self.telemetry_view = tm.TelemetryView(
+            st.pos_ned_m + self.gps_err_m, st.vel_ned_m_s, st.yaw_rad, self.geo
+        )
+        try:
+            view.prebuilt = batch.prebuild(self, view, self.vehicles, wanted)
+        except Exception as exc:  # a bug here must not stop telemetry: build one by one
+            if not self._batch_failed:
+                log.warning(
+                    "batched telemetry failed (%s: %s); built per vehicle", type(exc).__name__, exc
+                )
+            self._batch_failed = True
+        try:
+            for i, ids in wanted:
+                node = self.nodes[i]
+                if self.vehicles[i].failed:
+                    continue
+                first = len(node.out)
+                node.telemetry(ids, scans.get(i))
+                self.next_telemetry_s[i] = node.next_telemetry_s()
+                if self._listeners and mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT in ids:
+                    self._relay_position(i, node.out[first:])
+        finally:
+            self.telemetry_view = None
 
     def _relay_position(self, i: int, sent: list[Message]) -> None:
         """Vehicle ``i``'s GLOBAL_POSITION_INT also reaches the vehicles that follow another
@@ -447,28 +474,36 @@ class Swarm:
         out = self.cameras[index].drain()
         return [] if self.link_down(index) or self.vehicles[index].failed else out
 
+    def has_queued(self, index: int) -> bool:
+        """Whether vehicle ``index`` has messages waiting for :meth:`drain` (the server
+        flushes only the sockets of those; a component with a queue of its own must answer
+        here too)."""
+        return bool(self.nodes[index].out) or (
+            bool(self.cameras) and self.cameras[index].has_queued()
+        )
+
     def drain(self, index: int) -> list[Message]:
         out = self.nodes[index].drain()
         return [] if self.link_down(index) else out  # a lost link loses what was sent
 
     def link_down(self, index: int) -> bool:
         """Whether vehicle ``index``'s link is lost now (an injected ``link_loss``)."""
-        return bool(self.clock.now_s < self.link_down_until_s[index])
+        return self.clock.now_s < self.link_down_until_s.item(index)
 
     # -- batteries ---------------------------------------------------------------------------
 
     def battery_remaining(self, v: Vehicle) -> float:
         if v.battery_failed:  # an injected battery failure: it reads empty
             return 0.0
-        cap = self.battery_capacity_mah[v.i]
-        return float(max(0.0, 1.0 - self.battery_used_mah[v.i] / max(cap, 1.0)))
+        cap = self.battery_capacity_mah.item(v.i)  # Python floats: the same IEEE operations
+        return max(0.0, 1.0 - self.battery_used_mah.item(v.i) / max(cap, 1.0))
 
     def battery(self, v: Vehicle) -> tuple[float, float, float]:
         """(volts, amps, remaining 0..1) of a LiPo: 4S for PX4, for ArduCopter the pack that
         ArduPilot SITL's ``SIM_BATT_VOLTAGE`` sets (12.6 V: 3S), cells from 4.2 V full to
         3.5 V empty."""
         rem = self.battery_remaining(v)
-        airborne = not bool(self.on_ground[v.i])
+        airborne = not self.on_ground.item(v.i)
         amps = self.cfg.battery_hover_a if (v.armed and airborne) else (3.0 if v.armed else 0.5)
         full_v = v.params.get("SIM_BATT_VOLTAGE", 4 * 4.2)
         volts = full_v * (3.5 + 0.7 * rem) / 4.2 - 0.01 * amps

@@ -69,6 +69,74 @@ class Sources(Protocol):
         """(volts, amps, remaining 0..1)."""
         ...
 
+    @property
+    def telemetry_view(self) -> TelemetryView | None:
+        """The kinematics of all vehicles for the telemetry of this step, while it is being
+        built (None otherwise: the builders then read the vehicle)."""
+        ...
+
+
+class TelemetryView:
+    """What the position messages of every vehicle read, computed for all vehicles at once
+    (one vectorised geodetic conversion instead of three per vehicle) and held as Python
+    floats, which the saturating builders take without conversion. Row ``i`` holds the same
+    numbers the vehicle's own properties give (``est_pos``, ``vel``, ``yaw``): the same IEEE
+    operations, element by element."""
+
+    __slots__ = (
+        "alt",
+        "alt_array",
+        "est",
+        "est_array",
+        "lat",
+        "lat_array",
+        "lon",
+        "lon_array",
+        "prebuilt",
+        "vel",
+        "vel_array",
+        "yaw",
+        "yaw_array",
+    )
+
+    def __init__(
+        self,
+        est_ned_m: npt.NDArray[np.float64],
+        vel_ned_m_s: npt.NDArray[np.float64],
+        yaw_rad: npt.NDArray[np.float64],
+        geo: GeoFrame,
+    ) -> None:
+        lat, lon, alt = geo.to_geodetic(est_ned_m)
+        self.est_array, self.vel_array, self.yaw_array = est_ned_m, vel_ned_m_s, yaw_rad
+        self.lat_array, self.lon_array, self.alt_array = lat, lon, alt
+        self.est: list[list[float]] = est_ned_m.tolist()
+        self.vel: list[list[float]] = vel_ned_m_s.tolist()
+        self.yaw: list[float] = yaw_rad.tolist()
+        self.lat: list[float] = lat.tolist()
+        self.lon: list[float] = lon.tolist()
+        self.alt: list[float] = alt.tolist()
+        # messages built for many vehicles at once (sim.batch): msgid -> vehicle index -> msg
+        self.prebuilt: dict[int, dict[int, Message]] = {}
+
+    def take(self, msgid: int, index: int) -> Message | None:
+        """The prebuilt message ``msgid`` of vehicle ``index`` (once), None if there is none."""
+        row = self.prebuilt.get(msgid)
+        return None if row is None else row.pop(index, None)
+
+
+def _prebuilt(msgid: int, v: Vehicle, sw: Sources) -> Message | None:
+    view = sw.telemetry_view
+    return None if view is None else view.take(msgid, v.i)
+
+
+def _row(v: Vehicle, sw: Sources) -> tuple[TelemetryView, int]:
+    """The view and row of vehicle ``v``: the swarm's during its telemetry pass, else one
+    made of ``v`` alone (a message built on request or by a test)."""
+    view = sw.telemetry_view
+    if view is not None:
+        return view, v.i
+    return TelemetryView(v.est_pos[None], v.vel[None], np.array([v.yaw]), sw.geo), 0
+
 
 DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -177,14 +245,18 @@ def battery_status(v: Vehicle, sw: Sources) -> Message:
 
 
 def _geo(v: Vehicle, sw: Sources) -> tuple[float, float, float]:
-    lat, lon, alt = sw.geo.to_geodetic(v.est_pos[None])
-    return float(lat[0]), float(lon[0]), float(alt[0])
+    view, i = _row(v, sw)
+    return view.lat[i], view.lon[i], view.alt[i]
 
 
 def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
-    lat, lon, alt = _geo(v, sw)
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_GPS_RAW_INT, v, sw)
+    if pre is not None:
+        return pre
+    view, i = _row(v, sw)
+    lat, lon, alt = view.lat[i], view.lon[i], view.alt[i]
     fix = v.gps_fix_type
-    vel = v.vel
+    vel = view.vel[i]
     gs = math.hypot(vel[0], vel[1])
     cog = (math.degrees(math.atan2(vel[1], vel[0])) % 360.0) if gs > 0.2 else 0.0
     sigma = max(sw.gps_cfg.sigma_m, 0.3)
@@ -224,16 +296,20 @@ def gps_raw_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def global_position_int(v: Vehicle, sw: Sources) -> Message:
-    lat, lon, alt = _geo(v, sw)
-    vel = v.vel
-    hdg = _round(math.degrees(v.yaw) % 360.0 * 100) % 36000
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, v, sw)
+    if pre is not None:
+        return pre
+    view, i = _row(v, sw)
+    vel = view.vel[i]
+    hdg = _round(math.degrees(view.yaw[i]) % 360.0 * 100) % 36000
+    alt_rel_m = float(v.home_ned[2]) - view.est[i][2]  # Vehicle.alt_rel_m
     return build(
         mav.MAVLink_global_position_int_message,
         sw.clock.time_boot_ms,
-        lat * 1e7,
-        lon * 1e7,
-        alt * 1000,
-        v.alt_rel_m * 1000,
+        view.lat[i] * 1e7,
+        view.lon[i] * 1e7,
+        view.alt[i] * 1000,
+        alt_rel_m * 1000,
         _round(vel[0] * 100),
         _round(vel[1] * 100),
         _round(vel[2] * 100),
@@ -242,8 +318,12 @@ def global_position_int(v: Vehicle, sw: Sources) -> Message:
 
 
 def local_position_ned(v: Vehicle, sw: Sources) -> Message:
-    p = v.est_pos
-    vel = v.vel
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, v, sw)
+    if pre is not None:
+        return pre
+    view, i = _row(v, sw)
+    p = view.est[i]
+    vel = view.vel[i]
     return build(
         mav.MAVLink_local_position_ned_message,
         sw.clock.time_boot_ms,
@@ -257,26 +337,39 @@ def local_position_ned(v: Vehicle, sw: Sources) -> Message:
 
 
 def attitude(v: Vehicle, sw: Sources) -> Message:
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_ATTITUDE, v, sw)
+    if pre is not None:
+        return pre
     i = v.i
+    view, row = _row(v, sw)
     return build(
         mav.MAVLink_attitude_message,
         sw.clock.time_boot_ms,
-        sw.roll_rad[i],
-        sw.pitch_rad[i],
-        v.yaw,
+        float(sw.roll_rad[i]),
+        float(sw.pitch_rad[i]),
+        view.yaw[row],
         0.0,
         0.0,
-        sw.state.yaw_rate_rad_s[i],
+        float(sw.state.yaw_rate_rad_s[i]),
     )
 
 
 def vfr_hud(v: Vehicle, sw: Sources) -> Message:
-    vel = v.vel
+    pre = _prebuilt(mav.MAVLINK_MSG_ID_VFR_HUD, v, sw)
+    if pre is not None:
+        return pre
+    view, i = _row(v, sw)
+    vel = view.vel[i]
     gs = math.hypot(vel[0], vel[1])
-    _, _, alt = _geo(v, sw)
     throttle = 0 if not v.armed else (15 if v.landed else 50)
     return build(
-        mav.MAVLink_vfr_hud_message, gs, gs, math.degrees(v.yaw) % 360.0, throttle, alt, -vel[2]
+        mav.MAVLink_vfr_hud_message,
+        gs,
+        gs,
+        math.degrees(view.yaw[i]) % 360.0,
+        throttle,
+        view.alt[i],
+        -vel[2],
     )
 
 
@@ -443,7 +536,7 @@ def obstacle_distance(v: Vehicle, sw: Sources, distances_cm: np.ndarray) -> Mess
         mav.MAVLink_obstacle_distance_message,
         sw.clock.time_usec,
         mav.MAV_DISTANCE_SENSOR_LASER,
-        [int(x) for x in distances_cm],
+        distances_cm,
         int(world.SECTOR_DEG),
         _round(cfg.range_min_m * 100),
         _round(cfg.range_max_m * 100),
