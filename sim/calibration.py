@@ -124,14 +124,18 @@ class Calibration:
     # -- machine interface -------------------------------------------------------------
 
     def drain(self) -> list[Message]:
-        out, self._out = self._out + self.compass.drain(), []
+        compass = self.compass.drain()
+        if not self._out and not compass:  # (every controller step of every vehicle)
+            return []
+        out, self._out = self._out + compass, []
         return out
 
     def next_deadline(self) -> float | None:
-        times = [t for t in (self.compass.next_deadline(),) if t is not None]
+        t = self.compass.next_deadline()
         if self._steps:
-            times.append(self._steps[0][0])
-        return min(times) if times else None
+            step_s = self._steps[0][0]
+            return step_s if t is None else min(t, step_s)
+        return t
 
     def tick(self, now_s: float) -> list[object]:
         self._now = now_s

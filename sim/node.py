@@ -299,9 +299,14 @@ class VehicleNode:
             self.log_store.recorder.param_changed(self.v.i, self.sw.clock.now_s, p.name, p.value)
 
     def _collect(self) -> None:
+        out = self.out
         for machine in self.machines:
-            self.out.extend(machine.drain())
-        self.out.extend(self.intervals.drain())
+            sent = machine.drain()
+            if sent:
+                out.extend(sent)
+        sent = self.intervals.drain()
+        if sent:
+            out.extend(sent)
 
     # -- time --------------------------------------------------------------------------------
 

@@ -128,6 +128,7 @@ class FlightRecorder:
         self._armed = np.zeros((b, n), bool)
         self._k = 0
         self._was_armed = np.zeros(n, bool)
+        self._was_armed_list = [False] * n
         self._last_t_s = 0.0
         self.logs: list[list[FlightLog]] = [[] for _ in range(n)]
         self._open: list[FlightLog | None] = [None] * n
@@ -140,9 +141,11 @@ class FlightRecorder:
         src = self.src
         now = src.clock.now_s
         vehicles = src.vehicles
-        armed = np.fromiter((v.armed and not v.failed for v in vehicles), bool, self.n)
+        flags = [v.armed and not v.failed for v in vehicles]  # Python: cheap for a few vehicles
+        any_changed = flags != self._was_armed_list
+        armed = np.array(flags, bool)
         changed = armed != self._was_armed
-        if changed.any():
+        if any_changed:
             self.flush()
             for i in np.nonzero(changed)[0]:
                 if armed[i]:
@@ -150,7 +153,8 @@ class FlightRecorder:
                 else:
                     self._close(int(i), now)
             self._was_armed = armed
-        if not armed.any():
+            self._was_armed_list = flags
+        if not any(flags):
             self._last_t_s = now
             return
         k = self._k
