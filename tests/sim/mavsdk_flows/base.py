@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from typing import Any, TypeVar
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
@@ -27,6 +29,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 T = TypeVar("T")
 AUTOPILOTS = ("px4", "ardupilot")
 STEP_TIMEOUT_S = 20.0  # wall-clock bound of one call or one awaited update
+CLOCK_STEP_MS = 100.0  # ATTITUDE's interval (the stub's default, 10 Hz)
 
 # PX4 SITL's home (the stub's default), which the upstream examples' coordinates assume
 HOME_LAT_DEG = 47.397742
@@ -49,6 +52,8 @@ class FlowContext:
     results: dict[str, Any] = field(default_factory=dict)
     _plugins: dict[type, Any] = field(default_factory=dict)
     _tasks: list[asyncio.Task[None]] = field(default_factory=list)
+    sim_ms: int | None = None  # the vehicle's time since boot, newest ATTITUDE
+    _clock: asyncio.Future[None] | None = None
 
     def plugin(self, cls: Callable[[System], T]) -> T:
         """The session's instance of a plugin class (created on first use)."""
@@ -105,8 +110,41 @@ class FlowContext:
                 await gen.aclose()  # type: ignore[attr-defined]
 
     async def sleep(self, sim_s: float) -> None:
-        """The example's ``asyncio.sleep``, in simulated seconds."""
+        """The example's ``asyncio.sleep``, in simulated seconds: the wall time it takes at the
+        stub's speedup, and then until the vehicle's clock (ATTITUDE ``time_boot_ms``) shows
+        that much time passed, so that a stub running behind its pace on a loaded machine
+        still gets the example's time (bounded: at most ten times the nominal wall time)."""
+        loop = asyncio.get_running_loop()
+        start_ms = self.sim_ms
         await asyncio.sleep(sim_s / self.speedup)
+        cap = loop.time() + 10.0 * sim_s / self.speedup + 5.0
+        while start_ms is not None and loop.time() < cap:
+            now_ms = self.sim_ms
+            if now_ms is not None and now_ms - start_ms >= sim_s * 1000.0 - CLOCK_STEP_MS:
+                return
+            await asyncio.sleep(0.02)
+
+    async def wall_sleep(self, wall_s: float) -> None:
+        """A pause the example makes in wall time (its sending rate, not the vehicle's time)."""
+        await asyncio.sleep(wall_s)
+
+    def start_clock(self) -> None:
+        """Follow the vehicle's time since boot (ATTITUDE, 10 Hz simulated) for ``sleep``."""
+
+        async def follow() -> None:
+            md = self.plugin(MavlinkDirectAsync)
+            async for msg in md.subscribe_message("ATTITUDE"):
+                with contextlib.suppress(ValueError, KeyError, TypeError):
+                    self.sim_ms = int(json.loads(msg.fields_json)["time_boot_ms"])
+
+        self._clock = asyncio.ensure_future(follow())
+
+    async def stop_clock(self) -> None:
+        if self._clock is not None:
+            self._clock.cancel()
+            with contextlib.suppress(BaseException):
+                await self._clock
+            self._clock = None
 
     def check(self, ok: bool, what: str) -> None:
         if not ok:
@@ -149,6 +187,44 @@ class FlowContext:
             with contextlib.suppress(BaseException):
                 await t
         self._tasks.clear()
+
+
+EARTH_RADIUS_M = 6_371_000.0
+
+
+def ground_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Equirectangular distance, enough for the few hundred metres of the examples."""
+    dn = math.radians(lat2 - lat1) * EARTH_RADIUS_M
+    de = math.radians(lon2 - lon1) * EARTH_RADIUS_M * math.cos(math.radians(lat1))
+    return math.hypot(dn, de)
+
+
+async def wait_landed(ctx: FlowContext) -> None:
+    """The examples' observe_is_in_air: return once in_air went true and then false."""
+    was = {"in_air": False}
+
+    def landed(in_air: bool) -> bool:
+        was["in_air"] = was["in_air"] or in_air
+        return was["in_air"] and not in_air
+
+    await ctx.first("telemetry.in_air (landed)", ctx.telemetry.subscribe_in_air(), landed, 90.0)
+    ctx.results["landed"] = True
+
+
+def record_flight_modes(ctx: FlowContext) -> None:
+    modes: list[str] = []
+    ctx.results["flight_modes"] = modes
+
+    async def watch() -> None:
+        async for m in ctx.telemetry.subscribe_flight_mode():
+            if not modes or modes[-1] != m.name:
+                modes.append(m.name)
+
+    ctx.background(watch())
+
+
+async def not_run(ctx: FlowContext) -> None:
+    raise AssertionError("n/a flows are not run")
 
 
 @dataclass(frozen=True)
@@ -203,10 +279,12 @@ async def session(
         if system is None:
             raise FlowFailed(f"no autopilot on {url} (at connect)")
         ctx = FlowContext(m, system, autopilot, speedup)
+        ctx.start_clock()
         try:
             yield ctx
         finally:
             await ctx.close()
+            await ctx.stop_clock()
 
 
 async def run_flow(flow: Flow, ctx: FlowContext) -> FlowResult:

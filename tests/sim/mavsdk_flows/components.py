@@ -21,8 +21,7 @@ from mavsdk.plugins.camera import Mode, Setting
 from mavsdk.plugins.gimbal import ControlMode, GimbalMode, SendMode
 from mavsdk.plugins.shell import Device
 
-from tests.sim.mavsdk_flows.base import Flow, FlowContext, FlowFailed
-from tests.sim.mavsdk_flows.flight import not_run
+from tests.sim.mavsdk_flows.base import Flow, FlowContext, FlowFailed, not_run
 
 CALIBRATION_TIMEOUT_S = 30.0
 
@@ -225,7 +224,7 @@ async def shell(ctx: FlowContext) -> None:
     await ctx.call("shell.send", sh.send("ver all\n", Device.SHELL))
     loop_s = 0.0
     while not got and loop_s < 10.0:
-        await ctx.sleep(0.2 * ctx.speedup)
+        await ctx.wall_sleep(0.2)
         loop_s += 0.2
     ctx.step = "shell.receive"
     if not got:

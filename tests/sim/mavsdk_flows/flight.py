@@ -15,40 +15,14 @@ from mavsdk.plugins.failure import FailureType, FailureUnit
 from mavsdk.plugins.follow_me import Config, TargetLocation
 from mavsdk.plugins.mission import MissionItem, MissionPlan
 
-from tests.sim.mavsdk_flows.base import Flow, FlowContext
-
-EARTH_RADIUS_M = 6_371_000.0
-
-
-def ground_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
-    """Equirectangular distance, enough for the few hundred metres of the examples."""
-    dn = math.radians(lat2 - lat1) * EARTH_RADIUS_M
-    de = math.radians(lon2 - lon1) * EARTH_RADIUS_M * math.cos(math.radians(lat1))
-    return math.hypot(dn, de)
-
-
-async def wait_landed(ctx: FlowContext) -> None:
-    """The examples' observe_is_in_air: return once in_air went true and then false."""
-    was = {"in_air": False}
-
-    def landed(in_air: bool) -> bool:
-        was["in_air"] = was["in_air"] or in_air
-        return was["in_air"] and not in_air
-
-    await ctx.first("telemetry.in_air (landed)", ctx.telemetry.subscribe_in_air(), landed, 90.0)
-    ctx.results["landed"] = True
-
-
-def record_flight_modes(ctx: FlowContext) -> None:
-    modes: list[str] = []
-    ctx.results["flight_modes"] = modes
-
-    async def watch() -> None:
-        async for m in ctx.telemetry.subscribe_flight_mode():
-            if not modes or modes[-1] != m.name:
-                modes.append(m.name)
-
-    ctx.background(watch())
+from tests.sim.mavsdk_flows.base import (
+    Flow,
+    FlowContext,
+    ground_distance_m,
+    not_run,
+    record_flight_modes,
+    wait_landed,
+)
 
 
 async def takeoff_and_land(ctx: FlowContext) -> None:
@@ -302,7 +276,7 @@ async def manual_control(ctx: FlowContext) -> None:
             "manual_control.set_manual_control_input",
             mc.set_manual_control_input(pitch, roll, throttle, yaw),
         )
-        await ctx.sleep(0.1 * ctx.speedup)  # the example's 0.1 s of wall time
+        await ctx.wall_sleep(0.1)  # the example's 0.1 s of wall time
 
 
 EV_PARAM_SETS = (
@@ -328,10 +302,6 @@ async def px4_ev_automation(ctx: FlowContext) -> None:
     await ctx.first("telemetry.battery", t.subscribe_battery())
     await ctx.first("telemetry.in_air", t.subscribe_in_air())
     await ctx.first("telemetry.armed", t.subscribe_armed())
-
-
-async def not_run(ctx: FlowContext) -> None:
-    raise AssertionError("n/a flows are not run")
 
 
 NO_AUTO_TAKEOFF = (
@@ -393,6 +363,13 @@ FLOWS = (
         "set_config, start, set_target_location, stop (follow_me, action)",
         follow_me_example,
         90,
+        not_applicable=(
+            (
+                "ardupilot",
+                "MAVSDK's follow_me writes PX4's FLW_TGT_* parameters and selects PX4's Follow "
+                "Me mode; ArduCopter's FOLLOW mode has FOLL_* parameters",
+            ),
+        ),
     ),
     Flow(
         "manual_control",

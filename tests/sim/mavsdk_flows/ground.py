@@ -165,7 +165,7 @@ async def mavlink_direct_send(ctx: FlowContext) -> None:
         fields = {"id": 0, "airspeed": i * 0.5, "temperature": 2000, "raw_press": 1010, "flags": 0}
         msg = MavlinkMessage("AIRSPEED", 245, 25, 0, 0, json.dumps(fields))
         await ctx.call("mavlink_direct.send_message", md.send_message(msg))
-        await ctx.sleep(0.1 * ctx.speedup)  # the example's 0.1 s of wall time between sends
+        await ctx.wall_sleep(0.1)  # the example's 0.1 s of wall time between sends
     ctx.results["sent"] = 20
     # the vehicle must still be there after the unknown messages
     await ctx.first("telemetry.position", ctx.telemetry.subscribe_position())

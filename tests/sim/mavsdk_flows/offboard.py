@@ -11,7 +11,6 @@ from mavsdk.plugins.offboard import Attitude, PositionNedYaw, VelocityBodyYawspe
 from mavsdk.plugins.telemetry import LandedState
 
 from tests.sim.mavsdk_flows.base import Flow, FlowContext
-from tests.sim.mavsdk_flows.flight import wait_landed
 
 OFFBOARD_SPEEDUP = 3.0  # MAVSDK resends setpoints at 20 Hz of wall time: about 7 Hz simulated
 
@@ -290,5 +289,3 @@ FLOWS = (
         not_applicable=GROUND_GUIDED,
     ),
 )
-
-__all__ = ["FLOWS", "wait_landed"]
