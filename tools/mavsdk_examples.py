@@ -35,7 +35,9 @@ if str(ROOT) not in sys.path:
 from tests.sim.mavsdk_flows import AUTOPILOTS, FLOWS, Flow, FlowResult, run_flow, session  # noqa: E402
 from tests.sim.stub_process import stub_process  # noqa: E402
 
-UPSTREAM = "github.com/mavlink/MAVSDK-Python examples/ at tag 3.15.3 (main 4fab80e, 2026-02-11)"
+UPSTREAM = (
+    "github.com/mavlink/MAVSDK-Python examples/ at tag 3.15.3 (ac45ab3; same at main 4fab80e)"
+)
 
 
 async def _in_session(flow: Flow, autopilot: str, url: str) -> FlowResult:
@@ -116,19 +118,23 @@ def main(argv: list[str] | None = None) -> int:
     results: list[FlowResult] = []
     stderr_tails: dict[str, str] = {}
     total = len(names) * len(autopilots)
-    for k, (name, autopilot) in enumerate(((n, a) for n in names for a in autopilots), 1):
-        result, err = run_one(FLOWS[name], autopilot)
-        results.append(result)
-        if result.stub_traceback:
-            stderr_tails[f"{name}/{autopilot}"] = err[-4000:]
-        tb = "  STUB TRACEBACK" if result.stub_traceback else ""
-        print(
-            f"[{k:2}/{total}] {name:32} {autopilot:9} {result.status:7} {result.wall_s:6.1f} s"
-            f"  {result.detail}{tb}",
-            flush=True,
-        )
+    try:
+        for k, (name, autopilot) in enumerate(((n, a) for n in names for a in autopilots), 1):
+            result, err = run_one(FLOWS[name], autopilot)
+            results.append(result)
+            if result.stub_traceback:
+                stderr_tails[f"{name}/{autopilot}"] = err[-4000:]
+            tb = "  STUB TRACEBACK" if result.stub_traceback else ""
+            print(
+                f"[{k:2}/{total}] {name:32} {autopilot:9} {result.status:7}"
+                f" {result.wall_s:6.1f} s  {result.detail}{tb}",
+                flush=True,
+            )
+    except KeyboardInterrupt:  # Ctrl-C: the stub of the flow is stopped; report what ran
+        print(f"interrupted after {len(results)} of {total}", flush=True)
     print()
-    print(table(results, autopilots), flush=True)
+    if results:
+        print(table(results, autopilots), flush=True)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         doc: dict[str, Any] = {

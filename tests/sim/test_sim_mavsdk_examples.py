@@ -34,6 +34,7 @@ SELECTION: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("firmware_version", BOTH),
     ("all_params", BOTH),
     ("upload_params", BOTH),
+    ("highres_imu", BOTH),  # at rest: before the takeoff
     ("mavlink_direct_receive", BOTH),
     ("mavlink_direct_send", PX4),
     ("geofence", BOTH),
@@ -77,6 +78,11 @@ def check_upload_params(r: FlowResult) -> None:
     assert r.results["read_back"] == pytest.approx(r.results["written"])
     name, value = DEFAULT_PARAM[r.autopilot]
     assert r.results["written"][name] != value  # the file changed it
+
+
+def check_imu(r: FlowResult) -> None:
+    # at rest the accelerometer reads the reaction to gravity: -g along FRD down
+    assert r.results["accel_down_m_s2"] == pytest.approx(-9.81, abs=0.2)
 
 
 def check_mavlink_receive(r: FlowResult) -> None:
@@ -126,6 +132,7 @@ CHECKS: dict[str, Callable[[FlowResult], None]] = {
     "firmware_version": check_version,
     "all_params": check_all_params,
     "upload_params": check_upload_params,
+    "highres_imu": check_imu,
     "mavlink_direct_receive": check_mavlink_receive,
     "mavlink_direct_send": check_mavlink_send,
     "geofence": check_geofence,
