@@ -147,9 +147,11 @@ async def winch(ctx: FlowContext) -> None:
     await ctx.call("winch.load_payload", ctx.plugin(WinchAsync).load_payload(1))
 
 
-# examples/ftp_download_file.py fetches a PX4 ROMFS file; ArduPilot serves its parameters as
-# the virtual file @PARAM/param.pck (AP_Filesystem_Param)
-FTP_FILES = {"px4": "/etc/extras/px4_io-v2_default.bin", "ardupilot": "@PARAM/param.pck"}
+# examples/ftp_download_file.py fetches /etc/extras/px4_io-v2_default.bin, the PX4IO
+# co-processor's firmware on NuttX boards that have one (not on SITL); the flow fetches a file
+# every PX4 has, its parameter file on the SD card, and on ArduPilot the parameters as the
+# virtual file @PARAM/param.pck (AP_Filesystem_Param)
+FTP_FILES = {"px4": "/fs/microsd/params", "ardupilot": "@PARAM/param.pck"}
 
 
 async def ftp_download_file(ctx: FlowContext) -> None:
