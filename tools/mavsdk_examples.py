@@ -51,7 +51,8 @@ def run_one(flow: Flow, autopilot: str) -> tuple[FlowResult, str]:
     if why is not None:
         return FlowResult(flow.name, autopilot, "n/a", why), ""
     t0 = time.monotonic()
-    with stub_process("--autopilot", autopilot, vehicles=1, api=True, speedup=flow.speedup) as stub:
+    args = ("--autopilot", autopilot, *flow.stub_args)
+    with stub_process(*args, vehicles=1, api=True, speedup=flow.speedup) as stub:
         url = f"udpin://127.0.0.1:{stub.api_base}"
         loop = asyncio.new_event_loop()
         try:
@@ -69,10 +70,8 @@ def run_one(flow: Flow, autopilot: str) -> tuple[FlowResult, str]:
     result.stub_traceback = "Traceback" in stub.stderr
     result.stub_faults = stub.summary.get("faults")
     if not alive:
-        result.status, result.detail = (
-            "fail",
-            f"the stub exited ({stub.returncode}); " + result.detail,
-        )
+        last = (stub.stderr.strip().splitlines() or [""])[-1][:160]
+        result.status, result.detail = "fail", f"the stub exited ({stub.returncode}: {last})"
     return result, stub.stderr
 
 

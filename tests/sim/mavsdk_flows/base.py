@@ -237,6 +237,9 @@ class Flow:
     timeout_s: float = 60.0  # wall clock, whole flow
     speedup: float = 5.0  # the stub's, where the example's timing allows
     not_applicable: tuple[tuple[str, str], ...] = ()  # (autopilot, why), as the real one
+    stub_args: tuple[str, ...] = ()  # what the vehicle must have (``--camera``)
+    # what the example assumes happened before it runs (a flight, for its logs), in the session
+    setup: Callable[[FlowContext], Awaitable[None]] | None = None
 
     def why_not(self, autopilot: str) -> str | None:
         return dict(self.not_applicable).get(autopilot)
@@ -293,6 +296,9 @@ async def run_flow(flow: Flow, ctx: FlowContext) -> FlowResult:
     t0 = loop.time()
     status, detail = "pass", ""
     try:
+        if flow.setup is not None:
+            await asyncio.wait_for(flow.setup(ctx), flow.timeout_s)
+            ctx.step = "(setup done)"
         await asyncio.wait_for(flow.run(ctx), flow.timeout_s)
     except asyncio.CancelledError:
         raise

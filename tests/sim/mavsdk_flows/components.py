@@ -21,7 +21,7 @@ from mavsdk.plugins.camera import Mode, Setting
 from mavsdk.plugins.gimbal import ControlMode, GimbalMode, SendMode
 from mavsdk.plugins.shell import Device
 
-from tests.sim.mavsdk_flows.base import Flow, FlowContext, FlowFailed, not_run
+from tests.sim.mavsdk_flows.base import Flow, FlowContext, FlowFailed, not_run, wait_landed
 
 CALIBRATION_TIMEOUT_S = 30.0
 
@@ -197,6 +197,21 @@ async def logfile_download(ctx: FlowContext) -> None:
     ctx.results["sizes"] = sizes
 
 
+async def fly_once(ctx: FlowContext) -> None:
+    """Setup of logfile_download, whose vehicle has flown before: arm, take off, land, and wait
+    for the disarm that closes the log (PX4 SDLOG_MODE 0, ArduCopter LOG_DISARMED 0)."""
+    await ctx.wait_healthy()
+    await ctx.call("setup: action.arm", ctx.action.arm())
+    await ctx.call("setup: action.takeoff", ctx.action.takeoff())
+    await ctx.sleep(5.0)
+    await ctx.call("setup: action.land", ctx.action.land())
+    await wait_landed(ctx)
+    await ctx.first(
+        "setup: telemetry.armed (disarmed)", ctx.telemetry.subscribe_armed(), lambda a: not a, 30.0
+    )
+    ctx.results.clear()
+
+
 async def highres_imu(ctx: FlowContext) -> None:
     """examples/highres_imu.py: set_rate_imu(200 Hz), then telemetry.imu (HIGHRES_IMU)."""
     await ctx.call("telemetry.set_rate_imu", ctx.telemetry.set_rate_imu(200.0))
@@ -235,9 +250,29 @@ async def shell(ctx: FlowContext) -> None:
 
 
 FLOWS = (
-    Flow("calibration", "gyro, accel, mag, level (calibration)", calibration, 150),
-    Flow("camera", "set_mode, take_photo, mode, status (camera)", camera, 40),
-    Flow("camera_params", "mode, settings, set_setting (camera)", camera_params, 40),
+    Flow(
+        "calibration",
+        "gyro, accel, mag, level (calibration)",
+        calibration,
+        150,
+        not_applicable=(
+            (
+                "ardupilot",
+                "MAVSDK's calibration plugin answers UNSUPPORTED itself on ArduPilot "
+                "(calibration_impl.cpp: PX4's [cal] dialogue only)",
+            ),
+        ),
+    ),
+    Flow(
+        "camera", "set_mode, take_photo, mode, status (camera)", camera, 40, stub_args=("--camera",)
+    ),
+    Flow(
+        "camera_params",
+        "mode, settings, set_setting (camera)",
+        camera_params,
+        40,
+        stub_args=("--camera",),
+    ),
     Flow(
         "gimbal",
         "take_control, set_angles, set_angular_rates, set_roi_location (gimbal)",
@@ -248,7 +283,13 @@ FLOWS = (
     Flow("winch", "load_payload (winch)", winch, 30),
     Flow("ftp_download_file", "download (ftp)", ftp_download_file, 40),
     Flow("ftp_list_dir", "list_directory (ftp)", ftp_list_dir, 30),
-    Flow("logfile_download", "get_entries, download_log_file (log_files)", logfile_download, 90),
+    Flow(
+        "logfile_download",
+        "a flight first; get_entries, download_log_file (log_files)",
+        logfile_download,
+        120,
+        setup=fly_once,
+    ),
     Flow("highres_imu", "set_rate_imu, imu (telemetry)", highres_imu, 30),
     Flow("transponder", "transponder (transponder)", transponder, 30),
     Flow(
