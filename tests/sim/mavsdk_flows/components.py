@@ -163,18 +163,22 @@ async def ftp_download_file(ctx: FlowContext) -> None:
 
         async def run() -> None:
             async for _result, progress in ftp.download(path, out, False):
-                ctx.results["bytes"] = progress.bytes_transferred
+                ctx.results["total_bytes"] = max(
+                    ctx.results.get("total_bytes", 0), progress.total_bytes
+                )
 
         await ctx.call("ftp.download", run(), 30.0)
         local = Path(out) / Path(path).name
-        ctx.results["local_size"] = local.stat().st_size if local.exists() else None
+        ctx.results["local_size"] = size = local.stat().st_size if local.exists() else 0
+        ctx.check(size > 0, f"nothing written to {local.name}")
 
 
 async def ftp_list_dir(ctx: FlowContext) -> None:
     """examples/ftp_list_dir.py: ftp.list_directory("/")."""
     listing = await ctx.call("ftp.list_directory", ctx.plugin(FtpAsync).list_directory("/"))
-    ctx.results["dirs"] = list(getattr(listing, "dirs", []))
-    ctx.results["files"] = list(getattr(listing, "files", []))
+    entries = [(e.name, e.entry_type.name, e.size_bytes) for e in listing.entries]
+    ctx.results["entries"] = entries
+    ctx.check(bool(entries), "the root directory lists nothing")
 
 
 async def logfile_download(ctx: FlowContext) -> None:
