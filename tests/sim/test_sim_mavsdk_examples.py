@@ -147,7 +147,9 @@ CHECKS: dict[str, Callable[[FlowResult], None]] = {
 async def test_mavsdk_examples_fly_the_stub(autopilot: str) -> None:
     names = [n for n, aps in SELECTION if autopilot in aps]
     results: list[FlowResult] = []
-    with stub_process("--autopilot", autopilot, vehicles=1, api=True, speedup=SPEEDUP) as stub:
+    extra = sorted({a for n in names for a in FLOWS[n].stub_args})  # e.g. --camera
+    args = ("--autopilot", autopilot, *extra)
+    with stub_process(*args, vehicles=1, api=True, speedup=SPEEDUP) as stub:
         async with session(f"udpin://127.0.0.1:{stub.api_base}", autopilot, SPEEDUP) as ctx:
             for name in names:
                 flow = FLOWS[name]

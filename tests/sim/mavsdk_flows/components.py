@@ -20,6 +20,7 @@ from mavsdk.asyncio.plugins.winch import WinchAsync
 from mavsdk.plugins.camera import Mode, Setting
 from mavsdk.plugins.gimbal import ControlMode, GimbalMode, SendMode
 from mavsdk.plugins.shell import Device
+from mavsdk.plugins.telemetry import FlightMode
 
 from tests.sim.mavsdk_flows.base import Flow, FlowContext, FlowFailed, not_run, wait_landed
 
@@ -203,7 +204,15 @@ async def logfile_download(ctx: FlowContext) -> None:
 
 async def fly_once(ctx: FlowContext) -> None:
     """Setup of logfile_download, whose vehicle has flown before: arm, take off, land, and wait
-    for the disarm that closes the log (PX4 SDLOG_MODE 0, ArduCopter LOG_DISARMED 0)."""
+    for the disarm that closes the log (PX4 SDLOG_MODE 0, ArduCopter LOG_DISARMED 0). In a
+    session shared with an earlier flight it first waits until that one has disarmed, and
+    leaves the LAND / RTL mode it ended in (neither autopilot arms there) for Hold."""
+    await ctx.first(
+        "setup: telemetry.armed (disarmed)", ctx.telemetry.subscribe_armed(), lambda a: not a, 60.0
+    )
+    mode = await ctx.first("setup: telemetry.flight_mode", ctx.telemetry.subscribe_flight_mode())
+    if mode in (FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH):
+        await ctx.call("setup: action.hold", ctx.action.hold())
     await ctx.wait_healthy()
     await ctx.call("setup: action.arm", ctx.action.arm())
     await ctx.call("setup: action.takeoff", ctx.action.takeoff())
