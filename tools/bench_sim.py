@@ -39,7 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,9 +51,18 @@ from sim.server import PortConfig, SimServer
 from sim.swarm import Swarm, SwarmConfig, specs_for
 
 
-def make_swarm(n: int, speedup: float) -> Swarm:
+def camera_kw(camera: bool) -> dict[str, Any]:
+    """``camera=True`` for SwarmConfig where the measured code has a camera (older trees do
+    not: their runs are then without one, and the row says so)."""
+    has = "camera" in {f.name for f in fields(SwarmConfig)}
+    return {"camera": True} if camera and has else {}
+
+
+def make_swarm(n: int, speedup: float, camera: bool = False) -> Swarm:
     aps = ["ardupilot" if i % 2 == 0 else "px4" for i in range(n)]
-    sw = Swarm(SwarmConfig(vehicles=specs_for(n, aps, spacing_m=4.0), speedup=speedup))
+    sw = Swarm(
+        SwarmConfig(vehicles=specs_for(n, aps, spacing_m=4.0), speedup=speedup, **camera_kw(camera))
+    )
     for v in sw.vehicles:
         if v.is_ardupilot:
             assert v.try_mode(v.p.mode("GUIDED").custom_mode) == mav.MAV_RESULT_ACCEPTED
@@ -92,8 +101,10 @@ def split(n: int) -> list[int]:
     return [n // k + (1 if i < n % k else 0) for i in range(k)]
 
 
-async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> dict[str, Any]:
-    swarms = [make_swarm(size, speedup) for size in split(n)]
+async def run_one(
+    n: int, duration_s: float, speedup: float, sink_port: int, camera: bool = False
+) -> dict[str, Any]:
+    swarms = [make_swarm(size, speedup, camera) for size in split(n)]
     servers = [
         SimServer(sw, PortConfig(local_base=0, api_base=None, gcs_port=sink_port)) for sw in swarms
     ]
@@ -116,6 +127,7 @@ async def run_one(n: int, duration_s: float, speedup: float, sink_port: int) -> 
     return {
         "vehicles": n,
         "swarms": len(swarms),
+        "camera": bool(camera_kw(camera)),
         "mode": "unpaced" if math.isinf(speedup) else f"paced {speedup:g}x",
         "sim_s": round(sim_s, 3),
         "wall_s": round(wall, 3),
@@ -144,7 +156,9 @@ async def measure(n: int, args: argparse.Namespace) -> list[dict[str, Any]]:
     sink.bind(("127.0.0.1", 0))  # never read: the kernel drops what overflows its buffer
     port = sink.getsockname()[1]
     try:
-        return [await run_one(n, dur, speedup, port) for dur, speedup in runs_for(n, args)]
+        return [
+            await run_one(n, dur, speedup, port, args.camera) for dur, speedup in runs_for(n, args)
+        ]
     finally:
         sink.close()
 
@@ -152,7 +166,7 @@ async def measure(n: int, args: argparse.Namespace) -> list[dict[str, Any]]:
 def _worker_command(args: argparse.Namespace, n: int, out: Path) -> list[str]:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--json", str(out)]
     cmd += ["--counts", str(n), "--duration", str(args.duration)]
-    return cmd + ([] if args.paced else ["--no-paced"])
+    return cmd + ([] if args.paced else ["--no-paced"]) + (["--camera"] if args.camera else [])
 
 
 def run_tree(tree: Path, n: int, args: argparse.Namespace, tmp: Path) -> list[dict[str, Any]]:
@@ -257,6 +271,11 @@ def main(argv: list[str] | None = None) -> int:
         "--baseline",
         default="",
         help="git revision to compare with (default: the merge base with main; none: skip)",
+    )
+    ap.add_argument(
+        "--camera",
+        action="store_true",
+        help="every vehicle carries its camera (component 100) where the code has one",
     )
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

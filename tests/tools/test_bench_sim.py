@@ -52,3 +52,12 @@ def test_table_puts_baseline_and_current_side_by_side() -> None:
     alone = bench.table([{k: v for k, v in _row("current", 1.0).items() if k != "code"}])
     assert "before" not in alone
     assert "| 500 | paced 1x | 1.00 |" in alone
+
+
+def test_camera_option_gives_every_vehicle_its_camera() -> None:
+    bench = _bench()
+    assert bench.camera_kw(True) == {"camera": True}
+    assert bench.camera_kw(False) == {}
+    sw = bench.make_swarm(2, 1000.0, camera=True)
+    assert len(sw.cameras) == 2
+    assert not bench.make_swarm(1, 1000.0).cameras
