@@ -40,7 +40,12 @@ SELECTION: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("geofence", BOTH),
     ("mission_raw", BOTH),
     ("mission_import", BOTH),
+    ("ftp_list_dir", BOTH),
+    ("ftp_download_file", BOTH),
+    ("calibration", PX4),  # (MAVSDK's calibration plugin is PX4's only)
+    ("camera", BOTH),
     ("takeoff_and_land", BOTH),
+    ("logfile_download", BOTH),  # last: it waits for the flights before it to end
 )
 
 DEFAULT_PARAM = {"px4": ("MPC_XY_CRUISE", 5.0), "ardupilot": ("WPNAV_SPEED", 1000.0)}
@@ -125,6 +130,28 @@ def check_takeoff(r: FlowResult) -> None:
     assert r.results["max_relative_altitude_m"] == pytest.approx(want, abs=0.3)
 
 
+def check_ftp_list(r: FlowResult) -> None:
+    names = sorted(name for name, *_ in r.results["entries"])
+    assert names == (["etc", "fs"] if r.autopilot == "px4" else ["@MISSION", "@PARAM", "APM"])
+
+
+def check_ftp_download(r: FlowResult) -> None:
+    assert r.results["local_size"] == r.results["total_bytes"] > 1000  # the parameter file
+
+
+def check_calibration(r: FlowResult) -> None:
+    assert r.results["calibrated"] == ["gyro", "accelerometer", "magnetometer", "level_horizon"]
+
+
+def check_camera(r: FlowResult) -> None:
+    assert r.results == {"camera_component_id": 100, "mode": "PHOTO"}
+
+
+def check_logs(r: FlowResult) -> None:
+    assert r.results["entries"] >= 1
+    assert min(r.results["sizes"]) > 1000  # a flight, not an empty log
+
+
 CHECKS: dict[str, Callable[[FlowResult], None]] = {
     "telemetry": check_telemetry,
     "telemetry_flight_mode": check_flight_mode,
@@ -139,6 +166,11 @@ CHECKS: dict[str, Callable[[FlowResult], None]] = {
     "mission_raw": check_mission_raw,
     "mission_import": check_mission_import,
     "takeoff_and_land": check_takeoff,
+    "ftp_list_dir": check_ftp_list,
+    "ftp_download_file": check_ftp_download,
+    "calibration": check_calibration,
+    "camera": check_camera,
+    "logfile_download": check_logs,
 }
 
 
