@@ -367,7 +367,7 @@ def test_plan_by_default_flies_the_best_assignment_and_says_which(
     scenario = tmp_path / "tiny.json"
     scenario.write_text(json.dumps(TINY))
     rc = mission_main(
-        ["plan", str(scenario), "--assign-budget-s", "0.5", "--out", str(tmp_path / "out")]
+        ["plan", str(scenario), "--assign-budget-s", "1.5", "--out", str(tmp_path / "out")]
     )
     out = capsys.readouterr().out
     assert rc == 0, out

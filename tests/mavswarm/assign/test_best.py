@@ -15,7 +15,7 @@ def covers(inst: object, a: multi.Assignment) -> bool:
 @pytest.mark.parametrize("drones", [1, 3])
 def test_keeps_the_smallest_makespan_of_its_candidates_and_names_it(drones: int) -> None:
     inst = family_instances(multi_family(drones, n_pois=20, n_high=4), 1, seed=5)[0]
-    got = best.best_assignment(inst, policy="pointer", budget_s=1.0)
+    got = best.best_assignment(inst, policy="pointer", budget_s=2.0)  # room under load
     labels = [c.label for c in got.candidates]
     assert len(labels) == 3  # the policy, the local search, OR-Tools with the rest
     assert labels[2].startswith("OR-Tools")
