@@ -445,17 +445,19 @@ def attach_cameras(host: CameraHost) -> list[Camera]:
     return cameras
 
 
-def _mission_hook(host: CameraHost, v: Any, cam: Camera) -> Callable[[MissionItem], None]:
-    """The vehicle's mission hands camera items to ``cam``; a fault there silences the camera
+def _mission_hook(host: CameraHost, v: Any, cam: Camera) -> Callable[[MissionItem], int | None]:
+    """The vehicle's mission (and ArduCopter's camera commands) hand camera items to ``cam``;
+    the MAV_RESULT, or None when the camera is silent. A fault there silences the camera
     (logged through the swarm), never the vehicle that runs the mission."""
 
-    def run(it: MissionItem) -> None:
+    def run(it: MissionItem) -> int | None:
         if cam.failed:
-            return
+            return None
         try:
-            cam.mission_item(it)
+            return cam.mission_item(it)
         except Exception as exc:
             cam.failed = True
             host.fault(v, f"running camera mission item {it.command}", exc)
+            return None
 
     return run

@@ -23,6 +23,13 @@ from sim.personality import Behaviour
 from sim.vehicle import ACCEPTED, FAILED, FORCE_MAGIC, UNSUPPORTED, Vehicle
 
 CommandHandler = Callable[[mcmd.CommandRequest], int]  # -> MAV_RESULT
+
+CAMERA_COMMANDS = (  # what ArduCopter's autopilot passes on to its camera (AP_Camera)
+    mav.MAV_CMD_DO_DIGICAM_CONTROL,
+    mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+    mav.MAV_CMD_IMAGE_START_CAPTURE,
+    mav.MAV_CMD_IMAGE_STOP_CAPTURE,
+)
 _INT32_MAX = 2**31 - 1
 _NAN_AS_INT = 0x7FF80000
 
@@ -68,6 +75,9 @@ class VehicleCommands:
         }
         if vehicle.rules.injects_failures:  # PX4's failure injection (SYS_FAILURE_EN)
             handlers[mav.MAV_CMD_INJECT_FAILURE] = self.inject_failure
+        if vehicle.rules.forwards_camera_commands:  # ArduPilot's AP_Camera
+            for cmd in CAMERA_COMMANDS:
+                handlers[cmd] = self.camera_command
         if vehicle.rules.loiter_unlim_holds:  # PX4: "hold" as a command
             handlers[mav.MAV_CMD_NAV_LOITER_UNLIM] = self.loiter_unlim
         if any(m.behaviour is Behaviour.ORBIT for m in vehicle.p.modes):  # PX4's Orbit mode
@@ -125,6 +135,27 @@ class VehicleCommands:
             home_amsl = self.sources.geo.alt0_m - float(v.home_ned[2])
             alt = alt - home_amsl if math.isfinite(alt) else math.nan
         return v.takeoff(alt)
+
+    def camera_command(self, req: mcmd.CommandRequest) -> int:
+        """ArduCopter: a camera command to the autopilot drives its camera, as the mission item
+        does (UNSUPPORTED without a camera; only when addressed to component 1, so that a
+        broadcast the camera answers itself is not run twice)."""
+        hook = self.v.mission_do_hook
+        if hook is None or req.target_component != mav.MAV_COMP_ID_AUTOPILOT1:
+            return UNSUPPORTED
+        p5 = req.param5 if math.isfinite(req.param5) else 0.0
+        it = mmis.MissionItem(
+            frame=mav.MAV_FRAME_MISSION,
+            command=req.command,
+            param1=req.param1,
+            param2=req.param2,
+            param3=req.param3,
+            param4=req.param4,
+            x=int(max(-(2**31), min(2**31 - 1, round(p5)))),
+            z=req.param7,
+        )
+        result = hook(it)
+        return int(result) if isinstance(result, int) else FAILED
 
     def land(self, req: mcmd.CommandRequest) -> int:
         return self._switch(self.v.p.land_mode)

@@ -129,6 +129,7 @@ class AutopilotRules(abc.ABC):
     mission_item_timeout_s: float  # ... re-request interval
     mission_retries: int
     injects_failures: bool  # MAV_CMD_INJECT_FAILURE (PX4, behind SYS_FAILURE_EN)
+    forwards_camera_commands: bool  # camera commands to the autopilot go to its camera
     gps_loss_stops_global_position: bool  # no GLOBAL_POSITION_INT without a GPS (PX4)
     crash_text: str  # the text of the disarm after a crash
     attitude_thrust_is_climb_rate: bool  # SET_ATTITUDE_TARGET thrust: climb rate (else accel.)

@@ -68,6 +68,9 @@ class ArduCopterRules(AutopilotRules):
     unknown_message_result = mav.MAV_RESULT_FAILED
     mission_timeout_s, mission_item_timeout_s, mission_retries = 8.0, 1.0, 8
     injects_failures = False  # Copter 4.5 answers MAV_CMD_INJECT_FAILURE UNSUPPORTED
+    # GCS_MAVLINK::handle_command_long_packet hands DO_DIGICAM_CONTROL, DO_SET_CAM_TRIGG_DIST
+    # and IMAGE_START/STOP_CAPTURE to AP_Camera::handle_command, which drives the camera
+    forwards_camera_commands = True
     gps_loss_stops_global_position = False  # the EKF keeps reporting its dead-reckoned position
     crash_text = "Crash: Disarming"  # Copter's crash_check
     # GCS_MAVLINK_Copter SET_ATTITUDE_TARGET: without GUID_OPTIONS bit 3 the thrust is a climb
@@ -325,6 +328,7 @@ class PX4Rules(AutopilotRules):
     unknown_message_result = mav.MAV_RESULT_DENIED
     mission_timeout_s, mission_item_timeout_s, mission_retries = 5.0, 0.25, 20
     injects_failures = True
+    forwards_camera_commands = False  # MAVSDK and QGC address PX4's camera component itself
     gps_loss_stops_global_position = True  # no valid global position: the stream stops
     crash_text = "Critical failure detected: lockdown"
     attitude_thrust_is_climb_rate = False  # collective thrust; MPC_THR_HOVER 0.5 holds height

@@ -185,6 +185,28 @@ def test_commands_for_component_1_are_the_autopilots_for_100_the_cameras() -> No
     assert len(sw.cameras[0].captures) == 2
 
 
+def test_arducopters_autopilot_passes_camera_commands_on_to_its_camera() -> None:
+    """ArduPilot's AP_Camera: a camera command to component 1 drives the camera (the ACK is
+    the autopilot's); PX4 leaves them to the camera component; without a camera, or as a
+    broadcast the camera answers itself, the autopilot takes none."""
+    sw = camera_swarm("ardupilot")
+    start, digicam = mav.MAV_CMD_IMAGE_START_CAPTURE, mav.MAV_CMD_DO_DIGICAM_CONTROL
+    ap_acks, cam_acks, out = command(sw, start, 0, 0, 1, target=1)
+    assert (ap_acks, cam_acks) == ([mav.MAV_RESULT_ACCEPTED], [])
+    assert "CAMERA_IMAGE_CAPTURED" in kinds(out)  # the camera took it, as component 100
+    assert command(sw, digicam, 0, 0, 0, 0, 1, target=1)[:2] == ([mav.MAV_RESULT_ACCEPTED], [])
+    assert len(sw.cameras[0].captures) == 2
+    trigg = mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST
+    assert command(sw, trigg, math.nan, target=1)[0] == [mav.MAV_RESULT_DENIED]  # the camera's
+    ap_acks, cam_acks, _ = command(sw, start, 0, 0, 1, target=0)  # broadcast: once, the camera
+    assert (ap_acks, cam_acks) == ([mav.MAV_RESULT_UNSUPPORTED], [mav.MAV_RESULT_ACCEPTED])
+    assert len(sw.cameras[0].captures) == 3
+    plain = Swarm(SwarmConfig(vehicles=specs_for(1, "ardupilot")))  # no camera on board
+    assert command(plain, start, 0, 0, 1, target=1)[0] == [mav.MAV_RESULT_UNSUPPORTED]
+    px4 = camera_swarm("px4")
+    assert command(px4, start, 0, 0, 1, target=1)[0] == [mav.MAV_RESULT_UNSUPPORTED]
+
+
 def test_single_shots_intervals_and_the_geotag_of_the_true_pose() -> None:
     sw = camera_swarm("px4", gps=GpsNoiseConfig(sigma_m=3.0), seed=3)
     v = sw.vehicles[0]
