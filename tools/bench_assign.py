@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mavswarm import routing
 from mavswarm.assign import classical, multi
 from mavswarm.assign.env import LARGE_SETTING, PAPER_SETTING, GridSetting, random_instances
 from mavswarm.assign.problem import Instance, order_cost
@@ -122,13 +121,6 @@ def stats(
         "respecting_pct": float(100 * np.mean([c.priority_respecting for c in costs])),
         "all_permutations": float(perm),
     }
-
-
-def polish(inst: Instance, order: np.ndarray) -> np.ndarray:
-    """Class-respecting 2-opt/or-opt descent from a given (priority-respecting) order."""
-    path = np.concatenate([[0], order + 1]).astype(np.int64)
-    out = routing.improve(path, inst.dist_matrix(), int(inst.high.sum()))
-    return (out[1:] - 1).astype(np.int64)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -278,7 +270,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 }
             )
             if aug:  # the policy's order polished by class-respecting 2-opt/or-opt (hybrid)
-                polished = [polish(i, o) for i, o in zip(large, orders, strict=True)]
+                polished = [
+                    classical.polish_order(i, o) for i, o in zip(large, orders, strict=True)
+                ]
                 lrows.append(
                     {
                         "policy": name,

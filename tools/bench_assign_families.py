@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from mavswarm import routing
 from mavswarm.assign import classical, multi, ortools_ref
 from mavswarm.assign.families import BENCH_FAMILIES, Family, family_instances, multi_family
 from mavswarm.assign.policies.base import Policy
@@ -42,13 +41,6 @@ Row = dict[str, Any]
 def log(msg: str) -> None:
     sys.stderr.write(msg + "\n")
     sys.stderr.flush()
-
-
-def polish(inst: Instance, order: Order) -> Order:
-    """Class-respecting 2-opt/or-opt descent from a priority-respecting order."""
-    path = np.concatenate([[0], order + 1]).astype(np.int64)
-    out = routing.improve(path, inst.dist_matrix(), int(inst.high.sum()))
-    return (out[1:] - 1).astype(np.int64)
 
 
 def timed(fn: Callable[[Instance], Order], insts: Sequence[Instance]) -> tuple[list[Order], float]:
@@ -95,7 +87,9 @@ def single_family(family: Family, n: int, nets: dict[str, Policy], ref_limit_s: 
             rows.append(row(label, insts, orders, ref, ms))
             if decode == "greedy" and aug:
                 t0 = time.perf_counter()
-                polished = [polish(i, o) for i, o in zip(insts, orders, strict=True)]
+                polished = [
+                    classical.polish_order(i, o) for i, o in zip(insts, orders, strict=True)
+                ]
                 ms_p = ms + 1e3 * (time.perf_counter() - t0) / len(insts)
                 rows.append(row(label + " +polish", insts, polished, ref, ms_p))
     solvers: list[tuple[str, Callable[[Instance], Order]]] = [

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mavswarm import routing
 from mavswarm.assign import multi, ortools_ref
+from mavswarm.assign.classical import polish_order
 from mavswarm.assign.multi import Assignment, evaluate
 from mavswarm.assign.problem import Instance
 
@@ -70,9 +70,7 @@ def polish(inst: Instance, a: Assignment) -> Assignment:
             orders.append(list(order))
             continue
         sub = inst.subset(list(order), start=d)
-        path = np.concatenate([[0], np.arange(1, len(order) + 1)]).astype(np.int64)
-        out = routing.improve(path, sub.dist_matrix(), int(sub.high.sum()))
-        orders.append([order[int(k) - 1] for k in out[1:]])
+        orders.append([order[int(k)] for k in polish_order(sub, np.arange(len(order)))])
     return evaluate(inst, orders)
 
 

@@ -48,6 +48,7 @@ __all__ = [
     "nearest_order",
     "ortools_available",
     "ortools_order",
+    "polish_order",
 ]
 
 
@@ -107,6 +108,16 @@ def nearest_order(inst: Instance) -> IntArray:
 def local_search_order(inst: Instance, kicks: int = 20, seed: int = 0) -> IntArray:
     """Insertion + 2-opt/or-opt inside priority classes, then ``kicks`` ILS kicks."""
     return routing.local_search(inst.dist_matrix(), inst.high, kicks, seed)
+
+
+def polish_order(inst: Instance, order: IntArray | Sequence[int]) -> IntArray:
+    """A priority-respecting order of ``inst`` (start 0) improved by class-respecting 2-opt and
+    or-opt (:func:`mavswarm.routing.improve`): the "policy order polished by local search"
+    hybrid of the benchmarks and the flight default."""
+    o = np.asarray(order, dtype=np.int64)
+    path = np.concatenate([[0], o + 1]).astype(np.int64)
+    out = routing.improve(path, inst.dist_matrix(), int(inst.high.sum()))
+    return (out[1:] - 1).astype(np.int64)
 
 
 def ortools_available() -> bool:
