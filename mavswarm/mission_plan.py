@@ -24,7 +24,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -224,6 +224,27 @@ def write_plan_outputs(
     return written
 
 
+def draw_scenario(ax: Any, s: Scenario) -> None:
+    """The scenario's obstacles (grey boxes) and PoI (stars, high ones red) on a matplotlib
+    axis, seen from above (east right, north up): the map under every trajectory plot."""
+    from matplotlib.patches import Rectangle
+
+    for b in s.box_array():
+        ax.add_patch(
+            Rectangle(
+                (b[0, 1], b[0, 0]),
+                b[1, 1] - b[0, 1],
+                b[1, 0] - b[0, 0],
+                color="tab:gray",
+                alpha=0.6,
+            )
+        )
+    if s.pois:
+        pois, high = s.poi_array(), s.priority_array()
+        ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
+        ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red", label="high PoI")
+
+
 def plot_plan(
     s: Scenario,
     paths: Sequence[FloatArray],
@@ -237,22 +258,9 @@ def plot_plan(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
 
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    for b in s.box_array():
-        ax.add_patch(
-            Rectangle(
-                (b[0, 1], b[0, 0]),
-                b[1, 1] - b[0, 1],
-                b[1, 0] - b[0, 0],
-                color="tab:gray",
-                alpha=0.6,
-            )
-        )
-    pois, high = s.poi_array(), s.priority_array()
-    ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
-    ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red", label="high PoI")
+    draw_scenario(ax, s)
     for i, p in enumerate(paths):
         ax.plot(
             p[:, 1],

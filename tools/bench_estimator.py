@@ -32,7 +32,6 @@ import json
 import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -47,6 +46,7 @@ from mavswarm.mavlink.client import VehicleHandle, connect
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard.demo import stub_command
 from mavswarm.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -209,28 +209,14 @@ async def fly(
     port = free_port()
     log_path = out / "bench_estimator_flight.npz"
     scen = out / "bench_estimator_scenario.json"
-    cmd = [
-        sys.executable,
-        "-m",
-        "sim",
-        "--scenario",
-        str(scen),
-        "--speedup",
-        str(args.speedup),
-        "--gps-noise-m",
-        str(args.gps_noise_m),
-        "--gcs-port",
-        str(port),
-        "--api-port-base",
-        "0",
-        "--local-port-base",
-        "0",
-        "--log",
-        str(log_path),
-        "--seed",
-        str(args.seed),
-        "--quiet",
-    ]
+    cmd = stub_command(
+        scen,
+        speedup=args.speedup,
+        gcs_port=port,
+        log_path=log_path,
+        seed=args.seed,
+        extra=("--gps-noise-m", str(args.gps_noise_m), "--quiet"),
+    )
     scen.write_text(
         json.dumps(
             {

@@ -28,7 +28,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +43,7 @@ from mavswarm.mission_plan import (
     plot_plan,
     write_plan_outputs,
 )
+from mavswarm.onboard.demo import stub_command
 from mavswarm.qgcplan import MissionPlan, read_mission_file, write_mission_file
 from mavswarm.scenario import Scenario, load_scenario, parse_scenario, save_scenario
 
@@ -84,25 +84,7 @@ async def fly(
 ) -> dict[str, object]:
     port = free_port()
     log_path = out / "flight.npz"
-    cmd = [
-        sys.executable,
-        "-m",
-        "sim",
-        "--scenario",
-        str(s.source),
-        "--speedup",
-        str(speedup),
-        "--gcs-port",
-        str(port),
-        "--api-port-base",
-        "0",
-        "--local-port-base",
-        "0",
-        "--log",
-        str(log_path),
-        "--seed",
-        "1",
-    ]
+    cmd = stub_command(s.source, speedup=speedup, gcs_port=port, log_path=log_path, seed=1)
     say(f"[fly] starting the SITL stub: {' '.join(cmd[1:])}")
     stub = subprocess.Popen(
         cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

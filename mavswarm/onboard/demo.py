@@ -105,28 +105,51 @@ def pose_errors(log: StubLog, results: Sequence[LoopResult]) -> dict[str, float]
     return {"raw_rms_m": raw, "filtered_rms_m": fil, "ratio": fil / raw if raw > 0 else math.nan}
 
 
+def stub_command(
+    scenario: str | Path,
+    *,
+    speedup: float,
+    gcs_port: int,
+    log_path: Path,
+    seed: int,
+    extra: Sequence[str] = (),
+) -> list[str]:
+    """The command line of a SITL stub process (``python -m sim``) for ``scenario`` that sends
+    to one ground port on loopback and nothing else (ephemeral vehicle ports, no API links)
+    and writes its flight log: how the demos and benchmarks start it. It only builds the
+    command; the bridge never imports ``sim``."""
+    return [
+        sys.executable,
+        "-m",
+        "sim",
+        "--scenario",
+        str(scenario),
+        "--speedup",
+        str(speedup),
+        "--gcs-port",
+        str(gcs_port),
+        "--api-port-base",
+        "0",
+        "--local-port-base",
+        "0",
+        "--log",
+        str(log_path),
+        "--seed",
+        str(seed),
+        *extra,
+    ]
+
+
 def plot_flight(s: Scenario, log: StubLog, png: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
+
+    from mavswarm.mission_plan import draw_scenario
 
     fig, ax = plt.subplots(figsize=(7, 7))
-    for b in s.box_array():
-        ax.add_patch(
-            Rectangle(
-                (b[0, 1], b[0, 0]),
-                b[1, 1] - b[0, 1],
-                b[1, 0] - b[0, 0],
-                color="tab:gray",
-                alpha=0.6,
-            )
-        )
-    if s.pois:
-        pois, high = s.poi_array(), s.priority_array()
-        ax.scatter(pois[~high, 1], pois[~high, 0], marker="*", s=90, c="k", label="PoI")
-        ax.scatter(pois[high, 1], pois[high, 0], marker="*", s=120, c="tab:red", label="high PoI")
+    draw_scenario(ax, s)
     for i, sid in enumerate(log.system_id):
         tr = log.truth_ned_m[:, i, :]
         ax.plot(tr[:, 1], tr[:, 0], lw=1.3, color=f"C{i}", label=f"vehicle {sid} (truth)")
@@ -213,27 +236,14 @@ def demo_main(argv: Sequence[str]) -> int:
         return 2
     port = free_udp_port()
     log_path = out / "flight.npz"
-    cmd = [
-        sys.executable,
-        "-m",
-        "sim",
-        "--scenario",
-        str(s.source),
-        "--speedup",
-        str(args.speedup),
-        "--gcs-port",
-        str(port),
-        "--api-port-base",
-        "0",
-        "--local-port-base",
-        "0",
-        "--log",
-        str(log_path),
-        "--seed",
-        str(args.seed),
-        "--gps-noise-m",
-        str(args.gps_noise_m),
-    ]
+    cmd = stub_command(
+        s.source,
+        speedup=args.speedup,
+        gcs_port=port,
+        log_path=log_path,
+        seed=args.seed,
+        extra=("--gps-noise-m", str(args.gps_noise_m)),
+    )
     print(
         f"[demo] scenario {s.name}: {len(s.vehicles)} drones "
         f"({', '.join(v.autopilot for v in s.vehicles)}), {len(s.pois)} PoI, "
