@@ -83,6 +83,42 @@ def _unit_limited(a: float, b: float) -> tuple[float, float]:
     return (a / n, b / n) if n > 1.0 else (a, b)
 
 
+def _demand(
+    kind: str,
+    fwd: float,
+    right: float,
+    *,
+    limit: float,
+    climb_m_s: float,
+    hold_z: bool,
+    throttle: float,
+    yaw_rate_rad_s: float,
+) -> PilotCommand:
+    """The demand of a pilot mode from unit stick deflections: in the VELOCITY modes a velocity
+    up to ``limit`` m/s (centred sticks hold the point), else a tilt up to ``limit`` rad, with
+    the raw throttle as thrust in STABILIZED. Both autopilots shape it this way, each with its
+    own parameters (only the one ``kind`` needs is read)."""
+    if kind == VELOCITY:
+        return PilotCommand(
+            VELOCITY,
+            vel_fwd_m_s=fwd * limit,
+            vel_right_m_s=right * limit,
+            hold_xy=fwd == 0.0 and right == 0.0,
+            climb_m_s=climb_m_s,
+            hold_z=hold_z,
+            yaw_rate_rad_s=yaw_rate_rad_s,
+        )
+    return PilotCommand(
+        kind,
+        pitch_fwd_rad=fwd * limit,
+        roll_rad=right * limit,
+        climb_m_s=climb_m_s,
+        hold_z=hold_z,
+        thrust=throttle if kind == STABILIZED else None,
+        yaw_rate_rad_s=yaw_rate_rad_s,
+    )
+
+
 def px4_command(kind: str, s: Sticks, p: Param) -> PilotCommand:
     """PX4's demand in a manual mode of ``kind`` (:data:`PILOT_MODES`)."""
     dz = p("MPC_HOLD_DZ")
@@ -90,25 +126,14 @@ def px4_command(kind: str, s: Sticks, p: Param) -> PilotCommand:
     yaw_rate = math.radians(deadzone(s.yaw, dz) * p("MPC_MAN_Y_MAX"))
     thr = deadzone(2.0 * s.throttle - 1.0, dz)  # -1..1 as PX4's manual_control_setpoint
     climb = thr * (p("MPC_Z_VEL_MAX_UP") if thr > 0 else p("MPC_Z_VEL_MAX_DN"))
-    if kind == VELOCITY:
-        vmax = p("MPC_VEL_MANUAL")
-        return PilotCommand(
-            VELOCITY,
-            vel_fwd_m_s=fwd * vmax,
-            vel_right_m_s=right * vmax,
-            hold_xy=fwd == 0.0 and right == 0.0,
-            climb_m_s=climb,
-            hold_z=thr == 0.0,
-            yaw_rate_rad_s=yaw_rate,
-        )
-    tilt = math.radians(p("MPC_MAN_TILT_MAX"))
-    return PilotCommand(
+    return _demand(
         kind,
-        pitch_fwd_rad=fwd * tilt,
-        roll_rad=right * tilt,
+        fwd,
+        right,
+        limit=p("MPC_VEL_MANUAL") if kind == VELOCITY else math.radians(p("MPC_MAN_TILT_MAX")),
         climb_m_s=climb,
         hold_z=thr == 0.0,
-        thrust=s.throttle if kind == STABILIZED else None,
+        throttle=s.throttle,
         yaw_rate_rad_s=yaw_rate,
     )
 
@@ -131,24 +156,15 @@ def copter_command(kind: str, s: Sticks, p: Param) -> PilotCommand:
     fwd, right = _unit_limited(s.pitch, s.roll)
     yaw_rate = math.radians(s.yaw * p("PILOT_Y_RATE"))
     climb = copter_climb_rate_m_s(s.throttle, p)
-    if kind == VELOCITY:
-        vmax = p("LOIT_SPEED") / 100.0
-        return PilotCommand(
-            VELOCITY,
-            vel_fwd_m_s=fwd * vmax,
-            vel_right_m_s=right * vmax,
-            hold_xy=fwd == 0.0 and right == 0.0,
-            climb_m_s=climb,
-            hold_z=climb == 0.0,
-            yaw_rate_rad_s=yaw_rate,
-        )
-    lean = math.radians(p("ANGLE_MAX") / 100.0)
-    return PilotCommand(
+    return _demand(
         kind,
-        pitch_fwd_rad=fwd * lean,
-        roll_rad=right * lean,
+        fwd,
+        right,
+        limit=(
+            p("LOIT_SPEED") / 100.0 if kind == VELOCITY else math.radians(p("ANGLE_MAX") / 100.0)
+        ),
         climb_m_s=climb,
         hold_z=climb == 0.0,
-        thrust=s.throttle if kind == STABILIZED else None,
+        throttle=s.throttle,
         yaw_rate_rad_s=yaw_rate,
     )
