@@ -77,3 +77,92 @@ steps, so steps are metres flown)."""
 def multi_family(n_agents: int, n_pois: int = 50, n_high: int = 10) -> Family:
     """The issue's several-drone set: 50 PoI (10 high) in a 100 m square, 2-8 drones."""
     return Family(f"continuous-{n_pois}x{n_agents}", n_pois, n_high, n_agents=n_agents)
+
+
+# ---------------------------------------------------------------------------------------------
+# the training mixture
+
+
+@dataclass(frozen=True)
+class MixtureSpec:
+    """The mixture of instance families the generalising policies are trained on.
+
+    Each draw (:func:`draw_family`) is one family: with probability ``p_paper`` the paper's
+    setting (5 x 5, a PoI on every cell, 5 high), with ``p_grid`` PoI on random cells of a
+    ``grid_min .. grid_max`` grid, otherwise continuous coordinates in a ``side_m`` square. The
+    PoI count is uniform in ``n_min .. n_max`` (at most grid^2), the high share uniform in
+    ``high_min_frac .. high_max_frac`` (at least one high PoI). A share ``p_outside`` of the
+    continuous draws puts the drone start anywhere in a square three times as wide around the
+    PoI, as for one drone's part of a several-drone split; the others start inside.
+    """
+
+    grid_min: int = 5
+    grid_max: int = 12
+    n_min: int = 10
+    n_max: int = 60
+    high_min_frac: float = 0.1
+    high_max_frac: float = 0.3
+    p_paper: float = 0.2
+    p_grid: float = 0.3
+    p_outside: float = 0.25
+    side_m: float = 100.0
+
+    def __post_init__(self) -> None:
+        if not 2 <= self.grid_min <= self.grid_max or not 2 <= self.n_min <= self.n_max:
+            raise ValueError(f"bad mixture sizes {self}")
+        if not 0 <= self.high_min_frac <= self.high_max_frac <= 1:
+            raise ValueError(f"bad high-priority shares {self}")
+        probs = (self.p_paper, self.p_grid, self.p_outside)
+        if not all(0 <= p <= 1 for p in probs) or self.p_paper + self.p_grid > 1:
+            raise ValueError(f"bad mixture probabilities {self}")
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One family drawn from a :class:`MixtureSpec`: its size, metric and start placement."""
+
+    name: str
+    n_pois: int
+    n_high: int
+    grid: int | None
+    start_outside: bool = False
+
+
+def draw_family(spec: MixtureSpec, rng: np.random.Generator, n_cap: int | None = None) -> Draw:
+    """One family of the mixture; ``n_cap`` (a curriculum) caps the PoI count."""
+    n_max = spec.n_max if n_cap is None else max(spec.n_min, min(spec.n_max, n_cap))
+    u = float(rng.random())
+    if u < spec.p_paper:
+        return Draw("paper", 25, 5, 5)
+    grid: int | None = None
+    hi = n_max
+    if u < spec.p_paper + spec.p_grid:
+        grid = int(rng.integers(spec.grid_min, spec.grid_max + 1))
+        hi = min(n_max, grid * grid)
+    n = int(rng.integers(min(spec.n_min, hi), hi + 1))
+    frac = float(rng.uniform(spec.high_min_frac, spec.high_max_frac))
+    n_high = int(min(n, max(1, round(frac * n))))
+    if grid is not None:
+        return Draw(f"grid{grid}-{n}", n, n_high, grid)
+    outside = bool(rng.random() < spec.p_outside)
+    return Draw(f"continuous-{n}" + ("-out" if outside else ""), n, n_high, None, outside)
+
+
+def draw_arrays(
+    draw: Draw, count: int, rng: np.random.Generator, side_m: float = 100.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``count`` instances of ``draw`` as training arrays: (B, N, 2) PoI, (B, N) high flags,
+    (B, 2) starts (grid cells, or metres in a ``side_m`` square)."""
+    n = draw.n_pois
+    if draw.grid is not None:
+        g = draw.grid
+        cells = np.argsort(rng.random((count, g * g)), axis=1)[:, :n]
+        pois = np.stack([cells % g, cells // g], axis=-1).astype(np.float64)
+        starts = rng.integers(0, g, size=(count, 2)).astype(np.float64)
+    else:
+        pois = rng.uniform(0.0, side_m, (count, n, 2))
+        lo, hi = (-side_m, 2 * side_m) if draw.start_outside else (0.0, side_m)
+        starts = rng.uniform(lo, hi, (count, 2))
+    rank = np.argsort(np.argsort(rng.random((count, n)), axis=1), axis=1)
+    high = rank < draw.n_high
+    return pois, high, starts

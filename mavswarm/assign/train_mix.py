@@ -1,0 +1,430 @@
+"""REINFORCE on a mixture of instance families: policies that hold up beyond the 5 x 5 grid.
+
+The shipped checkpoints (:mod:`mavswarm.assign.train`) saw only the paper's setting. Here every
+update draws one family from a :class:`~mavswarm.assign.families.MixtureSpec` (the paper's
+grid, grids of 5 to 12 cells, continuous coordinates; 10 to 60 PoI; 10-30 % high; the start
+inside or outside the PoI square) and a batch of fresh instances of it:
+
+* **the family's own metric**: an order's cost is its steps, Chebyshev on grids and Euclidean
+  in continuous space (:func:`mavswarm.assign.problem.batch_steps`);
+* **instance normalisation**: the networks already see every instance shifted and scaled into
+  the unit square (:func:`mavswarm.assign.policies.base.normalise`); the cost is divided by the
+  same scale, so a 100 m instance and a 5-cell grid give advantages of the same size and no
+  family dominates the gradient;
+* **symmetry augmentation and a shared baseline** (POMO, Kwon et al. 2020): each instance is
+  decoded in its 8 symmetric copies (``augment``) with ``samples`` sampled orders each, and
+  the baseline of an order is the mean cost of all orders of the same instance;
+* **a constant amount of work per update**: the instances per update are ``tokens`` divided by
+  the rollouts per instance and the PoI count, so a 60-PoI update costs about what a 20-PoI
+  one does;
+* **a curriculum on n** (``curriculum``): the PoI cap grows linearly from ``n_min`` to
+  ``n_max`` over that fraction of the budget.
+
+Validation (every ``eval_every_s``) decodes fixed seeded sets of several families greedily and
+measures each set's mean gap to the classical local search; the checkpoint kept is the one
+with the smallest mean of those gaps among those whose gap on the paper's 5 x 5 set is at most
+``paper_slack_pct`` above the first validation's (so continuing a shipped checkpoint cannot
+trade the paper's setting away). The wall and CPU times include building the validation
+sets. The loop is a function of a frozen :class:`MixConfig`; ``python -m
+mavswarm.assign.train_mix`` is its command line (progress bar, checkpoint, statistics and a
+learning-curve plot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavswarm.assign import classical
+from mavswarm.assign.families import (
+    Draw,
+    Family,
+    MixtureSpec,
+    draw_arrays,
+    draw_family,
+    family_instances,
+)
+from mavswarm.assign.policies.base import Policy, augmented_batch, rollout
+from mavswarm.assign.policies.checkpoint import save_weights
+from mavswarm.assign.policies.networks import NETWORKS
+from mavswarm.assign.problem import batch_steps, order_cost
+from mavswarm.assign.reinforce_baseline import pomo_baseline
+from mavswarm.assign.train import TrainConfig, default_network, greedy_steps
+
+#: the fixed validation sets (seeded apart from the benchmarks' instances)
+VAL_FAMILIES: tuple[Family, ...] = (
+    Family("paper-5x5", 25, 5, grid=5),
+    Family("continuous-20", 20, 4),
+    Family("continuous-50", 50, 10),
+    Family("grid8-16", 16, 3, grid=8),
+    Family("grid10-50", 50, 10, grid=10),
+)
+
+
+@dataclass(frozen=True)
+class MixConfig:
+    policy: str = "transformer"
+    mixture: MixtureSpec = field(default_factory=MixtureSpec)
+    tokens: int = 8_000  # rollouts x PoI per update (instances = tokens / (aug * samples * n))
+    min_batch: int = 8  # instances per update at least
+    augment: int = 8
+    samples: int = 1
+    lr: float = 3e-4
+    lr_final_fraction: float = 0.1
+    clip_grad: float = 1.0
+    curriculum: float = 0.25  # fraction of the budget over which the PoI cap grows; 0: none
+    minutes: float = 25.0
+    iterations: int = 0  # 0: until the time budget is spent
+    seed: int = 0
+    hidden: int = 128  # only when not continuing a checkpoint
+    val_size: int = 48  # instances per validation family
+    paper_val_size: int = 128  # instances of the paper's 5 x 5 set (its gaps are small)
+    paper_slack_pct: float = 0.25  # a kept checkpoint's 5 x 5 gap: at most the first + this
+    val_families: tuple[Family, ...] = VAL_FAMILIES  # the first one: paper_val_size, slack
+    val_seed: int = 31_337
+    eval_every_s: float = 90.0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.policy not in NETWORKS:
+            raise ValueError(f"policy must be one of {sorted(NETWORKS)}, got {self.policy!r}")
+        if not 1 <= self.augment <= 8 or self.samples < 1 or self.min_batch < 1:
+            raise ValueError("augment must be 1..8, samples and min_batch >= 1")
+        if self.tokens < 1 or not 0 <= self.curriculum <= 1:
+            raise ValueError("tokens must be >= 1 and curriculum within 0..1")
+
+    def instances_per_update(self, n_pois: int) -> int:
+        return max(self.min_batch, self.tokens // (self.augment * self.samples * n_pois))
+
+
+@dataclass
+class MixProgress:
+    iteration: int
+    elapsed_s: float
+    family: str
+    loss: float
+    train_cost: float  # mean normalised cost of the sampled orders of this update
+    val_gap_pct: float | None = None  # mean over the validation sets, after a validation
+
+
+@dataclass
+class MixResult:
+    policy: Policy
+    config: MixConfig
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    iterations: int = 0
+    instances_seen: int = 0
+    best_val_gap_pct: float = math.inf
+    # (elapsed s, iteration, mean gap %, {set: gap %})
+    curve: list[tuple[float, int, float, dict[str, float]]] = field(default_factory=list)
+    family_updates: dict[str, int] = field(default_factory=dict)
+
+
+def instance_extent(pois: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """(B,) the largest extent of each instance's points (start included): the scale that
+    :func:`~mavswarm.assign.policies.base.normalise` divides by (1 for a single point)."""
+    allp = np.concatenate([pois, starts[:, None, :]], axis=1)
+    ext = (allp.max(axis=1) - allp.min(axis=1)).max(axis=-1)
+    return np.where(ext > 0, ext, 1.0)
+
+
+def mixture_costs(
+    draw: Draw, pois: np.ndarray, starts: np.ndarray, orders: np.ndarray
+) -> np.ndarray:
+    """Each order's steps in its family's metric, divided by the instance's extent."""
+    return batch_steps(pois, starts, orders, draw.grid) / instance_extent(pois, starts)
+
+
+@dataclass(frozen=True)
+class ValSet:
+    family: Family
+    pois: np.ndarray
+    high: np.ndarray
+    starts: np.ndarray
+    ref_steps: np.ndarray  # the local search's steps per instance
+
+
+def validation_sets(
+    size: int,
+    seed: int,
+    paper_size: int | None = None,
+    families: Sequence[Family] = VAL_FAMILIES,
+) -> list[ValSet]:
+    """Seeded sets of ``families`` (``paper_size`` instances of the first, by default the
+    paper's 5 x 5 set; ``size`` of the others) with the local search's steps as reference."""
+    out = []
+    for k, fam in enumerate(families):
+        count = paper_size if (k == 0 and paper_size is not None) else size
+        insts = family_instances(fam, count, seed + k)
+        ref = np.array([order_cost(i, classical.local_search_order(i)).steps for i in insts])
+        out.append(
+            ValSet(
+                fam,
+                np.stack([i.pois_xy for i in insts]),
+                np.stack([i.high for i in insts]),
+                np.stack([i.starts_xy[0] for i in insts]),
+                ref,
+            )
+        )
+    return out
+
+
+def validation_gaps(policy: Policy, sets: Sequence[ValSet]) -> dict[str, float]:
+    """Each set's mean greedy gap (%) to the local search."""
+    was_training = policy.training
+    policy.eval()
+    gaps = {}
+    for vs in sets:
+        steps = greedy_steps(policy, vs.pois, vs.high, vs.starts, vs.family.grid)
+        gaps[vs.family.name] = float(100 * np.mean((steps - vs.ref_steps) / vs.ref_steps))
+    policy.train(was_training)
+    return gaps
+
+
+def initial_network(cfg: MixConfig) -> Policy:
+    return default_network(TrainConfig(policy=cfg.policy, hidden=cfg.hidden))
+
+
+def train_mixture(
+    cfg: MixConfig,
+    *,
+    init: Policy | None = None,
+    on_progress: Callable[[MixProgress], None] | None = None,
+) -> MixResult:
+    """Train ``cfg.policy`` (or continue ``init``) on the mixture until the budget ends."""
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    policy = init if init is not None else initial_network(cfg)
+    if policy.name != cfg.policy:
+        raise ValueError(f"init is a {policy.name!r} network, not {cfg.policy!r}")
+    policy.train()
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    t0, c0 = time.monotonic(), time.process_time()
+    sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
+    spec = cfg.mixture
+    budget_s = cfg.minutes * 60.0
+    paper_limit = math.inf
+    result = MixResult(policy, cfg)
+    best_state = copy.deepcopy(policy.state_dict())
+    group = cfg.augment * cfg.samples
+    it = 0
+
+    def evaluate(elapsed: float) -> float:
+        nonlocal best_state, paper_limit
+        gaps = validation_gaps(policy, sets)
+        mean = float(np.mean(list(gaps.values())))
+        result.curve.append((elapsed, it, mean, gaps))
+        paper = gaps[cfg.val_families[0].name]
+        if not result.curve[:-1]:
+            paper_limit = paper + cfg.paper_slack_pct
+        if mean < result.best_val_gap_pct and paper <= paper_limit:
+            result.best_val_gap_pct = mean
+            best_state = copy.deepcopy(policy.state_dict())
+        return mean
+
+    evaluate(time.monotonic() - t0)
+    last_eval = time.monotonic()
+    while True:
+        elapsed = time.monotonic() - t0
+        if cfg.iterations > 0 and it >= cfg.iterations:
+            break
+        if cfg.iterations <= 0 and elapsed >= budget_s:
+            break
+        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
+        lr = cfg.lr * (
+            cfg.lr_final_fraction
+            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
+        )
+        for gparam in opt.param_groups:
+            gparam["lr"] = lr
+        n_cap = None
+        if cfg.curriculum > 0:
+            grow = min(1.0, frac / cfg.curriculum)
+            n_cap = round(spec.n_min + grow * (spec.n_max - spec.n_min))
+        draw = draw_family(spec, rng, n_cap)
+        count = cfg.instances_per_update(draw.n_pois)
+        pois, high, starts = draw_arrays(draw, count, rng, spec.side_m)
+        batch = augmented_batch(pois, high, starts, cfg.augment)
+        dec = rollout(policy, batch, greedy=False, samples=cfg.samples)
+        cost = mixture_costs(
+            draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
+        )
+        adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
+        loss = (adv * dec.logp).mean()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.clip_grad)
+        opt.step()
+        it += 1
+        result.instances_seen += count
+        kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
+        kind = "grid" if kind.startswith("grid") else kind
+        result.family_updates[kind] = result.family_updates.get(kind, 0) + 1
+        now = time.monotonic()
+        val = None
+        if now - last_eval >= cfg.eval_every_s:
+            val = evaluate(now - t0)
+            last_eval = time.monotonic()
+        if on_progress is not None:
+            on_progress(
+                MixProgress(it, now - t0, draw.name, float(loss.detach()), float(cost.mean()), val)
+            )
+    result.wall_s = time.monotonic() - t0
+    evaluate(result.wall_s)
+    result.cpu_s = time.process_time() - c0
+    policy.load_state_dict(best_state)
+    policy.eval()
+    result.iterations = it
+    return result
+
+
+def save_mix_checkpoint(
+    result: MixResult, path_pt: str | Path, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Write ``NAME.pt`` (config + weights) and ``NAME.json`` (training statistics)."""
+    pt = Path(path_pt)
+    pol = result.policy
+    save_weights(pol, pt)
+    meta: dict[str, Any] = {
+        "policy": pol.name,
+        "network_config": pol.config,
+        "parameters": pol.n_parameters(),
+        "train": "mixture (mavswarm.assign.train_mix)",
+        "train_config": asdict(result.config),
+        "train_wall_s": round(result.wall_s, 1),
+        "train_cpu_s": round(result.cpu_s, 1),
+        "iterations": result.iterations,
+        "instances_seen": result.instances_seen,
+        "family_updates": result.family_updates,
+        "best_val_gap_pct": round(result.best_val_gap_pct, 3),
+        "validation": "greedy mean gap % to local search on "
+        + ", ".join(f.name for f in result.config.val_families),
+        "curve": [
+            [round(s, 1), i, round(m, 3), {k: round(v, 3) for k, v in g.items()}]
+            for s, i, m, g in result.curve
+        ],
+        "torch": torch.__version__,
+    }
+    if extra:
+        meta.update(extra)
+    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    return meta
+
+
+def plot_mix_curve(result: MixResult, path: str | Path, title: str) -> None:
+    """Each validation set's greedy gap (%) to the local search against training time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    minutes = [c[0] / 60 for c in result.curve]
+    for name in result.curve[0][3]:
+        ax.plot(minutes, [c[3][name] for c in result.curve], marker=".", lw=1, label=name)
+    ax.plot(minutes, [c[2] for c in result.curve], "k-", lw=2, label="mean")
+    ax.axhline(0.0, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("training time (min, wall)")
+    ax.set_ylabel("greedy gap to local search (%)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(path), dpi=90)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m mavswarm.assign.train_mix",
+        description="train a task-assignment policy on a mixture of instance families",
+    )
+    ap.add_argument("--policy", required=True, choices=sorted(NETWORKS))
+    ap.add_argument(
+        "--init", default=None, help="continue this checkpoint ('shipped': the packaged one)"
+    )
+    ap.add_argument("--minutes", type=float, default=25.0)
+    ap.add_argument("--iterations", type=int, default=0)
+    ap.add_argument("--tokens", type=int, default=MixConfig.tokens)
+    ap.add_argument("--augment", type=int, default=8)
+    ap.add_argument("--samples", type=int, default=1)
+    ap.add_argument("--lr", type=float, default=MixConfig.lr)
+    ap.add_argument("--curriculum", type=float, default=MixConfig.curriculum)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--eval-every", type=float, default=MixConfig.eval_every_s)
+    ap.add_argument("--val-size", type=int, default=MixConfig.val_size)
+    ap.add_argument("--name", default=None, help="checkpoint name (default POLICY-mix)")
+    ap.add_argument("--out", default=".", help="output directory")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        cfg = MixConfig(
+            policy=args.policy,
+            tokens=args.tokens,
+            augment=args.augment,
+            samples=args.samples,
+            lr=args.lr,
+            curriculum=args.curriculum,
+            minutes=args.minutes,
+            iterations=args.iterations,
+            seed=args.seed,
+            val_size=args.val_size,
+            eval_every_s=args.eval_every,
+            threads=args.threads,
+        )
+    except ValueError as exc:
+        ap.error(str(exc))
+    init = None
+    if args.init:
+        from mavswarm.assign.solvers import load_policy
+
+        init = load_policy(args.policy, None if args.init == "shipped" else args.init)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = args.name or f"{args.policy}-mix"
+    state = {"val": float("nan")}
+
+    def progress(p: MixProgress) -> None:
+        if p.val_gap_pct is not None:
+            state["val"] = p.val_gap_pct
+        if args.quiet:
+            return
+        frac = p.iteration / cfg.iterations if cfg.iterations else p.elapsed_s / (60 * cfg.minutes)
+        bar = "#" * int(30 * min(1.0, frac))
+        sys.stderr.write(
+            f"\r[{bar:<30s}] it {p.iteration:5d} {p.elapsed_s:6.0f} s {p.family:18s} "
+            f"cost {p.train_cost:6.3f} val gap {state['val']:6.2f} %"
+        )
+        sys.stderr.flush()
+
+    result = train_mixture(cfg, init=init, on_progress=progress)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    command = "python -m mavswarm.assign.train_mix " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    meta = save_mix_checkpoint(
+        result, out / f"{name}.pt", extra={"init": args.init, "command": command}
+    )
+    plot_mix_curve(result, out / f"{name}-curve.png", f"{name}: REINFORCE on the mixture")
+    keys = ("policy", "train_wall_s", "train_cpu_s", "iterations", "best_val_gap_pct")
+    print(json.dumps({k: meta[k] for k in keys}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

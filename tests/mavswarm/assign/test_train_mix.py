@@ -1,0 +1,137 @@
+"""The training mixture: draws stay inside their family, each family's cost is its own metric
+(normalised by the instance's extent), a tiny mixture run takes its updates and round-trips,
+and its policy's orders are priority-respecting on every family."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from mavswarm.assign.families import Draw, Family, MixtureSpec, draw_arrays, draw_family
+from mavswarm.assign.policies.checkpoint import load_checkpoint
+from mavswarm.assign.problem import Instance, is_priority_respecting, order_cost
+from mavswarm.assign.solvers import NeuralSolver
+from mavswarm.assign.train_mix import (
+    MixConfig,
+    MixProgress,
+    instance_extent,
+    mixture_costs,
+    save_mix_checkpoint,
+    train_mixture,
+)
+
+torch.set_num_threads(1)
+
+
+def test_draws_stay_inside_the_mixture_and_are_seeded() -> None:
+    spec = MixtureSpec()
+    draws = [draw_family(spec, np.random.default_rng(4)) for _ in range(2)]
+    assert draws[0] == draws[1]
+    rng = np.random.default_rng(0)
+    seen = set()
+    for _ in range(400):
+        d = draw_family(spec, rng)
+        seen.add("paper" if d.name == "paper" else ("grid" if d.grid else "continuous"))
+        if d.name == "paper":
+            assert (d.grid, d.n_pois, d.n_high) == (5, 25, 5)
+            continue
+        assert spec.n_min <= d.n_pois <= spec.n_max
+        assert 1 <= d.n_high <= d.n_pois
+        assert d.n_high <= max(1, round(spec.high_max_frac * d.n_pois))
+        assert d.n_high >= min(round(spec.high_min_frac * d.n_pois), d.n_pois)
+        if d.grid is not None:
+            assert spec.grid_min <= d.grid <= spec.grid_max
+            assert d.n_pois <= d.grid**2
+            assert not d.start_outside
+    assert seen == {"paper", "grid", "continuous"}
+    capped = [draw_family(spec, rng, n_cap=15) for _ in range(100)]
+    assert max(d.n_pois for d in capped if d.name != "paper") <= 15
+
+
+def test_draw_arrays_match_the_draw() -> None:
+    rng = np.random.default_rng(1)
+    pois, high, starts = draw_arrays(Draw("g", 30, 6, 7), 5, rng)
+    assert pois.shape == (5, 30, 2)
+    assert high.shape == (5, 30)
+    assert starts.shape == (5, 2)
+    assert (high.sum(1) == 6).all()
+    assert pois.min() >= 0
+    assert pois.max() <= 6
+    assert (pois == np.round(pois)).all()
+    for p in pois:
+        assert len({(int(x), int(y)) for x, y in p}) == 30  # distinct cells
+    pois, high, starts = draw_arrays(Draw("c", 12, 2, None, True), 200, rng, side_m=50.0)
+    assert pois.min() >= 0
+    assert pois.max() <= 50.0
+    assert (high.sum(1) == 2).all()
+    outside = (starts < 0) | (starts > 50.0)
+    assert outside.any(axis=1).mean() > 0.3  # the start may lie outside the PoI square
+
+
+def test_each_family_costs_in_its_own_metric_divided_by_the_extent() -> None:
+    pois = np.array([[[3.0, 4.0], [3.0, 0.0]]])
+    starts = np.array([[0.0, 0.0]])
+    order = np.array([[0, 1]])
+    # grid: Chebyshev 4 + 4; continuous: Euclidean 5 + 4; the extent is 4 in both
+    assert instance_extent(pois, starts).tolist() == [4.0]
+    assert mixture_costs(Draw("g", 2, 1, 8), pois, starts, order).tolist() == [8.0 / 4]
+    assert mixture_costs(Draw("c", 2, 1, None), pois, starts, order).tolist() == [9.0 / 4]
+    # a mixture batch: scaling a continuous instance does not change its normalised cost
+    rng = np.random.default_rng(2)
+    p, _, s = draw_arrays(Draw("c", 9, 2, None), 4, rng)
+    o = np.tile(np.arange(9), (4, 1))
+    d = Draw("c", 9, 2, None)
+    np.testing.assert_allclose(mixture_costs(d, p, s, o), mixture_costs(d, 7 * p, 7 * s, o))
+
+
+def test_a_tiny_mixture_run_updates_round_trips_and_respects_priority(tmp_path) -> None:
+    cfg = MixConfig(
+        policy="transformer",
+        hidden=32,
+        tokens=600,
+        min_batch=2,
+        augment=4,
+        iterations=4,
+        val_size=3,
+        paper_val_size=3,
+        eval_every_s=1e9,
+        curriculum=0.5,
+        mixture=MixtureSpec(n_min=6, n_max=14, grid_max=6),
+        val_families=(Family("g4", 16, 3, grid=4), Family("c10", 10, 2)),
+    )
+    seen: list[MixProgress] = []
+    res = train_mixture(cfg, on_progress=seen.append)
+    assert res.iterations == 4
+    assert [p.iteration for p in seen] == [1, 2, 3, 4]
+    assert sum(res.family_updates.values()) == 4
+    assert len(res.curve) == 2
+    assert set(res.curve[0][3]) == {"g4", "c10"}
+    assert all(np.isfinite(p.loss) and p.train_cost > 0 for p in seen)
+    assert res.cpu_s > 0
+    assert res.wall_s > 0
+    meta = save_mix_checkpoint(res, tmp_path / "m.pt")
+    assert meta["iterations"] == 4
+    assert meta["parameters"] == res.policy.n_parameters()
+    pol = load_checkpoint(tmp_path / "m.pt")
+    rng = np.random.default_rng(3)
+    insts = []
+    for draw in (Draw("g", 20, 4, 6), Draw("c", 17, 3, None, True), Draw("paper", 25, 5, 5)):
+        p, h, s = draw_arrays(draw, 3, rng)
+        insts += [Instance(s[i : i + 1], p[i], h[i], draw.grid) for i in range(3)]
+    for solver in (NeuralSolver(pol), NeuralSolver(res.policy, augment=True)):
+        for inst, order in zip(insts, solver.solve_many(insts), strict=True):
+            assert sorted(order.tolist()) == list(range(inst.n_pois))
+            assert is_priority_respecting(inst.high, order)
+            assert order_cost(inst, order).priority_respecting
+
+
+def test_config_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="policy must be"):
+        MixConfig(policy="nope")
+    with pytest.raises(ValueError, match="augment must be"):
+        MixConfig(augment=9)
+    with pytest.raises(ValueError, match="bad mixture sizes"):
+        MixtureSpec(n_min=20, n_max=10)
+    with pytest.raises(ValueError, match="bad mixture probabilities"):
+        MixtureSpec(p_paper=0.7, p_grid=0.5)
