@@ -4,10 +4,12 @@
 Sets (seeded, :mod:`mavswarm.assign.families`): continuous 20 PoI (4 high) against the exact
 optimum, continuous 50 PoI (10 high) against the best known (OR-Tools' routing solver with a
 time limit), an 8 x 8 grid with 16 PoI against the exact optimum, and 50 PoI for 2, 4 and 8
-drones (makespan against the best of the methods per instance). Rows: the shipped policies
-(greedy, greedy with the 8 symmetries, sampling, and the augmented order polished by
-class-respecting 2-opt/or-opt), the classical solvers and OR-Tools at several time limits.
-Time is CPU wall time per instance on one thread.
+drones (makespan against the best of the methods per instance), and the paper's 5 x 5 set of
+``tools/bench_assign.py`` against its cached exact optima. Rows: the shipped policies and the
+mixture-trained checkpoints (``--checkpoints``, e.g. ``transformer-mix``; greedy, greedy with
+the 8 symmetries, sampling, and the augmented order polished by class-respecting
+2-opt/or-opt), the classical solvers and OR-Tools at several time limits. Time is CPU wall
+time per instance on one thread. ``--n-multi 0`` skips the several-drone sets.
 
 Run ``python tools/bench_assign_families.py --json out/bench_assign_families.json``
 (``--quick`` for fewer instances; about 15 minutes by default on one core, mostly OR-Tools'
@@ -17,6 +19,7 @@ time limits). ``tools/bench_assign.py`` is the paper's grid setting.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -28,12 +31,24 @@ import numpy as np
 import torch
 
 from mavswarm.assign import classical, multi, ortools_ref
+from mavswarm.assign.env import PAPER_SETTING, random_instances
 from mavswarm.assign.families import BENCH_FAMILIES, Family, family_instances, multi_family
 from mavswarm.assign.policies.base import Policy
 from mavswarm.assign.problem import Instance, order_cost
-from mavswarm.assign.solvers import NEURAL, NeuralSolver, Solver, get_solver, load_policy
+from mavswarm.assign.solvers import (
+    NEURAL,
+    NeuralSolver,
+    Solver,
+    get_solver,
+    load_policy,
+    read_checkpoint,
+    shipped_checkpoint,
+)
 
 SEED = 20_261_216
+#: the paper's 5 x 5 set of ``tools/bench_assign.py`` and its cached exact optima
+SEED_5X5 = 20_240_501
+EXACT_CACHE_5X5 = Path(__file__).with_name("assign_exact_cache.json")
 Order = np.ndarray
 Row = dict[str, Any]
 
@@ -105,6 +120,57 @@ def single_family(family: Family, n: int, nets: dict[str, Policy], ref_limit_s: 
     return {"family": family.name, "n": n, "reference": ref_name, "rows": rows}
 
 
+def digest(instances: Sequence[Instance]) -> str:
+    """The instance-set digest ``tools/bench_assign.py`` keys its exact cache with."""
+    h = hashlib.sha256()
+    for i in instances:
+        h.update(json.dumps(i.to_dict(), sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+def paper_rows(nets: dict[str, Policy]) -> Row | None:
+    """The paper's 5 x 5 set (1000 instances of ``tools/bench_assign.py``) against its cached
+    exact optima: greedy and greedy over the 8 symmetries, decoded as one batch (time per
+    instance at batch 1000). ``None`` when the cache is missing or does not match."""
+    insts = random_instances(1000, PAPER_SETTING, SEED_5X5)
+    if not EXACT_CACHE_5X5.is_file():
+        log(f"paper 5x5: no exact cache {EXACT_CACHE_5X5.name}; skipped")
+        return None
+    doc = json.loads(EXACT_CACHE_5X5.read_text())
+    if doc.get("digest") != digest(insts):
+        log("paper 5x5: the exact cache is for other instances; skipped")
+        return None
+    ref = np.array(doc["steps"], float)
+    rows: list[Row] = []
+    for name, net in nets.items():
+        for aug in (False, True):
+            label = f"{name} greedy" + ("+aug8" if aug else "")
+            log(f"paper-5x5: {label} ...")
+            solver = NeuralSolver(net, augment=aug)
+            t0 = time.perf_counter()
+            orders = solver.solve_many(insts)
+            ms = 1e3 * (time.perf_counter() - t0) / len(insts)
+            rows.append(row(label, insts, orders, ref, ms))
+    return {"family": "paper-5x5", "n": len(insts), "reference": "exact", "rows": rows}
+
+
+def load_nets(
+    policies: Sequence[str], checkpoints: Sequence[str], checkpoint_dir: str | None
+) -> dict[str, Policy]:
+    """The policies to compare, by row label: each of ``policies`` (shipped, or from
+    ``checkpoint_dir``) and each named checkpoint of ``checkpoints`` (a file in
+    ``checkpoint_dir``, else a packaged one, e.g. ``transformer-mix``)."""
+    nets = {
+        p: load_policy(p, str(Path(checkpoint_dir) / f"{p}.pt") if checkpoint_dir else None)
+        for p in policies
+    }
+    for name in checkpoints:
+        local = Path(checkpoint_dir) / f"{name}.pt" if checkpoint_dir else None
+        path = local if local is not None and local.is_file() else shipped_checkpoint(name)
+        nets[name] = read_checkpoint(path)
+    return nets
+
+
 def split_then(solver: Solver) -> Callable[[Instance], multi.Assignment]:
     """Today's neural several-drone method: the min-max split, each part ordered by ``solver``."""
     return lambda inst: multi.min_makespan(inst, solver)
@@ -144,6 +210,7 @@ def multi_family_rows(m: int, n: int, nets: dict[str, Policy], limit_s: float) -
 
 
 def print_tables(single: Sequence[Row], several: Sequence[Row]) -> None:
+    """The single-drone tables (gap per row) and the several-drone tables (makespan gap)."""
     for t in single:
         print(f"\n{t['family']}, {t['n']} seeded instances, 1 drone; gap to {t['reference']}")
         print(f"{'solver':34s} {'ms':>8s} {'steps':>8s} {'gap %':>7s} {'prio %':>6s}")
@@ -172,14 +239,18 @@ def run(
     ref_limit_s: float,
     multi_limit_s: float,
     checkpoint_dir: str | None = None,
+    checkpoints: Sequence[str] = (),
+    paper: bool = True,
 ) -> dict[str, object]:
     torch.set_num_threads(1)
-    nets = {
-        p: load_policy(p, str(Path(checkpoint_dir) / f"{p}.pt") if checkpoint_dir else None)
-        for p in policies
-    }
+    nets = load_nets(policies, checkpoints, checkpoint_dir)
     single = [single_family(f, n, nets, ref_limit_s) for f in BENCH_FAMILIES]
-    several = [multi_family_rows(m, n_multi, nets, multi_limit_s) for m in (2, 4, 8)]
+    if paper:
+        table = paper_rows(nets)
+        if table is not None:
+            single.append(table)
+    drones = (2, 4, 8) if n_multi > 0 else ()
+    several = [multi_family_rows(m, n_multi, nets, multi_limit_s) for m in drones]
     print_tables(single, several)
     return {"seed": SEED, "single": single, "several": several}
 
@@ -188,8 +259,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True, help="write all results here")
     ap.add_argument("--n", type=int, default=50, help="instances per single-drone family")
-    ap.add_argument("--n-multi", type=int, default=20, help="instances per drone count")
+    ap.add_argument(
+        "--n-multi", type=int, default=20, help="instances per drone count (0: no drones rows)"
+    )
     ap.add_argument("--policies", default="pointer,transformer", help=f"of {','.join(NEURAL)}")
+    ap.add_argument(
+        "--checkpoints",
+        default="transformer-mix,pointer-mix",
+        help="more rows: checkpoint names (in --checkpoint-dir, else packaged); '' for none",
+    )
+    ap.add_argument("--no-paper", action="store_true", help="skip the 5 x 5 paper set")
     ap.add_argument("--ref-limit-s", type=float, default=5.0, help="OR-Tools, best known")
     ap.add_argument("--multi-limit-s", type=float, default=5.0, help="OR-Tools, several drones")
     ap.add_argument("--checkpoint-dir", default=None)
@@ -207,6 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.ref_limit_s,
         args.multi_limit_s,
         args.checkpoint_dir,
+        [c for c in args.checkpoints.split(",") if c],
+        not args.no_paper,
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
