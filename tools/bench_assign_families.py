@@ -167,6 +167,9 @@ def load_nets(
     for name in checkpoints:
         local = Path(checkpoint_dir) / f"{name}.pt" if checkpoint_dir else None
         path = local if local is not None and local.is_file() else shipped_checkpoint(name)
+        if not path.is_file():
+            log(f"no checkpoint {name!r} (in --checkpoint-dir or packaged); its rows are skipped")
+            continue
         nets[name] = read_checkpoint(path)
     return nets
 
