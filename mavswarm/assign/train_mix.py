@@ -91,6 +91,7 @@ class MixConfig:
     val_size: int = 48  # instances per validation family
     paper_val_size: int = 128  # instances of the paper's 5 x 5 set (its gaps are small)
     paper_slack_pct: float = 0.25  # a kept checkpoint's 5 x 5 gap: at most the first + this
+    paper_limit_pct: float | None = None  # or at most this (an absolute cap), when given
     val_families: tuple[Family, ...] = VAL_FAMILIES  # the first one: paper_val_size, slack
     val_seed: int = 31_337
     eval_every_s: float = 90.0
@@ -229,7 +230,9 @@ def train_mixture(
         result.curve.append((elapsed, it, mean, gaps))
         paper = gaps[cfg.val_families[0].name]
         if not result.curve[:-1]:
-            paper_limit = paper + cfg.paper_slack_pct
+            paper_limit = (
+                paper + cfg.paper_slack_pct if cfg.paper_limit_pct is None else cfg.paper_limit_pct
+            )
         if mean < result.best_val_gap_pct and paper <= paper_limit:
             result.best_val_gap_pct = mean
             best_state = copy.deepcopy(policy.state_dict())
@@ -363,6 +366,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=1)
     ap.add_argument("--lr", type=float, default=MixConfig.lr)
     ap.add_argument("--curriculum", type=float, default=MixConfig.curriculum)
+    ap.add_argument("--p-paper", type=float, default=MixtureSpec.p_paper, help="5 x 5 share")
+    ap.add_argument(
+        "--paper-limit", type=float, default=None, help="cap on the kept 5 x 5 val gap (%%)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--eval-every", type=float, default=MixConfig.eval_every_s)
@@ -379,6 +386,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             samples=args.samples,
             lr=args.lr,
             curriculum=args.curriculum,
+            mixture=MixtureSpec(p_paper=args.p_paper),
+            paper_limit_pct=args.paper_limit,
             minutes=args.minutes,
             iterations=args.iterations,
             seed=args.seed,
