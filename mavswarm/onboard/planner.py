@@ -44,6 +44,8 @@ from mavswarm.scenario import Scenario
 FloatArray = npt.NDArray[np.float64]
 CostName = Literal["adaptive-huber", "huber", "l1", "mse", "logcosh"]
 COSTS: tuple[CostName, ...] = ("adaptive-huber", "huber", "l1", "mse", "logcosh")
+PlannerName = Literal["potential", "navfield"]
+PLANNERS: tuple[PlannerName, ...] = ("potential", "navfield")
 
 
 @dataclass(frozen=True)
@@ -74,8 +76,15 @@ class LocalPlannerConfig:
     # with range returns this tick, the filter keeps clear of the boxes the scan plane cuts
     # through those returns (truth-relative) rather than through the map inflated by sigma
     ranges_cover_map: bool = True
+    # "potential": the paper's field on a wavefront subgoal (this module); "navfield": the
+    # improved planner's descent of the wavefront navigation function (navfield.py)
+    planner: PlannerName = "potential"
 
     def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise ValueError(
+                f"LocalPlannerConfig.planner must be one of {list(PLANNERS)}, got {self.planner!r}"
+            )
         if self.cost not in COSTS:
             raise ValueError(
                 f"LocalPlannerConfig.cost must be one of {list(COSTS)}, got {self.cost!r}"
@@ -450,6 +459,10 @@ def plan_step(
 ) -> tuple[PlannerState, FloatArray, PlanInfo]:
     """One control tick: the next state, the velocity command (3,) NED m/s after the safety
     filter (when ``cfg.use_safety_filter``), and what happened."""
+    if cfg.planner == "navfield":  # the improved planner, per vehicle (docs/onboard.md)
+        from mavswarm.onboard import navfield
+
+        return navfield.step(st, inputs, world, cfg, rng)
     dims = world.dims
     pf_cfg, sf_cfg = _configs(cfg, dims)
     p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
