@@ -409,6 +409,13 @@ def _fly_parser() -> argparse.ArgumentParser:
     ap.add_argument("--raw-pose", action="store_true", help="feed the raw fix to the planner")
     ap.add_argument("--no-safety-filter", action="store_true")
     ap.add_argument("--cost", default=None, choices=pl.COSTS, help="potential-field cost")
+    ap.add_argument(
+        "--planner",
+        default=None,
+        choices=pl.PLANNERS,
+        help="local planner: potential (the paper's field, default) or navfield (the improved "
+        "planner: wavefront navigation function + barrier)",
+    )
     ap.add_argument("--wait-s", type=float, default=30.0, help="wait for vehicles (wall)")
     ap.add_argument(
         "--settle-s",
@@ -429,6 +436,8 @@ def loop_config(s: Scenario, args: argparse.Namespace) -> LoopConfig:
         planner = replace(planner, use_safety_filter=False)
     if args.cost is not None:
         planner = replace(planner, cost=args.cost)
+    if args.planner is not None:
+        planner = replace(planner, planner=args.planner)
     gamma = args.gamma_m if args.gamma_m is not None else s.param("gamma_m", 1.0)
     return LoopConfig(gamma_m=gamma, planner=planner, use_filter=not args.raw_pose)
 
