@@ -14,8 +14,10 @@ Sections (each can be left out with ``--skip``):
   GPS noise ``--gps-noise-m``) flown closed-loop by ``mavswarm.onboard.fly.fly_swarm`` (one
   process, local bus) against the stub (a separate process). Variants: the paper's fixed-delta
   Huber field and the adaptive-delta field, each without and with the safety filter, and
-  adaptive + filter fed the raw fix instead of the filtered pose. Per run: PoI mapped, time to
-  map all (vehicle time) and its lower bound (the longest assigned route at cruise speed,
+  adaptive + filter fed the raw fix instead of the filtered pose, and the improved planner
+  without and with the filter (``improved``, ``improved+filter``:
+  ``LocalPlannerConfig(planner="navfield")``). Per run: PoI mapped, time to map all (vehicle
+  time) and its lower bound (the longest assigned route at cruise speed,
   straight lines), collisions and minimum separation from the stub's log, raw and filtered
   pose error against the log's truth, this process's CPU share, the tick lag (vehicle time
   from a position message to its tick: the loops keep up in real time when it stays small).
@@ -63,6 +65,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "huber+filter": {"cost": "huber", "filter": True, "raw": False},
     "adaptive+filter": {"cost": "adaptive-huber", "filter": True, "raw": False},
     "adaptive+filter/raw-pose": {"cost": "adaptive-huber", "filter": True, "raw": True},
+    # the improved planner per vehicle (mavswarm/onboard/navfield.py): navigation function +
+    # barrier + stall breaker, with and without the same safety filter
+    "improved": {"planner": "navfield", "filter": False, "raw": False},
+    "improved+filter": {"planner": "navfield", "filter": True, "raw": False},
 }
 
 
@@ -194,7 +200,12 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
     v = VARIANTS[variant]
     doc = swarm_world_doc(n, args.seed)
     base = LoopConfig()
-    planner = replace(base.planner, cost=v["cost"], use_safety_filter=v["filter"])
+    planner = replace(
+        base.planner,
+        cost=v.get("cost", base.planner.cost),
+        planner=v.get("planner", "potential"),
+        use_safety_filter=v["filter"],
+    )
     cfg = LoopConfig(gamma_m=1.0, planner=planner, use_filter=not v["raw"], record_track=True)
     bound = lower_bound_s(doc, args.policy, planner.speed_m_s)
     load0 = os.getloadavg()[0]
