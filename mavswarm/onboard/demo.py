@@ -23,7 +23,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from mavswarm.onboard.loop import (
     LoopConfig,
     LoopResult,
 )
+from mavswarm.onboard.planner import PLANNERS
 from mavswarm.scenario import Scenario, load_scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -178,6 +179,12 @@ def _demo_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
     ap.add_argument("--timeout-s", type=float, default=150.0, help="wall-clock flight limit")
     ap.add_argument(
+        "--planner",
+        default="potential",
+        choices=PLANNERS,
+        help="local planner (as mavswarm fly --planner)",
+    )
+    ap.add_argument(
         "--pois",
         type=int,
         default=None,
@@ -258,7 +265,10 @@ def demo_main(argv: Sequence[str]) -> int:
     t0 = time.monotonic()
     rep: FlyReport | None = None
     try:
-        cfg = LoopConfig(gamma_m=s.param("gamma_m", 1.0))
+        base = LoopConfig().planner
+        cfg = LoopConfig(
+            gamma_m=s.param("gamma_m", 1.0), planner=replace(base, planner=args.planner)
+        )
         rep = asyncio.run(
             fly_swarm(
                 s,

@@ -14,6 +14,7 @@ import pytest
 from mavswarm.onboard import navfield as nf
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard import safety
+from mavswarm.onboard.demo import _demo_parser
 from mavswarm.onboard.fly import _fly_parser, loop_config
 from mavswarm.scenario import load_scenario
 from tests.mavswarm.onboard.stub_process import small_world
@@ -275,7 +276,7 @@ def test_a_new_goal_starts_a_new_leg() -> None:
     assert st.stalls == 4
 
 
-def test_fly_cli_planner_option(tmp_path: Path) -> None:
+def test_fly_and_demo_cli_planner_option(tmp_path: Path) -> None:
     path = tmp_path / "s.json"
     path.write_text(json.dumps(small_world()))
     s = load_scenario(path)
@@ -287,3 +288,5 @@ def test_fly_cli_planner_option(tmp_path: Path) -> None:
     assert loop_config(s, args).planner.planner == "navfield"
     with pytest.raises(SystemExit):
         _fly_parser().parse_args([str(path), "--connect", "x", "--planner", "lattice"])
+    assert _demo_parser().parse_args([]).planner == "potential"
+    assert _demo_parser().parse_args(["--planner", "navfield"]).planner == "navfield"
