@@ -77,9 +77,17 @@ class NavFieldConfig:
     neighbour_swirl_rad: float = 0.5  # the neighbours' push turned this far to the right
     obstacle_barrier_gain_m3: float = 1.0
     obstacle_barrier_range_m: float = 2.0
+    # the map's boxes too: the field runs along the inflated map's edge (``obstacle_clearance_m``
+    # from the boxes), with no margin for the estimate's error
+    map_barrier_gain_m3: float = 1.0
+    map_barrier_range_m: float = 2.0
     barrier_max: float = 4.0  # cap on one barrier's gradient (the filter does the rest)
     flat_gradient_per_cell: float = 0.25  # below this field slope per cell: follow the hop
     los_step_cells: float = 0.25  # straight-line check: one sample per this many cells
+    # ... and this many cells around each sample reached too (a margin from the inflated map
+    # for the estimate's error), except within ``los_thin_within_m`` of the goal
+    los_margin_cells: int = 1
+    los_thin_within_m: float = 2.0
     recover_window_cells: int = 4  # inside a blocked cell: search this far for a reached one
     progress_m: float = 0.3
     stall_s: float = 2.0
@@ -90,6 +98,7 @@ class NavFieldConfig:
         for name in (
             "neighbour_barrier_range_m",
             "obstacle_barrier_range_m",
+            "map_barrier_range_m",
             "barrier_max",
             "los_step_cells",
             "stall_s",
@@ -97,7 +106,14 @@ class NavFieldConfig:
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"NavFieldConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.neighbour_barrier_gain_m3 < 0 or self.obstacle_barrier_gain_m3 < 0:
+        if (
+            min(
+                self.neighbour_barrier_gain_m3,
+                self.obstacle_barrier_gain_m3,
+                self.map_barrier_gain_m3,
+            )
+            < 0
+        ):
             raise ValueError("NavFieldConfig: barrier gains must be >= 0")
         if not 0.0 <= self.neighbour_swirl_rad < 0.5 * math.pi:
             raise ValueError(
@@ -169,17 +185,36 @@ def _cell(
 
 
 def _line_clear(
-    dist: IntArray, origin: FloatArray, res: float, p: FloatArray, g: FloatArray, step_cells: float
+    dist: IntArray,
+    origin: FloatArray,
+    res: float,
+    p: FloatArray,
+    g: FloatArray,
+    step_cells: float,
+    margin_cells: int,
 ) -> bool:
     """Every sample of the segment p -> g (one per ``step_cells`` cells) lies in a reached
-    cell of ``dist`` (inside the lattice)."""
+    cell of ``dist``, and so do the cells up to ``margin_cells`` around it (those clipped into
+    the lattice; the samples themselves must lie inside it)."""
     length = float(np.sqrt(((g - p) ** 2).sum()))
     n = max(2, math.ceil(length / (step_cells * res)) + 1)
     t = np.linspace(0.0, 1.0, n)[:, None]
     idx = np.floor((p + t * (g - p) - origin) * (1.0 / res)).astype(np.int64)
-    if (idx < 0).any() or (idx >= np.asarray(dist.shape)).any():
+    shape = np.asarray(dist.shape)
+    if (idx < 0).any() or (idx >= shape).any():
         return False
+    if margin_cells > 0:
+        off = _MARGINS.get((len(shape), margin_cells))
+        if off is None:
+            rng_ = range(-margin_cells, margin_cells + 1)
+            off = _MARGINS[(len(shape), margin_cells)] = np.array(
+                list(itertools.product(rng_, repeat=len(shape))), dtype=np.int64
+            )
+        idx = np.clip((idx[:, None, :] + off[None, :, :]).reshape(-1, len(shape)), 0, shape - 1)
     return bool((dist[tuple(idx.T)] >= 0).all())
+
+
+_MARGINS: dict[tuple[int, int], IntArray] = {}
 
 
 def attraction(
@@ -230,7 +265,9 @@ def attraction(
             grad[k] += v * (1.0 if off[k] else -1.0) * others
     value_m = value * res
     # straight to the goal while the segment crosses reached cells only
-    if _line_clear(dist, np.asarray(origin), res, p, g, nav.los_step_cells):
+    o = np.asarray(origin)
+    margin = nav.los_margin_cells if d_goal > nav.los_thin_within_m else 0
+    if _line_clear(dist, o, res, p, g, nav.los_step_cells, margin):
         return direct, value_m, "direct"
     descent, slope = _unit([-x for x in grad])  # slope in steps per cell
     if slope >= nav.flat_gradient_per_cell:
@@ -295,11 +332,13 @@ def step(
     world: PlannerWorld,
     cfg: LocalPlannerConfig,
     rng: np.random.Generator | None = None,
-    nav: NavFieldConfig = DEFAULT,
+    nav: NavFieldConfig | None = None,
 ) -> tuple[NavState, FloatArray, NavInfo]:
     """One control tick: the next state, the velocity command (3,) NED m/s after the safety
-    filter (when ``cfg.use_safety_filter``), and what happened (see the module docstring)."""
+    filter (when ``cfg.use_safety_filter``), and what happened (see the module docstring).
+    ``nav``: the planner's own settings (default :data:`DEFAULT`)."""
     del rng  # deterministic: the stall breaker turns, it does not draw
+    nav = DEFAULT if nav is None else nav
     dims = world.dims
     sf_cfg = _safety_config(cfg)
     p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
@@ -361,6 +400,11 @@ def step(
     else:
         nb_pos = nb_vel = np.zeros((0, dims))
         nb_sigma = nb_age = np.zeros(0)
+    if nav.map_barrier_gain_m3 > 0 and len(world.boxes_m):
+        for q in world.nearest_points(p, nav.map_barrier_range_m).tolist():
+            b = _barrier(pl_, q, nav.map_barrier_gain_m3, nav.map_barrier_range_m, nav.barrier_max)
+            if b is not None:
+                push = [a + c for a, c in zip(push, b, strict=True)]
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
     if len(rp):
         dr = rp - p[None, :]
