@@ -20,16 +20,19 @@ by the safety filter every vehicle already runs:
    (ridges and plateaus of the 8-/26-connected distance) the drone heads for the centre of
    its cell's next hop, which is strictly lower; inside a blocked cell (pushed there, or a
    spawn in the inflation) it heads for the nearest reached cell around it. When the straight
-   segment to the goal crosses only reached cells the drone flies it straight (its remaining
-   segment stays clear, so this cannot cycle), which is shorter than the 8-connected field's
-   axis-then-diagonal descent. Without a map (or with the goal in a blocked cell) the field is
-   the Euclidean distance.
-2. **Distance barrier.** Neighbours within ``neighbour_barrier_range_m`` and range returns the
-   map does not explain within ``obstacle_barrier_range_m`` add ``gain (1/rho - 1/range)^2``
-   (``rho`` the distance), as :mod:`mavswarm.planning.improved` does between drones; its
-   gradient is unbounded at contact and capped here. The neighbours' push is turned by
-   ``neighbour_swirl_rad`` to the right (seen from above), so two drones meeting head-on both
-   give way to their right instead of braking against each other.
+   segment to the goal crosses only reached cells, with ``los_margin_cells`` of reached cells
+   around it (not needed within ``los_thin_within_m`` of the goal), the drone flies it
+   straight (its remaining segment stays clear, so this cannot cycle), which is shorter than
+   the 8-connected field's axis-then-diagonal descent. Without a map (or with the goal in a
+   blocked cell) the field is the Euclidean distance.
+2. **Distance barrier.** Neighbours within ``neighbour_barrier_range_m``, range returns the
+   map does not explain within ``obstacle_barrier_range_m`` and the map boxes' nearest points
+   within ``map_barrier_range_m`` add ``gain (1/rho - 1/range)^2`` (``rho`` the distance), as
+   :mod:`mavswarm.planning.improved` does between drones; its gradient is unbounded at
+   contact and capped here. (The field runs along the inflated map's edge: the map term and
+   the straight line's margin leave room for the estimate's error.) The neighbours' push is
+   turned by ``neighbour_swirl_rad`` to the right (seen from above), so two drones meeting
+   head-on both give way to their right instead of braking against each other.
 3. **Stall breaker** (the improved planner's deadlock breaking): without
    ``progress_m`` of progress along the field for ``stall_s``, the attraction is turned by
    ``escape_angle_rad`` in the horizontal plane for ``escape_s``, to the right first and to
