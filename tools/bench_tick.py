@@ -19,7 +19,9 @@ Deterministic and offline (no stub, no network, no sockets):
 3. Replay, per implementation: the recorded inputs of ``--egos`` drones of each world go
    through the onboard work of a tick as ``mavswarm.onboard.loop`` runs it: estimator
    predict, position update, velocity update, the range-scan update when a new scan came (every
-   other tick), then the planner (``plan_step``: wavefront subgoal, the adaptive-delta
+   other tick), the integrity check (``LoopConfig.integrity_check``, on whenever the world has
+   boxes: the same predict and two updates on the GPS + velocity filter, then the distance
+   between the two estimates, the reset and the sigma the planner gets), then the planner (``plan_step``: wavefront subgoal, the adaptive-delta
    potential field, the safety filter) on the estimate. The wavefront fields of the goals are
    computed before the timed ticks (once per goal and world, shared by every drone as in
    ``fly``; their cost per goal is a row of its own). Each stage is timed per tick in CPU time
@@ -79,6 +81,7 @@ STAGES = (
     "est.update_position",
     "est.update_velocity",
     "est.update_ranges",
+    "est.integrity",
     "planner.plan_step",
 )
 PARTS = ("path+subgoal", "obstacles", "field", "safety")
@@ -295,6 +298,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
     frames = rec["frames"]
     field_ms = warm_fields(world, frames)
     boxes_ned = world.boxes_ned_m
+    integrity = bool(lc.integrity_check and len(boxes_ned))
     n = rec["n"]
     samples: dict[str, list[float]] = {k: [] for k in (*STAGES, "total")}
     scan_total: list[float] = []  # ticks with a range update
@@ -308,7 +312,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
         for _rep in range(repeats):
             for ego in egos:
                 rng = np.random.default_rng([3, ego])
-                e = None
+                e = g = None
                 st = pl.PlannerState()
                 scan = None
                 cmds = []
@@ -332,6 +336,22 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
                             e, new[0], new[1], boxes_ned, ecfg, sector_width_rad=math.radians(5.0)
                         )
                     t4 = perf()
+                    # the loop's integrity check (``integrity_check``, on with boxes): the same
+                    # fusion on a GPS + velocity filter, then the comparison of the two
+                    sigma_int = 0.0
+                    if integrity:
+                        if g is None:
+                            g = est.init(t - DT_S, fix, vel, ecfg, h_acc_m=1.5, v_acc_m=2.25)
+                        g = est.predict(g, t, ecfg)
+                        g, _ = est.update_position(g, fix, 1.5, 2.25, ecfg)
+                        g, _ = est.update_velocity(g, vel, 0.2, ecfg)
+                        dp = est.position_ned_m(e)[:2] - est.position_ned_m(g)[:2]
+                        d = math.hypot(float(dp[0]), float(dp[1]))
+                        sg = est.position_sigma_m(g)
+                        if d > lc.integrity_reset_k * sg:
+                            e, d = g, 0.0
+                        sigma_int = max(0.0, d - sg)
+                    t4b = perf()
                     # what the loop hands the planner (its own cost is the loop's, not timed)
                     p = est.position_ned_m(e)
                     nbs = tuple(
@@ -342,7 +362,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
                     inp = pl.PlannerInputs(
                         p,
                         est.velocity_ned_m_s(e),
-                        est.position_sigma_m(e),
+                        max(est.position_sigma_m(e), sigma_int),
                         fr["goal"][ego],
                         _range_points(p, scan),
                         nbs,
@@ -351,11 +371,13 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
                     st, v, _ = pl.plan_step(st, inp, world, cfg, rng)
                     t6 = perf()
                     for name, dt in zip(
-                        STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t6 - t5), strict=True
+                        STAGES,
+                        (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4b - t4, t6 - t5),
+                        strict=True,
                     ):
                         samples[name].append(dt)
-                    samples["total"].append(t4 - t0 + t6 - t5)
-                    (scan_total if new is not None else plain_total).append(t4 - t0 + t6 - t5)
+                    samples["total"].append(t4b - t0 + t6 - t5)
+                    (scan_total if new is not None else plain_total).append(t4b - t0 + t6 - t5)
                     cmds.append([float(x) for x in v])
                 cpu_s += time.process_time() - c0
                 commands[ego] = cmds
