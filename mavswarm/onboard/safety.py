@@ -41,6 +41,7 @@ Pure functions; no state.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,25 +141,26 @@ def project(
     limit; returns (v, feasible, constraints that could bind)."""
     v_des = np.asarray(v_des, dtype=float)
     if len(b):
-        norm = np.linalg.norm(A, axis=1)
+        # np.linalg.norm(A, axis=1), without its wrapper (the same sum of squares)
+        norm = np.sqrt((A * A).sum(axis=1))
         keep = b > -norm * speed_max_m_s - 1e-12  # otherwise slack at every |v| <= speed_max
-        A, b, norm = A[keep], b[keep], norm[keep]
+        if not keep.all():
+            A, b, norm = A[keep], b[keep], norm[keep]
     m = len(b)
     if m == 0:
         return _clip_speed(v_des, speed_max_m_s), True, 0
     slack = A @ v_des - b
-    if np.all(slack >= 0):
+    if slack.min() >= 0:
         return _clip_speed(v_des, speed_max_m_s), True, m
-    unit_A = A / np.maximum(norm, 1e-12)[:, None]
-    unit_b = b / np.maximum(norm, 1e-12)
+    safe_norm = np.maximum(norm, 1e-12)
+    unit_A = A / safe_norm[:, None]
+    unit_b = b / safe_norm
     # the most binding (least normalised slack) rows first; more join when violated
-    work = list(np.argsort(slack / np.maximum(norm, 1e-12))[:max_active])
+    work = np.argsort(slack / safe_norm)[:max_active].tolist()
     v, feasible = v_des, False
     for _ in range(max(1, max_rounds)):
-        idx = np.asarray(work, dtype=np.intp)
-        v, feasible = _solve(v_des, unit_A[idx], unit_b[idx])
-        viol = unit_b - unit_A @ v
-        bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
+        v, feasible = _solve(v_des, unit_A[work], unit_b[work])
+        bad = _violated(unit_b - unit_A @ v, work)
         if not bad:
             break
         work.extend(bad[: max(1, max_active // 2)])
@@ -171,13 +173,10 @@ def project(
         # from one drone by flying at another (the least-violation answer) did (32-drone
         # bench: contacts with accurate estimates on both drones)
         relaxed = np.minimum(unit_b, 0.0)
-        order = np.argsort(unit_A @ v_des - relaxed)[:max_active]
-        work = [int(k) for k in order]
+        work = np.argsort(unit_A @ v_des - relaxed)[:max_active].tolist()
         for _ in range(max(1, max_rounds)):
-            idx = np.asarray(work, dtype=np.intp)
-            v, _ok = _solve(v_des, unit_A[idx], relaxed[idx])
-            viol = relaxed - unit_A @ v
-            bad = [int(k) for k in np.argsort(-viol) if viol[k] > 1e-9 and int(k) not in work]
+            v, _ok = _solve(v_des, unit_A[work], relaxed[work])
+            bad = _violated(relaxed - unit_A @ v, work)
             if not bad:
                 break
             work.extend(bad[: max(1, max_active // 2)])
@@ -186,8 +185,100 @@ def project(
     return _clip_speed(v, speed_max_m_s), feasible, m
 
 
+def _violated(viol: FloatArray, work: list[int]) -> list[int]:
+    """Rows violated by more than 1e-9 that are not in ``work``, most violated first (the
+    order of ``np.argsort(-viol)``)."""
+    over = viol > 1e-9
+    if not over.any():
+        return []
+    order = np.argsort(-viol)
+    return [k for k in order[over[order]].tolist() if k not in work]
+
+
 def _solve(v_des: FloatArray, A: FloatArray, b: FloatArray) -> tuple[FloatArray, bool]:
-    """The exact QP on a small working set (rows of unit norm); (v, feasible)."""
+    """The exact QP on a small working set (rows of unit norm); (v, feasible).
+
+    :func:`_solve_enum`'s answer: in 2D the same candidates in closed form
+    (:func:`_solve_2d`); elsewhere, and when no candidate meets every row, the enumeration."""
+    if len(v_des) == 2 and len(b):
+        v = _solve_2d(v_des, A, b)
+        if v is not None:
+            return v, True
+    return _solve_enum(v_des, A, b)
+
+
+_PAIRS: dict[int, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = {}
+
+
+def _pairs(m: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """The index pairs ``itertools.combinations(range(m), 2)`` as two arrays (cached)."""
+    hit = _PAIRS.get(m)
+    if hit is None:
+        idx = _subsets(m, 2)[1] if m >= 2 else np.zeros((0, 2), dtype=np.intp)
+        hit = (np.ascontiguousarray(idx[:, 0]), np.ascontiguousarray(idx[:, 1]))
+        _PAIRS[m] = hit
+    return hit
+
+
+def _solve_2d(v_des: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray | None:
+    """:func:`_solve_enum` for 2 unknowns when some candidate meets every row (None when none
+    does: an infeasible working set, left to the enumeration). The same candidates and the
+    same choice (the nearest one that meets every row to 1e-9; ties to the earlier one in
+    the order ``v_des``, zero, single rows, pairs), each in closed form instead of batched
+    ``det``/``solve`` calls: a single row's point is ``v_des + r_i a_i / |a_i|^2`` with the
+    violation ``r = b - A v_des``, a pair's solves the 2x2 Gram system by its adjugate.
+    Pairs are only built when needed: when the nearest single row's point that meets every
+    row has a positive multiplier, it is the QP's optimum, and no pair's point (on that row's
+    line, so no nearer) can be nearer."""
+    r = b - A @ v_des
+    if not r.max() > 1e-9:
+        return v_des.copy()  # v_des meets every row: distance 0
+    d = (A * A).sum(axis=1)
+    ok1 = np.abs(d) > 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = r / d
+    V1 = v_des + lam[:, None] * A
+    viol1 = (b[None, :] - V1 @ A.T).max(axis=1)
+    feas1 = ok1 & (viol1 <= 1e-9)
+    dv = V1 - v_des
+    dist1 = np.sqrt((dv * dv).sum(axis=1))
+    zero_ok = not b.max() > 1e-9
+    zero_dist = float(np.sqrt(v_des @ v_des))
+    best: FloatArray | None = None
+    best_dist = math.inf
+    if feas1.any():
+        k = int(np.argmin(np.where(feas1, dist1, np.inf)))
+        best, best_dist = V1[k], float(dist1[k])
+        if lam[k] > 0:  # the optimum: no pair can be nearer
+            return np.zeros(2) if zero_ok and zero_dist <= best_dist else best.copy()
+    m = len(b)
+    if m >= 2:
+        iu, ju = _pairs(m)
+        gii, gjj = d[iu], d[ju]
+        gij = (A[iu] * A[ju]).sum(axis=1)
+        det = gii * gjj - gij * gij
+        ri, rj = r[iu], r[ju]
+        with np.errstate(divide="ignore", invalid="ignore"):  # det 0: not a candidate
+            li = (gjj * ri - gij * rj) / det
+            lj = (gii * rj - gij * ri) / det
+            V2 = v_des + li[:, None] * A[iu] + lj[:, None] * A[ju]
+            viol2 = (b[None, :] - V2 @ A.T).max(axis=1)
+            feas2 = (np.abs(det) > 1e-12) & (viol2 <= 1e-9)
+        if feas2.any():
+            dv = V2 - v_des
+            dist2 = np.sqrt((dv * dv).sum(axis=1))
+            k = int(np.argmin(np.where(feas2, dist2, np.inf)))
+            if float(dist2[k]) < best_dist:
+                best, best_dist = V2[k], float(dist2[k])
+    if zero_ok and zero_dist <= best_dist:
+        return np.zeros(2)
+    return None if best is None else best.copy()
+
+
+def _solve_enum(v_des: FloatArray, A: FloatArray, b: FloatArray) -> tuple[FloatArray, bool]:
+    """The exact QP on a small working set (rows of unit norm) by enumeration; (v, feasible):
+    every subset of at most ``dims`` rows, its KKT point, the nearest one meeting every row
+    (else the least violating)."""
     dims = len(v_des)
     m = len(b)
     cands = [v_des[None, :], np.zeros((1, dims))]
@@ -210,7 +301,7 @@ def _solve(v_des: FloatArray, A: FloatArray, b: FloatArray) -> tuple[FloatArray,
 
 
 def _clip_speed(v: FloatArray, speed_max_m_s: float) -> FloatArray:
-    s = float(np.linalg.norm(v))
+    s = math.sqrt(float(v @ v))
     return np.asarray(v * (speed_max_m_s / s) if s > speed_max_m_s else v.copy())
 
 
