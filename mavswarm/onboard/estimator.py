@@ -6,7 +6,9 @@ and the chi-square innovation gate (sec. 5.4); Maybeck, *Stochastic Models, Esti
 Control* vol. 1 (1979), sec. 4.9: a first-order Gauss-Markov process as a shaping filter
 (the "coloured measurement noise as an augmented state" construction). The predict step is
 filterpy's functional ``filterpy.kalman.predict`` on ``(x, P)`` with the cached fixed ``F``
-and ``Q``; the range and landed updates are filterpy's ``filterpy.kalman.update``. The
+and ``Q``, written out as its two products (``F x``, ``F P F^T + Q``: the same result to the
+bit, tested against filterpy, without its generic argument handling); the range and landed
+updates are filterpy's ``filterpy.kalman.update``. The
 position and velocity updates, which run on every tick, are the same Kalman update in closed
 form for their selection ``H`` (slices instead of products, a 3x3 adjugate instead of
 ``inv``): they equal filterpy's ``update`` (Joseph form) to ~1e-12, which the tests check on
@@ -77,7 +79,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
-from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
 
 FloatArray = npt.NDArray[np.float64]
@@ -199,7 +200,11 @@ def transition(
     keyed by the config's identity, as hashing a 16-field dataclass every tick costs more than
     the lookup)."""
     dt = round(float(dt_s), 6)
-    sb = tuple(np.asarray(bias_sigma_m, dtype=float).tolist())
+    sb = tuple(
+        bias_sigma_m.tolist()
+        if isinstance(bias_sigma_m, np.ndarray) and bias_sigma_m.dtype == np.float64
+        else np.asarray(bias_sigma_m, dtype=float).tolist()
+    )
     key = (id(cfg), dt, sb)
     hit = _TRANSITIONS.get(key)
     if hit is None or hit[0] is not cfg:
@@ -236,8 +241,10 @@ def predict(s: EstimatorState, t_s: float, cfg: EstimatorConfig) -> EstimatorSta
     if not dt > 0.0:
         return s
     F, Q = transition(dt, cfg, s.bias_sigma_m)
-    x, P = kf_predict(s.x, s.P, F=F, Q=Q)  # filterpy's, with the cached fixed F and Q
-    return EstimatorState(float(t_s), x, P, s.bias_sigma_m, s.rejections)
+    # filterpy's ``predict(x, P, F=F, Q=Q)`` without its generic parts (the scalar check, the
+    # zero control input, the fading factor 1.0): the same products, so the same result to
+    # the bit (tested against filterpy)
+    return EstimatorState(float(t_s), F @ s.x, F @ s.P @ F.T + Q, s.bias_sigma_m, s.rejections)
 
 
 def _innovation(
@@ -294,7 +301,12 @@ def _gated_update(
 
 def _inv3(S: FloatArray) -> list[list[float]] | None:
     """The inverse of a symmetric 3x3 matrix by its adjugate, on floats (None if singular)."""
-    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
+    return _inv3_list(S.tolist())
+
+
+def _inv3_list(S: list[list[float]]) -> list[list[float]] | None:
+    """:func:`_inv3` of the matrix as nested lists."""
+    (a, b, c), (_, e, f), (_, _, i) = S
     A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
     det = a * A + b * B + c * C
     if det == 0.0 or not math.isfinite(det):
@@ -320,19 +332,20 @@ def _gated_update_sel(
     ``s``'s)."""
     P, x = s.P, s.x
     sb = s.bias_sigma_m if bias_sigma_m is None else bias_sigma_m
+    # S and y on floats (the same sums in the same order as on arrays)
+    zl, xl = z.tolist(), x.tolist()
     if H is H_POS:
         PHt = P[:, 0:3] + P[:, 6:9]  # (9, 3)
-        S = PHt[0:3] + PHt[6:9]
-        y = z - x[0:3] - x[6:9]
+        Sl = (PHt[0:3] + PHt[6:9]).tolist()
+        yl = [zl[k] - xl[k] - xl[6 + k] for k in range(3)]
     else:
         PHt = P[:, 3:6]
-        S = PHt[3:6].copy()
-        y = z - x[3:6]
-    S[0, 0] += r_var
-    S[1, 1] += r_var
-    S[2, 2] += r_var
-    Si = _inv3(S)
-    yl = y.tolist()
+        Sl = PHt[3:6].tolist()
+        yl = [zl[k] - xl[3 + k] for k in range(3)]
+    Sl[0][0] += r_var
+    Sl[1][1] += r_var
+    Sl[2][2] += r_var
+    Si = _inv3_list(Sl)
     if Si is None:
         nis = math.inf
     else:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+from filterpy.kalman import predict as kf_predict
 from scipy.stats import chi2
 
 from mavswarm.onboard import estimator as est
@@ -305,6 +306,22 @@ def test_fast_filter_run_equals_the_filterpy_run(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(est, "_gated_update_sel", reference)
     ref = run()
     np.testing.assert_allclose(np.array(fast), np.array(ref), rtol=1e-8, atol=1e-10)
+
+
+def test_predict_equals_filterpy_predict_bit_for_bit() -> None:
+    """The predict step written out against filterpy's ``predict`` with the same F, Q."""
+    cfg = est.EstimatorConfig()
+    rng = np.random.default_rng(13)
+    for _ in range(200):
+        s = _random_state(rng)
+        dt = float(rng.choice([0.05, 0.1, 0.2, rng.uniform(0.01, 1.0)]))
+        out = est.predict(s, s.t_s + dt, cfg)
+        F, Q = est.transition(out.t_s - s.t_s, cfg, s.bias_sigma_m)
+        x_ref, P_ref = kf_predict(s.x, s.P, F=F, Q=Q)
+        np.testing.assert_array_equal(out.x, x_ref)
+        np.testing.assert_array_equal(out.P, P_ref)
+        assert out.rejections == s.rejections
+        assert out.bias_sigma_m is s.bias_sigma_m
 
 
 def test_raycast_equals_the_reference_on_random_inputs() -> None:
