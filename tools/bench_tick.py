@@ -21,8 +21,9 @@ Deterministic and offline (no stub, no network, no sockets):
    predict, position update, velocity update, the range-scan update when a new scan came (every
    other tick), the integrity check (``LoopConfig.integrity_check``, on whenever the world has
    boxes: the same predict and two updates on the GPS + velocity filter, then the distance
-   between the two estimates, the reset and the sigma the planner gets), then the planner (``plan_step``: wavefront subgoal, the adaptive-delta
-   potential field, the safety filter) on the estimate. The wavefront fields of the goals are
+   between the two estimates, the reset and the sigma the planner gets), then the planner
+   (``plan_step``: wavefront subgoal, the adaptive-delta potential field, the safety filter)
+   on the estimate. The wavefront fields of the goals are
    computed before the timed ticks (once per goal and world, shared by every drone as in
    ``fly``; their cost per goal is a row of its own). Each stage is timed per tick in CPU time
    of the thread (``time.thread_time``: the wall clock would also count the time other
@@ -445,8 +446,11 @@ def run_child(
         label,
     ]
     env = dict(os.environ)
-    if code_dir is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(code_dir), env.get("PYTHONPATH", "")])
+    # this checkout unless told otherwise: a script's own folder (tools/) is what Python puts
+    # first on sys.path, so without this an installed mavswarm (e.g. an editable install of
+    # another checkout) would be replayed as "after"
+    first = str(code_dir) if code_dir is not None else str(ROOT)
+    env["PYTHONPATH"] = os.pathsep.join([first, env.get("PYTHONPATH", "")])
     subprocess.run(cmd, check=True, env=env)
     with open(out_path) as f:
         res: dict[str, Any] = json.load(f)
@@ -602,6 +606,7 @@ def main() -> None:
     if args.child is not None:
         child_main(args.child, args.child_out, args.egos, args.repeats, args.child_label)
         return
+    sys.path.insert(0, str(ROOT))  # record with this checkout's code (see run_child)
 
     docs = []
     if not args.no_demo:
@@ -633,8 +638,8 @@ def main() -> None:
                 rounds_b.append(run_child(code, recs_path, args.egos, args.repeats, "before"))
                 assert Path(rounds_b[-1]["code"]).is_relative_to(code), rounds_b[-1]["code"]
             rounds_a.append(run_child(after_code, recs_path, args.egos, args.repeats, "after"))
-            if after_code is not None:
-                assert Path(rounds_a[-1]["code"]).is_relative_to(after_code)
+            where = after_code if after_code is not None else ROOT
+            assert Path(rounds_a[-1]["code"]).is_relative_to(where), rounds_a[-1]["code"]
         before = merge_rounds(rounds_b) if rounds_b else None
         after = merge_rounds(rounds_a)
     text, rows = table(before, after)
