@@ -500,9 +500,16 @@ def plan_step(
             extra = world.unknown_cells(rp[view])
     nbs = inputs.neighbours
     if nbs:
-        pv = np.array([(n.pos_ned_m, n.vel_ned_m_s) for n in nbs], dtype=float)  # (N, 2, 3)
-        sa = np.array([(n.sigma_m, n.age_s) for n in nbs], dtype=float)
-        nb_pos, nb_vel, nb_sigma, nb_age = pv[:, 0, :dims], pv[:, 1, :dims], sa[:, 0], sa[:, 1]
+        # (N, 2, 3) by one concatenation of the (3,) vectors (np.array on a list of tuples of
+        # arrays walks them as nested sequences, ~4x slower), the scalars from float lists
+        vecs = []
+        for n in nbs:
+            vecs.append(n.pos_ned_m)
+            vecs.append(n.vel_ned_m_s)
+        pv = np.concatenate(vecs, dtype=float).reshape(len(nbs), 2, 3)
+        nb_pos, nb_vel = pv[:, 0, :dims], pv[:, 1, :dims]
+        nb_sigma = np.array([n.sigma_m for n in nbs], dtype=float)
+        nb_age = np.array([n.age_s for n in nbs], dtype=float)
         # one cell-sized box each: centre -/+ half a cell
         half = 0.5 * cfg.grid_resolution_m * _CORNERS[dims]
         boxes = np.concatenate([world.boxes_m, extra, nb_pos[:, None, :] + half])
@@ -540,9 +547,10 @@ def plan_step(
             min(max(cfg.climb_gain_per_s * (gl[2] - pl_[2]), -cfg.climb_max_m_s), cfg.climb_max_m_s)
         )
     v_des = np.array(vd)
-    out = v_des.copy()
     filtered, feasible, m = False, True, 0
-    if cfg.use_safety_filter:
+    if not cfg.use_safety_filter:
+        out = v_des.copy()
+    else:
         # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
         # their map points, inflated by the position sigma, would only add a stricter copy
         live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
@@ -561,8 +569,9 @@ def plan_step(
         v_safe, feasible, m = safety.project(
             v_des[:dims], A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active
         )
-        filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
-        out[:dims] = v_safe
+        vs = v_safe.tolist()
+        filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
+        out = np.array(vs + vd[dims:])
     new = PlannerState(g.copy(), path, idx, pf_new, (path, segs))
     info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
     return new, out, info

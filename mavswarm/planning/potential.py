@@ -243,7 +243,7 @@ def step_one(
             else:
                 e = x_arr - np.minimum(np.maximum(x_arr, lo), hi)
             if cfg.loss == "huber":
-                gk = np.clip(e, -delta, delta)
+                gk = np.minimum(np.maximum(e, -delta), delta)  # np.clip, without its wrapper
             elif cfg.loss == "mse":
                 gk = 2.0 * e
             elif cfg.loss == "logcosh":
