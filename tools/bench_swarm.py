@@ -39,6 +39,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -195,6 +196,35 @@ def stub(
                 proc.communicate()
 
 
+def collision_breakdown(
+    events: list[dict[str, Any]], control_s: dict[int, float]
+) -> dict[str, int]:
+    """Collision events by kind: drone-drone contacts (one per pair: the stub logs both
+    sides), box contacts, and of all those the ones where a vehicle involved was not yet
+    under its loop's control (``control_s``: sysid -> vehicle time the loop took control;
+    the stub's clock and the vehicles' boot time are the same clock)."""
+    pairs = boxes = takeoff = 0
+    seen: set[tuple[float, int, int]] = set()
+    for e in events:
+        if e.get("kind") != "collision":
+            continue
+        sid, other, t = int(e["system_id"]), str(e["value"]), float(e["t_s"])
+        ids = [sid]
+        if other.startswith("vehicle "):
+            j = int(other.split()[1])
+            key = (t, min(sid, j), max(sid, j))
+            if key in seen:
+                continue
+            seen.add(key)
+            ids.append(j)
+            pairs += 1
+        else:
+            boxes += 1
+        if any(not t >= control_s.get(k, math.inf) for k in ids):
+            takeoff += 1
+    return {"drone_drone": pairs, "box": boxes, "before_control": takeoff}
+
+
 def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict[str, Any]:
     """One closed-loop flight of ``n`` drones with one planner variant."""
     v = VARIANTS[variant]
@@ -228,6 +258,32 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=30)
     log = StubLog.read(log_path)
+    control_s = {r.sysid: r.t_control_s for r in rep.results}
+    if args.keep_logs:
+        keep = Path(args.keep_logs)
+        keep.mkdir(parents=True, exist_ok=True)
+        stem = f"{n}-{variant.replace('/', '_').replace('+', '_')}-seed{args.seed}"
+        shutil.copy(log_path, keep / f"{stem}.npz")
+        per_vehicle = [
+            {
+                "sysid": r.sysid,
+                "autopilot": r.autopilot,
+                "state": r.state.value,
+                "reason": r.reason,
+                "t_control_s": r.t_control_s,
+                "t_last_mapped_s": r.t_last_mapped_s,
+                "t_end_s": r.t_end_s,
+                "mapped": r.mapped,
+                "pois_assigned": r.pois_assigned,
+                "skipped": r.skipped,
+                "filter_changed": r.filter_changed,
+                "ticks": r.ticks,
+                "track_t_s": r.track_t_s,
+                "track_est_ned_m": r.track_est_ned_m,
+            }
+            for r in rep.results
+        ]
+        (keep / f"{stem}.json").write_text(json.dumps(per_vehicle, default=str) + "\n")
     sim_s = float(log.summary.get("sim_time_s", math.nan))
     errs = pose_errors(log, rep.results)
     lags = [x for r in rep.results for x in r.tick_lag_s]
@@ -241,6 +297,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "lower_bound_s": bound,
         "collisions": int(log.summary.get("collisions", -1)),
         "collision_events": [e for e in log.events if e.get("kind") == "collision"],
+        "collision_kinds": collision_breakdown(log.events, control_s),
         "min_separation_truth_m": log.min_separation_m(),
         **errs,
         "process_cpu_share": cpu / wall if wall > 0 else math.nan,
@@ -322,6 +379,12 @@ def main() -> int:
     ap.add_argument("--mavsdk-seconds", type=float, default=10.0)
     ap.add_argument("--skip", default="", help="comma list of tick,flight,mavsdk")
     ap.add_argument("--json", default=None, metavar="PATH")
+    ap.add_argument(
+        "--keep-logs",
+        default=None,
+        metavar="DIR",
+        help="keep each flight's stub log (.npz) and the loops' per-vehicle results (.json)",
+    )
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     sizes = [int(x) for x in args.sizes.split(",") if x]
