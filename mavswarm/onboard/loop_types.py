@@ -111,6 +111,12 @@ class LoopConfig:
     estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
     record_track: bool = True
     seed: int = 0
+    # the take-off the autopilot flies ends this high (m above home; None: at the cruise
+    # altitude): the loop takes control there and climbs to the cruise altitude itself, under
+    # the safety filter (the autopilot holds its own noisy GPS position while it climbs, and
+    # drones spawned a few metres apart drift into each other; VehicleLoop._take_off)
+    takeover_alt_m: float | None = 1.5
+    takeover_settle_s: float = 0.0  # vehicle time between "in the air" and the hand-over
 
     def __post_init__(self) -> None:
         for name in (
