@@ -280,6 +280,10 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
                 "ticks": r.ticks,
                 "track_t_s": r.track_t_s,
                 "track_est_ned_m": r.track_est_ned_m,
+                "track_sigma_m": r.track_sigma_m,
+                "track_cmd_ned_m_s": r.track_cmd_ned_m_s,
+                "tick_lag_s": r.tick_lag_s,
+                "min_neighbour_sep_m": r.min_neighbour_sep_m,
             }
             for r in rep.results
         ]

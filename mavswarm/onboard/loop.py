@@ -230,7 +230,6 @@ class VehicleLoop:
         self._crash: Exception | None = None
         self._alt_ok_since: float | None = None
         self._takeoff_sent_s = math.nan
-        self._climb_alt_m = 5.0  # the autopilot's take-off altitude (set before take-off)
         self._stream_since_s = math.inf  # PX4: zero-velocity setpoints streamed since
 
     # -- reporting ---------------------------------------------------------------------------
@@ -523,34 +522,32 @@ class VehicleLoop:
         self._home_ned = self.frame.to_ned(*self._home)
         alt = cfg.takeoff_alt_m or task.takeoff_alt_m or 5.0
         self._takeoff_alt_m = float(alt)
-        low = cfg.takeover_alt_m
-        self._climb_alt_m = float(min(alt, low)) if low is not None and low > 0 else float(alt)
         self._cruise_down_m = float(self._home_ned[2] - alt)
         self._emit(
             "state",
             f"task: {len(self._task)} PoI, then {self._finish}; take-off to "
-            f"{alt:g} m (the autopilot to {self._climb_alt_m:g} m); autopilot "
-            f"{self.result.autopilot}, mode {mode}",
+            f"{alt:g} m ({'taken over early' if cfg.takeover_early else 'by the autopilot'});"
+            f" autopilot {self.result.autopilot}, mode {mode}",
         )
 
     async def _take_off(self) -> None:
-        """Arm and take off to ``_climb_alt_m``: the autopilot flies this climb holding its own
-        GPS position, blind to the swarm, so by default it is a short one
-        (``takeover_alt_m``, 1.5 m) and the loop climbs the rest under its safety filter. The
-        drones spawn a few metres apart and each autopilot's hold drifts with its GPS error
-        (1.5 m sigma, correlated over seconds): a climb to 10 m by the autopilot brought
-        neighbours into contact (16 and 32 drones on the stub). ArduCopter: GUIDED take-off to
-        that height, handed over once in the air (velocity setpoints replace the take-off).
-        PX4: armed only; it lifts off in OFFBOARD under the loop's first setpoints."""
-        v, alt = self.v, self._climb_alt_m
+        """Arm and take off to the cruise altitude. An autopilot flies its take-off holding its
+        own GPS position, blind to the swarm: the drones spawn a few metres apart and each hold
+        drifts with its GPS error (1.5 m sigma, correlated over seconds); a climb to 10 m by
+        the autopilots brought neighbours into contact (16 and 32 drones on the stub). So with
+        ``takeover_early`` the loop takes control early and climbs the rest itself, under its
+        safety filter. ArduCopter: the GUIDED take-off is handed over ``takeover_after_s``
+        after its ack once the vehicle reports leaving the ground (velocity setpoints replace
+        the take-off); a short take-off does not work, it ends at once on a noisy altitude
+        (the stub's GPS altitude, 2.25 m sigma) and the vehicle, still on the ground, is
+        "landed" and disarms. PX4: armed only; it lifts off in OFFBOARD under the loop's first
+        setpoints (a short AUTO.TAKEOFF ends the same way, NAV_MC_ALT_RAD)."""
+        v, alt = self.v, self._takeoff_alt_m
         airborne = v.armed and self._relative_alt_m > 1.0
         self._takeoff_sent_s = self.clock.now()
-        low = self._climb_alt_m < self._takeoff_alt_m
+        low = self.cfg.takeover_early
         if v.autopilot == _PX4 and low and not airborne:
-            # PX4 takes off in OFFBOARD (a velocity setpoint that climbs lifts it off): a
-            # short AUTO.TAKEOFF ends at once on a noisy altitude (NAV_MC_ALT_RAD) and the
-            # vehicle, still on the ground, disarms; so arm here, stream zero velocity, and
-            # let _engage switch to OFFBOARD and the ticks climb straight up
+            # arm, stream zero velocity, let _engage switch to OFFBOARD and the ticks climb
             self._stream_since_s = self.clock.now()
             self.sender.set_velocity((0.0, 0.0, 0.0))
             await self._retry(v.arm)
@@ -611,30 +608,30 @@ class VehicleLoop:
             raise _Disarmed
         if self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             return False
-        low = self._climb_alt_m < self._takeoff_alt_m
+        low = self.cfg.takeover_early
         if self._alt_ok_since is None and low:
-            # a short take-off: hand over once in the air (the loop climbs the rest); PX4 once
-            # its take-off mode is over as well
-            if self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and (
-                self.v.autopilot != _PX4 or self.v.mode != "AUTO.TAKEOFF"
-            ):
-                self._alt_ok_since = now
-            return False
+            # hand over early in the climb (the loop climbs the rest): leaving the ground
+            leaving = self._landed_state in (
+                mav.MAV_LANDED_STATE_TAKEOFF,
+                mav.MAV_LANDED_STATE_IN_AIR,
+            )
+            return leaving and now - self._takeoff_sent_s >= self.cfg.takeover_after_s
         if self._alt_ok_since is None:
             if self.v.autopilot == _PX4:
                 reached = (
-                    self.v.mode != "AUTO.TAKEOFF" and self._relative_alt_m > 0.5 * self._climb_alt_m
+                    self.v.mode != "AUTO.TAKEOFF"
+                    and self._relative_alt_m > 0.5 * self._takeoff_alt_m
                 )
             else:
                 # or climbing for as long as 1 m/s would need, GPS noise or not
                 reached = self._landed_state == mav.MAV_LANDED_STATE_IN_AIR and (
-                    self._relative_alt_m >= self._climb_alt_m - 1.0
-                    or now - self._takeoff_sent_s > self._climb_alt_m / 1.0 + 2.0
+                    self._relative_alt_m >= self._takeoff_alt_m - 1.0
+                    or now - self._takeoff_sent_s > self._takeoff_alt_m / 1.0 + 2.0
                 )
             if reached:
                 self._alt_ok_since = now
             return False
-        return now - self._alt_ok_since >= (self.cfg.takeover_settle_s if low else 1.0)
+        return now - self._alt_ok_since >= 1.0
 
     async def _engage(self) -> None:
         v = self.v

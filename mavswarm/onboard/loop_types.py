@@ -111,12 +111,13 @@ class LoopConfig:
     estimator: est.EstimatorConfig = field(default_factory=est.EstimatorConfig)
     record_track: bool = True
     seed: int = 0
-    # the take-off the autopilot flies ends this high (m above home; None: at the cruise
-    # altitude): the loop takes control there and climbs to the cruise altitude itself, under
-    # the safety filter (the autopilot holds its own noisy GPS position while it climbs, and
-    # drones spawned a few metres apart drift into each other; VehicleLoop._take_off)
-    takeover_alt_m: float | None = 1.5
-    takeover_settle_s: float = 0.0  # vehicle time between "in the air" and the hand-over
+    # take control early in the climb and climb to the cruise altitude under the safety filter
+    # (the autopilot holds its own noisy GPS position while it climbs by itself, and drones
+    # spawned a few metres apart drift into each other; VehicleLoop._take_off): ArduCopter is
+    # handed over ``takeover_after_s`` after its take-off's ack once it reports leaving the
+    # ground, PX4 lifts off in OFFBOARD. False: the autopilots fly the whole climb
+    takeover_early: bool = True
+    takeover_after_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in (
