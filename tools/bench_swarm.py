@@ -197,13 +197,18 @@ def stub(
 
 
 def collision_breakdown(
-    events: list[dict[str, Any]], control_s: dict[int, float]
+    events: list[dict[str, Any]],
+    control_s: dict[int, float],
+    task_done_s: dict[int, float] | None = None,
 ) -> dict[str, int]:
     """Collision events by kind: drone-drone contacts (one per pair: the stub logs both
     sides), box contacts, and of all those the ones where a vehicle involved was not yet
     under its loop's control (``control_s``: sysid -> vehicle time the loop took control;
-    the stub's clock and the vehicles' boot time are the same clock)."""
-    pairs = boxes = takeoff = 0
+    the stub's clock and the vehicles' boot time are the same clock) and the ones where a
+    vehicle involved had mapped its last PoI (``task_done_s``) and was on its way home or
+    landing."""
+    done = task_done_s or {}
+    pairs = boxes = takeoff = homing = 0
     seen: set[tuple[float, int, int]] = set()
     for e in events:
         if e.get("kind") != "collision":
@@ -222,7 +227,9 @@ def collision_breakdown(
             boxes += 1
         if any(not t >= control_s.get(k, math.inf) for k in ids):
             takeoff += 1
-    return {"drone_drone": pairs, "box": boxes, "before_control": takeoff}
+        if any(t >= done.get(k, math.inf) for k in ids):
+            homing += 1
+    return {"drone_drone": pairs, "box": boxes, "before_control": takeoff, "homing": homing}
 
 
 def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict[str, Any]:
@@ -301,7 +308,15 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "lower_bound_s": bound,
         "collisions": int(log.summary.get("collisions", -1)),
         "collision_events": [e for e in log.events if e.get("kind") == "collision"],
-        "collision_kinds": collision_breakdown(log.events, control_s),
+        "collision_kinds": collision_breakdown(
+            log.events,
+            control_s,
+            {
+                r.sysid: r.t_last_mapped_s
+                for r in rep.results
+                if r.t_last_mapped_s == r.t_last_mapped_s
+            },
+        ),
         "min_separation_truth_m": log.min_separation_m(),
         **errs,
         "process_cpu_share": cpu / wall if wall > 0 else math.nan,
