@@ -243,7 +243,13 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         planner=v.get("planner", "potential"),
         use_safety_filter=v["filter"],
     )
-    cfg = LoopConfig(gamma_m=1.0, planner=planner, use_filter=not v["raw"], record_track=True)
+    cfg = LoopConfig(
+        gamma_m=1.0,
+        planner=planner,
+        use_filter=not v["raw"],
+        record_track=True,
+        takeover_early=args.takeover_early,
+    )
     bound = lower_bound_s(doc, args.policy, planner.speed_m_s)
     load0 = os.getloadavg()[0]
     stub_w0 = time.monotonic()
@@ -398,6 +404,11 @@ def main() -> int:
     ap.add_argument("--mavsdk-seconds", type=float, default=10.0)
     ap.add_argument("--skip", default="", help="comma list of tick,flight,mavsdk")
     ap.add_argument("--json", default=None, metavar="PATH")
+    ap.add_argument(
+        "--takeover-early",
+        action="store_true",
+        help="the loops take control early in the climb (LoopConfig.takeover_early)",
+    )
     ap.add_argument(
         "--keep-logs",
         default=None,

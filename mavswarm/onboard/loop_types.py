@@ -115,8 +115,10 @@ class LoopConfig:
     # (the autopilot holds its own noisy GPS position while it climbs by itself, and drones
     # spawned a few metres apart drift into each other; VehicleLoop._take_off): ArduCopter is
     # handed over ``takeover_after_s`` after its take-off's ack once it reports leaving the
-    # ground, PX4 lifts off in OFFBOARD. False: the autopilots fly the whole climb
-    takeover_early: bool = True
+    # ground, PX4 lifts off in OFFBOARD. Off by default: with 32 drones on one 2-core machine
+    # every loop took control within seconds, in the spawn cluster, and the process fell
+    # seconds behind (PX4s left OFFBOARD, every loop lost its link; docs/onboard-estimation.md)
+    takeover_early: bool = False
     takeover_after_s: float = 1.0
 
     def __post_init__(self) -> None:

@@ -29,7 +29,7 @@ async def test_the_loop_takes_over_low_and_climbs_both_autopilots(tmp_path: Path
     with stub_process(tmp_path, doc, speedup=2.0, gps_noise_m=1.5) as stub:
         s = load_scenario(stub.scenario_path)
         hub = LocalHub()
-        cfg = LoopConfig()
+        cfg = LoopConfig(takeover_early=True)
         world = pl.PlannerWorld.from_scenario(s, cfg.planner)
         async with connect(stub.gcs_url) as conn:
             handles = sorted(await conn.wait_vehicles(2, timeout_s=10), key=lambda h: h.sysid)
