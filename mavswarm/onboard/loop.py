@@ -638,7 +638,8 @@ class VehicleLoop:
         if v.autopilot == _PX4:
             # PX4 enters OFFBOARD only with a live setpoint stream: hold still for a while
             self.sender.set_velocity((0.0, 0.0, 0.0))
-            streamed = self.clock.now() - self._stream_since_s
+            # (streaming since the take-off with takeover_early; else from now)
+            streamed = max(0.0, self.clock.now() - self._stream_since_s)
             if streamed < self.cfg.offboard_warmup_s:
                 await self._stream_for(self.cfg.offboard_warmup_s - streamed)
             for attempt in range(3):
