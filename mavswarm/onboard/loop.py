@@ -851,9 +851,14 @@ class VehicleLoop:
         if lag > cfg.stale_pose_s:
             velocity = np.zeros(3)
             self.result.stale_ticks += 1
-        if self.v.autopilot == _PX4 and self._landed_state in (
-            mav.MAV_LANDED_STATE_ON_GROUND,
-            mav.MAV_LANDED_STATE_TAKEOFF,
+        if (
+            cfg.takeover_early
+            and self.v.autopilot == _PX4
+            and self._landed_state
+            in (
+                mav.MAV_LANDED_STATE_ON_GROUND,
+                mav.MAV_LANDED_STATE_TAKEOFF,
+            )
         ):
             # lifting off in OFFBOARD (see _take_off): straight up until the vehicle reports
             # itself in the air, no dragging along the ground
