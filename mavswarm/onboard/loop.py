@@ -80,7 +80,7 @@ from mavswarm.onboard.loop_types import (
 )
 from mavswarm.onboard.setpoints import SetpointSender, VehicleClock, velocity_sender
 from mavswarm.onboard.takeover import split_swarm
-from mavswarm.onboard.task import LocalFrame, Task, task_from_mission
+from mavswarm.onboard.task import LocalFrame, Task, arrival_radius_m, task_from_mission
 from mavswarm.onboard.telemetry_hub import TelemetryHub
 from mavswarm.scenario import Home
 
@@ -199,6 +199,7 @@ class VehicleLoop:
         self._unexplained = np.zeros((0, 3))  # this tick's range returns no box explains
         self._last_nb: dict[int, pl.Neighbour] = {}  # each neighbour's last pose
         self._blocked_since: float | None = None
+        self._deferred: set[tuple[float, float, float]] = set()  # PoI (geo) deferred once
         self._blocked_best_m = math.inf
         self._plan_state: pl.PlannerState | None = None
         self._pos = np.zeros(3)
@@ -932,8 +933,52 @@ class VehicleLoop:
         return self._task.pop(k), self._task_geo.pop(k)
 
     def _check_arrival(self, pos: FloatArray, t: float) -> list[tuple[float, float, float]]:
+        """Map the current PoI when the estimate ``pos`` is within the arrival radius:
+        ``gamma_m`` less a margin for the estimate's own error
+        (:func:`~mavswarm.onboard.task.arrival_radius_m` with this tick's sigma: the horizontal
+        one the planner uses, integrity bound included, and the filter's vertical one, or the
+        raw fix's accuracies without the filter), so that the vehicle itself, not only its
+        estimate, comes within ``gamma_m``.
+
+        An estimate whose 1-sigma radius exceeds ``arrival_defer_sigma_frac * gamma_m`` cannot
+        tell whether the vehicle is within ``gamma_m`` at all (the GPS-only filter just after
+        take-off, before any range scan sees the map). Such an arrival is **deferred** once per
+        PoI when another PoI is left: the PoI moves behind the next one, to be mapped on the way
+        back when the estimate is better; otherwise it is mapped with the bounded margin."""
+        cfg = self.cfg
+        if cfg.use_filter and self._est is not None:
+            sigma_v = math.sqrt(max(float(self._est.P[2, 2]), 0.0))
+        else:
+            h_acc = self._raw_sigma
+            sigma_v = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
+        radius = arrival_radius_m(
+            cfg.gamma_m,
+            self._sigma,
+            sigma_v,
+            sigma_k=cfg.arrival_sigma_k,
+            max_frac=cfg.arrival_margin_max_frac,
+        )
+        sigma_3d = math.hypot(self._sigma, sigma_v)
         newly: list[tuple[float, float, float]] = []
-        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= self.cfg.gamma_m:
+        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= radius:
+            g0 = self._task_geo[0]
+            if (
+                sigma_3d > cfg.arrival_defer_sigma_frac * cfg.gamma_m
+                and len(self._task) > 1
+                and g0 not in self._deferred
+            ):
+                self._deferred.add(g0)
+                self._task[0], self._task[1] = self._task[1], self._task[0]
+                self._task_geo[0], self._task_geo[1] = self._task_geo[1], g0
+                self._plan_state = None
+                self._blocked_since = None
+                p = self._task[1]
+                self._emit(
+                    "deferred",
+                    f"PoI ({p[0]:.1f}, {p[1]:.1f}) deferred behind the next one: "
+                    f"position sigma {sigma_3d:.2f} m",
+                )
+                continue
             p, g = self._pop_entry(0)
             self.result.mapped.append((t, (float(p[0]), float(p[1]), float(p[2]))))
             self.result.t_last_mapped_s = t

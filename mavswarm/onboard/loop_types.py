@@ -82,7 +82,16 @@ PX4_TAKEOVER_MODES = frozenset(
 class LoopConfig:
     """Settings of one vehicle's loop (times in vehicle seconds unless named ``_wall_s``)."""
 
-    gamma_m: float = 1.0  # a PoI is mapped when the estimated position is this close
+    # a PoI is reached when the vehicle is within gamma_m of it; the loop counts it mapped
+    # when its estimate is within gamma_m less a margin for the estimate's error:
+    # arrival_sigma_k times its 1-sigma 3D radius, at most arrival_margin_max_frac * gamma_m
+    # (mavswarm.onboard.task.arrival_radius_m)
+    gamma_m: float = 1.0
+    arrival_sigma_k: float = 1.0
+    arrival_margin_max_frac: float = 0.5
+    # an estimate with a 1-sigma radius above this * gamma_m defers the PoI once (behind the
+    # next one) instead of mapping it (VehicleLoop._check_arrival)
+    arrival_defer_sigma_frac: float = 1.0
     setpoint_rate_hz: float = 20.0
     offboard_warmup_s: float = 1.5  # PX4: setpoints streamed before asking for OFFBOARD
     stale_pose_s: float = 1.0  # no position for this long: command zero velocity
@@ -129,9 +138,17 @@ class LoopConfig:
             "link_lost_s",
             "neighbour_max_age_s",
             "preflight_wait_s",
+            "arrival_defer_sigma_frac",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
+        if self.arrival_sigma_k < 0:
+            raise ValueError(f"LoopConfig.arrival_sigma_k must be >= 0, got {self.arrival_sigma_k}")
+        if not 0 <= self.arrival_margin_max_frac < 1:
+            raise ValueError(
+                "LoopConfig.arrival_margin_max_frac must lie in [0, 1), got "
+                f"{self.arrival_margin_max_frac}"
+            )
 
 
 @dataclass(frozen=True)
@@ -140,7 +157,7 @@ class LoopEvent:
 
     sysid: int
     t_s: float  # vehicle time
-    kind: str  # "state", "mapped", "skipped", "takeover", "warning"
+    kind: str  # "state", "mapped", "deferred", "skipped", "takeover", "warning"
     text: str
 
 

@@ -8,6 +8,7 @@ the ``_INT`` coordinate encoding), MAV_CMD_NAV_WAYPOINT / NAV_RETURN_TO_LAUNCH /
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -92,3 +93,26 @@ def task_from_mission(
             sysid, "no-mission", f"the vehicle's mission ({len(items)} items) has no NAV_WAYPOINT"
         )
     return Task(tuple(pois), takeoff, finish)
+
+
+def arrival_radius_m(
+    gamma_m: float, sigma_h_m: float, sigma_v_m: float, *, sigma_k: float, max_frac: float
+) -> float:
+    """How close the *estimated* position must come to a PoI to count it mapped.
+
+    A PoI is reached when the true position is within ``gamma_m`` of it (3D). The loop only
+    knows its estimate, which is off by about the 1-sigma radius ``hypot(sigma_h_m,
+    sigma_v_m)`` (horizontal radius, vertical sigma). Requiring the estimate to be within
+    ``gamma_m - margin`` with ``margin = sigma_k * radius`` leaves that much room for the
+    error (by the triangle inequality the truth is then within ``gamma_m`` whenever the error
+    is within the margin). The margin is bounded by ``max_frac * gamma_m`` so that a poor
+    estimate (the raw fix, a filter just after a reset) asks for a closer approach, never for
+    an impossible one. A non-finite sigma counts as the bound."""
+    if not 0.0 <= max_frac < 1.0:
+        raise ValueError(f"max_frac must lie in [0, 1), got {max_frac}")
+    if sigma_k < 0.0:
+        raise ValueError(f"sigma_k must be >= 0, got {sigma_k}")
+    bound = max_frac * gamma_m
+    radius = math.hypot(sigma_h_m, sigma_v_m)
+    margin = min(sigma_k * radius, bound) if math.isfinite(radius) else bound
+    return gamma_m - margin
