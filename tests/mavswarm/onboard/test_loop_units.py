@@ -1,25 +1,28 @@
 """Pure pieces of the onboard loop: the mission -> task reading, the vehicle clock, the setpoint
-sender and its message, frames, mapped-PoI counting (no simulator)."""
+sender and its message, frames, mapped-PoI counting, the arrival rule (no simulator)."""
 
 from __future__ import annotations
 
 import asyncio
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.missions import build_mission
-from mavswarm.onboard.bus import MappedMsg
+from mavswarm.onboard.bus import LocalBus, LocalHub, MappedMsg
 from mavswarm.onboard.fly import count_mapped
-from mavswarm.onboard.loop import LocalFrame, PreflightRefused, task_from_mission
+from mavswarm.onboard.loop import LocalFrame, PreflightRefused, VehicleLoop, task_from_mission
+from mavswarm.onboard.loop_types import LoopConfig, LoopEvent
 from mavswarm.onboard.setpoints import (
     VELOCITY_ONLY_MASK,
     SetpointSender,
     VehicleClock,
     velocity_sender,
 )
+from mavswarm.onboard.task import arrival_radius_m
 from mavswarm.scenario import Home, parse_scenario
 
 HOME = Home(47.397742, 8.545594, 488.0)
@@ -132,3 +135,89 @@ def test_frame_round_trip_and_mapped_counting() -> None:
     assert count_mapped(s, [near], gamma_m=1.0) == 1
     assert count_mapped(s, [near], gamma_m=0.2) == 0
     assert count_mapped(s, [], gamma_m=1.0) == 0
+
+
+def test_arrival_radius_leaves_room_for_the_estimate_error() -> None:
+    # a small sigma: gamma less k times the 3D radius
+    assert arrival_radius_m(1.0, 0.3, 0.4, sigma_k=1.0, max_frac=0.5) == pytest.approx(0.5)
+    assert arrival_radius_m(1.0, 0.06, 0.08, sigma_k=1.0, max_frac=0.5) == pytest.approx(0.9)
+    assert arrival_radius_m(2.0, 0.06, 0.08, sigma_k=2.0, max_frac=0.5) == pytest.approx(1.8)
+    # a poor estimate asks for a closer approach, never an impossible one
+    assert arrival_radius_m(1.0, 1.5, 2.0, sigma_k=1.0, max_frac=0.5) == pytest.approx(0.5)
+    assert arrival_radius_m(1.0, math.inf, 0.1, sigma_k=1.0, max_frac=0.3) == pytest.approx(0.7)
+    assert arrival_radius_m(1.0, math.nan, 0.1, sigma_k=1.0, max_frac=0.3) == pytest.approx(0.7)
+    # k = 0: the plain gamma rule
+    assert arrival_radius_m(1.0, 0.5, 0.5, sigma_k=0.0, max_frac=0.5) == 1.0
+    with pytest.raises(ValueError, match="max_frac"):
+        arrival_radius_m(1.0, 0.1, 0.1, sigma_k=1.0, max_frac=1.0)
+    with pytest.raises(ValueError, match="sigma_k"):
+        arrival_radius_m(1.0, 0.1, 0.1, sigma_k=-1.0, max_frac=0.5)
+    with pytest.raises(ValueError, match="arrival_margin_max_frac"):
+        LoopConfig(arrival_margin_max_frac=1.5)
+    with pytest.raises(ValueError, match="arrival_sigma_k"):
+        LoopConfig(arrival_sigma_k=-0.5)
+
+
+def _arrival_loop(pois: list[tuple[float, float, float]]) -> tuple[VehicleLoop, list[LoopEvent]]:
+    """A loop with a fake vehicle (no link) and a task of ``pois`` (NED), on the raw fix so
+    that the test sets the sigma it arrives with."""
+    vehicle = SimpleNamespace(
+        sysid=1,
+        compid=1,
+        autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        conn=SimpleNamespace(node=SimpleNamespace(send=lambda *a, **k: None)),
+    )
+    events: list[LoopEvent] = []
+    loop = VehicleLoop(
+        vehicle,  # type: ignore[arg-type]
+        LocalBus(LocalHub(), "test", 1, lost_after_s=3.0),
+        cfg=LoopConfig(use_filter=False),
+        frame=LocalFrame(HOME),
+        on_event=events.append,
+    )
+    loop._task = [np.array(p, dtype=float) for p in pois]
+    loop._task_geo = [(float(k), 0.0, 0.0) for k in range(len(pois))]  # labels only
+    return loop, events
+
+
+def _set_sigma(loop: VehicleLoop, h_m: float, v_m: float) -> None:
+    loop._sigma = loop._raw_sigma = h_m
+    loop._v_acc_m = v_m
+
+
+def test_check_arrival_maps_only_within_the_sigma_margin() -> None:
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0), (8.0, 0.0, -10.0)])
+    _set_sigma(loop, 0.18, 0.24)  # a 3D radius of 0.3 m: map within 0.7 m
+    assert loop._check_arrival(np.array([0.8, 0.0, -10.0]), 1.0) == []
+    assert len(loop._task) == 2
+    assert loop._check_arrival(np.array([0.65, 0.0, -10.0]), 2.0) == [(0.0, 0.0, 0.0)]
+    assert [tuple(p) for p in loop._task] == [(8.0, 0.0, -10.0)]
+    assert loop.result.mapped == [(2.0, (0.0, 0.0, -10.0))]
+
+
+def test_check_arrival_defers_a_poi_the_estimate_cannot_judge_once() -> None:
+    loop, events = _arrival_loop([(0.0, 0.0, -10.0), (8.0, 0.0, -10.0)])
+    _set_sigma(loop, 1.5, 2.0)  # the GPS alone: a 3D radius of 2.5 m > gamma
+    at_first = np.array([0.2, 0.0, -10.0])
+    assert loop._check_arrival(at_first, 1.0) == []
+    assert [g[0] for g in loop._task_geo] == [1.0, 0.0]  # behind the next one
+    assert [tuple(p) for p in loop._task] == [(8.0, 0.0, -10.0), (0.0, 0.0, -10.0)]
+    assert [e.kind for e in events] == ["deferred"]
+    # the next one, still with a poor estimate: deferred in turn (a PoI only once)
+    assert loop._check_arrival(np.array([8.1, 0.0, -10.0]), 2.0) == []
+    assert [g[0] for g in loop._task_geo] == [0.0, 1.0]
+    # back at the first: it was deferred already, so it is mapped (within the bounded margin)
+    assert loop._check_arrival(np.array([0.6, 0.0, -10.0]), 3.0) == []
+    assert loop._check_arrival(at_first, 4.0) == [(0.0, 0.0, 0.0)]
+    # the last PoI is never deferred
+    assert loop._check_arrival(np.array([8.1, 0.0, -10.0]), 5.0) == [(1.0, 0.0, 0.0)]
+    assert loop._task == []
+    assert len(loop.result.mapped) == 2
+    assert [e.kind for e in events] == ["deferred", "deferred", "mapped", "mapped"]
+
+
+def test_check_arrival_maps_at_once_with_a_good_estimate() -> None:
+    loop, events = _arrival_loop([(0.0, 0.0, -10.0), (8.0, 0.0, -10.0)])
+    _set_sigma(loop, 0.06, 0.08)  # range-aided: map within 0.9 m, nothing deferred
+    assert loop._check_arrival(np.array([0.85, 0.0, -10.0]), 1.0) == [(0.0, 0.0, 0.0)]
+    assert [e.kind for e in events] == ["mapped"]
