@@ -940,11 +940,13 @@ class VehicleLoop:
         raw fix's accuracies without the filter), so that the vehicle itself, not only its
         estimate, comes within ``gamma_m``.
 
-        An estimate whose 1-sigma radius exceeds ``arrival_defer_sigma_frac * gamma_m`` cannot
-        tell whether the vehicle is within ``gamma_m`` at all (the GPS-only filter just after
-        take-off, before any range scan sees the map). Such an arrival is **deferred** once per
-        PoI when another PoI is left: the PoI moves behind the next one, to be mapped on the way
-        back when the estimate is better; otherwise it is mapped with the bounded margin."""
+        An estimate whose horizontal 1-sigma radius exceeds ``arrival_defer_sigma_frac *
+        gamma_m`` cannot tell whether the vehicle is within ``gamma_m`` at all (the GPS-only
+        filter just after take-off, before any range scan sees the map). Such an arrival is
+        **deferred** once per PoI when another PoI is left: the PoI moves behind the next one,
+        to be mapped on the way back when the range rows have improved the estimate; otherwise
+        it is mapped with the bounded margin. Only the horizontal sigma defers: nothing on the
+        way improves the vertical one (GPS and the true vertical velocity only)."""
         cfg = self.cfg
         if cfg.use_filter and self._est is not None:
             sigma_v = math.sqrt(max(float(self._est.P[2, 2]), 0.0))
@@ -958,12 +960,11 @@ class VehicleLoop:
             sigma_k=cfg.arrival_sigma_k,
             max_frac=cfg.arrival_margin_max_frac,
         )
-        sigma_3d = math.hypot(self._sigma, sigma_v)
         newly: list[tuple[float, float, float]] = []
         while self._task and float(np.linalg.norm(self._task[0] - pos)) <= radius:
             g0 = self._task_geo[0]
             if (
-                sigma_3d > cfg.arrival_defer_sigma_frac * cfg.gamma_m
+                self._sigma > cfg.arrival_defer_sigma_frac * cfg.gamma_m
                 and len(self._task) > 1
                 and g0 not in self._deferred
             ):
@@ -976,7 +977,7 @@ class VehicleLoop:
                 self._emit(
                     "deferred",
                     f"PoI ({p[0]:.1f}, {p[1]:.1f}) deferred behind the next one: "
-                    f"position sigma {sigma_3d:.2f} m",
+                    f"horizontal position sigma {self._sigma:.2f} m",
                 )
                 continue
             p, g = self._pop_entry(0)

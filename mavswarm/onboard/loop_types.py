@@ -89,8 +89,8 @@ class LoopConfig:
     gamma_m: float = 1.0
     arrival_sigma_k: float = 1.0
     arrival_margin_max_frac: float = 0.5
-    # an estimate with a 1-sigma radius above this * gamma_m defers the PoI once (behind the
-    # next one) instead of mapping it (VehicleLoop._check_arrival)
+    # an estimate with a horizontal 1-sigma radius above this * gamma_m defers the PoI once
+    # (behind the next one) instead of mapping it (VehicleLoop._check_arrival)
     arrival_defer_sigma_frac: float = 1.0
     setpoint_rate_hz: float = 20.0
     offboard_warmup_s: float = 1.5  # PX4: setpoints streamed before asking for OFFBOARD

@@ -217,7 +217,13 @@ def test_check_arrival_defers_a_poi_the_estimate_cannot_judge_once() -> None:
 
 
 def test_check_arrival_maps_at_once_with_a_good_estimate() -> None:
-    loop, events = _arrival_loop([(0.0, 0.0, -10.0), (8.0, 0.0, -10.0)])
+    loop, events = _arrival_loop([(0.0, 0.0, -10.0), (8.0, 0.0, -10.0), (16.0, 0.0, -10.0)])
     _set_sigma(loop, 0.06, 0.08)  # range-aided: map within 0.9 m, nothing deferred
     assert loop._check_arrival(np.array([0.85, 0.0, -10.0]), 1.0) == [(0.0, 0.0, 0.0)]
     assert [e.kind for e in events] == ["mapped"]
+    # a poor vertical sigma alone asks for the closer approach but defers nothing (nothing
+    # on the way improves it)
+    _set_sigma(loop, 0.06, 1.5)
+    assert loop._check_arrival(np.array([8.6, 0.0, -10.0]), 2.0) == []
+    assert loop._check_arrival(np.array([8.45, 0.0, -10.0]), 3.0) == [(1.0, 0.0, 0.0)]
+    assert [e.kind for e in events] == ["mapped", "mapped"]
