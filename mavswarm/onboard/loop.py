@@ -217,6 +217,7 @@ class VehicleLoop:
         self._finish = "rtl"
         self._home_ned = np.zeros(3)
         self._cruise_down_m = -5.0
+        self._descent_goal: FloatArray | None = None  # the loop's own descent before LAND
         # control
         self._control_mode: str | None = None
         self._expect_mode_change = False
@@ -912,21 +913,37 @@ class VehicleLoop:
             return self._task[0]
         if self.state is LoopState.FLYING:
             # every PoI done: the mission's end
-            self.result.t_last_mapped_s = self.result.t_last_mapped_s
             if self._finish == "rtl":
                 self.state = self.result.state = LoopState.RETURNING
                 self._emit("state", "returning home under the planner")
                 asyncio.get_running_loop().create_task(self._publish_state())
-            else:
+            elif self._descent_goal is None and not self._start_descent(self._pos[:2]):
+                return None
+        if self._descent_goal is not None:
+            # the loop's own descent (LoopConfig.land_handover_alt_m), then the autopilot's LAND
+            if float(self._pos[2]) >= float(self._descent_goal[2]) - 0.5:
                 self.state = self.result.state = LoopState.LANDING
                 return None
+            return self._descent_goal
         if self.state is LoopState.RETURNING:
             home = np.array([self._home_ned[0], self._home_ned[1], self._cruise_down_m])
             if float(np.linalg.norm(self._pos[:2] - home[:2])) <= self.cfg.gamma_m:
-                self.state = self.result.state = LoopState.LANDING
-                return None
+                return self._descent_goal if self._start_descent(home[:2]) else None
             return home
         return None
+
+    def _start_descent(self, over_ne_m: FloatArray) -> bool:
+        """Begin the loop's descent over ``over_ne_m`` (True), or hand over to LAND at once when
+        ``land_handover_alt_m`` is 0 (False). The height is above home's ground (a flat-ground
+        assumption, as the autopilots' own relative altitudes make)."""
+        h = self.cfg.land_handover_alt_m
+        if not h > 0:
+            self.state = self.result.state = LoopState.LANDING
+            return False
+        n, e = float(over_ne_m[0]), float(over_ne_m[1])
+        self._descent_goal = np.array([n, e, float(self._home_ned[2]) - h])
+        self._emit("state", f"descending to {h:g} m under the planner before landing")
+        return True
 
     def _pop_entry(self, k: int) -> tuple[FloatArray, tuple[float, float, float]]:
         self._extra.discard(id(self._task[k]))

@@ -129,6 +129,12 @@ class LoopConfig:
     # seconds behind (PX4s left OFFBOARD, every loop lost its link; docs/onboard-estimation.md)
     takeover_early: bool = False
     takeover_after_s: float = 1.0
+    # the mission's end: the loop itself descends to this height above the landing point
+    # (home for RTL, the last PoI for LAND), under the planner and the safety filter, before
+    # the autopilot's LAND takes over; an autopilot descending from cruise holds its own noisy
+    # GPS position for the whole descent and drifts into neighbours landing next to it
+    # (16-drone bench: 3.5 m drift in a 6 s AUTO.LAND). 0: hand over at cruise altitude
+    land_handover_alt_m: float = 3.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -148,6 +154,11 @@ class LoopConfig:
             raise ValueError(
                 "LoopConfig.arrival_margin_max_frac must lie in [0, 1), got "
                 f"{self.arrival_margin_max_frac}"
+            )
+        if not (math.isfinite(self.land_handover_alt_m) and self.land_handover_alt_m >= 0):
+            raise ValueError(
+                f"LoopConfig.land_handover_alt_m must be a finite number >= 0, "
+                f"got {self.land_handover_alt_m}"
             )
 
 

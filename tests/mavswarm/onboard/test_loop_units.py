@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -15,7 +16,7 @@ from mavswarm.missions import build_mission
 from mavswarm.onboard.bus import LocalBus, LocalHub, MappedMsg
 from mavswarm.onboard.fly import count_mapped
 from mavswarm.onboard.loop import LocalFrame, PreflightRefused, VehicleLoop, task_from_mission
-from mavswarm.onboard.loop_types import LoopConfig, LoopEvent
+from mavswarm.onboard.loop_types import LoopConfig, LoopEvent, LoopState
 from mavswarm.onboard.setpoints import (
     VELOCITY_ONLY_MASK,
     SetpointSender,
@@ -227,3 +228,51 @@ def test_check_arrival_maps_at_once_with_a_good_estimate() -> None:
     assert loop._check_arrival(np.array([8.6, 0.0, -10.0]), 2.0) == []
     assert loop._check_arrival(np.array([8.45, 0.0, -10.0]), 3.0) == [(1.0, 0.0, 0.0)]
     assert [e.kind for e in events] == ["mapped", "mapped"]
+
+
+def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
+    loop, events = _arrival_loop([])
+    loop.state = LoopState.RETURNING
+    loop._home_ned = np.array([4.0, 2.0, 0.0])
+    loop._cruise_down_m = -10.0
+    # on the way home: home at cruise altitude
+    loop._pos = np.array([20.0, 2.0, -10.0])
+    assert np.allclose(loop._current_goal(), [4.0, 2.0, -10.0])
+    # over home: the goal drops to land_handover_alt_m (3 m) over the point reached
+    loop._pos = np.array([4.5, 2.2, -10.0])
+    assert np.allclose(loop._current_goal(), [4.0, 2.0, -3.0])
+    assert loop.state is LoopState.RETURNING
+    assert events[-1].kind == "state"
+    assert "descending" in events[-1].text
+    # still high, pushed aside: the descent goal stays
+    loop._pos = np.array([6.0, 2.0, -6.0])
+    assert np.allclose(loop._current_goal(), [4.0, 2.0, -3.0])
+    # within 0.5 m of the hand-over height: the autopilot's LAND takes over
+    loop._pos = np.array([4.2, 2.0, -3.4])
+    assert loop._current_goal() is None
+    assert loop.state is LoopState.LANDING
+
+
+def test_a_land_finish_descends_where_the_last_poi_was_mapped() -> None:
+    loop, _ = _arrival_loop([])
+    loop.state = LoopState.FLYING
+    loop._finish = "land"
+    loop._home_ned = np.array([0.0, 0.0, 0.0])
+    loop._pos = np.array([12.0, -3.0, -10.0])
+    assert np.allclose(loop._current_goal(), [12.0, -3.0, -3.0])
+    loop._pos = np.array([12.0, -3.0, -2.9])
+    assert loop._current_goal() is None
+    assert loop.state is LoopState.LANDING
+
+
+def test_land_handover_zero_lands_from_cruise_as_before() -> None:
+    loop, _ = _arrival_loop([])
+    loop.cfg = replace(loop.cfg, land_handover_alt_m=0.0)
+    loop.state = LoopState.RETURNING
+    loop._home_ned = np.array([4.0, 2.0, 0.0])
+    loop._cruise_down_m = -10.0
+    loop._pos = np.array([4.5, 2.2, -10.0])
+    assert loop._current_goal() is None
+    assert loop.state is LoopState.LANDING
+    with pytest.raises(ValueError, match="land_handover_alt_m"):
+        LoopConfig(land_handover_alt_m=-1.0)
