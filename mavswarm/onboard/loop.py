@@ -53,6 +53,7 @@ import asyncio
 import contextlib
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -218,6 +219,8 @@ class VehicleLoop:
         self._home_ned = np.zeros(3)
         self._cruise_down_m = -5.0
         self._descent_goal: FloatArray | None = None  # the loop's own descent before LAND
+        self._tick_gaps: deque[float] = deque(maxlen=10)  # vehicle s between recent ticks
+        self._last_tick_t = math.nan
         # control
         self._control_mode: str | None = None
         self._expect_mode_change = False
@@ -829,6 +832,12 @@ class VehicleLoop:
         # plan from where the vehicle will be by then (and the neighbours with it)
         lag = self.clock.now() - t
         lead = cfg.actuation_lag_s + min(max(lag, 0.0), cfg.stale_pose_s)
+        # this command stays until the next tick: as long as the recent intervals, when the
+        # loop falls behind (a busy process skips to the newest position)
+        if math.isfinite(self._last_tick_t) and t > self._last_tick_t:
+            self._tick_gaps.append(t - self._last_tick_t)
+        self._last_tick_t = t
+        hold = min(max(self._tick_gaps, default=0.0), cfg.stale_pose_s)
         if goal is None:
             velocity = np.zeros(3)
         else:
@@ -840,6 +849,7 @@ class VehicleLoop:
                 goal_ned_m=goal,
                 range_points_ned_m=ranges,
                 neighbours=ahead,
+                hold_s=hold,
             )
             if self._plan_state is None:
                 self._plan_state = pl.PlannerState()

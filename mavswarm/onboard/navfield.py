@@ -65,6 +65,7 @@ from mavswarm.onboard.planner import (
     PlannerState,
     PlannerWorld,
     _binding_radius_m,
+    held_config,
 )
 from mavswarm.planning.wavefront import Grid
 
@@ -343,7 +344,7 @@ def step(
     del rng  # deterministic: the stall breaker turns, it does not draw
     nav = DEFAULT if nav is None else nav
     dims = world.dims
-    sf_cfg = _safety_config(cfg)
+    sf_cfg = held_config(_safety_config(cfg), inputs.hold_s)
     p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
     g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
     p, g = p3[:dims], g3[:dims]

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, cast
 
 import numpy as np
@@ -164,6 +164,9 @@ class PlannerInputs:
     goal_ned_m: FloatArray  # (3,) the current PoI (or home to return to)
     range_points_ned_m: FloatArray  # (K, 3) obstacle points from OBSTACLE_DISTANCE, world NED
     neighbours: tuple[Neighbour, ...] = ()
+    # how long this tick's command will be held (the loop's recent tick interval): the
+    # filter's "one held tick" margin covers this rather than ``dt_s`` when it is longer
+    hold_s: float = 0.0
 
 
 class PlannerWorld:
@@ -465,6 +468,7 @@ def plan_step(
         return navfield.step(st, inputs, world, cfg, rng)
     dims = world.dims
     pf_cfg, sf_cfg = _configs(cfg, dims)
+    sf_cfg = held_config(sf_cfg, inputs.hold_s)
     p3 = np.asarray(inputs.pos_ned_m, dtype=float).reshape(3)
     g3 = np.asarray(inputs.goal_ned_m, dtype=float).reshape(3)
     p, g = p3[:dims], g3[:dims]
@@ -582,6 +586,15 @@ _EMPTY_BOXES = {2: np.zeros((0, 2, 2)), 3: np.zeros((0, 2, 3))}
 _CORNERS = {d: np.array([[-1.0] * d, [1.0] * d]) for d in (2, 3)}  # (2, dims): min, max
 for _a in (*_EMPTY.values(), *_EMPTY_BOXES.values(), *_CORNERS.values()):
     _a.setflags(write=False)
+
+
+def held_config(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:
+    """The filter's settings for a command held ``hold_s`` (when longer than ``c.dt_s``): a
+    loop that falls behind (a busy process) keeps its command longer than one tick, and the
+    margin must cover the distance flown meanwhile."""
+    if hold_s > c.dt_s and math.isfinite(hold_s):
+        return replace(c, dt_s=float(hold_s))
+    return c
 
 
 def _binding_radius_m(c: safety.SafetyConfig, sigma_m: float) -> float:

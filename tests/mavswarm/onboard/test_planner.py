@@ -287,3 +287,35 @@ def test_a_state_with_another_path_does_not_use_the_old_segment_cache() -> None:
     )
     _, _, info = pl.plan_step(bent, inp, world, cfg, np.random.default_rng(0))
     assert info.subgoal_ned_m.tolist() == [0.5, 2.0]
+
+
+def test_a_longer_hold_widens_the_filter_margin() -> None:
+    c = pl.LocalPlannerConfig(dt_s=0.1).safety_config()
+    assert pl.held_config(c, 0.0) is c  # no measured interval: the config's tick
+    assert pl.held_config(c, 0.05) is c  # never tighter than one tick
+    held = pl.held_config(c, 0.6)
+    assert held.dt_s == 0.6
+    # a wall 2 m ahead: at the config's tick the drone may still approach, with the command
+    # held 0.6 s the rows stop it further out
+    world = pl.PlannerWorld.empty(pl.LocalPlannerConfig(dt_s=0.1))
+    wall = np.array([[2.0, y, -10.0] for y in np.linspace(-2.0, 2.0, 21)])
+
+    def towards_wall(hold_s: float) -> float:
+        inputs = pl.PlannerInputs(
+            pos_ned_m=np.array([0.0, 0.0, -10.0]),
+            vel_ned_m_s=np.zeros(3),
+            pos_sigma_m=0.1,
+            goal_ned_m=np.array([6.0, 0.0, -10.0]),
+            range_points_ned_m=wall,
+            hold_s=hold_s,
+        )
+        _, v, _ = pl.plan_step(
+            pl.PlannerState(),
+            inputs,
+            world,
+            pl.LocalPlannerConfig(dt_s=0.1, noise=0.0),
+            np.random.default_rng(0),
+        )
+        return float(v[0])
+
+    assert towards_wall(0.6) < towards_wall(0.1) - 0.2
