@@ -406,8 +406,10 @@ def main() -> int:
     ap.add_argument("--json", default=None, metavar="PATH")
     ap.add_argument(
         "--takeover-early",
-        action="store_true",
-        help="the loops take control early in the climb (LoopConfig.takeover_early)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the loops take control early in the climb (LoopConfig.takeover_early, the "
+        "default); --no-takeover-early leaves the climb to the autopilots",
     )
     ap.add_argument(
         "--keep-logs",

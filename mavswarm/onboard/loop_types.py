@@ -124,10 +124,11 @@ class LoopConfig:
     # (the autopilot holds its own noisy GPS position while it climbs by itself, and drones
     # spawned a few metres apart drift into each other; VehicleLoop._take_off): ArduCopter is
     # handed over ``takeover_after_s`` after its take-off's ack once it reports leaving the
-    # ground, PX4 lifts off in OFFBOARD. Off by default: with 32 drones on one 2-core machine
-    # every loop took control within seconds, in the spawn cluster, and the process fell
-    # seconds behind (PX4s left OFFBOARD, every loop lost its link; docs/onboard-estimation.md)
-    takeover_early: bool = False
+    # ground, PX4 lifts off in OFFBOARD. On by default since the quiet-machine bench flights
+    # (16 drones: 2 take-off contacts with the autopilots' climb, none taken over early; 32
+    # drones: none in the take-off); under heavy other load on this 2-core machine the one
+    # process flying 32 loops fell seconds behind with it (docs/onboard-estimation.md)
+    takeover_early: bool = True
     takeover_after_s: float = 1.0
     # the mission's end: the loop itself descends to this height above the landing point
     # (home for RTL, the last PoI for LAND), under the planner and the safety filter, before
