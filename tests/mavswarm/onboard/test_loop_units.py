@@ -237,16 +237,22 @@ def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
     loop._cruise_down_m = -10.0
     # on the way home: home at cruise altitude
     loop._pos = np.array([20.0, 2.0, -10.0])
-    assert np.allclose(loop._current_goal(), [4.0, 2.0, -10.0])
+    goal = loop._current_goal()
+    assert goal is not None
+    assert np.allclose(goal, [4.0, 2.0, -10.0])
     # over home: the goal drops to land_handover_alt_m (3 m) over the point reached
     loop._pos = np.array([4.5, 2.2, -10.0])
-    assert np.allclose(loop._current_goal(), [4.0, 2.0, -3.0])
+    goal = loop._current_goal()
+    assert goal is not None
+    assert np.allclose(goal, [4.0, 2.0, -3.0])
     assert loop.state is LoopState.RETURNING
     assert events[-1].kind == "state"
     assert "descending" in events[-1].text
     # still high, pushed aside: the descent goal stays
     loop._pos = np.array([6.0, 2.0, -6.0])
-    assert np.allclose(loop._current_goal(), [4.0, 2.0, -3.0])
+    goal = loop._current_goal()
+    assert goal is not None
+    assert np.allclose(goal, [4.0, 2.0, -3.0])
     # within 0.5 m of the hand-over height: the autopilot's LAND takes over
     loop._pos = np.array([4.2, 2.0, -3.4])
     assert loop._current_goal() is None
@@ -259,7 +265,9 @@ def test_a_land_finish_descends_where_the_last_poi_was_mapped() -> None:
     loop._finish = "land"
     loop._home_ned = np.array([0.0, 0.0, 0.0])
     loop._pos = np.array([12.0, -3.0, -10.0])
-    assert np.allclose(loop._current_goal(), [12.0, -3.0, -3.0])
+    goal = loop._current_goal()
+    assert goal is not None
+    assert np.allclose(goal, [12.0, -3.0, -3.0])
     loop._pos = np.array([12.0, -3.0, -2.9])
     assert loop._current_goal() is None
     assert loop.state is LoopState.LANDING
