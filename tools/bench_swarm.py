@@ -73,6 +73,20 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
+def _interval_stat(results: Any, pct: float | None) -> float:
+    """A percentile of the loops' tick intervals while flying (vehicle s), or with ``pct``
+    None the fraction of intervals over 1.5 position periods (0.15 s)."""
+    gaps = [
+        np.diff(np.asarray(r.track_t_s)[np.asarray(r.track_t_s) >= r.t_control_s])
+        for r in results
+        if len(r.track_t_s) > 2 and r.t_control_s == r.t_control_s
+    ]
+    g = np.concatenate(gaps) if gaps else np.zeros(0)
+    if not len(g):
+        return math.nan
+    return float(np.mean(g > 0.15)) if pct is None else float(np.percentile(g, pct))
+
+
 def say(text: str) -> None:
     print(text, flush=True)
 
@@ -333,6 +347,11 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         # late: acting on a position more than one position period (0.1 s) old
         "late_tick_fraction": float(np.mean(np.asarray(lags) > 0.1)) if lags else math.nan,
         "stale_ticks": sum(r.stale_ticks for r in rep.results),
+        # skipped: tick intervals over 1.5 position periods (a busy process skips to the newest
+        # position, so a late tick shows here, not in the lag of the ticks that happen)
+        "tick_interval_p50_s": _interval_stat(rep.results, 50),
+        "tick_interval_p99_s": _interval_stat(rep.results, 99),
+        "skipped_tick_fraction": _interval_stat(rep.results, None),
         # the stub's own pace: simulated seconds per wall second (= --speedup when it keeps up)
         "stub_speed": sim_s / stub_wall if stub_wall > 0 else math.nan,
         "load_avg_1min": [load0, os.getloadavg()[0]],
@@ -460,7 +479,7 @@ def main() -> int:
     say("")
     say(
         "drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
-        "filt err  cpu share  lag ms  late %  stub x  load"
+        "filt err  cpu share  lag ms  late %  skip %  stub x  load"
     )
     for r in out["flight"]:
         if "error" in r:
@@ -471,7 +490,8 @@ def main() -> int:
             f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
             f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
             f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f} "
-            f"{100 * r['late_tick_fraction']:7.1f} {r['stub_speed']:7.2f} "
+            f"{100 * r['late_tick_fraction']:7.1f} {100 * r['skipped_tick_fraction']:7.1f} "
+            f"{r['stub_speed']:7.2f} "
             f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}"
         )
     for r in out["mavsdk"]:
