@@ -66,6 +66,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
 from mavswarm.mavlink.targeting import Message
 from mavswarm.onboard import estimator as est
+from mavswarm.onboard import navfield
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.bus import Bus, MappedMsg, PoseMsg, StateMsg
 from mavswarm.onboard.loop_types import (
@@ -853,7 +854,7 @@ class VehicleLoop:
             )
             if self._plan_state is None:
                 self._plan_state = pl.PlannerState()
-            self._plan_state, velocity, info = pl.plan_step(
+            self._plan_state, velocity, info = navfield.plan(
                 self._plan_state, inputs, self.world, cfg.planner, self._rng
             )
             if info.filtered:

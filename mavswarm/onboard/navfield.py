@@ -66,6 +66,7 @@ from mavswarm.onboard.planner import (
     PlannerWorld,
     _binding_radius_m,
     held_config,
+    plan_step,
 )
 from mavswarm.planning.wavefront import Grid
 
@@ -328,6 +329,22 @@ def _barrier(
     rho = max(rho, 1e-3)
     mag = min(2.0 * gain * (1.0 / rho - 1.0 / range_m) / (rho * rho), cap)
     return [x * (mag / rho) for x in d]
+
+
+def plan(
+    st: PlannerState,
+    inputs: PlannerInputs,
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
+    rng: np.random.Generator,
+) -> tuple[PlannerState, FloatArray, PlanInfo]:
+    """One control tick of the planner ``cfg.planner`` names: this module's :func:`step` for
+    ``"navfield"``, the paper's field (:func:`mavswarm.onboard.planner.plan_step`) otherwise.
+    (The choice lives here, not in ``planner.py``, so that neither module imports the other
+    both ways.)"""
+    if cfg.planner == "navfield":
+        return step(st, inputs, world, cfg, rng)
+    return plan_step(st, inputs, world, cfg, rng)
 
 
 def step(

@@ -461,11 +461,9 @@ def plan_step(
     rng: np.random.Generator,
 ) -> tuple[PlannerState, FloatArray, PlanInfo]:
     """One control tick: the next state, the velocity command (3,) NED m/s after the safety
-    filter (when ``cfg.use_safety_filter``), and what happened."""
-    if cfg.planner == "navfield":  # the improved planner, per vehicle (docs/onboard.md)
-        from mavswarm.onboard import navfield
-
-        return navfield.step(st, inputs, world, cfg, rng)
+    filter (when ``cfg.use_safety_filter``), and what happened. This is the paper's field
+    (``cfg.planner == "potential"``); :func:`mavswarm.onboard.navfield.plan` picks either
+    planner by ``cfg.planner``."""
     dims = world.dims
     pf_cfg, sf_cfg = _configs(cfg, dims)
     sf_cfg = held_config(sf_cfg, inputs.hold_s)

@@ -1,7 +1,7 @@
 """The onboard improved planner (``navfield``) in a small kinematic loop (each command is
 flown exactly for one control tick): it gets out of a U-shaped trap where the paper's field
 stalls, its barrier pushes away from neighbours, its command stays inside the speed limit,
-the safety filter is applied to it, head-on drones pass, and ``plan_step`` dispatches to it."""
+the safety filter is applied to it, head-on drones pass, and ``navfield.plan`` dispatches to it."""
 
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ def fly(
                 if j != i
             )
             inp = pl.PlannerInputs(pos[i], vel[i], sigma_m, goals[i], rp, nbs)
-            states[i], new_vel[i], info = pl.plan_step(states[i], inp, world, cfg, rng)
+            states[i], new_vel[i], info = nf.plan(states[i], inp, world, cfg, rng)
             if i == 0:
                 infos.append(info)
         vel = new_vel
@@ -240,10 +240,10 @@ def test_3d_world_goal_behind_a_box() -> None:
     assert not inside.any()
 
 
-def test_plan_step_dispatches_on_the_planner_name() -> None:
+def test_plan_dispatches_on_the_planner_name() -> None:
     world = pl.PlannerWorld(2, U_BOXES, *AREA, NAV)
     inp = pl.PlannerInputs(START, np.zeros(3), 0.3, GOAL, np.zeros((0, 3)))
-    st, v, info = pl.plan_step(pl.PlannerState(), inp, world, NAV, np.random.default_rng(0))
+    st, v, info = nf.plan(pl.PlannerState(), inp, world, NAV, np.random.default_rng(0))
     st2, v2, info2 = nf.step(pl.PlannerState(), inp, world, NAV)
     assert isinstance(st, nf.NavState)
     assert isinstance(info, nf.NavInfo)
@@ -251,7 +251,7 @@ def test_plan_step_dispatches_on_the_planner_name() -> None:
     assert (st.best_m, st.since_progress, st.stalls) == (st2.best_m, st2.since_progress, 0)
     assert info.mode == info2.mode == "gradient"
     rng = np.random.default_rng(0)
-    _, _, pot = pl.plan_step(pl.PlannerState(), inp, world, pl.LocalPlannerConfig(), rng)
+    _, _, pot = nf.plan(pl.PlannerState(), inp, world, pl.LocalPlannerConfig(), rng)
     assert not isinstance(pot, nf.NavInfo)
     with pytest.raises(ValueError, match="planner"):
         pl.LocalPlannerConfig(planner="lattice")  # type: ignore[arg-type]
