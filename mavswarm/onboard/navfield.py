@@ -65,6 +65,7 @@ from mavswarm.onboard.planner import (
     PlannerState,
     PlannerWorld,
     _binding_radius_m,
+    filter_velocity,
     held_config,
     plan_step,
 )
@@ -471,21 +472,16 @@ def step(
     out = v_des.copy()
     filtered, feasible, m = False, True, 0
     if cfg.use_safety_filter:
-        live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
-        map_pts = world.nearest_points(
-            p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m), float(p3[2]) if live else None
-        )
-        sig = np.full(len(map_pts) + len(rp), inputs.pos_sigma_m)
-        if len(rp):
-            pts = np.concatenate([map_pts, rp])
-            sig[len(map_pts) :] = 0.0
-        else:
-            pts = map_pts
-        A, b_ = safety.constraints(
-            p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
-        )
-        v_safe, feasible, m = safety.project(
-            v_des[:dims], A, b_, sf_cfg.speed_max_m_s, sf_cfg.max_active
+        v_safe, feasible, m = filter_velocity(
+            v_des[:dims],
+            p,
+            float(p3[2]),
+            inputs,
+            rp,
+            (nb_pos, nb_vel, nb_sigma, nb_age),
+            world,
+            cfg,
+            sf_cfg,
         )
         filtered = bool(np.abs(v_safe - v_des[:dims]).max() > 1e-9)
         out[:dims] = v_safe

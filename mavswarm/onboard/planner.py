@@ -553,23 +553,16 @@ def plan_step(
     if not cfg.use_safety_filter:
         out = v_des.copy()
     else:
-        # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
-        # their map points, inflated by the position sigma, would only add a stricter copy
-        live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
-        map_pts = world.nearest_points(
-            p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m), float(p3[2]) if live else None
-        )
-        sig = np.full(len(map_pts) + len(rp), inputs.pos_sigma_m)
-        if len(rp):
-            pts = np.concatenate([map_pts, rp])
-            sig[len(map_pts) :] = 0.0
-        else:
-            pts = map_pts
-        A, b = safety.constraints(
-            p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
-        )
-        v_safe, feasible, m = safety.project(
-            v_des[:dims], A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active
+        v_safe, feasible, m = filter_velocity(
+            v_des[:dims],
+            p,
+            float(p3[2]),
+            inputs,
+            rp,
+            (nb_pos, nb_vel, nb_sigma, nb_age),
+            world,
+            cfg,
+            sf_cfg,
         )
         vs = v_safe.tolist()
         filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
@@ -584,6 +577,40 @@ _EMPTY_BOXES = {2: np.zeros((0, 2, 2)), 3: np.zeros((0, 2, 3))}
 _CORNERS = {d: np.array([[-1.0] * d, [1.0] * d]) for d in (2, 3)}  # (2, dims): min, max
 for _a in (*_EMPTY.values(), *_EMPTY_BOXES.values(), *_CORNERS.values()):
     _a.setflags(write=False)
+
+
+def filter_velocity(
+    v_des_m_s: FloatArray,
+    p: FloatArray,
+    down_m: float,
+    inputs: PlannerInputs,
+    range_pts_m: FloatArray,
+    nbs: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
+    sf_cfg: safety.SafetyConfig,
+) -> tuple[FloatArray, bool, int]:
+    """The safety filter on a desired velocity (dims,), as both planners call it: the map's
+    box points within binding range (sigma-inflated) and this tick's range returns
+    (truth-relative, sigma 0), the neighbours ``nbs`` = (positions, velocities, sigmas, ages);
+    returns ``safety.project``'s (velocity, feasible, constraints)."""
+    # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
+    # their map points, inflated by the position sigma, would only add a stricter copy
+    live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
+    map_pts = world.nearest_points(
+        p, _binding_radius_m(sf_cfg, inputs.pos_sigma_m), down_m if live else None
+    )
+    sig = np.full(len(map_pts) + len(range_pts_m), inputs.pos_sigma_m)
+    if len(range_pts_m):
+        pts = np.concatenate([map_pts, range_pts_m])
+        sig[len(map_pts) :] = 0.0
+    else:
+        pts = map_pts
+    nb_pos, nb_vel, nb_sigma, nb_age = nbs
+    A, b = safety.constraints(
+        p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
+    )
+    return safety.project(v_des_m_s, A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active)
 
 
 def held_config(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:
