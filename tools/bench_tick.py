@@ -290,6 +290,12 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
     from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
     from mavswarm.onboard.loop import LoopConfig
+
+    af: Any
+    try:  # the integrity check's per-axis filter; older revisions ran a second 9-state one
+        from mavswarm.onboard import axis_filter as af
+    except ImportError:
+        af = None
     from mavswarm.scenario import parse_scenario
 
     s = parse_scenario(rec["doc"])
@@ -314,6 +320,7 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
             for ego in egos:
                 rng = np.random.default_rng([3, ego])
                 e = g = None
+                ga: Any = None
                 st = pl.PlannerState()
                 scan = None
                 cmds = []
@@ -340,7 +347,20 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
                     # the loop's integrity check (``integrity_check``, on with boxes): the same
                     # fusion on a GPS + velocity filter, then the comparison of the two
                     sigma_int = 0.0
-                    if integrity:
+                    if integrity and af is not None:  # the per-axis filter (after 2026-12)
+                        fl, vl = list(fix), list(vel)
+                        if ga is None:
+                            ga = af.init(t - DT_S, fl, vl, ecfg, h_acc_m=1.5, v_acc_m=2.25)
+                        ga = af.predict(ga, t, ecfg)
+                        ga, _ = af.update_position(ga, fl, 1.5, 2.25, ecfg)
+                        ga, _ = af.update_velocity(ga, vl, 0.2, ecfg)
+                        gx, gy, _ = af.position_ned_m(ga)
+                        d = math.hypot(float(e.x[0]) - gx, float(e.x[1]) - gy)
+                        sg = af.position_sigma_m(ga)
+                        if d > lc.integrity_reset_k * sg:
+                            e, d = af.to_state(ga), 0.0
+                        sigma_int = max(0.0, d - sg)
+                    elif integrity:
                         if g is None:
                             g = est.init(t - DT_S, fix, vel, ecfg, h_acc_m=1.5, v_acc_m=2.25)
                         g = est.predict(g, t, ecfg)

@@ -65,6 +65,7 @@ from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
 from mavswarm.mavlink.targeting import Message
+from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import navfield
 from mavswarm.onboard import planner as pl
@@ -196,7 +197,7 @@ class VehicleLoop:
         self._landed_state = mav.MAV_LANDED_STATE_UNDEFINED
         # estimation / planning
         self._est: est.EstimatorState | None = None
-        self._gps_est: est.EstimatorState | None = None  # without range rows: the check
+        self._gps_est: af.AxisState | None = None  # without range rows: the check
         self._integrity_sigma_m = 0.0
         self._unexplained = np.zeros((0, 3))  # this tick's range returns no box explains
         self._last_nb: dict[int, pl.Neighbour] = {}  # each neighbour's last pose
@@ -728,10 +729,37 @@ class VehicleLoop:
 
         self._est = fuse(self._est)
         if cfg.integrity_check and len(self.world.boxes_ned_m):
-            self._gps_est = fuse(self._gps_est)
+            self._gps_est = self._fuse_gps(self._gps_est, t, raw, vel, (h_acc, v_acc, vel_acc))
             self._check_integrity()
         self._raw, self._raw_vel = raw, vel
         self._raw_sigma = h_acc
+
+    def _fuse_gps(
+        self,
+        s: af.AxisState | None,
+        t: float,
+        raw: FloatArray,
+        vel: FloatArray,
+        acc: tuple[float, float, float],
+    ) -> af.AxisState:
+        """The integrity check's GPS + velocity filter: ``fuse`` of :meth:`_estimate` without
+        the range rows, per axis (:mod:`mavswarm.onboard.axis_filter`, the same math at a
+        fifth of the cost)."""
+        ecfg = self.cfg.estimator
+        h_acc, v_acc, vel_acc = acc
+        z, v = raw.tolist(), vel.tolist()
+        if s is None or t < s.t_s - 1.0:
+            return af.init(t, z, v, ecfg)
+        s = af.predict(s, t, ecfg)
+        s, _ = af.update_position(s, z, h_acc, v_acc, ecfg)
+        s, _ = af.update_velocity(s, v, vel_acc, ecfg)
+        if (
+            self._ground_down_m is not None
+            and not self.v.armed
+            and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        ):
+            s, _ = af.update_landed(s, self._ground_down_m, ecfg)
+        return s
 
     def _check_integrity(self) -> None:
         """Compare the range-aided estimate with the GPS + velocity one (the same filter
@@ -749,11 +777,11 @@ class VehicleLoop:
         main, gps = self._est, self._gps_est
         if main is None or gps is None:
             return
-        dp = est.position_ned_m(main)[:2] - est.position_ned_m(gps)[:2]
-        d = math.hypot(float(dp[0]), float(dp[1]))
-        sg = est.position_sigma_m(gps)
+        gx, gy, _ = af.position_ned_m(gps)
+        d = math.hypot(float(main.x[0]) - gx, float(main.x[1]) - gy)
+        sg = af.position_sigma_m(gps)
         if d > self.cfg.integrity_reset_k * sg:
-            self._est = gps
+            self._est = af.to_state(gps)
             self.result.integrity_resets += 1
             d = 0.0
         self._integrity_sigma_m = max(0.0, d - sg)
