@@ -200,7 +200,7 @@ class VehicleLoop:
         self._gps_est: af.AxisState | None = None  # without range rows: the check
         self._integrity_sigma_m = 0.0
         self._unexplained = np.zeros((0, 3))  # this tick's range returns no box explains
-        self._last_nb: dict[int, pl.Neighbour] = {}  # each neighbour's last pose
+        self._last_pose: dict[int, PoseMsg] = {}  # each neighbour's last pose on the bus
         self._blocked_since: float | None = None
         self._deferred: set[tuple[float, float, float]] = set()  # PoI (geo) deferred once
         self._blocked_best_m = math.inf
@@ -849,7 +849,7 @@ class VehicleLoop:
         # the shared state: PoI others mapped, lost drones, neighbours
         changed = self._absorb_mapped()
         changed |= self._absorb_lost()
-        neighbours = self._neighbours()
+        neighbours = self._neighbours(pos, v_now, sigma)
         ranges = self._range_points(pos, v_now, t, sigma)
         newly = self._check_arrival(pos, t)
         newly += self._check_blocked(pos, t)
@@ -1071,7 +1071,7 @@ class VehicleLoop:
                     why = "range returns no known box explains"
             if why is None:
                 for sid in sorted(self.bus.lost()):
-                    nb = self._last_nb.get(sid)
+                    nb = self._last_seen(sid)
                     if nb is None:
                         continue
                     q = nb.pos_ned_m[:2]
@@ -1184,7 +1184,11 @@ class VehicleLoop:
         )
         return True
 
-    def _neighbours(self) -> list[pl.Neighbour]:
+    def _neighbours(self, pos: FloatArray, vel: FloatArray, sigma_m: float) -> list[pl.Neighbour]:
+        """The neighbours that can matter this tick: the bus's live poses in this loop's NED
+        frame, without those farther than :func:`navfield.neighbour_reach_m` (no row of the
+        safety filter and no term of either planner could change for them; in a big swarm
+        most drones are far away). Every live pose is kept as the last seen of its vehicle."""
         poses = [
             p
             for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
@@ -1192,25 +1196,60 @@ class VehicleLoop:
         ]
         if not poses:
             return []
+        for p in poses:
+            self._last_pose[p.sysid] = p  # where a lost one was last seen
         assert self.frame is not None
-        ned = self.frame.to_ned(
-            np.array([p.lat_deg for p in poses]),
-            np.array([p.lon_deg for p in poses]),
-            np.array([p.alt_amsl_m for p in poses]),
+        cols = np.array(
+            [
+                (p.lat_deg, p.lon_deg, p.alt_amsl_m, p.sigma_m, p.t_unix_s, *p.vel_ned_m_s)
+                for p in poses
+            ],
+            dtype=float,
         )
-        now = time.time()
-        out = [
+        ned = self.frame.to_ned(cols[:, 0], cols[:, 1], cols[:, 2])
+        vels = cols[:, 5:8]
+        ages = np.maximum(0.0, time.time() - cols[:, 4])
+        cfg = self.cfg
+        lead_max = cfg.actuation_lag_s + cfg.stale_pose_s
+        reach = navfield.neighbour_reach_m(
+            cfg.planner,
+            sigma_m,
+            cols[:, 3],
+            np.sqrt(np.einsum("ij,ij->i", vels, vels)),
+            ages + lead_max,
+            math.sqrt(float(vel @ vel)) * lead_max,
+            cfg.stale_pose_s,
+        )
+        # horizontal distance: the 2D planners and filter see neighbours at every altitude
+        dp = ned[:, :2] - pos[None, :2]
+        near = np.einsum("ij,ij->i", dp, dp) <= reach * reach
+        return [
             pl.Neighbour(
-                sysid=p.sysid,
+                sysid=poses[k].sysid,
                 pos_ned_m=ned[k],
-                vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
-                sigma_m=p.sigma_m,
-                age_s=max(0.0, now - p.t_unix_s),
+                vel_ned_m_s=vels[k],
+                sigma_m=float(cols[k, 3]),
+                age_s=float(ages[k]),
             )
-            for k, p in enumerate(poses)
+            for k in np.flatnonzero(near).tolist()
         ]
-        self._last_nb.update((n.sysid, n) for n in out)  # where a lost one was last seen
-        return out
+
+    def _last_seen(self, sysid: int) -> pl.Neighbour | None:
+        """The last pose of a vehicle on the bus (a lost one's: where it was last seen), in
+        this loop's frame."""
+        p = self._last_pose.get(sysid)
+        if p is None or self.frame is None:
+            return None
+        ned = self.frame.to_ned(
+            np.array([p.lat_deg]), np.array([p.lon_deg]), np.array([p.alt_amsl_m])
+        )
+        return pl.Neighbour(
+            sysid=p.sysid,
+            pos_ned_m=np.asarray(ned[0], dtype=float),
+            vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
+            sigma_m=p.sigma_m,
+            age_s=max(0.0, time.time() - p.t_unix_s),
+        )
 
     def _range_points(
         self, pos: FloatArray, vel: FloatArray, t_s: float, sigma_m: float = 0.0

@@ -496,3 +496,45 @@ def step(
     sub = p + cfg.lookahead_m * np.array(att[:dims])
     info = NavInfo(sub, v_des, filtered, feasible, math.nan, False, m, mode, value_m, escaping)
     return new, out, info
+
+
+def neighbour_reach_m(
+    cfg: LocalPlannerConfig,
+    sigma_m: float,
+    nb_sigma_m: FloatArray,
+    nb_speed_m_s: FloatArray,
+    tau_s: FloatArray,
+    ego_shift_m: float,
+    hold_s: float,
+    nav: NavFieldConfig = DEFAULT,
+) -> FloatArray:
+    """Per neighbour, the horizontal distance between the two *reported* positions beyond
+    which it changes no command of either planner this tick, so a loop may leave it out
+    (with 32 drones most of them are far away, and each one costs tick work). Horizontal,
+    because the 2D planners and filter see a neighbour at any altitude.
+
+    The safety filter's row for a neighbour ``r.v >= -gamma h / 4`` with ``h = |r|^2 - D^2``
+    (``safety.constraints``) is slack for every ``|v| <= speed_max`` once
+    ``|r| > 2 v/gamma + sqrt((2 v/gamma)^2 + D^2)``, with ``D`` the row's required distance
+    for these sigmas and ``tau_s`` (age + lead; the filter adds the latency) and a command
+    held ``hold_s`` (the loop's longest, ``stale_pose_s``). ``r`` is measured from the extrapolated
+    neighbour and the ego's lead point, which lie at most ``|u| tau`` and ``ego_shift_m`` from
+    the reported positions. The field (its view) and navfield's barrier reach less far; they
+    are covered by the same bound plus 1 m. ``sigma_m``: this drone's; the arrays have one
+    entry per neighbour."""
+    c = _safety_config(cfg)
+    tau = np.asarray(tau_s, dtype=float) + c.latency_s
+    d = (
+        c.min_separation_m
+        + c.sigma_k * (sigma_m + np.asarray(nb_sigma_m, dtype=float))
+        + c.nb_vel_sigma_m_s * tau
+        + 0.5 * c.max_accel_m_s2 * tau * tau
+        + c.speed_max_m_s * max(c.dt_s, hold_s)
+    )
+    a = 2.0 * c.speed_max_m_s / c.gamma_per_s
+    row = a + np.sqrt(a * a + d * d)
+    view = math.sqrt(3.0) * cfg.fov_radius_m + cfg.grid_resolution_m
+    other = max(view, nav.neighbour_barrier_range_m) + c.sigma_k * (
+        sigma_m + np.asarray(nb_sigma_m, dtype=float)
+    )
+    return np.maximum(row, other) + np.asarray(nb_speed_m_s, dtype=float) * tau + ego_shift_m + 1.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -17,6 +18,7 @@ from mavswarm.onboard.bus import LocalBus, LocalHub, MappedMsg
 from mavswarm.onboard.fly import count_mapped
 from mavswarm.onboard.loop import LocalFrame, PreflightRefused, VehicleLoop, task_from_mission
 from mavswarm.onboard.loop_types import LoopConfig, LoopEvent, LoopState
+from mavswarm.onboard.messages import PoseMsg
 from mavswarm.onboard.setpoints import (
     VELOCITY_ONLY_MASK,
     SetpointSender,
@@ -284,3 +286,28 @@ def test_land_handover_zero_lands_from_cruise_as_before() -> None:
     assert loop.state is LoopState.LANDING
     with pytest.raises(ValueError, match="land_handover_alt_m"):
         LoopConfig(land_handover_alt_m=-1.0)
+
+
+def test_neighbours_beyond_their_reach_are_left_out_but_remembered() -> None:
+    hub = LocalHub()
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+    loop.bus = LocalBus(hub, "test", 1, lost_after_s=3.0)
+    hub._join(loop.bus)
+    frame = LocalFrame(HOME)
+    now = time.time()
+    for sysid, north_m in ((2, 5.0), (3, 300.0)):
+        lat, lon, alt = (float(c) for c in frame.to_geodetic([north_m, 0.0, -10.0]))
+        other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
+        hub._join(other)
+        asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, (0.0, 0.0, 0.0), 1.0)))
+    here = np.array([0.0, 0.0, -10.0])
+    near = loop._neighbours(here, np.zeros(3), 1.0)
+    assert [n.sysid for n in near] == [2]
+    np.testing.assert_allclose(near[0].pos_ned_m, [5.0, 0.0, -10.0], atol=1e-6)
+    far = loop._last_seen(3)
+    assert far is not None
+    np.testing.assert_allclose(far.pos_ned_m, [300.0, 0.0, -10.0], atol=1e-6)
+    # from 300 m away the far one is the near one
+    assert [n.sysid for n in loop._neighbours(np.array([290.0, 0.0, -10.0]), np.zeros(3), 1.0)] == [
+        3
+    ]

@@ -290,3 +290,57 @@ def test_fly_and_demo_cli_planner_option(tmp_path: Path) -> None:
         _fly_parser().parse_args([str(path), "--connect", "x", "--planner", "lattice"])
     assert _demo_parser().parse_args([]).planner == "potential"
     assert _demo_parser().parse_args(["--planner", "navfield"]).planner == "navfield"
+
+
+def test_neighbour_reach_bounds_where_a_neighbour_can_change_a_command() -> None:
+    """Beyond ``neighbour_reach_m`` the safety filter's row for the neighbour holds for every
+    velocity up to the speed limit (so leaving it out changes nothing), and the fields' terms
+    (view, barrier) do not reach; inside, near the bound, some rows do bind."""
+    cfg = pl.LocalPlannerConfig()
+    rng = np.random.default_rng(7)
+    binding_near_bound = 0
+    for _ in range(400):
+        sigma = float(rng.uniform(0.1, 3.0))
+        nb_sigma = float(rng.uniform(0.1, 3.0))
+        u = rng.normal(0, 2.0, 3)
+        age = float(rng.uniform(0, 1.5))
+        v_self = rng.normal(0, 2.0, 3)
+        hold = float(rng.uniform(0.05, 1.0))
+        lead = float(rng.uniform(0.0, 1.3))
+        reach = float(
+            nf.neighbour_reach_m(
+                cfg,
+                sigma,
+                np.array([nb_sigma]),
+                np.array([float(np.linalg.norm(u))]),
+                np.array([age + lead]),
+                float(np.linalg.norm(v_self)) * lead,
+                hold,
+            )[0]
+        )
+        # the loop measures the horizontal distance: the 2D filter sees every altitude
+        direction = np.array([*rng.normal(0, 1, 2), 0.0])
+        direction /= np.linalg.norm(direction)
+        for scale, outside in ((1.0 + 1e-6, True), (0.55, False)):
+            p = np.zeros(3)
+            q = direction * reach * scale
+            # what the loop hands the filter: the ego at its lead point, the neighbour aged
+            sf = pl.held_config(cfg.safety_config(), hold)
+            A, b = safety.constraints(
+                (p + v_self * lead)[:2],
+                sigma,
+                q[None, :2],
+                u[None, :2],
+                np.array([nb_sigma]),
+                np.array([age + lead]),
+                np.zeros((0, 2)),
+                np.zeros(0),
+                sf,
+            )
+            slack = b[0] <= -np.linalg.norm(A[0]) * sf.speed_max_m_s
+            if outside:
+                assert slack, (reach, sigma, nb_sigma, u, age, lead)
+                assert reach * scale > cfg.fov_radius_m * np.sqrt(3)
+            else:
+                binding_near_bound += not slack
+    assert binding_near_bound > 0  # the bound is not vacuous
