@@ -7,6 +7,8 @@ few kilometres a swarm covers. Vectorised: every function takes arrays of any sh
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -52,6 +54,26 @@ def latlon_to_ne(
     k = np.where(np.abs(c) > 1e-12, c / np.where(np.sin(c) == 0, 1.0, np.sin(c)), 1.0)
     north = k * (np.cos(lat0) * np.sin(lat) - np.sin(lat0) * np.cos(lat) * cos_d_lon)
     east = k * np.cos(lat) * np.sin(lon - lon0)
+    return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M
+
+
+def latlon_to_ne_float(
+    lat_deg: float, lon_deg: float, home_lat_deg: float, home_lon_deg: float
+) -> tuple[float, float]:
+    """:func:`latlon_to_ne` for one point, on floats (the same formula, about ten times
+    cheaper than the array version on a single point: the onboard loop converts every
+    position message)."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    lat0, lon0 = math.radians(home_lat_deg), math.radians(home_lon_deg)
+    cos_d_lon = math.cos(lon - lon0)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    sin_lat, cos_lat = math.sin(lat), math.cos(lat)
+    arg = min(max(sin_lat0 * sin_lat + cos_lat0 * cos_lat * cos_d_lon, -1.0), 1.0)
+    c = math.acos(arg)
+    sin_c = math.sin(c)
+    k = c / (1.0 if sin_c == 0 else sin_c) if abs(c) > 1e-12 else 1.0
+    north = k * (cos_lat0 * sin_lat - sin_lat0 * cos_lat * cos_d_lon)
+    east = k * cos_lat * math.sin(lon - lon0)
     return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M
 
 

@@ -55,7 +55,6 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -849,18 +848,16 @@ class VehicleLoop:
         # the shared state: PoI others mapped, lost drones, neighbours
         changed = self._absorb_mapped()
         changed |= self._absorb_lost()
-        neighbours = self._neighbours(pos, v_now, sigma)
-        ranges = self._range_points(pos, v_now, t, sigma)
-        newly = self._check_arrival(pos, t)
-        newly += self._check_blocked(pos, t)
-        goal = self._current_goal()
-        if neighbours:
-            sep = min(float(np.linalg.norm(n.pos_ned_m - pos)) for n in neighbours)
-            self.result.min_neighbour_sep_m = min(self.result.min_neighbour_sep_m, sep)
         # the command acts after this tick's delay and the autopilot's velocity response:
         # plan from where the vehicle will be by then (and the neighbours with it)
         lag = self.clock.now() - t
         lead = cfg.actuation_lag_s + min(max(lag, 0.0), cfg.stale_pose_s)
+        neighbours, sep = self._neighbours(pos, v_now, sigma, lead)
+        self.result.min_neighbour_sep_m = min(self.result.min_neighbour_sep_m, sep)
+        ranges = self._range_points(pos, v_now, t, sigma)
+        newly = self._check_arrival(pos, t)
+        newly += self._check_blocked(pos, t)
+        goal = self._current_goal()
         # this command stays until the next tick: as long as the recent intervals, when the
         # loop falls behind (a busy process skips to the newest position)
         if math.isfinite(self._last_tick_t) and t > self._last_tick_t:
@@ -870,14 +867,13 @@ class VehicleLoop:
         if goal is None:
             velocity = np.zeros(3)
         else:
-            ahead = tuple(replace(n, age_s=n.age_s + lead) for n in neighbours)
             inputs = pl.PlannerInputs(
                 pos_ned_m=pos + v_now * lead,
                 vel_ned_m_s=v_now,
                 pos_sigma_m=sigma,
                 goal_ned_m=goal,
                 range_points_ned_m=ranges,
-                neighbours=ahead,
+                neighbours=tuple(neighbours),
                 hold_s=hold,
             )
             if self._plan_state is None:
@@ -1184,18 +1180,22 @@ class VehicleLoop:
         )
         return True
 
-    def _neighbours(self, pos: FloatArray, vel: FloatArray, sigma_m: float) -> list[pl.Neighbour]:
-        """The neighbours that can matter this tick: the bus's live poses in this loop's NED
-        frame, without those farther than :func:`navfield.neighbour_reach_m` (no row of the
-        safety filter and no term of either planner could change for them; in a big swarm
-        most drones are far away). Every live pose is kept as the last seen of its vehicle."""
+    def _neighbours(
+        self, pos: FloatArray, vel: FloatArray, sigma_m: float, lead_s: float
+    ) -> tuple[list[pl.Neighbour], float]:
+        """The neighbours that can matter this tick, and the distance to the nearest live one
+        (inf: none). The bus's live poses in this loop's NED frame, aged by ``lead_s`` (the
+        planner plans from where everyone will be when the command acts), without those
+        farther than :func:`navfield.neighbour_reach_m` (no row of the safety filter and no
+        term of either planner could change for them; in a big swarm most drones are far
+        away). Every live pose is kept as the last seen of its vehicle."""
         poses = [
             p
             for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
             if p.sysid != self.sysid
         ]
         if not poses:
-            return []
+            return [], math.inf
         for p in poses:
             self._last_pose[p.sysid] = p  # where a lost one was last seen
         assert self.frame is not None
@@ -1222,17 +1222,20 @@ class VehicleLoop:
         )
         # horizontal distance: the 2D planners and filter see neighbours at every altitude
         dp = ned[:, :2] - pos[None, :2]
-        near = np.einsum("ij,ij->i", dp, dp) <= reach * reach
+        d2 = np.einsum("ij,ij->i", dp, dp)
+        near = d2 <= reach * reach
+        d3 = ned - pos[None, :]
+        sep = math.sqrt(float(np.einsum("ij,ij->i", d3, d3).min()))
         return [
             pl.Neighbour(
                 sysid=poses[k].sysid,
                 pos_ned_m=ned[k],
                 vel_ned_m_s=vels[k],
                 sigma_m=float(cols[k, 3]),
-                age_s=float(ages[k]),
+                age_s=float(ages[k]) + lead_s,
             )
             for k in np.flatnonzero(near).tolist()
-        ]
+        ], sep
 
     def _last_seen(self, sysid: int) -> pl.Neighbour | None:
         """The last pose of a vehicle on the bus (a lost one's: where it was last seen), in

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.geo import latlon_to_ne, ne_to_latlon
+from mavswarm.geo import latlon_to_ne, latlon_to_ne_float, ne_to_latlon
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
 from mavswarm.onboard.loop_types import (
@@ -36,6 +36,9 @@ class LocalFrame:
     def to_ned(
         self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_amsl_m: npt.ArrayLike
     ) -> FloatArray:
+        if type(lat_deg) is float and type(lon_deg) is float and type(alt_amsl_m) is float:
+            n1, e1 = latlon_to_ne_float(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
+            return np.array([n1, e1, self.home.alt_m - alt_amsl_m])
         n, e = latlon_to_ne(lat_deg, lon_deg, self.home.lat_deg, self.home.lon_deg)
         d = self.home.alt_m - np.asarray(alt_amsl_m, dtype=float)
         return np.stack(np.broadcast_arrays(n, e, d), axis=-1).astype(float)

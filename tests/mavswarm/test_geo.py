@@ -6,7 +6,13 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavswarm.geo import EARTH_RADIUS_M, deg_to_e7, latlon_to_ne, ne_to_latlon
+from mavswarm.geo import (
+    EARTH_RADIUS_M,
+    deg_to_e7,
+    latlon_to_ne,
+    latlon_to_ne_float,
+    ne_to_latlon,
+)
 
 HOME = (47.397742, 8.545594)
 
@@ -35,3 +41,16 @@ def test_vectorised_and_origin() -> None:
 def test_e7_rounding() -> None:
     assert deg_to_e7(47.3977421).tolist() == 473977421
     assert deg_to_e7(-0.00000005).tolist() in (0, -1)
+
+
+def test_the_float_conversion_equals_the_array_one() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        lat0, lon0 = float(rng.uniform(-80, 80)), float(rng.uniform(-180, 180))
+        lat = lat0 + float(rng.normal(0, 0.02))
+        lon = lon0 + float(rng.normal(0, 0.02))
+        n, e = latlon_to_ne(np.array([lat]), np.array([lon]), lat0, lon0)
+        nf, ef = latlon_to_ne_float(lat, lon, lat0, lon0)
+        assert abs(nf - float(n[0])) < 1e-6
+        assert abs(ef - float(e[0])) < 1e-6
+    assert latlon_to_ne_float(10.0, 20.0, 10.0, 20.0) == (0.0, 0.0)

@@ -125,6 +125,10 @@ def test_frame_round_trip_and_mapped_counting() -> None:
     ned = np.array([[12.0, -7.0, -5.0], [0.0, 0.0, 0.0]])
     lat, lon, alt = f.to_geodetic(ned)
     np.testing.assert_allclose(f.to_ned(lat, lon, alt), ned, atol=1e-6)
+    # one point as floats (the position messages' path) gives the same as the arrays
+    one = f.to_ned(float(lat[0]), float(lon[0]), float(alt[0]))
+    assert one.shape == (3,)
+    np.testing.assert_allclose(one, ned[0], atol=1e-6)
     s = parse_scenario(
         {
             "dims": 2,
@@ -301,13 +305,15 @@ def test_neighbours_beyond_their_reach_are_left_out_but_remembered() -> None:
         hub._join(other)
         asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, (0.0, 0.0, 0.0), 1.0)))
     here = np.array([0.0, 0.0, -10.0])
-    near = loop._neighbours(here, np.zeros(3), 1.0)
+    near, sep = loop._neighbours(here, np.zeros(3), 1.0, 0.3)
     assert [n.sysid for n in near] == [2]
     np.testing.assert_allclose(near[0].pos_ned_m, [5.0, 0.0, -10.0], atol=1e-6)
+    assert 0.3 <= near[0].age_s < 1.3  # aged by the lead
+    assert abs(sep - 5.0) < 1e-6
     far = loop._last_seen(3)
     assert far is not None
     np.testing.assert_allclose(far.pos_ned_m, [300.0, 0.0, -10.0], atol=1e-6)
     # from 300 m away the far one is the near one
-    assert [n.sysid for n in loop._neighbours(np.array([290.0, 0.0, -10.0]), np.zeros(3), 1.0)] == [
-        3
-    ]
+    near, sep = loop._neighbours(np.array([290.0, 0.0, -10.0]), np.zeros(3), 1.0, 0.3)
+    assert [n.sysid for n in near] == [3]
+    assert abs(sep - 10.0) < 1e-6
