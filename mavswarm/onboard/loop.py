@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.geo import EARTH_RADIUS_M
 from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
@@ -1199,43 +1200,57 @@ class VehicleLoop:
         for p in poses:
             self._last_pose[p.sysid] = p  # where a lost one was last seen
         assert self.frame is not None
-        cols = np.array(
-            [
-                (p.lat_deg, p.lon_deg, p.alt_amsl_m, p.sigma_m, p.t_unix_s, *p.vel_ned_m_s)
-                for p in poses
-            ],
-            dtype=float,
-        )
-        ned = self.frame.to_ned(cols[:, 0], cols[:, 1], cols[:, 2])
-        vels = cols[:, 5:8]
-        ages = np.maximum(0.0, time.time() - cols[:, 4])
         cfg = self.cfg
         lead_max = cfg.actuation_lag_s + cfg.stale_pose_s
-        reach = navfield.neighbour_reach_m(
-            cfg.planner,
-            sigma_m,
-            cols[:, 3],
-            np.sqrt(np.einsum("ij,ij->i", vels, vels)),
-            ages + lead_max,
-            math.sqrt(float(vel @ vel)) * lead_max,
-            cfg.stale_pose_s,
-        )
-        # horizontal distance: the 2D planners and filter see neighbours at every altitude
-        dp = ned[:, :2] - pos[None, :2]
-        d2 = np.einsum("ij,ij->i", dp, dp)
-        near = d2 <= reach * reach
-        d3 = ned - pos[None, :]
-        sep = math.sqrt(float(np.einsum("ij,ij->i", d3, d3).min()))
-        return [
-            pl.Neighbour(
-                sysid=poses[k].sysid,
-                pos_ned_m=ned[k],
-                vel_ned_m_s=vels[k],
-                sigma_m=float(cols[k, 3]),
-                age_s=float(ages[k]) + lead_s,
+        vx, vy, vz = vel.tolist()
+        shift = math.sqrt(vx * vx + vy * vy + vz * vz) * lead_max
+        px, py, pz = pos.tolist()
+        # a first cut on floats: north/east by the equirectangular approximation about the
+        # frame's origin, whose error against the frame's projection (second order in the
+        # distance from the origin, ~|d|^2 (1 + |tan lat|) / R) is added to the reach
+        home = self.frame.home
+        k_n = math.radians(1.0) * EARTH_RADIUS_M
+        k_e = k_n * math.cos(math.radians(home.lat_deg))
+        tan_lat = abs(math.tan(math.radians(home.lat_deg)))
+        now = time.time()
+        sep2 = math.inf
+        kept: list[tuple[PoseMsg, float]] = []
+        for p in poses:
+            n = (p.lat_deg - home.lat_deg) * k_n
+            e = (p.lon_deg - home.lon_deg) * k_e
+            dn, de, dd = n - px, e - py, (home.alt_m - p.alt_amsl_m) - pz
+            d2 = dn * dn + de * de
+            age = max(0.0, now - p.t_unix_s)
+            ux, uy, uz = p.vel_ned_m_s
+            reach = navfield.neighbour_reach_m(
+                cfg.planner,
+                sigma_m,
+                p.sigma_m,
+                math.sqrt(ux * ux + uy * uy + uz * uz),
+                age + lead_max,
+                shift,
+                cfg.stale_pose_s,
             )
-            for k in np.flatnonzero(near).tolist()
-        ], sep
+            reach += (n * n + e * e + px * px + py * py) * (1.0 + tan_lat) / EARTH_RADIUS_M
+            if d2 <= reach * reach:
+                kept.append((p, age))
+            else:
+                sep2 = min(sep2, d2 + dd * dd)
+        out = []
+        for p, age in kept:
+            ned = self.frame.to_ned(p.lat_deg, p.lon_deg, p.alt_amsl_m)
+            out.append(
+                pl.Neighbour(
+                    sysid=p.sysid,
+                    pos_ned_m=ned,
+                    vel_ned_m_s=np.array(p.vel_ned_m_s, dtype=float),
+                    sigma_m=p.sigma_m,
+                    age_s=age + lead_s,
+                )
+            )
+            d = ned - pos
+            sep2 = min(sep2, float(d @ d))
+        return out, math.sqrt(sep2)
 
     def _last_seen(self, sysid: int) -> pl.Neighbour | None:
         """The last pose of a vehicle on the bus (a lost one's: where it was last seen), in

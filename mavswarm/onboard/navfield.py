@@ -501,13 +501,13 @@ def step(
 def neighbour_reach_m(
     cfg: LocalPlannerConfig,
     sigma_m: float,
-    nb_sigma_m: FloatArray,
-    nb_speed_m_s: FloatArray,
-    tau_s: FloatArray,
+    nb_sigma_m: float,
+    nb_speed_m_s: float,
+    tau_s: float,
     ego_shift_m: float,
     hold_s: float,
     nav: NavFieldConfig = DEFAULT,
-) -> FloatArray:
+) -> float:
     """Per neighbour, the horizontal distance between the two *reported* positions beyond
     which it changes no command of either planner this tick, so a loop may leave it out
     (with 32 drones most of them are far away, and each one costs tick work). Horizontal,
@@ -520,21 +520,20 @@ def neighbour_reach_m(
     held ``hold_s`` (the loop's longest, ``stale_pose_s``). ``r`` is measured from the extrapolated
     neighbour and the ego's lead point, which lie at most ``|u| tau`` and ``ego_shift_m`` from
     the reported positions. The field (its view) and navfield's barrier reach less far; they
-    are covered by the same bound plus 1 m. ``sigma_m``: this drone's; the arrays have one
-    entry per neighbour."""
+    are covered by the same bound plus 1 m. ``sigma_m``: this drone's; the ``nb_`` values
+    and ``tau_s`` the neighbour's. Floats: the loop calls it per neighbour per tick."""
     c = _safety_config(cfg)
-    tau = np.asarray(tau_s, dtype=float) + c.latency_s
+    tau = tau_s + c.latency_s
+    sig = c.sigma_k * (sigma_m + nb_sigma_m)
     d = (
         c.min_separation_m
-        + c.sigma_k * (sigma_m + np.asarray(nb_sigma_m, dtype=float))
+        + sig
         + c.nb_vel_sigma_m_s * tau
         + 0.5 * c.max_accel_m_s2 * tau * tau
         + c.speed_max_m_s * max(c.dt_s, hold_s)
     )
     a = 2.0 * c.speed_max_m_s / c.gamma_per_s
-    row = a + np.sqrt(a * a + d * d)
+    row = a + math.sqrt(a * a + d * d)
     view = math.sqrt(3.0) * cfg.fov_radius_m + cfg.grid_resolution_m
-    other = max(view, nav.neighbour_barrier_range_m) + c.sigma_k * (
-        sigma_m + np.asarray(nb_sigma_m, dtype=float)
-    )
-    return np.maximum(row, other) + np.asarray(nb_speed_m_s, dtype=float) * tau + ego_shift_m + 1.0
+    other = max(view, nav.neighbour_barrier_range_m) + sig
+    return max(row, other) + nb_speed_m_s * tau + ego_shift_m + 1.0

@@ -317,3 +317,48 @@ def test_neighbours_beyond_their_reach_are_left_out_but_remembered() -> None:
     near, sep = loop._neighbours(np.array([290.0, 0.0, -10.0]), np.zeros(3), 1.0, 0.3)
     assert [n.sysid for n in near] == [3]
     assert abs(sep - 10.0) < 1e-6
+
+
+def test_the_neighbour_cut_keeps_every_neighbour_within_reach_far_from_home() -> None:
+    """The first cut on floats (equirectangular) keeps at least the neighbours the exact
+    projection puts within reach, 3 km from the frame's origin at latitude 70."""
+    from mavswarm.onboard import navfield
+
+    home = Home(70.0, 20.0, 100.0)
+    hub = LocalHub()
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+    loop.frame = LocalFrame(home)
+    loop.bus = LocalBus(hub, "test", 1, lost_after_s=3.0)
+    hub._join(loop.bus)
+    rng = np.random.default_rng(5)
+    here = np.array([2500.0, -1700.0, -10.0])
+    now = time.time()
+    truth = {}
+    for sysid in range(2, 60):
+        ned = here + np.array([*rng.uniform(-60, 60, 2), rng.uniform(-5, 5)])
+        lat, lon, alt = (float(c) for c in loop.frame.to_geodetic(ned))
+        vx, vy, vz = (float(v) for v in rng.normal(0, 1.5, 3))
+        vel = (vx, vy, vz)
+        sig = float(rng.uniform(0.2, 2.0))
+        other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
+        hub._join(other)
+        asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, vel, sig)))
+        truth[sysid] = (ned, float(np.linalg.norm(vel)), sig)
+    near, _ = loop._neighbours(here, np.zeros(3), 1.0, 0.3)
+    kept = {n.sysid for n in near}
+    cfg = loop.cfg
+    lead_max = cfg.actuation_lag_s + cfg.stale_pose_s
+    must = set()
+    for sysid, (ned, speed, sig) in truth.items():
+        reach = navfield.neighbour_reach_m(
+            cfg.planner, 1.0, sig, speed, lead_max + 0.05, 0.0, cfg.stale_pose_s
+        )
+        d = float(np.hypot(*(ned - here)[:2]))
+        if d <= reach - 0.05:
+            must.add(sysid)
+        if d > reach + 12.0:  # the cut's margin here: 2 x 3 km^2 (1 + tan 70 deg) / R
+            assert sysid not in kept
+    assert must <= kept
+    assert 0 < len(must) <= len(kept) < len(truth)  # some are left out
+    for n in near:  # kept ones are placed exactly
+        np.testing.assert_allclose(n.pos_ned_m, truth[n.sysid][0], atol=1e-6)

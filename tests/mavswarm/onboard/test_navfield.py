@@ -307,16 +307,14 @@ def test_neighbour_reach_bounds_where_a_neighbour_can_change_a_command() -> None
         v_self = rng.normal(0, 2.0, 3)
         hold = float(rng.uniform(0.05, 1.0))
         lead = float(rng.uniform(0.0, 1.3))
-        reach = float(
-            nf.neighbour_reach_m(
-                cfg,
-                sigma,
-                np.array([nb_sigma]),
-                np.array([float(np.linalg.norm(u))]),
-                np.array([age + lead]),
-                float(np.linalg.norm(v_self)) * lead,
-                hold,
-            )[0]
+        reach = nf.neighbour_reach_m(
+            cfg,
+            sigma,
+            nb_sigma,
+            float(np.linalg.norm(u)),
+            age + lead,
+            float(np.linalg.norm(v_self)) * lead,
+            hold,
         )
         # the loop measures the horizontal distance: the 2D filter sees every altitude
         direction = np.array([*rng.normal(0, 1, 2), 0.0])
