@@ -79,6 +79,9 @@ class LocalPlannerConfig:
     # "potential": the paper's field on a wavefront subgoal (this module); "navfield": the
     # improved planner's descent of the wavefront navigation function (navfield.py)
     planner: PlannerName = "potential"
+    # head-on deadlock breaker (the paper's field): when a neighbour nearby and the filter
+    # stop a command, the same command turned this far to the right is filtered too
+    deadlock_turn_rad: float = math.pi / 4
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -105,6 +108,11 @@ class LocalPlannerConfig:
                 )
         if self.gamma_per_s * self.dt_s > 1.0:
             raise ValueError("LocalPlannerConfig: gamma_per_s * dt_s must be <= 1")
+        if not 0.0 <= self.deadlock_turn_rad <= 0.5 * math.pi:
+            raise ValueError(
+                "LocalPlannerConfig.deadlock_turn_rad must lie in [0, pi/2] (0: off), got "
+                f"{self.deadlock_turn_rad}"
+            )
         if not 0.0 < self.repulsion_scale < 1.0:
             raise ValueError(
                 f"LocalPlannerConfig.repulsion_scale must lie in (0, 1), got {self.repulsion_scale}"
@@ -564,6 +572,19 @@ def plan_step(
             cfg,
             sf_cfg,
         )
+        if cfg.deadlock_turn_rad > 0.0 and len(nb_pos):
+            v_safe, feasible, m = _break_deadlock(
+                v_des[:dims],
+                (v_safe, feasible, m),
+                p,
+                float(p3[2]),
+                inputs,
+                rp,
+                (nb_pos, nb_vel, nb_sigma, nb_age),
+                world,
+                cfg,
+                sf_cfg,
+            )
         vs = v_safe.tolist()
         filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
         out = np.array(vs + vd[dims:])
@@ -611,6 +632,62 @@ def filter_velocity(
         p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
     )
     return safety.project(v_des_m_s, A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active)
+
+
+def _turn_right(v: FloatArray, angle_rad: float) -> FloatArray:
+    """``v`` with its north/east part turned clockwise seen from above (north -> east)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    out = v.copy()
+    out[0], out[1] = c * v[0] - s * v[1], s * v[0] + c * v[1]
+    return out
+
+
+def _break_deadlock(
+    v_des_m_s: FloatArray,
+    filtered: tuple[FloatArray, bool, int],
+    p: FloatArray,
+    down_m: float,
+    inputs: PlannerInputs,
+    range_pts_m: FloatArray,
+    nbs: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
+    sf_cfg: safety.SafetyConfig,
+) -> tuple[FloatArray, bool, int]:
+    """The right-hand rule for reciprocal barriers' head-on deadlock.
+
+    Two drones that want to pass through each other's place (one flying to a PoI, the other
+    coming back along the same row) meet their separation rows head on: each filter takes out
+    the approaching part, both hover, and the paper's field, pointing straight through, never
+    turns them (a 32-drone flight had a pair hover like that for 250 s). This is the symmetric
+    deadlock that Wang, Ames & Egerstedt (2017) note for such barriers, broken by a perturbation
+    of the command. Here, when the filter left less than a quarter of the desired horizontal
+    speed and a neighbour is close (within its row's distance plus 3 m), the desired command is
+    also filtered turned ``deadlock_turn_rad`` and twice that to the right; the first that keeps
+    half the desired speed is flown, else the fastest. Every candidate is the filter's output,
+    so the separation and clearance guarantees are those of :func:`filter_velocity`; and as both
+    drones turn right, they sidestep to opposite sides and pass."""
+    v_safe = filtered[0]
+    want = math.hypot(float(v_des_m_s[0]), float(v_des_m_s[1]))
+    got = math.hypot(float(v_safe[0]), float(v_safe[1]))
+    if want < 0.3 or got >= 0.25 * want:
+        return filtered
+    nb_pos, _, nb_sigma, _ = nbs
+    dn = nb_pos[:, :2] - p[None, :2]
+    dist = np.sqrt(np.einsum("ij,ij->i", dn, dn))
+    close = dist <= sf_cfg.min_separation_m + sf_cfg.sigma_k * (inputs.pos_sigma_m + nb_sigma) + 3.0
+    if not close.any():
+        return filtered
+    best, best_speed = filtered, got
+    for k in (1, 2):
+        turned = _turn_right(v_des_m_s, k * cfg.deadlock_turn_rad)
+        cand = filter_velocity(turned, p, down_m, inputs, range_pts_m, nbs, world, cfg, sf_cfg)
+        speed = math.hypot(float(cand[0][0]), float(cand[0][1]))
+        if speed > best_speed + 1e-6:
+            best, best_speed = cand, speed
+        if speed >= 0.5 * want:
+            break
+    return best
 
 
 def held_config(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:

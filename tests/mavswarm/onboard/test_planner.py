@@ -319,3 +319,22 @@ def test_a_longer_hold_widens_the_filter_margin() -> None:
         return float(v[0])
 
     assert towards_wall(0.6) < towards_wall(0.1) - 0.2
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 0.1])
+def test_the_right_hand_rule_breaks_the_head_on_deadlock(offset_m: float) -> None:
+    """Exactly (or nearly) head on, each filter takes out the approach and both hover; with
+    the deadlock breaker both sidestep to the right and pass, separation kept."""
+    starts = np.array([[0.0, 0.0, -5.0], [16.0, offset_m, -5.0]])
+    goals = np.array([[16.0, offset_m, -5.0], [0.0, 0.0, -5.0]])
+    if offset_m == 0.0:  # exactly head on, nothing else breaks the symmetry
+        stuck = pl.LocalPlannerConfig(deadlock_turn_rad=0.0, noise=0.0)
+        _, reached = fly(pl.PlannerWorld.empty(stuck), stuck, starts, goals, max_ticks=900)
+        assert not reached.any()
+    cfg = pl.LocalPlannerConfig(noise=0.0)
+    traj, reached = fly(pl.PlannerWorld.empty(cfg), cfg, starts, goals, max_ticks=900)
+    assert reached.all()
+    assert min_separation(traj) >= cfg.min_separation_m
+    # they passed on the right: drone 0 (flying north) went east of the line, drone 1 west
+    k = int(np.argmin(np.linalg.norm(traj[:, 0, :2] - traj[:, 1, :2], axis=1)))
+    assert traj[k, 0, 1] > traj[k, 1, 1]
