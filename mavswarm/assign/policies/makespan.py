@@ -176,12 +176,12 @@ class MakespanNet(nn.Module):
         left: tuple[float, Tensor],
     ) -> Tensor:
         """(B, N) logits of the PoI for drone ``drone`` (B,), given every drone's current
-        token ``node`` (B, M) and ``clock`` (B, M) (normalised units), the mask and the share
-        of PoI and of high PoI (B,) left."""
+        token ``node`` (B, M) and ``clock`` (B, M) (normalised units), the mask (never all
+        True in a row) and the share of PoI and of high PoI (B,) left."""
         tokens = enc["tokens"]
         b, _, d = enc["lk"].shape
         m = node.shape[1]
-        rows = torch.arange(b)
+        rows = enc["rows"]
         cur_node = node[rows, drone]
         cur = tokens[rows, cur_node]
         others = (tokens[rows[:, None], node].sum(1) - cur) / max(1, m - 1)
@@ -208,8 +208,7 @@ class MakespanNet(nn.Module):
         off = enc["off"][rows, cur_node]  # (B, N, 2)
         hd = d // self.heads
         att = (q.reshape(b, self.heads, 1, hd) @ enc["k"].transpose(-1, -2)) / math.sqrt(hd)
-        full = mask.all(dim=1, keepdim=True)
-        att = att.masked_fill((mask & ~full)[:, None, None, :], float("-inf"))
+        att = att.masked_fill(mask[:, None, None, :], float("-inf"))
         g = self.out((torch.softmax(att, dim=-1) @ enc["v"]).reshape(b, d))
         # g . (lk + offset(off) + key_feat(feat)), the linear key terms folded into g
         wg = g @ torch.cat([self.offset.weight, self.key_feat.weight], dim=1)  # (B, 5)
@@ -228,7 +227,7 @@ def _repeat(enc: dict[str, Tensor], k: int) -> dict[str, Tensor]:
 class MultiDecoded:
     pois: Tensor  # (B', N) PoI chosen at each step
     drones: Tensor  # (B', N) the drone that chose it
-    logp: Tensor  # (B',) sum of log-probabilities
+    logp: Tensor  # (B',) sum of log-probabilities (0 for greedy decoding without autograd)
     clock: Tensor  # (B', M) each drone's steps flown (in steps of the instance)
 
     @property
@@ -257,6 +256,8 @@ def decode(
     b, n = high.shape
     m = mb.m
     rows = torch.arange(b)
+    enc["rows"] = rows
+    grad = torch.is_grad_enabled()
     low = ~high
     n_high = high.sum(1)
     node = torch.arange(m).repeat(b, 1)  # token index of each drone's current node
@@ -269,20 +270,22 @@ def decode(
         mask = visited | (low & (n_high > 0)[:, None])
         left = ((n - s) / n, n_high.to(clock.dtype) / n)
         logits = net.step_logits(enc, drone, node, clock, mask, left)
-        lp = torch.log_softmax(logits.masked_fill(mask, float("-inf")), dim=-1)
-        if greedy:
-            choice = lp.argmax(dim=-1)
+        logits = logits.masked_fill(mask, float("-inf"))
+        if greedy and not grad:  # no log-probabilities needed
+            choice = logits.argmax(dim=-1)
         else:
-            choice = torch.multinomial(lp.exp(), 1, generator=generator).squeeze(1)
-        logp = logp + lp.gather(1, choice[:, None]).squeeze(1)
+            lp = torch.log_softmax(logits, dim=-1)
+            if greedy:
+                choice = lp.argmax(dim=-1)
+            else:
+                choice = torch.multinomial(lp.exp(), 1, generator=generator).squeeze(1)
+            logp = logp + lp.gather(1, choice[:, None]).squeeze(1)
         cur_node = node[rows, drone]
         leg = enc["dist"][rows, cur_node, choice].detach()
-        # the state is no input of the gradient: updated in place, on fresh tensors
-        clock = clock.clone()
+        if grad:  # the state is no input of the gradient: updated on fresh tensors
+            clock, node, visited = clock.clone(), node.clone(), visited.clone()
         clock[rows, drone] += leg
-        node = node.clone()
         node[rows, drone] = m + choice
-        visited = visited.clone()
         visited[rows, choice] = True
         n_high = n_high - high[rows, choice].long()
         chosen.append(choice)
