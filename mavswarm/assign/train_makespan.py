@@ -1,0 +1,384 @@
+"""REINFORCE for the neural min-makespan decoder (:mod:`mavswarm.assign.policies.makespan`).
+
+References: Williams (1992) REINFORCE; Kwon et al., "POMO" (2020), the shared baseline; Kool
+et al. (2019) and Cao et al., "DAN" (2021), min-max routing by policy gradient.
+
+Every update draws a drone count ``M`` (``m_min .. m_max``) and a PoI count ``N``
+(``n_min .. n_max``), then ``tokens / (augment * samples * N)`` instances like
+:func:`mavswarm.assign.families.multi_family` (PoI and starts uniform in a 100 m square, a
+``high_min_frac .. high_max_frac`` share of high PoI). Each instance is decoded in its
+``augment`` symmetric copies with ``samples`` sampled decodings each; the cost of a decoding is
+its makespan plus ``distance_weight`` times the mean steps per drone (a tie-break that keeps the
+drones that do not set the makespan on short routes), divided by the instance's extent (the
+normalisation of the network input); the baseline is the mean cost of the instance's decodings.
+
+The decoder starts from the single-drone ``transformer-mix`` checkpoint; its new several-drone
+terms learn at ``new_lr_factor`` times the learning rate. Validation (every ``eval_every_s``):
+greedy decodings of fixed seeded sets of ``multi_family(M)`` for ``val_drones``, their mean
+makespan gap (%) to the min-max local search (:func:`mavswarm.assign.multi.min_makespan` with
+the classical local search); the weights kept are those of the best validation.
+``python -m mavswarm.assign.train_makespan`` is the command line (progress bar, checkpoint and
+JSON record, learning-curve plot).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavswarm.assign import multi
+from mavswarm.assign.classical import ClassicalSolver
+from mavswarm.assign.families import family_instances, multi_family
+from mavswarm.assign.policies.makespan import (
+    MakespanNet,
+    decode,
+    from_transformer,
+    make_multi_batch,
+    save_makespan,
+)
+from mavswarm.assign.problem import Instance
+from mavswarm.assign.reinforce_baseline import pomo_baseline
+
+#: the decoder's several-drone terms, not in the single-drone transformer it starts from
+NEW_MODULES = frozenset({"ctx_others", "key_feat", "logit_feat"})
+
+
+@dataclass(frozen=True)
+class MakespanConfig:
+    m_min: int = 2
+    m_max: int = 8
+    n_min: int = 20
+    n_max: int = 60
+    high_min_frac: float = 0.1
+    high_max_frac: float = 0.3
+    side_m: float = 100.0
+    tokens: int = 6_000  # rollouts x PoI per update
+    min_batch: int = 4
+    augment: int = 8
+    samples: int = 2
+    distance_weight: float = 0.05
+    lr: float = 2e-4
+    new_lr_factor: float = 10.0  # the learning rate of the new several-drone terms, x lr
+    lr_final_fraction: float = 0.1
+    clip_grad: float = 1.0
+    minutes: float = 25.0
+    iterations: int = 0  # 0: until the time budget is spent
+    seed: int = 0
+    val_drones: tuple[int, ...] = (2, 4, 8)
+    val_size: int = 12
+    val_seed: int = 424_242
+    eval_every_s: float = 120.0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.m_min <= self.m_max or not 1 <= self.n_min <= self.n_max:
+            raise ValueError(f"bad drone or PoI counts {self}")
+        if not 1 <= self.augment <= 8 or self.samples < 1 or self.min_batch < 1:
+            raise ValueError("augment must be 1..8, samples and min_batch >= 1")
+
+    def instances_per_update(self, n_pois: int) -> int:
+        return max(self.min_batch, self.tokens // (self.augment * self.samples * n_pois))
+
+
+@dataclass
+class MakespanProgress:
+    iteration: int
+    elapsed_s: float
+    drones: int
+    n_pois: int
+    train_cost: float
+    val_gap_pct: float | None = None
+
+
+@dataclass
+class MakespanResult:
+    net: MakespanNet
+    config: MakespanConfig
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    iterations: int = 0
+    instances_seen: int = 0
+    best_val_gap_pct: float = math.inf
+    # (elapsed s, iteration, mean gap %, {set: gap %})
+    curve: list[tuple[float, int, float, dict[str, float]]] = field(default_factory=list)
+
+
+def draw_instances(
+    cfg: MakespanConfig, rng: np.random.Generator, m: int, n: int, count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, N, 2) PoI, (B, N) high flags, (B, M, 2) starts in the ``side_m`` square."""
+    pois = rng.uniform(0.0, cfg.side_m, (count, n, 2))
+    starts = rng.uniform(0.0, cfg.side_m, (count, m, 2))
+    frac = float(rng.uniform(cfg.high_min_frac, cfg.high_max_frac))
+    n_high = int(min(n, max(1, round(frac * n))))
+    rank = np.argsort(np.argsort(rng.random((count, n)), axis=1), axis=1)
+    return pois, rank < n_high, starts
+
+
+@dataclass(frozen=True)
+class MultiValSet:
+    name: str
+    instances: list[Instance]
+    ref_makespan: np.ndarray  # the min-max local search's makespan per instance
+
+
+def validation_sets(cfg: MakespanConfig) -> list[MultiValSet]:
+    ls = ClassicalSolver("local-search")
+    out = []
+    for m in cfg.val_drones:
+        fam = multi_family(m)
+        insts = family_instances(fam, cfg.val_size, cfg.val_seed + m)
+        ref = np.array([multi.min_makespan(i, ls).makespan for i in insts])
+        out.append(MultiValSet(fam.name, insts, ref))
+    return out
+
+
+def greedy_makespans(net: MakespanNet, insts: Sequence[Instance]) -> np.ndarray:
+    """Greedy makespans (steps) of instances that share drone and PoI counts, one batch."""
+    mb = make_multi_batch(
+        np.stack([i.pois_xy for i in insts]),
+        np.stack([i.high for i in insts]),
+        np.stack([i.starts_xy for i in insts]),
+        insts[0].grid,
+        insts[0].step,
+    )
+    with torch.no_grad():
+        return decode(net, mb, greedy=True).makespan.double().numpy()
+
+
+def validation_gaps(net: MakespanNet, sets: Sequence[MultiValSet]) -> dict[str, float]:
+    was = net.training
+    net.eval()
+    gaps = {}
+    for vs in sets:
+        spans = greedy_makespans(net, vs.instances)
+        gaps[vs.name] = float(100 * np.mean((spans - vs.ref_makespan) / vs.ref_makespan))
+    net.train(was)
+    return gaps
+
+
+def train_makespan(
+    cfg: MakespanConfig,
+    net: MakespanNet,
+    *,
+    on_progress: Callable[[MakespanProgress], None] | None = None,
+) -> MakespanResult:
+    """Train ``net`` until the budget ends; the best validation's weights are kept."""
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    net.train()
+    new = [p for k, p in net.named_parameters() if k.split(".")[0] in NEW_MODULES]
+    old = [p for k, p in net.named_parameters() if k.split(".")[0] not in NEW_MODULES]
+    opt = torch.optim.Adam(
+        [{"params": old, "scale": 1.0}, {"params": new, "scale": cfg.new_lr_factor}], lr=cfg.lr
+    )
+    t0, c0 = time.monotonic(), time.process_time()
+    sets = validation_sets(cfg) if cfg.val_drones and cfg.val_size > 0 else []
+    result = MakespanResult(net, cfg)
+    best_state = copy.deepcopy(net.state_dict())
+    group = cfg.augment * cfg.samples
+    budget_s = cfg.minutes * 60.0
+    it = 0
+
+    def evaluate(elapsed: float) -> float | None:
+        nonlocal best_state
+        if not sets:
+            return None
+        gaps = validation_gaps(net, sets)
+        mean = float(np.mean(list(gaps.values())))
+        result.curve.append((elapsed, it, mean, gaps))
+        if mean < result.best_val_gap_pct:
+            result.best_val_gap_pct = mean
+            best_state = copy.deepcopy(net.state_dict())
+        return mean
+
+    evaluate(time.monotonic() - t0)
+    last_eval = time.monotonic()
+    while True:
+        elapsed = time.monotonic() - t0
+        if cfg.iterations > 0 and it >= cfg.iterations:
+            break
+        if cfg.iterations <= 0 and elapsed >= budget_s:
+            break
+        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
+        lr = cfg.lr * (
+            cfg.lr_final_fraction
+            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
+        )
+        for gparam in opt.param_groups:
+            gparam["lr"] = lr * gparam["scale"]
+        m = int(rng.integers(cfg.m_min, cfg.m_max + 1))
+        n = int(rng.integers(cfg.n_min, cfg.n_max + 1))
+        count = cfg.instances_per_update(n)
+        pois, high, starts = draw_instances(cfg, rng, m, n, count)
+        mb = make_multi_batch(pois, high, starts, None, 1.0, cfg.augment)
+        dec = decode(net, mb, greedy=False, samples=cfg.samples)
+        scale = mb.scale.repeat_interleave(cfg.samples).double().numpy()
+        clock = dec.clock.double().numpy() / scale[:, None]  # normalised units
+        cost = clock.max(1) + cfg.distance_weight * clock.mean(1)
+        adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
+        loss = (adv * dec.logp).mean()
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.clip_grad)
+        opt.step()
+        it += 1
+        result.instances_seen += count
+        now = time.monotonic()
+        val = None
+        if now - last_eval >= cfg.eval_every_s:
+            val = evaluate(now - t0)
+            last_eval = time.monotonic()
+        if on_progress is not None:
+            on_progress(MakespanProgress(it, now - t0, m, n, float(cost.mean()), val))
+    result.wall_s = time.monotonic() - t0
+    evaluate(result.wall_s)
+    result.cpu_s = time.process_time() - c0
+    if sets:
+        net.load_state_dict(best_state)
+    net.eval()
+    result.iterations = it
+    return result
+
+
+def save_makespan_checkpoint(
+    result: MakespanResult, path_pt: str | Path, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Write ``NAME.pt`` (config + weights) and ``NAME.json`` (training statistics)."""
+    pt = Path(path_pt)
+    save_makespan(result.net, pt)
+    meta: dict[str, Any] = {
+        "policy": result.net.name,
+        "network_config": result.net.config,
+        "parameters": result.net.n_parameters(),
+        "train": "REINFORCE, several drones (mavswarm.assign.train_makespan)",
+        "train_config": asdict(result.config),
+        "train_wall_s": round(result.wall_s, 1),
+        "train_cpu_s": round(result.cpu_s, 1),
+        "iterations": result.iterations,
+        "instances_seen": result.instances_seen,
+        "best_val_gap_pct": round(result.best_val_gap_pct, 3),
+        "validation": "greedy mean makespan gap % to the min-max local search on "
+        + ", ".join(f"continuous-50x{m}" for m in result.config.val_drones),
+        "curve": [
+            [round(s, 1), i, round(g, 3), {k: round(v, 3) for k, v in d.items()}]
+            for s, i, g, d in result.curve
+        ],
+        "torch": torch.__version__,
+    }
+    if extra:
+        meta.update(extra)
+    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+    return meta
+
+
+def plot_curve(result: MakespanResult, path: str | Path, title: str) -> None:
+    """Each validation set's greedy makespan gap (%) against training time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    minutes = [c[0] / 60 for c in result.curve]
+    for name in result.curve[0][3]:
+        ax.plot(minutes, [c[3][name] for c in result.curve], marker=".", lw=1, label=name)
+    ax.plot(minutes, [c[2] for c in result.curve], "k-", lw=2, label="mean")
+    ax.axhline(0.0, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("training time (min, wall)")
+    ax.set_ylabel("greedy makespan gap to min-max local search (%)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(path), dpi=90)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m mavswarm.assign.train_makespan",
+        description="train the neural min-makespan decoder (several drones) by REINFORCE",
+    )
+    ap.add_argument(
+        "--init",
+        default="transformer-mix",
+        help="a transformer checkpoint to start from (name of a packaged one or a path)",
+    )
+    ap.add_argument("--minutes", type=float, default=MakespanConfig.minutes)
+    ap.add_argument("--iterations", type=int, default=0)
+    ap.add_argument("--tokens", type=int, default=MakespanConfig.tokens)
+    ap.add_argument("--samples", type=int, default=MakespanConfig.samples)
+    ap.add_argument("--lr", type=float, default=MakespanConfig.lr)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=float, default=MakespanConfig.eval_every_s)
+    ap.add_argument("--val-size", type=int, default=MakespanConfig.val_size)
+    ap.add_argument("--name", default=MakespanNet.name, help="checkpoint name")
+    ap.add_argument("--out", default=".", help="output directory")
+    ap.add_argument("--plot", default=None, help="learning-curve PNG (default OUT/NAME-curve.png)")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    cfg = MakespanConfig(
+        tokens=args.tokens,
+        samples=args.samples,
+        lr=args.lr,
+        minutes=args.minutes,
+        iterations=args.iterations,
+        seed=args.seed,
+        eval_every_s=args.eval_every,
+        val_size=args.val_size,
+    )
+    init = Path(args.init)
+    if not init.is_file():
+        from mavswarm.assign.solvers import shipped_checkpoint
+
+        init = shipped_checkpoint(args.init)
+    net = from_transformer(init)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    state = {"val": float("nan")}
+
+    def progress(p: MakespanProgress) -> None:
+        if p.val_gap_pct is not None:
+            state["val"] = p.val_gap_pct
+        if args.quiet:
+            return
+        frac = p.iteration / cfg.iterations if cfg.iterations else p.elapsed_s / (60 * cfg.minutes)
+        bar = "#" * int(30 * min(1.0, frac))
+        sys.stderr.write(
+            f"\r[{bar:<30s}] it {p.iteration:5d} {p.elapsed_s:6.0f} s M={p.drones} "
+            f"N={p.n_pois:2d} cost {p.train_cost:6.3f} val gap {state['val']:6.2f} %"
+        )
+        sys.stderr.flush()
+
+    result = train_makespan(cfg, net, on_progress=progress)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    command = "python -m mavswarm.assign.train_makespan " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    meta = save_makespan_checkpoint(
+        result, out / f"{args.name}.pt", extra={"init": args.init, "command": command}
+    )
+    if result.curve:
+        plot = Path(args.plot) if args.plot else out / f"{args.name}-curve.png"
+        plot_curve(result, plot, f"{args.name}: REINFORCE, 2-8 drones")
+    keys = ("policy", "train_wall_s", "train_cpu_s", "iterations", "best_val_gap_pct")
+    print(json.dumps({k: meta[k] for k in keys}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
