@@ -9,7 +9,14 @@ drones (makespan against the best of the methods per instance), and the paper's 
 mixture-trained checkpoints (``--checkpoints``, e.g. ``transformer-mix``; greedy, greedy with
 the 8 symmetries, sampling, and the augmented order polished by class-respecting
 2-opt/or-opt), the classical solvers and OR-Tools at several time limits. Time is CPU wall
-time per instance on one thread. ``--n-multi 0`` skips the several-drone sets.
+time per instance on one thread. ``--n-multi 0`` skips the several-drone sets, ``--n 0`` the
+single-drone ones. The several-drone sets also get the neural min-makespan decoder's rows
+(:mod:`mavswarm.assign.policies.makespan`; ``--makespan-checkpoint``, default the packaged
+one): greedy, greedy over the 8 symmetries, the best of 8 samples of each of the 8 symmetric
+copies (alone and with each drone's order polished by 2-opt/or-opt), the greedy+aug8 split as
+the start of the min-max local search (``+search``), and greedy decoding of the whole set as one
+batch (time per instance at that batch); each several-drone row also has its makespan gap to
+the min-max local search.
 
 Run ``python tools/bench_assign_families.py --json out/bench_assign_families.json``
 (``--quick`` for fewer instances; about 15 minutes by default on one core, mostly OR-Tools'
@@ -34,6 +41,12 @@ from mavswarm.assign import classical, multi, ortools_ref
 from mavswarm.assign.env import PAPER_SETTING, random_instances
 from mavswarm.assign.families import BENCH_FAMILIES, Family, family_instances, multi_family
 from mavswarm.assign.policies.base import Policy
+from mavswarm.assign.policies.makespan import (
+    MakespanNet,
+    load_makespan,
+    neural_makespan,
+    neural_makespan_batch,
+)
 from mavswarm.assign.problem import Instance, order_cost
 from mavswarm.assign.solvers import (
     NEURAL,
@@ -179,7 +192,27 @@ def split_then(solver: Solver) -> Callable[[Instance], multi.Assignment]:
     return lambda inst: multi.min_makespan(inst, solver)
 
 
-def multi_family_rows(m: int, n: int, nets: dict[str, Policy], limit_s: float) -> Row:
+def makespan_methods(net: MakespanNet) -> list[tuple[str, Callable[[Instance], multi.Assignment]]]:
+    """The neural min-makespan decoder's rows: one instance at a time."""
+    nm = "neural makespan"
+    return [
+        (f"{nm} greedy", lambda i: neural_makespan(i, net)),
+        (f"{nm} greedy+aug8", lambda i: neural_makespan(i, net, augment=8)),
+        (f"{nm} sample:8+aug8", lambda i: neural_makespan(i, net, samples=8, augment=8)),
+        (
+            f"{nm} sample:8+aug8 +2opt",
+            lambda i: neural_makespan(i, net, samples=8, augment=8, polish="2opt"),
+        ),
+        (
+            f"{nm} greedy+aug8 +search",
+            lambda i: neural_makespan(i, net, augment=8, polish="search"),
+        ),
+    ]
+
+
+def multi_family_rows(
+    m: int, n: int, nets: dict[str, Policy], limit_s: float, makespan_net: MakespanNet | None
+) -> Row:
     family = multi_family(m)
     insts = family_instances(family, n, SEED + m)
     ls = get_solver("local-search")
@@ -188,14 +221,13 @@ def multi_family_rows(m: int, n: int, nets: dict[str, Policy], limit_s: float) -
     ]
     for name, net in nets.items():
         methods.append((f"min-makespan split + {name} order", split_then(NeuralSolver(net))))
+    if makespan_net is not None:
+        methods.extend(makespan_methods(makespan_net))
     methods.append((f"ortools {limit_s:g}s", lambda i: multi.ortools_makespan(i, limit_s)))
     spans: dict[str, np.ndarray] = {}
     out: list[Row] = []
-    for label, fn in methods:
-        log(f"{m} drones: {label} ...")
-        t0 = time.perf_counter()
-        res = [fn(i) for i in insts]
-        ms = 1e3 * (time.perf_counter() - t0) / n
+
+    def record(label: str, res: Sequence[multi.Assignment], ms: float) -> None:
         spans[label] = np.array([r.makespan for r in res])
         out.append(
             {
@@ -204,11 +236,26 @@ def multi_family_rows(m: int, n: int, nets: dict[str, Policy], limit_s: float) -
                 "respecting_pct": float(100 * np.mean([r.priority_respecting for r in res])),
             }
         )
+
+    for label, fn in methods:
+        log(f"{m} drones: {label} ...")
+        t0 = time.perf_counter()
+        res = [fn(i) for i in insts]
+        record(label, res, 1e3 * (time.perf_counter() - t0) / n)
+    if makespan_net is not None:
+        for aug in (1, 8):
+            label = f"neural makespan greedy{'+aug8' if aug > 1 else ''}, batch of {n}"
+            log(f"{m} drones: {label} ...")
+            t0 = time.perf_counter()
+            res = neural_makespan_batch(insts, makespan_net, augment=aug)
+            record(label, res, 1e3 * (time.perf_counter() - t0) / n)
     best = np.min(np.stack(list(spans.values())), axis=0)
+    ls_span = spans["min-max local-search"]
     for r in out:
         s = spans[str(r["method"])]
         r["makespan"] = float(s.mean())
         r["gap_pct"] = float(100 * np.mean((s - best) / best))
+        r["ls_gap_pct"] = float(100 * np.mean((s - ls_span) / ls_span))
     return {"drones": m, "family": family.name, "n": n, "rows": out}
 
 
@@ -225,13 +272,16 @@ def print_tables(single: Sequence[Row], several: Sequence[Row]) -> None:
     for t in several:
         print(
             f"\n{t['family']}: {t['drones']} drones, {t['n']} seeded instances; makespan "
-            "gap to the best method per instance"
+            "gap to the best method per instance and to the min-max local search"
         )
-        print(f"{'method':40s} {'ms':>8s} {'makespan':>9s} {'gap %':>7s} {'prio %':>6s}")
+        print(
+            f"{'method':44s} {'ms':>8s} {'makespan':>9s} {'gap %':>7s} {'vs LS %':>7s} "
+            f"{'prio %':>6s}"
+        )
         for r in t["rows"]:
             print(
-                f"{r['method']!s:40s} {r['ms']:8.1f} {r['makespan']:9.2f} "
-                f"{r['gap_pct']:7.2f} {r['respecting_pct']:6.1f}"
+                f"{r['method']!s:44s} {r['ms']:8.1f} {r['makespan']:9.2f} "
+                f"{r['gap_pct']:7.2f} {r['ls_gap_pct']:7.2f} {r['respecting_pct']:6.1f}"
             )
 
 
@@ -244,16 +294,23 @@ def run(
     checkpoint_dir: str | None = None,
     checkpoints: Sequence[str] = (),
     paper: bool = True,
+    makespan_checkpoint: str | None = "",
 ) -> dict[str, object]:
     torch.set_num_threads(1)
     nets = load_nets(policies, checkpoints, checkpoint_dir)
-    single = [single_family(f, n, nets, ref_limit_s) for f in BENCH_FAMILIES]
-    if paper:
+    single = [single_family(f, n, nets, ref_limit_s) for f in BENCH_FAMILIES] if n > 0 else []
+    makespan_net = None
+    if makespan_checkpoint is not None:
+        try:
+            makespan_net = load_makespan(makespan_checkpoint or None)
+        except FileNotFoundError:
+            log("no neural makespan checkpoint; its rows are skipped")
+    if paper and n > 0:
         table = paper_rows(nets)
         if table is not None:
             single.append(table)
     drones = (2, 4, 8) if n_multi > 0 else ()
-    several = [multi_family_rows(m, n_multi, nets, multi_limit_s) for m in drones]
+    several = [multi_family_rows(m, n_multi, nets, multi_limit_s, makespan_net) for m in drones]
     print_tables(single, several)
     return {"seed": SEED, "single": single, "several": several}
 
@@ -261,7 +318,7 @@ def run(
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", required=True, help="write all results here")
-    ap.add_argument("--n", type=int, default=50, help="instances per single-drone family")
+    ap.add_argument("--n", type=int, default=50, help="instances per single-drone family (0: none)")
     ap.add_argument(
         "--n-multi", type=int, default=20, help="instances per drone count (0: no drones rows)"
     )
@@ -275,6 +332,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--ref-limit-s", type=float, default=5.0, help="OR-Tools, best known")
     ap.add_argument("--multi-limit-s", type=float, default=5.0, help="OR-Tools, several drones")
     ap.add_argument("--checkpoint-dir", default=None)
+    ap.add_argument(
+        "--makespan-checkpoint",
+        default="",
+        help="the neural makespan decoder (default: the packaged one; 'none': no such rows)",
+    )
     ap.add_argument("--quick", action="store_true", help="n=10, n-multi=5, limits 1 s")
     args = ap.parse_args(argv)
     if args.quick:
@@ -291,6 +353,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.checkpoint_dir,
         [c for c in args.checkpoints.split(",") if c],
         not args.no_paper,
+        None if args.makespan_checkpoint == "none" else args.makespan_checkpoint,
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
