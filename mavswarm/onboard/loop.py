@@ -221,6 +221,7 @@ class VehicleLoop:
         self._home_ned = np.zeros(3)
         self._cruise_down_m = -5.0
         self._descent_goal: FloatArray | None = None  # the loop's own descent before LAND
+        self._at_handover_since: float | None = None  # vehicle time it reached that height
         self._tick_gaps: deque[float] = deque(maxlen=10)  # vehicle s between recent ticks
         self._last_tick_t = math.nan
         # control
@@ -957,7 +958,7 @@ class VehicleLoop:
                 return None
         if self._descent_goal is not None:
             # the loop's own descent (LoopConfig.land_handover_alt_m), then the autopilot's LAND
-            if float(self._pos[2]) >= float(self._descent_goal[2]) - 0.5:
+            if self._descent_done():
                 self.state = self.result.state = LoopState.LANDING
                 return None
             return self._descent_goal
@@ -967,6 +968,28 @@ class VehicleLoop:
                 return self._descent_goal if self._start_descent(home[:2]) else None
             return home
         return None
+
+    def _descent_done(self) -> bool:
+        """The loop's descent is over once the vehicle is at the handover height *and* over
+        the landing point (within ``land_handover_radius_m``): the autopilot's LAND holds
+        where it starts, so a vehicle that the filter pushed aside (a neighbour landing at the
+        next home, 4 m away, with margins of 4 m) would land beside its home, where the next
+        one comes down (a 32-drone flight: a PX4 landed on an ArduCopter that had landed 3 m
+        off its home). After ``land_handover_wait_s`` at the height it hands over anyway."""
+        goal = self._descent_goal
+        assert goal is not None
+        if float(self._pos[2]) < float(goal[2]) - 0.5:
+            self._at_handover_since = None
+            return False
+        off = math.hypot(float(self._pos[0] - goal[0]), float(self._pos[1] - goal[1]))
+        if off <= self.cfg.land_handover_radius_m:
+            return True
+        now = self.clock.now()
+        if not math.isfinite(now):
+            return False
+        if self._at_handover_since is None:
+            self._at_handover_since = now
+        return now - self._at_handover_since >= self.cfg.land_handover_wait_s
 
     def _start_descent(self, over_ne_m: FloatArray) -> bool:
         """Begin the loop's descent over ``over_ne_m`` (True), or hand over to LAND at once when

@@ -136,6 +136,10 @@ class LoopConfig:
     # GPS position for the whole descent and drifts into neighbours landing next to it
     # (16-drone bench: 3.5 m drift in a 6 s AUTO.LAND). 0: hand over at cruise altitude
     land_handover_alt_m: float = 3.0
+    # ... and hands over only within this distance of the landing point (pushed aside by the
+    # filter, it waits there), or after this long at the height in any case
+    land_handover_radius_m: float = 1.0
+    land_handover_wait_s: float = 20.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -146,6 +150,8 @@ class LoopConfig:
             "neighbour_max_age_s",
             "preflight_wait_s",
             "arrival_defer_sigma_frac",
+            "land_handover_radius_m",
+            "land_handover_wait_s",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")

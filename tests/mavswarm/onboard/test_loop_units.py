@@ -259,8 +259,27 @@ def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
     goal = loop._current_goal()
     assert goal is not None
     assert np.allclose(goal, [4.0, 2.0, -3.0])
-    # within 0.5 m of the hand-over height: the autopilot's LAND takes over
+    # at the height but pushed 2 m aside (a neighbour landing next door): it waits there
+    loop._pos = np.array([4.0, 4.0, -3.2])
+    goal = loop._current_goal()
+    assert goal is not None
+    assert np.allclose(goal, [4.0, 2.0, -3.0])
+    # within 0.5 m of the hand-over height and over the point: the autopilot's LAND
     loop._pos = np.array([4.2, 2.0, -3.4])
+    assert loop._current_goal() is None
+    assert loop.state is LoopState.LANDING
+
+
+def test_a_vehicle_held_off_its_landing_point_hands_over_after_the_wait() -> None:
+    loop, _ = _arrival_loop([])
+    loop.state = LoopState.RETURNING
+    loop._home_ned = np.array([0.0, 0.0, 0.0])
+    loop._descent_goal = np.array([0.0, 0.0, -3.0])
+    loop.clock.observe(50.0)
+    loop._pos = np.array([0.0, 2.5, -3.1])
+    assert loop._current_goal() is not None  # the wait starts
+    assert loop._at_handover_since is not None
+    loop._at_handover_since -= loop.cfg.land_handover_wait_s + 1.0
     assert loop._current_goal() is None
     assert loop.state is LoopState.LANDING
 
