@@ -304,6 +304,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
                 "pois_assigned": r.pois_assigned,
                 "skipped": r.skipped,
                 "filter_changed": r.filter_changed,
+                "deadlock_turns": r.deadlock_turns,
                 "ticks": r.ticks,
                 "track_t_s": r.track_t_s,
                 "track_est_ned_m": r.track_est_ned_m,
@@ -356,6 +357,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "stub_speed": sim_s / stub_wall if stub_wall > 0 else math.nan,
         "load_avg_1min": [load0, os.getloadavg()[0]],
         "integrity_resets": sum(r.integrity_resets for r in rep.results),
+        "deadlock_turns": sum(r.deadlock_turns for r in rep.results),
         "mapped_blocked": sum(r.mapped_blocked for r in rep.results),
         "failed": {str(k): e for k, e in rep.errors.items()},
     }

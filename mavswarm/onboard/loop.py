@@ -885,6 +885,8 @@ class VehicleLoop:
             )
             if info.filtered:
                 self.result.filter_changed += 1
+            if info.turned:
+                self.result.deadlock_turns += 1
         # stale pose: this position is old (queued), command zero rather than act on it
         self.result.tick_lag_s.append(lag)
         if lag > cfg.stale_pose_s:

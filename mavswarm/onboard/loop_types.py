@@ -200,6 +200,7 @@ class LoopResult:
     tick_cpu_s: list[float] = field(default_factory=list)  # compute per tick (wall clock)
     tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
     filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
+    deadlock_turns: int = 0  # ticks where the head-on deadlock rule turned the command
     stale_ticks: int = 0
     integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
@@ -238,6 +239,7 @@ class LoopResult:
             if self.tick_lag_s
             else math.nan,
             "filter_changed": self.filter_changed,
+            "deadlock_turns": self.deadlock_turns,
             "stale_ticks": self.stale_ticks,
             "integrity_resets": self.integrity_resets,
             "mapped_blocked": self.mapped_blocked,

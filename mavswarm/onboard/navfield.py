@@ -494,7 +494,9 @@ def step(
         stalls=stalls,
     )
     sub = p + cfg.lookahead_m * np.array(att[:dims])
-    info = NavInfo(sub, v_des, filtered, feasible, math.nan, False, m, mode, value_m, escaping)
+    info = NavInfo(
+        sub, v_des, filtered, feasible, math.nan, False, m, False, mode, value_m, escaping
+    )
     return new, out, info
 
 

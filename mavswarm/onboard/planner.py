@@ -348,6 +348,7 @@ class PlanInfo:
     delta: float  # Huber delta of this step
     replanned: bool
     n_constraints: int
+    turned: bool  # the head-on deadlock rule turned the command (_break_deadlock)
 
 
 def _segments(path: FloatArray) -> tuple[_Segment, ...]:
@@ -557,7 +558,7 @@ def plan_step(
             min(max(cfg.climb_gain_per_s * (gl[2] - pl_[2]), -cfg.climb_max_m_s), cfg.climb_max_m_s)
         )
     v_des = np.array(vd)
-    filtered, feasible, m = False, True, 0
+    filtered, feasible, m, turned = False, True, 0, False
     if not cfg.use_safety_filter:
         out = v_des.copy()
     else:
@@ -573,6 +574,7 @@ def plan_step(
             sf_cfg,
         )
         if cfg.deadlock_turn_rad > 0.0 and len(nb_pos):
+            before = v_safe
             v_safe, feasible, m = _break_deadlock(
                 v_des[:dims],
                 (v_safe, feasible, m),
@@ -585,11 +587,12 @@ def plan_step(
                 cfg,
                 sf_cfg,
             )
+            turned = v_safe is not before
         vs = v_safe.tolist()
         filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
         out = np.array(vs + vd[dims:])
     new = PlannerState(g.copy(), path, idx, pf_new, (path, segs))
-    info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m)
+    info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m, turned)
     return new, out, info
 
 

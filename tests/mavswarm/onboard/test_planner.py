@@ -4,6 +4,7 @@ control tick): drones converging head-on keep the minimum separation with the sa
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -338,3 +339,24 @@ def test_the_right_hand_rule_breaks_the_head_on_deadlock(offset_m: float) -> Non
     # they passed on the right: drone 0 (flying north) went east of the line, drone 1 west
     k = int(np.argmin(np.linalg.norm(traj[:, 0, :2] - traj[:, 1, :2], axis=1)))
     assert traj[k, 0, 1] > traj[k, 1, 1]
+
+
+def test_a_turned_command_is_reported() -> None:
+    cfg = pl.LocalPlannerConfig(noise=0.0)
+    world = pl.PlannerWorld.empty(cfg)
+    nb = pl.Neighbour(2, np.array([2.5, 0.0, -5.0]), np.zeros(3), 0.3, 0.05)
+    inp = pl.PlannerInputs(
+        np.array([0.0, 0.0, -5.0]),
+        np.zeros(3),
+        0.3,
+        np.array([16.0, 0.0, -5.0]),
+        np.zeros((0, 3)),
+        (nb,),
+    )
+    _, v, info = pl.plan_step(pl.PlannerState(), inp, world, cfg, np.random.default_rng(0))
+    assert info.turned
+    assert v[1] > 0.2  # to the right of north: east
+    off = replace(cfg, deadlock_turn_rad=0.0)
+    _, v_off, info_off = pl.plan_step(pl.PlannerState(), inp, world, off, np.random.default_rng(0))
+    assert not info_off.turned
+    assert abs(v_off[1]) < 0.05
