@@ -256,6 +256,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         cost=v.get("cost", base.planner.cost),
         planner=v.get("planner", "potential"),
         use_safety_filter=v["filter"],
+        deadlock_turn_rad=base.planner.deadlock_turn_rad if args.deadlock_turn else 0.0,
     )
     cfg = LoopConfig(
         gamma_m=1.0,
@@ -431,6 +432,13 @@ def main() -> int:
         default=True,
         help="the loops take control early in the climb (LoopConfig.takeover_early, the "
         "default); --no-takeover-early leaves the climb to the autopilots",
+    )
+    ap.add_argument(
+        "--deadlock-turn",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the paper's field turns a command that a neighbour head on blocks "
+        "(LocalPlannerConfig.deadlock_turn_rad, the default); --no-deadlock-turn: off",
     )
     ap.add_argument(
         "--keep-logs",
