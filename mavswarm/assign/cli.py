@@ -233,7 +233,8 @@ def _check_train_sizes(args: argparse.Namespace) -> None:
 def train_main(argv: Sequence[str]) -> int:
     from mavswarm.assign.policies.networks import NETWORKS
     from mavswarm.assign.reinforce_baseline import REINFORCE_BASELINES
-    from mavswarm.assign.train import REWARDS, TrainConfig, save_checkpoint, train
+    from mavswarm.assign.train import REWARDS, Progress, TrainConfig, save_checkpoint, train
+    from mavswarm.assign.training import ProgressLine
 
     ap = argparse.ArgumentParser(
         prog="mavswarm train", description="train a task-assignment policy with REINFORCE"
@@ -307,30 +308,16 @@ def train_main(argv: Sequence[str]) -> int:
             f"mavswarm train: {out}: --out: cannot create: {exc.strerror or exc}", file=sys.stderr
         )
         return 2
-    state = {"val": float("nan")}
+    line = ProgressLine(
+        sys.stderr, args.iterations, args.minutes, val_format="val {:6.2f}", quiet=args.quiet
+    )
+    total = f"{args.iterations} it" if args.iterations else f"{args.minutes:.1f} min"
 
-    def progress(p: object) -> None:
-        from mavswarm.assign.train import Progress
-
-        assert isinstance(p, Progress)
-        if p.val_steps is not None:
-            state["val"] = p.val_steps
-        if args.quiet:
-            return
-        total = f"{args.iterations} it" if args.iterations else f"{args.minutes:.1f} min"
-        frac = (
-            p.iteration / args.iterations if args.iterations else p.elapsed_s / (60 * args.minutes)
-        )
-        bar = "#" * int(30 * min(1.0, frac))
-        sys.stderr.write(
-            f"\r[{bar:<30s}] it {p.iteration} {p.elapsed_s:6.0f} s / {total} "
-            f"train {p.train_cost:6.2f} val {state['val']:6.2f}"
-        )
-        sys.stderr.flush()
+    def progress(p: Progress) -> None:
+        line.show(p.iteration, p.elapsed_s, f"/ {total} train {p.train_cost:6.2f}", p.val_steps)
 
     result = train(cfg, init=init, on_progress=progress)
-    if not args.quiet:
-        sys.stderr.write("\n")
+    line.end()
     pt = out / f"{args.policy}.pt"
     meta = save_checkpoint(result, pt, extra={"init": args.init})
     plot_curve(

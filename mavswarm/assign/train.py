@@ -8,15 +8,13 @@ paired t-test) is :mod:`mavswarm.assign.reinforce_baseline`. The cost of an orde
 drone flies the order (:func:`mavswarm.assign.env.follow_orders`).
 
 The loop is a plain function of a frozen :class:`TrainConfig`; it reports progress through a
-callback and never prints or plots itself.
+callback and never prints or plots itself. Its budget, learning-rate schedule, best-weights
+keeping and JSON record are those all trainers share (:mod:`mavswarm.assign.training`).
 """
 
 from __future__ import annotations
 
-import copy
-import json
 import math
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -37,6 +35,7 @@ from mavswarm.assign.reinforce_baseline import (
     RolloutBaseline,
     pomo_baseline,
 )
+from mavswarm.assign.training import BestWeights, Budget, UpdateLoop, write_record
 
 REWARDS = ("order", "paper")
 
@@ -165,42 +164,28 @@ def train(
             policy, lambda p: greedy_steps(p, vp, vh, vs, cfg.grid), cfg.ttest_p
         )
     ema = EmaBaseline(cfg.ema_beta)
-    budget_s = cfg.minutes * 60.0
-    t0 = time.monotonic()
-    last_eval = t0
     result = TrainResult(policy, cfg, 0.0, 0, 0)
-    best_state = copy.deepcopy(policy.state_dict())
+    best = BestWeights(policy)
     group = cfg.augment * cfg.samples
-    it = 0
 
-    def evaluate(elapsed: float) -> float:
+    def evaluate(elapsed: float, it: int) -> float:
         policy.eval()
         val = greedy_steps(policy, vp, vh, vs, cfg.grid)
         policy.train()
         mean = float(val.mean())
         result.curve.append((elapsed, it, mean))
-        nonlocal best_state
-        if mean < result.best_val_steps:
+        if best.offer(policy, mean):
             result.best_val_steps = mean
-            best_state = copy.deepcopy(policy.state_dict())
         if frozen is not None and frozen.consider(policy, val):
             result.baseline_updates += 1
         return mean
 
-    evaluate(0.0)
-    while True:
-        elapsed = time.monotonic() - t0
-        if cfg.iterations > 0 and it >= cfg.iterations:
-            break
-        if cfg.iterations <= 0 and elapsed >= budget_s:
-            break
-        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
-        lr = cfg.lr * (
-            cfg.lr_final_fraction
-            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
-        )
-        for gparam in opt.param_groups:
-            gparam["lr"] = lr
+    budget = Budget(
+        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
+    )
+    loop = UpdateLoop(policy.parameters(), opt, budget, evaluate)
+    loop.start()
+    for _ in loop:
         pois, high, starts = random_arrays(cfg.batch, setting, rng)
         batch = augmented_batch(pois, high, starts, cfg.augment)
         dec = rollout(policy, batch, greedy=False, samples=cfg.samples)
@@ -221,24 +206,19 @@ def train(
             base = frozen(batch, partial(reinforce_costs, cfg, *copies), cfg.samples)
         adv = torch.as_tensor(cost - base, dtype=torch.float32)
         loss = (adv * dec.logp).mean()
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.clip_grad)
-        opt.step()
-        it += 1
-        result.instances_seen += cfg.batch
-        now = time.monotonic()
-        val_mean = None
-        if now - last_eval >= cfg.eval_every_s:
-            last_eval = now
-            val_mean = evaluate(now - t0)
+        elapsed, val_mean = loop.step(loss, cfg.batch)
         if on_progress is not None:
-            on_progress(Progress(it, now - t0, float(loss.detach()), float(cost.mean()), val_mean))
-    result.wall_s = time.monotonic() - t0
-    evaluate(result.wall_s)
-    policy.load_state_dict(best_state)
+            on_progress(
+                Progress(
+                    loop.iteration, elapsed, float(loss.detach()), float(cost.mean()), val_mean
+                )
+            )
+    loop.finish()
+    best.restore(policy)
     policy.eval()
-    result.iterations = it
+    result.wall_s = loop.wall_s
+    result.iterations = loop.iteration
+    result.instances_seen = loop.instances_seen
     return result
 
 
@@ -246,13 +226,8 @@ def save_checkpoint(
     result: TrainResult, path_pt: str | Path, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """Write ``NAME.pt`` (config + weights) and a ``.json`` beside it with training stats."""
-    pt = Path(path_pt)
-    pol = result.policy
-    save_weights(pol, pt)
-    meta: dict[str, Any] = {
-        "policy": pol.name,
-        "network_config": pol.config,
-        "parameters": pol.n_parameters(),
+    save_weights(result.policy, path_pt)
+    fields = {
         "train_config": asdict(result.config),
         "train_wall_s": round(result.wall_s, 1),
         "iterations": result.iterations,
@@ -260,9 +235,5 @@ def save_checkpoint(
         "best_val_greedy_steps": result.best_val_steps,
         "baseline_updates": result.baseline_updates,
         "curve": [[round(s, 1), i, round(v, 4)] for s, i, v in result.curve],
-        "torch": torch.__version__,
     }
-    if extra:
-        meta.update(extra)
-    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    return meta
+    return write_record(path_pt, result.policy, fields, extra)
