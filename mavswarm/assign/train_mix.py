@@ -27,17 +27,16 @@ with the smallest mean of those gaps among those whose gap on the paper's 5 x 5 
 trade the paper's setting away). The wall and CPU times include building the validation
 sets. The loop is a function of a frozen :class:`MixConfig`; ``python -m
 mavswarm.assign.train_mix`` is its command line (progress bar, checkpoint, statistics and a
-learning-curve plot).
+learning-curve plot). The budget loop, best-weights keeping, record and plot are those all
+trainers share (:mod:`mavswarm.assign.training`).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -61,6 +60,18 @@ from mavswarm.assign.policies.networks import NETWORKS
 from mavswarm.assign.problem import batch_steps, order_cost
 from mavswarm.assign.reinforce_baseline import pomo_baseline
 from mavswarm.assign.train import TrainConfig, default_network, greedy_steps
+from mavswarm.assign.training import (
+    BestWeights,
+    Budget,
+    ProgressLine,
+    UpdateLoop,
+    add_budget_options,
+    add_validation_options,
+    command_line,
+    plot_set_curves,
+    set_curve_record,
+    write_record,
+)
 
 #: the fixed validation sets (seeded apart from the benchmarks' instances)
 VAL_FAMILIES: tuple[Family, ...] = (
@@ -213,18 +224,12 @@ def train_mixture(
         raise ValueError(f"init is a {policy.name!r} network, not {cfg.policy!r}")
     policy.train()
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
-    t0, c0 = time.monotonic(), time.process_time()
-    sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
-    spec = cfg.mixture
-    budget_s = cfg.minutes * 60.0
     paper_limit = math.inf
     result = MixResult(policy, cfg)
-    best_state = copy.deepcopy(policy.state_dict())
-    group = cfg.augment * cfg.samples
-    it = 0
+    best = BestWeights(policy)
 
-    def evaluate(elapsed: float) -> float:
-        nonlocal best_state, paper_limit
+    def evaluate(elapsed: float, it: int) -> float:
+        nonlocal paper_limit
         gaps = validation_gaps(policy, sets)
         mean = float(np.mean(list(gaps.values())))
         result.curve.append((elapsed, it, mean, gaps))
@@ -233,26 +238,19 @@ def train_mixture(
             paper_limit = (
                 paper + cfg.paper_slack_pct if cfg.paper_limit_pct is None else cfg.paper_limit_pct
             )
-        if mean < result.best_val_gap_pct and paper <= paper_limit:
+        if best.offer(policy, mean, eligible=paper <= paper_limit):
             result.best_val_gap_pct = mean
-            best_state = copy.deepcopy(policy.state_dict())
         return mean
 
-    evaluate(time.monotonic() - t0)
-    last_eval = time.monotonic()
-    while True:
-        elapsed = time.monotonic() - t0
-        if cfg.iterations > 0 and it >= cfg.iterations:
-            break
-        if cfg.iterations <= 0 and elapsed >= budget_s:
-            break
-        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
-        lr = cfg.lr * (
-            cfg.lr_final_fraction
-            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
-        )
-        for gparam in opt.param_groups:
-            gparam["lr"] = lr
+    budget = Budget(
+        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
+    )
+    loop = UpdateLoop(policy.parameters(), opt, budget, evaluate)  # the clocks start here
+    sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
+    spec = cfg.mixture
+    group = cfg.augment * cfg.samples
+    loop.start()
+    for frac in loop:
         n_cap = None
         if cfg.curriculum > 0:
             grow = min(1.0, frac / cfg.curriculum)
@@ -267,30 +265,19 @@ def train_mixture(
         )
         adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
         loss = (adv * dec.logp).mean()
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.clip_grad)
-        opt.step()
-        it += 1
-        result.instances_seen += count
+        elapsed, val = loop.step(loss, count)
         kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
         kind = "grid" if kind.startswith("grid") else kind
         result.family_updates[kind] = result.family_updates.get(kind, 0) + 1
-        now = time.monotonic()
-        val = None
-        if now - last_eval >= cfg.eval_every_s:
-            val = evaluate(now - t0)
-            last_eval = time.monotonic()
         if on_progress is not None:
-            on_progress(
-                MixProgress(it, now - t0, draw.name, float(loss.detach()), float(cost.mean()), val)
-            )
-    result.wall_s = time.monotonic() - t0
-    evaluate(result.wall_s)
-    result.cpu_s = time.process_time() - c0
-    policy.load_state_dict(best_state)
+            loss_f, cost_f = float(loss.detach()), float(cost.mean())
+            on_progress(MixProgress(loop.iteration, elapsed, draw.name, loss_f, cost_f, val))
+    loop.finish()
+    best.restore(policy)
     policy.eval()
-    result.iterations = it
+    result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
+    result.iterations = loop.iteration
+    result.instances_seen = loop.instances_seen
     return result
 
 
@@ -298,13 +285,8 @@ def save_mix_checkpoint(
     result: MixResult, path_pt: str | Path, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """Write ``NAME.pt`` (config + weights) and ``NAME.json`` (training statistics)."""
-    pt = Path(path_pt)
-    pol = result.policy
-    save_weights(pol, pt)
-    meta: dict[str, Any] = {
-        "policy": pol.name,
-        "network_config": pol.config,
-        "parameters": pol.n_parameters(),
+    save_weights(result.policy, path_pt)
+    fields = {
         "train": "mixture (mavswarm.assign.train_mix)",
         "train_config": asdict(result.config),
         "train_wall_s": round(result.wall_s, 1),
@@ -315,39 +297,14 @@ def save_mix_checkpoint(
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
         "validation": "greedy mean gap % to local search on "
         + ", ".join(f.name for f in result.config.val_families),
-        "curve": [
-            [round(s, 1), i, round(m, 3), {k: round(v, 3) for k, v in g.items()}]
-            for s, i, m, g in result.curve
-        ],
-        "torch": torch.__version__,
+        "curve": set_curve_record(result.curve),
     }
-    if extra:
-        meta.update(extra)
-    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    return meta
+    return write_record(path_pt, result.policy, fields, extra)
 
 
 def plot_mix_curve(result: MixResult, path: str | Path, title: str) -> None:
     """Each validation set's greedy gap (%) to the local search against training time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    minutes = [c[0] / 60 for c in result.curve]
-    for name in result.curve[0][3]:
-        ax.plot(minutes, [c[3][name] for c in result.curve], marker=".", lw=1, label=name)
-    ax.plot(minutes, [c[2] for c in result.curve], "k-", lw=2, label="mean")
-    ax.axhline(0.0, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("training time (min, wall)")
-    ax.set_ylabel("greedy gap to local search (%)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(Path(path), dpi=90)
-    plt.close(fig)
+    plot_set_curves(result.curve, path, title, "greedy gap to local search (%)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -359,8 +316,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--init", default=None, help="continue this checkpoint ('shipped': the packaged one)"
     )
-    ap.add_argument("--minutes", type=float, default=25.0)
-    ap.add_argument("--iterations", type=int, default=0)
+    add_budget_options(ap, minutes=25.0)
     ap.add_argument("--tokens", type=int, default=MixConfig.tokens)
     ap.add_argument("--augment", type=int, default=8)
     ap.add_argument("--samples", type=int, default=1)
@@ -372,8 +328,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--eval-every", type=float, default=MixConfig.eval_every_s)
-    ap.add_argument("--val-size", type=int, default=MixConfig.val_size)
+    add_validation_options(ap, MixConfig.eval_every_s, MixConfig.val_size)
     ap.add_argument("--name", default=None, help="checkpoint name (default POLICY-mix)")
     ap.add_argument("--out", default=".", help="output directory")
     ap.add_argument("--quiet", action="store_true")
@@ -405,27 +360,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     name = args.name or f"{args.policy}-mix"
-    state = {"val": float("nan")}
+    line = ProgressLine(sys.stderr, cfg.iterations, cfg.minutes, quiet=args.quiet)
 
     def progress(p: MixProgress) -> None:
-        if p.val_gap_pct is not None:
-            state["val"] = p.val_gap_pct
-        if args.quiet:
-            return
-        frac = p.iteration / cfg.iterations if cfg.iterations else p.elapsed_s / (60 * cfg.minutes)
-        bar = "#" * int(30 * min(1.0, frac))
-        sys.stderr.write(
-            f"\r[{bar:<30s}] it {p.iteration:5d} {p.elapsed_s:6.0f} s {p.family:18s} "
-            f"cost {p.train_cost:6.3f} val gap {state['val']:6.2f} %"
+        line.show(
+            p.iteration, p.elapsed_s, f"{p.family:18s} cost {p.train_cost:6.3f}", p.val_gap_pct
         )
-        sys.stderr.flush()
 
     result = train_mixture(cfg, init=init, on_progress=progress)
-    if not args.quiet:
-        sys.stderr.write("\n")
-    command = "python -m mavswarm.assign.train_mix " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
+    line.end()
+    command = command_line("python -m mavswarm.assign.train_mix", argv, sys.argv)
     meta = save_mix_checkpoint(
         result, out / f"{name}.pt", extra={"init": args.init, "command": command}
     )
