@@ -18,17 +18,16 @@ greedy decodings of fixed seeded sets of ``multi_family(M)`` for ``val_drones``,
 makespan gap (%) to the min-max local search (:func:`mavswarm.assign.multi.min_makespan` with
 the classical local search); the weights kept are those of the best validation.
 ``python -m mavswarm.assign.train_makespan`` is the command line (progress bar, checkpoint and
-JSON record, learning-curve plot).
+JSON record, learning-curve plot). The budget loop, best-weights keeping, record and plot are
+those all trainers share (:mod:`mavswarm.assign.training`).
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import sys
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -44,11 +43,24 @@ from mavswarm.assign.policies.makespan import (
     MakespanNet,
     decode,
     from_transformer,
+    instances_batch,
     make_multi_batch,
     save_makespan,
 )
 from mavswarm.assign.problem import Instance
 from mavswarm.assign.reinforce_baseline import pomo_baseline
+from mavswarm.assign.training import (
+    BestWeights,
+    Budget,
+    ProgressLine,
+    UpdateLoop,
+    add_budget_options,
+    add_validation_options,
+    command_line,
+    plot_set_curves,
+    set_curve_record,
+    write_record,
+)
 
 #: the decoder's several-drone terms, not in the single-drone transformer it starts from
 NEW_MODULES = frozenset({"ctx_others", "key_feat", "logit_feat"})
@@ -146,15 +158,8 @@ def validation_sets(cfg: MakespanConfig) -> list[MultiValSet]:
 
 def greedy_makespans(net: MakespanNet, insts: Sequence[Instance]) -> np.ndarray:
     """Greedy makespans (steps) of instances that share drone and PoI counts, one batch."""
-    mb = make_multi_batch(
-        np.stack([i.pois_xy for i in insts]),
-        np.stack([i.high for i in insts]),
-        np.stack([i.starts_xy for i in insts]),
-        insts[0].grid,
-        insts[0].step,
-    )
     with torch.no_grad():
-        return decode(net, mb, greedy=True).makespan.double().numpy()
+        return decode(net, instances_batch(insts), greedy=True).makespan.double().numpy()
 
 
 def validation_gaps(net: MakespanNet, sets: Sequence[MultiValSet]) -> dict[str, float]:
@@ -184,41 +189,27 @@ def train_makespan(
     opt = torch.optim.Adam(
         [{"params": old, "scale": 1.0}, {"params": new, "scale": cfg.new_lr_factor}], lr=cfg.lr
     )
-    t0, c0 = time.monotonic(), time.process_time()
-    sets = validation_sets(cfg) if cfg.val_drones and cfg.val_size > 0 else []
     result = MakespanResult(net, cfg)
-    best_state = copy.deepcopy(net.state_dict())
-    group = cfg.augment * cfg.samples
-    budget_s = cfg.minutes * 60.0
-    it = 0
+    best = BestWeights(net)
 
-    def evaluate(elapsed: float) -> float | None:
-        nonlocal best_state
+    def evaluate(elapsed: float, it: int) -> float | None:
         if not sets:
             return None
         gaps = validation_gaps(net, sets)
         mean = float(np.mean(list(gaps.values())))
         result.curve.append((elapsed, it, mean, gaps))
-        if mean < result.best_val_gap_pct:
+        if best.offer(net, mean):
             result.best_val_gap_pct = mean
-            best_state = copy.deepcopy(net.state_dict())
         return mean
 
-    evaluate(time.monotonic() - t0)
-    last_eval = time.monotonic()
-    while True:
-        elapsed = time.monotonic() - t0
-        if cfg.iterations > 0 and it >= cfg.iterations:
-            break
-        if cfg.iterations <= 0 and elapsed >= budget_s:
-            break
-        frac = min(1.0, it / cfg.iterations) if cfg.iterations > 0 else elapsed / budget_s
-        lr = cfg.lr * (
-            cfg.lr_final_fraction
-            + (1 - cfg.lr_final_fraction) * 0.5 * (1 + math.cos(math.pi * frac))
-        )
-        for gparam in opt.param_groups:
-            gparam["lr"] = lr * gparam["scale"]
+    budget = Budget(
+        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
+    )
+    loop = UpdateLoop(net.parameters(), opt, budget, evaluate)  # the clocks start here
+    sets = validation_sets(cfg) if cfg.val_drones and cfg.val_size > 0 else []
+    group = cfg.augment * cfg.samples
+    loop.start()
+    for _ in loop:
         m = int(rng.integers(cfg.m_min, cfg.m_max + 1))
         n = int(rng.integers(cfg.n_min, cfg.n_max + 1))
         count = cfg.instances_per_update(n)
@@ -229,27 +220,16 @@ def train_makespan(
         clock = dec.clock.double().numpy() / scale[:, None]  # normalised units
         cost = clock.max(1) + cfg.distance_weight * clock.mean(1)
         adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
-        loss = (adv * dec.logp).mean()
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.clip_grad)
-        opt.step()
-        it += 1
-        result.instances_seen += count
-        now = time.monotonic()
-        val = None
-        if now - last_eval >= cfg.eval_every_s:
-            val = evaluate(now - t0)
-            last_eval = time.monotonic()
+        elapsed, val = loop.step((adv * dec.logp).mean(), count)
         if on_progress is not None:
-            on_progress(MakespanProgress(it, now - t0, m, n, float(cost.mean()), val))
-    result.wall_s = time.monotonic() - t0
-    evaluate(result.wall_s)
-    result.cpu_s = time.process_time() - c0
+            on_progress(MakespanProgress(loop.iteration, elapsed, m, n, float(cost.mean()), val))
+    loop.finish()
     if sets:
-        net.load_state_dict(best_state)
+        best.restore(net)
     net.eval()
-    result.iterations = it
+    result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
+    result.iterations = loop.iteration
+    result.instances_seen = loop.instances_seen
     return result
 
 
@@ -257,12 +237,8 @@ def save_makespan_checkpoint(
     result: MakespanResult, path_pt: str | Path, extra: dict[str, Any] | None = None
 ) -> dict[str, Any]:
     """Write ``NAME.pt`` (config + weights) and ``NAME.json`` (training statistics)."""
-    pt = Path(path_pt)
-    save_makespan(result.net, pt)
-    meta: dict[str, Any] = {
-        "policy": result.net.name,
-        "network_config": result.net.config,
-        "parameters": result.net.n_parameters(),
+    save_makespan(result.net, path_pt)
+    fields = {
         "train": "REINFORCE, several drones (mavswarm.assign.train_makespan)",
         "train_config": asdict(result.config),
         "train_wall_s": round(result.wall_s, 1),
@@ -272,39 +248,14 @@ def save_makespan_checkpoint(
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
         "validation": "greedy mean makespan gap % to the min-max local search on "
         + ", ".join(f"continuous-50x{m}" for m in result.config.val_drones),
-        "curve": [
-            [round(s, 1), i, round(g, 3), {k: round(v, 3) for k, v in d.items()}]
-            for s, i, g, d in result.curve
-        ],
-        "torch": torch.__version__,
+        "curve": set_curve_record(result.curve),
     }
-    if extra:
-        meta.update(extra)
-    pt.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
-    return meta
+    return write_record(path_pt, result.net, fields, extra)
 
 
 def plot_curve(result: MakespanResult, path: str | Path, title: str) -> None:
     """Each validation set's greedy makespan gap (%) against training time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    minutes = [c[0] / 60 for c in result.curve]
-    for name in result.curve[0][3]:
-        ax.plot(minutes, [c[3][name] for c in result.curve], marker=".", lw=1, label=name)
-    ax.plot(minutes, [c[2] for c in result.curve], "k-", lw=2, label="mean")
-    ax.axhline(0.0, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("training time (min, wall)")
-    ax.set_ylabel("greedy makespan gap to min-max local search (%)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(Path(path), dpi=90)
-    plt.close(fig)
+    plot_set_curves(result.curve, path, title, "greedy makespan gap to min-max local search (%)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -317,14 +268,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default="transformer-mix",
         help="a transformer checkpoint to start from (name of a packaged one or a path)",
     )
-    ap.add_argument("--minutes", type=float, default=MakespanConfig.minutes)
-    ap.add_argument("--iterations", type=int, default=0)
+    add_budget_options(ap, MakespanConfig.minutes)
     ap.add_argument("--tokens", type=int, default=MakespanConfig.tokens)
     ap.add_argument("--samples", type=int, default=MakespanConfig.samples)
     ap.add_argument("--lr", type=float, default=MakespanConfig.lr)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--eval-every", type=float, default=MakespanConfig.eval_every_s)
-    ap.add_argument("--val-size", type=int, default=MakespanConfig.val_size)
+    add_validation_options(ap, MakespanConfig.eval_every_s, MakespanConfig.val_size)
     ap.add_argument("--name", default=MakespanNet.name, help="checkpoint name")
     ap.add_argument("--out", default=".", help="output directory")
     ap.add_argument("--plot", default=None, help="learning-curve PNG (default OUT/NAME-curve.png)")
@@ -348,27 +297,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     net = from_transformer(init)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    state = {"val": float("nan")}
+    line = ProgressLine(sys.stderr, cfg.iterations, cfg.minutes, quiet=args.quiet)
 
     def progress(p: MakespanProgress) -> None:
-        if p.val_gap_pct is not None:
-            state["val"] = p.val_gap_pct
-        if args.quiet:
-            return
-        frac = p.iteration / cfg.iterations if cfg.iterations else p.elapsed_s / (60 * cfg.minutes)
-        bar = "#" * int(30 * min(1.0, frac))
-        sys.stderr.write(
-            f"\r[{bar:<30s}] it {p.iteration:5d} {p.elapsed_s:6.0f} s M={p.drones} "
-            f"N={p.n_pois:2d} cost {p.train_cost:6.3f} val gap {state['val']:6.2f} %"
-        )
-        sys.stderr.flush()
+        text = f"M={p.drones} N={p.n_pois:2d} cost {p.train_cost:6.3f}"
+        line.show(p.iteration, p.elapsed_s, text, p.val_gap_pct)
 
     result = train_makespan(cfg, net, on_progress=progress)
-    if not args.quiet:
-        sys.stderr.write("\n")
-    command = "python -m mavswarm.assign.train_makespan " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
+    line.end()
+    command = command_line("python -m mavswarm.assign.train_makespan", argv, sys.argv)
     meta = save_makespan_checkpoint(
         result, out / f"{args.name}.pt", extra={"init": args.init, "command": command}
     )

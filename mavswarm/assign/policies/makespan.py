@@ -396,14 +396,10 @@ def neural_makespan(
     return multi.evaluate(inst, routes)
 
 
-def neural_makespan_batch(
-    insts: Sequence[Instance], net: MakespanNet, *, augment: int = 1
-) -> list[multi.Assignment]:
-    """Greedy decodings of instances that share drone and PoI counts and metric, as one batch
-    (with ``augment``: the best of each instance's symmetric copies)."""
-    if len({(i.n_agents, i.n_pois, i.grid, i.step) for i in insts}) != 1:
-        raise ValueError("a batch needs one drone count, PoI count, grid and step")
-    mb = make_multi_batch(
+def instances_batch(insts: Sequence[Instance], augment: int = 1) -> MultiBatch:
+    """One :class:`MultiBatch` of instances that share drone and PoI counts and metric (the
+    first instance's grid and step), each in ``augment`` symmetric copies."""
+    return make_multi_batch(
         np.stack([i.pois_xy for i in insts]),
         np.stack([i.high for i in insts]),
         np.stack([i.starts_xy for i in insts]),
@@ -411,8 +407,17 @@ def neural_makespan_batch(
         insts[0].step,
         augment,
     )
+
+
+def neural_makespan_batch(
+    insts: Sequence[Instance], net: MakespanNet, *, augment: int = 1
+) -> list[multi.Assignment]:
+    """Greedy decodings of instances that share drone and PoI counts and metric, as one batch
+    (with ``augment``: the best of each instance's symmetric copies)."""
+    if len({(i.n_agents, i.n_pois, i.grid, i.step) for i in insts}) != 1:
+        raise ValueError("a batch needs one drone count, PoI count, grid and step")
     with torch.no_grad():
-        dec = decode(net, mb, greedy=True)
+        dec = decode(net, instances_batch(insts, augment), greedy=True)
     score = (dec.makespan + 1e-6 * dec.total).reshape(len(insts), augment)
     best = score.argmin(dim=1) + torch.arange(len(insts)) * augment
     return [
