@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -35,7 +35,7 @@ from mavswarm.assign.reinforce_baseline import (
     RolloutBaseline,
     pomo_baseline,
 )
-from mavswarm.assign.training import BestWeights, Budget, UpdateLoop, write_record
+from mavswarm.assign.training import BestWeights, Budget, UpdateLoop, run_fields, write_record
 
 REWARDS = ("order", "paper")
 
@@ -180,10 +180,7 @@ def train(
             result.baseline_updates += 1
         return mean
 
-    budget = Budget(
-        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
-    )
-    loop = UpdateLoop(policy.parameters(), opt, budget, evaluate)
+    loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)
     loop.start()
     for _ in loop:
         pois, high, starts = random_arrays(cfg.batch, setting, rng)
@@ -228,10 +225,7 @@ def save_checkpoint(
     """Write ``NAME.pt`` (config + weights) and a ``.json`` beside it with training stats."""
     save_weights(result.policy, path_pt)
     fields = {
-        "train_config": asdict(result.config),
-        "train_wall_s": round(result.wall_s, 1),
-        "iterations": result.iterations,
-        "instances_seen": result.instances_seen,
+        **run_fields(result.config, result.wall_s, result.iterations, result.instances_seen),
         "best_val_greedy_steps": result.best_val_steps,
         "baseline_updates": result.baseline_updates,
         "curve": [[round(s, 1), i, round(v, 4)] for s, i, v in result.curve],

@@ -29,7 +29,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,7 @@ from mavswarm.assign.training import (
     add_validation_options,
     command_line,
     plot_set_curves,
+    run_fields,
     set_curve_record,
     write_record,
 )
@@ -202,10 +203,7 @@ def train_makespan(
             result.best_val_gap_pct = mean
         return mean
 
-    budget = Budget(
-        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
-    )
-    loop = UpdateLoop(net.parameters(), opt, budget, evaluate)  # the clocks start here
+    loop = UpdateLoop(net.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
     sets = validation_sets(cfg) if cfg.val_drones and cfg.val_size > 0 else []
     group = cfg.augment * cfg.samples
     loop.start()
@@ -240,11 +238,9 @@ def save_makespan_checkpoint(
     save_makespan(result.net, path_pt)
     fields = {
         "train": "REINFORCE, several drones (mavswarm.assign.train_makespan)",
-        "train_config": asdict(result.config),
-        "train_wall_s": round(result.wall_s, 1),
-        "train_cpu_s": round(result.cpu_s, 1),
-        "iterations": result.iterations,
-        "instances_seen": result.instances_seen,
+        **run_fields(
+            result.config, result.wall_s, result.iterations, result.instances_seen, result.cpu_s
+        ),
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
         "validation": "greedy mean makespan gap % to the min-max local search on "
         + ", ".join(f"continuous-50x{m}" for m in result.config.val_drones),

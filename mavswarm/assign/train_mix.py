@@ -38,7 +38,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +69,7 @@ from mavswarm.assign.training import (
     add_validation_options,
     command_line,
     plot_set_curves,
+    run_fields,
     set_curve_record,
     write_record,
 )
@@ -242,10 +243,7 @@ def train_mixture(
             result.best_val_gap_pct = mean
         return mean
 
-    budget = Budget(
-        cfg.lr, cfg.lr_final_fraction, cfg.clip_grad, cfg.minutes, cfg.iterations, cfg.eval_every_s
-    )
-    loop = UpdateLoop(policy.parameters(), opt, budget, evaluate)  # the clocks start here
+    loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
     sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
     spec = cfg.mixture
     group = cfg.augment * cfg.samples
@@ -288,11 +286,9 @@ def save_mix_checkpoint(
     save_weights(result.policy, path_pt)
     fields = {
         "train": "mixture (mavswarm.assign.train_mix)",
-        "train_config": asdict(result.config),
-        "train_wall_s": round(result.wall_s, 1),
-        "train_cpu_s": round(result.cpu_s, 1),
-        "iterations": result.iterations,
-        "instances_seen": result.instances_seen,
+        **run_fields(
+            result.config, result.wall_s, result.iterations, result.instances_seen, result.cpu_s
+        ),
         "family_updates": result.family_updates,
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
         "validation": "greedy mean gap % to local search on "

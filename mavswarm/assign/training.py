@@ -24,7 +24,7 @@ import json
 import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
@@ -70,6 +70,23 @@ class BestWeights:
         net.load_state_dict(self.state)
 
 
+class BudgetConfig(Protocol):
+    """The fields of a trainer's config that :meth:`Budget.of` reads."""
+
+    @property
+    def lr(self) -> float: ...
+    @property
+    def lr_final_fraction(self) -> float: ...
+    @property
+    def clip_grad(self) -> float: ...
+    @property
+    def minutes(self) -> float: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def eval_every_s(self) -> float: ...
+
+
 @dataclass(frozen=True)
 class Budget:
     """How long a trainer runs and how its learning rate and validations go."""
@@ -80,6 +97,18 @@ class Budget:
     minutes: float
     iterations: int  # 0: until the time budget is spent
     eval_every_s: float
+
+    @classmethod
+    def of(cls, cfg: BudgetConfig) -> Budget:
+        """The budget fields of a trainer's config."""
+        return cls(
+            cfg.lr,
+            cfg.lr_final_fraction,
+            cfg.clip_grad,
+            cfg.minutes,
+            cfg.iterations,
+            cfg.eval_every_s,
+        )
 
 
 #: a validation: (seconds since the start, updates so far) -> the value to report, or None
@@ -158,6 +187,18 @@ class UpdateLoop:
         self.wall_s = self.elapsed_s()
         self.evaluate(self.wall_s, self.iteration)
         self.cpu_s = time.process_time() - self.c0
+
+
+def run_fields(
+    config: Any, wall_s: float, iterations: int, instances_seen: int, cpu_s: float | None = None
+) -> dict[str, Any]:
+    """The record's fields every trainer writes: its config (a dataclass), the wall time
+    (and the CPU time when given), the updates and the instances seen."""
+    fields: dict[str, Any] = {"train_config": asdict(config), "train_wall_s": round(wall_s, 1)}
+    if cpu_s is not None:
+        fields["train_cpu_s"] = round(cpu_s, 1)
+    fields.update(iterations=iterations, instances_seen=instances_seen)
+    return fields
 
 
 def write_record(

@@ -18,6 +18,7 @@ from mavswarm.assign.training import (
     ProgressLine,
     UpdateLoop,
     cosine_lr,
+    run_fields,
     write_record,
 )
 
@@ -143,3 +144,19 @@ def test_progress_line_keeps_the_last_validation_and_is_silent_when_quiet() -> N
     line.end()
     assert quiet.getvalue() == ""
     assert line.val == 2.0
+
+
+def test_run_fields_hold_the_config_and_the_totals_in_record_order() -> None:
+    budget = Budget(0.1, 0.1, 1.0, minutes=2.0, iterations=0, eval_every_s=60.0)
+    assert Budget.of(budget) == budget
+    fields = run_fields(budget, 12.345, 7, 70, cpu_s=9.87)
+    assert list(fields) == [
+        "train_config",
+        "train_wall_s",
+        "train_cpu_s",
+        "iterations",
+        "instances_seen",
+    ]
+    assert fields["train_config"]["minutes"] == 2.0
+    assert (fields["train_wall_s"], fields["train_cpu_s"]) == (12.3, 9.9)
+    assert "train_cpu_s" not in run_fields(budget, 1.0, 1, 1)
