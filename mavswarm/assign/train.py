@@ -210,12 +210,9 @@ def train(
                     loop.iteration, elapsed, float(loss.detach()), float(cost.mean()), val_mean
                 )
             )
-    loop.finish()
-    best.restore(policy)
-    policy.eval()
+    loop.finish(policy, best)
     result.wall_s = loop.wall_s
-    result.iterations = loop.iteration
-    result.instances_seen = loop.instances_seen
+    result.iterations, result.instances_seen = loop.iteration, loop.instances_seen
     return result
 
 

@@ -221,13 +221,9 @@ def train_makespan(
         elapsed, val = loop.step((adv * dec.logp).mean(), count)
         if on_progress is not None:
             on_progress(MakespanProgress(loop.iteration, elapsed, m, n, float(cost.mean()), val))
-    loop.finish()
-    if sets:
-        best.restore(net)
-    net.eval()
+    loop.finish(net, best if sets else None)
     result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
-    result.iterations = loop.iteration
-    result.instances_seen = loop.instances_seen
+    result.iterations, result.instances_seen = loop.iteration, loop.instances_seen
     return result
 
 

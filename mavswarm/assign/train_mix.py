@@ -270,12 +270,9 @@ def train_mixture(
         if on_progress is not None:
             loss_f, cost_f = float(loss.detach()), float(cost.mean())
             on_progress(MixProgress(loop.iteration, elapsed, draw.name, loss_f, cost_f, val))
-    loop.finish()
-    best.restore(policy)
-    policy.eval()
+    loop.finish(policy, best)
     result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
-    result.iterations = loop.iteration
-    result.instances_seen = loop.instances_seen
+    result.iterations, result.instances_seen = loop.iteration, loop.instances_seen
     return result
 
 

@@ -120,7 +120,7 @@ class UpdateLoop:
     budget spent (the learning rate of every parameter group is already set to the cosine
     schedule, times the group's ``"scale"`` where it has one); :meth:`step` takes the update's
     loss. The clock starts at construction; :meth:`start` validates once before the first
-    update, :meth:`finish` once after the last."""
+    update, :meth:`finish` once after the last (and puts the best weights back)."""
 
     def __init__(
         self,
@@ -182,11 +182,15 @@ class UpdateLoop:
             self._last_eval = time.monotonic()
         return now - self.t0, val
 
-    def finish(self) -> None:
-        """Stop the clocks (``wall_s`` before, ``cpu_s`` after the last validation)."""
+    def finish(self, net: nn.Module, best: BestWeights | None) -> None:
+        """Stop the clocks (``wall_s`` before, ``cpu_s`` after the last validation), put the
+        ``best`` weights back into ``net`` (when given) and leave it in eval mode."""
         self.wall_s = self.elapsed_s()
         self.evaluate(self.wall_s, self.iteration)
         self.cpu_s = time.process_time() - self.c0
+        if best is not None:
+            best.restore(net)
+        net.eval()
 
 
 def run_fields(

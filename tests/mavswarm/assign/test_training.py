@@ -80,7 +80,7 @@ def test_update_loop_spends_the_update_budget_with_a_cosine_rate_per_group() -> 
         # the clipped gradient: the step is at most lr x clip_grad
         step = float((net.weight.detach() - before).norm())
         assert step <= rates[-1][0] * budget.clip_grad + 1e-6
-    loop.finish()
+    loop.finish(net, None)
     assert fracs == [0.0, 0.25, 0.5, 0.75]
     for frac, (w_lr, b_lr) in zip(fracs, rates, strict=True):
         assert b_lr == pytest.approx(cosine_lr(0.1, 0.1, frac))
@@ -106,7 +106,8 @@ def test_update_loop_validates_every_eval_every_s() -> None:
     loop.start()
     vals = [loop.step(net(torch.ones(1, 1)).sum(), 1)[1] for _ in loop]
     assert vals == [-1.0, -1.0, -1.0]
-    loop.finish()
+    loop.finish(net, BestWeights(net))
+    assert not net.training
     assert seen == [0, 1, 2, 3, 3]
 
 
