@@ -57,6 +57,8 @@ from mavswarm.assign.training import (
     add_budget_options,
     add_validation_options,
     command_line,
+    eval_mode,
+    mean_gap_pct,
     plot_set_curves,
     run_fields,
     set_curve_record,
@@ -164,14 +166,12 @@ def greedy_makespans(net: MakespanNet, insts: Sequence[Instance]) -> np.ndarray:
 
 
 def validation_gaps(net: MakespanNet, sets: Sequence[MultiValSet]) -> dict[str, float]:
-    was = net.training
-    net.eval()
-    gaps = {}
-    for vs in sets:
-        spans = greedy_makespans(net, vs.instances)
-        gaps[vs.name] = float(100 * np.mean((spans - vs.ref_makespan) / vs.ref_makespan))
-    net.train(was)
-    return gaps
+    """Each set's mean greedy makespan gap (%) to the min-max local search."""
+    with eval_mode(net):
+        return {
+            vs.name: mean_gap_pct(greedy_makespans(net, vs.instances), vs.ref_makespan)
+            for vs in sets
+        }
 
 
 def train_makespan(

@@ -68,6 +68,8 @@ from mavswarm.assign.training import (
     add_budget_options,
     add_validation_options,
     command_line,
+    eval_mode,
+    mean_gap_pct,
     plot_set_curves,
     run_fields,
     set_curve_record,
@@ -196,14 +198,13 @@ def validation_sets(
 
 def validation_gaps(policy: Policy, sets: Sequence[ValSet]) -> dict[str, float]:
     """Each set's mean greedy gap (%) to the local search."""
-    was_training = policy.training
-    policy.eval()
-    gaps = {}
-    for vs in sets:
-        steps = greedy_steps(policy, vs.pois, vs.high, vs.starts, vs.family.grid)
-        gaps[vs.family.name] = float(100 * np.mean((steps - vs.ref_steps) / vs.ref_steps))
-    policy.train(was_training)
-    return gaps
+    with eval_mode(policy):
+        return {
+            vs.family.name: mean_gap_pct(
+                greedy_steps(policy, vs.pois, vs.high, vs.starts, vs.family.grid), vs.ref_steps
+            )
+            for vs in sets
+        }
 
 
 def initial_network(cfg: MixConfig) -> Policy:

@@ -8,6 +8,7 @@ Hutter (2017) the cosine learning-rate decay. The trainers (:mod:`mavswarm.assig
 * :class:`UpdateLoop`: the time or update budget, the cosine decay of the learning rate over
   it, one gradient step (clipped) per update, a validation every ``eval_every_s`` and once
   before and once after training, the wall and CPU times;
+* :func:`eval_mode` and :func:`mean_gap_pct` for the validations;
 * :class:`BestWeights`: a copy of the weights of the best validation so far, put back at the
   end;
 * :func:`write_record`: the ``NAME.json`` training record beside a checkpoint ``NAME.pt``;
@@ -24,10 +25,12 @@ import json
 import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol, TextIO
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -48,6 +51,22 @@ def cosine_lr(lr: float, final_fraction: float, frac: float) -> float:
     """The learning rate at ``frac`` (0..1) of the budget: ``lr`` decayed along a half cosine
     to ``final_fraction * lr``."""
     return lr * (final_fraction + (1 - final_fraction) * 0.5 * (1 + math.cos(math.pi * frac)))
+
+
+@contextmanager
+def eval_mode(net: nn.Module) -> Iterator[nn.Module]:
+    """``net`` in eval mode for the block; its training flag is put back after."""
+    was_training = net.training
+    net.eval()
+    try:
+        yield net
+    finally:
+        net.train(was_training)
+
+
+def mean_gap_pct(values: np.ndarray, ref: np.ndarray) -> float:
+    """The mean relative gap (%) of ``values`` to ``ref``, instance by instance."""
+    return float(100 * np.mean((values - ref) / ref))
 
 
 class BestWeights:

@@ -8,6 +8,7 @@ import json
 import math
 from typing import Any
 
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -18,6 +19,8 @@ from mavswarm.assign.training import (
     ProgressLine,
     UpdateLoop,
     cosine_lr,
+    eval_mode,
+    mean_gap_pct,
     run_fields,
     write_record,
 )
@@ -161,3 +164,14 @@ def test_run_fields_hold_the_config_and_the_totals_in_record_order() -> None:
     assert fields["train_config"]["minutes"] == 2.0
     assert (fields["train_wall_s"], fields["train_cpu_s"]) == (12.3, 9.9)
     assert "train_cpu_s" not in run_fields(budget, 1.0, 1, 1)
+
+
+def test_eval_mode_puts_the_training_flag_back_and_gaps_are_per_instance() -> None:
+    net = nn.Linear(1, 1)
+    for flag in (True, False):
+        net.train(flag)
+        with eval_mode(net):
+            assert not net.training
+        assert net.training is flag
+    # (11 - 10) / 10 and (3 - 4) / 4: +10 % and -25 %, mean -7.5 %
+    assert mean_gap_pct(np.array([11.0, 3.0]), np.array([10.0, 4.0])) == pytest.approx(-7.5)
