@@ -80,8 +80,10 @@ class LocalPlannerConfig:
     # improved planner's descent of the wavefront navigation function (navfield.py)
     planner: PlannerName = "potential"
     # head-on deadlock breaker (the paper's field): when a neighbour nearby and the filter
-    # stop a command, the same command turned this far to the right is filtered too
+    # stop a command, the same command turned this far to the right is filtered too, and a
+    # turn taken is kept for this many ticks (a sidestep, not a flicker back into the block)
     deadlock_turn_rad: float = math.pi / 4
+    deadlock_hold_ticks: int = 10
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -112,6 +114,11 @@ class LocalPlannerConfig:
             raise ValueError(
                 "LocalPlannerConfig.deadlock_turn_rad must lie in [0, pi/2] (0: off), got "
                 f"{self.deadlock_turn_rad}"
+            )
+        if self.deadlock_hold_ticks < 0:
+            raise ValueError(
+                "LocalPlannerConfig.deadlock_hold_ticks must be >= 0, got "
+                f"{self.deadlock_hold_ticks}"
             )
         if not 0.0 < self.repulsion_scale < 1.0:
             raise ValueError(
@@ -337,6 +344,10 @@ class PlannerState:
     path_segments: tuple[FloatArray, tuple[_Segment, ...]] | None = field(
         default=None, repr=False, compare=False
     )
+    # the head-on deadlock rule's sidestep in progress: how far it turns (multiples of
+    # ``deadlock_turn_rad``) and for how many more ticks it is kept
+    turn_k: int = 0
+    turn_ticks_left: int = 0
 
 
 @dataclass(frozen=True)
@@ -559,6 +570,7 @@ def plan_step(
         )
     v_des = np.array(vd)
     filtered, feasible, m, turned = False, True, 0, False
+    turn_k, turn_left = 0, 0
     if not cfg.use_safety_filter:
         out = v_des.copy()
     else:
@@ -575,7 +587,7 @@ def plan_step(
         )
         if cfg.deadlock_turn_rad > 0.0 and len(nb_pos):
             before = v_safe
-            v_safe, feasible, m = _break_deadlock(
+            (v_safe, feasible, m), turn_k = _break_deadlock(
                 v_des[:dims],
                 (v_safe, feasible, m),
                 p,
@@ -586,12 +598,16 @@ def plan_step(
                 world,
                 cfg,
                 sf_cfg,
+                (st.turn_k, st.turn_ticks_left),
             )
             turned = v_safe is not before
+            if turned:
+                keep = st.turn_ticks_left - 1 if turn_k == st.turn_k else 0
+                turn_left = keep if keep > 0 else cfg.deadlock_hold_ticks
         vs = v_safe.tolist()
         filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
         out = np.array(vs + vd[dims:])
-    new = PlannerState(g.copy(), path, idx, pf_new, (path, segs))
+    new = PlannerState(g.copy(), path, idx, pf_new, (path, segs), turn_k, turn_left)
     info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m, turned)
     return new, out, info
 
@@ -656,41 +672,64 @@ def _break_deadlock(
     world: PlannerWorld,
     cfg: LocalPlannerConfig,
     sf_cfg: safety.SafetyConfig,
-) -> tuple[FloatArray, bool, int]:
-    """The right-hand rule for reciprocal barriers' head-on deadlock.
+    turning: tuple[int, int] = (0, 0),
+) -> tuple[tuple[FloatArray, bool, int], int]:
+    """The right-hand rule for reciprocal barriers' head-on deadlock; returns the filter's
+    result to fly and the turn taken (0: none, k: ``k * deadlock_turn_rad``).
 
     Two drones that want to pass through each other's place (one flying to a PoI, the other
-    coming back along the same row) meet their separation rows head on: each filter takes out
-    the approaching part, both hover, and the paper's field, pointing straight through, never
-    turns them (a 32-drone flight had a pair hover like that for 250 s). This is the symmetric
-    deadlock that Wang, Ames & Egerstedt (2017) note for such barriers, broken by a perturbation
-    of the command. Here, when the filter left less than a quarter of the desired horizontal
-    speed and a neighbour is close (within its row's distance plus 3 m), the desired command is
-    also filtered turned ``deadlock_turn_rad`` and twice that to the right; the first that keeps
-    half the desired speed is flown, else the fastest. Every candidate is the filter's output,
-    so the separation and clearance guarantees are those of :func:`filter_velocity`; and as both
-    drones turn right, they sidestep to opposite sides and pass."""
+    coming back along the same row; two crossing along an obstacle's face) meet their
+    separation rows head on: each filter takes out the approaching part, both hover, and the
+    paper's field, pointing straight through, never turns them (a 32-drone flight had a pair
+    hover like that for 250 s, a 4-drone flight a pair squeezed along a box for 210 s). This
+    is the symmetric deadlock that Wang, Ames & Egerstedt (2017) note for such barriers,
+    broken by a perturbation of the command. Here, when the filter left less than a quarter
+    of the desired horizontal speed and a neighbour is close (within its row's distance plus
+    3 m), the desired command is also filtered turned ``deadlock_turn_rad`` and twice that to
+    the right; the first that keeps half the desired speed is flown, else the fastest. A turn
+    in progress (``turning`` = (k, ticks left), from :class:`PlannerState`) is tried first
+    and kept while it moves the drone, so the sidestep is flown for ``deadlock_hold_ticks``
+    rather than flickering back into the block on the next tick. Every candidate is the
+    filter's output, so the separation and clearance guarantees are those of
+    :func:`filter_velocity`; and as both drones turn right, they sidestep to opposite sides
+    and pass."""
     v_safe = filtered[0]
     want = math.hypot(float(v_des_m_s[0]), float(v_des_m_s[1]))
     got = math.hypot(float(v_safe[0]), float(v_safe[1]))
-    if want < 0.3 or got >= 0.25 * want:
-        return filtered
+    k_now, left = turning
+    if want < 0.3 or (got >= 0.25 * want and left <= 0):
+        return filtered, 0
     nb_pos, _, nb_sigma, _ = nbs
     dn = nb_pos[:, :2] - p[None, :2]
     dist = np.sqrt(np.einsum("ij,ij->i", dn, dn))
-    close = dist <= sf_cfg.min_separation_m + sf_cfg.sigma_k * (inputs.pos_sigma_m + nb_sigma) + 3.0
-    if not close.any():
-        return filtered
-    best, best_speed = filtered, got
-    for k in (1, 2):
-        turned = _turn_right(v_des_m_s, k * cfg.deadlock_turn_rad)
-        cand = filter_velocity(turned, p, down_m, inputs, range_pts_m, nbs, world, cfg, sf_cfg)
+    reach = sf_cfg.min_separation_m + sf_cfg.sigma_k * (inputs.pos_sigma_m + nb_sigma) + 3.0
+    if not (dist <= reach).any():
+        return filtered, 0
+    order = [k_now] if left > 0 and k_now > 0 else []
+    order += [k for k in (1, 2) if k not in order]
+    # blocked: any faster candidate; a turn kept while the way is open: one at least as
+    # fast as the block threshold (else the untouched command)
+    best, best_k, best_speed = filtered, 0, got if got < 0.25 * want else 0.25 * want
+    for k in order:
+        cand = filter_velocity(
+            _turn_right(v_des_m_s, k * cfg.deadlock_turn_rad),
+            p,
+            down_m,
+            inputs,
+            range_pts_m,
+            nbs,
+            world,
+            cfg,
+            sf_cfg,
+        )
         speed = math.hypot(float(cand[0][0]), float(cand[0][1]))
         if speed > best_speed + 1e-6:
-            best, best_speed = cand, speed
+            best, best_k, best_speed = cand, k, speed
         if speed >= 0.5 * want:
             break
-    return best
+    if best_k == 0 and got >= 0.25 * want:
+        return filtered, 0  # the turn in progress stopped helping and the way is open
+    return best, best_k
 
 
 def held_config(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:

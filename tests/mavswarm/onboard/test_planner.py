@@ -360,3 +360,30 @@ def test_a_turned_command_is_reported() -> None:
     _, v_off, info_off = pl.plan_step(pl.PlannerState(), inp, world, off, np.random.default_rng(0))
     assert not info_off.turned
     assert abs(v_off[1]) < 0.05
+
+
+def test_two_drones_crossing_along_a_box_face_sidestep_and_pass() -> None:
+    """The 4-drone bench's stall: two drones crossing each other squeezed between a box and
+    open space, each filter blocking the other. Without the rule neither arrives; with it
+    (the turn kept for a few ticks) both do."""
+    doc = {
+        "name": "face",
+        "dims": 2,
+        "area": {"min": [0, 0], "max": [34, 28]},
+        "obstacles": [{"type": "box", "min": [15, 15], "max": [17, 17]}],
+        "vehicles": [{"system_id": 1, "spawn": [1, 4, 0], "autopilot": "ardupilot"}],
+        "pois": [{"position": [12, 4], "priority": "low"}],
+        "params": {"cruise_alt_m": 10.0},
+    }
+    s = parse_scenario(doc)
+    starts = np.array([[13.5, 17.5, -10.0], [13.5, 14.6, -10.0]])
+    goals = np.array([[12.0, 12.0, -10.0], [12.0, 20.0, -10.0]])
+    off = pl.LocalPlannerConfig(deadlock_turn_rad=0.0)
+    _, reached = fly(pl.PlannerWorld.from_scenario(s, off), off, starts, goals, max_ticks=600)
+    assert not reached.any()
+    cfg = pl.LocalPlannerConfig()
+    traj, reached = fly(
+        pl.PlannerWorld.from_scenario(s, cfg), cfg, starts, goals, max_ticks=600, sigma_m=1.0
+    )
+    assert reached.all()
+    assert min_separation(traj) >= cfg.min_separation_m
