@@ -574,28 +574,21 @@ def plan_step(
     if not cfg.use_safety_filter:
         out = v_des.copy()
     else:
-        v_safe, feasible, m = filter_velocity(
-            v_des[:dims],
-            p,
-            float(p3[2]),
-            inputs,
-            rp,
-            (nb_pos, nb_vel, nb_sigma, nb_age),
-            world,
-            cfg,
-            sf_cfg,
+        A, b = filter_rows(
+            p, float(p3[2]), inputs, rp, (nb_pos, nb_vel, nb_sigma, nb_age), world, cfg, sf_cfg
+        )
+        v_safe, feasible, m = safety.project(
+            v_des[:dims], A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active
         )
         if cfg.deadlock_turn_rad > 0.0 and len(nb_pos):
             before = v_safe
             (v_safe, feasible, m), turn_k = _break_deadlock(
                 v_des[:dims],
                 (v_safe, feasible, m),
+                (A, b),
                 p,
-                float(p3[2]),
-                inputs,
-                rp,
-                (nb_pos, nb_vel, nb_sigma, nb_age),
-                world,
+                inputs.pos_sigma_m,
+                (nb_pos, nb_sigma),
                 cfg,
                 sf_cfg,
                 (st.turn_k, st.turn_ticks_left),
@@ -630,10 +623,26 @@ def filter_velocity(
     cfg: LocalPlannerConfig,
     sf_cfg: safety.SafetyConfig,
 ) -> tuple[FloatArray, bool, int]:
-    """The safety filter on a desired velocity (dims,), as both planners call it: the map's
-    box points within binding range (sigma-inflated) and this tick's range returns
-    (truth-relative, sigma 0), the neighbours ``nbs`` = (positions, velocities, sigmas, ages);
-    returns ``safety.project``'s (velocity, feasible, constraints)."""
+    """The safety filter on a desired velocity (dims,), as both planners call it: the rows of
+    :func:`filter_rows`, then ``safety.project``'s (velocity, feasible, constraints)."""
+    A, b = filter_rows(p, down_m, inputs, range_pts_m, nbs, world, cfg, sf_cfg)
+    return safety.project(v_des_m_s, A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active)
+
+
+def filter_rows(
+    p: FloatArray,
+    down_m: float,
+    inputs: PlannerInputs,
+    range_pts_m: FloatArray,
+    nbs: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
+    sf_cfg: safety.SafetyConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """The safety filter's half-spaces ``A v >= b`` at ``p``: the map's box points within
+    binding range (sigma-inflated) and this tick's range returns (truth-relative, sigma 0),
+    the neighbours ``nbs`` = (positions, velocities, sigmas, ages). They do not depend on the
+    desired velocity: one set serves every candidate command of a tick."""
     # a live scan (any returns this tick) measures the boxes it cuts from the true vehicle:
     # their map points, inflated by the position sigma, would only add a stricter copy
     live = cfg.ranges_cover_map and len(inputs.range_points_ned_m) > 0
@@ -647,10 +656,9 @@ def filter_velocity(
     else:
         pts = map_pts
     nb_pos, nb_vel, nb_sigma, nb_age = nbs
-    A, b = safety.constraints(
+    return safety.constraints(
         p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
     )
-    return safety.project(v_des_m_s, A, b, sf_cfg.speed_max_m_s, sf_cfg.max_active)
 
 
 def _turn_right(v: FloatArray, angle_rad: float) -> FloatArray:
@@ -664,12 +672,10 @@ def _turn_right(v: FloatArray, angle_rad: float) -> FloatArray:
 def _break_deadlock(
     v_des_m_s: FloatArray,
     filtered: tuple[FloatArray, bool, int],
+    rows: tuple[FloatArray, FloatArray],
     p: FloatArray,
-    down_m: float,
-    inputs: PlannerInputs,
-    range_pts_m: FloatArray,
-    nbs: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
-    world: PlannerWorld,
+    sigma_m: float,
+    nbs: tuple[FloatArray, FloatArray],
     cfg: LocalPlannerConfig,
     sf_cfg: safety.SafetyConfig,
     turning: tuple[int, int] = (0, 0),
@@ -686,7 +692,8 @@ def _break_deadlock(
     broken by a perturbation of the command. Here, when the filter left less than a quarter
     of the desired horizontal speed and a neighbour is close (within its row's distance plus
     3 m), the desired command is also filtered turned ``deadlock_turn_rad`` and twice that to
-    the right; the first that keeps half the desired speed is flown, else the fastest. A turn
+    the right (the same rows, projected again); the first that keeps half the desired speed is
+    flown, else the fastest. A turn
     in progress (``turning`` = (k, ticks left), from :class:`PlannerState`) is tried first
     and kept while it moves the drone, so the sidestep is flown for ``deadlock_hold_ticks``
     rather than flickering back into the block on the next tick. Every candidate is the
@@ -699,10 +706,10 @@ def _break_deadlock(
     k_now, left = turning
     if want < 0.3 or (got >= 0.25 * want and left <= 0):
         return filtered, 0
-    nb_pos, _, nb_sigma, _ = nbs
+    nb_pos, nb_sigma = nbs
     dn = nb_pos[:, :2] - p[None, :2]
     dist = np.sqrt(np.einsum("ij,ij->i", dn, dn))
-    reach = sf_cfg.min_separation_m + sf_cfg.sigma_k * (inputs.pos_sigma_m + nb_sigma) + 3.0
+    reach = sf_cfg.min_separation_m + sf_cfg.sigma_k * (sigma_m + nb_sigma) + 3.0
     if not (dist <= reach).any():
         return filtered, 0
     order = [k_now] if left > 0 and k_now > 0 else []
@@ -711,16 +718,11 @@ def _break_deadlock(
     # fast as the block threshold (else the untouched command)
     best, best_k, best_speed = filtered, 0, got if got < 0.25 * want else 0.25 * want
     for k in order:
-        cand = filter_velocity(
+        cand = safety.project(
             _turn_right(v_des_m_s, k * cfg.deadlock_turn_rad),
-            p,
-            down_m,
-            inputs,
-            range_pts_m,
-            nbs,
-            world,
-            cfg,
-            sf_cfg,
+            *rows,
+            sf_cfg.speed_max_m_s,
+            sf_cfg.max_active,
         )
         speed = math.hypot(float(cand[0][0]), float(cand[0][1]))
         if speed > best_speed + 1e-6:
