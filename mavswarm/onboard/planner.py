@@ -687,7 +687,7 @@ def _break_deadlock(
     coming back along the same row; two crossing along an obstacle's face) meet their
     separation rows head on: each filter takes out the approaching part, both hover, and the
     paper's field, pointing straight through, never turns them (a 32-drone flight had a pair
-    hover like that for 250 s, a 4-drone flight a pair squeezed along a box for 210 s). This
+    hover like that for 250 s, a 4-drone flight a pair squeezed along a box for 200 s). This
     is the symmetric deadlock that Wang, Ames & Egerstedt (2017) note for such barriers,
     broken by a perturbation of the command. Here, when the filter left less than a quarter
     of the desired horizontal speed and a neighbour is close (within its row's distance plus
