@@ -58,6 +58,9 @@ async def test_the_loop_takes_over_low_and_climbs_both_autopilots(tmp_path: Path
                         await asyncio.sleep(0.1)
                     for lp in loops:
                         assert lp.state in (LoopState.FLYING, LoopState.RETURNING), lp.result
+                    # what the vehicles do once the loops stop (PX4's offboard-loss failsafe
+                    # lands it while the stub shuts down) is not this test's subject
+                    t_cut = max(lp.result.track_t_s[-1] for lp in loops)
                 finally:
                     for t in tasks:
                         t.cancel()
@@ -72,11 +75,9 @@ async def test_the_loop_takes_over_low_and_climbs_both_autopilots(tmp_path: Path
         k = int(np.searchsorted(log.t_s, lp.result.t_control_s))
         alt = -float(log.truth_ned_m[k, col, 2])
         assert alt < CRUISE_M / 2, (lp.sysid, alt)
-        modes = [
-            e["value"] for e in log.events if e["kind"] == "mode" and e["system_id"] == lp.sysid
-        ]
-        texts = [
-            e["value"] for e in log.events if e["kind"] == "text" and e["system_id"] == lp.sysid
-        ]
+        mine = [e for e in log.events if e["system_id"] == lp.sysid and e["t_s"] <= t_cut]
+        modes = [e["value"] for e in mine if e["kind"] == "mode"]
+        texts = [e["value"] for e in mine if e["kind"] == "text"]
+        assert "GUIDED" in modes or "OFFBOARD" in modes, modes  # the window saw the take-over
         assert "AUTO.TAKEOFF" not in modes, modes  # PX4 lifted off in OFFBOARD
         assert not any("disarm" in t.lower() for t in texts), texts
