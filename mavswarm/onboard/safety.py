@@ -22,7 +22,13 @@ For a single-integrator drone at estimated position ``p`` with velocity command 
   (a range is measured from the true vehicle, so the point's offset from the estimate is
   truth-relative).
 
-The QP in 2 or 3 unknowns is solved exactly by enumerating active sets (each subset of at most
+In 2 unknowns (the planners' horizontal filter) the QP is solved exactly over every row at
+once on plain floats by the incremental method of Seidel's small-dimensional LP algorithm
+(Seidel, Discrete Comput. Geom. 6, 1991; de Berg et al., "Computational Geometry", 3rd ed.,
+section 4.4), which carries over to a strictly convex objective (:func:`_project_2d`; the
+same answer as the enumeration over all rows, tested). It costs about a microsecond per row
+where the numpy working-set solve made ~100 calls. Otherwise the QP in 3 unknowns is solved exactly by
+enumerating active sets (each subset of at most
 ``dims`` constraints, their KKT point, the nearest feasible one), vectorised; constraints that
 cannot bind at any speed up to ``speed_max`` are dropped first, and at most ``max_active`` of
 the most binding ones are kept. The answer is then checked against *every* row: a row left
@@ -83,11 +89,13 @@ def constraints(
     obstacle_sigma_m: FloatArray,
     cfg: SafetyConfig,
 ) -> tuple[FloatArray, FloatArray]:
-    """Half-spaces ``A v >= b`` ((M, dims), (M,)) from neighbours and obstacle points."""
+    """Half-spaces ``A v >= b`` ((M, dims), (M,)) from neighbours and obstacle points.
+
+    (Row sums by ``einsum`` and one block returned as it is: ``np.sum`` and ``np.vstack``'s
+    Python wrappers were most of this function's cost with a few rows.)"""
     dims = len(pos_m)
-    rows: list[FloatArray] = []
-    rhs: list[FloatArray] = []
     margin_tick = cfg.speed_max_m_s * cfg.dt_s
+    A_nb = b_nb = A_ob = b_ob = None
     if len(nb_pos_m):
         tau = np.asarray(nb_age_s, dtype=float) + cfg.latency_s
         q = (
@@ -95,25 +103,28 @@ def constraints(
             + np.asarray(nb_vel_m_s, dtype=float)[:, :dims] * tau[:, None]
         )
         r = pos_m[None, :] - q
-        d = (
-            cfg.min_separation_m
-            + cfg.sigma_k * (pos_sigma_m + np.asarray(nb_sigma_m))
-            + cfg.nb_vel_sigma_m_s * tau
-            + 0.5 * cfg.max_accel_m_s2 * tau * tau
-            + margin_tick
+        # the required distance: min_separation + k (sigma_self + sigma_j) + sigma_u tau
+        # + a_max tau^2 / 2 + speed_max dt
+        d = (cfg.sigma_k * np.asarray(nb_sigma_m, dtype=float)) + (
+            cfg.min_separation_m + cfg.sigma_k * pos_sigma_m + margin_tick
         )
-        h = np.sum(r * r, axis=1) - d * d
-        rows.append(r)
-        rhs.append(-0.25 * cfg.gamma_per_s * h)
+        d += (cfg.nb_vel_sigma_m_s + 0.5 * cfg.max_accel_m_s2 * tau) * tau
+        h = np.einsum("ij,ij->i", r, r) - d * d
+        A_nb, b_nb = r, h * (-0.25 * cfg.gamma_per_s)
     if len(obstacle_pts_m):
         r = pos_m[None, :] - np.asarray(obstacle_pts_m, dtype=float)[:, :dims]
-        c = cfg.obstacle_clearance_m + cfg.sigma_k * np.asarray(obstacle_sigma_m) + margin_tick
-        h = np.sum(r * r, axis=1) - c * c
-        rows.append(2.0 * r)
-        rhs.append(-cfg.gamma_per_s * h)
-    if not rows:
-        return np.zeros((0, dims)), np.zeros(0)
-    return np.vstack(rows), np.concatenate(rhs)
+        c = cfg.sigma_k * np.asarray(obstacle_sigma_m, dtype=float) + (
+            cfg.obstacle_clearance_m + margin_tick
+        )
+        h = np.einsum("ij,ij->i", r, r) - c * c
+        A_ob, b_ob = 2.0 * r, h * -cfg.gamma_per_s
+    if A_nb is None or b_nb is None:
+        if A_ob is None or b_ob is None:
+            return np.zeros((0, dims)), np.zeros(0)
+        return A_ob, b_ob
+    if A_ob is None or b_ob is None:
+        return A_nb, b_nb
+    return np.concatenate((A_nb, A_ob)), np.concatenate((b_nb, b_ob))
 
 
 _SUBSETS: dict[tuple[int, int], list[npt.NDArray[np.intp]]] = {}
@@ -152,6 +163,9 @@ def project(
     slack = A @ v_des - b
     if slack.min() >= 0:
         return _clip_speed(v_des, speed_max_m_s), True, m
+    if len(v_des) == 2:
+        v, feasible = _project_2d(v_des.tolist(), A.tolist(), b.tolist(), slack.tolist())
+        return _clip_speed(v, speed_max_m_s), feasible, m
     safe_norm = np.maximum(norm, 1e-12)
     unit_A = A / safe_norm[:, None]
     unit_b = b / safe_norm
@@ -183,6 +197,71 @@ def project(
         if np.any(relaxed - unit_A @ v > 1e-9):
             v = np.zeros(len(v_des))  # brake: meets every relaxed row
     return _clip_speed(v, speed_max_m_s), feasible, m
+
+
+def _project_2d(
+    v_des: list[float], A: list[list[float]], b: list[float], slack: list[float]
+) -> tuple[FloatArray, bool]:
+    """The exact 2D QP ``argmin |v - v_des| s.t. A v >= b`` on plain floats; (v, feasible).
+
+    Every row, not a working set: the rows are normalised and taken most binding first
+    (``slack``: ``A v_des - b``), and each row the current point violates moves the point to
+    the nearest point of that row's line that meets the rows before it (an interval of the
+    line; Seidel's incremental algorithm, which is exact for a strictly convex objective: when
+    the optimum of the first rows violates the next, the optimum with it lies on its line).
+    An empty interval means the rows contradict each other: then, as :func:`project` does,
+    each row that asks to move apart (``b > 0``) is relaxed to "do not get closer" (``b =
+    0``), which zero velocity meets, and the QP is solved on those; zero if even that fails
+    numerically."""
+    rows: list[tuple[float, float, float]] = []
+    order = sorted(range(len(b)), key=lambda k: slack[k] / max(math.hypot(*A[k]), 1e-12))
+    for k in order:
+        ax, ay = A[k]
+        n = max(math.hypot(ax, ay), 1e-12)
+        rows.append((ax / n, ay / n, b[k] / n))
+    vx, vy = v_des
+    out = _seidel_2d(vx, vy, rows)
+    if out is not None:
+        return np.array(out), True
+    relaxed = [(ax, ay, min(bb, 0.0)) for ax, ay, bb in rows]
+    relaxed.sort(key=lambda r: r[0] * vx + r[1] * vy - r[2])
+    out = _seidel_2d(vx, vy, relaxed)
+    return (np.zeros(2) if out is None else np.array(out)), False
+
+
+def _seidel_2d(
+    vx: float, vy: float, rows: list[tuple[float, float, float]]
+) -> tuple[float, float] | None:
+    """The point nearest ``(vx, vy)`` meeting every unit row ``ax x + ay y >= b`` (to 1e-9),
+    or None when they contradict each other."""
+    x, y = vx, vy
+    for i, (ax, ay, bi) in enumerate(rows):
+        if ax * x + ay * y >= bi - 1e-9:
+            continue
+        # on the line: (px, py) + t (dx, dy), with t the signed distance along it
+        px, py, dx, dy = bi * ax, bi * ay, -ay, ax
+        lo, hi = -math.inf, math.inf
+        for j in range(i):
+            cx, cy, bj = rows[j]
+            den = cx * dx + cy * dy
+            num = bj - (cx * px + cy * py)
+            if abs(den) < 1e-12:  # parallel: the whole line meets row j, or none of it
+                if num > 1e-9:
+                    return None
+                continue
+            t = num / den
+            if den > 0.0:
+                lo = t if t > lo else lo
+            else:
+                hi = t if t < hi else hi
+        if lo > hi:
+            if lo - hi > 1e-9:
+                return None
+            lo = hi = 0.5 * (lo + hi)
+        t = (vx - px) * dx + (vy - py) * dy
+        t = lo if t < lo else hi if t > hi else t
+        x, y = px + t * dx, py + t * dy
+    return x, y
 
 
 def _violated(viol: FloatArray, work: list[int]) -> list[int]:

@@ -114,3 +114,35 @@ def test_project_equals_project_on_the_enumeration(monkeypatch: pytest.MonkeyPat
         np.testing.assert_allclose(v_f, v_r, rtol=0, atol=1e-9)
         filtered += not np.allclose(v_r, v_des)
     assert filtered > 100  # most cases exercise the solver, not the early returns
+
+
+def test_project_2d_is_the_exact_optimum_over_every_row() -> None:
+    """The 2D path solves the QP on every row (not a working set): against the enumeration
+    over all rows at once, on sets larger than ``max_active`` with near-copies; infeasible
+    sets give the enumeration's answer on the relaxed rows and ``feasible`` False."""
+    rng = np.random.default_rng(21)
+    kinds = {"feasible": 0, "infeasible": 0}
+    for _ in range(300):
+        m = int(rng.integers(1, 40))
+        A = _unit_rows(rng, m, near_copies=bool(rng.random() < 0.3)) * rng.uniform(
+            0.2, 5.0, size=(m, 1)
+        )
+        b = rng.normal(size=m) * (0.3 if rng.random() < 0.5 else 1.5) - 0.3
+        v_des = rng.normal(size=2) * 2.0
+        norm = np.linalg.norm(A, axis=1)
+        unit_A, unit_b = A / norm[:, None], b / norm
+        slack = A @ v_des - b
+        v, ok = sf._project_2d(v_des.tolist(), A.tolist(), b.tolist(), slack.tolist())
+        ref, ref_ok = sf._solve_enum(v_des, unit_A, unit_b)
+        assert ok == ref_ok
+        if ok:
+            kinds["feasible"] += 1
+            np.testing.assert_allclose(v, ref, rtol=0, atol=1e-7)
+            assert np.all(unit_A @ v >= unit_b - 1e-8)
+        else:
+            kinds["infeasible"] += 1
+            relaxed = np.minimum(unit_b, 0.0)
+            ref, _ = sf._solve_enum(v_des, unit_A, relaxed)
+            np.testing.assert_allclose(v, ref, rtol=0, atol=1e-7)
+            assert np.all(unit_A @ v >= relaxed - 1e-8)  # closes in on no one
+    assert min(kinds.values()) > 30, kinds
