@@ -512,6 +512,23 @@ def raycast_boxes(
     return r, n
 
 
+_SUBRAY_OFFSETS: dict[tuple[int, float], FloatArray] = {}
+
+
+def _subray_offsets(m: int, width_rad: float) -> FloatArray:
+    """The ``m`` sub-ray bearings across a sector of ``width_rad``, about its centre (cached:
+    a loop's scans all have the same sector width)."""
+    key = (m, width_rad)
+    hit = _SUBRAY_OFFSETS.get(key)
+    if hit is not None:
+        return hit
+    offs = np.asarray((np.arange(m) - (m - 1) / 2.0) * (width_rad / m), dtype=np.float64)
+    offs.setflags(write=False)
+    if len(_SUBRAY_OFFSETS) < 64:
+        _SUBRAY_OFFSETS[key] = offs
+    return offs
+
+
 def update_ranges(
     s: EstimatorState,
     ranges_m: npt.ArrayLike,
@@ -548,8 +565,7 @@ def update_ranges(
         return s, 0
     lo, hi = boxes[cut, 0, :2], boxes[cut, 1, :2]
     m = cfg.sector_subrays
-    offs = (np.arange(m) - (m - 1) / 2.0) * (width / m)
-    ang = (b[:, None] + offs[None, :]).reshape(-1)
+    ang = (b[:, None] + _subray_offsets(m, width)[None, :]).reshape(-1)
     rr, nn = raycast_boxes(p[:2], ang, lo, hi)
     rr = rr.reshape(len(b), m)
     k_min = np.argmin(rr, axis=1)
@@ -557,8 +573,7 @@ def update_ranges(
     r_hat = rr[rows, k_min]
     n = nn.reshape(len(b), m, 2)[rows, k_min]
     a = ang.reshape(len(b), m)[rows, k_min]
-    u = np.stack([np.cos(a), np.sin(a)], axis=1)
-    cos_inc = -np.einsum("ij,ij->i", n, u)  # cos of the incidence angle (> 0 on a hit)
+    cos_inc = -(n[:, 0] * np.cos(a) + n[:, 1] * np.sin(a))  # of the incidence (> 0: a hit)
     ok = np.isfinite(r) & np.isfinite(r_hat) & (cos_inc > 0.2)
     if not ok.any():
         return s, 0
@@ -568,7 +583,7 @@ def update_ranges(
     tan_inc = np.sqrt(np.maximum(1.0 - cos_inc[idx] ** 2, 0.0)) / cos_inc[idx]
     sig = cfg.range_sigma_m + cfg.yaw_sigma_rad * r[idx] * tan_inc
     Ppp = s.P[0:2, 0:2]
-    S = np.einsum("ki,ij,kj->k", J, Ppp, J) + sig * sig
+    S = np.einsum("ij,ij->i", J @ Ppp, J) + sig * sig
     keep = y * y / S <= cfg.range_gate_chi2
     idx, J, y, sig = idx[keep], J[keep], y[keep], sig[keep]
     if not len(idx):
@@ -576,12 +591,24 @@ def update_ranges(
     if len(idx) > cfg.max_range_rows:
         pick = np.linspace(0, len(idx) - 1, cfg.max_range_rows).round().astype(int)
         J, y, sig = J[pick], y[pick], sig[pick]
-    H = np.zeros((len(y), 9))
-    H[:, 0:2] = J
-    z = y + H @ s.x  # the linearised measurement: z - H x = y
-    x, P = kf_update(s.x, s.P, z, np.diag(sig * sig), H)
-    P = np.asarray(P)
-    return replace(s, x=np.asarray(x).reshape(-1), P=0.5 * (P + P.T)), len(y)
+    x, P = _range_update(s.x, s.P, J, y, sig * sig)
+    return replace(s, x=x, P=P), len(y)
+
+
+def _range_update(
+    x: FloatArray, P: FloatArray, J: FloatArray, y: FloatArray, r_var: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The Kalman update with ``H = [J 0]`` (rows touch only north/east: ``J`` (K, 2)), the
+    innovation ``y`` (K,) and ``R = diag(r_var)``: ``P H^T`` and ``S`` from ``P``'s first two
+    columns, the gain by one solve of ``S`` (symmetric), ``x + K y`` and ``P - K (P H^T)^T``,
+    symmetrised. That is filterpy's ``update`` (Joseph form) for the optimal gain, to ~1e-12
+    (tested), in ~8 numpy calls instead of its ~20 on (K, 9) arrays."""
+    PHt = P[:, 0:2] @ J.T  # (9, K)
+    S = J @ PHt[0:2]
+    S.ravel()[:: len(y) + 1] += r_var  # S + R (the diagonal of a contiguous (K, K) array)
+    K = np.linalg.solve(S, PHt.T).T  # P H^T S^-1 (S symmetric)
+    P_new = P - K @ PHt.T
+    return x + K @ y, 0.5 * (P_new + P_new.T)
 
 
 def position_ned_m(s: EstimatorState) -> FloatArray:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
 from scipy.stats import chi2
 
 from mavswarm.onboard import estimator as est
@@ -345,3 +346,24 @@ def test_raycast_equals_the_reference_on_random_inputs() -> None:
         r_ref, n_ref = est.raycast_boxes_reference(p, ang, lo, hi)
         np.testing.assert_array_equal(r, r_ref)
         np.testing.assert_array_equal(n, n_ref)
+
+
+def test_range_update_equals_filterpy_update() -> None:
+    """The range fusion's closed form (rows on north/east only) against filterpy's ``update``
+    with the full (K, 9) ``H`` and ``z = y + H x``."""
+    rng = np.random.default_rng(17)
+    for _ in range(200):
+        s = _random_state(rng)
+        k = int(rng.integers(1, 13))
+        J = rng.normal(size=(k, 2)) * rng.uniform(0.5, 3.0)
+        y = rng.normal(0.0, 0.5, size=k)
+        r_var = rng.uniform(0.01, 1.0, size=k)
+        H = np.zeros((k, 9))
+        H[:, 0:2] = J
+        x_ref, P_ref = kf_update(s.x, s.P, y + H @ s.x, np.diag(r_var), H)
+        P_ref = 0.5 * (P_ref + P_ref.T)
+        x, P = est._range_update(s.x, s.P, J, y, r_var)
+        scale = float(np.abs(s.P).max())
+        np.testing.assert_allclose(x, np.asarray(x_ref).reshape(-1), rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_array_equal(P, P.T)
