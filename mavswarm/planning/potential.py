@@ -228,7 +228,8 @@ def step_one(
     h = 0.5 * cfg.fov_m
     if boxes_m.size:
         lo, hi = boxes_m[:, 0, :dims], boxes_m[:, 1, :dims]
-        view = np.logical_and(lo - h <= x_arr, x_arr <= hi + h).all(axis=1)
+        # inside the field of view on every axis (ufunc reduce: no Python wrapper)
+        view = np.logical_and.reduce((lo - h <= x_arr) & (x_arr <= hi + h), axis=1)
         if view.any():
             lo, hi = lo[view], hi[view]
             if cfg.loss == "huber" and cfg.adaptive is not None:
