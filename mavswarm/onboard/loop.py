@@ -188,6 +188,8 @@ class VehicleLoop:
         self._home_event = asyncio.Event()
         self._yaw_rad = 0.0
         self._ranges: Message | None = None
+        # the newest scan's returns in range, decoded once (see _scan_rays)
+        self._scan_cache: tuple[Message, tuple[FloatArray, FloatArray] | None] | None = None
         self._ranges_t_s = -math.inf  # vehicle time the newest scan was taken
         self._last_pos_msg: Message | None = None
         self._last_pos_boot_s = -math.inf
@@ -838,7 +840,8 @@ class VehicleLoop:
             pos, v_now, sigma = raw, self._raw_vel, self._raw_sigma
         self._pos, self._vel, self._sigma = pos, v_now, sigma
         if self._prev_pos is not None:
-            self.result.distance_m += float(np.linalg.norm(pos - self._prev_pos))
+            step = pos - self._prev_pos
+            self.result.distance_m += math.sqrt(float(step @ step))
         self._prev_pos = pos
         if cfg.record_track:
             self.result.track_t_s.append(t)
@@ -1039,7 +1042,7 @@ class VehicleLoop:
             max_frac=cfg.arrival_margin_max_frac,
         )
         newly: list[tuple[float, float, float]] = []
-        while self._task and float(np.linalg.norm(self._task[0] - pos)) <= radius:
+        while self._task and math.dist(self._task[0].tolist(), pos.tolist()) <= radius:
             g0 = self._task_geo[0]
             if (
                 self._sigma > cfg.arrival_defer_sigma_frac * cfg.gamma_m
@@ -1313,35 +1316,59 @@ class VehicleLoop:
         speed since the scan and during the coming tick."""
         m = self._ranges
         age = t_s - self._ranges_t_s
-        self._unexplained = np.zeros((0, 3))
+        self._unexplained = _NO_POINTS
         if m is None or not age <= self.cfg.stale_pose_s:
             return np.zeros((0, 3))
-        at = pos - vel * max(age, 0.0)
+        rays = self._scan_rays(m)
+        if rays is None:
+            return np.zeros((0, 3))
+        r, base = rays
+        age = max(age, 0.0)
+        ang = base + self._yaw_rad
+        pts = np.empty((len(r), 3))
+        pts[:, 0] = r * np.cos(ang)
+        pts[:, 0] += float(pos[0]) - float(vel[0]) * age  # about where the scan was taken
+        pts[:, 1] = r * np.sin(ang)
+        pts[:, 1] += float(pos[1]) - float(vel[1]) * age
+        pts[:, 2] = float(pos[2])
+        boxes = self.world.boxes_ned_m
+        if len(boxes):
+            # distance to the nearest box (np.clip and np.linalg.norm without their wrappers)
+            p2 = pts[:, None, :2]
+            dq = np.minimum(np.maximum(p2, boxes[None, :, 0, :2]), boxes[None, :, 1, :2]) - p2
+            gap2 = np.einsum("ijk,ijk->ij", dq, dq).min(axis=1)
+            moving = gap2 > (self.cfg.planner.grid_resolution_m + sigma_m) ** 2
+            if not moving.any():
+                return pts
+        else:
+            moving = np.ones(len(pts), dtype=bool)
+        self._unexplained = pts[moving]  # a copy (boolean index)
+        shift = self.cfg.planner.speed_m_s * (age + self.cfg.planner.dt_s)
+        off = pts[moving, :2] - pos[None, :2]
+        dist = np.sqrt(np.einsum("ij,ij->i", off, off))
+        keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
+        pts[moving, :2] = pos[None, :2] + off * keep[:, None]
+        return pts
+
+    def _scan_rays(self, m: Message) -> tuple[FloatArray, FloatArray] | None:
+        """The returns of one OBSTACLE_DISTANCE that are in range: (metres, bearings from the
+        heading in radians), decoded once per message (a scan serves every tick until the
+        next, two at the 5 Hz scan rate); None when none is."""
+        hit = self._scan_cache
+        if hit is not None and hit[0] is m:
+            return hit[1]
         d = np.asarray(m.distances, dtype=float)
         inc = m.increment_f if m.increment_f > 0 else float(m.increment)
-        n = len(d)
         ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
-        if not ok.any():
-            return np.zeros((0, 3))
-        ang = self._yaw_rad + np.radians(m.angle_offset + inc * np.arange(n))[ok]
-        r = d[ok] / 100.0
-        pts = np.column_stack(
-            [at[0] + r * np.cos(ang), at[1] + r * np.sin(ang), np.full(len(r), pos[2])]
-        )
-        boxes = self.world.boxes_ned_m
-        moving = np.ones(len(pts), dtype=bool)
-        if len(boxes):
-            q = np.clip(pts[:, None, :2], boxes[None, :, 0, :2], boxes[None, :, 1, :2])
-            gap = np.linalg.norm(q - pts[:, None, :2], axis=2).min(axis=1)
-            moving = gap > self.cfg.planner.grid_resolution_m + sigma_m
-        self._unexplained = pts[moving].copy()
-        if moving.any():
-            shift = self.cfg.planner.speed_m_s * (max(age, 0.0) + self.cfg.planner.dt_s)
-            off = pts[moving, :2] - pos[None, :2]
-            dist = np.linalg.norm(off, axis=1)
-            keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
-            pts[moving, :2] = pos[None, :2] + off * keep[:, None]
-        return pts
+        rays = None
+        if ok.any():
+            rays = (d[ok] / 100.0, np.radians(m.angle_offset + inc * np.arange(len(d)))[ok])
+        self._scan_cache = (m, rays)
+        return rays
+
+
+_NO_POINTS = np.zeros((0, 3))
+_NO_POINTS.setflags(write=False)
 
 
 class _HandedBack(Exception):

@@ -4,9 +4,11 @@ sender and its message, frames, mapped-PoI counting, the arrival rule (no simula
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import time
 from dataclasses import replace
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -381,3 +383,88 @@ def test_the_neighbour_cut_keeps_every_neighbour_within_reach_far_from_home() ->
     assert 0 < len(must) <= len(kept) < len(truth)  # some are left out
     for n in near:  # kept ones are placed exactly
         np.testing.assert_allclose(n.pos_ned_m, truth[n.sysid][0], atol=1e-6)
+
+
+def _range_points_reference(
+    loop: VehicleLoop,
+    m: SimpleNamespace,
+    pos: np.ndarray,
+    vel: np.ndarray,
+    age: float,
+    sigma: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The returns as world points, written out plainly (the loop's code before it decoded
+    each scan once): placed about where the scan was taken, unexplained ones pulled in."""
+    at = pos - vel * max(age, 0.0)
+    d = np.asarray(m.distances, dtype=float)
+    inc = m.increment_f if m.increment_f > 0 else float(m.increment)
+    ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
+    if not ok.any():
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    ang = loop._yaw_rad + np.radians(m.angle_offset + inc * np.arange(len(d)))[ok]
+    r = d[ok] / 100.0
+    pts = np.column_stack(
+        [at[0] + r * np.cos(ang), at[1] + r * np.sin(ang), np.full(len(r), pos[2])]
+    )
+    boxes = loop.world.boxes_ned_m
+    moving = np.ones(len(pts), dtype=bool)
+    if len(boxes):
+        q = np.clip(pts[:, None, :2], boxes[None, :, 0, :2], boxes[None, :, 1, :2])
+        gap = np.linalg.norm(q - pts[:, None, :2], axis=2).min(axis=1)
+        moving = gap > loop.cfg.planner.grid_resolution_m + sigma
+    unexplained = pts[moving].copy()
+    if moving.any():
+        shift = loop.cfg.planner.speed_m_s * (max(age, 0.0) + loop.cfg.planner.dt_s)
+        off = pts[moving, :2] - pos[None, :2]
+        dist = np.linalg.norm(off, axis=1)
+        keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
+        pts[moving, :2] = pos[None, :2] + off * keep[:, None]
+    return pts, unexplained
+
+
+def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> None:
+    """Random scans against a map with boxes (and without): the same points and unexplained
+    returns as the plain formula, with the scan decoded once and reused while it is the
+    newest (the yaw and the pose still change per tick)."""
+    from mavswarm.onboard import planner as pl
+
+    rng = np.random.default_rng(3)
+    demo = Path(__file__).resolve().parents[3] / "missions" / "demo-4.json"
+    s = parse_scenario(json.loads(demo.read_text()))
+    for world in (pl.PlannerWorld.from_scenario(s), pl.PlannerWorld.empty()):
+        loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+        loop.world = world
+        seen = {"explained": 0, "unexplained": 0}
+        for k in range(60):
+            if k % 2 == 0:  # a new scan every other tick, as at 5 Hz against 10 Hz ticks
+                dist = rng.integers(20, 1500, size=72).astype(float)
+                dist[rng.random(72) < 0.6] = 1601.0  # out of range: no return
+                dist[rng.random(72) < 0.05] = 0xFFFF
+                m = SimpleNamespace(
+                    distances=[int(x) for x in dist],
+                    increment=5,
+                    increment_f=0.0 if k % 4 else 5.0,
+                    angle_offset=float(rng.uniform(-5.0, 5.0)),
+                    min_distance=20,
+                    max_distance=1600,
+                )
+                loop._ranges = m
+                loop._ranges_t_s = 10.0 + 0.1 * k
+            loop._yaw_rad = float(rng.uniform(-math.pi, math.pi))
+            pos = np.array([*rng.uniform(14.0, 26.0, 2), -10.0])  # among the boxes
+            vel = rng.normal(0.0, 1.5, 3)
+            sigma = float(rng.uniform(0.0, 1.5))
+            t = 10.0 + 0.1 * k + float(rng.uniform(0.0, 0.15))
+            got = loop._range_points(pos, vel, t, sigma)
+            ref, unexplained = _range_points_reference(
+                loop, m, pos, vel, t - loop._ranges_t_s, sigma
+            )
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(loop._unexplained, unexplained, rtol=0, atol=1e-12)
+            seen["unexplained"] += len(unexplained)
+            seen["explained"] += len(ref) - len(unexplained)
+        assert seen["unexplained"] > 0
+        if len(world.boxes_m):
+            assert seen["explained"] > 0, seen
+    loop._ranges_t_s = -100.0  # a stale scan gives nothing
+    assert len(loop._range_points(pos, vel, 10.0, 0.5)) == 0
