@@ -77,6 +77,23 @@ def latlon_to_ne_float(
     return north * EARTH_RADIUS_M, east * EARTH_RADIUS_M
 
 
+def ne_to_latlon_float(
+    north_m: float, east_m: float, home_lat_deg: float, home_lon_deg: float
+) -> tuple[float, float]:
+    """:func:`ne_to_latlon` for one point, on floats (the same formula; the onboard loop
+    converts its pose for the bus every position message)."""
+    x, y = north_m / EARTH_RADIUS_M, east_m / EARTH_RADIUS_M
+    lat0, lon0 = math.radians(home_lat_deg), math.radians(home_lon_deg)
+    c = math.hypot(x, y)
+    if not c > 0:
+        return math.degrees(lat0), math.degrees(lon0)
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    sin_lat0, cos_lat0 = math.sin(lat0), math.cos(lat0)
+    lat = math.asin(cos_c * sin_lat0 + x * sin_c * cos_lat0 / c)
+    lon = lon0 + math.atan2(y * sin_c, c * cos_lat0 * cos_c - x * sin_lat0 * sin_c)
+    return math.degrees(lat), math.degrees(lon)
+
+
 def deg_to_e7(deg: npt.ArrayLike) -> npt.NDArray[np.int64]:
     """Degrees to MAVLink's int32 degE7, rounded to nearest."""
     return np.rint(np.asarray(deg, dtype=float) * 1e7).astype(np.int64)

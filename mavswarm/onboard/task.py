@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.geo import latlon_to_ne, latlon_to_ne_float, ne_to_latlon
+from mavswarm.geo import latlon_to_ne, latlon_to_ne_float, ne_to_latlon, ne_to_latlon_float
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
 from mavswarm.onboard.loop_types import (
@@ -45,6 +45,10 @@ class LocalFrame:
 
     def to_geodetic(self, ned_m: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         p = np.asarray(ned_m, dtype=float)
+        if p.shape == (3,):  # one point (the loop's pose, every position message): on floats
+            n1, e1, d1 = p.tolist()
+            lat1, lon1 = ne_to_latlon_float(n1, e1, self.home.lat_deg, self.home.lon_deg)
+            return np.asarray(lat1), np.asarray(lon1), np.asarray(self.home.alt_m - d1)
         lat, lon = ne_to_latlon(p[..., 0], p[..., 1], self.home.lat_deg, self.home.lon_deg)
         return lat, lon, self.home.alt_m - p[..., 2]
 

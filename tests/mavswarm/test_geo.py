@@ -12,6 +12,7 @@ from mavswarm.geo import (
     latlon_to_ne,
     latlon_to_ne_float,
     ne_to_latlon,
+    ne_to_latlon_float,
 )
 
 HOME = (47.397742, 8.545594)
@@ -54,3 +55,22 @@ def test_the_float_conversion_equals_the_array_one() -> None:
         assert abs(nf - float(n[0])) < 1e-6
         assert abs(ef - float(e[0])) < 1e-6
     assert latlon_to_ne_float(10.0, 20.0, 10.0, 20.0) == (0.0, 0.0)
+
+
+def test_the_float_inverse_equals_the_array_one_and_the_frame_uses_it() -> None:
+    from mavswarm.onboard.task import LocalFrame
+    from mavswarm.scenario import Home
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        lat0, lon0 = float(rng.uniform(-80, 80)), float(rng.uniform(-180, 180))
+        n1, e1 = (float(v) for v in rng.normal(0.0, 2000.0, 2))
+        lat, lon = ne_to_latlon(np.array([n1]), np.array([e1]), lat0, lon0)
+        lat_f, lon_f = ne_to_latlon_float(n1, e1, lat0, lon0)
+        assert abs(lat_f - float(lat[0])) < 1e-12
+        assert abs(lon_f - float(lon[0])) < 1e-12
+        frame = LocalFrame(Home(lat0, lon0, 100.0))
+        g = frame.to_geodetic(np.array([n1, e1, -5.0]))
+        assert (float(g[0]), float(g[1]), float(g[2])) == (lat_f, lon_f, 105.0)
+        np.testing.assert_allclose(frame.to_ned(lat_f, lon_f, 105.0), [n1, e1, -5.0], atol=1e-6)
+    assert ne_to_latlon_float(0.0, 0.0, 10.0, 20.0) == (10.0, 20.0)
