@@ -26,6 +26,7 @@ wavefront cache inside :class:`PlannerWorld` (one distance transform per goal ce
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field, replace
@@ -739,8 +740,16 @@ def held_config(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:
     loop that falls behind (a busy process) keeps its command longer than one tick, and the
     margin must cover the distance flown meanwhile."""
     if hold_s > c.dt_s and math.isfinite(hold_s):
-        return replace(c, dt_s=float(hold_s))
+        return _held(c, float(hold_s))
     return c
+
+
+@functools.lru_cache(maxsize=64)
+def _held(c: safety.SafetyConfig, hold_s: float) -> safety.SafetyConfig:
+    """``c`` with ``dt_s = hold_s``, made once per (config, hold): the hold is a recent tick
+    interval in whole milliseconds of vehicle time, so a few values recur every tick, and
+    ``dataclasses.replace`` cost ~20 us per call."""
+    return replace(c, dt_s=hold_s)
 
 
 def _binding_radius_m(c: safety.SafetyConfig, sigma_m: float) -> float:

@@ -27,19 +27,21 @@ once on plain floats by the incremental method of Seidel's small-dimensional LP 
 (Seidel, Discrete Comput. Geom. 6, 1991; de Berg et al., "Computational Geometry", 3rd ed.,
 section 4.4), which carries over to a strictly convex objective (:func:`_project_2d`; the
 same answer as the enumeration over all rows, tested). It costs about a microsecond per row
-where the numpy working-set solve made ~100 calls. Otherwise the QP in 3 unknowns is solved exactly by
-enumerating active sets (each subset of at most
+where the numpy working-set solve made ~100 calls.
+
+In 3 unknowns the QP is solved exactly by enumerating active sets (each subset of at most
 ``dims`` constraints, their KKT point, the nearest feasible one), vectorised; constraints that
 cannot bind at any speed up to ``speed_max`` are dropped first, and at most ``max_active`` of
 the most binding ones are kept. The answer is then checked against *every* row: a row left
 out can be violated by the projection onto the others (with many neighbours and range returns
 the kept ten are often near-copies of each other); the violated ones join the working set and
-the QP is solved again (a few rounds, ``max_rounds``). When the constraints contradict each
-other (boxed in: rows of drones already inside their margins asking to move apart in opposing
-directions), each row that asks to move apart is relaxed to "do not get closer" and the QP is
-solved on those; zero velocity meets them all, so there is always an answer (braking when
-nothing better is found), and it closes in on no one. ``feasible`` is then False. The result
-is scaled into ``speed_max``.
+the QP is solved again (a few rounds, ``max_rounds``).
+
+In both, when the constraints contradict each other (boxed in: rows of drones already inside
+their margins asking to move apart in opposing directions), each row that asks to move apart
+is relaxed to "do not get closer" and the QP is solved on those; zero velocity meets them
+all, so there is always an answer (braking when nothing better is found), and it closes in
+on no one. ``feasible`` is then False. The result is scaled into ``speed_max``.
 
 Pure functions; no state.
 """
