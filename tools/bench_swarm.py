@@ -343,7 +343,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         **errs,
         "process_cpu_share": cpu / wall if wall > 0 else math.nan,
         "wall_s": wall,
-        "tick_wall_mean_ms": float(np.mean(ticks) * 1e3) if ticks else math.nan,
+        "tick_cpu_mean_ms": float(np.mean(ticks) * 1e3) if ticks else math.nan,
         "tick_lag_mean_ms": float(np.mean(lags) * 1e3) if lags else math.nan,
         "tick_lag_p95_ms": float(np.percentile(lags, 95) * 1e3) if lags else math.nan,
         # late: acting on a position more than one position period (0.1 s) old
@@ -489,7 +489,7 @@ def main() -> int:
     say("")
     say(
         "drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
-        "filt err  cpu share  lag ms  late %  skip %  stub x  load"
+        "filt err  cpu share  tick ms  turns  lag ms  late %  skip %  stub x  load"
     )
     for r in out["flight"]:
         if "error" in r:
@@ -499,7 +499,8 @@ def main() -> int:
             f"{r['drones']:6d} {r['variant']:24s} {r['mapped']:3d}/{r['pois']:<3d} "
             f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
             f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
-            f"{r['process_cpu_share']:10.2f} {r['tick_lag_mean_ms']:7.1f} "
+            f"{r['process_cpu_share']:10.2f} {r['tick_cpu_mean_ms']:8.2f} "
+            f"{r['deadlock_turns']:6d} {r['tick_lag_mean_ms']:7.1f} "
             f"{100 * r['late_tick_fraction']:7.1f} {100 * r['skipped_tick_fraction']:7.1f} "
             f"{r['stub_speed']:7.2f} "
             f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}"

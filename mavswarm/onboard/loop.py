@@ -285,18 +285,18 @@ class VehicleLoop:
         elif mid == _MSG["OBSTACLE_DISTANCE"]:
             self._ranges = msg
             self._ranges_t_s = self._scan_time_s(msg)
-            c0 = time.perf_counter()
+            c0 = time.thread_time()
             self._fuse_scan(msg, self._ranges_t_s)
-            self._est_cpu_s += time.perf_counter() - c0
+            self._est_cpu_s += time.thread_time() - c0
         elif mid == _MSG["EXTENDED_SYS_STATE"]:
             self._landed_state = msg.landed_state
         elif mid == _MSG["GLOBAL_POSITION_INT"]:
             self._relative_alt_m = msg.relative_alt / 1000.0
             self._last_pos_msg = msg
             self._last_pos_boot_s = msg.time_boot_ms / 1000.0
-            c0 = time.perf_counter()
+            c0 = time.thread_time()
             self._estimate(msg)
-            self._est_cpu_s += time.perf_counter() - c0
+            self._est_cpu_s += time.thread_time() - c0
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
@@ -829,7 +829,7 @@ class VehicleLoop:
             return
         assert self.frame is not None
         cfg = self.cfg
-        c0 = time.perf_counter()
+        c0 = time.thread_time()
         t = msg.time_boot_ms / 1000.0
         raw = self._raw
         if cfg.use_filter:
@@ -915,7 +915,7 @@ class VehicleLoop:
             self.result.track_range_points.append(len(ranges))
         self.result.ticks += 1
         # this tick's work: planning here, and the estimator's since the last tick
-        self.result.tick_cpu_s.append(time.perf_counter() - c0 + self._est_cpu_s)
+        self.result.tick_cpu_s.append(time.thread_time() - c0 + self._est_cpu_s)
         self._est_cpu_s = 0.0
 
         # IO after the decision

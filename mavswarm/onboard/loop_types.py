@@ -197,7 +197,9 @@ class LoopResult:
     distance_m: float = 0.0
     min_neighbour_sep_m: float = math.inf  # between estimates (truth is the simulator's)
     ticks: int = 0
-    tick_cpu_s: list[float] = field(default_factory=list)  # compute per tick (wall clock)
+    # compute per tick: CPU time of the thread (time.thread_time), the estimator work since
+    # the last tick included
+    tick_cpu_s: list[float] = field(default_factory=list)
     tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
     filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
     deadlock_turns: int = 0  # ticks where the head-on deadlock rule turned the command
