@@ -257,6 +257,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         planner=v.get("planner", "potential"),
         use_safety_filter=v["filter"],
         deadlock_turn_rad=base.planner.deadlock_turn_rad if args.deadlock_turn else 0.0,
+        detour_after_s=base.planner.detour_after_s if args.detour else 0.0,
     )
     cfg = LoopConfig(
         gamma_m=1.0,
@@ -306,6 +307,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
                 "skipped": r.skipped,
                 "filter_changed": r.filter_changed,
                 "deadlock_turns": r.deadlock_turns,
+                "detours": r.detours,
                 "ticks": r.ticks,
                 "track_t_s": r.track_t_s,
                 "track_est_ned_m": r.track_est_ned_m,
@@ -359,6 +361,7 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "load_avg_1min": [load0, os.getloadavg()[0]],
         "integrity_resets": sum(r.integrity_resets for r in rep.results),
         "deadlock_turns": sum(r.deadlock_turns for r in rep.results),
+        "detours": sum(r.detours for r in rep.results),
         "mapped_blocked": sum(r.mapped_blocked for r in rep.results),
         "failed": {str(k): e for k, e in rep.errors.items()},
     }
@@ -441,6 +444,13 @@ def main() -> int:
         "(LocalPlannerConfig.deadlock_turn_rad, the default); --no-deadlock-turn: off",
     )
     ap.add_argument(
+        "--detour",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the paper's field plans round neighbours that jam it "
+        "(LocalPlannerConfig.detour_after_s, the default); --no-detour: off",
+    )
+    ap.add_argument(
         "--keep-logs",
         default=None,
         metavar="DIR",
@@ -489,7 +499,7 @@ def main() -> int:
     say("")
     say(
         "drones variant                   mapped  t_map s  bound s  coll  min sep  raw err  "
-        "filt err  cpu share  tick ms  turns  lag ms  late %  skip %  stub x  load"
+        "filt err  cpu share  tick ms  turns  dtour  lag ms  late %  skip %  stub x  load"
     )
     for r in out["flight"]:
         if "error" in r:
@@ -500,7 +510,7 @@ def main() -> int:
             f"{r['time_to_map_all_s']:8.1f} {r['lower_bound_s']:8.1f} {r['collisions']:5d} "
             f"{r['min_separation_truth_m']:8.2f} {r['raw_rms_m']:8.2f} {r['filtered_rms_m']:9.2f} "
             f"{r['process_cpu_share']:10.2f} {r['tick_cpu_mean_ms']:8.2f} "
-            f"{r['deadlock_turns']:6d} {r['tick_lag_mean_ms']:7.1f} "
+            f"{r['deadlock_turns']:6d} {r['detours']:6d} {r['tick_lag_mean_ms']:7.1f} "
             f"{100 * r['late_tick_fraction']:7.1f} {100 * r['skipped_tick_fraction']:7.1f} "
             f"{r['stub_speed']:7.2f} "
             f"{r['load_avg_1min'][0]:4.1f}-{r['load_avg_1min'][1]:.1f}"

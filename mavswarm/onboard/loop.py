@@ -890,6 +890,8 @@ class VehicleLoop:
                 self.result.filter_changed += 1
             if info.turned:
                 self.result.deadlock_turns += 1
+            if info.detour:
+                self.result.detours += 1
         # stale pose: this position is old (queued), command zero rather than act on it
         self.result.tick_lag_s.append(lag)
         if lag > cfg.stale_pose_s:

@@ -203,6 +203,7 @@ class LoopResult:
     tick_lag_s: list[float] = field(default_factory=list)  # vehicle time: message -> tick
     filter_changed: int = 0  # ticks where the safety filter changed the planner's velocity
     deadlock_turns: int = 0  # ticks where the head-on deadlock rule turned the command
+    detours: int = 0  # jams left by a detour round the neighbours (planner._detour)
     stale_ticks: int = 0
     integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
@@ -242,6 +243,7 @@ class LoopResult:
             else math.nan,
             "filter_changed": self.filter_changed,
             "deadlock_turns": self.deadlock_turns,
+            "detours": self.detours,
             "stale_ticks": self.stale_ticks,
             "integrity_resets": self.integrity_resets,
             "mapped_blocked": self.mapped_blocked,

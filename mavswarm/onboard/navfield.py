@@ -495,7 +495,7 @@ def step(
     )
     sub = p + cfg.lookahead_m * np.array(att[:dims])
     info = NavInfo(
-        sub, v_des, filtered, feasible, math.nan, False, m, False, mode, value_m, escaping
+        sub, v_des, filtered, feasible, math.nan, False, m, False, False, mode, value_m, escaping
     )
     return new, out, info
 

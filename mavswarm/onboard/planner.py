@@ -39,7 +39,7 @@ from mavswarm.onboard import safety
 from mavswarm.planning import potential
 from mavswarm.planning.costs import LossName
 from mavswarm.planning.potential import PFConfig
-from mavswarm.planning.wavefront import WavefrontPlanner, grid_from_boxes
+from mavswarm.planning.wavefront import Grid, WavefrontPlanner, grid_from_boxes
 from mavswarm.scenario import Scenario
 
 FloatArray = npt.NDArray[np.float64]
@@ -85,6 +85,13 @@ class LocalPlannerConfig:
     # turn taken is kept for this many ticks (a sidestep, not a flicker back into the block)
     deadlock_turn_rad: float = math.pi / 4
     deadlock_hold_ticks: int = 10
+    # jam breaker (the paper's field): after ``detour_after_s`` without getting
+    # ``detour_progress_m`` closer to the goal with neighbours close by, the wavefront plans
+    # again with those neighbours as obstacles (discs of their separation distance plus
+    # ``detour_margin_m``), and that route is flown to the goal (0: off)
+    detour_after_s: float = 3.0
+    detour_progress_m: float = 0.5
+    detour_margin_m: float = 0.5
 
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
@@ -116,6 +123,11 @@ class LocalPlannerConfig:
                 "LocalPlannerConfig.deadlock_turn_rad must lie in [0, pi/2] (0: off), got "
                 f"{self.deadlock_turn_rad}"
             )
+        for name in ("detour_after_s", "detour_progress_m", "detour_margin_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(
+                    f"LocalPlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}"
+                )
         if self.deadlock_hold_ticks < 0:
             raise ValueError(
                 "LocalPlannerConfig.deadlock_hold_ticks must be >= 0, got "
@@ -212,6 +224,7 @@ class PlannerWorld:
         self._bottom_down_m = np.ascontiguousarray(self.boxes_ned_m[:, 1, 2])
         self.resolution_m = cfg.grid_resolution_m
         self.wavefront: WavefrontPlanner | None = None
+        self._centres: FloatArray | None = None  # the grid's cell centres (for detour)
         self.area_min_m = None if area_min_ned_m is None else np.asarray(area_min_ned_m)[:dims]
         self.area_max_m = None if area_max_ned_m is None else np.asarray(area_max_ned_m)[:dims]
         if self.area_min_m is not None and self.area_max_m is not None:
@@ -267,23 +280,32 @@ class PlannerWorld:
         when the wavefront finds no way, e.g. a start inside an inflated cell)."""
         if self.wavefront is None:
             return np.stack([start_m, goal_m])
-        wf = self.wavefront
-        plan = wf.plan(start_m, goal_m)
-        via = np.zeros((0, self.dims))
-        if not plan.reachable:
-            # a start in an inflated cell (pushed there by a neighbour, or a spawn close to an
-            # obstacle): leave through the nearest cell the wave reached
-            dist, _ = wf.field(goal_m)
-            free = np.argwhere(dist >= 0)
-            if not len(free):
-                return np.stack([start_m, goal_m])  # the goal's own cell is blocked
-            centres = wf.grid.center_of(free)
-            via = centres[np.argmin(np.sum((centres - start_m[None, :]) ** 2, axis=1))][None]
-            plan = wf.plan(via[0], goal_m)
-        if len(plan.waypoints_m) < 2:
-            return np.vstack([start_m[None, :], via, goal_m[None, :]])
-        mid = plan.waypoints_m[1:-1] if not len(via) else plan.waypoints_m[:-1]
-        return np.vstack([start_m[None, :], mid, goal_m[None, :]])
+        return _path_on(self.wavefront, start_m, goal_m)
+
+    def detour(
+        self, start_m: FloatArray, goal_m: FloatArray, blockers_m: FloatArray, radius_m: FloatArray
+    ) -> FloatArray | None:
+        """A path like :meth:`path` on the map with discs (centres ``blockers_m`` (K, dims),
+        radii ``radius_m`` (K,)) blocked as well: the way around neighbours that jam the
+        usual one. None without a map, when a disc covers the goal, or when no way is left.
+        One wavefront field of its own (a few ms; not cached)."""
+        if self.wavefront is None or not len(blockers_m):
+            return None
+        g = self.wavefront.grid
+        if self._centres is None:
+            idx = np.indices(g.blocked.shape).reshape(self.dims, -1).T
+            self._centres = g.center_of(idx).reshape(*g.blocked.shape, self.dims)
+        c = self._centres
+        blocked = g.blocked.copy()
+        for q, r in zip(np.asarray(blockers_m)[:, : self.dims], np.asarray(radius_m), strict=True):
+            d = c - q
+            blocked |= np.einsum("...i,...i->...", d, d) <= r * r
+        if blocked[tuple(g.cell_of(goal_m)[0])]:
+            return None
+        wf = WavefrontPlanner(Grid(blocked, g.origin_m, g.resolution_m), corner_cutting=False)
+        if not (wf.field(goal_m)[0] > 0).any():
+            return None  # the goal is walled in
+        return _path_on(wf, start_m, goal_m)
 
     def nearest_points(
         self, pos_m: FloatArray, range_m: float, except_cut_at_down_m: float | None = None
@@ -330,6 +352,27 @@ class PlannerWorld:
         return np.stack([lo, lo + r], axis=1)
 
 
+def _path_on(wf: WavefrontPlanner, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
+    """(L, dims) waypoints start -> goal on ``wf``'s grid (see :meth:`PlannerWorld.path`)."""
+    dims = wf.grid.dims
+    plan = wf.plan(start_m, goal_m)
+    via = np.zeros((0, dims))
+    if not plan.reachable:
+        # a start in an inflated cell (pushed there by a neighbour, or a spawn close to an
+        # obstacle): leave through the nearest cell the wave reached
+        dist, _ = wf.field(goal_m)
+        free = np.argwhere(dist >= 0)
+        if not len(free):
+            return np.stack([start_m, goal_m])  # the goal's own cell is blocked
+        centres = wf.grid.center_of(free)
+        via = centres[np.argmin(np.sum((centres - start_m[None, :]) ** 2, axis=1))][None]
+        plan = wf.plan(via[0], goal_m)
+    if len(plan.waypoints_m) < 2:
+        return np.vstack([start_m[None, :], via, goal_m[None, :]])
+    mid = plan.waypoints_m[1:-1] if not len(via) else plan.waypoints_m[:-1]
+    return np.vstack([start_m[None, :], mid, goal_m[None, :]])
+
+
 _Segment = tuple[float, float, float, float, float, float, float, float, float]
 
 
@@ -349,6 +392,11 @@ class PlannerState:
     # ``deadlock_turn_rad``) and for how many more ticks it is kept
     turn_k: int = 0
     turn_ticks_left: int = 0
+    # the jam breaker: the least distance to the goal so far, for how long it has not
+    # improved, and whether ``path_m`` is a detour round jamming neighbours
+    best_goal_dist_m: float = math.inf
+    stall_s: float = 0.0
+    on_detour: bool = False
 
 
 @dataclass(frozen=True)
@@ -361,6 +409,7 @@ class PlanInfo:
     replanned: bool
     n_constraints: int
     turned: bool  # the head-on deadlock rule turned the command (_break_deadlock)
+    detour: bool  # this tick started a detour round jammed neighbours (_detour)
 
 
 def _segments(path: FloatArray) -> tuple[_Segment, ...]:
@@ -494,16 +543,41 @@ def plan_step(
     replanned = False
     path, idx, cache = st.path_m, st.path_index, st.path_segments
     p_list = p.tolist()
+    # this tick's length (the loop's recent interval when it is longer than dt_s)
+    tick_s = inputs.hold_s if cfg.dt_s < inputs.hold_s < math.inf else cfg.dt_s
+    best, stall_s, on_detour = st.best_goal_dist_m, st.stall_s, st.on_detour
     if st.goal_m is None or len(path) < 2 or st.goal_m.tolist() != g.tolist():
         path, idx, replanned = world.path(p, g), 0, True
         segs = _segments(path)
+        best, stall_s, on_detour = math.inf, 0.0, False
     else:
         segs = cache[1] if cache is not None and cache[0] is path else _segments(path)
     idx, sub, off2 = _advance_segments(segs, idx, p_list, dims, cfg.lookahead_m)
     if not replanned and off2 > cfg.replan_dist_m**2:  # pushed off the path: plan again
-        path, replanned = world.path(p, g), True
+        # (off a detour: round the neighbours that are close now, if any, else as usual)
+        det = _detour(p, g, inputs, world, cfg) if on_detour else None
+        path, replanned, on_detour = (
+            (world.path(p, g) if det is None else det),
+            True,
+            det is not None,
+        )
         segs = _segments(path)
         idx, sub, _ = _advance_segments(segs, 0, p_list, dims, cfg.lookahead_m)
+    # the jam breaker (see LocalPlannerConfig.detour_after_s and _detour)
+    gl_ = g.tolist()
+    dist_goal = math.sqrt(sum((gl_[i] - p_list[i]) ** 2 for i in range(dims)))
+    if dist_goal < best - cfg.detour_progress_m:
+        best, stall_s = dist_goal, 0.0
+    else:
+        stall_s += tick_s
+    detoured = False
+    if 0.0 < cfg.detour_after_s <= stall_s and inputs.neighbours:
+        det = _detour(p, g, inputs, world, cfg)
+        if det is not None:
+            path, replanned, detoured, on_detour = det, True, True, True
+            segs = _segments(path)
+            idx, sub, _ = _advance_segments(segs, 0, p_list, dims, cfg.lookahead_m)
+        best, stall_s = dist_goal, 0.0  # another try only after another stall
 
     # the paper's field towards the subgoal: map boxes, unexplained range cells, neighbours
     rp = np.asarray(inputs.range_points_ned_m, dtype=float).reshape(-1, 3)[:, :dims]
@@ -601,8 +675,21 @@ def plan_step(
         vs = v_safe.tolist()
         filtered = max(abs(a - c) for a, c in zip(vs, vd, strict=False)) > 1e-9
         out = np.array(vs + vd[dims:])
-    new = PlannerState(g.copy(), path, idx, pf_new, (path, segs), turn_k, turn_left)
-    info = PlanInfo(sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m, turned)
+    new = PlannerState(
+        g.copy(),
+        path,
+        idx,
+        pf_new,
+        (path, segs),
+        turn_k,
+        turn_left,
+        best_goal_dist_m=best,
+        stall_s=stall_s,
+        on_detour=on_detour,
+    )
+    info = PlanInfo(
+        sub, v_des, filtered, feasible, float(pf_new.delta[0]), replanned, m, turned, detoured
+    )
     return new, out, info
 
 
@@ -660,6 +747,41 @@ def filter_rows(
     return safety.constraints(
         p, inputs.pos_sigma_m, nb_pos, nb_vel, nb_sigma, nb_age, pts, sig, sf_cfg
     )
+
+
+def _detour(
+    p: FloatArray,
+    g: FloatArray,
+    inputs: PlannerInputs,
+    world: PlannerWorld,
+    cfg: LocalPlannerConfig,
+) -> FloatArray | None:
+    """The jam breaker's route: the wavefront path to ``g`` around the neighbours that are
+    close (within their separation distance plus 2 m), each blocked as a disc of that
+    distance plus ``detour_margin_m``; None when there is none or no way around them.
+
+    Three drones can jam where two box faces narrow the way (the 4-drone bench: one flying
+    north-east between two boxes, two coming back west through the same gap, each filter
+    holding off the others for 25 s). The head-on rule turns the command by at most 90
+    degrees, which leads nowhere there; the way out is another route (round the far side
+    of a box), which only the global planner can find, once it knows where the neighbours
+    stand. A drone inside a disc leaves through the nearest free cell first. The safety
+    filter still judges every command, so this changes where a drone tries to go, never the
+    separation it keeps. Each jammed drone decides for itself from the same bus poses."""
+    dims = world.dims
+    sep0 = cfg.min_separation_m + cfg.sigma_k * inputs.pos_sigma_m
+    pts, radii = [], []
+    pl_ = p.tolist()
+    for n in inputs.neighbours:
+        q = n.pos_ned_m.tolist()[:dims]
+        d = math.sqrt(sum((q[i] - pl_[i]) ** 2 for i in range(dims)))
+        sep = sep0 + cfg.sigma_k * n.sigma_m
+        if d <= sep + 2.0:
+            pts.append(q)
+            radii.append(sep + cfg.detour_margin_m)
+    if not pts:
+        return None
+    return world.detour(p, g, np.array(pts), np.array(radii))
 
 
 def _turn_right(v: FloatArray, angle_rad: float) -> FloatArray:

@@ -378,7 +378,7 @@ def test_two_drones_crossing_along_a_box_face_sidestep_and_pass() -> None:
     s = parse_scenario(doc)
     starts = np.array([[13.5, 17.5, -10.0], [13.5, 14.6, -10.0]])
     goals = np.array([[12.0, 12.0, -10.0], [12.0, 20.0, -10.0]])
-    off = pl.LocalPlannerConfig(deadlock_turn_rad=0.0)
+    off = pl.LocalPlannerConfig(deadlock_turn_rad=0.0, detour_after_s=0.0)
     _, reached = fly(pl.PlannerWorld.from_scenario(s, off), off, starts, goals, max_ticks=600)
     assert not reached.any()
     cfg = pl.LocalPlannerConfig()
@@ -387,3 +387,60 @@ def test_two_drones_crossing_along_a_box_face_sidestep_and_pass() -> None:
     )
     assert reached.all()
     assert min_separation(traj) >= cfg.min_separation_m
+
+
+def _min_pair_separation(traj: np.ndarray) -> float:
+    n = traj.shape[1]
+    return min(
+        float(np.linalg.norm(traj[:, i, :2] - traj[:, j, :2], axis=1).min())
+        for i in range(n)
+        for j in range(i + 1, n)
+    )
+
+
+def test_a_jam_between_two_boxes_is_left_by_a_detour_around_the_neighbours() -> None:
+    """The 4-drone bench's jam (vehicle positions 20 s into a flight): one drone flying
+    north-east through the gap between two boxes, two coming back west through it. With
+    sigma 1 m two of them hold each other off for good (75 s) without the jam breaker; with
+    it each plans round the neighbours that jam it and all arrive, separation kept."""
+    from mavswarm.planning.scenarios import swarm_world_doc
+
+    s = parse_scenario(swarm_world_doc(4, 0))
+    starts = np.array([[25.7, 4.2, -10], [14.5, 12.7, -10], [26.4, 12.1, -10], [19.5, 12.2, -10]])
+    goals = np.array([[1.0, 4.0, -10], [20.0, 20.0, -10], [1.0, 12.0, -10], [1.0, 16.0, -10]])
+    off = pl.LocalPlannerConfig(detour_after_s=0.0)
+    _, reached = fly(
+        pl.PlannerWorld.from_scenario(s, off), off, starts, goals, max_ticks=1500, sigma_m=1.0
+    )
+    assert not reached.all()
+    cfg = pl.LocalPlannerConfig()
+    traj, reached = fly(
+        pl.PlannerWorld.from_scenario(s, cfg), cfg, starts, goals, max_ticks=1500, sigma_m=1.0
+    )
+    assert reached.all()
+    assert _min_pair_separation(traj) >= cfg.min_separation_m
+
+
+def test_detour_blocks_the_discs_and_refuses_a_covered_goal() -> None:
+    """The detour route keeps out of the discs (leaving one it starts in by the nearest free
+    cell) and is None when a disc covers the goal or without a map."""
+    cfg = pl.LocalPlannerConfig()
+    world = _wall_world(cfg)
+    start, goal = np.array([2.0, 6.0]), np.array([18.0, 6.0])  # round the box (8-11, 3-9)
+    usual = world.path(start, goal)
+    blocker = usual[len(usual) // 2]
+    det = world.detour(start, goal, blocker[None, :], np.array([1.5]))
+    assert det is not None
+    assert np.allclose(det[0], start)
+    assert np.allclose(det[-1], goal)
+    inner = det[1:-1]
+    clear = np.linalg.norm(inner - blocker[None, :], axis=1)
+    assert (clear > 1.5 - 0.5 * cfg.grid_resolution_m).all()
+    # the other side of the box
+    assert np.sign(det[len(det) // 2, 1] - 6.0) != np.sign(blocker[1] - 6.0)
+    # from inside the disc: out by the nearest free cell, then round
+    inside = world.detour(blocker, goal, blocker[None, :] + 0.3, np.array([1.5]))
+    assert inside is not None
+    assert np.allclose(inside[0], blocker)
+    assert world.detour(start, goal, goal[None, :], np.array([1.0])) is None
+    assert pl.PlannerWorld.empty(cfg).detour(start, goal, blocker[None, :], np.array([1.0])) is None
