@@ -215,12 +215,12 @@ def _project_2d(
     each row that asks to move apart (``b > 0``) is relaxed to "do not get closer" (``b =
     0``), which zero velocity meets, and the QP is solved on those; zero if even that fails
     numerically."""
-    rows: list[tuple[float, float, float]] = []
-    order = sorted(range(len(b)), key=lambda k: slack[k] / max(math.hypot(*A[k]), 1e-12))
-    for k in order:
-        ax, ay = A[k]
+    keyed: list[tuple[float, tuple[float, float, float]]] = []
+    for (ax, ay), bk, sk in zip(A, b, slack, strict=True):
         n = max(math.hypot(ax, ay), 1e-12)
-        rows.append((ax / n, ay / n, b[k] / n))
+        keyed.append((sk / n, (ax / n, ay / n, bk / n)))
+    keyed.sort(key=lambda kr: kr[0])  # stable: ties keep the rows' order
+    rows = [r for _, r in keyed]
     vx, vy = v_des
     out = _seidel_2d(vx, vy, rows)
     if out is not None:
