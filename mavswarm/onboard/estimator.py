@@ -52,10 +52,18 @@ from the estimated position into the map's boxes (those spanning the vehicle's a
 innovation is linearised as an EKF row ``dr/dp = -n / (n . u)`` (face normal ``n``, ray ``u``),
 with noise ``range_sigma_m`` plus the heading error's effect at the hit's incidence. Returns
 that the map does not explain (other drones, unknown obstacles) fail a per-return 1-dof gate;
-at most ``max_range_rows`` returns, spread over the scan, are fused per scan (adjacent sectors'
-model errors are correlated). References: Thrun, Burgard & Fox, *Probabilistic Robotics*
-(2005), sec. 6.3 (beam model, here its Gaussian hit part) and sec. 7.4 (EKF localisation with
-a known map).
+the caller may also name discs that are not in the map (the other drones' poses from the bus:
+:func:`occluded`), whose returns are left out. At most ``max_range_rows`` returns, spread over
+the scan, are fused per scan (adjacent sectors' model errors are correlated). References:
+Thrun, Burgard & Fox, *Probabilistic Robotics* (2005), sec. 6.3 (beam model, here its Gaussian
+hit part) and sec. 7.4 (EKF localisation with a known map).
+
+The rows are linear only near the truth: from a GPS-level estimate a return is often compared
+with the wrong face. Above ``match_above_sigma_m`` a scan is therefore first matched to the
+map over the estimate's uncertainty (:func:`match_scan`, a correlative scan match after Olson,
+ICRA 2009) and fused as one position fix with the match's own covariance; a scan that fits two
+places, or too few returns, is not fused at all. Below it (the filter has locked on) the rows
+above are fused.
 
 On the ground (optional, :func:`update_landed`): a vehicle that reports it is landed where it
 took off stands at that ground's height, so its true down coordinate is known. With the true
@@ -107,6 +115,16 @@ class EstimatorConfig:
     max_range_rows: int = 12  # returns fused per scan (spread over the scan)
     sector_subrays: int = 3  # sub-rays per sector in the ray cast (the sector's minimum)
     landed_sigma_m: float = 0.05  # a landed vehicle's height above the ground it stands on
+    occluder_radius_m: float = 0.5  # another drone's body as the range sensor sees it
+    occluder_sigma_k: float = 3.0  # its disc grows by this many relative-position sigmas
+    match_above_sigma_m: float = 0.4  # scan matching before the update above this sigma
+    match_step_m: float = 0.5  # its coarse grid (then a 0.1 m refinement)
+    match_max_m: float = 6.0  # the largest offset it tries per axis (besides 3 sigma)
+    match_endpoint_sigma_m: float = 0.25  # a return's end point vs the map (sector width)
+    match_inlier_m: float = 0.6  # an end point farther from every box is an outlier
+    match_min_inliers: int = 4  # fewer: nothing is fused
+    match_margin: float = 9.0  # cost gap to the best offset more than 1 m away
+    match_cov_scale: float = 4.0  # the match's covariance, inflated (end points correlate)
 
     def __post_init__(self) -> None:
         for name in (
@@ -123,10 +141,27 @@ class EstimatorConfig:
             "yaw_sigma_rad",
             "range_gate_chi2",
             "landed_sigma_m",
+            "occluder_radius_m",
+            "occluder_sigma_k",
+            "match_step_m",
+            "match_max_m",
+            "match_endpoint_sigma_m",
+            "match_inlier_m",
+            "match_margin",
+            "match_cov_scale",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{name} must be a finite number > 0, got {v!r}")
+        if not self.match_above_sigma_m >= 0:
+            raise ValueError(
+                "EstimatorConfig.match_above_sigma_m must be >= 0 (0: always, inf: never), "
+                f"got {self.match_above_sigma_m!r}"
+            )
+        if self.match_min_inliers < 1:
+            raise ValueError(
+                f"EstimatorConfig.match_min_inliers must be >= 1, got {self.match_min_inliers}"
+            )
         if self.max_range_rows < 1 or self.sector_subrays < 1:
             raise ValueError("EstimatorConfig.max_range_rows and sector_subrays must be >= 1")
         if self.max_rejections < 1:
@@ -537,10 +572,17 @@ def update_ranges(
     cfg: EstimatorConfig,
     *,
     sector_width_rad: float | None = None,
+    occluders_ne_m: npt.ArrayLike | None = None,
+    occluder_radius_m: npt.ArrayLike | None = None,
 ) -> tuple[EstimatorState, int]:
     """Fuse a horizontal range scan against the known obstacle boxes ((B, 2, 3) NED min/max
     corners); returns the new state and how many returns were fused (0: unchanged). See the
-    module docstring for the model."""
+    module docstring for the model.
+
+    ``occluders_ne_m`` ((K, 2) north/east, e.g. the other drones' poses from the bus) with
+    ``occluder_radius_m`` (scalar or (K,): the body plus the relative position's uncertainty)
+    are discs the map does not hold: a return whose sector meets one, no farther than its far
+    side, may be that disc and is not fused (:func:`occluded`)."""
     r = np.asarray(ranges_m, dtype=float).reshape(-1)
     b = np.asarray(bearings_rad, dtype=float).reshape(-1)
     boxes = np.asarray(boxes_ned_m, dtype=float).reshape(-1, 2, 3)
@@ -564,15 +606,27 @@ def update_ranges(
     if not cut.any():
         return s, 0
     lo, hi = boxes[cut, 0, :2], boxes[cut, 1, :2]
-    m = cfg.sector_subrays
-    ang = (b[:, None] + _subray_offsets(m, width)[None, :]).reshape(-1)
+    Ppp = s.P[0:2, 0:2]
+    if _largest_sigma_m(Ppp) > cfg.match_above_sigma_m:
+        m = match_scan(p[:2], Ppp, r, b, lo, hi, cfg)
+        if m is None:
+            return s, 0
+        return _fuse_match(s, m, cfg)
+    if occluders_ne_m is not None:
+        hidden = occluded(p[:2], r, b, occluders_ne_m, occluder_radius_m, width)
+        if hidden.any():
+            r, b = r[~hidden], b[~hidden]
+            if not len(r):
+                return s, 0
+    m_sub = cfg.sector_subrays
+    ang = (b[:, None] + _subray_offsets(m_sub, width)[None, :]).reshape(-1)
     rr, nn = raycast_boxes(p[:2], ang, lo, hi)
-    rr = rr.reshape(len(b), m)
+    rr = rr.reshape(len(b), m_sub)
     k_min = np.argmin(rr, axis=1)
     rows = np.arange(len(b))
     r_hat = rr[rows, k_min]
-    n = nn.reshape(len(b), m, 2)[rows, k_min]
-    a = ang.reshape(len(b), m)[rows, k_min]
+    n = nn.reshape(len(b), m_sub, 2)[rows, k_min]
+    a = ang.reshape(len(b), m_sub)[rows, k_min]
     cos_inc = -(n[:, 0] * np.cos(a) + n[:, 1] * np.sin(a))  # of the incidence (> 0: a hit)
     ok = np.isfinite(r) & np.isfinite(r_hat) & (cos_inc > 0.2)
     if not ok.any():
@@ -582,7 +636,6 @@ def update_ranges(
     y = r[idx] - r_hat[idx]
     tan_inc = np.sqrt(np.maximum(1.0 - cos_inc[idx] ** 2, 0.0)) / cos_inc[idx]
     sig = cfg.range_sigma_m + cfg.yaw_sigma_rad * r[idx] * tan_inc
-    Ppp = s.P[0:2, 0:2]
     S = np.einsum("ij,ij->i", J @ Ppp, J) + sig * sig
     keep = y * y / S <= cfg.range_gate_chi2
     idx, J, y, sig = idx[keep], J[keep], y[keep], sig[keep]
@@ -593,6 +646,223 @@ def update_ranges(
         J, y, sig = J[pick], y[pick], sig[pick]
     x, P = _range_update(s.x, s.P, J, y, sig * sig)
     return replace(s, x=x, P=P), len(y)
+
+
+def _largest_sigma_m(P2: FloatArray) -> float:
+    """The 1-sigma length of a 2x2 covariance's major axis."""
+    a, b, c = float(P2[0, 0]), float(P2[0, 1]), float(P2[1, 1])
+    return math.sqrt(max(0.5 * (a + c) + math.sqrt(0.25 * (a - c) ** 2 + b * b), 0.0))
+
+
+def endpoint_distance(
+    pts_ne_m: FloatArray, dirs: FloatArray, lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """How far range returns' end points (``pts_ne_m`` ``(..., K, 2)``, their rays' unit
+    directions ``dirs`` (K, 2)) are from ending on the 2D boxes ``lo``/``hi`` (B, 2): outside
+    every box the distance to the nearest one, unless that box lies behind the end point
+    along the ray (the ray would have met it first: inf); inside a box the distance back
+    along the ray to where it entered (an end point near a box's far face is ~a box width
+    off, not near). ``(..., K)``; inf without boxes."""
+    if not len(lo):
+        return np.full(pts_ne_m.shape[:-1], np.inf)
+    px, py = pts_ne_m[..., 0, None], pts_ne_m[..., 1, None]
+    bx_lo, bx_hi = px - lo[:, 0], hi[:, 0] - px  # > 0 on the inner side of each face
+    by_lo, by_hi = py - lo[:, 1], hi[:, 1] - py
+    ox = np.maximum(np.maximum(-bx_lo, -bx_hi), 0.0)
+    oy = np.maximum(np.maximum(-by_lo, -by_hi), 0.0)
+    ux, uy = dirs[:, 0, None], dirs[:, 1, None]  # (K, 1): broadcast over the boxes
+    with np.errstate(divide="ignore", invalid="ignore"):
+        back_x = np.where(ux > 0, bx_lo / ux, np.where(ux < 0, bx_hi / -ux, np.inf))
+        back_y = np.where(uy > 0, by_lo / uy, np.where(uy < 0, by_hi / -uy, np.inf))
+    outside = (ox > 0) | (oy > 0)
+    d = np.where(outside, np.sqrt(ox * ox + oy * oy), np.minimum(back_x, back_y))
+    # outside, the box's nearest point must not lie behind the end point along the ray (by
+    # more than a return's rounding): the ray would have ended on that box first
+    qx = np.maximum(-bx_lo, 0.0) - np.maximum(-bx_hi, 0.0)  # nearest point - end point
+    qy = np.maximum(-by_lo, 0.0) - np.maximum(-by_hi, 0.0)
+    d = np.where(outside & (qx * ux + qy * uy < -0.1), np.inf, d)
+    out: FloatArray = d.min(axis=-1)
+    return out
+
+
+@dataclass(frozen=True)
+class ScanMatch:
+    """A scan match (:func:`match_scan`): offsets from the estimate it started from."""
+
+    offset: FloatArray  # (2,) the best offset (with the prior)
+    inliers: npt.NDArray[np.bool_]  # (N,) the returns that end on a box there
+    fix_offset: FloatArray  # (2,) the scan's own position fix: its likelihood's mean ...
+    fix_cov: FloatArray  # (2, 2) ... and covariance (inflated by match_cov_scale)
+
+
+_MATCH_FINE = np.stack(
+    np.meshgrid(np.arange(-4, 5) * 0.1, np.arange(-4, 5) * 0.1, indexing="ij"), axis=-1
+).reshape(-1, 2)
+_MATCH_POINTS = 36  # end points scored on the coarse grid (spread over the scan)
+
+
+def match_scan(
+    p_ne_m: FloatArray,
+    P_ne: FloatArray,
+    ranges_m: FloatArray,
+    bearings_rad: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    cfg: EstimatorConfig,
+) -> ScanMatch | None:
+    """Where in the position's uncertainty the scan fits the map (:class:`ScanMatch`), or
+    None when no place is clearly best or too few returns fit.
+
+    A correlative scan match (Olson, "Real-time correlative scan matching", ICRA 2009): the
+    returns' end points are shifted over a grid of offsets within 3 sigma of the estimate
+    (``match_step_m``, at most ``match_max_m``), each offset scored by a truncated quadratic
+    of the end points' distances to the boxes (``match_endpoint_sigma_m``, cut at
+    ``match_inlier_m``: a return the map does not explain, another drone's, costs the same
+    wherever it lands) plus the prior's Mahalanobis term; the best cell is refined on a
+    0.1 m grid. The match is refused when another local minimum of the cost more than 1 m
+    away is within ``match_margin`` of the best (two places fit: repeated boxes), and when
+    fewer than ``match_min_inliers`` returns fit.
+
+    Why: the range rows are linearised about the estimate. From a GPS-level estimate (1-2 m
+    off) a sector's return is often compared with another face or box than the one it hit,
+    and the update can settle on a wrong place with a small sigma (measured on the stub:
+    errors of 2-6 m at sigma 0.1-0.9 m for 10-25 s after the first scans of a box). The
+    match finds which faces the returns hit first; the update is then linearised there."""
+    n = len(ranges_m)
+    if n < cfg.match_min_inliers:
+        return None
+    U = np.empty((n, 2))
+    U[:, 0], U[:, 1] = np.cos(bearings_rad), np.sin(bearings_rad)
+    E = p_ne_m[None, :] + ranges_m[:, None] * U
+    sn, se = math.sqrt(max(float(P_ne[0, 0]), 0.0)), math.sqrt(max(float(P_ne[1, 1]), 0.0))
+    hn, he = min(3.0 * sn, cfg.match_max_m), min(3.0 * se, cfg.match_max_m)
+    # only the boxes that an end point could reach
+    reach = max(hn, he) + cfg.match_inlier_m
+    e_lo, e_hi = E.min(axis=0) - reach, E.max(axis=0) + reach
+    near = (hi[:, 0] >= e_lo[0]) & (lo[:, 0] <= e_hi[0]) & (hi[:, 1] >= e_lo[1])
+    near &= lo[:, 1] <= e_hi[1]
+    if not near.any():
+        return None
+    lo, hi = lo[near], hi[near]
+    step = cfg.match_step_m
+    kn, ke = math.ceil(hn / step), math.ceil(he / step)
+    gn = np.arange(-kn, kn + 1) * step
+    ge = np.arange(-ke, ke + 1) * step
+    grid = np.stack(np.meshgrid(gn, ge, indexing="ij"), axis=-1).reshape(-1, 2)
+    try:
+        Pinv = np.linalg.inv(P_ne)
+    except np.linalg.LinAlgError:
+        return None
+    s2 = cfg.match_endpoint_sigma_m**2
+    c2 = cfg.match_inlier_m**2
+
+    def fit(offsets: FloatArray, pts: FloatArray, dirs: FloatArray) -> FloatArray:
+        d = endpoint_distance(pts[None, :, :] + offsets[:, None, :], dirs, lo, hi)
+        out: FloatArray = np.minimum(d * d, c2).sum(axis=1) / s2
+        return out
+
+    def prior(offsets: FloatArray) -> FloatArray:
+        out: FloatArray = np.einsum("gi,ij,gj->g", offsets, Pinv, offsets)
+        return out
+
+    sub, sub_u = E, U
+    if n > _MATCH_POINTS:
+        pick = np.linspace(0, n - 1, _MATCH_POINTS).round().astype(int)
+        sub, sub_u = E[pick], U[pick]
+    fit_c = fit(grid, sub, sub_u) * (n / len(sub))
+    c = fit_c + prior(grid)
+    best = int(np.argmin(c))
+    # another local minimum (lower than its 8 neighbours) more than 1 m away, nearly as good
+    cg = np.pad(c.reshape(len(gn), len(ge)), 1, constant_values=np.inf)
+    core = cg[1:-1, 1:-1]
+    is_min = np.ones(core.shape, dtype=bool)
+    for dn in (-1, 0, 1):
+        for de in (-1, 0, 1):
+            if dn or de:
+                is_min &= core <= cg[1 + dn : cg.shape[0] - 1 + dn, 1 + de : cg.shape[1] - 1 + de]
+    far = np.hypot(*(grid - grid[best]).T) > 1.0
+    rivals = c[is_min.reshape(-1) & far]
+    if len(rivals) and float(rivals.min()) - float(c[best]) < cfg.match_margin:
+        return None
+    fine = grid[best] + _MATCH_FINE
+    fit_f = fit(fine, E, U)
+    offset = fine[int(np.argmin(fit_f + prior(fine)))]
+    inliers = endpoint_distance(E + offset, U, lo, hi) <= cfg.match_inlier_m
+    if int(inliers.sum()) < cfg.match_min_inliers:
+        return None
+    # the measurement: mean and covariance of the fit's likelihood (no prior) over both grids
+    # (Olson 2009, sec. IV-C), each cell weighted by its area; the coarse cells the fine grid
+    # covers are left out
+    outer = (np.abs(grid - grid[best]) > 0.45).any(axis=1)
+    pts = np.concatenate([fine, grid[outer]])
+    f = np.concatenate([fit_f, fit_c[outer]])
+    w = np.exp(-0.5 * (f - f.min())) * np.concatenate(
+        [np.full(len(fine), 0.01), np.full(int(outer.sum()), step * step)]
+    )
+    w /= w.sum()
+    mu = w @ pts
+    dev = pts - mu
+    cov = (dev * w[:, None]).T @ dev
+    cov = cov * cfg.match_cov_scale + np.eye(2) * 0.05**2
+    return ScanMatch(offset=offset, inliers=inliers, fix_offset=mu, fix_cov=cov)
+
+
+def occluded(
+    origin_ne_m: npt.ArrayLike,
+    ranges_m: FloatArray,
+    bearings_rad: FloatArray,
+    centres_ne_m: npt.ArrayLike,
+    radius_m: npt.ArrayLike | None,
+    sector_width_rad: float,
+) -> npt.NDArray[np.bool_]:
+    """Which returns (``ranges_m``, ``bearings_rad`` (N,), from ``origin_ne_m``) may come from
+    one of the discs (``centres_ne_m`` (K, 2), ``radius_m`` scalar or (K,)): the sector (its
+    bearing +- half ``sector_width_rad``) meets the disc's angular extent and the return is no
+    farther than the disc's far side. A disc that holds the origin hides every return up to
+    its far side.
+
+    Why: another drone in the scan is a return the box map cannot explain, and the per-return
+    gate does not catch one that is short of a box by less than ~3 sigma (1-3 m while the
+    estimate is GPS-level): several adjacent sectors of one close drone then pull the estimate
+    towards it together (measured on the stub: the filter's error grew with the swarm size,
+    0.22-0.25 x raw with 2 drones, 0.33-0.55 x with 8-32). The drones' poses are on the bus,
+    so their returns can be left out before the update instead."""
+    c = np.asarray(centres_ne_m, dtype=float).reshape(-1, 2)
+    n = len(ranges_m)
+    if not len(c) or not n:
+        return np.zeros(n, dtype=bool)
+    rad = np.broadcast_to(np.asarray(0.5 if radius_m is None else radius_m, dtype=float), (len(c),))
+    o = np.asarray(origin_ne_m, dtype=float).reshape(2)
+    dn, de = c[:, 0] - o[0], c[:, 1] - o[1]
+    dist = np.hypot(dn, de)
+    phi = np.arctan2(de, dn)
+    half = np.where(dist > rad, np.arcsin(np.minimum(rad / np.maximum(dist, 1e-9), 1.0)), math.pi)
+    off = np.abs((bearings_rad[:, None] - phi[None, :] + math.pi) % (2.0 * math.pi) - math.pi)
+    hit = (off <= half[None, :] + 0.5 * sector_width_rad) & (
+        ranges_m[:, None] <= (dist + rad)[None, :]
+    )
+    out: npt.NDArray[np.bool_] = hit.any(axis=1)
+    return out
+
+
+def _fuse_match(
+    s: EstimatorState, m: ScanMatch, cfg: EstimatorConfig
+) -> tuple[EstimatorState, int]:
+    """The scan match as a north/east position fix of the vehicle (truth-relative like every
+    range return: ``H = [I2 0]``, no bias), gated like a GPS fix; returns the state and the
+    number of returns behind the fix (0: dropped)."""
+    y = m.fix_offset  # z - H x: the fix is the estimate plus the offset
+    PHt = s.P[:, 0:2]
+    S = PHt[0:2] + m.fix_cov
+    try:
+        Sinv_y = np.linalg.solve(S, y)
+    except np.linalg.LinAlgError:
+        return s, 0
+    if float(y @ Sinv_y) > cfg.gate_chi2:
+        return s, 0
+    K = np.linalg.solve(S, PHt.T).T  # P H^T S^-1 (S symmetric)
+    P_new = s.P - K @ PHt.T
+    return replace(s, x=s.x + K @ y, P=0.5 * (P_new + P_new.T)), int(m.inliers.sum())
 
 
 def _range_update(

@@ -3,6 +3,7 @@ its gate drops an outlier, and its covariance is consistent (NEES)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -367,3 +368,115 @@ def test_range_update_equals_filterpy_update() -> None:
         np.testing.assert_allclose(x, np.asarray(x_ref).reshape(-1), rtol=0, atol=1e-9 * scale)
         np.testing.assert_allclose(P, P_ref, rtol=0, atol=1e-9 * scale)
         np.testing.assert_array_equal(P, P.T)
+
+
+def _circle_hits(p: np.ndarray, bearings: np.ndarray, c: np.ndarray, rad: float) -> np.ndarray:
+    """Range along each bearing from ``p`` to a disc (centre ``c``, radius ``rad``); inf: miss."""
+    u = np.column_stack([np.cos(bearings), np.sin(bearings)])
+    d = c - p[:2]
+    along = u @ d
+    miss2 = d @ d - along**2
+    out = along - np.sqrt(np.maximum(rad * rad - miss2, 0.0))
+    return np.where((miss2 <= rad * rad) & (along > 0), out, np.inf)
+
+
+def test_returns_of_another_drone_are_left_out_with_its_pose() -> None:
+    """A drone between this one and a pillar shortens a few sectors by ~3 m: within the gate of
+    a GPS-level estimate, so fused they pull the estimate; with the drone's pose as an occluder
+    those sectors are left out and the update lands near the truth. (The linearised update
+    alone: no scan match, see the next test.)"""
+    cfg = est.EstimatorConfig(match_above_sigma_m=math.inf)
+    truth = np.array([0.0, 0.0, -10.0])
+    r, b = scan(truth)
+    other = np.array([5.0, 5.0])
+    rc = _circle_hits(truth, b, other, 0.5)
+    seen = rc < r
+    assert seen.sum() >= 2  # the drone hides some of the pillar's returns
+    r = np.minimum(r, rc)
+    P = np.diag([1.5**2, 1.5**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
+    start = est.EstimatorState(0.0, np.r_[truth + np.array([0.4, -0.3, 0.0]), np.zeros(6)], P)
+    # the drone's pose as the bus has it: off by a metre, so its disc grows with both sigmas
+    pose = other + np.array([0.6, -0.5])
+    radius = cfg.occluder_radius_m + cfg.occluder_sigma_k * np.hypot(1.5, 1.0)
+    hidden = est.occluded(start.x[:2], r, b, pose[None], radius, np.radians(5.0))
+    assert hidden[seen].all()
+    assert not hidden.all()  # the other pillars' returns stay
+    errs = {}
+    for occ in (None, pose[None]):
+        s, n = est.update_ranges(
+            start, r, b, PILLARS, cfg, occluders_ne_m=occ, occluder_radius_m=radius
+        )
+        assert n > 0
+        errs[occ is None] = float(np.hypot(*(est.position_ned_m(s)[:2] - truth[:2])))
+    assert errs[False] < 0.15
+    assert errs[True] > 2.0 * errs[False]
+
+
+def test_occluded_geometry() -> None:
+    b = np.radians(np.arange(0.0, 360.0, 5.0))
+    r = np.full(72, 4.5)
+    # a disc straight north at 5 m, radius 1: +-11.5 deg plus half a sector
+    h = est.occluded([0.0, 0.0], r, b, [[5.0, 0.0]], 1.0, np.radians(5.0))
+    assert set(np.degrees(b[h]).round().astype(int) % 360) == {350, 355, 0, 5, 10}
+    # returns beyond the disc's far side passed it: not hidden
+    assert not est.occluded([0.0, 0.0], np.full(72, 6.5), b, [[5.0, 0.0]], 1.0, 0.087).any()
+    # a disc that holds the origin hides every return up to its far side
+    h = est.occluded(
+        [0.0, 0.0], np.r_[np.full(36, 1.0), np.full(36, 9.0)], b, [[0.5, 0]], 1.0, 0.087
+    )
+    assert h[:36].all()
+    assert not h[36:].any()
+    assert not est.occluded([0.0, 0.0], r, b, np.zeros((0, 2)), None, 0.087).any()
+
+
+def _drone_and_pillars_scan() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    truth = np.array([0.0, 0.0, -10.0])
+    r, b = scan(truth)
+    return truth, np.minimum(r, _circle_hits(truth, b, np.array([5.0, 5.0]), 0.5)), b
+
+
+@pytest.mark.parametrize("off", [(2.0, -1.5), (-2.5, 2.5), (0.0, 3.0), (1.2, 0.4)])
+def test_scan_match_locks_from_a_gps_level_estimate(off: tuple[float, float]) -> None:
+    """From 1-4 m off with a GPS-level sigma, the match finds the offset (another drone in the
+    scan is an outlier) and one update lands within 0.2 m, with no pose of that drone."""
+    cfg = est.EstimatorConfig()
+    truth, r, b = _drone_and_pillars_scan()
+    P = np.diag([1.5**2, 1.5**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
+    start = est.EstimatorState(0.0, np.r_[truth + np.array([*off, 0.0]), np.zeros(6)], P)
+    fin = np.isfinite(r)
+    m = est.match_scan(
+        start.x[:2], P[:2, :2], r[fin], b[fin], PILLARS[:, 0, :2], PILLARS[:, 1, :2], cfg
+    )
+    assert m is not None
+    assert m.offset == pytest.approx(-np.array(off), abs=0.3)
+    assert m.fix_offset == pytest.approx(-np.array(off), abs=0.3)
+    s, n = est.update_ranges(start, r, b, PILLARS, cfg)
+    assert n >= cfg.match_min_inliers
+    assert np.hypot(*(est.position_ned_m(s)[:2] - truth[:2])) < 0.2
+    assert est.position_sigma_m(s) < 0.5
+
+
+def test_scan_match_refuses_two_places_that_fit() -> None:
+    """Two equal boxes 4 m apart and a sensor that reaches only one: from an estimate half way
+    between the two fits, nothing is fused; nearer the truth it locks on the right one."""
+    cfg = est.EstimatorConfig()
+    boxes = np.array([[[3.0, -1.0, -30.0], [5.0, 1.0, 0.0]], [[3.0, 3.0, -30.0], [5.0, 5.0, 0.0]]])
+    truth = np.array([0.0, 0.0, -10.0])
+    b = np.radians(np.arange(72) * 5.0)
+    ang = (b[:, None] + np.array([-1.0, 0.0, 1.0]) * np.radians(5.0) / 3).reshape(-1)
+    r, _ = est.raycast_boxes(truth[:2], ang, boxes[:, 0, :2], boxes[:, 1, :2])
+    r = r.reshape(72, 3).min(axis=1)
+    r = np.where(r <= 4.0, np.round(r * 100) / 100, np.inf)  # the other box is out of range
+    assert np.isfinite(r).sum() >= 6
+    P = np.diag([1.5**2, 1.5**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
+    mid = est.EstimatorState(0.0, np.r_[truth + np.array([0.0, 2.0, 0.0]), np.zeros(6)], P)
+    s, n = est.update_ranges(mid, r, b, boxes, cfg)
+    assert n == 0
+    assert s is mid
+    near = est.EstimatorState(0.0, np.r_[truth + np.array([0.3, 0.4, 0.0]), np.zeros(6)], P)
+    P_tight = P.copy()
+    P_tight[:2, :2] = np.eye(2) * 0.8**2  # 3 sigma = 2.4 m: the other fit is outside
+    near = est.EstimatorState(0.0, near.x, P_tight)
+    s, n = est.update_ranges(near, r, b, boxes, cfg)
+    assert n > 0
+    assert np.hypot(*(est.position_ned_m(s)[:2] - truth[:2])) < 0.2
