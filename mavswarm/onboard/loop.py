@@ -819,10 +819,55 @@ class VehicleLoop:
             self._yaw_rad,
         )
         s = est.predict(self._est, t_s, ecfg)  # a no-op for a scan older than the state
+        occ, occ_r = self._occluders(s, float(scan.max_distance) / 100.0)
         s, _ = est.update_ranges(
-            s, ranges, bearings, self.world.boxes_ned_m, ecfg, sector_width_rad=math.radians(inc)
+            s,
+            ranges,
+            bearings,
+            self.world.boxes_ned_m,
+            ecfg,
+            sector_width_rad=math.radians(inc),
+            occluders_ne_m=occ,
+            occluder_radius_m=occ_r,
         )
         self._est = s
+
+    def _occluders(
+        self, s: est.EstimatorState, range_max_m: float
+    ) -> tuple[FloatArray | None, FloatArray | None]:
+        """The other drones the range sensor may see, as discs for :func:`est.occluded`: each
+        live bus pose moved on by its velocity for its age, its radius the body plus
+        ``occluder_sigma_k`` sigmas of the relative position (both estimates, and the pose's
+        motion unknown beyond its age); those beyond the scan's range or more than 2 m above
+        or below are left out. (None, None) when there is none."""
+        if self.frame is None:
+            return None, None
+        poses = [
+            p
+            for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
+            if p.sysid != self.sysid
+        ]
+        if not poses:
+            return None, None
+        ecfg = self.cfg.estimator
+        own = est.position_sigma_m(s)
+        px, py, pz = (float(v) for v in s.x[0:3])
+        now = time.time()
+        centres: list[tuple[float, float]] = []
+        radii: list[float] = []
+        for p in poses:
+            ned = self.frame.to_ned(p.lat_deg, p.lon_deg, p.alt_amsl_m)
+            age = min(max(0.0, now - p.t_unix_s), self.cfg.neighbour_max_age_s)
+            n = float(ned[0]) + p.vel_ned_m_s[0] * age
+            e = float(ned[1]) + p.vel_ned_m_s[1] * age
+            r = ecfg.occluder_radius_m + ecfg.occluder_sigma_k * math.hypot(own, p.sigma_m)
+            if abs(float(ned[2]) - pz) > 2.0 + r or math.hypot(n - px, e - py) > range_max_m + r:
+                continue
+            centres.append((n, e))
+            radii.append(r)
+        if not centres:
+            return None, None
+        return np.array(centres), np.array(radii)
 
     async def _tick(self, msg: Message) -> None:
         if self.sender.stopped or self._est is None:
