@@ -666,21 +666,25 @@ def endpoint_distance(
     if not len(lo):
         return np.full(pts_ne_m.shape[:-1], np.inf)
     px, py = pts_ne_m[..., 0, None], pts_ne_m[..., 1, None]
-    bx_lo, bx_hi = px - lo[:, 0], hi[:, 0] - px  # > 0 on the inner side of each face
-    by_lo, by_hi = py - lo[:, 1], hi[:, 1] - py
-    ox = np.maximum(np.maximum(-bx_lo, -bx_hi), 0.0)
-    oy = np.maximum(np.maximum(-by_lo, -by_hi), 0.0)
-    ux, uy = dirs[:, 0, None], dirs[:, 1, None]  # (K, 1): broadcast over the boxes
-    with np.errstate(divide="ignore", invalid="ignore"):
-        back_x = np.where(ux > 0, bx_lo / ux, np.where(ux < 0, bx_hi / -ux, np.inf))
-        back_y = np.where(uy > 0, by_lo / uy, np.where(uy < 0, by_hi / -uy, np.inf))
-    outside = (ox > 0) | (oy > 0)
-    d = np.where(outside, np.sqrt(ox * ox + oy * oy), np.minimum(back_x, back_y))
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)  # (B, 2) centres and half sizes
+    ax, ay = px - c[:, 0], py - c[:, 1]  # (..., K, B) from the centres
+    ox = np.maximum(np.abs(ax) - h[:, 0], 0.0)  # outside by, per axis
+    oy = np.maximum(np.abs(ay) - h[:, 1], 0.0)
+    # (K, 1): broadcast over the boxes; an axis-parallel ray never leaves by that axis
+    ux = np.where(dirs[:, 0] == 0.0, 1e-12, dirs[:, 0])[:, None]
+    uy = np.where(dirs[:, 1] == 0.0, 1e-12, dirs[:, 1])[:, None]
+    iux, iuy = 1.0 / ux, 1.0 / uy
+    # inside: back along the ray to the face it entered by (the one facing the sensor)
+    back = np.minimum(
+        (ax + np.where(ux > 0, h[:, 0], -h[:, 0])) * iux,
+        (ay + np.where(uy > 0, h[:, 1], -h[:, 1])) * iuy,
+    )
+    d = np.sqrt(ox * ox + oy * oy)
+    outside = d > 0
     # outside, the box's nearest point must not lie behind the end point along the ray (by
     # more than a return's rounding): the ray would have ended on that box first
-    qx = np.maximum(-bx_lo, 0.0) - np.maximum(-bx_hi, 0.0)  # nearest point - end point
-    qy = np.maximum(-by_lo, 0.0) - np.maximum(-by_hi, 0.0)
-    d = np.where(outside & (qx * ux + qy * uy < -0.1), np.inf, d)
+    behind = np.copysign(ox, ax) * ux + np.copysign(oy, ay) * uy > 0.1
+    d = np.where(outside, np.where(behind, np.inf, d), back)
     out: FloatArray = d.min(axis=-1)
     return out
 

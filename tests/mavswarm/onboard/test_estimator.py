@@ -480,3 +480,32 @@ def test_scan_match_refuses_two_places_that_fit() -> None:
     s, n = est.update_ranges(near, r, b, boxes, cfg)
     assert n > 0
     assert np.hypot(*(est.position_ned_m(s)[:2] - truth[:2])) < 0.2
+
+
+def _endpoint_distance_slow(p: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    best = math.inf
+    for a, z in zip(lo, hi, strict=True):
+        q = np.clip(p, a, z)
+        if (q == p).all():  # inside: march back along the ray until outside
+            t = 0.0
+            while ((p - t * u >= a) & (p - t * u <= z)).all():
+                t += 1e-3
+            best = min(best, t)
+        elif (q - p) @ u >= -0.1:  # outside, the box not behind the end point
+            best = min(best, float(np.hypot(*(q - p))))
+    return best
+
+
+def test_endpoint_distance_equals_a_plain_reference() -> None:
+    rng = np.random.default_rng(3)
+    lo = rng.uniform(-5, 5, (4, 2))
+    hi = lo + rng.uniform(0.5, 3.0, (4, 2))
+    pts = rng.uniform(-6, 9, (60, 2))
+    ang = rng.uniform(-np.pi, np.pi, 60)
+    ang[:4] = [0.0, np.pi / 2, np.pi, -np.pi / 2]  # axis-parallel rays
+    u = np.column_stack([np.cos(ang), np.sin(ang)])
+    u[:4] = np.round(u[:4])
+    got = est.endpoint_distance(pts, u, lo, hi)
+    want = [_endpoint_distance_slow(p, d, lo, hi) for p, d in zip(pts, u, strict=True)]
+    assert got == pytest.approx(want, abs=2e-3)
+    assert np.isinf(est.endpoint_distance(pts, u, lo[:0], hi[:0])).all()
