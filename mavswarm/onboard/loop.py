@@ -839,8 +839,13 @@ class VehicleLoop:
         live bus pose moved on by its velocity for its age, its radius the body plus
         ``occluder_sigma_k`` sigmas of the relative position (both estimates, and the pose's
         motion unknown beyond its age); those beyond the scan's range or more than 2 m above
-        or below are left out. (None, None) when there is none."""
-        if self.frame is None:
+        or below are left out. (None, None) when there is none or the fusion will not use
+        them."""
+        ecfg = self.cfg.estimator
+        own = est.position_sigma_m(s)
+        # only the linearised rows use them (a scan match has its own outlier model), and
+        # those run below match_above_sigma_m (sqrt(trace) <= sqrt(2) x the major axis)
+        if self.frame is None or own > math.sqrt(2.0) * ecfg.match_above_sigma_m:
             return None, None
         poses = [
             p
@@ -849,19 +854,24 @@ class VehicleLoop:
         ]
         if not poses:
             return None, None
-        ecfg = self.cfg.estimator
-        own = est.position_sigma_m(s)
         px, py, pz = (float(v) for v in s.x[0:3])
+        # north/east by the equirectangular approximation about the frame's origin, its error
+        # added to the radius (as in _neighbours' first cut)
+        home = self.frame.home
+        k_n = math.radians(1.0) * EARTH_RADIUS_M
+        k_e = k_n * math.cos(math.radians(home.lat_deg))
+        tan_lat = abs(math.tan(math.radians(home.lat_deg)))
         now = time.time()
         centres: list[tuple[float, float]] = []
         radii: list[float] = []
         for p in poses:
-            ned = self.frame.to_ned(p.lat_deg, p.lon_deg, p.alt_amsl_m)
             age = min(max(0.0, now - p.t_unix_s), self.cfg.neighbour_max_age_s)
-            n = float(ned[0]) + p.vel_ned_m_s[0] * age
-            e = float(ned[1]) + p.vel_ned_m_s[1] * age
+            n = (p.lat_deg - home.lat_deg) * k_n + p.vel_ned_m_s[0] * age
+            e = (p.lon_deg - home.lon_deg) * k_e + p.vel_ned_m_s[1] * age
+            d = home.alt_m - p.alt_amsl_m
             r = ecfg.occluder_radius_m + ecfg.occluder_sigma_k * math.hypot(own, p.sigma_m)
-            if abs(float(ned[2]) - pz) > 2.0 + r or math.hypot(n - px, e - py) > range_max_m + r:
+            r += (n * n + e * e + px * px + py * py) * (1.0 + tan_lat) / EARTH_RADIUS_M
+            if abs(d - pz) > 2.0 + r or math.hypot(n - px, e - py) > range_max_m + r:
                 continue
             centres.append((n, e))
             radii.append(r)

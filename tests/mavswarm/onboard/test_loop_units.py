@@ -468,3 +468,41 @@ def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> Non
             assert seen["explained"] > 0, seen
     loop._ranges_t_s = -100.0  # a stale scan gives nothing
     assert len(loop._range_points(pos, vel, 10.0, 0.5)) == 0
+
+
+def test_occluders_are_the_bus_drones_in_range_at_the_scan_plane() -> None:
+    """The discs the locked range fusion leaves out: each live neighbour within the scan's
+    range and 2 m (plus its radius) of this altitude, moved on by its velocity, grown by 3
+    sigmas of both estimates; none while the fusion will scan-match instead."""
+    from mavswarm.onboard import estimator as est
+
+    hub = LocalHub()
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+    loop.bus = LocalBus(hub, "test", 1, lost_after_s=3.0)
+    hub._join(loop.bus)
+    frame = LocalFrame(HOME)
+    now = time.time()
+    for sysid, ned, vel in (
+        (2, (5.0, 1.0, -10.0), (1.0, 0.0, 0.0)),
+        (3, (0.0, 30.0, -10.0), (0.0, 0.0, 0.0)),  # beyond the 10 m scan
+        (4, (-3.0, 0.0, -16.0), (0.0, 0.0, 0.0)),  # 6 m below
+    ):
+        lat, lon, alt = (float(c) for c in frame.to_geodetic(list(ned)))
+        other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
+        hub._join(other)
+        asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, vel, 0.2)))
+    ecfg = loop.cfg.estimator
+    P = np.eye(9) * 0.01
+    P[0, 0] = P[1, 1] = 0.15**2
+    s = est.EstimatorState(0.0, np.r_[0.0, 0.0, -10.0, np.zeros(6)], P)
+    c, r = loop._occluders(s, 10.0)
+    assert c is not None
+    assert r is not None
+    assert len(c) == 1
+    age = time.time() - now
+    np.testing.assert_allclose(c[0], [5.0 + age, 1.0], atol=0.02)
+    want = ecfg.occluder_radius_m + ecfg.occluder_sigma_k * np.hypot(est.position_sigma_m(s), 0.2)
+    assert r[0] == pytest.approx(want, abs=1e-3)
+    # a GPS-level estimate is scan-matched: no discs are needed
+    s_gps = est.EstimatorState(0.0, s.x, np.eye(9) * 1.5**2)
+    assert loop._occluders(s_gps, 10.0) == (None, None)
