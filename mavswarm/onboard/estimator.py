@@ -595,7 +595,7 @@ def update_ranges(
         if sector_width_rad is not None
         else (float(np.median(np.abs(np.diff(b)))) if len(b) > 1 else np.radians(5.0))
     )
-    finite = np.isfinite(r)
+    finite = np.isfinite(r) & np.isfinite(b)  # (a NaN heading from the link: not a bearing)
     if not finite.any():  # nothing in range: nothing to fuse
         return s, 0
     if not finite.all():  # only sectors with a return are fused: cast only those
@@ -856,6 +856,8 @@ def _fuse_match(
     range return: ``H = [I2 0]``, no bias), gated like a GPS fix; returns the state and the
     number of returns behind the fix (0: dropped)."""
     y = m.fix_offset  # z - H x: the fix is the estimate plus the offset
+    if not (np.isfinite(y).all() and np.isfinite(m.fix_cov).all()):
+        return s, 0
     PHt = s.P[:, 0:2]
     S = PHt[0:2] + m.fix_cov
     try:

@@ -509,3 +509,26 @@ def test_endpoint_distance_equals_a_plain_reference() -> None:
     want = [_endpoint_distance_slow(p, d, lo, hi) for p, d in zip(pts, u, strict=True)]
     assert got == pytest.approx(want, abs=2e-3)
     assert np.isinf(est.endpoint_distance(pts, u, lo[:0], hi[:0])).all()
+
+
+def test_range_fusion_ignores_nan_bearings_and_degenerate_covariances() -> None:
+    """A NaN heading (whatever a link sends) or a singular covariance fuses nothing; the state
+    stays finite either way."""
+    cfg = est.EstimatorConfig()
+    truth, r, b = _drone_and_pillars_scan()
+    P = np.diag([1.5**2, 1.5**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
+    start = est.EstimatorState(0.0, np.r_[truth + np.array([1.0, 0.5, 0.0]), np.zeros(6)], P)
+    s, n = est.update_ranges(start, r, np.full_like(b, np.nan), PILLARS, cfg)
+    assert n == 0
+    assert s is start
+    b2 = b.copy()
+    b2[::3] = np.nan  # some bearings lost: the rest still fuse
+    s, n = est.update_ranges(start, r, b2, PILLARS, cfg)
+    assert np.isfinite(s.x).all()
+    assert np.isfinite(s.P).all()
+    P1 = P.copy()
+    P1[:2, :2] = [[2.0, 2.0], [2.0, 2.0]]  # rank 1: no scan match can be scored against it
+    flat = est.EstimatorState(0.0, start.x, P1)
+    s, n = est.update_ranges(flat, r, b, PILLARS, cfg)
+    assert n == 0
+    assert np.isfinite(s.x).all()
