@@ -125,6 +125,9 @@ class EstimatorConfig:
     match_min_inliers: int = 4  # fewer: nothing is fused
     match_margin: float = 9.0  # cost gap to the best offset more than 1 m away
     match_cov_scale: float = 4.0  # the match's covariance, inflated (end points correlate)
+    match_max_misses: int = 2  # sectors the map says see a box but saw nothing, allowed ...
+    match_min_extent_m: float = 1.0  # only runs of returns wider than a drone are matched
+    match_max_miss_frac: float = 0.25  # ... or this share of the predicted ones, if more
 
     def __post_init__(self) -> None:
         for name in (
@@ -149,6 +152,8 @@ class EstimatorConfig:
             "match_inlier_m",
             "match_margin",
             "match_cov_scale",
+            "match_max_miss_frac",
+            "match_min_extent_m",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -158,9 +163,10 @@ class EstimatorConfig:
                 "EstimatorConfig.match_above_sigma_m must be >= 0 (0: always, inf: never), "
                 f"got {self.match_above_sigma_m!r}"
             )
-        if self.match_min_inliers < 1:
+        if self.match_min_inliers < 1 or self.match_max_misses < 0:
             raise ValueError(
-                f"EstimatorConfig.match_min_inliers must be >= 1, got {self.match_min_inliers}"
+                "EstimatorConfig.match_min_inliers must be >= 1 and match_max_misses >= 0, got "
+                f"{self.match_min_inliers} and {self.match_max_misses}"
             )
         if self.max_range_rows < 1 or self.sector_subrays < 1:
             raise ValueError("EstimatorConfig.max_range_rows and sector_subrays must be >= 1")
@@ -574,10 +580,15 @@ def update_ranges(
     sector_width_rad: float | None = None,
     occluders_ne_m: npt.ArrayLike | None = None,
     occluder_radius_m: npt.ArrayLike | None = None,
+    range_max_m: float = math.inf,
 ) -> tuple[EstimatorState, int]:
     """Fuse a horizontal range scan against the known obstacle boxes ((B, 2, 3) NED min/max
     corners); returns the new state and how many returns were fused (0: unchanged). See the
     module docstring for the model.
+
+    ``ranges_m`` holds every sector of the scan, inf where nothing was in range; with the
+    sensor's ``range_max_m`` a scan match is also checked against the sectors without a
+    return (:func:`free_space_misses`).
 
     ``occluders_ne_m`` ((K, 2) north/east, e.g. the other drones' poses from the bus) with
     ``occluder_radius_m`` (scalar or (K,): the body plus the relative position's uncertainty)
@@ -598,6 +609,7 @@ def update_ranges(
     finite = np.isfinite(r) & np.isfinite(b)  # (a NaN heading from the link: not a bearing)
     if not finite.any():  # nothing in range: nothing to fuse
         return s, 0
+    r_all, b_all = r, b
     if not finite.all():  # only sectors with a return are fused: cast only those
         r, b = r[finite], b[finite]
     p = s.x[0:3]
@@ -608,9 +620,19 @@ def update_ranges(
     lo, hi = boxes[cut, 0, :2], boxes[cut, 1, :2]
     Ppp = s.P[0:2, 0:2]
     if _largest_sigma_m(Ppp) > cfg.match_above_sigma_m:
-        m = match_scan(p[:2], Ppp, r, b, lo, hi, cfg)
+        wide = extended_returns(r_all, b_all, width, cfg.match_min_extent_m)
+        if int(wide.sum()) < cfg.match_min_inliers:
+            return s, 0
+        m = match_scan(p[:2], Ppp, r_all[wide], b_all[wide], lo, hi, cfg)
         if m is None:
             return s, 0
+        if math.isfinite(range_max_m):
+            ok_b = np.isfinite(b_all)
+            misses, predicted = free_space_misses(
+                p[:2] + m.offset, r_all[ok_b], b_all[ok_b], lo, hi, width, range_max_m, cfg
+            )
+            if misses > max(cfg.match_max_misses, cfg.match_max_miss_frac * predicted):
+                return s, 0
         return _fuse_match(s, m, cfg)
     if occluders_ne_m is not None:
         hidden = occluded(p[:2], r, b, occluders_ne_m, occluder_radius_m, width)
@@ -847,6 +869,77 @@ def occluded(
     )
     out: npt.NDArray[np.bool_] = hit.any(axis=1)
     return out
+
+
+def extended_returns(
+    ranges_m: FloatArray, bearings_rad: FloatArray, sector_width_rad: float, min_extent_m: float
+) -> npt.NDArray[np.bool_]:
+    """Which returns of a scan (every sector in order, inf where nothing) belong to a run of
+    adjacent sectors (range steps under 1 m; around the end when the scan covers a full turn)
+    whose sure width, ``(sectors - 2) x sector width x mean range``, is at least
+    ``min_extent_m``: something wider than a drone.
+
+    Why: a drone 0.5 m in radius fills up to three 5-degree sectors at 9 m; a scan match fed
+    only such returns could place them on box faces from some offset of a GPS-level estimate
+    (seen on the stub: four returns of two drones, no box in range, fitted 3.5 m off, a wrong
+    lock that stayed for 20 s). The match uses the wide runs only: boxes seen over a metre and
+    more."""
+    n = len(ranges_m)
+    out = np.zeros(n, dtype=bool)
+    fin = np.isfinite(ranges_m) & np.isfinite(bearings_rad)
+    if not fin.any():
+        return out
+    circular = n * sector_width_rad >= 2.0 * math.pi - 1e-6
+    r = ranges_m.tolist()
+    ok = fin.tolist()
+    # runs of adjacent returns; a circular scan starts after a gap (if it has one)
+    start = 0
+    if circular and not all(ok):
+        start = (ok.index(False) + 1) % n
+    idx = [(start + k) % n for k in range(n)] if circular else list(range(n))
+    run: list[int] = []
+
+    def close(run: list[int]) -> None:
+        if len(run) >= 3:
+            mean_r = sum(r[i] for i in run) / len(run)
+            if (len(run) - 2) * sector_width_rad * mean_r >= min_extent_m:
+                out[run] = True
+
+    for i in idx:
+        if ok[i] and run and abs(r[i] - r[run[-1]]) < 1.0:
+            run.append(i)
+        else:
+            close(run)
+            run = [i] if ok[i] else []
+    close(run)
+    return out
+
+
+def free_space_misses(
+    p_ne_m: FloatArray,
+    ranges_m: FloatArray,
+    bearings_rad: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    sector_width_rad: float,
+    range_max_m: float,
+    cfg: EstimatorConfig,
+) -> tuple[int, int]:
+    """(sectors where the map, seen from ``p_ne_m``, puts a box in range but the scan has no
+    return there or one beyond it by more than ``match_inlier_m``; sectors where the map puts a
+    box in range). A return short of the box is no contradiction (something in front of it).
+
+    Why: the scan match scores where the returns end, not where they do not. Returns of other
+    drones alone could be placed on box faces by some offset of a GPS-level estimate (seen on
+    the stub: four returns of two drones 9-10 m away, no box in range, fitted 3.5 m off); from
+    such a place the map predicts boxes in sectors that saw nothing."""
+    m = cfg.sector_subrays
+    ang = (bearings_rad[:, None] + _subray_offsets(m, sector_width_rad)[None, :]).reshape(-1)
+    rr, _ = raycast_boxes(p_ne_m, ang, lo, hi)
+    r_hat = rr.reshape(len(bearings_rad), m).min(axis=1)
+    predicted = r_hat < range_max_m - cfg.match_inlier_m
+    misses = predicted & ~(ranges_m <= r_hat + cfg.match_inlier_m)  # inf: no return
+    return int(misses.sum()), int(predicted.sum())
 
 
 def _fuse_match(

@@ -829,6 +829,7 @@ class VehicleLoop:
             sector_width_rad=math.radians(inc),
             occluders_ne_m=occ,
             occluder_radius_m=occ_r,
+            range_max_m=float(scan.max_distance) / 100.0,
         )
         self._est = s
 

@@ -151,13 +151,15 @@ PILLARS = np.array(
 )
 
 
-def scan(p: np.ndarray, yaw_rad: float = 0.3, max_m: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
+def scan(
+    p: np.ndarray, yaw_rad: float = 0.3, max_m: float = 20.0, boxes: np.ndarray = PILLARS
+) -> tuple[np.ndarray, np.ndarray]:
     """A 72-sector scan from the true position: each sector's minimum over three sub-rays,
     rounded to cm; the ray cast is the estimator's own (what a perfect map predicts)."""
     width = np.radians(5.0)
     bearings = yaw_rad + np.arange(72) * width
     ang = (bearings[:, None] + np.array([-1.0, 0.0, 1.0]) * width / 3).reshape(-1)
-    r, _ = est.raycast_boxes(p[:2], ang, PILLARS[:, 0, :2], PILLARS[:, 1, :2])
+    r, _ = est.raycast_boxes(p[:2], ang, boxes[:, 0, :2], boxes[:, 1, :2])
     r = r.reshape(72, 3).min(axis=1)
     return np.where(r <= max_m, np.round(r * 100) / 100, np.inf), bearings
 
@@ -429,10 +431,16 @@ def test_occluded_geometry() -> None:
     assert not est.occluded([0.0, 0.0], r, b, np.zeros((0, 2)), None, 0.087).any()
 
 
+# 4 m blocks: from the origin each fills 5-6 sectors, wide enough for the scan match
+BLOCKS = np.array(
+    [[[x - 2.0, y - 2.0, -30.0], [x + 2.0, y + 2.0, 0.0]] for x in (-8.0, 8.0) for y in (-8.0, 8.0)]
+)
+
+
 def _drone_and_pillars_scan() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     truth = np.array([0.0, 0.0, -10.0])
-    r, b = scan(truth)
-    return truth, np.minimum(r, _circle_hits(truth, b, np.array([5.0, 5.0]), 0.5)), b
+    r, b = scan(truth, boxes=BLOCKS)
+    return truth, np.minimum(r, _circle_hits(truth, b, np.array([4.0, 4.0]), 0.5)), b
 
 
 @pytest.mark.parametrize("off", [(2.0, -1.5), (-2.5, 2.5), (0.0, 3.0), (1.2, 0.4)])
@@ -445,12 +453,12 @@ def test_scan_match_locks_from_a_gps_level_estimate(off: tuple[float, float]) ->
     start = est.EstimatorState(0.0, np.r_[truth + np.array([*off, 0.0]), np.zeros(6)], P)
     fin = np.isfinite(r)
     m = est.match_scan(
-        start.x[:2], P[:2, :2], r[fin], b[fin], PILLARS[:, 0, :2], PILLARS[:, 1, :2], cfg
+        start.x[:2], P[:2, :2], r[fin], b[fin], BLOCKS[:, 0, :2], BLOCKS[:, 1, :2], cfg
     )
     assert m is not None
     assert m.offset == pytest.approx(-np.array(off), abs=0.3)
     assert m.fix_offset == pytest.approx(-np.array(off), abs=0.3)
-    s, n = est.update_ranges(start, r, b, PILLARS, cfg)
+    s, n = est.update_ranges(start, r, b, BLOCKS, cfg)
     assert n >= cfg.match_min_inliers
     assert np.hypot(*(est.position_ned_m(s)[:2] - truth[:2])) < 0.2
     assert est.position_sigma_m(s) < 0.5
@@ -518,17 +526,73 @@ def test_range_fusion_ignores_nan_bearings_and_degenerate_covariances() -> None:
     truth, r, b = _drone_and_pillars_scan()
     P = np.diag([1.5**2, 1.5**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
     start = est.EstimatorState(0.0, np.r_[truth + np.array([1.0, 0.5, 0.0]), np.zeros(6)], P)
-    s, n = est.update_ranges(start, r, np.full_like(b, np.nan), PILLARS, cfg)
+    s, n = est.update_ranges(start, r, np.full_like(b, np.nan), BLOCKS, cfg)
     assert n == 0
     assert s is start
     b2 = b.copy()
     b2[::3] = np.nan  # some bearings lost: the rest still fuse
-    s, n = est.update_ranges(start, r, b2, PILLARS, cfg)
+    s, n = est.update_ranges(start, r, b2, BLOCKS, cfg)
     assert np.isfinite(s.x).all()
     assert np.isfinite(s.P).all()
     P1 = P.copy()
     P1[:2, :2] = [[2.0, 2.0], [2.0, 2.0]]  # rank 1: no scan match can be scored against it
     flat = est.EstimatorState(0.0, start.x, P1)
-    s, n = est.update_ranges(flat, r, b, PILLARS, cfg)
+    s, n = est.update_ranges(flat, r, b, BLOCKS, cfg)
     assert n == 0
     assert np.isfinite(s.x).all()
+
+
+def test_a_scan_of_drones_alone_is_not_matched_onto_boxes() -> None:
+    """The stub case: two drones 9-10 m away, no box in range. Their returns are narrower than
+    a drone, so the scan match does not use them, and a GPS-level estimate is left alone
+    whichever offset could have put them on a box face."""
+    cfg = est.EstimatorConfig()
+    boxes = np.array(
+        [[[15.0, 7.0, -30.0], [17.0, 9.0, 0.0]], [[15.0, 15.0, -30.0], [17.0, 17.0, 0.0]]]
+    )
+    truth = np.array([3.9, 9.0, -9.0])
+    b = np.radians(np.arange(72) * 5.0)
+    r = np.full(72, np.inf)
+    for c in (np.array([12.96, 11.38]), np.array([12.64, 3.98])):
+        r = np.minimum(r, _circle_hits(truth, b, c, 0.5))
+    r = np.where(r <= 10.0, np.round(r * 100) / 100, np.inf)
+    assert 2 <= np.isfinite(r).sum() <= 6
+    assert not est.extended_returns(r, b, np.radians(5.0), cfg.match_min_extent_m).any()
+    P = np.diag([1.6**2, 1.6**2, 2.0, 0.1, 0.1, 0.1, 1.0, 1.0, 2.0])
+    for off in ((-0.2, 2.7), (1.0, -1.0), (-2.0, 0.5)):
+        start = est.EstimatorState(0.0, np.r_[truth + np.array([*off, 0.0]), np.zeros(6)], P)
+        s, n = est.update_ranges(start, r, b, boxes, cfg, range_max_m=10.0)
+        assert n == 0
+        assert s is start
+
+
+def test_extended_returns_are_runs_wider_than_a_drone() -> None:
+    b = np.radians(np.arange(72) * 5.0)
+    r = np.full(72, np.inf)
+    r[10:13] = 9.5  # three sectors at 9.5 m: sure width 0.83 m
+    r[30:37] = 4.0  # seven at 4 m: 1.75 m
+    r[[70, 71, 0, 1, 2]] = 6.0  # five across the scan's end: 1.57 m
+    r[50:56] = [5.0, 5.1, 5.2, 8.0, 8.1, 8.2]  # a 3 m step: two runs of three at 5 and 8 m
+    got = est.extended_returns(r, b, np.radians(5.0), 1.0)
+    assert set(np.nonzero(got)[0]) == {*range(30, 37), 70, 71, 0, 1, 2}
+    # not a full turn: no wrap-around
+    got = est.extended_returns(r[:60], b[:60], np.radians(5.0), 1.0)
+    assert set(np.nonzero(got)[0]) == set(range(30, 37))
+
+
+def test_free_space_misses_count_the_boxes_a_scan_did_not_see() -> None:
+    cfg = est.EstimatorConfig()
+    truth = np.array([0.0, 0.0, -10.0])
+    r, b = scan(truth, boxes=BLOCKS, max_m=12.0)
+    lo, hi = BLOCKS[:, 0, :2], BLOCKS[:, 1, :2]
+    misses, predicted = est.free_space_misses(truth[:2], r, b, lo, hi, np.radians(5.0), 12.0, cfg)
+    assert predicted > 10
+    assert misses == 0
+    # from 3 m east the map puts boxes where the scan saw nothing
+    misses, _ = est.free_space_misses(
+        truth[:2] + np.array([0.0, 3.0]), r, b, lo, hi, np.radians(5.0), 12.0, cfg
+    )
+    assert misses > 4
+    # a drone in front of a box is no contradiction
+    r2 = np.minimum(r, _circle_hits(truth, b, np.array([4.0, 4.0]), 0.5))
+    assert est.free_space_misses(truth[:2], r2, b, lo, hi, np.radians(5.0), 12.0, cfg)[0] == 0
