@@ -134,8 +134,9 @@ class LoopConfig:
     # (home for RTL, the last PoI for LAND), under the planner and the safety filter, before
     # the autopilot's LAND takes over; an autopilot descending from cruise holds its own noisy
     # GPS position for the whole descent and drifts into neighbours landing next to it
-    # (16-drone bench: 3.5 m drift in a 6 s AUTO.LAND). 0: hand over at cruise altitude
-    land_handover_alt_m: float = 3.0
+    # (16-drone bench: 3.5 m drift in a 6 s AUTO.LAND; from 3 m, 1.6 m in a 2.7 s LAND onto
+    # the drone landed next door in a 32-drone flight). 0: hand over at cruise altitude
+    land_handover_alt_m: float = 1.0
     # ... and hands over only within this distance of the landing point (pushed aside by the
     # filter, it waits there), or after this long at the height in any case
     land_handover_radius_m: float = 1.0

@@ -240,6 +240,8 @@ def test_check_arrival_maps_at_once_with_a_good_estimate() -> None:
 
 def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
     loop, events = _arrival_loop([])
+    h = loop.cfg.land_handover_alt_m
+    assert 0 < h < 3
     loop.state = LoopState.RETURNING
     loop._home_ned = np.array([4.0, 2.0, 0.0])
     loop._cruise_down_m = -10.0
@@ -248,11 +250,11 @@ def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
     goal = loop._current_goal()
     assert goal is not None
     assert np.allclose(goal, [4.0, 2.0, -10.0])
-    # over home: the goal drops to land_handover_alt_m (3 m) over the point reached
+    # over home: the goal drops to land_handover_alt_m over the point reached
     loop._pos = np.array([4.5, 2.2, -10.0])
     goal = loop._current_goal()
     assert goal is not None
-    assert np.allclose(goal, [4.0, 2.0, -3.0])
+    assert np.allclose(goal, [4.0, 2.0, -h])
     assert loop.state is LoopState.RETURNING
     assert events[-1].kind == "state"
     assert "descending" in events[-1].text
@@ -260,14 +262,14 @@ def test_the_loop_descends_itself_before_handing_over_to_land() -> None:
     loop._pos = np.array([6.0, 2.0, -6.0])
     goal = loop._current_goal()
     assert goal is not None
-    assert np.allclose(goal, [4.0, 2.0, -3.0])
+    assert np.allclose(goal, [4.0, 2.0, -h])
     # at the height but pushed 2 m aside (a neighbour landing next door): it waits there
-    loop._pos = np.array([4.0, 4.0, -3.2])
+    loop._pos = np.array([4.0, 4.0, -h - 0.2])
     goal = loop._current_goal()
     assert goal is not None
-    assert np.allclose(goal, [4.0, 2.0, -3.0])
+    assert np.allclose(goal, [4.0, 2.0, -h])
     # within 0.5 m of the hand-over height and over the point: the autopilot's LAND
-    loop._pos = np.array([4.2, 2.0, -3.4])
+    loop._pos = np.array([4.2, 2.0, -h - 0.4])
     assert loop._current_goal() is None
     assert loop.state is LoopState.LANDING
 
@@ -294,8 +296,9 @@ def test_a_land_finish_descends_where_the_last_poi_was_mapped() -> None:
     loop._pos = np.array([12.0, -3.0, -10.0])
     goal = loop._current_goal()
     assert goal is not None
-    assert np.allclose(goal, [12.0, -3.0, -3.0])
-    loop._pos = np.array([12.0, -3.0, -2.9])
+    h = loop.cfg.land_handover_alt_m
+    assert np.allclose(goal, [12.0, -3.0, -h])
+    loop._pos = np.array([12.0, -3.0, -h + 0.1])
     assert loop._current_goal() is None
     assert loop.state is LoopState.LANDING
 
