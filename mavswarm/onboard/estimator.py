@@ -848,11 +848,12 @@ def occluded(
     its far side.
 
     Why: another drone in the scan is a return the box map cannot explain, and the per-return
-    gate does not catch one that is short of a box by less than ~3 sigma (1-3 m while the
-    estimate is GPS-level): several adjacent sectors of one close drone then pull the estimate
-    towards it together (measured on the stub: the filter's error grew with the swarm size,
-    0.22-0.25 x raw with 2 drones, 0.33-0.55 x with 8-32). The drones' poses are on the bus,
-    so their returns can be left out before the update instead."""
+    gate does not catch one that is short of a box by less than 3 sigma: several adjacent
+    sectors of one close drone then pull the estimate towards it together. The drones' poses
+    are on the bus, so their returns can be left out before the update instead (measured on
+    the stub, these discs alone, before the scan match existed: 8- and 16-drone flights went
+    from 0.45 and 0.46 x the raw error to 0.30 and 0.37 x). The loop passes them only once the
+    estimate has locked on: from a GPS-level sigma the discs would be 5-7 m wide."""
     c = np.asarray(centres_ne_m, dtype=float).reshape(-1, 2)
     n = len(ranges_m)
     if not len(c) or not n:
