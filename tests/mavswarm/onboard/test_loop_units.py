@@ -316,18 +316,35 @@ def test_land_handover_zero_lands_from_cruise_as_before() -> None:
         LoopConfig(land_handover_alt_m=-1.0)
 
 
-def test_neighbours_beyond_their_reach_are_left_out_but_remembered() -> None:
+def _loop_on_a_hub() -> tuple[VehicleLoop, LocalHub]:
+    """A loop (vehicle 1) on a local bus of its own hub, for others to publish on."""
     hub = LocalHub()
     loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
     loop.bus = LocalBus(hub, "test", 1, lost_after_s=3.0)
     hub._join(loop.bus)
-    frame = LocalFrame(HOME)
+    return loop, hub
+
+
+def _publish_pose(
+    hub: LocalHub,
+    sysid: int,
+    ned_m: tuple[float, float, float],
+    vel: tuple[float, float, float],
+    sigma_m: float,
+    t_unix_s: float,
+) -> None:
+    """Vehicle ``sysid``'s pose at ``ned_m`` (about HOME) on the hub, from a bus of its own."""
+    lat, lon, alt = (float(c) for c in LocalFrame(HOME).to_geodetic(list(ned_m)))
+    other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
+    hub._join(other)
+    asyncio.run(other.publish_pose(PoseMsg(sysid, t_unix_s, lat, lon, alt, vel, sigma_m)))
+
+
+def test_neighbours_beyond_their_reach_are_left_out_but_remembered() -> None:
+    loop, hub = _loop_on_a_hub()
     now = time.time()
     for sysid, north_m in ((2, 5.0), (3, 300.0)):
-        lat, lon, alt = (float(c) for c in frame.to_geodetic([north_m, 0.0, -10.0]))
-        other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
-        hub._join(other)
-        asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, (0.0, 0.0, 0.0), 1.0)))
+        _publish_pose(hub, sysid, (north_m, 0.0, -10.0), (0.0, 0.0, 0.0), 1.0, now)
     here = np.array([0.0, 0.0, -10.0])
     near, sep = loop._neighbours(here, np.zeros(3), 1.0, 0.3)
     assert [n.sysid for n in near] == [2]
@@ -479,21 +496,11 @@ def test_occluders_are_the_bus_drones_in_range_at_the_scan_plane() -> None:
     sigmas of both estimates; none while the fusion will scan-match instead."""
     from mavswarm.onboard import estimator as est
 
-    hub = LocalHub()
-    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
-    loop.bus = LocalBus(hub, "test", 1, lost_after_s=3.0)
-    hub._join(loop.bus)
-    frame = LocalFrame(HOME)
+    loop, hub = _loop_on_a_hub()
     now = time.time()
-    for sysid, ned, vel in (
-        (2, (5.0, 1.0, -10.0), (1.0, 0.0, 0.0)),
-        (3, (0.0, 30.0, -10.0), (0.0, 0.0, 0.0)),  # beyond the 10 m scan
-        (4, (-3.0, 0.0, -16.0), (0.0, 0.0, 0.0)),  # 6 m below
-    ):
-        lat, lon, alt = (float(c) for c in frame.to_geodetic(list(ned)))
-        other = LocalBus(hub, "test", sysid, lost_after_s=3.0)
-        hub._join(other)
-        asyncio.run(other.publish_pose(PoseMsg(sysid, now, lat, lon, alt, vel, 0.2)))
+    _publish_pose(hub, 2, (5.0, 1.0, -10.0), (1.0, 0.0, 0.0), 0.2, now)
+    _publish_pose(hub, 3, (0.0, 30.0, -10.0), (0.0, 0.0, 0.0), 0.2, now)  # beyond the scan
+    _publish_pose(hub, 4, (-3.0, 0.0, -16.0), (0.0, 0.0, 0.0), 0.2, now)  # 6 m below
     ecfg = loop.cfg.estimator
     P = np.eye(9) * 0.01
     P[0, 0] = P[1, 1] = 0.15**2
