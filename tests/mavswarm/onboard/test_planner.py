@@ -56,8 +56,13 @@ def fly(
 
 
 def min_separation(traj: np.ndarray) -> float:
-    d = np.linalg.norm(traj[:, 0, :2] - traj[:, 1, :2], axis=1)
-    return float(d.min())
+    """The smallest horizontal distance between any two drones over the trajectory."""
+    n = traj.shape[1]
+    return min(
+        float(np.linalg.norm(traj[:, i, :2] - traj[:, j, :2], axis=1).min())
+        for i in range(n)
+        for j in range(i + 1, n)
+    )
 
 
 def test_head_on_drones_keep_the_minimum_separation_with_the_filter() -> None:
@@ -389,15 +394,6 @@ def test_two_drones_crossing_along_a_box_face_sidestep_and_pass() -> None:
     assert min_separation(traj) >= cfg.min_separation_m
 
 
-def _min_pair_separation(traj: np.ndarray) -> float:
-    n = traj.shape[1]
-    return min(
-        float(np.linalg.norm(traj[:, i, :2] - traj[:, j, :2], axis=1).min())
-        for i in range(n)
-        for j in range(i + 1, n)
-    )
-
-
 def test_a_jam_between_two_boxes_is_left_by_a_detour_around_the_neighbours() -> None:
     """The 4-drone bench's jam (vehicle positions 20 s into a flight): one drone flying
     north-east through the gap between two boxes, two coming back west through it. With
@@ -418,7 +414,7 @@ def test_a_jam_between_two_boxes_is_left_by_a_detour_around_the_neighbours() -> 
         pl.PlannerWorld.from_scenario(s, cfg), cfg, starts, goals, max_ticks=1500, sigma_m=1.0
     )
     assert reached.all()
-    assert _min_pair_separation(traj) >= cfg.min_separation_m
+    assert min_separation(traj) >= cfg.min_separation_m
 
 
 def test_detour_blocks_the_discs_and_refuses_a_covered_goal() -> None:
