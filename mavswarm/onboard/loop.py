@@ -60,7 +60,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.geo import EARTH_RADIUS_M
 from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
@@ -859,9 +858,7 @@ class VehicleLoop:
         # north/east by the equirectangular approximation about the frame's origin, its error
         # added to the radius (as in _neighbours' first cut)
         home = self.frame.home
-        k_n = math.radians(1.0) * EARTH_RADIUS_M
-        k_e = k_n * math.cos(math.radians(home.lat_deg))
-        tan_lat = abs(math.tan(math.radians(home.lat_deg)))
+        k_n, k_e, err = self.frame.equirect
         now = time.time()
         centres: list[tuple[float, float]] = []
         radii: list[float] = []
@@ -871,7 +868,7 @@ class VehicleLoop:
             e = (p.lon_deg - home.lon_deg) * k_e + p.vel_ned_m_s[1] * age
             d = home.alt_m - p.alt_amsl_m
             r = ecfg.occluder_radius_m + ecfg.occluder_sigma_k * math.hypot(own, p.sigma_m)
-            r += (n * n + e * e + px * px + py * py) * (1.0 + tan_lat) / EARTH_RADIUS_M
+            r += (n * n + e * e + px * px + py * py) * err
             if abs(d - pz) > 2.0 + r or math.hypot(n - px, e - py) > range_max_m + r:
                 continue
             centres.append((n, e))
@@ -1295,9 +1292,7 @@ class VehicleLoop:
         # frame's origin, whose error against the frame's projection (second order in the
         # distance from the origin, ~|d|^2 (1 + |tan lat|) / R) is added to the reach
         home = self.frame.home
-        k_n = math.radians(1.0) * EARTH_RADIUS_M
-        k_e = k_n * math.cos(math.radians(home.lat_deg))
-        tan_lat = abs(math.tan(math.radians(home.lat_deg)))
+        k_n, k_e, err = self.frame.equirect
         now = time.time()
         sep2 = math.inf
         kept: list[tuple[PoseMsg, float]] = []
@@ -1317,7 +1312,7 @@ class VehicleLoop:
                 shift,
                 cfg.stale_pose_s,
             )
-            reach += (n * n + e * e + px * px + py * py) * (1.0 + tan_lat) / EARTH_RADIUS_M
+            reach += (n * n + e * e + px * px + py * py) * err
             if d2 <= reach * reach:
                 kept.append((p, age))
             else:

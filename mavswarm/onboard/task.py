@@ -8,6 +8,7 @@ the ``_INT`` coordinate encoding), MAV_CMD_NAV_WAYPOINT / NAV_RETURN_TO_LAUNCH /
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -15,7 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from mavswarm.geo import latlon_to_ne, latlon_to_ne_float, ne_to_latlon, ne_to_latlon_float
+from mavswarm.geo import (
+    EARTH_RADIUS_M,
+    latlon_to_ne,
+    latlon_to_ne_float,
+    ne_to_latlon,
+    ne_to_latlon_float,
+)
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionItem, coordinate_from_int
 from mavswarm.onboard.loop_types import (
@@ -32,6 +39,17 @@ class LocalFrame:
     projection; down = origin altitude - AMSL altitude)."""
 
     home: Home
+
+    @functools.cached_property
+    def equirect(self) -> tuple[float, float, float]:
+        """(metres per degree north, per degree east, the error factor) of the equirectangular
+        approximation about the origin: ``n ~ (lat - lat0) k_n``, ``e ~ (lon - lon0) k_e``,
+        off the projection by at most ``(|p|^2 + |q|^2) * factor`` for two points ``p``,
+        ``q`` (second order in the distance from the origin: ``(1 + |tan lat0|) / R``). The
+        loop's float first cuts over the bus poses use it."""
+        k_n = math.radians(1.0) * EARTH_RADIUS_M
+        lat = math.radians(self.home.lat_deg)
+        return k_n, k_n * math.cos(lat), (1.0 + abs(math.tan(lat))) / EARTH_RADIUS_M
 
     def to_ned(
         self, lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_amsl_m: npt.ArrayLike
