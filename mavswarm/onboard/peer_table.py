@@ -58,6 +58,14 @@ class Bus(Protocol):
         """Other vehicles that closed their bus cleanly (a final state, then goodbye)."""
         ...
 
+    @property
+    def revision(self) -> int:
+        """A counter that grows whenever another vehicle's state, mapped history, last will or
+        goodbye arrives, or this vehicle maps a PoI (poses do not count): what a reader
+        derived from :meth:`states`, :meth:`mapped` and the wills holds while it stays the
+        same (pose ages, and so :meth:`lost`, still move with time)."""
+        ...
+
 
 @dataclass
 class PeerTable:
@@ -75,6 +83,7 @@ class PeerTable:
     decode_errors: int = 0
     blind: bool = False  # not connected: pose ages say nothing about the others
     seen_since: float = -math.inf  # last (re)connection: ages count from here at the earliest
+    revision: int = 0  # grows with every change of states, mapped histories, wills, goodbyes
 
     def on_pose(self, m: PoseMsg) -> None:
         if m.sysid != self.me:
@@ -84,12 +93,14 @@ class PeerTable:
         if m.sysid == self.me:
             return
         self.state_by_id[m.sysid] = m
+        self.revision += 1
         if m.status == "lost":
             self._will(m.sysid)
 
     def _will(self, sysid: int) -> None:
         self.wills.add(sysid)
         self.will_rx[sysid] = self.clock()
+        self.revision += 1
 
     def on_mapped(self, sysid: int, history: list[MappedMsg]) -> None:
         if sysid == self.me:
@@ -97,11 +108,13 @@ class PeerTable:
         old = self.mapped_by_id.get(sysid, [])
         if len(history) >= len(old):  # a history only grows; an older retained copy is ignored
             self.mapped_by_id[sysid] = list(history)
+            self.revision += 1
 
     def on_alive(self, sysid: int, alive: bool | None) -> None:
         """``True``: (re)connected; ``False``: its last will; ``None``: it left cleanly."""
         if sysid == self.me:
             return
+        self.revision += 1
         if alive is True:
             self.wills.discard(sysid)
             self.gone.discard(sysid)
@@ -120,6 +133,7 @@ class PeerTable:
         now = self.clock()
         for s in [s for s in self.wills if now - self.will_rx.get(s, -math.inf) <= grace_s]:
             self.wills.discard(s)
+        self.revision += 1
 
     def neighbours(self, max_age_s: float) -> list[PoseMsg]:
         now = self.clock()
@@ -144,18 +158,21 @@ class PeerTable:
         if self.blind:
             return out
         now = self.clock()
-        for s in self.poses.keys() | self.state_by_id.keys():
-            st = self.state_by_id.get(s)
-            if s in self.gone or (st is not None and st.status == "done"):
+        fresh_after = now - self.lost_after_s
+        seen = self.seen_since
+        states = self.state_by_id
+        for s, (_, rx) in self.poses.items():
+            if rx >= fresh_after or seen >= fresh_after or s in self.gone:
                 continue
-            if s in self.poses:
-                rx = self.poses[s][1]
-            elif st is not None and st.status in ("flying", "returning"):
-                rx = -math.inf  # should be sending poses, and none came since we connected
-            else:
-                continue
-            if now - max(rx, self.seen_since) > self.lost_after_s:
+            st = states.get(s)
+            if st is None or st.status != "done":
                 out.add(s)
+        if seen < fresh_after:
+            # should be sending poses (flying, returning), and none came since we connected
+            poses, gone = self.poses, self.gone
+            for s, st in states.items():
+                if st.status in ("flying", "returning") and s not in poses and s not in gone:
+                    out.add(s)
         return out
 
     def mapped(self, own: list[MappedMsg]) -> list[MappedMsg]:
@@ -173,6 +190,7 @@ class PeerViews:
     table: PeerTable
     _own_mapped: list[MappedMsg]
     _closed: bool
+    _mapped_cache: tuple[int, list[MappedMsg]] | None = None
 
     @property
     def decode_errors(self) -> int:
@@ -191,10 +209,19 @@ class PeerViews:
         return dict(sorted(self.table.state_by_id.items()))
 
     def mapped(self) -> list[MappedMsg]:
-        return self.table.mapped(self._own_mapped)
+        key = self.revision
+        hit = self._mapped_cache
+        if hit is None or hit[0] != key:  # sorted once per change, not once per tick
+            hit = (key, self.table.mapped(self._own_mapped))
+            self._mapped_cache = hit
+        return list(hit[1])
 
     def lost(self) -> set[int]:
         return self.table.lost()
 
     def left(self) -> set[int]:
         return set(self.table.gone)
+
+    @property
+    def revision(self) -> int:
+        return self.table.revision + len(self._own_mapped)  # both only grow
