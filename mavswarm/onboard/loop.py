@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.geo import latlon_to_ne_float
 from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
@@ -201,6 +202,7 @@ class VehicleLoop:
         self._gps_est: af.AxisState | None = None  # without range rows: the check
         self._integrity_sigma_m = 0.0
         self._unexplained = np.zeros((0, 3))  # this tick's range returns no box explains
+        self._lost_inputs: tuple[int, set[int]] | None = None  # (bus revision, lost)
         self._last_pose: dict[int, PoseMsg] = {}  # each neighbour's last pose on the bus
         self._blocked_since: float | None = None
         self._deferred: set[tuple[float, float, float]] = set()  # PoI (geo) deferred once
@@ -847,29 +849,31 @@ class VehicleLoop:
         # those run below match_above_sigma_m (sqrt(trace) <= sqrt(2) x the major axis)
         if self.frame is None or own > math.sqrt(2.0) * ecfg.match_above_sigma_m:
             return None, None
-        poses = [
-            p
-            for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
-            if p.sysid != self.sysid
-        ]
+        poses = self._bus_poses()
         if not poses:
             return None, None
-        px, py, pz = (float(v) for v in s.x[0:3])
+        px, py, pz = s.x[0:3].tolist()
         # north/east by the equirectangular approximation about the frame's origin, its error
         # added to the radius (as in _neighbours' first cut)
         home = self.frame.home
         k_n, k_e, err = self.frame.equirect
+        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_m
+        pp = px * px + py * py
+        r0, k = ecfg.occluder_radius_m, ecfg.occluder_sigma_k
+        own2 = own * own
+        max_age = self.cfg.neighbour_max_age_s
         now = time.time()
         centres: list[tuple[float, float]] = []
         radii: list[float] = []
         for p in poses:
-            age = min(max(0.0, now - p.t_unix_s), self.cfg.neighbour_max_age_s)
-            n = (p.lat_deg - home.lat_deg) * k_n + p.vel_ned_m_s[0] * age
-            e = (p.lon_deg - home.lon_deg) * k_e + p.vel_ned_m_s[1] * age
-            d = home.alt_m - p.alt_amsl_m
-            r = ecfg.occluder_radius_m + ecfg.occluder_sigma_k * math.hypot(own, p.sigma_m)
-            r += (n * n + e * e + px * px + py * py) * err
-            if abs(d - pz) > 2.0 + r or math.hypot(n - px, e - py) > range_max_m + r:
+            age = min(max(0.0, now - p.t_unix_s), max_age)
+            vn, ve, _ = p.vel_ned_m_s
+            n = (p.lat_deg - lat0) * k_n + vn * age
+            e = (p.lon_deg - lon0) * k_e + ve * age
+            r = r0 + k * math.sqrt(own2 + p.sigma_m * p.sigma_m) + (n * n + e * e + pp) * err
+            dn, de = n - px, e - py
+            reach = range_max_m + r
+            if abs((alt0 - p.alt_amsl_m) - pz) > 2.0 + r or dn * dn + de * de > reach * reach:
                 continue
             centres.append((n, e))
             radii.append(r)
@@ -1225,9 +1229,16 @@ class VehicleLoop:
         a new evaluation replaces this vehicle's previous take-over list)."""
         if self._takeover is None or self.state is not LoopState.FLYING:
             return False
+        # who dropped out follows from the others' states and who is lost (this vehicle is
+        # flying, so a survivor): nothing to decide while neither changed
+        lost = self.bus.lost()
+        seen = (self.bus.revision, lost)
+        if seen == self._lost_inputs:
+            return False
+        self._lost_inputs = seen
         states = dict(self.bus.states())
         states[self.sysid] = self._my_state()
-        dropped, survivors = split_swarm(states, self.bus.lost())
+        dropped, survivors = split_swarm(states, lost)
         key = frozenset(s for s, m in dropped.items() if m.pois)
         if key == self._lost_seen or self.sysid not in survivors:
             return False
@@ -1273,15 +1284,10 @@ class VehicleLoop:
         farther than :func:`navfield.neighbour_reach_m` (no row of the safety filter and no
         term of either planner could change for them; in a big swarm most drones are far
         away). Every live pose is kept as the last seen of its vehicle."""
-        poses = [
-            p
-            for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s)
-            if p.sysid != self.sysid
-        ]
+        poses = self._bus_poses()
         if not poses:
             return [], math.inf
-        for p in poses:
-            self._last_pose[p.sysid] = p  # where a lost one was last seen
+        self._last_pose.update((p.sysid, p) for p in poses)  # where a lost one was last seen
         assert self.frame is not None
         cfg = self.cfg
         lead_max = cfg.actuation_lag_s + cfg.stale_pose_s
@@ -1292,46 +1298,57 @@ class VehicleLoop:
         # frame's origin, whose error against the frame's projection (second order in the
         # distance from the origin, ~|d|^2 (1 + |tan lat|) / R) is added to the reach
         home = self.frame.home
+        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_m
         k_n, k_e, err = self.frame.equirect
+        pp = px * px + py * py
+        tau0 = lead_max
+        reach_of = navfield.NeighbourReach.of(cfg.planner, sigma_m, shift, cfg.stale_pose_s)
         now = time.time()
         sep2 = math.inf
         kept: list[tuple[PoseMsg, float]] = []
         for p in poses:
-            n = (p.lat_deg - home.lat_deg) * k_n
-            e = (p.lon_deg - home.lon_deg) * k_e
-            dn, de, dd = n - px, e - py, (home.alt_m - p.alt_amsl_m) - pz
+            n = (p.lat_deg - lat0) * k_n
+            e = (p.lon_deg - lon0) * k_e
+            dn, de = n - px, e - py
             d2 = dn * dn + de * de
-            age = max(0.0, now - p.t_unix_s)
+            age = now - p.t_unix_s
+            if age < 0.0:
+                age = 0.0
             ux, uy, uz = p.vel_ned_m_s
-            reach = navfield.neighbour_reach_m(
-                cfg.planner,
-                sigma_m,
-                p.sigma_m,
-                math.sqrt(ux * ux + uy * uy + uz * uz),
-                age + lead_max,
-                shift,
-                cfg.stale_pose_s,
-            )
-            reach += (n * n + e * e + px * px + py * py) * err
+            reach = reach_of.reach_m(p.sigma_m, math.sqrt(ux * ux + uy * uy + uz * uz), age + tau0)
+            reach += (n * n + e * e + pp) * err
             if d2 <= reach * reach:
                 kept.append((p, age))
             else:
-                sep2 = min(sep2, d2 + dd * dd)
+                dd = (alt0 - p.alt_amsl_m) - pz
+                d2 += dd * dd
+                if d2 < sep2:
+                    sep2 = d2
         out = []
-        for p, age in kept:
-            ned = self.frame.to_ned(p.lat_deg, p.lon_deg, p.alt_amsl_m)
+        for p, age in kept:  # placed exactly, by the frame's projection (LocalFrame.to_ned)
+            n, e = latlon_to_ne_float(p.lat_deg, p.lon_deg, lat0, lon0)
+            d = alt0 - p.alt_amsl_m
             out.append(
                 pl.Neighbour(
                     sysid=p.sysid,
-                    pos_ned_m=ned,
+                    pos_ned_m=np.array((n, e, d)),
                     vel_ned_m_s=np.array(p.vel_ned_m_s, dtype=float),
                     sigma_m=p.sigma_m,
                     age_s=age + lead_s,
                 )
             )
-            d = ned - pos
-            sep2 = min(sep2, float(d @ d))
+            dn, de, dd = n - px, e - py, d - pz
+            d2 = dn * dn + de * de + dd * dd
+            if d2 < sep2:
+                sep2 = d2
         return out, math.sqrt(sep2)
+
+    def _bus_poses(self) -> list[PoseMsg]:
+        """The other vehicles' live poses on the bus."""
+        me = self.sysid
+        return [
+            p for p in self.bus.neighbours(max_age_s=self.cfg.neighbour_max_age_s) if p.sysid != me
+        ]
 
     def _last_seen(self, sysid: int) -> pl.Neighbour | None:
         """The last pose of a vehicle on the bus (a lost one's: where it was last seen), in

@@ -523,19 +523,58 @@ def neighbour_reach_m(
     neighbour and the ego's lead point, which lie at most ``|u| tau`` and ``ego_shift_m`` from
     the reported positions. The field (its view) and navfield's barrier reach less far; they
     are covered by the same bound plus 1 m. ``sigma_m``: this drone's; the ``nb_`` values
-    and ``tau_s`` the neighbour's. Floats: the loop calls it per neighbour per tick."""
-    c = _safety_config(cfg)
-    tau = tau_s + c.latency_s
-    sig = c.sigma_k * (sigma_m + nb_sigma_m)
-    d = (
-        c.min_separation_m
-        + sig
-        + c.nb_vel_sigma_m_s * tau
-        + 0.5 * c.max_accel_m_s2 * tau * tau
-        + c.speed_max_m_s * max(c.dt_s, hold_s)
+    and ``tau_s`` the neighbour's. A loop cuts many neighbours per tick with the same
+    ``sigma_m``, ``ego_shift_m`` and ``hold_s``: :class:`NeighbourReach` holds what they
+    share."""
+    return NeighbourReach.of(cfg, sigma_m, ego_shift_m, hold_s, nav).reach_m(
+        nb_sigma_m, nb_speed_m_s, tau_s
     )
-    a = 2.0 * c.speed_max_m_s / c.gamma_per_s
-    row = a + math.sqrt(a * a + d * d)
-    view = math.sqrt(3.0) * cfg.fov_radius_m + cfg.grid_resolution_m
-    other = max(view, nav.neighbour_barrier_range_m) + sig
-    return max(row, other) + nb_speed_m_s * tau + ego_shift_m + 1.0
+
+
+@dataclass(frozen=True)
+class NeighbourReach:
+    """:func:`neighbour_reach_m` with this tick's shared terms worked out once: the loop
+    calls :meth:`reach_m` per neighbour on floats (a few multiplications and one square root
+    each)."""
+
+    sig_k: float  # sigma_k: the row's margin per metre of summed sigmas
+    sig_own_m: float  # sigma_k x this drone's sigma
+    base_m: float  # min separation + the held command's travel
+    vel_sigma_m_s: float  # the neighbour velocity's uncertainty per second of tau
+    half_accel_m_s2: float
+    latency_s: float
+    a_m: float  # 2 speed_max / gamma
+    other_m: float  # the field's view and the barrier's range
+    plus_m: float  # the ego's shift and the 1 m
+
+    @classmethod
+    def of(
+        cls,
+        cfg: LocalPlannerConfig,
+        sigma_m: float,
+        ego_shift_m: float,
+        hold_s: float,
+        nav: NavFieldConfig = DEFAULT,
+    ) -> NeighbourReach:
+        c = _safety_config(cfg)
+        view = math.sqrt(3.0) * cfg.fov_radius_m + cfg.grid_resolution_m
+        return cls(
+            sig_k=c.sigma_k,
+            sig_own_m=c.sigma_k * sigma_m,
+            base_m=c.min_separation_m + c.speed_max_m_s * max(c.dt_s, hold_s),
+            vel_sigma_m_s=c.nb_vel_sigma_m_s,
+            half_accel_m_s2=0.5 * c.max_accel_m_s2,
+            latency_s=c.latency_s,
+            a_m=2.0 * c.speed_max_m_s / c.gamma_per_s,
+            other_m=max(view, nav.neighbour_barrier_range_m),
+            plus_m=ego_shift_m + 1.0,
+        )
+
+    def reach_m(self, nb_sigma_m: float, nb_speed_m_s: float, tau_s: float) -> float:
+        tau = tau_s + self.latency_s
+        sig = self.sig_own_m + self.sig_k * nb_sigma_m
+        d = self.base_m + sig + (self.vel_sigma_m_s + self.half_accel_m_s2 * tau) * tau
+        a = self.a_m
+        row = a + math.sqrt(a * a + d * d)
+        other = self.other_m + sig
+        return (row if row > other else other) + nb_speed_m_s * tau + self.plus_m

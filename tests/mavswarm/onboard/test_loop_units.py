@@ -20,7 +20,7 @@ from mavswarm.onboard.bus import LocalBus, LocalHub, MappedMsg
 from mavswarm.onboard.fly import count_mapped
 from mavswarm.onboard.loop import LocalFrame, PreflightRefused, VehicleLoop, task_from_mission
 from mavswarm.onboard.loop_types import LoopConfig, LoopEvent, LoopState
-from mavswarm.onboard.messages import PoseMsg
+from mavswarm.onboard.messages import PoseMsg, StateMsg
 from mavswarm.onboard.setpoints import (
     VELOCITY_ONLY_MASK,
     SetpointSender,
@@ -516,3 +516,43 @@ def test_occluders_are_the_bus_drones_in_range_at_the_scan_plane() -> None:
     # a GPS-level estimate is scan-matched: no discs are needed
     s_gps = est.EstimatorState(0.0, s.x, np.eye(9) * 1.5**2)
     assert loop._occluders(s_gps, 10.0) == (None, None)
+
+
+def test_the_take_over_rule_runs_again_only_when_the_dropped_set_changes() -> None:
+    """``_absorb_lost`` decides from the others' states and who is lost; the rule runs when
+    the set of dropped-out vehicles changes, and nothing else is worked out while neither
+    input changed."""
+    loop, hub = _loop_on_a_hub()
+    loop.state = LoopState.FLYING
+    calls: list[frozenset[int]] = []
+
+    def rule(dropped: dict[int, StateMsg], *args: object, **kwargs: object) -> dict[int, list]:
+        calls.append(frozenset(dropped))
+        return {1: [tuple(g) for st in dropped.values() for g in st.pois]}
+
+    loop._takeover = rule  # type: ignore[assignment]
+    others = {}
+    for sysid in (2, 3):
+        others[sysid] = LocalBus(hub, "test", sysid, lost_after_s=3.0)
+        hub._join(others[sysid])
+
+    def state(sysid: int, status: str, k: int) -> None:
+        poi = (HOME.lat_deg + k * 1e-4, HOME.lon_deg, HOME.alt_m + 10.0)
+        asyncio.run(others[sysid].publish_state(StateMsg(sysid, time.time(), status, (poi,))))
+
+    state(2, "failed", 1)
+    state(3, "flying", 2)
+    assert loop._absorb_lost()
+    assert calls == [frozenset({2})]
+    assert len(loop._task) == 2  # its PoI was added
+    seen = loop._lost_inputs
+    for _ in range(3):  # nothing changed: nothing worked out again
+        assert not loop._absorb_lost()
+        assert loop._lost_inputs is seen
+    state(3, "flying", 3)  # a survivor's new state: worked out again, the same dropped set
+    assert not loop._absorb_lost()
+    assert loop._lost_inputs is not seen
+    assert len(calls) == 1
+    state(3, "failed", 3)  # another one dropped out: the rule runs again
+    assert loop._absorb_lost()
+    assert calls[-1] == frozenset({2, 3})
