@@ -969,16 +969,34 @@ def _range_update(
     x: FloatArray, P: FloatArray, J: FloatArray, y: FloatArray, r_var: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """The Kalman update with ``H = [J 0]`` (rows touch only north/east: ``J`` (K, 2)), the
-    innovation ``y`` (K,) and ``R = diag(r_var)``: ``P H^T`` and ``S`` from ``P``'s first two
-    columns, the gain by one solve of ``S`` (symmetric), ``x + K y`` and ``P - K (P H^T)^T``,
-    symmetrised. That is filterpy's ``update`` (Joseph form) for the optimal gain, to ~1e-12
-    (tested), in ~8 numpy calls instead of its ~20 on (K, 9) arrays."""
-    PHt = P[:, 0:2] @ J.T  # (9, K)
-    S = J @ PHt[0:2]
-    S.ravel()[:: len(y) + 1] += r_var  # S + R (the diagonal of a contiguous (K, K) array)
-    K = np.linalg.solve(S, PHt.T).T  # P H^T S^-1 (S symmetric)
-    P_new = P - K @ PHt.T
-    return x + K @ y, 0.5 * (P_new + P_new.T)
+    innovation ``y`` (K,) and ``R = diag(r_var)``, in information form on the 2 x 2 block:
+    with ``L = J^T R^-1 J`` and ``b = J^T R^-1 y``, the push-through identity
+    ``J^T (J P_nn J^T + R)^-1 = (I + L P_nn)^-1 J^T R^-1`` turns the gain's K x K solve
+    into the inverse of ``M = I + L P_nn`` (2 x 2, invertible: ``L`` is semidefinite and
+    ``P_nn`` definite): ``x + P_:n M^-1 b`` and ``P - P_:n M^-1 L P_n:``, symmetrised. That
+    is filterpy's ``update`` (Joseph form) for the optimal gain, to ~1e-12 (tested), in a
+    few numpy calls on (9, 2) arrays whatever the number of rows."""
+    w = 1.0 / r_var
+    Jw = J * w[:, None]
+    (l00, l01), (_, l11) = (Jw.T @ J).tolist()
+    b0, b1 = (Jw.T @ y).tolist()
+    (p00, p01), (p10, p11) = P[0:2, 0:2].tolist()
+    # M = I + L P_nn and its inverse, on floats
+    m00, m01 = 1.0 + l00 * p00 + l01 * p10, l00 * p01 + l01 * p11
+    m10, m11 = l01 * p00 + l11 * p10, 1.0 + l01 * p01 + l11 * p11
+    det = m00 * m11 - m01 * m10
+    i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
+    # G = M^-1 L (2 x 2) and M^-1 b
+    G = np.array(
+        [
+            [i00 * l00 + i01 * l01, i00 * l01 + i01 * l11],
+            [i10 * l00 + i11 * l01, i10 * l01 + i11 * l11],
+        ]
+    )
+    Pn = P[:, 0:2]  # (9, 2): P H2^T
+    dx = Pn @ np.array([i00 * b0 + i01 * b1, i10 * b0 + i11 * b1])
+    P_new = P - Pn @ G @ Pn.T
+    return x + dx, 0.5 * (P_new + P_new.T)
 
 
 def position_ned_m(s: EstimatorState) -> FloatArray:
