@@ -3,7 +3,7 @@
 
 Usage: tools/bench_tick.py [--json PATH] [--ticks N] [--egos E] [--rounds R] [--repeats K]
        [--neighbours 0,1,3,7,15,31] [--no-demo] [--before-rev REV | --no-before]
-       [--after-rev REV]
+       [--after-rev REV] [--idle-ms MS]
 
 Deterministic and offline (no stub, no network, no sockets):
 
@@ -42,6 +42,12 @@ Deterministic and offline (no stub, no network, no sockets):
    random seed): the largest difference is printed and written. It is ~1e-14 when only the
    code of this work differs; modules that change behaviour on purpose (another module's
    uncommitted edit in the checkout) show up there too: ``--after-rev HEAD`` leaves them out.
+5. ``--idle-ms MS`` sleeps that long before every timed tick. Back to back, the ticks run on
+   warm caches; in flight a loop idles ~100 ms between position messages, and the same work
+   then costs several times as much CPU (on the 2-core VM of this project 3-7x: the caches,
+   branch predictors and TLB hold other work by then; ``docs/onboard.md``). With ``--idle-ms
+   100`` this replay measures what the in-flight ``tick CPU`` of ``bench_swarm`` measures,
+   without the stub, the link or the bus.
 
 Progress goes to stderr, the table to stdout. Threads of the BLAS are pinned to one.
 This is a tool, not library code.
@@ -284,9 +290,12 @@ def warm_fields(world: Any, frames: list[dict[str, Any]]) -> float:
     return (CLOCK() - t0) / max(1, len(goals)) * 1e3
 
 
-def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) -> dict[str, Any]:
+def replay(
+    rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool, idle_s: float = 0.0
+) -> dict[str, Any]:
     """Replay the recorded inputs of ``egos`` through the estimator and ``plan_step`` of the
-    implementation on ``sys.path``; per-stage per-tick times and the commands."""
+    implementation on ``sys.path``; per-stage per-tick times and the commands. ``idle_s``:
+    a sleep before every tick (as a loop waits for its next position message)."""
     from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
     from mavswarm.onboard.loop import LoopConfig
@@ -330,6 +339,8 @@ def replay(rec: dict[str, Any], egos: list[int], repeats: int, breakdown: bool) 
                     fix, vel = fr["fix"][ego], fr["vel"][ego]
                     if e is None:
                         e = est.init(t - DT_S, fix, vel, ecfg, h_acc_m=1.5, v_acc_m=2.25)
+                    if idle_s > 0.0:
+                        time.sleep(idle_s)
                     t0 = perf()
                     e = est.predict(e, t, ecfg)
                     t1 = perf()
@@ -446,7 +457,12 @@ def extract_rev(rev: str, dest: Path) -> Path:
 
 
 def run_child(
-    code_dir: Path | None, recs_path: Path, egos: int, repeats: int, label: str
+    code_dir: Path | None,
+    recs_path: Path,
+    egos: int,
+    repeats: int,
+    label: str,
+    idle_ms: float = 0.0,
 ) -> dict[str, Any]:
     """Replay every recording in a fresh interpreter (``code_dir`` first on ``sys.path``, or
     this checkout)."""
@@ -464,6 +480,8 @@ def run_child(
         str(repeats),
         "--child-label",
         label,
+        "--idle-ms",
+        str(idle_ms),
     ]
     env = dict(os.environ)
     # this checkout unless told otherwise: a script's own folder (tools/) is what Python puts
@@ -477,7 +495,9 @@ def run_child(
     return res
 
 
-def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, label: str) -> None:
+def child_main(
+    recs_path: Path, out_path: Path, egos: int, repeats: int, label: str, idle_ms: float = 0.0
+) -> None:
     import mavswarm
 
     with open(recs_path, "rb") as f:
@@ -489,7 +509,7 @@ def child_main(recs_path: Path, out_path: Path, egos: int, repeats: int, label: 
             f"[{label}] {rec['name']}: {len(rec['frames'])} ticks x {len(ids)} drones x "
             f"{repeats} repeats ..."
         )
-        r = replay(rec, ids, repeats, breakdown=False)
+        r = replay(rec, ids, repeats, breakdown=False, idle_s=idle_ms / 1e3)
         r["parts_mean_ms"] = replay(rec, ids, 1, breakdown=True)["parts_mean_ms"]
         res["worlds"].append({"name": rec["name"], "n": rec["n"], **r})
     with open(out_path, "w") as f:
@@ -619,12 +639,21 @@ def main() -> None:
         help="replay this commit as 'after' instead of the checkout (e.g. HEAD, "
         "without the uncommitted changes of the working tree)",
     )
+    ap.add_argument(
+        "--idle-ms",
+        type=float,
+        default=0.0,
+        help="sleep this long before every timed tick, as a loop idles between position "
+        "messages in flight (the work then starts on cold caches)",
+    )
     ap.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child-label", default="after", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
-        child_main(args.child, args.child_out, args.egos, args.repeats, args.child_label)
+        child_main(
+            args.child, args.child_out, args.egos, args.repeats, args.child_label, args.idle_ms
+        )
         return
     sys.path.insert(0, str(ROOT))  # record with this checkout's code (see run_child)
 
@@ -655,9 +684,13 @@ def main() -> None:
         for k in range(args.rounds):  # alternate, so both see the same (varying) load
             say(f"[round {k + 1}/{args.rounds}]")
             if code is not None:
-                rounds_b.append(run_child(code, recs_path, args.egos, args.repeats, "before"))
+                rounds_b.append(
+                    run_child(code, recs_path, args.egos, args.repeats, "before", args.idle_ms)
+                )
                 assert Path(rounds_b[-1]["code"]).is_relative_to(code), rounds_b[-1]["code"]
-            rounds_a.append(run_child(after_code, recs_path, args.egos, args.repeats, "after"))
+            rounds_a.append(
+                run_child(after_code, recs_path, args.egos, args.repeats, "after", args.idle_ms)
+            )
             where = after_code if after_code is not None else ROOT
             assert Path(rounds_a[-1]["code"]).is_relative_to(where), rounds_a[-1]["code"]
         before = merge_rounds(rounds_b) if rounds_b else None
