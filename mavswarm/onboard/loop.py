@@ -1301,7 +1301,6 @@ class VehicleLoop:
         lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_m
         k_n, k_e, err = self.frame.equirect
         pp = px * px + py * py
-        tau0 = lead_max
         reach_of = navfield.NeighbourReach.of(cfg.planner, sigma_m, shift, cfg.stale_pose_s)
         now = time.time()
         sep2 = math.inf
@@ -1315,7 +1314,8 @@ class VehicleLoop:
             if age < 0.0:
                 age = 0.0
             ux, uy, uz = p.vel_ned_m_s
-            reach = reach_of.reach_m(p.sigma_m, math.sqrt(ux * ux + uy * uy + uz * uz), age + tau0)
+            speed = math.sqrt(ux * ux + uy * uy + uz * uz)
+            reach = reach_of.reach_m(p.sigma_m, speed, age + lead_max)
             reach += (n * n + e * e + pp) * err
             if d2 <= reach * reach:
                 kept.append((p, age))
