@@ -44,10 +44,11 @@ Deterministic and offline (no stub, no network, no sockets):
    uncommitted edit in the checkout) show up there too: ``--after-rev HEAD`` leaves them out.
 5. ``--idle-ms MS`` sleeps that long before every timed tick. Back to back, the ticks run on
    warm caches; in flight a loop idles ~100 ms between position messages, and the same work
-   then costs several times as much CPU (on the 2-core VM of this project 3-7x: the caches,
-   branch predictors and TLB hold other work by then; ``docs/onboard.md``). With ``--idle-ms
-   100`` this replay measures what the in-flight ``tick CPU`` of ``bench_swarm`` measures,
-   without the stub, the link or the bus.
+   then costs several times as much CPU (in this replay on the project's 2-core machine 3-4x
+   with ``--idle-ms 100``: the caches, branch predictors and TLB hold other work by then;
+   ``docs/onboard-performance.md``, fourth round). That is the condition ``bench_swarm``'s
+   in-flight ``tick CPU`` is measured in, for the estimator and the planner only (the loop's
+   glue, the stub, the link and the bus are not in the replay).
 
 Progress goes to stderr, the table to stdout. Threads of the BLAS are pinned to one.
 This is a tool, not library code.
