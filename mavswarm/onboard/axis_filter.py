@@ -225,7 +225,9 @@ def update_velocity(
     z = _floats3(vel_ned_m_s, "vel_ned_m_s")
     sig = acc_m_s if math.isfinite(acc_m_s) else cfg.vel_sigma_floor_m_s
     sig = max(sig, cfg.vel_sigma_floor_m_s)
-    return _update3(s, z, _H_VEL, sig * sig, cfg, s.bias_sigma_m)
+    out, ok = _update3(s, z, _H_VEL, sig * sig, cfg, s.bias_sigma_m)
+    # as in the estimator: only position fixes count towards (and clear) the lock-out
+    return AxisState(out.t_s, out.x, out.P_h, out.P_v, out.bias_sigma_m, s.rejections), ok
 
 
 def update_landed(

@@ -40,9 +40,11 @@ Models:
   jitter); the reported accuracy describes the *total* error and so sets the bias's variance;
 - velocity update: ``H = [0 I 0]``, noise ``max(acc_m_s, vel_sigma_floor_m_s)``;
 - gate: an update whose normalised innovation squared ``y^T S^-1 y`` exceeds ``gate_chi2`` is
-  dropped (the state is returned unchanged and ``False``); after ``max_rejections`` drops in a
-  row the next position fix is accepted with its covariance reset around it, so a filter that
-  became overconfident cannot lock itself out.
+  dropped (the state is returned unchanged and ``False``); after ``max_rejections`` position
+  fixes dropped in a row (velocity fixes in between neither count nor clear the count) the next
+  one is accepted with its covariance reset around it, so a filter that became overconfident,
+  or whose source jumped for good (an autopilot's EKF resetting its position), cannot lock
+  itself out.
 
 Ranges (optional, :func:`update_ranges`): the returns of a horizontally scanning range
 sensor (OBSTACLE_DISTANCE) are measured from the *true* vehicle, so against a known obstacle
@@ -108,7 +110,7 @@ class EstimatorConfig:
     gate_chi2: float = 16.27  # chi-square gate, 3 degrees of freedom, p = 0.001
     pos_white_sigma_m: float = 0.05  # white part of a fix (quantisation, jitter)
     accel_psd_scale: float = 0.5  # q = scale * max_accel^2 (m^2/s^3)
-    max_rejections: int = 10  # gate drops in a row before a position fix forces a reset
+    max_rejections: int = 10  # position fixes dropped in a row before one forces a reset
     range_sigma_m: float = 0.1  # range return vs the map's ray cast (rounding, sub-rays)
     yaw_sigma_rad: float = 0.03  # heading error, turned into range error at grazing incidence
     range_gate_chi2: float = 9.0  # per return, 1 degree of freedom (3 sigma)
@@ -184,7 +186,7 @@ class EstimatorState:
     bias_sigma_m: FloatArray = field(
         default_factory=lambda: np.array([1.5, 1.5, 2.25])
     )  # stationary bias sigma per axis
-    rejections: int = 0  # gate drops in a row
+    rejections: int = 0  # position fixes dropped by the gate in a row
 
 
 def _bias_sigma(h_acc_m: float | None, v_acc_m: float | None, cfg: EstimatorConfig) -> FloatArray:
@@ -429,7 +431,10 @@ def update_velocity(
     sig = acc_m_s if math.isfinite(acc_m_s) else cfg.vel_sigma_floor_m_s
     sig = max(sig, cfg.vel_sigma_floor_m_s)
     out, ok, _ = _gated_update_sel(s, z, sig * sig, H_VEL, cfg)
-    return out, ok
+    # ``rejections`` counts position fixes dropped in a row: a velocity fix, accepted or not,
+    # leaves it alone (clearing it here, every tick between two fixes, kept a filter that a
+    # persistent jump of the fix had locked out from ever reaching the reset)
+    return EstimatorState(out.t_s, out.x, out.P, out.bias_sigma_m, s.rejections), ok
 
 
 _H_DOWN = np.zeros((1, 9))

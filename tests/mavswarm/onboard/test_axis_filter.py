@@ -71,3 +71,24 @@ def test_bad_input_is_refused_like_the_estimator() -> None:
     with pytest.raises(ValueError, match="ground_down_m"):
         af.update_landed(s, math.inf, CFG)
     assert af.predict(s, -1.0, CFG) is s
+
+
+def test_a_persistent_jump_resets_the_filter_between_velocity_fixes() -> None:
+    """The estimator's lock-out rule per axis: velocity fixes between the dropped position
+    fixes do not clear their count."""
+    s = af.init(0.0, [0.0, 0.0, -10.0], [0.0, 0.0, 0.0], CFG, h_acc_m=1.5, v_acc_m=2.25)
+    t = 0.0
+    for _ in range(100):
+        t += 0.1
+        s = af.predict(s, t, CFG)
+        s, _ = af.update_position(s, [0.0, 0.0, -10.0], 1.5, 2.25, CFG)
+        s, _ = af.update_velocity(s, [0.0, 0.0, 0.0], 0.2, CFG)
+    oks = []
+    for _ in range(CFG.max_rejections + 2):
+        t += 0.1
+        s = af.predict(s, t, CFG)
+        s, ok = af.update_position(s, [15.0, 0.0, -10.0], 1.5, 2.25, CFG)
+        oks.append(ok)
+        s, _ = af.update_velocity(s, [0.0, 0.0, 0.0], 0.2, CFG)
+    assert oks == [False] * (CFG.max_rejections - 1) + [True] * 3
+    assert abs(af.position_ned_m(s)[0] - 15.0) < 0.5

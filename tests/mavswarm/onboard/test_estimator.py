@@ -106,6 +106,34 @@ def test_a_filter_locked_out_by_its_gate_resets_on_the_fixes() -> None:
     assert np.allclose(est.position_ned_m(s), moved)
 
 
+def test_a_persistent_jump_of_the_fix_resets_the_filter_between_velocity_fixes() -> None:
+    """As the loop fuses them, a velocity fix between two position fixes: a fix that jumped
+    for good (an autopilot's EKF resetting its position) is dropped ``max_rejections - 1``
+    times and then taken, and a rejected velocity fix does not count towards the reset."""
+    cfg = est.EstimatorConfig()
+    s = est.init(0.0, [0.0, 0.0, -10.0], [0.0, 0.0, 0.0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+    t = 0.0
+    for _ in range(100):  # settle at the first place
+        t += DT_S
+        s = est.predict(s, t, cfg)
+        s, _ = est.update_position(s, [0.0, 0.0, -10.0], SIGMA_H, SIGMA_V, cfg)
+        s, _ = est.update_velocity(s, [0.0, 0.0, 0.0], 0.2, cfg)
+    moved = np.array([15.0, 0.0, -10.0])
+    oks = []
+    for k in range(cfg.max_rejections + 3):
+        t += DT_S
+        s = est.predict(s, t, cfg)
+        s, ok = est.update_position(s, moved, SIGMA_H, SIGMA_V, cfg)
+        oks.append(ok)
+        # a wild velocity fix once: dropped, and neither counted nor clearing the count
+        s, vok = est.update_velocity(s, [0.0, 40.0 if k == 2 else 0.0, 0.0], 0.2, cfg)
+        assert vok == (k != 2)
+    n = cfg.max_rejections
+    assert oks == [False] * (n - 1) + [True] * 4
+    assert np.allclose(est.position_ned_m(s), moved, atol=0.5)
+    assert s.rejections == 0
+
+
 def test_covariance_is_consistent_nees() -> None:
     """Average position NEES over independent runs inside the two-sided 99 % chi-square
     interval (Bar-Shalom sec. 5.4), sampled after the start-up transient, 10 s apart (two
