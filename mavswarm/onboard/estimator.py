@@ -86,6 +86,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -461,6 +462,44 @@ def update_landed(
     return EstimatorState(
         s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m, s.rejections
     ), True
+
+
+class ScanLayout(NamedTuple):
+    """Where an OBSTACLE_DISTANCE's sectors point (:func:`scan_layout`)."""
+
+    increment_deg: float  # between adjacent sectors; positive clockwise
+    offset_deg: float  # sector 0's bearing from the reference
+    from_heading: bool  # True: from the vehicle's heading (body FRD); False: from north
+    sectors: int  # the first this many entries of ``distances`` make up the scan
+
+
+# MAV_FRAME values (common.xml) that OBSTACLE_DISTANCE's ``frame`` may take here
+_FRAME_GLOBAL, _FRAME_LOCAL_NED, _FRAME_BODY_FRD = 0, 1, 12
+
+
+def scan_layout(
+    increment: int, increment_f: float, angle_offset: float, frame: int, n_distances: int = 72
+) -> ScanLayout | None:
+    """How one OBSTACLE_DISTANCE lays out its sectors, by common.xml: ``increment_f`` when it
+    is non-zero (negative: counter-clockwise), else the whole-degree ``increment``; sector
+    ``k`` at ``angle_offset + k * increment`` from the heading in ``MAV_FRAME_BODY_FRD``, from
+    north in ``MAV_FRAME_GLOBAL`` (the field's default) or ``MAV_FRAME_LOCAL_NED``; at most a
+    full turn of sectors. None for a message no bearing can be given to: both increments 0,
+    a non-finite ``increment_f`` or ``angle_offset``, or another frame."""
+    if frame == _FRAME_BODY_FRD:
+        from_heading = True
+    elif frame in (_FRAME_GLOBAL, _FRAME_LOCAL_NED):
+        from_heading = False
+    else:
+        return None
+    inc_f, off = float(increment_f), float(angle_offset)
+    if not (math.isfinite(inc_f) and math.isfinite(off)):
+        return None
+    inc = inc_f if inc_f != 0.0 else float(increment)
+    if inc == 0.0:
+        return None
+    sectors = min(n_distances, max(1, int(360.0 / abs(inc) + 0.5)))
+    return ScanLayout(inc, math.remainder(off, 360.0), from_heading, sectors)
 
 
 def ranges_from_obstacle_distance(

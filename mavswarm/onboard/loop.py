@@ -188,6 +188,7 @@ class VehicleLoop:
         self._home_event = asyncio.Event()
         self._yaw_rad = 0.0
         self._ranges: Message | None = None
+        self._ranges_layout = est.ScanLayout(5.0, 0.0, True, 72)  # the newest scan's
         # the newest scan's returns in range, decoded once (see _scan_rays)
         self._scan_cache: tuple[Message, tuple[FloatArray, FloatArray] | None] | None = None
         self._ranges_t_s = -math.inf  # vehicle time the newest scan was taken
@@ -282,9 +283,18 @@ class VehicleLoop:
             self._home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
             self._home_event.set()
         elif mid == _MSG["ATTITUDE"]:
-            self._yaw_rad = float(msg.yaw)
+            yaw = float(msg.yaw)
+            if math.isfinite(yaw):  # a NaN heading would turn every scan's bearings to NaN
+                self._yaw_rad = math.remainder(yaw, math.tau)
         elif mid == _MSG["OBSTACLE_DISTANCE"]:
+            layout = est.scan_layout(
+                msg.increment, msg.increment_f, msg.angle_offset, msg.frame, len(msg.distances)
+            )
+            if layout is None:
+                self._ignore_scan(msg)
+                return
             self._ranges = msg
+            self._ranges_layout = layout
             self._ranges_t_s = self._scan_time_s(msg)
             c0 = time.thread_time()
             self._fuse_scan(msg, self._ranges_t_s)
@@ -790,6 +800,19 @@ class VehicleLoop:
             d = 0.0
         self._integrity_sigma_m = max(0.0, d - sg)
 
+    def _ignore_scan(self, msg: Message) -> None:
+        """An OBSTACLE_DISTANCE whose sectors have no bearing (:func:`est.scan_layout`):
+        counted, and named once per flight."""
+        self.result.scans_ignored += 1
+        if self.result.scans_ignored == 1:
+            self._emit(
+                "warning",
+                f"OBSTACLE_DISTANCE ignored: frame {msg.frame}, increment {msg.increment}, "
+                f"increment_f {msg.increment_f}, angle_offset {msg.angle_offset} (supported: "
+                "MAV_FRAME_BODY_FRD, MAV_FRAME_GLOBAL or MAV_FRAME_LOCAL_NED with a finite, "
+                "non-zero increment)",
+            )
+
     def _scan_time_s(self, msg: Message) -> float:
         """When a scan was taken, in vehicle time: its ``time_usec`` when that is time since
         boot (it is close to the vehicle clock), else (UNIX time, or no clock yet) the time of
@@ -810,14 +833,14 @@ class VehicleLoop:
         if self._est is None or not len(self.world.boxes_ned_m) or not math.isfinite(t_s):
             return
         ecfg = self.cfg.estimator
-        inc = scan.increment_f if scan.increment_f > 0 else float(scan.increment)
+        lay = self._ranges_layout
         ranges, bearings = est.ranges_from_obstacle_distance(
-            scan.distances,
-            inc,
-            scan.angle_offset,
+            scan.distances[: lay.sectors],
+            lay.increment_deg,
+            lay.offset_deg,
             scan.min_distance,
             scan.max_distance,
-            self._yaw_rad,
+            self._yaw_rad if lay.from_heading else 0.0,
         )
         s = est.predict(self._est, t_s, ecfg)  # a no-op for a scan older than the state
         occ, occ_r = self._occluders(s, float(scan.max_distance) / 100.0)
@@ -827,7 +850,7 @@ class VehicleLoop:
             bearings,
             self.world.boxes_ned_m,
             ecfg,
-            sector_width_rad=math.radians(inc),
+            sector_width_rad=math.radians(abs(lay.increment_deg)),
             occluders_ne_m=occ,
             occluder_radius_m=occ_r,
             range_max_m=float(scan.max_distance) / 100.0,
@@ -1394,7 +1417,7 @@ class VehicleLoop:
             return np.zeros((0, 3))
         r, base = rays
         age = max(age, 0.0)
-        ang = base + self._yaw_rad
+        ang = base + self._yaw_rad if self._ranges_layout.from_heading else base
         pts = np.empty((len(r), 3))
         pts[:, 0] = r * np.cos(ang)
         pts[:, 0] += float(pos[0]) - float(vel[0]) * age  # about where the scan was taken
@@ -1421,18 +1444,20 @@ class VehicleLoop:
         return pts
 
     def _scan_rays(self, m: Message) -> tuple[FloatArray, FloatArray] | None:
-        """The returns of one OBSTACLE_DISTANCE that are in range: (metres, bearings from the
-        heading in radians), decoded once per message (a scan serves every tick until the
-        next, two at the 5 Hz scan rate); None when none is."""
+        """The returns of one OBSTACLE_DISTANCE that are in range: (metres, bearings in
+        radians from the heading or from north, as its layout says), decoded once per message
+        (a scan serves every tick until the next, two at the 5 Hz scan rate); None when none
+        is."""
         hit = self._scan_cache
         if hit is not None and hit[0] is m:
             return hit[1]
-        d = np.asarray(m.distances, dtype=float)
-        inc = m.increment_f if m.increment_f > 0 else float(m.increment)
+        lay = self._ranges_layout
+        d = np.asarray(m.distances[: lay.sectors], dtype=float)
         ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
         rays = None
         if ok.any():
-            rays = (d[ok] / 100.0, np.radians(m.angle_offset + inc * np.arange(len(d)))[ok])
+            k = np.arange(len(d))
+            rays = (d[ok] / 100.0, np.radians(lay.offset_deg + lay.increment_deg * k)[ok])
         self._scan_cache = (m, rays)
         return rays
 

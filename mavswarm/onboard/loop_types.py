@@ -207,6 +207,7 @@ class LoopResult:
     detours: int = 0  # jams left by a detour round the neighbours (planner._detour)
     stale_ticks: int = 0
     integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
+    scans_ignored: int = 0  # OBSTACLE_DISTANCE without a usable layout (frame, increment)
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0
     track_t_s: list[float] = field(default_factory=list)

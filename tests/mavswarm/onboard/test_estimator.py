@@ -238,6 +238,20 @@ def test_obstacle_distance_conversion() -> None:
     assert pts[0] == pytest.approx([1.0, 3.5, -5.0])
 
 
+def test_scan_layout_follows_common_xml() -> None:
+    body, north, ned = 12, 0, 1  # MAV_FRAME_BODY_FRD, MAV_FRAME_GLOBAL, MAV_FRAME_LOCAL_NED
+    assert est.scan_layout(5, 0.0, 0.0, body) == est.ScanLayout(5.0, 0.0, True, 72)
+    # increment_f wins when non-zero; negative is anticlockwise; a full turn at most
+    assert est.scan_layout(5, -2.5, 10.0, north) == est.ScanLayout(-2.5, 10.0, False, 72)
+    assert est.scan_layout(0, 10.0, 0.0, ned) == est.ScanLayout(10.0, 0.0, False, 36)
+    assert est.scan_layout(7, 0.0, 350.0, body) == est.ScanLayout(7.0, -10.0, True, 51)
+    # no bearing can be given: no increment, non-finite floats, another frame
+    assert est.scan_layout(0, 0.0, 0.0, body) is None
+    assert est.scan_layout(5, math.nan, 0.0, body) is None
+    assert est.scan_layout(5, 0.0, math.inf, body) is None
+    assert est.scan_layout(5, 0.0, 0.0, 8) is None  # MAV_FRAME_BODY_NED
+
+
 def test_landed_at_home_fixes_the_height_and_it_carries_into_the_flight() -> None:
     cfg = est.EstimatorConfig()
     tr = synthetic(11, 40.0)

@@ -416,12 +416,13 @@ def _range_points_reference(
     """The returns as world points, written out plainly (the loop's code before it decoded
     each scan once): placed about where the scan was taken, unexplained ones pulled in."""
     at = pos - vel * max(age, 0.0)
-    d = np.asarray(m.distances, dtype=float)
-    inc = m.increment_f if m.increment_f > 0 else float(m.increment)
+    inc = m.increment_f if m.increment_f != 0 else float(m.increment)  # < 0: anticlockwise
+    d = np.asarray(m.distances[: min(72, round(360 / abs(inc)))], dtype=float)
     ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
     if not ok.any():
         return np.zeros((0, 3)), np.zeros((0, 3))
-    ang = loop._yaw_rad + np.radians(m.angle_offset + inc * np.arange(len(d)))[ok]
+    heading = loop._yaw_rad if m.frame == mav.MAV_FRAME_BODY_FRD else 0.0  # else from north
+    ang = heading + np.radians(m.angle_offset + inc * np.arange(len(d)))[ok]
     r = d[ok] / 100.0
     pts = np.column_stack(
         [at[0] + r * np.cos(ang), at[1] + r * np.sin(ang), np.full(len(r), pos[2])]
@@ -443,9 +444,11 @@ def _range_points_reference(
 
 
 def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> None:
-    """Random scans against a map with boxes (and without): the same points and unexplained
-    returns as the plain formula, with the scan decoded once and reused while it is the
-    newest (the yaw and the pose still change per tick)."""
+    """Random scans against a map with boxes (and without), from the heading and from north,
+    clockwise and anticlockwise: the same points and unexplained returns as the plain
+    formula, with the scan decoded once and reused while it is the newest (the yaw and the
+    pose still change per tick)."""
+    from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
 
     rng = np.random.default_rng(3)
@@ -463,12 +466,19 @@ def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> Non
                 m = SimpleNamespace(
                     distances=[int(x) for x in dist],
                     increment=5,
-                    increment_f=0.0 if k % 4 else 5.0,
+                    increment_f=[0.0, 5.0, -5.0, 10.0][(k // 2) % 4],
                     angle_offset=float(rng.uniform(-5.0, 5.0)),
                     min_distance=20,
                     max_distance=1600,
+                    frame=[
+                        mav.MAV_FRAME_BODY_FRD,
+                        mav.MAV_FRAME_GLOBAL,
+                        mav.MAV_FRAME_LOCAL_NED,
+                    ][(k // 2) % 3],
                 )
-                loop._ranges = m
+                lay = est.scan_layout(m.increment, m.increment_f, m.angle_offset, m.frame)
+                assert lay is not None
+                loop._ranges, loop._ranges_layout = m, lay
                 loop._ranges_t_s = 10.0 + 0.1 * k
             loop._yaw_rad = float(rng.uniform(-math.pi, math.pi))
             pos = np.array([*rng.uniform(14.0, 26.0, 2), -10.0])  # among the boxes
@@ -488,6 +498,61 @@ def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> Non
             assert seen["explained"] > 0, seen
     loop._ranges_t_s = -100.0  # a stale scan gives nothing
     assert len(loop._range_points(pos, vel, 10.0, 0.5)) == 0
+
+
+def test_a_north_referenced_scan_is_not_turned_by_the_heading() -> None:
+    """OBSTACLE_DISTANCE's ``frame`` (common.xml): sectors from the heading in
+    MAV_FRAME_BODY_FRD, from north in MAV_FRAME_GLOBAL (the field's default) and
+    MAV_FRAME_LOCAL_NED. A body scan at heading psi is the north scan offset by psi: the same
+    obstacle points and the same fused estimate. A scan in any other frame is counted and
+    left out, and the newest usable one stays in use."""
+    from mavswarm.onboard import estimator as est
+    from mavswarm.onboard import planner as pl
+
+    demo = Path(__file__).resolve().parents[3] / "missions" / "demo-4.json"
+    world = pl.PlannerWorld.from_scenario(parse_scenario(json.loads(demo.read_text())))
+    yaw_deg = 63.0
+    # what the sensor sees from the true position (20, 19), 1 m from the estimate
+    north_deg = yaw_deg + 2.5 + 5.0 * np.arange(72)
+    boxes = world.boxes_ned_m
+    r_m, _ = est.raycast_boxes(
+        np.array([20.0, 19.0]), np.radians(north_deg), boxes[:, 0, :2], boxes[:, 1, :2]
+    )
+    dist = np.where(r_m <= 16.0, np.round(r_m * 100.0), 1601).astype(int)
+    points, states = [], []
+    for frame, offset in (
+        (mav.MAV_FRAME_BODY_FRD, 2.5),
+        (mav.MAV_FRAME_GLOBAL, 2.5 + yaw_deg),
+        (mav.MAV_FRAME_LOCAL_NED, 2.5 + yaw_deg - 360.0),
+    ):
+        loop, events = _arrival_loop([(0.0, 0.0, -10.0)])
+        loop.world = world
+        loop.clock.observe(10.0)
+        loop._est = est.init(10.0, [20.0, 18.0, -10.0], [0.0, 0.0, 0.0], loop.cfg.estimator)
+        loop._absorb(mav.MAVLink_attitude_message(10_000, 0.0, 0.0, math.radians(yaw_deg), 0, 0, 0))
+        scan = mav.MAVLink_obstacle_distance_message(
+            10_000_000, 0, [int(x) for x in dist], 5, 20, 1600, 5.0, offset, frame
+        )
+        loop._absorb(scan)
+        assert loop._ranges is scan
+        points.append(loop._range_points(np.array([20.0, 18.0, -10.0]), np.zeros(3), 10.0))
+        states.append(loop._est)
+        # another frame (MAV_FRAME_BODY_NED): counted, named once, not used
+        other = mav.MAVLink_obstacle_distance_message(
+            10_100_000, 0, [int(x) for x in dist], 5, 20, 1600, 5.0, 0.0, 8
+        )
+        loop._absorb(other)
+        loop._absorb(other)
+        assert loop._ranges is scan
+        assert loop.result.scans_ignored == 2
+        assert sum("OBSTACLE_DISTANCE ignored" in e.text for e in events) == 1
+    assert len(points[0]) > 10
+    unfused = est.init(10.0, [20.0, 18.0, -10.0], [0.0, 0.0, 0.0], LoopConfig().estimator)
+    assert est.position_sigma_m(states[0]) < 0.5 * est.position_sigma_m(unfused)  # fused
+    np.testing.assert_allclose(states[0].x[:2], [20.0, 19.0], atol=0.1)  # onto the truth
+    for p, st in zip(points[1:], states[1:], strict=True):
+        np.testing.assert_allclose(p, points[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(st.x, states[0].x, rtol=0, atol=1e-9)
 
 
 def test_occluders_are_the_bus_drones_in_range_at_the_scan_plane() -> None:
