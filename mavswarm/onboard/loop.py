@@ -734,7 +734,11 @@ class VehicleLoop:
             if s is None or t < s.t_s - 1.0:
                 return est.init(t, raw, vel, ecfg)
             s = est.predict(s, t, ecfg)
-            s, _ = est.update_position(s, raw, h_acc, v_acc, ecfg)
+            dropped = s.rejections
+            s, ok = est.update_position(s, raw, h_acc, v_acc, ecfg)
+            if ok and dropped + 1 >= ecfg.max_rejections and not s.x[6:9].any():
+                # the lock-out restart (a fix the gate took leaves a bias estimate)
+                self.result.fix_restarts += 1
             s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
             if landed:
                 assert self._ground_down_m is not None

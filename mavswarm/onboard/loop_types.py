@@ -208,6 +208,7 @@ class LoopResult:
     stale_ticks: int = 0
     integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
     scans_ignored: int = 0  # OBSTACLE_DISTANCE without a usable layout (frame, increment)
+    fix_restarts: int = 0  # the estimator restarted on a fix after max_rejections drops
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0
     track_t_s: list[float] = field(default_factory=list)
@@ -248,6 +249,8 @@ class LoopResult:
             "detours": self.detours,
             "stale_ticks": self.stale_ticks,
             "integrity_resets": self.integrity_resets,
+            "fix_restarts": self.fix_restarts,
+            "scans_ignored": self.scans_ignored,
             "mapped_blocked": self.mapped_blocked,
             "setpoints_sent": self.setpoints_sent,
         }

@@ -621,3 +621,54 @@ def test_the_take_over_rule_runs_again_only_when_the_dropped_set_changes() -> No
     state(3, "failed", 3)  # another one dropped out: the rule runs again
     assert loop._absorb_lost()
     assert calls[-1] == frozenset({2, 3})
+
+
+def test_a_position_source_that_jumps_for_good_is_followed_after_the_gate_gives_up() -> None:
+    """An autopilot's EKF that resets its position by 15 m: the loop's filter drops those
+    fixes, and at the ``max_rejections``-th (velocity fixes in between) restarts on them,
+    counted in ``fix_restarts``; steady fixes never restart it."""
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+    loop.cfg = replace(loop.cfg, use_filter=True)
+    frame = LocalFrame(HOME)
+    loop._absorb(
+        mav.MAVLink_gps_raw_int_message(
+            0,
+            3,
+            0,
+            0,
+            0,
+            100,
+            100,
+            0,
+            0,
+            10,
+            alt_ellipsoid=0,
+            h_acc=1500,
+            v_acc=2200,
+            vel_acc=200,
+            hdg_acc=0,
+            yaw=0,
+        )
+    )
+
+    def fix(t_ms: int, north_m: float) -> None:
+        lat, lon, alt = (float(c) for c in frame.to_geodetic([north_m, 0.0, -10.0]))
+        loop._absorb(
+            mav.MAVLink_global_position_int_message(
+                t_ms, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 10_000, 0, 0, 0, 0
+            )
+        )
+
+    t_ms = 1000
+    for _ in range(100):  # 10 s at one place
+        t_ms += 100
+        fix(t_ms, 0.0)
+    assert loop.result.fix_restarts == 0
+    n = loop.cfg.estimator.max_rejections
+    for k in range(n + 5):
+        t_ms += 100
+        fix(t_ms, 15.0)
+        assert loop._est is not None
+        north = float(loop._est.x[0])
+        assert (north < 1.0) if k < n - 1 else (abs(north - 15.0) < 0.5), (k, north)
+    assert loop.result.fix_restarts == 1
