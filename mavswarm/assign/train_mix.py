@@ -142,6 +142,7 @@ class MixResult:
     iterations: int = 0
     instances_seen: int = 0
     best_val_gap_pct: float = math.inf
+    kept_at: tuple[float, int] = (math.nan, -1)  # (elapsed s, iteration) of the kept weights
     # (elapsed s, iteration, mean gap %, {set: gap %})
     curve: list[tuple[float, int, float, dict[str, float]]] = field(default_factory=list)
     family_updates: dict[str, int] = field(default_factory=dict)
@@ -242,6 +243,7 @@ def train_mixture(
             )
         if best.offer(policy, mean, eligible=paper <= paper_limit):
             result.best_val_gap_pct = mean
+            result.kept_at = (elapsed, it)
         return mean
 
     loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
@@ -289,6 +291,9 @@ def save_mix_checkpoint(
         ),
         "family_updates": result.family_updates,
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
+        # iteration 0: no later validation met the 5 x 5 cap, the weights are the initial ones
+        "kept_at_s": round(result.kept_at[0], 1),
+        "kept_at_iteration": result.kept_at[1],
         "validation": "greedy mean gap % to local search on "
         + ", ".join(f.name for f in result.config.val_families),
         "curve": set_curve_record(result.curve),
@@ -363,6 +368,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     result = train_mixture(cfg, init=init, on_progress=progress)
     line.end()
+    if result.kept_at[1] == 0 and result.iterations > 0:
+        print(
+            f"warning: no validation after the first met the 5 x 5 cap; {name}.pt holds the "
+            "initial weights (see the curve; a larger --paper-limit keeps a trained one)",
+            file=sys.stderr,
+        )
     command = command_line("python -m mavswarm.assign.train_mix", argv, sys.argv)
     meta = save_mix_checkpoint(
         result, out / f"{name}.pt", extra={"init": args.init, "command": command}

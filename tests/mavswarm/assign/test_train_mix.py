@@ -112,6 +112,9 @@ def test_a_tiny_mixture_run_updates_round_trips_and_respects_priority(tmp_path) 
     assert res.wall_s > 0
     meta = save_mix_checkpoint(res, tmp_path / "m.pt")
     assert meta["iterations"] == 4
+    # the kept weights are those of one of the two validations, the start's or the end's
+    kept = {0: 0, 4: 1}[meta["kept_at_iteration"]]
+    assert meta["best_val_gap_pct"] == round(res.curve[kept][2], 3)
     assert meta["parameters"] == res.policy.n_parameters()
     pol = load_checkpoint(tmp_path / "m.pt")
     rng = np.random.default_rng(3)
