@@ -170,13 +170,14 @@ def paper_rows(nets: dict[str, Policy]) -> Row | None:
 def load_nets(
     policies: Sequence[str], checkpoints: Sequence[str], checkpoint_dir: str | None
 ) -> dict[str, Policy]:
-    """The policies to compare, by row label: each of ``policies`` (shipped, or from
-    ``checkpoint_dir``) and each named checkpoint of ``checkpoints`` (a file in
-    ``checkpoint_dir``, else a packaged one, e.g. ``transformer-mix``)."""
-    nets = {
-        p: load_policy(p, str(Path(checkpoint_dir) / f"{p}.pt") if checkpoint_dir else None)
-        for p in policies
-    }
+    """The policies to compare, by row label: each of ``policies`` (from ``checkpoint_dir``
+    when it holds ``NAME.pt``, else the shipped one) and each named checkpoint of
+    ``checkpoints`` (a file in ``checkpoint_dir``, else a packaged one, e.g.
+    ``transformer-mix``)."""
+    nets: dict[str, Policy] = {}
+    for p in policies:  # the one in checkpoint_dir when it has one, else the shipped one
+        local = Path(checkpoint_dir) / f"{p}.pt" if checkpoint_dir else None
+        nets[p] = load_policy(p, str(local) if local is not None and local.is_file() else None)
     for name in checkpoints:
         local = Path(checkpoint_dir) / f"{name}.pt" if checkpoint_dir else None
         path = local if local is not None and local.is_file() else shipped_checkpoint(name)
