@@ -3,21 +3,9 @@ and the side-by-side table of a baseline and the current code."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
+from collections.abc import Callable
 from types import ModuleType
 from typing import Any
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_sim", ROOT / "tools" / "bench_sim.py")
-    assert spec is not None
-    assert spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _row(code: str, rtf: float) -> dict[str, Any]:
@@ -33,8 +21,8 @@ def _row(code: str, rtf: float) -> dict[str, Any]:
     }
 
 
-def test_swarms_hold_at_most_250_vehicles_each() -> None:
-    split = _bench().split
+def test_swarms_hold_at_most_250_vehicles_each(load_tool: Callable[[str], ModuleType]) -> None:
+    split = load_tool("bench_sim").split
     assert split(1) == [1]
     assert split(250) == [250]
     assert split(251) == [126, 125]
@@ -43,8 +31,10 @@ def test_swarms_hold_at_most_250_vehicles_each() -> None:
     assert max(split(777)) <= 250
 
 
-def test_table_puts_baseline_and_current_side_by_side() -> None:
-    bench = _bench()
+def test_table_puts_baseline_and_current_side_by_side(
+    load_tool: Callable[[str], ModuleType],
+) -> None:
+    bench = load_tool("bench_sim")
     text = bench.table([_row("baseline", 0.89), _row("current", 1.0)])
     lines = text.splitlines()
     assert "before / after" in lines[0]
@@ -54,8 +44,10 @@ def test_table_puts_baseline_and_current_side_by_side() -> None:
     assert "| 500 | paced 1x | 1.00 |" in alone
 
 
-def test_camera_option_gives_every_vehicle_its_camera() -> None:
-    bench = _bench()
+def test_camera_option_gives_every_vehicle_its_camera(
+    load_tool: Callable[[str], ModuleType],
+) -> None:
+    bench = load_tool("bench_sim")
     assert bench.camera_kw(True) == {"camera": True}
     assert bench.camera_kw(False) == {}
     sw = bench.make_swarm(2, 1000.0, camera=True)

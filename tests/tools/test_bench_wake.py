@@ -3,10 +3,10 @@ and fit come out of a short run."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -15,24 +15,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _bench() -> ModuleType:
-    sys.path.insert(0, str(ROOT / "tools"))
-    spec = importlib.util.spec_from_file_location("bench_wake", ROOT / "tools" / "bench_wake.py")
-    assert spec is not None
-    assert spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_collected_ticks_replay_to_the_same_commands() -> None:
+def test_collected_ticks_replay_to_the_same_commands(
+    load_tool: Callable[[str], ModuleType],
+) -> None:
     """Each collected tick holds the state and generator before it: replaying copies gives
     the command the sequential replay gave, so the timed calls do the work a loop does."""
     import copy
 
     from mavswarm.onboard import planner as pl
 
-    bw = _bench()
+    bw = load_tool("bench_wake")
     world, cfg, ticks = bw.collect(2, 6)
     assert len(ticks) == 6
     for st, inp, rng, v in ticks:
