@@ -1398,7 +1398,8 @@ class VehicleLoop:
         self, pos: FloatArray, vel: FloatArray, t_s: float, sigma_m: float = 0.0
     ) -> FloatArray:
         """OBSTACLE_DISTANCE sectors with an obstacle in range, as world NED points (the
-        sensor is body FRD, sectors clockwise from the heading; ``max_distance + 1`` = none).
+        sectors placed by the scan's layout, :func:`est.scan_layout`; ``max_distance + 1`` =
+        none).
 
         The returns are measured from where the vehicle was when the scan was taken (up to a
         scan period, 0.2 s, and the queueing delay before this tick): they are placed about
