@@ -4,7 +4,7 @@
 Without its range rows (which couple north and east) every model it uses is independent per
 axis: the process (constant velocity, white acceleration, a Gauss-Markov bias per axis), the
 position fix ``z_k = p_k + b_k + w`` with ``R = w^2 I`` and the velocity fix ``z_k = v_k + n``
-with ``R = s^2 I``, and the landed pseudo-measurement of the down coordinate. A covariance
+with ``R = s^2 I``, and the landed and barometric measurements of the down coordinate. A covariance
 that starts block-diagonal per axis (as :func:`estimator.init` makes it) stays so, and north
 and east, which get the same accuracy (``h_acc``) and the same model, keep the *same* 3x3
 block. So the filter is three 3-state Kalman filters sharing two covariances (horizontal,
@@ -236,9 +236,20 @@ def update_landed(
     """:func:`estimator.update_landed`: the down axis only."""
     if not math.isfinite(ground_down_m):
         raise ValueError(f"ground_down_m must be a finite number, got {ground_down_m!r}")
-    ph, S = _gain(s.P_v, (1.0, 0.0, 0.0), cfg.landed_sigma_m**2)
-    y = float(ground_down_m) - s.x[2]
-    if y * y / S > cfg.gate_chi2:
+    return _down_update(s, float(ground_down_m), cfg.landed_sigma_m**2, cfg.gate_chi2)
+
+
+def update_height(s: AxisState, down_m: float, cfg: est.EstimatorConfig) -> tuple[AxisState, bool]:
+    """:func:`estimator.update_height`: the down axis only."""
+    if not math.isfinite(down_m):
+        return s, False
+    return _down_update(s, float(down_m), cfg.baro_sigma_m**2, cfg.range_gate_chi2)
+
+
+def _down_update(s: AxisState, z: float, r_var: float, gate: float) -> tuple[AxisState, bool]:
+    ph, S = _gain(s.P_v, (1.0, 0.0, 0.0), r_var)
+    y = z - s.x[2]
+    if y * y / S > gate:
         return s, False
     w = y / S
     nx = list(s.x)

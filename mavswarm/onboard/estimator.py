@@ -75,6 +75,14 @@ back to the biased fixes. (Autopilots do the same: ArduPilot's EKF3 and PX4's EK
 height and velocity while their land detector says landed.) The caller passes the ground's
 down coordinate (the home's, for a vehicle on its home) and only while it is sure of it.
 
+In the air (optional, :func:`update_height`): a barometer measures height changes without the
+GPS's vertical error (1.5 times the horizontal one, correlated over seconds). Against a
+reference taken on that same ground it is a measurement of the true down coordinate, noise
+``baro_sigma_m``, which makes the vertical bias state observable in flight as the range rows
+make the horizontal one. Its slow drift (weather, temperature: of the order of 1 m per 10
+minutes) is not modelled as a state; ``baro_sigma_m`` is meant to cover it over a flight of
+minutes.
+
 Time is the vehicle's (``time_boot_ms / 1000``): ``predict`` to a time before the state's is a
 no-op (a late message is fused at the state's time), never a backwards step.
 
@@ -118,6 +126,7 @@ class EstimatorConfig:
     max_range_rows: int = 12  # returns fused per scan (spread over the scan)
     sector_subrays: int = 3  # sub-rays per sector in the ray cast (the sector's minimum)
     landed_sigma_m: float = 0.05  # a landed vehicle's height above the ground it stands on
+    baro_sigma_m: float = 0.3  # a barometric height against its ground reference (update_height)
     occluder_radius_m: float = 0.5  # another drone's body as the range sensor sees it
     occluder_sigma_k: float = 3.0  # its disc grows by this many relative-position sigmas
     match_above_sigma_m: float = 0.4  # scan matching before the update above this sigma
@@ -147,6 +156,7 @@ class EstimatorConfig:
             "yaw_sigma_rad",
             "range_gate_chi2",
             "landed_sigma_m",
+            "baro_sigma_m",
             "occluder_radius_m",
             "occluder_sigma_k",
             "match_step_m",
@@ -446,16 +456,36 @@ def update_landed(
     s: EstimatorState, ground_down_m: float, cfg: EstimatorConfig
 ) -> tuple[EstimatorState, bool]:
     """Fuse "the vehicle stands on the ground at down = ``ground_down_m``" (a pseudo
-    measurement of the true position's down coordinate, noise ``landed_sigma_m``); ``False``
-    (state unchanged) when the gate rejects it, e.g. a vehicle that is not where the caller
-    thinks."""
+    measurement of the true position's down coordinate, noise ``landed_sigma_m``, gated at
+    ``gate_chi2``); ``False`` (state unchanged) when the gate rejects it, e.g. a vehicle that
+    is not where the caller thinks."""
     if not math.isfinite(ground_down_m):
         raise ValueError(f"ground_down_m must be a finite number, got {ground_down_m!r}")
-    z = np.array([float(ground_down_m)])
-    R = np.array([[cfg.landed_sigma_m**2]])
+    return _down_update(s, float(ground_down_m), cfg.landed_sigma_m, cfg.gate_chi2)
+
+
+def update_height(
+    s: EstimatorState, down_m: float, cfg: EstimatorConfig
+) -> tuple[EstimatorState, bool]:
+    """Fuse a barometric height: a measurement of the true position's down coordinate, free
+    of the GPS bias, with white noise ``baro_sigma_m`` (the caller turns the pressure
+    altitude into ``down_m`` against a reference taken on the ground). ``False`` (state
+    unchanged) when ``down_m`` is not a finite number or the 1-dof gate
+    (``range_gate_chi2``, 3 sigma) rejects it: a barometer that jumps (a gust on its port, a
+    failing sensor) is not followed."""
+    if not math.isfinite(down_m):
+        return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections), False
+    return _down_update(s, float(down_m), cfg.baro_sigma_m, cfg.range_gate_chi2)
+
+
+def _down_update(
+    s: EstimatorState, down_m: float, sigma_m: float, gate: float
+) -> tuple[EstimatorState, bool]:
+    z = np.array([down_m])
+    R = np.array([[sigma_m**2]])
     y = float(z[0] - s.x[2])
     S = float(s.P[2, 2] + R[0, 0])
-    if y * y / S > cfg.gate_chi2:
+    if y * y / S > gate:
         return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections), False
     x, P = kf_update(s.x, s.P, z, R, _H_DOWN)
     P = np.asarray(P)

@@ -58,6 +58,11 @@ def test_random_sequences_match_the_9_state_filter(seed: int) -> None:
             s9, ok9 = est.update_landed(s9, g, CFG)
             sa, oka = af.update_landed(sa, g, CFG)
             assert ok9 == oka
+        if k % 5 == 2:
+            z = float(truth[2] + rng.normal(0, 0.3 if k % 4 else 10.0))
+            s9, ok9 = est.update_height(s9, z, CFG)
+            sa, oka = af.update_height(sa, z, CFG)
+            assert ok9 == oka
         _close(sa, s9, tol=1e-7)
     assert rejected > 0  # the gate was exercised
 
@@ -70,6 +75,7 @@ def test_bad_input_is_refused_like_the_estimator() -> None:
         af.update_velocity(s, [0.0, 0.0], 0.1, CFG)
     with pytest.raises(ValueError, match="ground_down_m"):
         af.update_landed(s, math.inf, CFG)
+    assert af.update_height(s, math.nan, CFG) == (s, False)
     assert af.predict(s, -1.0, CFG) is s
 
 

@@ -276,6 +276,38 @@ def test_landed_at_home_fixes_the_height_and_it_carries_into_the_flight() -> Non
     assert not ok
 
 
+def test_a_barometric_height_holds_the_vertical_error_down_in_flight() -> None:
+    """Without a height measurement the vertical estimate rests on the GPS's vertical error
+    (2.25 m sigma, correlated over seconds) and the integrated velocity; a barometric height
+    with a few decimetres of noise keeps it well below that."""
+    cfg = est.EstimatorConfig()
+    rng = np.random.default_rng(5)
+    errs = {}
+    for baro in (False, True):
+        tr = synthetic(12, 60.0)
+        s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+        e = []
+        for k in range(1, len(tr.t_s)):
+            s = est.predict(s, tr.t_s[k], cfg)
+            s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
+            s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
+            if baro:
+                z = float(tr.truth[k, 2] + rng.normal(0.0, cfg.baro_sigma_m))
+                s, ok = est.update_height(s, z, cfg)
+            e.append(est.position_ned_m(s)[2] - tr.truth[k, 2])
+        errs[baro] = float(np.sqrt(np.mean(np.square(e[50:]))))
+    assert errs[True] < 0.4 * errs[False], errs
+    assert errs[True] < 0.2  # the barometer's noise, averaged
+    assert math.sqrt(float(s.P[2, 2])) < cfg.baro_sigma_m
+    # a jump of the barometer is not followed, nor a value that is no number
+    s2, ok = est.update_height(s, float(s.x[2]) + 5.0, cfg)
+    assert not ok
+    assert s2.x is s.x
+    s2, ok = est.update_height(s, math.nan, cfg)
+    assert not ok
+    assert np.array_equal(s2.x, s.x)
+
+
 def _random_state(rng: np.random.Generator) -> est.EstimatorState:
     """A filter after a random history: a random SPD covariance of a realistic scale."""
     a = rng.normal(0.0, 1.0, (9, 9))
