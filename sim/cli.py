@@ -53,6 +53,14 @@ def _speedup(text: str) -> float:
     return value
 
 
+def _sigma_m(text: str) -> float:
+    """A noise standard deviation: a finite number >= 0."""
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
 def _port(text: str) -> int | None:
     value = int(text)
     if not 0 <= value <= 65535:
@@ -79,9 +87,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--gps-noise-m",
-        type=float,
+        type=_sigma_m,
         default=0.0,
         help="GPS error standard deviation (horizontal, metres)",
+    )
+    ap.add_argument(
+        "--baro-noise-m",
+        type=_sigma_m,
+        default=0.0,
+        help="barometer error standard deviation (metres of pressure altitude, correlated "
+        "over 30 s; default 0: exact)",
     )
     ap.add_argument(
         "--gps-fix-delay-s",
@@ -158,10 +173,16 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
             raise MavswarmError(f"--param {item}: {problem}")
         params[name] = number
     gps_cfg = gps.GpsNoiseConfig(sigma_m=args.gps_noise_m)
+    baro_cfg = gps.BaroNoiseConfig(sigma_m=args.baro_noise_m)
     if args.scenario:
         scenario = load_scenario(args.scenario)
         cfg = config_from_scenario(
-            scenario, gps=gps_cfg, speedup=args.speedup, seed=args.seed, params=params
+            scenario,
+            gps=gps_cfg,
+            baro=baro_cfg,
+            speedup=args.speedup,
+            seed=args.seed,
+            params=params,
         )
         vehicles = cfg.vehicles
         if args.vehicles is not None:
@@ -187,6 +208,7 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
     cfg = SwarmConfig(
         vehicles=specs_for(n, args.autopilot or "ardupilot", args.first_sysid),
         gps=gps_cfg,
+        baro=baro_cfg,
         speedup=args.speedup,
         seed=args.seed,
         params=params,

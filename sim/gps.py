@@ -8,6 +8,11 @@ scenario spans; this is the same flat-earth approximation ArduPilot uses for its
 Noise: each vehicle's reported position error is a first-order Gauss-Markov process (GPS error
 is strongly correlated over seconds, not white) with stationary standard deviation
 ``sigma_m`` horizontally and ``1.5 sigma_m`` vertically, and time constant ``tau_s``.
+
+Barometer: the pressure altitude's error is a scalar process of the same kind per vehicle
+(:class:`BaroNoiseConfig`, off by default): a barometer's error is drift (weather,
+temperature, the rotors' downwash on its port) correlated over tens of seconds, a few
+decimetres over a flight, and does not share the GPS's vertical error.
 """
 
 from __future__ import annotations
@@ -90,3 +95,29 @@ def initial_noise(n: int, cfg: GpsNoiseConfig, rng: np.random.Generator) -> Floa
         return np.zeros((n, 3))
     scale = np.array([1.0, 1.0, cfg.vertical_factor]) * cfg.sigma_m
     return np.asarray(rng.standard_normal((n, 3)) * scale)
+
+
+@dataclass(frozen=True)
+class BaroNoiseConfig:
+    sigma_m: float = 0.0  # stationary standard deviation of the pressure altitude's error
+    tau_s: float = 30.0  # correlation time
+
+
+def baro_noise_step(
+    err_m: FloatArray, cfg: BaroNoiseConfig, dt_s: float, rng: np.random.Generator
+) -> FloatArray:
+    """Advance the (N,) pressure-altitude error by ``dt_s``; pure apart from drawing from
+    ``rng``."""
+    if cfg.sigma_m <= 0.0:
+        return np.zeros_like(err_m)
+    a = math.exp(-dt_s / cfg.tau_s)
+    return np.asarray(
+        a * err_m + rng.standard_normal(err_m.shape) * cfg.sigma_m * math.sqrt(1.0 - a * a)
+    )
+
+
+def initial_baro_noise(n: int, cfg: BaroNoiseConfig, rng: np.random.Generator) -> FloatArray:
+    """A draw from the stationary distribution."""
+    if cfg.sigma_m <= 0.0:
+        return np.zeros(n)
+    return np.asarray(rng.standard_normal(n) * cfg.sigma_m)

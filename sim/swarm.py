@@ -34,6 +34,7 @@ from mavswarm.scenario import DEFAULT_HOME, Home, Scenario
 from sim import batch, camera, gps, physics, physics_one, world
 from sim import telemetry as tm
 from sim.clock import SimClock
+from sim.gps import BaroNoiseConfig
 from sim.log import LogRecorder
 from sim.logs import FlightLogConfig, FlightRecorder, VehicleLogStore
 from sim.node import VehicleNode
@@ -60,6 +61,7 @@ class SwarmConfig:
     physics: physics.PhysicsConfig = field(default_factory=physics.PhysicsConfig)
     world: world.WorldConfig = field(default_factory=world.WorldConfig)
     gps: gps.GpsNoiseConfig = field(default_factory=gps.GpsNoiseConfig)
+    baro: BaroNoiseConfig = field(default_factory=BaroNoiseConfig)
     speedup: float = 1.0
     seed: int = 0
     control_every: int = 5  # controller / collision / GPS-error period in physics steps
@@ -153,6 +155,9 @@ class Swarm:
         self.limits = physics.Limits.uniform(n)
         self.targets = physics.Targets.idle(self.state, self.limits)
         self.gps_err_m = gps.initial_noise(n, cfg.gps, self.rng)
+        # the barometer's own generator: its draws leave every other random stream as it was
+        self._baro_rng = np.random.default_rng([cfg.seed, 0xBA20])
+        self.baro_err_m = gps.initial_baro_noise(n, cfg.baro, self._baro_rng)
         self.on_ground = self.state.on_ground(cfg.physics)
         self.roll_rad = np.zeros(n)
         self.pitch_rad = np.zeros(n)
@@ -320,6 +325,7 @@ class Swarm:
         self.distance_m += np.sqrt(np.add.reduce(step_m * step_m, axis=1))
         self._prev_pos = pos.copy()
         self.gps_err_m = gps.noise_step(self.gps_err_m, cfg.gps, dt, self.rng)
+        self.baro_err_m = gps.baro_noise_step(self.baro_err_m, cfg.baro, dt, self._baro_rng)
         self.roll_rad, self.pitch_rad = physics.attitude_rad(self.state)
         # batteries
         airborne = ~self.on_ground

@@ -54,6 +54,11 @@ class Sources(Protocol):
     def world_cfg(self) -> world.WorldConfig: ...
 
     @property
+    def baro_err_m(self) -> npt.NDArray[np.float64]:
+        """(N,) the barometers' pressure-altitude errors (m)."""
+        ...
+
+    @property
     def state(self) -> State: ...
 
     @property
@@ -428,7 +433,8 @@ def imu_sample(
     v: Vehicle, sw: Sources
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], float, float]:
     """(specific force m/s/s, body rates rad/s, field gauss) in FRD, pressure hPa and pressure
-    altitude m (ISA) of vehicle ``v`` now."""
+    altitude m (ISA) of vehicle ``v`` now, the barometer's error (``sw.baro_err_m``)
+    included."""
     i = v.i
     roll, pitch = float(sw.roll_rad[i]), float(sw.pitch_rad[i])
     st = sw.state
@@ -444,7 +450,7 @@ def imu_sample(
         ]
     )
     mag = r.T @ EARTH_FIELD_NED_GAUSS
-    alt = sw.geo.alt0_m - float(st.pos_ned_m[i, 2])
+    alt = sw.geo.alt0_m - float(st.pos_ned_m[i, 2]) + float(sw.baro_err_m[i])
     press = 1013.25 * max(1.0 - 2.25577e-5 * alt, 1e-6) ** 5.25588
     return f_body, rates, mag, press, alt
 

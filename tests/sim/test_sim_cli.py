@@ -142,6 +142,14 @@ def test_make_swarm_options() -> None:
     assert [v.system_id for v in sw.vehicles] == [1, 2]
     assert sw.limits.speed_xy_m_s == pytest.approx([7.0, 7.0])
     assert (sw.geo.lat0_deg, sw.geo.lon0_deg, sw.geo.alt0_m) == (40.0, -74.0, 10.0)
+    assert sw.cfg.baro.sigma_m == 0.0  # an exact barometer unless asked
+    args = build_parser().parse_args(["--vehicles", "2", "--baro-noise-m", "0.3"])
+    assert make_swarm(args).cfg.baro.sigma_m == 0.3
+    for bad in ("nan", "-1", "inf"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["--baro-noise-m", bad])
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["--gps-noise-m", bad])
     args = build_parser().parse_args(["--vehicles", "4", "--first-sysid", "11"])
     sw = make_swarm(args)
     assert [v.system_id for v in sw.vehicles] == [11, 12, 13, 14]

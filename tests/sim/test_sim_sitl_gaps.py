@@ -19,6 +19,7 @@ from pymavlink import mavutil
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from sim import telemetry as tm
+from sim.gps import BaroNoiseConfig, GpsNoiseConfig
 from sim.swarm import Swarm, SwarmConfig, specs_for
 from tests.sim.stub_process import StubProcess, stub_process, wait_heartbeat
 from tests.sim.test_sim_behaviour import guided_in_air, latlon
@@ -194,6 +195,41 @@ def test_imu_and_pressure_streams_on_request_capped_at_the_physics_rate(
     assert _request(sw, mav.MAV_CMD_REQUEST_MESSAGE, 12345) == unknown
     if autopilot == "ardupilot":
         assert _request(sw, set_interval, 12345, 100_000) == unknown
+
+
+def test_a_noisy_barometer_drifts_by_its_sigma_and_leaves_the_gps_draws_alone() -> None:
+    """``--baro-noise-m``: the pressure altitude's error is a Gauss-Markov process of that
+    sigma (tau 30 s) from a generator of its own, so the GPS error a seed gives is the same
+    with and without it."""
+    specs = specs_for(2, "ardupilot")
+    exact = Swarm(SwarmConfig(vehicles=specs, gps=GpsNoiseConfig(sigma_m=1.5), seed=3))
+    noisy = Swarm(
+        SwarmConfig(
+            vehicles=specs,
+            gps=GpsNoiseConfig(sigma_m=1.5),
+            baro=BaroNoiseConfig(sigma_m=0.3),
+            seed=3,
+        )
+    )
+    errs = []
+    for _ in range(300):  # 30 s at 10 Hz of telemetry
+        run_s(exact, 0.1)
+        run_s(noisy, 0.1)
+        np.testing.assert_array_equal(exact.gps_err_m, noisy.gps_err_m)
+        alt = [tm.imu_sample(v, noisy)[4] for v in noisy.vehicles]
+        true = noisy.geo.alt0_m - noisy.state.pos_ned_m[:, 2]
+        errs.append(np.asarray(alt) - true)
+        assert tm.imu_sample(exact.vehicles[0], exact)[4] == pytest.approx(
+            exact.geo.alt0_m - float(exact.state.pos_ned_m[0, 2]), abs=1e-9
+        )
+    e = np.array(errs)
+    assert 0.05 < float(np.std(e)) < 0.8  # of the order of its sigma over 30 s
+    # correlated: a tenth of a second changes it by a small part of its size
+    assert float(np.std(np.diff(e, axis=0))) < 0.1 * 0.3
+    press = tm.scaled_pressure(noisy.vehicles[0], noisy)
+    assert press is not None
+    alt_isa = (1.0 - (press.press_abs / 1013.25) ** (1 / 5.25588)) / 2.25577e-5
+    assert alt_isa == pytest.approx(float(e[-1, 0] + true[0]), abs=0.02)
 
 
 def test_tilted_accelerating_vehicle_reads_its_specific_force_in_the_body_frame() -> None:

@@ -59,9 +59,9 @@ def test_random_sequences_match_the_9_state_filter(seed: int) -> None:
             sa, oka = af.update_landed(sa, g, CFG)
             assert ok9 == oka
         if k % 5 == 2:
-            z = float(truth[2] + rng.normal(0, 0.3 if k % 4 else 10.0))
-            s9, ok9 = est.update_height(s9, z, CFG)
-            sa, oka = af.update_height(sa, z, CFG)
+            zh = float(truth[2] + rng.normal(0, 0.3 if k % 4 else 10.0))
+            s9, ok9 = est.update_height(s9, zh, CFG)
+            sa, oka = af.update_height(sa, zh, CFG)
             assert ok9 == oka
         _close(sa, s9, tol=1e-7)
     assert rejected > 0  # the gate was exercised
