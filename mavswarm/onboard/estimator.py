@@ -478,6 +478,16 @@ def update_height(
     return _down_update(s, float(down_m), cfg.baro_sigma_m, cfg.range_gate_chi2)
 
 
+def pressure_altitude_m(press_hpa: float) -> float:
+    """The ISA pressure altitude (m) of a static pressure in hPa (SCALED_PRESSURE's
+    ``press_abs``): 44330.8 m (1 - (p / 1013.25)^0.190263), the troposphere's law; NaN for
+    a value that is no pressure of the lower atmosphere (not finite, <= 100 hPa or above
+    1100 hPa), so a broken sensor's 0 or a saturated field is never fused."""
+    if not (math.isfinite(press_hpa) and 100.0 < press_hpa <= 1100.0):
+        return math.nan
+    return 44330.77 * (1.0 - (press_hpa / 1013.25) ** 0.190263)
+
+
 def _down_update(
     s: EstimatorState, down_m: float, sigma_m: float, gate: float
 ) -> tuple[EstimatorState, bool]:

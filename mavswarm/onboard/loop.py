@@ -125,6 +125,7 @@ _MSG = {
         "SYSTEM_TIME",
         "LOCAL_POSITION_NED",
         "EXTENDED_SYS_STATE",
+        "SCALED_PRESSURE",
     )
 }
 
@@ -198,6 +199,13 @@ class VehicleLoop:
         self._pos_event = asyncio.Event()
         self._relative_alt_m = 0.0
         self._landed_state = mav.MAV_LANDED_STATE_UNDEFINED
+        # barometer: the ground reference (down + pressure altitude, averaged while on the
+        # known ground) and the newest height in the frame (down, vehicle time)
+        self._baro_ref_m = math.nan
+        self._baro_ref_n = 0
+        self._baro_down_m = math.nan
+        self._baro_t_s = -math.inf
+        self._baro_fused_t_s = -math.inf
         # estimation / planning
         self._est: est.EstimatorState | None = None
         self._gps_est: af.AxisState | None = None  # without range rows: the check
@@ -301,6 +309,8 @@ class VehicleLoop:
             self._est_cpu_s += time.thread_time() - c0
         elif mid == _MSG["EXTENDED_SYS_STATE"]:
             self._landed_state = msg.landed_state
+        elif mid == _MSG["SCALED_PRESSURE"]:
+            self._absorb_baro(msg)
         elif mid == _MSG["GLOBAL_POSITION_INT"]:
             self._relative_alt_m = msg.relative_alt / 1000.0
             self._last_pos_msg = msg
@@ -311,6 +321,47 @@ class VehicleLoop:
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
+
+    def _on_known_ground(self) -> bool:
+        """Disarmed and reporting itself on the ground, whose down coordinate is known."""
+        return (
+            self._ground_down_m is not None
+            and not self.v.armed
+            and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        )
+
+    def _absorb_baro(self, msg: Message) -> None:
+        """A SCALED_PRESSURE: on the known ground, into the reference; in the air, the height
+        it gives. The pressure altitude (ISA) differs from the true one by the weather, but
+        the difference stays nearly the same over a flight of minutes, so the change since
+        the ground is a height free of the GPS's vertical error."""
+        if not self.cfg.use_baro:
+            return
+        alt = est.pressure_altitude_m(float(msg.press_abs))
+        if not math.isfinite(alt):
+            return  # no pressure (0, NaN, a value outside the atmosphere)
+        if self._on_known_ground():
+            assert self._ground_down_m is not None
+            sample = self._ground_down_m + alt
+            self._baro_ref_n = min(self._baro_ref_n + 1, 10)  # the mean of the last ~10
+            if self._baro_ref_n == 1:
+                self._baro_ref_m = sample
+            else:
+                self._baro_ref_m += (sample - self._baro_ref_m) / self._baro_ref_n
+            self._baro_down_m = math.nan
+        elif math.isfinite(self._baro_ref_m):
+            self._baro_down_m = self._baro_ref_m - alt
+            self._baro_t_s = msg.time_boot_ms / 1000.0
+
+    def _baro_height(self, s: est.EstimatorState, t: float) -> float | None:
+        """The newest barometric down coordinate carried to time ``t`` with the estimate's
+        vertical velocity, if it is fresh and not yet fused; else None."""
+        age = t - self._baro_t_s
+        if not (math.isfinite(self._baro_down_m) and 0.0 <= age <= self.cfg.baro_max_age_s):
+            return None
+        if self._baro_t_s <= self._baro_fused_t_s:
+            return None
+        return self._baro_down_m + float(s.x[5]) * age
 
     async def _reader(self) -> None:
         assert self._queue is not None
@@ -527,6 +578,11 @@ class VehicleLoop:
             )
         with contextlib.suppress(ProtocolError):  # one control tick per position message
             await self.v.set_message_interval("GLOBAL_POSITION_INT", interval_s=cfg.planner.dt_s)
+        if cfg.use_baro and self._ground_down_m is not None:
+            try:
+                await self.v.set_message_interval("SCALED_PRESSURE", interval_s=cfg.planner.dt_s)
+            except ProtocolError as exc:  # _baro_reference says what follows
+                self._emit("warning", f"SCALED_PRESSURE not streamed ({exc})")
         items = await self._retry(self.v.download_mission)
         task = task_from_mission(
             items, home_alt_amsl_m=self._home[2], autopilot=self.v.autopilot, sysid=sysid
@@ -551,6 +607,24 @@ class VehicleLoop:
             f" autopilot {self.result.autopilot}, mode {mode}",
         )
 
+    async def _baro_reference(self) -> None:
+        """Before arming, wait (``baro_ground_wait_s`` at most) for the barometer's ground
+        reference: a few SCALED_PRESSURE samples on the known ground. Without them the
+        flight's heights come from the GPS alone, and the loop says so."""
+        cfg = self.cfg
+        if not (cfg.use_baro and self._ground_down_m is not None):
+            return
+        with contextlib.suppress(LoopError):
+            await self._wait_vehicle_s(
+                lambda: self._baro_ref_n >= 3, cfg.baro_ground_wait_s, "a ground pressure"
+            )
+        if self._baro_ref_n == 0:
+            self._emit(
+                "warning",
+                f"no barometer (SCALED_PRESSURE) on the ground in {cfg.baro_ground_wait_s:g} s:"
+                " heights from the GPS alone",
+            )
+
     async def _take_off(self) -> None:
         """Arm and take off to the cruise altitude. An autopilot flies its take-off holding its
         own GPS position, blind to the swarm: the drones spawn a few metres apart and each hold
@@ -565,6 +639,8 @@ class VehicleLoop:
         setpoints (a short AUTO.TAKEOFF ends the same way, NAV_MC_ALT_RAD)."""
         v, alt = self.v, self._takeoff_alt_m
         airborne = v.armed and self._relative_alt_m > 1.0
+        if not airborne:
+            await self._baro_reference()
         self._takeoff_sent_s = self.clock.now()
         low = self.cfg.takeover_early
         if v.autopilot == _PX4 and low and not airborne:
@@ -724,11 +800,7 @@ class VehicleLoop:
         v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
         vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
         ecfg = cfg.estimator
-        landed = (
-            self._ground_down_m is not None
-            and not self.v.armed
-            and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
-        )
+        landed = self._on_known_ground()
 
         def fuse(s: est.EstimatorState | None) -> est.EstimatorState:
             if s is None or t < s.t_s - 1.0:
@@ -743,12 +815,23 @@ class VehicleLoop:
             if landed:
                 assert self._ground_down_m is not None
                 s, _ = est.update_landed(s, self._ground_down_m, ecfg)
+            elif baro is not None:
+                s, ok = est.update_height(s, baro, ecfg)
+                if ok:
+                    self.result.baro_fused += 1
+                else:
+                    self.result.baro_rejected += 1
             return s
 
+        baro = None if landed or self._est is None else self._baro_height(self._est, t)
         self._est = fuse(self._est)
         if cfg.integrity_check and len(self.world.boxes_ned_m):
-            self._gps_est = self._fuse_gps(self._gps_est, t, raw, vel, (h_acc, v_acc, vel_acc))
+            self._gps_est = self._fuse_gps(
+                self._gps_est, t, raw, vel, (h_acc, v_acc, vel_acc), baro
+            )
             self._check_integrity()
+        if baro is not None:
+            self._baro_fused_t_s = self._baro_t_s
         self._raw, self._raw_vel = raw, vel
         self._raw_sigma = h_acc
 
@@ -759,10 +842,12 @@ class VehicleLoop:
         raw: FloatArray,
         vel: FloatArray,
         acc: tuple[float, float, float],
+        baro: float | None = None,
     ) -> af.AxisState:
         """The integrity check's GPS + velocity filter: ``fuse`` of :meth:`_estimate` without
         the range rows, per axis (:mod:`mavswarm.onboard.axis_filter`, the same math at a
-        fifth of the cost)."""
+        fifth of the cost). The barometric height ``baro`` goes in too: a restart of the
+        range-aided filter from this one keeps a height that is not the GPS's."""
         ecfg = self.cfg.estimator
         h_acc, v_acc, vel_acc = acc
         z, v = raw.tolist(), vel.tolist()
@@ -771,12 +856,11 @@ class VehicleLoop:
         s = af.predict(s, t, ecfg)
         s, _ = af.update_position(s, z, h_acc, v_acc, ecfg)
         s, _ = af.update_velocity(s, v, vel_acc, ecfg)
-        if (
-            self._ground_down_m is not None
-            and not self.v.armed
-            and self._landed_state == mav.MAV_LANDED_STATE_ON_GROUND
-        ):
+        if self._on_known_ground():
+            assert self._ground_down_m is not None
             s, _ = af.update_landed(s, self._ground_down_m, ecfg)
+        elif baro is not None:
+            s, _ = af.update_height(s, baro, ecfg)
         return s
 
     def _check_integrity(self) -> None:
@@ -1117,6 +1201,10 @@ class VehicleLoop:
         cfg = self.cfg
         if cfg.use_filter and self._est is not None:
             sigma_v = math.sqrt(max(float(self._est.P[2, 2]), 0.0))
+            if t - self._baro_fused_t_s < 1.0:
+                # the filter averages the barometer as white noise; its drift does not
+                # average out, so the height is no better than one reading
+                sigma_v = max(sigma_v, cfg.estimator.baro_sigma_m)
         else:
             h_acc = self._raw_sigma
             sigma_v = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc

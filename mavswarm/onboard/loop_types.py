@@ -111,6 +111,14 @@ class LoopConfig:
     blocked_reach_m: float = 1.5
     blocked_after_s: float = 3.0
     lost_drift_s: float = 3.0  # ArduCopter GUID_TIMEOUT's default (PX4 holds after 1 s)
+    # the barometer (SCALED_PRESSURE, asked for every planner.dt_s) as a height: its pressure
+    # altitude against the one it read on the ground before arming (the loop waits for it up
+    # to baro_ground_wait_s), where the ground's height is known (``ground_down_m``);
+    # VehicleLoop._absorb_baro. A sample older than
+    # baro_max_age_s when a position comes is not fused
+    use_baro: bool = True
+    baro_max_age_s: float = 0.3
+    baro_ground_wait_s: float = 2.0  # vehicle time, before arming, for the ground reference
     # a GPS + velocity filter beside the range-aided one checks it (see _check_integrity)
     integrity_check: bool = True
     integrity_reset_k: float = 3.0
@@ -153,6 +161,8 @@ class LoopConfig:
             "arrival_defer_sigma_frac",
             "land_handover_radius_m",
             "land_handover_wait_s",
+            "baro_max_age_s",
+            "baro_ground_wait_s",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LoopConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -209,6 +219,8 @@ class LoopResult:
     integrity_resets: int = 0  # the range-aided estimate restarted from the GPS one
     scans_ignored: int = 0  # OBSTACLE_DISTANCE without a usable layout (frame, increment)
     fix_restarts: int = 0  # the estimator restarted on a fix after max_rejections drops
+    baro_fused: int = 0  # barometric heights fused in the air
+    baro_rejected: int = 0  # ... and dropped by the gate
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0
     track_t_s: list[float] = field(default_factory=list)
@@ -250,6 +262,8 @@ class LoopResult:
             "stale_ticks": self.stale_ticks,
             "integrity_resets": self.integrity_resets,
             "fix_restarts": self.fix_restarts,
+            "baro_fused": self.baro_fused,
+            "baro_rejected": self.baro_rejected,
             "scans_ignored": self.scans_ignored,
             "mapped_blocked": self.mapped_blocked,
             "setpoints_sent": self.setpoints_sent,

@@ -672,3 +672,96 @@ def test_a_position_source_that_jumps_for_good_is_followed_after_the_gate_gives_
         north = float(loop._est.x[0])
         assert (north < 1.0) if k < n - 1 else (abs(north - 15.0) < 0.5), (k, north)
     assert loop.result.fix_restarts == 1
+
+
+def _baro_run(use_baro: bool) -> tuple[VehicleLoop, list[float]]:
+    """A loop on a fake vehicle that stands on its home (down 0) for 2 s, then climbs to
+    10 m and holds there 40 s. Its GPS altitude carries the stub's vertical error model
+    (Gauss-Markov, 2.25 m, tau 5 s), its vertical velocity 0.1 m/s of white noise, and its
+    barometer reads the weather's pressure (the ISA altitude 37 m above the home's) plus the
+    true climb. Returns the loop and its down errors in the hold."""
+    vehicle = SimpleNamespace(
+        sysid=1,
+        compid=1,
+        autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        armed=False,
+        conn=SimpleNamespace(node=SimpleNamespace(send=lambda *a, **k: None)),
+    )
+    loop = VehicleLoop(
+        vehicle,  # type: ignore[arg-type]
+        LocalBus(LocalHub(), "test", 1, lost_after_s=3.0),
+        cfg=LoopConfig(use_baro=use_baro),
+        frame=LocalFrame(HOME),
+        ground_down_m=0.0,
+    )
+    frame = LocalFrame(HOME)
+    loop._absorb(
+        mav.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 100, 100, 0, 0, 10, 0, 1500, 2250, 200, 0, 0)
+    )
+    rng = np.random.default_rng(7)
+    a = math.exp(-0.1 / 5.0)
+    bias = float(rng.normal(0.0, 2.25))
+    errs = []
+    t_ms, down, vd = 1000, 0.0, 0.0
+    for k in range(420):
+        t_ms += 100
+        if k == 0:
+            loop._absorb(mav.MAVLink_extended_sys_state_message(0, 1))  # ON_GROUND
+        elif k == 20:
+            vehicle.armed = True
+            loop._absorb(mav.MAVLink_extended_sys_state_message(0, 2))  # IN_AIR
+        vd = -1.0 if k >= 20 and down > -10.0 else 0.0
+        down += vd * 0.1
+        bias = a * bias + float(rng.normal(0.0, 2.25 * math.sqrt(1 - a * a)))
+        alt_isa = HOME.alt_m + 37.0 - down
+        press = 1013.25 * (1 - 2.25577e-5 * alt_isa) ** 5.25588
+        loop._absorb(mav.MAVLink_scaled_pressure_message(t_ms - 20, press, 0.0, 3500))
+        lat, lon, alt = (float(c) for c in frame.to_geodetic([0.0, 0.0, down + bias]))
+        loop._absorb(
+            mav.MAVLink_global_position_int_message(
+                t_ms,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round(alt * 1000),
+                round(-down * 1000),
+                0,
+                0,
+                round((vd + float(rng.normal(0.0, 0.1))) * 100),
+                0,
+            )
+        )
+        assert loop._est is not None
+        if k >= 120:
+            errs.append(float(loop._est.x[2]) - down)
+    return loop, errs
+
+
+def test_the_barometer_holds_the_height_the_gps_altitude_gets_wrong() -> None:
+    """Without the barometer the vertical estimate drifts with the GPS's vertical error once
+    the ground fix is behind; with it, the change of pressure altitude since the ground gives
+    the height, whatever the weather's offset."""
+    plain, e_plain = _baro_run(False)
+    baro, e_baro = _baro_run(True)
+    assert plain.result.baro_fused == 0
+    assert baro.result.baro_fused > 350  # one per position message in the air
+    assert baro.result.baro_rejected == 0
+    rms_plain = float(np.sqrt(np.mean(np.square(e_plain))))
+    rms_baro = float(np.sqrt(np.mean(np.square(e_baro))))
+    assert rms_baro < 0.3 * rms_plain, (rms_baro, rms_plain)
+    assert rms_baro < 0.15
+    # on the ground it only took the reference (37 m of weather offset included)
+    assert baro._baro_ref_m == pytest.approx(HOME.alt_m + 37.0, abs=0.01)
+
+
+def test_a_barometer_without_a_ground_reference_or_a_pressure_is_not_fused() -> None:
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])  # ground_down_m unknown
+    loop._absorb(mav.MAVLink_scaled_pressure_message(1000, 950.0, 0.0, 3500))
+    assert not math.isfinite(loop._baro_down_m)
+    loop._ground_down_m = 0.0
+    loop.v.armed = False  # type: ignore[misc]
+    loop._landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+    for bad in (0.0, math.nan, math.inf, 5000.0, -1.0):
+        loop._absorb(mav.MAVLink_scaled_pressure_message(1000, bad, 0.0, 3500))
+        assert not math.isfinite(loop._baro_ref_m)
+    loop._absorb(mav.MAVLink_scaled_pressure_message(1000, 950.0, 0.0, 3500))
+    assert math.isfinite(loop._baro_ref_m)
