@@ -166,6 +166,7 @@ def stub(
     speedup: float,
     noise: float,
     *,
+    baro_noise: float = 0.0,
     api: bool = False,
     seed: int = 1,
 ) -> Any:
@@ -196,6 +197,8 @@ def stub(
         str(seed),
         "--gps-noise-m",
         str(noise),
+        "--baro-noise-m",
+        str(baro_noise),
     ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -269,7 +272,13 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
     bound = lower_bound_s(doc, args.policy, planner.speed_m_s)
     load0 = os.getloadavg()[0]
     stub_w0 = time.monotonic()
-    with stub(doc, work, args.speedup, args.gps_noise_m) as (path, port, _, log_path, proc):
+    with stub(doc, work, args.speedup, args.gps_noise_m, baro_noise=args.baro_noise_m) as (
+        path,
+        port,
+        _,
+        log_path,
+        proc,
+    ):
         s = load_scenario(path)
         cpu0, w0 = time.process_time(), time.monotonic()
         rep = asyncio.run(
@@ -310,6 +319,8 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
                 "detours": r.detours,
                 "integrity_resets": r.integrity_resets,
                 "fix_restarts": r.fix_restarts,
+                "baro_fused": r.baro_fused,
+                "baro_rejected": r.baro_rejected,
                 "ticks": r.ticks,
                 "track_t_s": r.track_t_s,
                 "track_raw_ned_m": r.track_raw_ned_m,
@@ -364,6 +375,8 @@ def fly_once(n: int, variant: str, args: argparse.Namespace, work: Path) -> dict
         "load_avg_1min": [load0, os.getloadavg()[0]],
         "integrity_resets": sum(r.integrity_resets for r in rep.results),
         "fix_restarts": sum(r.fix_restarts for r in rep.results),
+        "baro_fused": sum(r.baro_fused for r in rep.results),
+        "baro_rejected": sum(r.baro_rejected for r in rep.results),
         "deadlock_turns": sum(r.deadlock_turns for r in rep.results),
         "detours": sum(r.detours for r in rep.results),
         "mapped_blocked": sum(r.mapped_blocked for r in rep.results),
@@ -425,6 +438,12 @@ def main() -> int:
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--gps-noise-m", type=float, default=1.5)
+    ap.add_argument(
+        "--baro-noise-m",
+        type=float,
+        default=0.3,
+        help="the stub's barometer error (m, Gauss-Markov over 30 s; 0: exact)",
+    )
     ap.add_argument("--policy", default="local-search")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout-s", type=float, default=300.0, help="wall limit per flight")

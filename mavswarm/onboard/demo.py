@@ -81,10 +81,13 @@ class StubLog:
 
 
 def pose_errors(log: StubLog, results: Sequence[LoopResult]) -> dict[str, float]:
-    """RMS horizontal error of the raw fix and of the filtered pose against the stub's truth,
-    at the loop's tick times (truth interpolated in the log's 10 Hz samples)."""
+    """RMS error of the raw fix and of the filtered pose against the stub's truth at the
+    loop's tick times (truth interpolated in the log's 10 Hz samples): horizontal
+    (``raw_rms_m``, ``filtered_rms_m``, their ``ratio``) and vertical (``*_down_rms_m``)."""
     raw_e: list[FloatArray] = []
     est_e: list[FloatArray] = []
+    raw_d: list[FloatArray] = []
+    est_d: list[FloatArray] = []
     for r in results:
         if not r.track_t_s:
             continue
@@ -95,15 +98,37 @@ def pose_errors(log: StubLog, results: Sequence[LoopResult]) -> dict[str, float]
         t = np.asarray(r.track_t_s)
         ok = (t >= log.t_s[0]) & (t <= log.t_s[-1])
         truth = np.column_stack(
-            [np.interp(t[ok], log.t_s, log.truth_ned_m[:, c, k]) for k in range(2)]
+            [np.interp(t[ok], log.t_s, log.truth_ned_m[:, c, k]) for k in range(3)]
         )
-        raw_e.append(np.linalg.norm(np.asarray(r.track_raw_ned_m)[ok, :2] - truth, axis=1))
-        est_e.append(np.linalg.norm(np.asarray(r.track_est_ned_m)[ok, :2] - truth, axis=1))
+        raw = np.asarray(r.track_raw_ned_m)[ok]
+        est = np.asarray(r.track_est_ned_m)[ok]
+        raw_e.append(np.linalg.norm(raw[:, :2] - truth[:, :2], axis=1))
+        est_e.append(np.linalg.norm(est[:, :2] - truth[:, :2], axis=1))
+        raw_d.append(raw[:, 2] - truth[:, 2])
+        est_d.append(est[:, 2] - truth[:, 2])
     if not raw_e:
-        return {"raw_rms_m": math.nan, "filtered_rms_m": math.nan, "ratio": math.nan}
-    raw = float(np.sqrt(np.mean(np.concatenate(raw_e) ** 2)))
-    fil = float(np.sqrt(np.mean(np.concatenate(est_e) ** 2)))
-    return {"raw_rms_m": raw, "filtered_rms_m": fil, "ratio": fil / raw if raw > 0 else math.nan}
+        return {
+            k: math.nan
+            for k in (
+                "raw_rms_m",
+                "filtered_rms_m",
+                "ratio",
+                "raw_down_rms_m",
+                "filtered_down_rms_m",
+            )
+        }
+
+    def rms(parts: list[FloatArray]) -> float:
+        return float(np.sqrt(np.mean(np.concatenate(parts) ** 2)))
+
+    raw_h, fil_h = rms(raw_e), rms(est_e)
+    return {
+        "raw_rms_m": raw_h,
+        "filtered_rms_m": fil_h,
+        "ratio": fil_h / raw_h if raw_h > 0 else math.nan,
+        "raw_down_rms_m": rms(raw_d),
+        "filtered_down_rms_m": rms(est_d),
+    }
 
 
 def stub_command(
@@ -174,6 +199,12 @@ def _demo_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--speedup", type=float, default=2.0, help="stub speed-up")
     ap.add_argument("--gps-noise-m", type=float, default=1.5)
+    ap.add_argument(
+        "--baro-noise-m",
+        type=float,
+        default=0.3,
+        help="the stub's barometer error (m, drifting over 30 s; 0: exact)",
+    )
     ap.add_argument("--policy", default="pointer")
     ap.add_argument("--bus", default="local")
     ap.add_argument("--seed", type=int, default=1, help="the stub's GPS seed")
@@ -249,12 +280,13 @@ def demo_main(argv: Sequence[str]) -> int:
         gcs_port=port,
         log_path=log_path,
         seed=args.seed,
-        extra=("--gps-noise-m", str(args.gps_noise_m)),
+        extra=("--gps-noise-m", str(args.gps_noise_m), "--baro-noise-m", str(args.baro_noise_m)),
     )
     print(
         f"[demo] scenario {s.name}: {len(s.vehicles)} drones "
         f"({', '.join(v.autopilot for v in s.vehicles)}), {len(s.pois)} PoI, "
-        f"{len(s.obstacles)} obstacles; GPS noise {args.gps_noise_m:g} m",
+        f"{len(s.obstacles)} obstacles; GPS noise {args.gps_noise_m:g} m, "
+        f"barometer {args.baro_noise_m:g} m",
         flush=True,
     )
     print(f"[demo] starting the SITL stub: python {' '.join(cmd[1:])}", flush=True)
@@ -322,7 +354,8 @@ def demo_main(argv: Sequence[str]) -> int:
     )
     print(
         f"[demo] pose error vs truth (RMS, horizontal): raw fix {errs['raw_rms_m']:.2f} m, "
-        f"filtered {errs['filtered_rms_m']:.2f} m (ratio {errs['ratio']:.2f})"
+        f"filtered {errs['filtered_rms_m']:.2f} m (ratio {errs['ratio']:.2f}); vertical: raw "
+        f"{errs['raw_down_rms_m']:.2f} m, filtered {errs['filtered_down_rms_m']:.2f} m"
     )
     print(
         f"[demo] {time.monotonic() - t0:.1f} s wall; results in {out}/ "
