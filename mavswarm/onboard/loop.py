@@ -804,7 +804,8 @@ class VehicleLoop:
 
         def fuse(s: est.EstimatorState | None) -> est.EstimatorState:
             if s is None or t < s.t_s - 1.0:
-                return est.init(t, raw, vel, ecfg)
+                # started with the accuracy the fixes report (the updates' bias sigma)
+                return est.init(t, raw, vel, ecfg, h_acc_m=h_acc, v_acc_m=v_acc)
             s = est.predict(s, t, ecfg)
             dropped = s.rejections
             s, ok = est.update_position(s, raw, h_acc, v_acc, ecfg)
@@ -852,7 +853,7 @@ class VehicleLoop:
         h_acc, v_acc, vel_acc = acc
         z, v = raw.tolist(), vel.tolist()
         if s is None or t < s.t_s - 1.0:
-            return af.init(t, z, v, ecfg)
+            return af.init(t, z, v, ecfg, h_acc_m=h_acc, v_acc_m=v_acc)
         s = af.predict(s, t, ecfg)
         s, _ = af.update_position(s, z, h_acc, v_acc, ecfg)
         s, _ = af.update_velocity(s, v, vel_acc, ecfg)

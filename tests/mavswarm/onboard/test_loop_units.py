@@ -16,11 +16,13 @@ import pytest
 
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.missions import build_mission
+from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard.bus import LocalBus, LocalHub, MappedMsg
 from mavswarm.onboard.fly import count_mapped
 from mavswarm.onboard.loop import LocalFrame, PreflightRefused, VehicleLoop, task_from_mission
 from mavswarm.onboard.loop_types import LoopConfig, LoopEvent, LoopState
 from mavswarm.onboard.messages import PoseMsg, StateMsg
+from mavswarm.onboard.planner import PlannerWorld
 from mavswarm.onboard.setpoints import (
     VELOCITY_ONLY_MASK,
     SetpointSender,
@@ -765,3 +767,26 @@ def test_a_barometer_without_a_ground_reference_or_a_pressure_is_not_fused() -> 
         assert not math.isfinite(loop._baro_ref_m)
     loop._absorb(mav.MAVLink_scaled_pressure_message(1000, 950.0, 0.0, 3500))
     assert math.isfinite(loop._baro_ref_m)
+
+
+def test_the_filter_starts_with_the_accuracy_the_receiver_reports() -> None:
+    """A receiver that reports 0.6 m (h_acc) and 0.9 m (v_acc): the filter's first
+    covariance carries those, not the defaults for a receiver that reports nothing."""
+    loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])
+    loop.cfg = replace(loop.cfg, use_filter=True, integrity_check=True)
+    box = np.array([[[20.0, 20.0, -20.0], [21.0, 21.0, 0.0]]])  # the integrity filter runs
+    loop.world = PlannerWorld(2, box, None, None, loop.cfg.planner)
+    loop._absorb(
+        mav.MAVLink_gps_raw_int_message(0, 3, 0, 0, 0, 100, 100, 0, 0, 10, 0, 600, 900, 200, 0, 0)
+    )
+    lat, lon, alt = (float(c) for c in LocalFrame(HOME).to_geodetic([0.0, 0.0, -10.0]))
+    loop._absorb(
+        mav.MAVLink_global_position_int_message(
+            1000, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 10_000, 0, 0, 0, 0
+        )
+    )
+    assert loop._est is not None
+    np.testing.assert_allclose(loop._est.bias_sigma_m, [0.6, 0.6, 0.9])
+    np.testing.assert_allclose(np.diag(loop._est.P)[6:9], [0.36, 0.36, 0.81])
+    assert loop._gps_est is not None
+    np.testing.assert_allclose(af.to_state(loop._gps_est).P, loop._est.P, atol=1e-12)
