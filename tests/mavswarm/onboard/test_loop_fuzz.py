@@ -49,6 +49,7 @@ def _loop(use_filter: bool, autopilot: int) -> VehicleLoop:
         bus,
         cfg=LoopConfig(use_filter=use_filter),
         frame=LocalFrame(HOME),
+        ground_down_m=0.0,
     )
     loop.world = pl.PlannerWorld.from_scenario(parse_scenario(json.loads(DEMO.read_text())))
     loop._task = [np.array([20.0, 20.0, -10.0]), np.array([5.0, 30.0, -10.0])]
@@ -82,7 +83,7 @@ class _Draw:
 
 def _message(d: _Draw, k: int, t_ms: int) -> Any:
     lat0, lon0 = round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7)
-    kind = int(d.rng.integers(0, 6)) if k >= 3 else 0
+    kind = int(d.rng.integers(0, 7)) if k >= 3 else 0
     if kind == 0:
         return mav.MAVLink_gps_raw_int_message(
             t_ms * 1000,
@@ -118,8 +119,13 @@ def _message(d: _Draw, k: int, t_ms: int) -> Any:
             angle_offset=d.float(0.0, 90.0),
             frame=int(d.rng.choice([12, 12, 0, 1, d.int(U8, 12)])),
         )
-    if kind == 3:
-        return mav.MAVLink_extended_sys_state_message(0, d.int(U8, 2))
+    if kind == 3:  # mostly in the air, on the ground while disarmed (the baro reference)
+        return mav.MAVLink_extended_sys_state_message(0, d.int(U8, 1 if k < 80 else 2))
+    if kind == 6:  # the barometer: on the home's ground (488 m) first, then 10 m above it
+        hpa = 955.98 if k < 80 else 954.84
+        return mav.MAVLink_scaled_pressure_message(
+            d.int(U32, t_ms - 20, 30), d.float(hpa, 0.01), d.float(0.0), d.int(I16, 3500)
+        )
     north_m = 10.0 + 0.02 * k  # the vehicle creeps north at 2 m/s
     return mav.MAVLink_global_position_int_message(
         t_ms,
@@ -149,6 +155,7 @@ def test_any_telemetry_leaves_the_loop_flying_on_finite_numbers(seed: int) -> No
         for k in range(300):
             step = 100 if rng.random() < 0.9 else draw.int(U32, 100)
             t_ms = int(np.clip(t_ms + step, *U32))
+            loop.v.armed = k >= 80  # type: ignore[misc]  # disarmed on the ground first
             msg = _message(draw, k, t_ms)
             loop._absorb(msg)
             e = loop._est
@@ -164,3 +171,4 @@ def test_any_telemetry_leaves_the_loop_flying_on_finite_numbers(seed: int) -> No
                     assert float(np.linalg.norm(v)) <= limit, (k, v)
     assert ticks > 20  # the planner ran
     assert not loop.sender.stopped
+    assert math.isfinite(loop._baro_ref_m)  # the barometer's path was taken
