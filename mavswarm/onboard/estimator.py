@@ -7,11 +7,12 @@ Control* vol. 1 (1979), sec. 4.9: a first-order Gauss-Markov process as a shapin
 (the "coloured measurement noise as an augmented state" construction). The predict step is
 filterpy's functional ``filterpy.kalman.predict`` on ``(x, P)`` with the cached fixed ``F``
 and ``Q``, written out as its two products (``F x``, ``F P F^T + Q``: the same result to the
-bit, tested against filterpy, without its generic argument handling); the range and landed
-updates are filterpy's ``filterpy.kalman.update``. The
+bit, tested against filterpy, without its generic argument handling); the range updates
+are filterpy's ``filterpy.kalman.update``. The
 position and velocity updates, which run on every tick, are the same Kalman update in closed
 form for their selection ``H`` (slices instead of products, a 3x3 adjugate instead of
-``inv``): they equal filterpy's ``update`` (Joseph form) to ~1e-12, which the tests check on
+``inv``), and so are the landed and barometric rows on the down coordinate (a scalar
+``S``): they equal filterpy's ``update`` (Joseph form) to ~1e-12, which the tests check on
 random inputs against :func:`_gated_update` (the gate + filterpy); filterpy's generic path
 costs several times more in numpy call overhead at this size
 (``docs/onboard-performance.md``).
@@ -448,10 +449,6 @@ def update_velocity(
     return EstimatorState(out.t_s, out.x, out.P, out.bias_sigma_m, s.rejections), ok
 
 
-_H_DOWN = np.zeros((1, 9))
-_H_DOWN[0, 2] = 1.0
-
-
 def update_landed(
     s: EstimatorState, ground_down_m: float, cfg: EstimatorConfig
 ) -> tuple[EstimatorState, bool]:
@@ -491,17 +488,17 @@ def pressure_altitude_m(press_hpa: float) -> float:
 def _down_update(
     s: EstimatorState, down_m: float, sigma_m: float, gate: float
 ) -> tuple[EstimatorState, bool]:
-    z = np.array([down_m])
-    R = np.array([[sigma_m**2]])
-    y = float(z[0] - s.x[2])
-    S = float(s.P[2, 2] + R[0, 0])
-    if y * y / S > gate:
+    """The 1-row update on the down coordinate (``H = e_2``) in closed form: ``S`` is a
+    scalar, ``K = P[:, 2] / S``, ``P - K S K^T`` (equal to filterpy's Joseph-form ``update``
+    for the optimal gain, tested); it runs on every position message in the air."""
+    p2 = s.P[:, 2]
+    S = float(p2[2]) + sigma_m * sigma_m
+    y = down_m - float(s.x[2])
+    if not (S > 0 and y * y / S <= gate):
         return EstimatorState(s.t_s, s.x, s.P, s.bias_sigma_m, s.rejections), False
-    x, P = kf_update(s.x, s.P, z, R, _H_DOWN)
-    P = np.asarray(P)
-    return EstimatorState(
-        s.t_s, np.asarray(x).reshape(-1), 0.5 * (P + P.T), s.bias_sigma_m, s.rejections
-    ), True
+    K = p2 / S
+    P = s.P - np.multiply.outer(K, p2)
+    return EstimatorState(s.t_s, s.x + K * y, 0.5 * (P + P.T), s.bias_sigma_m, s.rejections), True
 
 
 class ScanLayout(NamedTuple):

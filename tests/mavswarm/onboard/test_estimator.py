@@ -348,6 +348,40 @@ def test_closed_form_update_equals_filterpy_on_random_inputs(which: str) -> None
     assert rejected > 20
 
 
+def test_down_updates_equal_filterpy_on_random_inputs() -> None:
+    """The landed and barometric rows (closed form, ``H = e_2``) against the gate and
+    filterpy's ``update`` in Joseph form."""
+    cfg = est.EstimatorConfig()
+    rng = np.random.default_rng(6)
+    H = np.zeros((1, 9))
+    H[0, 2] = 1.0
+    accepted = rejected = 0
+    for k in range(300):
+        s = _random_state(rng)
+        z = float(s.x[2] + rng.normal(0.0, rng.choice([0.1, 1.0, 10.0])))
+        baro = k % 2 == 0
+        sigma, gate = (
+            (cfg.baro_sigma_m, cfg.range_gate_chi2) if baro else (cfg.landed_sigma_m, cfg.gate_chi2)
+        )
+        S = float(s.P[2, 2]) + sigma**2
+        ok_ref = (z - float(s.x[2])) ** 2 / S <= gate
+        fast, ok = est.update_height(s, z, cfg) if baro else est.update_landed(s, z, cfg)
+        assert ok == ok_ref
+        if ok:
+            x_ref, P_ref = kf_update(s.x, s.P, np.array([z]), np.array([[sigma**2]]), H)
+        else:
+            x_ref, P_ref = s.x, s.P
+        scale = float(np.abs(s.P).max())
+        np.testing.assert_allclose(fast.x, x_ref, rtol=0, atol=1e-9 * max(1.0, scale))
+        np.testing.assert_allclose(fast.P, P_ref, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_array_equal(fast.P, fast.P.T)
+        assert fast.rejections == s.rejections
+        accepted += ok
+        rejected += not ok
+    assert accepted > 50
+    assert rejected > 20
+
+
 def test_fast_filter_run_equals_the_filterpy_run(monkeypatch: pytest.MonkeyPatch) -> None:
     """A whole noisy run (predict, position, velocity, landed, ranges) through the public
     functions, with the closed-form updates and with filterpy's update everywhere."""
