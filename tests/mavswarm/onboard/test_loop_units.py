@@ -676,12 +676,13 @@ def test_a_position_source_that_jumps_for_good_is_followed_after_the_gate_gives_
     assert loop.result.fix_restarts == 1
 
 
-def _baro_run(use_baro: bool) -> tuple[VehicleLoop, list[float]]:
+def _baro_run(use_baro: bool, baro_until_k: int = 10**9) -> tuple[VehicleLoop, list[float]]:
     """A loop on a fake vehicle that stands on its home (down 0) for 2 s, then climbs to
     10 m and holds there 40 s. Its GPS altitude carries the stub's vertical error model
     (Gauss-Markov, 2.25 m, tau 5 s), its vertical velocity 0.1 m/s of white noise, and its
     barometer reads the weather's pressure (the ISA altitude 37 m above the home's) plus the
-    true climb. Returns the loop and its down errors in the hold."""
+    true climb, until message ``baro_until_k`` (a barometer that fails). Returns the loop
+    and its down errors in the hold."""
     vehicle = SimpleNamespace(
         sysid=1,
         compid=1,
@@ -717,7 +718,8 @@ def _baro_run(use_baro: bool) -> tuple[VehicleLoop, list[float]]:
         bias = a * bias + float(rng.normal(0.0, 2.25 * math.sqrt(1 - a * a)))
         alt_isa = HOME.alt_m + 37.0 - down
         press = 1013.25 * (1 - 2.25577e-5 * alt_isa) ** 5.25588
-        loop._absorb(mav.MAVLink_scaled_pressure_message(t_ms - 20, press, 0.0, 3500))
+        if k < baro_until_k:
+            loop._absorb(mav.MAVLink_scaled_pressure_message(t_ms - 20, press, 0.0, 3500))
         lat, lon, alt = (float(c) for c in frame.to_geodetic([0.0, 0.0, down + bias]))
         loop._absorb(
             mav.MAVLink_global_position_int_message(
@@ -753,6 +755,17 @@ def test_the_barometer_holds_the_height_the_gps_altitude_gets_wrong() -> None:
     assert rms_baro < 0.15
     # on the ground it only took the reference (37 m of weather offset included)
     assert baro._baro_ref_m == pytest.approx(HOME.alt_m + 37.0, abs=0.01)
+
+
+def test_a_barometer_that_stops_in_flight_leaves_the_gps_height() -> None:
+    """SCALED_PRESSURE stops (a failed sensor): the last sample is not fused again, the
+    vertical sigma grows back from the barometer's, and the loop flies on."""
+    loop, errs = _baro_run(True, baro_until_k=250)
+    assert 200 < loop.result.baro_fused <= 230  # in the air from message 20 to 249
+    assert loop._est is not None
+    sigma_v = math.sqrt(float(loop._est.P[2, 2]))
+    assert sigma_v > loop.cfg.estimator.baro_sigma_m
+    assert all(math.isfinite(e) for e in errs)
 
 
 def test_a_barometer_without_a_ground_reference_or_a_pressure_is_not_fused() -> None:
