@@ -4,6 +4,7 @@ its gate drops an outlier, and its covariance is consistent (NEES)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -252,25 +253,44 @@ def test_scan_layout_follows_common_xml() -> None:
     assert est.scan_layout(5, 0.0, 0.0, 8) is None  # MAV_FRAME_BODY_NED
 
 
+def _down_errors(
+    tr: Track,
+    cfg: est.EstimatorConfig,
+    extra: Callable[[int, est.EstimatorState], est.EstimatorState] | None = None,
+) -> tuple[list[float], est.EstimatorState]:
+    """The GPS + velocity filter over ``tr``, with ``extra(k, s)`` after each step's
+    updates; its down errors against the truth from step 1 on, and the last state."""
+    s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
+    e = []
+    for k in range(1, len(tr.t_s)):
+        s = est.predict(s, tr.t_s[k], cfg)
+        s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
+        s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
+        if extra is not None:
+            s = extra(k, s)
+        e.append(float(est.position_ned_m(s)[2] - tr.truth[k, 2]))
+    return e, s
+
+
+def _rms(e: list[float]) -> float:
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
 def test_landed_at_home_fixes_the_height_and_it_carries_into_the_flight() -> None:
     cfg = est.EstimatorConfig()
     tr = synthetic(11, 40.0)
     tr.truth[:, 2] -= tr.truth[0, 2]  # the ground is at down = 0
     ground_k = 30  # the first 3 s: the true height is known (as on the ground at home)
-    errs = {}
-    for landed in (False, True):
-        s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
-        e = []
-        for k in range(1, len(tr.t_s)):
-            s = est.predict(s, tr.t_s[k], cfg)
-            s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
-            s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
-            if landed and k < ground_k:
-                s, ok = est.update_landed(s, float(tr.truth[k, 2]), cfg)
-                assert ok
-            e.append(est.position_ned_m(s)[2] - tr.truth[k, 2])
-        errs[landed] = float(np.sqrt(np.mean(np.square(e[ground_k:]))))
-    assert errs[True] < 0.5 * errs[False]
+
+    def on_ground(k: int, s: est.EstimatorState) -> est.EstimatorState:
+        if k < ground_k:
+            s, ok = est.update_landed(s, float(tr.truth[k, 2]), cfg)
+            assert ok
+        return s
+
+    plain, _ = _down_errors(tr, cfg)
+    landed, s = _down_errors(tr, cfg, on_ground)
+    assert _rms(landed[ground_k:]) < 0.5 * _rms(plain[ground_k:])
     # a vehicle that is not on the ground it is said to be on is refused
     s, ok = est.update_landed(s, float(s.x[2]) + 50.0, cfg)
     assert not ok
@@ -282,20 +302,15 @@ def test_a_barometric_height_holds_the_vertical_error_down_in_flight() -> None:
     with a few decimetres of noise keeps it well below that."""
     cfg = est.EstimatorConfig()
     rng = np.random.default_rng(5)
-    errs = {}
-    for baro in (False, True):
-        tr = synthetic(12, 60.0)
-        s = est.init(0.0, tr.fix[0], tr.vel[0], cfg, h_acc_m=SIGMA_H, v_acc_m=SIGMA_V)
-        e = []
-        for k in range(1, len(tr.t_s)):
-            s = est.predict(s, tr.t_s[k], cfg)
-            s, _ = est.update_position(s, tr.fix[k], SIGMA_H, SIGMA_V, cfg)
-            s, _ = est.update_velocity(s, tr.vel[k], 0.1, cfg)
-            if baro:
-                z = float(tr.truth[k, 2] + rng.normal(0.0, cfg.baro_sigma_m))
-                s, ok = est.update_height(s, z, cfg)
-            e.append(est.position_ned_m(s)[2] - tr.truth[k, 2])
-        errs[baro] = float(np.sqrt(np.mean(np.square(e[50:]))))
+    tr = synthetic(12, 60.0)
+
+    def baro(k: int, s: est.EstimatorState) -> est.EstimatorState:
+        s, _ = est.update_height(s, float(tr.truth[k, 2] + rng.normal(0.0, cfg.baro_sigma_m)), cfg)
+        return s
+
+    plain, _ = _down_errors(tr, cfg)
+    fused, s = _down_errors(tr, cfg, baro)
+    errs = {False: _rms(plain[50:]), True: _rms(fused[50:])}
     assert errs[True] < 0.4 * errs[False], errs
     assert errs[True] < 0.2  # the barometer's noise, averaged
     assert math.sqrt(float(s.P[2, 2])) < cfg.baro_sigma_m
