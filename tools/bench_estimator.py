@@ -8,11 +8,13 @@
    steering on the reported position (as a drone without a better estimate would), driven by
    telemetry time.
 3. Records LOCAL_POSITION_NED (position and velocity, time_boot_ms), GPS_RAW_INT (h_acc,
-   v_acc, vel_acc), ATTITUDE (yaw), OBSTACLE_DISTANCE, EXTENDED_SYS_STATE (landed) and
-   HOME_POSITION of every vehicle, then feeds them through ``mavswarm.onboard.estimator``
-   offline in arrival order (the filter is causal, so this is what the loop computes online):
+   v_acc, vel_acc), ATTITUDE (yaw), OBSTACLE_DISTANCE, EXTENDED_SYS_STATE (landed),
+   HOME_POSITION and SCALED_PRESSURE of every vehicle, then feeds them through
+   ``mavswarm.onboard.estimator`` offline in arrival order (the filter is causal, so this is
+   what the loop computes online):
    GPS + velocity only; + "landed at home" before take-off; + the range scans against the
-   known pillars; + both; and through a white-noise constant-velocity Kalman filter (no bias
+   known pillars; + both; + landed and the barometer (SCALED_PRESSURE, ``--baro-noise-m``);
+   + all three; and through a white-noise constant-velocity Kalman filter (no bias
    state) as the baseline.
 4. Reads the truth from the stub's log (``sim.log.read_log``; its ``t_s`` is the same
    simulated clock as time_boot_ms, checked: the log's reported position must match the
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import signal
 import socket
@@ -44,6 +47,7 @@ from filterpy.kalman import update as kf_update
 
 from mavswarm.mavlink.client import VehicleHandle, connect
 from mavswarm.mavlink.dialect import mavlink as mav
+from mavswarm.mavlink.errors import ProtocolError
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.demo import stub_command
@@ -88,12 +92,16 @@ async def _fly_one(
         "OBSTACLE_DISTANCE",
         "EXTENDED_SYS_STATE",
         "HOME_POSITION",
+        "SCALED_PRESSURE",
         maxsize=10000,
     )
+    with contextlib.suppress(ProtocolError):  # the barometer at the position rate
+        await h.set_message_interval("SCALED_PRESSURE", interval_s=0.1)
     last_t = 0.0
     yaw = float("nan")
     landed = 0.0  # MAV_LANDED_STATE_ON_GROUND seen last
     home_down = float("nan")  # HOME_POSITION.z, the ground the vehicle took off from
+    baro_alt = baro_t = float("nan")  # the newest pressure altitude (m, ISA) and its time
     cmd: list[float] | None = None  # the latest velocity command; None = not streaming
     lag = lags.setdefault(sysid, [0.0])  # how far this consumer fell behind (s, vehicle time)
 
@@ -104,7 +112,7 @@ async def _fly_one(
             await asyncio.sleep(0.05 / speedup)
 
     async def record_until(pred: Any) -> None:
-        nonlocal last_t, yaw, landed, home_down
+        nonlocal last_t, yaw, landed, home_down, baro_alt, baro_t
         async for m in tel:
             await asyncio.sleep(0)  # a queue with a backlog never yields: let the sender run
             kind = m.get_type()
@@ -119,6 +127,10 @@ async def _fly_one(
                 continue
             if kind == "HOME_POSITION":
                 home_down = float(m.z)
+                continue
+            if kind == "SCALED_PRESSURE":
+                baro_alt = est.pressure_altitude_m(float(m.press_abs))
+                baro_t = m.time_boot_ms / 1000.0
                 continue
             if kind == "OBSTACLE_DISTANCE":
                 rng_m, bear = est.ranges_from_obstacle_distance(
@@ -136,7 +148,8 @@ async def _fly_one(
             if newest is not None:
                 lag[0] = max(lag[0], newest.time_boot_s - last_t)
             acc = gps.get(sysid, (float("nan"),) * 3)
-            rows.append([sysid, last_t, m.x, m.y, m.z, m.vx, m.vy, m.vz, *acc, landed, home_down])
+            kin = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+            rows.append([sysid, last_t, *kin, *acc, landed, home_down, baro_alt, baro_t])
             if pred(m):
                 return
 
@@ -215,7 +228,13 @@ async def fly(
         gcs_port=port,
         log_path=log_path,
         seed=args.seed,
-        extra=("--gps-noise-m", str(args.gps_noise_m), "--quiet"),
+        extra=(
+            "--gps-noise-m",
+            str(args.gps_noise_m),
+            "--baro-noise-m",
+            str(args.baro_noise_m),
+            "--quiet",
+        ),
     )
     scen.write_text(
         json.dumps(
@@ -288,17 +307,22 @@ def run_filter(
     boxes_ned_m: FloatArray | None = None,
     *,
     landed: bool = False,
+    baro: bool = False,
 ) -> tuple[FloatArray, FloatArray, float, int, int]:
     """(filtered position at each fix, sigmas, mean CPU seconds per fix cycle, gate drops,
     range returns fused) for one vehicle; ``scans`` rows are (sysid, t, 72 ranges,
     72 bearings), fused in time order with the fixes when given; with ``landed``, fixes taken
     while the vehicle reported ON_GROUND before its first take-off also fuse "down = home's
-    down" (``est.update_landed``)."""
+    down" (``est.update_landed``); with ``baro``, the barometer as the loop fuses it
+    (``VehicleLoop._absorb_baro``): its pressure altitude averaged on that ground as the
+    reference, then ``reference - altitude`` as a height in the air (``est.update_height``),
+    each sample once, carried to the fix's time, none older than 0.3 s."""
     on_ground = took_off = False
     out = np.zeros((len(rows), 3))
     sig = np.zeros(len(rows))
     s: est.EstimatorState | None = None
     drops = fused = 0
+    ref, ref_n, baro_used_t = float("nan"), 0, -np.inf
     events = [(float(r[1]), 0, k) for k, r in enumerate(rows)]
     if scans is not None and boxes_ned_m is not None:
         events += [(float(sc[1]), 1, k) for k, sc in enumerate(scans)]
@@ -326,8 +350,18 @@ def run_filter(
             on_ground = True  # reported ON_GROUND (nothing is known before the first report)
         elif on_ground:
             took_off = True
-        if landed and on_ground and not took_off and np.isfinite(r[12]):
+        ground = on_ground and not took_off and np.isfinite(r[12])
+        if landed and ground:
             s, _ = est.update_landed(s, float(r[12]), cfg)
+        if baro and np.isfinite(r[13]):
+            if ground:
+                ref_n = min(ref_n + 1, 10)
+                sample = float(r[12]) + float(r[13])
+                ref = sample if ref_n == 1 else ref + (sample - ref) / ref_n
+            elif np.isfinite(ref) and 0.0 <= t - r[14] <= 0.3 and r[14] > baro_used_t:
+                z = ref - float(r[13]) + float(s.x[5]) * (t - float(r[14]))
+                s, _ = est.update_height(s, z, cfg)
+                baro_used_t = float(r[14])
         out[k] = est.position_ned_m(s)
         sig[k] = est.position_sigma_m(s)
         cpu += time.process_time() - c0
@@ -378,7 +412,16 @@ def stats(err: FloatArray) -> dict[str, float]:
     }
 
 
-VARIANTS = ("raw", "white_kf", "filtered", "filtered_landed", "filtered_ranges", "filtered_all")
+VARIANTS = (
+    "raw",
+    "white_kf",
+    "filtered",
+    "filtered_landed",
+    "filtered_ranges",
+    "filtered_all",
+    "filtered_landed_baro",
+    "filtered_all_baro",
+)
 FILTERS = VARIANTS[1:]
 LABELS = {
     "raw": "raw",
@@ -387,6 +430,8 @@ LABELS = {
     "filtered_landed": "+landed",
     "filtered_ranges": "+ranges",
     "filtered_all": "+both",
+    "filtered_landed_baro": "+l+baro",
+    "filtered_all_baro": "+all+baro",
 }
 
 
@@ -413,6 +458,8 @@ def evaluate(
         r = r[np.isfinite(r[:, 8])]
         if r.shape[1] < 13:  # telemetry recorded before the landed/home columns
             r = np.hstack([r, np.zeros((len(r), 1)), np.full((len(r), 1), np.nan)])
+        if r.shape[1] < 15:  # ... before the barometer's (the baro rows then equal the others)
+            r = np.hstack([r, np.full((len(r), 15 - r.shape[1]), np.nan)])
         sc = scans[scans[:, 0] == sysid] if len(scans) else np.zeros((0, 146))
         col = log.column(sysid)
         truth = np.stack(
@@ -431,6 +478,8 @@ def evaluate(
         filt_l, _, _, _, _ = run_filter(r, cfg, landed=True)
         filt_r, sig_r, cyc_r, drops_r, fused = run_filter(r, cfg, sc, boxes)
         filt_a, _, _, _, _ = run_filter(r, cfg, sc, boxes, landed=True)
+        filt_lb, _, _, _, _ = run_filter(r, cfg, landed=True, baro=True)
+        filt_ab, _, _, _, _ = run_filter(r, cfg, sc, boxes, landed=True, baro=True)
         white = run_white_kf(r, cfg)
         res["cycle_us"].append(cyc * 1e6)
         res["cycle_ranges_us"].append(cyc_r * 1e6)
@@ -460,6 +509,8 @@ def evaluate(
                 "filtered_landed": filt_l[mk] - truth[mk],
                 "filtered_ranges": filt_r[mk] - truth[mk],
                 "filtered_all": filt_a[mk] - truth[mk],
+                "filtered_landed_baro": filt_lb[mk] - truth[mk],
+                "filtered_all_baro": filt_ab[mk] - truth[mk],
             }
             per[ph] = {k: stats(v) for k, v in e.items()}
             for v in FILTERS:
@@ -557,7 +608,8 @@ def print_table(res: dict[str, Any]) -> None:
             f"ratio {a['ratio_h_rms_m_filtered']:.3f} (GPS+vel), "
             f"{a['ratio_h_rms_m_filtered_ranges']:.3f} (+ranges); 3D-RMS ratio "
             f"{a['ratio_d3_rms_m_filtered']:.3f} / {a['ratio_d3_rms_m_filtered_landed']:.3f}"
-            f" (+landed) / {a['ratio_d3_rms_m_filtered_all']:.3f} (+both); gate drops "
+            f" (+landed) / {a['ratio_d3_rms_m_filtered_all']:.3f} (+both) / "
+            f"{a['ratio_d3_rms_m_filtered_all_baro']:.3f} (+both+baro); gate drops "
             f"{per['gate_drops']}, range returns fused {per['range_returns_fused']}; "
             f"farthest from the centre {per['max_truth_offset_m']:.1f} m (lanes end at 30 m), "
             f"telemetry consumer lag up to {per['max_consumer_lag_s']:.2f} s"
@@ -568,6 +620,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--gps-noise-m", type=float, default=1.5)
+    ap.add_argument(
+        "--baro-noise-m",
+        type=float,
+        default=0.3,
+        help="the stub's barometer error (m, Gauss-Markov over 30 s; 0: exact)",
+    )
     ap.add_argument("--flight-s", type=float, default=150.0, help="simulated seconds of flight")
     ap.add_argument(
         "--speedup",
@@ -607,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
     res = evaluate(rows, scans, phases, log_path, cfg)
     res["config"] = {
         "gps_noise_m": args.gps_noise_m,
+        "baro_noise_m": args.baro_noise_m,
         "flight_s": args.flight_s,
         "speed_m_s": args.speed_m_s,
         "seed": args.seed,
