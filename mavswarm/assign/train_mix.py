@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from mavswarm.assign import classical
 from mavswarm.assign.families import (
@@ -94,6 +95,10 @@ class MixConfig:
     min_batch: int = 8  # instances per update at least
     augment: int = 8
     samples: int = 1
+    # POMO's multiple starts: every symmetric copy decoded from this many different first PoI
+    # (drawn among those the priority rule allows; fewer when an instance allows fewer), the
+    # first choice trained by its exact expectation over them (see first_step_loss); 0: off
+    pomo_starts: int = 0
     lr: float = 3e-4
     lr_final_fraction: float = 0.1
     clip_grad: float = 1.0
@@ -116,11 +121,33 @@ class MixConfig:
             raise ValueError(f"policy must be one of {sorted(NETWORKS)}, got {self.policy!r}")
         if not 1 <= self.augment <= 8 or self.samples < 1 or self.min_batch < 1:
             raise ValueError("augment must be 1..8, samples and min_batch >= 1")
+        if self.pomo_starts < 0 or (self.pomo_starts and self.samples != 1):
+            raise ValueError("pomo_starts must be >= 0, and with it samples must be 1")
         if self.tokens < 1 or not 0 <= self.curriculum <= 1:
             raise ValueError("tokens must be >= 1 and curriculum within 0..1")
 
     def instances_per_update(self, n_pois: int) -> int:
-        return max(self.min_batch, self.tokens // (self.augment * self.samples * n_pois))
+        rollouts = self.augment * max(self.samples, self.pomo_starts)
+        return max(self.min_batch, self.tokens // (rollouts * n_pois))
+
+
+def pomo_firsts(high: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """(B, k') distinct first PoI per instance among those the priority rule allows (the high
+    ones; any when there is none), ``k' = min(k, the fewest any instance allows)``."""
+    allowed = np.where(high.any(axis=1, keepdims=True), high, True)
+    k = max(1, min(k, int(allowed.sum(axis=1).min())))
+    keys = np.where(allowed, rng.random(allowed.shape), np.inf)
+    return np.argsort(keys, axis=1, kind="stable")[:, :k]
+
+
+def first_step_loss(logp_first: Tensor, adv: Tensor, k: int) -> Tensor:
+    """The first choice's part of the REINFORCE loss when it was forced to ``k`` candidates
+    per decoding (consecutive rows): ``sum_j pi_j (c_j - mean c)``, whose gradient is the
+    exact expectation of the first step's policy gradient over the candidates (the whole of
+    it when they are every allowed PoI), averaged over the decodings."""
+    pi = logp_first.exp().reshape(-1, k)
+    a = adv.reshape(-1, k)
+    return (pi * (a - a.mean(dim=1, keepdim=True))).sum(dim=1).mean()
 
 
 @dataclass
@@ -249,7 +276,6 @@ def train_mixture(
     loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
     sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
     spec = cfg.mixture
-    group = cfg.augment * cfg.samples
     loop.start()
     for frac in loop:
         n_cap = None
@@ -260,12 +286,21 @@ def train_mixture(
         count = cfg.instances_per_update(draw.n_pois)
         pois, high, starts = draw_arrays(draw, count, rng, spec.side_m)
         batch = augmented_batch(pois, high, starts, cfg.augment)
-        dec = rollout(policy, batch, greedy=False, samples=cfg.samples)
+        first = None
+        per_copy = cfg.samples
+        if cfg.pomo_starts:
+            firsts = pomo_firsts(high, cfg.pomo_starts, rng)  # (count, k)
+            per_copy = firsts.shape[1]
+            first = torch.as_tensor(np.repeat(firsts, cfg.augment, axis=0).reshape(-1))
+        group = cfg.augment * per_copy
+        dec = rollout(policy, batch, greedy=False, samples=per_copy, first=first)
         cost = mixture_costs(
             draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
         )
         adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
         loss = (adv * dec.logp).mean()
+        if dec.logp_first is not None:
+            loss = loss + first_step_loss(dec.logp_first, adv, per_copy)
         elapsed, val = loop.step(loss, count)
         kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
         kind = "grid" if kind.startswith("grid") else kind
@@ -319,6 +354,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tokens", type=int, default=MixConfig.tokens)
     ap.add_argument("--augment", type=int, default=8)
     ap.add_argument("--samples", type=int, default=1)
+    ap.add_argument(
+        "--pomo-starts",
+        type=int,
+        default=0,
+        help="decode each copy from this many first PoI (POMO's multiple starts; 0: off)",
+    )
     ap.add_argument("--lr", type=float, default=MixConfig.lr)
     ap.add_argument("--curriculum", type=float, default=MixConfig.curriculum)
     ap.add_argument("--p-paper", type=float, default=MixtureSpec.p_paper, help="5 x 5 share")
@@ -338,6 +379,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             tokens=args.tokens,
             augment=args.augment,
             samples=args.samples,
+            pomo_starts=args.pomo_starts,
             lr=args.lr,
             curriculum=args.curriculum,
             mixture=MixtureSpec(p_paper=args.p_paper),

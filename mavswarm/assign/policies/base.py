@@ -174,7 +174,8 @@ def _mask(visited: Tensor, high: Tensor, priority: bool) -> Tensor:
 @dataclass(frozen=True)
 class Decoded:
     orders: Tensor  # (B', N) int64
-    logp: Tensor  # (B',) sum of log-probabilities of the chosen PoI
+    logp: Tensor  # (B',) sum of log-probabilities of the chosen PoI (a forced first one: not)
+    logp_first: Tensor | None = None  # (B',) with ``first``: the forced first choice's
 
 
 def rollout(
@@ -186,8 +187,14 @@ def rollout(
     priority_mask: bool = True,
     enc: TensorDict | None = None,
     generator: torch.Generator | None = None,
+    first: Tensor | None = None,
 ) -> Decoded:
-    """Greedy or sampled decoding; with ``samples = K`` row ``b * K + k`` is sample k of b."""
+    """Greedy or sampled decoding; with ``samples = K`` row ``b * K + k`` is sample k of b.
+
+    ``first`` ((B',) PoI indices, after the repetition): the first choice of each row is
+    forced (POMO's multiple starts, Kwon et al. 2020); its log-probability under the policy
+    is returned apart (``Decoded.logp_first``) and left out of ``logp``. A forced choice the
+    mask forbids (a low PoI while a high one is left) raises ValueError."""
     if enc is None:
         enc = policy.encode(batch)
     high = batch.high
@@ -201,10 +208,21 @@ def rollout(
     rows = torch.arange(b)
     orders = []
     logp = torch.zeros(b)
-    for _ in range(n):
+    logp_first = None
+    for step in range(n):
         logits, state = policy.step(enc, state, last)
         logits = logits.masked_fill(_mask(visited, high, priority_mask), float("-inf"))
         lp = torch.log_softmax(logits, dim=-1)
+        if step == 0 and first is not None:
+            choice = first.to(torch.long)
+            logp_first = lp.gather(1, choice[:, None]).squeeze(1)
+            if not bool(torch.isfinite(logp_first).all()):
+                raise ValueError("a forced first PoI is one the priority mask forbids")
+            visited = visited.clone()
+            visited[rows, choice] = True
+            orders.append(choice)
+            last = choice
+            continue
         if greedy:
             choice = lp.argmax(dim=-1)
         else:
@@ -214,7 +232,7 @@ def rollout(
         visited[rows, choice] = True
         orders.append(choice)
         last = choice
-    return Decoded(torch.stack(orders, 1), logp)
+    return Decoded(torch.stack(orders, 1), logp, logp_first)
 
 
 def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool = True) -> Tensor:

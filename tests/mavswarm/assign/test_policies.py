@@ -71,6 +71,36 @@ def test_log_probabilities_are_finite_and_gradients_flow():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in net.parameters())
 
 
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_a_forced_first_poi_starts_the_order_and_its_log_probability_stands_apart(name):
+    """POMO's multiple starts: ``first`` forces each row's first choice; greedy from the
+    greedy first choice is the plain greedy decoding, its logp split in two."""
+    torch.manual_seed(2)
+    net = build(name, hidden=32).eval()
+    pois, high, starts = arrays(5)
+    batch = make_batch(pois, high, starts)
+    with torch.inference_mode():
+        plain = rollout(net, batch, greedy=True)
+        forced = rollout(net, batch, greedy=True, first=plain.orders[:, 0])
+        assert plain.logp_first is None
+        assert forced.logp_first is not None
+        assert torch.equal(forced.orders, plain.orders)
+        torch.testing.assert_close(forced.logp + forced.logp_first, plain.logp)
+        # every high PoI as a start, three rows each: each row starts where it was told
+        hi = [np.flatnonzero(h)[:3] for h in high]
+        first = torch.as_tensor(np.concatenate(hi))
+        dec = rollout(net, batch, greedy=False, samples=3, first=first)
+        assert torch.equal(dec.orders[:, 0], first)
+        o = dec.orders.numpy()
+        assert is_perm(o, 25)
+        assert all(
+            is_priority_respecting(h, x) for h, x in zip(np.repeat(high, 3, 0), o, strict=True)
+        )
+        low = torch.as_tensor([int(np.flatnonzero(~h)[0]) for h in high])
+        with pytest.raises(ValueError, match="priority mask forbids"):
+            rollout(net, batch, greedy=True, first=low)
+
+
 def test_symmetries_preserve_distances():
     pois, high, starts = arrays(3)
     base = make_batch(pois, high, starts, 0)

@@ -15,8 +15,10 @@ from mavswarm.assign.solvers import NeuralSolver
 from mavswarm.assign.train_mix import (
     MixConfig,
     MixProgress,
+    first_step_loss,
     instance_extent,
     mixture_costs,
+    pomo_firsts,
     save_mix_checkpoint,
     train_mixture,
 )
@@ -127,6 +129,63 @@ def test_a_tiny_mixture_run_updates_round_trips_and_respects_priority(tmp_path) 
             assert sorted(order.tolist()) == list(range(inst.n_pois))
             assert is_priority_respecting(inst.high, order)
             assert order_cost(inst, order).priority_respecting
+
+
+def test_pomo_firsts_are_distinct_allowed_starts() -> None:
+    rng = np.random.default_rng(0)
+    high = np.zeros((4, 10), bool)
+    high[0, [1, 4, 7]] = True
+    high[1, [0, 2, 3, 9]] = True
+    high[2, [5, 6, 8]] = True  # instance 3 has no high PoI: any may start
+    f = pomo_firsts(high, 8, rng)
+    assert f.shape == (4, 3)  # the fewest any instance allows
+    for i in range(3):
+        assert set(f[i]) <= set(np.flatnonzero(high[i]))
+    assert all(len(set(row)) == 3 for row in f)
+    assert pomo_firsts(high, 2, rng).shape == (4, 2)
+
+
+def test_first_step_loss_is_the_exact_expected_gradient() -> None:
+    """sum_j pi_j (c_j - mean c): its gradient is E_pi[(c - mean c) grad log pi] over the
+    candidates, computed here against the expectation written out."""
+    torch.manual_seed(0)
+    logits = torch.randn(2, 3, requires_grad=True)
+    adv = torch.tensor([[1.0, -2.0, 0.5], [0.0, 3.0, -1.0]])
+    lp = torch.log_softmax(logits, dim=1)
+    first_step_loss(lp.reshape(-1), adv.reshape(-1), 3).backward()
+    assert logits.grad is not None
+    pi = torch.softmax(logits.detach(), dim=1)
+    centred = adv - adv.mean(dim=1, keepdim=True)
+    want = torch.zeros(2, 3)
+    for b in range(2):
+        for j in range(3):
+            g = -pi[b] * pi[b, j]
+            g[j] += pi[b, j]  # d pi_j / d logits
+            want[b] += centred[b, j] * g
+    torch.testing.assert_close(logits.grad, want / 2)
+
+
+def test_a_tiny_pomo_run_takes_its_updates() -> None:
+    cfg = MixConfig(
+        policy="pointer",
+        hidden=32,
+        tokens=600,
+        min_batch=2,
+        augment=2,
+        pomo_starts=3,
+        iterations=3,
+        val_size=3,
+        paper_val_size=3,
+        eval_every_s=1e9,
+        mixture=MixtureSpec(n_min=10, n_max=14, grid_max=6),
+        val_families=(Family("c10", 10, 2),),
+    )
+    seen: list[MixProgress] = []
+    res = train_mixture(cfg, on_progress=seen.append)
+    assert res.iterations == 3
+    assert all(np.isfinite(p.loss) for p in seen)
+    with pytest.raises(ValueError, match="pomo_starts"):
+        MixConfig(pomo_starts=2, samples=2)
 
 
 def test_config_rejects_bad_values() -> None:
