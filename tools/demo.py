@@ -115,7 +115,8 @@ async def fly(
                     f"from {missions.name}/{v.system_id}.plan"
                 )
                 flights.append(Flight(h, len(items), set()))
-            for f in flights:
+
+            async def start_flight(f: Flight) -> None:
                 if f.handle.autopilot == mav.MAV_AUTOPILOT_PX4:
                     await f.handle.arm()
                     await f.handle.set_mode("AUTO.MISSION")
@@ -124,6 +125,10 @@ async def fly(
                     await f.handle.arm()
                     await f.handle.set_mode("AUTO")
                     await f.handle.command_long(mav.MAV_CMD_MISSION_START, (0.0, 0.0))
+
+            # all at once: the plans are coordinated in time, and at a high stub speed-up one
+            # vehicle's command round trips, taken in turn, start the next one seconds late
+            await asyncio.gather(*(start_flight(f) for f in flights))
             say("[fly] armed and flying in AUTO")
             start = time.monotonic()
             seen_armed = {f.handle.sysid: False for f in flights}

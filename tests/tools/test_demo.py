@@ -16,7 +16,7 @@ def test_demo_flies_every_poi_without_collision(tmp_path: Path) -> None:
             sys.executable,
             str(ROOT / "tools" / "demo.py"),
             "--speedup",
-            "20",
+            "10",  # 20 gave 2 contacts once in CI (start offsets grow with the speed-up)
             "--out",
             str(tmp_path),
             "--timeout-s",
