@@ -322,7 +322,7 @@ def run_filter(
     sig = np.zeros(len(rows))
     s: est.EstimatorState | None = None
     drops = fused = 0
-    ref, ref_n, baro_used_t = float("nan"), 0, -np.inf
+    b = est.BaroState()
     events = [(float(r[1]), 0, k) for k, r in enumerate(rows)]
     if scans is not None and boxes_ned_m is not None:
         events += [(float(sc[1]), 1, k) for k, sc in enumerate(scans)]
@@ -354,14 +354,12 @@ def run_filter(
         if landed and ground:
             s, _ = est.update_landed(s, float(r[12]), cfg)
         if baro and np.isfinite(r[13]):
-            if ground:
-                ref_n = min(ref_n + 1, 10)
-                sample = float(r[12]) + float(r[13])
-                ref = sample if ref_n == 1 else ref + (sample - ref) / ref_n
-            elif np.isfinite(ref) and 0.0 <= t - r[14] <= 0.3 and r[14] > baro_used_t:
-                z = ref - float(r[13]) + float(s.x[5]) * (t - float(r[14]))
+            # the newest sample as the loop absorbs it (samples between fixes: the newest)
+            b = est.baro_absorb(b, float(r[13]), float(r[14]), float(r[12]) if ground else None)
+            z = est.baro_height(b, t, float(s.x[5]), 0.3)
+            if z is not None:
                 s, _ = est.update_height(s, z, cfg)
-                baro_used_t = float(r[14])
+                b = b._replace(fused_t_s=b.t_s)
         out[k] = est.position_ned_m(s)
         sig[k] = est.position_sigma_m(s)
         cpu += time.process_time() - c0

@@ -485,6 +485,48 @@ def pressure_altitude_m(press_hpa: float) -> float:
     return 44330.77 * (1.0 - (press_hpa / 1013.25) ** 0.190263)
 
 
+class BaroState(NamedTuple):
+    """The barometer as a height source: its ground reference (the ground's down + the
+    pressure altitude there, averaged over up to ``BARO_REF_SAMPLES`` samples) and its newest
+    height in the air (down, vehicle time), with the time of the last one fused."""
+
+    ref_m: float = math.nan
+    ref_n: int = 0
+    down_m: float = math.nan
+    t_s: float = -math.inf
+    fused_t_s: float = -math.inf
+
+
+BARO_REF_SAMPLES = 10
+
+
+def baro_absorb(b: BaroState, alt_m: float, t_s: float, ground_down_m: float | None) -> BaroState:
+    """One pressure altitude ``alt_m`` (:func:`pressure_altitude_m`): with ``ground_down_m``
+    (the vehicle stands on that known ground) into the reference; otherwise, once there is
+    a reference, the height it gives, ``ref - alt`` (the weather's offset cancels). A NaN
+    altitude changes nothing."""
+    if not math.isfinite(alt_m):
+        return b
+    if ground_down_m is not None:
+        n = min(b.ref_n + 1, BARO_REF_SAMPLES)
+        sample = ground_down_m + alt_m
+        ref = sample if n == 1 else b.ref_m + (sample - b.ref_m) / n
+        return b._replace(ref_m=ref, ref_n=n, down_m=math.nan)
+    if math.isfinite(b.ref_m):
+        return b._replace(down_m=b.ref_m - alt_m, t_s=t_s)
+    return b
+
+
+def baro_height(b: BaroState, t_s: float, vel_down_m_s: float, max_age_s: float) -> float | None:
+    """The newest height carried to ``t_s`` with the vertical velocity, if it is at most
+    ``max_age_s`` old and not fused yet (then mark it with ``b._replace(fused_t_s=b.t_s)``);
+    else None."""
+    age = t_s - b.t_s
+    if not (math.isfinite(b.down_m) and 0.0 <= age <= max_age_s and b.t_s > b.fused_t_s):
+        return None
+    return b.down_m + vel_down_m_s * age
+
+
 def _down_update(
     s: EstimatorState, down_m: float, sigma_m: float, gate: float
 ) -> tuple[EstimatorState, bool]:

@@ -199,13 +199,8 @@ class VehicleLoop:
         self._pos_event = asyncio.Event()
         self._relative_alt_m = 0.0
         self._landed_state = mav.MAV_LANDED_STATE_UNDEFINED
-        # barometer: the ground reference (down + pressure altitude, averaged while on the
-        # known ground) and the newest height in the frame (down, vehicle time)
-        self._baro_ref_m = math.nan
-        self._baro_ref_n = 0
-        self._baro_down_m = math.nan
-        self._baro_t_s = -math.inf
-        self._baro_fused_t_s = -math.inf
+        # barometer: its ground reference and newest height (est.baro_absorb)
+        self._baro = est.BaroState()
         # estimation / planning
         self._est: est.EstimatorState | None = None
         self._gps_est: af.AxisState | None = None  # without range rows: the check
@@ -337,31 +332,10 @@ class VehicleLoop:
         the ground is a height free of the GPS's vertical error."""
         if not self.cfg.use_baro:
             return
+        # a NaN altitude (no pressure: 0, NaN, a value outside the atmosphere) changes nothing
         alt = est.pressure_altitude_m(float(msg.press_abs))
-        if not math.isfinite(alt):
-            return  # no pressure (0, NaN, a value outside the atmosphere)
-        if self._on_known_ground():
-            assert self._ground_down_m is not None
-            sample = self._ground_down_m + alt
-            self._baro_ref_n = min(self._baro_ref_n + 1, 10)  # the mean of the last ~10
-            if self._baro_ref_n == 1:
-                self._baro_ref_m = sample
-            else:
-                self._baro_ref_m += (sample - self._baro_ref_m) / self._baro_ref_n
-            self._baro_down_m = math.nan
-        elif math.isfinite(self._baro_ref_m):
-            self._baro_down_m = self._baro_ref_m - alt
-            self._baro_t_s = msg.time_boot_ms / 1000.0
-
-    def _baro_height(self, s: est.EstimatorState, t: float) -> float | None:
-        """The newest barometric down coordinate carried to time ``t`` with the estimate's
-        vertical velocity, if it is fresh and not yet fused; else None."""
-        age = t - self._baro_t_s
-        if not (math.isfinite(self._baro_down_m) and 0.0 <= age <= self.cfg.baro_max_age_s):
-            return None
-        if self._baro_t_s <= self._baro_fused_t_s:
-            return None
-        return self._baro_down_m + float(s.x[5]) * age
+        ground = self._ground_down_m if self._on_known_ground() else None
+        self._baro = est.baro_absorb(self._baro, alt, msg.time_boot_ms / 1000.0, ground)
 
     async def _reader(self) -> None:
         assert self._queue is not None
@@ -616,9 +590,9 @@ class VehicleLoop:
             return
         with contextlib.suppress(LoopError):
             await self._wait_vehicle_s(
-                lambda: self._baro_ref_n >= 3, cfg.baro_ground_wait_s, "a ground pressure"
+                lambda: self._baro.ref_n >= 3, cfg.baro_ground_wait_s, "a ground pressure"
             )
-        if self._baro_ref_n == 0:
+        if self._baro.ref_n == 0:
             self._emit(
                 "warning",
                 f"no barometer (SCALED_PRESSURE) on the ground in {cfg.baro_ground_wait_s:g} s:"
@@ -824,7 +798,10 @@ class VehicleLoop:
                     self.result.baro_rejected += 1
             return s
 
-        baro = None if landed or self._est is None else self._baro_height(self._est, t)
+        baro = None
+        if not landed and self._est is not None:
+            vd = float(self._est.x[5])
+            baro = est.baro_height(self._baro, t, vd, cfg.baro_max_age_s)
         self._est = fuse(self._est)
         if cfg.integrity_check and len(self.world.boxes_ned_m):
             self._gps_est = self._fuse_gps(
@@ -832,7 +809,7 @@ class VehicleLoop:
             )
             self._check_integrity()
         if baro is not None:
-            self._baro_fused_t_s = self._baro_t_s
+            self._baro = self._baro._replace(fused_t_s=self._baro.t_s)
         self._raw, self._raw_vel = raw, vel
         self._raw_sigma = h_acc
 
@@ -1202,7 +1179,7 @@ class VehicleLoop:
         cfg = self.cfg
         if cfg.use_filter and self._est is not None:
             sigma_v = math.sqrt(max(float(self._est.P[2, 2]), 0.0))
-            if t - self._baro_fused_t_s < 1.0:
+            if t - self._baro.fused_t_s < 1.0:
                 # the filter averages the barometer as white noise; its drift does not
                 # average out, so the height is no better than one reading
                 sigma_v = max(sigma_v, cfg.estimator.baro_sigma_m)

@@ -171,4 +171,4 @@ def test_any_telemetry_leaves_the_loop_flying_on_finite_numbers(seed: int) -> No
                     assert float(np.linalg.norm(v)) <= limit, (k, v)
     assert ticks > 20  # the planner ran
     assert not loop.sender.stopped
-    assert math.isfinite(loop._baro_ref_m)  # the barometer's path was taken
+    assert math.isfinite(loop._baro.ref_m)  # the barometer's path was taken

@@ -754,7 +754,7 @@ def test_the_barometer_holds_the_height_the_gps_altitude_gets_wrong() -> None:
     assert rms_baro < 0.3 * rms_plain, (rms_baro, rms_plain)
     assert rms_baro < 0.15
     # on the ground it only took the reference (37 m of weather offset included)
-    assert baro._baro_ref_m == pytest.approx(HOME.alt_m + 37.0, abs=0.01)
+    assert baro._baro.ref_m == pytest.approx(HOME.alt_m + 37.0, abs=0.01)
 
 
 def test_a_barometer_that_stops_in_flight_leaves_the_gps_height() -> None:
@@ -771,15 +771,15 @@ def test_a_barometer_that_stops_in_flight_leaves_the_gps_height() -> None:
 def test_a_barometer_without_a_ground_reference_or_a_pressure_is_not_fused() -> None:
     loop, _ = _arrival_loop([(0.0, 0.0, -10.0)])  # ground_down_m unknown
     loop._absorb(mav.MAVLink_scaled_pressure_message(1000, 950.0, 0.0, 3500))
-    assert not math.isfinite(loop._baro_down_m)
+    assert not math.isfinite(loop._baro.down_m)
     loop._ground_down_m = 0.0
     loop.v.armed = False  # type: ignore[misc]
     loop._landed_state = mav.MAV_LANDED_STATE_ON_GROUND
     for bad in (0.0, math.nan, math.inf, 5000.0, -1.0):
         loop._absorb(mav.MAVLink_scaled_pressure_message(1000, bad, 0.0, 3500))
-        assert not math.isfinite(loop._baro_ref_m)
+        assert not math.isfinite(loop._baro.ref_m)
     loop._absorb(mav.MAVLink_scaled_pressure_message(1000, 950.0, 0.0, 3500))
-    assert math.isfinite(loop._baro_ref_m)
+    assert math.isfinite(loop._baro.ref_m)
 
 
 def test_the_filter_starts_with_the_accuracy_the_receiver_reports() -> None:
