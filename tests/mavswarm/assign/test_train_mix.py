@@ -4,6 +4,8 @@ and its policy's orders are priority-respecting on every family."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import torch
@@ -87,17 +89,19 @@ def test_each_family_costs_in_its_own_metric_divided_by_the_extent() -> None:
     np.testing.assert_allclose(mixture_costs(d, p, s, o), mixture_costs(d, 7 * p, 7 * s, o))
 
 
+def _tiny(**kw: Any) -> MixConfig:
+    """A mixture run of a few updates on small instances, validated once at each end."""
+    base: dict[str, Any] = dict(
+        hidden=32, tokens=600, min_batch=2, val_size=3, paper_val_size=3, eval_every_s=1e9
+    )
+    return MixConfig(**(base | kw))
+
+
 def test_a_tiny_mixture_run_updates_round_trips_and_respects_priority(tmp_path) -> None:
-    cfg = MixConfig(
+    cfg = _tiny(
         policy="transformer",
-        hidden=32,
-        tokens=600,
-        min_batch=2,
         augment=4,
         iterations=4,
-        val_size=3,
-        paper_val_size=3,
-        eval_every_s=1e9,
         curriculum=0.5,
         mixture=MixtureSpec(n_min=6, n_max=14, grid_max=6),
         val_families=(Family("g4", 16, 3, grid=4), Family("c10", 10, 2)),
@@ -166,17 +170,11 @@ def test_first_step_loss_is_the_exact_expected_gradient() -> None:
 
 
 def test_a_tiny_pomo_run_takes_its_updates() -> None:
-    cfg = MixConfig(
+    cfg = _tiny(
         policy="pointer",
-        hidden=32,
-        tokens=600,
-        min_batch=2,
         augment=2,
         pomo_starts=3,
         iterations=3,
-        val_size=3,
-        paper_val_size=3,
-        eval_every_s=1e9,
         mixture=MixtureSpec(n_min=10, n_max=14, grid_max=6),
         val_families=(Family("c10", 10, 2),),
     )
