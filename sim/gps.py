@@ -107,9 +107,10 @@ def baro_noise_step(
     err_m: FloatArray, cfg: BaroNoiseConfig, dt_s: float, rng: np.random.Generator
 ) -> FloatArray:
     """Advance the (N,) pressure-altitude error by ``dt_s``; pure apart from drawing from
-    ``rng``."""
+    ``rng``. Off (``sigma_m`` 0): ``err_m`` itself, the zeros it started as (no work on
+    the physics step)."""
     if cfg.sigma_m <= 0.0:
-        return np.zeros_like(err_m)
+        return err_m
     a = math.exp(-dt_s / cfg.tau_s)
     return np.asarray(
         a * err_m + rng.standard_normal(err_m.shape) * cfg.sigma_m * math.sqrt(1.0 - a * a)
