@@ -25,6 +25,7 @@ LAYERS: tuple[tuple[str, str], ...] = (
     ("mavswarm.errors", "foundation"),
     ("mavswarm.files", "foundation"),
     ("mavswarm.geo", "foundation"),
+    ("mavswarm.ports", "foundation"),
     ("mavswarm.scenario", "foundation"),
     ("mavswarm.mavlink", "protocol"),
     ("mavswarm.planning.cli", "application"),

@@ -33,7 +33,6 @@ import asyncio
 import contextlib
 import json
 import signal
-import socket
 import subprocess
 import tempfile
 import time
@@ -51,16 +50,11 @@ from mavswarm.mavlink.errors import ProtocolError
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.demo import stub_command
+from mavswarm.ports import free_udp_port
 from mavswarm.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 FloatArray = npt.NDArray[np.float64]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 # -- 1-3: fly the stub and record telemetry ----------------------------------------------------
@@ -219,7 +213,7 @@ async def _fly_one(
 async def fly(
     args: argparse.Namespace, out: Path
 ) -> tuple[FloatArray, FloatArray, dict[int, list[float]], Path]:
-    port = free_port()
+    port = free_udp_port()
     log_path = out / "bench_estimator_flight.npz"
     scen = out / "bench_estimator_scenario.json"
     cmd = stub_command(

@@ -54,10 +54,11 @@ import numpy as np
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.bus import LocalHub
-from mavswarm.onboard.demo import StubLog, free_udp_port, pose_errors
+from mavswarm.onboard.demo import StubLog, pose_errors
 from mavswarm.onboard.fly import assign_orders, fly_swarm
 from mavswarm.onboard.loop import LoopConfig
 from mavswarm.planning.scenarios import swarm_world_doc
+from mavswarm.ports import free_udp_port
 from mavswarm.scenario import load_scenario, parse_scenario
 
 VARIANTS: dict[str, dict[str, Any]] = {

@@ -26,7 +26,6 @@ import asyncio
 import json
 import os
 import signal
-import socket
 import subprocess
 import time
 from dataclasses import dataclass
@@ -44,6 +43,7 @@ from mavswarm.mission_plan import (
     write_plan_outputs,
 )
 from mavswarm.onboard.demo import stub_command
+from mavswarm.ports import free_udp_port
 from mavswarm.qgcplan import MissionPlan, read_mission_file, write_mission_file
 from mavswarm.scenario import Scenario, load_scenario, parse_scenario, save_scenario
 
@@ -52,12 +52,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def say(text: str) -> None:
     print(text, flush=True)
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @dataclass
@@ -82,7 +76,7 @@ def flight_scenario(s: Scenario, out: Path) -> Scenario:
 async def fly(
     s: Scenario, missions: Path, speedup: float, out: Path, timeout_s: float
 ) -> dict[str, object]:
-    port = free_port()
+    port = free_udp_port()
     log_path = out / "flight.npz"
     cmd = stub_command(s.source, speedup=speedup, gcs_port=port, log_path=log_path, seed=1)
     say(f"[fly] starting the SITL stub: {' '.join(cmd[1:])}")

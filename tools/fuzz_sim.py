@@ -19,37 +19,15 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
+from mavswarm.ports import free_port_block
 from sim import fuzz as fz
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _free_block(n: int) -> int:
-    """A base port with base..base+n-1 free on 127.0.0.1."""
-    for _ in range(100):
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        base = probe.getsockname()[1]
-        probe.close()
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                s.bind(("127.0.0.1", base + k))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no block of free UDP ports")
 
 
 def _rss_kib(pid: int) -> int | None:
@@ -91,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     scenario = json.loads(Path(args.scenario).read_text())
     ids = [int(v.get("system_id", k + 1)) for k, v in enumerate(scenario["vehicles"])]
     n = len(ids)
-    base = _free_block(n)
-    gcs = _free_block(1)
+    base = free_port_block(n)
+    gcs = free_port_block(1)
     cmd = [
         sys.executable,
         "-m",

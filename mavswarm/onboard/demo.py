@@ -18,7 +18,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -37,15 +36,10 @@ from mavswarm.onboard.loop import (
     LoopResult,
 )
 from mavswarm.onboard.planner import PLANNERS
+from mavswarm.ports import free_udp_port
 from mavswarm.scenario import Scenario, load_scenario
 
 FloatArray = npt.NDArray[np.float64]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @dataclass(frozen=True)

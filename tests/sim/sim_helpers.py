@@ -1,33 +1,20 @@
-"""Helpers for the SITL stub tests: free loopback ports and an in-process running stub."""
+"""Helpers for the SITL stub tests: free loopback ports (:mod:`mavswarm.ports`, re-exported)
+and an in-process running stub."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import socket
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Any
 
 import pytest
 
+from mavswarm.ports import free_port_block, free_udp_ports
 from mavswarm.scenario import Scenario
 from sim.server import PortConfig, SimServer
 from sim.swarm import Swarm, SwarmConfig, specs_for
-
-
-def free_udp_ports(n: int) -> list[int]:
-    """n distinct free UDP ports on 127.0.0.1 (held open together while choosing)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 @dataclass
@@ -102,23 +89,7 @@ async def running_sim(
 
 def contiguous_udp_block(n: int) -> int:
     """A base port with ``base .. base + n - 1`` free on 127.0.0.1."""
-    for _ in range(50):
-        base = free_udp_ports(1)[0]
-        if base + n > 65535:
-            continue
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                s.bind(("127.0.0.1", base + k))
-                socks.append(s)
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no contiguous block of free UDP ports")
+    return free_port_block(n)
 
 
 async def wait_until(

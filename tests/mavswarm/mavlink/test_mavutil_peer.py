@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import threading
 import time
 from typing import Any
@@ -23,6 +22,7 @@ from mavswarm.mavlink.client import ConnectionConfig, connect
 from mavswarm.mavlink.command import CommandConfig
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.mission import MissionConfig, MissionItem
+from mavswarm.ports import free_udp_port
 
 from .test_client import ARDU, TinyVehicle
 
@@ -136,12 +136,6 @@ async def test_mavutil_gcs_against_core_vehicle_roles() -> None:
     assert [it for _, it in out["downloaded"]] == _items()
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def mavutil_vehicle(port: int, stop: threading.Event, log: dict[str, Any]) -> None:
     """A minimal vehicle in pymavlink: heartbeats, acks every command, accepts uploads."""
     veh = mavutil.mavlink_connection(
@@ -198,7 +192,7 @@ def mavutil_vehicle(port: int, stop: threading.Event, log: dict[str, Any]) -> No
 
 
 async def test_core_ground_facade_against_a_mavutil_vehicle() -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     stop = threading.Event()
     log: dict[str, Any] = {}
     thread = asyncio.ensure_future(asyncio.to_thread(mavutil_vehicle, port, stop, log))

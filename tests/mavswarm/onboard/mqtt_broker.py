@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from mavswarm.ports import free_tcp_port
+
 SEARCH = ("/usr/sbin/mosquitto", "/usr/local/sbin/mosquitto", "/opt/homebrew/sbin/mosquitto")
 
 
@@ -30,12 +32,6 @@ def mosquitto_binary() -> str:
             pytrace=False,
         )
     return found
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
