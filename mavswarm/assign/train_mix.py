@@ -18,7 +18,14 @@ inside or outside the PoI square) and a batch of fresh instances of it:
   the rollouts per instance and the PoI count, so a 60-PoI update costs about what a 20-PoI
   one does;
 * **a curriculum on n** (``curriculum``): the PoI cap grows linearly from ``n_min`` to
-  ``n_max`` over that fraction of the budget.
+  ``n_max`` over that fraction of the budget;
+* **imitation of a classical teacher** (``imitation``): the same instances are solved by the
+  local search (:func:`mavswarm.assign.classical.local_search_order`, ``teacher_kicks`` kicks)
+  and the policy's log-likelihood of the teacher's order, teacher-forced in every symmetric
+  copy (:func:`~mavswarm.assign.policies.base.forced_logp`), is added to the loss as a
+  cross-entropy per decision with that weight (behaviour cloning; Joshi et al. 2019 train on
+  optimal tours alone). With ``reinforce`` off only that term is trained, and an update
+  decodes one forced order per copy instead of ``augment x samples`` sampled ones.
 
 Validation (every ``eval_every_s``) decodes fixed seeded sets of several families greedily and
 measures each set's mean gap to the classical local search; the checkpoint kept is the one
@@ -55,10 +62,10 @@ from mavswarm.assign.families import (
     draw_family,
     family_instances,
 )
-from mavswarm.assign.policies.base import Policy, augmented_batch, rollout
+from mavswarm.assign.policies.base import Policy, augmented_batch, forced_logp, rollout
 from mavswarm.assign.policies.checkpoint import save_weights
 from mavswarm.assign.policies.networks import NETWORKS
-from mavswarm.assign.problem import batch_steps, order_cost
+from mavswarm.assign.problem import Instance, batch_steps, order_cost
 from mavswarm.assign.reinforce_baseline import pomo_baseline
 from mavswarm.assign.train import TrainConfig, default_network, greedy_steps
 from mavswarm.assign.training import (
@@ -99,6 +106,11 @@ class MixConfig:
     # (drawn among those the priority rule allows; fewer when an instance allows fewer), the
     # first choice trained by its exact expectation over them (see first_step_loss); 0: off
     pomo_starts: int = 0
+    # behaviour cloning of the local search's orders: weight of the per-decision
+    # cross-entropy in the loss (0: off); reinforce=False trains that term alone
+    imitation: float = 0.0
+    reinforce: bool = True
+    teacher_kicks: int = 2
     lr: float = 3e-4
     lr_final_fraction: float = 0.1
     clip_grad: float = 1.0
@@ -125,10 +137,14 @@ class MixConfig:
             raise ValueError("pomo_starts must be >= 0, and with it samples must be 1")
         if self.tokens < 1 or not 0 <= self.curriculum <= 1:
             raise ValueError("tokens must be >= 1 and curriculum within 0..1")
+        if self.imitation < 0 or self.teacher_kicks < 0:
+            raise ValueError("imitation and teacher_kicks must be >= 0")
+        if not self.reinforce and self.imitation <= 0:
+            raise ValueError("without reinforce, imitation must be > 0 (nothing to train)")
 
     def instances_per_update(self, n_pois: int) -> int:
-        rollouts = self.augment * max(self.samples, self.pomo_starts)
-        return max(self.min_batch, self.tokens // (rollouts * n_pois))
+        per_copy = max(self.samples, self.pomo_starts) if self.reinforce else 1
+        return max(self.min_batch, self.tokens // (self.augment * per_copy * n_pois))
 
 
 def pomo_firsts(high: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -138,6 +154,20 @@ def pomo_firsts(high: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarra
     k = max(1, min(k, int(allowed.sum(axis=1).min())))
     keys = np.where(allowed, rng.random(allowed.shape), np.inf)
     return np.argsort(keys, axis=1, kind="stable")[:, :k]
+
+
+def teacher_orders(
+    draw: Draw, pois: np.ndarray, high: np.ndarray, starts: np.ndarray, kicks: int
+) -> np.ndarray:
+    """(B, N) the local search's order of each training instance, in its family's metric."""
+    return np.stack(
+        [
+            classical.local_search_order(
+                Instance(starts[b : b + 1], pois[b], high[b], draw.grid), kicks=kicks, seed=b
+            )
+            for b in range(pois.shape[0])
+        ]
+    )
 
 
 def first_step_loss(logp_first: Tensor, adv: Tensor, k: int) -> Tensor:
@@ -293,14 +323,25 @@ def train_mixture(
             per_copy = firsts.shape[1]
             first = torch.as_tensor(np.repeat(firsts, cfg.augment, axis=0).reshape(-1))
         group = cfg.augment * per_copy
-        dec = rollout(policy, batch, greedy=False, samples=per_copy, first=first)
-        cost = mixture_costs(
-            draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
-        )
-        adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
-        loss = (adv * dec.logp).mean()
-        if dec.logp_first is not None:
-            loss = loss + first_step_loss(dec.logp_first, adv, per_copy)
+        enc = policy.encode(batch)
+        loss = torch.zeros(())
+        if cfg.reinforce:
+            dec = rollout(policy, batch, greedy=False, samples=per_copy, first=first, enc=enc)
+            cost = mixture_costs(
+                draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
+            )
+            adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
+            loss = (adv * dec.logp).mean()
+            if dec.logp_first is not None:
+                loss = loss + first_step_loss(dec.logp_first, adv, per_copy)
+        if cfg.imitation > 0:
+            teach = teacher_orders(draw, pois, high, starts, cfg.teacher_kicks)
+            lp = forced_logp(
+                policy, batch, torch.as_tensor(np.repeat(teach, cfg.augment, 0)), enc=enc
+            )
+            loss = loss - cfg.imitation * lp.mean() / draw.n_pois
+            if not cfg.reinforce:  # the cost shown is the teacher's
+                cost = mixture_costs(draw, pois, starts, teach)
         elapsed, val = loop.step(loss, count)
         kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
         kind = "grid" if kind.startswith("grid") else kind
@@ -360,6 +401,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=0,
         help="decode each copy from this many first PoI (POMO's multiple starts; 0: off)",
     )
+    ap.add_argument(
+        "--imitation",
+        type=float,
+        default=0.0,
+        help="weight of the cross-entropy on the local search's orders (0: off)",
+    )
+    ap.add_argument("--no-reinforce", action="store_true", help="train the imitation term alone")
+    ap.add_argument("--teacher-kicks", type=int, default=MixConfig.teacher_kicks)
     ap.add_argument("--lr", type=float, default=MixConfig.lr)
     ap.add_argument("--curriculum", type=float, default=MixConfig.curriculum)
     ap.add_argument("--p-paper", type=float, default=MixtureSpec.p_paper, help="5 x 5 share")
@@ -380,6 +429,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             augment=args.augment,
             samples=args.samples,
             pomo_starts=args.pomo_starts,
+            imitation=args.imitation,
+            reinforce=not args.no_reinforce,
+            teacher_kicks=args.teacher_kicks,
             lr=args.lr,
             curriculum=args.curriculum,
             mixture=MixtureSpec(p_paper=args.p_paper),

@@ -235,6 +235,44 @@ def rollout(
     return Decoded(torch.stack(orders, 1), logp, logp_first)
 
 
+def forced_logp(
+    policy: Policy,
+    batch: Batch,
+    orders: Tensor,
+    *,
+    priority_mask: bool = True,
+    enc: TensorDict | None = None,
+) -> Tensor:
+    """(B,) the log-probability the policy gives to each of the given complete orders ((B, N)
+    PoI indices), decoding with every choice forced (teacher forcing): the imitation loss of
+    a teacher's orders is minus this. An order the mask forbids at some step (a low PoI while
+    a high one is left, a repeated PoI) raises ValueError."""
+    if enc is None:
+        enc = policy.encode(batch)
+    high = batch.high
+    b, n = high.shape
+    if tuple(orders.shape) != (b, n):
+        raise ValueError(f"orders must be ({b}, {n}), got {tuple(orders.shape)}")
+    orders = orders.to(torch.long)
+    state = policy.init_state(enc)
+    visited = torch.zeros(b, n, dtype=torch.bool)
+    last = torch.full((b,), -1, dtype=torch.long)
+    rows = torch.arange(b)
+    logp = torch.zeros(b)
+    for step in range(n):
+        logits, state = policy.step(enc, state, last)
+        logits = logits.masked_fill(_mask(visited, high, priority_mask), float("-inf"))
+        choice = orders[:, step]
+        lp = torch.log_softmax(logits, dim=-1).gather(1, choice[:, None]).squeeze(1)
+        if not bool(torch.isfinite(lp).all()):
+            raise ValueError(f"a forced order breaks the mask at step {step}")
+        logp = logp + lp
+        visited = visited.clone()
+        visited[rows, choice] = True
+        last = choice
+    return logp
+
+
 def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool = True) -> Tensor:
     """Beam search of width ``width``: (B, width, N) orders, best log-probability first.
     Beams that could not be filled repeat the best one."""

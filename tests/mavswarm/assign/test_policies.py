@@ -11,6 +11,7 @@ from mavswarm.assign.policies.base import (
     SYMMETRIES,
     augmented_batch,
     beam_search,
+    forced_logp,
     make_batch,
     rollout,
 )
@@ -99,6 +100,33 @@ def test_a_forced_first_poi_starts_the_order_and_its_log_probability_stands_apar
         low = torch.as_tensor([int(np.flatnonzero(~h)[0]) for h in high])
         with pytest.raises(ValueError, match="priority mask forbids"):
             rollout(net, batch, greedy=True, first=low)
+
+
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_forced_logp_of_a_decoded_order_is_the_decoding_s_own(name):
+    """Teacher forcing a sampled order gives back that sampling's log-probability; the greedy
+    order is the one of largest forced log-probability among those tried; a forced order that
+    breaks the priority mask, or of the wrong shape, is refused."""
+    torch.manual_seed(4)
+    net = build(name, hidden=32).eval()
+    pois, high, starts = arrays(4)
+    batch = make_batch(pois, high, starts)
+    with torch.inference_mode():
+        dec = rollout(net, batch, greedy=False)
+        torch.testing.assert_close(forced_logp(net, batch, dec.orders), dec.logp)
+        greedy = rollout(net, batch, greedy=True)
+        g = forced_logp(net, batch, greedy.orders)
+        torch.testing.assert_close(g, greedy.logp)
+        for k in range(5):
+            other = rollout(net, batch, greedy=False, generator=torch.Generator().manual_seed(k))
+            assert bool((forced_logp(net, batch, other.orders) <= g + 1e-5).all())
+        bad = greedy.orders.clone()
+        lo = int(np.flatnonzero(~high[0])[0])
+        bad[0] = torch.as_tensor([lo] + [i for i in range(25) if i != lo])
+        with pytest.raises(ValueError, match="breaks the mask at step 0"):
+            forced_logp(net, batch, bad)
+        with pytest.raises(ValueError, match="orders must be"):
+            forced_logp(net, batch, greedy.orders[:, :5])
 
 
 def test_symmetries_preserve_distances():

@@ -22,6 +22,7 @@ from mavswarm.assign.train_mix import (
     mixture_costs,
     pomo_firsts,
     save_mix_checkpoint,
+    teacher_orders,
     train_mixture,
 )
 
@@ -184,6 +185,64 @@ def test_a_tiny_pomo_run_takes_its_updates() -> None:
     assert all(np.isfinite(p.loss) for p in seen)
     with pytest.raises(ValueError, match="pomo_starts"):
         MixConfig(pomo_starts=2, samples=2)
+
+
+def test_teacher_orders_are_the_local_search_s_in_the_family_metric() -> None:
+    from mavswarm.assign import classical
+
+    rng = np.random.default_rng(5)
+    for draw in (Draw("g", 14, 3, 6), Draw("c", 12, 3, None)):
+        p, h, s = draw_arrays(draw, 3, rng)
+        got = teacher_orders(draw, p, h, s, kicks=2)
+        assert got.shape == (3, draw.n_pois)
+        for b in range(3):
+            inst = Instance(s[b : b + 1], p[b], h[b], draw.grid)
+            assert got[b].tolist() == classical.local_search_order(inst, 2, b).tolist()
+            assert is_priority_respecting(h[b], got[b])
+
+
+def test_imitation_alone_brings_the_greedy_order_to_the_teacher_s() -> None:
+    """Behaviour cloning with no REINFORCE term: on a small fixed family the greedy gap to the
+    local search falls well below the untrained network's (11.9 % to 5.0 % when written)."""
+    fam = Family("c8", 8, 2)
+    cfg = _tiny(
+        policy="pointer",
+        augment=8,
+        reinforce=False,
+        imitation=1.0,
+        lr=3e-3,
+        iterations=40,
+        tokens=640,
+        curriculum=0.0,
+        mixture=MixtureSpec(n_min=8, n_max=8, p_paper=0.0, p_grid=0.0, p_outside=0.0),
+        val_families=(fam,),
+        val_size=24,
+        paper_val_size=24,
+    )
+    seen: list[MixProgress] = []
+    res = train_mixture(cfg, on_progress=seen.append)
+    assert res.iterations == 40
+    first, last = res.curve[0][2], res.curve[-1][2]
+    assert last < 0.6 * first, (first, last)
+    assert all(p.train_cost > 0 for p in seen)  # the teacher's cost
+
+
+def test_imitation_and_reinforce_together_take_their_updates() -> None:
+    cfg = _tiny(
+        policy="transformer",
+        augment=2,
+        samples=2,
+        imitation=0.5,
+        iterations=3,
+        mixture=MixtureSpec(n_min=10, n_max=14, grid_max=6),
+        val_families=(Family("c10", 10, 2),),
+    )
+    res = train_mixture(cfg)
+    assert res.iterations == 3
+    with pytest.raises(ValueError, match="without reinforce"):
+        MixConfig(reinforce=False)
+    with pytest.raises(ValueError, match="imitation and teacher_kicks"):
+        MixConfig(imitation=-1.0)
 
 
 def test_config_rejects_bad_values() -> None:
