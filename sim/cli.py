@@ -105,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="no GPS fix (nor home) for this long after boot (default 0, or the "
         "scenario's gps_fix_delay_s)",
     )
+    ap.add_argument(
+        "--ekf-align-s",
+        type=_sigma_m,
+        default=0.0,
+        help="the autopilot's EKF uses the GPS this long after the first fix; until then its "
+        "EKF_STATUS_REPORT / ESTIMATOR_STATUS has no absolute horizontal position (default 0)",
+    )
     ap.add_argument("--home", type=_home, default=None, help="LAT,LON,ALT (AMSL)")
     ap.add_argument(
         "--camera",
@@ -197,6 +204,7 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
         cfg = replace(cfg, vehicles=vehicles)
         if args.gps_fix_delay_s is not None:
             cfg = replace(cfg, gps_fix_delay_s=args.gps_fix_delay_s)
+        cfg = replace(cfg, ekf_align_s=args.ekf_align_s)
         if args.home is not None:
             cfg = replace(cfg, home=args.home)
         if getattr(args, "camera", False):
@@ -213,6 +221,7 @@ def make_swarm(args: argparse.Namespace) -> Swarm:
         seed=args.seed,
         params=params,
         gps_fix_delay_s=args.gps_fix_delay_s or 0.0,
+        ekf_align_s=args.ekf_align_s,
         camera=getattr(args, "camera", False),
     )
     if args.home is not None:

@@ -75,6 +75,7 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mav.MAV_DATA_STREAM_EXTRA3: (
         mav.MAVLINK_MSG_ID_SYSTEM_TIME,
         mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE,
+        mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
     ),
 }
 
@@ -388,6 +389,18 @@ class VehicleNode:
             mav.MAVLINK_MSG_ID_RAW_IMU: lambda: tm.raw_imu(v, sw),
             mav.MAVLINK_MSG_ID_SCALED_PRESSURE: lambda: tm.scaled_pressure(v, sw),
             mav.MAVLINK_MSG_ID_RC_CHANNELS: lambda: tm.rc_channels(v, sw),
+            # EKF_STATUS_REPORT is ardupilotmega.xml's: only where the dialect has it
+            **(
+                {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: lambda: tm.ekf_status_report(v, sw)}
+                if v.p.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+                and hasattr(mav, "MAVLink_ekf_status_report_message")
+                else {}
+            ),
+            **(
+                {mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: lambda: tm.estimator_status(v, sw)}
+                if v.p.autopilot == mav.MAV_AUTOPILOT_PX4
+                else {}
+            ),
             **(
                 {
                     mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: lambda: tm.orbit_execution_status(

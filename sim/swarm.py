@@ -72,6 +72,9 @@ class SwarmConfig:
     poi_radius_m: float = 1.0
     telemetry: bool = True
     gps_fix_delay_s: float = 0.0  # no fix (and no home) until then, as a GPS cold start
+    # the EKF starts using the GPS this long after the first fix (its alignment; ArduPilot's
+    # "EKF3 IMU0 is using GPS"): until then its report has no absolute horizontal position
+    ekf_align_s: float = 0.0
     camera: bool = False  # each vehicle carries a MAVLink camera, component 100 (sim.camera)
 
 
@@ -203,6 +206,8 @@ class Swarm:
                 VehicleNode(self, v, min_interval_s=cfg.physics.dt_s, log_store=store)
             )
         self._waiting_for_fix = cfg.gps_fix_delay_s > 0
+        for v in self.vehicles:
+            v.ekf_ready_s = cfg.gps_fix_delay_s + cfg.ekf_align_s
         if self._waiting_for_fix:
             for v in self.vehicles:
                 v.gps_fix_type = mav.GPS_FIX_TYPE_NO_FIX

@@ -163,6 +163,8 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     mav.MAVLINK_MSG_ID_RAW_IMU: 0.0,
     mav.MAVLINK_MSG_ID_SCALED_PRESSURE: 0.0,
     mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: 0.5,  # PX4 (2 Hz, only while in Orbit)
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,  # ArduPilot only
+    mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 2.0,  # PX4 only
 }
 
 _SENSORS = (
@@ -510,6 +512,61 @@ def scaled_pressure(v: Vehicle, sw: Sources) -> Message | None:
         press,
         0.0,
         _round(IMU_TEMPERATURE_C * 100.0),
+    )
+
+
+# The EKF's solution flags, by common.xml's names (ESTIMATOR_STATUS_FLAGS; the low ten bits
+# are the same in ArduPilot's EKF_STATUS_FLAGS): attitude and the vertical always; with the
+# GPS in use also the horizontal velocity, the relative and absolute horizontal position and
+# their predictions.
+_EKF_ALWAYS = mav.ESTIMATOR_ATTITUDE | mav.ESTIMATOR_VELOCITY_VERT | mav.ESTIMATOR_POS_VERT_ABS
+_EKF_WITH_GPS = (
+    mav.ESTIMATOR_VELOCITY_HORIZ
+    | mav.ESTIMATOR_POS_HORIZ_REL
+    | mav.ESTIMATOR_POS_HORIZ_ABS
+    | mav.ESTIMATOR_PRED_POS_HORIZ_REL
+    | mav.ESTIMATOR_PRED_POS_HORIZ_ABS
+)
+
+
+def ekf_solution(v: Vehicle, sw: Sources) -> tuple[int, float, float, float, float]:
+    """The EKF as the stub reports it: (flags, velocity, horizontal and vertical position,
+    compass test ratios). The GPS is used from ``ekf_ready_s`` (the fix, then the alignment)
+    while there is a 3D fix; without it the horizontal solution is gone and ArduPilot's EKF
+    holds a constant position. Ratios are the innovation over its gate (healthy: well under
+    1); a failed compass reports 1.5."""
+    flags = _EKF_ALWAYS
+    using_gps = v.has_position and v.now >= v.ekf_ready_s
+    flags |= _EKF_WITH_GPS if using_gps else mav.ESTIMATOR_CONST_POS_MODE
+    sigma = max(sw.gps_cfg.sigma_m, 0.3)
+    pos_h = min(0.9, 0.05 + 0.04 * sigma) if using_gps else 0.0
+    mag = 1.5 if v.sensors_failed & mav.MAV_SYS_STATUS_SENSOR_3D_MAG else 0.05
+    return flags, 0.08 if using_gps else 0.0, pos_h, 0.1, mag
+
+
+def ekf_status_report(v: Vehicle, sw: Sources) -> Message:
+    """ArduPilot's EKF_STATUS_REPORT (its EXTRA3 stream)."""
+    flags, vel, pos_h, pos_v, mag = ekf_solution(v, sw)
+    return build(mav.MAVLink_ekf_status_report_message, flags, vel, pos_h, pos_v, mag, 0.0, 0.0)
+
+
+def estimator_status(v: Vehicle, sw: Sources) -> Message:
+    """PX4's ESTIMATOR_STATUS (0.5 Hz in its normal stream), accuracies from the GPS's."""
+    flags, vel, pos_h, pos_v, mag = ekf_solution(v, sw)
+    sigma = max(sw.gps_cfg.sigma_m, 0.3)
+    using_gps = bool(flags & mav.ESTIMATOR_POS_HORIZ_ABS)
+    return build(
+        mav.MAVLink_estimator_status_message,
+        sw.clock.time_usec,
+        flags,
+        vel,
+        pos_h,
+        pos_v,
+        mag,
+        0.0,
+        0.0,
+        sigma if using_gps else 0.0,
+        1.5 * sigma,
     )
 
 

@@ -6,7 +6,9 @@ sees the others in its range sensor, GPS noise on) take off, fly to points 30 m 
 with the inertial sensor streams and AUTOPILOT_VERSION requested on the first vehicle and the
 GPS fix of the second lost for two seconds; each vehicle's queued messages are drained after
 every physics step and packed as MAVLink 2 frames with the vehicle's system id, component 1.
-The clock's UTC start is fixed, so the frames depend on nothing but the code.
+The clock's UTC start is fixed, so the frames depend on nothing but the code. Streams the
+stub gained after the recorded reference (:data:`NEWER_STREAMS`: the EKF reports) are switched
+off as a ground station would, so the frames still compare like with like.
 
 ``tests/sim/test_sim_encoding_equivalence.py`` compares today's stub with the digest this
 script printed for the code before the fast encoder and the batched telemetry
@@ -40,6 +42,7 @@ _REQUESTED = (
     mav.MAVLINK_MSG_ID_RAW_IMU,
     mav.MAVLINK_MSG_ID_SCALED_PRESSURE,
 )
+NEWER_STREAMS = (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS)
 
 
 def scenario_swarm(n: int = VEHICLES) -> Swarm:
@@ -57,6 +60,9 @@ def scenario_swarm(n: int = VEHICLES) -> Swarm:
             v.try_mode(v.p.mode("GUIDED").custom_mode)
         v.arm()
         v.takeoff(8.0 + v.i)
+    for node in sw.nodes:
+        for msgid in NEWER_STREAMS:
+            node.intervals.set_interval_us(msgid, -1)  # DISABLED (not sent by one personality)
     first = sw.nodes[0]
     for msgid in _REQUESTED:
         first.intervals.set_interval_us(msgid, 200_000)

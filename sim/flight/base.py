@@ -309,6 +309,8 @@ class VehicleBase:
         self.landed_state = LANDED_ON_GROUND
         self.gps_fix_type = mav.GPS_FIX_TYPE_3D_FIX
         self.satellites = 14
+        # vehicle time from which the autopilot's EKF uses the GPS (sim.telemetry's EKF report)
+        self.ekf_ready_s = 0.0
         self.home_ned = np.array(home_ned, dtype=float)  # where it stands at boot (truth)
         self.home_set = True
         self.goal = Goal()

@@ -1,5 +1,7 @@
 """Every message the stub builds (telemetry and answers) builds and packs with both dialects
-pymavlink ships for the autopilots, ``common`` and ``ardupilotmega``, and reads back with both;
+pymavlink ships for the autopilots, ``common`` and ``ardupilotmega``, and reads back with both
+(ArduPilot's own EKF_STATUS_REPORT, built only with ``ardupilotmega``, reads as an unknown
+message in ``common``, as a common-dialect ground station sees a real ArduPilot's);
 TIMESYNC is answered as ArduPilot and PX4 answer it (issue 10, item 2)."""
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from sim.swarm import Swarm, SwarmConfig, specs_for
 from tests.sim.test_sim_faults import stamp
 
 DIALECTS = {"common": common, "ardupilotmega": ardupilotmega}
+ARDUPILOT_ONLY = {"EKF_STATUS_REPORT"}  # ardupilotmega.xml's, not common.xml's
 
 # what the stub sends on its own or in answer to the requests below
 EXPECTED = {
@@ -34,6 +37,7 @@ EXPECTED = {
     "MISSION_CURRENT",
     "SYSTEM_TIME",
     "OBSTACLE_DISTANCE",
+    "ESTIMATOR_STATUS",
     "AUTOPILOT_VERSION",
     "STATUSTEXT",
     "TIMESYNC",
@@ -118,7 +122,8 @@ def test_every_stub_message_builds_and_packs_in_both_dialects(
     sw = Swarm(SwarmConfig(vehicles=specs_for(2, ["ardupilot", "px4"])))
     msgs = exercise(sw)
     seen = {m.get_type() for m in msgs}
-    assert seen >= EXPECTED, f"not built: {sorted(EXPECTED - seen)}"
+    expected = EXPECTED | (ARDUPILOT_ONLY if build_with == "ardupilotmega" else set())
+    assert seen >= expected, f"not built: {sorted(expected - seen)}"
     packer = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
     for msg in msgs:
         frame = msg.pack(packer)
@@ -126,6 +131,9 @@ def test_every_stub_message_builds_and_packs_in_both_dialects(
             reader = reader_dialect.MAVLink(None)
             decoded = reader.parse_char(frame)
             assert decoded is not None, f"{msg.get_type()} from {build_with} unreadable by {name}"
+            if msg.get_type() in ARDUPILOT_ONLY and name == "common":
+                assert decoded.get_type() == f"UNKNOWN_{msg.get_msgId()}"
+                continue
             assert decoded.get_type() == msg.get_type()
             assert decoded.fieldnames == msg.fieldnames
 
