@@ -69,6 +69,13 @@ from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import navfield
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard.autopilot_ekf import (
+    ARDUPILOT_REPORT,
+    PX4_REPORT,
+    EkfReport,
+    ekf_problem,
+    ekf_report,
+)
 from mavswarm.onboard.bus import Bus, MappedMsg, PoseMsg, StateMsg
 from mavswarm.onboard.loop_types import (
     ARDUPILOT_TAKEOVER_MODES,
@@ -126,6 +133,8 @@ _MSG = {
         "LOCAL_POSITION_NED",
         "EXTENDED_SYS_STATE",
         "SCALED_PRESSURE",
+        "EKF_STATUS_REPORT",
+        "ESTIMATOR_STATUS",
     )
 }
 
@@ -182,6 +191,9 @@ class VehicleLoop:
         self._rng = np.random.default_rng(self.cfg.seed + self.sysid)
         # telemetry
         self._fix_type = -1
+        self._ekf: EkfReport | None = None  # the autopilot's newest EKF report
+        self._ekf_problem: str | None = None  # ... what is wrong with it (ekf_problem)
+        self._ekf_checked = False  # the pre-flight check passed: changes are warned of
         self._h_acc_m = math.nan
         self._v_acc_m = math.nan
         self._vel_acc_m_s = math.nan
@@ -282,6 +294,8 @@ class VehicleLoop:
             self._h_acc_m = msg.h_acc / 1000.0 if msg.h_acc else math.nan
             self._v_acc_m = msg.v_acc / 1000.0 if msg.v_acc else math.nan
             self._vel_acc_m_s = msg.vel_acc / 1000.0 if msg.vel_acc else math.nan
+        elif mid == _MSG["EKF_STATUS_REPORT"] or mid == _MSG["ESTIMATOR_STATUS"]:
+            self._absorb_ekf(msg)
         elif mid == _MSG["HOME_POSITION"]:
             self._home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
             self._home_event.set()
@@ -529,6 +543,8 @@ class VehicleLoop:
                 else str(self._fix_type)
             )
             raise PreflightRefused(sysid, "no-fix", f"GPS fix type is {name}, need a 3D fix")
+        if cfg.ekf_check:
+            await self._check_ekf()
         if self._home is None:
             try:
                 await self.v.request_message("HOME_POSITION")
@@ -580,6 +596,54 @@ class VehicleLoop:
             f"{alt:g} m ({'taken over early' if cfg.takeover_early else 'by the autopilot'});"
             f" autopilot {self.result.autopilot}, mode {mode}",
         )
+
+    def _absorb_ekf(self, msg: Message) -> None:
+        report = ekf_report(msg)
+        if report is None:
+            return
+        problem = ekf_problem(report, ratio_max=self.cfg.ekf_ratio_max)
+        if self._ekf_checked and problem != self._ekf_problem:
+            # in flight the loop goes on (the autopilot's failsafes act on its EKF); it says so
+            self.result.ekf_warnings += problem is not None
+            self._emit(
+                "warning", f"autopilot EKF: {problem}" if problem else "autopilot EKF healthy again"
+            )
+        self._ekf, self._ekf_problem = report, problem
+
+    async def _check_ekf(self) -> None:
+        """Before arming: the autopilot's own estimator must be fit to fly on
+        (:mod:`mavswarm.onboard.autopilot_ekf`). Its report is asked for once a second; one
+        that never comes (an autopilot that sends neither) is warned of and the flight goes on
+        with the fix alone; one that does not become healthy within ``ekf_ready_wait_s`` of
+        vehicle time refuses the flight."""
+        cfg, sysid = self.cfg, self.sysid
+        name = PX4_REPORT if self.v.autopilot == _PX4 else ARDUPILOT_REPORT
+        with contextlib.suppress(ProtocolError):
+            await self.v.set_message_interval(name, interval_s=1.0)
+        with contextlib.suppress(LoopError):
+            await self._wait_vehicle_s(lambda: self._ekf is not None, cfg.ekf_first_wait_s, name)
+        if self._ekf is None:
+            self._emit(
+                "warning",
+                f"no {name} in {cfg.ekf_first_wait_s:g} s: the autopilot's estimator is not"
+                " checked, only its GPS fix",
+            )
+            return
+        if self._ekf_problem is not None:
+            self._emit("state", f"waiting for the autopilot's EKF ({self._ekf_problem})")
+        with contextlib.suppress(LoopError):
+            await self._wait_vehicle_s(
+                lambda: self._ekf_problem is None, cfg.ekf_ready_wait_s, "a healthy EKF"
+            )
+        if self._ekf_problem is not None:
+            raise PreflightRefused(
+                sysid,
+                "estimator",
+                f"the autopilot's EKF is not fit to fly on after {cfg.ekf_ready_wait_s:g} s "
+                f"({self._ekf_problem})",
+            )
+        self._ekf_checked = True
+        self.result.ekf_checked = True
 
     async def _baro_reference(self) -> None:
         """Before arming, wait (``baro_ground_wait_s`` at most) for the barometer's ground

@@ -27,8 +27,8 @@ class LoopError(MavswarmError):
 
 
 class PreflightRefused(LoopError):
-    """The loop refused to start. ``reason`` is one of ``no-fix``, ``no-home``, ``mode``,
-    ``no-mission``, ``no-telemetry``; ``detail`` says what it saw."""
+    """The loop refused to start. ``reason`` is one of ``no-fix``, ``estimator``, ``no-home``,
+    ``mode``, ``no-mission``, ``no-telemetry``; ``detail`` says what it saw."""
 
     def __init__(self, sysid: int, reason: str, detail: str) -> None:
         self.reason = reason
@@ -98,6 +98,14 @@ class LoopConfig:
     link_lost_s: float = 3.0  # no message at all for this long: stop sending
     neighbour_max_age_s: float = 2.0  # bus poses older than this are ignored
     preflight_wait_s: float = 3.0  # time to collect fix/home telemetry before refusing
+    # the autopilot's EKF report (EKF_STATUS_REPORT / ESTIMATOR_STATUS) before arming: the
+    # first one within ekf_first_wait_s (else a warning, and the fix alone), healthy within
+    # ekf_ready_wait_s (else refused); velocity and position ratios under ekf_ratio_max
+    # (mavswarm.onboard.autopilot_ekf); all vehicle time
+    ekf_check: bool = True
+    ekf_first_wait_s: float = 4.0
+    ekf_ready_wait_s: float = 30.0
+    ekf_ratio_max: float = 0.8
     takeoff_timeout_s: float = 60.0
     landing_timeout_s: float = 90.0
     flight_timeout_s: float = 1800.0  # the whole task
@@ -158,6 +166,9 @@ class LoopConfig:
             "link_lost_s",
             "neighbour_max_age_s",
             "preflight_wait_s",
+            "ekf_first_wait_s",
+            "ekf_ready_wait_s",
+            "ekf_ratio_max",
             "arrival_defer_sigma_frac",
             "land_handover_radius_m",
             "land_handover_wait_s",
@@ -220,6 +231,8 @@ class LoopResult:
     scans_ignored: int = 0  # OBSTACLE_DISTANCE without a usable layout (frame, increment)
     fix_restarts: int = 0  # the estimator restarted on a fix after max_rejections drops
     baro_fused: int = 0  # barometric heights fused in the air
+    ekf_checked: bool = False  # the autopilot's EKF report was seen healthy before arming
+    ekf_warnings: int = 0  # ... and turned unhealthy in flight this many times
     baro_rejected: int = 0  # ... and dropped by the gate
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0

@@ -84,6 +84,10 @@ class _Draw:
 def _message(d: _Draw, k: int, t_ms: int) -> Any:
     lat0, lon0 = round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7)
     kind = int(d.rng.integers(0, 7)) if k >= 3 else 0
+    if kind in (4, 5) and d.rng.random() < 0.25:  # an EKF report instead of a position
+        kind = kind + 3
+    if 3 <= k < 15:  # first the landed state and the barometer in turn: the ground reference
+        kind = 3 if k % 2 else 6
     if kind == 0:
         return mav.MAVLink_gps_raw_int_message(
             t_ms * 1000,
@@ -126,6 +130,23 @@ def _message(d: _Draw, k: int, t_ms: int) -> Any:
         return mav.MAVLink_scaled_pressure_message(
             d.int(U32, t_ms - 20, 30), d.float(hpa, 0.01), d.float(0.0), d.int(I16, 3500)
         )
+    if kind == 7:  # the autopilots' EKF reports: any flags, ratios sane or not
+        return mav.MAVLink_ekf_status_report_message(
+            d.int(U16, 831), d.float(0.1), d.float(0.1), d.float(0.1), d.float(0.05), 0.0, 0.0
+        )
+    if kind == 8:
+        return mav.MAVLink_estimator_status_message(
+            d.int((0, 2**64 - 1), t_ms * 1000),
+            d.int(U16, 831),
+            d.float(0.1),
+            d.float(0.1),
+            d.float(0.1),
+            d.float(0.05),
+            d.float(0.0),
+            d.float(0.0),
+            d.float(1.5),
+            d.float(2.2),
+        )
     north_m = 10.0 + 0.02 * k  # the vehicle creeps north at 2 m/s
     return mav.MAVLink_global_position_int_message(
         t_ms,
@@ -156,6 +177,7 @@ def test_any_telemetry_leaves_the_loop_flying_on_finite_numbers(seed: int) -> No
             step = 100 if rng.random() < 0.9 else draw.int(U32, 100)
             t_ms = int(np.clip(t_ms + step, *U32))
             loop.v.armed = k >= 80  # type: ignore[misc]  # disarmed on the ground first
+            loop._ekf_checked = k >= 80  # in the air, EKF changes are warned of
             msg = _message(draw, k, t_ms)
             loop._absorb(msg)
             e = loop._est

@@ -1,5 +1,6 @@
 """The loop's safety behaviours against the SITL stub (a separate process) over loopback:
-refusal without a 3D fix, hand-back on a pilot's mode change, link loss."""
+refusal without a 3D fix or with an EKF that never uses it (and the wait for one that
+does), hand-back on a pilot's mode change, link loss."""
 
 from __future__ import annotations
 
@@ -36,8 +37,8 @@ async def _wait(pred: object, timeout_s: float, what: str) -> None:
         await asyncio.sleep(0.05)
 
 
-def _loop(h: VehicleHandle, bus: object, s: Scenario) -> VehicleLoop:
-    cfg = LoopConfig()
+def _loop(h: VehicleHandle, bus: object, s: Scenario, cfg: LoopConfig | None = None) -> VehicleLoop:
+    cfg = cfg or LoopConfig()
     return VehicleLoop(
         h,
         bus,  # type: ignore[arg-type]
@@ -63,6 +64,76 @@ async def test_refuses_without_a_3d_fix(tmp_path: Path) -> None:
             assert loop.state is LoopState.REFUSED
             assert loop.sender.sent == 0
             assert not h.armed
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+async def test_refuses_while_the_autopilot_ekf_does_not_use_the_gps(
+    tmp_path: Path, autopilot: str
+) -> None:
+    """A 3D fix, but the EKF's report has no absolute horizontal position (it never aligns
+    here): refused after ekf_ready_wait_s, naming what the report lacks."""
+    with stub_process(
+        tmp_path, small_world((autopilot,)), speedup=2.0, extra=["--ekf-align-s", "600"]
+    ) as stub:
+        s = load_scenario(stub.scenario_path)
+        async with connect(stub.gcs_url) as conn:
+            h = (await conn.wait_vehicles(1, timeout_s=10))[0]
+            async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
+                loop = _loop(h, bus, s, LoopConfig(ekf_ready_wait_s=2.0))
+                with pytest.raises(PreflightRefused) as info:
+                    await asyncio.wait_for(loop.run(), 30)
+    assert info.value.reason == "estimator"
+    report = "ESTIMATOR_STATUS" if autopilot == "px4" else "EKF_STATUS_REPORT"
+    assert report in info.value.detail
+    assert "no absolute horizontal position" in info.value.detail
+    assert "constant-position mode" in info.value.detail
+    assert loop.state is LoopState.REFUSED
+    assert loop.sender.sent == 0
+    assert not h.armed
+    assert not loop.result.ekf_checked
+
+
+async def test_waits_for_the_ekf_to_use_the_gps_then_flies(tmp_path: Path) -> None:
+    """The EKF aligns 8 s after the fix: the loop says it waits for it, then takes off."""
+    events: list[tuple[float, str, str]] = []
+    with stub_process(
+        tmp_path, small_world(("px4",)), speedup=2.0, extra=["--ekf-align-s", "8"]
+    ) as stub:
+        s = load_scenario(stub.scenario_path)
+        async with connect(stub.gcs_url) as conn:
+            h = (await conn.wait_vehicles(1, timeout_s=10))[0]
+            await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
+            async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
+                cfg = LoopConfig()
+                loop = VehicleLoop(
+                    h,
+                    bus,
+                    cfg=cfg,
+                    world=pl.PlannerWorld.from_scenario(s, cfg.planner),
+                    frame=LocalFrame(s.home),
+                    on_event=lambda e: events.append((e.t_s, e.kind, e.text)),
+                )
+                task = asyncio.create_task(loop.run())
+                try:
+                    await _wait(
+                        lambda: loop.state not in (LoopState.CHECKING,) or task.done(),
+                        30,
+                        "the take-off",
+                    )
+                    flying = (LoopState.TAKING_OFF, LoopState.ENGAGING, LoopState.FLYING)
+                    assert loop.state in flying, (loop.state, events)
+                    assert loop.result.ekf_checked
+                    # it waited, and left its checks only once the EKF used the GPS (8 s)
+                    waited = [t for t, _, text in events if text.startswith("waiting for the")]
+                    took_off = [t for t, _, text in events if text.startswith("taking-off")]
+                    assert waited, events
+                    assert "no absolute horizontal position" in str(events)
+                    assert took_off, events
+                    assert took_off[0] >= 8.0 > waited[0], events
+                finally:
+                    task.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await task
 
 
 @contextlib.asynccontextmanager
