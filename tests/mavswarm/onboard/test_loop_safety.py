@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from mavswarm.mavlink.client import ConnectionConfig, VehicleHandle, connect
+from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard.bus import LocalHub, open_bus
 from mavswarm.onboard.fly import mission_for, upload_with_retries
@@ -136,6 +137,64 @@ async def test_waits_for_the_ekf_to_use_the_gps_then_flies(tmp_path: Path) -> No
                         await task
 
 
+async def test_an_autopilot_without_ekf_reports_is_flown_on_its_fix_with_a_warning(
+    tmp_path: Path,
+) -> None:
+    """A vehicle that sends neither EKF report (the relay drops them, also after the loop
+    asks for them): the loop says its estimator is not checked, and flies."""
+    events: list[tuple[str, str]] = []
+    with stub_process(tmp_path, small_world(("ardupilot",)), speedup=2.0) as stub:
+        s = load_scenario(stub.scenario_path)
+        relay = await _Relay.start(stub.gcs_port)
+        relay.drop = frozenset(
+            {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS}
+        )
+        try:
+            async with connect(f"udpin:127.0.0.1:{relay.loop_port}") as conn:
+                h = (await conn.wait_vehicles(1, timeout_s=10))[0]
+                await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
+                async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
+                    cfg = LoopConfig(ekf_first_wait_s=2.0)
+                    loop = VehicleLoop(
+                        h,
+                        bus,
+                        cfg=cfg,
+                        world=pl.PlannerWorld.from_scenario(s, cfg.planner),
+                        frame=LocalFrame(s.home),
+                        on_event=lambda e: events.append((e.kind, e.text)),
+                    )
+                    task = asyncio.create_task(loop.run())
+                    try:
+                        await _wait(
+                            lambda: loop.state is not LoopState.CHECKING or task.done(),
+                            30,
+                            "the take-off",
+                        )
+                        flying = (LoopState.TAKING_OFF, LoopState.ENGAGING, LoopState.FLYING)
+                        assert loop.state in flying, (loop.state, events)
+                    finally:
+                        task.cancel()
+                        with contextlib.suppress(asyncio.CancelledError):
+                            await task
+        finally:
+            relay.close()
+    assert not loop.result.ekf_checked
+    assert (
+        "warning",
+        "no EKF_STATUS_REPORT in 2 s: the autopilot's estimator is not checked, only its GPS fix",
+    ) in events
+
+
+def test_the_relay_filter_drops_only_the_frames_asked_for() -> None:
+    link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = mav.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(link)
+    ekf = mav.MAVLink_ekf_status_report_message(831, 0.1, 0.1, 0.1, 0.1, 0, 0).pack(link)
+    drop = frozenset({mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT})
+    assert _without(hb + ekf + hb, drop) == hb + hb
+    assert _without(ekf, drop) == b""
+    assert _without(hb + b"junk", drop) == hb + b"junk"
+
+
 @contextlib.asynccontextmanager
 async def _flying(
     tmp_path: Path, autopilot: str, *, relay: bool = False
@@ -166,10 +225,31 @@ async def _flying(
             relay_obj.close()
 
 
+def _without(data: bytes, msgids: frozenset[int]) -> bytes:
+    """The datagram's MAVLink frames less those of ``msgids`` (v1 and v2, signed or not)."""
+    out, i = [], 0
+    while i < len(data):
+        stx = data[i]
+        if stx == 0xFD and i + 10 <= len(data):
+            n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+            msgid = int.from_bytes(data[i + 7 : i + 10], "little")
+        elif stx == 0xFE and i + 6 <= len(data):
+            n, msgid = 8 + data[i + 1], data[i + 5]
+        else:  # not a frame start: keep the rest as it is
+            out.append(data[i:])
+            break
+        if msgid not in msgids:
+            out.append(data[i : i + n])
+        i += n
+    return b"".join(out)
+
+
 class _Relay:
-    """UDP relay stub <-> loop that can be cut (both directions dropped)."""
+    """UDP relay stub <-> loop that can be cut (both directions dropped), or that drops the
+    stub's messages of the ids in ``drop``."""
 
     def __init__(self) -> None:
+        self.drop: frozenset[int] = frozenset()
         self.cut = False
         self.stub_addr: tuple[str, int] | None = None
         self.loop_port = 0
@@ -185,7 +265,9 @@ class _Relay:
         class FromStub(asyncio.DatagramProtocol):
             def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
                 r.stub_addr = addr
-                if not r.cut and r.b is not None:
+                if r.drop:
+                    data = _without(data, r.drop)
+                if not r.cut and r.b is not None and data:
                     r.b.sendto(data, ("127.0.0.1", r.loop_port))
 
         class FromLoop(asyncio.DatagramProtocol):
