@@ -232,7 +232,7 @@ class LoopResult:
     fix_restarts: int = 0  # the estimator restarted on a fix after max_rejections drops
     baro_fused: int = 0  # barometric heights fused in the air
     ekf_checked: bool = False  # the autopilot's EKF report was seen healthy before arming
-    ekf_warnings: int = 0  # ... and turned unhealthy in flight this many times
+    ekf_warnings: int = 0  # in flight: warnings of an unfit EKF (each change of what is wrong)
     baro_rejected: int = 0  # ... and dropped by the gate
     mapped_blocked: int = 0  # of ``mapped``: from close by, something occupies the PoI
     setpoints_sent: int = 0
