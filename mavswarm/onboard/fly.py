@@ -352,17 +352,19 @@ def print_summary(rep: FlyReport) -> None:
     print(
         f"{'sysid':>5} {'ap':>9} {'state':>12} {'PoI':>4} {'mapped':>6} {'skip':>4} "
         f"{'taken':>5} {'dist m':>7} {'min sep m':>9} {'ticks':>6} {'ms/tick':>7} "
-        f"{'filt %':>6} {'baro':>6}"
+        f"{'filt %':>6} {'baro':>6} {'ekf':>5}"
     )
     for r in rep.results:
         ft = 100.0 * r.filter_changed / max(r.ticks, 1)
         cpu = np.mean(r.tick_cpu_s) * 1e3 if r.tick_cpu_s else math.nan
         # the heights the barometer gave in the air ("-": none, the height was the GPS's)
         baro = f"{r.baro_fused:6d}" if r.baro_fused else f"{'-':>6}"
+        # the autopilot's EKF: "ok" checked before arming (+N in-flight warnings), "-" not
+        ekf = ("ok" + (f"+{r.ekf_warnings}" if r.ekf_warnings else "")) if r.ekf_checked else "-"
         print(
             f"{r.sysid:5d} {r.autopilot:>9} {r.state.value:>12} {r.pois_assigned:4d} "
             f"{len(r.mapped):6d} {r.skipped:4d} {r.pois_taken_over:5d} {r.distance_m:7.1f} "
-            f"{r.min_neighbour_sep_m:9.2f} {r.ticks:6d} {cpu:7.3f} {ft:6.1f} {baro}"
+            f"{r.min_neighbour_sep_m:9.2f} {r.ticks:6d} {cpu:7.3f} {ft:6.1f} {baro} {ekf:>5}"
         )
     sm = rep.summary()
     print(

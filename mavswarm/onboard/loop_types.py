@@ -277,6 +277,8 @@ class LoopResult:
             "fix_restarts": self.fix_restarts,
             "baro_fused": self.baro_fused,
             "baro_rejected": self.baro_rejected,
+            "ekf_checked": self.ekf_checked,
+            "ekf_warnings": self.ekf_warnings,
             "scans_ignored": self.scans_ignored,
             "mapped_blocked": self.mapped_blocked,
             "setpoints_sent": self.setpoints_sent,

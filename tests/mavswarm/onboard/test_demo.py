@@ -54,7 +54,13 @@ def test_demo_flies_four_drones_maps_every_poi_without_collision(tmp_path: Path)
     # every loop flew on the barometer's height (the stub's GPS altitude is off by 2.25 m
     # sigma, its barometer drifts by 0.3 m): the vertical error is the barometer's
     assert all(v["baro_fused"] > 100 for v in vehicles), [v["baro_fused"] for v in vehicles]
-    assert "filt %   baro" in proc.stdout  # the summary table says where heights came from
+    assert "filt %   baro   ekf" in proc.stdout  # where heights came from, the EKF check
+    rows = [
+        ln.split() for ln in proc.stdout.splitlines() if ln.split()[1:2] in (["ardupilot"], ["px4"])
+    ]
+    assert rows, proc.stdout
+    assert all(row[-1] == "ok" for row in rows), proc.stdout  # every EKF checked, none warned
+    assert all(v["ekf_checked"] and v["ekf_warnings"] == 0 for v in vehicles), vehicles
     err = summary["pose_error"]
     assert err["filtered_down_rms_m"] < 0.4 * err["raw_down_rms_m"], err
     # (a flight this short is mostly the filter's first seconds: no horizontal ratio is asserted;
