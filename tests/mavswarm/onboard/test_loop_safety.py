@@ -94,47 +94,56 @@ async def test_refuses_while_the_autopilot_ekf_does_not_use_the_gps(
     assert not loop.result.ekf_checked
 
 
+async def _take_off(
+    url: str, s: Scenario, cfg: LoopConfig
+) -> tuple[VehicleLoop, list[tuple[float, str, str]]]:
+    """Upload two PoI, run one loop until it leaves its pre-flight checks, then stop it: the
+    loop (its state then) and its events (vehicle time, kind, text)."""
+    events: list[tuple[float, str, str]] = []
+    async with connect(url) as conn:
+        h = (await conn.wait_vehicles(1, timeout_s=10))[0]
+        await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
+        async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
+            loop = VehicleLoop(
+                h,
+                bus,
+                cfg=cfg,
+                world=pl.PlannerWorld.from_scenario(s, cfg.planner),
+                frame=LocalFrame(s.home),
+                on_event=lambda e: events.append((e.t_s, e.kind, e.text)),
+            )
+            task = asyncio.create_task(loop.run())
+            try:
+                await _wait(
+                    lambda: loop.state is not LoopState.CHECKING or task.done(), 30, "take-off"
+                )
+            finally:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+    return loop, events
+
+
+_AIRBORNE = (LoopState.TAKING_OFF, LoopState.ENGAGING, LoopState.FLYING)
+
+
 async def test_waits_for_the_ekf_to_use_the_gps_then_flies(tmp_path: Path) -> None:
     """The EKF aligns 8 s after the fix: the loop says it waits for it, then takes off."""
-    events: list[tuple[float, str, str]] = []
     with stub_process(
         tmp_path, small_world(("px4",)), speedup=2.0, extra=["--ekf-align-s", "8"]
     ) as stub:
-        s = load_scenario(stub.scenario_path)
-        async with connect(stub.gcs_url) as conn:
-            h = (await conn.wait_vehicles(1, timeout_s=10))[0]
-            await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
-            async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
-                cfg = LoopConfig()
-                loop = VehicleLoop(
-                    h,
-                    bus,
-                    cfg=cfg,
-                    world=pl.PlannerWorld.from_scenario(s, cfg.planner),
-                    frame=LocalFrame(s.home),
-                    on_event=lambda e: events.append((e.t_s, e.kind, e.text)),
-                )
-                task = asyncio.create_task(loop.run())
-                try:
-                    await _wait(
-                        lambda: loop.state not in (LoopState.CHECKING,) or task.done(),
-                        30,
-                        "the take-off",
-                    )
-                    flying = (LoopState.TAKING_OFF, LoopState.ENGAGING, LoopState.FLYING)
-                    assert loop.state in flying, (loop.state, events)
-                    assert loop.result.ekf_checked
-                    # it waited, and left its checks only once the EKF used the GPS (8 s)
-                    waited = [t for t, _, text in events if text.startswith("waiting for the")]
-                    took_off = [t for t, _, text in events if text.startswith("taking-off")]
-                    assert waited, events
-                    assert "no absolute horizontal position" in str(events)
-                    assert took_off, events
-                    assert took_off[0] >= 8.0 > waited[0], events
-                finally:
-                    task.cancel()
-                    with contextlib.suppress(asyncio.CancelledError):
-                        await task
+        loop, events = await _take_off(
+            stub.gcs_url, load_scenario(stub.scenario_path), LoopConfig()
+        )
+    assert loop.state in _AIRBORNE, (loop.state, events)
+    assert loop.result.ekf_checked
+    # it waited, and left its checks only once the EKF used the GPS (8 s)
+    waited = [t for t, _, text in events if text.startswith("waiting for the")]
+    took_off = [t for t, _, text in events if text.startswith("taking-off")]
+    assert waited, events
+    assert "no absolute horizontal position" in str(events)
+    assert took_off, events
+    assert took_off[0] >= 8.0 > waited[0], events
 
 
 async def test_an_autopilot_without_ekf_reports_is_flown_on_its_fix_with_a_warning(
@@ -142,47 +151,25 @@ async def test_an_autopilot_without_ekf_reports_is_flown_on_its_fix_with_a_warni
 ) -> None:
     """A vehicle that sends neither EKF report (the relay drops them, also after the loop
     asks for them): the loop says its estimator is not checked, and flies."""
-    events: list[tuple[str, str]] = []
     with stub_process(tmp_path, small_world(("ardupilot",)), speedup=2.0) as stub:
-        s = load_scenario(stub.scenario_path)
         relay = await _Relay.start(stub.gcs_port)
         relay.drop = frozenset(
             {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS}
         )
         try:
-            async with connect(f"udpin:127.0.0.1:{relay.loop_port}") as conn:
-                h = (await conn.wait_vehicles(1, timeout_s=10))[0]
-                await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
-                async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
-                    cfg = LoopConfig(ekf_first_wait_s=2.0)
-                    loop = VehicleLoop(
-                        h,
-                        bus,
-                        cfg=cfg,
-                        world=pl.PlannerWorld.from_scenario(s, cfg.planner),
-                        frame=LocalFrame(s.home),
-                        on_event=lambda e: events.append((e.kind, e.text)),
-                    )
-                    task = asyncio.create_task(loop.run())
-                    try:
-                        await _wait(
-                            lambda: loop.state is not LoopState.CHECKING or task.done(),
-                            30,
-                            "the take-off",
-                        )
-                        flying = (LoopState.TAKING_OFF, LoopState.ENGAGING, LoopState.FLYING)
-                        assert loop.state in flying, (loop.state, events)
-                    finally:
-                        task.cancel()
-                        with contextlib.suppress(asyncio.CancelledError):
-                            await task
+            loop, events = await _take_off(
+                f"udpin:127.0.0.1:{relay.loop_port}",
+                load_scenario(stub.scenario_path),
+                LoopConfig(ekf_first_wait_s=2.0),
+            )
         finally:
             relay.close()
+    assert loop.state in _AIRBORNE, (loop.state, events)
     assert not loop.result.ekf_checked
-    assert (
-        "warning",
-        "no EKF_STATUS_REPORT in 2 s: the autopilot's estimator is not checked, only its GPS fix",
-    ) in events
+    warning = (
+        "no EKF_STATUS_REPORT in 2 s: the autopilot's estimator is not checked, only its GPS fix"
+    )
+    assert [text for _, kind, text in events if kind == "warning"] == [warning]
 
 
 def test_the_relay_filter_drops_only_the_frames_asked_for() -> None:
