@@ -59,26 +59,21 @@ class EkfReport:
     pos_vert_ratio: float
 
 
+# each report's fields for the velocity, horizontal and vertical position ratios
+_RATIO_FIELDS = {
+    ARDUPILOT_REPORT: ("velocity_variance", "pos_horiz_variance", "pos_vert_variance"),
+    PX4_REPORT: ("vel_ratio", "pos_horiz_ratio", "pos_vert_ratio"),
+}
+
+
 def ekf_report(msg: Any) -> EkfReport | None:
     """The report in an EKF_STATUS_REPORT or ESTIMATOR_STATUS; None for any other message."""
     kind = msg.get_type()
-    if kind == ARDUPILOT_REPORT:
-        return EkfReport(
-            kind,
-            int(msg.flags),
-            float(msg.velocity_variance),
-            float(msg.pos_horiz_variance),
-            float(msg.pos_vert_variance),
-        )
-    if kind == PX4_REPORT:
-        return EkfReport(
-            kind,
-            int(msg.flags),
-            float(msg.vel_ratio),
-            float(msg.pos_horiz_ratio),
-            float(msg.pos_vert_ratio),
-        )
-    return None
+    fields = _RATIO_FIELDS.get(kind)
+    if fields is None:
+        return None
+    vel, pos_h, pos_v = (float(getattr(msg, f)) for f in fields)
+    return EkfReport(kind, int(msg.flags), vel, pos_h, pos_v)
 
 
 def ekf_problem(report: EkfReport, *, ratio_max: float = 0.8) -> str | None:

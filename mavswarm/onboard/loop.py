@@ -294,8 +294,6 @@ class VehicleLoop:
             self._h_acc_m = msg.h_acc / 1000.0 if msg.h_acc else math.nan
             self._v_acc_m = msg.v_acc / 1000.0 if msg.v_acc else math.nan
             self._vel_acc_m_s = msg.vel_acc / 1000.0 if msg.vel_acc else math.nan
-        elif mid == _MSG["EKF_STATUS_REPORT"] or mid == _MSG["ESTIMATOR_STATUS"]:
-            self._absorb_ekf(msg)
         elif mid == _MSG["HOME_POSITION"]:
             self._home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
             self._home_event.set()
@@ -330,6 +328,8 @@ class VehicleLoop:
             self._pos_event.set()
         elif mid == _MSG["HEARTBEAT"]:
             self._check_mode()
+        elif mid == _MSG["EKF_STATUS_REPORT"] or mid == _MSG["ESTIMATOR_STATUS"]:
+            self._absorb_ekf(msg)  # 1 Hz: last, after the position's own branch
 
     def _on_known_ground(self) -> bool:
         """Disarmed and reporting itself on the ground, whose down coordinate is known."""
