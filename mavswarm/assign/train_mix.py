@@ -135,6 +135,8 @@ class MixConfig:
             raise ValueError("augment must be 1..8, samples and min_batch >= 1")
         if self.pomo_starts < 0 or (self.pomo_starts and self.samples != 1):
             raise ValueError("pomo_starts must be >= 0, and with it samples must be 1")
+        if self.val_size < 1 or self.paper_val_size < 1:
+            raise ValueError("val_size and paper_val_size must be >= 1")
         if self.tokens < 1 or not 0 <= self.curriculum <= 1:
             raise ValueError("tokens must be >= 1 and curriculum within 0..1")
         if self.imitation < 0 or self.teacher_kicks < 0:
@@ -415,6 +417,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--paper-limit", type=float, default=None, help="cap on the kept 5 x 5 val gap (%%)"
     )
+    ap.add_argument(
+        "--paper-val-size",
+        type=int,
+        default=MixConfig.paper_val_size,
+        help="5 x 5 validation instances (the cap's noise falls with more)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     add_validation_options(ap, MixConfig.eval_every_s, MixConfig.val_size)
@@ -440,6 +448,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             iterations=args.iterations,
             seed=args.seed,
             val_size=args.val_size,
+            paper_val_size=args.paper_val_size,
             eval_every_s=args.eval_every,
             threads=args.threads,
         )

@@ -4,6 +4,7 @@ and its policy's orders are priority-respecting on every family."""
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from mavswarm.assign.train_mix import (
     MixProgress,
     first_step_loss,
     instance_extent,
+    main,
     mixture_costs,
     pomo_firsts,
     save_mix_checkpoint,
@@ -250,7 +252,36 @@ def test_config_rejects_bad_values() -> None:
         MixConfig(policy="nope")
     with pytest.raises(ValueError, match="augment must be"):
         MixConfig(augment=9)
+    with pytest.raises(ValueError, match="paper_val_size must be"):
+        MixConfig(paper_val_size=0)
     with pytest.raises(ValueError, match="bad mixture sizes"):
         MixtureSpec(n_min=20, n_max=10)
     with pytest.raises(ValueError, match="bad mixture probabilities"):
         MixtureSpec(p_paper=0.7, p_grid=0.5)
+
+
+def test_cli_passes_the_validation_sizes_into_the_recorded_config(tmp_path) -> None:
+    rc = main(
+        [
+            "--policy",
+            "pointer",
+            "--iterations",
+            "1",
+            "--tokens",
+            "200",
+            "--val-size",
+            "2",
+            "--paper-val-size",
+            "3",
+            "--quiet",
+            "--name",
+            "tiny",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    meta = json.loads((tmp_path / "tiny.json").read_text())
+    assert meta["train_config"]["paper_val_size"] == 3
+    assert meta["train_config"]["val_size"] == 2
+    assert meta["iterations"] == 1
