@@ -45,7 +45,8 @@ def test_samples_book_cpu_to_the_busy_function_and_none_to_a_sleep(
     parent = next(k for k in incl if k.endswith(":_busy_then_idle"))
     kids = s.children(parent)
     assert kids[spin] >= 0.9 * s.total
-    assert not any(k.endswith(":sleep") for k in s.self_())
+    # a timer on wall time would also fire during the sleep, with the caller innermost
+    assert s.self_()[parent] <= 0.05 * s.total
 
 
 def test_a_library_function_is_named_by_its_package_path(
