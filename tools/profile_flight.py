@@ -40,7 +40,7 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,7 +66,7 @@ class Samples:
     """The stacks counted by :func:`sample` (innermost frame first, at most ``depth``)."""
 
     interval_s: float
-    depth: int = 64
+    depth: int = 256
     stacks: collections.Counter[tuple[str, ...]] = field(default_factory=collections.Counter)
 
     @property
@@ -107,7 +107,7 @@ class Samples:
 
 
 @contextmanager
-def sample(interval_s: float = 0.001, depth: int = 64) -> Iterator[Samples]:
+def sample(interval_s: float = 0.001, depth: int = 256) -> Iterator[Samples]:
     """Count this process's Python stacks every ``interval_s`` of its CPU time, or every timer
     tick of the kernel if that is longer (main thread; restores the previous SIGPROF handler
     and stops the timer on exit)."""
@@ -164,8 +164,11 @@ def fly(
         return rep, time.process_time() - c0, time.monotonic() - w0
 
 
-def table(s: Samples, cpu_s: float, ticks: int, top: int) -> dict[str, Any]:
-    """Shares (%) and CPU per tick (ms) of the top functions, inclusive and self."""
+def table(
+    s: Samples, cpu_s: float, ticks: int, top: int, under: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Shares (%) and CPU per tick (ms) of the top functions, inclusive and self, and of what
+    each function in ``under`` called."""
     n = max(s.total, 1)
     per_tick_ms = cpu_s * 1e3 / max(ticks, 1)
 
@@ -175,7 +178,11 @@ def table(s: Samples, cpu_s: float, ticks: int, top: int) -> dict[str, Any]:
             for k, v in c.most_common(top)
         ]
 
-    return {"inclusive": rows(s.inclusive()), "self": rows(s.self_())}
+    return {
+        "inclusive": rows(s.inclusive()),
+        "self": rows(s.self_()),
+        "under": {parent: rows(s.children(parent)) for parent in under},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,22 +222,12 @@ def main(argv: list[str] | None = None) -> int:
         f"{loop_ms:.2f} ms; {s.total} samples, one per {cpu_s * 1e3 / max(s.total, 1):.1f} ms "
         "of CPU (the kernel's timer tick rounds the interval up)"
     )
-    out = table(s, cpu_s, len(ticks), args.top)
-    for kind in ("inclusive", "self"):
-        print(f"\n{kind:>9s} %   ms/tick  function")
-        for r in out[kind]:
-            print(f"{r['share_pct']:11.1f} {r['ms_per_tick']:9.3f}  {r['function']}")
-    n = max(s.total, 1)
-    per_tick_ms = cpu_s * 1e3 / max(len(ticks), 1)
-    under = {}
-    for parent in args.under:
-        rows = s.children(parent).most_common(args.top)
-        under[parent] = [
-            {"function": k, "share_pct": 100 * v / n, "ms_per_tick": per_tick_ms * v / n}
-            for k, v in rows
-        ]
-        print(f"\nunder {parent}:")
-        for r in under[parent]:
+    out = table(s, cpu_s, len(ticks), args.top, args.under)
+    sections = [(f"{kind:>9s} %", out[kind]) for kind in ("inclusive", "self")]
+    sections += [(f"under {parent}:", rows) for parent, rows in out["under"].items()]
+    for title, rows in sections:
+        print(f"\n{title}   ms/tick  function" if title.endswith("%") else f"\n{title}")
+        for r in rows:
             print(f"{r['share_pct']:11.1f} {r['ms_per_tick']:9.3f}  {r['function']}")
     if args.json:
         doc = {
@@ -244,7 +241,6 @@ def main(argv: list[str] | None = None) -> int:
             "loop_tick_cpu_mean_ms": loop_ms,
             "samples": s.total,
             **out,
-            "under": under,
             "stacks": [{"stack": list(k), "samples": v} for k, v in s.stacks.most_common()],
         }
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

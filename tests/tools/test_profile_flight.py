@@ -67,7 +67,7 @@ def test_the_table_turns_shares_into_cpu_per_tick(load_tool: Callable[[str], Mod
     s.stacks[("a.py:leaf", "a.py:tick", "a.py:main")] = 30
     s.stacks[("a.py:tick", "a.py:main")] = 10
     s.stacks[("b.py:decode", "a.py:main")] = 60
-    out = pf.table(s, cpu_s=2.0, ticks=100, top=10)  # 20 ms of CPU per tick
+    out = pf.table(s, cpu_s=2.0, ticks=100, top=10, under=["a.py:tick"])  # 20 ms per tick
     incl = {r["function"]: r for r in out["inclusive"]}
     assert incl["a.py:main"]["share_pct"] == pytest.approx(100.0)
     assert incl["a.py:tick"]["ms_per_tick"] == pytest.approx(8.0)
@@ -75,6 +75,8 @@ def test_the_table_turns_shares_into_cpu_per_tick(load_tool: Callable[[str], Mod
         {"b.py:decode": 60.0, "a.py:leaf": 30.0, "a.py:tick": 10.0}
     )
     assert s.children("a.py:tick") == {"a.py:leaf": 30, "(self)": 10}
+    under = {r["function"]: r["ms_per_tick"] for r in out["under"]["a.py:tick"]}
+    assert under == pytest.approx({"a.py:leaf": 6.0, "(self)": 2.0})
 
 
 def test_a_bad_interval_is_refused(load_tool: Callable[[str], ModuleType]) -> None:
