@@ -28,6 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavswarm.aio import within
 from mavswarm.errors import InputError, MavswarmError
 from mavswarm.mavlink.client import Connection, VehicleHandle, connect
 from mavswarm.mavlink.dialect import enum_name
@@ -230,7 +231,7 @@ async def vehicle_home(h: VehicleHandle, timeout_s: float = 3.0) -> Home | None:
     try:
         with contextlib.suppress(ProtocolError):
             await h.request_message("HOME_POSITION")
-        return await asyncio.wait_for(task, timeout_s)
+        return await within(task, timeout_s)
     except (TimeoutError, ProtocolError):
         return None
     finally:

@@ -22,6 +22,7 @@ PACKAGES = ("mavswarm", "sim")
 
 # (module prefix, layer), first match wins; keep in step with docs/architecture.md
 LAYERS: tuple[tuple[str, str], ...] = (
+    ("mavswarm.aio", "foundation"),
     ("mavswarm.errors", "foundation"),
     ("mavswarm.files", "foundation"),
     ("mavswarm.geo", "foundation"),

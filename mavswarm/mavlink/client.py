@@ -26,6 +26,7 @@ from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
+from mavswarm.aio import wait_event
 from mavswarm.mavlink import dialect
 from mavswarm.mavlink.command import CommandClient, CommandConfig, CommandFinished
 from mavswarm.mavlink.dialect import mavlink as mav
@@ -206,8 +207,7 @@ class Connection:
                 have = len(self.router.vehicles())
                 raise ProtocolTimeout(f"waiting for {n} vehicles ({have} heard)")
             self._changed.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._changed.wait(), left)
+            await wait_event(self._changed, left)
         return self.vehicles()
 
     def messages(
@@ -544,8 +544,7 @@ class VehicleHandle:
             if left <= 0:
                 raise ProtocolTimeout(f"waiting for vehicle {self.sysid} to come back")
             conn._changed.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(conn._changed.wait(), left)
+            await wait_event(conn._changed, left)
 
 
 @contextlib.asynccontextmanager

@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.aio import wait_event
 from mavswarm.geo import latlon_to_ne_float
 from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
@@ -430,8 +431,7 @@ class VehicleLoop:
             if elapsed > timeout_s:
                 raise LoopError(self.sysid, f"timed out waiting for {what} ({timeout_s:g} s)")
             self._pos_event.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._pos_event.wait(), self.clock.wall_delay(0.1))
+            await wait_event(self._pos_event, self.clock.wall_delay(0.1))
 
     async def _retry(self, what: Callable[[], Any], attempts: int = 3) -> Any:
         """Run a command (or a transfer), again after a ProtocolTimeout (the ground side's
@@ -552,10 +552,7 @@ class VehicleLoop:
                 raise PreflightRefused(sysid, "no-home", f"home is not set ({exc})") from exc
             except ProtocolError:
                 pass  # not supported: the 0.5 Hz stream may still bring it
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(
-                    self._home_event.wait(), self.clock.wall_delay(cfg.preflight_wait_s)
-                )
+            await wait_event(self._home_event, self.clock.wall_delay(cfg.preflight_wait_s))
         if self._home is None:
             raise PreflightRefused(sysid, "no-home", "no HOME_POSITION received")
         mode = self.v.mode

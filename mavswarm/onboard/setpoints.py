@@ -32,6 +32,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from mavswarm.aio import wait_event
 from mavswarm.mavlink.dialect import mavlink as mav
 
 FloatArray = npt.NDArray[np.float64]
@@ -166,8 +167,7 @@ class SetpointSender:
     async def _run(self) -> None:
         period_s = 1.0 / self.rate_hz
         while not self.stopped:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), self._clock.wall_delay(period_s))
+            await wait_event(self._wake, self._clock.wall_delay(period_s))
             self._wake.clear()
             if self.stopped:
                 return
