@@ -7,7 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ from mavswarm.onboard.fly import mission_for, upload_with_retries
 from mavswarm.onboard.loop import (
     LocalFrame,
     LoopConfig,
+    LoopEvent,
     LoopState,
     PreflightRefused,
     VehicleLoop,
@@ -38,7 +39,13 @@ async def _wait(pred: object, timeout_s: float, what: str) -> None:
         await asyncio.sleep(0.05)
 
 
-def _loop(h: VehicleHandle, bus: object, s: Scenario, cfg: LoopConfig | None = None) -> VehicleLoop:
+def _loop(
+    h: VehicleHandle,
+    bus: object,
+    s: Scenario,
+    cfg: LoopConfig | None = None,
+    on_event: Callable[[LoopEvent], None] | None = None,
+) -> VehicleLoop:
     cfg = cfg or LoopConfig()
     return VehicleLoop(
         h,
@@ -46,6 +53,7 @@ def _loop(h: VehicleHandle, bus: object, s: Scenario, cfg: LoopConfig | None = N
         cfg=cfg,
         world=pl.PlannerWorld.from_scenario(s, cfg.planner),
         frame=LocalFrame(s.home),
+        on_event=on_event,
     )
 
 
@@ -104,14 +112,7 @@ async def _take_off(
         h = (await conn.wait_vehicles(1, timeout_s=10))[0]
         await upload_with_retries(h, mission_for(s, [0, 1], h.autopilot))
         async with open_bus("local", swarm="t", sysid=1, hub=LocalHub()) as bus:
-            loop = VehicleLoop(
-                h,
-                bus,
-                cfg=cfg,
-                world=pl.PlannerWorld.from_scenario(s, cfg.planner),
-                frame=LocalFrame(s.home),
-                on_event=lambda e: events.append((e.t_s, e.kind, e.text)),
-            )
+            loop = _loop(h, bus, s, cfg, lambda e: events.append((e.t_s, e.kind, e.text)))
             task = asyncio.create_task(loop.run())
             try:
                 await _wait(
