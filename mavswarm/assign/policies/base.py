@@ -22,6 +22,7 @@ routing problems!" (2019); Kwon et al., "POMO" (2020).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -133,7 +134,16 @@ def augmented_batch(
 
 
 class Policy(nn.Module):
-    """Base class of the four networks; see the module docstring for the protocol."""
+    """Base class of the four networks; see the module docstring for the protocol.
+
+    ``distance_prior`` (a config entry, kept in the checkpoint; 0 = off): decoding subtracts
+    ``distance_prior * d * sqrt(N)`` from the network's logits, ``d`` the normalised distance
+    from the current position to each PoI, so ``d * sqrt(N)`` is in units of a typical PoI
+    spacing (:meth:`logits`). A fixed prior in favour of near PoI, as distance-aware
+    attention reshaping adds one to a trained attention model (Wang et al. 2024): the
+    network's attention spreads out over more PoI than it was trained on, and the prior keeps
+    its choices local. It is a setting of the decoder, not a weight: set it with
+    :meth:`set_distance_prior`, calibrated on validation sets."""
 
     name: ClassVar[str] = "policy"
     clip: float = 10.0
@@ -141,6 +151,25 @@ class Policy(nn.Module):
     def __init__(self, **config: Any) -> None:
         super().__init__()
         self.config: dict[str, Any] = dict(config)
+        self.distance_prior = 0.0
+        self.set_distance_prior(float(config.get("distance_prior", 0.0)))
+
+    def set_distance_prior(self, beta: float) -> None:
+        """Set the decoder's distance prior (see the class docstring); 0 removes it."""
+        if not (math.isfinite(beta) and beta >= 0.0):
+            raise ValueError(f"distance_prior must be finite and >= 0, got {beta!r}")
+        self.distance_prior = float(beta)
+        if beta:
+            self.config["distance_prior"] = float(beta)
+        else:
+            self.config.pop("distance_prior", None)
+
+    def logits(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
+        """:meth:`step` with the distance prior applied: what every decoder uses."""
+        logits, state = self.step(enc, state, last)
+        if not self.distance_prior:
+            return logits, state
+        return logits - self.distance_prior * spacing_distances(enc, last), state
 
     def encode(self, batch: Batch) -> TensorDict:
         raise NotImplementedError
@@ -153,6 +182,18 @@ class Policy(nn.Module):
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def spacing_distances(enc: TensorDict, last: Tensor) -> Tensor:
+    """(B, N): the distance from the current position (the last chosen PoI, or the start) to
+    every PoI, in normalised coordinates times sqrt(N), i.e. in units of a typical spacing
+    of N PoI in the unit square. Every network keeps the normalised ``xy`` (B, N, 2) and
+    ``start_xy`` (B, 2) in its encoding."""
+    pois = enc["xy"]
+    cur = torch.where(
+        (last >= 0)[:, None], pois[torch.arange(pois.shape[0]), last.clamp(min=0)], enc["start_xy"]
+    )
+    return (pois - cur[:, None]).norm(dim=-1) * math.sqrt(pois.shape[1])
 
 
 def _select(tree: TensorDict, idx: Tensor) -> TensorDict:
@@ -210,7 +251,7 @@ def rollout(
     logp = torch.zeros(b)
     logp_first = None
     for step in range(n):
-        logits, state = policy.step(enc, state, last)
+        logits, state = policy.logits(enc, state, last)
         logits = logits.masked_fill(_mask(visited, high, priority_mask), float("-inf"))
         lp = torch.log_softmax(logits, dim=-1)
         if step == 0 and first is not None:
@@ -260,7 +301,7 @@ def forced_logp(
     rows = torch.arange(b)
     logp = torch.zeros(b)
     for step in range(n):
-        logits, state = policy.step(enc, state, last)
+        logits, state = policy.logits(enc, state, last)
         logits = logits.masked_fill(_mask(visited, high, priority_mask), float("-inf"))
         choice = orders[:, step]
         lp = torch.log_softmax(logits, dim=-1).gather(1, choice[:, None]).squeeze(1)
@@ -288,7 +329,7 @@ def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool
     orders = torch.zeros(bw, 0, dtype=torch.long)
     base = (torch.arange(b) * width)[:, None]
     for _ in range(n):
-        logits, state = policy.step(enc, state, last)
+        logits, state = policy.logits(enc, state, last)
         logits = logits.masked_fill(_mask(visited, high, priority_mask), float("-inf"))
         lp = torch.log_softmax(logits, dim=-1).reshape(b, width, n)
         cand = (score[:, :, None] + lp).reshape(b, width * n)

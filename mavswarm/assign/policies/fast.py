@@ -27,12 +27,23 @@ def _ln(x: F32, w: F32, b: F32, eps: float) -> F32:
     return np.asarray((x - mu) / np.sqrt(var + eps) * w + b, dtype=np.float32)
 
 
+def _with_prior(u: F32, scale: float, clip: float, beta: float, xy: F32, cur: F32) -> F32:
+    """The network's logits ``clip * tanh(scale * u)`` less the decoder's distance prior
+    (:meth:`~mavswarm.assign.policies.base.Policy.logits`); without a prior the raw scores
+    (the clipping is monotonic)."""
+    if not beta:
+        return u
+    dist = np.sqrt(((xy - cur) ** 2).sum(-1)) * np.float32(math.sqrt(len(xy)))
+    return np.asarray(clip * np.tanh(u * np.float32(scale)) - np.float32(beta) * dist, np.float32)
+
+
 class FastTransformer:
     """Greedy, priority-masked decoding of a :class:`Transformer` with numpy (batch 1)."""
 
     def __init__(self, net: Transformer) -> None:
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.d, self.h = net.hidden, net.heads
+        self.clip, self.prior = float(net.clip), float(net.distance_prior)
         self.sd = sd
         self.layers = []
         for i in range(len(net.encoder.layers)):
@@ -120,7 +131,7 @@ class FastTransformer:
             att /= att.sum(-1, keepdims=True)
             g = np.einsum("hn,hnd->hd", att, v).reshape(d) @ self.wout
             keys = lk if self.woff is None else lk + np.abs(xy - cur) @ self.woff
-            u = keys @ g
+            u = _with_prior(keys @ g, 1.0 / math.sqrt(d), self.clip, self.prior, xy, cur)
             blocked = visited | (~high if (priority_mask and n_high_left > 0) else False)
             u = np.where(blocked, -np.inf, u)
             j = int(np.argmax(u))
@@ -162,6 +173,9 @@ class FastLSTM:
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.kind = net.name
         self.layers = int(net.config["layers"])
+        self.clip, self.prior = float(net.clip), float(net.distance_prior)
+        # the logits are clip * tanh(scale * u) of the scores u computed below
+        self.scale = 1.0 if net.name == "pointer" else 1.0 / math.sqrt(int(net.config["hidden"]))
         self.enc = [
             _Cell(
                 sd[f"encoder.weight_ih_l{i}"],
@@ -272,6 +286,7 @@ class FastLSTM:
             else:
                 feat = np.concatenate([top, ctx]) if ctx is not None else top
                 u = (emb + off) @ (feat @ out_w)
+            u = _with_prior(u, self.scale, self.clip, self.prior, xy, cur)
             blocked = visited | (~high if (priority_mask and high_left > 0) else False)
             j = int(np.argmax(np.where(blocked, -np.inf, u)))
             order[t] = j

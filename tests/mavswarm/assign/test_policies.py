@@ -158,6 +158,72 @@ def test_fast_numpy_decoders_match_torch_greedy(name, extra):
     assert (got == ref).all()
 
 
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_fast_decoders_match_torch_greedy_with_the_distance_prior(name):
+    torch.manual_seed(3)
+    net = build(name, hidden=32, distance_prior=0.7).eval()
+    assert net.distance_prior == 0.7
+    fast = fast_decoder(net)
+    pois, high, starts = arrays(8, GridSetting(6, 30, 6), 4)
+    batch = make_batch(pois, high, starts)
+    with torch.inference_mode():
+        ref = rollout(net, batch, greedy=True).orders.numpy()
+        net.set_distance_prior(0.0)
+        plain = rollout(net, batch, greedy=True).orders.numpy()
+    got = np.stack([fast.greedy(pois[i], high[i], starts[i]) for i in range(8)])
+    assert (got == ref).all()
+    assert (plain != ref).any()  # the prior changed some choice
+
+
+def nearest_allowed_order(pois: np.ndarray, high: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """Nearest PoI first (Euclidean), high ones while any is left."""
+    left, cur, order = set(range(len(pois))), start, []
+    while left:
+        pool = [j for j in left if high[j]] or sorted(left)
+        j = min(pool, key=lambda k: (float(np.hypot(*(pois[k] - cur))), k))
+        order.append(j)
+        left.remove(j)
+        cur = pois[j]
+    return np.array(order)
+
+
+@pytest.mark.parametrize("name", sorted(NETWORKS))
+def test_a_dominant_distance_prior_decodes_nearest_allowed_first(name):
+    """With the prior far above the clipped logits (10), every choice is the nearest allowed
+    PoI: the prior measures distance from the current position, whichever network."""
+    torch.manual_seed(4)
+    net = build(name, hidden=32, distance_prior=1e4).eval()
+    rng = np.random.default_rng(8)
+    pois = rng.uniform(0.0, 100.0, (4, 12, 2))
+    high = rng.random((4, 12)) < 0.3
+    starts = rng.uniform(0.0, 100.0, (4, 2))
+    with torch.inference_mode():
+        got = rollout(net, make_batch(pois, high, starts), greedy=True).orders.numpy()
+    fast = fast_decoder(net)
+    for i in range(4):
+        want = nearest_allowed_order(pois[i], high[i], starts[i])
+        assert (got[i] == want).all()
+        assert (fast.greedy(pois[i], high[i], starts[i]) == want).all()
+
+
+def test_the_distance_prior_is_kept_in_the_checkpoint_and_checked(tmp_path):
+    from mavswarm.assign.policies.checkpoint import load_checkpoint, save_weights
+
+    net = build("pointer", hidden=16)
+    assert net.distance_prior == 0.0
+    assert "distance_prior" not in net.config
+    net.set_distance_prior(1.25)
+    save_weights(net, tmp_path / "p.pt")
+    assert load_checkpoint(tmp_path / "p.pt").distance_prior == 1.25
+    net.set_distance_prior(0.0)
+    assert "distance_prior" not in net.config  # a checkpoint without one reads as before
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="distance_prior"):
+            net.set_distance_prior(bad)
+    with pytest.raises(ValueError, match="distance_prior"):
+        build("transformer", hidden=16, distance_prior=-1.0)
+
+
 def test_solver_small_and_large_batches_agree_with_augmentation():
     from mavswarm.assign.env import random_instances
     from mavswarm.assign.solvers import NeuralSolver
