@@ -37,8 +37,11 @@ origin is ever needed.
 Modules: this one holds :class:`VehicleLoop`; its settings, states, events, result and errors
 are in :mod:`.loop_types`, the task read from the vehicle's mission and the local frame in
 :mod:`.task`, the per-connection telemetry fan-out in :mod:`.telemetry_hub` (all re-exported
-here). ``VehicleLoop`` stays one class of about 900 lines: its phases share one vehicle's
-estimator, planner, bus and task state, and read as one state machine top to bottom.
+here). ``VehicleLoop`` stays one class (about 1,450 lines, the largest in the package): its
+phases share one vehicle's estimator, planner, bus and task state, and read as one state
+machine top to bottom, in this order: reporting, telemetry, lifecycle (checks, take-off,
+hand-over, landing), estimation, the control tick, PoI bookkeeping, the swarm's state
+(mapped, lost, take-over) and the surroundings (neighbours, range returns).
 
 References: ArduCopter GUIDED mode and MAV_CMD_NAV_TAKEOFF (ardupilot.org, "Copter commands in
 Guided mode"); PX4 offboard mode ("the vehicle must be receiving a stream of setpoints before
@@ -819,7 +822,7 @@ class VehicleLoop:
             lambda: not self.v.armed, self.cfg.landing_timeout_s, "landing and disarm"
         )
 
-    # -- the control tick --------------------------------------------------------------------
+    # -- estimation --------------------------------------------------------------------------
 
     def _estimate(self, msg: Message) -> None:
         """Fuse one GLOBAL_POSITION_INT (and the newest range scan) into the estimator; runs
@@ -1031,6 +1034,8 @@ class VehicleLoop:
             return None, None
         return np.array(centres), np.array(radii)
 
+    # -- the control tick --------------------------------------------------------------------
+
     async def _tick(self, msg: Message) -> None:
         if self.sender.stopped or self._est is None:
             return
@@ -1158,6 +1163,8 @@ class VehicleLoop:
                     sigma_m=float(sigma),
                 )
             )
+
+    # -- PoI bookkeeping ---------------------------------------------------------------------
 
     def _current_goal(self) -> FloatArray | None:
         if self._task:
@@ -1339,6 +1346,8 @@ class VehicleLoop:
         )
         return [g]
 
+    # -- the swarm's state -------------------------------------------------------------------
+
     def _absorb_mapped(self) -> bool:
         """Drop PoI that another drone mapped (within ``gamma_m`` horizontally)."""
         mapped = self.bus.mapped()
@@ -1428,6 +1437,8 @@ class VehicleLoop:
             "takeover", f"vehicle(s) {sorted(key)} dropped out: {len(added)} of their PoI are mine"
         )
         return True
+
+    # -- the surroundings --------------------------------------------------------------------
 
     def _neighbours(
         self, pos: FloatArray, vel: FloatArray, sigma_m: float, lead_s: float
