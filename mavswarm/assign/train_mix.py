@@ -127,6 +127,9 @@ class MixConfig:
     val_seed: int = 31_337
     eval_every_s: float = 90.0
     threads: int = 1
+    # the decoder's distance prior (Policy.set_distance_prior) trained with; None: the
+    # initial network's own (0 for a new one)
+    distance_prior: float | None = None
 
     def __post_init__(self) -> None:
         if self.policy not in NETWORKS:
@@ -137,6 +140,10 @@ class MixConfig:
             raise ValueError("pomo_starts must be >= 0, and with it samples must be 1")
         if self.val_size < 1 or self.paper_val_size < 1:
             raise ValueError("val_size and paper_val_size must be >= 1")
+        if self.distance_prior is not None and not (
+            math.isfinite(self.distance_prior) and self.distance_prior >= 0
+        ):
+            raise ValueError(f"distance_prior must be finite and >= 0, got {self.distance_prior}")
         if self.tokens < 1 or not 0 <= self.curriculum <= 1:
             raise ValueError("tokens must be >= 1 and curriculum within 0..1")
         if self.imitation < 0 or self.teacher_kicks < 0:
@@ -284,6 +291,8 @@ def train_mixture(
     policy = init if init is not None else initial_network(cfg)
     if policy.name != cfg.policy:
         raise ValueError(f"init is a {policy.name!r} network, not {cfg.policy!r}")
+    if cfg.distance_prior is not None:
+        policy.set_distance_prior(cfg.distance_prior)
     policy.train()
     opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
     paper_limit = math.inf
@@ -423,6 +432,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=MixConfig.paper_val_size,
         help="5 x 5 validation instances (the cap's noise falls with more)",
     )
+    ap.add_argument(
+        "--distance-prior",
+        type=float,
+        default=None,
+        help="train with this decoder distance prior (default: the --init checkpoint's, or 0)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
     add_validation_options(ap, MixConfig.eval_every_s, MixConfig.val_size)
@@ -451,6 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             paper_val_size=args.paper_val_size,
             eval_every_s=args.eval_every,
             threads=args.threads,
+            distance_prior=args.distance_prior,
         )
     except ValueError as exc:
         ap.error(str(exc))

@@ -254,6 +254,9 @@ def test_config_rejects_bad_values() -> None:
         MixConfig(augment=9)
     with pytest.raises(ValueError, match="paper_val_size must be"):
         MixConfig(paper_val_size=0)
+    for bad in (-0.5, float("nan")):
+        with pytest.raises(ValueError, match="distance_prior must be"):
+            MixConfig(distance_prior=bad)
     with pytest.raises(ValueError, match="bad mixture sizes"):
         MixtureSpec(n_min=20, n_max=10)
     with pytest.raises(ValueError, match="bad mixture probabilities"):
@@ -273,6 +276,8 @@ def test_cli_passes_the_validation_sizes_into_the_recorded_config(tmp_path) -> N
             "2",
             "--paper-val-size",
             "3",
+            "--distance-prior",
+            "0.5",
             "--quiet",
             "--name",
             "tiny",
@@ -284,4 +289,6 @@ def test_cli_passes_the_validation_sizes_into_the_recorded_config(tmp_path) -> N
     meta = json.loads((tmp_path / "tiny.json").read_text())
     assert meta["train_config"]["paper_val_size"] == 3
     assert meta["train_config"]["val_size"] == 2
+    assert meta["train_config"]["distance_prior"] == 0.5
+    assert load_checkpoint(tmp_path / "tiny.pt").distance_prior == 0.5
     assert meta["iterations"] == 1
