@@ -64,7 +64,6 @@ import numpy as np
 import numpy.typing as npt
 
 from mavswarm.aio import wait_event
-from mavswarm.geo import latlon_to_ne_float
 from mavswarm.mavlink.client import VehicleHandle
 from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeout
@@ -73,6 +72,7 @@ from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import navfield
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard import surroundings as around
 from mavswarm.onboard.autopilot_ekf import (
     ARDUPILOT_REPORT,
     PX4_REPORT,
@@ -990,49 +990,13 @@ class VehicleLoop:
     def _occluders(
         self, s: est.EstimatorState, range_max_m: float
     ) -> tuple[FloatArray | None, FloatArray | None]:
-        """The other drones the range sensor may see, as discs for :func:`est.occluded`: each
-        live bus pose moved on by its velocity for its age, its radius the body plus
-        ``occluder_sigma_k`` sigmas of the relative position (both estimates, and the pose's
-        motion unknown beyond its age); those beyond the scan's range or more than 2 m above
-        or below are left out. (None, None) when there is none or the fusion will not use
-        them."""
-        ecfg = self.cfg.estimator
-        own = est.position_sigma_m(s)
-        # only the linearised rows use them (a scan match has its own outlier model), and
-        # those run below match_above_sigma_m (sqrt(trace) <= sqrt(2) x the major axis)
-        if self.frame is None or own > math.sqrt(2.0) * ecfg.match_above_sigma_m:
+        """The other drones the range sensor may see, as discs for :func:`est.occluded`
+        (:func:`.surroundings.occluders` of the live bus poses)."""
+        if self.frame is None:
             return None, None
-        poses = self._bus_poses()
-        if not poses:
-            return None, None
-        px, py, pz = s.x[0:3].tolist()
-        # north/east by the equirectangular approximation about the frame's origin, its error
-        # added to the radius (as in _neighbours' first cut)
-        home = self.frame.home
-        k_n, k_e, err = self.frame.equirect
-        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_m
-        pp = px * px + py * py
-        r0, k = ecfg.occluder_radius_m, ecfg.occluder_sigma_k
-        own2 = own * own
-        max_age = self.cfg.neighbour_max_age_s
-        now = time.time()
-        centres: list[tuple[float, float]] = []
-        radii: list[float] = []
-        for p in poses:
-            age = min(max(0.0, now - p.t_unix_s), max_age)
-            vn, ve, _ = p.vel_ned_m_s
-            n = (p.lat_deg - lat0) * k_n + vn * age
-            e = (p.lon_deg - lon0) * k_e + ve * age
-            r = r0 + k * math.sqrt(own2 + p.sigma_m * p.sigma_m) + (n * n + e * e + pp) * err
-            dn, de = n - px, e - py
-            reach = range_max_m + r
-            if abs((alt0 - p.alt_amsl_m) - pz) > 2.0 + r or dn * dn + de * de > reach * reach:
-                continue
-            centres.append((n, e))
-            radii.append(r)
-        if not centres:
-            return None, None
-        return np.array(centres), np.array(radii)
+        return around.occluders(
+            self._bus_poses(), self.frame, s, range_max_m, self.cfg, time.time()
+        )
 
     # -- the control tick --------------------------------------------------------------------
 
@@ -1444,69 +1408,16 @@ class VehicleLoop:
         self, pos: FloatArray, vel: FloatArray, sigma_m: float, lead_s: float
     ) -> tuple[list[pl.Neighbour], float]:
         """The neighbours that can matter this tick, and the distance to the nearest live one
-        (inf: none). The bus's live poses in this loop's NED frame, aged by ``lead_s`` (the
-        planner plans from where everyone will be when the command acts), without those
-        farther than :func:`navfield.neighbour_reach_m` (no row of the safety filter and no
-        term of either planner could change for them; in a big swarm most drones are far
-        away). Every live pose is kept as the last seen of its vehicle."""
+        (inf: none): :func:`.surroundings.neighbours` of the bus's live poses. Every live pose
+        is kept as the last seen of its vehicle."""
         poses = self._bus_poses()
         if not poses:
             return [], math.inf
         self._last_pose.update((p.sysid, p) for p in poses)  # where a lost one was last seen
         assert self.frame is not None
-        cfg = self.cfg
-        lead_max = cfg.actuation_lag_s + cfg.stale_pose_s
-        vx, vy, vz = vel.tolist()
-        shift = math.sqrt(vx * vx + vy * vy + vz * vz) * lead_max
-        px, py, pz = pos.tolist()
-        # a first cut on floats: north/east by the equirectangular approximation about the
-        # frame's origin, whose error against the frame's projection (second order in the
-        # distance from the origin, ~|d|^2 (1 + |tan lat|) / R) is added to the reach
-        home = self.frame.home
-        lat0, lon0, alt0 = home.lat_deg, home.lon_deg, home.alt_m
-        k_n, k_e, err = self.frame.equirect
-        pp = px * px + py * py
-        reach_of = navfield.NeighbourReach.of(cfg.planner, sigma_m, shift, cfg.stale_pose_s)
-        now = time.time()
-        sep2 = math.inf
-        kept: list[tuple[PoseMsg, float]] = []
-        for p in poses:
-            n = (p.lat_deg - lat0) * k_n
-            e = (p.lon_deg - lon0) * k_e
-            dn, de = n - px, e - py
-            d2 = dn * dn + de * de
-            age = now - p.t_unix_s
-            if age < 0.0:
-                age = 0.0
-            ux, uy, uz = p.vel_ned_m_s
-            speed = math.sqrt(ux * ux + uy * uy + uz * uz)
-            reach = reach_of.reach_m(p.sigma_m, speed, age + lead_max)
-            reach += (n * n + e * e + pp) * err
-            if d2 <= reach * reach:
-                kept.append((p, age))
-            else:
-                dd = (alt0 - p.alt_amsl_m) - pz
-                d2 += dd * dd
-                if d2 < sep2:
-                    sep2 = d2
-        out = []
-        for p, age in kept:  # placed exactly, by the frame's projection (LocalFrame.to_ned)
-            n, e = latlon_to_ne_float(p.lat_deg, p.lon_deg, lat0, lon0)
-            d = alt0 - p.alt_amsl_m
-            out.append(
-                pl.Neighbour(
-                    sysid=p.sysid,
-                    pos_ned_m=np.array((n, e, d)),
-                    vel_ned_m_s=np.array(p.vel_ned_m_s, dtype=float),
-                    sigma_m=p.sigma_m,
-                    age_s=age + lead_s,
-                )
-            )
-            dn, de, dd = n - px, e - py, d - pz
-            d2 = dn * dn + de * de + dd * dd
-            if d2 < sep2:
-                sep2 = d2
-        return out, math.sqrt(sep2)
+        return around.neighbours(
+            poses, self.frame, pos, vel, sigma_m, lead_s, self.cfg, time.time()
+        )
 
     def _bus_poses(self) -> list[PoseMsg]:
         """The other vehicles' live poses on the bus."""
@@ -1521,92 +1432,38 @@ class VehicleLoop:
         p = self._last_pose.get(sysid)
         if p is None or self.frame is None:
             return None
-        ned = self.frame.to_ned(
-            np.array([p.lat_deg]), np.array([p.lon_deg]), np.array([p.alt_amsl_m])
-        )
-        return pl.Neighbour(
-            sysid=p.sysid,
-            pos_ned_m=np.asarray(ned[0], dtype=float),
-            vel_ned_m_s=np.asarray(p.vel_ned_m_s, dtype=float),
-            sigma_m=p.sigma_m,
-            age_s=max(0.0, time.time() - p.t_unix_s),
-        )
+        return around.placed(p, self.frame, time.time())
 
     def _range_points(
         self, pos: FloatArray, vel: FloatArray, t_s: float, sigma_m: float = 0.0
     ) -> FloatArray:
-        """OBSTACLE_DISTANCE sectors with an obstacle in range, as world NED points (the
-        sectors placed by the scan's layout, :func:`est.scan_layout`; ``max_distance + 1`` =
-        none).
-
-        The returns are measured from where the vehicle was when the scan was taken (up to a
-        scan period, 0.2 s, and the queueing delay before this tick): they are placed about
-        that position (``pos - vel * age``), not about the current one, which would move every
-        obstacle ahead by the distance flown since (0.4 m at 2 m/s): margin the safety filter
-        does not have. A scan older than ``stale_pose_s`` is not used.
-
-        A return the map does not explain (farther than a grid cell plus ``sigma_m`` from
-        every known box) may be another vehicle, one that the bus no longer reports (a lost
-        drone drifting on its last command until its autopilot's failsafe stops it): such a
-        return is moved towards this vehicle by the distance it could have covered at cruise
-        speed since the scan and during the coming tick."""
+        """The newest OBSTACLE_DISTANCE's returns as world NED points
+        (:func:`.surroundings.range_points`: about where the scan was taken, those no known box
+        explains pulled in and kept in ``_unexplained``); none from a scan older than
+        ``stale_pose_s``."""
         m = self._ranges
         age = t_s - self._ranges_t_s
-        self._unexplained = _NO_POINTS
+        self._unexplained = around.NO_POINTS
         if m is None or not age <= self.cfg.stale_pose_s:
             return np.zeros((0, 3))
         rays = self._scan_rays(m)
         if rays is None:
             return np.zeros((0, 3))
-        r, base = rays
-        age = max(age, 0.0)
-        ang = base + self._yaw_rad if self._ranges_layout.from_heading else base
-        pts = np.empty((len(r), 3))
-        pts[:, 0] = r * np.cos(ang)
-        pts[:, 0] += float(pos[0]) - float(vel[0]) * age  # about where the scan was taken
-        pts[:, 1] = r * np.sin(ang)
-        pts[:, 1] += float(pos[1]) - float(vel[1]) * age
-        pts[:, 2] = float(pos[2])
-        boxes = self.world.boxes_ned_m
-        if len(boxes):
-            # distance to the nearest box (np.clip and np.linalg.norm without their wrappers)
-            p2 = pts[:, None, :2]
-            dq = np.minimum(np.maximum(p2, boxes[None, :, 0, :2]), boxes[None, :, 1, :2]) - p2
-            gap2 = np.einsum("ijk,ijk->ij", dq, dq).min(axis=1)
-            moving = gap2 > (self.cfg.planner.grid_resolution_m + sigma_m) ** 2
-            if not moving.any():
-                return pts
-        else:
-            moving = np.ones(len(pts), dtype=bool)
-        self._unexplained = pts[moving]  # a copy (boolean index)
-        shift = self.cfg.planner.speed_m_s * (age + self.cfg.planner.dt_s)
-        off = pts[moving, :2] - pos[None, :2]
-        dist = np.sqrt(np.einsum("ij,ij->i", off, off))
-        keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
-        pts[moving, :2] = pos[None, :2] + off * keep[:, None]
+        heading = self._yaw_rad if self._ranges_layout.from_heading else 0.0
+        pts, self._unexplained = around.range_points(
+            rays, heading, pos, vel, age, self.world.boxes_ned_m, self.cfg, sigma_m
+        )
         return pts
 
     def _scan_rays(self, m: Message) -> tuple[FloatArray, FloatArray] | None:
-        """The returns of one OBSTACLE_DISTANCE that are in range: (metres, bearings in
-        radians from the heading or from north, as its layout says), decoded once per message
-        (a scan serves every tick until the next, two at the 5 Hz scan rate); None when none
-        is."""
+        """:func:`.surroundings.scan_rays` of one OBSTACLE_DISTANCE, decoded once per message
+        (a scan serves every tick until the next, two at the 5 Hz scan rate)."""
         hit = self._scan_cache
         if hit is not None and hit[0] is m:
             return hit[1]
-        lay = self._ranges_layout
-        d = np.asarray(m.distances[: lay.sectors], dtype=float)
-        ok = (d >= m.min_distance) & (d <= m.max_distance) & (d != 0xFFFF)
-        rays = None
-        if ok.any():
-            k = np.arange(len(d))
-            rays = (d[ok] / 100.0, np.radians(lay.offset_deg + lay.increment_deg * k)[ok])
+        rays = around.scan_rays(m, self._ranges_layout)
         self._scan_cache = (m, rays)
         return rays
-
-
-_NO_POINTS = np.zeros((0, 3))
-_NO_POINTS.setflags(write=False)
 
 
 class _HandedBack(Exception):
