@@ -37,7 +37,8 @@ origin is ever needed.
 Modules: this one holds :class:`VehicleLoop`; its settings, states, events, result and errors
 are in :mod:`.loop_types`, the task read from the vehicle's mission and the local frame in
 :mod:`.task`, the per-connection telemetry fan-out in :mod:`.telemetry_hub` (all re-exported
-here). ``VehicleLoop`` stays one class (about 1,450 lines, the largest in the package): its
+here), and the bus poses and range scans placed in the frame for the planner in
+:mod:`.surroundings`. ``VehicleLoop`` stays one class (about 1,320 lines): its
 phases share one vehicle's estimator, planner, bus and task state, and read as one state
 machine top to bottom, in this order: reporting, telemetry, lifecycle (checks, take-off,
 hand-over, landing), estimation, the control tick, PoI bookkeeping, the swarm's state
