@@ -71,7 +71,7 @@ from mavswarm.mavlink.errors import CommandFailed, ProtocolError, ProtocolTimeou
 from mavswarm.mavlink.targeting import Message
 from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard import estimator as est
-from mavswarm.onboard import navfield
+from mavswarm.onboard import fusion, navfield
 from mavswarm.onboard import planner as pl
 from mavswarm.onboard import surroundings as around
 from mavswarm.onboard.autopilot_ekf import (
@@ -826,110 +826,44 @@ class VehicleLoop:
     # -- estimation --------------------------------------------------------------------------
 
     def _estimate(self, msg: Message) -> None:
-        """Fuse one GLOBAL_POSITION_INT (and the newest range scan) into the estimator; runs
-        on every position message from the pre-flight checks on, so the filter has converged
-        when the loop takes control."""
+        """Fuse one GLOBAL_POSITION_INT into both filters (:mod:`.fusion`); runs on every
+        position message from the pre-flight checks on, so the filter has converged when the
+        loop takes control."""
         if self.frame is None:
             return
         cfg = self.cfg
-        t = msg.time_boot_ms / 1000.0
-        raw = self.frame.to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0)
-        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0
-        h_acc = self._h_acc_m if math.isfinite(self._h_acc_m) else 2.0
-        v_acc = self._v_acc_m if math.isfinite(self._v_acc_m) else 1.5 * h_acc
-        vel_acc = self._vel_acc_m_s if math.isfinite(self._vel_acc_m_s) else 0.3
         ecfg = cfg.estimator
-        landed = self._on_known_ground()
-
-        def fuse(s: est.EstimatorState | None) -> est.EstimatorState:
-            if s is None or t < s.t_s - 1.0:
-                # started with the accuracy the fixes report (the updates' bias sigma)
-                return est.init(t, raw, vel, ecfg, h_acc_m=h_acc, v_acc_m=v_acc)
-            s = est.predict(s, t, ecfg)
-            dropped = s.rejections
-            s, ok = est.update_position(s, raw, h_acc, v_acc, ecfg)
-            if ok and dropped + 1 >= ecfg.max_rejections and not s.x[6:9].any():
-                # the lock-out restart (a fix the gate took leaves a bias estimate)
-                self.result.fix_restarts += 1
-            s, _ = est.update_velocity(s, vel, vel_acc, ecfg)
-            if landed:
-                assert self._ground_down_m is not None
-                s, _ = est.update_landed(s, self._ground_down_m, ecfg)
-            elif baro is not None:
-                s, ok = est.update_height(s, baro, ecfg)
-                if ok:
-                    self.result.baro_fused += 1
-                else:
-                    self.result.baro_rejected += 1
-            return s
-
+        t = msg.time_boot_ms / 1000.0
+        fix = fusion.Fix.of(
+            t,
+            self.frame.to_ned(msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0),
+            np.array([msg.vx, msg.vy, msg.vz], dtype=float) / 100.0,
+            self._h_acc_m,
+            self._v_acc_m,
+            self._vel_acc_m_s,
+        )
+        ground = self._ground_down_m if self._on_known_ground() else None
         baro = None
-        if not landed and self._est is not None:
+        if ground is None and self._est is not None:
             vd = float(self._est.x[5])
             baro = est.baro_height(self._baro, t, vd, cfg.baro_max_age_s)
-        self._est = fuse(self._est)
+        fused = fusion.fuse_fix(self._est, fix, ecfg, ground_down_m=ground, baro_m=baro)
+        self._est = fused.state
+        self.result.fix_restarts += fused.restarted
+        if fused.baro_fused is not None:
+            self.result.baro_fused += fused.baro_fused
+            self.result.baro_rejected += not fused.baro_fused
         if cfg.integrity_check and len(self.world.boxes_ned_m):
-            self._gps_est = self._fuse_gps(
-                self._gps_est, t, raw, vel, (h_acc, v_acc, vel_acc), baro
+            self._gps_est = fusion.fuse_gps(
+                self._gps_est, fix, ecfg, ground_down_m=ground, baro_m=baro
             )
-            self._check_integrity()
+            check = fusion.check_integrity(self._est, self._gps_est, cfg.integrity_reset_k)
+            self._est, self._integrity_sigma_m = check.state, check.sigma_m
+            self.result.integrity_resets += check.reset
         if baro is not None:
             self._baro = self._baro._replace(fused_t_s=self._baro.t_s)
-        self._raw, self._raw_vel = raw, vel
-        self._raw_sigma = h_acc
-
-    def _fuse_gps(
-        self,
-        s: af.AxisState | None,
-        t: float,
-        raw: FloatArray,
-        vel: FloatArray,
-        acc: tuple[float, float, float],
-        baro: float | None = None,
-    ) -> af.AxisState:
-        """The integrity check's GPS + velocity filter: ``fuse`` of :meth:`_estimate` without
-        the range rows, per axis (:mod:`mavswarm.onboard.axis_filter`, the same math at a
-        fifth of the cost). The barometric height ``baro`` goes in too: a restart of the
-        range-aided filter from this one keeps a height that is not the GPS's."""
-        ecfg = self.cfg.estimator
-        h_acc, v_acc, vel_acc = acc
-        z, v = raw.tolist(), vel.tolist()
-        if s is None or t < s.t_s - 1.0:
-            return af.init(t, z, v, ecfg, h_acc_m=h_acc, v_acc_m=v_acc)
-        s = af.predict(s, t, ecfg)
-        s, _ = af.update_position(s, z, h_acc, v_acc, ecfg)
-        s, _ = af.update_velocity(s, v, vel_acc, ecfg)
-        if self._on_known_ground():
-            assert self._ground_down_m is not None
-            s, _ = af.update_landed(s, self._ground_down_m, ecfg)
-        elif baro is not None:
-            s, _ = af.update_height(s, baro, ecfg)
-        return s
-
-    def _check_integrity(self) -> None:
-        """Compare the range-aided estimate with the GPS + velocity one (the same filter
-        without the range rows: consistent, about 1 m of sigma).
-
-        The range rows are linearised about the estimate: from metres off (the first scans
-        after take-off, or returns of another drone that happen to match a box) they can pull
-        the estimate to a wrong place with a sigma of 0.1-0.2 m (measured on the stub: errors
-        of 2-4 m at sigma 0.2-0.6 m in 8-drone flights). The distance ``d`` between the two
-        estimates is at most the sum of their errors, so the range-aided error is at least
-        ``d - sigma_gps``: the sigma the loop uses for its margins and publishes is at least
-        that (``safety_sigma_m``). Beyond ``integrity_reset_k`` GPS sigmas (p ~ 1e-4 for a
-        consistent pair) the range-aided filter restarts from the GPS one and converges
-        again on the following scans."""
-        main, gps = self._est, self._gps_est
-        if main is None or gps is None:
-            return
-        gx, gy, _ = af.position_ned_m(gps)
-        d = math.hypot(float(main.x[0]) - gx, float(main.x[1]) - gy)
-        sg = af.position_sigma_m(gps)
-        if d > self.cfg.integrity_reset_k * sg:
-            self._est = af.to_state(gps)
-            self.result.integrity_resets += 1
-            d = 0.0
-        self._integrity_sigma_m = max(0.0, d - sg)
+        self._raw, self._raw_vel = fix.pos_ned_m, fix.vel_ned_m_s
+        self._raw_sigma = fix.h_acc_m
 
     def _ignore_scan(self, msg: Message) -> None:
         """An OBSTACLE_DISTANCE whose sectors have no bearing (:func:`est.scan_layout`):
