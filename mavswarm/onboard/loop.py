@@ -1208,22 +1208,10 @@ class VehicleLoop:
         reach = cfg.blocked_reach_m
         why = None
         if dh <= cfg.gamma_m + reach:
-            occ = self._unexplained
-            if len(occ):
-                near = np.hypot(occ[:, 0] - goal[0], occ[:, 1] - goal[1]) <= reach
-                if near.any():
-                    why = "range returns no known box explains"
-            if why is None:
-                for sid in sorted(self.bus.lost()):
-                    nb = self._last_seen(sid)
-                    if nb is None:
-                        continue
-                    q = nb.pos_ned_m[:2]
-                    u = nb.vel_ned_m_s[:2] * cfg.lost_drift_s
-                    k = float(np.clip(np.dot(goal[:2] - q, u) / max(float(u @ u), 1e-9), 0, 1))
-                    if float(np.linalg.norm(goal[:2] - q - k * u)) <= reach + 1.0:
-                        why = f"lost vehicle {sid}"
-                        break
+            lost = (self._last_seen(sid) for sid in sorted(self.bus.lost()))
+            why = around.occupant(
+                goal, self._unexplained, [nb for nb in lost if nb is not None], reach, cfg
+            )
         if why is None:
             self._blocked_since = None
             return []

@@ -11,7 +11,9 @@ IO; the loop keeps the newest scan and the bus keeps the poses):
   vehicle was when the scan was taken, those that no known box explains pulled in by the
   distance an unseen drone could have closed since (and returned apart);
 * :func:`occluders`: the drones the range sensor may see, as discs the range fusion
-  (:func:`mavswarm.onboard.estimator.update_ranges`) leaves out.
+  (:func:`mavswarm.onboard.estimator.update_ranges`) leaves out;
+* :func:`occupant`: what, if anything, occupies a PoI the vehicle cannot reach (the loop's
+  rule for blocked PoI).
 
 Bus poses are geodetic (each autopilot's LOCAL_NED origin is its own); the frame is the
 loop's :class:`~mavswarm.onboard.task.LocalFrame`. In a large swarm most drones are far away,
@@ -235,3 +237,30 @@ def range_points(
     keep = np.maximum(dist - shift, 0.05) / np.maximum(dist, 1e-9)
     pts[moving, :2] = pos[None, :2] + off * keep[:, None]
     return pts, unexplained
+
+
+def occupant(
+    goal_ned_m: FloatArray,
+    unexplained: FloatArray,
+    lost: Sequence[pl.Neighbour],
+    reach_m: float,
+    cfg: LoopConfig,
+) -> str | None:
+    """What evidently occupies the PoI at ``goal_ned_m``, horizontally within ``reach_m`` of
+    it (None: nothing): a range return no known box explains (``unexplained``, from
+    :func:`range_points`), or a lost vehicle's last pose (``lost``, in order) with the drift
+    its last reported velocity allows until an autopilot's failsafe stops it
+    (``lost_drift_s``), plus 1 m."""
+    gx, gy = float(goal_ned_m[0]), float(goal_ned_m[1])
+    if len(unexplained):
+        near = np.hypot(unexplained[:, 0] - gx, unexplained[:, 1] - gy) <= reach_m
+        if near.any():
+            return "range returns no known box explains"
+    goal = goal_ned_m[:2]
+    for nb in lost:
+        q = nb.pos_ned_m[:2]
+        u = nb.vel_ned_m_s[:2] * cfg.lost_drift_s
+        k = float(np.clip(np.dot(goal - q, u) / max(float(u @ u), 1e-9), 0, 1))
+        if float(np.linalg.norm(goal - q - k * u)) <= reach_m + 1.0:
+            return f"lost vehicle {nb.sysid}"
+    return None

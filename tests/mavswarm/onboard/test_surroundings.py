@@ -96,3 +96,31 @@ def test_occluders_need_a_locked_estimate_and_a_drone_in_the_scan_plane() -> Non
     loose = est.EstimatorState(0.0, locked.x, np.eye(9) * 4.0)
     assert around.occluders(poses, FRAME, loose, 10.0, CFG, now) == (None, None)
     assert around.occluders([], FRAME, locked, 10.0, CFG, now) == (None, None)
+
+
+def test_an_occupant_is_an_unexplained_return_or_a_lost_drone_s_drift() -> None:
+    from mavswarm.onboard import planner as pl
+
+    goal = np.array([10.0, 0.0, -10.0])
+    reach = CFG.blocked_reach_m
+    none = np.zeros((0, 3))
+    assert around.occupant(goal, none, [], reach, CFG) is None
+    ret = np.array([[10.0, reach - 0.1, -10.0]])
+    assert around.occupant(goal, ret, [], reach, CFG) == "range returns no known box explains"
+    # a lost drone last seen 5 m short of the PoI, flying towards it: its drift reaches it
+    drift = CFG.lost_drift_s
+
+    def lost(vn: float) -> pl.Neighbour:
+        return pl.Neighbour(
+            sysid=7,
+            pos_ned_m=np.array([5.0, 0.0, -10.0]),
+            vel_ned_m_s=np.array([vn, 0.0, 0.0]),
+            sigma_m=0.5,
+            age_s=1.0,
+        )
+
+    toward = lost(5.0 / drift)
+    assert around.occupant(goal, none, [toward], reach, CFG) == "lost vehicle 7"
+    away = lost(-5.0 / drift)  # 5 m from the PoI and drifting off: beyond reach + 1 m
+    assert reach + 1.0 < 5.0
+    assert around.occupant(goal, none, [away], reach, CFG) is None
