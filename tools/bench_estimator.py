@@ -49,6 +49,7 @@ from mavswarm.mavlink.dialect import mavlink as mav
 from mavswarm.mavlink.errors import ProtocolError
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard import range_fusion as rf
 from mavswarm.onboard.demo import stub_command
 from mavswarm.ports import free_udp_port
 from mavswarm.scenario import load_scenario
@@ -127,7 +128,7 @@ async def _fly_one(
                 baro_t = m.time_boot_ms / 1000.0
                 continue
             if kind == "OBSTACLE_DISTANCE":
-                rng_m, bear = est.ranges_from_obstacle_distance(
+                rng_m, bear = rf.ranges_from_obstacle_distance(
                     m.distances,
                     m.increment_f or m.increment,
                     m.angle_offset,
@@ -327,7 +328,7 @@ def run_filter(
         if kind == 1:
             if s is not None and scans is not None and boxes_ned_m is not None:
                 s = est.predict(s, t, cfg)
-                s, n = est.update_ranges(s, scans[k, 2:74], scans[k, 74:146], boxes_ned_m, cfg)
+                s, n = rf.update_ranges(s, scans[k, 2:74], scans[k, 74:146], boxes_ned_m, cfg)
                 fused += n
             cpu += time.process_time() - c0
             continue

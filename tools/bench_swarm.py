@@ -53,6 +53,7 @@ import numpy as np
 
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard import range_fusion as rf
 from mavswarm.onboard.bus import LocalHub
 from mavswarm.onboard.demo import StubLog, pose_errors
 from mavswarm.onboard.fly import assign_orders, fly_swarm
@@ -128,7 +129,7 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
     ranges = np.full(72, np.inf)
     ranges[10:14] = 4.0
     bearings = np.radians(np.arange(72) * 5.0)
-    rp = est.range_points_ned(pos, ranges, bearings)
+    rp = rf.range_points_ned(pos, ranges, bearings)
     t0 = time.process_time()
     v = np.zeros(3)
     for k in range(iterations):
@@ -144,7 +145,7 @@ def tick_cost(neighbours: int, iterations: int) -> dict[str, float]:
     # the range update runs at the scan rate (5 Hz), every other tick
     t1 = time.process_time()
     for _ in range(max(1, iterations // 2)):
-        est.update_ranges(
+        rf.update_ranges(
             e, ranges, bearings, world.boxes_ned_m, ecfg, sector_width_rad=math.radians(5.0)
         )
     scan = (time.process_time() - t1) / max(1, iterations // 2)

@@ -88,7 +88,7 @@ STAGES = (
     "est.predict",
     "est.update_position",
     "est.update_velocity",
-    "est.update_ranges",
+    "rf.update_ranges",
     "est.integrity",
     "planner.plan_step",
 )
@@ -299,6 +299,7 @@ def replay(
     a sleep before every tick (as a loop waits for its next position message)."""
     from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
+    from mavswarm.onboard import range_fusion as rf
     from mavswarm.onboard.loop import LoopConfig
 
     af: Any
@@ -352,7 +353,7 @@ def replay(
                     new = fr["scan"][ego]
                     if new is not None:
                         scan = new
-                        e, _ = est.update_ranges(
+                        e, _ = rf.update_ranges(
                             e, new[0], new[1], boxes_ned, ecfg, sector_width_rad=math.radians(5.0)
                         )
                     t4 = perf()
@@ -423,8 +424,8 @@ def replay(
         "median_ms": {k: float(np.median(v)) * 1e3 for k, v in samples.items()},
         # per tick with a scan every other tick: the mean of the two kinds' medians
         "per_tick_ms": {
-            "est.update_ranges": 0.5
-            * float(np.median([v for v in samples["est.update_ranges"] if v > 0] or [0.0]))
+            "rf.update_ranges": 0.5
+            * float(np.median([v for v in samples["rf.update_ranges"] if v > 0] or [0.0]))
             * 1e3,
             "total": 0.5
             * (float(np.median(scan_total or [0.0])) + float(np.median(plain_total or [0.0])))

@@ -73,6 +73,7 @@ from mavswarm.onboard import axis_filter as af
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import fusion, navfield
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard import range_fusion as rf
 from mavswarm.onboard import surroundings as around
 from mavswarm.onboard.autopilot_ekf import (
     ARDUPILOT_REPORT,
@@ -206,7 +207,7 @@ class VehicleLoop:
         self._home_event = asyncio.Event()
         self._yaw_rad = 0.0
         self._ranges: Message | None = None
-        self._ranges_layout = est.ScanLayout(5.0, 0.0, True, 72)  # the newest scan's
+        self._ranges_layout = rf.ScanLayout(5.0, 0.0, True, 72)  # the newest scan's
         # the newest scan's returns in range, decoded once (see _scan_rays)
         self._scan_cache: tuple[Message, tuple[FloatArray, FloatArray] | None] | None = None
         self._ranges_t_s = -math.inf  # vehicle time the newest scan was taken
@@ -307,7 +308,7 @@ class VehicleLoop:
             if math.isfinite(yaw):  # a NaN heading would turn every scan's bearings to NaN
                 self._yaw_rad = math.remainder(yaw, math.tau)
         elif mid == _MSG["OBSTACLE_DISTANCE"]:
-            layout = est.scan_layout(
+            layout = rf.scan_layout(
                 msg.increment, msg.increment_f, msg.angle_offset, msg.frame, len(msg.distances)
             )
             if layout is None:
@@ -866,7 +867,7 @@ class VehicleLoop:
         self._raw_sigma = fix.h_acc_m
 
     def _ignore_scan(self, msg: Message) -> None:
-        """An OBSTACLE_DISTANCE whose sectors have no bearing (:func:`est.scan_layout`):
+        """An OBSTACLE_DISTANCE whose sectors have no bearing (:func:`rf.scan_layout`):
         counted, and named once per flight."""
         self.result.scans_ignored += 1
         if self.result.scans_ignored == 1:
@@ -899,7 +900,7 @@ class VehicleLoop:
             return
         ecfg = self.cfg.estimator
         lay = self._ranges_layout
-        ranges, bearings = est.ranges_from_obstacle_distance(
+        ranges, bearings = rf.ranges_from_obstacle_distance(
             scan.distances[: lay.sectors],
             lay.increment_deg,
             lay.offset_deg,
@@ -909,7 +910,7 @@ class VehicleLoop:
         )
         s = est.predict(self._est, t_s, ecfg)  # a no-op for a scan older than the state
         occ, occ_r = self._occluders(s, float(scan.max_distance) / 100.0)
-        s, _ = est.update_ranges(
+        s, _ = rf.update_ranges(
             s,
             ranges,
             bearings,
@@ -925,7 +926,7 @@ class VehicleLoop:
     def _occluders(
         self, s: est.EstimatorState, range_max_m: float
     ) -> tuple[FloatArray | None, FloatArray | None]:
-        """The other drones the range sensor may see, as discs for :func:`est.occluded`
+        """The other drones the range sensor may see, as discs for :func:`rf.occluded`
         (:func:`.surroundings.occluders` of the live bus poses)."""
         if self.frame is None:
             return None, None

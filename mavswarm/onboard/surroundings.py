@@ -11,7 +11,7 @@ IO; the loop keeps the newest scan and the bus keeps the poses):
   vehicle was when the scan was taken, those that no known box explains pulled in by the
   distance an unseen drone could have closed since (and returned apart);
 * :func:`occluders`: the drones the range sensor may see, as discs the range fusion
-  (:func:`mavswarm.onboard.estimator.update_ranges`) leaves out;
+  (:func:`mavswarm.onboard.range_fusion.update_ranges`) leaves out;
 * :func:`occupant`: what, if anything, occupies a PoI the vehicle cannot reach (the loop's
   rule for blocked PoI).
 
@@ -37,6 +37,7 @@ from mavswarm.mavlink.targeting import Message
 from mavswarm.onboard import estimator as est
 from mavswarm.onboard import navfield
 from mavswarm.onboard import planner as pl
+from mavswarm.onboard import range_fusion as rf
 from mavswarm.onboard.bus import PoseMsg
 from mavswarm.onboard.loop_types import LoopConfig
 from mavswarm.onboard.task import LocalFrame
@@ -138,7 +139,7 @@ def occluders(
     now_unix_s: float,
 ) -> tuple[FloatArray | None, FloatArray | None]:
     """The other drones the range sensor may see from the estimate ``s``, as (centres,
-    radii) discs for :func:`est.occluded`: each pose moved on by its velocity for its age
+    radii) discs for :func:`rf.occluded`: each pose moved on by its velocity for its age
     (at most ``neighbour_max_age_s``), its radius the body plus ``occluder_sigma_k`` sigmas
     of the relative position (both estimates, and the pose's motion unknown beyond its age);
     those beyond the scan's range or more than 2 m above or below are left out. (None, None)
@@ -175,7 +176,7 @@ def occluders(
     return np.array(centres), np.array(radii)
 
 
-def scan_rays(m: Message, layout: est.ScanLayout) -> tuple[FloatArray, FloatArray] | None:
+def scan_rays(m: Message, layout: rf.ScanLayout) -> tuple[FloatArray, FloatArray] | None:
     """The returns of one OBSTACLE_DISTANCE that are in range: (metres, bearings in radians
     from the heading or from north, as ``layout`` says); None when none is."""
     d = np.asarray(m.distances[: layout.sectors], dtype=float)

@@ -450,8 +450,8 @@ def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> Non
     clockwise and anticlockwise: the same points and unexplained returns as the plain
     formula, with the scan decoded once and reused while it is the newest (the yaw and the
     pose still change per tick)."""
-    from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
+    from mavswarm.onboard import range_fusion as rf
 
     rng = np.random.default_rng(3)
     demo = Path(__file__).resolve().parents[3] / "missions" / "demo-4.json"
@@ -478,7 +478,7 @@ def test_range_points_decode_each_scan_once_and_equal_the_plain_formula() -> Non
                         mav.MAV_FRAME_LOCAL_NED,
                     ][(k // 2) % 3],
                 )
-                lay = est.scan_layout(m.increment, m.increment_f, m.angle_offset, m.frame)
+                lay = rf.scan_layout(m.increment, m.increment_f, m.angle_offset, m.frame)
                 assert lay is not None
                 loop._ranges, loop._ranges_layout = m, lay
                 loop._ranges_t_s = 10.0 + 0.1 * k
@@ -510,6 +510,7 @@ def test_a_north_referenced_scan_is_not_turned_by_the_heading() -> None:
     left out, and the newest usable one stays in use."""
     from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
+    from mavswarm.onboard import range_fusion as rf
 
     demo = Path(__file__).resolve().parents[3] / "missions" / "demo-4.json"
     world = pl.PlannerWorld.from_scenario(parse_scenario(json.loads(demo.read_text())))
@@ -517,7 +518,7 @@ def test_a_north_referenced_scan_is_not_turned_by_the_heading() -> None:
     # what the sensor sees from the true position (20, 19), 1 m from the estimate
     north_deg = yaw_deg + 2.5 + 5.0 * np.arange(72)
     boxes = world.boxes_ned_m
-    r_m, _ = est.raycast_boxes(
+    r_m, _ = rf.raycast_boxes(
         np.array([20.0, 19.0]), np.radians(north_deg), boxes[:, 0, :2], boxes[:, 1, :2]
     )
     dist = np.where(r_m <= 16.0, np.round(r_m * 100.0), 1601).astype(int)

@@ -198,7 +198,7 @@ def test_a_start_inside_the_inflated_margin_leaves_through_the_nearest_free_cell
 def test_with_a_live_range_scan_a_large_sigma_does_not_block_the_paper_world() -> None:
     """With 1 m of position sigma the map's boxes inflated by it close the gaps between the
     paper world's obstacles; a scan measures them from the true vehicle instead."""
-    from mavswarm.onboard import estimator as est
+    from mavswarm.onboard import range_fusion as rf
 
     s = load_scenario(ROOT / "missions" / "paper-2d.json")
     cfg = pl.LocalPlannerConfig()
@@ -212,9 +212,9 @@ def test_with_a_live_range_scan_a_large_sigma_does_not_block_the_paper_world() -
     st = pl.PlannerState()
     flown = [pos]
     for _ in range(600):
-        r, _ = est.raycast_boxes(pos[:2], rays, b[:, 0, :2], b[:, 1, :2])
+        r, _ = rf.raycast_boxes(pos[:2], rays, b[:, 0, :2], b[:, 1, :2])
         r = r.reshape(72, 3).min(axis=1)
-        pts = est.range_points_ned(pos, np.where(r <= 20.0, r, np.inf), bearings)
+        pts = rf.range_points_ned(pos, np.where(r <= 20.0, r, np.inf), bearings)
         inp = pl.PlannerInputs(pos, np.zeros(3), 1.0, goal, pts, ())
         st, v, _ = pl.plan_step(st, inp, world, cfg, rng)
         pos = pos + v * cfg.dt_s

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mavswarm.onboard import estimator as est
+from mavswarm.onboard import range_fusion as rf
 from mavswarm.onboard import surroundings as around
 from mavswarm.onboard.bus import PoseMsg
 from mavswarm.onboard.loop_types import LoopConfig
@@ -29,7 +30,7 @@ def pose(sysid: int, ned: tuple[float, float, float], t_unix_s: float, **kw: flo
 
 
 def test_scan_rays_keep_only_returns_in_range() -> None:
-    lay = est.scan_layout(10, 0.0, 0.0, 12, 36)
+    lay = rf.scan_layout(10, 0.0, 0.0, 12, 36)
     assert lay is not None
     dist = [1601] * 36
     dist[0], dist[9], dist[18], dist[27] = 500, 0xFFFF, 10, 1600  # 10 < min_distance 20
