@@ -88,7 +88,7 @@ STAGES = (
     "est.predict",
     "est.update_position",
     "est.update_velocity",
-    "rf.update_ranges",
+    "est.update_ranges",
     "est.integrity",
     "planner.plan_step",
 )
@@ -299,9 +299,13 @@ def replay(
     a sleep before every tick (as a loop waits for its next position message)."""
     from mavswarm.onboard import estimator as est
     from mavswarm.onboard import planner as pl
-    from mavswarm.onboard import range_fusion as rf
     from mavswarm.onboard.loop import LoopConfig
 
+    rf: Any
+    try:  # older revisions fused the range scans in estimator.py
+        from mavswarm.onboard import range_fusion as rf
+    except ImportError:
+        rf = est
     af: Any
     try:  # the integrity check's per-axis filter; older revisions ran a second 9-state one
         from mavswarm.onboard import axis_filter as af
@@ -316,7 +320,8 @@ def replay(
     frames = rec["frames"]
     field_ms = warm_fields(world, frames)
     boxes_ned = world.boxes_ned_m
-    integrity = bool(lc.integrity_check and len(boxes_ned))
+    # revisions before the integrity check have no such setting (and no second filter)
+    integrity = bool(getattr(lc, "integrity_check", False) and len(boxes_ned))
     n = rec["n"]
     samples: dict[str, list[float]] = {k: [] for k in (*STAGES, "total")}
     scan_total: list[float] = []  # ticks with a range update
@@ -424,8 +429,8 @@ def replay(
         "median_ms": {k: float(np.median(v)) * 1e3 for k, v in samples.items()},
         # per tick with a scan every other tick: the mean of the two kinds' medians
         "per_tick_ms": {
-            "rf.update_ranges": 0.5
-            * float(np.median([v for v in samples["rf.update_ranges"] if v > 0] or [0.0]))
+            "est.update_ranges": 0.5
+            * float(np.median([v for v in samples["est.update_ranges"] if v > 0] or [0.0]))
             * 1e3,
             "total": 0.5
             * (float(np.median(scan_total or [0.0])) + float(np.median(plain_total or [0.0])))
