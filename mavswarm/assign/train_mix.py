@@ -31,8 +31,10 @@ Validation (every ``eval_every_s``) decodes fixed seeded sets of several familie
 measures each set's mean gap to the classical local search; the checkpoint kept is the one
 with the smallest mean of those gaps among those whose gap on the paper's 5 x 5 set is at most
 ``paper_slack_pct`` above the first validation's (so continuing a shipped checkpoint cannot
-trade the paper's setting away). The wall and CPU times include building the validation
-sets. The loop is a function of a frozen :class:`MixConfig`; ``python -m
+trade the paper's setting away). When a validation with a smaller mean was refused by that
+cap, its weights are written beside the kept ones (``NAME-uncapped.pt``, named in the record),
+so a run whose cap refused every validation is not lost. The wall and CPU times include
+building the validation sets. The loop is a function of a frozen :class:`MixConfig`; ``python -m
 mavswarm.assign.train_mix`` is its command line (progress bar, checkpoint, statistics and a
 learning-curve plot). The budget loop, best-weights keeping, record and plot are those all
 trainers share (:mod:`mavswarm.assign.training`).
@@ -41,6 +43,7 @@ trainers share (:mod:`mavswarm.assign.training`).
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import sys
@@ -209,6 +212,12 @@ class MixResult:
     instances_seen: int = 0
     best_val_gap_pct: float = math.inf
     kept_at: tuple[float, int] = (math.nan, -1)  # (elapsed s, iteration) of the kept weights
+    # the best mean whatever its 5 x 5 gap (the cap may refuse every validation): its weights,
+    # (elapsed s, iteration), mean and 5 x 5 gap %
+    uncapped_state: dict[str, Tensor] | None = None
+    uncapped_at: tuple[float, int] = (math.nan, -1)
+    uncapped_val_gap_pct: float = math.inf
+    uncapped_paper_gap_pct: float = math.nan
     # (elapsed s, iteration, mean gap %, {set: gap %})
     curve: list[tuple[float, int, float, dict[str, float]]] = field(default_factory=list)
     family_updates: dict[str, int] = field(default_factory=dict)
@@ -298,6 +307,7 @@ def train_mixture(
     paper_limit = math.inf
     result = MixResult(policy, cfg)
     best = BestWeights(policy)
+    best_any = BestWeights(policy)
 
     def evaluate(elapsed: float, it: int) -> float:
         nonlocal paper_limit
@@ -312,6 +322,9 @@ def train_mixture(
         if best.offer(policy, mean, eligible=paper <= paper_limit):
             result.best_val_gap_pct = mean
             result.kept_at = (elapsed, it)
+        if best_any.offer(policy, mean):
+            result.uncapped_val_gap_pct, result.uncapped_paper_gap_pct = mean, paper
+            result.uncapped_at = (elapsed, it)
         return mean
 
     loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
@@ -361,6 +374,7 @@ def train_mixture(
             loss_f, cost_f = float(loss.detach()), float(cost.mean())
             on_progress(MixProgress(loop.iteration, elapsed, draw.name, loss_f, cost_f, val))
     loop.finish(policy, best)
+    result.uncapped_state = best_any.state
     result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
     result.iterations, result.instances_seen = loop.iteration, loop.instances_seen
     return result
@@ -487,16 +501,34 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     result = train_mixture(cfg, init=init, on_progress=progress)
     line.end()
-    if result.kept_at[1] == 0 and result.iterations > 0:
+    if result.kept_at[1] <= 0 and result.iterations > 0:
         print(
             f"warning: no validation after the first met the 5 x 5 cap; {name}.pt holds the "
             "initial weights (see the curve; a larger --paper-limit keeps a trained one)",
             file=sys.stderr,
         )
     command = command_line("python -m mavswarm.assign.train_mix", argv, sys.argv)
-    meta = save_mix_checkpoint(
-        result, out / f"{name}.pt", extra={"init": args.init, "command": command}
-    )
+    extra: dict[str, Any] = {"init": args.init, "command": command}
+    if result.uncapped_at[1] > 0 and result.uncapped_at[1] != result.kept_at[1]:
+        # a better mean than the kept one with a 5 x 5 gap over the cap: kept apart, so a
+        # run whose cap refused it is not lost (and can be judged on the unseen sets)
+        assert result.uncapped_state is not None
+        other = copy.deepcopy(result.policy)
+        other.load_state_dict(result.uncapped_state)
+        save_weights(other, out / f"{name}-uncapped.pt")
+        extra["uncapped"] = {
+            "file": f"{name}-uncapped.pt",
+            "val_gap_pct": round(result.uncapped_val_gap_pct, 3),
+            "paper_gap_pct": round(result.uncapped_paper_gap_pct, 3),
+            "at_s": round(result.uncapped_at[0], 1),
+            "at_iteration": result.uncapped_at[1],
+        }
+        print(
+            f"the best mean over the cap ({result.uncapped_val_gap_pct:.2f} %, 5 x 5 "
+            f"{result.uncapped_paper_gap_pct:.2f} %) is in {name}-uncapped.pt",
+            file=sys.stderr,
+        )
+    meta = save_mix_checkpoint(result, out / f"{name}.pt", extra=extra)
     plot_mix_curve(result, out / f"{name}-curve.png", f"{name}: REINFORCE on the mixture")
     keys = ("policy", "train_wall_s", "train_cpu_s", "iterations", "best_val_gap_pct")
     print(json.dumps({k: meta[k] for k in keys}))

@@ -292,3 +292,33 @@ def test_cli_passes_the_validation_sizes_into_the_recorded_config(tmp_path) -> N
     assert meta["train_config"]["distance_prior"] == 0.5
     assert load_checkpoint(tmp_path / "tiny.pt").distance_prior == 0.5
     assert meta["iterations"] == 1
+
+
+def test_the_best_mean_over_the_5x5_cap_is_written_apart(tmp_path, monkeypatch, capsys) -> None:
+    """Validations whose means fall while their 5 x 5 gap stays over the cap: the kept
+    checkpoint is the initial one (with the warning), the best mean goes to -uncapped.pt."""
+    from mavswarm.assign import train_mix
+
+    means = iter([5.0, 4.0, 3.0, 2.0, 1.0, 0.5, 0.4, 0.3])
+
+    def gaps(policy, sets):
+        m = next(means)
+        return {vs.family.name: (9.0 if k == 0 else m) for k, vs in enumerate(sets)}
+
+    monkeypatch.setattr(train_mix, "validation_gaps", gaps)
+    args = ["--policy", "pointer", "--iterations", "3", "--tokens", "200", "--val-size", "2"]
+    args += ["--paper-val-size", "2", "--paper-limit", "1.0", "--eval-every", "0"]
+    rc = main([*args, "--quiet", "--name", "t", "--out", str(tmp_path)])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "holds the initial weights" in err
+    assert "t-uncapped.pt" in err
+    meta = json.loads((tmp_path / "t.json").read_text())
+    assert meta["kept_at_iteration"] == -1
+    up = meta["uncapped"]
+    assert up["file"] == "t-uncapped.pt"
+    assert up["paper_gap_pct"] == 9.0
+    assert up["at_iteration"] == 3
+    kept = load_checkpoint(tmp_path / "t.pt").state_dict()
+    last = load_checkpoint(tmp_path / "t-uncapped.pt").state_dict()
+    assert any(not torch.equal(kept[k], last[k]) for k in kept)
