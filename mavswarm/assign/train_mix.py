@@ -402,6 +402,13 @@ def save_mix_checkpoint(
     return write_record(path_pt, result.policy, fields, extra)
 
 
+def objective(cfg: MixConfig) -> str:
+    """What a run trains, in words (the learning curve's title)."""
+    if not cfg.reinforce:
+        return "imitation of the local search"
+    return "REINFORCE + imitation" if cfg.imitation > 0 else "REINFORCE"
+
+
 def plot_mix_curve(result: MixResult, path: str | Path, title: str) -> None:
     """Each validation set's greedy gap (%) to the local search against training time."""
     plot_set_curves(result.curve, path, title, "greedy gap to local search (%)")
@@ -529,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
     meta = save_mix_checkpoint(result, out / f"{name}.pt", extra=extra)
-    plot_mix_curve(result, out / f"{name}-curve.png", f"{name}: REINFORCE on the mixture")
+    plot_mix_curve(result, out / f"{name}-curve.png", f"{name}: {objective(cfg)} on the mixture")
     keys = ("policy", "train_wall_s", "train_cpu_s", "iterations", "best_val_gap_pct")
     print(json.dumps({k: meta[k] for k in keys}))
     return 0

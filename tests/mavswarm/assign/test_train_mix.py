@@ -322,3 +322,11 @@ def test_the_best_mean_over_the_5x5_cap_is_written_apart(tmp_path, monkeypatch, 
     kept = load_checkpoint(tmp_path / "t.pt").state_dict()
     last = load_checkpoint(tmp_path / "t-uncapped.pt").state_dict()
     assert any(not torch.equal(kept[k], last[k]) for k in kept)
+
+
+def test_the_curve_s_title_names_what_was_trained() -> None:
+    from mavswarm.assign.train_mix import objective
+
+    assert objective(MixConfig()) == "REINFORCE"
+    assert objective(MixConfig(imitation=1.0)) == "REINFORCE + imitation"
+    assert objective(MixConfig(imitation=1.0, reinforce=False)) == "imitation of the local search"
