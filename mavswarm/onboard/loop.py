@@ -38,11 +38,11 @@ Modules: this one holds :class:`VehicleLoop`; its settings, states, events, resu
 are in :mod:`.loop_types`, the task read from the vehicle's mission and the local frame in
 :mod:`.task`, the per-connection telemetry fan-out in :mod:`.telemetry_hub` (all re-exported
 here), and the bus poses and range scans placed in the frame for the planner in
-:mod:`.surroundings`. ``VehicleLoop`` stays one class (about 1,320 lines): its
-phases share one vehicle's estimator, planner, bus and task state, and read as one state
-machine top to bottom, in this order: reporting, telemetry, lifecycle (checks, take-off,
-hand-over, landing), estimation, the control tick, PoI bookkeeping, the swarm's state
-(mapped, lost, take-over) and the surroundings (neighbours, range returns).
+:mod:`.surroundings`, the fusion of each position message in :mod:`.fusion`. ``VehicleLoop``
+stays one class (about 1,250 lines): its phases share one vehicle's estimator, planner, bus and
+task state, and read as one state machine top to bottom, in this order: reporting, telemetry,
+lifecycle (checks, take-off, hand-over, landing), estimation, the control tick, PoI bookkeeping,
+the swarm's state (mapped, lost, take-over) and the surroundings (neighbours, range returns).
 
 References: ArduCopter GUIDED mode and MAV_CMD_NAV_TAKEOFF (ardupilot.org, "Copter commands in
 Guided mode"); PX4 offboard mode ("the vehicle must be receiving a stream of setpoints before
