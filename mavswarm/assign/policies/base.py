@@ -184,16 +184,21 @@ class Policy(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-def spacing_distances(enc: TensorDict, last: Tensor) -> Tensor:
-    """(B, N): the distance from the current position (the last chosen PoI, or the start) to
-    every PoI, in normalised coordinates times sqrt(N), i.e. in units of a typical spacing
-    of N PoI in the unit square. Every network keeps the normalised ``xy`` (B, N, 2) and
-    ``start_xy`` (B, 2) in its encoding."""
+def poi_offsets(enc: TensorDict, last: Tensor) -> Tensor:
+    """(B, N, 2): |dx|, |dy| from the drone's current position (the last chosen PoI, or the
+    start) to every PoI, in normalised coordinates. Every network keeps the normalised ``xy``
+    (B, N, 2) and ``start_xy`` (B, 2) in its encoding."""
     pois = enc["xy"]
     cur = torch.where(
         (last >= 0)[:, None], pois[torch.arange(pois.shape[0]), last.clamp(min=0)], enc["start_xy"]
     )
-    return (pois - cur[:, None]).norm(dim=-1) * math.sqrt(pois.shape[1])
+    return (pois - cur[:, None]).abs()
+
+
+def spacing_distances(enc: TensorDict, last: Tensor) -> Tensor:
+    """(B, N): the distance from the current position to every PoI (:func:`poi_offsets`) times
+    sqrt(N), i.e. in units of a typical spacing of N PoI in the unit square."""
+    return poi_offsets(enc, last).norm(dim=-1) * math.sqrt(enc["xy"].shape[1])
 
 
 def _select(tree: TensorDict, idx: Tensor) -> TensorDict:

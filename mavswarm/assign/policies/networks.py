@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor, nn
 
-from mavswarm.assign.policies.base import Batch, Policy, TensorDict
+from mavswarm.assign.policies.base import Batch, Policy, TensorDict, poi_offsets
 
 
 def _visit(mask: Tensor, last: Tensor) -> Tensor:
@@ -48,14 +48,6 @@ def _masked_softmax(scores: Tensor, mask: Tensor) -> Tensor:
     """Softmax over the last axis ignoring masked entries (all entries when all are masked)."""
     full = mask.all(dim=-1, keepdim=True)
     return torch.softmax(scores.masked_fill(mask & ~full, float("-inf")), dim=-1)
-
-
-def _offsets(enc: TensorDict, last: Tensor) -> Tensor:
-    """(B, N, 2): |dx|, |dy| from the drone's current position (the last chosen PoI, or the
-    start) to every PoI, in normalised coordinates."""
-    pois = enc["xy"]
-    cur = torch.where((last >= 0)[:, None], _gather_rows(pois, last.clamp(min=0)), enc["start_xy"])
-    return (pois - cur[:, None]).abs()
 
 
 def _gather_rows(x: Tensor, idx: Tensor) -> Tensor:
@@ -155,7 +147,7 @@ class _Seq2SeqBase(Policy):
         top, h, c = self.decoder(x, state["h"], state["c"])
         feat = torch.cat([top, ctx], dim=-1) if self.attention else top
         q = self.out(feat)
-        cand = emb + self.offset(_offsets(enc, last))
+        cand = emb + self.offset(poi_offsets(enc, last))
         logits = torch.einsum("bd,bnd->bn", q, cand) / math.sqrt(self.hidden)
         return self.clip * torch.tanh(logits), {"h": h, "c": c, "mask": mask}
 
@@ -217,7 +209,7 @@ class PointerNet(Policy):
             torch.tanh(
                 enc["pk"]
                 + self.p_q(torch.cat([g, top], -1))[:, None]
-                + self.p_off(_offsets(enc, last))
+                + self.p_off(poi_offsets(enc, last))
             )
         ).squeeze(-1)
         return self.clip * torch.tanh(u), {"h": h, "c": c, "mask": mask}
@@ -292,7 +284,7 @@ class Transformer(Policy):
         att = att.masked_fill((mask & ~full)[:, None, None, :], float("-inf"))
         g = (torch.softmax(att, dim=-1) @ enc["v"]).reshape(b, d)
         g = self.out(g)
-        keys = enc["lk"] + self.offset(_offsets(enc, last)) if self.offsets else enc["lk"]
+        keys = enc["lk"] + self.offset(poi_offsets(enc, last)) if self.offsets else enc["lk"]
         u = torch.einsum("bd,bnd->bn", g, keys) / math.sqrt(d)
         return self.clip * torch.tanh(u), {"mask": mask}
 
