@@ -44,10 +44,14 @@ from __future__ import annotations
 
 import argparse
 import copy
+import itertools
 import json
 import math
+import multiprocessing
+import resource
 import sys
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,6 +118,8 @@ class MixConfig:
     imitation: float = 0.0
     reinforce: bool = True
     teacher_kicks: int = 2
+    # processes that compute the next update's teacher orders meanwhile (0: in the update)
+    teacher_workers: int = 0
     lr: float = 3e-4
     lr_final_fraction: float = 0.1
     clip_grad: float = 1.0
@@ -149,8 +155,8 @@ class MixConfig:
             raise ValueError(f"distance_prior must be finite and >= 0, got {self.distance_prior}")
         if self.tokens < 1 or not 0 <= self.curriculum <= 1:
             raise ValueError("tokens must be >= 1 and curriculum within 0..1")
-        if self.imitation < 0 or self.teacher_kicks < 0:
-            raise ValueError("imitation and teacher_kicks must be >= 0")
+        if self.imitation < 0 or self.teacher_kicks < 0 or self.teacher_workers < 0:
+            raise ValueError("imitation, teacher_kicks and teacher_workers must be >= 0")
         if not self.reinforce and self.imitation <= 0:
             raise ValueError("without reinforce, imitation must be > 0 (nothing to train)")
 
@@ -169,17 +175,85 @@ def pomo_firsts(high: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarra
 
 
 def teacher_orders(
-    draw: Draw, pois: np.ndarray, high: np.ndarray, starts: np.ndarray, kicks: int
+    draw: Draw,
+    pois: np.ndarray,
+    high: np.ndarray,
+    starts: np.ndarray,
+    kicks: int,
+    first_seed: int = 0,
 ) -> np.ndarray:
-    """(B, N) the local search's order of each training instance, in its family's metric."""
+    """(B, N) the local search's order of each training instance, in its family's metric
+    (instance ``b``'s kicks seeded ``first_seed + b``, so a batch split in slices gives the
+    same orders)."""
     return np.stack(
         [
             classical.local_search_order(
-                Instance(starts[b : b + 1], pois[b], high[b], draw.grid), kicks=kicks, seed=b
+                Instance(starts[b : b + 1], pois[b], high[b], draw.grid),
+                kicks=kicks,
+                seed=first_seed + b,
             )
             for b in range(pois.shape[0])
         ]
     )
+
+
+@dataclass
+class Job:
+    """One update's instances and, with imitation, the teacher's orders of them (computed
+    here on first use, or by worker processes while an earlier update trains)."""
+
+    draw: Draw
+    pois: np.ndarray
+    high: np.ndarray
+    starts: np.ndarray
+    kicks: int
+    parts: list[Future[np.ndarray]] = field(default_factory=list)
+
+    def teacher(self) -> np.ndarray:
+        if not self.parts:
+            return teacher_orders(self.draw, self.pois, self.high, self.starts, self.kicks)
+        return np.concatenate([f.result() for f in self.parts])
+
+
+class TeacherPool:
+    """``workers`` processes that solve the next update's instances while this process trains
+    on the current ones (the 2-core machine's second core); 0: no processes, the teacher runs
+    in the update. The orders are those of the serial teacher, instance by instance."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.pool = (
+            ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            if workers > 0
+            else None
+        )
+        self.cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+
+    def submit(self, job: Job) -> Job:
+        if self.pool is not None:
+            bounds = np.linspace(0, job.pois.shape[0], self.workers + 1).astype(int)
+            for lo, hi in itertools.pairwise(bounds):
+                if hi > lo:
+                    job.parts.append(
+                        self.pool.submit(
+                            teacher_orders,
+                            job.draw,
+                            job.pois[lo:hi],
+                            job.high[lo:hi],
+                            job.starts[lo:hi],
+                            job.kicks,
+                            int(lo),
+                        )
+                    )
+        return job
+
+    def close(self) -> float:
+        """Stop the workers; their CPU seconds."""
+        if self.pool is None:
+            return 0.0
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        now = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (now.ru_utime - self.cpu0.ru_utime) + (now.ru_stime - self.cpu0.ru_stime)
 
 
 def first_step_loss(logp_first: Tensor, adv: Tensor, k: int) -> Tensor:
@@ -208,6 +282,7 @@ class MixResult:
     config: MixConfig
     wall_s: float = 0.0
     cpu_s: float = 0.0
+    teacher_cpu_s: float = 0.0  # the teacher workers' CPU (not in cpu_s)
     iterations: int = 0
     instances_seen: int = 0
     best_val_gap_pct: float = math.inf
@@ -330,8 +405,9 @@ def train_mixture(
     loop = UpdateLoop(policy.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
     sets = validation_sets(cfg.val_size, cfg.val_seed, cfg.paper_val_size, cfg.val_families)
     spec = cfg.mixture
-    loop.start()
-    for frac in loop:
+    teachers = TeacherPool(cfg.teacher_workers if cfg.imitation > 0 else 0)
+
+    def next_job(frac: float) -> Job:
         n_cap = None
         if cfg.curriculum > 0:
             grow = min(1.0, frac / cfg.curriculum)
@@ -339,40 +415,53 @@ def train_mixture(
         draw = draw_family(spec, rng, n_cap)
         count = cfg.instances_per_update(draw.n_pois)
         pois, high, starts = draw_arrays(draw, count, rng, spec.side_m)
-        batch = augmented_batch(pois, high, starts, cfg.augment)
-        first = None
-        per_copy = cfg.samples
-        if cfg.pomo_starts:
-            firsts = pomo_firsts(high, cfg.pomo_starts, rng)  # (count, k)
-            per_copy = firsts.shape[1]
-            first = torch.as_tensor(np.repeat(firsts, cfg.augment, axis=0).reshape(-1))
-        group = cfg.augment * per_copy
-        enc = policy.encode(batch)
-        loss = torch.zeros(())
-        if cfg.reinforce:
-            dec = rollout(policy, batch, greedy=False, samples=per_copy, first=first, enc=enc)
-            cost = mixture_costs(
-                draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
-            )
-            adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
-            loss = (adv * dec.logp).mean()
-            if dec.logp_first is not None:
-                loss = loss + first_step_loss(dec.logp_first, adv, per_copy)
-        if cfg.imitation > 0:
-            teach = teacher_orders(draw, pois, high, starts, cfg.teacher_kicks)
-            lp = forced_logp(
-                policy, batch, torch.as_tensor(np.repeat(teach, cfg.augment, 0)), enc=enc
-            )
-            loss = loss - cfg.imitation * lp.mean() / draw.n_pois
-            if not cfg.reinforce:  # the cost shown is the teacher's
-                cost = mixture_costs(draw, pois, starts, teach)
-        elapsed, val = loop.step(loss, count)
-        kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
-        kind = "grid" if kind.startswith("grid") else kind
-        result.family_updates[kind] = result.family_updates.get(kind, 0) + 1
-        if on_progress is not None:
-            loss_f, cost_f = float(loss.detach()), float(cost.mean())
-            on_progress(MixProgress(loop.iteration, elapsed, draw.name, loss_f, cost_f, val))
+        return teachers.submit(Job(draw, pois, high, starts, cfg.teacher_kicks))
+
+    ahead: Job | None = None
+    loop.start()
+    try:
+        for frac in loop:
+            job = ahead if ahead is not None else next_job(frac)
+            if teachers.pool is not None:  # the next update's teacher runs while this one trains
+                ahead = next_job(frac)  # (its curriculum cap one update late)
+            draw, pois, high, starts = job.draw, job.pois, job.high, job.starts
+            count = pois.shape[0]
+            batch = augmented_batch(pois, high, starts, cfg.augment)
+            first = None
+            per_copy = cfg.samples
+            if cfg.pomo_starts:
+                firsts = pomo_firsts(high, cfg.pomo_starts, rng)  # (count, k)
+                per_copy = firsts.shape[1]
+                first = torch.as_tensor(np.repeat(firsts, cfg.augment, axis=0).reshape(-1))
+            group = cfg.augment * per_copy
+            enc = policy.encode(batch)
+            loss = torch.zeros(())
+            if cfg.reinforce:
+                dec = rollout(policy, batch, greedy=False, samples=per_copy, first=first, enc=enc)
+                cost = mixture_costs(
+                    draw, np.repeat(pois, group, 0), np.repeat(starts, group, 0), dec.orders.numpy()
+                )
+                adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
+                loss = (adv * dec.logp).mean()
+                if dec.logp_first is not None:
+                    loss = loss + first_step_loss(dec.logp_first, adv, per_copy)
+            if cfg.imitation > 0:
+                teach = job.teacher()
+                lp = forced_logp(
+                    policy, batch, torch.as_tensor(np.repeat(teach, cfg.augment, 0)), enc=enc
+                )
+                loss = loss - cfg.imitation * lp.mean() / draw.n_pois
+                if not cfg.reinforce:  # the cost shown is the teacher's
+                    cost = mixture_costs(draw, pois, starts, teach)
+            elapsed, val = loop.step(loss, count)
+            kind = draw.name.split("-")[0] if draw.name != "paper" else "paper"
+            kind = "grid" if kind.startswith("grid") else kind
+            result.family_updates[kind] = result.family_updates.get(kind, 0) + 1
+            if on_progress is not None:
+                loss_f, cost_f = float(loss.detach()), float(cost.mean())
+                on_progress(MixProgress(loop.iteration, elapsed, draw.name, loss_f, cost_f, val))
+    finally:  # the workers stop however the loop ends
+        result.teacher_cpu_s = teachers.close()
     loop.finish(policy, best)
     result.uncapped_state = best_any.state
     result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
@@ -390,6 +479,7 @@ def save_mix_checkpoint(
         **run_fields(
             result.config, result.wall_s, result.iterations, result.instances_seen, result.cpu_s
         ),
+        "teacher_workers_cpu_s": round(result.teacher_cpu_s, 1),
         "family_updates": result.family_updates,
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
         # iteration 0: no later validation met the 5 x 5 cap, the weights are the initial ones
@@ -441,6 +531,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     ap.add_argument("--no-reinforce", action="store_true", help="train the imitation term alone")
     ap.add_argument("--teacher-kicks", type=int, default=MixConfig.teacher_kicks)
+    ap.add_argument(
+        "--teacher-workers",
+        type=int,
+        default=0,
+        help="processes computing the next update's teacher orders meanwhile (0: none)",
+    )
     ap.add_argument("--lr", type=float, default=MixConfig.lr)
     ap.add_argument("--curriculum", type=float, default=MixConfig.curriculum)
     ap.add_argument("--p-paper", type=float, default=MixtureSpec.p_paper, help="5 x 5 share")
@@ -476,6 +572,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             imitation=args.imitation,
             reinforce=not args.no_reinforce,
             teacher_kicks=args.teacher_kicks,
+            teacher_workers=args.teacher_workers,
             lr=args.lr,
             curriculum=args.curriculum,
             mixture=MixtureSpec(p_paper=args.p_paper),

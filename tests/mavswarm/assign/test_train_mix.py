@@ -16,8 +16,10 @@ from mavswarm.assign.policies.checkpoint import load_checkpoint
 from mavswarm.assign.problem import Instance, is_priority_respecting, order_cost
 from mavswarm.assign.solvers import NeuralSolver
 from mavswarm.assign.train_mix import (
+    Job,
     MixConfig,
     MixProgress,
+    TeacherPool,
     first_step_loss,
     instance_extent,
     main,
@@ -243,8 +245,50 @@ def test_imitation_and_reinforce_together_take_their_updates() -> None:
     assert res.iterations == 3
     with pytest.raises(ValueError, match="without reinforce"):
         MixConfig(reinforce=False)
-    with pytest.raises(ValueError, match="imitation and teacher_kicks"):
+    with pytest.raises(ValueError, match="imitation, teacher_kicks and teacher_workers"):
         MixConfig(imitation=-1.0)
+    with pytest.raises(ValueError, match="teacher_workers"):
+        MixConfig(teacher_workers=-1)
+
+
+def test_teacher_workers_give_the_serial_teacher_s_orders() -> None:
+    """Two processes, each solving a slice of the batch with the kicks seeded by the
+    instance's index in the whole batch: the orders of the serial teacher, row for row."""
+    rng = np.random.default_rng(8)
+    draw = Draw("c", 11, 2, None)
+    p, h, s = draw_arrays(draw, 5, rng)
+    pool = TeacherPool(2)
+    try:
+        job = pool.submit(Job(draw, p, h, s, 2))
+        assert len(job.parts) == 2
+        got = job.teacher()
+    finally:
+        cpu = pool.close()
+    assert got.tolist() == teacher_orders(draw, p, h, s, 2).tolist()
+    assert cpu > 0  # the workers' CPU is counted
+    serial = TeacherPool(0)
+    job = serial.submit(Job(draw, p, h, s, 2))
+    assert job.parts == []
+    assert job.teacher().tolist() == got.tolist()
+    assert serial.close() == 0.0
+
+
+def test_a_run_with_a_teacher_worker_takes_its_updates_and_records_its_cpu(tmp_path) -> None:
+    cfg = _tiny(
+        policy="pointer",
+        augment=2,
+        reinforce=False,
+        imitation=1.0,
+        teacher_workers=1,
+        iterations=3,
+        mixture=MixtureSpec(n_min=10, n_max=12, grid_max=6),
+        val_families=(Family("c10", 10, 2),),
+    )
+    res = train_mixture(cfg)
+    assert res.iterations == 3
+    assert res.teacher_cpu_s > 0
+    rec = save_mix_checkpoint(res, tmp_path / "w.pt")
+    assert rec["teacher_workers_cpu_s"] == round(res.teacher_cpu_s, 1)
 
 
 def test_config_rejects_bad_values() -> None:
