@@ -180,6 +180,13 @@ class Policy(nn.Module):
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         raise NotImplementedError
 
+    def forced_step_logits(self, enc: TensorDict, orders: Tensor) -> Tensor | None:
+        """(B, N steps, N) what :meth:`step` returns at every step of the given complete
+        orders, all steps at once (teacher forcing: the inputs of every step are known),
+        without the distance prior; ``None`` where the network does not provide it (then
+        :func:`forced_logp` steps). ``orders`` must be permutations."""
+        return None
+
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
 
@@ -193,6 +200,23 @@ def poi_offsets(enc: TensorDict, last: Tensor) -> Tensor:
         (last >= 0)[:, None], pois[torch.arange(pois.shape[0]), last.clamp(min=0)], enc["start_xy"]
     )
     return (pois - cur[:, None]).abs()
+
+
+def forced_offsets(enc: TensorDict, orders: Tensor) -> Tensor:
+    """(B, N steps, N, 2): :func:`poi_offsets` at every step of the forced ``orders`` (from
+    the start before the first choice, then from each chosen PoI)."""
+    pois = enc["xy"]
+    rows = torch.arange(pois.shape[0])[:, None]
+    cur = torch.cat([enc["start_xy"][:, None], pois[rows, orders[:, :-1]]], dim=1)
+    return (pois[:, None] - cur[:, :, None]).abs()
+
+
+def forced_visited(orders: Tensor) -> Tensor:
+    """(B, N steps, N): which PoI the permutations ``orders`` have visited before each step."""
+    b, n = orders.shape
+    pos = torch.empty_like(orders)
+    pos.scatter_(1, orders, torch.arange(n).expand(b, n))  # the step that visits each PoI
+    return pos[:, None, :] < torch.arange(n)[None, :, None]
 
 
 def spacing_distances(enc: TensorDict, last: Tensor) -> Tensor:
@@ -300,6 +324,10 @@ def forced_logp(
     if tuple(orders.shape) != (b, n):
         raise ValueError(f"orders must be ({b}, {n}), got {tuple(orders.shape)}")
     orders = orders.to(torch.long)
+    is_permutation = bool((orders.sort(dim=1).values == torch.arange(n)).all())
+    every_step = policy.forced_step_logits(enc, orders) if is_permutation else None
+    if every_step is not None:
+        return _forced_logp_at_once(policy, enc, every_step, orders, high, priority_mask)
     state = policy.init_state(enc)
     visited = torch.zeros(b, n, dtype=torch.bool)
     last = torch.full((b,), -1, dtype=torch.long)
@@ -317,6 +345,35 @@ def forced_logp(
         visited[rows, choice] = True
         last = choice
     return logp
+
+
+def _forced_logp_at_once(
+    policy: Policy,
+    enc: TensorDict,
+    logits: Tensor,
+    orders: Tensor,
+    high: Tensor,
+    priority_mask: bool,
+) -> Tensor:
+    """:func:`forced_logp` from every step's logits (B, N, N) at once: the same prior and
+    mask as the stepping decoder, applied to all steps together."""
+    n = orders.shape[1]
+    if policy.distance_prior:
+        logits = logits - policy.distance_prior * forced_offsets(enc, orders).norm(
+            dim=-1
+        ) * math.sqrt(n)
+    visited = forced_visited(orders)
+    banned = visited
+    if priority_mask:
+        high_left = (high[:, None] & ~visited).any(dim=-1, keepdim=True)
+        banned = visited | (high_left & ~high[:, None])
+    logits = logits.masked_fill(banned, float("-inf"))
+    lp = torch.log_softmax(logits, dim=-1).gather(2, orders[..., None]).squeeze(-1)  # (B, N)
+    bad = ~torch.isfinite(lp)
+    if bool(bad.any()):
+        step = int(bad.any(dim=0).nonzero()[0, 0])
+        raise ValueError(f"a forced order breaks the mask at step {step}")
+    return lp.sum(dim=1)
 
 
 def beam_search(policy: Policy, batch: Batch, width: int, *, priority_mask: bool = True) -> Tensor:

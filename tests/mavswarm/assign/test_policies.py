@@ -129,6 +129,49 @@ def test_forced_logp_of_a_decoded_order_is_the_decoding_s_own(name):
             forced_logp(net, batch, greedy.orders[:, :5])
 
 
+@pytest.mark.parametrize("name", ["pointer", "transformer"])
+@pytest.mark.parametrize("beta", [0.0, 1.5])
+def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta):
+    """The networks that score every step of a forced order at once give the stepping
+    decoder's log-probabilities and gradients (with the distance prior, and without the
+    priority mask on orders that break it); an order that is no permutation still gets the
+    stepping decoder's error."""
+    torch.manual_seed(5)
+    net = build(name, hidden=32, **({"offsets": True} if name == "transformer" else {}))
+    net.set_distance_prior(beta)
+    pois, high, starts = random_arrays(
+        5, GridSetting(grid=6, n_pois=14, n_high=3), np.random.default_rng(2)
+    )
+    batch = augmented_batch(pois, high, starts, 2)
+    rng = np.random.default_rng(3)
+    orders = torch.as_tensor(np.stack([rng.permutation(14) for _ in range(10)]))
+
+    def run(at_once: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        net.zero_grad()
+        if not at_once:
+            net.forced_step_logits = lambda enc, orders: None  # type: ignore[method-assign]
+        try:
+            lp = forced_logp(net, batch, orders, priority_mask=False)
+        finally:
+            net.__dict__.pop("forced_step_logits", None)
+        lp.sum().backward()
+        return lp.detach(), [q.grad.clone() for q in net.parameters() if q.grad is not None]
+
+    assert net.forced_step_logits(net.encode(batch), orders) is not None
+    lp_once, g_once = run(True)
+    lp_step, g_step = run(False)
+    torch.testing.assert_close(lp_once, lp_step, rtol=1e-5, atol=1e-5)
+    assert len(g_once) == len(g_step) > 0
+    for a, b in zip(g_once, g_step, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="breaks the mask at step"):
+        forced_logp(net, batch, orders)  # random orders break the priority rule
+    repeated = orders.clone()
+    repeated[0, 5] = repeated[0, 4]
+    with pytest.raises(ValueError, match="breaks the mask at step 5"):
+        forced_logp(net, batch, repeated, priority_mask=False)
+
+
 def test_symmetries_preserve_distances():
     pois, high, starts = arrays(3)
     base = make_batch(pois, high, starts, 0)
