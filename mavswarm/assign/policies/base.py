@@ -180,11 +180,11 @@ class Policy(nn.Module):
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         raise NotImplementedError
 
-    def forced_step_logits(self, enc: TensorDict, orders: Tensor) -> Tensor | None:
-        """(B, N steps, N) what :meth:`step` returns at every step of the given complete
-        orders, all steps at once (teacher forcing: the inputs of every step are known),
-        without the distance prior; ``None`` where the network does not provide it (then
-        :func:`forced_logp` steps). ``orders`` must be permutations."""
+    def forced_step_logits(self, enc: TensorDict, forced: ForcedSteps) -> Tensor | None:
+        """(B, N steps, N) what :meth:`step` returns at every step of the forced orders, all
+        steps at once (teacher forcing: the inputs of every step are known), without the
+        distance prior; ``None`` where the network does not provide it (then
+        :func:`forced_logp` steps)."""
         return None
 
     def n_parameters(self) -> int:
@@ -200,6 +200,20 @@ def poi_offsets(enc: TensorDict, last: Tensor) -> Tensor:
         (last >= 0)[:, None], pois[torch.arange(pois.shape[0]), last.clamp(min=0)], enc["start_xy"]
     )
     return (pois - cur[:, None]).abs()
+
+
+@dataclass(frozen=True)
+class ForcedSteps:
+    """What every step of forced complete orders (permutations) shares, worked out once for
+    the network and the decoder's prior and mask."""
+
+    orders: Tensor  # (B, N)
+    visited: Tensor  # (B, N steps, N): visited before each step (forced_visited)
+    offsets: Tensor  # (B, N steps, N, 2): |dx|, |dy| from each step's position (forced_offsets)
+
+    @staticmethod
+    def of(enc: TensorDict, orders: Tensor) -> ForcedSteps:
+        return ForcedSteps(orders, forced_visited(orders), forced_offsets(enc, orders))
 
 
 def forced_offsets(enc: TensorDict, orders: Tensor) -> Tensor:
@@ -325,9 +339,10 @@ def forced_logp(
         raise ValueError(f"orders must be ({b}, {n}), got {tuple(orders.shape)}")
     orders = orders.to(torch.long)
     is_permutation = bool((orders.sort(dim=1).values == torch.arange(n)).all())
-    every_step = policy.forced_step_logits(enc, orders) if is_permutation else None
-    if every_step is not None:
-        return _forced_logp_at_once(policy, enc, every_step, orders, high, priority_mask)
+    forced = ForcedSteps.of(enc, orders) if is_permutation else None
+    every_step = policy.forced_step_logits(enc, forced) if forced is not None else None
+    if forced is not None and every_step is not None:
+        return _forced_logp_at_once(policy, every_step, forced, high, priority_mask)
     state = policy.init_state(enc)
     visited = torch.zeros(b, n, dtype=torch.bool)
     last = torch.full((b,), -1, dtype=torch.long)
@@ -349,20 +364,17 @@ def forced_logp(
 
 def _forced_logp_at_once(
     policy: Policy,
-    enc: TensorDict,
     logits: Tensor,
-    orders: Tensor,
+    forced: ForcedSteps,
     high: Tensor,
     priority_mask: bool,
 ) -> Tensor:
     """:func:`forced_logp` from every step's logits (B, N, N) at once: the same prior and
     mask as the stepping decoder, applied to all steps together."""
+    orders, visited = forced.orders, forced.visited
     n = orders.shape[1]
     if policy.distance_prior:
-        logits = logits - policy.distance_prior * forced_offsets(enc, orders).norm(
-            dim=-1
-        ) * math.sqrt(n)
-    visited = forced_visited(orders)
+        logits = logits - policy.distance_prior * forced.offsets.norm(dim=-1) * math.sqrt(n)
     banned = visited
     if priority_mask:
         high_left = (high[:, None] & ~visited).any(dim=-1, keepdim=True)

@@ -33,10 +33,9 @@ from torch import Tensor, nn
 
 from mavswarm.assign.policies.base import (
     Batch,
+    ForcedSteps,
     Policy,
     TensorDict,
-    forced_offsets,
-    forced_visited,
     poi_offsets,
 )
 
@@ -221,14 +220,14 @@ class PointerNet(Policy):
         ).squeeze(-1)
         return self.clip * torch.tanh(u), {"h": h, "c": c, "mask": mask}
 
-    def forced_step_logits(self, enc: TensorDict, orders: Tensor) -> Tensor:
+    def forced_step_logits(self, enc: TensorDict, forced: ForcedSteps) -> Tensor:
         """:meth:`step` at every step of the forced orders: the decoder LSTM still steps
         (its inputs are the known previous choices), the glimpse and the pointer run over
         all steps at once."""
         emb = enc["emb"]
         b, n, hid = emb.shape
         rows = torch.arange(b)[:, None]
-        x = torch.cat([self.lw.expand(b, 1, hid), emb[rows, orders[:, :-1]]], dim=1)
+        x = torch.cat([self.lw.expand(b, 1, hid), emb[rows, forced.orders[:, :-1]]], dim=1)
         h, c = enc["h0"], enc["c0"]
         tops = []
         for t in range(n):
@@ -236,12 +235,12 @@ class PointerNet(Policy):
             tops.append(top)
         top = torch.stack(tops, dim=1)  # (B, steps, H)
         a = self.g_v(torch.tanh(enc["gk"][:, None] + self.g_q(top)[:, :, None])).squeeze(-1)
-        g = _masked_softmax(a, forced_visited(orders)) @ enc["states"]  # (B, steps, H)
+        g = _masked_softmax(a, forced.visited) @ enc["states"]  # (B, steps, H)
         u = self.p_v(
             torch.tanh(
                 enc["pk"][:, None]
                 + self.p_q(torch.cat([g, top], -1))[:, :, None]
-                + self.p_off(forced_offsets(enc, orders))
+                + self.p_off(forced.offsets)
             )
         ).squeeze(-1)
         return self.clip * torch.tanh(u)
@@ -320,27 +319,25 @@ class Transformer(Policy):
         u = torch.einsum("bd,bnd->bn", g, keys) / math.sqrt(d)
         return self.clip * torch.tanh(u), {"mask": mask}
 
-    def forced_step_logits(self, enc: TensorDict, orders: Tensor) -> Tensor:
+    def forced_step_logits(self, enc: TensorDict, forced: ForcedSteps) -> Tensor:
         """:meth:`step` at every step of the forced orders at once (the decoder keeps no
         state but the visited set, so every step's query is known up front)."""
         nodes = enc["nodes"]
         b, n, d = nodes.shape
         rows = torch.arange(b)[:, None]
-        prev = torch.cat([enc["start"][:, None], nodes[rows, orders[:, :-1]]], dim=1)
+        prev = torch.cat([enc["start"][:, None], nodes[rows, forced.orders[:, :-1]]], dim=1)
         q = self.ctx(torch.cat([enc["mean"][:, None].expand(b, n, d), prev], dim=-1))
         hd = d // self.heads
         qh = q.reshape(b, n, self.heads, hd).transpose(1, 2)  # (B, H, steps, hd)
         att = (qh @ enc["k"].transpose(-1, -2)) / math.sqrt(hd)  # (B, H, steps, N)
-        visited = forced_visited(orders)
+        visited = forced.visited
         full = visited.all(dim=-1, keepdim=True)
         att = att.masked_fill((visited & ~full)[:, None], float("-inf"))
         g = (torch.softmax(att, dim=-1) @ enc["v"]).transpose(1, 2).reshape(b, n, d)
         g = self.out(g)
         u = torch.einsum("btd,bnd->btn", g, enc["lk"])
         if self.offsets:  # (lk + W off) . g = lk . g + off . (W^T g)
-            u = u + torch.einsum(
-                "btnk,btk->btn", forced_offsets(enc, orders), g @ self.offset.weight
-            )
+            u = u + torch.einsum("btnk,btk->btn", forced.offsets, g @ self.offset.weight)
         return self.clip * torch.tanh(u / math.sqrt(d))
 
 

@@ -9,6 +9,7 @@ import torch
 from mavswarm.assign.env import PAPER_SETTING, GridSetting, random_arrays
 from mavswarm.assign.policies.base import (
     SYMMETRIES,
+    ForcedSteps,
     augmented_batch,
     beam_search,
     forced_logp,
@@ -149,7 +150,7 @@ def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta):
     def run(at_once: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
         net.zero_grad()
         if not at_once:
-            net.forced_step_logits = lambda enc, orders: None  # type: ignore[method-assign]
+            net.forced_step_logits = lambda enc, forced: None  # type: ignore[method-assign]
         try:
             lp = forced_logp(net, batch, orders, priority_mask=False)
         finally:
@@ -157,7 +158,8 @@ def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta):
         lp.sum().backward()
         return lp.detach(), [q.grad.clone() for q in net.parameters() if q.grad is not None]
 
-    assert net.forced_step_logits(net.encode(batch), orders) is not None
+    enc = net.encode(batch)
+    assert net.forced_step_logits(enc, ForcedSteps.of(enc, orders)) is not None
     lp_once, g_once = run(True)
     lp_step, g_step = run(False)
     torch.testing.assert_close(lp_once, lp_step, rtol=1e-5, atol=1e-5)
