@@ -147,6 +147,7 @@ class Policy(nn.Module):
 
     name: ClassVar[str] = "policy"
     clip: float = 10.0
+    forced_at_once: ClassVar[bool] = False  # has forced_step_logits
 
     def __init__(self, **config: Any) -> None:
         super().__init__()
@@ -180,12 +181,12 @@ class Policy(nn.Module):
     def step(self, enc: TensorDict, state: TensorDict, last: Tensor) -> tuple[Tensor, TensorDict]:
         raise NotImplementedError
 
-    def forced_step_logits(self, enc: TensorDict, forced: ForcedSteps) -> Tensor | None:
+    def forced_step_logits(self, enc: TensorDict, forced: ForcedSteps) -> Tensor:
         """(B, N steps, N) what :meth:`step` returns at every step of the forced orders, all
         steps at once (teacher forcing: the inputs of every step are known), without the
-        distance prior; ``None`` where the network does not provide it (then
-        :func:`forced_logp` steps)."""
-        return None
+        distance prior; for the networks with ``forced_at_once`` (the others step in
+        :func:`forced_logp`)."""
+        raise NotImplementedError
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -338,10 +339,9 @@ def forced_logp(
     if tuple(orders.shape) != (b, n):
         raise ValueError(f"orders must be ({b}, {n}), got {tuple(orders.shape)}")
     orders = orders.to(torch.long)
-    is_permutation = bool((orders.sort(dim=1).values == torch.arange(n)).all())
-    forced = ForcedSteps.of(enc, orders) if is_permutation else None
-    every_step = policy.forced_step_logits(enc, forced) if forced is not None else None
-    if forced is not None and every_step is not None:
+    if policy.forced_at_once and bool((orders.sort(dim=1).values == torch.arange(n)).all()):
+        forced = ForcedSteps.of(enc, orders)
+        every_step = policy.forced_step_logits(enc, forced)
         return _forced_logp_at_once(policy, every_step, forced, high, priority_mask)
     state = policy.init_state(enc)
     visited = torch.zeros(b, n, dtype=torch.bool)

@@ -169,6 +169,7 @@ class Seq2SeqAttn(_Seq2SeqBase):
 
 class PointerNet(Policy):
     name: ClassVar[str] = "pointer"
+    forced_at_once: ClassVar[bool] = True
 
     def __init__(self, hidden: int = 128, layers: int = 1, **extra: Any) -> None:
         super().__init__(hidden=hidden, layers=layers, **extra)
@@ -248,6 +249,7 @@ class PointerNet(Policy):
 
 class Transformer(Policy):
     name: ClassVar[str] = "transformer"
+    forced_at_once: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -330,9 +332,8 @@ class Transformer(Policy):
         hd = d // self.heads
         qh = q.reshape(b, n, self.heads, hd).transpose(1, 2)  # (B, H, steps, hd)
         att = (qh @ enc["k"].transpose(-1, -2)) / math.sqrt(hd)  # (B, H, steps, N)
-        visited = forced.visited
-        full = visited.all(dim=-1, keepdim=True)
-        att = att.masked_fill((visited & ~full)[:, None], float("-inf"))
+        # before any step of a permutation some PoI is left, so no row is all masked
+        att = att.masked_fill(forced.visited[:, None], float("-inf"))
         g = (torch.softmax(att, dim=-1) @ enc["v"]).transpose(1, 2).reshape(b, n, d)
         g = self.out(g)
         u = torch.einsum("btd,bnd->btn", g, enc["lk"])

@@ -132,7 +132,7 @@ def test_forced_logp_of_a_decoded_order_is_the_decoding_s_own(name):
 
 @pytest.mark.parametrize("name", ["pointer", "transformer"])
 @pytest.mark.parametrize("beta", [0.0, 1.5])
-def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta):
+def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta, monkeypatch):
     """The networks that score every step of a forced order at once give the stepping
     decoder's log-probabilities and gradients (with the distance prior, and without the
     priority mask on orders that break it); an order that is no permutation still gets the
@@ -149,17 +149,16 @@ def test_forced_logp_at_once_equals_stepping_with_its_gradient(name, beta):
 
     def run(at_once: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
         net.zero_grad()
-        if not at_once:
-            net.forced_step_logits = lambda enc, forced: None  # type: ignore[method-assign]
-        try:
+        with monkeypatch.context() as m:
+            if not at_once:
+                m.setattr(type(net), "forced_at_once", False)
             lp = forced_logp(net, batch, orders, priority_mask=False)
-        finally:
-            net.__dict__.pop("forced_step_logits", None)
         lp.sum().backward()
         return lp.detach(), [q.grad.clone() for q in net.parameters() if q.grad is not None]
 
+    assert net.forced_at_once
     enc = net.encode(batch)
-    assert net.forced_step_logits(enc, ForcedSteps.of(enc, orders)) is not None
+    assert net.forced_step_logits(enc, ForcedSteps.of(enc, orders)).shape == (10, 14, 14)
     lp_once, g_once = run(True)
     lp_step, g_step = run(False)
     torch.testing.assert_close(lp_once, lp_step, rtol=1e-5, atol=1e-5)
