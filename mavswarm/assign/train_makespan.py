@@ -12,6 +12,14 @@ its makespan plus ``distance_weight`` times the mean steps per drone (a tie-brea
 drones that do not set the makespan on short routes), divided by the instance's extent (the
 normalisation of the network input); the baseline is the mean cost of the instance's decodings.
 
+**Imitation** (``imitation``, a decoder of the per-drone rule): instead of sampling, every
+update forces the decoder through the min-max local search's routes of its instances
+(:func:`mavswarm.assign.multi.min_makespan`, the validation's reference itself, with
+``teacher_rounds``), each symmetric copy alike, and minimises the routes' negative
+log-likelihood per PoI (its stops included). ``teacher_workers`` processes solve the next
+update's instances while this one trains; the instances are the serial run's (the draws do
+not depend on the training).
+
 The decoder starts from the single-drone ``transformer-mix`` checkpoint; its new several-drone
 terms learn at ``new_lr_factor`` times the learning rate. Validation (every ``eval_every_s``):
 greedy decodings of fixed seeded sets of ``multi_family(M)`` for ``val_drones``, their mean
@@ -27,8 +35,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
+import resource
 import sys
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +57,7 @@ from mavswarm.assign.policies.makespan import (
     instances_batch,
     make_multi_batch,
     save_makespan,
+    teacher_tensor,
 )
 from mavswarm.assign.problem import Instance
 from mavswarm.assign.reinforce_baseline import pomo_baseline
@@ -95,15 +107,21 @@ class MakespanConfig:
     val_seed: int = 424_242
     eval_every_s: float = 120.0
     threads: int = 1
+    imitation: bool = False  # the local search's routes instead of REINFORCE
+    teacher_rounds: int = 200  # the teacher's max_rounds (multi.min_makespan)
+    teacher_workers: int = 0  # processes solving the next update's instances (0: none)
 
     def __post_init__(self) -> None:
         if not 1 <= self.m_min <= self.m_max or not 1 <= self.n_min <= self.n_max:
             raise ValueError(f"bad drone or PoI counts {self}")
         if not 1 <= self.augment <= 8 or self.samples < 1 or self.min_batch < 1:
             raise ValueError("augment must be 1..8, samples and min_batch >= 1")
+        if self.teacher_rounds < 0 or self.teacher_workers < 0:
+            raise ValueError("teacher_rounds and teacher_workers must be >= 0")
 
     def instances_per_update(self, n_pois: int) -> int:
-        return max(self.min_batch, self.tokens // (self.augment * self.samples * n_pois))
+        per = self.augment * (1 if self.imitation else self.samples) * n_pois
+        return max(self.min_batch, self.tokens // per)
 
 
 @dataclass
@@ -125,6 +143,7 @@ class MakespanResult:
     iterations: int = 0
     instances_seen: int = 0
     best_val_gap_pct: float = math.inf
+    teacher_workers_cpu_s: float = 0.0
     # (elapsed s, iteration, mean gap %, {set: gap %})
     curve: list[tuple[float, int, float, dict[str, float]]] = field(default_factory=list)
 
@@ -139,6 +158,60 @@ def draw_instances(
     n_high = int(min(n, max(1, round(frac * n))))
     rank = np.argsort(np.argsort(rng.random((count, n)), axis=1), axis=1)
     return pois, rank < n_high, starts
+
+
+def teacher_routes(
+    pois: np.ndarray, high: np.ndarray, starts: np.ndarray, max_rounds: int
+) -> list[tuple[tuple[int, ...], ...]]:
+    """The min-max local search's per-drone routes of each instance (metres, Euclidean)."""
+    ls = ClassicalSolver("local-search")
+    return [
+        multi.min_makespan(Instance(starts[i], pois[i], high[i], None, 1.0), ls, max_rounds).orders
+        for i in range(pois.shape[0])
+    ]
+
+
+@dataclass
+class _Draw:
+    m: int
+    n: int
+    pois: np.ndarray
+    high: np.ndarray
+    starts: np.ndarray
+    routes: Future[list[tuple[tuple[int, ...], ...]]] | None = None
+
+    @property
+    def count(self) -> int:
+        return int(self.pois.shape[0])
+
+
+class _Teachers:
+    """The teacher in ``workers`` spawned processes (0: in this one, when asked)."""
+
+    def __init__(self, workers: int, max_rounds: int) -> None:
+        self.max_rounds = max_rounds
+        ctx = multiprocessing.get_context("spawn")
+        self.pool = ProcessPoolExecutor(workers, mp_context=ctx) if workers > 0 else None
+        self.cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+
+    def submit(self, draw: _Draw) -> _Draw:
+        if self.pool is not None:
+            args = (draw.pois, draw.high, draw.starts, self.max_rounds)
+            draw.routes = self.pool.submit(teacher_routes, *args)
+        return draw
+
+    def routes(self, draw: _Draw) -> list[tuple[tuple[int, ...], ...]]:
+        if draw.routes is not None:
+            return draw.routes.result()
+        return teacher_routes(draw.pois, draw.high, draw.starts, self.max_rounds)
+
+    def close(self) -> float:
+        """Stop the workers; their CPU seconds."""
+        if self.pool is None:
+            return 0.0
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        now = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (now.ru_utime - self.cpu0.ru_utime) + (now.ru_stime - self.cpu0.ru_stime)
 
 
 @dataclass(frozen=True)
@@ -203,24 +276,43 @@ def train_makespan(
             result.best_val_gap_pct = mean
         return mean
 
+    if cfg.imitation and not net.per_drone:
+        raise ValueError("imitation needs a decoder of the per-drone rule (the teacher's)")
     loop = UpdateLoop(net.parameters(), opt, Budget.of(cfg), evaluate)  # the clocks start here
     sets = validation_sets(cfg) if cfg.val_drones and cfg.val_size > 0 else []
     group = cfg.augment * cfg.samples
-    loop.start()
-    for _ in loop:
+
+    def draw() -> _Draw:
         m = int(rng.integers(cfg.m_min, cfg.m_max + 1))
         n = int(rng.integers(cfg.n_min, cfg.n_max + 1))
-        count = cfg.instances_per_update(n)
-        pois, high, starts = draw_instances(cfg, rng, m, n, count)
-        mb = make_multi_batch(pois, high, starts, None, 1.0, cfg.augment)
-        dec = decode(net, mb, greedy=False, samples=cfg.samples)
-        scale = mb.scale.repeat_interleave(cfg.samples).double().numpy()
-        clock = dec.clock.double().numpy() / scale[:, None]  # normalised units
-        cost = clock.max(1) + cfg.distance_weight * clock.mean(1)
-        adv = torch.as_tensor(cost - pomo_baseline(cost, group), dtype=torch.float32)
-        elapsed, val = loop.step((adv * dec.logp).mean(), count)
-        if on_progress is not None:
-            on_progress(MakespanProgress(loop.iteration, elapsed, m, n, float(cost.mean()), val))
+        return _Draw(m, n, *draw_instances(cfg, rng, m, n, cfg.instances_per_update(n)))
+
+    teachers = _Teachers(cfg.teacher_workers if cfg.imitation else 0, cfg.teacher_rounds)
+    try:
+        nxt = teachers.submit(draw())
+        loop.start()
+        for _ in loop:
+            cur = nxt
+            nxt = teachers.submit(draw())  # its teacher (if any) works while this one trains
+            mb = make_multi_batch(cur.pois, cur.high, cur.starts, None, 1.0, cfg.augment)
+            if cfg.imitation:
+                copies = [r for r in teachers.routes(cur) for _ in range(cfg.augment)]
+                dec = decode(net, mb, greedy=True, teacher=teacher_tensor(copies, cur.n))
+                loss = -dec.logp.mean() / cur.n
+                cost = float(loss.detach())
+            else:
+                dec = decode(net, mb, greedy=False, samples=cfg.samples)
+                scale = mb.scale.repeat_interleave(cfg.samples).double().numpy()
+                clock = dec.clock.double().numpy() / scale[:, None]  # normalised units
+                costs = clock.max(1) + cfg.distance_weight * clock.mean(1)
+                adv = torch.as_tensor(costs - pomo_baseline(costs, group), dtype=torch.float32)
+                loss = (adv * dec.logp).mean()
+                cost = float(costs.mean())
+            elapsed, val = loop.step(loss, cur.count)
+            if on_progress is not None:
+                on_progress(MakespanProgress(loop.iteration, elapsed, cur.m, cur.n, cost, val))
+    finally:
+        result.teacher_workers_cpu_s = teachers.close()
     loop.finish(net, best if sets else None)
     result.wall_s, result.cpu_s = loop.wall_s, loop.cpu_s
     result.iterations, result.instances_seen = loop.iteration, loop.instances_seen
@@ -233,7 +325,11 @@ def save_makespan_checkpoint(
     """Write ``NAME.pt`` (config + weights) and ``NAME.json`` (training statistics)."""
     save_makespan(result.net, path_pt)
     fields = {
-        "train": "REINFORCE, several drones (mavswarm.assign.train_makespan)",
+        "train": (
+            "imitation of the min-max local search" if result.config.imitation else "REINFORCE"
+        )
+        + ", several drones (mavswarm.assign.train_makespan)",
+        "decoder_rule": "per-drone priority, with stops" if result.net.per_drone else "global",
         **run_fields(
             result.config, result.wall_s, result.iterations, result.instances_seen, result.cpu_s
         ),
@@ -242,6 +338,8 @@ def save_makespan_checkpoint(
         + ", ".join(f"continuous-50x{m}" for m in result.config.val_drones),
         "curve": set_curve_record(result.curve),
     }
+    if result.config.teacher_workers > 0 and result.config.imitation:
+        fields["teacher_workers_cpu_s"] = round(result.teacher_workers_cpu_s, 1)
     return write_record(path_pt, result.net, fields, extra)
 
 
@@ -264,6 +362,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--tokens", type=int, default=MakespanConfig.tokens)
     ap.add_argument("--samples", type=int, default=MakespanConfig.samples)
     ap.add_argument("--lr", type=float, default=MakespanConfig.lr)
+    ap.add_argument("--augment", type=int, default=MakespanConfig.augment)
+    ap.add_argument(
+        "--per-drone",
+        action="store_true",
+        help="decode by the per-drone priority rule, with stops (a new stop head)",
+    )
+    ap.add_argument(
+        "--imitation",
+        action="store_true",
+        help="imitate the min-max local search's routes (implies --per-drone)",
+    )
+    ap.add_argument("--teacher-rounds", type=int, default=MakespanConfig.teacher_rounds)
+    ap.add_argument(
+        "--teacher-workers",
+        type=int,
+        default=0,
+        help="processes solving the next update's instances meanwhile (0: none)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     add_validation_options(ap, MakespanConfig.eval_every_s, MakespanConfig.val_size)
     ap.add_argument("--name", default=MakespanNet.name, help="checkpoint name")
@@ -275,6 +391,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         tokens=args.tokens,
         samples=args.samples,
         lr=args.lr,
+        augment=args.augment,
+        imitation=args.imitation,
+        teacher_rounds=args.teacher_rounds,
+        teacher_workers=args.teacher_workers,
         minutes=args.minutes,
         iterations=args.iterations,
         seed=args.seed,
@@ -286,7 +406,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mavswarm.assign.solvers import shipped_checkpoint
 
         init = shipped_checkpoint(args.init)
-    net = from_transformer(init)
+    net = from_transformer(init, per_drone=args.per_drone or args.imitation)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     line = ProgressLine(sys.stderr, cfg.iterations, cfg.minutes, quiet=args.quiet)
@@ -303,7 +423,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     if result.curve:
         plot = Path(args.plot) if args.plot else out / f"{args.name}-curve.png"
-        plot_curve(result, plot, f"{args.name}: REINFORCE, 2-8 drones")
+        how = "imitation" if cfg.imitation else "REINFORCE"
+        plot_curve(result, plot, f"{args.name}: {how}, 2-8 drones")
     keys = ("policy", "train_wall_s", "train_cpu_s", "iterations", "best_val_gap_pct")
     print(json.dumps({k: meta[k] for k in keys}))
     return 0

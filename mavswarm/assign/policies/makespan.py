@@ -50,6 +50,9 @@ FloatArray = npt.NDArray[np.float64]
 
 N_SCALARS = 5
 N_POI_FEATURES = 3
+N_STOP_FEATURES = 2  # the nearest allowed PoI's distance and the largest lead among them
+STOP_BIAS = -0.3  # the untrained stop logit, before the clip: -2.9, below a typical PoI's
+FAR = 4.0  # a feature's value when no other drone flies any more (normalised units)
 
 
 @dataclass(frozen=True)
@@ -116,9 +119,19 @@ class MakespanNet(nn.Module):
     name: ClassVar[str] = "makespan-transformer"
     clip: float = 10.0
 
-    def __init__(self, hidden: int = 128, blocks: int = 2, heads: int = 8, ff: int = 256) -> None:
+    def __init__(
+        self,
+        hidden: int = 128,
+        blocks: int = 2,
+        heads: int = 8,
+        ff: int = 256,
+        per_drone: bool = False,
+    ) -> None:
         super().__init__()
         self.config: dict[str, Any] = {"hidden": hidden, "blocks": blocks, "heads": heads, "ff": ff}
+        if per_drone:  # absent from the checkpoints of the global rule, which load as before
+            self.config["per_drone"] = True
+        self.per_drone = per_drone
         self.hidden, self.heads = hidden, heads
         self.embed = nn.Linear(3, hidden)
         self.embed_start = nn.Linear(2, hidden)
@@ -136,6 +149,10 @@ class MakespanNet(nn.Module):
         self.logit_feat = nn.Linear(N_POI_FEATURES, 1, bias=False)
         for lin in (self.ctx_others, self.key_feat, self.logit_feat):
             nn.init.zeros_(lin.weight)
+        if per_drone:  # the stop choice of the per-drone rule (see decode)
+            self.stop = nn.Linear(hidden + N_SCALARS + N_STOP_FEATURES, 1)
+            nn.init.zeros_(self.stop.weight)
+            nn.init.constant_(self.stop.bias, STOP_BIAS)
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
@@ -173,11 +190,14 @@ class MakespanNet(nn.Module):
         node: Tensor,
         clock: Tensor,
         mask: Tensor,
-        left: tuple[float, Tensor],
+        left: tuple[float | Tensor, Tensor],
+        active: Tensor | None = None,
     ) -> Tensor:
         """(B, N) logits of the PoI for drone ``drone`` (B,), given every drone's current
         token ``node`` (B, M) and ``clock`` (B, M) (normalised units), the mask (never all
-        True in a row) and the share of PoI and of high PoI (B,) left."""
+        True in a row) and the share of PoI and of high PoI (B,) left. With the per-drone
+        rule, ``active`` (B, M) says which drones still fly (the others reach nothing any
+        more) and a last column, the stop logit, is appended: (B, N + 1)."""
         tokens = enc["tokens"]
         b, _, d = enc["lk"].shape
         m = node.shape[1]
@@ -187,8 +207,9 @@ class MakespanNet(nn.Module):
         others = (tokens[rows[:, None], node].sum(1) - cur) / max(1, m - 1)
         t_cur = clock[rows, drone]
         t_oth = (clock.sum(1) - t_cur) / max(1, m - 1)
+        share = left[0] if isinstance(left[0], Tensor) else torch.full_like(t_cur, left[0])
         scalars = torch.stack(
-            [t_cur, t_oth, torch.full_like(t_cur, left[0]), left[1], torch.full_like(t_cur, m / 8)],
+            [t_cur, t_oth, share, left[1], torch.full_like(t_cur, m / 8)],
             dim=-1,
         )
         w_cur = self.ctx.weight[:, self.ctx.weight.shape[1] // 2 :]
@@ -197,10 +218,15 @@ class MakespanNet(nn.Module):
         dist = enc["dist"][rows[:, None], node]  # (B, M, N)
         d_cur = dist[rows, drone]
         if m > 1:
-            own = torch.nn.functional.one_hot(drone, m).bool()[..., None]
-            d_oth = dist.masked_fill(own, math.inf).amin(1)
-            arrive = (dist + clock[..., None]).masked_fill(own, math.inf).amin(1)
+            gone = torch.nn.functional.one_hot(drone, m).bool()
+            if active is not None:
+                gone = gone | ~active
+            d_oth = dist.masked_fill(gone[..., None], math.inf).amin(1)
+            arrive = (dist + clock[..., None]).masked_fill(gone[..., None], math.inf).amin(1)
             lead = arrive - (t_cur[:, None] + d_cur)
+            if active is not None:  # no other drone flies: no finite feature, a far one
+                d_oth = torch.where(torch.isinf(d_oth), FAR, d_oth)
+                lead = torch.where(torch.isinf(lead), FAR, lead)
         else:
             d_oth = torch.zeros_like(d_cur)
             lead = d_oth
@@ -216,7 +242,16 @@ class MakespanNet(nn.Module):
         u = (torch.einsum("bd,bnd->bn", g, enc["lk"]) + (extra @ wg[:, :, None]).squeeze(-1)) / (
             math.sqrt(d)
         )
-        return self.clip * torch.tanh(u + (feat @ self.logit_feat.weight.T).squeeze(-1))
+        logits = self.clip * torch.tanh(u + (feat @ self.logit_feat.weight.T).squeeze(-1))
+        if not self.per_drone:
+            return logits
+        # the stop choice: from the glimpse, the scalars, how near the nearest allowed PoI is
+        # and how far ahead of every other drone this one is on some allowed PoI
+        near = d_cur.masked_fill(mask, FAR).amin(1)
+        ahead = lead.masked_fill(mask, -FAR).amax(1)
+        stop_in = torch.cat([g, scalars, near[:, None], ahead[:, None]], dim=-1)
+        stop = self.clip * torch.tanh(self.stop(stop_in))
+        return torch.cat([logits, stop], dim=-1)
 
 
 def _repeat(enc: dict[str, Tensor], k: int) -> dict[str, Tensor]:
@@ -246,13 +281,21 @@ def decode(
     greedy: bool,
     samples: int = 1,
     generator: torch.Generator | None = None,
+    teacher: Tensor | None = None,
 ) -> MultiDecoded:
-    """Next-free-drone decoding; with ``samples = K`` row ``b * K + k`` is sample k of b."""
+    """Next-free-drone decoding; with ``samples = K`` row ``b * K + k`` is sample k of b.
+
+    A network of the per-drone rule decodes by :func:`_decode_per_drone`, where ``teacher``
+    (see :func:`teacher_tensor`) forces its choices."""
     enc = net.encode(mb)
     high, scale = mb.high, mb.scale
     if samples > 1:
         enc = _repeat(enc, samples)
         high, scale = high.repeat_interleave(samples, 0), scale.repeat_interleave(samples, 0)
+    if net.per_drone:
+        return _decode_per_drone(net, enc, high, scale, mb.m, greedy, generator, teacher)
+    if teacher is not None:
+        raise ValueError("only a network of the per-drone rule can be forced (teacher)")
     b, n = high.shape
     m = mb.m
     rows = torch.arange(b)
@@ -293,11 +336,137 @@ def decode(
     return MultiDecoded(torch.stack(chosen, 1), torch.stack(who, 1), logp, clock * scale[:, None])
 
 
+def _decode_per_drone(
+    net: MakespanNet,
+    enc: dict[str, Tensor],
+    high: Tensor,
+    scale: Tensor,
+    m: int,
+    greedy: bool,
+    generator: torch.Generator | None,
+    teacher: Tensor | None,
+) -> MultiDecoded:
+    """Next-free-drone decoding under the per-drone priority rule, with a stop choice.
+
+    The rule of :func:`mavswarm.assign.problem.is_priority_respecting`, drone by drone: a
+    drone that has taken a low PoI takes no high one after it, and a drone takes a low PoI
+    (or stops) while high PoI are left only when another flying drone can still take high
+    ones. So a drone may skip the high PoI that others reach first, as the min-max local
+    search's routes do (on 8 drones and 50 PoI, 1-5 of its drones fly no high PoI at all),
+    where the global rule of :func:`decode` sends every drone to a high PoI first.
+
+    **Stop** (the last column of the logits): the deciding drone ends its tour; allowed when
+    another drone still flies and, while high PoI are left, one of the others can take them.
+    A drone with nothing allowed (it has taken a low PoI and only high ones are left) can
+    always stop, so no row is ever stuck; the last flying drone never stops with PoI left.
+    A decoding takes ``N`` PoI choices and at most ``M - 1`` stops; a row that is done waits
+    (its entries are -1, its log-probability unchanged).
+
+    ``teacher`` (B', M, L) forces every choice: the deciding drone (the earliest-free one,
+    as always) takes the next PoI of its row, or stops when its row is used up (-1); the
+    log-probability is then that of the teacher's routes, the imitation loss's input.
+    """
+    b, n = high.shape
+    stop_col = n
+    rows = torch.arange(b)
+    enc["rows"] = rows
+    grad = torch.is_grad_enabled()
+    low = ~high
+    n_high = high.sum(1)
+    n_left = torch.full((b,), n)
+    node = torch.arange(m).repeat(b, 1)
+    clock = torch.zeros(b, m)
+    active = torch.ones(b, m, dtype=torch.bool)
+    on_low = torch.zeros(b, m, dtype=torch.bool)
+    visited = torch.zeros(b, n, dtype=torch.bool)
+    ptr = torch.zeros(b, m, dtype=torch.long)
+    logp = torch.zeros(b)
+    chosen, who = [], []
+    if teacher is not None and teacher.shape[:2] != (b, m):
+        raise ValueError(f"teacher is {tuple(teacher.shape)}, the decoding ({b}, {m}, L)")
+    for _ in range(n + m - 1):
+        done = n_left == 0
+        if bool(done.all()):
+            break
+        drone = clock.masked_fill(~active, math.inf).argmin(dim=1)
+        others = active.clone()
+        others[rows, drone] = False
+        may_low = (n_high == 0) | (others & ~on_low).any(1)
+        d_low = on_low[rows, drone]
+        mask_poi = visited | (high & d_low[:, None]) | (low & ~may_low[:, None])
+        may_stop = others.any(1) & may_low & ~done
+        mask = torch.cat([mask_poi, ~may_stop[:, None]], dim=1)
+        nothing = mask_poi.all(1)  # the glimpse needs some key: all of them then
+        att_mask = mask_poi & ~nothing[:, None]
+        left = (n_left.to(clock.dtype) / n, n_high.to(clock.dtype) / n)
+        logits = net.step_logits(enc, drone, node, clock, att_mask, left, active)
+        # a done row gets one finite logit so that its softmax stays finite (and unused)
+        mask = mask & ~(done[:, None] & (torch.arange(n + 1) == stop_col))
+        logits = logits.masked_fill(mask, float("-inf"))
+        if teacher is not None:
+            nxt = teacher[rows, drone, ptr[rows, drone].clamp(max=teacher.shape[2] - 1)]
+            over = ptr[rows, drone] >= teacher.shape[2]
+            choice = torch.where((nxt >= 0) & ~over, nxt, stop_col)
+            bad = ~done & mask.gather(1, choice[:, None]).squeeze(1)
+            if bool(bad.any()):
+                r = int(bad.nonzero()[0, 0])
+                raise ValueError(
+                    f"teacher row {r}: drone {int(drone[r])}'s choice {int(choice[r])} "
+                    "breaks the per-drone rule (or leaves a PoI out)"
+                )
+        elif greedy and not grad:
+            choice = logits.argmax(dim=-1)
+        else:
+            lp_all = torch.log_softmax(logits, dim=-1)
+            if greedy:
+                choice = lp_all.argmax(dim=-1)
+            else:
+                choice = torch.multinomial(lp_all.exp(), 1, generator=generator).squeeze(1)
+        if grad or not greedy or teacher is not None:
+            lp = torch.log_softmax(logits, dim=-1).gather(1, choice[:, None]).squeeze(1)
+            logp = logp + torch.where(done, torch.zeros_like(lp), lp)
+        is_poi = (choice < stop_col) & ~done
+        is_stop = (choice == stop_col) & ~done
+        poi = choice.clamp(max=n - 1)
+        cur_node = node[rows, drone]
+        leg = enc["dist"][rows, cur_node, poi].detach() * is_poi
+        if grad:  # the state is no input of the gradient: updated on fresh tensors
+            clock, node, visited = clock.clone(), node.clone(), visited.clone()
+            active, on_low = active.clone(), on_low.clone()
+        clock[rows, drone] += leg
+        node[rows, drone] = torch.where(is_poi, m + poi, cur_node)
+        visited[rows, poi] |= is_poi
+        on_low[rows, drone] |= is_poi & low[rows, poi]
+        active[rows, drone] &= ~is_stop
+        n_high = n_high - (is_poi & high[rows, poi]).long()
+        n_left = n_left - is_poi.long()
+        ptr[rows, drone] += (~done).long()
+        chosen.append(torch.where(is_poi, poi, -1))
+        who.append(torch.where(done, -1, drone))
+    if bool((n_left > 0).any()):
+        raise ValueError("a teacher left PoI out")  # the rule itself always finishes
+    return MultiDecoded(torch.stack(chosen, 1), torch.stack(who, 1), logp, clock * scale[:, None])
+
+
+def teacher_tensor(routes: Sequence[Sequence[Sequence[int]]], n: int) -> Tensor:
+    """(B, M, N + 1) of per-row, per-drone PoI orders, padded with -1 (the stop)."""
+    b, m = len(routes), len(routes[0])
+    out = torch.full((b, m, n + 1), -1, dtype=torch.long)
+    for i, per_drone in enumerate(routes):
+        if len(per_drone) != m:
+            raise ValueError(f"teacher row {i} has {len(per_drone)} drones, not {m}")
+        for d, r in enumerate(per_drone):
+            if r:
+                out[i, d, : len(r)] = torch.as_tensor(list(r), dtype=torch.long)
+    return out
+
+
 def split_orders(dec: MultiDecoded, row: int, m: int) -> list[list[int]]:
-    """Row ``row`` of a decoding as per-drone orders."""
+    """Row ``row`` of a decoding as per-drone orders (stops and waits, -1, skipped)."""
     orders: list[list[int]] = [[] for _ in range(m)]
     for j, d in zip(dec.pois[row].tolist(), dec.drones[row].tolist(), strict=True):
-        orders[d].append(int(j))
+        if j >= 0:
+            orders[d].append(int(j))
     return orders
 
 
@@ -308,23 +477,25 @@ def split_orders(dec: MultiDecoded, row: int, m: int) -> list[list[int]]:
 LEAD_PRIOR = 5.0
 
 
-def from_transformer(path: str | Path, lead_prior: float = LEAD_PRIOR) -> MakespanNet:
+def from_transformer(
+    path: str | Path, lead_prior: float = LEAD_PRIOR, per_drone: bool = False
+) -> MakespanNet:
     """A decoder whose encoder, glimpse and pointer are those of a single-drone transformer
     checkpoint (``transformer-mix.pt``; it must have the offset term); the new terms are zero
     but the direct logit weight of the ``lead`` feature, ``lead_prior`` (prefer the PoI this
     drone reaches well before any other; 5 made the untrained decoder's greedy makespans
-    10-36 % above the min-max local search on 50 PoI, 2-8 drones, against 23-64 % at 0)."""
+    10-36 % above the min-max local search on 50 PoI, 2-8 drones, against 23-64 % at 0).
+    ``per_drone``: the decoder of the per-drone rule, its stop head new too."""
     data = torch.load(Path(path), map_location="cpu", weights_only=True)
     if data["name"] != "transformer" or not data["config"].get("offsets"):
         raise ValueError(f"{path} is not a transformer checkpoint with offsets")
     cfg = data["config"]
-    net = MakespanNet(cfg["hidden"], cfg["blocks"], cfg["heads"], cfg["ff"])
+    net = MakespanNet(cfg["hidden"], cfg["blocks"], cfg["heads"], cfg["ff"], per_drone)
     missing, unexpected = net.load_state_dict(data["state_dict"], strict=False)
-    if unexpected or set(missing) != {
-        "ctx_others.weight",
-        "key_feat.weight",
-        "logit_feat.weight",
-    }:
+    new = {"ctx_others.weight", "key_feat.weight", "logit_feat.weight"}
+    if per_drone:
+        new |= {"stop.weight", "stop.bias"}
+    if unexpected or set(missing) != new:
         raise ValueError(f"unexpected weights: missing {missing}, unexpected {unexpected}")
     with torch.no_grad():
         net.logit_feat.weight[0, 2] = lead_prior

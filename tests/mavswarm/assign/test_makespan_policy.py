@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -12,15 +15,18 @@ from mavswarm.assign.policies.makespan import (
     MakespanNet,
     decode,
     from_transformer,
+    instances_batch,
     load_makespan,
     make_multi_batch,
     neural_makespan,
     neural_makespan_batch,
+    save_makespan,
     split_orders,
+    teacher_tensor,
 )
 from mavswarm.assign.problem import Instance, is_priority_respecting
 from mavswarm.assign.solvers import shipped_checkpoint
-from mavswarm.assign.train_makespan import MakespanConfig, train_makespan
+from mavswarm.assign.train_makespan import MakespanConfig, MakespanProgress, train_makespan
 
 
 def _net(seed: int = 0) -> MakespanNet:
@@ -107,3 +113,153 @@ def test_checkpoint_beats_a_random_policy() -> None:
         [neural_makespan(i, uniform, samples=1, seed=s).makespan for s, i in enumerate(insts)]
     )
     assert trained < 0.8 * rand
+
+
+# ---------------------------------------------------------------------------------------------
+# the per-drone rule, its stops, and imitation of the min-max local search
+
+
+def _per_drone_net(seed: int = 0, stop_bias: float | None = None) -> MakespanNet:
+    torch.manual_seed(seed)
+    net = MakespanNet(hidden=32, blocks=1, heads=4, ff=64, per_drone=True).eval()
+    if stop_bias is not None:
+        with torch.no_grad():
+            net.stop.bias.fill_(stop_bias)
+    return net
+
+
+@pytest.mark.parametrize("stop_bias", [None, 10.0, -10.0])
+@pytest.mark.parametrize("m", [1, 2, 4])
+def test_per_drone_rule_covers_every_poi_and_respects_priority(
+    stop_bias: float | None, m: int
+) -> None:
+    net = _per_drone_net(1, stop_bias)
+    insts = _instances(m, 12, 3, 4)
+    mb = instances_batch(insts, augment=2)
+    with torch.no_grad():
+        dec = decode(net, mb, greedy=False, samples=3, generator=torch.Generator().manual_seed(0))
+    assert dec.pois.shape[1] <= 12 + m - 1
+    stops = 0
+    for row in range(mb.size * 3):
+        inst = insts[row // 6]
+        orders = split_orders(dec, row, m)
+        a = multi.evaluate(inst, orders)  # raises unless every PoI once
+        assert a.priority_respecting
+        assert a.makespan == pytest.approx(float(dec.makespan[row]), rel=1e-4)
+        assert torch.isfinite(dec.logp[row])
+        pois, drones = dec.pois[row].tolist(), dec.drones[row].tolist()
+        for t, (j, d) in enumerate(zip(pois, drones, strict=True)):
+            if j >= 0 or d < 0:
+                continue
+            stops += 1
+            if stop_bias == -10.0:  # only the stop of a drone that has nothing left to take
+                mine = [k for k, e in zip(pois[:t], drones[:t], strict=True) if e == d]
+                assert mine
+                assert not inst.high[mine[-1]]
+                assert any(k >= 0 and inst.high[k] for k in pois[t:])
+    if stop_bias == 10.0 and m > 1:
+        assert stops > 0  # a drone that wants to stop does, and the others finish the job
+    if m == 1:
+        assert stops == 0
+
+
+def test_per_drone_rule_lets_a_drone_fly_only_low_poi() -> None:
+    """Two drones, the high PoI beside the first one: under the global rule the second drone
+    must fly to a high PoI first; under the per-drone rule a forced decoding may leave them
+    to the first drone and send the second to the low PoI beside it."""
+    inst = Instance(
+        np.array([[0.0, 0.0], [100.0, 0.0]]),
+        np.array([[1.0, 0.0], [2.0, 0.0], [99.0, 0.0], [98.0, 0.0]]),
+        np.array([True, True, False, False]),
+        None,
+        1.0,
+    )
+    routes = ((0, 1), (2, 3))
+    net = _per_drone_net(2)
+    dec = decode(net, instances_batch([inst]), greedy=True, teacher=teacher_tensor([routes], 4))
+    assert tuple(tuple(o) for o in split_orders(dec, 0, 2)) == routes
+    assert float(dec.makespan[0]) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="per-drone rule"):  # a high PoI after a low one
+        decode(
+            net,
+            instances_batch([inst]),
+            greedy=True,
+            teacher=teacher_tensor([((0,), (2, 1, 3))], 4),
+        )
+    with pytest.raises(ValueError, match="teacher"):
+        decode(_net(), instances_batch([inst]), greedy=True, teacher=teacher_tensor([routes], 4))
+
+
+def test_teacher_forcing_replays_the_local_search_with_a_gradient() -> None:
+    from mavswarm.assign.train_makespan import teacher_routes
+
+    insts = _instances(3, 14, 4, 6)
+    pois = np.stack([i.pois_xy for i in insts])
+    high = np.stack([i.high for i in insts])
+    starts = np.stack([i.starts_xy for i in insts])
+    routes = teacher_routes(pois, high, starts, 50)
+    net = _per_drone_net(3).train()
+    dec = decode(
+        net,
+        make_multi_batch(pois, high, starts, None, 1.0),
+        greedy=True,
+        teacher=teacher_tensor(routes, 14),
+    )
+    for row, r in enumerate(routes):
+        assert tuple(tuple(o) for o in split_orders(dec, row, 3)) == r
+        assert float(dec.makespan[row]) == pytest.approx(
+            multi.evaluate(insts[row], r).makespan, rel=1e-4
+        )
+    assert bool(torch.isfinite(dec.logp).all())
+    assert bool((dec.logp < 0).all())
+    (-dec.logp.mean()).backward()
+    assert net.stop.bias.grad is not None
+    assert float(net.stop.bias.grad.abs()) > 0
+
+
+def _recorder(costs: list[float]) -> Callable[[MakespanProgress], None]:
+    return lambda p: costs.append(p.train_cost)
+
+
+def test_imitation_training_with_a_worker_sees_the_serial_instances() -> None:
+    runs = []
+    for workers in (0, 1):
+        net = _per_drone_net(4)
+        before = net.stop.bias.detach().clone()
+        cfg = MakespanConfig(
+            m_min=2,
+            m_max=3,
+            n_min=6,
+            n_max=8,
+            tokens=64,
+            augment=2,
+            iterations=3,
+            val_drones=(),
+            imitation=True,
+            teacher_workers=workers,
+            seed=2,
+        )
+        costs: list[float] = []
+        res = train_makespan(cfg, net, on_progress=_recorder(costs))
+        assert res.iterations == 3
+        assert not torch.equal(net.stop.bias.detach(), before)
+        runs.append(costs)
+        if workers:
+            assert res.teacher_workers_cpu_s > 0
+    assert runs[0] == pytest.approx(runs[1], rel=1e-5)
+    with pytest.raises(ValueError, match="per-drone"):
+        train_makespan(MakespanConfig(iterations=1, val_drones=(), imitation=True), _net())
+
+
+def test_a_per_drone_checkpoint_keeps_its_rule(tmp_path: Path) -> None:
+    net = _per_drone_net(5)
+    save_makespan(net, tmp_path / "m.pt")
+    back = load_makespan(tmp_path / "m.pt")
+    assert back.per_drone
+    assert back.config["per_drone"] is True
+    inst = _instances(3, 10, 1, 8)[0]
+    assert neural_makespan(inst, back).orders == neural_makespan(inst, net).orders
+    assert not load_makespan().per_drone  # the packaged global-rule checkpoint loads as before
+    made = from_transformer(shipped_checkpoint("transformer-mix"), per_drone=True)
+    assert made.per_drone
+    assert float(made.stop.weight.detach().abs().sum()) == 0.0
