@@ -193,9 +193,10 @@ def split_then(solver: Solver) -> Callable[[Instance], multi.Assignment]:
     return lambda inst: multi.min_makespan(inst, solver)
 
 
-def makespan_methods(net: MakespanNet) -> list[tuple[str, Callable[[Instance], multi.Assignment]]]:
+def makespan_methods(
+    net: MakespanNet, nm: str = "neural makespan"
+) -> list[tuple[str, Callable[[Instance], multi.Assignment]]]:
     """The neural min-makespan decoder's rows: one instance at a time."""
-    nm = "neural makespan"
     return [
         (f"{nm} greedy", lambda i: neural_makespan(i, net)),
         (f"{nm} greedy+aug8", lambda i: neural_makespan(i, net, augment=8)),
@@ -212,7 +213,11 @@ def makespan_methods(net: MakespanNet) -> list[tuple[str, Callable[[Instance], m
 
 
 def multi_family_rows(
-    m: int, n: int, nets: dict[str, Policy], limit_s: float, makespan_net: MakespanNet | None
+    m: int,
+    n: int,
+    nets: dict[str, Policy],
+    limit_s: float,
+    makespan_nets: dict[str, MakespanNet],
 ) -> Row:
     family = multi_family(m)
     insts = family_instances(family, n, SEED + m)
@@ -222,8 +227,8 @@ def multi_family_rows(
     ]
     for name, net in nets.items():
         methods.append((f"min-makespan split + {name} order", split_then(NeuralSolver(net))))
-    if makespan_net is not None:
-        methods.extend(makespan_methods(makespan_net))
+    for nm, mnet in makespan_nets.items():
+        methods.extend(makespan_methods(mnet, nm))
     methods.append((f"ortools {limit_s:g}s", lambda i: multi.ortools_makespan(i, limit_s)))
     spans: dict[str, np.ndarray] = {}
     out: list[Row] = []
@@ -243,12 +248,12 @@ def multi_family_rows(
         t0 = time.perf_counter()
         res = [fn(i) for i in insts]
         record(label, res, 1e3 * (time.perf_counter() - t0) / n)
-    if makespan_net is not None:
+    for nm, mnet in makespan_nets.items():
         for aug in (1, 8):
-            label = f"neural makespan greedy{'+aug8' if aug > 1 else ''}, batch of {n}"
+            label = f"{nm} greedy{'+aug8' if aug > 1 else ''}, batch of {n}"
             log(f"{m} drones: {label} ...")
             t0 = time.perf_counter()
-            res = neural_makespan_batch(insts, makespan_net, augment=aug)
+            res = neural_makespan_batch(insts, mnet, augment=aug)
             record(label, res, 1e3 * (time.perf_counter() - t0) / n)
     best = np.min(np.stack(list(spans.values())), axis=0)
     ls_span = spans["min-max local-search"]
@@ -286,6 +291,21 @@ def print_tables(single: Sequence[Row], several: Sequence[Row]) -> None:
             )
 
 
+def load_makespan_nets(spec: str | None) -> dict[str, MakespanNet]:
+    """The neural makespan decoders of ``--makespan-checkpoint``: '' the packaged one (rows
+    "neural makespan ..."), ``None`` none, else comma-separated files (rows "neural makespan
+    [STEM] ...", so that several are compared in one run)."""
+    if spec is None:
+        return {}
+    if not spec:
+        try:
+            return {"neural makespan": load_makespan()}
+        except FileNotFoundError:
+            log("no neural makespan checkpoint; its rows are skipped")
+            return {}
+    return {f"neural makespan [{Path(p).stem}]": load_makespan(p) for p in spec.split(",") if p}
+
+
 def run(
     n: int,
     n_multi: int,
@@ -300,18 +320,13 @@ def run(
     torch.set_num_threads(1)
     nets = load_nets(policies, checkpoints, checkpoint_dir)
     single = [single_family(f, n, nets, ref_limit_s) for f in BENCH_FAMILIES] if n > 0 else []
-    makespan_net = None
-    if makespan_checkpoint is not None:
-        try:
-            makespan_net = load_makespan(makespan_checkpoint or None)
-        except FileNotFoundError:
-            log("no neural makespan checkpoint; its rows are skipped")
+    makespan_nets = load_makespan_nets(makespan_checkpoint)
     if paper and n > 0:
         table = paper_rows(nets)
         if table is not None:
             single.append(table)
     drones = (2, 4, 8) if n_multi > 0 else ()
-    several = [multi_family_rows(m, n_multi, nets, multi_limit_s, makespan_net) for m in drones]
+    several = [multi_family_rows(m, n_multi, nets, multi_limit_s, makespan_nets) for m in drones]
     print_tables(single, several)
     return {"seed": SEED, "single": single, "several": several}
 
@@ -336,7 +351,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument(
         "--makespan-checkpoint",
         default="",
-        help="the neural makespan decoder (default: the packaged one; 'none': no such rows)",
+        help="the neural makespan decoder (default: the packaged one; 'none': no such rows;"
+        " comma-separated files: each its own rows)",
     )
     ap.add_argument("--quick", action="store_true", help="n=10, n-multi=5, limits 1 s")
     args = ap.parse_args(argv)
