@@ -105,6 +105,7 @@ class MakespanConfig:
     val_drones: tuple[int, ...] = (2, 4, 8)
     val_size: int = 12
     val_seed: int = 424_242
+    val_augment: int = 1  # validation: greedy over this many symmetric copies, the best kept
     eval_every_s: float = 120.0
     threads: int = 1
     imitation: bool = False  # the local search's routes instead of REINFORCE
@@ -116,6 +117,8 @@ class MakespanConfig:
             raise ValueError(f"bad drone or PoI counts {self}")
         if not 1 <= self.augment <= 8 or self.samples < 1 or self.min_batch < 1:
             raise ValueError("augment must be 1..8, samples and min_batch >= 1")
+        if not 1 <= self.val_augment <= 8:
+            raise ValueError(f"val_augment must be 1..8, got {self.val_augment}")
         if self.teacher_rounds < 0 or self.teacher_workers < 0:
             raise ValueError("teacher_rounds and teacher_workers must be >= 0")
 
@@ -232,17 +235,22 @@ def validation_sets(cfg: MakespanConfig) -> list[MultiValSet]:
     return out
 
 
-def greedy_makespans(net: MakespanNet, insts: Sequence[Instance]) -> np.ndarray:
-    """Greedy makespans (steps) of instances that share drone and PoI counts, one batch."""
+def greedy_makespans(net: MakespanNet, insts: Sequence[Instance], augment: int = 1) -> np.ndarray:
+    """Greedy makespans (steps) of instances that share drone and PoI counts, one batch; with
+    ``augment``, the best of each instance's first ``augment`` symmetric copies."""
     with torch.no_grad():
-        return decode(net, instances_batch(insts), greedy=True).makespan.double().numpy()
+        dec = decode(net, instances_batch(insts, augment), greedy=True)
+    return dec.makespan.double().numpy().reshape(len(insts), augment).min(axis=1)
 
 
-def validation_gaps(net: MakespanNet, sets: Sequence[MultiValSet]) -> dict[str, float]:
-    """Each set's mean greedy makespan gap (%) to the min-max local search."""
+def validation_gaps(
+    net: MakespanNet, sets: Sequence[MultiValSet], augment: int = 1
+) -> dict[str, float]:
+    """Each set's mean greedy makespan gap (%) to the min-max local search (with
+    ``augment``: greedy over that many symmetric copies, the best kept)."""
     with eval_mode(net):
         return {
-            vs.name: mean_gap_pct(greedy_makespans(net, vs.instances), vs.ref_makespan)
+            vs.name: mean_gap_pct(greedy_makespans(net, vs.instances, augment), vs.ref_makespan)
             for vs in sets
         }
 
@@ -269,7 +277,7 @@ def train_makespan(
     def evaluate(elapsed: float, it: int) -> float | None:
         if not sets:
             return None
-        gaps = validation_gaps(net, sets)
+        gaps = validation_gaps(net, sets, cfg.val_augment)
         mean = float(np.mean(list(gaps.values())))
         result.curve.append((elapsed, it, mean, gaps))
         if best.offer(net, mean):
@@ -334,7 +342,13 @@ def save_makespan_checkpoint(
             result.config, result.wall_s, result.iterations, result.instances_seen, result.cpu_s
         ),
         "best_val_gap_pct": round(result.best_val_gap_pct, 3),
-        "validation": "greedy mean makespan gap % to the min-max local search on "
+        "validation": "greedy"
+        + (
+            f" (best of {result.config.val_augment} symmetric copies)"
+            if result.config.val_augment > 1
+            else ""
+        )
+        + " mean makespan gap % to the min-max local search on "
         + ", ".join(f"continuous-50x{m}" for m in result.config.val_drones),
         "curve": set_curve_record(result.curve),
     }
@@ -380,6 +394,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=0,
         help="processes solving the next update's instances meanwhile (0: none)",
     )
+    ap.add_argument(
+        "--val-augment",
+        type=int,
+        default=MakespanConfig.val_augment,
+        help="validate greedy over this many symmetric copies (the best kept): 8 for a decoder"
+        " used over the 8 symmetries",
+    )
     ap.add_argument("--seed", type=int, default=0)
     add_validation_options(ap, MakespanConfig.eval_every_s, MakespanConfig.val_size)
     ap.add_argument("--name", default=MakespanNet.name, help="checkpoint name")
@@ -400,6 +421,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed=args.seed,
         eval_every_s=args.eval_every,
         val_size=args.val_size,
+        val_augment=args.val_augment,
     )
     init = Path(args.init)
     if not init.is_file():

@@ -263,3 +263,17 @@ def test_a_per_drone_checkpoint_keeps_its_rule(tmp_path: Path) -> None:
     made = from_transformer(shipped_checkpoint("transformer-mix"), per_drone=True)
     assert made.per_drone
     assert float(made.stop.weight.detach().abs().sum()) == 0.0
+
+
+def test_validation_over_the_symmetries_keeps_the_best_copy() -> None:
+    from mavswarm.assign.train_makespan import greedy_makespans
+
+    net = _per_drone_net(6)
+    insts = _instances(3, 12, 4, 9)
+    one, eight = greedy_makespans(net, insts), greedy_makespans(net, insts, 8)
+    assert eight.shape == one.shape == (4,)
+    assert bool(np.all(eight <= one + 1e-9))
+    best = [neural_makespan(i, net, augment=8).makespan for i in insts]
+    assert eight == pytest.approx(best, rel=1e-4)
+    with pytest.raises(ValueError, match="val_augment"):
+        MakespanConfig(val_augment=9)
