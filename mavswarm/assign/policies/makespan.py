@@ -543,7 +543,9 @@ def neural_makespan(
 ) -> multi.Assignment:
     """All drones' orders from ``net``: greedy (``samples = 0``) or the best of ``samples``
     sampled decodings, each over ``augment`` symmetric copies (greedy with ``augment = 8``:
-    the best of the 8 greedy decodings). ``polish``: ``"none"``; ``"2opt"`` re-orders each
+    the best of the 8 greedy decodings; a decoder of the per-drone rule decodes greedily with
+    :mod:`~mavswarm.assign.policies.fast_makespan`, the same routes in less than half the
+    time). ``polish``: ``"none"``; ``"2opt"`` re-orders each
     drone's PoI by class-respecting 2-opt/or-opt (the split is the network's); ``"search"``
     starts :func:`mavswarm.assign.multi._search` (relocate/swap between drones, then 2-opt/
     or-opt) from the network's split."""
@@ -553,8 +555,13 @@ def neural_makespan(
         inst.pois_xy[None], inst.high[None], inst.starts_xy[None], inst.grid, inst.step, augment
     )
     gen = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        dec = decode(net, mb, greedy=samples <= 0, samples=max(1, samples), generator=gen)
+    if samples <= 0 and net.per_drone:  # one instance's copies: the numpy loop, same routes
+        from mavswarm.assign.policies.fast_makespan import greedy_per_drone
+
+        dec = greedy_per_drone(net, mb)
+    else:
+        with torch.no_grad():
+            dec = decode(net, mb, greedy=samples <= 0, samples=max(1, samples), generator=gen)
     score = dec.makespan + 1e-6 * dec.total
     best = int(torch.argmin(score))
     routes = split_orders(dec, best, inst.n_agents)

@@ -1,0 +1,142 @@
+"""Greedy decoding of the per-drone makespan decoder with numpy, for one instance at a time.
+
+The same idea as :mod:`mavswarm.assign.policies.fast`: with a handful of rows (one instance
+in its symmetric copies) eager PyTorch spends a decoding step in per-operator overhead, about
+forty small operators each. Here the encoder still runs in torch (one call), and the decoding
+loop of :func:`mavswarm.assign.policies.makespan._decode_per_drone` (greedy, no teacher) runs on
+the exported weights with numpy, row for row the same arithmetic in float32. ``tests`` check
+that it returns the torch decoder's routes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from mavswarm.assign.policies.makespan import FAR, MakespanNet, MultiBatch, MultiDecoded
+
+F32 = npt.NDArray[np.float32]
+
+
+def _np(t: torch.Tensor) -> F32:
+    return np.ascontiguousarray(t.detach().cpu().numpy().astype(np.float32))
+
+
+def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
+    """:func:`~mavswarm.assign.policies.makespan.decode` with ``greedy=True`` for a network
+    of the per-drone rule, the loop in numpy (best for a few rows: one instance's copies)."""
+    if not net.per_drone:
+        raise ValueError("the numpy decoder is for networks of the per-drone rule")
+    with torch.inference_mode():
+        enc = {k: _np(v) for k, v in net.encode(mb).items()}
+    f32 = np.float32
+    tok, q_mean, lk = enc["tokens"], enc["q_mean"], enc["lk"]
+    kk, vv, off, dist = enc["k"], enc["v"], enc["off"], enc["dist"]
+    w_ctx = _np(net.ctx.weight)
+    w_cur = w_ctx[:, w_ctx.shape[1] // 2 :].T.copy()
+    w_oth = _np(net.ctx_others.weight).T.copy()
+    w_out = _np(net.out.weight).T.copy()
+    w_key = np.concatenate([_np(net.offset.weight), _np(net.key_feat.weight)], 1)  # (D, 5)
+    w_lf = _np(net.logit_feat.weight)[0]  # (3,)
+    w_stop, b_stop = _np(net.stop.weight)[0], f32(net.stop.bias.detach()[0])
+    clip = f32(net.clip)
+    high = mb.high.numpy().astype(bool)
+    low = ~high
+    b, n = high.shape
+    m = mb.m
+    heads = net.heads
+    d = lk.shape[2]
+    hd = d // heads
+    rows = np.arange(b)
+    n_high = high.sum(1)
+    n_left = np.full(b, n)
+    node = np.tile(np.arange(m), (b, 1))
+    clock = np.zeros((b, m), f32)
+    active = np.ones((b, m), bool)
+    on_low = np.zeros((b, m), bool)
+    visited = np.zeros((b, n), bool)
+    chosen, who = [], []
+    inv_m1 = f32(1.0 / max(1, m - 1))
+    for _ in range(n + m - 1):
+        done = n_left == 0
+        if done.all():
+            break
+        drone = np.where(active, clock, np.inf).argmin(1)
+        others = active.copy()
+        others[rows, drone] = False
+        may_low = (n_high == 0) | (others & ~on_low).any(1)
+        d_low = on_low[rows, drone]
+        mask_poi = visited | (high & d_low[:, None]) | (low & ~may_low[:, None])
+        may_stop = others.any(1) & may_low & ~done
+        att_mask = mask_poi & ~mask_poi.all(1)[:, None]
+        # the query (MakespanNet.step_logits, the same terms in the same order)
+        cur_node = node[rows, drone]
+        cur = tok[rows, cur_node]
+        oth = (tok[rows[:, None], node].sum(1) - cur) * inv_m1
+        t_cur = clock[rows, drone]
+        t_oth = (clock.sum(1) - t_cur) * inv_m1
+        scalars = np.stack(
+            [
+                t_cur,
+                t_oth,
+                (n_left / n).astype(f32),
+                (n_high / n).astype(f32),
+                np.full(b, m / 8, f32),
+            ],
+            -1,
+        )
+        q = q_mean + cur @ w_cur + np.concatenate([oth, scalars], -1) @ w_oth
+        dist_all = dist[rows[:, None], node]  # (B, M, N)
+        d_cur = dist_all[rows, drone]
+        if m > 1:
+            gone = np.zeros((b, m), bool)
+            gone[rows, drone] = True
+            gone |= ~active
+            d_oth = np.where(gone[..., None], np.inf, dist_all).min(1)
+            arrive = np.where(gone[..., None], np.inf, dist_all + clock[..., None]).min(1)
+            lead = arrive - (t_cur[:, None] + d_cur)
+            d_oth = np.where(np.isinf(d_oth), f32(FAR), d_oth).astype(f32)
+            lead = np.where(np.isinf(lead), f32(FAR), lead).astype(f32)
+        else:
+            d_oth = np.zeros_like(d_cur)
+            lead = d_oth
+        feat = np.stack([d_cur, d_oth, lead], -1)  # (B, N, 3)
+        att = np.einsum("bhd,bhnd->bhn", q.reshape(b, heads, hd), kk) / f32(math.sqrt(hd))
+        att = np.where(att_mask[:, None, :], -np.inf, att)
+        att = np.exp(att - att.max(-1, keepdims=True))
+        att /= att.sum(-1, keepdims=True)
+        g = np.einsum("bhn,bhnd->bhd", att, vv).reshape(b, d) @ w_out
+        wg = g @ w_key  # (B, 5)
+        extra = np.concatenate([off[rows, cur_node], feat], -1)  # (B, N, 5)
+        u = (np.einsum("bd,bnd->bn", g, lk) + np.einsum("bnk,bk->bn", extra, wg)) / f32(
+            math.sqrt(d)
+        )
+        logits = clip * np.tanh(u + feat @ w_lf)
+        near = np.where(att_mask, f32(FAR), d_cur).min(1)
+        ahead = np.where(att_mask, f32(-FAR), lead).max(1)
+        stop_in = np.concatenate([g, scalars, near[:, None], ahead[:, None]], -1)
+        stop = clip * np.tanh(stop_in @ w_stop + b_stop)
+        allowed = np.concatenate([~mask_poi, (may_stop | done)[:, None]], 1)
+        choice = np.where(allowed, np.concatenate([logits, stop[:, None]], 1), -np.inf).argmax(1)
+        is_poi = (choice < n) & ~done
+        is_stop = (choice == n) & ~done
+        poi = np.minimum(choice, n - 1)
+        clock[rows, drone] += np.where(is_poi, dist[rows, cur_node, poi], f32(0))
+        node[rows, drone] = np.where(is_poi, m + poi, cur_node)
+        visited[rows, poi] |= is_poi
+        on_low[rows, drone] |= is_poi & low[rows, poi]
+        active[rows, drone] &= ~is_stop
+        n_high = n_high - (is_poi & high[rows, poi])
+        n_left = n_left - is_poi
+        chosen.append(np.where(is_poi, poi, -1))
+        who.append(np.where(done, -1, drone))
+    scale = mb.scale.numpy().astype(f32)
+    return MultiDecoded(
+        torch.as_tensor(np.stack(chosen, 1)),
+        torch.as_tensor(np.stack(who, 1)),
+        torch.zeros(b),
+        torch.as_tensor(clock * scale[:, None]),
+    )
