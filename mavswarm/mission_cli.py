@@ -494,8 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--policy",
         default="auto",
         help="assignment policy: auto (default: the best of the pointer policy, the min-max "
-        "local search and OR-Tools within --assign-budget-s; the winner is printed) or one of "
-        "mavswarm assign's",
+        "local search, with several drones the neural makespan decoder, and OR-Tools within "
+        "--assign-budget-s; the winner is printed) or one of mavswarm assign's",
     )
     pl.add_argument(
         "--assign-budget-s",

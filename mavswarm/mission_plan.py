@@ -46,7 +46,7 @@ from mavswarm.scenario import Home, Scenario
 
 FloatArray = npt.NDArray[np.float64]
 Autopilot = Literal["ardupilot", "px4"]
-DEFAULT_POLICY = AUTO  # the best of the policy, the local search and OR-Tools (assign.best)
+DEFAULT_POLICY = AUTO  # the best of the policies, the local search and OR-Tools (assign.best)
 
 
 def poi_instance(s: Scenario) -> tuple[Instance, float]:

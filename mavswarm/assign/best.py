@@ -11,7 +11,10 @@ that fly (``mavswarm fly``, ``mavswarm mission plan``) do not bet on one method:
    with the policy decoding greedily over the 8 symmetries), each drone's order then
    polished by class-respecting 2-opt/or-opt;
 2. the classical min-max local search;
-3. OR-Tools (:mod:`mavswarm.assign.ortools_ref`) with what is left of ``budget_s``, when it
+3. with several drones, the neural min-makespan decoder
+   (:mod:`mavswarm.assign.policies.makespan`, the packaged checkpoint): the best of its 8
+   symmetric greedy decodings as the start of the min-max local search;
+4. OR-Tools (:mod:`mavswarm.assign.ortools_ref`) with what is left of ``budget_s``, when it
    is installed and at least :data:`MIN_ORTOOLS_S` is left,
 
 and keeps the smallest makespan (ties: fewer total steps, then the earlier method). The
@@ -22,7 +25,8 @@ the commands can print what they fly and why.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +78,21 @@ def polish(inst: Instance, a: Assignment) -> Assignment:
     return evaluate(inst, orders)
 
 
+@contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Torch on one thread meanwhile: the policies decode a few rows, whose small operators
+    only wait on each other with more threads (on the 2-core machine, beside other work, the
+    first 8-copy decoding of a 25-PoI instance took 0.3-0.8 s on two threads, 16 ms on one)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def best_assignment(
     inst: Instance, *, policy: str = "pointer", budget_s: float = 1.0
 ) -> BestAssignment:
@@ -91,11 +110,22 @@ def best_assignment(
         (f"{policy} greedy+aug8 +2-opt/or-opt", lambda: polish(inst, multi.assign(inst, neural))),
         ("min-max local-search", lambda: multi.assign(inst, local)),
     ]
+    if inst.n_agents > 1:
+        from mavswarm.assign.policies.makespan import load_makespan, neural_makespan
+
+        net = load_makespan()
+        methods.append(
+            (
+                "neural makespan greedy+aug8 +search",
+                lambda: neural_makespan(inst, net, augment=8, polish="search"),
+            )
+        )
     results: list[tuple[Candidate, Assignment]] = []
-    for label, run in methods:
-        t0 = time.perf_counter()
-        a = run()
-        results.append((Candidate(label, a.makespan, a.steps, time.perf_counter() - t0), a))
+    with one_torch_thread():
+        for label, run in methods:
+            t0 = time.perf_counter()
+            a = run()
+            results.append((Candidate(label, a.makespan, a.steps, time.perf_counter() - t0), a))
     left_s = budget_s - (time.perf_counter() - t_start)
     if left_s >= MIN_ORTOOLS_S and ortools_ref.ortools_available():
         t0 = time.perf_counter()

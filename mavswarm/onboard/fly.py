@@ -400,7 +400,8 @@ def _fly_parser() -> argparse.ArgumentParser:
         "--policy",
         default="auto",
         help="assignment policy: auto (default: the best of the pointer policy, the min-max "
-        "local search and OR-Tools within --assign-budget-s) or one of mavswarm assign's",
+        "local search, with several drones the neural makespan decoder, and OR-Tools within "
+        "--assign-budget-s) or one of mavswarm assign's",
     )
     ap.add_argument(
         "--assign-budget-s",

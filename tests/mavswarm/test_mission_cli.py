@@ -362,12 +362,13 @@ def test_plan_writes_one_mission_per_vehicle(
 def test_plan_by_default_flies_the_best_assignment_and_says_which(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The default --policy auto runs the policy, the local search and OR-Tools within the
-    budget and prints the winner and every candidate (mavswarm.assign.best)."""
+    """The default --policy auto runs the policy, the local search, with several drones the
+    neural makespan decoder, and OR-Tools within the budget and prints the winner and every
+    candidate (mavswarm.assign.best)."""
     scenario = tmp_path / "tiny.json"
     scenario.write_text(json.dumps(TINY))
     rc = mission_main(
-        ["plan", str(scenario), "--assign-budget-s", "1.5", "--out", str(tmp_path / "out")]
+        ["plan", str(scenario), "--assign-budget-s", "3", "--out", str(tmp_path / "out")]
     )
     out = capsys.readouterr().out
     assert rc == 0, out

@@ -15,10 +15,12 @@ def covers(inst: object, a: multi.Assignment) -> bool:
 @pytest.mark.parametrize("drones", [1, 3])
 def test_keeps_the_smallest_makespan_of_its_candidates_and_names_it(drones: int) -> None:
     inst = family_instances(multi_family(drones, n_pois=20, n_high=4), 1, seed=5)[0]
-    got = best.best_assignment(inst, policy="pointer", budget_s=2.0)  # room under load
+    got = best.best_assignment(inst, policy="pointer", budget_s=4.0)  # room under load
     labels = [c.label for c in got.candidates]
-    assert len(labels) == 3  # the policy, the local search, OR-Tools with the rest
-    assert labels[2].startswith("OR-Tools")
+    # the policy, the local search, (several drones) the makespan decoder, OR-Tools
+    assert len(labels) == (3 if drones == 1 else 4)
+    assert labels[-1].startswith("OR-Tools")
+    assert ("neural makespan greedy+aug8 +search" in labels) == (drones > 1)
     assert got.label in labels
     winner = got.candidates[labels.index(got.label)]
     assert got.assignment.makespan == winner.makespan
@@ -54,3 +56,19 @@ def test_unknown_policy_is_refused_by_name() -> None:
     inst = family_instances(Family("c", 5, 1), 1, seed=1)[0]
     with pytest.raises(ValueError, match="'bogus'"):
         best.best_assignment(inst, policy="bogus")
+
+
+def test_the_candidates_run_on_one_torch_thread_and_the_setting_comes_back() -> None:
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        with best.one_torch_thread():
+            assert torch.get_num_threads() == 1
+        assert torch.get_num_threads() == 2
+        with pytest.raises(RuntimeError), best.one_torch_thread():
+            raise RuntimeError("a candidate failed")
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
