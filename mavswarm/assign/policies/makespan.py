@@ -403,6 +403,7 @@ def _decode_per_drone(
         # a done row gets one finite logit so that its softmax stays finite (and unused)
         mask = mask & ~(done[:, None] & (torch.arange(n + 1) == stop_col))
         logits = logits.masked_fill(mask, float("-inf"))
+        lp_all: Tensor | None = None
         if teacher is not None:
             nxt = teacher[rows, drone, ptr[rows, drone].clamp(max=teacher.shape[2] - 1)]
             over = ptr[rows, drone] >= teacher.shape[2]
@@ -423,7 +424,9 @@ def _decode_per_drone(
             else:
                 choice = torch.multinomial(lp_all.exp(), 1, generator=generator).squeeze(1)
         if grad or not greedy or teacher is not None:
-            lp = torch.log_softmax(logits, dim=-1).gather(1, choice[:, None]).squeeze(1)
+            if lp_all is None:
+                lp_all = torch.log_softmax(logits, dim=-1)
+            lp = lp_all.gather(1, choice[:, None]).squeeze(1)
             logp = logp + torch.where(done, torch.zeros_like(lp), lp)
         is_poi = (choice < stop_col) & ~done
         is_stop = (choice == stop_col) & ~done
@@ -456,6 +459,8 @@ def teacher_tensor(routes: Sequence[Sequence[Sequence[int]]], n: int) -> Tensor:
         if len(per_drone) != m:
             raise ValueError(f"teacher row {i} has {len(per_drone)} drones, not {m}")
         for d, r in enumerate(per_drone):
+            if any(not 0 <= j < n for j in r):
+                raise ValueError(f"teacher row {i}, drone {d}: a PoI index outside 0..{n - 1}")
             if r:
                 out[i, d, : len(r)] = torch.as_tensor(list(r), dtype=torch.long)
     return out

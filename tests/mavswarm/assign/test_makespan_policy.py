@@ -188,6 +188,10 @@ def test_per_drone_rule_lets_a_drone_fly_only_low_poi() -> None:
         )
     with pytest.raises(ValueError, match="teacher"):
         decode(_net(), instances_batch([inst]), greedy=True, teacher=teacher_tensor([routes], 4))
+    with pytest.raises(ValueError, match=r"outside 0\.\.3"):
+        teacher_tensor([((0, 4), (2, 3))], 4)
+    with pytest.raises(ValueError, match="drones"):
+        teacher_tensor([((0, 1), (2,), (3,)), ((0,), (1, 2, 3))], 4)
 
 
 def test_teacher_forcing_replays_the_local_search_with_a_gradient() -> None:
