@@ -35,6 +35,7 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
     f32 = np.float32
     tok, q_mean, lk = enc["tokens"], enc["q_mean"], enc["lk"]
     kk, vv, off, dist = enc["k"], enc["v"], enc["off"], enc["dist"]
+    kk_t = np.ascontiguousarray(kk.transpose(0, 1, 3, 2))  # (B, H, hd, N)
     w_ctx = _np(net.ctx.weight)
     w_cur = w_ctx[:, w_ctx.shape[1] // 2 :].T.copy()
     w_oth = _np(net.ctx_others.weight).T.copy()
@@ -60,6 +61,12 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
     visited = np.zeros((b, n), bool)
     chosen, who = [], []
     inv_m1 = f32(1.0 / max(1, m - 1))
+    # kept up to date as drones move instead of gathered every step: the drones' current
+    # tokens' sum and their rows of the token-to-PoI steps
+    tok_sum = tok[:, :m].sum(1)
+    dist_all = dist[:, :m].copy()  # (B, M, N)
+    scalars = np.empty((b, 5), f32)
+    scalars[:, 4] = m / 8
     for _ in range(n + m - 1):
         done = n_left == 0
         if done.all():
@@ -75,28 +82,21 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
         # the query (MakespanNet.step_logits, the same terms in the same order)
         cur_node = node[rows, drone]
         cur = tok[rows, cur_node]
-        oth = (tok[rows[:, None], node].sum(1) - cur) * inv_m1
+        oth = (tok_sum - cur) * inv_m1
         t_cur = clock[rows, drone]
-        t_oth = (clock.sum(1) - t_cur) * inv_m1
-        scalars = np.stack(
-            [
-                t_cur,
-                t_oth,
-                (n_left / n).astype(f32),
-                (n_high / n).astype(f32),
-                np.full(b, m / 8, f32),
-            ],
-            -1,
-        )
+        scalars[:, 0] = t_cur
+        scalars[:, 1] = (clock.sum(1) - t_cur) * inv_m1
+        scalars[:, 2] = n_left / n
+        scalars[:, 3] = n_high / n
         q = q_mean + cur @ w_cur + np.concatenate([oth, scalars], -1) @ w_oth
-        dist_all = dist[rows[:, None], node]  # (B, M, N)
         d_cur = dist_all[rows, drone]
         if m > 1:
             gone = np.zeros((b, m), bool)
             gone[rows, drone] = True
             gone |= ~active
-            d_oth = np.where(gone[..., None], np.inf, dist_all).min(1)
-            arrive = np.where(gone[..., None], np.inf, dist_all + clock[..., None]).min(1)
+            reach = np.where(gone[..., None], np.inf, dist_all)
+            d_oth = reach.min(1)
+            arrive = (reach + clock[..., None]).min(1)
             lead = arrive - (t_cur[:, None] + d_cur)
             d_oth = np.where(np.isinf(d_oth), f32(FAR), d_oth).astype(f32)
             lead = np.where(np.isinf(lead), f32(FAR), lead).astype(f32)
@@ -104,16 +104,14 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
             d_oth = np.zeros_like(d_cur)
             lead = d_oth
         feat = np.stack([d_cur, d_oth, lead], -1)  # (B, N, 3)
-        att = np.einsum("bhd,bhnd->bhn", q.reshape(b, heads, hd), kk) / f32(math.sqrt(hd))
+        att = (q.reshape(b, heads, 1, hd) @ kk_t)[:, :, 0] / f32(math.sqrt(hd))
         att = np.where(att_mask[:, None, :], -np.inf, att)
         att = np.exp(att - att.max(-1, keepdims=True))
         att /= att.sum(-1, keepdims=True)
-        g = np.einsum("bhn,bhnd->bhd", att, vv).reshape(b, d) @ w_out
+        g = (att[:, :, None, :] @ vv).reshape(b, d) @ w_out
         wg = g @ w_key  # (B, 5)
         extra = np.concatenate([off[rows, cur_node], feat], -1)  # (B, N, 5)
-        u = (np.einsum("bd,bnd->bn", g, lk) + np.einsum("bnk,bk->bn", extra, wg)) / f32(
-            math.sqrt(d)
-        )
+        u = ((lk @ g[:, :, None]) + (extra @ wg[:, :, None]))[..., 0] / f32(math.sqrt(d))
         logits = clip * np.tanh(u + feat @ w_lf)
         near = np.where(att_mask, f32(FAR), d_cur).min(1)
         ahead = np.where(att_mask, f32(-FAR), lead).max(1)
@@ -125,7 +123,10 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
         is_stop = (choice == n) & ~done
         poi = np.minimum(choice, n - 1)
         clock[rows, drone] += np.where(is_poi, dist[rows, cur_node, poi], f32(0))
-        node[rows, drone] = np.where(is_poi, m + poi, cur_node)
+        new_node = np.where(is_poi, m + poi, cur_node)
+        tok_sum += tok[rows, new_node] - cur
+        dist_all[rows, drone] = dist[rows, new_node]
+        node[rows, drone] = new_node
         visited[rows, poi] |= is_poi
         on_low[rows, drone] |= is_poi & low[rows, poi]
         active[rows, drone] &= ~is_stop
