@@ -263,7 +263,11 @@ def test_a_per_drone_checkpoint_keeps_its_rule(tmp_path: Path) -> None:
     assert back.config["per_drone"] is True
     inst = _instances(3, 10, 1, 8)[0]
     assert neural_makespan(inst, back).orders == neural_makespan(inst, net).orders
-    assert not load_makespan().per_drone  # the packaged global-rule checkpoint loads as before
+    assert load_makespan().per_drone  # the packaged decoder is of the per-drone rule
+    glob = _net(5)  # one of the global rule (the packaged one until the tenth session)
+    save_makespan(glob, tmp_path / "g.pt")
+    assert not load_makespan(tmp_path / "g.pt").per_drone
+    assert "per_drone" not in load_makespan(tmp_path / "g.pt").config
     made = from_transformer(shipped_checkpoint("transformer-mix"), per_drone=True)
     assert made.per_drone
     assert float(made.stop.weight.detach().abs().sum()) == 0.0
