@@ -11,23 +11,58 @@ that it returns the torch decoder's routes.
 from __future__ import annotations
 
 import math
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 import torch
-
-from mavswarm.assign.policies.makespan import FAR, MakespanNet, MultiBatch, MultiDecoded
+from torch import Tensor, nn
 
 F32 = npt.NDArray[np.float32]
+I64 = npt.NDArray[np.int64]
+
+
+class _Batch(Protocol):
+    """What the loop reads of a :class:`~mavswarm.assign.policies.makespan.MultiBatch`."""
+
+    @property
+    def high(self) -> Tensor: ...
+
+    @property
+    def scale(self) -> Tensor: ...
+
+    @property
+    def m(self) -> int: ...
+
+
+class _PerDroneNet(Protocol):
+    """What the loop reads of a :class:`~mavswarm.assign.policies.makespan.MakespanNet`
+    (this module does not import it: the decoder's module imports this one)."""
+
+    per_drone: bool
+    heads: int
+    clip: float
+    ctx: nn.Linear
+    ctx_others: nn.Linear
+    out: nn.Linear
+    offset: nn.Linear
+    key_feat: nn.Linear
+    logit_feat: nn.Linear
+    stop: nn.Linear
+
+    def encode(self, mb: Any) -> dict[str, Tensor]: ...
 
 
 def _np(t: torch.Tensor) -> F32:
     return np.ascontiguousarray(t.detach().cpu().numpy().astype(np.float32))
 
 
-def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
+def greedy_per_drone(net: _PerDroneNet, mb: _Batch, far: float) -> tuple[I64, I64, F32]:
     """:func:`~mavswarm.assign.policies.makespan.decode` with ``greedy=True`` for a network
-    of the per-drone rule, the loop in numpy (best for a few rows: one instance's copies)."""
+    of the per-drone rule, the loop in numpy (best for a few rows: one instance's copies):
+    the (B, T) PoI chosen (-1: a stop or a wait), the (B, T) drones that chose (-1: the row
+    was done) and the (B, M) clocks in steps of the instance. ``far`` is the decoder's
+    ``FAR``, the feature value when no other drone flies."""
     if not net.per_drone:
         raise ValueError("the numpy decoder is for networks of the per-drone rule")
     with torch.inference_mode():
@@ -98,8 +133,8 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
             d_oth = reach.min(1)
             arrive = (reach + clock[..., None]).min(1)
             lead = arrive - (t_cur[:, None] + d_cur)
-            d_oth = np.where(np.isinf(d_oth), f32(FAR), d_oth).astype(f32)
-            lead = np.where(np.isinf(lead), f32(FAR), lead).astype(f32)
+            d_oth = np.where(np.isinf(d_oth), f32(far), d_oth).astype(f32)
+            lead = np.where(np.isinf(lead), f32(far), lead).astype(f32)
         else:
             d_oth = np.zeros_like(d_cur)
             lead = d_oth
@@ -113,8 +148,8 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
         extra = np.concatenate([off[rows, cur_node], feat], -1)  # (B, N, 5)
         u = ((lk @ g[:, :, None]) + (extra @ wg[:, :, None]))[..., 0] / f32(math.sqrt(d))
         logits = clip * np.tanh(u + feat @ w_lf)
-        near = np.where(att_mask, f32(FAR), d_cur).min(1)
-        ahead = np.where(att_mask, f32(-FAR), lead).max(1)
+        near = np.where(att_mask, f32(far), d_cur).min(1)
+        ahead = np.where(att_mask, f32(-far), lead).max(1)
         stop_in = np.concatenate([g, scalars, near[:, None], ahead[:, None]], -1)
         stop = clip * np.tanh(stop_in @ w_stop + b_stop)
         allowed = np.concatenate([~mask_poi, (may_stop | done)[:, None]], 1)
@@ -135,9 +170,4 @@ def greedy_per_drone(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
         chosen.append(np.where(is_poi, poi, -1))
         who.append(np.where(done, -1, drone))
     scale = mb.scale.numpy().astype(f32)
-    return MultiDecoded(
-        torch.as_tensor(np.stack(chosen, 1)),
-        torch.as_tensor(np.stack(who, 1)),
-        torch.zeros(b),
-        torch.as_tensor(clock * scale[:, None]),
-    )
+    return np.stack(chosen, 1), np.stack(who, 1), clock * scale[:, None]

@@ -44,6 +44,7 @@ from torch import Tensor, nn
 
 from mavswarm.assign import multi
 from mavswarm.assign.policies.base import symmetric_inputs
+from mavswarm.assign.policies.fast_makespan import greedy_per_drone
 from mavswarm.assign.problem import Instance, pairwise_steps
 
 FloatArray = npt.NDArray[np.float64]
@@ -466,6 +467,19 @@ def teacher_tensor(routes: Sequence[Sequence[Sequence[int]]], n: int) -> Tensor:
     return out
 
 
+def fast_greedy(net: MakespanNet, mb: MultiBatch) -> MultiDecoded:
+    """:func:`decode` with ``greedy=True`` for a network of the per-drone rule, its loop in
+    numpy (:mod:`~mavswarm.assign.policies.fast_makespan`: the same routes, for a few rows
+    in less than half the time); the log-probabilities are 0."""
+    pois, drones, clock = greedy_per_drone(net, mb, FAR)
+    return MultiDecoded(
+        torch.as_tensor(pois),
+        torch.as_tensor(drones),
+        torch.zeros(len(pois)),
+        torch.as_tensor(clock),
+    )
+
+
 def split_orders(dec: MultiDecoded, row: int, m: int) -> list[list[int]]:
     """Row ``row`` of a decoding as per-drone orders (stops and waits, -1, skipped)."""
     orders: list[list[int]] = [[] for _ in range(m)]
@@ -561,9 +575,7 @@ def neural_makespan(
     )
     gen = torch.Generator().manual_seed(seed)
     if samples <= 0 and net.per_drone:  # one instance's copies: the numpy loop, same routes
-        from mavswarm.assign.policies.fast_makespan import greedy_per_drone
-
-        dec = greedy_per_drone(net, mb)
+        dec = fast_greedy(net, mb)
     else:
         with torch.no_grad():
             dec = decode(net, mb, greedy=samples <= 0, samples=max(1, samples), generator=gen)

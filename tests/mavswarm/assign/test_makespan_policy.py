@@ -289,7 +289,7 @@ def test_validation_over_the_symmetries_keeps_the_best_copy() -> None:
 
 @pytest.mark.parametrize("m", [1, 2, 5])
 def test_the_numpy_greedy_loop_gives_the_torch_routes(m: int) -> None:
-    from mavswarm.assign.policies.fast_makespan import greedy_per_drone
+    from mavswarm.assign.policies.makespan import fast_greedy
 
     for seed, bias in ((7, None), (8, 3.0)):  # 3.0: stops are chosen, not only forced
         net = _per_drone_net(seed, bias)
@@ -299,11 +299,11 @@ def test_the_numpy_greedy_loop_gives_the_torch_routes(m: int) -> None:
             mb = instances_batch([inst], augment=8)
             with torch.no_grad():
                 ref = decode(net, mb, greedy=True)
-            fast = greedy_per_drone(net, mb)
+            fast = fast_greedy(net, mb)
             assert fast.pois.tolist() == ref.pois.tolist()
             assert fast.drones.tolist() == ref.drones.tolist()
             assert torch.allclose(fast.clock, ref.clock, rtol=1e-5)
             best = neural_makespan(inst, net, augment=8)  # uses the numpy loop
             assert best.makespan == pytest.approx(float(ref.makespan.min()), rel=1e-5)
     with pytest.raises(ValueError, match="per-drone"):
-        greedy_per_drone(_net(), instances_batch(_instances(2, 6, 1, 1)))
+        fast_greedy(_net(), instances_batch(_instances(2, 6, 1, 1)))
