@@ -35,11 +35,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
-import resource
 import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -65,6 +63,7 @@ from mavswarm.assign.training import (
     BestWeights,
     Budget,
     ProgressLine,
+    SpawnedWorkers,
     UpdateLoop,
     add_budget_options,
     add_validation_options,
@@ -193,9 +192,8 @@ class _Teachers:
 
     def __init__(self, workers: int, max_rounds: int) -> None:
         self.max_rounds = max_rounds
-        ctx = multiprocessing.get_context("spawn")
-        self.pool = ProcessPoolExecutor(workers, mp_context=ctx) if workers > 0 else None
-        self.cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        self._spawned = SpawnedWorkers(workers)
+        self.pool = self._spawned.pool
 
     def submit(self, draw: _Draw) -> _Draw:
         if self.pool is not None:
@@ -210,11 +208,7 @@ class _Teachers:
 
     def close(self) -> float:
         """Stop the workers; their CPU seconds."""
-        if self.pool is None:
-            return 0.0
-        self.pool.shutdown(wait=True, cancel_futures=True)
-        now = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return (now.ru_utime - self.cpu0.ru_utime) + (now.ru_stime - self.cpu0.ru_stime)
+        return self._spawned.close()
 
 
 @dataclass(frozen=True)

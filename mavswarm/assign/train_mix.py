@@ -47,11 +47,9 @@ import copy
 import itertools
 import json
 import math
-import multiprocessing
-import resource
 import sys
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,6 +77,7 @@ from mavswarm.assign.training import (
     BestWeights,
     Budget,
     ProgressLine,
+    SpawnedWorkers,
     UpdateLoop,
     add_budget_options,
     add_validation_options,
@@ -222,12 +221,8 @@ class TeacherPool:
 
     def __init__(self, workers: int) -> None:
         self.workers = workers
-        self.pool = (
-            ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-            if workers > 0
-            else None
-        )
-        self.cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        self._spawned = SpawnedWorkers(workers)
+        self.pool = self._spawned.pool
 
     def submit(self, job: Job) -> Job:
         if self.pool is not None:
@@ -249,11 +244,7 @@ class TeacherPool:
 
     def close(self) -> float:
         """Stop the workers; their CPU seconds."""
-        if self.pool is None:
-            return 0.0
-        self.pool.shutdown(wait=True, cancel_futures=True)
-        now = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return (now.ru_utime - self.cpu0.ru_utime) + (now.ru_stime - self.cpu0.ru_stime)
+        return self._spawned.close()
 
 
 def first_step_loss(logp_first: Tensor, adv: Tensor, k: int) -> Tensor:

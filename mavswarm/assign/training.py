@@ -23,8 +23,11 @@ import argparse
 import copy
 import json
 import math
+import multiprocessing
+import resource
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -338,3 +341,22 @@ class ProgressLine:
         """End the line (after the last update)."""
         if not self.quiet:
             self.stream.write("\n")
+
+
+class SpawnedWorkers:
+    """``workers`` spawned processes (no pool for 0) for a teacher that solves the next
+    update's instances meanwhile (``train_mix``, ``train_makespan``), and the CPU seconds
+    they used."""
+
+    def __init__(self, workers: int) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self.pool = ProcessPoolExecutor(workers, mp_context=ctx) if workers > 0 else None
+        self._cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+
+    def close(self) -> float:
+        """Stop the workers; their CPU seconds (0 without a pool)."""
+        if self.pool is None:
+            return 0.0
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        now = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (now.ru_utime - self._cpu0.ru_utime) + (now.ru_stime - self._cpu0.ru_stime)
